@@ -1,0 +1,44 @@
+"""The one small interface every controller implements."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ..estimation.estimate import DriverDemand, Estimate
+
+
+# solver status codes, as in the DBC value table of RUNTIME_STATUS.SolverStatus
+SOLVER_OK = 0
+SOLVER_NOT_RUN = 1
+SOLVER_FAILED = 2        # QP failed or result non-finite; previous shifted solution used
+SOLVER_FALLBACK = 3      # failed twice in a row: the safety gate takes over
+
+
+@dataclass
+class ControlInput:
+    t_s: float
+    estimate: Estimate
+    driver: DriverDemand
+    driver_wheel_torque_Nm: float = 0.0   # tau_wh,driver: motor torque * gear ratio - driver brake torque
+
+
+@dataclass
+class ControlOutput:
+    motor_torque_Nm: float                # request to the motor (after modification)
+    brake_pressure_bar: float = 0.0       # request to the friction brakes
+    solver_status: int = SOLVER_NOT_RUN
+    solve_time_s: float = 0.0
+    # for the recorder: predicted trajectories over the horizon, slacks, preview, ...
+    # keys are names with units (e.g. "slip_ratio_FL", "mu_preview", "t_s"), values 1-D arrays
+    prediction: dict[str, np.ndarray] = field(default_factory=dict)
+    info: dict[str, float] = field(default_factory=dict)
+
+
+class Controller(Protocol):
+    name: str
+
+    def step(self, inp: ControlInput) -> ControlOutput: ...
+
+    def reset(self) -> None: ...

@@ -1,0 +1,39 @@
+"""The estimator's output: what every controller sees about the vehicle, each with a validity flag."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+WHEELS = ("FL", "FR", "RL", "RR")
+
+
+@dataclass
+class Estimate:
+    """Vehicle state estimate at one tick. SI units; wheel tuples are ordered FL, FR, RL, RR."""
+    t_s: float = 0.0
+    speed_mps: float = 0.0               # V, longitudinal speed of the CoG
+    distance_m: float = 0.0              # S, travelled distance along the path
+    wheel_speed_rad_s: tuple = (0.0, 0.0, 0.0, 0.0)
+    slip_ratio: tuple = (0.0, 0.0, 0.0, 0.0)   # sigma = (omega R - V) / (omega R), regularised
+    yaw_rate_rad_s: float = 0.0
+    sideslip_rad: float = 0.0            # beta at the CoG
+    ax_mps2: float = 0.0
+    ay_mps2: float = 0.0
+    road_wheel_angle_rad: float = 0.0    # from the steering-wheel angle / steering ratio
+    motor_torque_Nm: float = 0.0         # actual, from MOTOR_STATUS
+    motor_speed_rpm: float = 0.0
+    brake_pressure_bar: float = 0.0      # actual master-cylinder pressure
+    x_m: float = 0.0                     # position in the local track frame (from GPS), if known
+    y_m: float = 0.0
+    valid: dict = field(default_factory=dict)  # name -> bool, e.g. valid["speed_mps"]
+
+    def is_valid(self, *names: str) -> bool:
+        return all(self.valid.get(n, False) for n in names)
+
+
+@dataclass
+class DriverDemand:
+    """The driver's request (from DRIVER_DEMAND)."""
+    motor_torque_Nm: float = 0.0         # tau_m,driver (motor side)
+    brake_pedal_pct: float = 0.0
+    steering_wheel_angle_deg: float = 0.0
+    valid: bool = False
