@@ -1,0 +1,68 @@
+"""The same fault stream over the virtual bus, udp_multicast between two processes in a private
+network namespace, and SocketCAN on vcan0: identical counts on every transport."""
+import json
+import os
+import socket
+import sys
+import threading
+import warnings
+from pathlib import Path
+
+import can
+import pytest
+
+import can_stream
+from netns import netns_available, run_in_netns
+
+HERE = Path(__file__).parent
+
+
+def test_virtual_bus_two_nodes():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "not properly shut down" warnings
+        with can.Bus(interface="virtual", channel="transport-test") as rx, \
+                can.Bus(interface="virtual", channel="transport-test") as tx:
+            can_stream.send_stream(tx, gap_s=0.0)
+            totals = can_stream.receive_stream(rx, timeout_s=5)
+    can_stream.check(totals)
+
+
+@pytest.mark.netns
+def test_udp_multicast_between_two_processes_in_a_private_netns():
+    reason = netns_available()
+    if reason:
+        pytest.skip(reason)
+    py = sys.executable
+    script = (f"{py} {HERE / 'can_stream.py'} receive udp_multicast 239.74.163.2 > \"$OUT\" & "
+              f"{py} {HERE / 'can_stream.py'} send udp_multicast 239.74.163.2; wait")
+    out = HERE.parent / "runs" / "test_udp_multicast.json"
+    out.parent.mkdir(exist_ok=True)
+    r = run_in_netns(script, env=dict(os.environ, OUT=str(out)))
+    assert r.returncode == 0, r.stderr
+    can_stream.check(json.loads(out.read_text()))
+
+
+def vcan_reason() -> str | None:
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except (AttributeError, OSError) as exc:
+        return f"no SocketCAN in this kernel ({exc}); CI runs these tests in the vcan VM"
+    if not Path("/sys/class/net/vcan0").exists():
+        return "no vcan0 interface (modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0)"
+    return None
+
+
+@pytest.mark.socketcan
+def test_socketcan_vcan0_two_sockets():
+    reason = vcan_reason()
+    if reason:
+        pytest.skip(reason)
+    from hil_runtime.canio.bus import set_socketcan_rcvbuf
+    with can.Bus(interface="socketcan", channel="vcan0") as rx, can.Bus(interface="socketcan", channel="vcan0") as tx:
+        assert set_socketcan_rcvbuf(rx)
+        result = {}
+        reader = threading.Thread(target=lambda: result.update(can_stream.receive_stream(rx, timeout_s=10)))
+        reader.start()  # read concurrently: a real socket drops frames when its buffer fills
+        can_stream.send_stream(tx, gap_s=0.0005)
+        reader.join(15)
+    can_stream.check(result)
