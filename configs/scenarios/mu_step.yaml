@@ -1,0 +1,24 @@
+# Full-throttle launch of the TELL car from ~5 km/h on dry tarmac onto a wet, soapy surface
+# (paper section 3.2, Fig. 3). Distances are along the path; friction applies per wheel at its
+# own position, so the front wheels reach the low-mu section first.
+name: mu_step
+kind: traction
+description: "TELL EV, full throttle from 5 km/h, mu 1.0 -> 0.3 at s = 3.5 m (front wheels there after ~2.6 m)"
+vehicle: tell_ev
+track: straight
+duration_s: 4.0              # [s]
+tick_s: 0.01                 # base tick [s]
+initial_speed_mps: 1.39      # 5 km/h
+start_s_m: 0.0               # CoG on the path at t = 0 [m]
+friction:
+  segments: [[0.0, 1.0], [3.5, 0.3]]    # [start_m, mu]: dry tarmac, then soapy boards
+  known_to_runtime: true                # the runtime's static V2X map equals the road
+powertrain_delay_s: 0.1      # pure delay of the powertrain [s] (real EVs exceed 100 ms)
+controller: pre_nmpc
+driver:
+  mode: full_throttle        # driver demands the motor's maximum torque from throttle_start_s
+  throttle_start_s: 0.0
+sensors:
+  seed: 1
+  noise: {wheel_speed_rad_s: 0.01, accel_mps2: 0.02, rate_deg_s: 0.02, optical_velocity_mps: 0.005,
+          sideslip_deg: 0.02, gps_position_m: 0.02, gps_speed_mps: 0.02, gps_heading_deg: 0.1}

@@ -1,0 +1,107 @@
+"""Scenario and run files.
+
+A scenario (``configs/scenarios/<name>.yaml``) fixes the manoeuvre: vehicle, track, road
+friction, driver, sensors, duration. A run file (``configs/runs/<name>.yaml``) picks a
+scenario, a controller and the bus. Sections that belong to the simulator (``driver``,
+``sensors``) are kept as mappings here and checked by ``sim_ecu`` with the same error style.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+from ..canio.bus import BusConfig
+from ..paths import resolve_config
+from .loader import ConfigError, from_dict, load_yaml
+
+CONTROLLERS = ("passive", "nmpc", "pre_nmpc", "dt_nmpc")
+
+
+@dataclass(frozen=True)
+class FrictionConfig:
+    """Road friction mu(s) along the path: [[start_m, mu], ...], mu holds until the next start."""
+    segments: list[tuple[float, float]] = field(default_factory=lambda: [(0.0, 1.0)])
+    known_to_runtime: bool = True    # the runtime gets this map as its static V2X map
+    runtime_segments: list[tuple[float, float]] | None = None   # a different map for the runtime (stale map)
+
+    def validate(self):
+        starts = [s for s, _ in self.segments]
+        if starts != sorted(starts):
+            return ("segments", "expected segment starts in increasing order")
+        for i, (_, mu) in enumerate(self.segments):
+            if not 0.0 < mu <= 1.5:
+                return (f"segments[{i}]", f"expected mu in (0, 1.5], got {mu}")
+
+
+@dataclass(frozen=True)
+class V2XPatchEvent:
+    """A friction patch the V2X gateway sends on the bus at ``t_s``."""
+    t_s: float
+    patch_id: int
+    start_m: float
+    length_m: float
+    mu: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    vehicle: str                                  # configs/vehicles/<vehicle>.yaml
+    duration_s: float
+    kind: Literal["traction", "braking"] = "traction"
+    description: str = ""
+    track: str = "straight"                       # configs/tracks/<track>.yaml
+    tick_s: float = 0.01
+    initial_speed_mps: float = 0.0
+    start_s_m: float = 0.0                        # where on the path the CoG starts
+    friction: FrictionConfig = field(default_factory=FrictionConfig)
+    v2x_patches: list[V2XPatchEvent] = field(default_factory=list)
+    powertrain_delay_s: float | None = None       # overrides the vehicle's motor.pure_delay_s
+    controller: str = "passive"
+    controller_overrides: dict[str, Any] = field(default_factory=dict)  # keys of the controller file
+    driver: dict[str, Any] = field(default_factory=dict)    # sim_ecu.driver.DriverConfig keys
+    sensors: dict[str, Any] = field(default_factory=dict)   # sim_ecu.sensors.SensorConfig keys
+    lockstep_ack_timeout_s: float = 2.0
+    source: str = ""
+
+    def validate(self):
+        if self.duration_s <= 0:
+            return ("duration_s", "expected a positive duration")
+        if self.controller not in CONTROLLERS:
+            return ("controller", f"expected one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
+        if not 0.001 <= self.tick_s <= 0.1:
+            return ("tick_s", f"expected 0.001 to 0.1 s, got {self.tick_s}")
+        if self.powertrain_delay_s is not None and not 0.0 <= self.powertrain_delay_s <= 0.3:
+            return ("powertrain_delay_s", f"expected 0 to 0.3 s, got {self.powertrain_delay_s}")
+
+
+def load_scenario(path_or_name: str | Path, **overrides) -> Scenario:
+    p = resolve_config(path_or_name, "scenarios")
+    data = load_yaml(p)
+    sc = from_dict(Scenario, data, source=str(p))
+    sc = replace(sc, source=str(p), **overrides)
+    problem = sc.validate()
+    if problem:
+        raise ConfigError(str(p), problem[0], problem[1])
+    return sc
+
+
+@dataclass(frozen=True)
+class RunFile:
+    scenario: str
+    controller: str | None = None
+    bus: BusConfig = field(default_factory=BusConfig)
+    lockstep: bool = True
+    rerun: str = "save"                           # off | save | serve | spawn | connect URL | save PATH
+    output_dir: str | None = None
+    powertrain_delay_s: float | None = None
+
+    def validate(self):
+        if self.controller is not None and self.controller not in CONTROLLERS:
+            return ("controller", f"expected one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
+
+
+def load_run_file(path: str | Path) -> RunFile:
+    p = resolve_config(path, "runs")
+    return from_dict(RunFile, load_yaml(p), source=str(p))

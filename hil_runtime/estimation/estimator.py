@@ -1,0 +1,142 @@
+"""Estimator: decoded sensor frames -> vehicle state (V, S, slip, yaw rate, sideslip, ...).
+
+- speed V: the optical sensor's longitudinal velocity when valid, else the mean of the
+  undriven wheels' tangential speeds (rear wheels on a front-driven car and vice versa);
+- distance S: integration of V over the base tick (deterministic), corrected towards the
+  GPS position projected onto the path (when a path and GPS are available) with a small gain
+  at each new GPS fix;
+- slip ratios sigma = (omega R - V) / (omega R), with the smoothed denominator
+  (omega R)^2 + e0 so it stays finite at standstill;
+- yaw rate, accelerations from the IMU; sideslip from the optical sensor; road-wheel angle
+  from the steering-wheel angle and the steering ratio.
+Each quantity has a validity flag derived from the receive monitor.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..canio.monitor import ReceiveMonitor
+from ..config.vehicle import VehicleParams
+from .estimate import DriverDemand, Estimate
+
+EARTH_RADIUS_M = 6_378_137.0
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    slip_denominator_e0_m2ps2: float = 0.01   # e0 in sigma = s omega R / ((omega R)^2 + e0)
+    gps_distance_gain: float = 0.2            # share of the GPS distance error corrected per fix
+    gps_origin_lat_deg: float = 51.2426       # local frame origin (default: Surrey, Guildford)
+    gps_origin_lon_deg: float = -0.5895
+    use_optical_speed: bool = True
+
+
+def latlon_to_local(lat_deg: float, lon_deg: float, lat0_deg: float, lon0_deg: float) -> tuple[float, float]:
+    """Equirectangular projection around the origin: (east x, north y) in m. Good to mm over a few km."""
+    x = (lon_deg - lon0_deg) * DEG * EARTH_RADIUS_M * math.cos(lat0_deg * DEG)
+    y = (lat_deg - lat0_deg) * DEG * EARTH_RADIUS_M
+    return x, y
+
+
+def local_to_latlon(x_m: float, y_m: float, lat0_deg: float, lon0_deg: float) -> tuple[float, float]:
+    lat = lat0_deg + y_m / EARTH_RADIUS_M / DEG
+    lon = lon0_deg + x_m / (EARTH_RADIUS_M * math.cos(lat0_deg * DEG)) / DEG
+    return lat, lon
+
+
+class Estimator:
+    def __init__(self, vehicle: VehicleParams, config: EstimatorConfig | None = None, path=None,
+                 initial_distance_m: float = 0.0):
+        self.vehicle = vehicle
+        self.config = config or EstimatorConfig()
+        self.path = path                      # optional hil_runtime.track Path with project(x, y, s_hint)
+        self.radius_m = vehicle.wheel.radius_m
+        self.undriven = (2, 3) if vehicle.driveline.driven_axle == "front" else (0, 1)
+        self.distance_m = initial_distance_m
+        self._last_gps_lat = None
+        self.est = Estimate()
+
+    def reset(self, distance_m: float = 0.0) -> None:
+        self.distance_m = distance_m
+        self._last_gps_lat = None
+        self.est = Estimate()
+
+    def update(self, t_s: float, dt_s: float, mon: ReceiveMonitor) -> tuple[Estimate, DriverDemand]:
+        h = mon.health
+        cfg = self.config
+        valid = {}
+        e = Estimate(t_s=t_s)
+        R = self.radius_m
+
+        wf, wr = h["WHEEL_SPEEDS_FRONT"], h["WHEEL_SPEEDS_REAR"]
+        w = (wf.values.get("WheelSpeedFL", 0.0), wf.values.get("WheelSpeedFR", 0.0),
+             wr.values.get("WheelSpeedRL", 0.0), wr.values.get("WheelSpeedRR", 0.0))
+        e.wheel_speed_rad_s = w
+        valid["wheel_speed_front"], valid["wheel_speed_rear"] = wf.valid, wr.valid
+        valid["wheel_speed_rad_s"] = wf.valid and wr.valid
+
+        opt = h["OPTICAL_SENSOR"]
+        undriven_ok = (wr.valid if self.undriven == (2, 3) else wf.valid)
+        if cfg.use_optical_speed and opt.valid:
+            e.speed_mps = opt.values["VelocityX"]
+            valid["speed_mps"] = True
+        elif undriven_ok:
+            e.speed_mps = 0.5 * (w[self.undriven[0]] + w[self.undriven[1]]) * R
+            valid["speed_mps"] = True
+        else:
+            e.speed_mps = self.est.speed_mps   # hold the last value, flagged invalid
+            valid["speed_mps"] = False
+        e.sideslip_rad = opt.values.get("SideslipAngle", 0.0) * DEG
+        valid["sideslip_rad"] = opt.valid
+
+        # distance: integrate the speed over the tick (a held speed still integrates, flagged)
+        self.distance_m += e.speed_mps * dt_s
+        self._gps_correction(h, valid, e)
+        e.distance_m = self.distance_m
+        valid["distance_m"] = valid["speed_mps"]
+
+        e0 = cfg.slip_denominator_e0_m2ps2
+        V = e.speed_mps
+        e.slip_ratio = tuple((wi * R - V) * (wi * R) / ((wi * R) ** 2 + e0) for wi in w)
+        valid["slip_ratio"] = valid["speed_mps"] and wf.valid and wr.valid
+
+        rates, acc = h["IMU_RATES"], h["IMU_ACCEL"]
+        e.yaw_rate_rad_s = rates.values.get("YawRate", 0.0) * DEG
+        e.ax_mps2 = acc.values.get("AccelX", 0.0)
+        e.ay_mps2 = acc.values.get("AccelY", 0.0)
+        valid["yaw_rate_rad_s"] = rates.valid
+        valid["ax_mps2"] = valid["ay_mps2"] = acc.valid
+
+        motor, brake = h["MOTOR_STATUS"], h["BRAKE_STATUS"]
+        e.motor_torque_Nm = motor.values.get("MotorTorqueActual", 0.0)
+        e.motor_speed_rpm = motor.values.get("MotorSpeed", 0.0)
+        e.brake_pressure_bar = brake.values.get("MasterCylinderPressure", 0.0)
+        valid["motor_torque_Nm"] = motor.valid
+        valid["brake_pressure_bar"] = brake.valid
+
+        dd = h["DRIVER_DEMAND"]
+        driver = DriverDemand(motor_torque_Nm=dd.values.get("DriverTorqueRequest", 0.0),
+                              brake_pedal_pct=dd.values.get("BrakePedal", 0.0),
+                              steering_wheel_angle_deg=dd.values.get("SteeringWheelAngle", 0.0),
+                              valid=dd.valid)
+        e.road_wheel_angle_rad = driver.steering_wheel_angle_deg * DEG / self.vehicle.steering.ratio
+        valid["road_wheel_angle_rad"] = dd.valid
+        e.valid = valid
+        self.est = e
+        return e, driver
+
+    def _gps_correction(self, h, valid, e: Estimate) -> None:
+        lat_h, lon_h = h["GPS_LATITUDE"], h["GPS_LONGITUDE"]
+        valid["position"] = lat_h.valid and lon_h.valid and lat_h.values.get("FixType", 0) >= 2
+        if not valid["position"]:
+            return
+        lat, lon = lat_h.values["Latitude"], lon_h.values["Longitude"]
+        cfg = self.config
+        e.x_m, e.y_m = latlon_to_local(lat, lon, cfg.gps_origin_lat_deg, cfg.gps_origin_lon_deg)
+        if self.path is None or lat == self._last_gps_lat:
+            return
+        self._last_gps_lat = lat
+        s_gps = self.path.project(e.x_m, e.y_m, s_hint=self.distance_m)[0]
+        self.distance_m += cfg.gps_distance_gain * (s_gps - self.distance_m)

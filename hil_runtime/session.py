@@ -1,0 +1,103 @@
+"""A whole run in one process: simulated vehicle ECU + runtime on a python-can virtual bus, lockstep.
+
+This is what ``hil demo`` and ``hil compare`` use (the only place besides ``hil sim`` where the
+runtime and the simulator are composed). Every run writes into its run folder:
+``bus.log`` (candump format: ``python -m can.player`` and ``cantools decode`` read it),
+``runtime_trace.npz``, ``truth_trace.npz``, ``summary.json`` and, unless off, ``recording.rrd``.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from .canio.buslog import BusLog
+from .canio.protocol import Protocol
+from .config.scenario import Scenario
+from .metrics import add_wheel_speed_peak, traction_metrics
+from .runtime.build import build_runtime, scenario_track, scenario_vehicle
+
+_channels = itertools.count()
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    controller: str
+    out_dir: Path
+    runtime: dict                     # runtime trace arrays
+    truth: dict                       # simulator trace arrays
+    summary: dict
+    files: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "off",
+                 controller_overrides: dict | None = None, bus_log_name: str = "bus.log",
+                 progress=None) -> RunResult:
+    """Run ``sc`` with ``controller`` for its duration; returns traces and the summary."""
+    from sim_ecu.build import build_sim  # composition point: the runtime itself never imports sim_ecu
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    protocol = Protocol.load()
+    vehicle = scenario_vehicle(sc)
+    track = scenario_track(sc, vehicle)
+    channel = f"hil-demo-{next(_channels)}-{id(sc)}"
+    files = {"bus_log": out_dir / bus_log_name}
+    recorder_rt = recorder_sim = None
+    if rerun != "off":
+        from .recorder.session import make_recorders
+        recorder_rt, recorder_sim, rrd = make_recorders(rerun, out_dir, sc, vehicle, track, controller)
+        if rrd:
+            files["recording"] = rrd
+    buslog = BusLog(files["bus_log"])
+    wall0 = time.perf_counter()
+    n_ticks = int(round(sc.duration_s / sc.tick_s))
+    try:
+        with can.Bus(interface="virtual", channel=channel) as sim_bus, \
+                can.Bus(interface="virtual", channel=channel) as rt_bus:
+            runtime = build_runtime(sc, controller, bus=rt_bus, protocol=protocol, lockstep=True, buslog=buslog,
+                                    recorder=recorder_rt, vehicle=vehicle, track=track,
+                                    controller_overrides=controller_overrides)
+            sim = build_sim(sc, bus=sim_bus, protocol=protocol, lockstep=True, recorder=recorder_sim,
+                            vehicle=vehicle, track=track)
+            for k in range(n_ticks):
+                sim.begin_tick(k)
+                while (m := rt_bus.recv(0.0)) is not None:
+                    runtime.handle(m)
+                sim.end_tick(k)
+                if progress and k % 100 == 0:
+                    progress(k, n_ticks)
+    finally:
+        buslog.close()
+        for r in (recorder_rt, recorder_sim):
+            if r is not None:
+                r.close()
+    wall = time.perf_counter() - wall0
+    rt, truth = runtime.trace.arrays(), sim.trace.arrays()
+    runtime.trace.save(out_dir / "runtime_trace.npz")
+    sim.trace.save(out_dir / "truth_trace.npz")
+    files["runtime_trace"] = out_dir / "runtime_trace.npz"
+    files["truth_trace"] = out_dir / "truth_trace.npz"
+    summary = {"scenario": sc.name, "controller": controller, "sim_time_s": n_ticks * sc.tick_s,
+               "wall_time_s": wall, "real_time_factor": n_ticks * sc.tick_s / wall if wall > 0 else float("inf"),
+               "runtime": runtime.summary(), "sim": sim.summary()}
+    if sc.kind == "traction":
+        summary["metrics"] = add_wheel_speed_peak(traction_metrics(truth, rt), truth, vehicle.wheel.radius_m)
+    else:
+        from .metrics_braking import braking_metrics
+        summary["metrics"] = braking_metrics(truth, rt, track, vehicle, sc)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
+    files["summary"] = out_dir / "summary.json"
+    return RunResult(sc, controller, out_dir, rt, truth, summary, files, wall)
+
+
+def _jsonable(x):
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return str(x)

@@ -1,0 +1,45 @@
+"""Compose the simulated vehicle ECU from a scenario."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+from hil_runtime.canio.protocol import Protocol
+from hil_runtime.config.loader import from_dict
+from hil_runtime.config.scenario import Scenario
+from hil_runtime.preview.friction import FrictionMap
+from hil_runtime.runtime.build import powertrain_delay_s, scenario_track, scenario_vehicle
+
+from .driver import Driver, DriverConfig, SpeedProfile
+from .node import SimEcu, WheelFriction
+from .plant.vehicle_plant import VehiclePlant
+from .sensors import SensorConfig, Sensors
+
+
+def build_sim(sc: Scenario, *, bus=None, protocol: Protocol | None = None, lockstep=True, buslog=None,
+              recorder=None, vehicle=None, track=None) -> SimEcu:
+    protocol = protocol or Protocol.load()
+    vehicle = vehicle or scenario_vehicle(sc)
+    track = track or scenario_track(sc, vehicle)
+    path = track.path
+    driver_cfg = DriverConfig.from_vehicle(vehicle)
+    driver_cfg = from_dict(DriverConfig, {**_config_dict(driver_cfg), **sc.driver}, source=sc.source, path="driver")
+    sensors = Sensors(protocol, from_dict(SensorConfig, sc.sensors, source=sc.source, path="sensors"))
+    x0, y0, yaw0 = path.pose_at(sc.start_s_m)
+    plant = VehiclePlant(vehicle, speed0_mps=sc.initial_speed_mps, x0_m=float(x0), y0_m=float(y0),
+                         yaw0_rad=float(yaw0), friction=WheelFriction(FrictionMap(list(sc.friction.segments)), path),
+                         pure_delay_s=powertrain_delay_s(sc, vehicle))
+    return SimEcu(protocol, bus, sc, vehicle, track, Driver(driver_cfg, path), plant, sensors,
+                  lockstep=lockstep, buslog=buslog, recorder=recorder)
+
+
+def _config_dict(cfg) -> dict:
+    """Top-level fields of a dataclass as a dict (nested dataclasses stay objects -> re-dicted)."""
+    import dataclasses
+    out = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        out[f.name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v
+    return out
+
+
+__all__ = ["build_sim", "SpeedProfile", "replace"]

@@ -1,0 +1,232 @@
+"""The simulated vehicle ECU: a CAN node that only talks through the DBC frames.
+
+Each base tick k (t_k = k * tick):
+1. the driver model acts on the true state at t_k;
+2. the sensor frames due at t_k (DBC cycle times) are sent, then, in lockstep, SIM_TICK(k);
+3. lockstep: it reads frames until RUNTIME_ACK(k) arrives (a lost or late acknowledgement is
+   reported with its tick index); real time: it takes whatever requests have arrived;
+4. the motor follows MOTOR_TORQUE_REQUEST and the brakes BRAKE_PRESSURE_REQUEST; when a
+   request frame is missing or invalid longer than its timeout the ECU follows the driver's
+   demand instead (as a vehicle gateway would), says so and counts it;
+5. the plant integrates to t_{k+1}.
+It also plays the V2X gateway: the scenario's friction patches go out at their times.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from hil_runtime.canio.buslog import BusLog
+from hil_runtime.canio.codec import Codec
+from hil_runtime.canio.monitor import ReceiveMonitor
+from hil_runtime.canio.protocol import Protocol
+from hil_runtime.config.scenario import Scenario
+from hil_runtime.config.vehicle import VehicleParams
+from hil_runtime.preview.friction import FrictionMap
+from hil_runtime.runtime.trace import Trace
+
+from .driver import Driver, DriverObservation
+from .plant.vehicle_plant import VehiclePlant
+from .sensors import Sensors
+
+log = logging.getLogger("sim_ecu")
+
+SENSOR_FRAMES = ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_ACCEL", "IMU_RATES", "OPTICAL_SENSOR",
+                 "GPS_LATITUDE", "GPS_LONGITUDE", "GPS_VELOCITY")
+
+
+@dataclass
+class SimCounters:
+    ticks: int = 0
+    frames_tx: int = 0
+    lost_acks: list = field(default_factory=list)      # tick indices without an acknowledgement
+    late_acks: list = field(default_factory=list)      # (expected tick, received tick)
+    fallback_entries: dict = field(default_factory=lambda: {"torque": 0, "brake": 0})
+    fallback_ticks: dict = field(default_factory=lambda: {"torque": 0, "brake": 0})
+
+
+class WheelFriction:
+    """Road mu per wheel: each wheel centre projected onto the path, then mu(s) from the map."""
+
+    def __init__(self, friction: FrictionMap, path):
+        self.friction = friction
+        self.path = path
+        self._hints = [None] * 4
+
+    def __call__(self, wheel_xy: np.ndarray) -> np.ndarray:
+        s = np.empty(4)
+        for i in range(4):
+            s[i] = self.path.project(float(wheel_xy[i, 0]), float(wheel_xy[i, 1]), s_hint=self._hints[i])[0]
+            self._hints[i] = s[i]
+        return self.friction.mu_at(s)
+
+
+class SimEcu:
+    def __init__(self, protocol: Protocol, bus: can.BusABC | None, scenario: Scenario, vehicle: VehicleParams,
+                 track, driver: Driver, plant: VehiclePlant, sensors: Sensors, *, lockstep: bool = True,
+                 buslog: BusLog | None = None, recorder=None):
+        self.protocol = protocol
+        self.bus = bus
+        self.codec = Codec(protocol)
+        self.scenario = scenario
+        self.vehicle = vehicle
+        self.track = track
+        self.driver = driver
+        self.plant = plant
+        self.sensors = sensors
+        self.lockstep = lockstep
+        self.buslog = buslog
+        self.recorder = recorder
+        self.tick_s = scenario.tick_s
+        self.monitor = ReceiveMonitor(protocol, node="SIM_ECU", recovery_frames=1,
+                                      expected=["MOTOR_TORQUE_REQUEST", "BRAKE_PRESSURE_REQUEST", "RUNTIME_STATUS"])
+        self.periods = {m.name: max(1, round(m.cycle_time_s / self.tick_s))
+                        for m in protocol.messages if "SIM_ECU" in m.senders and m.cycle_time_s}
+        self.counters = SimCounters()
+        self.trace = Trace()
+        self._patches = sorted(scenario.v2x_patches, key=lambda p: p.t_s)
+        self._fallback = {"torque": False, "brake": False}
+        self._cmd = None
+        self.ack_timeout_s = scenario.lockstep_ack_timeout_s
+        self.last_status: dict = {}
+
+    # ------------------------------------------------------------------ one tick
+    def begin_tick(self, k: int) -> None:
+        """Driver, sensor frames due at t_k, V2X patches, and (lockstep) SIM_TICK(k)."""
+        t = k * self.tick_s
+        truth = self.plant.truth
+        obs = DriverObservation(truth.x_m, truth.y_m, truth.yaw_rad, truth.speed_mps, truth.yaw_rate_rad_s)
+        self._cmd = cmd = self.driver.step(t, self.tick_s, obs)
+        for name in SENSOR_FRAMES:
+            if k % self.periods[name] == 0:
+                self.send(name, self.sensors.frame_values(name, truth), t)
+        if k % self.periods["DRIVER_DEMAND"] == 0:
+            self.send("DRIVER_DEMAND", {"DriverTorqueRequest": round(cmd.motor_torque_Nm, 1),
+                                        "BrakePedal": round(cmd.brake_pedal_pct, 1),
+                                        "SteeringWheelAngle": max(-900.0, min(900.0, cmd.steering_wheel_angle_deg))}, t)
+        if k % self.periods["MOTOR_STATUS"] == 0:
+            self.send("MOTOR_STATUS", {"FallbackActive": int(self._fallback["torque"]),
+                                       "MotorTorqueActual": max(-400.0, min(400.0, truth.motor_torque_Nm)),
+                                       "MotorSpeed": max(-15000.0, min(15000.0, truth.motor_speed_rpm))}, t)
+        if k % self.periods["BRAKE_STATUS"] == 0:
+            self.send("BRAKE_STATUS", {"FallbackActive": int(self._fallback["brake"]),
+                                       "MasterCylinderPressure": max(0.0, min(250.0, truth.brake_pressure_bar))}, t)
+        while self._patches and self._patches[0].t_s <= t + 1e-9:
+            p = self._patches.pop(0)
+            self.send("V2X_FRICTION_PATCH", {"PatchId": p.patch_id, "StartDistance": p.start_m,
+                                             "PatchLength": p.length_m, "Mu": p.mu}, t)
+        if self.lockstep:
+            self.send("SIM_TICK", {"TickIndex": k, "SimTime": round(t, 6)}, t)
+
+    def end_tick(self, k: int, frames: list[can.Message] | None = None) -> None:
+        """Collect the runtime's requests for tick k (lockstep: until RUNTIME_ACK(k)), apply, integrate."""
+        t = k * self.tick_s
+        if frames is not None:
+            for m in frames:
+                self._receive(m, t, k)
+        elif self.lockstep:
+            self._await_ack(k, t)
+        else:
+            while (m := self.bus.recv(0.0)) is not None:
+                self._receive(m, t, k)
+        self.monitor.update(t)
+        cmd = self._cmd
+        torque = self._choose("torque", "MOTOR_TORQUE_REQUEST", "TorqueRequest", cmd.motor_torque_Nm, t)
+        driver_brake = cmd.brake_pedal_pct * self.vehicle.brakes.max_pressure_bar / 100.0
+        brake = self._choose("brake", "BRAKE_PRESSURE_REQUEST", "PressureRequest", driver_brake, t)
+        self._record(k, t, cmd, torque, brake)
+        self.plant.advance(self.tick_s, torque, brake, cmd.road_wheel_angle_rad)
+        self.counters.ticks += 1
+
+    def _await_ack(self, k: int, t: float) -> None:
+        ack_id = self.protocol["RUNTIME_ACK"].frame_id
+        deadline = time.monotonic() + self.ack_timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.counters.lost_acks.append(k)
+                log.error("lockstep: no RUNTIME_ACK for tick %d within %.1f s; continuing without the "
+                          "runtime's requests for this tick", k, self.ack_timeout_s)
+                return
+            m = self.bus.recv(remaining)
+            if m is None:
+                continue
+            if m.arbitration_id == ack_id:
+                self._log(m, t, rx=True)
+                acked = int(self.codec.decode(m)[1]["TickIndex"])
+                if acked == k:
+                    return
+                self.counters.late_acks.append((k, acked))
+                log.error("lockstep: late RUNTIME_ACK for tick %d while waiting for tick %d", acked, k)
+                continue
+            self._receive(m, t, k)
+
+    def _receive(self, m: can.Message, t: float, k: int) -> None:
+        self._log(m, t, rx=True)
+        frame = self.monitor.process(m, t)
+        if frame is not None and frame.name == "RUNTIME_STATUS":
+            self.last_status = frame.values
+
+    def _choose(self, key: str, msg: str, signal: str, driver_value: float, t: float) -> float:
+        h = self.monitor.health[msg]
+        fallback = not h.valid
+        if fallback != self._fallback[key]:
+            self._fallback[key] = fallback
+            if fallback:
+                self.counters.fallback_entries[key] += 1
+                if self.counters.ticks > 2:
+                    log.warning("t=%.2f s: %s missing or invalid: following the driver's demand", t, msg)
+            else:
+                log.info("t=%.2f s: %s valid again: following the runtime", t, msg)
+        if fallback:
+            self.counters.fallback_ticks[key] += 1
+            return driver_value
+        return h.values[signal]
+
+    # ------------------------------------------------------------------ I/O
+    def send(self, name: str, values: dict, t: float) -> None:
+        msg = self.codec.encode(name, values, timestamp=t)
+        if self.bus is not None:
+            self.bus.send(msg)
+        self.counters.frames_tx += 1
+        self._log(msg, t, rx=False)
+
+    def _log(self, msg, t, rx) -> None:
+        if self.buslog:
+            self.buslog.write(msg, t, rx)
+
+    def _record(self, k, t, cmd, torque, brake) -> None:
+        tr = self.plant.truth
+        row = {"tick": k, "t_s": t, "x_m": tr.x_m, "y_m": tr.y_m, "yaw_rad": tr.yaw_rad, "vx_mps": tr.vx_mps,
+               "vy_mps": tr.vy_mps, "speed_mps": tr.speed_mps, "sideslip_rad": tr.sideslip_rad,
+               "yaw_rate_rad_s": tr.yaw_rate_rad_s, "ax_mps2": tr.ax_mps2, "ay_mps2": tr.ay_mps2,
+               "distance_m": tr.distance_m}
+        for i, w in enumerate(("FL", "FR", "RL", "RR")):
+            row[f"wheel_speed_{w}_rad_s"] = tr.wheel_speed_rad_s[i]
+            row[f"slip_ratio_{w}"] = tr.slip_ratio[i]
+            row[f"slip_angle_{w}_rad"] = tr.slip_angle_rad[i]
+            row[f"mu_{w}"] = tr.mu[i]
+            row[f"wheel_load_{w}_N"] = tr.wheel_load_N[i]
+        b = self.vehicle.chassis.cog_to_rear_axle_m
+        row["rear_axle_slip_angle_rad"] = -math.atan2(tr.vy_mps - b * tr.yaw_rate_rad_s, max(abs(tr.vx_mps), 0.1))
+        row.update(motor_torque_Nm=tr.motor_torque_Nm, motor_speed_rpm=tr.motor_speed_rpm,
+                   brake_pressure_bar=tr.brake_pressure_bar, torque_applied_request_Nm=torque,
+                   brake_applied_request_bar=brake, driver_torque_Nm=cmd.motor_torque_Nm,
+                   driver_brake_pedal_pct=cmd.brake_pedal_pct, road_wheel_angle_rad=cmd.road_wheel_angle_rad,
+                   path_s_m=cmd.s_m, lateral_error_m=cmd.lateral_error_m, speed_ref_mps=cmd.speed_ref_mps,
+                   fallback_torque=self._fallback["torque"], fallback_brake=self._fallback["brake"])
+        self.trace.append(row)
+        if self.recorder:
+            self.recorder.truth_tick(t, tr, row)
+
+    def summary(self) -> dict:
+        c = self.counters
+        return {"ticks": c.ticks, "frames_tx": c.frames_tx, "lost_acks": list(c.lost_acks),
+                "late_acks": list(c.late_acks), "fallback_entries": dict(c.fallback_entries),
+                "fallback_ticks": dict(c.fallback_ticks), "rx": self.monitor.totals()}
+
