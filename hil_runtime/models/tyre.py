@@ -64,9 +64,10 @@ def combined_forces(tyre: Tyre, kappa, alpha, fz, mu_scale=1.0):
     fx0 = pure_longitudinal_force(tyre, kappa, fz, mu_scale)
     fy0 = pure_lateral_force(tyre, alpha, fz, mu_scale)
     bxa = tyre.rbx1 * ca.cos(ca.atan(tyre.rbx2 * kappa))
-    gxa = ca.cos(tyre.rcx1 * ca.atan(bxa * alpha))
+    # weights clamped at >= 0: at very large slip the cosine would flip the force's sign
+    gxa = ca.fmax(0.0, ca.cos(tyre.rcx1 * ca.atan(bxa * alpha)))
     byk = tyre.rby1 * ca.cos(ca.atan(tyre.rby2 * alpha))
-    gyk = ca.cos(tyre.rcy1 * ca.atan(byk * kappa))
+    gyk = ca.fmax(0.0, ca.cos(tyre.rcy1 * ca.atan(byk * kappa)))
     return fx0 * gxa, fy0 * gyk
 
 

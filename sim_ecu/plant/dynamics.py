@@ -1,0 +1,308 @@
+"""Continuous-time double-track vehicle model as casadi SX, and its fixed-step integrator.
+
+Pure functions of :class:`VehicleParams`; :mod:`sim_ecu.plant.vehicle_plant` wraps them.
+
+State x (NX = 26), SI units, wheel order FL, FR, RL, RR, ISO 8855 axes:
+    0-2   X, Y [m], psi [rad]           global position and yaw
+    3-5   vx, vy [m/s], r [rad/s]       body-frame CoG velocity and yaw rate
+    6-9   omega_w [rad/s]               wheel speeds
+    10-13 kappa' [-]                    relaxed longitudinal slip (transient tyre)
+    14-17 tan(alpha') [-]               relaxed lateral slip (transient tyre)
+    18    tau_lag [Nm]                  motor torque, first-order lag state (before the envelope)
+    19    omega_c [rad/s]               differential carrier speed (motor speed = i_g omega_c)
+    20-21 phi_L, phi_R [rad]            half-shaft twists, driven axle
+    22    p_brake [bar]                 actual brake pressure (first-order lag)
+    23-24 ax_f, ay_f [m/s^2]            filtered body accelerations for the quasi-static load transfer
+    25    s [m]                         path length travelled
+Input u (NU = 7), held over one step:
+    0 tau_req [Nm] (already delayed), 1 p_req [bar], 2 delta [rad] (both front wheels), 3-6 mu[4]
+
+Model (see reference/vehicle-models.md, section 2):
+* Body: m (vx' - r vy) = sum Fx_body - F_aero, m (vy' + r vx) = sum Fy_body, Iz r' = sum Mz.
+* Loads: static + longitudinal (m ax h / L) + lateral (m ay h / t, front share k_roll) from
+  accelerations filtered with ``load_transfer_time_constant_s`` (breaks the algebraic loop,
+  stands in for pitch/roll dynamics).
+* Tyres: MF 5.2 combined slip (``hil_runtime.models.tyre.combined_forces``), mu_scale per wheel.
+  Transient slip: sigma kappa'' = V_s - (|v_x| + v_decay) kappa' (same for lateral with -v_y),
+  which is finite at standstill. The slip fed to the Magic Formula is kappa' + tau_d w(v) kappa''
+  (a contact-patch damping term with tau_d = 1/omega_n of the wheel/tyre mode, faded out with
+  speed) so the low-speed tyre/wheel oscillation has damping ratio ~0.5; it is zero in steady state.
+* Powertrain: envelope |tau| <= min(T_max, P_max/omega_m), drive torque ramps to 0 over the last
+  2 % below max_speed_rpm; tau_lag' = (clip(tau_req) - tau_lag)/T_m; actual = clip(tau_lag).
+  Single-speed gear i_g, open differential with J_c = J_m i_g^2 + J_diff at the carrier, compliant
+  half-shafts with massless side gears (equal side torques), vehicle-models.md 2.4.
+* Brakes: p' = (clip(p_req, 0, p_max) - p)/T_b, torque per bar per wheel front/rear, opposing
+  rotation. Inside one step the sign is frozen at the step start (exact for a constant sign);
+  a wheel that crosses zero under brake torque is set to exactly 0 (it stopped inside the step).
+  A wheel at exactly 0 with brake torque is held (its speed derivative is 0 in all RK4 stages) and
+  only breaks away if the other torques at the step start exceed the brake torque (impulse clamp).
+  So brakes never spin a wheel backwards, and a held wheel stays at 0 without creep.
+* Sliding limit of the relaxed slips: after each step |kappa'| <= max(kappa_peak, |kappa_ss|)
+  (and the same for tan alpha'), kappa_ss = V_s/(|v_x| + v_decay): the carcass deflection cannot
+  exceed the one at the force peak, so a car that stops on locked wheels springs back by
+  centimetres instead of being pushed by a stored full-sliding "slip".
+* Rolling resistance: R f_R Fz tanh(omega R / v_roll) at each wheel; aero 0.5 rho cd A vx|vx|.
+Integration: classical RK4 at fixed dt, then the brake clamp and the sliding limit.
+Forward driving is the design case (reverse works through |v_x| but is not tested).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+
+from hil_runtime.config.vehicle import VehicleParams
+from hil_runtime.models.tyre import combined_forces, peak_longitudinal_slip, pure_lateral_force
+
+G_MPS2 = 9.81
+NX = 26
+NU = 7
+IX, IY, IPSI, IVX, IVY, IR = range(6)
+IW = 6      # 4 wheel speeds
+IK = 10     # 4 relaxed kappa
+IA = 14     # 4 relaxed tan(alpha)
+ITAU, IWC, IPHL, IPHR, IP, IAXF, IAYF, IS = range(18, 26)
+
+# names of the rows of the output function (see output_function)
+OUTPUT_NAMES = (
+    ["fz_FL", "fz_FR", "fz_RL", "fz_RR", "ax", "ay"]
+    + [f"fx_{w}" for w in ("FL", "FR", "RL", "RR")]
+    + [f"fy_{w}" for w in ("FL", "FR", "RL", "RR")]
+    + [f"kappa_in_{w}" for w in ("FL", "FR", "RL", "RR")]
+    + [f"alpha_in_{w}" for w in ("FL", "FR", "RL", "RR")]
+    + ["tau_motor", "T_hs_L", "T_hs_R", "tau_cmd"]
+)
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Regularisation constants of the plant (numerical choices, not vehicle data)."""
+    v_decay_mps: float = 0.1                 # floor of the relaxation decay speed
+    v_roll_mps: float = 0.05                 # tanh width of rolling resistance [m/s at the rim]
+    load_transfer_time_constant_s: float = 0.03
+    min_wheel_load_N: float = 50.0
+    motor_speed_ramp_fraction: float = 0.02  # drive torque -> 0 over this fraction below max speed
+    long_damping_fade_speed_mps: float = 10.0
+    lat_damping_fade_speed_mps: float = 2.0
+
+
+def wheel_positions(p: VehicleParams):
+    """Body-frame (x, y) [m] of the wheel centres, FL, FR, RL, RR."""
+    c = p.chassis
+    a, b = c.cog_to_front_axle_m, c.cog_to_rear_axle_m
+    tf, tr = c.track_front_m / 2.0, c.track_rear_m / 2.0
+    return ((a, tf), (a, -tf), (-b, tr), (-b, -tr))
+
+
+def carrier_inertia(p: VehicleParams) -> float:
+    """J_c = J_m i_g^2 + J_diff [kg m^2] at the differential carrier."""
+    return p.motor.inertia_kgm2 * p.driveline.gear_ratio ** 2 + p.driveline.differential_inertia_kgm2
+
+
+def _tyre_damping_times(p: VehicleParams):
+    """tau_d [s] for the longitudinal (wheel/tyre) and lateral (body/tyre) low-speed modes."""
+    t, c, w = p.tyre, p.chassis, p.wheel
+    fz = c.mass_kg * G_MPS2 / 4.0
+    dfz = (fz - t.nominal_load_N) / t.nominal_load_N
+    c_kappa = fz * (t.pkx1 + t.pkx2 * dfz) * math.exp(t.pkx3 * dfz)
+    c_alpha = abs(t.pky1) * t.nominal_load_N * math.sin(2.0 * math.atan(fz / (t.pky2 * t.nominal_load_N)))
+    sigma = t.relaxation_length_m
+    wn_x = math.sqrt(w.radius_m ** 2 * c_kappa / (w.inertia_kgm2 * sigma))
+    wn_y = math.sqrt(4.0 * c_alpha / (sigma * c.mass_kg))
+    return 1.0 / wn_x, 1.0 / wn_y
+
+
+def motor_envelope(p: VehicleParams, omega_m, ramp_fraction: float):
+    """(lower, upper) torque limits [Nm] at motor speed ``omega_m`` [rad/s] (floats or SX)."""
+    m = p.motor
+    w_max = m.max_speed_rpm * math.pi / 30.0
+    w_abs = ca.fabs(omega_m)
+    p_lim = m.max_power_W / ca.fmax(w_abs, 1e-3)
+    ramp = ca.fmin(ca.fmax((w_max - omega_m) / (ramp_fraction * w_max), 0.0), 1.0)
+    upper = ca.fmin(m.max_torque_Nm, p_lim) * ramp
+    lower = ca.fmax(m.min_torque_Nm, -p_lim)
+    return lower, upper
+
+
+def _parts(p: VehicleParams, x, u, sgn, frz, num: Numerics):
+    """(RHS, outputs, non-brake wheel torques). ``sgn``: wheel-speed signs frozen for the brake
+    torque (4); ``frz``: 1 for a wheel held at standstill by its brake (its speed derivative is 0)."""
+    c, wh, ty, mo, dl, br, ae = p.chassis, p.wheel, p.tyre, p.motor, p.driveline, p.brakes, p.aero
+    m, L, h, R = c.mass_kg, c.wheelbase_m, c.cog_height_m, wh.radius_m
+    psi, vx, vy, r = x[IPSI], x[IVX], x[IVY], x[IR]
+    om = [x[IW + i] for i in range(4)]
+    kap = [x[IK + i] for i in range(4)]
+    tal = [x[IA + i] for i in range(4)]
+    tau_lag, om_c, phl, phr, pb, axf, ayf = (x[i] for i in (ITAU, IWC, IPHL, IPHR, IP, IAXF, IAYF))
+    tau_req, p_req, delta = u[0], u[1], u[2]
+    mu = [u[3 + i] for i in range(4)]
+
+    # quasi-static loads
+    fzf = m * G_MPS2 * c.cog_to_rear_axle_m / L - m * axf * h / L
+    fzr = m * G_MPS2 * c.cog_to_front_axle_m / L + m * axf * h / L
+    dff = m * ayf * h * c.roll_stiffness_front_share / c.track_front_m
+    dfr = m * ayf * h * (1.0 - c.roll_stiffness_front_share) / c.track_rear_m
+    fz = [ca.fmax(v, num.min_wheel_load_N) for v in (fzf / 2 - dff, fzf / 2 + dff, fzr / 2 - dfr, fzr / 2 + dfr)]
+
+    # wheel-centre velocities in the wheel frames
+    pos = wheel_positions(p)
+    cd, sd = ca.cos(delta), ca.sin(delta)
+    tau_dx, tau_dy = _tyre_damping_times(p)
+    sigma = ty.relaxation_length_m
+    speed2 = vx * vx + vy * vy
+    wx = num.long_damping_fade_speed_mps ** 2 / (num.long_damping_fade_speed_mps ** 2 + speed2)
+    wy = num.lat_damping_fade_speed_mps ** 2 / (num.lat_damping_fade_speed_mps ** 2 + speed2)
+    fxb, fyb, fxw, fyw, kin, ain, dkap, dtal = [], [], [], [], [], [], [], []
+    for i in range(4):
+        xi, yi = pos[i]
+        vxi, vyi = vx - r * yi, vy + r * xi
+        if i < 2:
+            vxw, vyw = cd * vxi + sd * vyi, -sd * vxi + cd * vyi
+        else:
+            vxw, vyw = vxi, vyi
+        vdec = ca.fabs(vxw) + num.v_decay_mps
+        dk = (om[i] * R - vxw - vdec * kap[i]) / sigma
+        da = (-vyw - vdec * tal[i]) / sigma
+        k_in = kap[i] + tau_dx * wx * dk
+        a_in = ca.atan(tal[i] + tau_dy * wy * da)
+        fx, fy = combined_forces(ty, k_in, a_in, fz[i], mu[i])
+        if i < 2:
+            fxb.append(cd * fx - sd * fy)
+            fyb.append(sd * fx + cd * fy)
+        else:
+            fxb.append(fx)
+            fyb.append(fy)
+        fxw.append(fx)
+        fyw.append(fy)
+        kin.append(k_in)
+        ain.append(a_in)
+        dkap.append(dk)
+        dtal.append(da)
+
+    # motor, open differential, compliant half-shafts (massless side gears)
+    om_m = dl.gear_ratio * om_c
+    lo, hi = motor_envelope(p, om_m, num.motor_speed_ramp_fraction)
+    tau_cmd = ca.fmin(ca.fmax(tau_req, lo), hi)
+    tau_act = ca.fmin(ca.fmax(tau_lag, lo), hi)
+    dtau = (tau_cmd - tau_lag) / mo.time_constant_s
+    iL, iR = (0, 1) if dl.driven_axle == "front" else (2, 3)
+    k_hs, c_hs = dl.halfshaft_stiffness_Nm_per_rad, dl.halfshaft_damping_Nms_per_rad
+    d_s = (k_hs * (phr - phl) + c_hs * (om[iL] - om[iR])) / c_hs
+    om_sL, om_sR = om_c + d_s / 2, om_c - d_s / 2
+    t_hsL = k_hs * phl + c_hs * (om_sL - om[iL])
+    t_hsR = k_hs * phr + c_hs * (om_sR - om[iR])
+    dom_c = (dl.gear_ratio * tau_act - t_hsL - t_hsR) / carrier_inertia(p)
+
+    # wheels
+    tpb = (br.front_torque_per_bar_Nm, br.front_torque_per_bar_Nm, br.rear_torque_per_bar_Nm, br.rear_torque_per_bar_Nm)
+    dom, t_other = [], []
+    for i in range(4):
+        t_drive = t_hsL if i == iL else (t_hsR if i == iR else 0.0)
+        t_roll = R * wh.rolling_resistance_coeff * fz[i] * ca.tanh(om[i] * R / num.v_roll_mps)
+        t_brk = tpb[i] * ca.fmax(pb, 0.0) * sgn[i]
+        t_other.append(t_drive - R * fxw[i] - t_roll)
+        dom.append((1.0 - frz[i]) * (t_other[i] - t_brk) / wh.inertia_kgm2)
+
+    # body
+    f_aero = 0.5 * ae.air_density_kg_per_m3 * ae.drag_coefficient * ae.frontal_area_m2 * vx * ca.fabs(vx)
+    sfx = fxb[0] + fxb[1] + fxb[2] + fxb[3] - f_aero
+    sfy = fyb[0] + fyb[1] + fyb[2] + fyb[3]
+    mz = sum(pos[i][0] * fyb[i] - pos[i][1] * fxb[i] for i in range(4))
+    ax, ay = sfx / m, sfy / m
+    dx = ca.vertcat(
+        vx * ca.cos(psi) - vy * ca.sin(psi),
+        vx * ca.sin(psi) + vy * ca.cos(psi),
+        r,
+        ax + r * vy,
+        ay - r * vx,
+        mz / c.yaw_inertia_kgm2,
+        *dom, *dkap, *dtal,
+        dtau,
+        dom_c,
+        om_sL - om[iL],
+        om_sR - om[iR],
+        (ca.fmin(ca.fmax(p_req, 0.0), br.max_pressure_bar) - pb) / br.time_constant_s,
+        (ax - axf) / num.load_transfer_time_constant_s,
+        (ay - ayf) / num.load_transfer_time_constant_s,
+        ca.sqrt(speed2),
+    )
+    out = ca.vertcat(*fz, ax, ay, *fxw, *fyw, *kin, *ain, tau_act, t_hsL, t_hsR, tau_cmd)
+    return dx, out, ca.vertcat(*t_other)
+
+
+def peak_slips(p: VehicleParams):
+    """(kappa_peak, tan(alpha_peak)) of the pure-slip curves at the mean static load, mu = 1."""
+    fz = p.chassis.mass_kg * G_MPS2 / 4.0
+    k_pk = peak_longitudinal_slip(p.tyre, fz, 1.0)
+    best_a, best_f = 0.0, -1.0
+    for i in range(1, 601):
+        a = 0.5 * i / 600
+        f = float(pure_lateral_force(p.tyre, a, fz, 1.0))
+        if f > best_f:
+            best_a, best_f = a, f
+    return k_pk, math.tan(best_a)
+
+
+def _steady_slips(p: VehicleParams, x, delta, num: Numerics):
+    """Regularised steady-state slips (kappa, tan alpha) per wheel from the state."""
+    vx, vy, r, R = x[IVX], x[IVY], x[IR], p.wheel.radius_m
+    cd, sd = ca.cos(delta), ca.sin(delta)
+    ks, ts = [], []
+    for i, (xi, yi) in enumerate(wheel_positions(p)):
+        vxi, vyi = vx - r * yi, vy + r * xi
+        if i < 2:
+            vxi, vyi = cd * vxi + sd * vyi, -sd * vxi + cd * vyi
+        vdec = ca.fabs(vxi) + num.v_decay_mps
+        ks.append((x[IW + i] * R - vxi) / vdec)
+        ts.append(-vyi / vdec)
+    return ks, ts
+
+
+def step_function(p: VehicleParams, dt_s: float, num: Numerics = Numerics()) -> ca.Function:
+    """casadi Function (x[NX], u[NU]) -> x_next: one RK4 step of ``dt_s`` plus brake clamp and
+    the sliding limit of the relaxed slips (see module docstring)."""
+    x = ca.SX.sym("x", NX)
+    u = ca.SX.sym("u", NU)
+    sg = ca.SX.sym("sgn", 4)
+    fr = ca.SX.sym("frz", 4)
+    dx, _, t_o = _parts(p, x, u, sg, fr, num)
+    f = ca.Function("rhs", [x, u, sg, fr], [dx, t_o])
+    br = p.brakes
+    pb = ca.fmax(x[IP], 0.0)
+    tpb = (br.front_torque_per_bar_Nm, br.front_torque_per_bar_Nm, br.rear_torque_per_bar_Nm, br.rear_torque_per_bar_Nm)
+    tb = [tpb[i] * pb for i in range(4)]
+    w0 = [x[IW + i] for i in range(4)]
+    sgn = ca.vertcat(*[ca.sign(w) for w in w0])
+    frz = ca.vertcat(*[ca.logic_and(w0[i] == 0, tb[i] > 0) for i in range(4)])
+    k1, t_other = f(x, u, sgn, frz)
+    k2 = f(x + dt_s / 2 * k1, u, sgn, frz)[0]
+    k3 = f(x + dt_s / 2 * k2, u, sgn, frz)[0]
+    k4 = f(x + dt_s * k3, u, sgn, frz)[0]
+    xn = x + dt_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    J = p.wheel.inertia_kgm2
+    rows = []
+    for i in range(4):
+        w1 = xn[IW + i]
+        # moving wheel: crossing zero under brake torque means it stopped inside the step
+        moving = ca.if_else(ca.logic_and(tb[i] > 0, w1 * sgn[i] <= 0), 0.0, w1)
+        # held wheel: breaks away only if the other torques exceed the brake torque
+        to = t_other[i]
+        held = ca.sign(to) * ca.fmax(ca.fabs(to) - tb[i], 0.0) * dt_s / J
+        rows.append(ca.if_else(frz[i], held, moving))
+    xn = ca.vertcat(xn[:IW], *rows, xn[IW + 4:])
+    # sliding limit: a relaxed slip cannot exceed max(peak slip, |steady-state slip|) (deflection saturates)
+    k_pk, t_pk = peak_slips(p)
+    ks, ts = _steady_slips(p, xn, u[2], num)
+    kap = [ca.fmin(ca.fmax(xn[IK + i], -ca.fmax(k_pk, ca.fabs(ks[i]))), ca.fmax(k_pk, ca.fabs(ks[i]))) for i in range(4)]
+    tal = [ca.fmin(ca.fmax(xn[IA + i], -ca.fmax(t_pk, ca.fabs(ts[i]))), ca.fmax(t_pk, ca.fabs(ts[i]))) for i in range(4)]
+    xn = ca.vertcat(xn[:IK], *kap, *tal, xn[IA + 4:])
+    return ca.Function("plant_step", [x, u], [xn], ["x", "u"], ["x_next"])
+
+
+def output_function(p: VehicleParams, num: Numerics = Numerics()) -> ca.Function:
+    """casadi Function (x, u) -> outputs (rows named in OUTPUT_NAMES)."""
+    x = ca.SX.sym("x", NX)
+    u = ca.SX.sym("u", NU)
+    sgn = ca.sign(x[IW:IW + 4])
+    return ca.Function("plant_out", [x, u], [_parts(p, x, u, sgn, ca.DM.zeros(4), num)[1]], ["x", "u"], ["y"])

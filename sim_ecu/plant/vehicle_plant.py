@@ -1,0 +1,221 @@
+"""VehiclePlant: the simulated car (double-track body, MF tyres, EV powertrain with pure delay, brakes).
+
+Usage::
+
+    plant = VehiclePlant(load_vehicle("configs/vehicles/tell_ev.yaml"), speed0_mps=1.4,
+                         friction=lambda wheel_xy: np.full(4, 0.3))
+    plant.advance(0.01, motor_torque_request_Nm=280.0, brake_pressure_request_bar=0.0,
+                  road_wheel_angle_rad=0.0)
+    t = plant.truth          # PlantTruth, ground truth at plant.t_s
+
+Interface
+* ``VehiclePlant(params, *, dt_s=0.001, speed0_mps=0.0, x0_m=0.0, y0_m=0.0, yaw0_rad=0.0,
+  friction=None, pure_delay_s=None, chunk_steps=10, compile=None)``. ``friction(wheel_xy (4, 2) [m]) -> (4,)``
+  road mu per wheel (global wheel-centre positions, FL, FR, RL, RR); None = mu 1 everywhere.
+  It is sampled at the start of every chunk of ``chunk_steps`` plant steps (10 ms by default) and
+  held over the chunk. ``pure_delay_s`` overrides ``params.motor.pure_delay_s``. ``compile``:
+  True/None (auto) builds the step and output functions as C with gcc (cached on disk, see
+  :mod:`.compile`; ~2x faster), False or no gcc uses the casadi SX virtual machine (same results).
+* ``advance(duration_s, motor_torque_request_Nm, brake_pressure_request_bar, road_wheel_angle_rad)``
+  holds the requests over ``duration_s`` (a multiple of ``dt_s``). The torque request goes through
+  a FIFO of ``round(pure_delay_s / dt_s)`` plant steps: the request issued for step k is applied
+  (as the lag's input) in step k + n_delay, exactly.
+* ``truth`` -> :class:`PlantTruth` (computed lazily, cached until the next advance).
+* ``applied_torque_request_Nm``: the delayed request the lag saw in the last step;
+  ``delay_steps``; ``state`` (copy of the state vector, layout in :mod:`.dynamics`).
+Deterministic: the same calls give bit-identical states (casadi SX virtual machine, fixed step).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from hil_runtime.config.vehicle import VehicleParams
+
+from . import dynamics as dyn
+from .compile import compiled
+
+
+@dataclass(frozen=True)
+class PlantTruth:
+    """Ground truth at ``t_s``. Body frame: x forward, y left; wheel tuples FL, FR, RL, RR."""
+    t_s: float
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    vx_mps: float
+    vy_mps: float
+    speed_mps: float
+    sideslip_rad: float
+    yaw_rate_rad_s: float
+    ax_mps2: float                 # body-frame, incl. centripetal (what an IMU measures, no gravity)
+    ay_mps2: float
+    distance_m: float              # path length travelled
+    wheel_speed_rad_s: tuple
+    slip_ratio: tuple              # (omega R - v_xw) omega R / ((omega R)^2 + eps), paper definition
+    long_slip_kappa: tuple         # slip fed to the Magic Formula (relaxed, MF sign: + traction)
+    slip_angle_rad: tuple          # slip angle fed to the Magic Formula (+ gives +Fy)
+    wheel_load_N: tuple
+    mu: tuple
+    fx_N: tuple                    # tyre forces in the wheel frames
+    fy_N: tuple
+    motor_torque_Nm: float         # actual, at the motor
+    motor_speed_rpm: float
+    motor_torque_request_applied_Nm: float  # the delayed request the motor lag saw last step
+    brake_pressure_bar: float      # actual
+    halfshaft_torque_Nm: tuple     # (L, R) of the driven axle
+    wheel_xy_m: np.ndarray         # (4, 2) global wheel-centre positions
+
+
+SLIP_RATIO_EPS_M2PS2 = 0.01
+
+
+class VehiclePlant:
+    def __init__(self, params: VehicleParams, *, dt_s: float = 0.001, speed0_mps: float = 0.0,
+                 x0_m: float = 0.0, y0_m: float = 0.0, yaw0_rad: float = 0.0,
+                 friction: Callable[[np.ndarray], np.ndarray] | None = None,
+                 pure_delay_s: float | None = None, chunk_steps: int = 10, compile: bool | None = None,
+                 numerics: dyn.Numerics = dyn.Numerics()):
+        if dt_s <= 0 or dt_s > 0.001 + 1e-12:
+            raise ValueError(f"dt_s must be in (0, 0.001] s, got {dt_s}")
+        self.params = params
+        self.dt_s = float(dt_s)
+        self._friction = friction
+        delay = params.motor.pure_delay_s if pure_delay_s is None else float(pure_delay_s)
+        n_d = round(delay / self.dt_s)
+        if abs(n_d * self.dt_s - delay) > 1e-9:
+            raise ValueError(f"pure delay {delay} s is not a multiple of dt_s {self.dt_s} s")
+        self.delay_steps = int(n_d)
+        self._fifo = np.zeros(self.delay_steps)
+        self._chunk = int(chunk_steps)
+        step = dyn.step_function(params, self.dt_s, numerics)
+        out = dyn.output_function(params, numerics)
+        if compile is None or compile:
+            step, out = compiled(step), compiled(out)
+        self._step, self._out = step, out
+        self._funcs: dict[int, ca.Function] = {}
+        self._pos = np.array(dyn.wheel_positions(params))
+        self._R = params.wheel.radius_m
+        x = np.zeros(dyn.NX)
+        x[dyn.IX], x[dyn.IY], x[dyn.IPSI], x[dyn.IVX] = x0_m, y0_m, yaw0_rad, speed0_mps
+        x[dyn.IW:dyn.IW + 4] = speed0_mps / self._R
+        x[dyn.IWC] = speed0_mps / self._R
+        self._x = x
+        self._k = 0
+        self._last_u = np.zeros(dyn.NU)
+        self._last_u[3:7] = self._mu_now()
+        self._y = np.asarray(self._out(x, self._last_u)).reshape(-1)
+        self._truth: PlantTruth | None = None
+
+    # ---- helpers -------------------------------------------------------------------------
+    def _fn(self, n: int) -> ca.Function:
+        """(x0, U[NU x n]) -> (x_n, outputs at x_n): n plant steps in one call."""
+        f = self._funcs.get(n)
+        if f is None:
+            x0, us = ca.MX.sym("x0", dyn.NX), ca.MX.sym("U", dyn.NU, n)
+            xs = self._step.mapaccum(f"plant_acc{n}", n)(x0, us) if n > 1 else self._step(x0, us)
+            xn = xs[:, -1]
+            f = ca.Function(f"plant_{n}", [x0, us], [xn, self._out(xn, us[:, -1])])
+            self._funcs[n] = f
+        return f
+
+    def wheel_xy(self) -> np.ndarray:
+        """(4, 2) global wheel-centre positions [m]."""
+        x, y, psi = self._x[dyn.IX], self._x[dyn.IY], self._x[dyn.IPSI]
+        c, s = math.cos(psi), math.sin(psi)
+        return self._pos @ np.array(((c, s), (-s, c))) + np.array((x, y))
+
+    def _mu_now(self) -> np.ndarray:
+        if self._friction is None:
+            return np.ones(4)
+        mu = np.asarray(self._friction(self.wheel_xy()), dtype=float).reshape(4)
+        if not np.all(np.isfinite(mu)) or np.any(mu < 0):
+            raise ValueError(f"friction callable returned invalid mu {mu}")
+        return mu
+
+    # ---- public --------------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        return self._k * self.dt_s
+
+    @property
+    def state(self) -> np.ndarray:
+        return self._x.copy()
+
+    @property
+    def applied_torque_request_Nm(self) -> float:
+        return float(self._last_u[0])
+
+    def advance(self, duration_s: float, motor_torque_request_Nm: float,
+                brake_pressure_request_bar: float, road_wheel_angle_rad: float) -> None:
+        """Advance by ``duration_s`` (a multiple of dt_s), holding the three requests."""
+        n = round(duration_s / self.dt_s)
+        if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
+            raise ValueError(f"duration {duration_s} s is not a non-negative multiple of dt_s {self.dt_s} s")
+        req = (float(motor_torque_request_Nm), float(brake_pressure_request_bar), float(road_wheel_angle_rad))
+        if not all(math.isfinite(v) for v in req):
+            raise ValueError(f"non-finite request {req}")
+        done = 0
+        while done < n:
+            m = min(self._chunk, n - done)
+            # pure delay: FIFO in plant steps
+            seq = np.concatenate((self._fifo, np.full(m, req[0])))
+            applied, self._fifo = seq[:m], seq[m:]
+            u = np.empty((dyn.NU, m))
+            u[0] = applied
+            u[1] = req[1]
+            u[2] = req[2]
+            u[3:7] = self._mu_now()[:, None]
+            xn, y = self._fn(m)(self._x, u)
+            self._x = xn.full().ravel()
+            self._y = y.full().ravel()
+            self._last_u = u[:, -1].copy()
+            self._k += m
+            done += m
+        self._truth = None
+
+    @property
+    def truth(self) -> PlantTruth:
+        if self._truth is None:
+            self._truth = self._make_truth()
+        return self._truth
+
+    def _make_truth(self) -> PlantTruth:
+        x, p, R = self._x, self.params, self._R
+        o = dict(zip(dyn.OUTPUT_NAMES, self._y.tolist()))
+        vx, vy, r = x[dyn.IVX], x[dyn.IVY], x[dyn.IR]
+        om = x[dyn.IW:dyn.IW + 4]
+        delta = self._last_u[2]
+        vxw = []
+        for i in range(4):
+            vxi = vx - r * self._pos[i, 1]
+            vyi = vy + r * self._pos[i, 0]
+            vxw.append(math.cos(delta) * vxi + math.sin(delta) * vyi if i < 2 else vxi)
+        wr = om * R
+        sigma = (wr - np.array(vxw)) * wr / (wr * wr + SLIP_RATIO_EPS_M2PS2)
+        wn = "FL FR RL RR".split()
+        return PlantTruth(
+            t_s=self.t_s, x_m=float(x[dyn.IX]), y_m=float(x[dyn.IY]), yaw_rad=float(x[dyn.IPSI]),
+            vx_mps=float(vx), vy_mps=float(vy), speed_mps=float(math.hypot(vx, vy)),
+            sideslip_rad=float(math.atan2(vy, vx)) if abs(vx) > 1e-9 or abs(vy) > 1e-9 else 0.0,
+            yaw_rate_rad_s=float(r), ax_mps2=float(o["ax"]), ay_mps2=float(o["ay"]),
+            distance_m=float(x[dyn.IS]),
+            wheel_speed_rad_s=tuple(float(v) for v in om),
+            slip_ratio=tuple(float(v) for v in sigma),
+            long_slip_kappa=tuple(float(o[f"kappa_in_{w}"]) for w in wn),
+            slip_angle_rad=tuple(float(o[f"alpha_in_{w}"]) for w in wn),
+            wheel_load_N=tuple(float(o[f"fz_{w}"]) for w in wn),
+            mu=tuple(float(v) for v in self._last_u[3:7]),
+            fx_N=tuple(float(o[f"fx_{w}"]) for w in wn),
+            fy_N=tuple(float(o[f"fy_{w}"]) for w in wn),
+            motor_torque_Nm=float(o["tau_motor"]),
+            motor_speed_rpm=float(x[dyn.IWC] * p.driveline.gear_ratio * 30.0 / math.pi),
+            motor_torque_request_applied_Nm=float(self._last_u[0]),
+            brake_pressure_bar=float(max(x[dyn.IP], 0.0)),
+            halfshaft_torque_Nm=(float(o["T_hs_L"]), float(o["T_hs_R"])),
+            wheel_xy_m=self.wheel_xy(),
+        )
