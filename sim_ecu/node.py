@@ -161,6 +161,8 @@ class SimEcu:
                 acked = int(self.codec.decode(m)[1]["TickIndex"])
                 if acked == k:
                     return
+                if acked == 0xFFFFFFFF:   # the runtime's start-up "ready" frame, still in flight
+                    continue
                 self.counters.late_acks.append((k, acked))
                 log.error("lockstep: late RUNTIME_ACK for tick %d while waiting for tick %d", acked, k)
                 continue

@@ -146,7 +146,9 @@ class RuntimeNode:
         w0 = time.perf_counter()
         mon = self.monitor
         mon.update(t)
-        est, driver = self.estimator.update(t, cfg.tick_s, mon)
+        # after skipped ticks (real-time overruns) the estimator integrates over the real gap
+        dt = cfg.tick_s * (k - self._last_tick) if self._last_tick is not None and k > self._last_tick else cfg.tick_s
+        est, driver = self.estimator.update(t, dt, mon)
         inputs_valid = all(mon.health[n].valid for n in cfg.required_inputs if n in mon.health)
 
         out = self._last_out

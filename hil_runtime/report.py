@@ -1,0 +1,35 @@
+"""Human-readable run summaries."""
+from __future__ import annotations
+
+
+def _fmt_metrics(m: dict) -> str:
+    if "peak_front_slip_after_drop" in m:
+        return (f"peak front slip {m['peak_front_slip_after_drop']:.3f} after the mu drop (t = {m['t_low_mu_s']:.2f} s), "
+                f"time > 0.1: {m['time_above_threshold_s']:.2f} s, speed {3.6 * m['final_speed_mps']:.1f} km/h at the end, "
+                f"front wheels up to {3.6 * m['peak_front_wheel_tangential_mps']:.1f} km/h, "
+                f"distance in 3 s {m['distance_3s_m']:.1f} m")
+    return ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in m.items())
+
+
+def print_summary(res, baseline=None) -> None:
+    s = res.summary
+    rt, sim = s["runtime"], s["sim"]
+    print(f"\n{res.controller}: {_fmt_metrics(s['metrics'])}")
+    if baseline is not None:
+        print(f"passive : {_fmt_metrics(baseline.summary['metrics'])}")
+        a = s["metrics"].get("peak_front_slip_after_drop")
+        b = baseline.summary["metrics"].get("peak_front_slip_after_drop")
+        if a and b:
+            print(f"-> {res.controller} peak slip is {b / max(a, 1e-9):.1f}x lower than passive")
+    print(f"ticks {rt['ticks']} ({s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s wall, "
+          f"{s['real_time_factor']:.1f}x real time), overruns {rt['overruns']}")
+    print(f"frames: runtime received {rt['frames_rx']}, sent {rt['frames_tx']}, rejected {rt['frames_rejected']}; "
+          f"simulator sent {sim['frames_tx']}; lost acks {len(sim['lost_acks'])}; "
+          f"solver failures {rt['solver_failures']}; fallback entries {rt['fallback_entries']}")
+    print(f"files in {res.out_dir}:")
+    for name, p in res.files.items():
+        print(f"  {name:<14} {p}")
+    if "recording" in res.files:
+        print(f"open the recording: rerun {res.files['recording']}   (or: hil view {res.files['recording']})")
+    print(f"replay the bus: python -m can.player -i virtual {res.files['bus_log']}; "
+          f"decode: cantools decode dbc/hil_vehicle.dbc < {res.files['bus_log']}")
