@@ -1,0 +1,35 @@
+"""Generic NMPC engine: multiple shooting, Gauss-Newton real-time iteration, casadi conic QP.
+
+Modules: ``ocp`` (Model, OCP, SolverOptions dataclasses; ``discretize``), ``rti`` (RTISolver,
+build_qp_function), ``codegen`` (C code + gcc -O3, cached by source hash in $HIL_CACHE_DIR or
+~/.cache/hil_runtime/codegen, loaded with casadi.external), ``bench`` (traction timing).
+
+Defining a new OCP (e.g. DT-NMPC braking)::
+
+    import casadi as ca, numpy as np
+    from hil_runtime.nmpc.ocp import Model, OCP, SolverOptions
+    from hil_runtime.nmpc.rti import RTISolver
+
+    x = ca.SX.sym("x", 8); u = ca.SX.sym("u", 3); p = ca.SX.sym("p", 4)   # p: per-stage preview
+    model = Model(x=x, u=u, p=p, f=xdot_expr, name="dt_nmpc")           # xdot = f(x, u, p)
+    # soft constraint  V - eps_V <= V_max(S): slack eps_V is an INPUT with lbu >= 0 and a cost
+    h = ca.vertcat(x[1] - u[1] - p[0])                                   # h <= 0
+    ocp = OCP(model=model, N=17, Ts=0.2,
+              residual=ca.vertcat(u[1], u[2], (p[3] - u[0]) / tau_ref),  # 1/2 sum W_i r_i^2
+              weights=np.array([W_epsV, W_epsA, W_tau]),
+              lbu=[tau_min, 0, 0], ubu=[tau_max, 50, 1],                 # per-tick: set_bounds()
+              h=h, lh=[-1e3], uh=[0.0],                                  # keep bounds finite-ish
+              x_scale=[...], u_scale=[...], h_scale=[...])               # typical magnitudes
+    solver = RTISolver(ocp, SolverOptions(integrator="rk4", substeps=k, qp_solver="hpipm"))
+    # each tick:
+    solver.P[:] = preview            # (np, N+1) array, in place
+    solver.set_bounds(ubu=...)       # vector (all stages) or (nu, N) array
+    solver.shift(period_s)           # warm start moved by the call period (interpolated)
+    status = solver.step(x0)         # SOLVER_OK / SOLVER_FAILED / SOLVER_FALLBACK
+    u0 = solver.U[:, 0]; X_pred = solver.X
+
+Notes: use finite bounds where possible (hpipm replaces inf by 1e8, which hurt its
+convergence on the traction OCP); stiff models need an RK4 step below the stability limit
+(|h lambda| < 2.78) or the "ros2"/"irk_euler" integrators; ``solver.inject_failure(n)`` is
+the test hook for the failure path; ``solver.backend`` says "codegen" or "casadi".
+"""

@@ -1,0 +1,20 @@
+# Pre-emptive traction NMPC (paper section 3): friction preview (9)-(10) + delay compensation (11).
+name: pre_nmpc
+preview: true
+horizon_steps: 10            # N; H_P = N * step_s = 250 ms (paper, real time)
+step_s: 0.025                # T_s [s]
+delay_compensation_s: 0.1    # dt_delay [s] of eq. (11): set to the powertrain's pure delay
+weight_slack: 1.0e+5         # W_eps per (slip ratio)^2
+weight_torque: 1.0           # W_tau per (torque / motor max torque)^2
+slip_reference_table: configs/tables/slip_reference_tell_ev.yaml   # sigma_ref(mu, F_z), eq. (8)
+slip_smoothing_m2ps2: 0.1    # e0 [m^2/s^2] of the smoothed slip ratio in (7)
+tyre_speed_floor_mps: 0.5    # v0 [m/s] of the prediction tyre slip s / sqrt(V^2 + v0^2)
+map_offset_m: 0.0            # [m] friction looked up at S + offset
+use_measured_ax: true        # front load transfer from measured a_x (else from driver torque)
+integrator: rk4              # rk4 | ros2 | irk_euler
+substeps: 25                 # per shooting interval: RK4 step 1 ms (stability at 3 m/s needs h < ~1.4 ms)
+qp_solver: hpipm
+qp_fallback: null            # e.g. qrqp: second QP solver tried in the same tick
+hessian_reg: 1.0e-6          # scaled Gauss-Newton Hessian regularisation
+codegen: true                # C code + gcc (cached), else pure casadi
+call_period_s: 0.0           # [s] 0: the runtime's control period (10 ms base tick)

@@ -1,0 +1,179 @@
+"""Traction NMPC `pre_nmpc` (friction preview + delay compensation) and `nmpc` (reactive).
+
+One implementation (paper section 3.1); ``TractionNMPCConfig.preview`` switches:
+- preview on:  mu_fut = mu_map(S_fut + dx_delay), S_fut = S + V t_fut (10), dx_delay = V dt_delay (11);
+- preview off: mu_fut = mu_map(S) on every node, dx_delay = 0.
+mu_fut feeds sigma_ref(mu, F_z) (8) and the tyre model of the prediction (see
+``traction_model`` for exactly what the internal model contains). Cost (5), constraints (6)-(7).
+The motor request is the first input of the RTI solution, clipped to [0, tau_m_driver].
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..config.loader import load_dataclass
+from ..config.vehicle import VehicleParams
+from ..nmpc.ocp import SolverOptions
+from ..nmpc.rti import RTISolver
+from ..preview.friction import FrictionMap
+from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
+from .slip_reference import load_slip_reference
+from .traction_model import front_loads_N, smoothed_slip, traction_ocp
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass(frozen=True)
+class TractionNMPCConfig:
+    """configs/controllers/pre_nmpc.yaml and nmpc.yaml."""
+    name: str                                  # "pre_nmpc" or "nmpc"
+    preview: bool                              # friction preview + delay compensation
+    horizon_steps: int = 10                    # N
+    step_s: float = 0.025                      # T_s; H_P = N T_s
+    delay_compensation_s: float = 0.1          # dt_delay of eq. (11) (the powertrain pure delay)
+    weight_slack: float = 1.0e5                # W_eps, per (slip ratio)^2
+    weight_torque: float = 1.0                 # W_tau, per (torque / motor max torque)^2
+    slip_reference_table: str = "configs/tables/slip_reference_tell_ev.yaml"
+    slip_smoothing_m2ps2: float = 0.1          # e0 in sigma = s w R / ((w R)^2 + e0)
+    tyre_speed_floor_mps: float = 0.5          # v0 in kappa = s / sqrt(V^2 + v0^2)
+    map_offset_m: float = 0.0                  # friction looked up at S + offset (front contact patch)
+    use_measured_ax: bool = True               # load transfer from measured a_x (else driver torque)
+    integrator: str = "rk4"                    # "rk4" | "ros2" | "irk_euler"
+    substeps: int = 10                         # per shooting interval
+    qp_solver: str = "hpipm"
+    qp_fallback: Optional[str] = None          # e.g. "qrqp": tried in the same tick if the QP fails
+    hessian_reg: float = 1.0e-6
+    codegen: bool = True
+    call_period_s: float = 0.0                 # 0: use the period given to the constructor
+
+    def validate(self):
+        if self.horizon_steps < 2:
+            return ("horizon_steps", "expected >= 2")
+        if self.step_s <= 0:
+            return ("step_s", "expected > 0")
+        if self.integrator not in ("rk4", "ros2", "irk_euler"):
+            return ("integrator", "expected rk4, ros2 or irk_euler")
+        if self.substeps < 1:
+            return ("substeps", "expected >= 1")
+        if not 0.0 <= self.delay_compensation_s <= 0.5:
+            return ("delay_compensation_s", "expected 0 to 0.5 s")
+
+
+def load_traction_config(path: str | Path) -> TractionNMPCConfig:
+    return load_dataclass(TractionNMPCConfig, path)
+
+
+class TractionNMPC:
+    """Controller protocol implementation for `pre_nmpc` / `nmpc`."""
+
+    def __init__(self, cfg: TractionNMPCConfig, vehicle: VehicleParams, friction: FrictionMap,
+                 period_s: float = 0.01, **overrides):
+        if overrides:
+            cfg = replace(cfg, **overrides)
+        self.cfg, self.veh, self.friction = cfg, vehicle, friction
+        self.name = cfg.name
+        self.period_s = cfg.call_period_s or period_s
+        tpath = Path(cfg.slip_reference_table)
+        self.table = load_slip_reference(tpath if tpath.is_absolute() or tpath.exists() else REPO_ROOT / tpath)
+        N, Ts = cfg.horizon_steps, cfg.step_s
+        self.ocp = traction_ocp(vehicle, self.table, N, Ts, cfg.weight_slack, cfg.weight_torque,
+                                cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)
+        opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
+                             qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
+        self.solver = RTISolver(self.ocp, opts)
+        self.N, self.Ts = N, Ts
+        self.t_fut = np.arange(N + 1) * Ts
+        self._R = vehicle.wheel.radius_m
+        self._tmax = vehicle.motor.max_torque_Nm
+        self._x0 = np.zeros(5)
+        self._ub = np.array([self._tmax, 1.0, 1.0])
+        self._lb = np.zeros(3)
+        self._S = np.zeros(N + 1)
+        self.reset()
+
+    def reset(self) -> None:
+        self._cold = True
+
+    def _loads(self, est, tau_d, mu0):
+        if self.cfg.use_measured_ax and est.is_valid("ax_mps2"):
+            ax = est.ax_mps2
+        else:
+            v = self.veh
+            ax = min(max(tau_d, 0.0) * v.driveline.gear_ratio / v.wheel.radius_m / v.chassis.mass_kg, mu0 * 9.81)
+        return front_loads_N(self.veh, ax)
+
+    def step(self, inp: ControlInput) -> ControlOutput:
+        t0 = time.perf_counter()
+        est, tau_d = inp.estimate, float(inp.driver.motor_torque_Nm)
+        if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not np.isfinite(tau_d):
+            self._cold = True
+            return ControlOutput(motor_torque_Nm=tau_d if np.isfinite(tau_d) else 0.0,
+                                 solver_status=SOLVER_FALLBACK, solve_time_s=time.perf_counter() - t0,
+                                 info={"invalid_input": 1.0})
+        V, S = float(est.speed_mps), float(est.distance_m)
+        w = est.wheel_speed_rad_s
+        R = self._R
+        x0 = self._x0
+        x0[0] = est.motor_torque_Nm
+        x0[3], x0[4] = w[0], w[1]
+        x0[1], x0[2] = w[0] * R - V, w[1] * R - V
+        # preview (9)-(11)
+        Sfut = self._S
+        if self.cfg.preview:
+            np.multiply(self.t_fut, V, out=Sfut)
+            Sfut += S + V * self.cfg.delay_compensation_s + self.cfg.map_offset_m
+            mu = self.friction.mu_at(Sfut)
+        else:
+            Sfut[:] = S + self.cfg.map_offset_m
+            mu = np.full(self.N + 1, float(self.friction.mu_at(Sfut[0])[0]))
+        fzl, fzr = self._loads(est, tau_d, float(mu[0]))
+        sol = self.solver
+        P = sol.P
+        P[0] = mu
+        P[1] = fzl
+        P[2] = fzr
+        P[3] = tau_d
+        ub = min(max(tau_d, 0.0), self._tmax)
+        self._ub[0] = ub
+        sol.UBU[0] = ub
+        if self._cold:
+            sol.init_trajectory(x0, np.array([ub, 0.0, 0.0]))
+            self._cold = False
+        else:
+            sol.shift(self.period_s)
+            np.minimum(sol.U[0], ub, out=sol.U[0])
+        status = sol.step(x0)
+        if status == SOLVER_FALLBACK:
+            self._cold = True
+            tau_out = tau_d
+        else:
+            tau_out = float(min(max(sol.U[0, 0], 0.0), ub)) if tau_d > 0 else tau_d
+        X, U = sol.X, sol.U
+        sig = smoothed_slip(X[1:3], X[3:5], R, self.cfg.slip_smoothing_m2ps2)
+        if not self.cfg.preview:
+            Sfut = S + V * self.t_fut
+        pred = {"t_s": inp.t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
+                "sigma_ref": self.table.value(mu, np.full(self.N + 1, fzl)),
+                "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[0].copy(),
+                "eps_FL": U[1].copy(), "eps_FR": U[2].copy()}
+        info = dict(sol.last_info)
+        info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
+        info["dx_delay_m"] = V * self.cfg.delay_compensation_s if self.cfg.preview else 0.0
+        info["codegen"] = 1.0 if sol.backend == "codegen" else 0.0
+        return ControlOutput(motor_torque_Nm=tau_out, brake_pressure_bar=0.0, solver_status=status,
+                             solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)
+
+
+def make_traction_controller(config_path: str | Path, vehicle: VehicleParams, friction: FrictionMap,
+                             period_s: float = 0.01, **overrides) -> TractionNMPC:
+    """Load configs/controllers/{pre_nmpc,nmpc}.yaml and build the controller."""
+    return TractionNMPC(load_traction_config(config_path), vehicle, friction, period_s, **overrides)
+
+
+__all__ = ["TractionNMPCConfig", "TractionNMPC", "load_traction_config", "make_traction_controller",
+           "SOLVER_OK"]

@@ -1,0 +1,125 @@
+"""Benchmark of the traction NMPC step() in a closed-loop-like run.
+
+The plant of the bench loop is the controller's own internal model (fine RK4 at the call
+period, plus a pure delay FIFO on the torque request), accelerating at full driver torque
+from 3 m/s towards a mu drop 1.0 -> 0.3, so the solver sees realistic warm-started problems.
+
+    python -m hil_runtime.nmpc.bench            # table for N = 10 and 50, codegen on/off
+"""
+from __future__ import annotations
+
+import gc
+import time
+from collections import deque
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..config.vehicle import load_vehicle
+from ..control.base import ControlInput
+from ..control.traction import TractionNMPC, load_traction_config
+from ..control.traction_model import traction_model
+from ..estimation.estimate import DriverDemand, Estimate
+from ..nmpc.ocp import SolverOptions, discretize
+from ..preview.friction import FrictionMap
+
+ROOT = Path(__file__).resolve().parents[2]
+VALID = {"speed_mps": True, "distance_m": True, "wheel_speed_rad_s": True, "motor_torque_Nm": True}
+
+
+class ModelPlant:
+    """The prediction model used as a plant: x = [tau_m, s_FL, s_FR, w_FL, w_FR], S."""
+
+    def __init__(self, veh, friction: FrictionMap, dt: float, delay_s: float, v0_mps: float = 3.0):
+        self.veh, self.friction, self.dt = veh, friction, dt
+        m, _ = traction_model(veh)
+        self.phi = discretize(m, dt, SolverOptions(integrator="rk4", substeps=max(8, int(dt / 5e-4))))
+        R = veh.wheel.radius_m
+        self.x = np.array([0.0, 0.0, 0.0, v0_mps / R, v0_mps / R])
+        self.S = 0.0
+        self.fifo = deque([0.0] * max(0, int(round(delay_s / dt))))
+        self.R = R
+
+    @property
+    def V(self) -> float:
+        x = self.x
+        return 0.5 * ((x[3] * self.R - x[1]) + (x[4] * self.R - x[2]))
+
+    def estimate(self, t: float) -> Estimate:
+        x = self.x
+        return Estimate(t_s=t, speed_mps=self.V, distance_m=self.S, wheel_speed_rad_s=(x[3], x[4], 0.0, 0.0),
+                        motor_torque_Nm=x[0], valid=dict(VALID))
+
+    def advance(self, tau_req: float):
+        self.fifo.append(tau_req)
+        tau = self.fifo.popleft()
+        mu = float(self.friction.mu_at(self.S)[0])
+        fz = self.veh.chassis.mass_kg * 9.81 * self.veh.chassis.cog_to_rear_axle_m / (2 * self.veh.chassis.wheelbase_m)
+        V0 = self.V
+        self.x = np.array(self.phi(self.x, [tau, 0, 0], [mu, fz, fz, tau])).ravel()
+        self.S += 0.5 * (V0 + self.V) * self.dt
+
+
+def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s: float = 0.1,
+                period_s: float = 0.01, v0_mps: float = 3.0, tau_driver: float | None = None):
+    """Run ctrl against ModelPlant; returns (times_us array, log dict of arrays)."""
+    fmap = ctrl.friction
+    plant = ModelPlant(ctrl.veh, fmap, period_s, delay_s, v0_mps)
+    tau_d = ctrl.veh.motor.max_torque_Nm if tau_driver is None else tau_driver
+    drv = DriverDemand(motor_torque_Nm=tau_d, valid=True)
+    ctrl.reset()
+    times = np.zeros(steps)
+    log = {k: np.zeros(steps) for k in ("t", "S", "V", "tau_req", "sigma_FL", "status")}
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        for k in range(steps):
+            t = k * period_s
+            inp = ControlInput(t_s=t, estimate=plant.estimate(t), driver=drv)
+            t0 = time.perf_counter()
+            out = ctrl.step(inp)
+            times[k] = (time.perf_counter() - t0) * 1e6
+            x = plant.x
+            log["t"][k], log["S"][k], log["V"][k] = t, plant.S, plant.V
+            log["tau_req"][k], log["status"][k] = out.motor_torque_Nm, out.solver_status
+            log["sigma_FL"][k] = x[1] / max(x[3] * plant.R, 1e-3)
+            plant.advance(out.motor_torque_Nm)
+            if plant.S > drop_at_m + 30.0:   # restart the approach so the run stays realistic
+                plant = ModelPlant(ctrl.veh, fmap, period_s, delay_s, v0_mps)
+                ctrl.reset()
+    finally:
+        if gc_was:
+            gc.enable()
+    return times, log
+
+
+def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = True,
+                   vehicle: str = "configs/vehicles/tell_ev.yaml") -> dict:
+    """step() time per call [us] of the traction NMPC with horizon N (H_P = 250 ms)."""
+    veh = load_vehicle(ROOT / vehicle)
+    cfg = load_traction_config(ROOT / "configs/controllers" / ("pre_nmpc.yaml" if preview else "nmpc.yaml"))
+    Ts = 0.25 / N
+    substeps = max(1, int(round(Ts / 0.001)))   # RK4 step 1 ms, as in the configs
+    fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
+    ctrl = TractionNMPC(cfg, veh, fmap, 0.01, horizon_steps=N, step_s=Ts, substeps=substeps, codegen=codegen)
+    closed_loop(ctrl, 50)  # warm-up (allocations, caches)
+    times, log = closed_loop(ctrl, steps)
+    return {"N": N, "codegen": codegen, "backend": ctrl.solver.backend, "steps": steps,
+            "median_us": float(np.median(times)), "p99_us": float(np.percentile(times, 99)),
+            "max_us": float(times.max()), "mean_us": float(times.mean()),
+            "n_not_ok": int(np.sum(log["status"] != 0)),
+            "max_slip_FL": float(np.max(log["sigma_FL"]))}
+
+
+def main() -> None:
+    print(f"{'N':>4} {'codegen':>8} {'median_us':>10} {'p99_us':>9} {'max_us':>9} {'not_ok':>7} {'max_slip':>9}")
+    for N in (10, 50):
+        for cg in (True, False):
+            r = bench_traction(N, cg)
+            print(f"{N:>4} {str(cg):>8} {r['median_us']:>10.1f} {r['p99_us']:>9.1f} {r['max_us']:>9.1f} "
+                  f"{r['n_not_ok']:>7d} {r['max_slip_FL']:>9.3f}")
+
+
+if __name__ == "__main__":
+    main()

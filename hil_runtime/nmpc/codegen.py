@@ -1,0 +1,61 @@
+"""Compile a casadi Function to C, cache the shared library by source hash, load it back.
+
+Cache dir: $HIL_CACHE_DIR, else ~/.cache/hil_runtime/codegen (never inside the git tree).
+The file name is the SHA-256 of the generated C source plus the compiler flags, so a
+changed model or flag recompiles and an unchanged one loads in milliseconds.
+"""
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+log = logging.getLogger("hil_runtime.nmpc")
+
+
+def cache_dir(override: str | None = None) -> Path:
+    if override:
+        return Path(override)
+    env = os.environ.get("HIL_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "hil_runtime" / "codegen"
+
+
+def compiler_available(compiler: str = "gcc") -> bool:
+    return shutil.which(compiler) is not None
+
+
+def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=("-O3", "-fPIC", "-shared"),
+                     directory: str | None = None) -> ca.Function:
+    """Return ``casadi.external`` of ``fun`` compiled to a cached .so (raises on failure)."""
+    name = fun.name()
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cg.add(fun)
+        cg.generate(tmp + os.sep)
+        src = Path(tmp, f"{name}.c").read_text()
+    digest = hashlib.sha256((src + compiler + " ".join(cflags)).encode()).hexdigest()[:24]
+    out_dir = cache_dir(directory)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lib = out_dir / f"{name}_{digest}.so"
+    if lib.exists():
+        log.debug("codegen cache hit %s", lib)
+    else:
+        c_file = out_dir / f"{name}_{digest}.c"
+        c_file.write_text(src)
+        tmp_lib = out_dir / f".{name}_{digest}.{os.getpid()}.so"
+        cmd = [compiler, *cflags, str(c_file), "-o", str(tmp_lib), "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise RuntimeError(f"compiling {c_file} failed: {res.stderr[-2000:]}")
+        os.replace(tmp_lib, lib)   # atomic, so concurrent processes never load half a file
+        log.debug("compiled %s", lib)
+    return ca.external(name, str(lib))
+
+
+__all__ = ["cache_dir", "compiler_available", "compile_function"]

@@ -1,0 +1,302 @@
+"""Real-time iteration (one Gauss-Newton SQP step per tick) for an ``ocp.OCP``.
+
+Per tick: shift the previous solution (``shift``), then ``step(x0)`` makes ONE call of the
+fused casadi function ``qp_data`` (linearisations of all stages, residuals, constraint values
+and bounds, already in the QP layout) and ONE call of the casadi conic QP solver, both through
+preallocated numpy buffers (``Function.buffer``), and applies the full step.
+
+QP layout (what casadi's hpipm plugin needs): variables w = [dx_0 du_0 dx_1 du_1 ... dx_N]
+(scaled by x_scale / u_scale), rows [gap_0 lincon_0 gap_1 lincon_1 ... gap_{N-1} lincon_{N-1}],
+gap_n: A_n dx_n + B_n du_n - dx_{n+1} = -(phi(x_n, u_n, p_n) - x_{n+1}), lincon_n the
+linearised h(x_n, u_n, p_n). x_0 enters as the bound dx_0 = x0 - X_0.
+
+Failure handling: a QP that reports failure or returns non-finite numbers leaves the shifted
+warm start in place; the first such tick returns SOLVER_FAILED, the second in a row
+SOLVER_FALLBACK; the next good solve returns SOLVER_OK. ``inject_failure(n)`` makes the next
+n solves see NaN in the QP gradient (the real detection path runs, for tests).
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
+from .codegen import compile_function, compiler_available
+from .ocp import OCP, SolverOptions, discretize
+
+log = logging.getLogger("hil_runtime.nmpc")
+
+_QP_DEFAULTS = {
+    "hpipm": {"hpipm": {"mode": "speed_abs", "iter_max": 50}},
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6, "polish": True}},
+    "daqp": {},
+}
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
+    """The fused function: (X, U, P, x0, LBU, UBU, LBX, UBX, LH, UH) -> QP data (scaled)."""
+    m = ocp.model
+    nx, nu, npar, nh, N = m.nx, m.nu, m.np_, ocp.nh, ocp.N
+    d = ocp.defaults()
+    sx, su, sh = d["x_scale"], d["u_scale"], d["h_scale"]
+    Sz = ca.DM(np.diag(np.concatenate([sx, su])))
+    x, u, p = m.x, m.u, m.p
+    z = ca.vertcat(x, u)
+    phi = discretize(m, ocp.Ts, opts)(x, u, p)
+    xn = ca.SX.sym("xn", nx)
+    lbz, ubz = ca.SX.sym("lbz", nx + nu), ca.SX.sym("ubz", nx + nu)
+    lh, uh = ca.SX.sym("lh", nh), ca.SX.sym("uh", nh)
+    # stage: dynamics gap, Gauss-Newton cost, linearised h, bounds (all scaled)
+    G = ca.diag(ca.DM(1.0 / sx)) @ ca.jacobian(phi, z) @ Sz
+    gap = (phi - xn) / sx
+    r = ocp.residual
+    Jr = ca.jacobian(r, z) @ Sz
+    W = ca.diag(ca.DM(np.asarray(ocp.weights, float)))
+    Hk = ca.densify(Jr.T @ W @ Jr + opts.hessian_reg * ca.SX.eye(nx + nu))
+    gk = Jr.T @ W @ r
+    if nh:
+        Ck = ca.diag(ca.DM(1.0 / sh)) @ ca.jacobian(ocp.h, z) @ Sz
+        hk = ocp.h / sh
+        lck, uck = lh / sh - hk, uh / sh - hk
+    else:
+        Ck, lck, uck = ca.SX(0, nx + nu), ca.SX(0, 1), ca.SX(0, 1)
+    zsc = np.concatenate([sx, su])
+    lbk, ubk = (lbz - z) / zsc, (ubz - z) / zsc
+    stage = ca.Function("stage", [x, u, p, xn, lbz, ubz, lh, uh],
+                        [Hk, gk, ca.densify(G), gap, ca.densify(Ck), lck, uck, lbk, ubk])
+    # terminal
+    if ocp.residual_e is not None:
+        Jre = ca.jacobian(ocp.residual_e, x) @ ca.diag(ca.DM(sx))
+        We = ca.diag(ca.DM(np.asarray(ocp.weights_e, float)))
+        HN = ca.densify(Jre.T @ We @ Jre + opts.hessian_reg * ca.SX.eye(nx))
+        gN = Jre.T @ We @ ocp.residual_e
+    else:
+        HN, gN = opts.hessian_reg * ca.SX.eye(nx), ca.SX.zeros(nx)
+    lbN, ubN = ca.SX.sym("lbN", nx), ca.SX.sym("ubN", nx)
+    term = ca.Function("term", [x, p, lbN, ubN], [ca.densify(HN), gN, (lbN - x) / sx, (ubN - x) / sx])
+
+    # MX assembly over the horizon: the stage function runs N times in a loop (map)
+    X, U, P = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N), ca.MX.sym("P", npar, N + 1)
+    x0 = ca.MX.sym("x0", nx)
+    LBU, UBU = ca.MX.sym("LBU", nu, N), ca.MX.sym("UBU", nu, N)
+    LBX, UBX = ca.MX.sym("LBX", nx, N + 1), ca.MX.sym("UBX", nx, N + 1)
+    LH, UH = ca.MX.sym("LH", nh, N), ca.MX.sym("UH", nh, N)
+    LBZ = ca.vertcat(ca.horzcat(x0, LBX[:, 1:N]), LBU)
+    UBZ = ca.vertcat(ca.horzcat(x0, UBX[:, 1:N]), UBU)
+    smap = stage.map(N)
+    Hs, gs, Gs, gaps, Cs, lcs, ucs, lbs, ubs = smap(X[:, :N], U, P[:, :N], X[:, 1:], LBZ, UBZ, LH, UH)
+    HN_, gN_, lbN_, ubN_ = term(X[:, N], P[:, N], LBX[:, N], UBX[:, N])
+    nz = nx + nu
+    H = ca.diagcat(*ca.horzsplit(Hs, nz), HN_)
+    g = ca.vertcat(ca.vec(gs), gN_)
+    lbw = ca.vertcat(ca.vec(lbs), lbN_)
+    ubw = ca.vertcat(ca.vec(ubs), ubN_)
+    nw = N * nz + nx
+    minusI = ca.MX(-ca.DM.eye(nx))
+    rows, lba, uba = [], [], []
+    for k in range(N):
+        Gk = Gs[:, k * nz:(k + 1) * nz]
+        left = k * nz
+        rows.append(ca.horzcat(ca.MX(nx, left), Gk, minusI, ca.MX(nx, nw - left - nz - nx)))
+        lba.append(-gaps[:, k])
+        uba.append(-gaps[:, k])
+        if nh:
+            Ck_ = Cs[:, k * nz:(k + 1) * nz]
+            rows.append(ca.horzcat(ca.MX(nh, left), Ck_, ca.MX(nh, nw - left - nz)))
+            lba.append(lcs[:, k])
+            uba.append(ucs[:, k])
+    A = ca.vertcat(*rows)
+    return ca.Function("qp_data", [X, U, P, x0, LBU, UBU, LBX, UBX, LH, UH],
+                       [H, ca.densify(g), A, ca.densify(ca.vertcat(*lba)), ca.densify(ca.vertcat(*uba)),
+                        ca.densify(lbw), ca.densify(ubw)],
+                       ["X", "U", "P", "x0", "LBU", "UBU", "LBX", "UBX", "LH", "UH"],
+                       ["H", "g", "A", "lba", "uba", "lbw", "ubw"])
+
+
+class RTISolver:
+    """Real-time iteration solver for one OCP. Trajectories: X (nx, N+1), U (nu, N), P (np, N+1)."""
+
+    def __init__(self, ocp: OCP, opts: SolverOptions | None = None):
+        self.ocp, self.opts = ocp, opts or SolverOptions()
+        m = ocp.model
+        self.nx, self.nu, self.np, self.nh, self.N = m.nx, m.nu, m.np_, ocp.nh, ocp.N
+        nx, nu, N, nh = self.nx, self.nu, self.N, self.nh
+        d = ocp.defaults()
+        self.x_scale, self.u_scale = d["x_scale"], d["u_scale"]
+        fun = build_qp_function(ocp, self.opts)
+        self.backend = "casadi"
+        if self.opts.codegen and compiler_available(self.opts.compiler):
+            try:
+                fun = compile_function(fun, compiler=self.opts.compiler, cflags=tuple(self.opts.cflags),
+                                       directory=self.opts.cache_dir)
+                self.backend = "codegen"
+            except Exception as exc:  # noqa: BLE001 - any compiler problem -> fall back
+                log.warning("codegen failed (%s); using pure casadi", exc)
+        if self.backend == "casadi":
+            fun = fun.expand()  # SX virtual machine: much faster than MX evaluation
+        why = "" if self.backend == "codegen" else (" (codegen disabled)" if not self.opts.codegen else
+                                                      " (no compiler or compile failed)")
+        log.info("NMPC %s N=%d: model functions via %s%s, QP %s", m.name, N, self.backend, why,
+                 self.opts.qp_solver)
+        self.qp_data = fun
+        # numpy buffers: inputs
+        self.X = np.zeros((nx, N + 1), order="F")
+        self.U = np.zeros((nu, N), order="F")
+        self.P = np.zeros((self.np, N + 1), order="F")
+        self.x0 = np.zeros(nx)
+        self.LBU = np.asfortranarray(np.tile(d["lbu"][:, None], (1, N)))
+        self.UBU = np.asfortranarray(np.tile(d["ubu"][:, None], (1, N)))
+        self.LBX = np.asfortranarray(np.tile(d["lbx"][:, None], (1, N + 1)))
+        self.UBX = np.asfortranarray(np.tile(d["ubx"][:, None], (1, N + 1)))
+        self.LH = np.asfortranarray(np.tile(d["lh"][:, None], (1, N)))
+        self.UH = np.asfortranarray(np.tile(d["uh"][:, None], (1, N)))
+        self._ins = [self.X, self.U, self.P, self.x0, self.LBU, self.UBU, self.LBX, self.UBX, self.LH, self.UH]
+        # outputs = QP inputs
+        self._outs = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
+        self.Hnz, self.g, self.Anz, self.lba, self.uba, self.lbw, self.ubw = self._outs
+        self._buf, self._eval = fun.buffer()
+        for i, a in enumerate(self._ins):
+            self._buf.set_arg(i, memoryview(a.reshape(-1, order="F") if a.size else a))
+        for i, a in enumerate(self._outs):
+            self._buf.set_res(i, memoryview(a))
+        self.nw = fun.size1_out("g")
+        self.w = np.zeros(self.nw)
+        self._lam_x, self._lam_a = np.zeros(self.nw), np.zeros(fun.size1_out("lba"))
+        self._qp_sp = {"h": fun.sparsity_out("H"), "a": fun.sparsity_out("A")}
+        self._qps = {}
+        self.qp_solver = self._make_qp(self.opts.qp_solver)
+        # index maps of w
+        nz = nx + nu
+        self._ix = (np.arange(N + 1)[None, :] * nz + np.arange(nx)[:, None])
+        self._iu = (np.arange(N)[None, :] * nz + nx + np.arange(nu)[:, None])
+        self._sx, self._su = self.x_scale[:, None], self.u_scale[:, None]
+        self._inject = 0
+        self._fail_count = 0
+        self._shift_cache = {}
+        self.last_info = {}
+
+    # ---- QP solvers --------------------------------------------------------------------
+    def _make_qp(self, plugin: str):
+        if plugin in self._qps:
+            return self._qps[plugin]
+        opts = _merge({"error_on_fail": False}, _QP_DEFAULTS.get(plugin, {}))
+        if plugin == "hpipm":
+            N = self.N
+            opts.update({"N": N, "nx": [self.nx] * (N + 1), "nu": [self.nu] * N + [0],
+                         "ng": [self.nh] * N + [0]})
+        opts = _merge(opts, self.opts.qp_options if plugin == self.opts.qp_solver else {})
+        solver = ca.conic(f"qp_{plugin}", plugin, self._qp_sp, opts)
+        # Wrapped in an MX Function that also returns the primal violation of the QP's own
+        # constraints: (a) calling casadi's hpipm conic through Function.buffer directly
+        # returns stale solutions in casadi 3.8.2, the wrapper does not; (b) the wrapper's
+        # stats do not carry the conic's status, so failure = non-finite or infeasible x;
+        # (c) hpipm writes every output unconditionally, so all of them must be outputs.
+        ins = [ca.MX.sym(n, solver.sparsity_in(i)) for i, n in enumerate(solver.name_in())]
+        sol = solver.call(dict(zip(solver.name_in(), ins)))
+        xs = sol["x"]
+        h_, g_, a_, lba_, uba_, lbx_, ubx_ = ins[:7]
+        ax = ca.mtimes(a_, xs)
+        viol = ca.mmax(ca.vertcat(lba_ - ax, ax - uba_, lbx_ - xs, xs - ubx_, 0))
+        wrap = ca.Function(f"qpw_{plugin}", ins, [sol[n] for n in solver.name_out()] + [viol],
+                           solver.name_in(), solver.name_out() + ["viol"])
+        buf, ev = wrap.buffer()
+        src = {"h": self.Hnz, "g": self.g, "a": self.Anz, "lba": self.lba, "uba": self.uba,
+               "lbx": self.lbw, "ubx": self.ubw, "x0": self.w, "lam_x0": self._lam_x, "lam_a0": self._lam_a}
+        keep = []
+        for i, n in enumerate(wrap.name_in()):
+            arr = src.get(n, np.zeros(wrap.nnz_in(i)))
+            keep.append(arr)
+            buf.set_arg(i, memoryview(arr))
+        res = {n: np.zeros(wrap.nnz_out(i)) for i, n in enumerate(wrap.name_out())}
+        for i, n in enumerate(wrap.name_out()):
+            buf.set_res(i, memoryview(res[n]))
+        entry = (wrap, buf, ev, res, keep, solver)
+        self._qps[plugin] = entry
+        return entry
+
+    def _solve_qp(self, plugin):
+        _, buf, ev, res, *_ = self._make_qp(plugin)
+        self.w[:] = 0.0
+        ev()
+        viol = float(res["viol"][0])
+        ok = viol < self.opts.qp_feas_tol and np.isfinite(res["x"]).all()
+        return ok, res, viol
+
+    # ---- public API ------------------------------------------------------------------
+    def set_bounds(self, lbu=None, ubu=None, lbx=None, ubx=None, lh=None, uh=None):
+        """Set bounds; each a vector (all stages) or an array with one column per stage."""
+        for arr, val in ((self.LBU, lbu), (self.UBU, ubu), (self.LBX, lbx), (self.UBX, ubx),
+                         (self.LH, lh), (self.UH, uh)):
+            if val is not None:
+                v = np.asarray(val, float)
+                arr[...] = v[:, None] if v.ndim == 1 else v
+
+    def init_trajectory(self, x0, u=None):
+        """Cold start: X = x0 on every node, U = u (vector or (nu, N))."""
+        self.X[...] = np.asarray(x0, float)[:, None]
+        if u is not None:
+            u = np.asarray(u, float)
+            self.U[...] = u[:, None] if u.ndim == 1 else u
+        self._fail_count = 0
+
+    def shift(self, dt: float):
+        """Move the warm start forward by dt (any dt >= 0): X linearly interpolated in time
+        between nodes, U piecewise constant, the end held. dt = T_s is the classic shift."""
+        key = round(dt / self.ocp.Ts, 9)
+        if key not in self._shift_cache:
+            t = np.arange(self.N + 1) * self.ocp.Ts + dt
+            pos = np.clip(t / self.ocp.Ts, 0, self.N)
+            i0 = np.minimum(np.floor(pos + 1e-9).astype(int), self.N)
+            i1 = np.minimum(i0 + 1, self.N)
+            wgt = (pos - i0)[None, :]
+            iu = np.minimum(np.floor(pos[:-1] + 1e-9).astype(int), self.N - 1)
+            self._shift_cache[key] = (i0, i1, wgt, iu, key == 0)
+        i0, i1, wgt, iu, noop = self._shift_cache[key]
+        if noop:
+            return
+        self.X[...] = self.X[:, i0] * (1.0 - wgt) + self.X[:, i1] * wgt
+        self.U[...] = self.U[:, iu]
+
+    def inject_failure(self, n: int = 1):
+        """Test hook: the next ``n`` solves get NaN in the QP gradient."""
+        self._inject = n
+
+    def step(self, x0) -> int:
+        """One RTI: linearise at (X, U), solve one QP, update. Returns a SOLVER_* code."""
+        t0 = time.perf_counter()
+        self.x0[:] = x0
+        self._eval()
+        if self._inject > 0:
+            self._inject -= 1
+            self.g[0] = np.nan
+        ok, res, viol = self._solve_qp(self.opts.qp_solver)
+        used = self.opts.qp_solver
+        if not ok and self.opts.qp_fallback:
+            ok, res, viol = self._solve_qp(self.opts.qp_fallback)
+            used = self.opts.qp_fallback
+        if ok:
+            dw = res["x"]
+            self.X += self._sx * dw[self._ix]
+            self.U += self._su * dw[self._iu]
+            self._fail_count = 0
+            status = SOLVER_OK
+        else:
+            self._fail_count += 1
+            status = SOLVER_FAILED if self._fail_count == 1 else SOLVER_FALLBACK
+        self.last_info = {"qp_violation": viol, "qp_solver": used, "qp_ok": float(ok),
+                          "solve_time_s": time.perf_counter() - t0}
+        return status
+
+
+__all__ = ["RTISolver", "build_qp_function"]

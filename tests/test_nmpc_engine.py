@@ -1,0 +1,129 @@
+"""NMPC engine: RTI iterates converge to the IPOPT solution; failure detection; codegen == casadi."""
+import casadi as ca
+import numpy as np
+import pytest
+
+from hil_runtime.control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
+from hil_runtime.nmpc.codegen import compiler_available
+from hil_runtime.nmpc.ocp import OCP, Model, SolverOptions, discretize
+from hil_runtime.nmpc.rti import RTISolver
+
+N, TS = 20, 0.1
+
+
+def pendulum_ocp():
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
+    m = Model(x=x, u=u, p=p, f=ca.vertcat(x[1], -ca.sin(x[0]) - 0.2 * x[1] + u[0]), name="pend")
+    return OCP(model=m, N=N, Ts=TS, residual=ca.vertcat(x[0] - p[0], 0.3 * x[1], u[0]),
+               weights=np.array([10.0, 1.0, 0.5]), lbu=[-0.6], ubu=[0.6],
+               h=ca.vertcat(x[1]), lh=[-np.inf], uh=[0.35],
+               residual_e=ca.vertcat(x[0] - p[0]), weights_e=np.array([10.0]),
+               x_scale=[1.0, 0.5], u_scale=[0.5])
+
+
+def ipopt_reference(ocp, opts, x0, target):
+    """The same discretised OCP (same integrator) solved to convergence by IPOPT."""
+    phi = discretize(ocp.model, ocp.Ts, opts)
+    X, U = ca.MX.sym("X", 2, N + 1), ca.MX.sym("U", 1, N)
+    J, g, lbg, ubg = 0, [X[:, 0] - x0], [0, 0], [0, 0]
+    for k in range(N):
+        J += 0.5 * (10 * (X[0, k] - target) ** 2 + 0.09 * X[1, k] ** 2 + 0.5 * U[0, k] ** 2)
+        g += [phi(X[:, k], U[:, k], target) - X[:, k + 1], X[1, k]]
+        lbg += [0, 0, -np.inf]
+        ubg += [0, 0, 0.35]
+    J += 0.5 * 10 * (X[0, N] - target) ** 2
+    w = ca.vertcat(ca.vec(X), ca.vec(U))
+    nlp = ca.nlpsol("ref", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g)},
+                    {"ipopt.print_level": 0, "print_time": 0, "ipopt.tol": 1e-12})
+    lbw = np.r_[np.full(2 * (N + 1), -np.inf), np.full(N, -0.6)]
+    ubw = np.r_[np.full(2 * (N + 1), np.inf), np.full(N, 0.6)]
+    sol = nlp(x0=0, lbx=lbw, ubx=ubw, lbg=np.array(lbg), ubg=np.array(ubg))
+    assert nlp.stats()["success"]
+    wopt = np.array(sol["x"]).ravel()
+    return wopt[: 2 * (N + 1)].reshape(N + 1, 2).T, wopt[2 * (N + 1):]
+
+
+@pytest.mark.parametrize("integrator,qp,tol", [("rk4", "daqp", 1e-7), ("ros2", "daqp", 1e-7),
+                                               ("rk4", "hpipm", 1e-3)])
+def test_rti_iterates_converge_to_ipopt(integrator, qp, tol):
+    """daqp (active set) reaches IPOPT to 1e-7; hpipm's speed_abs interior point stops at ~1e-4."""
+    ocp = pendulum_ocp()
+    opts = SolverOptions(integrator=integrator, substeps=2, codegen=False, qp_solver=qp)
+    s = RTISolver(ocp, opts)
+    s.P[:] = 1.2
+    x0 = np.array([0.0, 0.0])
+    s.init_trajectory(x0, [0.0])
+    for _ in range(30):          # RTI without shift on a fixed problem = Gauss-Newton SQP
+        assert s.step(x0) == SOLVER_OK
+    Xr, Ur = ipopt_reference(ocp, opts, x0, 1.2)
+    assert np.max(np.abs(s.U[0] - Ur)) < tol
+    assert np.max(np.abs(s.X - Xr)) < tol
+    # the solution uses the bounds: input saturates, speed constraint becomes active
+    assert np.isclose(s.U[0, 0], 0.6, atol=1e-6)
+    assert s.X[1].max() == pytest.approx(0.35, abs=10 * tol)
+
+
+def test_shift_interpolates_in_time():
+    s = RTISolver(pendulum_ocp(), SolverOptions(codegen=False, substeps=1))
+    s.X[0] = np.arange(N + 1) * 1.0          # x_0(t) = t / Ts
+    s.U[0] = np.arange(N) * 1.0
+    s.shift(0.25 * TS)
+    assert np.allclose(s.X[0, :-1], np.arange(N) + 0.25)
+    assert s.X[0, -1] == N                   # end held
+    assert np.allclose(s.U[0], np.minimum(np.arange(N), N - 1))
+    s.shift(TS)
+    assert np.allclose(s.X[0, :-2], np.arange(N - 1) + 1.25)
+
+
+def test_forced_failure_then_fallback_then_recovery():
+    s = RTISolver(pendulum_ocp(), SolverOptions(codegen=False, substeps=1))
+    s.P[:] = 1.0
+    x0 = np.zeros(2)
+    s.init_trajectory(x0, [0.0])
+    assert s.step(x0) == SOLVER_OK
+    U_before = s.U.copy()
+    s.inject_failure(2)
+    assert s.step(x0) == SOLVER_FAILED
+    assert np.array_equal(s.U, U_before) and np.isfinite(s.X).all()   # previous solution kept
+    assert s.step(x0) == SOLVER_FALLBACK
+    assert s.last_info["qp_ok"] == 0.0
+    assert s.step(x0) == SOLVER_OK
+
+
+def test_qp_fallback_solver_is_used_and_agrees():
+    a = RTISolver(pendulum_ocp(), SolverOptions(codegen=False, qp_solver="hpipm"))
+    b = RTISolver(pendulum_ocp(), SolverOptions(codegen=False, qp_solver="daqp"))
+    for s in (a, b):
+        s.P[:] = 1.0
+        s.init_trajectory(np.zeros(2), [0.0])
+        for _ in range(5):
+            assert s.step(np.zeros(2)) == SOLVER_OK
+    assert np.max(np.abs(a.U - b.U)) < 1e-3
+    # a primary that fails (injected NaN) is retried with the fallback in the same tick,
+    # which sees the same NaN data here, so the failure is still reported
+    c = RTISolver(pendulum_ocp(), SolverOptions(codegen=False, qp_solver="hpipm", qp_fallback="daqp"))
+    c.P[:] = 1.0
+    c.init_trajectory(np.zeros(2), [0.0])
+    assert c.step(np.zeros(2)) == SOLVER_OK
+    c.inject_failure(1)
+    assert c.step(np.zeros(2)) == SOLVER_FAILED and c.last_info["qp_solver"] == "daqp"
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_codegen_matches_pure_casadi(tmp_path, caplog):
+    caplog.set_level("INFO", logger="hil_runtime.nmpc")
+    ocp = pendulum_ocp()
+    pure = RTISolver(ocp, SolverOptions(codegen=False))
+    gen = RTISolver(ocp, SolverOptions(codegen=True, cache_dir=str(tmp_path)))
+    assert pure.backend == "casadi" and gen.backend == "codegen"
+    assert any("via codegen" in r.message for r in caplog.records)
+    assert any("via casadi (codegen disabled)" in r.message for r in caplog.records)
+    assert list(tmp_path.glob("qp_data_*.so")) and not list(tmp_path.glob(".*.so"))
+    for s in (pure, gen):
+        s.P[:] = 0.8
+        s.init_trajectory(np.array([0.1, 0.0]), [0.0])
+        for _ in range(3):
+            s.step(np.array([0.1, 0.0]))
+            s.shift(0.01)
+    assert np.max(np.abs(pure.U - gen.U)) < 1e-9
+    assert np.max(np.abs(pure.X - gen.X)) < 1e-9
