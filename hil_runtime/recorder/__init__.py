@@ -1,0 +1,25 @@
+"""Rerun recorder of the runtime: non-blocking logging from the control tick, sinks, blueprints.
+
+    rec = make_recorder("save run.rrd", recording_id, blueprint="traction")
+    rec.scalars(t_s, {"runtime/rx/WHEEL_SPEEDS_FRONT/WheelSpeedFL": 12.3})
+    ...
+    rec.close()
+"""
+
+from hil_runtime.recorder.blueprint import BLUEPRINT_KINDS, make_blueprint
+from hil_runtime.recorder.recorder import (
+    NullRecorder,
+    Recorder,
+    RecorderStats,
+    make_recorder,
+    mu_color,
+    new_recording_id,
+)
+from hil_runtime.recorder.sinks import RerunSink, rerun_binary, web_viewer_url
+from hil_runtime.recorder.view import has_display, optimize_file, view_command, view_file
+
+__all__ = [
+    "BLUEPRINT_KINDS", "NullRecorder", "Recorder", "RecorderStats", "RerunSink", "has_display",
+    "make_blueprint", "make_recorder", "mu_color", "new_recording_id", "optimize_file", "rerun_binary",
+    "view_command", "view_file", "web_viewer_url",
+]
