@@ -89,6 +89,7 @@ class SimEcu:
                         for m in protocol.messages if "SIM_ECU" in m.senders and m.cycle_time_s}
         self.counters = SimCounters()
         self.trace = Trace()
+        self._own_ids = {m.frame_id for m in protocol.messages if set(m.senders) & {"SIM_ECU", "V2X_GW"}}
         self._patches = sorted(scenario.v2x_patches, key=lambda p: p.t_s)
         self._fallback = {"torque": False, "brake": False}
         self._cmd = None
@@ -169,6 +170,8 @@ class SimEcu:
             self._receive(m, t, k)
 
     def _receive(self, m: can.Message, t: float, k: int) -> None:
+        if m.arbitration_id in self._own_ids:
+            return   # our own frames echoed back (udp_multicast loops them back)
         self._log(m, t, rx=True)
         frame = self.monitor.process(m, t)
         if frame is not None and frame.name == "RUNTIME_STATUS":

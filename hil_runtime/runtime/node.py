@@ -78,6 +78,7 @@ class RuntimeNode:
         self._tx_periods = {name: max(1, round(protocol[name].cycle_time_s / cfg.tick_s))
                             for name in ("MOTOR_TORQUE_REQUEST", "BRAKE_PRESSURE_REQUEST")}
         self._pending: list[can.Message] = []
+        self._own_ids = {m.frame_id for m in protocol.sent_by("HIL_RUNTIME")}
         self._last_tick: int | None = None
         self._rejected_before = 0
         self._frames_this_tick = 0
@@ -93,6 +94,8 @@ class RuntimeNode:
     # ---------------------------------------------------------------- lockstep entry
     def handle(self, msg: can.Message) -> int | None:
         """Feed one received frame (lockstep). Returns the tick index when a tick ran."""
+        if msg.arbitration_id in self._own_ids:
+            return None   # our own frames echoed back (udp_multicast loops them back)
         if msg.arbitration_id == self.protocol["SIM_TICK"].frame_id and not msg.is_error_frame and len(msg.data) == 8:
             _, values = self.codec.decode(msg)
             k = int(values["TickIndex"])
@@ -101,10 +104,10 @@ class RuntimeNode:
                 self.lockstep_fault = True
                 log.error("lockstep: expected SIM_TICK %d, got %d", self._last_tick + 1, k)
             t = k * self.config.tick_s
-            self._log_rx(msg, t)
             for m in self._pending:
                 self._receive_one(m, t)
             self._pending.clear()
+            self._log_rx(msg, t)
             self.run_tick(k)
             self.send("RUNTIME_ACK", {"TickIndex": k, "AckStatus": self.gate.mode,
                                       "FramesReceived": min(self._frames_this_tick, 65535)}, t)
@@ -120,7 +123,8 @@ class RuntimeNode:
             msg = self.bus.recv(0.0)
             if msg is None:
                 break
-            self._receive_one(msg, now_s)
+            if msg.arbitration_id not in self._own_ids:
+                self._receive_one(msg, now_s)
 
     # ---------------------------------------------------------------- pipeline
     def _receive_one(self, msg: can.Message, t: float) -> None:
