@@ -46,6 +46,9 @@ def _add_scenario_args(p, default_controller=None):
     p.add_argument("--delay-ms", type=float, default=None, help="powertrain pure delay [ms] (overrides the scenario)")
     p.add_argument("--duration-s", type=float, default=None, help="simulated duration [s]")
     p.add_argument("--out", help="run folder (default: runs/<timestamp>_<scenario>)")
+    p.add_argument("--bus-log", default="bus.log",
+                   help="bus log file name in the run folder; the suffix picks the python-can format "
+                        "(.log candump: can.player and cantools decode read it; .asc, .blf, .trc, .csv)")
     p.add_argument("--rerun", default=None,
                    help="off | save [PATH.rrd] | serve | spawn | connect URL (demo default: save)")
 
@@ -56,7 +59,7 @@ def cmd_demo(args) -> int:
     out = _out_dir(args, f"{sc.name}_{controller}")
     rerun = args.rerun or "save"
     print(f"hil demo: scenario {sc.name} ({sc.description}), controller {controller}, lockstep on a virtual bus")
-    res = run_lockstep(sc, controller, out, rerun=rerun)
+    res = run_lockstep(sc, controller, out, rerun=rerun, bus_log_name=args.bus_log)
     base = None
     if controller != "passive" and not args.no_baseline:
         base = run_lockstep(sc, "passive", out / "passive_baseline", rerun="off")
@@ -77,7 +80,7 @@ def cmd_run(args) -> int:
     sc, controller, _ = _scenario(args)
     out = _out_dir(args, f"run_{sc.name}_{controller}")
     main_run(sc, controller, _bus_cfg(args), args, realtime=args.realtime, out_dir=out,
-             duration_s=args.duration_s)
+             duration_s=args.duration_s, bus_log_name=args.bus_log)
     return 0
 
 
@@ -86,7 +89,7 @@ def cmd_sim(args) -> int:
     sc, _, _ = _scenario(args)
     out = _out_dir(args, f"sim_{sc.name}")
     main_sim(sc, _bus_cfg(args), args, realtime=args.realtime, out_dir=out, duration_s=args.duration_s,
-             wait_s=args.wait_s)
+             wait_s=args.wait_s, bus_log_name=args.bus_log)
     return 0
 
 

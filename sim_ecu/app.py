@@ -34,11 +34,12 @@ def wait_for_runtime(sim: SimEcu, timeout_s: float) -> bool:
 
 
 def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
-             duration_s: float | None = None, wait_s: float = 60.0, recorder=None) -> dict:
+             duration_s: float | None = None, wait_s: float = 60.0, recorder=None,
+             bus_log_name: str = "bus.log") -> dict:
     protocol = Protocol.load()
     duration = duration_s or sc.duration_s
     n_ticks = int(round(duration / sc.tick_s))
-    buslog = BusLog(out_dir / "sim_bus.log")
+    buslog = BusLog(out_dir / ("sim_" + bus_log_name))
     bus = open_bus(bus_cfg, ns)
     try:
         set_socketcan_rcvbuf(bus)

@@ -71,11 +71,11 @@ def run_realtime_process(node: RuntimeNode, tick_s: float, duration_s: float, sp
 
 
 def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
-             duration_s: float | None = None, recorder=None) -> dict:
+             duration_s: float | None = None, recorder=None, bus_log_name: str = "bus.log") -> dict:
     protocol = Protocol.load()
     duration = duration_s or sc.duration_s
     n_ticks = int(round(duration / sc.tick_s))
-    buslog = BusLog(out_dir / "bus.log")
+    buslog = BusLog(out_dir / bus_log_name)
     bus = open_bus(bus_cfg, ns)
     sched = None
     try:
