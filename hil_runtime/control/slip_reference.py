@@ -58,7 +58,15 @@ class SlipReferenceTable:
 
 
 def load_slip_reference(path: str | Path) -> SlipReferenceTable:
+    """Load a table; a path under ``configs/`` also resolves in an installed package."""
     p = Path(path)
+    if not p.exists() and "configs" in p.parts:
+        from ..paths import configs_dir
+        parts = p.parts
+        rel = parts[len(parts) - 1 - parts[::-1].index("configs") + 1:]
+        cand = configs_dir().joinpath(*rel)
+        if cand.exists():
+            p = cand
     if not p.exists():
         raise ConfigError(str(p), "", "slip reference table not found (run tools/make_slip_reference_table.py)")
     return load_dataclass(SlipReferenceTable, p)

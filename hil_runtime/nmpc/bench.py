@@ -24,7 +24,6 @@ from ..estimation.estimate import DriverDemand, Estimate
 from ..nmpc.ocp import SolverOptions, discretize
 from ..preview.friction import FrictionMap
 
-ROOT = Path(__file__).resolve().parents[2]
 VALID = {"speed_mps": True, "distance_m": True, "wheel_speed_rad_s": True, "motor_torque_Nm": True}
 
 
@@ -97,8 +96,9 @@ def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s
 def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = True,
                    vehicle: str = "configs/vehicles/tell_ev.yaml") -> dict:
     """step() time per call [us] of the traction NMPC with horizon N (H_P = 250 ms)."""
-    veh = load_vehicle(ROOT / vehicle)
-    cfg = load_traction_config(ROOT / "configs/controllers" / ("pre_nmpc.yaml" if preview else "nmpc.yaml"))
+    from ..paths import resolve_config
+    veh = load_vehicle(resolve_config(Path(vehicle).stem, "vehicles"))
+    cfg = load_traction_config(resolve_config("pre_nmpc" if preview else "nmpc", "controllers"))
     Ts = 0.25 / N
     substeps = max(1, int(round(Ts / 0.001)))   # RK4 step 1 ms, as in the configs
     fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
