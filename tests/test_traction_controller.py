@@ -87,12 +87,14 @@ def test_prediction_arrays_and_output_limits():
     for key in ("eps_FL", "eps_FR"):
         assert p[key].shape == (N,), key
     assert p["t_s"][0] == 1.0 and p["t_s"][-1] == pytest.approx(1.0 + 0.25)
-    # S_fut = S + V t (10) and the map is sampled at S_fut + V dt_delay (9), (11)
-    assert np.allclose(p["S_m"], 9.5 + 3.0 * (np.arange(N + 1) * 0.025 + 0.1))
+    # S_fut = S + V t (10) and the map is sampled at S_fut + V dt_delay (9), (11); dt_delay includes
+    # the configured one-tick bus transport margin
+    dt_delay = ctrl.cfg.delay_compensation_s + ctrl.cfg.delay_margin_s
+    assert np.allclose(p["S_m"], 9.5 + 3.0 * (np.arange(N + 1) * 0.025 + dt_delay))
     assert p["mu_preview"][0] == 1.0 and p["mu_preview"][-1] == 0.3
     assert 0.0 <= out.motor_torque_Nm <= TAU_DRIVER and out.brake_pressure_bar == 0.0
     assert np.all(p["eps_FL"] >= -1e-9)
-    assert out.info["dx_delay_m"] == pytest.approx(0.3)
+    assert out.info["dx_delay_m"] == pytest.approx(3.0 * dt_delay)
     # reactive: constant current mu along the horizon, no delay shift
     out2 = make("nmpc").step(ControlInput(t_s=1.0, estimate=estimate(1.0, 9.5), driver=drv))
     assert np.all(out2.prediction["mu_preview"] == 1.0) and out2.info["dx_delay_m"] == 0.0

@@ -4,9 +4,11 @@
 For each road friction mu (used as the Magic Formula mu_scale) and load F_z, the slip
 kappa* = (omega R - V)/V at the peak of the pure longitudinal force is found with
 hil_runtime.models.tyre.peak_longitudinal_slip, converted to the paper's slip ratio
-sigma* = s/(omega R) = kappa*/(1 + kappa*) and multiplied by the margin.
+sigma* = s/(omega R) = kappa*/(1 + kappa*) and multiplied by the margin (0.5: closed loop
+with the relaxation-length plant, 100 ms delay: 0.8 put the operating point on the flat top
+of the curve, where a few Nm of model error run the wheel past the peak).
 
-    python tools/make_slip_reference_table.py configs/vehicles/tell_ev.yaml [--margin 0.8]
+    python tools/make_slip_reference_table.py configs/vehicles/tell_ev.yaml [--margin 0.5]
 """
 from __future__ import annotations
 
@@ -41,7 +43,7 @@ def make_table(tyre, margin: float, mu_grid=MU_GRID, fz_grid=FZ_GRID_N) -> list[
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("vehicle", help="vehicle YAML (configs/vehicles/<name>.yaml)")
-    ap.add_argument("--margin", type=float, default=0.8, help="factor < 1 on the peak slip")
+    ap.add_argument("--margin", type=float, default=0.5, help="factor < 1 on the peak slip")
     ap.add_argument("--out", help="output file (default configs/tables/slip_reference_<name>.yaml)")
     a = ap.parse_args(argv)
     if not 0.0 < a.margin < 1.0:

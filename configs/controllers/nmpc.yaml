@@ -12,7 +12,7 @@ tyre_speed_floor_mps: 0.5    # v0 [m/s] of the prediction tyre slip s / sqrt(V^2
 map_offset_m: 0.0            # [m] friction looked up at S + offset
 use_measured_ax: true        # front load transfer from measured a_x (else from driver torque)
 integrator: rk4              # rk4 | ros2 | irk_euler
-substeps: 25                 # per shooting interval: RK4 step 1 ms (stability at 3 m/s needs h < ~1.4 ms)
+substeps: 50                 # per shooting interval: RK4 step 0.5 ms (stable down to ~1.4 m/s; 25 failed at 5 km/h)
 qp_solver: hpipm
 qp_fallback: null            # e.g. qrqp: second QP solver tried in the same tick
 hessian_reg: 1.0e-6          # scaled Gauss-Newton Hessian regularisation

@@ -4,6 +4,8 @@ preview: true
 horizon_steps: 10            # N; H_P = N * step_s = 250 ms (paper, real time)
 step_s: 0.025                # T_s [s]
 delay_compensation_s: 0.1    # dt_delay [s] of eq. (11): set to the powertrain's pure delay
+delay_margin_s: 0.01         # + one 10 ms tick of bus/lockstep transport latency (request -> ECU)
+delay_predictor: true        # x_in propagated over dt_delay with the internal model and the sent requests
 weight_slack: 1.0e+5         # W_eps per (slip ratio)^2
 weight_torque: 1.0           # W_tau per (torque / motor max torque)^2
 slip_reference_table: configs/tables/slip_reference_tell_ev.yaml   # sigma_ref(mu, F_z), eq. (8)
@@ -12,7 +14,7 @@ tyre_speed_floor_mps: 0.5    # v0 [m/s] of the prediction tyre slip s / sqrt(V^2
 map_offset_m: 0.0            # [m] friction looked up at S + offset
 use_measured_ax: true        # front load transfer from measured a_x (else from driver torque)
 integrator: rk4              # rk4 | ros2 | irk_euler
-substeps: 25                 # per shooting interval: RK4 step 1 ms (stability at 3 m/s needs h < ~1.4 ms)
+substeps: 50                 # per shooting interval: RK4 step 0.5 ms (stable down to ~1.4 m/s; 25 failed at 5 km/h)
 qp_solver: hpipm
 qp_fallback: null            # e.g. qrqp: second QP solver tried in the same tick
 hessian_reg: 1.0e-6          # scaled Gauss-Newton Hessian regularisation

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
@@ -68,7 +69,7 @@ def _type_name(tp: Any) -> str:
     origin = get_origin(tp)
     if origin is Literal:
         return "one of " + ", ".join(repr(a) for a in get_args(tp))
-    if origin is Union:
+    if origin is Union or origin is types.UnionType:
         return " or ".join(_type_name(a) for a in get_args(tp))
     if dataclasses.is_dataclass(tp):
         return f"a mapping ({tp.__name__})"
@@ -85,18 +86,18 @@ def _convert(tp: Any, value: Any, source: str, path: str) -> Any:
     origin = get_origin(tp)
     if tp is Any:
         return value
-    if origin is Union:
+    if origin is Union or origin is types.UnionType:
         args = get_args(tp)
         if value is None and type(None) in args:
             return None
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
+        members = [a for a in args if a is not type(None)]
+        if len(members) == 1:   # Optional[X]: X's own error is the useful one
+            return _convert(members[0], value, source, path)
+        for arg in members:
             try:
                 return _convert(arg, value, source, path)
-            except ConfigError as exc:
-                errors.append(exc)
+            except ConfigError:
+                pass
         raise ConfigError(source, path, f"expected {_type_name(tp)}, got {value!r}")
     if origin is Literal:
         if value not in get_args(tp):

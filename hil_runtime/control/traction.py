@@ -18,12 +18,12 @@ import numpy as np
 
 from ..config.loader import load_dataclass
 from ..config.vehicle import VehicleParams
-from ..nmpc.ocp import SolverOptions
+from ..nmpc.ocp import SolverOptions, discretize
 from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
-from .traction_model import front_loads_N, smoothed_slip, traction_ocp
+from .traction_model import front_loads_N, smoothed_slip, traction_model, traction_ocp
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -50,6 +50,9 @@ class TractionNMPCConfig:
     hessian_reg: float = 1.0e-6
     codegen: bool = True
     call_period_s: float = 0.0                 # 0: use the period given to the constructor
+    delay_margin_s: float = 0.0                # added to dt_delay (bus/lockstep transport latency)
+    delay_predictor: bool = True               # preview on: x_in = internal model run over dt_delay
+    predictor_substeps: int = 5                # ros2 substeps per control period in the predictor
 
     def validate(self):
         if self.horizon_steps < 2:
@@ -94,10 +97,45 @@ class TractionNMPC:
         self._ub = np.array([self._tmax, 1.0, 1.0])
         self._lb = np.zeros(3)
         self._S = np.zeros(N + 1)
+        # delay compensation of the initial state (pairs with eq. 11): with dx_delay = V dt_delay the
+        # OCP's node 0 is t + dt_delay, so x_in is the measured state propagated over dt_delay with
+        # the internal model and the requests already sent (they are in the powertrain's pipe).
+        self._dt_delay = cfg.delay_compensation_s + cfg.delay_margin_s if cfg.preview else 0.0
+        nd = int(round(self._dt_delay / self.period_s)) if (cfg.preview and cfg.delay_predictor) else 0
+        self._nd = nd
+        if nd > 0:
+            model, _ = traction_model(vehicle, cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)
+            phi = discretize(model, self.period_s, SolverOptions(integrator="ros2", substeps=cfg.predictor_substeps))
+            import casadi as ca
+            xs = ca.SX.sym("x", 5)
+            up = ca.SX.sym("up", 7)
+            one = ca.Function("one", [xs, up], [phi(xs, up[:3], up[3:])])
+            self._pred = one.mapaccum("pred", nd)
+            self._UP = np.zeros((7, nd))
+            self._pred_t = (np.arange(nd) + 0.5) * self.period_s
+        self._req_hist = np.zeros(max(nd, 1))
         self.reset()
 
     def reset(self) -> None:
         self._cold = True
+
+    def _predict_delay(self, x0, S_front, V, fzl, fzr, tau_d):
+        """x after dt_delay from x0 under the requests of the last dt_delay (oldest first)."""
+        UP = self._UP
+        UP[0] = self._req_hist
+        UP[3] = self.friction.mu_at(S_front + V * self._pred_t)
+        UP[4], UP[5], UP[6] = fzl, fzr, tau_d
+        xp = np.asarray(self._pred(x0, UP))[:, -1]
+        if not np.all(np.isfinite(xp)):
+            return x0
+        xp[0] = min(max(xp[0], 0.0), self._tmax)
+        return xp
+
+    def _remember(self, tau):
+        if self._nd > 0:
+            h = self._req_hist
+            h[:-1] = h[1:]
+            h[-1] = tau
 
     def _loads(self, est, tau_d, mu0):
         if self.cfg.use_measured_ax and est.is_valid("ax_mps2"):
@@ -112,6 +150,7 @@ class TractionNMPC:
         est, tau_d = inp.estimate, float(inp.driver.motor_torque_Nm)
         if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not np.isfinite(tau_d):
             self._cold = True
+            self._remember(tau_d if np.isfinite(tau_d) else 0.0)
             return ControlOutput(motor_torque_Nm=tau_d if np.isfinite(tau_d) else 0.0,
                                  solver_status=SOLVER_FALLBACK, solve_time_s=time.perf_counter() - t0,
                                  info={"invalid_input": 1.0})
@@ -126,12 +165,14 @@ class TractionNMPC:
         Sfut = self._S
         if self.cfg.preview:
             np.multiply(self.t_fut, V, out=Sfut)
-            Sfut += S + V * self.cfg.delay_compensation_s + self.cfg.map_offset_m
+            Sfut += S + V * self._dt_delay + self.cfg.map_offset_m
             mu = self.friction.mu_at(Sfut)
         else:
             Sfut[:] = S + self.cfg.map_offset_m
             mu = np.full(self.N + 1, float(self.friction.mu_at(Sfut[0])[0]))
         fzl, fzr = self._loads(est, tau_d, float(mu[0]))
+        if self._nd > 0:
+            x0 = self._predict_delay(x0.copy(), S + self.cfg.map_offset_m, V, fzl, fzr, tau_d)
         sol = self.solver
         P = sol.P
         P[0] = mu
@@ -153,6 +194,7 @@ class TractionNMPC:
             tau_out = tau_d
         else:
             tau_out = float(min(max(sol.U[0, 0], 0.0), ub)) if tau_d > 0 else tau_d
+        self._remember(tau_out)
         X, U = sol.X, sol.U
         sig = smoothed_slip(X[1:3], X[3:5], R, self.cfg.slip_smoothing_m2ps2)
         if not self.cfg.preview:
@@ -163,7 +205,7 @@ class TractionNMPC:
                 "eps_FL": U[1].copy(), "eps_FR": U[2].copy()}
         info = dict(sol.last_info)
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
-        info["dx_delay_m"] = V * self.cfg.delay_compensation_s if self.cfg.preview else 0.0
+        info["dx_delay_m"] = V * self._dt_delay
         info["codegen"] = 1.0 if sol.backend == "codegen" else 0.0
         return ControlOutput(motor_torque_Nm=tau_out, brake_pressure_bar=0.0, solver_status=status,
                              solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)

@@ -1,0 +1,53 @@
+"""Closed-loop traction runs (sim_ecu + runtime, lockstep on a virtual bus): paper Fig. 3 / Fig. 4 numbers."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hil_runtime.config.scenario import FrictionConfig, V2XPatchEvent, load_scenario
+from hil_runtime.session import run_lockstep
+
+
+def _run(tmp_path, ctrl, delay_s=0.1, **sc_kw):
+    sc = load_scenario("mu_step", duration_s=sc_kw.pop("duration_s", 2.0), powertrain_delay_s=delay_s, **sc_kw)
+    return run_lockstep(sc, ctrl, tmp_path / f"{ctrl}_{delay_s}")
+
+
+@pytest.fixture(scope="module")
+def must_show(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cl")
+    return {c: _run(tmp, c).summary["metrics"] for c in ("passive", "nmpc", "pre_nmpc")}
+
+
+def test_pre_nmpc_keeps_slip_below_005_and_cuts_before_low_mu(must_show):
+    m = must_show["pre_nmpc"]
+    assert m["peak_front_slip_after_drop"] < 0.05
+    assert m["t_torque_cut_s"] < m["t_low_mu_s"]
+
+
+def test_passive_and_nmpc_spin(must_show):
+    assert must_show["passive"]["peak_front_slip_after_drop"] > 0.6
+    assert must_show["nmpc"]["peak_front_slip_after_drop"] >= 4 * must_show["pre_nmpc"]["peak_front_slip_after_drop"]
+
+
+def test_delay_sweep_trend(tmp_path):
+    pk = {c: [_run(tmp_path, c, d).summary["metrics"]["peak_front_slip_after_drop"] for d in (0.0, 0.1, 0.2)]
+          for c in ("nmpc", "pre_nmpc")}
+    assert pk["nmpc"][0] < pk["nmpc"][1] < pk["nmpc"][2]
+    assert abs(pk["pre_nmpc"][1] - pk["pre_nmpc"][0]) < 0.02
+    # 200 ms: the pre-emptive controller degrades (measured 0.16), still far below nmpc (0.76)
+    assert pk["pre_nmpc"][2] < 0.5 * pk["nmpc"][2]
+
+
+def test_v2x_patch_moves_the_torque_cut(tmp_path):
+    """Runtime map has no drop; the road drops at 6 m; a V2X patch at t = 0.3 s tells the runtime."""
+    base = load_scenario("mu_step", duration_s=2.0, powertrain_delay_s=0.1)
+    fr = FrictionConfig(segments=[(0.0, 1.0), (6.0, 0.3)], known_to_runtime=True,
+                        runtime_segments=[(0.0, 1.0)])
+    patch = V2XPatchEvent(t_s=0.3, patch_id=1, start_m=6.0, length_m=50.0, mu=0.3)
+    r_no = run_lockstep(replace(base, friction=fr), "pre_nmpc", tmp_path / "nopatch")
+    r_p = run_lockstep(replace(base, friction=fr, v2x_patches=[patch]), "pre_nmpc", tmp_path / "patch")
+    m_no, m_p = r_no.summary["metrics"], r_p.summary["metrics"]
+    assert m_p["t_torque_cut_s"] < m_p["t_low_mu_s"]                 # cut before the (new) drop
+    assert not (m_no["t_torque_cut_s"] < m_no["t_low_mu_s"])         # without the patch: no pre-emptive cut
+    assert m_p["peak_front_slip_after_drop"] < m_no["peak_front_slip_after_drop"]
