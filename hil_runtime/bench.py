@@ -29,6 +29,32 @@ def bench_loop(repeats: int = 3) -> None:
               "  target >= 5x")
 
 
+def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 3) -> None:
+    """Runtime tick cost in the real closed loop with everything recorded vs --rerun off, same run."""
+    import numpy as np
+
+    from .config.scenario import load_scenario
+    from .session import run_lockstep
+    sc = load_scenario("mu_step")
+    res = {"off": [], "save": []}
+    with tempfile.TemporaryDirectory() as d:
+        run_lockstep(sc, controller, Path(d) / "warmup")
+        for i in range(repeats):
+            for mode in ("off", "save"):   # interleaved so machine load hits both alike
+                r = run_lockstep(sc, controller, Path(d) / f"{mode}{i}", rerun=mode, keep_node=True)
+                res[mode].extend(r.node.tick_exec)
+    print(f"runtime tick cost at 100 Hz, {controller} on mu_step, {repeats} interleaved runs each (us per tick):")
+    med = {}
+    for mode, xs in res.items():
+        a = np.asarray(xs) * 1e6
+        med[mode] = (np.median(a), np.percentile(a, 99))
+        print(f"  --rerun {mode:<5} median {med[mode][0]:7.1f}  p99 {med[mode][1]:7.1f}")
+    extra_med = med["save"][0] - med["off"][0]
+    extra_p99 = med["save"][1] - med["off"][1]
+    print(f"  recording costs {extra_med:.1f} us median ({100 * extra_med / 1e4:.2f} % of the 10 ms tick), "
+          f"{extra_p99:.1f} us at p99 ({100 * extra_p99 / 1e4:.2f} %); target < 5 %")
+
+
 def run_bench(what: str, args) -> int:
     t0 = time.perf_counter()
     if what == "loop":
@@ -46,6 +72,7 @@ def run_bench(what: str, args) -> int:
         import runpy
         runpy.run_path(str(Path(__file__).resolve().parent.parent / "tools" / "bench_codec.py"), run_name="__main__")
     elif what == "recorder":
+        bench_recorder_closed_loop()
         import runpy
         runpy.run_path(str(Path(__file__).resolve().parent.parent / "tools" / "bench_recorder.py"), run_name="__main__")
     print(f"(benchmark took {time.perf_counter() - t0:.0f} s)")

@@ -50,7 +50,9 @@ def _add_scenario_args(p, default_controller=None):
                    help="bus log file name in the run folder; the suffix picks the python-can format "
                         "(.log candump: can.player and cantools decode read it; .asc, .blf, .trc, .csv)")
     p.add_argument("--rerun", default=None,
-                   help="off | save [PATH.rrd] | serve | spawn | connect URL (demo default: save)")
+                   help="off | save [PATH.rrd] | serve | spawn | connect URL (demo default: save, run/sim: off)")
+    p.add_argument("--recording-id", default=None,
+                   help="Rerun recording id: give `hil run` and `hil sim` the same one to get one recording")
 
 
 def cmd_demo(args) -> int:
@@ -75,21 +77,38 @@ def _bus_cfg(args):
     return None
 
 
+def _recorder(args, sc, controller, out, role):
+    """`--rerun` for the two-process commands (default off); None when off."""
+    spec = args.rerun or "off"
+    if spec == "off":
+        return None
+    from .recorder.session import make_recorders
+    from .runtime.build import scenario_track, scenario_vehicle
+    vehicle = scenario_vehicle(sc)
+    rt, truth, rrd = make_recorders(spec, out, sc, vehicle, scenario_track(sc, vehicle), controller, role=role,
+                                    recording_id=args.recording_id, realtime=args.realtime)
+    if rrd:
+        print(f"recording to {rrd}")
+    return rt if role == "runtime" else truth
+
+
 def cmd_run(args) -> int:
     from .runtime.app import main_run
     sc, controller, _ = _scenario(args)
     out = _out_dir(args, f"run_{sc.name}_{controller}")
     main_run(sc, controller, _bus_cfg(args), args, realtime=args.realtime, out_dir=out,
-             duration_s=args.duration_s, bus_log_name=args.bus_log)
+             duration_s=args.duration_s, bus_log_name=args.bus_log,
+             recorder=_recorder(args, sc, controller, out, "runtime"))
     return 0
 
 
 def cmd_sim(args) -> int:
     from sim_ecu.app import main_sim  # `hil sim` composes the simulator (DESIGN §3)
-    sc, _, _ = _scenario(args)
+    sc, controller, _ = _scenario(args)
     out = _out_dir(args, f"sim_{sc.name}")
     main_sim(sc, _bus_cfg(args), args, realtime=args.realtime, out_dir=out, duration_s=args.duration_s,
-             wait_s=args.wait_s, bus_log_name=args.bus_log)
+             wait_s=args.wait_s, bus_log_name=args.bus_log,
+             recorder=_recorder(args, sc, controller, out, "truth"))
     return 0
 
 

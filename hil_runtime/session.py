@@ -34,11 +34,12 @@ class RunResult:
     summary: dict
     files: dict = field(default_factory=dict)
     wall_s: float = 0.0
+    node: object = None               # the RuntimeNode (keep_node=True), e.g. for timing figures
 
 
 def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "off",
                  controller_overrides: dict | None = None, bus_log_name: str = "bus.log",
-                 progress=None) -> RunResult:
+                 progress=None, keep_node: bool = False) -> RunResult:
     """Run ``sc`` with ``controller`` for its duration; returns traces and the summary."""
     from sim_ecu.build import build_sim  # composition point: the runtime itself never imports sim_ecu
     out_dir = Path(out_dir)
@@ -93,7 +94,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
         summary["metrics"] = braking_metrics(truth, rt, track, vehicle, sc)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
     files["summary"] = out_dir / "summary.json"
-    return RunResult(sc, controller, out_dir, rt, truth, summary, files, wall)
+    return RunResult(sc, controller, out_dir, rt, truth, summary, files, wall, runtime if keep_node else None)
 
 
 def _jsonable(x):

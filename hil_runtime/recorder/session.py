@@ -4,6 +4,7 @@ runtime under ``runtime/``, the simulator's ground truth under ``truth/`` and ``
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +17,10 @@ WHEELS = ("FL", "FR", "RL", "RR")
 class RuntimeView:
     """Adapter the RuntimeNode calls: ``runtime_tick``, ``text``, ``state``."""
 
-    def __init__(self, rec, radius_m: float):
+    def __init__(self, rec, radius_m: float, wall_time: bool = False):
         self.rec = rec
         self.radius_m = radius_m
+        self.wall_time = wall_time      # real-time runs: samples also carry the wall clock
 
     def text(self, t_s, path, message, level="INFO"):
         self.rec.text(t_s, "runtime/log", message, level=level)
@@ -45,6 +47,20 @@ class RuntimeView:
                   "runtime/monitor/rejected": float(node.monitor.rejected)})
         for name, h in node.monitor.health.items():
             v[f"runtime/monitor/valid/{name}"] = float(h.valid)
+        for name, count in node.monitor.totals().items():
+            v[f"runtime/monitor/count/{name}"] = float(count)
+        for name, ok in est.valid.items():
+            v[f"runtime/est/valid/{name}"] = float(ok)
+        for msg, values in node.last_tx.items():
+            if msg != "RUNTIME_ACK":
+                for sig, val in values.items():
+                    v[f"runtime/tx/{msg}/{sig}"] = float(val)
+        v["runtime/timing/overruns"] = float(node.overrun_count)
+        v["runtime/timing/mode"] = float(res.mode)
+        if node.tick_exec:
+            v["runtime/timing/tick_exec_ms"] = 1e3 * node.tick_exec[-1]
+        if math.isfinite(node.last_slack_s):
+            v["runtime/timing/slack_ms"] = 1e3 * node.last_slack_s
         for f, on in res.faults.items():
             v[f"runtime/faults/{f}"] = float(on)
         for key, val in out.info.items():
@@ -55,7 +71,8 @@ class RuntimeView:
                 for sig, val in h.values.items():
                     if sig not in ("CRC", "Counter"):
                         v[f"runtime/rx/{h.name}/{sig}"] = float(val)
-        self.rec.scalars(t, v)
+        wall = time.time_ns() if self.wall_time else None
+        self.rec.scalars(t, v, wall_time_ns=wall)
         p = out.prediction
         if p and "t_s" in p:
             x = np.asarray(p["t_s"], dtype=float)
@@ -124,26 +141,37 @@ def draw_track(rec, track, friction_segments) -> None:
                         mu=FrictionMap(list(friction_segments)).mu_at(ss), width_m=1.0)
 
 
-def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: str):
-    """(runtime adapter, truth adapter, .rrd path or None) for the sink spec ``rerun``."""
+def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: str, *,
+                   role: str = "both", recording_id: str | None = None, realtime: bool = False):
+    """(runtime adapter, truth adapter, .rrd path or None) for the sink spec ``rerun``.
+
+    ``role``: "both" (one process: one recorder shared), "runtime" (``hil run``) or "truth"
+    (``hil sim``); two processes join one recording by passing the same ``recording_id``
+    (and the sim connecting to the runtime's served URL, or saving its own file to merge with
+    ``rerun rrd merge``).
+    """
     spec = rerun.strip()
     if spec == "save":
-        spec = f"save {Path(out_dir) / 'recording.rrd'}"
+        spec = f"save {Path(out_dir) / ('recording.rrd' if role != 'truth' else 'truth.rrd')}"
     sink = RerunSink.parse(spec)
-    rid = new_recording_id()
+    rid = recording_id or new_recording_id()
     kind = sc.kind if sc.kind in ("traction", "braking") else "traction"
-    rec = make_recorder(sink, recording_id=rid, blueprint=kind,
+    rec = make_recorder(sink, recording_id=rid, blueprint=kind if role != "truth" else None,
                         recording_name=f"{sc.name} {controller}")
-    draw_track(rec, track, list(sc.friction.segments))
-    from ..config.loader import from_dict
-    lat0, lon0 = 51.2426, -0.5895
-    if sc.sensors:
-        from sim_ecu.sensors import SensorConfig
-        c = from_dict(SensorConfig, sc.sensors, source=sc.source, path="sensors")
-        lat0, lon0 = c.gps_origin_lat_deg, c.gps_origin_lon_deg
-    ch = vehicle.chassis
-    rt = RuntimeView(rec, vehicle.wheel.radius_m)
-    truth = TruthView(_Shared(rec), vehicle.wheel.radius_m, ch.wheelbase_m + 1.2, ch.width_m, lat0, lon0)
+    rt = truth = None
+    if role in ("both", "truth"):
+        draw_track(rec, track, list(sc.friction.segments))
+        lat0, lon0 = 51.2426, -0.5895
+        if sc.sensors:
+            from ..config.loader import from_dict
+            from sim_ecu.sensors import SensorConfig
+            c = from_dict(SensorConfig, sc.sensors, source=sc.source, path="sensors")
+            lat0, lon0 = c.gps_origin_lat_deg, c.gps_origin_lon_deg
+        ch = vehicle.chassis
+        truth = TruthView(_Shared(rec) if role == "both" else rec, vehicle.wheel.radius_m,
+                          ch.wheelbase_m + 1.2, ch.width_m, lat0, lon0)
+    if role in ("both", "runtime"):
+        rt = RuntimeView(rec, vehicle.wheel.radius_m, wall_time=realtime)
     path = getattr(sink, "path", None)
     return rt, truth, Path(path) if sink.kind == "save" and path else None
 

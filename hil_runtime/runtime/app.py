@@ -62,6 +62,7 @@ def run_realtime_process(node: RuntimeNode, tick_s: float, duration_s: float, sp
     def pipeline(k: int, t: float) -> None:
         node.overrun_count = stats.overruns
         node.overrun_streak = stats.consecutive_overruns
+        node.last_slack_s = stats.slack_us.last * 1e-6 if stats.slack_us.count else float("nan")
         node.run_tick(k)
 
     sched.add_task("receive", receive)

@@ -90,6 +90,8 @@ class RuntimeNode:
         self.lockstep_fault = False
         self.solver_time_s = 0.0
         self.tick_exec = []
+        self.last_tx: dict[str, dict] = {}        # message -> values last sent (for the recorder)
+        self.last_slack_s = float("nan")          # real time: the scheduler's slack of the last tick
 
     # ---------------------------------------------------------------- lockstep entry
     def handle(self, msg: can.Message) -> int | None:
@@ -208,6 +210,7 @@ class RuntimeNode:
 
     def send(self, name: str, values: dict, t: float) -> None:
         msg = self.codec.encode(name, values, timestamp=t)
+        self.last_tx[name] = values
         if self.bus is not None:
             try:
                 self.bus.send(msg)
