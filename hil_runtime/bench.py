@@ -55,6 +55,23 @@ def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 3) ->
           f"{extra_p99:.1f} us at p99 ({100 * extra_p99 / 1e4:.2f} %); target < 5 %")
 
 
+def _tool(name: str) -> None:
+    """Run a script from the checkout's tools/ folder (not installed with the package)."""
+    import runpy
+    path = Path(__file__).resolve().parent.parent / "tools" / name
+    if not path.exists():
+        print(f"{name}: run it from a checkout of the repository (python tools/{name})")
+        return
+    import sys
+    argv, sys.argv = sys.argv, [str(path)]
+    try:
+        runpy.run_path(str(path), run_name="__main__")
+    except SystemExit:
+        pass
+    finally:
+        sys.argv = argv
+
+
 def run_bench(what: str, args) -> int:
     t0 = time.perf_counter()
     if what == "loop":
@@ -69,11 +86,9 @@ def run_bench(what: str, args) -> int:
         else:
             braking_main()
     elif what == "codec":
-        import runpy
-        runpy.run_path(str(Path(__file__).resolve().parent.parent / "tools" / "bench_codec.py"), run_name="__main__")
+        _tool("bench_codec.py")
     elif what == "recorder":
         bench_recorder_closed_loop()
-        import runpy
-        runpy.run_path(str(Path(__file__).resolve().parent.parent / "tools" / "bench_recorder.py"), run_name="__main__")
+        _tool("bench_recorder.py")
     print(f"(benchmark took {time.perf_counter() - t0:.0f} s)")
     return 0
