@@ -6,7 +6,7 @@ import logging
 import time
 from pathlib import Path
 
-from hil_runtime.canio.bus import BusConfig, open_bus, set_socketcan_rcvbuf
+from hil_runtime.canio.bus import BusConfig, describe_bus, open_bus, set_socketcan_rcvbuf
 from hil_runtime.canio.buslog import BusLog
 from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import Scenario
@@ -44,7 +44,7 @@ def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out
     try:
         set_socketcan_rcvbuf(bus)
         sim = build_sim(sc, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog, recorder=recorder)
-        print(f"hil sim: {sc.name} on {bus.channel_info} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s")
+        print(f"hil sim: {sc.name} on {describe_bus(bus)} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s")
         try:
             if realtime:
                 sched = Scheduler(RealtimeClock(tick_s=sc.tick_s))
@@ -53,7 +53,7 @@ def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out
                 print(sched.stats.format())
             else:
                 if not wait_for_runtime(sim, wait_s):
-                    raise ConnectionError(f"no runtime answered on {bus.channel_info} within {wait_s:.0f} s "
+                    raise ConnectionError(f"no runtime answered on {describe_bus(bus)} within {wait_s:.0f} s "
                                           "(start `hil run` on the same bus)")
                 for k in range(n_ticks):
                     sim.begin_tick(k)

@@ -82,6 +82,15 @@ def open_bus(cfg: BusConfig | None = None, ns: argparse.Namespace | None = None)
         raise ConnectionError(f"cannot open CAN bus ({desc}): {exc}") from exc
 
 
+def describe_bus(bus: can.BusABC) -> str:
+    """'<interface> <channel>' for messages (python-can's channel_info is 'unknown' for some)."""
+    info = getattr(bus, "channel_info", "") or ""
+    if info and info != "unknown":
+        return info
+    iface = type(bus).__module__.split(".")[-2] if "interfaces" in type(bus).__module__ else type(bus).__name__
+    return f"{iface} {getattr(bus, 'channel', '') or ''}".strip()
+
+
 def bus_config_from_dict(data: dict, source: str, path: str = "bus") -> BusConfig:
     from ..config.loader import from_dict
     if not isinstance(data, dict):

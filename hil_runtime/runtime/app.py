@@ -8,11 +8,11 @@ from pathlib import Path
 
 import can
 
-from ..canio.bus import BusConfig, open_bus, set_socketcan_rcvbuf
+from ..canio.bus import BusConfig, describe_bus, open_bus, set_socketcan_rcvbuf
 from ..canio.buslog import BusLog
 from ..canio.protocol import Protocol
 from ..config.scenario import Scenario
-from ..timing import LockstepClock, RealtimeClock, Scheduler
+from ..timing import RealtimeClock, Scheduler
 from .build import build_runtime
 from .node import RuntimeNode
 
@@ -51,24 +51,10 @@ def run_lockstep_process(node: RuntimeNode, n_ticks: int, idle_timeout_s: float 
                 return
 
 
-def run_realtime_process(node: RuntimeNode, tick_s: float, duration_s: float, spin_margin_s: float = 200e-6) -> Scheduler:
-    clock = RealtimeClock(tick_s=tick_s, spin_margin_s=spin_margin_s)
-    sched = Scheduler(clock)
-    stats = sched.stats
-
-    def receive(k: int, t: float) -> None:
-        node.drain(t)
-
-    def pipeline(k: int, t: float) -> None:
-        node.overrun_count = stats.overruns
-        node.overrun_streak = stats.consecutive_overruns
-        node.last_slack_s = stats.slack_us.last * 1e-6 if stats.slack_us.count else float("nan")
-        node.run_tick(k)
-
-    sched.add_task("receive", receive)
-    sched.add_task("pipeline", pipeline)
-    sched.run(duration_s=duration_s)
-    return sched
+def run_realtime_process(node: RuntimeNode, duration_s: float) -> Scheduler:
+    """The node's own scheduler (built on a RealtimeClock) for ``duration_s`` of wall time."""
+    node.scheduler.run(duration_s=duration_s)
+    return node.scheduler
 
 
 def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
@@ -81,13 +67,14 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
     sched = None
     try:
         set_socketcan_rcvbuf(bus)
+        clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
         node = build_runtime(sc, controller, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog,
-                             recorder=recorder)
-        print(f"hil run: {sc.name} with {controller} on {bus.channel_info} "
+                             recorder=recorder, clock=clock)
+        print(f"hil run: {sc.name} with {controller} on {describe_bus(bus)} "
               f"({'real time' if realtime else 'lockstep'}), {duration:.1f} s")
         try:
             if realtime:
-                sched = run_realtime_process(node, sc.tick_s, duration)
+                sched = run_realtime_process(node, duration)
             else:
                 run_lockstep_process(node, n_ticks)
         except KeyboardInterrupt:

@@ -35,7 +35,7 @@ def runtime_friction_map(sc: Scenario) -> FrictionMap:
 
 def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol | None = None, lockstep=True,
                   buslog=None, recorder=None, vehicle: VehicleParams | None = None, track=None,
-                  controller_overrides: dict | None = None) -> RuntimeNode:
+                  controller_overrides: dict | None = None, clock=None) -> RuntimeNode:
     protocol = protocol or Protocol.load()
     vehicle = vehicle or scenario_vehicle(sc)
     track = track or scenario_track(sc, vehicle)
@@ -54,4 +54,4 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
     est = Estimator(vehicle, path=track.path, initial_distance_m=sc.start_s_m)
     return RuntimeNode(protocol, bus, est, ctrl, gate, friction=friction,
                        config=RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep), buslog=buslog,
-                       recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio)
+                       recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio, clock=clock)

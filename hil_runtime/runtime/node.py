@@ -1,11 +1,12 @@
 """The runtime node: receive -> estimate -> control -> safety gate -> transmit -> status -> record.
 
-One tick of the pipeline is ``run_tick(k)``. Two ways to drive it:
+The pipeline is a list of scheduler tasks (receive, estimate, control, safety, transmit,
+status, record) at integer multiples of the base tick. Two ways to drive it:
 - lockstep: ``handle(msg)`` for every received frame; frames are buffered until the
   simulator's SIM_TICK(k) arrives, then processed at t_k, tick k runs, the requests go out and
   RUNTIME_ACK(k) follows. Results depend only on the frames, never on wall time;
-- real time: a ``Scheduler`` with a ``RealtimeClock`` calls the tasks; the receive task drains
-  the bus without blocking.
+- real time: ``node.scheduler.run(...)`` on a ``RealtimeClock``; the receive task drains the
+  bus without blocking.
 The node never imports the simulator: it only sees CAN frames.
 """
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ..control.base import SOLVER_NOT_RUN, ControlInput, ControlOutput, Controll
 from ..estimation.estimator import Estimator
 from ..preview.friction import FrictionMap, FrictionPatch
 from ..safety.gate import FAULTS, MODE_NAMES, SafetyGate
+from ..timing import LockstepClock, Scheduler
 from .trace import Trace
 
 log = logging.getLogger("hil_runtime.runtime")
@@ -58,7 +60,7 @@ class TickCounters:
 class RuntimeNode:
     def __init__(self, protocol: Protocol, bus: can.BusABC | None, estimator: Estimator, controller: Controller,
                  gate: SafetyGate, friction: FrictionMap | None = None, config: RuntimeConfig | None = None,
-                 buslog: BusLog | None = None, recorder=None, gear_ratio: float = 1.0):
+                 buslog: BusLog | None = None, recorder=None, gear_ratio: float = 1.0, clock=None):
         self.protocol = protocol
         self.bus = bus
         self.codec = Codec(protocol)
@@ -92,6 +94,12 @@ class RuntimeNode:
         self.tick_exec = []
         self.last_tx: dict[str, dict] = {}        # message -> values last sent (for the recorder)
         self.last_slack_s = float("nan")          # real time: the scheduler's slack of the last tick
+        self._est = self._driver = None
+        self._tick_frame = None
+        self._inputs_valid = False
+        self._w0 = 0.0
+        # lockstep: a LockstepClock driven by SIM_TICK frames; real time: a RealtimeClock
+        self.scheduler = self._make_scheduler(clock)
 
     # ---------------------------------------------------------------- lockstep entry
     def handle(self, msg: can.Message) -> int | None:
@@ -106,10 +114,7 @@ class RuntimeNode:
                 self.lockstep_fault = True
                 log.error("lockstep: expected SIM_TICK %d, got %d", self._last_tick + 1, k)
             t = k * self.config.tick_s
-            for m in self._pending:
-                self._receive_one(m, t)
-            self._pending.clear()
-            self._log_rx(msg, t)
+            self._tick_frame = msg      # logged by the receive task after the frames it releases
             self.run_tick(k)
             self.send("RUNTIME_ACK", {"TickIndex": k, "AckStatus": self.gate.mode,
                                       "FramesReceived": min(self._frames_this_tick, 65535)}, t)
@@ -147,30 +152,63 @@ class RuntimeNode:
                                    f"from {patch.start_m:.1f} m for {patch.length_m:.1f} m", level="INFO")
 
     def run_tick(self, k: int) -> None:
+        """Run tick k now (lockstep): the scheduler's tasks in their fixed order."""
+        self.scheduler.run_tick(k)
+
+    def _make_scheduler(self, clock) -> Scheduler:
+        """The pipeline as scheduler tasks, in the order of DESIGN §3.2 (integer-multiple periods)."""
         cfg = self.config
-        t = k * cfg.tick_s
-        w0 = time.perf_counter()
+        sched = Scheduler(clock or LockstepClock(cfg.tick_s))
+        sched.add_task("receive", self._task_receive)
+        sched.add_task("estimate", self._task_estimate)
+        sched.add_task("control", self._task_control, period_ticks=cfg.control_period_ticks)
+        sched.add_task("safety", self._task_safety)
+        sched.add_task("transmit", self._task_transmit)
+        sched.add_task("status", self._task_status, period_ticks=self.status_period_ticks)
+        sched.add_task("record", self._task_record)
+        return sched
+
+    # -- the tasks ------------------------------------------------------------------------
+    def _task_receive(self, k: int, t: float) -> None:
+        self._w0 = time.perf_counter()
+        if self.config.lockstep:
+            for m in self._pending:
+                self._receive_one(m, t)
+            self._pending.clear()
+            if self._tick_frame is not None:
+                self._log_rx(self._tick_frame, t)
+                self._tick_frame = None
+        else:
+            self.drain(t)
+            stats = self.scheduler.stats
+            self.overrun_count = stats.overruns
+            self.overrun_streak = stats.consecutive_overruns
+            self.last_slack_s = stats.slack_us.last * 1e-6 if stats.slack_us.count else float("nan")
+
+    def _task_estimate(self, k: int, t: float) -> None:
+        cfg = self.config
         mon = self.monitor
         mon.update(t)
         # after skipped ticks (real-time overruns) the estimator integrates over the real gap
         dt = cfg.tick_s * (k - self._last_tick) if self._last_tick is not None and k > self._last_tick else cfg.tick_s
-        est, driver = self.estimator.update(t, dt, mon)
-        inputs_valid = all(mon.health[n].valid for n in cfg.required_inputs if n in mon.health)
+        self._est, self._driver = self.estimator.update(t, dt, mon)
+        self._inputs_valid = all(mon.health[n].valid for n in cfg.required_inputs if n in mon.health)
 
-        out = self._last_out
-        if k % cfg.control_period_ticks == 0:
-            w1 = time.perf_counter()
-            tau_wh_driver = driver.motor_torque_Nm * self.gear_ratio
-            out = self.controller.step(ControlInput(t_s=t, estimate=est, driver=driver,
-                                                    driver_wheel_torque_Nm=tau_wh_driver))
-            self.solver_time_s = time.perf_counter() - w1
-            if out.solver_status >= 2:
-                self.counters.solver_failures += 1
-            self._last_out = out
+    def _task_control(self, k: int, t: float) -> None:
+        w1 = time.perf_counter()
+        driver = self._driver
+        out = self.controller.step(ControlInput(t_s=t, estimate=self._est, driver=driver,
+                                                driver_wheel_torque_Nm=driver.motor_torque_Nm * self.gear_ratio))
+        self.solver_time_s = time.perf_counter() - w1
+        if out.solver_status >= 2:
+            self.counters.solver_failures += 1
+        self._last_out = out
 
+    def _task_safety(self, k: int, t: float) -> None:
+        mon = self.monitor
         rejected = mon.rejected
         e2e_errors, self._rejected_before = rejected - self._rejected_before, rejected
-        res = self.gate.apply(out, driver, inputs_valid=inputs_valid, e2e_errors=e2e_errors,
+        res = self.gate.apply(self._last_out, self._driver, inputs_valid=self._inputs_valid, e2e_errors=e2e_errors,
                               overrun_streak=self.overrun_streak, lockstep_fault=self.lockstep_fault)
         self.lockstep_fault = False
         self._last_gate = res
@@ -184,20 +222,25 @@ class RuntimeNode:
                 self.recorder.state(t, "runtime/mode", MODE_NAMES[res.mode])
                 self.recorder.text(t, "runtime/events", msg, level="WARN" if active else "INFO")
 
+    def _task_transmit(self, k: int, t: float) -> None:
+        res = self._last_gate
         if k % self._tx_periods["MOTOR_TORQUE_REQUEST"] == 0:
             self.send("MOTOR_TORQUE_REQUEST", {"TorqueRequestActive": int(res.modified),
                                                "TorqueRequest": round(res.motor_torque_Nm, 1)}, t)
         if k % self._tx_periods["BRAKE_PRESSURE_REQUEST"] == 0:
             self.send("BRAKE_PRESSURE_REQUEST", {"PressureRequestActive": int(res.brake_pressure_bar > 0),
                                                  "PressureRequest": round(res.brake_pressure_bar, 2)}, t)
-        if k % self.status_period_ticks == 0:
-            self._send_status(t, out, res)
-            if self.buslog:
-                self.buslog.flush()
+
+    def _task_status(self, k: int, t: float) -> None:
+        self._send_status(t, self._last_out, self._last_gate)
+        if self.buslog:
+            self.buslog.flush()
+
+    def _task_record(self, k: int, t: float) -> None:
         self.counters.ticks += 1
         self._last_tick = k
-        self._record(k, t, est, driver, out, res)
-        self.tick_exec.append(time.perf_counter() - w0)
+        self._record(k, t, self._est, self._driver, self._last_out, self._last_gate)
+        self.tick_exec.append(time.perf_counter() - self._w0)
 
     def _send_status(self, t, out: ControlOutput, res) -> None:
         # wall-clock figures are not put on the bus in lockstep: they would break bit-identical runs
