@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 from .canio.bus import add_bus_arguments, bus_config_from_dict
@@ -67,6 +68,17 @@ def cmd_demo(args) -> int:
         base = run_lockstep(sc, "passive", out / "passive_baseline", rerun="off")
     from .report import print_summary
     print_summary(res, base)
+    if res.recorder is not None:
+        rec = res.recorder.rec
+        print(f"serving the recording: open {getattr(rec, 'web_url', None) or getattr(rec, 'grpc_url', '')} "
+              "(Ctrl-C to stop)")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            res.recorder.close()
     return 0
 
 

@@ -35,6 +35,7 @@ class RunResult:
     files: dict = field(default_factory=dict)
     wall_s: float = 0.0
     node: object = None               # the RuntimeNode (keep_node=True), e.g. for timing figures
+    recorder: object = None           # still open when serving (close it when the user is done)
 
 
 def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "off",
@@ -75,8 +76,9 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
                     progress(k, n_ticks)
     finally:
         buslog.close()
+        serving = rerun.strip().startswith("serve")
         for r in (recorder_rt, recorder_sim):
-            if r is not None:
+            if r is not None and not serving:
                 r.close()
     wall = time.perf_counter() - wall0
     rt, truth = runtime.trace.arrays(), sim.trace.arrays()
@@ -94,7 +96,8 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
         summary["metrics"] = braking_metrics(truth, rt, track, vehicle, sc)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
     files["summary"] = out_dir / "summary.json"
-    return RunResult(sc, controller, out_dir, rt, truth, summary, files, wall, runtime if keep_node else None)
+    return RunResult(sc, controller, out_dir, rt, truth, summary, files, wall, runtime if keep_node else None,
+                     recorder_rt if rerun.strip().startswith("serve") else None)
 
 
 def _jsonable(x):

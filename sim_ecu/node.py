@@ -151,6 +151,8 @@ class SimEcu:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self.counters.lost_acks.append(k)
+                if self.recorder:
+                    self.recorder.text(t, "truth/log", f"no RUNTIME_ACK for tick {k}", level="ERROR")
                 log.error("lockstep: no RUNTIME_ACK for tick %d within %.1f s; continuing without the "
                           "runtime's requests for this tick", k, self.ack_timeout_s)
                 return
@@ -184,10 +186,14 @@ class SimEcu:
             self._fallback[key] = fallback
             if fallback:
                 self.counters.fallback_entries[key] += 1
+                text = f"{msg} missing or invalid: following the driver's demand"
                 if self.counters.ticks > 2:
-                    log.warning("t=%.2f s: %s missing or invalid: following the driver's demand", t, msg)
+                    log.warning("t=%.2f s: %s", t, text)
             else:
-                log.info("t=%.2f s: %s valid again: following the runtime", t, msg)
+                text = f"{msg} valid again: following the runtime"
+                log.info("t=%.2f s: %s", t, text)
+            if self.recorder:
+                self.recorder.text(t, "truth/log", text, level="WARN" if fallback else "INFO")
         if fallback:
             self.counters.fallback_ticks[key] += 1
             return driver_value

@@ -99,6 +99,9 @@ class TruthView:
         self.lat0, self.lon0 = lat0, lon0
         self._k = 0
 
+    def text(self, t_s, path, message, level="WARN"):
+        self.rec.text(t_s, "truth/log", message, level=level)
+
     def truth_tick(self, t, tr, row) -> None:
         R = self.radius_m
         v = {f"truth/slip/{w}": tr.slip_ratio[i] for i, w in enumerate(WHEELS)}
