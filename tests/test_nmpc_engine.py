@@ -5,7 +5,7 @@ import pytest
 
 from hil_runtime.control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
 from hil_runtime.nmpc.codegen import compiler_available
-from hil_runtime.nmpc.ocp import OCP, Model, SolverOptions, discretize
+from hil_runtime.nmpc.ocp import OCP, Model, SolverOptions, discretize, discretize_with_jacobian
 from hil_runtime.nmpc.rti import RTISolver
 
 N, TS = 20, 0.1
@@ -44,7 +44,7 @@ def ipopt_reference(ocp, opts, x0, target):
 
 
 @pytest.mark.parametrize("integrator,qp,tol", [("rk4", "daqp", 1e-7), ("ros2", "daqp", 1e-7),
-                                               ("rk4", "hpipm", 1e-3)])
+                                               ("rk4", "hpipm", 1e-3), ("radau5", "daqp", 1e-6)])
 def test_rti_iterates_converge_to_ipopt(integrator, qp, tol):
     """daqp (active set) reaches IPOPT to 1e-7; hpipm's speed_abs interior point stops at ~1e-4."""
     ocp = pendulum_ocp()
@@ -127,3 +127,26 @@ def test_codegen_matches_pure_casadi(tmp_path, caplog):
             s.shift(0.01)
     assert np.max(np.abs(pure.U - gen.U)) < 1e-9
     assert np.max(np.abs(pure.X - gen.X)) < 1e-9
+
+
+@pytest.mark.parametrize("integrator", ["radau3", "radau5"])
+def test_radau_sensitivities_match_ad_and_fine_rk4(integrator):
+    """Implicit-function-theorem Jacobian of the Radau step == AD of the same map; the map
+    itself agrees with a fine RK4 on a stiff linear-plus-sine test model (L-stable)."""
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
+    m = Model(x=x, u=u, p=p, f=ca.vertcat(-2000.0 * (x[0] - ca.sin(x[1])), -ca.sin(x[0]) + u[0] + p[0]))
+    opts = SolverOptions(integrator=integrator, substeps=2, newton_iters=4)
+    F = discretize_with_jacobian(m, 0.025, opts)
+    phi = discretize(m, 0.025, opts)
+    z = ca.vertcat(x, u)
+    J_ad = ca.Function("jad", [x, u, p], [ca.jacobian(phi(x, u, p), z)])
+    ref = discretize(m, 0.025, SolverOptions(integrator="rk4", substeps=2000))
+    for xv, uv in [([0.3, 0.5], 0.2), ([-1.0, 2.0], -0.4)]:
+        xn, J = F(xv, uv, 0.1)
+        assert np.allclose(np.array(xn), np.array(phi(xv, uv, 0.1)), atol=1e-12)
+        assert np.allclose(np.array(J), np.array(J_ad(xv, uv, 0.1)), atol=1e-6)
+        # 12.5 ms steps: discretisation error ~7e-3 after a transient from far off the slow manifold
+        assert np.allclose(np.array(xn), np.array(ref(xv, uv, 0.1)), atol=1e-2)
+        assert abs(float(xn[0]) - np.sin(float(xn[1]))) < 2e-2   # fast mode damped (|h lambda| = 25)
+    fine = discretize(m, 0.025, SolverOptions(integrator=integrator, substeps=16, newton_iters=4))
+    assert np.allclose(np.array(fine([-1.0, 2.0], -0.4, 0.1)), np.array(ref([-1.0, 2.0], -0.4, 0.1)), atol=1e-4)

@@ -19,6 +19,7 @@ import numpy as np
 from ..config.loader import load_dataclass
 from ..config.vehicle import VehicleParams
 from ..nmpc.ocp import SolverOptions, discretize
+from ..nmpc.codegen import compile_function, compiler_available
 from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
@@ -43,8 +44,9 @@ class TractionNMPCConfig:
     tyre_speed_floor_mps: float = 0.5          # v0 in kappa = s / sqrt(V^2 + v0^2)
     map_offset_m: float = 0.0                  # friction looked up at S + offset (front contact patch)
     use_measured_ax: bool = True               # load transfer from measured a_x (else driver torque)
-    integrator: str = "rk4"                    # "rk4" | "ros2" | "irk_euler"
+    integrator: str = "rk4"                    # "rk4" | "ros2" | "irk_euler" | "radau3" | "radau5"
     substeps: int = 10                         # per shooting interval
+    newton_iters: int = 3                      # radau*: unrolled Newton iterations per step
     qp_solver: str = "hpipm"
     qp_fallback: Optional[str] = None          # e.g. "qrqp": tried in the same tick if the QP fails
     hessian_reg: float = 1.0e-6
@@ -59,8 +61,8 @@ class TractionNMPCConfig:
             return ("horizon_steps", "expected >= 2")
         if self.step_s <= 0:
             return ("step_s", "expected > 0")
-        if self.integrator not in ("rk4", "ros2", "irk_euler"):
-            return ("integrator", "expected rk4, ros2 or irk_euler")
+        if self.integrator not in ("rk4", "ros2", "irk_euler", "radau3", "radau5"):
+            return ("integrator", "expected rk4, ros2, irk_euler, radau3 or radau5")
         if self.substeps < 1:
             return ("substeps", "expected >= 1")
         if not 0.0 <= self.delay_compensation_s <= 0.5:
@@ -86,7 +88,8 @@ class TractionNMPC:
         N, Ts = cfg.horizon_steps, cfg.step_s
         self.ocp = traction_ocp(vehicle, self.table, N, Ts, cfg.weight_slack, cfg.weight_torque,
                                 cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)
-        opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
+        opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, newton_iters=cfg.newton_iters,
+                             qp_solver=cfg.qp_solver,
                              qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, opts)
         self.N, self.Ts = N, Ts
@@ -110,11 +113,29 @@ class TractionNMPC:
             xs = ca.SX.sym("x", 5)
             up = ca.SX.sym("up", 7)
             one = ca.Function("one", [xs, up], [phi(xs, up[:3], up[3:])])
-            self._pred = one.mapaccum("pred", nd)
-            self._UP = np.zeros((7, nd))
+            UPs = ca.SX.sym("UPin", 7, nd)
+            pred = ca.Function("traction_pred", [xs, UPs], [one.mapaccum("pred_acc", nd)(xs, UPs)[:, -1]])
+            pred = self._compiled(pred.expand())
+            self._UP = np.zeros((7, nd), order="F")
+            self._pred_x0 = np.zeros(5)
+            self._pred_out = np.zeros(5)
+            self._pred_buf, self._pred_eval = pred.buffer()
+            self._pred_buf.set_arg(0, memoryview(self._pred_x0))
+            self._pred_buf.set_arg(1, memoryview(self._UP.reshape(-1, order="F")))
+            self._pred_buf.set_res(0, memoryview(self._pred_out))
+            self._pred = pred
             self._pred_t = (np.arange(nd) + 0.5) * self.period_s
         self._req_hist = np.zeros(max(nd, 1))
         self.reset()
+
+    def _compiled(self, fun):
+        """fun compiled with the engine's codegen cache when codegen is on (else fun)."""
+        if self.cfg.codegen and compiler_available():
+            try:
+                return compile_function(fun)
+            except Exception:  # noqa: BLE001 - compiler problem: stay with the SX function
+                pass
+        return fun
 
     def reset(self) -> None:
         self._cold = True
@@ -125,7 +146,9 @@ class TractionNMPC:
         UP[0] = self._req_hist
         UP[3] = self.friction.mu_at(S_front + V * self._pred_t)
         UP[4], UP[5], UP[6] = fzl, fzr, tau_d
-        xp = np.asarray(self._pred(x0, UP))[:, -1]
+        self._pred_x0[:] = x0
+        self._pred_eval()
+        xp = self._pred_out.copy()
         if not np.all(np.isfinite(xp)):
             return x0
         xp[0] = min(max(xp[0], 0.0), self._tmax)

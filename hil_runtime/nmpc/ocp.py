@@ -100,12 +100,16 @@ class SolverOptions:
     mapaccum) or "irk_euler" (linearly implicit / Rosenbrock-Euler: x+ = x + h (I - h J)^-1
     f, L-stable, 1st order) or "ros2" (2-stage Rosenbrock of Verwer et al., L-stable, 2nd
     order, one Jacobian and one 5x5 inverse per substep): the two for stiff models such as
-    wheel slip at low speed.
+    wheel slip at low speed; or "radau3" / "radau5" (Radau IIA collocation with 2 / 3 stages,
+    order 3 / 5, L-stable: ``substeps`` steps per interval, each solving the stage equations
+    with ``newton_iters`` exact Newton iterations unrolled in the function, sensitivities by
+    the implicit function theorem, see ``discretize_with_jacobian``).
     qp_solver: casadi conic plugin; "hpipm" gets the OCP structure options. qp_fallback:
     solver tried in the same tick when the first fails (None: none).
     """
-    integrator: Literal["rk4", "irk_euler", "ros2"] = "ros2"
+    integrator: Literal["rk4", "irk_euler", "ros2", "radau3", "radau5"] = "ros2"
     substeps: int = 2
+    newton_iters: int = 3                 # radau*: Newton iterations, unrolled (fixed count)
     qp_solver: str = "hpipm"
     qp_options: dict = field(default_factory=dict)
     qp_fallback: Optional[str] = None
@@ -115,6 +119,75 @@ class SolverOptions:
     cache_dir: Optional[str] = None       # default $HIL_CACHE_DIR or ~/.cache/hil_runtime/codegen
     compiler: str = "gcc"
     cflags: tuple = ("-O3", "-fPIC", "-shared")
+
+
+def _radau_tableau(name: str):
+    if name == "radau3":
+        return np.array([[5 / 12, -1 / 12], [3 / 4, 1 / 4]]), np.array([3 / 4, 1 / 4])
+    r6 = np.sqrt(6.0)
+    A = np.array([[(88 - 7 * r6) / 360, (296 - 169 * r6) / 1800, (-2 + 3 * r6) / 225],
+                  [(296 + 169 * r6) / 1800, (88 + 7 * r6) / 360, (-2 - 3 * r6) / 225],
+                  [(16 - r6) / 36, (16 + r6) / 36, 1 / 9]])
+    return A, A[-1].copy()
+
+
+def _radau_step(model: Model, h: float, opts: SolverOptions) -> ca.Function:
+    """One Radau IIA step: (x, u, p) -> (x+, d x+/d[x; u]).
+
+    Stage derivatives K solve F(K) = K_i - f(x + h sum_j a_ij K_j) = 0 by ``newton_iters``
+    exact Newton iterations from K = 0 (the first iterate is the
+    linearly implicit step, right for stiff modes); the last iteration's matrix M = dF/dK also gives
+    the sensitivities dK/dz = M^-1 [df/dx, df/du]_i (implicit function theorem), so the
+    Jacobian costs one extra right-hand side block instead of AD through the iterations.
+    """
+    A, b = _radau_tableau(opts.integrator)
+    ns, nx, nu = len(b), model.nx, model.nu
+    x, u, p = model.x, model.u, model.p
+    fz = ca.Function("fjac", [x, u, p], [model.f, ca.jacobian(model.f, ca.vertcat(x, u))])
+    Is = ca.DM.eye(nx)
+    K = [ca.SX.zeros(nx)] * ns   # K = 0: first iterate = the linearly implicit (W-method) step
+    S = None
+    for it in range(max(1, opts.newton_iters)):
+        Fs, Js = [], []
+        for i in range(ns):
+            xi = x + h * sum(A[i, j] * K[j] for j in range(ns))
+            fi, Ji = fz(xi, u, p)
+            Fs.append(K[i] - fi)
+            Js.append(Ji)
+        M = ca.blockcat([[(Is if i == j else ca.DM.zeros(nx, nx)) - h * A[i, j] * Js[i][:, :nx]
+                          for j in range(ns)] for i in range(ns)])
+        last = it == max(1, opts.newton_iters) - 1
+        rhs = ca.vertcat(*Fs)
+        if last:
+            rhs = ca.horzcat(rhs, ca.vertcat(*Js))
+        sol = ca.solve(M, rhs)
+        dK = sol[:, 0]
+        K = [K[i] - dK[i * nx:(i + 1) * nx] for i in range(ns)]
+        if last:
+            S = sol[:, 1:]
+    x_next = x + h * sum(b[i] * K[i] for i in range(ns))
+    Jz = ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, nu)) + h * sum(b[i] * S[i * nx:(i + 1) * nx, :]
+                                                                   for i in range(ns))
+    return ca.Function("radau_step", [x, u, p], [x_next, Jz])
+
+
+def discretize_with_jacobian(model: Model, Ts: float, opts: SolverOptions) -> ca.Function:
+    """(x, u, p) -> (x_next, d x_next / d[x; u]) of one shooting interval.
+
+    radau*: chained step sensitivities (implicit function theorem); other integrators:
+    casadi AD of ``discretize``."""
+    x, u, p = model.x, model.u, model.p
+    nx = model.nx
+    if opts.integrator in ("radau3", "radau5"):
+        step = _radau_step(model, Ts / opts.substeps, opts)
+        xk, Jk = x, ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, model.nu))
+        for _ in range(opts.substeps):
+            xk, Js = step(xk, u, p)
+            Jk = Js[:, :nx] @ Jk + ca.horzcat(ca.DM.zeros(nx, nx), Js[:, nx:])
+        return ca.Function("phi_jac", [x, u, p], [xk, Jk], ["x", "u", "p"], ["x_next", "J"])
+    phi = discretize(model, Ts, opts)(x, u, p)
+    return ca.Function("phi_jac", [x, u, p], [phi, ca.jacobian(phi, ca.vertcat(x, u))],
+                       ["x", "u", "p"], ["x_next", "J"])
 
 
 def discretize(model: Model, Ts: float, opts: SolverOptions) -> ca.Function:
@@ -132,6 +205,9 @@ def discretize(model: Model, Ts: float, opts: SolverOptions) -> ca.Function:
         jac = ca.jacobian(model.f, x)
         step = ca.solve(ca.SX.eye(model.nx) - h * jac, h * model.f)
         one = ca.Function("irk_step", [x, ca.vertcat(u, p)], [x + step])
+    elif opts.integrator in ("radau3", "radau5"):
+        step = _radau_step(model, h, opts)
+        one = ca.Function("radau_x", [x, ca.vertcat(u, p)], [step(x, u, p)[0]])
     elif opts.integrator == "ros2":
         g = 1.0 + 1.0 / np.sqrt(2.0)
         f = ca.Function("f", [x, u, p], [model.f])
@@ -147,4 +223,4 @@ def discretize(model: Model, Ts: float, opts: SolverOptions) -> ca.Function:
     return ca.Function("phi", [x, u, p], [xs[:, -1]], ["x", "u", "p"], ["x_next"])
 
 
-__all__ = ["Model", "OCP", "SolverOptions", "discretize"]
+__all__ = ["Model", "OCP", "SolverOptions", "discretize", "discretize_with_jacobian"]

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
 from .codegen import compile_function, compiler_available
-from .ocp import OCP, SolverOptions, discretize
+from .ocp import OCP, SolverOptions, discretize_with_jacobian
 
 log = logging.getLogger("hil_runtime.nmpc")
 
@@ -53,12 +53,12 @@ def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
     Sz = ca.DM(np.diag(np.concatenate([sx, su])))
     x, u, p = m.x, m.u, m.p
     z = ca.vertcat(x, u)
-    phi = discretize(m, ocp.Ts, opts)(x, u, p)
+    phi, Jphi = discretize_with_jacobian(m, ocp.Ts, opts)(x, u, p)
     xn = ca.SX.sym("xn", nx)
     lbz, ubz = ca.SX.sym("lbz", nx + nu), ca.SX.sym("ubz", nx + nu)
     lh, uh = ca.SX.sym("lh", nh), ca.SX.sym("uh", nh)
     # stage: dynamics gap, Gauss-Newton cost, linearised h, bounds (all scaled)
-    G = ca.diag(ca.DM(1.0 / sx)) @ ca.jacobian(phi, z) @ Sz
+    G = ca.diag(ca.DM(1.0 / sx)) @ Jphi @ Sz
     gap = (phi - xn) / sx
     r = ocp.residual
     Jr = ca.jacobian(r, z) @ Sz
