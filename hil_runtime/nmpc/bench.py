@@ -100,7 +100,8 @@ def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = Tru
     veh = load_vehicle(resolve_config(Path(vehicle).stem, "vehicles"))
     cfg = load_traction_config(resolve_config("pre_nmpc" if preview else "nmpc", "controllers"))
     Ts = 0.25 / N
-    substeps = max(1, int(round(Ts / 0.001)))   # RK4 step 1 ms, as in the configs
+    h = cfg.step_s / cfg.substeps                 # the configured integration step [s]
+    substeps = max(1, int(round(Ts / h)))
     fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
     ctrl = TractionNMPC(cfg, veh, fmap, 0.01, horizon_steps=N, step_s=Ts, substeps=substeps, codegen=codegen)
     closed_loop(ctrl, 50)  # warm-up (allocations, caches)
