@@ -1,0 +1,30 @@
+# Pre-emptive braking DT-NMPC (paper section 4.1): double-track internal model, curvature preview
+# (17) on S_fut (10), speed limit (16), soft V and alpha_R constraints (15), cost (14).
+name: dt_nmpc
+horizon_steps: 17            # N; H_P = N * step_s = 3.4 s (paper, real time on the ZEBRA car)
+step_s: 0.2                  # T_s [s]
+weight_slack_V: 1.0e+3       # W_eps,V per (m/s)^2 of speed-limit violation
+weight_slack_alpha: 1.0e+5   # W_eps,alphaR per rad^2 of rear slip angle beyond alpha_R,max
+weight_torque: 1.0           # W_tau per (wheel-torque deviation from the driver / torque_scale_Nm)^2
+torque_scale_Nm: 1000.0      # [Nm] normalisation of the torque term
+safety_factor: 0.8           # F_s of (16), <= 1
+alpha_R_max_deg: 6.0         # alpha_R,max [deg]; runtime parameter (BrakingNMPC.set_alpha_R_max)
+mu_source: map               # map: FrictionMap at S_fut along the horizon | constant
+mu_constant: null            # for mu_source constant: this mu; null = the map at the current S
+steering: path               # path: atan(L K) + K_us V^2 K along the horizon | measured: road-wheel angle held
+tau_min_Nm: null             # [Nm] wheel-torque lower bound; null = -(friction brakes at max pressure + regen)
+V_veh_max_mps: null          # [m/s] V_veh,max of (16); null = vehicle max_speed_mps
+curvature_floor_1pm: 1.0e-4  # [1/m] |K| below this counts as straight in (16)
+use_regen: true              # braking torque: regenerative motor torque first, then friction brakes
+passthrough_margin_Nm: 1.0   # [Nm] tau_wh within this of the driver demand: driver's request unchanged
+reroll_threshold_Nm: 50.0    # [Nm] warm start clipped by more than this (driver demand dropped): states re-simulated
+tyre_model: combined         # combined (MF 5.2 weighting) | pure slip, no relaxation, quasi-static loads
+tyre_speed_floor_mps: 1.0    # [m/s] v0 of the slip regularisation sqrt(v_x^2 + v0^2)
+saturate_slip: true          # MF flat beyond the peak slip (no unstable wheel mode in the RTI linearisation)
+integrator: ros2             # L-stable Rosenbrock: the wheel-speed states are stiff at T_s = 0.2 s
+substeps: 2                  # per shooting interval (h = 0.1 s)
+qp_solver: hpipm
+qp_fallback: null            # e.g. qrqp: second QP solver tried in the same tick
+hessian_reg: 1.0e-6          # scaled Gauss-Newton Hessian regularisation
+codegen: true                # C code + gcc (cached), else pure casadi
+call_period_s: 0.0           # [s] 0 = the runtime's control period (10 ms base tick)

@@ -1,0 +1,235 @@
+"""Internal (prediction) model and OCP of the pre-emptive braking DT-NMPC (paper section 4.1).
+
+State  x = [S, V, beta, psi_dot, omega_FL, omega_FR, omega_RL, omega_RR]   (12)
+             (m, m/s, rad, rad/s, rad/s x4)
+Input  u = [tau_wh, eps_V, eps_alphaR]                                     (13)  (Nm, m/s, rad)
+Param  p = [K, mu, delta_meas, w_path, tau_wh_driver, regen_max]  per stage
+             (1/m, -, rad, -, Nm, Nm): K = K_ref,fut,n (17), mu = mu along the horizon,
+             w_path in [0, 1] blends the steering source (see below), regen_max >= 0 the
+             regenerative wheel-torque capacity of the driven axle, held over the horizon.
+
+Double-track model of vehicle-models.md 2.7 at the CoG, ISO 8855 axes:
+  V' = (Fx cos b + Fy sin b)/m,  b' = (-Fx sin b + Fy cos b)/(m V) - r,  r' = Mz/I_z,  S' = V,
+  front wheels steered by delta, body forces from the four tyre forces, aero drag on Fx.
+Steering over the horizon: delta = w_path (atan(L K) + K_us V^2 K) + (1 - w_path) delta_meas,
+  i.e. the kinematic + understeer steer a path-following driver needs at the predicted speed V
+  (K_us from the linear cornering stiffnesses at static load), or the measured angle held.
+Wheels: J_w w_j' = T_j - R F_x,j - R f_R F_z,j. Driven axle with an ideal open differential and
+  rigid half-shafts: the reflected motor + carrier inertia J_c = J_m i_g^2 + J_diff acts on the
+  axle's mean speed, so (w_L + w_R)' has inertia 2 J_w + J_c and (w_L - w_R)' has 2 J_w.
+Torque split of tau_wh (the controller's actuation split, made differentiable almost everywhere):
+  traction max(tau, 0) and regen max(min(tau, 0), -regen_max) on the driven axle (1/2 per wheel),
+  the rest min(tau, 0) - regen on the friction brakes with the vehicle's front/rear torque-per-bar
+  shares; the friction torque is multiplied by tanh(w R / v_b) (v_b = brake_v0_mps), so a locked
+  wheel stays near 0 instead of spinning backwards (regen through the open differential can
+  still drive an unloaded wheel backwards, as in the plant).
+Tyres: MF 5.2 of hil_runtime.models.tyre WITHOUT the plant's transient slip (relaxation length,
+  contact-patch damping) and with quasi-static loads: static + longitudinal transfer from
+  a_x ~ tau_wh/(m R) + lateral transfer from a_y ~ V r (front roll share chi), so there is no
+  algebraic loop; "combined" (default, friction-ellipse weighting G_xa, G_yk) or "pure" slip.
+  kappa = (w R - v_x,w)/sqrt(v_x,w^2 + v0^2), alpha = -atan(v_y,w / sqrt(v_x,w^2 + v0^2)).
+  With ``saturate_slip`` (default) both slips enter the MF through x / (1 + (x/x_peak)^4)^(1/4)
+  (x_peak = slip at the force peak, static load, mu = 1): the curves are unchanged in the linear
+  range (-1.5 % at half the peak slip) and flat instead of falling beyond the peak. This removes
+  the unstable (negative-slope) wheel-slip mode that made RTI linearisations at T_s = 0.2 s
+  explode when a predicted wheel locks or spins; the prediction then shows a spinning or
+  locking wheel as a sliding one at peak force, which is what the cost and constraints need.
+Left out relative to the sim_ecu plant: motor lag and pure delay, brake lag, half-shaft
+  compliance, tyre relaxation, filtered load transfer, motor torque/power envelope (the regen
+  capacity is a parameter), rolling-resistance smoothing near standstill.
+Rear-axle slip angle of the constraint (15): alpha_R = -atan((V sin b - b_r r)/(V cos b)).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..config.vehicle import VehicleParams
+from ..models.tyre import (combined_forces, lateral_coefficients, longitudinal_coefficients, peak_longitudinal_slip, pure_lateral_force,
+                           pure_longitudinal_force)
+from ..nmpc.ocp import OCP, Model
+
+G = 9.81
+NX, NU, NP = 8, 3, 6
+X_NAMES = ("S", "V", "beta", "psi_dot", "omega_FL", "omega_FR", "omega_RL", "omega_RR")
+P_NAMES = ("K_ref", "mu", "delta_meas", "w_path", "tau_wh_driver", "regen_max")
+
+
+def static_loads_N(veh: VehicleParams) -> tuple[float, float]:
+    """Static load of one front and one rear wheel [N]."""
+    c = veh.chassis
+    L = c.wheelbase_m
+    return c.mass_kg * G * c.cog_to_rear_axle_m / (2 * L), c.mass_kg * G * c.cog_to_front_axle_m / (2 * L)
+
+
+def understeer_gradient(veh: VehicleParams) -> float:
+    """K_us [rad/(m/s^2)] = m_F/C_F - m_R/C_R from the MF cornering stiffness at static load."""
+    c = veh.chassis
+    L = c.wheelbase_m
+    fzf, fzr = static_loads_N(veh)
+    bf, cf, df, _ = lateral_coefficients(veh.tyre, fzf, 1.0)
+    br, cr, dr, _ = lateral_coefficients(veh.tyre, fzr, 1.0)
+    CF, CR = 2 * float(bf * cf * df), 2 * float(br * cr * dr)
+    return c.mass_kg * c.cog_to_rear_axle_m / L / CF - c.mass_kg * c.cog_to_front_axle_m / L / CR
+
+
+def brake_front_share(veh: VehicleParams) -> float:
+    b = veh.brakes
+    return b.front_torque_per_bar_Nm / (b.front_torque_per_bar_Nm + b.rear_torque_per_bar_Nm)
+
+
+def peak_slips(veh: VehicleParams) -> tuple[float, float]:
+    """(kappa_peak, alpha_peak [rad]) of the MF curves at the average static load, mu = 1."""
+    fz = 0.5 * sum(static_loads_N(veh))
+    kp = peak_longitudinal_slip(veh.tyre, fz, 1.0)
+    al = np.radians(np.linspace(0.5, 25.0, 491))
+    fy = [float(pure_lateral_force(veh.tyre, a, fz, 1.0)) for a in al]
+    return kp, float(al[int(np.argmax(fy))])
+
+
+def longitudinal_slip_stiffness(tyre, fz):
+    """C_x = dF_x/dkappa at kappa = 0 [N] (MF: B C D)."""
+    b, c, d, _ = longitudinal_coefficients(tyre, fz, 1.0)
+    return b * c * d
+
+
+def _saturate(x, peak):
+    """x / (1 + (x/peak)^4)^(1/4): ~x well below the peak, -> +-peak beyond (smooth, monotone)."""
+    q = (x / peak) ** 2
+    return x / (1.0 + q * q) ** 0.25
+
+
+def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps: float = 1.0,
+                  brake_v0_mps: float = 0.5, saturate_slip: bool = True, slip_lag_floor_s: float = 0.0):
+    """(Model, alpha_R expression) of the double-track prediction model."""
+    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+    V, beta, r, w = x[1], x[2], x[3], x[4:8]
+    tau = u[0]
+    K, mu, d_meas, w_path, regen_max = p[0], p[1], p[2], p[3], p[5]
+    c, wh, dl = veh.chassis, veh.wheel, veh.driveline
+    m, Iz, a, b, h = c.mass_kg, c.yaw_inertia_kgm2, c.cog_to_front_axle_m, c.cog_to_rear_axle_m, c.cog_height_m
+    L, tF, tR, chi = a + b, c.track_front_m, c.track_rear_m, c.roll_stiffness_front_share
+    R, Jw, fR = wh.radius_m, wh.inertia_kgm2, wh.rolling_resistance_coeff
+    Jc = veh.motor.inertia_kgm2 * dl.gear_ratio ** 2 + dl.differential_inertia_kgm2
+    kus = understeer_gradient(veh)
+    k_pk, a_pk = peak_slips(veh)
+    delta = w_path * (ca.atan(L * K) + kus * V * V * K) + (1 - w_path) * d_meas
+    # torque split
+    t_drive = ca.fmax(tau, 0) + ca.fmax(ca.fmin(tau, 0), -regen_max)
+    t_fric = ca.fmin(tau, 0) - ca.fmax(ca.fmin(tau, 0), -regen_max)
+    phi_f = brake_front_share(veh)
+    front_driven = dl.driven_axle == "front"
+    T = [0.5 * phi_f * t_fric] * 2 + [0.5 * (1 - phi_f) * t_fric] * 2
+    Tb = list(T)
+    for j in ((0, 1) if front_driven else (2, 3)):
+        T[j] = T[j] + 0.5 * t_drive
+    # quasi-static loads
+    ax, ay = tau / (m * R), V * r
+    fzf0, fzr0 = static_loads_N(veh)
+    dlon = m * ax * h / (2 * L)
+    dyf, dyr = m * ay * h / tF * chi, m * ay * h / tR * (1 - chi)
+    fz = [fzf0 - dlon - dyf, fzf0 - dlon + dyf, fzr0 + dlon - dyr, fzr0 + dlon + dyr]
+    fz = [ca.fmax(f, 0.05 * fzf0) for f in fz]
+    # wheel-centre velocities (body frame) -> wheel frame
+    vx, vy = V * ca.cos(beta), V * ca.sin(beta)
+    pos = [(a, tF / 2), (a, -tF / 2), (-b, tR / 2), (-b, -tR / 2)]
+    cd, sd = ca.cos(delta), ca.sin(delta)
+    fxb, fyb, fxw = [], [], []
+    for j, (px, py) in enumerate(pos):
+        vxc, vyc = vx - r * py, vy + r * px
+        if j < 2:
+            vxw, vyw = vxc * cd + vyc * sd, -vxc * sd + vyc * cd
+        else:
+            vxw, vyw = vxc, vyc
+        den = ca.sqrt(vxw * vxw + tyre_v0_mps ** 2)
+        kappa = (w[j] * R - vxw) / den
+        alpha = -ca.atan(vyw / den)
+        if saturate_slip:
+            kappa, alpha = _saturate(kappa, k_pk), _saturate(alpha, a_pk)
+        if tyre_model == "combined":
+            fx, fy = combined_forces(veh.tyre, kappa, alpha, fz[j], mu)
+        else:
+            fx, fy = pure_longitudinal_force(veh.tyre, kappa, fz[j], mu), pure_lateral_force(veh.tyre, alpha, fz[j], mu)
+        fxw.append(fx)
+        if j < 2:
+            fxb.append(fx * cd - fy * sd)
+            fyb.append(fx * sd + fy * cd)
+        else:
+            fxb.append(fx)
+            fyb.append(fy)
+    ae = veh.aero
+    Fx = sum(fxb) - 0.5 * ae.air_density_kg_per_m3 * ae.drag_coefficient * ae.frontal_area_m2 * V * V
+    Fy = sum(fyb)
+    Mz = a * (fyb[0] + fyb[1]) - b * (fyb[2] + fyb[3]) + tF / 2 * (fxb[1] - fxb[0]) + tR / 2 * (fxb[3] - fxb[2])
+    Vdot = (Fx * ca.cos(beta) + Fy * ca.sin(beta)) / m
+    bdot = (-Fx * ca.sin(beta) + Fy * ca.cos(beta)) / (m * ca.fmax(V, 1.0)) - r
+    rdot = Mz / Iz
+    # friction brake torque opposes rotation (smooth sign: a locked wheel stays near 0, never reverses)
+    T = [T[j] + Tb[j] * (ca.tanh(w[j] * R / brake_v0_mps) - 1.0) for j in range(4)]
+    rest = [T[j] - R * fxw[j] - R * fR * fz[j] for j in range(4)]
+    # slip-lag floor: inertia J + J_extra, J_extra = tau_floor R^2 C_x / V, acting on the wheel's
+    # acceleration RELATIVE to rolling with the car (V'/R): the quasi-static slip (w' = V'/R
+    # <=> J w' = T - R F_x - ...) is unchanged, the slip time constant J V/(R^2 C_x) becomes
+    # J V/(R^2 C_x) + tau_floor (0: the plain wheel equation).
+    cxf, cxr = (float(longitudinal_slip_stiffness(veh.tyre, f)) for f in (fzf0, fzr0))
+    vreg = ca.sqrt(V * V + 1.0)
+    jx = [slip_lag_floor_s * R * R * c_ / vreg for c_ in (cxf, cxf, cxr, cxr)]
+    roll = Vdot / R
+    wdot = [roll + (rest[j] - Jw * roll) / (Jw + jx[j]) for j in range(4)]
+    i, k = (0, 1) if front_driven else (2, 3)
+    jm = 2 * Jw + Jc                                  # mean-speed mode of the driven axle (open diff)
+    ssum = roll + (rest[i] + rest[k] - jm * roll) / (jm + jx[i] + jx[k])
+    sdif = (rest[i] - rest[k]) / (2 * Jw + jx[i] + jx[k])
+    wdot[i], wdot[k] = ssum + sdif, ssum - sdif
+    f = ca.vertcat(V, Vdot, bdot, rdot, *wdot)
+    alpha_R = -ca.atan((vy - b * r) / ca.sqrt(vx * vx + tyre_v0_mps ** 2))
+    model = Model(x=x, u=u, p=p, f=f, name=f"dt_{veh.name}_{tyre_model}",
+                  x_names=X_NAMES, x_units=("m", "m/s", "rad", "rad/s") + ("rad/s",) * 4,
+                  u_names=("tau_wh", "eps_V", "eps_alphaR"), u_units=("Nm", "m/s", "rad"),
+                  p_names=P_NAMES, p_units=("1/m", "-", "rad", "-", "Nm", "Nm"))
+    return model, alpha_R
+
+
+def braking_ocp(veh: VehicleParams, N: int, Ts: float, *, weight_slack_V: float, weight_slack_alpha: float,
+                weight_torque: float, torque_scale_Nm: float, tau_min_Nm: float,
+                tyre_model: str = "combined", tyre_v0_mps: float = 1.0, saturate_slip: bool = True) -> OCP:
+    """OCP (4), (14), (15). Cost 1/2 sum W_epsV eps_V^2 + W_epsA eps_aR^2 + W_tau ((tau_d - tau)/scale)^2.
+    h = [V - eps_V, alpha_R - eps_aR, alpha_R + eps_aR] with per-stage bounds set each tick:
+    h_0 <= V_max,fut,n;  h_1 <= alpha_R,max;  h_2 >= -alpha_R,max  (|alpha_R| - eps <= max)."""
+    model, alpha_R = braking_model(veh, tyre_model, tyre_v0_mps, saturate_slip=saturate_slip)
+    x, u, p = model.x, model.u, model.p
+    residual = ca.vertcat(u[1], u[2], (p[4] - u[0]) / torque_scale_Nm)
+    h = ca.vertcat(x[1] - u[1], alpha_R - u[2], alpha_R + u[2])
+    big = 100.0   # finite "infinity" (hpipm dislikes 1e8)
+    v_veh = veh.max_speed_mps
+    w0 = v_veh / veh.wheel.radius_m
+    return OCP(model=model, N=N, Ts=Ts, residual=residual,
+               weights=np.array([weight_slack_V, weight_slack_alpha, weight_torque], float),
+               lbu=np.array([tau_min_Nm, 0.0, 0.0]), ubu=np.array([0.0, big, 10.0]),
+               h=h, lh=np.array([-big, -big, -0.1]), uh=np.array([v_veh, 0.1, big]),
+               x_scale=np.array([10.0, 5.0, 0.05, 0.3] + [0.2 * w0] * 4),
+               u_scale=np.array([torque_scale_Nm, 0.5, 0.02]), h_scale=np.array([1.0, 0.02, 0.02]))
+
+
+def alpha_R_function(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps: float = 1.0) -> ca.Function:
+    """alpha_R(x) [rad] as a casadi Function (for the prediction output)."""
+    model, alpha_R = braking_model(veh, tyre_model, tyre_v0_mps)
+    return ca.Function("alpha_R", [model.x], [alpha_R])
+
+
+def regen_capacity_Nm(veh: VehicleParams, speed_mps: float) -> float:
+    """Regenerative wheel torque available [Nm, >= 0] at vehicle speed: i_g min(|T_min|, P_max/w_m)."""
+    ig = veh.driveline.gear_ratio
+    w_m = max(abs(speed_mps), 0.1) / veh.wheel.radius_m * ig
+    return ig * min(abs(veh.motor.min_torque_Nm), veh.motor.max_power_W / w_m)
+
+
+def max_friction_brake_torque_Nm(veh: VehicleParams, pressure_bar: float | None = None) -> float:
+    b = veh.brakes
+    p = b.max_pressure_bar if pressure_bar is None else pressure_bar
+    return 2.0 * (b.front_torque_per_bar_Nm + b.rear_torque_per_bar_Nm) * p
+
+
+__all__ = ["braking_model", "braking_ocp", "alpha_R_function", "understeer_gradient", "static_loads_N",
+           "regen_capacity_Nm", "peak_slips", "max_friction_brake_torque_Nm", "brake_front_share", "NX", "NU", "NP",
+           "X_NAMES", "P_NAMES"]

@@ -1,0 +1,153 @@
+"""DT-NMPC `dt_nmpc` (pre-emptive braking): prediction model, actuation split, closed loop on the
+U-turn (Twizy) and ISO 3888-2 (TELL EV) with the simulated vehicle ECU in lockstep.
+
+The closed-loop runs use the pure-casadi backend (codegen off) so a cold compiler cache does not
+cost minutes; the maths is identical to the generated code.
+"""
+import math
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from hil_runtime.config.scenario import load_scenario
+from hil_runtime.config.vehicle import load_vehicle
+from hil_runtime.control.base import ControlInput
+from hil_runtime.control.braking import make_braking_controller, speed_limit_mps
+from hil_runtime.control.braking_model import braking_model, regen_capacity_Nm
+from hil_runtime.estimation.estimate import DriverDemand, Estimate
+from hil_runtime.nmpc.ocp import SolverOptions, discretize
+from hil_runtime.preview.friction import FrictionMap
+from hil_runtime.session import run_lockstep
+from hil_runtime.track.trackfile import load_track
+
+ROOT = Path(__file__).resolve().parents[1]
+TWIZY = load_vehicle(ROOT / "configs/vehicles/zebra_twizy.yaml")
+TELL = load_vehicle(ROOT / "configs/vehicles/tell_ev.yaml")
+NOCG = {"codegen": False}
+
+
+def test_prediction_model_ros2_matches_fine_rk4_while_braking_in_a_curve():
+    """The stiff wheel states: ros2 with 2 substeps of 0.1 s against RK4 with 400 substeps,
+    TELL car at 20 m/s braking with 500 Nm through a 33 m radius curve, 17 steps of 0.2 s."""
+    m, aR = braking_model(TELL)
+    fa = ca.Function("a", [m.x], [aR])
+    R = TELL.wheel.radius_m
+    x0 = np.array([0.0, 20.0, 0.0, 0.0] + [20.0 / R] * 4)
+    p = np.array([0.03, 1.0, 0.0, 1.0, -500.0, regen_capacity_Nm(TELL, 20.0)])
+    u = np.array([-500.0, 0.0, 0.0])
+
+    def roll(opts):
+        phi, x, xs = discretize(m, 0.2, opts), x0.copy(), [x0]
+        for _ in range(17):
+            x = np.array(phi(x, u, p)).ravel()
+            xs.append(x)
+        return np.array(xs)
+
+    ref = roll(SolverOptions(integrator="rk4", substeps=400))
+    got = roll(SolverOptions(integrator="ros2", substeps=2))
+    assert 12.0 < ref[-1, 1] < 16.0                       # it really decelerates (V [m/s])
+    assert 0.3 < ref[-1, 3] < 0.5                          # and turns: yaw rate ~ V K
+    assert np.abs(got[:, 1] - ref[:, 1]).max() < 0.05      # V [m/s]
+    assert np.degrees(np.abs(got[:, 2] - ref[:, 2]).max()) < 0.5   # beta [deg]
+    a_ref = np.array([float(fa(x)) for x in ref])
+    a_got = np.array([float(fa(x)) for x in got])
+    assert np.degrees(np.abs(a_got - a_ref).max()) < 0.5  # alpha_R [deg]
+    explicit = roll(SolverOptions(integrator="rk4", substeps=2))   # the stiff wheels break RK4
+    assert np.abs(explicit[:, 4:] - ref[:, 4:]).max() > 10 * np.abs(got[:, 4:] - ref[:, 4:]).max()
+
+
+def test_speed_limit_driver_torque_and_actuation_split():
+    assert speed_limit_mps([0.0, 0.1], [1.0, 1.0], 0.8, 22.2) == pytest.approx([22.2, math.sqrt(0.8 * 9.81 / 0.1)])
+    track = load_track(ROOT / "configs/tracks/u_turn.yaml", vehicle_width_m=TWIZY.chassis.width_m)
+    c = make_braking_controller(TWIZY, FrictionMap([(0.0, 1.0)]), track.path, overrides=NOCG)
+    b = TWIZY.brakes
+    per_bar = 2 * (b.front_torque_per_bar_Nm + b.rear_torque_per_bar_Nm)
+    assert c.driver_wheel_torque_Nm(40.0, 10.0) == pytest.approx(40 * 9.23 - 15.0 * per_bar)
+    assert c.split(300.0, 10.0) == pytest.approx((300 / 9.23, 0.0))
+    regen = regen_capacity_Nm(TWIZY, 10.0)                  # power-limited at 10 m/s
+    assert regen == pytest.approx(9.23 * min(57.0, 13000.0 / (10 / 0.28 * 9.23)))
+    assert c.split(-0.5 * regen, 10.0) == pytest.approx((-0.5 * regen / 9.23, 0.0))
+    mot, p = c.split(-regen - 300.0, 10.0)
+    assert mot == pytest.approx(-regen / 9.23) and p == pytest.approx(300.0 / per_bar)
+    c.set_alpha_R_max(math.radians(3.0))
+    assert c.solver.UH[1, 0] == pytest.approx(math.radians(3.0)) and c.solver.LH[2, -1] == pytest.approx(-math.radians(3.0))
+    # a steady 11 m/s on the entry straight, curve 23.5 m ahead: the first solve already cuts torque,
+    # a few RTI iterations on the same data bring the plan within the speed limit (16)
+    R = TWIZY.wheel.radius_m
+    est = Estimate(speed_mps=11.0, distance_m=5.0, wheel_speed_rad_s=(11 / R,) * 4,
+                   valid={"speed_mps": True, "wheel_speed_rad_s": True})
+    drv = DriverDemand(motor_torque_Nm=40.0, valid=True)
+    outs = [c.step(ControlInput(t_s=0.0, estimate=est, driver=drv)) for _ in range(8)]
+    assert all(o.solver_status == 0 for o in outs)
+    out = outs[-1]
+    assert out.info["tau_wh_Nm"] < 0.0 < out.info["tau_wh_driver_Nm"]
+    assert out.motor_torque_Nm < 0.0                       # regenerative braking first
+    pr = out.prediction
+    assert pr["V_max_mps"].min() == pytest.approx(math.sqrt(0.8 * 9.81 / 0.1))
+    assert np.max(pr["V_mps"][:-1] - pr["V_max_mps"][:-1]) < 0.3
+
+
+@pytest.fixture(scope="module")
+def u_turn_runs(tmp_path_factory):
+    sc = load_scenario("u_turn")
+    out = tmp_path_factory.mktemp("u_turn")
+    return {"sc": sc, "passive": run_lockstep(sc, "passive", out / "passive"),
+            "dt_nmpc": run_lockstep(sc, "dt_nmpc", out / "dt_nmpc", controller_overrides=NOCG)}
+
+
+def test_u_turn_passive_is_too_fast_and_leaves_the_lane(u_turn_runs):
+    m = u_turn_runs["passive"].summary["metrics"]
+    assert m["entry_speed_mps"] == pytest.approx(12.2, abs=0.6)          # accelerated from 20 km/h
+    assert m["max_speed_course_kph"] > 38.0
+    assert m["left_lane"] and m["max_lateral_deviation_m"] > 3.0
+    assert math.isnan(m["intervention_onset_s_m"])
+
+
+def test_u_turn_dt_nmpc_pre_empts_the_curve_and_stays_in_lane(u_turn_runs):
+    r = u_turn_runs["dt_nmpc"]
+    m, rt = r.summary["metrics"], r.runtime
+    arc0, arc1 = m["course_start_s_m"], m["course_end_s_m"]            # 28.5, 59.9 m
+    assert m["intervention_onset_s_m"] < arc0 - 10.0                    # well before the curve (paper ~14 m)
+    assert m["max_V_minus_Vmax_course_mps"] <= 0.5                     # V within 0.5 m/s of V_max (16) or below
+    assert m["max_speed_course_kph"] < 33.0
+    assert not m["left_lane"] and m["max_lateral_deviation_m"] < 0.5
+    assert arc1 - 3.0 < m["intervention_release_s_m"] < arc1 + 5.0      # released at the curve's end (paper ~60 m)
+    assert r.truth["speed_mps"][-1] > m["max_speed_course_mps"] + 1.0   # the driver accelerates again
+    assert np.all(rt["solver_status"][5:] == 0) and np.all(rt["mode"][5:] == 1)
+
+
+@pytest.fixture(scope="module")
+def iso_runs(tmp_path_factory):
+    sc = load_scenario("iso3888_2")
+    out = tmp_path_factory.mktemp("iso")
+    return {a: run_lockstep(sc, "dt_nmpc", out / f"a{a:g}", controller_overrides={**NOCG, "alpha_R_max_deg": a})
+            for a in (3.0, 6.0, 9.0)}
+
+
+def test_iso3888_2_dt_nmpc_brakes_before_the_course_and_completes_it(iso_runs):
+    r = iso_runs[6.0]
+    m = r.summary["metrics"]
+    assert m["intervention_onset_s_m"] < m["course_start_s_m"] - 20.0   # braking starts on the approach
+    assert m["entry_speed_kph"] < 70.0                                   # from 85 km/h
+    assert m["final_s_m"] > m["course_end_s_m"]
+    assert m["max_V_minus_Vmax_course_mps"] <= 0.5
+    assert m["max_abs_beta_deg"] < 3.0 and m["max_abs_alpha_R_deg"] < 6.0 + 0.5
+    assert np.all(r.runtime["solver_status"][5:] == 0)
+
+
+@pytest.mark.xfail(strict=True, reason="configs/tracks/iso3888_2.yaml lets the body clear the cones by only "
+                   "body_margin_m = 0.05 m; the sim driver's tracking error is 0.2-0.3 m at ~55 km/h (>= 0.05 m "
+                   "even at 36 km/h passive), so cones are touched although the car is slow and stable")
+def test_iso3888_2_dt_nmpc_hits_no_cone(iso_runs):
+    assert iso_runs[6.0].summary["metrics"]["cones_hit"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason="with F_s = 0.8 the speed limit (16) on the ISO reference line "
+                   "(K up to 0.043 1/m -> V_max 13.5 m/s) binds before alpha_R does (|alpha_R| < 3.5 deg), "
+                   "so alpha_R,max = 3, 6, 9 deg give the same run; the paper's Fig. 5 trend is not reproduced")
+def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_9deg_largest_beta(iso_runs):
+    m3, m9 = iso_runs[3.0].summary["metrics"], iso_runs[9.0].summary["metrics"]
+    assert m3["entry_speed_kph"] < m9["entry_speed_kph"] - 1.0
+    assert m9["max_abs_beta_deg"] > m3["max_abs_beta_deg"] + 0.5
