@@ -49,6 +49,15 @@ class SlipReferenceTable:
              + (1 - a) * b * tab[j + 1, i] + a * b * tab[j + 1, i + 1])
         return v if v.ndim else float(v)
 
+    def row_at(self, fz_N: float) -> np.ndarray:
+        """sigma_ref over the mu grid at one load (bilinear in fz, clamped): for np.interp over mu."""
+        gf = np.asarray(self.fz_N)
+        tab = np.asarray(self.sigma_ref)
+        fz = min(max(float(fz_N), gf[0]), gf[-1])
+        j = min(max(int(np.searchsorted(gf, fz, side="right")) - 1, 0), len(gf) - 2)
+        b = (fz - gf[j]) / (gf[j + 1] - gf[j])
+        return (1 - b) * tab[j] + b * tab[j + 1]
+
     def casadi_expr(self, mu, fz_N):
         """The same bilinear interpolation as a casadi SX expression of scalars mu, fz_N."""
         mu_c = ca.fmin(ca.fmax(mu, self.mu[0]), self.mu[-1])

@@ -100,6 +100,7 @@ class TractionNMPC:
         self._ub = np.array([self._tmax, 1.0, 1.0])
         self._lb = np.zeros(3)
         self._S = np.zeros(N + 1)
+        self._mu_grid = np.asarray(self.table.mu, float)
         # delay compensation of the initial state (pairs with eq. 11): with dx_delay = V dt_delay the
         # OCP's node 0 is t + dt_delay, so x_in is the measured state propagated over dt_delay with
         # the internal model and the requests already sent (they are in the powertrain's pipe).
@@ -223,7 +224,7 @@ class TractionNMPC:
         if not self.cfg.preview:
             Sfut = S + V * self.t_fut
         pred = {"t_s": inp.t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
-                "sigma_ref": self.table.value(mu, np.full(self.N + 1, fzl)),
+                "sigma_ref": np.interp(mu, self._mu_grid, self.table.row_at(fzl)),
                 "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[0].copy(),
                 "eps_FL": U[1].copy(), "eps_FR": U[2].copy()}
         info = dict(sol.last_info)

@@ -95,7 +95,7 @@ def front_loads_N(veh: VehicleParams, ax_mps2: float) -> tuple[float, float]:
     L = c.wheelbase_m
     static = c.mass_kg * G * c.cog_to_rear_axle_m / (2.0 * L)
     fz = static - c.mass_kg * ax_mps2 * c.cog_height_m / (2.0 * L)
-    fz = float(np.clip(fz, 0.3 * static, 1.7 * static))
+    fz = min(max(fz, 0.3 * static), 1.7 * static)
     return fz, fz
 
 

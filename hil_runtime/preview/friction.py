@@ -43,8 +43,11 @@ class FrictionMap:
     def mu_at(self, s_m) -> np.ndarray:
         """mu at distances ``s_m`` (scalar or array) [-]."""
         s = np.atleast_1d(np.asarray(s_m, dtype=float))
-        idx = np.searchsorted(self._starts, s, side="right") - 1
-        mu = np.where(idx >= 0, self._mus[np.clip(idx, 0, None)], self._first_mu)
+        # before the first start the first mu holds: index 0 covers (-inf, starts[1])
+        idx = np.searchsorted(self._starts, s, side="right")
+        idx -= 1
+        np.maximum(idx, 0, out=idx)
+        mu = self._mus[idx]
         for p in self._patches.values():
             inside = (s >= p.start_m) & (s < p.start_m + p.length_m)
             mu = np.where(inside, p.mu, mu)
