@@ -8,9 +8,10 @@ from hil_runtime.config.scenario import FrictionConfig, V2XPatchEvent, load_scen
 from hil_runtime.session import run_lockstep
 
 
-def _run(tmp_path, ctrl, delay_s=0.1, **sc_kw):
+def _run(tmp_path, ctrl, delay_s=0.1, overrides=None, **sc_kw):
     sc = load_scenario("mu_step", duration_s=sc_kw.pop("duration_s", 2.0), powertrain_delay_s=delay_s, **sc_kw)
-    return run_lockstep(sc, ctrl, tmp_path / f"{ctrl}_{delay_s}")
+    tag = "_".join(f"{k}{v}" for k, v in (overrides or {}).items())
+    return run_lockstep(sc, ctrl, tmp_path / f"{ctrl}_{delay_s}{tag}", controller_overrides=overrides)
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +32,19 @@ def test_passive_and_nmpc_spin(must_show):
 
 
 def test_delay_sweep_trend(tmp_path):
+    """N = 10, delays 0 / 100 / 200 ms: pre_nmpc flat (< 0.02 apart), nmpc grows with the delay."""
     pk = {c: [_run(tmp_path, c, d).summary["metrics"]["peak_front_slip_after_drop"] for d in (0.0, 0.1, 0.2)]
           for c in ("nmpc", "pre_nmpc")}
     assert pk["nmpc"][0] < pk["nmpc"][1] < pk["nmpc"][2]
-    assert abs(pk["pre_nmpc"][1] - pk["pre_nmpc"][0]) < 0.02
-    # 200 ms: the pre-emptive controller degrades (measured 0.16), still far below nmpc (0.76)
-    assert pk["pre_nmpc"][2] < 0.5 * pk["nmpc"][2]
+    assert max(pk["pre_nmpc"]) - min(pk["pre_nmpc"]) < 0.02
+    assert max(pk["pre_nmpc"]) < 0.05
+
+
+def test_constant_speed_preview_degrades_with_delay(tmp_path):
+    """The paper's constant-speed S_fut (10) under full-throttle acceleration: the cut comes late at 200 ms."""
+    ov = {"preview_kinematics": "constant_speed"}
+    slow = [_run(tmp_path, "pre_nmpc", d, ov).summary["metrics"]["peak_front_slip_after_drop"] for d in (0.0, 0.2)]
+    assert slow[1] > slow[0] + 0.05
 
 
 def test_v2x_patch_moves_the_torque_cut(tmp_path):

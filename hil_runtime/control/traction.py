@@ -3,6 +3,12 @@
 One implementation (paper section 3.1); ``TractionNMPCConfig.preview`` switches:
 - preview on:  mu_fut = mu_map(S_fut + dx_delay), S_fut = S + V t_fut (10), dx_delay = V dt_delay (11);
 - preview off: mu_fut = mu_map(S) on every node, dx_delay = 0.
+Two additions, both config switches: (a) the delay predictor: the measured state is propagated
+over dt_delay with the internal model and the requests already in the powertrain's pipe, so
+node 0 of the OCP is t + dt_delay, where (11) already puts the friction map; (b)
+``preview_kinematics: constant_acceleration`` extrapolates S_fut and dx_delay with the measured
+a_x (>= 0) as well as V: at full throttle (a_x ~ 4 m/s^2) the paper's constant-speed form places
+the drop 0.25 m (100 ms delay) to 0.4 m (200 ms) too far ahead and the cut comes too late.
 mu_fut feeds sigma_ref(mu, F_z) (8) and the tyre model of the prediction (see
 ``traction_model`` for exactly what the internal model contains). Cost (5), constraints (6)-(7).
 The motor request is the first input of the RTI solution, clipped to [0, tau_m_driver].
@@ -43,6 +49,11 @@ class TractionNMPCConfig:
     slip_smoothing_m2ps2: float = 0.1          # e0 in sigma = s w R / ((w R)^2 + e0)
     tyre_speed_floor_mps: float = 0.5          # v0 in kappa = s / sqrt(V^2 + v0^2)
     map_offset_m: float = 0.0                  # friction looked up at S + offset (front contact patch)
+    # S_fut of (10) and dx_delay of (11): "constant_speed" is the paper's V(k) extrapolation;
+    # "constant_acceleration" adds 1/2 a_x t^2 (a_x measured, >= 0). Under full throttle (a_x ~ 4
+    # m/s^2) the constant-speed preview places the mu drop 0.25 m (100 ms delay) to 0.4 m (200 ms)
+    # too far ahead, so the torque cut comes late and grows with the delay; see README.
+    preview_kinematics: str = "constant_acceleration"
     use_measured_ax: bool = True               # load transfer from measured a_x (else driver torque)
     integrator: str = "rk4"                    # "rk4" | "ros2" | "irk_euler" | "radau3" | "radau5"
     substeps: int = 10                         # per shooting interval
@@ -61,6 +72,8 @@ class TractionNMPCConfig:
             return ("horizon_steps", "expected >= 2")
         if self.step_s <= 0:
             return ("step_s", "expected > 0")
+        if self.preview_kinematics not in ("constant_speed", "constant_acceleration"):
+            return ("preview_kinematics", "expected constant_speed or constant_acceleration")
         if self.integrator not in ("rk4", "ros2", "irk_euler", "radau3", "radau5"):
             return ("integrator", "expected rk4, ros2, irk_euler, radau3 or radau5")
         if self.substeps < 1:
@@ -101,6 +114,8 @@ class TractionNMPC:
         self._lb = np.zeros(3)
         self._S = np.zeros(N + 1)
         self._mu_grid = np.asarray(self.table.mu, float)
+        self._preview_accel = cfg.preview_kinematics == "constant_acceleration"
+        self._accel_now = 0.0
         # delay compensation of the initial state (pairs with eq. 11): with dx_delay = V dt_delay the
         # OCP's node 0 is t + dt_delay, so x_in is the measured state propagated over dt_delay with
         # the internal model and the requests already sent (they are in the powertrain's pipe).
@@ -145,7 +160,8 @@ class TractionNMPC:
         """x after dt_delay from x0 under the requests of the last dt_delay (oldest first)."""
         UP = self._UP
         UP[0] = self._req_hist
-        UP[3] = self.friction.mu_at(S_front + V * self._pred_t)
+        a = self._accel_now
+        UP[3] = self.friction.mu_at(S_front + V * self._pred_t + 0.5 * a * self._pred_t ** 2)
         UP[4], UP[5], UP[6] = fzl, fzr, tau_d
         self._pred_x0[:] = x0
         self._pred_eval()
@@ -154,6 +170,14 @@ class TractionNMPC:
             return x0
         xp[0] = min(max(xp[0], 0.0), self._tmax)
         return xp
+
+    def _accel(self, est) -> float:
+        """Acceleration used to extrapolate S over the preview (0: the paper's constant speed, eq. 10)."""
+        a = 0.0
+        if self._preview_accel and est.is_valid("ax_mps2"):
+            a = max(0.0, float(est.ax_mps2))
+        self._accel_now = a
+        return a
 
     def _remember(self, tau):
         if self._nd > 0:
@@ -188,8 +212,12 @@ class TractionNMPC:
         # preview (9)-(11)
         Sfut = self._S
         if self.cfg.preview:
-            np.multiply(self.t_fut, V, out=Sfut)
-            Sfut += S + V * self._dt_delay + self.cfg.map_offset_m
+            a = self._accel(est)
+            tt = self.t_fut + self._dt_delay
+            np.multiply(tt, V, out=Sfut)
+            if a:
+                Sfut += 0.5 * a * tt * tt
+            Sfut += S + self.cfg.map_offset_m
             mu = self.friction.mu_at(Sfut)
         else:
             Sfut[:] = S + self.cfg.map_offset_m
