@@ -29,8 +29,8 @@ def bench_loop(repeats: int = 3) -> None:
               "  target >= 5x")
 
 
-def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 3) -> None:
-    """Runtime tick cost in the real closed loop with everything recorded vs --rerun off, same run."""
+def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 2) -> None:
+    """Runtime tick cost in the real closed loop paced at 100 Hz, everything recorded vs --rerun off."""
     import numpy as np
 
     from .config.scenario import load_scenario
@@ -41,9 +41,10 @@ def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 3) ->
         run_lockstep(sc, controller, Path(d) / "warmup")
         for i in range(repeats):
             for mode in ("off", "save"):   # interleaved so machine load hits both alike
-                r = run_lockstep(sc, controller, Path(d) / f"{mode}{i}", rerun=mode, keep_node=True)
+                r = run_lockstep(sc, controller, Path(d) / f"{mode}{i}", rerun=mode, keep_node=True, pace_s=0.01)
                 res[mode].extend(r.node.tick_exec)
-    print(f"runtime tick cost at 100 Hz, {controller} on mu_step, {repeats} interleaved runs each (us per tick):")
+    print(f"runtime tick cost, lockstep paced at 100 Hz, {controller} on mu_step, {repeats} interleaved runs each "
+          "(us per tick, includes the recorder's calls on the control thread):")
     med = {}
     for mode, xs in res.items():
         a = np.asarray(xs) * 1e6

@@ -40,8 +40,11 @@ class RunResult:
 
 def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "off",
                  controller_overrides: dict | None = None, bus_log_name: str = "bus.log",
-                 progress=None, keep_node: bool = False) -> RunResult:
-    """Run ``sc`` with ``controller`` for its duration; returns traces and the summary."""
+                 progress=None, keep_node: bool = False, pace_s: float | None = None) -> RunResult:
+    """Run ``sc`` with ``controller`` for its duration; returns traces and the summary.
+
+    ``pace_s``: hold each tick to this wall period (e.g. 0.01: lockstep paced at 100 Hz, as a
+    real-time run would be; results are the same, only the timing figures change)."""
     from sim_ecu.build import build_sim  # composition point: the runtime itself never imports sim_ecu
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -67,11 +70,15 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
                                     controller_overrides=controller_overrides)
             sim = build_sim(sc, bus=sim_bus, protocol=protocol, lockstep=True, recorder=recorder_sim,
                             vehicle=vehicle, track=track)
+            t_next = time.perf_counter()
             for k in range(n_ticks):
                 sim.begin_tick(k)
                 while (m := rt_bus.recv(0.0)) is not None:
                     runtime.handle(m)
                 sim.end_tick(k)
+                if pace_s:
+                    t_next += pace_s
+                    time.sleep(max(0.0, t_next - time.perf_counter()))
                 if progress and k % 100 == 0:
                     progress(k, n_ticks)
     finally:
