@@ -62,9 +62,9 @@ class DriverConfig:
     # path tracking
     preview_time_s: float = 0.1                  # feed-forward curvature taken V * t ahead ...
     preview_distance_m: float = 0.0              # ... plus this [m]
-    kp_lateral_rad_per_m: float = 0.15
-    ki_lateral_rad_per_ms: float = 0.05          # [rad / (m s)]
-    kp_heading: float = 0.9                      # [rad / rad]
+    kp_lateral_rad_per_m: float = 0.15           # (ISO 3888-2 scenario: 0.8 / 2.4, tracking < 0.1 m in
+    ki_lateral_rad_per_ms: float = 0.05          # [rad / (m s)]   the 50 km/h lane changes, against
+    kp_heading: float = 0.9                      # [rad / rad]     0.25-0.3 m with these defaults)
     lateral_integral_limit_ms: float = 1.0       # |int e dt| <= this [m s]
     lateral_integral_band_m: float = 0.25        # integrate only while |e| < this
     schedule_speed_mps: float = 8.0              # gains scaled down above this speed (0: off)
@@ -85,12 +85,15 @@ class DriverConfig:
 
     @staticmethod
     def from_vehicle(vehicle, **overrides) -> "DriverConfig":
-        """Fill the vehicle-dependent fields from a hil_runtime.config.vehicle.VehicleParams."""
+        """Fill the vehicle-dependent fields from a hil_runtime.config.vehicle.VehicleParams, incl. the
+        understeer gradient K_us of the feed-forward (linear MF cornering stiffness, static loads)."""
         ch, st, wh = vehicle.chassis, vehicle.steering, vehicle.wheel
         br, mo, dl = vehicle.brakes, vehicle.motor, vehicle.driveline
+        from hil_runtime.control.braking_model import understeer_gradient   # casadi-free for floats
         brake_force_N = 2.0 * (br.front_torque_per_bar_Nm + br.rear_torque_per_bar_Nm) * br.max_pressure_bar / wh.radius_m
         base = dict(wheelbase_m=ch.wheelbase_m, steering_ratio=st.ratio,
                     max_road_wheel_angle_rad=math.radians(st.max_road_wheel_angle_deg),
+                    understeer_gradient_rad_s2_per_m=float(understeer_gradient(vehicle)),
                     torque_per_mps2_Nm=ch.mass_kg * wh.radius_m / dl.gear_ratio,
                     max_motor_torque_Nm=mo.max_torque_Nm,
                     full_pedal_decel_mps2=brake_force_N / ch.mass_kg)

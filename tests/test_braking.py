@@ -137,16 +137,21 @@ def test_iso3888_2_dt_nmpc_brakes_before_the_course_and_completes_it(iso_runs):
     assert np.all(r.runtime["solver_status"][5:] == 0)
 
 
-@pytest.mark.xfail(strict=True, reason="configs/tracks/iso3888_2.yaml lets the body clear the cones by only "
-                   "body_margin_m = 0.05 m; the sim driver's tracking error is 0.2-0.3 m at ~55 km/h (>= 0.05 m "
-                   "even at 36 km/h passive), so cones are touched although the car is slow and stable")
-def test_iso3888_2_dt_nmpc_hits_no_cone(iso_runs):
-    assert iso_runs[6.0].summary["metrics"]["cones_hit"] == 0
+@pytest.mark.parametrize("alpha_deg", [3.0, 6.0, 9.0])
+def test_iso3888_2_dt_nmpc_hits_no_cone_and_stays_in_the_lanes(iso_runs, alpha_deg):
+    """Body 3.59 m x 1.674 m against the cones: section 1 leaves 0.11 m per side. The reference line
+    clears section 1 by 0.05 m and sections 3 / 5 by 0.15 m; the scenario's driver gains keep the
+    tracking error below 0.1 m (0.25-0.3 m with the default gains and no understeer feed-forward)."""
+    m = iso_runs[alpha_deg].summary["metrics"]
+    assert m["cones_hit"] == 0 and not m["left_lane"]
+    assert m["max_lateral_deviation_m"] < 0.11
 
 
 @pytest.mark.xfail(strict=True, reason="with F_s = 0.8 the speed limit (16) on the ISO reference line "
-                   "(K up to 0.043 1/m -> V_max 13.5 m/s) binds before alpha_R does (|alpha_R| < 3.5 deg), "
-                   "so alpha_R,max = 3, 6, 9 deg give the same run; the paper's Fig. 5 trend is not reproduced")
+                   "(K up to 0.045 1/m -> V_max 13.2 m/s) binds before alpha_R does (|alpha_R| <= 4.2 deg), "
+                   "so alpha_R,max = 3, 6, 9 deg give the same run (entry 56.2 km/h). With F_s = 1.0 the RTI "
+                   "loses the plan on the approach (solver status 3 at X ~ -20 m, the driver's speed PI winds "
+                   "up against the regen request) and the car enters at 70-75 km/h: 4-9 cones, |beta| 8-180 deg")
 def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_9deg_largest_beta(iso_runs):
     m3, m9 = iso_runs[3.0].summary["metrics"], iso_runs[9.0].summary["metrics"]
     assert m3["entry_speed_kph"] < m9["entry_speed_kph"] - 1.0

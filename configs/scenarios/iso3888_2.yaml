@@ -20,6 +20,8 @@ controller_overrides: {alpha_R_max_deg: 6.0}
 driver:
   mode: hold_then_zero
   release_x_m: 0.0           # X of the course start (ISO section 1)
+  kp_lateral_rad_per_m: 0.8  # stiffer path tracking than the defaults (0.15 / 0.9): lateral error
+  kp_heading: 2.4            # < 0.1 m in the lane changes at ~50 km/h (0.25-0.3 m before; 0.11 m of room)
   speed_profile: {breakpoints: [0.0], speeds_mps: [23.6], over: s}   # hold 85 km/h until X = 0
 sensors:
   seed: 1
