@@ -8,11 +8,12 @@ weight_slack: 1.0e+5         # W_eps per (slip ratio)^2
 weight_torque: 1.0           # W_tau per (torque / motor max torque)^2
 slip_reference_table: configs/tables/slip_reference_tell_ev.yaml   # sigma_ref(mu, F_z), eq. (8)
 slip_smoothing_m2ps2: 0.1    # e0 [m^2/s^2] of the smoothed slip ratio in (7)
-tyre_speed_floor_mps: 0.5    # v0 [m/s] of the prediction tyre slip s / sqrt(V^2 + v0^2)
+tyre_speed_floor_mps: 2.5    # v0 [m/s] of the prediction tyre slip s / sqrt(V^2 + v0^2): caps the slip stiffness
+                             # (eigenvalue ~ -5700/sqrt(V^2 + v0^2) 1/s) so RK4 at 1 ms is stable at any speed; 3.5 cut the dry launch
 map_offset_m: 0.0            # [m] friction looked up at S + offset
 use_measured_ax: true        # front load transfer from measured a_x (else from driver torque)
 integrator: rk4              # rk4 | ros2 | irk_euler
-substeps: 50                 # per shooting interval: RK4 step 0.5 ms (stable down to ~1.4 m/s; 25 failed at 5 km/h)
+substeps: 25                 # per shooting interval: RK4 step 1 ms (stable with v0 = 2.5 m/s; v0 = 0.5 needed 50)
 qp_solver: hpipm
 qp_fallback: null            # e.g. qrqp: second QP solver tried in the same tick
 hessian_reg: 1.0e-6          # scaled Gauss-Newton Hessian regularisation

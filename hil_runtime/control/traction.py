@@ -59,6 +59,7 @@ class TractionNMPCConfig:
     substeps: int = 10                         # per shooting interval
     newton_iters: int = 3                      # radau*: unrolled Newton iterations per step
     qp_solver: str = "hpipm"
+    qp_iter_max: int = 50                      # hpipm interior-point iteration limit per tick
     qp_fallback: Optional[str] = None          # e.g. "qrqp": tried in the same tick if the QP fails
     hessian_reg: float = 1.0e-6
     codegen: bool = True
@@ -103,6 +104,7 @@ class TractionNMPC:
                                 cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)
         opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, newton_iters=cfg.newton_iters,
                              qp_solver=cfg.qp_solver,
+                             qp_options={"hpipm": {"iter_max": cfg.qp_iter_max}} if cfg.qp_solver == "hpipm" else {},
                              qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, opts)
         self.N, self.Ts = N, Ts
