@@ -17,8 +17,10 @@ def traction_metrics(truth: dict, runtime: dict | None = None, slip_threshold: f
     - time_above_threshold_s: total time any front wheel's slip exceeds ``slip_threshold``;
     - mean_motor_torque_Nm: mean actual motor torque over the run;
     - distance_3s_m: distance travelled in the first 3 s;
-    - t_torque_cut_s: first time the torque request falls 10 % below the driver's demand
-      (the pre-emptive controller cuts before t_low_mu_s).
+    - t_torque_cut_s: start of the torque cut that meets the mu drop: the first tick after the
+      last full-torque tick (request >= 90 % of the driver's demand) before t_low_mu_s, with
+      the controller in charge (the pre-emptive controller cuts before t_low_mu_s; a cut during
+      the launch that recovered before the drop does not count).
     """
     t = truth["t_s"]
     mu_f = np.minimum(truth["mu_FL"], truth["mu_FR"])
@@ -38,8 +40,16 @@ def traction_metrics(truth: dict, runtime: dict | None = None, slip_threshold: f
     }
     if runtime is not None and "torque_request_Nm" in runtime:
         req, drv, mode = runtime["torque_request_Nm"], runtime["driver_torque_Nm"], runtime["mode"]
-        cut = _first((mode == 1) & (drv > 1.0) & (req < 0.9 * drv))   # mode 1: ACTIVE (controller in charge)
-        out["t_torque_cut_s"] = float(runtime["t_s"][cut]) if cut is not None else float("nan")
+        t_rt = runtime["t_s"]
+        reduced = (mode == 1) & (drv > 1.0) & (req < 0.9 * drv)   # mode 1: ACTIVE (controller in charge)
+        cut = None
+        if i_drop is not None:
+            j_drop = int(np.searchsorted(t_rt, t[i_drop]))
+            full = np.flatnonzero(~reduced[:j_drop] & (drv[:j_drop] > 1.0))
+            start = int(full[-1]) + 1 if full.size else 0
+            cut = _first(reduced[start:])
+            cut = None if cut is None else start + cut
+        out["t_torque_cut_s"] = float(t_rt[cut]) if cut is not None else float("nan")
     return out
 
 
