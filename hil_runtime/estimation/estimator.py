@@ -2,9 +2,9 @@
 
 - speed V: the optical sensor's longitudinal velocity when valid, else the mean of the
   undriven wheels' tangential speeds (rear wheels on a front-driven car and vice versa);
-- distance S: integration of V over the base tick (deterministic), corrected towards the
-  GPS position projected onto the path (when a path and GPS are available) with a small gain
-  at each new GPS fix;
+- distance S: integration of V over the base tick (deterministic); where a path and GPS are
+  available, the first fix sets S to the GPS position projected onto the path, and every later
+  fix corrects S towards it with a small gain;
 - slip ratios sigma = (omega R - V) / (omega R), with the smoothed denominator
   (omega R)^2 + e0 so it stays finite at standstill;
 - yaw rate, accelerations from the IMU; sideslip from the optical sensor; road-wheel angle
@@ -56,11 +56,13 @@ class Estimator:
         self.undriven = (2, 3) if vehicle.driveline.driven_axle == "front" else (0, 1)
         self.distance_m = initial_distance_m
         self._last_gps_lat = None
+        self._gps_locked = False
         self.est = Estimate()
 
     def reset(self, distance_m: float = 0.0) -> None:
         self.distance_m = distance_m
         self._last_gps_lat = None
+        self._gps_locked = False
         self.est = Estimate()
 
     def update(self, t_s: float, dt_s: float, mon: ReceiveMonitor) -> tuple[Estimate, DriverDemand]:
@@ -138,5 +140,11 @@ class Estimator:
         if self.path is None or lat == self._last_gps_lat:
             return
         self._last_gps_lat = lat
+        if not self._gps_locked:
+            # first fix: take the map-matched position as it is (the runtime may start while the
+            # car is already moving), then blend the integrated speed with each new fix
+            self.distance_m = self.path.project(e.x_m, e.y_m)[0]
+            self._gps_locked = True
+            return
         s_gps = self.path.project(e.x_m, e.y_m, s_hint=self.distance_m)[0]
         self.distance_m += cfg.gps_distance_gain * (s_gps - self.distance_m)

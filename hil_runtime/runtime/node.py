@@ -200,7 +200,7 @@ class RuntimeNode:
         out = self.controller.step(ControlInput(t_s=t, estimate=self._est, driver=driver,
                                                 driver_wheel_torque_Nm=driver.motor_torque_Nm * self.gear_ratio))
         self.solver_time_s = time.perf_counter() - w1
-        if out.solver_status >= 2:
+        if out.solver_status >= 2 and self._inputs_valid:   # not the "no valid inputs" pass-through
             self.counters.solver_failures += 1
         self._last_out = out
 
