@@ -13,7 +13,7 @@ import pytest
 
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.config.vehicle import load_vehicle
-from hil_runtime.control.base import ControlInput
+from hil_runtime.control.base import SOLVER_FAILED, SOLVER_FALLBACK, ControlInput
 from hil_runtime.control.braking import make_braking_controller, speed_limit_mps
 from hil_runtime.control.braking_model import braking_model, regen_capacity_Nm
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
@@ -147,12 +147,48 @@ def test_iso3888_2_dt_nmpc_hits_no_cone_and_stays_in_the_lanes(iso_runs, alpha_d
     assert m["max_lateral_deviation_m"] < 0.11
 
 
-@pytest.mark.xfail(strict=True, reason="with F_s = 0.8 the speed limit (16) on the ISO reference line "
-                   "(K up to 0.045 1/m -> V_max 13.2 m/s) binds before alpha_R does (|alpha_R| <= 4.2 deg), "
-                   "so alpha_R,max = 3, 6, 9 deg give the same run (entry 56.2 km/h). With F_s = 1.0 the RTI "
-                   "loses the plan on the approach (solver status 3 at X ~ -20 m, the driver's speed PI winds "
-                   "up against the regen request) and the car enters at 70-75 km/h: 4-9 cones, |beta| 8-180 deg")
+@pytest.mark.xfail(strict=True, reason="with F_s = 0.8 the speed limit (16) (K up to 0.045 1/m -> V_max 13.2 m/s) "
+                   "binds before alpha_R does: alpha_R,max = 3, 6, 9 deg give the same run (entry 56.2 km/h, |beta| 1.42, "
+                   "|alpha_R| 3.99 deg; the prediction gives ~2.8 deg at that speed with the path steer, ~3.2 with the "
+                   "driver's real steer). With the tau_min grip cap and plan hold the RTI no longer loses the plan at "
+                   "F_s = 1.0 / 0.9 (entry 59.0 vs 61.3 / 58.9 km/h for 3 vs 9 deg) but the car is then too fast for "
+                   "the driver: lateral error 0.14-0.25 m, 0-2 cones. A 2 deg constraint at F_s = 0.8 gives entry 54.6, "
+                   "|beta| 0.95; 1.5 deg gives 49.7 km/h but |beta| 1.41 (beta crosses zero: b K - alpha_R)")
 def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_9deg_largest_beta(iso_runs):
     m3, m9 = iso_runs[3.0].summary["metrics"], iso_runs[9.0].summary["metrics"]
     assert m3["entry_speed_kph"] < m9["entry_speed_kph"] - 1.0
     assert m9["max_abs_beta_deg"] > m3["max_abs_beta_deg"] + 0.5
+
+
+def test_failed_solves_keep_the_last_valid_plan_then_fall_back():
+    """A failed QP keeps the last valid (shifted, re-simulated) plan's torque for failure_hold_ticks
+    ticks (SOLVER_FAILED), instead of passing the driver's torque; then SOLVER_FALLBACK."""
+    track = load_track(ROOT / "configs/tracks/u_turn.yaml", vehicle_width_m=TWIZY.chassis.width_m)
+    c = make_braking_controller(TWIZY, FrictionMap([(0.0, 1.0)]), track.path,
+                                overrides={**NOCG, "failure_hold_ticks": 5})
+    R = TWIZY.wheel.radius_m
+    est = Estimate(speed_mps=11.0, distance_m=5.0, wheel_speed_rad_s=(11 / R,) * 4,
+                   valid={"speed_mps": True, "wheel_speed_rad_s": True})
+    drv = DriverDemand(motor_torque_Nm=40.0, valid=True)
+    inp = ControlInput(t_s=0.0, estimate=est, driver=drv)
+    for _ in range(8):
+        ok = c.step(inp)
+    assert ok.solver_status == 0 and ok.info["tau_wh_Nm"] < -100.0
+    c.solver.inject_failure(6)
+    outs = [c.step(inp) for _ in range(6)]
+    assert [o.solver_status for o in outs] == [SOLVER_FAILED] * 5 + [SOLVER_FALLBACK]
+    assert all(o.info["tau_wh_Nm"] < -100.0 and o.motor_torque_Nm < 0.0 for o in outs[:5])   # still braking
+    assert outs[-1].motor_torque_Nm == pytest.approx(40.0)                                  # then the driver
+    assert c.step(inp).solver_status == 0                                                   # and it recovers
+
+
+def test_iso3888_2_full_grip_speed_limit_keeps_the_plan(tmp_path):
+    """F_s = 1.0 on the ISO course: before the grip cap on tau_min and the plan hold, the RTI lost
+    the plan at X ~ -20 m (FALLBACK, the driver's wound-up torque passed) and the car entered at
+    70-75 km/h. Now the solver never falls back and the car is braked well below that."""
+    sc = load_scenario("iso3888_2")
+    r = run_lockstep(sc, "dt_nmpc", tmp_path / "fs1",
+                     controller_overrides={**NOCG, "alpha_R_max_deg": 3.0, "safety_factor": 1.0})
+    m, st = r.summary["metrics"], r.runtime["solver_status"][5:]
+    assert np.all(st != SOLVER_FALLBACK) and np.sum(st != 0) <= 10
+    assert m["entry_speed_kph"] < 65.0 and m["max_abs_beta_deg"] < 5.0

@@ -13,6 +13,8 @@ mu_source: map               # map: FrictionMap at S_fut along the horizon | con
 mu_constant: null            # for mu_source constant: this mu; null = the map at the current S
 steering: path               # path: atan(L K) + K_us V^2 K along the horizon | measured: road-wheel angle held
 tau_min_Nm: null             # [Nm] wheel-torque lower bound; null = -(friction brakes at max pressure + regen)
+tau_min_grip_share: 0.8      # tau_min >= -share mu m g R: no planned torque beyond what the tyres transmit
+                             # (locked predicted wheels have a flat force: the RTI then loses the plan); null = off
 V_veh_max_mps: null          # [m/s] V_veh,max of (16); null = vehicle max_speed_mps
 curvature_floor_1pm: 1.0e-4  # [1/m] |K| below this counts as straight in (16)
 use_regen: true              # braking torque: regenerative motor torque first, then friction brakes
@@ -28,3 +30,5 @@ qp_fallback: null            # e.g. qrqp: second QP solver tried in the same tic
 hessian_reg: 1.0e-6          # scaled Gauss-Newton Hessian regularisation
 codegen: true                # C code + gcc (cached), else pure casadi
 call_period_s: 0.0           # [s] 0 = the runtime's control period (10 ms base tick)
+failure_hold_ticks: 20       # failed solves in a row that keep the last valid plan (re-simulated) before FALLBACK
+steering_preview_s: 0.0      # [s] steering: path: curvature at S_n + V_n * this (driver-model preview; 0 = at S_n)

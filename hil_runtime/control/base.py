@@ -12,8 +12,9 @@ from ..estimation.estimate import DriverDemand, Estimate
 # solver status codes, as in the DBC value table of RUNTIME_STATUS.SolverStatus
 SOLVER_OK = 0
 SOLVER_NOT_RUN = 1
-SOLVER_FAILED = 2        # QP failed or result non-finite; previous shifted solution used
-SOLVER_FALLBACK = 3      # failed twice in a row: the safety gate takes over
+SOLVER_FAILED = 2        # QP failed or result non-finite; the previous (shifted) solution is used
+SOLVER_FALLBACK = 3      # failed too often in a row (traction: twice; dt_nmpc: failure_hold_ticks):
+                         # the safety gate takes over
 
 
 @dataclass

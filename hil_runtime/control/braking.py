@@ -28,6 +28,14 @@ Actuation split of the first input tau_wh: tau >= 0 -> motor tau / i_g; tau < 0 
 motor torque down to the motor's envelope min(|T_min|, P_max / omega_m), then friction brake
 pressure -rest / (sum over wheels of torque per bar). If tau_wh is within ``passthrough_margin_Nm``
 of the driver demand, the driver's own request (motor torque and pedal pressure) goes through.
+
+Lower torque bound: tau_min = max(actuators, -tau_min_grip_share mu m g R) when the share is set: a
+planned torque beyond what the tyres transmit locks the predicted wheels, whose (saturated, flat)
+force then has no sensitivity to the torque and the RTI step diverges (seen at F_s = 1 on ISO 3888-2).
+Solver failure: the last valid plan (shifted, re-simulated from the measured state) keeps being
+applied for up to ``failure_hold_ticks`` failed solves in a row (SOLVER_FAILED), then SOLVER_FALLBACK
+(driver's request, cold restart). A cold restart rolls out the last commanded torque, not the
+driver's (a driver winding up against the braking would start the RTI far beyond the grip limit).
 """
 from __future__ import annotations
 
@@ -82,6 +90,9 @@ class BrakingNMPCConfig:
     hessian_reg: float = 1.0e-6
     codegen: bool = True                       # C code + gcc (cached), else pure casadi
     call_period_s: float = 0.0                 # 0: the runtime's control period
+    tau_min_grip_share: Optional[float] = None  # tau_min >= -share mu m g R (what the tyres transmit); null: off
+    failure_hold_ticks: int = 20               # failed solves in a row that keep the last valid plan
+    steering_preview_s: float = 0.0            # [s] "path" steer from K at S_n + V_n * this (driver preview)
 
     def validate(self):
         if self.horizon_steps < 2:
@@ -92,6 +103,12 @@ class BrakingNMPCConfig:
             return ("safety_factor", "expected 0 < F_s <= 1")
         if not 0.0 < self.alpha_R_max_deg < 30.0:
             return ("alpha_R_max_deg", "expected 0 to 30 deg")
+        if self.tau_min_grip_share is not None and not 0.0 < self.tau_min_grip_share <= 1.5:
+            return ("tau_min_grip_share", "expected 0 < share <= 1.5")
+        if self.failure_hold_ticks < 1:
+            return ("failure_hold_ticks", "expected >= 1")
+        if self.steering_preview_s < 0:
+            return ("steering_preview_s", "expected >= 0 s")
         if self.substeps < 1:
             return ("substeps", "expected >= 1")
         if self.tau_min_Nm is not None and self.tau_min_Nm >= 0:
@@ -161,6 +178,7 @@ class BrakingNMPC:
 
     def reset(self) -> None:
         self._cold = True
+        self._tau_last = None          # last commanded wheel torque while active [Nm]
 
     # ---- helpers --------------------------------------------------------------------------
     def driver_wheel_torque_Nm(self, motor_torque_Nm: float, brake_pedal_pct: float) -> float:
@@ -218,23 +236,35 @@ class BrakingNMPC:
         x0[4:8] = est.wheel_speed_rad_s
         S_fut, K, mu, vmax = self._preview(S, V)
         sol = self.solver
+        tmin = self.tau_min
+        if self.cfg.tau_min_grip_share is not None:
+            c = self.veh.chassis
+            tmin = max(tmin, -self.cfg.tau_min_grip_share * float(mu[0]) * c.mass_kg * G * self.veh.wheel.radius_m)
+        ub = max(tau_d, tmin)
         P = sol.P
         P[0], P[1] = K, mu
+        if self.cfg.steering_preview_s > 0 and self.path is not None:
+            # the steer of the driver model: curvature a preview time ahead of the predicted position
+            P[0] = self.path.curvature_at(sol.X[0] + sol.X[1] * self.cfg.steering_preview_s
+                                          if not self._cold else S_fut + V * self.cfg.steering_preview_s)
         P[2] = est.road_wheel_angle_rad if est.is_valid("road_wheel_angle_rad") else 0.0
         P[3] = 1.0 if self.cfg.steering == "path" else 0.0
         P[4] = tau_d
         P[5] = regen_capacity_Nm(self.veh, V) if self.cfg.use_regen else 0.0
         sol.UBU[0] = ub
-        sol.LBU[0] = self.tau_min
+        sol.LBU[0] = tmin
         sol.UH[0] = vmax[:self.N]
         if self._cold:
-            self._rollout(x0, np.array([ub, 0.0, 0.0]))
+            # cold (re)start from the last commanded torque, not the driver's (a driver winding up
+            # against the braking would put the first linearisation far beyond the grip limit)
+            u_start = ub if self._tau_last is None else min(ub, max(self._tau_last, tmin))
+            self._rollout(x0, np.array([u_start, 0.0, 0.0]))
             sol._fail_count = 0
             self._cold = False
         else:
             sol.shift(self.period_s)
             over = float(np.max(sol.U[0] - ub))
-            np.clip(sol.U[0], self.tau_min, ub, out=sol.U[0])
+            np.clip(sol.U[0], tmin, ub, out=sol.U[0])
             if over > self.cfg.reroll_threshold_Nm:
                 # the driver's demand dropped below the planned torque: re-simulate the states with
                 # the clipped inputs, so the RTI does not start from large shooting gaps
@@ -246,13 +276,25 @@ class BrakingNMPC:
             status = SOLVER_FAILED if sol._fail_count == 1 else SOLVER_FALLBACK
             sol.last_info = {"qp_violation": float("nan"), "qp_solver": "exception", "qp_ok": 0.0,
                              "solve_time_s": time.perf_counter() - t0}
-        if status != SOLVER_OK and not (np.all(np.isfinite(sol.X)) and np.all(np.isfinite(sol.U))):
-            self._cold = True
+        finite = bool(np.all(np.isfinite(sol.X)) and np.all(np.isfinite(sol.U)))
+        if status != SOLVER_OK:
+            # keep the last valid (shifted) plan for up to failure_hold_ticks failed solves in a row,
+            # re-simulated from the measured state so the next RTI starts without shooting gaps
+            if finite and sol._fail_count <= self.cfg.failure_hold_ticks:
+                status = SOLVER_FAILED
+                self._rollout(x0, None)
+                finite = bool(np.all(np.isfinite(sol.X)))
+            else:
+                status = SOLVER_FALLBACK
+            if not finite:
+                self._cold = True
         if status == SOLVER_FALLBACK:
             self._cold = True
             tau_cmd = tau_d
+            self._tau_last = None
         else:
-            tau_cmd = float(min(max(sol.U[0, 0], self.tau_min), ub))
+            tau_cmd = float(min(max(sol.U[0, 0], tmin), ub))
+            self._tau_last = tau_cmd
         if tau_cmd >= tau_d - self.cfg.passthrough_margin_Nm:
             motor, brake = tau_m_d, p_driver
         else:
