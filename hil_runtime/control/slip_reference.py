@@ -67,15 +67,13 @@ class SlipReferenceTable:
 
 
 def load_slip_reference(path: str | Path) -> SlipReferenceTable:
-    """Load a table; a path under ``configs/`` also resolves in an installed package."""
+    """Load a table; a path under ``configs/`` resolves in a checkout or an installed package."""
     p = Path(path)
     if not p.exists() and "configs" in p.parts:
         from ..paths import configs_dir
-        parts = p.parts
-        rel = parts[len(parts) - 1 - parts[::-1].index("configs") + 1:]
-        cand = configs_dir().joinpath(*rel)
-        if cand.exists():
-            p = cand
+        rel = p.parts[len(p.parts) - p.parts[::-1].index("configs"):]   # the part after the last "configs"
+        if configs_dir().joinpath(*rel).exists():
+            p = configs_dir().joinpath(*rel)
     if not p.exists():
         raise ConfigError(str(p), "", "slip reference table not found (run tools/make_slip_reference_table.py)")
     return load_dataclass(SlipReferenceTable, p)

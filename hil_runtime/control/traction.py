@@ -32,7 +32,6 @@ from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
 from .traction_model import front_loads_N, smoothed_slip, traction_model, traction_ocp
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass(frozen=True)
@@ -98,7 +97,7 @@ class TractionNMPC:
         self.name = cfg.name
         self.period_s = cfg.call_period_s or period_s
         tpath = Path(cfg.slip_reference_table)
-        self.table = load_slip_reference(tpath if tpath.is_absolute() or tpath.exists() else REPO_ROOT / tpath)
+        self.table = load_slip_reference(tpath)   # resolves "configs/..." in a checkout or an installed package
         N, Ts = cfg.horizon_steps, cfg.step_s
         self.ocp = traction_ocp(vehicle, self.table, N, Ts, cfg.weight_slack, cfg.weight_torque,
                                 cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)

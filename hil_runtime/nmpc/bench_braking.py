@@ -24,7 +24,6 @@ from ..nmpc.ocp import SolverOptions, discretize
 from ..preview.friction import FrictionMap
 from ..track.trackfile import load_track
 
-ROOT = Path(__file__).resolve().parents[2]
 VALID = dict.fromkeys(("speed_mps", "distance_m", "wheel_speed_rad_s", "sideslip_rad", "yaw_rate_rad_s",
                        "road_wheel_angle_rad"), True)
 
@@ -32,8 +31,9 @@ VALID = dict.fromkeys(("speed_mps", "distance_m", "wheel_speed_rad_s", "sideslip
 def bench_dt_nmpc(N: int = 17, codegen: bool = True, steps: int = 600, dt: float = 0.01,
                   vehicle: str = "zebra_twizy", warmup: int = 20) -> dict:
     """Median / p99 of BrakingNMPC.step() wall time [us] over ``steps`` closed-loop calls."""
-    veh = load_vehicle(ROOT / f"configs/vehicles/{vehicle}.yaml")
-    track = load_track(ROOT / "configs/tracks/u_turn.yaml", vehicle_width_m=veh.chassis.width_m)
+    from ..paths import resolve_config
+    veh = load_vehicle(resolve_config(vehicle, "vehicles"))
+    track = load_track(resolve_config("u_turn", "tracks"), vehicle_width_m=veh.chassis.width_m)
     ctrl = make_braking_controller(veh, FrictionMap([(0.0, 1.0)]), track.path, period_s=dt,
                                    overrides={"horizon_steps": N, "step_s": 3.4 / N, "codegen": codegen})
     model = ctrl.ocp.model
