@@ -35,7 +35,7 @@ class CompareSet:
     name: str
     scenario: str
     full: RunSet
-    quick: Optional[RunSet] = None            # typing.Optional: the loader does not convert PEP 604 unions
+    quick: Optional[RunSet] = None            # the CI-sized subset
     duration_s: Optional[float] = None        # [s] per run; None: the scenario's
     fig3_delay_ms: float = 100.0
 
