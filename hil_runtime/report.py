@@ -8,6 +8,16 @@ def _fmt_metrics(m: dict) -> str:
                 f"time > 0.1: {m['time_above_threshold_s']:.2f} s, speed {3.6 * m['final_speed_mps']:.1f} km/h at the end, "
                 f"front wheels up to {3.6 * m['peak_front_wheel_tangential_mps']:.1f} km/h, "
                 f"distance in 3 s {m['distance_3s_m']:.1f} m")
+    if "entry_speed_kph" in m:
+        onset = m.get("intervention_onset_s_m", float("nan"))
+        release = m.get("intervention_release_s_m", float("nan"))
+        brake = (f"intervenes from s = {onset:.1f} m to {release:.1f} m" if onset == onset
+                 else "no intervention")
+        return (f"course entry {m['entry_speed_kph']:.1f} km/h, max in course {m['max_speed_course_kph']:.1f} km/h "
+                f"(V - V_max <= {m['max_V_minus_Vmax_course_mps']:+.2f} m/s), max|beta| {m['max_abs_beta_deg']:.1f} deg, "
+                f"max|alpha_R| {m['max_abs_alpha_R_deg']:.1f} deg, cones hit {m['cones_hit']}, "
+                f"{'LEFT the lane' if m['left_lane'] else 'stayed in the lane'} "
+                f"(max deviation {m['max_lateral_deviation_m']:.2f} m), {brake}")
     return ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in m.items())
 
 
@@ -19,7 +29,7 @@ def print_summary(res, baseline=None) -> None:
         print(f"passive : {_fmt_metrics(baseline.summary['metrics'])}")
         a = s["metrics"].get("peak_front_slip_after_drop")
         b = baseline.summary["metrics"].get("peak_front_slip_after_drop")
-        if a and b:
+        if a is not None and b is not None and a == a and b == b:
             print(f"-> {res.controller} peak slip is {b / max(a, 1e-9):.1f}x lower than passive")
     print(f"ticks {rt['ticks']} ({s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s wall, "
           f"{s['real_time_factor']:.1f}x real time), overruns {rt['overruns']}")
