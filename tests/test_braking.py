@@ -148,12 +148,12 @@ def test_iso3888_2_dt_nmpc_hits_no_cone_and_stays_in_the_lanes(iso_runs, alpha_d
 
 
 @pytest.mark.xfail(strict=True, reason="with F_s = 0.8 the speed limit (16) (K up to 0.045 1/m -> V_max 13.2 m/s) "
-                   "binds before alpha_R does: alpha_R,max = 3, 6, 9 deg give the same run (entry 56.2 km/h, |beta| 1.42, "
-                   "|alpha_R| 3.99 deg; the prediction gives ~2.8 deg at that speed with the path steer, ~3.2 with the "
-                   "driver's real steer). With the tau_min grip cap and plan hold the RTI no longer loses the plan at "
-                   "F_s = 1.0 / 0.9 (entry 59.0 vs 61.3 / 58.9 km/h for 3 vs 9 deg) but the car is then too fast for "
-                   "the driver: lateral error 0.14-0.25 m, 0-2 cones. A 2 deg constraint at F_s = 0.8 gives entry 54.6, "
-                   "|beta| 0.95; 1.5 deg gives 49.7 km/h but |beta| 1.41 (beta crosses zero: b K - alpha_R)")
+                   "binds before alpha_R does: alpha_R,max = 3, 6, 9 deg give the same run (entry 56.2 km/h, |beta| "
+                   "1.41, |alpha_R| 3.99 deg; the same with load_transfer: forces, whose model matches the plant "
+                   "open-loop: peak alpha_R 3.85 vs 3.99 deg). The plan holds the driver's current "
+                   "(saturated, +2223 Nm) torque as the bound over the whole 3.4 s horizon and re-plans the braking "
+                   "later each tick under the soft speed constraint. With F_s = 1.0 / 0.9 the car enters at 59-61 km/h "
+                   "and the driver can no longer hold the line (lateral error 0.14-0.25 m, 0-2 cones).")
 def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_9deg_largest_beta(iso_runs):
     m3, m9 = iso_runs[3.0].summary["metrics"], iso_runs[9.0].summary["metrics"]
     assert m3["entry_speed_kph"] < m9["entry_speed_kph"] - 1.0
@@ -192,3 +192,43 @@ def test_iso3888_2_full_grip_speed_limit_keeps_the_plan(tmp_path):
     m, st = r.summary["metrics"], r.runtime["solver_status"][5:]
     assert np.all(st != SOLVER_FALLBACK) and np.sum(st != 0) <= 10
     assert m["entry_speed_kph"] < 65.0 and m["max_abs_beta_deg"] < 5.0
+
+
+def test_prediction_model_matches_the_plant_open_loop_in_a_lane_change():
+    """Prediction model vs the sim_ecu plant (the truth), both fed the same road-wheel angle (one
+    6 deg sine period over 1.6 s, like an ISO 3888-2 lane change) and the plant's actual motor torque,
+    TELL car coasting from 15 m/s. With the load transfer a_x ~ tau/(m R) only ("kinematic"), the model
+    misses the cornering drag's front load and under-predicts alpha_R by 0.3 deg (8 %); "forces" includes it."""
+    from sim_ecu.plant.vehicle_plant import VehiclePlant
+
+    def steer(t):
+        return math.radians(6.0) * math.sin(2 * math.pi * (t - 0.5) / 1.6) if 0.5 <= t < 2.1 else 0.0
+
+    plant, b, rows = VehiclePlant(TELL, speed0_mps=15.0, compile=False), TELL.chassis.cog_to_rear_axle_m, []
+    for k in range(300):
+        tr = plant.truth
+        rows.append((tr.speed_mps, tr.sideslip_rad, tr.yaw_rate_rad_s,
+                     -math.atan2(tr.vy_mps - b * tr.yaw_rate_rad_s, tr.vx_mps), tr.motor_torque_Nm))
+        plant.advance(0.01, 0.0, 0.0, steer(k * 0.01))
+    P = np.array(rows)
+
+    def model_run(load_transfer):
+        m, aR = braking_model(TELL, load_transfer=load_transfer)
+        fa, phi = ca.Function("a", [m.x], [aR]), discretize(m, 0.01, SolverOptions(integrator="ros2", substeps=2))
+        x, out = np.array([0.0, 15.0, 0.0, 0.0] + [15.0 / TELL.wheel.radius_m] * 4), []
+        for k in range(300):
+            out.append((x[1], x[2], x[3], float(fa(x))))
+            tau = P[k, 4] * TELL.driveline.gear_ratio
+            x = np.array(phi(x, [tau, 0, 0], [0, 1.0, steer(k * 0.01), 0.0, tau, max(-tau, 0.0)])).ravel()
+        return np.array(out)
+
+    peak = np.degrees(np.abs(P[:, 3]).max())
+    assert 3.5 < peak < 4.3                                              # the plant's rear slip angle [deg]
+    M = model_run("forces")
+    assert abs(np.degrees(np.abs(M[:, 3]).max()) - peak) < 0.15          # peak alpha_R [deg] (3.77 vs 3.86)
+    assert np.degrees(np.abs(M[:, 3] - P[:, 3]).max()) < 0.25            # alpha_R over time [deg]
+    assert np.degrees(np.abs(M[:, 1] - P[:, 1]).max()) < 0.25            # beta [deg]
+    assert np.abs(M[:, 2] - P[:, 2]).max() < 0.03                        # yaw rate [rad/s]
+    assert abs(M[-1, 0] - P[-1, 0]) < 0.05                               # V after 3 s of coasting [m/s]
+    K = model_run("kinematic")
+    assert peak - np.degrees(np.abs(K[:, 3]).max()) > 0.25               # the mismatch that was fixed

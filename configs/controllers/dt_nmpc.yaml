@@ -23,6 +23,9 @@ reroll_threshold_Nm: 50.0    # [Nm] warm start clipped by more than this (driver
 tyre_model: combined         # combined (MF 5.2 weighting) | pure slip, no relaxation, quasi-static loads
 tyre_speed_floor_mps: 1.0    # [m/s] v0 of the slip regularisation sqrt(v_x^2 + v0^2)
 saturate_slip: true          # MF flat beyond the peak slip (no unstable wheel mode in the RTI linearisation)
+load_transfer: kinematic     # kinematic: a_x ~ tau/(m R) | forces: a_x incl. drag, rolling, cornering drag -F_yF sin(delta):
+                             # closer to the plant open-loop (alpha_R 3.85 vs 3.57 deg, plant 3.99) but 40 % slower per
+                             # solve (N = 17: 3.0 vs 2.1 ms) and the same closed-loop runs here
 integrator: ros2             # L-stable Rosenbrock: the wheel-speed states are stiff at T_s = 0.2 s
 substeps: 2                  # per shooting interval (h = 0.1 s)
 qp_solver: hpipm

@@ -83,6 +83,7 @@ class BrakingNMPCConfig:
     tyre_model: Literal["combined", "pure"] = "combined"
     tyre_speed_floor_mps: float = 1.0          # v0 of the tyre slip regularisation [m/s]
     saturate_slip: bool = True                 # MF flat beyond the peak slip (robust RTI, see braking_model)
+    load_transfer: Literal["forces", "kinematic"] = "kinematic"   # a_x ~ tau/(m R) | from the forces (plant-like)
     integrator: Literal["rk4", "ros2", "irk_euler"] = "ros2"
     substeps: int = 2                          # per shooting interval
     qp_solver: str = "hpipm"
@@ -155,7 +156,7 @@ class BrakingNMPC:
                                weight_slack_alpha=cfg.weight_slack_alpha, weight_torque=cfg.weight_torque,
                                torque_scale_Nm=cfg.torque_scale_Nm, tau_min_Nm=self.tau_min,
                                tyre_model=cfg.tyre_model, tyre_v0_mps=cfg.tyre_speed_floor_mps,
-                               saturate_slip=cfg.saturate_slip)
+                               saturate_slip=cfg.saturate_slip, load_transfer=cfg.load_transfer)
         self.opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
                                   qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, self.opts)

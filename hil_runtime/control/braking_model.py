@@ -25,8 +25,9 @@ Torque split of tau_wh (the controller's actuation split, made differentiable al
   still drive an unloaded wheel backwards, as in the plant).
 Tyres: MF 5.2 of hil_runtime.models.tyre WITHOUT the plant's transient slip (relaxation length,
   contact-patch damping) and with quasi-static loads: static + longitudinal transfer from
-  a_x ~ tau_wh/(m R) + lateral transfer from a_y ~ V r (front roll share chi), so there is no
-  algebraic loop; "combined" (default, friction-ellipse weighting G_xa, G_yk) or "pure" slip.
+  a_x = (tau_wh/R - drag - f_R m g - F_y,F sin delta)/m (``load_transfer="forces"``, F_y,F from a
+  first tyre pass; "kinematic": a_x ~ tau_wh/(m R)) + lateral transfer from a_y ~ V r (front roll
+  share chi), so there is no algebraic loop; "combined" (default, friction-ellipse weighting G_xa, G_yk) or "pure" slip.
   kappa = (w R - v_x,w)/sqrt(v_x,w^2 + v0^2), alpha = -atan(v_y,w / sqrt(v_x,w^2 + v0^2)).
   With ``saturate_slip`` (default) both slips enter the MF through x / (1 + (x/x_peak)^4)^(1/4)
   (x_peak = slip at the force peak, static load, mu = 1): the curves are unchanged in the linear
@@ -100,7 +101,8 @@ def _saturate(x, peak):
 
 
 def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps: float = 1.0,
-                  brake_v0_mps: float = 0.5, saturate_slip: bool = True, slip_lag_floor_s: float = 0.0):
+                  brake_v0_mps: float = 0.5, saturate_slip: bool = True, slip_lag_floor_s: float = 0.0,
+                  load_transfer: str = "forces"):
     """(Model, alpha_R expression) of the double-track prediction model."""
     x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
     V, beta, r, w = x[1], x[2], x[3], x[4:8]
@@ -123,18 +125,11 @@ def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps:
     Tb = list(T)
     for j in ((0, 1) if front_driven else (2, 3)):
         T[j] = T[j] + 0.5 * t_drive
-    # quasi-static loads
-    ax, ay = tau / (m * R), V * r
-    fzf0, fzr0 = static_loads_N(veh)
-    dlon = m * ax * h / (2 * L)
-    dyf, dyr = m * ay * h / tF * chi, m * ay * h / tR * (1 - chi)
-    fz = [fzf0 - dlon - dyf, fzf0 - dlon + dyf, fzr0 + dlon - dyr, fzr0 + dlon + dyr]
-    fz = [ca.fmax(f, 0.05 * fzf0) for f in fz]
     # wheel-centre velocities (body frame) -> wheel frame
     vx, vy = V * ca.cos(beta), V * ca.sin(beta)
     pos = [(a, tF / 2), (a, -tF / 2), (-b, tR / 2), (-b, -tR / 2)]
     cd, sd = ca.cos(delta), ca.sin(delta)
-    fxb, fyb, fxw = [], [], []
+    slips = []
     for j, (px, py) in enumerate(pos):
         vxc, vyc = vx - r * py, vy + r * px
         if j < 2:
@@ -146,19 +141,51 @@ def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps:
         alpha = -ca.atan(vyw / den)
         if saturate_slip:
             kappa, alpha = _saturate(kappa, k_pk), _saturate(alpha, a_pk)
-        if tyre_model == "combined":
-            fx, fy = combined_forces(veh.tyre, kappa, alpha, fz[j], mu)
-        else:
-            fx, fy = pure_longitudinal_force(veh.tyre, kappa, fz[j], mu), pure_lateral_force(veh.tyre, alpha, fz[j], mu)
-        fxw.append(fx)
-        if j < 2:
-            fxb.append(fx * cd - fy * sd)
-            fyb.append(fx * sd + fy * cd)
-        else:
-            fxb.append(fx)
-            fyb.append(fy)
+        slips.append((kappa, alpha))
+
+    def tyres(fz):
+        """(body-frame Fx, Fy per wheel, wheel-frame Fx, Fy per wheel) at the loads fz."""
+        fxb, fyb, fxw, fyw = [], [], [], []
+        for j, (kappa, alpha) in enumerate(slips):
+            if tyre_model == "combined":
+                fx, fy = combined_forces(veh.tyre, kappa, alpha, fz[j], mu)
+            else:
+                fx, fy = pure_longitudinal_force(veh.tyre, kappa, fz[j], mu), pure_lateral_force(veh.tyre, alpha, fz[j], mu)
+            fxw.append(fx)
+            fyw.append(fy)
+            if j < 2:
+                fxb.append(fx * cd - fy * sd)
+                fyb.append(fx * sd + fy * cd)
+            else:
+                fxb.append(fx)
+                fyb.append(fy)
+        return fxb, fyb, fxw, fyw
+
+    def loads(ax, ay):
+        dlon = m * ax * h / (2 * L)
+        dyf, dyr = m * ay * h / tF * chi, m * ay * h / tR * (1 - chi)
+        fz = [fzf0 - dlon - dyf, fzf0 - dlon + dyf, fzr0 + dlon - dyr, fzr0 + dlon + dyr]
+        return [ca.fmax(f, 0.05 * fzf0) for f in fz]
+
+    fzf0, fzr0 = static_loads_N(veh)
     ae = veh.aero
-    Fx = sum(fxb) - 0.5 * ae.air_density_kg_per_m3 * ae.drag_coefficient * ae.frontal_area_m2 * V * V
+    drag = 0.5 * ae.air_density_kg_per_m3 * ae.drag_coefficient * ae.frontal_area_m2 * V * V
+    if load_transfer == "kinematic":
+        # quasi-static loads from a_x ~ tau_wh/(m R), a_y ~ V r
+        fz = loads(tau / (m * R), V * r)
+    else:
+        # "forces": longitudinal transfer from the body-x acceleration the plant uses (sum F_x / m),
+        # made of the non-stiff parts: tau/(m R), aero drag, rolling resistance and the cornering drag
+        # -F_y,F sin(delta) of a first tyre pass at the kinematic loads (one fixed-point iteration, no
+        # algebraic loop; the wheels' F_x itself follows the stiff wheel slips). Coasting through the
+        # ISO 3888-2 lane changes a_x ~ -0.6 m/s^2 where tau/(m R) says 0: the front axle is loaded
+        # more, the car understeers less and alpha_R is larger (model vs plant fed the same steer:
+        # peak alpha_R 3.57 -> 3.74 deg against the plant's 3.99). a_y stays V r (sum F_y / m was worse).
+        fyw0 = tyres(loads(tau / (m * R), V * r))[3]
+        ax0 = (tau / R - drag - fR * m * G - (fyw0[0] + fyw0[1]) * sd) / m
+        fz = loads(ax0, V * r)
+    fxb, fyb, fxw, _ = tyres(fz)
+    Fx = sum(fxb) - drag
     Fy = sum(fyb)
     Mz = a * (fyb[0] + fyb[1]) - b * (fyb[2] + fyb[3]) + tF / 2 * (fxb[1] - fxb[0]) + tR / 2 * (fxb[3] - fxb[2])
     Vdot = (Fx * ca.cos(beta) + Fy * ca.sin(beta)) / m
@@ -192,11 +219,13 @@ def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps:
 
 def braking_ocp(veh: VehicleParams, N: int, Ts: float, *, weight_slack_V: float, weight_slack_alpha: float,
                 weight_torque: float, torque_scale_Nm: float, tau_min_Nm: float,
-                tyre_model: str = "combined", tyre_v0_mps: float = 1.0, saturate_slip: bool = True) -> OCP:
+                tyre_model: str = "combined", tyre_v0_mps: float = 1.0, saturate_slip: bool = True,
+                load_transfer: str = "forces") -> OCP:
     """OCP (4), (14), (15). Cost 1/2 sum W_epsV eps_V^2 + W_epsA eps_aR^2 + W_tau ((tau_d - tau)/scale)^2.
     h = [V - eps_V, alpha_R - eps_aR, alpha_R + eps_aR] with per-stage bounds set each tick:
     h_0 <= V_max,fut,n;  h_1 <= alpha_R,max;  h_2 >= -alpha_R,max  (|alpha_R| - eps <= max)."""
-    model, alpha_R = braking_model(veh, tyre_model, tyre_v0_mps, saturate_slip=saturate_slip)
+    model, alpha_R = braking_model(veh, tyre_model, tyre_v0_mps, saturate_slip=saturate_slip,
+                                   load_transfer=load_transfer)
     x, u, p = model.x, model.u, model.p
     residual = ca.vertcat(u[1], u[2], (p[4] - u[0]) / torque_scale_Nm)
     h = ca.vertcat(x[1] - u[1], alpha_R - u[2], alpha_R + u[2])
