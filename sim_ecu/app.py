@@ -6,11 +6,10 @@ import logging
 import time
 from pathlib import Path
 
-from hil_runtime.canio.bus import BusConfig, describe_bus, open_bus, set_socketcan_rcvbuf
-from hil_runtime.canio.buslog import BusLog
+from hil_runtime.canio.bus import BusConfig, describe_bus
 from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import Scenario
-from hil_runtime.runtime.app import READY_TICK
+from hil_runtime.runtime.app import READY_TICK, node_io
 from hil_runtime.timing import RealtimeClock, Scheduler
 
 from .build import build_sim
@@ -39,32 +38,21 @@ def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out
     protocol = Protocol.load()
     duration = duration_s or sc.duration_s
     n_ticks = int(round(duration / sc.tick_s))
-    buslog = BusLog(out_dir / ("sim_" + bus_log_name))
-    bus = open_bus(bus_cfg, ns)
-    try:
-        set_socketcan_rcvbuf(bus)
+    with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder) as (bus, buslog):
         sim = build_sim(sc, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog, recorder=recorder)
         print(f"hil sim: {sc.name} on {describe_bus(bus)} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s")
-        try:
-            if realtime:
-                sched = Scheduler(RealtimeClock(tick_s=sc.tick_s))
-                sched.add_task("sim", lambda k, t: (sim.begin_tick(k), sim.end_tick(k)))
-                sched.run(duration_s=duration)
-                print(sched.stats.format())
-            else:
-                if not wait_for_runtime(sim, wait_s):
-                    raise ConnectionError(f"no runtime answered on {describe_bus(bus)} within {wait_s:.0f} s "
-                                          "(start `hil run` on the same bus)")
-                for k in range(n_ticks):
-                    sim.begin_tick(k)
-                    sim.end_tick(k)
-        except KeyboardInterrupt:
-            print("interrupted: files are flushed")
-    finally:
-        buslog.close()
-        if recorder is not None:
-            recorder.close()
-        bus.shutdown()
+        if realtime:
+            sched = Scheduler(RealtimeClock(tick_s=sc.tick_s))
+            sched.add_task("sim", lambda k, t: (sim.begin_tick(k), sim.end_tick(k)))
+            sched.run(duration_s=duration)
+            print(sched.stats.format())
+        else:
+            if not wait_for_runtime(sim, wait_s):
+                raise ConnectionError(f"no runtime answered on {describe_bus(bus)} within {wait_s:.0f} s "
+                                      "(start `hil run` on the same bus)")
+            for k in range(n_ticks):
+                sim.begin_tick(k)
+                sim.end_tick(k)
     sim.trace.save(out_dir / "truth_trace.npz")
     summary = sim.summary()
     (out_dir / "sim_summary.json").write_text(json.dumps(summary, indent=2, default=str))

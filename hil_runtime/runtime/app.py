@@ -1,6 +1,7 @@
 """`hil run`: the runtime as its own process on any python-can bus, lockstep or real time."""
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import time
@@ -57,26 +58,16 @@ def run_realtime_process(node: RuntimeNode, duration_s: float) -> Scheduler:
     return node.scheduler
 
 
-def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
-             duration_s: float | None = None, recorder=None, bus_log_name: str = "bus.log") -> dict:
-    protocol = Protocol.load()
-    duration = duration_s or sc.duration_s
-    n_ticks = int(round(duration / sc.tick_s))
-    buslog = BusLog(out_dir / bus_log_name)
+@contextlib.contextmanager
+def node_io(bus_cfg: BusConfig | None, ns, log_path: Path, recorder=None):
+    """(bus, bus log) for a node process; on exit (also Ctrl-C) the log and the recording are
+    flushed and closed and the bus is shut down. Ctrl-C inside ends the run, not the program."""
+    buslog = BusLog(log_path)
     bus = open_bus(bus_cfg, ns)
-    sched = None
     try:
         set_socketcan_rcvbuf(bus)
-        clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
-        node = build_runtime(sc, controller, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog,
-                             recorder=recorder, clock=clock)
-        print(f"hil run: {sc.name} with {controller} on {describe_bus(bus)} "
-              f"({'real time' if realtime else 'lockstep'}), {duration:.1f} s")
         try:
-            if realtime:
-                sched = run_realtime_process(node, duration)
-            else:
-                run_lockstep_process(node, n_ticks)
+            yield bus, buslog
         except KeyboardInterrupt:
             print("interrupted: files are flushed")
     finally:
@@ -84,6 +75,25 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
         if recorder is not None:
             recorder.close()
         bus.shutdown()
+
+
+def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
+             duration_s: float | None = None, recorder=None, bus_log_name: str = "bus.log") -> dict:
+    protocol = Protocol.load()
+    duration = duration_s or sc.duration_s
+    n_ticks = int(round(duration / sc.tick_s))
+    sched = None
+    with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder) as (bus, buslog):
+        clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
+        node = build_runtime(sc, controller, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog,
+                             recorder=recorder, clock=clock)
+        print(f"hil run: {sc.name} with {controller} on {describe_bus(bus)} "
+              f"({'real time' if realtime else 'lockstep'}), {duration:.1f} s")
+        if realtime:
+            sched = node.scheduler
+            run_realtime_process(node, duration)
+        else:
+            run_lockstep_process(node, n_ticks)
     node.trace.save(out_dir / "runtime_trace.npz")
     summary = node.summary()
     if sched is not None:
