@@ -11,7 +11,9 @@ import logging
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -50,11 +52,16 @@ def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=("-O3", 
         c_file.write_text(src)
         tmp_lib = out_dir / f".{name}_{digest}.{os.getpid()}.so"
         cmd = [compiler, *cflags, str(c_file), "-o", str(tmp_lib), "-lm"]
+        kib = len(src) // 1024
+        # a first run compiles once per OCP (seconds to ~2 min for large ones): say so, do not look hung
+        print(f"hil_runtime: compiling {name} ({kib} KiB of C, {' '.join(cflags)}), once; cached in {out_dir}",
+              file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             raise RuntimeError(f"compiling {c_file} failed: {res.stderr[-2000:]}")
         os.replace(tmp_lib, lib)   # atomic, so concurrent processes never load half a file
-        log.debug("compiled %s", lib)
+        log.info("compiled %s in %.1f s", lib, time.perf_counter() - t0)
     return ca.external(name, str(lib))
 
 
