@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import can
@@ -91,7 +92,7 @@ class RuntimeNode:
         self.overrun_streak = 0
         self.lockstep_fault = False
         self.solver_time_s = 0.0
-        self.tick_exec = []
+        self.tick_exec: deque[float] = deque(maxlen=100_000)   # wall time per tick [s], bounded
         self.last_tx: dict[str, dict] = {}        # message -> values last sent (for the recorder)
         self.last_slack_s = float("nan")          # real time: the scheduler's slack of the last tick
         self._est = self._driver = None
