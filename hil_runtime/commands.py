@@ -1,12 +1,10 @@
 """The `hil` sub-commands beyond `dbc`: demo, sim, run, compare, bench, view."""
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
-from .canio.bus import add_bus_arguments, bus_config_from_dict
+from .canio.bus import add_bus_arguments
 
 CONTROLLER_CHOICES = ("passive", "nmpc", "pre_nmpc", "dt_nmpc")
 
@@ -186,4 +184,3 @@ def _view(sub):
 
 
 REGISTER = [_demo, _run, _sim, _compare, _bench, _view]
-_ = (argparse, json, bus_config_from_dict)

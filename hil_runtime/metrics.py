@@ -9,7 +9,8 @@ def _first(mask: np.ndarray) -> int | None:
     return int(idx[0]) if idx.size else None
 
 
-def traction_metrics(truth: dict, runtime: dict | None = None, slip_threshold: float = 0.1) -> dict:
+def traction_metrics(truth: dict, runtime: dict | None = None, slip_threshold: float = 0.1,
+                     radius_m: float | None = None) -> dict:
     """Traction (mu-step) figures from the simulator's truth trace (and the runtime's trace).
 
     - t_low_mu_s: when the first front wheel reaches a lower friction than at the start;
@@ -35,9 +36,11 @@ def traction_metrics(truth: dict, runtime: dict | None = None, slip_threshold: f
         "mean_motor_torque_Nm": float(truth["motor_torque_Nm"].mean()),
         "distance_3s_m": float(np.interp(min(3.0, t[-1]), t, truth["distance_m"]) - truth["distance_m"][0]),
         "final_speed_mps": float(truth["speed_mps"][-1]),
-        "peak_front_wheel_tangential_mps": float(0.0),
         "speed_at_drop_mps": float(truth["speed_mps"][i_drop]) if i_drop is not None else float("nan"),
     }
+    if radius_m is not None:   # front wheels' tangential speed peak [m/s]
+        w = np.maximum(truth["wheel_speed_FL_rad_s"], truth["wheel_speed_FR_rad_s"]) * radius_m
+        out["peak_front_wheel_tangential_mps"] = float(w.max())
     if runtime is not None and "torque_request_Nm" in runtime:
         req, drv, mode = runtime["torque_request_Nm"], runtime["driver_torque_Nm"], runtime["mode"]
         t_rt = runtime["t_s"]
@@ -51,9 +54,3 @@ def traction_metrics(truth: dict, runtime: dict | None = None, slip_threshold: f
             cut = None if cut is None else start + cut
         out["t_torque_cut_s"] = float(t_rt[cut]) if cut is not None else float("nan")
     return out
-
-
-def add_wheel_speed_peak(metrics: dict, truth: dict, radius_m: float) -> dict:
-    w = np.maximum(truth["wheel_speed_FL_rad_s"], truth["wheel_speed_FR_rad_s"]) * radius_m
-    metrics["peak_front_wheel_tangential_mps"] = float(w.max())
-    return metrics

@@ -18,7 +18,7 @@ import can
 from .canio.buslog import BusLog
 from .canio.protocol import Protocol
 from .config.scenario import Scenario
-from .metrics import add_wheel_speed_peak, traction_metrics
+from .metrics import traction_metrics
 from .runtime.build import build_runtime, scenario_track, scenario_vehicle
 
 _channels = itertools.count()
@@ -97,7 +97,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
                "wall_time_s": wall, "real_time_factor": n_ticks * sc.tick_s / wall if wall > 0 else float("inf"),
                "runtime": runtime.summary(), "sim": sim.summary()}
     if sc.kind == "traction":
-        summary["metrics"] = add_wheel_speed_peak(traction_metrics(truth, rt), truth, vehicle.wheel.radius_m)
+        summary["metrics"] = traction_metrics(truth, rt, radius_m=vehicle.wheel.radius_m)
     else:
         from .metrics_braking import braking_metrics
         summary["metrics"] = braking_metrics(truth, rt, track, vehicle, sc)

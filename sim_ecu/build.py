@@ -1,15 +1,13 @@
 """Compose the simulated vehicle ECU from a scenario."""
 from __future__ import annotations
 
-from dataclasses import replace
-
 from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.loader import from_dict
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.runtime.build import powertrain_delay_s, scenario_track, scenario_vehicle
 
-from .driver import Driver, DriverConfig, SpeedProfile
+from .driver import Driver, DriverConfig
 from .node import SimEcu, WheelFriction
 from .plant.vehicle_plant import VehiclePlant
 from .sensors import SensorConfig, Sensors
@@ -42,4 +40,4 @@ def _config_dict(cfg) -> dict:
     return out
 
 
-__all__ = ["build_sim", "SpeedProfile", "replace"]
+__all__ = ["build_sim"]

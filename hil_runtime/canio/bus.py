@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -71,10 +70,7 @@ def bus_kwargs(cfg: BusConfig | None = None, ns: argparse.Namespace | None = Non
 
 def open_bus(cfg: BusConfig | None = None, ns: argparse.Namespace | None = None) -> can.BusABC:
     """Open the bus; with nothing given, python-can's own config file / environment decides."""
-    kw = bus_kwargs(cfg, ns)
-    if "interface" not in kw and not any(os.environ.get(k) for k in ("CAN_INTERFACE", "CAN_CHANNEL")):
-        # let python-can read its config file; it raises a clear error if none
-        pass
+    kw = bus_kwargs(cfg, ns)   # no interface given: python-can reads its config file / environment
     try:
         return can.Bus(**kw)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import types
-import typing
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
@@ -183,4 +182,3 @@ def load_dataclass(cls: type, path: str | Path, *, key: str = ""):
 
 
 __all__ = ["ConfigError", "load_yaml", "from_dict", "load_dataclass"]
-_ = typing  # keep the import for forward references in user modules

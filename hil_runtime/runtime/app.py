@@ -110,4 +110,4 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
     return summary
 
 
-__all__ = ["main_run", "run_lockstep_process", "run_realtime_process", "READY_TICK", "can"]
+__all__ = ["main_run", "run_lockstep_process", "run_realtime_process", "READY_TICK", "node_io"]
