@@ -150,3 +150,76 @@ def test_radau_sensitivities_match_ad_and_fine_rk4(integrator):
         assert abs(float(xn[0]) - np.sin(float(xn[1]))) < 2e-2   # fast mode damped (|h lambda| = 25)
     fine = discretize(m, 0.025, SolverOptions(integrator=integrator, substeps=16, newton_iters=4))
     assert np.allclose(np.array(fine([-1.0, 2.0], -0.4, 0.1)), np.array(ref([-1.0, 2.0], -0.4, 0.1)), atol=1e-4)
+
+
+def pendulum_ocp_finite():
+    """The pendulum OCP with a finite (inactive) lower speed bound: the direct HPIPM binding
+    needs finite input and path-constraint bounds."""
+    ocp = pendulum_ocp()
+    ocp.lh = [-50.0]
+    return ocp
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_direct_hpipm_converges_to_ipopt_and_agrees_with_conic(tmp_path):
+    ocp = pendulum_ocp_finite()
+    solvers = {}
+    for itf in ("direct", "conic"):
+        opts = SolverOptions(integrator="rk4", substeps=2, codegen=True, qp_solver="hpipm", qp_interface=itf,
+                             cache_dir=str(tmp_path))
+        s = RTISolver(ocp, opts)
+        assert s.qp_interface == itf
+        s.P[:] = 1.2
+        s.init_trajectory(np.zeros(2), [0.0])
+        for _ in range(30):
+            assert s.step(np.zeros(2)) == SOLVER_OK
+        solvers[itf] = s
+    assert list(tmp_path.glob("hpipm_ocp_qp_*.so"))
+    Xr, Ur = ipopt_reference(ocp, opts, np.zeros(2), 1.2)
+    d, c = solvers["direct"], solvers["conic"]
+    assert np.max(np.abs(d.U[0] - Ur)) < 1e-3 and np.max(np.abs(d.X - Xr)) < 1e-3
+    assert np.max(np.abs(d.U - c.U)) < 1e-4 and np.max(np.abs(d.X - c.X)) < 1e-4   # both IPMs stop at ~1e-5
+    assert d.last_info["qp_violation"] < 1e-8
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_direct_hpipm_failure_is_detected(tmp_path):
+    s = RTISolver(pendulum_ocp_finite(), SolverOptions(substeps=1, codegen=True, cache_dir=str(tmp_path)))
+    assert s.qp_interface == "direct"
+    s.P[:] = 1.0
+    s.init_trajectory(np.zeros(2), [0.0])
+    assert s.step(np.zeros(2)) == SOLVER_OK
+    U_before = s.U.copy()
+    s.inject_failure(2)
+    assert s.step(np.zeros(2)) == SOLVER_FAILED
+    assert np.array_equal(s.U, U_before)
+    assert s.step(np.zeros(2)) == SOLVER_FALLBACK and s.last_info["qp_ok"] == 0.0
+    assert s.step(np.zeros(2)) == SOLVER_OK
+
+
+def test_direct_interface_refuses_what_it_cannot_do():
+    with pytest.raises(ValueError, match="bound is infinite"):
+        RTISolver(pendulum_ocp(), SolverOptions(codegen=True, qp_interface="direct"))
+    with pytest.raises(ValueError, match="codegen is off"):
+        RTISolver(pendulum_ocp_finite(), SolverOptions(codegen=False, qp_interface="direct"))
+    assert RTISolver(pendulum_ocp_finite(), SolverOptions(codegen=False)).qp_interface == "conic"
+
+
+def test_integrator_variant_equals_a_solver_built_with_that_many_substeps():
+    ocp = pendulum_ocp()
+    multi = RTISolver(ocp, SolverOptions(integrator="rk4", substeps=8, substep_variants=(1,), codegen=False))
+    runs = {}
+    for variant, sub in ((0, 8), (1, 1)):
+        single = RTISolver(ocp, SolverOptions(integrator="rk4", substeps=sub, codegen=False))
+        for s in (multi, single):
+            s.P[:] = 1.2
+            s.init_trajectory(np.array([0.3, 0.0]), [0.0])
+        multi.set_variant(variant)
+        for _ in range(3):
+            multi.step(np.array([0.3, 0.0]))
+            single.step(np.array([0.3, 0.0]))
+        assert np.max(np.abs(multi.X - single.X)) < 1e-12
+        runs[variant] = multi.X.copy()
+    assert np.max(np.abs(runs[0] - runs[1])) > 1e-8       # the variants do integrate differently (RK4 error)
+    with pytest.raises(ValueError, match="variant 2"):
+        multi.set_variant(2)

@@ -105,14 +105,18 @@ class SolverOptions:
     with ``newton_iters`` exact Newton iterations unrolled in the function, sensitivities by
     the implicit function theorem, see ``discretize_with_jacobian``).
     qp_solver: casadi conic plugin; "hpipm" gets the OCP structure options. qp_fallback:
-    solver tried in the same tick when the first fails (None: none).
+    solver tried in the same tick when the first fails (None: none). qp_interface: "direct"
+    calls HPIPM on the stage blocks with memory created once (needs codegen and gcc; see
+    ``hpipm_direct``), "conic" goes through casadi's conic, "auto" takes direct when it can.
     """
     integrator: Literal["rk4", "irk_euler", "ros2", "radau3", "radau5"] = "ros2"
     substeps: int = 2
+    substep_variants: tuple = ()          # coarser substep counts selectable per tick (RTISolver.set_variant)
     newton_iters: int = 3                 # radau*: Newton iterations, unrolled (fixed count)
     qp_solver: str = "hpipm"
     qp_options: dict = field(default_factory=dict)
     qp_fallback: Optional[str] = None
+    qp_interface: Literal["auto", "direct", "conic"] = "auto"   # hpipm: direct binding or casadi conic
     qp_feas_tol: float = 1e-5            # max scaled constraint violation of an accepted QP step
     hessian_reg: float = 1e-6             # added to the scaled Gauss-Newton Hessian diagonal
     codegen: bool = True                  # C code + gcc + casadi.external; else pure casadi

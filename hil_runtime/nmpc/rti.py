@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 
 from ..control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
+from . import hpipm_direct
 from .codegen import compile_function, compiler_available
 from .ocp import OCP, SolverOptions, discretize_with_jacobian
 
@@ -44,8 +46,27 @@ def _merge(a: dict, b: dict) -> dict:
     return out
 
 
-def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
-    """The fused function: (X, U, P, x0, LBU, UBU, LBX, UBX, LH, UH) -> QP data (scaled)."""
+STAGE_OUTPUTS = ("Hs", "HN", "gs", "gN", "Gs", "gaps", "Cs", "lcs", "ucs", "lbs", "ubs", "lbN", "ubN")
+QP_INPUTS = ("X", "U", "P", "x0", "LBU", "UBU", "LBX", "UBX", "LH", "UH", "variant")
+
+
+def substep_counts(opts: SolverOptions) -> list[int]:
+    """Integrator substeps per shooting interval of each variant: [substeps, *substep_variants]."""
+    out = [int(opts.substeps)]
+    for n in opts.substep_variants:
+        if int(n) < 1:
+            raise ValueError(f"substep_variants: {n} is not >= 1")
+        out.append(int(n))
+    return out
+
+
+def build_stage_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
+    """The fused function: (X, U, P, x0, LBU, UBU, LBX, UBX, LH, UH, variant) -> the scaled QP as dense
+    stage blocks (``STAGE_OUTPUTS``; the layout hpipm_ocp_qp.c documents): per stage n < N the
+    Gauss-Newton Hessian and gradient over z = [dx; du], the dynamics [A B] and gap, the
+    linearised h as [C D] with its bounds, the box bounds of z; the terminal Hessian, gradient
+    and state bounds. ``variant`` (a number, 0 = ``opts.substeps``, i = ``opts.substep_variants[i-1]``)
+    picks the integrator step of this evaluation."""
     m = ocp.model
     nx, nu, npar, nh, N = m.nx, m.nu, m.np_, ocp.nh, ocp.N
     d = ocp.defaults()
@@ -53,13 +74,10 @@ def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
     Sz = ca.DM(np.diag(np.concatenate([sx, su])))
     x, u, p = m.x, m.u, m.p
     z = ca.vertcat(x, u)
-    phi, Jphi = discretize_with_jacobian(m, ocp.Ts, opts)(x, u, p)
     xn = ca.SX.sym("xn", nx)
     lbz, ubz = ca.SX.sym("lbz", nx + nu), ca.SX.sym("ubz", nx + nu)
     lh, uh = ca.SX.sym("lh", nh), ca.SX.sym("uh", nh)
     # stage: dynamics gap, Gauss-Newton cost, linearised h, bounds (all scaled)
-    G = ca.diag(ca.DM(1.0 / sx)) @ Jphi @ Sz
-    gap = (phi - xn) / sx
     r = ocp.residual
     Jr = ca.jacobian(r, z) @ Sz
     W = ca.diag(ca.DM(np.asarray(ocp.weights, float)))
@@ -73,8 +91,15 @@ def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
         Ck, lck, uck = ca.SX(0, nx + nu), ca.SX(0, 1), ca.SX(0, 1)
     zsc = np.concatenate([sx, su])
     lbk, ubk = (lbz - z) / zsc, (ubz - z) / zsc
-    stage = ca.Function("stage", [x, u, p, xn, lbz, ubz, lh, uh],
-                        [Hk, gk, ca.densify(G), gap, ca.densify(Ck), lck, uck, lbk, ubk])
+    stages = []
+    for n_sub in substep_counts(opts):
+        phi, Jphi = discretize_with_jacobian(m, ocp.Ts, replace(opts, substeps=n_sub))(x, u, p)
+        G = ca.diag(ca.DM(1.0 / sx)) @ Jphi @ Sz
+        gap = (phi - xn) / sx
+        stages.append(ca.Function(f"stage_{n_sub}", [x, u, p, xn, lbz, ubz, lh, uh],
+                                  [Hk, gk, ca.densify(G), gap, ca.densify(Ck), lck, uck, lbk, ubk]))
+    # integrator variant per tick: a switch (only the selected branch runs), index 0 = the finest
+    stage = ca.Function.conditional("stage_sw", stages, stages[0]) if len(stages) > 1 else None
     # terminal
     if ocp.residual_e is not None:
         Jre = ca.jacobian(ocp.residual_e, x) @ ca.diag(ca.DM(sx))
@@ -92,11 +117,29 @@ def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
     LBU, UBU = ca.MX.sym("LBU", nu, N), ca.MX.sym("UBU", nu, N)
     LBX, UBX = ca.MX.sym("LBX", nx, N + 1), ca.MX.sym("UBX", nx, N + 1)
     LH, UH = ca.MX.sym("LH", nh, N), ca.MX.sym("UH", nh, N)
+    iv = ca.MX.sym("variant")
     LBZ = ca.vertcat(ca.horzcat(x0, LBX[:, 1:N]), LBU)
     UBZ = ca.vertcat(ca.horzcat(x0, UBX[:, 1:N]), UBU)
-    smap = stage.map(N)
-    Hs, gs, Gs, gaps, Cs, lcs, ucs, lbs, ubs = smap(X[:, :N], U, P[:, :N], X[:, 1:], LBZ, UBZ, LH, UH)
+    args = (X[:, :N], U, P[:, :N], X[:, 1:], LBZ, UBZ, LH, UH)
+    if stage is None:
+        Hs, gs, Gs, gaps, Cs, lcs, ucs, lbs, ubs = stages[0].map(N)(*args)
+    else:
+        Hs, gs, Gs, gaps, Cs, lcs, ucs, lbs, ubs = stage.map(N)(ca.repmat(iv, 1, N), *args)
     HN_, gN_, lbN_, ubN_ = term(X[:, N], P[:, N], LBX[:, N], UBX[:, N])
+    outs = [Hs, HN_, gs, gN_, Gs, gaps, Cs, lcs, ucs, lbs, ubs, lbN_, ubN_]
+    return ca.Function("qp_stages", [X, U, P, x0, LBU, UBU, LBX, UBX, LH, UH, iv], [ca.densify(o) for o in outs],
+                       list(QP_INPUTS), list(STAGE_OUTPUTS))
+
+
+def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
+    """The stage blocks assembled into one sparse QP for casadi's conic interface:
+    (X, U, P, x0, LBU, UBU, LBX, UBX, LH, UH) -> (H, g, A, lba, uba, lbw, ubw), variables
+    w = [dx_0 du_0 ... dx_N], rows [gap_0 lincon_0 ... gap_{N-1} lincon_{N-1}]."""
+    m = ocp.model
+    nx, nu, nh, N = m.nx, m.nu, ocp.nh, ocp.N
+    stages = build_stage_function(ocp, opts)
+    ins = [ca.MX.sym(n, stages.sparsity_in(i)) for i, n in enumerate(QP_INPUTS)]
+    Hs, HN_, gs, gN_, Gs, gaps, Cs, lcs, ucs, lbs, ubs, lbN_, ubN_ = stages(*ins)
     nz = nx + nu
     H = ca.diagcat(*ca.horzsplit(Hs, nz), HN_)
     g = ca.vertcat(ca.vec(gs), gN_)
@@ -117,15 +160,20 @@ def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
             lba.append(lcs[:, k])
             uba.append(ucs[:, k])
     A = ca.vertcat(*rows)
-    return ca.Function("qp_data", [X, U, P, x0, LBU, UBU, LBX, UBX, LH, UH],
+    return ca.Function("qp_data", ins,
                        [H, ca.densify(g), A, ca.densify(ca.vertcat(*lba)), ca.densify(ca.vertcat(*uba)),
                         ca.densify(lbw), ca.densify(ubw)],
-                       ["X", "U", "P", "x0", "LBU", "UBU", "LBX", "UBX", "LH", "UH"],
-                       ["H", "g", "A", "lba", "uba", "lbw", "ubw"])
+                       list(QP_INPUTS), ["H", "g", "A", "lba", "uba", "lbw", "ubw"])
 
 
 class RTISolver:
-    """Real-time iteration solver for one OCP. Trajectories: X (nx, N+1), U (nu, N), P (np, N+1)."""
+    """Real-time iteration solver for one OCP. Trajectories: X (nx, N+1), U (nu, N), P (np, N+1).
+
+    Two QP paths, the same maths: ``direct`` (qp_solver hpipm, codegen on and a compiler
+    present): the compiled stage function writes the stage blocks, HPIPM solves them through
+    ``hpipm_direct`` with its memory created once; ``conic``: the stage blocks assembled into
+    one sparse QP for casadi's conic plugin (any plugin, the pure-casadi fallback).
+    ``SolverOptions.qp_interface`` picks ("auto": direct when possible)."""
 
     def __init__(self, ocp: OCP, opts: SolverOptions | None = None):
         self.ocp, self.opts = ocp, opts or SolverOptions()
@@ -134,7 +182,8 @@ class RTISolver:
         nx, nu, N, nh = self.nx, self.nu, self.N, self.nh
         d = ocp.defaults()
         self.x_scale, self.u_scale = d["x_scale"], d["u_scale"]
-        fun = build_qp_function(ocp, self.opts)
+        self.qp_interface = self._pick_interface(d)
+        fun = (build_stage_function if self.qp_interface == "direct" else build_qp_function)(ocp, self.opts)
         self.backend = "casadi"
         if self.opts.codegen and compiler_available(self.opts.compiler):
             try:
@@ -147,8 +196,8 @@ class RTISolver:
             fun = fun.expand()  # SX virtual machine: much faster than MX evaluation
         why = "" if self.backend == "codegen" else (" (codegen disabled)" if not self.opts.codegen else
                                                       " (no compiler or compile failed)")
-        log.info("NMPC %s N=%d: model functions via %s%s, QP %s", m.name, N, self.backend, why,
-                 self.opts.qp_solver)
+        log.info("NMPC %s N=%d: model functions via %s%s, QP %s (%s)", m.name, N, self.backend, why,
+                 self.opts.qp_solver, self.qp_interface)
         self.qp_data = fun
         # numpy buffers: inputs
         self.X = np.zeros((nx, N + 1), order="F")
@@ -161,30 +210,72 @@ class RTISolver:
         self.UBX = np.asfortranarray(np.tile(d["ubx"][:, None], (1, N + 1)))
         self.LH = np.asfortranarray(np.tile(d["lh"][:, None], (1, N)))
         self.UH = np.asfortranarray(np.tile(d["uh"][:, None], (1, N)))
-        self._ins = [self.X, self.U, self.P, self.x0, self.LBU, self.UBU, self.LBX, self.UBX, self.LH, self.UH]
-        # outputs = QP inputs
-        self._outs = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
-        self.Hnz, self.g, self.Anz, self.lba, self.uba, self.lbw, self.ubw = self._outs
+        self._variant = np.zeros(1)
+        self.n_variants = len(substep_counts(self.opts))
+        self._ins = [self.X, self.U, self.P, self.x0, self.LBU, self.UBU, self.LBX, self.UBX, self.LH, self.UH,
+                     self._variant]
+        # outputs = QP data (dense stage blocks, or the sparse QP's nonzeros)
+        self._outs = [np.zeros(fun.size_out(i), order="F") if self.qp_interface == "direct"
+                      else np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
         self._buf, self._eval = fun.buffer()
         for i, a in enumerate(self._ins):
             self._buf.set_arg(i, memoryview(a.reshape(-1, order="F") if a.size else a))
         for i, a in enumerate(self._outs):
-            self._buf.set_res(i, memoryview(a))
-        self.nw = fun.size1_out("g")
-        self.w = np.zeros(self.nw)
-        self._lam_x, self._lam_a = np.zeros(self.nw), np.zeros(fun.size1_out("lba"))
-        self._qp_sp = {"h": fun.sparsity_out("H"), "a": fun.sparsity_out("A")}
-        self._qps = {}
-        self.qp_solver = self._make_qp(self.opts.qp_solver)
-        # index maps of w
+            self._buf.set_res(i, memoryview(a.reshape(-1, order="F") if a.size else a))
         nz = nx + nu
-        self._ix = (np.arange(N + 1)[None, :] * nz + np.arange(nx)[:, None])
-        self._iu = (np.arange(N)[None, :] * nz + nx + np.arange(nu)[:, None])
+        self.nw = N * nz + nx
+        self.w = np.zeros(self.nw)
+        self._qps = {}
+        if self.qp_interface == "direct":
+            self._stage = dict(zip(STAGE_OUTPUTS, self._outs))
+            self._dw = np.zeros(self.nw)
+            self._direct = self._make_direct(d)
+        else:
+            self.Hnz, self.g, self.Anz, self.lba, self.uba, self.lbw, self.ubw = self._outs
+            self._lam_x, self._lam_a = np.zeros(self.nw), np.zeros(fun.size1_out("lba"))
+            self._qp_sp = {"h": fun.sparsity_out("H"), "a": fun.sparsity_out("A")}
+            self._make_qp(self.opts.qp_solver)
         self._sx, self._su = self.x_scale[:, None], self.u_scale[:, None]
         self._inject = 0
         self._fail_count = 0
         self._shift_cache = {}
         self.last_info = {}
+
+    def _pick_interface(self, d) -> str:
+        want = self.opts.qp_interface
+        if want not in ("auto", "direct", "conic"):
+            raise ValueError(f"qp_interface {want!r}: expected auto, direct or conic")
+        if want == "conic":
+            return "conic"
+        reasons = []
+        if self.opts.qp_solver != "hpipm":
+            reasons.append(f"qp_solver is {self.opts.qp_solver}")
+        if not self.opts.codegen:
+            reasons.append("codegen is off")
+        if self.opts.qp_fallback:
+            reasons.append("a fallback QP solver is configured")
+        if not hpipm_direct.available(self.opts.compiler):
+            reasons.append("no compiler or no HPIPM headers/libraries in the casadi package")
+        finite = [np.isfinite(d[k]).all() for k in ("lbu", "ubu", "lh", "uh")]
+        if not all(finite):
+            reasons.append("an input or path-constraint bound is infinite")
+        if reasons:
+            if want == "direct":
+                raise ValueError("qp_interface direct not possible: " + "; ".join(reasons))
+            return "conic"
+        return "direct"
+
+    def _make_direct(self, d):
+        """HPIPM bound to the stage buffers; states bounded at stages 1..N where the OCP's
+        default lbx/ubx is finite on either side."""
+        idxbx = [i for i in range(self.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]
+        hp = {**_QP_DEFAULTS["hpipm"]["hpipm"], **self.opts.qp_options.get("hpipm", {})}
+        mode = hp.pop("mode", "speed_abs")
+        qp = hpipm_direct.HpipmOcpQp(self.N, self.nx, self.nu, self.nh, idxbx, mode=mode, options=hp,
+                                     compiler=self.opts.compiler, directory=self.opts.cache_dir)
+        st = self._stage
+        qp.bind(*[st[k] for k in STAGE_OUTPUTS], self._dw)
+        return qp
 
     # ---- QP solvers --------------------------------------------------------------------
     def _make_qp(self, plugin: str):
@@ -226,12 +317,18 @@ class RTISolver:
         return entry
 
     def _solve_qp(self, plugin):
+        """One QP; returns (ok, dw (scaled step), max constraint violation)."""
+        if self.qp_interface == "direct" and plugin == "hpipm":
+            qp = self._direct
+            qp.solve()
+            viol = float(qp.info[2])
+            return viol < self.opts.qp_feas_tol and np.isfinite(self._dw).all(), self._dw, viol
         _, buf, ev, res, *_ = self._make_qp(plugin)
         self.w[:] = 0.0
         ev()
         viol = float(res["viol"][0])
         ok = viol < self.opts.qp_feas_tol and np.isfinite(res["x"]).all()
-        return ok, res, viol
+        return ok, res["x"], viol
 
     # ---- public API ------------------------------------------------------------------
     def set_bounds(self, lbu=None, ubu=None, lbx=None, ubx=None, lh=None, uh=None):
@@ -252,21 +349,47 @@ class RTISolver:
 
     def shift(self, dt: float):
         """Move the warm start forward by dt (any dt >= 0): X linearly interpolated in time
-        between nodes, U piecewise constant, the end held. dt = T_s is the classic shift."""
+        between nodes, U piecewise constant, the end held. dt = T_s is the classic shift.
+        Both are linear maps of the trajectories, cached per dt as matrices."""
         key = round(dt / self.ocp.Ts, 9)
-        if key not in self._shift_cache:
-            t = np.arange(self.N + 1) * self.ocp.Ts + dt
-            pos = np.clip(t / self.ocp.Ts, 0, self.N)
-            i0 = np.minimum(np.floor(pos + 1e-9).astype(int), self.N)
-            i1 = np.minimum(i0 + 1, self.N)
-            wgt = (pos - i0)[None, :]
-            iu = np.minimum(np.floor(pos[:-1] + 1e-9).astype(int), self.N - 1)
-            self._shift_cache[key] = (i0, i1, wgt, iu, key == 0)
-        i0, i1, wgt, iu, noop = self._shift_cache[key]
+        maps = self._shift_cache.get(key)
+        if maps is None:
+            N = self.N
+            pos = np.clip(np.arange(N + 1) + key, 0, N)
+            i0 = np.minimum(np.floor(pos + 1e-9).astype(int), N)
+            i1 = np.minimum(i0 + 1, N)
+            w = pos - i0
+            Mx = np.zeros((N + 1, N + 1))
+            Mx[i0, np.arange(N + 1)] += 1.0 - w
+            Mx[i1, np.arange(N + 1)] += w
+            Mu = np.zeros((N, N))
+            Mu[np.minimum(np.floor(pos[:-1] + 1e-9).astype(int), N - 1), np.arange(N)] = 1.0
+            maps = self._shift_cache[key] = (Mx, Mu, key == 0)
+        Mx, Mu, noop = maps
         if noop:
             return
-        self.X[...] = self.X[:, i0] * (1.0 - wgt) + self.X[:, i1] * wgt
-        self.U[...] = self.U[:, iu]
+        self.X[...] = self.X @ Mx
+        self.U[...] = self.U @ Mu
+
+    @property
+    def variant(self) -> np.ndarray:
+        """The integrator variant buffer (1 element) the compiled functions read."""
+        return self._variant
+
+    def set_variant(self, index: int) -> None:
+        """Integrator variant of the next steps: 0 = ``substeps``, i = ``substep_variants[i-1]``."""
+        if not 0 <= index < self.n_variants:
+            raise ValueError(f"integrator variant {index}: expected 0..{self.n_variants - 1}")
+        self._variant[0] = index
+
+    def _apply_step(self, dw) -> None:
+        """X += x_scale dX, U += u_scale dU for w = [dx_0 du_0 ... dx_{N-1} du_{N-1} dx_N]
+        (through views: no copies)."""
+        N, nx = self.N, self.nx
+        W = dw[:N * (nx + self.nu)].reshape((nx + self.nu, N), order="F")
+        self.X[:, :N] += self._sx * W[:nx]
+        self.X[:, N] += self.x_scale * dw[N * (nx + self.nu):]
+        self.U += self._su * W[nx:]
 
     def inject_failure(self, n: int = 1):
         """Test hook: the next ``n`` solves get NaN in the QP gradient."""
@@ -279,16 +402,14 @@ class RTISolver:
         self._eval()
         if self._inject > 0:
             self._inject -= 1
-            self.g[0] = np.nan
+            (self._stage["gs"] if self.qp_interface == "direct" else self.g).flat[0] = np.nan
         ok, res, viol = self._solve_qp(self.opts.qp_solver)
         used = self.opts.qp_solver
         if not ok and self.opts.qp_fallback:
             ok, res, viol = self._solve_qp(self.opts.qp_fallback)
             used = self.opts.qp_fallback
         if ok:
-            dw = res["x"]
-            self.X += self._sx * dw[self._ix]
-            self.U += self._su * dw[self._iu]
+            self._apply_step(res)
             self._fail_count = 0
             status = SOLVER_OK
         else:
@@ -299,4 +420,4 @@ class RTISolver:
         return status
 
 
-__all__ = ["RTISolver", "build_qp_function"]
+__all__ = ["RTISolver", "build_qp_function", "build_stage_function", "STAGE_OUTPUTS"]
