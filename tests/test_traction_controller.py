@@ -131,8 +131,16 @@ def test_invalid_estimate_passes_driver_request():
 
 @pytest.mark.skipif(not compiler_available(), reason="no C compiler")
 def test_codegen_and_pure_casadi_give_the_same_solution():
-    a, b = make("pre_nmpc", codegen=False), make("pre_nmpc", codegen=True)
+    """Same QP interface (casadi conic): compiled and SX-interpreted model functions agree to
+    rounding; the direct HPIPM binding solves the same QPs to the IPM tolerance (1e-7)."""
+    a = make("pre_nmpc", codegen=False)
+    b = make("pre_nmpc", codegen=True, qp_interface="conic")
+    c = make("pre_nmpc", codegen=True)
     assert a.solver.backend == "casadi" and b.solver.backend == "codegen"
-    ra, rb = approach(a, S_end=9.6), approach(b, S_end=9.6)
+    assert (a.solver.qp_interface, b.solver.qp_interface, c.solver.qp_interface) == ("conic", "conic", "direct")
+    ra, rb, rc = approach(a, S_end=9.6), approach(b, S_end=9.6), approach(c, S_end=9.6)
     assert np.max(np.abs(ra[:, 1] - rb[:, 1])) < 1e-9
     assert np.max(np.abs(a.solver.X - b.solver.X)) < 1e-9 * np.max(np.abs(a.solver.X))
+    assert np.all(rc[:, 2] == SOLVER_OK)
+    assert np.max(np.abs(rc[:, 1] - rb[:, 1])) < 0.5                # Nm, of ~150 Nm requests
+    assert np.max(np.abs(c.solver.X - b.solver.X)) < 1e-3 * np.max(np.abs(b.solver.X))

@@ -17,7 +17,11 @@ map_offset_m: 0.0            # [m] friction looked up at S + offset
 use_measured_ax: true        # front load transfer from measured a_x (else from driver torque)
 integrator: rk4              # rk4 | ros2 | irk_euler
 substeps: 25                 # per shooting interval: RK4 step 1 ms (stable with v0 = 2.5 m/s; v0 = 0.5 needed 50)
+substep_variants: [16, 11, 8, 6]   # coarser RK4 steps (1.6-4.2 ms) picked per tick where h |lambda_max(V, F_z)| <= rk4_h_lambda_max
+rk4_h_lambda_max: 2.5        # RK4 is stable for |h lambda| < 2.78 on the real axis
 qp_solver: hpipm
+qp_mu0: 0.01                 # hpipm initial barrier parameter (its default 10 takes 9 instead of 5 iterations here)
+qp_tol_comp: 1.0e-7          # hpipm complementarity tolerance on the scaled QP (its default 1e-8)
 qp_fallback: null            # e.g. qrqp: second QP solver tried in the same tick
 hessian_reg: 1.0e-6          # scaled Gauss-Newton Hessian regularisation
 codegen: true                # C code + gcc (cached), else pure casadi

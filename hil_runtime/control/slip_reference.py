@@ -9,6 +9,7 @@ The same table is evaluated in numpy (``value``) and in casadi SX (``casadi_expr
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import casadi as ca
@@ -49,10 +50,13 @@ class SlipReferenceTable:
              + (1 - a) * b * tab[j + 1, i] + a * b * tab[j + 1, i + 1])
         return v if v.ndim else float(v)
 
+    @cached_property
+    def _arrays(self):
+        return np.asarray(self.fz_N, float), np.asarray(self.sigma_ref, float)
+
     def row_at(self, fz_N: float) -> np.ndarray:
         """sigma_ref over the mu grid at one load (bilinear in fz, clamped): for np.interp over mu."""
-        gf = np.asarray(self.fz_N)
-        tab = np.asarray(self.sigma_ref)
+        gf, tab = self._arrays
         fz = min(max(float(fz_N), gf[0]), gf[-1])
         j = min(max(int(np.searchsorted(gf, fz, side="right")) - 1, 0), len(gf) - 2)
         b = (fz - gf[j]) / (gf[j + 1] - gf[j])

@@ -30,7 +30,7 @@ from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
-from .traction_model import front_loads_N, smoothed_slip, traction_model, traction_ocp
+from .traction_model import front_loads_N, smoothed_slip, stiffest_rate_table, traction_model, traction_ocp
 
 
 
@@ -55,17 +55,21 @@ class TractionNMPCConfig:
     preview_kinematics: str = "constant_acceleration"
     use_measured_ax: bool = True               # load transfer from measured a_x (else driver torque)
     integrator: str = "rk4"                    # "rk4" | "ros2" | "irk_euler" | "radau3" | "radau5"
-    substeps: int = 10                         # per shooting interval
+    substeps: int = 10                         # per shooting interval (the finest, always safe)
+    substep_variants: tuple[int, ...] = ()     # coarser substep counts, picked per tick by the speed (see below)
+    rk4_h_lambda_max: float = 2.5              # variant allowed where h |lambda_max(V, F_z)| <= this (RK4 limit 2.78)
     newton_iters: int = 3                      # radau*: unrolled Newton iterations per step
     qp_solver: str = "hpipm"
     qp_iter_max: int = 50                      # hpipm interior-point iteration limit per tick
+    qp_mu0: float = 0.01                       # hpipm initial barrier parameter (its default 10: ~2x the iterations)
+    qp_tol_comp: float = 1.0e-7                # hpipm complementarity tolerance (scaled QP; its default 1e-8)
     qp_fallback: Optional[str] = None          # e.g. "qrqp": tried in the same tick if the QP fails
+    qp_interface: str = "auto"                 # hpipm: "direct" (memory created once) | "conic" (casadi) | "auto"
     hessian_reg: float = 1.0e-6
     codegen: bool = True
     call_period_s: float = 0.0                 # 0: use the period given to the constructor
     delay_margin_s: float = 0.0                # added to dt_delay (bus/lockstep transport latency)
     delay_predictor: bool = True               # preview on: x_in = internal model run over dt_delay
-    predictor_substeps: int = 5                # ros2 substeps per control period in the predictor
 
     def validate(self):
         if self.horizon_steps < 2:
@@ -102,11 +106,15 @@ class TractionNMPC:
         self.ocp = traction_ocp(vehicle, self.table, N, Ts, cfg.weight_slack, cfg.weight_torque,
                                 cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)
         opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, newton_iters=cfg.newton_iters,
+                             substep_variants=tuple(cfg.substep_variants),
                              qp_solver=cfg.qp_solver,
-                             qp_options={"hpipm": {"iter_max": cfg.qp_iter_max}} if cfg.qp_solver == "hpipm" else {},
-                             qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
+                             qp_options={"hpipm": {"iter_max": cfg.qp_iter_max, "mu0": cfg.qp_mu0,
+                                                   "res_m_max": cfg.qp_tol_comp}} if cfg.qp_solver == "hpipm" else {},
+                             qp_fallback=cfg.qp_fallback, qp_interface=cfg.qp_interface,
+                             hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, opts)
         self.N, self.Ts = N, Ts
+        self._init_step_schedule()
         self.t_fut = np.arange(N + 1) * Ts
         self._R = vehicle.wheel.radius_m
         self._tmax = vehicle.motor.max_torque_Nm
@@ -124,26 +132,80 @@ class TractionNMPC:
         nd = int(round(self._dt_delay / self.period_s)) if (cfg.preview and cfg.delay_predictor) else 0
         self._nd = nd
         if nd > 0:
-            model, _ = traction_model(vehicle, cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)
-            phi = discretize(model, self.period_s, SolverOptions(integrator="ros2", substeps=cfg.predictor_substeps))
-            import casadi as ca
-            xs = ca.SX.sym("x", 5)
-            up = ca.SX.sym("up", 7)
-            one = ca.Function("one", [xs, up], [phi(xs, up[:3], up[3:])])
-            UPs = ca.SX.sym("UPin", 7, nd)
-            pred = ca.Function("traction_pred", [xs, UPs], [one.mapaccum("pred_acc", nd)(xs, UPs)[:, -1]])
-            pred = self._compiled(pred.expand())
+            pred = self._predictor_function(nd)
             self._UP = np.zeros((7, nd), order="F")
             self._pred_x0 = np.zeros(5)
             self._pred_out = np.zeros(5)
             self._pred_buf, self._pred_eval = pred.buffer()
             self._pred_buf.set_arg(0, memoryview(self._pred_x0))
             self._pred_buf.set_arg(1, memoryview(self._UP.reshape(-1, order="F")))
+            self._pred_buf.set_arg(2, memoryview(self.solver.variant))   # the OCP's integrator variant
             self._pred_buf.set_res(0, memoryview(self._pred_out))
             self._pred = pred
             self._pred_t = (np.arange(nd) + 0.5) * self.period_s
         self._req_hist = np.zeros(max(nd, 1))
         self.reset()
+
+    def _predictor_function(self, nd: int):
+        """(x, [u; p] per control period (7, nd), variant) -> x after nd periods: the internal model
+        with the OCP's integrator at (at most) the step size of each of its variants. One period
+        is an SX function; the nd periods are a loop (mapaccum), so the code does not grow with nd."""
+        import casadi as ca
+        cfg = self.cfg
+        model = self.ocp.model
+        xs, up = ca.SX.sym("x", 5), ca.SX.sym("up", 7)
+        X, UP, iv = ca.MX.sym("x", 5), ca.MX.sym("UP", 7, nd), ca.MX.sym("variant")
+        branches = []
+        for n in [cfg.substeps, *cfg.substep_variants]:
+            per_period = max(1, int(np.ceil(n * self.period_s / cfg.step_s - 1e-9)))
+            phi = discretize(model, self.period_s, SolverOptions(integrator=cfg.integrator, substeps=per_period))
+            one = ca.Function(f"pred_period_{per_period}", [xs, up], [phi(xs, up[:3], up[3:])])
+            branches.append(ca.Function(f"pred_{per_period}", [X, UP], [one.mapaccum("acc", nd)(X, UP)[:, -1]]))
+        sw = ca.Function.conditional("pred_sw", branches, branches[0]) if len(branches) > 1 else None
+        out = branches[0](X, UP) if sw is None else sw(iv, X, UP)
+        fun = ca.Function("traction_pred", [X, UP, iv], [out])
+        compiled = self._compiled(fun)
+        # pure casadi: a switch stays MX (expand would evaluate every branch); one branch: SX
+        return compiled if compiled is not fun or sw is not None else fun.expand()
+
+    def _init_step_schedule(self):
+        """Integrator variant by speed and load: the slip modes' stiffest rate lambda_max falls
+        like 1/V, so above walking speed far fewer RK4 substeps stay stable. Table of
+        lambda_max over (V, F_z) from the model Jacobian; per tick the variant with the fewest
+        substeps whose h lambda_max(0.9 V, F_z) <= rk4_h_lambda_max (else the finest)."""
+        cfg = self.cfg
+        counts = [cfg.substeps, *cfg.substep_variants]
+        self._sched = None
+        if len(counts) < 2 or cfg.integrator != "rk4":
+            return
+        static = front_loads_N(self.veh, 0.0)[0]
+        self._sched_V = np.array([0.0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 15, 20, 25, 30, 40, 60])
+        self._sched_fz = static * np.array([0.3, 0.6, 0.8, 1.0, 1.2, 1.45, 1.7])
+        model = self.ocp.model
+        self._sched_lam = np.stack([stiffest_rate_table(model, self.veh, self._sched_V, fz) for fz in self._sched_fz])
+        h = self.Ts / np.array(counts, float)
+        order = [int(i) for i in np.argsort(counts)]          # fewest substeps first
+        # per load row and variant: the lowest speed from which h lambda_max(V) <= the limit
+        # (lambda_max falls with V), on a fine grid of the interpolated table
+        Vf = np.linspace(0.0, self._sched_V[-1], 1201)
+        vmin = []
+        for row in self._sched_lam:
+            lam = np.interp(Vf, self._sched_V, row)
+            vmin.append([float(Vf[np.argmax(h[i] * lam <= cfg.rk4_h_lambda_max)])
+                         if np.any(h[i] * lam <= cfg.rk4_h_lambda_max) else np.inf for i in order])
+        self._sched = (order, vmin, [float(f) for f in self._sched_fz])
+
+    def _pick_variant(self, V: float, fz: float) -> int:
+        """Variant index for speed V [m/s] and front load fz [N]: the table row at the next load
+        above fz (conservative; front_loads_N keeps the traction controller's loads within the
+        table's 0.3-1.7 x static), at 0.9 V (speed margin)."""
+        order, vmin, fzs = self._sched
+        j = next((k for k, f in enumerate(fzs) if f >= fz), len(fzs) - 1)
+        Vq = 0.9 * V
+        for i, v in zip(order, vmin[j]):
+            if Vq >= v:
+                return i
+        return 0
 
     def _compiled(self, fun):
         """fun compiled with the engine's codegen cache when codegen is on (else fun)."""
@@ -162,13 +224,15 @@ class TractionNMPC:
         UP = self._UP
         UP[0] = self._req_hist
         a = self._accel_now
-        UP[3] = self.friction.mu_at(S_front + V * self._pred_t + 0.5 * a * self._pred_t ** 2)
+        t = self._pred_t
+        UP[3] = self.friction.mu_at(S_front + t * (V + 0.5 * a * t) if a else S_front + V * t)
         UP[4], UP[5], UP[6] = fzl, fzr, tau_d
         self._pred_x0[:] = x0
         self._pred_eval()
-        xp = self._pred_out.copy()
-        if not np.all(np.isfinite(xp)):
+        xp = self._pred_out
+        if not np.isfinite(xp).all():
             return x0
+        xp = xp.copy()
         xp[0] = min(max(xp[0], 0.0), self._tmax)
         return xp
 
@@ -224,9 +288,11 @@ class TractionNMPC:
             Sfut[:] = S + self.cfg.map_offset_m
             mu = np.full(self.N + 1, float(self.friction.mu_at(Sfut[0])[0]))
         fzl, fzr = self._loads(est, tau_d, float(mu[0]))
-        if self._nd > 0:
-            x0 = self._predict_delay(x0.copy(), S + self.cfg.map_offset_m, V, fzl, fzr, tau_d)
         sol = self.solver
+        if self._sched is not None:
+            sol.set_variant(self._pick_variant(V, max(fzl, fzr)))
+        if self._nd > 0:
+            x0 = self._predict_delay(x0, S + self.cfg.map_offset_m, V, fzl, fzr, tau_d)
         P = sol.P
         P[0] = mu
         P[1] = fzl

@@ -89,6 +89,20 @@ def traction_ocp(veh: VehicleParams, table: SlipReferenceTable, N: int, Ts: floa
                u_scale=np.array([tmax, 0.05, 0.05]), h_scale=np.array([0.05, 0.05]))
 
 
+def stiffest_rate_table(model, veh: VehicleParams, speeds_mps, fz_N: float) -> np.ndarray:
+    """Largest |eigenvalue| [1/s] of the model Jacobian d f / d x at zero slip (where the tyre
+    slope, hence the slip-mode stiffness, is largest), mu = 1, load fz_N on both front wheels,
+    for each speed: the rate that bounds an explicit integrator's step (RK4: |h lambda| < 2.78)."""
+    jac = ca.Function("jac_x", [model.x, model.u, model.p], [ca.jacobian(model.f, model.x)])
+    R = veh.wheel.radius_m
+    out = []
+    for V in speeds_mps:
+        x = [0.0, 0.0, 0.0, V / R, V / R]
+        A = np.array(jac(x, [0.0, 0.0, 0.0], [1.0, fz_N, fz_N, 0.0]))
+        out.append(float(np.max(np.abs(np.linalg.eigvals(A)))))
+    return np.array(out)
+
+
 def front_loads_N(veh: VehicleParams, ax_mps2: float) -> tuple[float, float]:
     """Quasi-static front wheel loads [N]: static share + longitudinal transfer (clipped)."""
     c = veh.chassis
@@ -105,4 +119,4 @@ def smoothed_slip(s, w, R, e0):
     return s * wr / (wr * wr + e0)
 
 
-__all__ = ["traction_model", "traction_ocp", "front_loads_N", "smoothed_slip"]
+__all__ = ["traction_model", "traction_ocp", "front_loads_N", "smoothed_slip", "stiffest_rate_table"]

@@ -94,7 +94,7 @@ def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s
 
 
 def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = True,
-                   vehicle: str = "configs/vehicles/tell_ev.yaml") -> dict:
+                   vehicle: str = "configs/vehicles/tell_ev.yaml", qp_interface: str = "auto") -> dict:
     """step() time per call [us] of the traction NMPC with horizon N (H_P = 250 ms)."""
     from ..paths import resolve_config
     veh = load_vehicle(resolve_config(Path(vehicle).stem, "vehicles"))
@@ -103,10 +103,13 @@ def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = Tru
     h = cfg.step_s / cfg.substeps                 # the configured integration step [s]
     substeps = max(1, int(round(Ts / h)))
     fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
-    ctrl = TractionNMPC(cfg, veh, fmap, 0.01, horizon_steps=N, step_s=Ts, substeps=substeps, codegen=codegen)
+    scale = Ts / cfg.step_s                       # the coarser variants at the same step sizes
+    variants = tuple(sorted({max(1, int(round(n * scale))) for n in cfg.substep_variants} - {substeps}, reverse=True))
+    ctrl = TractionNMPC(cfg, veh, fmap, 0.01, horizon_steps=N, step_s=Ts, substeps=substeps,
+                        substep_variants=variants, codegen=codegen, qp_interface=qp_interface)
     closed_loop(ctrl, 50)  # warm-up (allocations, caches)
     times, log = closed_loop(ctrl, steps)
-    return {"N": N, "codegen": codegen, "backend": ctrl.solver.backend, "steps": steps,
+    return {"N": N, "codegen": codegen, "backend": ctrl.solver.backend, "qp": ctrl.solver.qp_interface, "steps": steps,
             "median_us": float(np.median(times)), "p99_us": float(np.percentile(times, 99)),
             "max_us": float(times.max()), "mean_us": float(times.mean()),
             "n_not_ok": int(np.sum(log["status"] != 0)),
@@ -114,12 +117,19 @@ def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = Tru
 
 
 def main() -> None:
-    print(f"{'N':>4} {'codegen':>8} {'median_us':>10} {'p99_us':>9} {'max_us':>9} {'not_ok':>7} {'max_slip':>9}")
+    """Table per (N, codegen, QP interface); then the direct HPIPM binding vs casadi's conic on
+    the same closed loop, as ratios of medians and p99 measured in this run."""
+    print(f"{'N':>4} {'codegen':>8} {'qp':>7} {'median_us':>10} {'p99_us':>9} {'max_us':>9} {'not_ok':>7} {'max_slip':>9}")
+    rows = {}
     for N in (10, 50):
-        for cg in (True, False):
-            r = bench_traction(N, cg)
-            print(f"{N:>4} {str(cg):>8} {r['median_us']:>10.1f} {r['p99_us']:>9.1f} {r['max_us']:>9.1f} "
-                  f"{r['n_not_ok']:>7d} {r['max_slip_FL']:>9.3f}")
+        for cg, qp in ((True, "direct"), (True, "conic"), (False, "conic")):
+            r = bench_traction(N, cg, qp_interface=qp)
+            rows[N, cg, qp] = r
+            print(f"{N:>4} {str(cg):>8} {r['qp']:>7} {r['median_us']:>10.1f} {r['p99_us']:>9.1f} {r['max_us']:>9.1f} "
+                  f"{r['n_not_ok']:>7d} {r['max_slip_FL']:>9.3f}", flush=True)
+    for N in (10, 50):
+        d, c = rows[N, True, "direct"], rows[N, True, "conic"]
+        print(f"N = {N}: direct / conic  median {d['median_us'] / c['median_us']:.2f}  p99 {d['p99_us'] / c['p99_us']:.2f}")
 
 
 if __name__ == "__main__":

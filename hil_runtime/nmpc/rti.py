@@ -192,8 +192,10 @@ class RTISolver:
                 self.backend = "codegen"
             except Exception as exc:  # noqa: BLE001 - any compiler problem -> fall back
                 log.warning("codegen failed (%s); using pure casadi", exc)
-        if self.backend == "casadi":
-            fun = fun.expand()  # SX virtual machine: much faster than MX evaluation
+        if self.backend == "casadi" and self.n_variants_of(self.opts) == 1:
+            # SX virtual machine: much faster than MX evaluation; not with integrator variants,
+            # whose switch would become if_else over every branch (the stages are SX already)
+            fun = fun.expand()
         why = "" if self.backend == "codegen" else (" (codegen disabled)" if not self.opts.codegen else
                                                       " (no compiler or compile failed)")
         log.info("NMPC %s N=%d: model functions via %s%s, QP %s (%s)", m.name, N, self.backend, why,
@@ -370,6 +372,10 @@ class RTISolver:
             return
         self.X[...] = self.X @ Mx
         self.U[...] = self.U @ Mu
+
+    @staticmethod
+    def n_variants_of(opts: SolverOptions) -> int:
+        return len(substep_counts(opts))
 
     @property
     def variant(self) -> np.ndarray:
