@@ -5,6 +5,12 @@
     plus feedback delta_fb = -(kp_e e + ki_e int(e) dt + kp_h e_psi) on the lateral error e (left +)
     and heading error e_psi = wrap(yaw - path heading); gains optionally scheduled above
     ``schedule_speed_mps`` (kp_e ~ 1/V^2, kp_h ~ 1/V, keeping the kinematic loop's damping).
+    Sideslip feed-forward on the heading reference (``sideslip_b_m``, ``sideslip_v2_s2_per_m``): a
+    car on the line has the yaw error -beta, so the feedback uses e_psi + beta_ss with the linear
+    steady-state sideslip beta_ss = k (b - m a V^2 / (L C_R)) at the car's curvature k (Kapania and
+    Gerdes' feedback-feedforward tracker). Without it the heading term steers out of the turn by
+    kp_h beta_ss (ISO 3888-2 at 14 m/s: the car runs 0.1-0.16 m wide after the second turn);
+    deviations of beta from beta_ss are still counter-steered (the yaw damping of the feedback).
     Road-wheel angle clipped to the maximum and rate-limited; steering-wheel = ratio * road [deg].
 (b) Longitudinal, ``mode``:
     'speed_pi'       PI on (V_ref - V) -> acceleration demand a (integrating only inside a band
@@ -62,9 +68,12 @@ class DriverConfig:
     # path tracking
     preview_time_s: float = 0.1                  # feed-forward curvature taken V * t ahead ...
     preview_distance_m: float = 0.0              # ... plus this [m]
-    kp_lateral_rad_per_m: float = 0.15           # (ISO 3888-2 scenario: 0.8 / 2.4, tracking < 0.1 m in
-    ki_lateral_rad_per_ms: float = 0.05          # [rad / (m s)]   the 50 km/h lane changes, against
-    kp_heading: float = 0.9                      # [rad / rad]     0.25-0.3 m with these defaults)
+    kp_lateral_rad_per_m: float = 0.15           # (ISO 3888-2 scenario: 2.4 / 3.6 + sideslip feed-forward,
+    ki_lateral_rad_per_ms: float = 0.05          # [rad / (m s)]   tracking < 0.1 m in the ~53 km/h lane
+    kp_heading: float = 0.9                      # [rad / rad]     changes, 0.25-0.3 m with these defaults)
+    sideslip_feedforward: bool = False           # heading error e_psi + beta_ss (from_vehicle fills the two:)
+    sideslip_b_m: float = 0.0                    # [m] b (CoG to rear axle): kinematic beta_ss = k b
+    sideslip_v2_s2_per_m: float = 0.0            # [s^2/m] m a / (L C_R): beta_ss = k (b - this V^2)
     lateral_integral_limit_ms: float = 1.0       # |int e dt| <= this [m s]
     lateral_integral_band_m: float = 0.25        # integrate only while |e| < this
     schedule_speed_mps: float = 8.0              # gains scaled down above this speed (0: off)
@@ -89,11 +98,12 @@ class DriverConfig:
         understeer gradient K_us of the feed-forward (linear MF cornering stiffness, static loads)."""
         ch, st, wh = vehicle.chassis, vehicle.steering, vehicle.wheel
         br, mo, dl = vehicle.brakes, vehicle.motor, vehicle.driveline
-        from hil_runtime.control.braking_model import understeer_gradient   # casadi-free for floats
+        from hil_runtime.control.braking_model import rear_sideslip_gradient, understeer_gradient   # casadi-free for floats
         brake_force_N = 2.0 * (br.front_torque_per_bar_Nm + br.rear_torque_per_bar_Nm) * br.max_pressure_bar / wh.radius_m
         base = dict(wheelbase_m=ch.wheelbase_m, steering_ratio=st.ratio,
                     max_road_wheel_angle_rad=math.radians(st.max_road_wheel_angle_deg),
                     understeer_gradient_rad_s2_per_m=float(understeer_gradient(vehicle)),
+                    sideslip_b_m=ch.cog_to_rear_axle_m, sideslip_v2_s2_per_m=float(rear_sideslip_gradient(vehicle)),
                     torque_per_mps2_Nm=ch.mass_kg * wh.radius_m / dl.gear_ratio,
                     max_motor_torque_Nm=mo.max_torque_Nm,
                     full_pedal_decel_mps2=brake_force_N / ch.mass_kg)
@@ -145,6 +155,8 @@ def driver_step(cfg: DriverConfig, path: Path, state: DriverState, t_s: float, d
     proj = path.project(obs.x_m, obs.y_m, s_hint=state.s_m, yaw_rad=obs.yaw_rad,
                         window_m=cfg.projection_window_m)
     s, e, epsi = proj.s_m, proj.lateral_offset_m, proj.heading_error_rad
+    if cfg.sideslip_feedforward:
+        epsi += float(path.curvature_at(s)) * (cfg.sideslip_b_m - cfg.sideslip_v2_s2_per_m * v * v)   # + beta_ss
 
     # ---- steering
     k = path.curvature_at(s + cfg.preview_distance_m + cfg.preview_time_s * v)

@@ -120,6 +120,8 @@ def test_u_turn_dt_nmpc_pre_empts_the_curve_and_stays_in_lane(u_turn_runs):
 
 @pytest.fixture(scope="module")
 def iso_runs(tmp_path_factory):
+    """The scenario's overrides (F_s = 1, load_transfer forces, steering tracking with the driver's
+    gains) + alpha_R,max = 3, 6, 9 deg."""
     sc = load_scenario("iso3888_2")
     out = tmp_path_factory.mktemp("iso")
     return {a: run_lockstep(sc, "dt_nmpc", out / f"a{a:g}", controller_overrides={**NOCG, "alpha_R_max_deg": a})
@@ -133,31 +135,38 @@ def test_iso3888_2_dt_nmpc_brakes_before_the_course_and_completes_it(iso_runs):
     assert m["entry_speed_kph"] < 70.0                                   # from 85 km/h
     assert m["final_s_m"] > m["course_end_s_m"]
     assert m["max_V_minus_Vmax_course_mps"] <= 0.5
-    assert m["max_abs_beta_deg"] < 3.0 and m["max_abs_alpha_R_deg"] < 6.0 + 0.5
-    assert np.all(r.runtime["solver_status"][5:] == 0)
+    assert m["max_abs_beta_deg"] < 4.0 and m["max_abs_alpha_R_deg"] < 6.0 + 0.5
+    st = r.runtime["solver_status"][5:]
+    # F_s = 1: a few isolated failed QPs on the approach (the last plan is held), never a fallback
+    assert np.all(st != SOLVER_FALLBACK) and np.sum(st != 0) <= 25
 
 
 @pytest.mark.parametrize("alpha_deg", [3.0, 6.0, 9.0])
 def test_iso3888_2_dt_nmpc_hits_no_cone_and_stays_in_the_lanes(iso_runs, alpha_deg):
     """Body 3.59 m x 1.674 m against the cones: section 1 leaves 0.11 m per side. The reference line
-    clears section 1 by 0.05 m and sections 3 / 5 by 0.15 m; the scenario's driver gains keep the
-    tracking error below 0.1 m (0.25-0.3 m with the default gains and no understeer feed-forward)."""
+    clears section 1 by 0.05 m and sections 3 / 5 by 0.15 m; the scenario's driver (gains 2.4 / 3.6,
+    sideslip feed-forward on the heading error) keeps the tracking error below 0.1 m at the ~14.7 m/s
+    the speed limit allows (0.14-0.16 m with 0.8 / 2.4 and no sideslip feed-forward)."""
     m = iso_runs[alpha_deg].summary["metrics"]
     assert m["cones_hit"] == 0 and not m["left_lane"]
     assert m["max_lateral_deviation_m"] < 0.11
 
 
-@pytest.mark.xfail(strict=True, reason="with F_s = 0.8 the speed limit (16) (K up to 0.045 1/m -> V_max 13.2 m/s) "
-                   "binds before alpha_R does: alpha_R,max = 3, 6, 9 deg give the same run (entry 56.2 km/h, |beta| "
-                   "1.41, |alpha_R| 3.99 deg; the same with load_transfer: forces, whose model matches the plant "
-                   "open-loop: peak alpha_R 3.85 vs 3.99 deg). The plan holds the driver's current "
-                   "(saturated, +2223 Nm) torque as the bound over the whole 3.4 s horizon and re-plans the braking "
-                   "later each tick under the soft speed constraint. With F_s = 1.0 / 0.9 the car enters at 59-61 km/h "
-                   "and the driver can no longer hold the line (lateral error 0.14-0.25 m, 0-2 cones).")
-def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_9deg_largest_beta(iso_runs):
-    m3, m9 = iso_runs[3.0].summary["metrics"], iso_runs[9.0].summary["metrics"]
-    assert m3["entry_speed_kph"] < m9["entry_speed_kph"] - 1.0
-    assert m9["max_abs_beta_deg"] > m3["max_abs_beta_deg"] + 0.5
+def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_smaller_beta(iso_runs):
+    """Paper Fig. 5: a smaller alpha_R,max brakes more before the course (lower entry speed) and gives
+    a smaller sideslip. With F_s = 1 only 3 deg is alpha_R-bound; 6 and 9 deg both end at the speed
+    limit (16) (grip limit, alpha_R ~5.4 deg < 6), so they are the same run within solver noise.
+    The entry-speed gap is small (0.7-1.4 km/h, depending on the QP backend): most of the extra
+    braking for 3 deg comes after X = 0, where the driver's demand is zero and braking is cheap in (14)."""
+    m = {a: iso_runs[a].summary["metrics"] for a in (3.0, 6.0, 9.0)}
+    e = {a: m[a]["entry_speed_kph"] for a in m}
+    beta = {a: m[a]["max_abs_beta_deg"] for a in m}
+    aR = {a: m[a]["max_abs_alpha_R_deg"] for a in m}
+    assert e[3.0] < min(e[6.0], e[9.0]) - 0.3
+    assert abs(e[9.0] - e[6.0]) < 0.5                      # 6 and 9 deg: both at the speed limit
+    assert min(beta[6.0], beta[9.0]) > beta[3.0] + 0.5 and abs(beta[9.0] - beta[6.0]) < 0.3
+    assert aR[3.0] < min(aR[6.0], aR[9.0]) - 1.0
+    assert aR[3.0] < 3.0 + 1.0                             # the soft limit, overshoot < 1 deg
 
 
 def test_failed_solves_keep_the_last_valid_plan_then_fall_back():
@@ -182,13 +191,12 @@ def test_failed_solves_keep_the_last_valid_plan_then_fall_back():
     assert c.step(inp).solver_status == 0                                                   # and it recovers
 
 
-def test_iso3888_2_full_grip_speed_limit_keeps_the_plan(tmp_path):
-    """F_s = 1.0 on the ISO course: before the grip cap on tau_min and the plan hold, the RTI lost
-    the plan at X ~ -20 m (FALLBACK, the driver's wound-up torque passed) and the car entered at
-    70-75 km/h. Now the solver never falls back and the car is braked well below that."""
-    sc = load_scenario("iso3888_2")
-    r = run_lockstep(sc, "dt_nmpc", tmp_path / "fs1",
-                     controller_overrides={**NOCG, "alpha_R_max_deg": 3.0, "safety_factor": 1.0})
+def test_iso3888_2_full_grip_speed_limit_keeps_the_plan(iso_runs):
+    """F_s = 1.0 on the ISO course (the scenario's value): before the grip cap on tau_min and the plan
+    hold, the RTI lost the plan at X ~ -20 m (FALLBACK, the driver's wound-up torque passed) and the
+    car entered at 70-75 km/h. Now the solver never falls back and the car is braked well below that."""
+    r = iso_runs[3.0]
+    assert load_scenario("iso3888_2").controller_overrides["safety_factor"] == 1.0
     m, st = r.summary["metrics"], r.runtime["solver_status"][5:]
     assert np.all(st != SOLVER_FALLBACK) and np.sum(st != 0) <= 10
     assert m["entry_speed_kph"] < 65.0 and m["max_abs_beta_deg"] < 5.0

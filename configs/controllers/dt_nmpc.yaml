@@ -12,6 +12,16 @@ alpha_R_max_deg: 6.0         # alpha_R,max [deg]; runtime parameter (BrakingNMPC
 mu_source: map               # map: FrictionMap at S_fut along the horizon | constant
 mu_constant: null            # for mu_source constant: this mu; null = the map at the current S
 steering: path               # path: atan(L K) + K_us V^2 K along the horizon | measured: road-wheel angle held
+                             # | tracking: path + the driver's P feedback on predicted lateral / heading errors
+                             # (2 more states; ISO 3888-2: alpha_R peak 4.5 vs plant 4.4 deg, path alone 3.4 deg;
+                             # ~2x the solve time)
+driver_kp_lateral_rad_per_m: 0.15   # tracking: driver-model gains = sim_ecu DriverConfig kp_lateral_rad_per_m [rad/m],
+driver_kp_heading: 0.9              #   kp_heading [rad/rad],
+driver_schedule_speed_mps: 8.0      #   schedule_speed_mps [m/s] (gains ~ (V_s/V)^2, V_s/V above it; 0 = off)
+driver_sideslip_feedforward: false  #   sideslip_feedforward (heading error e_psi + beta_ss)
+curvature_sampling: interval # node: K at the nodes S_fut,n (3-4 m apart at 15-20 m/s: misses a 3 m curvature peak)
+                             # | interval: V_max,n (16) from the largest |K| on [S_fut,n, S_fut,n+1], steer from the
+                             # stage's mean K (ISO 3888-2: peak 0.045 1/m seen, not <= 0.035)
 tau_min_Nm: null             # [Nm] wheel-torque lower bound; null = -(friction brakes at max pressure + regen)
 tau_min_grip_share: 0.8      # tau_min >= -share mu m g R: no planned torque beyond what the tyres transmit
                              # (locked predicted wheels have a flat force: the RTI then loses the plan); null = off
@@ -25,7 +35,7 @@ tyre_speed_floor_mps: 1.0    # [m/s] v0 of the slip regularisation sqrt(v_x^2 + 
 saturate_slip: true          # MF flat beyond the peak slip (no unstable wheel mode in the RTI linearisation)
 load_transfer: kinematic     # kinematic: a_x ~ tau/(m R) | forces: a_x incl. drag, rolling, cornering drag -F_yF sin(delta):
                              # closer to the plant open-loop (alpha_R 3.85 vs 3.57 deg, plant 3.99) but 40 % slower per
-                             # solve (N = 17: 3.0 vs 2.1 ms) and the same closed-loop runs here
+                             # solve (N = 17: 3.0 vs 2.1 ms); ISO 3888-2 sets forces (scenario overrides)
 integrator: ros2             # L-stable Rosenbrock: the wheel-speed states are stiff at T_s = 0.2 s
 substeps: 2                  # per shooting interval (h = 0.1 s)
 qp_solver: hpipm
@@ -34,4 +44,4 @@ hessian_reg: 1.0e-6          # scaled Gauss-Newton Hessian regularisation
 codegen: true                # C code + gcc (cached), else pure casadi
 call_period_s: 0.0           # [s] 0 = the runtime's control period (10 ms base tick)
 failure_hold_ticks: 20       # failed solves in a row that keep the last valid plan (re-simulated) before FALLBACK
-steering_preview_s: 0.0      # [s] steering: path: curvature at S_n + V_n * this (driver-model preview; 0 = at S_n)
+steering_preview_s: 0.0      # [s] steering path / tracking: curvature at S_n + V_n * this (driver preview_time_s; 0 = at S_n)

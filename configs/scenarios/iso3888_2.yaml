@@ -16,12 +16,24 @@ friction:
   segments: [[0.0, 1.0]]     # dry tarmac
   known_to_runtime: true
 controller: dt_nmpc          # or passive
-controller_overrides: {alpha_R_max_deg: 6.0}
+controller_overrides:        # keys of configs/controllers/dt_nmpc.yaml
+  alpha_R_max_deg: 6.0       # [deg] the paper's study: 3, 6, 9
+  safety_factor: 1.0         # F_s of (16): the study is about the rear slip limit, so the speed limit
+                             # (K 0.045 1/m after section 1: V_max 14.7 m/s) must not bind first
+                             # (F_s 0.8 -> 13.2 m/s binds for every alpha_R,max: the three runs were equal)
+  load_transfer: forces      # the cornering drag's front load: alpha_R as the plant (3.85 vs 3.57 deg)
+  steering: tracking         # prediction steer = this scenario's driver (FF + P on lateral / heading error):
+  steering_preview_s: 0.1    # [s] = driver preview_time_s
+  driver_kp_lateral_rad_per_m: 2.4   # = driver kp_lateral_rad_per_m
+  driver_kp_heading: 3.6             # = driver kp_heading
+  driver_schedule_speed_mps: 8.0     # [m/s] = driver schedule_speed_mps (default)
+  driver_sideslip_feedforward: true  # = driver sideslip_feedforward
 driver:
   mode: hold_then_zero
   release_x_m: 0.0           # X of the course start (ISO section 1)
-  kp_lateral_rad_per_m: 0.8  # stiffer path tracking than the defaults (0.15 / 0.9): lateral error
-  kp_heading: 2.4            # < 0.1 m in the lane changes at ~50 km/h (0.25-0.3 m before; 0.11 m of room)
+  kp_lateral_rad_per_m: 2.4  # stiffer path tracking than the defaults (0.15 / 0.9; scheduled ~ (8/V)^2, 8/V):
+  kp_heading: 3.6            # lateral error < 0.1 m through the lane changes at 14.3 m/s (0.14 m with 0.8 / 2.4)
+  sideslip_feedforward: true # heading error e_psi + beta_ss: no push out of the turn by the sideslip
   speed_profile: {breakpoints: [0.0], speeds_mps: [23.6], over: s}   # hold 85 km/h until X = 0
 sensors:
   seed: 1

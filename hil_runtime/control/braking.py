@@ -14,6 +14,18 @@ K_us V_n^2 K_n, the steer a path-following driver needs at the predicted speed. 
 measured road-wheel angle ("measured") predicts a straight car on the approach to a curve or
 a lane change, so the alpha_R constraint could only act once the driver already steers, too
 late for the ISO 3888-2 entry; the path is known anyway (it is the curvature preview).
+"tracking": the feed-forward plus the path-tracking driver's P feedback on the predicted lateral
+and heading errors (two more states, ``driver_*`` gains, see braking_model): in a lane change the
+driver's feedback adds steer and the rear slip angle, which the feed-forward alone under-predicts
+by about 1 deg (3.4 vs 4.4 deg on ISO 3888-2 at 14 m/s). The errors start at e = 0, e_psi = -beta
+(the car on the line, moving along it): the runtime does not measure the lateral offset.
+
+Curvature along the horizon (``curvature_sampling``): "node" takes K at the 18 shooting nodes
+S_fut,n of (10), 3-4 m apart at 15-20 m/s, which misses a curvature peak 3 m long (ISO 3888-2 after
+section 1: K = 0.045 1/m, seen as <= 0.035). "interval" (default): V_max,fut,n of (16) from the
+largest |K| between S_fut,n and S_fut,n+1 (the car passes it before the next node: V_n >= V there
+when braking), and the steer of stage n from the mean curvature over the stage (piecewise-constant
+steer with the right area).
 
 Integrator: the wheel-speed states are stiff at T_s = 0.2 s (wheel-slip eigenvalue ~ -R^2 C_x /
 (J_w V) = -300 ... -1300 1/s against body modes of ~ -10 ... -30 1/s): explicit RK4 would need
@@ -53,7 +65,7 @@ from ..nmpc.ocp import SolverOptions, discretize
 from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, ControlInput, ControlOutput
-from .braking_model import (NX, alpha_R_function, braking_ocp, max_friction_brake_torque_Nm,
+from .braking_model import (alpha_R_function, braking_ocp, max_friction_brake_torque_Nm,
                             regen_capacity_Nm)
 
 G = 9.81
@@ -73,7 +85,7 @@ class BrakingNMPCConfig:
     alpha_R_max_deg: float = 6.0               # alpha_R,max of (15) [deg] (runtime-settable)
     mu_source: Literal["map", "constant"] = "map"   # mu in (16) and the tyres: FrictionMap(S_fut) or one value
     mu_constant: Optional[float] = None        # "constant": this value; null: the map at the current S
-    steering: Literal["path", "measured"] = "path"  # steer over the horizon (see module docstring)
+    steering: Literal["path", "measured", "tracking"] = "path"  # steer over the horizon (see module docstring)
     tau_min_Nm: Optional[float] = None         # [Nm] wheel torque lower bound; null: -(brakes at max pressure + regen)
     V_veh_max_mps: Optional[float] = None      # V_veh,max of (16) [m/s]; null: vehicle max_speed_mps
     curvature_floor_1pm: float = 1.0e-4        # |K| below this counts as straight [1/m]
@@ -94,6 +106,11 @@ class BrakingNMPCConfig:
     tau_min_grip_share: Optional[float] = None  # tau_min >= -share mu m g R (what the tyres transmit); null: off
     failure_hold_ticks: int = 20               # failed solves in a row that keep the last valid plan
     steering_preview_s: float = 0.0            # [s] "path" steer from K at S_n + V_n * this (driver preview)
+    curvature_sampling: Literal["node", "interval"] = "interval"   # K of (16)/(17) at the nodes or over each stage
+    driver_kp_lateral_rad_per_m: float = 0.15  # "tracking": the driver model's gains (sim_ecu DriverConfig
+    driver_kp_heading: float = 0.9             #   kp_lateral_rad_per_m, kp_heading, schedule_speed_mps)
+    driver_schedule_speed_mps: float = 8.0     #   [m/s], 0 = no speed scheduling
+    driver_sideslip_feedforward: bool = False  #   heading error e_psi + beta_ss (DriverConfig sideslip_feedforward)
 
     def validate(self):
         if self.horizon_steps < 2:
@@ -110,6 +127,8 @@ class BrakingNMPCConfig:
             return ("failure_hold_ticks", "expected >= 1")
         if self.steering_preview_s < 0:
             return ("steering_preview_s", "expected >= 0 s")
+        if self.driver_kp_lateral_rad_per_m < 0 or self.driver_kp_heading < 0 or self.driver_schedule_speed_mps < 0:
+            return ("driver_kp_lateral_rad_per_m", "expected driver-model gains and speed >= 0")
         if self.substeps < 1:
             return ("substeps", "expected >= 1")
         if self.tau_min_Nm is not None and self.tau_min_Nm >= 0:
@@ -152,19 +171,23 @@ class BrakingNMPC:
             -(max_friction_brake_torque_Nm(vehicle) + (regen_capacity_Nm(vehicle, 1.0) if cfg.use_regen else 0.0))
         self.v_veh_max = cfg.V_veh_max_mps or vehicle.max_speed_mps
         N, Ts = cfg.horizon_steps, cfg.step_s
+        self._driver_model = (cfg.driver_kp_lateral_rad_per_m, cfg.driver_kp_heading, cfg.driver_schedule_speed_mps,
+                              cfg.driver_sideslip_feedforward) if cfg.steering == "tracking" else None
         self.ocp = braking_ocp(vehicle, N, Ts, weight_slack_V=cfg.weight_slack_V,
                                weight_slack_alpha=cfg.weight_slack_alpha, weight_torque=cfg.weight_torque,
                                torque_scale_Nm=cfg.torque_scale_Nm, tau_min_Nm=self.tau_min,
                                tyre_model=cfg.tyre_model, tyre_v0_mps=cfg.tyre_speed_floor_mps,
-                               saturate_slip=cfg.saturate_slip, load_transfer=cfg.load_transfer)
+                               saturate_slip=cfg.saturate_slip, load_transfer=cfg.load_transfer,
+                               driver_model=self._driver_model)
         self.opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
                                   qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, self.opts)
         self._phi = discretize(self.ocp.model, Ts, self.opts)
-        self._alpha = alpha_R_function(vehicle, cfg.tyre_model, cfg.tyre_speed_floor_mps).map(N + 1)
+        self._alpha = alpha_R_function(vehicle, cfg.tyre_model, cfg.tyre_speed_floor_mps,
+                                       self._driver_model).map(N + 1)
         self.N, self.Ts = N, Ts
         self.t_fut = np.arange(N + 1) * Ts
-        self._x0 = np.zeros(NX)
+        self._x0 = np.zeros(self.ocp.model.nx)
         self.set_alpha_R_max(math.radians(cfg.alpha_R_max_deg))
         self.reset()
 
@@ -194,9 +217,24 @@ class BrakingNMPC:
         regen = max(tau_wh, -regen_capacity_Nm(self.veh, speed_mps)) if self.cfg.use_regen else 0.0
         return regen / self._ig, min(-(tau_wh - regen) / self._nm_per_bar, self.veh.brakes.max_pressure_bar)
 
+    _SUB = np.linspace(0.0, 1.0, 17)     # sample points per stage for curvature_sampling "interval"
+
+    def _stage_curvature(self, s0, s1, how: str) -> np.ndarray:
+        """Curvature per stage from s0[n] to s1[n] [1/m]: "max" signed K of largest |K|, "mean"."""
+        s = s0[:, None] + (s1 - s0)[:, None] * self._SUB[None, :]
+        k = np.asarray(self.path.curvature_at(s.ravel()), float).reshape(s.shape)
+        if how == "mean":
+            return k.mean(axis=1)
+        return k[np.arange(len(s0)), np.argmax(np.abs(k), axis=1)]
+
     def _preview(self, S: float, V: float):
         S_fut = S + V * self.t_fut
-        K = self.path.curvature_at(S_fut) if self.path is not None else np.zeros(self.N + 1)
+        if self.path is None:
+            K = np.zeros(self.N + 1)
+        elif self.cfg.curvature_sampling == "interval":
+            K = self._stage_curvature(S_fut, S_fut + V * self.Ts, "max")
+        else:
+            K = self.path.curvature_at(S_fut)
         if self.cfg.mu_source == "map":
             mu = self.friction.mu_at(S_fut)
         else:
@@ -235,6 +273,8 @@ class BrakingNMPC:
         x0[2] = est.sideslip_rad if est.is_valid("sideslip_rad") else 0.0
         x0[3] = est.yaw_rate_rad_s if est.is_valid("yaw_rate_rad_s") else 0.0
         x0[4:8] = est.wheel_speed_rad_s
+        if self._driver_model is not None:
+            x0[8], x0[9] = 0.0, -x0[2]     # on the line, moving along it (lateral offset not measured)
         S_fut, K, mu, vmax = self._preview(S, V)
         sol = self.solver
         tmin = self.tau_min
@@ -244,12 +284,26 @@ class BrakingNMPC:
         ub = max(tau_d, tmin)
         P = sol.P
         P[0], P[1] = K, mu
-        if self.cfg.steering_preview_s > 0 and self.path is not None:
-            # the steer of the driver model: curvature a preview time ahead of the predicted position
-            P[0] = self.path.curvature_at(sol.X[0] + sol.X[1] * self.cfg.steering_preview_s
-                                          if not self._cold else S_fut + V * self.cfg.steering_preview_s)
+        if self.path is not None and (self.cfg.steering_preview_s > 0 or self.cfg.curvature_sampling == "interval"
+                                      or self._driver_model is not None):
+            # steer curvature along the predicted positions (the last plan's, S_fut (10) when cold),
+            # a preview time ahead as the driver model looks; K_car at the car for the heading error
+            Sn, Vn = (sol.X[0], sol.X[1]) if not self._cold else (S_fut, np.full(self.N + 1, V))
+            tp = self.cfg.steering_preview_s
+            if self.cfg.curvature_sampling == "interval":
+                S1 = np.append(Sn[1:], Sn[-1] + Vn[-1] * self.Ts)
+                V1 = np.append(Vn[1:], Vn[-1])
+                P[0] = self._stage_curvature(Sn + Vn * tp, S1 + V1 * tp, "mean")
+                if self._driver_model is not None:
+                    P[6] = self._stage_curvature(Sn, S1, "mean")
+            else:
+                P[0] = self.path.curvature_at(Sn + Vn * tp)
+                if self._driver_model is not None:
+                    P[6] = self.path.curvature_at(Sn)
+        elif self._driver_model is not None:
+            P[6] = K
         P[2] = est.road_wheel_angle_rad if est.is_valid("road_wheel_angle_rad") else 0.0
-        P[3] = 1.0 if self.cfg.steering == "path" else 0.0
+        P[3] = 0.0 if self.cfg.steering == "measured" else 1.0
         P[4] = tau_d
         P[5] = regen_capacity_Nm(self.veh, V) if self.cfg.use_regen else 0.0
         sol.UBU[0] = ub

@@ -14,6 +14,18 @@ Double-track model of vehicle-models.md 2.7 at the CoG, ISO 8855 axes:
 Steering over the horizon: delta = w_path (atan(L K) + K_us V^2 K) + (1 - w_path) delta_meas,
   i.e. the kinematic + understeer steer a path-following driver needs at the predicted speed V
   (K_us from the linear cornering stiffnesses at static load), or the measured angle held.
+  With ``driver_model`` (kp_lateral [rad/m], kp_heading [-], schedule_speed [m/s], beta_ff) the prediction
+  contains the path-tracking driver of sim_ecu/driver.py (feed-forward + P on the lateral and
+  heading errors, gains scaled by (V_s/V)^2 and V_s/V above V_s; no integral, no rate limit):
+  two more states x[8] = e (lateral offset from the path, left +, m) and x[9] = e_psi (yaw minus
+  path heading, rad), e' = V sin(e_psi + beta), e_psi' = r - K_car V cos(e_psi + beta), and one
+  more parameter p[6] = K_car (curvature at the car; p[0] is the feed-forward curvature at the
+  driver's preview point), delta = w_path (FF(p[0]) - kp_e e - kp_h e_psi) + (1 - w_path) delta_meas
+  (sideslip feed-forward true: kp_h (e_psi + beta_ss), beta_ss = K_car (b - m a V^2/(L C_R)), as the driver).
+  Feed-forward alone predicts the car a path-following driver would NOT produce in a lane change:
+  the body lags the path, the driver's feedback adds steer, and the rear slip angle is larger
+  (ISO 3888-2 at 14 m/s: alpha_R peak 3.4 deg with the feed-forward steer, 4.5 deg with the driver
+  model, 4.4 deg in the plant).
 Wheels: J_w w_j' = T_j - R F_x,j - R f_R F_z,j. Driven axle with an ideal open differential and
   rigid half-shafts: the reflected motor + carrier inertia J_c = J_m i_g^2 + J_diff acts on the
   axle's mean speed, so (w_L + w_R)' has inertia 2 J_w + J_c and (w_L - w_R)' has 2 J_w.
@@ -52,6 +64,7 @@ from ..nmpc.ocp import OCP, Model
 
 G = 9.81
 NX, NU, NP = 8, 3, 6
+NX_DRIVER, NP_DRIVER = 10, 7          # with the path-tracking driver model (states e, e_psi; param K_car)
 X_NAMES = ("S", "V", "beta", "psi_dot", "omega_FL", "omega_FR", "omega_RL", "omega_RR")
 P_NAMES = ("K_ref", "mu", "delta_meas", "w_path", "tau_wh_driver", "regen_max")
 
@@ -72,6 +85,13 @@ def understeer_gradient(veh: VehicleParams) -> float:
     br, cr, dr, _ = lateral_coefficients(veh.tyre, fzr, 1.0)
     CF, CR = 2 * float(bf * cf * df), 2 * float(br * cr * dr)
     return c.mass_kg * c.cog_to_rear_axle_m / L / CF - c.mass_kg * c.cog_to_front_axle_m / L / CR
+
+
+def rear_sideslip_gradient(veh: VehicleParams) -> float:
+    """m a / (L C_R) [s^2/m]: linear steady-state sideslip beta_ss = K (b - this V^2)."""
+    c = veh.chassis
+    br, cr, dr, _ = lateral_coefficients(veh.tyre, static_loads_N(veh)[1], 1.0)
+    return c.mass_kg * c.cog_to_front_axle_m / (c.wheelbase_m * 2 * float(br * cr * dr))
 
 
 def brake_front_share(veh: VehicleParams) -> float:
@@ -102,9 +122,12 @@ def _saturate(x, peak):
 
 def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps: float = 1.0,
                   brake_v0_mps: float = 0.5, saturate_slip: bool = True, slip_lag_floor_s: float = 0.0,
-                  load_transfer: str = "forces"):
-    """(Model, alpha_R expression) of the double-track prediction model."""
-    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+                  load_transfer: str = "forces", driver_model: tuple | None = None):
+    """(Model, alpha_R expression) of the double-track prediction model; ``driver_model``:
+    (kp_lateral [rad/m], kp_heading [-], schedule_speed [m/s], sideslip feed-forward [bool]) adds the
+    path-tracking driver."""
+    nx, n_p = (NX_DRIVER, NP_DRIVER) if driver_model is not None else (NX, NP)
+    x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", NU), ca.SX.sym("p", n_p)
     V, beta, r, w = x[1], x[2], x[3], x[4:8]
     tau = u[0]
     K, mu, d_meas, w_path, regen_max = p[0], p[1], p[2], p[3], p[5]
@@ -115,7 +138,14 @@ def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps:
     Jc = veh.motor.inertia_kgm2 * dl.gear_ratio ** 2 + dl.differential_inertia_kgm2
     kus = understeer_gradient(veh)
     k_pk, a_pk = peak_slips(veh)
-    delta = w_path * (ca.atan(L * K) + kus * V * V * K) + (1 - w_path) * d_meas
+    delta_path = ca.atan(L * K) + kus * V * V * K
+    if driver_model is not None:
+        kp_e, kp_h, v_s, beta_ff = driver_model
+        e_lat, e_psi, K_car = x[8], x[9], p[6]
+        sched = ca.fmin(1.0, v_s / ca.fmax(V, 0.1)) if v_s > 0 else 1.0
+        e_head = e_psi + K_car * (b - rear_sideslip_gradient(veh) * V * V) if beta_ff else e_psi
+        delta_path = delta_path - (kp_e * sched * sched * e_lat + kp_h * sched * e_head)
+    delta = w_path * delta_path + (1 - w_path) * d_meas
     # torque split
     t_drive = ca.fmax(tau, 0) + ca.fmax(ca.fmin(tau, 0), -regen_max)
     t_fric = ca.fmin(tau, 0) - ca.fmax(ca.fmin(tau, 0), -regen_max)
@@ -209,23 +239,30 @@ def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps:
     sdif = (rest[i] - rest[k]) / (2 * Jw + jx[i] + jx[k])
     wdot[i], wdot[k] = ssum + sdif, ssum - sdif
     f = ca.vertcat(V, Vdot, bdot, rdot, *wdot)
+    x_names, x_units = X_NAMES, ("m", "m/s", "rad", "rad/s") + ("rad/s",) * 4
+    p_names, p_units = P_NAMES, ("1/m", "-", "rad", "-", "Nm", "Nm")
+    if driver_model is not None:
+        course = e_psi + beta
+        f = ca.vertcat(f, V * ca.sin(course), r - K_car * V * ca.cos(course))
+        x_names, x_units = x_names + ("e_lat", "e_psi"), x_units + ("m", "rad")
+        p_names, p_units = p_names + ("K_car",), p_units + ("1/m",)
     alpha_R = -ca.atan((vy - b * r) / ca.sqrt(vx * vx + tyre_v0_mps ** 2))
-    model = Model(x=x, u=u, p=p, f=f, name=f"dt_{veh.name}_{tyre_model}",
-                  x_names=X_NAMES, x_units=("m", "m/s", "rad", "rad/s") + ("rad/s",) * 4,
+    model = Model(x=x, u=u, p=p, f=f, name=f"dt_{veh.name}_{tyre_model}" + ("_drv" if driver_model is not None else ""),
+                  x_names=x_names, x_units=x_units,
                   u_names=("tau_wh", "eps_V", "eps_alphaR"), u_units=("Nm", "m/s", "rad"),
-                  p_names=P_NAMES, p_units=("1/m", "-", "rad", "-", "Nm", "Nm"))
+                  p_names=p_names, p_units=p_units)
     return model, alpha_R
 
 
 def braking_ocp(veh: VehicleParams, N: int, Ts: float, *, weight_slack_V: float, weight_slack_alpha: float,
                 weight_torque: float, torque_scale_Nm: float, tau_min_Nm: float,
                 tyre_model: str = "combined", tyre_v0_mps: float = 1.0, saturate_slip: bool = True,
-                load_transfer: str = "forces") -> OCP:
+                load_transfer: str = "forces", driver_model: tuple | None = None) -> OCP:
     """OCP (4), (14), (15). Cost 1/2 sum W_epsV eps_V^2 + W_epsA eps_aR^2 + W_tau ((tau_d - tau)/scale)^2.
     h = [V - eps_V, alpha_R - eps_aR, alpha_R + eps_aR] with per-stage bounds set each tick:
     h_0 <= V_max,fut,n;  h_1 <= alpha_R,max;  h_2 >= -alpha_R,max  (|alpha_R| - eps <= max)."""
     model, alpha_R = braking_model(veh, tyre_model, tyre_v0_mps, saturate_slip=saturate_slip,
-                                   load_transfer=load_transfer)
+                                   load_transfer=load_transfer, driver_model=driver_model)
     x, u, p = model.x, model.u, model.p
     residual = ca.vertcat(u[1], u[2], (p[4] - u[0]) / torque_scale_Nm)
     h = ca.vertcat(x[1] - u[1], alpha_R - u[2], alpha_R + u[2])
@@ -236,13 +273,14 @@ def braking_ocp(veh: VehicleParams, N: int, Ts: float, *, weight_slack_V: float,
                weights=np.array([weight_slack_V, weight_slack_alpha, weight_torque], float),
                lbu=np.array([tau_min_Nm, 0.0, 0.0]), ubu=np.array([0.0, big, 10.0]),
                h=h, lh=np.array([-big, -big, -0.1]), uh=np.array([v_veh, 0.1, big]),
-               x_scale=np.array([10.0, 5.0, 0.05, 0.3] + [0.2 * w0] * 4),
+               x_scale=np.array([10.0, 5.0, 0.05, 0.3] + [0.2 * w0] * 4 + ([0.2, 0.05] if driver_model is not None else [])),
                u_scale=np.array([torque_scale_Nm, 0.5, 0.02]), h_scale=np.array([1.0, 0.02, 0.02]))
 
 
-def alpha_R_function(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps: float = 1.0) -> ca.Function:
+def alpha_R_function(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps: float = 1.0,
+                     driver_model: tuple | None = None) -> ca.Function:
     """alpha_R(x) [rad] as a casadi Function (for the prediction output)."""
-    model, alpha_R = braking_model(veh, tyre_model, tyre_v0_mps)
+    model, alpha_R = braking_model(veh, tyre_model, tyre_v0_mps, driver_model=driver_model)
     return ca.Function("alpha_R", [model.x], [alpha_R])
 
 
@@ -260,5 +298,5 @@ def max_friction_brake_torque_Nm(veh: VehicleParams, pressure_bar: float | None 
 
 
 __all__ = ["braking_model", "braking_ocp", "alpha_R_function", "understeer_gradient", "static_loads_N",
-           "regen_capacity_Nm", "peak_slips", "max_friction_brake_torque_Nm", "brake_front_share", "NX", "NU", "NP",
+           "regen_capacity_Nm", "peak_slips", "rear_sideslip_gradient", "max_friction_brake_torque_Nm", "brake_front_share", "NX", "NU", "NP", "NX_DRIVER", "NP_DRIVER",
            "X_NAMES", "P_NAMES"]
