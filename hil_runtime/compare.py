@@ -58,7 +58,11 @@ def run_one(cs: CompareSet, controller: str, delay_ms: float, hz: Horizon, out: 
     if cs.duration_s:
         kw["duration_s"] = cs.duration_s
     sc = load_scenario(cs.scenario, **kw)
-    ov = None if controller == "passive" else {"horizon_steps": hz.N, "step_s": hz.step_s}
+    ov = None
+    if controller != "passive":
+        from .control.traction import horizon_overrides, load_traction_config
+        from .paths import resolve_config
+        ov = horizon_overrides(load_traction_config(resolve_config(controller, "controllers")), hz.N, hz.step_s)
     tag = f"{controller}_d{int(round(delay_ms))}_N{hz.N}"
     r = run_lockstep(sc, controller, out / tag, controller_overrides=ov)
     m = r.summary["metrics"]

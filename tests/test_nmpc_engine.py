@@ -223,3 +223,18 @@ def test_integrator_variant_equals_a_solver_built_with_that_many_substeps():
     assert np.max(np.abs(runs[0] - runs[1])) > 1e-8       # the variants do integrate differently (RK4 error)
     with pytest.raises(ValueError, match="variant 2"):
         multi.set_variant(2)
+
+
+def test_nan_from_the_model_is_caught_before_the_qp():
+    """A diverged prediction (here: NaN parameter) fails the tick without calling any QP solver
+    (casadi's hpipm would print the whole QP), and the previous solution stays."""
+    s = RTISolver(pendulum_ocp(), SolverOptions(codegen=False, substeps=1, qp_fallback="daqp"))
+    s.P[:] = 1.0
+    s.init_trajectory(np.zeros(2), [0.0])
+    assert s.step(np.zeros(2)) == SOLVER_OK
+    U_before = s.U.copy()
+    s.P[0, 3] = np.nan
+    assert s.step(np.zeros(2)) == SOLVER_FAILED
+    assert s.last_info["qp_solver"] == "none" and np.array_equal(s.U, U_before)
+    s.P[0, 3] = 1.0
+    assert s.step(np.zeros(2)) == SOLVER_OK

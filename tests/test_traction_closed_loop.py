@@ -41,10 +41,12 @@ def test_delay_sweep_trend(tmp_path):
 
 
 def test_constant_speed_preview_degrades_with_delay(tmp_path):
-    """The paper's constant-speed S_fut (10) under full-throttle acceleration: the cut comes late at 200 ms."""
+    """The paper's constant-speed S_fut (10) under full-throttle acceleration: the cut comes late at
+    200 ms, by more than the 0.02 the delay sweep allows (the default constant-acceleration form
+    stays within it, test above)."""
     ov = {"preview_kinematics": "constant_speed"}
     slow = [_run(tmp_path, "pre_nmpc", d, ov).summary["metrics"]["peak_front_slip_after_drop"] for d in (0.0, 0.2)]
-    assert slow[1] > slow[0] + 0.05
+    assert slow[1] > slow[0] + 0.02
 
 
 def test_v2x_patch_moves_the_torque_cut(tmp_path):

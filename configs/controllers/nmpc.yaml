@@ -6,6 +6,8 @@ step_s: 0.025                # T_s [s]
 delay_compensation_s: 0.1    # dt_delay [s] of eq. (11): set to the powertrain's pure delay
 weight_slack: 1.0e+5         # W_eps per (slip ratio)^2
 weight_torque: 1.0           # W_tau per (torque / motor max torque)^2
+weight_torque_rate: 3.0      # addition to (5): per ((tau_mod - tau_m) / max torque)^2 = (T_pt dtau_m/dt / max torque)^2,
+                             # a motor-torque rate (anti-jerk) term; 0 = the paper. See README (N = 50 chattered without it)
 slip_reference_table: configs/tables/slip_reference_tell_ev.yaml   # sigma_ref(mu, F_z), eq. (8)
 slip_smoothing_m2ps2: 0.1    # e0 [m^2/s^2] of the smoothed slip ratio in (7)
 tyre_speed_floor_mps: 2.5    # v0 [m/s] of the prediction tyre slip s / sqrt(V^2 + v0^2): caps the slip stiffness

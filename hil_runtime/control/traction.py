@@ -44,6 +44,7 @@ class TractionNMPCConfig:
     delay_compensation_s: float = 0.1          # dt_delay of eq. (11) (the powertrain pure delay)
     weight_slack: float = 1.0e5                # W_eps, per (slip ratio)^2
     weight_torque: float = 1.0                 # W_tau, per (torque / motor max torque)^2
+    weight_torque_rate: float = 0.0            # addition to (5): per ((tau_mod - tau_m) / max torque)^2, = T_pt dtau_m/dt
     slip_reference_table: str = "configs/tables/slip_reference_tell_ev.yaml"
     slip_smoothing_m2ps2: float = 0.1          # e0 in sigma = s w R / ((w R)^2 + e0)
     tyre_speed_floor_mps: float = 0.5          # v0 in kappa = s / sqrt(V^2 + v0^2)
@@ -104,7 +105,7 @@ class TractionNMPC:
         self.table = load_slip_reference(tpath)   # resolves "configs/..." in a checkout or an installed package
         N, Ts = cfg.horizon_steps, cfg.step_s
         self.ocp = traction_ocp(vehicle, self.table, N, Ts, cfg.weight_slack, cfg.weight_torque,
-                                cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)
+                                cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps, cfg.weight_torque_rate)
         opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, newton_iters=cfg.newton_iters,
                              substep_variants=tuple(cfg.substep_variants),
                              qp_solver=cfg.qp_solver,
@@ -115,6 +116,8 @@ class TractionNMPC:
         self.solver = RTISolver(self.ocp, opts)
         self.N, self.Ts = N, Ts
         self._init_step_schedule()
+        self._n_hold = max(1, min(N, int(round(self.period_s / Ts))))   # shooting intervals per control period
+
         self.t_fut = np.arange(N + 1) * Ts
         self._R = vehicle.wheel.radius_m
         self._tmax = vehicle.motor.max_torque_Nm
@@ -218,6 +221,7 @@ class TractionNMPC:
 
     def reset(self) -> None:
         self._cold = True
+        self._hist_unknown = True      # requests in the powertrain's pipe: not known before the first tick
 
     def _predict_delay(self, x0, S_front, V, fzl, fzr, tau_d):
         """x after dt_delay from x0 under the requests of the last dt_delay (oldest first)."""
@@ -292,6 +296,9 @@ class TractionNMPC:
         if self._sched is not None:
             sol.set_variant(self._pick_variant(V, max(fzl, fzr)))
         if self._nd > 0:
+            if self._hist_unknown:     # first tick: assume the pipe holds the measured motor torque
+                self._req_hist[:] = x0[0]
+                self._hist_unknown = False
             x0 = self._predict_delay(x0, S + self.cfg.map_offset_m, V, fzl, fzr, tau_d)
         P = sol.P
         P[0] = mu
@@ -312,7 +319,10 @@ class TractionNMPC:
             self._cold = True
             tau_out = tau_d
         else:
-            tau_out = float(min(max(sol.U[0, 0], 0.0), ub)) if tau_d > 0 else tau_d
+            # the plan averaged over the control period it will be held for (ZOH): with T_s shorter
+            # than the period (N = 50: 5 ms vs 10 ms) the first input alone is not what the plant gets
+            u0 = float(sol.U[0, :self._n_hold].mean()) if self._n_hold > 1 else float(sol.U[0, 0])
+            tau_out = min(max(u0, 0.0), ub) if tau_d > 0 else tau_d
         self._remember(tau_out)
         X, U = sol.X, sol.U
         sig = smoothed_slip(X[1:3], X[3:5], R, self.cfg.slip_smoothing_m2ps2)
@@ -330,11 +340,21 @@ class TractionNMPC:
                              solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)
 
 
+def horizon_overrides(cfg: TractionNMPCConfig, N: int, step_s: float) -> dict:
+    """Overrides for horizon N with shooting interval step_s that keep the configured
+    integration step sizes (substeps and substep_variants are counts per ``cfg.step_s``)."""
+    scale = step_s / cfg.step_s
+    substeps = max(1, int(round(cfg.substeps * scale)))
+    variants = tuple(sorted({max(1, int(round(n * scale))) for n in cfg.substep_variants} - {substeps},
+                            reverse=True))
+    return {"horizon_steps": N, "step_s": step_s, "substeps": substeps, "substep_variants": variants}
+
+
 def make_traction_controller(config_path: str | Path, vehicle: VehicleParams, friction: FrictionMap,
                              period_s: float = 0.01, **overrides) -> TractionNMPC:
     """Load configs/controllers/{pre_nmpc,nmpc}.yaml and build the controller."""
     return TractionNMPC(load_traction_config(config_path), vehicle, friction, period_s, **overrides)
 
 
-__all__ = ["TractionNMPCConfig", "TractionNMPC", "load_traction_config", "make_traction_controller",
+__all__ = ["TractionNMPCConfig", "TractionNMPC", "load_traction_config", "make_traction_controller", "horizon_overrides",
            "SOLVER_OK"]

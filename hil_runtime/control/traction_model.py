@@ -72,19 +72,27 @@ def traction_model(veh: VehicleParams, slip_eps_m2ps2: float = 0.1, tyre_v0_mps:
 
 def traction_ocp(veh: VehicleParams, table: SlipReferenceTable, N: int, Ts: float,
                  weight_slack: float, weight_torque: float,
-                 slip_eps_m2ps2: float = 0.1, tyre_v0_mps: float = 0.5) -> OCP:
+                 slip_eps_m2ps2: float = 0.1, tyre_v0_mps: float = 0.5, weight_torque_rate: float = 0.0) -> OCP:
     """The OCP (4)-(7): cost (5), 0 <= tau_mod <= tau_driver (bounds set per tick),
-    e_j + eps_j >= 0, eps_j >= 0."""
+    e_j + eps_j >= 0, eps_j >= 0; optionally (addition) a motor-torque rate term
+    W_rate ((tau_mod - tau_m) / tmax)^2 = W_rate (T_pt dtau_m/dt / tmax)^2 on every stage."""
     model, sigma = traction_model(veh, slip_eps_m2ps2, tyre_v0_mps)
     x, u, p = model.x, model.u, model.p
     tmax = veh.motor.max_torque_Nm
     sref = ca.vertcat(table.casadi_expr(p[0], p[1]), table.casadi_expr(p[0], p[2]))
     h = sref - sigma + u[1:3]
     residual = ca.vertcat(u[1], u[2], (p[3] - u[0]) / tmax)
+    weights = [weight_slack, weight_slack, weight_torque]
+    if weight_torque_rate > 0:   # addition to (5): (tau_mod - tau_m) / tmax = T_pt (dtau_m/dt) / tmax
+        residual = ca.vertcat(residual, (u[0] - x[0]) / tmax)
+        weights.append(weight_torque_rate)
     return OCP(model=model, N=N, Ts=Ts, residual=residual,
-               weights=np.array([weight_slack, weight_slack, weight_torque]),
-               lbu=np.array([0.0, 0.0, 0.0]), ubu=np.array([tmax, 1.0, 1.0]),
-               h=h, lh=np.zeros(2), uh=np.full(2, 3.0),   # finite: 1e8 "infinity" hurts hpipm
+               weights=np.array(weights),
+               # slack and h upper bounds: finite for hpipm (1e8 "infinity" hurts it) but loose, so the
+               # QP stays feasible when a cold-start linearisation extrapolates the slip ratio far (the
+               # bounds 1 / 3 made the second tick's QP infeasible starting at full torque on the mu edge)
+               lbu=np.array([0.0, 0.0, 0.0]), ubu=np.array([tmax, 10.0, 10.0]),
+               h=h, lh=np.zeros(2), uh=np.full(2, 30.0),
                x_scale=np.array([tmax, 1.0, 1.0, 10.0, 10.0]),
                u_scale=np.array([tmax, 0.05, 0.05]), h_scale=np.array([0.05, 0.05]))
 

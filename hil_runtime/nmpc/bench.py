@@ -18,7 +18,7 @@ import numpy as np
 
 from ..config.vehicle import load_vehicle
 from ..control.base import ControlInput
-from ..control.traction import TractionNMPC, load_traction_config
+from ..control.traction import TractionNMPC, horizon_overrides, load_traction_config
 from ..control.traction_model import traction_model
 from ..estimation.estimate import DriverDemand, Estimate
 from ..nmpc.ocp import SolverOptions, discretize
@@ -99,14 +99,9 @@ def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = Tru
     from ..paths import resolve_config
     veh = load_vehicle(resolve_config(Path(vehicle).stem, "vehicles"))
     cfg = load_traction_config(resolve_config("pre_nmpc" if preview else "nmpc", "controllers"))
-    Ts = 0.25 / N
-    h = cfg.step_s / cfg.substeps                 # the configured integration step [s]
-    substeps = max(1, int(round(Ts / h)))
     fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
-    scale = Ts / cfg.step_s                       # the coarser variants at the same step sizes
-    variants = tuple(sorted({max(1, int(round(n * scale))) for n in cfg.substep_variants} - {substeps}, reverse=True))
-    ctrl = TractionNMPC(cfg, veh, fmap, 0.01, horizon_steps=N, step_s=Ts, substeps=substeps,
-                        substep_variants=variants, codegen=codegen, qp_interface=qp_interface)
+    ov = horizon_overrides(cfg, N, 0.25 / N)      # H_P = 250 ms at the configured integration steps
+    ctrl = TractionNMPC(cfg, veh, fmap, 0.01, codegen=codegen, qp_interface=qp_interface, **ov)
     closed_loop(ctrl, 50)  # warm-up (allocations, caches)
     times, log = closed_loop(ctrl, steps)
     return {"N": N, "codegen": codegen, "backend": ctrl.solver.backend, "qp": ctrl.solver.qp_interface, "steps": steps,

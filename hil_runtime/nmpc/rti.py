@@ -27,7 +27,7 @@ import numpy as np
 from ..control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
 from . import hpipm_direct
 from .codegen import compile_function, compiler_available
-from .ocp import OCP, SolverOptions, discretize_with_jacobian
+from .ocp import OCP, SolverOptions, discretize, discretize_with_jacobian
 
 log = logging.getLogger("hil_runtime.nmpc")
 
@@ -239,6 +239,7 @@ class RTISolver:
             self._make_qp(self.opts.qp_solver)
         self._sx, self._su = self.x_scale[:, None], self.u_scale[:, None]
         self._inject = 0
+        self._phi = None                # discretised model for rollouts (built on first use)
         self._fail_count = 0
         self._shift_cache = {}
         self.last_info = {}
@@ -341,12 +342,22 @@ class RTISolver:
                 v = np.asarray(val, float)
                 arr[...] = v[:, None] if v.ndim == 1 else v
 
-    def init_trajectory(self, x0, u=None):
-        """Cold start: X = x0 on every node, U = u (vector or (nu, N))."""
+    def init_trajectory(self, x0, u=None, rollout: bool = False):
+        """Cold start: U = u (vector or (nu, N)); X = x0 on every node, or with ``rollout`` the
+        model simulated from x0 under U and the current P (no gaps: a better first linearisation;
+        kept constant where the simulation is not finite)."""
         self.X[...] = np.asarray(x0, float)[:, None]
         if u is not None:
             u = np.asarray(u, float)
             self.U[...] = u[:, None] if u.ndim == 1 else u
+        if rollout:
+            if self._phi is None:
+                self._phi = discretize(self.ocp.model, self.ocp.Ts, self.opts).expand()
+            for k in range(self.N):
+                xn = np.asarray(self._phi(self.X[:, k], self.U[:, k], self.P[:, k])).ravel()
+                if not np.isfinite(xn).all():
+                    break
+                self.X[:, k + 1] = xn
         self._fail_count = 0
 
     def shift(self, dt: float):
@@ -388,6 +399,13 @@ class RTISolver:
             raise ValueError(f"integrator variant {index}: expected 0..{self.n_variants - 1}")
         self._variant[0] = index
 
+    def _nan_in_qp(self) -> bool:
+        """NaN in the linearisation (gradients and dynamics gaps; bounds may be infinite)."""
+        if self.qp_interface == "direct":
+            st = self._stage
+            return bool(np.isnan(st["gaps"]).any() or np.isnan(st["gs"]).any() or np.isnan(st["Gs"]).any())
+        return bool(np.isnan(self.lba).any() or np.isnan(self.g).any() or np.isnan(self.Anz).any())
+
     def _apply_step(self, dw) -> None:
         """X += x_scale dX, U += u_scale dU for w = [dx_0 du_0 ... dx_{N-1} du_{N-1} dx_N]
         (through views: no copies)."""
@@ -398,7 +416,8 @@ class RTISolver:
         self.U += self._su * W[nx:]
 
     def inject_failure(self, n: int = 1):
-        """Test hook: the next ``n`` solves get NaN in the QP gradient."""
+        """Test hook: the next ``n`` solves get NaN in the QP gradient (after the check for NaN
+        from the model, so the QP solver and its failure detection run)."""
         self._inject = n
 
     def step(self, x0) -> int:
@@ -406,12 +425,15 @@ class RTISolver:
         t0 = time.perf_counter()
         self.x0[:] = x0
         self._eval()
-        if self._inject > 0:
-            self._inject -= 1
-            (self._stage["gs"] if self.qp_interface == "direct" else self.g).flat[0] = np.nan
-        ok, res, viol = self._solve_qp(self.opts.qp_solver)
-        used = self.opts.qp_solver
-        if not ok and self.opts.qp_fallback:
+        if self._nan_in_qp():   # the model diverged on some stage: no QP solver can use this
+            ok, res, viol, used = False, None, float("nan"), "none"
+        else:
+            if self._inject > 0:    # test hook: after the model check, so the QP path runs
+                self._inject -= 1
+                (self._stage["gs"] if self.qp_interface == "direct" else self.g).flat[0] = np.nan
+            ok, res, viol = self._solve_qp(self.opts.qp_solver)
+            used = self.opts.qp_solver
+        if not ok and used != "none" and self.opts.qp_fallback:
             ok, res, viol = self._solve_qp(self.opts.qp_fallback)
             used = self.opts.qp_fallback
         if ok:
