@@ -238,3 +238,15 @@ def test_nan_from_the_model_is_caught_before_the_qp():
     assert s.last_info["qp_solver"] == "none" and np.array_equal(s.U, U_before)
     s.P[0, 3] = 1.0
     assert s.step(np.zeros(2)) == SOLVER_OK
+
+
+def test_rollout_cold_start_is_the_simulated_model():
+    ocp = pendulum_ocp()
+    opts = SolverOptions(integrator="rk4", substeps=2, codegen=False)
+    s = RTISolver(ocp, opts)
+    s.P[:] = 1.0
+    s.init_trajectory(np.array([0.2, 0.0]), [0.3], rollout=True)
+    phi = discretize(ocp.model, ocp.Ts, opts)
+    for k in range(N):
+        assert np.allclose(s.X[:, k + 1], np.array(phi(s.X[:, k], s.U[:, k], s.P[:, k])).ravel(), atol=1e-12)
+    assert abs(s.X[0, -1] - 0.2) > 0.1           # it moved: not the constant initial guess
