@@ -153,20 +153,26 @@ def test_iso3888_2_dt_nmpc_hits_no_cone_and_stays_in_the_lanes(iso_runs, alpha_d
 
 
 def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_smaller_beta(iso_runs):
-    """Paper Fig. 5: a smaller alpha_R,max brakes more before the course (lower entry speed) and gives
-    a smaller sideslip. With F_s = 1 only 3 deg is alpha_R-bound; 6 and 9 deg both end at the speed
-    limit (16) (grip limit, alpha_R ~5.4 deg < 6), so they are the same run within solver noise.
-    The entry-speed gap is small (0.7-1.4 km/h, depending on the QP backend): most of the extra
-    braking for 3 deg comes after X = 0, where the driver's demand is zero and braking is cheap in (14)."""
+    """Paper Fig. 5, the part reproduced: alpha_R,max = 3 deg brakes more before the course (lower
+    entry speed), limits alpha_R and gives a smaller sideslip than 6 and 9 deg."""
     m = {a: iso_runs[a].summary["metrics"] for a in (3.0, 6.0, 9.0)}
     e = {a: m[a]["entry_speed_kph"] for a in m}
     beta = {a: m[a]["max_abs_beta_deg"] for a in m}
     aR = {a: m[a]["max_abs_alpha_R_deg"] for a in m}
     assert e[3.0] < min(e[6.0], e[9.0]) - 0.3
-    assert abs(e[9.0] - e[6.0]) < 0.5                      # 6 and 9 deg: both at the speed limit
-    assert min(beta[6.0], beta[9.0]) > beta[3.0] + 0.5 and abs(beta[9.0] - beta[6.0]) < 0.3
+    assert min(beta[6.0], beta[9.0]) > beta[3.0] + 0.5
     assert aR[3.0] < min(aR[6.0], aR[9.0]) - 1.0
     assert aR[3.0] < 3.0 + 1.0                             # the soft limit, overshoot < 1 deg
+
+
+@pytest.mark.xfail(strict=True, reason="with F_s = 1 the speed limit (16) is the grip limit, where alpha_R reaches "
+                   "only ~5.4 deg (< 6): 6 and 9 deg both run at the speed limit and differ only by solver path "
+                   "(entry 55.4 vs 55.2 km/h, |beta| 3.12 vs 3.12 deg); the paper's ~8 deg of sideslip at 9 deg "
+                   "needs speeds above the grip limit, which (16) with F_s <= 1 does not allow here")
+def test_iso3888_2_9deg_faster_and_more_sideslip_than_6deg(iso_runs):
+    m6, m9 = iso_runs[6.0].summary["metrics"], iso_runs[9.0].summary["metrics"]
+    assert m9["entry_speed_kph"] > m6["entry_speed_kph"] + 0.3
+    assert m9["max_abs_beta_deg"] > m6["max_abs_beta_deg"] + 0.5
 
 
 def test_failed_solves_keep_the_last_valid_plan_then_fall_back():
