@@ -8,6 +8,7 @@ The same table is evaluated in numpy (``value``) and in casadi SX (``casadi_expr
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -51,16 +52,16 @@ class SlipReferenceTable:
         return v if v.ndim else float(v)
 
     @cached_property
-    def _arrays(self):
-        return np.asarray(self.fz_N, float), np.asarray(self.sigma_ref, float)
+    def _rows(self):
+        return [float(f) for f in self.fz_N], [np.asarray(r, float) for r in self.sigma_ref]
 
     def row_at(self, fz_N: float) -> np.ndarray:
         """sigma_ref over the mu grid at one load (bilinear in fz, clamped): for np.interp over mu."""
-        gf, tab = self._arrays
+        gf, rows = self._rows
         fz = min(max(float(fz_N), gf[0]), gf[-1])
-        j = min(max(int(np.searchsorted(gf, fz, side="right")) - 1, 0), len(gf) - 2)
+        j = min(max(bisect.bisect_right(gf, fz) - 1, 0), len(gf) - 2)
         b = (fz - gf[j]) / (gf[j + 1] - gf[j])
-        return (1 - b) * tab[j] + b * tab[j + 1]
+        return (1 - b) * rows[j] + b * rows[j + 1]
 
     def casadi_expr(self, mu, fz_N):
         """The same bilinear interpolation as a casadi SX expression of scalars mu, fz_N."""

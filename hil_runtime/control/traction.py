@@ -15,6 +15,7 @@ The motor request is the first input of the RTI solution, clipped to [0, tau_m_d
 """
 from __future__ import annotations
 
+import bisect
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -183,7 +184,7 @@ class TractionNMPC:
             return
         static = front_loads_N(self.veh, 0.0)[0]
         self._sched_V = np.array([0.0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 15, 20, 25, 30, 40, 60])
-        self._sched_fz = static * np.array([0.3, 0.6, 0.8, 1.0, 1.2, 1.45, 1.7])
+        self._sched_fz = static * np.linspace(0.3, 1.7, 29)      # 5 % of the static load apart
         model = self.ocp.model
         self._sched_lam = np.stack([stiffest_rate_table(model, self.veh, self._sched_V, fz) for fz in self._sched_fz])
         h = self.Ts / np.array(counts, float)
@@ -203,7 +204,7 @@ class TractionNMPC:
         above fz (conservative; front_loads_N keeps the traction controller's loads within the
         table's 0.3-1.7 x static), at 0.9 V (speed margin)."""
         order, vmin, fzs = self._sched
-        j = next((k for k, f in enumerate(fzs) if f >= fz), len(fzs) - 1)
+        j = min(bisect.bisect_left(fzs, fz), len(fzs) - 1)
         Vq = 0.9 * V
         for i, v in zip(order, vmin[j]):
             if Vq >= v:

@@ -18,6 +18,7 @@ n solves see NaN in the QP gradient (the real detection path runs, for tests).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import replace
 
@@ -400,11 +401,16 @@ class RTISolver:
         self._variant[0] = index
 
     def _nan_in_qp(self) -> bool:
-        """NaN in the linearisation (gradients and dynamics gaps; bounds may be infinite)."""
+        """A non-finite linearisation: dynamics gaps, sensitivities or gradient (not the bounds,
+        which may be infinite). One sum per array: NaN or inf anywhere makes it non-finite."""
         if self.qp_interface == "direct":
             st = self._stage
-            return bool(np.isnan(st["gaps"]).any() or np.isnan(st["gs"]).any() or np.isnan(st["Gs"]).any())
-        return bool(np.isnan(self.lba).any() or np.isnan(self.g).any() or np.isnan(self.Anz).any())
+            total = st["gaps"].sum() + st["gs"].sum() + st["Gs"].sum()
+        else:   # the gaps sit in lba next to possibly infinite path-constraint bounds
+            if np.isnan(self.lba).any():
+                return True
+            total = self.g.sum() + self.Anz.sum()
+        return not math.isfinite(total)
 
     def _apply_step(self, dw) -> None:
         """X += x_scale dX, U += u_scale dU for w = [dx_0 du_0 ... dx_{N-1} du_{N-1} dx_N]
