@@ -12,7 +12,6 @@ import pytest
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.runtime.build import scenario_vehicle
-from hil_runtime.runtime.trace import load_trace
 from hil_runtime.session import run_lockstep
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,6 +1,4 @@
 """DBC, codec and E2E: every message round-trips; bad values are refused with clear errors."""
-import math
-import os
 import random
 
 import pytest

@@ -1,7 +1,6 @@
 """Closed-loop traction runs (sim_ecu + runtime, lockstep on a virtual bus): paper Fig. 3 / Fig. 4 numbers."""
 from dataclasses import replace
 
-import numpy as np
 import pytest
 
 from hil_runtime.config.scenario import FrictionConfig, V2XPatchEvent, load_scenario

@@ -1,7 +1,6 @@
 """`hil sim` + `hil run` as two processes over udp_multicast inside a private network namespace."""
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest

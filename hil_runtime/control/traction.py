@@ -31,7 +31,7 @@ from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
-from .traction_model import front_loads_N, smoothed_slip, stiffest_rate_table, traction_model, traction_ocp
+from .traction_model import front_loads_N, smoothed_slip, stiffest_rate_table, traction_ocp
 
 
 

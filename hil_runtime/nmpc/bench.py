@@ -13,7 +13,6 @@ import time
 from collections import deque
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from ..config.vehicle import load_vehicle

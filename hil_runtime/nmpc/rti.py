@@ -180,7 +180,7 @@ class RTISolver:
         self.ocp, self.opts = ocp, opts or SolverOptions()
         m = ocp.model
         self.nx, self.nu, self.np, self.nh, self.N = m.nx, m.nu, m.np_, ocp.nh, ocp.N
-        nx, nu, N, nh = self.nx, self.nu, self.N, self.nh
+        nx, nu, N = self.nx, self.nu, self.N
         d = ocp.defaults()
         self.x_scale, self.u_scale = d["x_scale"], d["u_scale"]
         self.qp_interface = self._pick_interface(d)
