@@ -45,3 +45,6 @@ codegen: true                # C code + gcc (cached), else pure casadi
 call_period_s: 0.0           # [s] 0 = the runtime's control period (10 ms base tick)
 failure_hold_ticks: 20       # failed solves in a row that keep the last valid plan (re-simulated) before FALLBACK
 steering_preview_s: 0.0      # [s] steering path / tracking: curvature at S_n + V_n * this (driver preview_time_s; 0 = at S_n)
+tau_max_grip_share: null     # planned tau_wh,n (n >= 1, not the applied stage 0) <= share mu F_z,driven,static R; null = off
+                             # (a wound-up driver demand in the far horizon spins the predicted driven wheels through the
+                             # open differential: flat force, diverging wheel speeds, failed QPs; ISO 3888-2: 0.1)

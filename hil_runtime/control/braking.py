@@ -44,6 +44,15 @@ of the driver demand, the driver's own request (motor torque and pedal pressure)
 Lower torque bound: tau_min = max(actuators, -tau_min_grip_share mu m g R) when the share is set: a
 planned torque beyond what the tyres transmit locks the predicted wheels, whose (saturated, flat)
 force then has no sensitivity to the torque and the RTI step diverges (seen at F_s = 1 on ISO 3888-2).
+Upper torque bound of the planned stages (``tau_max_grip_share``, null = off): tau_wh,n <= max(tau_min,
+min(tau_wh,driver, share mu_n F_z,driven,static R)) for n >= 1; stage 0 (the applied torque) keeps the
+driver's demand, so pass-through and acceleration are unchanged. Without it, the driver's wound-up
+demand (ISO 3888-2 approach: +2222 Nm while the NMPC brakes) is what cost (14) asks for at the far
+stages; in the lane changes the inner driven wheel is nearly unloaded, that torque spins it through the
+open differential, its (saturated, flat) force has no sensitivity and the predicted wheel speeds of
+the last stages diverge (1e3-1e5 rad/s) until a QP fails (14-17 per run at 6-9 deg; 0-1 with share 0.1).
+(A torque-rate term with an actuator state in the model was tried and did not remove them: ISO 6
+deg, 19-20 failed ticks with W = 1.)
 Solver failure: the last valid plan (shifted, re-simulated from the measured state) keeps being
 applied for up to ``failure_hold_ticks`` failed solves in a row (SOLVER_FAILED), then SOLVER_FALLBACK
 (driver's request, cold restart). A cold restart rolls out the last commanded torque, not the
@@ -66,7 +75,7 @@ from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, ControlInput, ControlOutput
 from .braking_model import (alpha_R_function, braking_ocp, max_friction_brake_torque_Nm,
-                            regen_capacity_Nm)
+                            regen_capacity_Nm, static_loads_N)
 
 G = 9.81
 
@@ -111,6 +120,7 @@ class BrakingNMPCConfig:
     driver_kp_heading: float = 0.9             #   kp_lateral_rad_per_m, kp_heading, schedule_speed_mps)
     driver_schedule_speed_mps: float = 8.0     #   [m/s], 0 = no speed scheduling
     driver_sideslip_feedforward: bool = False  #   heading error e_psi + beta_ss (DriverConfig sideslip_feedforward)
+    tau_max_grip_share: Optional[float] = None  # planned tau_wh,n (n >= 1) <= share mu F_z,driven R; null: off
 
     def validate(self):
         if self.horizon_steps < 2:
@@ -129,6 +139,8 @@ class BrakingNMPCConfig:
             return ("steering_preview_s", "expected >= 0 s")
         if self.driver_kp_lateral_rad_per_m < 0 or self.driver_kp_heading < 0 or self.driver_schedule_speed_mps < 0:
             return ("driver_kp_lateral_rad_per_m", "expected driver-model gains and speed >= 0")
+        if self.tau_max_grip_share is not None and not 0.0 < self.tau_max_grip_share <= 1.5:
+            return ("tau_max_grip_share", "expected 0 < share <= 1.5")
         if self.substeps < 1:
             return ("substeps", "expected >= 1")
         if self.tau_min_Nm is not None and self.tau_min_Nm >= 0:
@@ -170,6 +182,8 @@ class BrakingNMPC:
         self.tau_min = cfg.tau_min_Nm if cfg.tau_min_Nm is not None else \
             -(max_friction_brake_torque_Nm(vehicle) + (regen_capacity_Nm(vehicle, 1.0) if cfg.use_regen else 0.0))
         self.v_veh_max = cfg.V_veh_max_mps or vehicle.max_speed_mps
+        fzf, fzr = static_loads_N(vehicle)
+        self._fz_driven_N = 2.0 * (fzf if vehicle.driveline.driven_axle == "front" else fzr)
         N, Ts = cfg.horizon_steps, cfg.step_s
         self._driver_model = (cfg.driver_kp_lateral_rad_per_m, cfg.driver_kp_heading, cfg.driver_schedule_speed_mps,
                               cfg.driver_sideslip_feedforward) if cfg.steering == "tracking" else None
@@ -307,6 +321,12 @@ class BrakingNMPC:
         P[4] = tau_d
         P[5] = regen_capacity_Nm(self.veh, V) if self.cfg.use_regen else 0.0
         sol.UBU[0] = ub
+        if self.cfg.tau_max_grip_share is not None:
+            # no planned traction torque beyond what the driven axle transmits (stages n >= 1; stage 0
+            # keeps the driver's demand): a wound-up driver demand spins the predicted driven wheels,
+            # whose flat (saturated) force lets them diverge and the RTI linearisation with them
+            cap = self.cfg.tau_max_grip_share * mu[1:self.N] * self._fz_driven_N * self.veh.wheel.radius_m
+            sol.UBU[0, 1:] = np.maximum(np.minimum(ub, cap), tmin)
         sol.LBU[0] = tmin
         sol.UH[0] = vmax[:self.N]
         if self._cold:
@@ -318,8 +338,8 @@ class BrakingNMPC:
             self._cold = False
         else:
             sol.shift(self.period_s)
-            over = float(np.max(sol.U[0] - ub))
-            np.clip(sol.U[0], tmin, ub, out=sol.U[0])
+            over = float(np.max(sol.U[0] - sol.UBU[0]))
+            np.clip(sol.U[0], tmin, sol.UBU[0], out=sol.U[0])
             if over > self.cfg.reroll_threshold_Nm:
                 # the driver's demand dropped below the planned torque: re-simulate the states with
                 # the clipped inputs, so the RTI does not start from large shooting gaps
