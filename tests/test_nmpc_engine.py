@@ -250,3 +250,26 @@ def test_rollout_cold_start_is_the_simulated_model():
     for k in range(N):
         assert np.allclose(s.X[:, k + 1], np.array(phi(s.X[:, k], s.U[:, k], s.P[:, k])).ravel(), atol=1e-12)
     assert abs(s.X[0, -1] - 0.2) > 0.1           # it moved: not the constant initial guess
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_direct_hpipm_state_bounds_match_conic(tmp_path):
+    """States bounded at stages 1..N (HPIPM's idxbx path): the speed limit of the pendulum as a box
+    bound on x[1] instead of a path constraint; direct and conic agree and respect it."""
+    ocp = pendulum_ocp_finite()
+    ocp.h, ocp.lh, ocp.uh, ocp.h_scale = None, None, None, None
+    ocp.lbx, ocp.ubx = [-np.inf, -1.0], [np.inf, 0.35]
+    res = {}
+    for itf in ("direct", "conic"):
+        s = RTISolver(ocp, SolverOptions(integrator="rk4", substeps=2, codegen=True, qp_interface=itf,
+                                         cache_dir=str(tmp_path)))
+        assert s.qp_interface == itf
+        s.P[:] = 1.2
+        s.init_trajectory(np.zeros(2), [0.0])
+        for _ in range(30):
+            assert s.step(np.zeros(2)) == SOLVER_OK
+        res[itf] = (s.X.copy(), s.U.copy())
+    (Xd, Ud), (Xc, Uc) = res["direct"], res["conic"]
+    assert Xd[1, 1:].max() == pytest.approx(0.35, abs=1e-4)      # the bound is active ...
+    assert Xd[1, 1:].max() <= 0.35 + 1e-6                       # ... and respected
+    assert np.max(np.abs(Xd - Xc)) < 1e-3 and np.max(np.abs(Ud - Uc)) < 1e-3   # IPM tolerances (cf. IPOPT test)
