@@ -82,7 +82,8 @@ class HpipmOcpQp:
 
     ``bind`` registers the stage arrays (float64, contiguous, column-major as casadi writes
     them) and the output ``dw``; ``solve()`` then runs one IPM on their current contents and
-    returns (status, info dict)."""
+    returns HPIPM's status (0 success, 1 max iterations, 2 min step, 3 NaN); ``info`` then holds
+    ``INFO_FIELDS``: status, iterations, max constraint violation of dw, res_stat, res_comp."""
 
     def __init__(self, N: int, nx: int, nu: int, ng: int, idxbx=(), mode: str = "speed_abs",
                  options: dict | None = None, compiler: str = "gcc", directory: str | None = None):

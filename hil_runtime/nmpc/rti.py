@@ -451,6 +451,8 @@ class RTISolver:
             status = SOLVER_FAILED if self._fail_count == 1 else SOLVER_FALLBACK
         self.last_info = {"qp_violation": viol, "qp_solver": used, "qp_ok": float(ok),
                           "solve_time_s": time.perf_counter() - t0}
+        if used == "hpipm" and self.qp_interface == "direct":
+            self.last_info["qp_iterations"] = float(self._direct.info[1])
         return status
 
 
