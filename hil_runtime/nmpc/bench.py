@@ -107,7 +107,14 @@ def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = Tru
             "median_us": float(np.median(times)), "p99_us": float(np.percentile(times, 99)),
             "max_us": float(times.max()), "mean_us": float(times.mean()),
             "n_not_ok": int(np.sum(log["status"] != 0)),
-            "max_slip_FL": float(np.max(log["sigma_FL"]))}
+            "max_slip_FL": float(np.max(log["sigma_FL"])),
+            "by_speed": {band: float(np.median(times[sel])) if np.any(sel) else float("nan")
+                         for band, sel in _speed_bands(log["V"]).items()}}
+
+
+def _speed_bands(V) -> dict:
+    """Masks of the steps by vehicle speed [m/s]: the integration step schedule depends on it."""
+    return {"V < 4 m/s": V < 4.0, "4-8 m/s": (V >= 4.0) & (V < 8.0), "V >= 8 m/s": V >= 8.0}
 
 
 def main() -> None:
@@ -124,6 +131,9 @@ def main() -> None:
     for N in (10, 50):
         d, c = rows[N, True, "direct"], rows[N, True, "conic"]
         print(f"N = {N}: direct / conic  median {d['median_us'] / c['median_us']:.2f}  p99 {d['p99_us'] / c['p99_us']:.2f}")
+    d = rows[10, True, "direct"]
+    print("N = 10 direct, median by speed (RK4 substeps scheduled by speed): "
+          + ", ".join(f"{band} {us:.0f} us" for band, us in d["by_speed"].items()))
 
 
 if __name__ == "__main__":
