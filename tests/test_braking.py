@@ -113,7 +113,7 @@ def test_u_turn_dt_nmpc_pre_empts_the_curve_and_stays_in_lane(u_turn_runs):
     assert m["max_V_minus_Vmax_course_mps"] <= 0.5                     # V within 0.5 m/s of V_max (16) or below
     assert m["max_speed_course_kph"] < 33.0
     assert not m["left_lane"] and m["max_lateral_deviation_m"] < 0.5
-    assert arc1 - 3.0 < m["intervention_release_s_m"] < arc1 + 5.0      # released at the curve's end (paper ~60 m)
+    assert arc1 - 0.5 < m["intervention_release_s_m"] < arc1 + 5.0      # released at the curve's end (paper ~60 m)
     assert r.truth["speed_mps"][-1] > m["max_speed_course_mps"] + 1.0   # the driver accelerates again
     assert np.all(rt["solver_status"][5:] == 0) and np.all(rt["mode"][5:] == 1)
 

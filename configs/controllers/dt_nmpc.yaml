@@ -20,7 +20,7 @@ driver_kp_heading: 0.9              #   kp_heading [rad/rad],
 driver_schedule_speed_mps: 8.0      #   schedule_speed_mps [m/s] (gains ~ (V_s/V)^2, V_s/V above it; 0 = off)
 driver_sideslip_feedforward: false  #   sideslip_feedforward (heading error e_psi + beta_ss)
 curvature_sampling: interval # node: K at the nodes S_fut,n (3-4 m apart at 15-20 m/s: misses a 3 m curvature peak)
-                             # | interval: V_max,n (16) from the largest |K| on [S_fut,n, S_fut,n+1], steer from the
+                             # | interval: V_max,n (16) from the largest |K| on [S_fut,n-1, S_fut,n+1], steer from the
                              # stage's mean K (ISO 3888-2: peak 0.045 1/m seen, not <= 0.035)
 tau_min_Nm: null             # [Nm] wheel-torque lower bound; null = -(friction brakes at max pressure + regen)
 tau_min_grip_share: 0.8      # tau_min >= -share mu m g R: no planned torque beyond what the tyres transmit

@@ -23,8 +23,11 @@ by about 1 deg (3.4 vs 4.4 deg on ISO 3888-2 at 14 m/s). The errors start at e =
 Curvature along the horizon (``curvature_sampling``): "node" takes K at the 18 shooting nodes
 S_fut,n of (10), 3-4 m apart at 15-20 m/s, which misses a curvature peak 3 m long (ISO 3888-2 after
 section 1: K = 0.045 1/m, seen as <= 0.035). "interval" (default): V_max,fut,n of (16) from the
-largest |K| between S_fut,n and S_fut,n+1 (the car passes it before the next node: V_n >= V there
-when braking), and the steer of stage n from the mean curvature over the stage (piecewise-constant
+largest |K| between S_fut,n - V T_s and S_fut,n + V T_s (braking into a curve the car is faster
+than V_n until the next node, accelerating out of it since the previous one: V_n <= V_max over both
+stretches keeps the speed under the limit in between, and the intervention ends as the car leaves
+the curve, not one stage before: U-turn release 59.8 m, arc end 59.9 m; 58.0 m with the forward
+stretch only), and the steer of stage n from the mean curvature over the stage (piecewise-constant
 steer with the right area).
 
 Integrator: the wheel-speed states are stiff at T_s = 0.2 s (wheel-slip eigenvalue ~ -R^2 C_x /
@@ -246,7 +249,10 @@ class BrakingNMPC:
         if self.path is None:
             K = np.zeros(self.N + 1)
         elif self.cfg.curvature_sampling == "interval":
-            K = self._stage_curvature(S_fut, S_fut + V * self.Ts, "max")
+            # the stretches on both sides of node n: braking into a curve the car is faster than
+            # V_n before node n+1 (forward stretch), accelerating out of it faster than V_n after
+            # node n-1 (backward stretch); V_n <= V_max over both keeps V(s) <= V_max(s) in between
+            K = self._stage_curvature(S_fut - V * self.Ts, S_fut + V * self.Ts, "max")
         else:
             K = self.path.curvature_at(S_fut)
         if self.cfg.mu_source == "map":
