@@ -73,7 +73,7 @@ import numpy as np
 
 from ..config.loader import ConfigError, load_dataclass
 from ..config.vehicle import VehicleParams
-from ..nmpc.ocp import SolverOptions, discretize
+from ..nmpc.ocp import SolverOptions
 from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, ControlInput, ControlOutput
@@ -199,7 +199,6 @@ class BrakingNMPC:
         self.opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
                                   qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, self.opts)
-        self._phi = discretize(self.ocp.model, Ts, self.opts)
         self._alpha = alpha_R_function(vehicle, cfg.tyre_model, cfg.tyre_speed_floor_mps,
                                        self._driver_model).map(N + 1)
         self.N, self.Ts = N, Ts
@@ -262,16 +261,6 @@ class BrakingNMPC:
             mu = np.full(self.N + 1, m0)
         vmax = speed_limit_mps(K, mu, self.cfg.safety_factor, self.v_veh_max, self.cfg.curvature_floor_1pm)
         return S_fut, np.asarray(K, float), np.asarray(mu, float), vmax
-
-    def _rollout(self, x0, u0):
-        """States from x0 under the inputs u0 (or the current U if None), the warm start."""
-        sol = self.solver
-        sol.X[:, 0] = x0
-        if u0 is not None:
-            sol.U[...] = np.asarray(u0, float)[:, None]
-        for n in range(self.N):
-            xn = np.array(self._phi(sol.X[:, n], sol.U[:, n], sol.P[:, n])).ravel()
-            sol.X[:, n + 1] = xn if np.all(np.isfinite(xn)) else sol.X[:, n]
 
     # ---- the tick -------------------------------------------------------------------------
     def step(self, inp: ControlInput) -> ControlOutput:
@@ -339,7 +328,7 @@ class BrakingNMPC:
             # cold (re)start from the last commanded torque, not the driver's (a driver winding up
             # against the braking would put the first linearisation far beyond the grip limit)
             u_start = ub if self._tau_last is None else min(ub, max(self._tau_last, tmin))
-            self._rollout(x0, np.array([u_start, 0.0, 0.0]))
+            sol.rollout(x0, np.array([u_start, 0.0, 0.0]))
             sol._fail_count = 0
             self._cold = False
         else:
@@ -349,7 +338,7 @@ class BrakingNMPC:
             if over > self.cfg.reroll_threshold_Nm:
                 # the driver's demand dropped below the planned torque: re-simulate the states with
                 # the clipped inputs, so the RTI does not start from large shooting gaps
-                self._rollout(x0, None)
+                sol.rollout(x0)
         try:
             status = sol.step(x0)
         except RuntimeError:        # casadi's QP interface raises on NaN bounds (diverged linearisation)
@@ -363,7 +352,7 @@ class BrakingNMPC:
             # re-simulated from the measured state so the next RTI starts without shooting gaps
             if finite and sol._fail_count <= self.cfg.failure_hold_ticks:
                 status = SOLVER_FAILED
-                self._rollout(x0, None)
+                sol.rollout(x0)
                 finite = bool(np.all(np.isfinite(sol.X)))
             else:
                 status = SOLVER_FALLBACK

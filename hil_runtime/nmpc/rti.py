@@ -345,21 +345,29 @@ class RTISolver:
 
     def init_trajectory(self, x0, u=None, rollout: bool = False):
         """Cold start: U = u (vector or (nu, N)); X = x0 on every node, or with ``rollout`` the
-        model simulated from x0 under U and the current P (no gaps: a better first linearisation;
-        kept constant where the simulation is not finite)."""
-        self.X[...] = np.asarray(x0, float)[:, None]
+        model simulated from x0 (``rollout``: no gaps, a better first linearisation)."""
+        if rollout:
+            self.rollout(x0, u)
+        else:
+            self.X[...] = np.asarray(x0, float)[:, None]
+            if u is not None:
+                u = np.asarray(u, float)
+                self.U[...] = u[:, None] if u.ndim == 1 else u
+        self._fail_count = 0
+
+    def rollout(self, x0, u=None):
+        """X simulated from x0 with the model under U (set to u first: vector or (nu, N)) and the
+        current P; a non-finite step holds the previous node's state."""
         if u is not None:
             u = np.asarray(u, float)
             self.U[...] = u[:, None] if u.ndim == 1 else u
-        if rollout:
-            if self._phi is None:
-                self._phi = discretize(self.ocp.model, self.ocp.Ts, self.opts).expand()
-            for k in range(self.N):
-                xn = np.asarray(self._phi(self.X[:, k], self.U[:, k], self.P[:, k])).ravel()
-                if not np.isfinite(xn).all():
-                    break
-                self.X[:, k + 1] = xn
-        self._fail_count = 0
+        if self._phi is None:
+            self._phi = discretize(self.ocp.model, self.ocp.Ts, self.opts).expand()
+        X = self.X
+        X[:, 0] = x0
+        for k in range(self.N):
+            xn = np.asarray(self._phi(X[:, k], self.U[:, k], self.P[:, k])).ravel()
+            X[:, k + 1] = xn if np.isfinite(xn).all() else X[:, k]
 
     def shift(self, dt: float):
         """Move the warm start forward by dt (any dt >= 0): X linearly interpolated in time
