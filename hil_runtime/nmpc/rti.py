@@ -184,6 +184,7 @@ class RTISolver:
         d = ocp.defaults()
         self.x_scale, self.u_scale = d["x_scale"], d["u_scale"]
         self.qp_interface = self._pick_interface(d)
+        self.n_variants = len(substep_counts(self.opts))
         fun = (build_stage_function if self.qp_interface == "direct" else build_qp_function)(ocp, self.opts)
         self.backend = "casadi"
         if self.opts.codegen and compiler_available(self.opts.compiler):
@@ -193,7 +194,7 @@ class RTISolver:
                 self.backend = "codegen"
             except Exception as exc:  # noqa: BLE001 - any compiler problem -> fall back
                 log.warning("codegen failed (%s); using pure casadi", exc)
-        if self.backend == "casadi" and self.n_variants_of(self.opts) == 1:
+        if self.backend == "casadi" and self.n_variants == 1:
             # SX virtual machine: much faster than MX evaluation; not with integrator variants,
             # whose switch would become if_else over every branch (the stages are SX already)
             fun = fun.expand()
@@ -214,7 +215,6 @@ class RTISolver:
         self.LH = np.asfortranarray(np.tile(d["lh"][:, None], (1, N)))
         self.UH = np.asfortranarray(np.tile(d["uh"][:, None], (1, N)))
         self._variant = np.zeros(1)
-        self.n_variants = len(substep_counts(self.opts))
         self._ins = [self.X, self.U, self.P, self.x0, self.LBU, self.UBU, self.LBX, self.UBX, self.LH, self.UH,
                      self._variant]
         # outputs = QP data (dense stage blocks, or the sparse QP's nonzeros)
@@ -392,10 +392,6 @@ class RTISolver:
             return
         self.X[...] = self.X @ Mx
         self.U[...] = self.U @ Mu
-
-    @staticmethod
-    def n_variants_of(opts: SolverOptions) -> int:
-        return len(substep_counts(opts))
 
     @property
     def variant(self) -> np.ndarray:
