@@ -29,7 +29,7 @@ controller_overrides:        # keys of configs/controllers/dt_nmpc.yaml
   driver_schedule_speed_mps: 8.0     # [m/s] = driver schedule_speed_mps (default)
   driver_sideslip_feedforward: true  # = driver sideslip_feedforward
   tau_max_grip_share: 0.1    # planned tau_wh,n (n >= 1) <= 0.1 mu F_z,front R: the driver's wound-up demand does not
-                             # spin the unloaded inner front wheel in the far horizon (14-17 -> 0 failed QPs per run)
+                             # spin the unloaded inner front wheel in the far horizon (8-17 -> 0 failed QPs per run)
 driver:
   mode: hold_then_zero
   release_x_m: 0.0           # X of the course start (ISO section 1)

@@ -53,7 +53,7 @@ driver's demand, so pass-through and acceleration are unchanged. Without it, the
 demand (ISO 3888-2 approach: +2222 Nm while the NMPC brakes) is what cost (14) asks for at the far
 stages; in the lane changes the inner driven wheel is nearly unloaded, that torque spins it through the
 open differential, its (saturated, flat) force has no sensitivity and the predicted wheel speeds of
-the last stages diverge (1e3-1e5 rad/s) until a QP fails (14-17 per run at 6-9 deg; 0-1 with share 0.1).
+the last stages diverge (1e3-1e5 rad/s) until a QP fails (15-17 per run at 6-9 deg, 8 at 3 deg; none with share 0.1).
 (A torque-rate term with an actuator state in the model was tried and did not remove them: ISO 6
 deg, 19-20 failed ticks with W = 1.)
 Solver failure: the last valid plan (shifted, re-simulated from the measured state) keeps being
