@@ -126,6 +126,18 @@ def test_iso_reference_path_clears_all_cones(line):
     assert r.max_lateral_deviation_m < 1e-3
 
 
+def test_iso_peak_curvature_weight_lowers_the_peak_and_still_clears_the_cones(iso):
+    """The L-infinity term spreads the turning: a lower peak |K| (a higher V_max of (16)) for a
+    little more integral of K^2, the body still clear of every cone."""
+    tr = iso3888_2(W_ISO, vehicle_length_m=L_CAR, peak_curvature_weight=10.0)
+    k0, k1 = np.abs(iso.path.curvature_1pm), np.abs(tr.path.curvature_1pm)
+    assert k1.max() < 0.85 * k0.max()
+    assert np.sum(k1**2) > np.sum(k0**2)                      # the integral term gave way, not free
+    p = tr.path
+    r = judge(tr, p.x_m, p.y_m, p.heading_rad, L_CAR, W_ISO)
+    assert r.cones_hit == 0 and not r.left_lane
+
+
 def test_iso_corner_cutting_path_hits_cones(iso):
     # a lane change that starts 4 m early (inside section 1) and ends 3 m early
     x = np.arange(-20.0, 80.0, 0.05)
@@ -199,6 +211,9 @@ def test_track_file_errors_name_key_path(tmp_path):
         load_track(f)
     f.write_text("name: x\ncourse: segments\nlane_width_m: 3.5\nsegments:\n  - {type: straigth, length_m: 10}\n")
     with pytest.raises(ConfigError, match=r"segments\[0\].type"):
+        load_track(f)
+    f.write_text("name: x\ncourse: iso3888_2\niso3888_2: {vehicle_width_m: 1.7, peak_curvature_weight: -1}\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: iso3888_2.peak_curvature_weight"):
         load_track(f)
     f.write_text("name: x\ncourse: segments\nsegments:\n  - {type: straight, length_m: 10}\n")
     with pytest.raises(ConfigError, match="lane_width_m"):

@@ -100,7 +100,7 @@ def iso3888_2(vehicle_width_m: float, approach_length_m: float = 80.0, exit_leng
               exit_lane_rule: ExitLaneRule = "max", cone_spacing_m: float = 3.0,
               reference_line: ReferenceLine = "min_curvature", vehicle_length_m: float = 4.0,
               ref_to_front_m: float | None = None, body_margin_m: float = 0.05,
-              wide_gate_margin_m: float = 0.15,
+              wide_gate_margin_m: float = 0.15, peak_curvature_weight: float = 0.0,
               transition_margin_m: tuple[float, float] = (1.5, 1.0), cone_radius_m: float = 0.1,
               step_m: float = DEFAULT_STEP_M, name: str = "iso3888_2") -> Track:
     """ISO 3888-2 course; the path starts at X = -approach_length_m (s = 0 there).
@@ -114,6 +114,7 @@ def iso3888_2(vehicle_width_m: float, approach_length_m: float = 80.0, exit_leng
       (lanes w + 1 and >= 3 m: 0.4 / 0.56 m of room per side for the body) get a clearance of
       max(body_margin_m, wide_gate_margin_m): a path-tracking driver lags 0.1-0.15 m in the lane
       changes at ~50 km/h, while section 1 (1.1 w + 0.25: 0.11 m per side) is driven straight.
+      ``peak_curvature_weight`` > 0 also penalises the peak |y''| (refpath.min_curvature_line).
     * 'lane_centres': straight on each gate's centre line, joined by quintic (curvature-continuous)
       transitions from (gate end + margin[0]) to (next gate start - margin[1]).
     Markers: 'course_start' (X = 0), 'section{1..5}_start', 'course_end' (X = 61).
@@ -131,7 +132,8 @@ def iso3888_2(vehicle_width_m: float, approach_length_m: float = 80.0, exit_leng
             lo[sel], hi[sel] = g.y_right_m + cone_radius_m + extra, g.y_left_m - cone_radius_m - extra
         yg = min_curvature_line(xg, lo, hi, length_m=vehicle_length_m, width_m=vehicle_width_m,
                                 ref_to_front_m=ref_to_front_m, margin_m=body_margin_m,
-                                y_start_m=g1.centre_m, fixed_until_x_m=-5.0)
+                                y_start_m=g1.centre_m, fixed_until_x_m=-5.0,
+                                peak_weight=peak_curvature_weight)
         xa = np.arange(x0, xg[0] - 1e-9, dxg)
         xe = np.arange(xg[-1] + dxg, x_end + 1e-9, dxg)
         x = np.concatenate((xa, xg, xe))

@@ -1,6 +1,6 @@
 """Smooth reference line y(x) through a corridor of gates, by a small convex QP (casadi + HiGHS).
 
-Minimises sum (y'')^2 + w3 sum (y''')^2 on a uniform x grid (approx. curvature and its rate),
+Minimises sum (y'')^2 + w3 sum (y''')^2 (+ w_peak max |y''|) on a uniform x grid (approx. curvature, its rate, its peak),
 subject to: every point of the car body (a length x width rectangle, centred with heading
 atan y' on the line) stays inside [y_lo + margin, y_hi - margin] wherever a bound is given.
 The body constraint is linearised for small heading: a body point at longitudinal offset l from
@@ -15,9 +15,12 @@ import numpy as np
 def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, *, length_m: float,
                        width_m: float, ref_to_front_m: float | None = None, margin_m: float = 0.15,
                        y_start_m: float = 0.0, fixed_until_x_m: float | None = None,
-                       jerk_weight: float = 1.0) -> np.ndarray:
+                       jerk_weight: float = 1.0, peak_weight: float = 0.0) -> np.ndarray:
     """y on grid ``x_m`` (uniform). Bounds y_lo/y_hi on the body at each grid x (NaN: none).
-    y = y_start (straight) for x <= fixed_until_x_m; the last 3 points are equal (straight exit)."""
+    y = y_start (straight) for x <= fixed_until_x_m; the last 3 points are equal (straight exit).
+    ``peak_weight`` > 0 adds peak_weight * max|y''| [per 1/m] to the cost (an epigraph variable):
+    the line spreads its turning over the available length instead of concentrating it, which lowers
+    the peak curvature that sets the speed limit V_max = sqrt(mu g / K)."""
     x = np.asarray(x_m, dtype=float)
     n = x.size
     dx = float(x[1] - x[0])
@@ -34,6 +37,9 @@ def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, 
         d3[i, i:i + 4] = (-1.0, 3.0, -3.0, 1.0)
     d3 /= dx**3
     H = 2.0 * dx * (d2.T @ d2 + jerk_weight * d3.T @ d3)
+    peak = peak_weight > 0.0
+    nv = n + peak                                # y, and with peak_weight the epigraph t >= |y''|
+    H = np.pad(H, ((0, nv - n), (0, nv - n)))
     # body constraints: reference point at grid i, body point at grid j = i + k
     rows, lbs, ubs = [], [], []
     offs = np.arange(-int(np.ceil(r / dx)), int(np.ceil(f / dx)) + 1)
@@ -44,20 +50,26 @@ def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, 
             if j < 0 or j >= n or not bounded[j]:
                 continue
             l = k * dx
-            row = np.zeros(n)
+            row = np.zeros(nv)
             row[i] = 1.0
             row[i + 1] += l / (2 * dx)
             row[i - 1] -= l / (2 * dx)
             lo = y_lo_m[j] + h + margin_m if np.isfinite(y_lo_m[j]) else -np.inf
             hi = y_hi_m[j] - h - margin_m if np.isfinite(y_hi_m[j]) else np.inf
             rows.append(row); lbs.append(lo); ubs.append(hi)
-    lbx = np.full(n, -np.inf)
-    ubx = np.full(n, np.inf)
+    for i in range(n - 2 if peak else 0):        # -t <= y''_i <= t
+        for sign in (1.0, -1.0):
+            row = np.zeros(nv)
+            row[:n] = sign * d2[i]
+            row[n] = 1.0
+            rows.append(row); lbs.append(0.0); ubs.append(np.inf)
+    lbx = np.full(nv, -np.inf)
+    ubx = np.full(nv, np.inf)
     if fixed_until_x_m is not None:
-        sel = x <= fixed_until_x_m
+        sel = np.concatenate((x <= fixed_until_x_m, np.zeros(nv - n, bool)))
         lbx[sel] = ubx[sel] = y_start_m
     for a, b in ((n - 1, n - 2), (n - 2, n - 3)):  # straight exit
-        row = np.zeros(n)
+        row = np.zeros(nv)
         row[a], row[b] = 1.0, -1.0
         rows.append(row); lbs.append(0.0); ubs.append(0.0)
     A = np.array(rows)
@@ -65,11 +77,13 @@ def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, 
     As = ca.sparsify(ca.DM(A))
     solver = ca.conic("refline", "highs", {"h": Hs.sparsity(), "a": As.sparsity()},
                       {"error_on_fail": False, "highs": {"output_flag": False}})
-    sol = solver(h=Hs, g=ca.DM.zeros(n), a=As, lba=np.array(lbs), uba=np.array(ubs), lbx=lbx, ubx=ubx)
+    g = np.zeros(nv)
+    g[n:] = peak_weight
+    sol = solver(h=Hs, g=g, a=As, lba=np.array(lbs), uba=np.array(ubs), lbx=lbx, ubx=ubx)
     if not solver.stats().get("success", True):
         raise ValueError(f"min_curvature_line: QP failed ({solver.stats().get('return_status')}); "
                          "the corridor may be too narrow for the car")
-    return np.asarray(sol["x"]).ravel()
+    return np.asarray(sol["x"]).ravel()[:n]
 
 
 __all__ = ["min_curvature_line"]

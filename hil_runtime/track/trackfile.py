@@ -82,11 +82,17 @@ class Iso3888Params:
     vehicle_length_m: Optional[float] = None    # body length the min-curvature line clears cones for;
                                                 # null: load_track's argument, else 4.0 m
     body_margin_m: float = 0.05                 # extra clearance body-to-cone in that QP [m]
+    wide_gate_margin_m: float = 0.15            # clearance in sections 3 and 5 (wider lanes), >= body_margin_m [m]
+    peak_curvature_weight: float = 0.0          # that QP also minimises this x max|K| [per 1/m]: 0 = integral only
     transition_margin_m: tuple[float, float] = (1.5, 1.0)   # lane_centres: after gate end, before next gate
 
     def validate(self):
         if self.vehicle_width_m is not None and not 0.5 < self.vehicle_width_m < 3.0:
             return ("vehicle_width_m", f"expected 0.5..3 m, got {self.vehicle_width_m}")
+        if not self.wide_gate_margin_m >= 0:
+            return ("wide_gate_margin_m", f"expected >= 0 m, got {self.wide_gate_margin_m}")
+        if not self.peak_curvature_weight >= 0:
+            return ("peak_curvature_weight", f"expected >= 0, got {self.peak_curvature_weight}")
         if not self.cone_spacing_m > 0:
             return ("cone_spacing_m", f"expected > 0 m, got {self.cone_spacing_m}")
         if self.approach_length_m < 0 or self.exit_length_m < 0:
@@ -134,7 +140,9 @@ def build_track(spec: TrackFile, vehicle_width_m: float | None = None, source: s
     return iso3888_2(w, approach_length_m=p.approach_length_m, exit_length_m=p.exit_length_m,
                      exit_lane_rule=p.exit_lane_rule, cone_spacing_m=p.cone_spacing_m,
                      reference_line=p.reference_line, vehicle_length_m=length,
-                     body_margin_m=p.body_margin_m, transition_margin_m=tuple(p.transition_margin_m),
+                     body_margin_m=p.body_margin_m, peak_curvature_weight=p.peak_curvature_weight,
+                     wide_gate_margin_m=p.wide_gate_margin_m,
+                     transition_margin_m=tuple(p.transition_margin_m),
                      step_m=spec.step_m, name=spec.name)
 
 
