@@ -168,7 +168,9 @@ def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_smaller_beta(iso_r
 @pytest.mark.xfail(strict=True, reason="with F_s = 1 the speed limit (16) is the grip limit, where alpha_R reaches "
                    "only ~5.4 deg (< 6): 6 and 9 deg both run at the speed limit and differ only by solver path "
                    "(entry 57.6 vs 57.6 km/h, |beta| 3.15 vs 3.15 deg); the paper's ~8 deg of sideslip at 9 deg "
-                   "needs speeds above the grip limit, which (16) with F_s <= 1 does not allow here")
+                   "needs speeds above the grip limit, which (16) with F_s <= 1 does not allow here; with a smoother "
+                   "reference line (higher V_max) or node sampling the car leaves the course above alpha_R ~6.5-7 deg "
+                   "(README: the runs tried)")
 def test_iso3888_2_9deg_faster_and_more_sideslip_than_6deg(iso_runs):
     m6, m9 = iso_runs[6.0].summary["metrics"], iso_runs[9.0].summary["metrics"]
     assert m9["entry_speed_kph"] > m6["entry_speed_kph"] + 0.3
