@@ -38,7 +38,7 @@ def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, 
     d3 /= dx**3
     H = 2.0 * dx * (d2.T @ d2 + jerk_weight * d3.T @ d3)
     peak = peak_weight > 0.0
-    nv = n + peak                                # y, and with peak_weight the epigraph t >= |y''|
+    nv = n + int(peak)                           # y, and with peak_weight the epigraph t >= |y''|
     H = np.pad(H, ((0, nv - n), (0, nv - n)))
     # body constraints: reference point at grid i, body point at grid j = i + k
     rows, lbs, ubs = [], [], []
@@ -57,12 +57,13 @@ def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, 
             lo = y_lo_m[j] + h + margin_m if np.isfinite(y_lo_m[j]) else -np.inf
             hi = y_hi_m[j] - h - margin_m if np.isfinite(y_hi_m[j]) else np.inf
             rows.append(row); lbs.append(lo); ubs.append(hi)
-    for i in range(n - 2 if peak else 0):        # -t <= y''_i <= t
-        for sign in (1.0, -1.0):
-            row = np.zeros(nv)
-            row[:n] = sign * d2[i]
-            row[n] = 1.0
-            rows.append(row); lbs.append(0.0); ubs.append(np.inf)
+    if peak:                                     # -t <= y''_i <= t
+        for i in range(n - 2):
+            for sign in (1.0, -1.0):
+                row = np.zeros(nv)
+                row[:n] = sign * d2[i]
+                row[n] = 1.0
+                rows.append(row); lbs.append(0.0); ubs.append(np.inf)
     lbx = np.full(nv, -np.inf)
     ubx = np.full(nv, np.inf)
     if fixed_until_x_m is not None:
