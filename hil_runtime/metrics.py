@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .safety.gate import MODE_ACTIVE
+
 
 def _first(mask: np.ndarray) -> int | None:
     idx = np.flatnonzero(mask)
@@ -44,7 +46,7 @@ def traction_metrics(truth: dict, runtime: dict | None = None, slip_threshold: f
     if runtime is not None and "torque_request_Nm" in runtime:
         req, drv, mode = runtime["torque_request_Nm"], runtime["driver_torque_Nm"], runtime["mode"]
         t_rt = runtime["t_s"]
-        reduced = (mode == 1) & (drv > 1.0) & (req < 0.9 * drv)   # mode 1: ACTIVE (controller in charge)
+        reduced = (mode == MODE_ACTIVE) & (drv > 1.0) & (req < 0.9 * drv)   # the controller in charge
         cut = None
         if i_drop is not None:
             j_drop = int(np.searchsorted(t_rt, t[i_drop]))

@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
+from .safety.gate import MODE_ACTIVE
 from .track.judge import judge
 
-MODE_ACTIVE = 1
 
 
 def course_range(track) -> tuple[float, float]:

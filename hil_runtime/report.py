@@ -24,7 +24,7 @@ def _fmt_metrics(m: dict) -> str:
 def print_summary(res, baseline=None) -> None:
     s = res.summary
     rt, sim = s["runtime"], s["sim"]
-    print(f"\n{res.controller}: {_fmt_metrics(s['metrics'])}")
+    print(f"\n{res.controller}: {_fmt_metrics(s['metrics']) if 'metrics' in s else s.get('metrics_error', '')}")
     if baseline is not None:
         print(f"passive : {_fmt_metrics(baseline.summary['metrics'])}")
         a = s["metrics"].get("peak_front_slip_after_drop")
@@ -35,11 +35,14 @@ def print_summary(res, baseline=None) -> None:
           f"{s['real_time_factor']:.1f}x real time), overruns {rt['overruns']}")
     print(f"frames: runtime received {rt['frames_rx']}, sent {rt['frames_tx']}, rejected {rt['frames_rejected']}; "
           f"simulator sent {sim['frames_tx']}; lost acks {len(sim['lost_acks'])}; "
-          f"solver failures {rt['solver_failures']}; fallback entries {rt['fallback_entries']}")
+          f"solver failures {rt['solver_failures']}; deepest mode {rt['deepest_mode']}, "
+          f"backup/limp entries {rt['fallback_entries']}")
     print(f"files in {res.out_dir}:")
     for name, p in res.files.items():
         print(f"  {name:<14} {p}")
     if "recording" in res.files:
         print(f"open the recording: rerun {res.files['recording']}   (or: hil view {res.files['recording']})")
-    print(f"replay the bus: python -m can.player -i virtual {res.files['bus_log']}; "
-          f"decode: cantools decode dbc/hil_vehicle.dbc < {res.files['bus_log']}")
+    log = res.files['bus_log']
+    decode = (f"cantools decode dbc/hil_vehicle.dbc < {log}" if str(log).endswith(".log")   # candump text only
+              else f"python -m can.logconvert {log} bus.log, then cantools decode dbc/hil_vehicle.dbc < bus.log")
+    print(f"replay the bus: python -m can.player -i virtual {log}; decode: {decode}")

@@ -4,6 +4,8 @@ This is what ``hil demo`` and ``hil compare`` use (the only place besides ``hil 
 runtime and the simulator are composed). Every run writes into its run folder:
 ``bus.log`` (candump format: ``python -m can.player`` and ``cantools decode`` read it),
 ``runtime_trace.npz``, ``truth_trace.npz``, ``summary.json`` and, unless off, ``recording.rrd``.
+Ctrl-C, SIGTERM or an error inside the loop end the run, not the files: they are written for
+the ticks that ran, with ``exit_reason`` in the summary.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from .canio.buslog import BusLog
 from .canio.protocol import Protocol
 from .config.scenario import Scenario
 from .metrics import traction_metrics
+from .nodeio import RunEnd, exit_code, run_loop
 from .runtime.build import build_runtime, scenario_track, scenario_vehicle
 
 _channels = itertools.count()
@@ -60,8 +63,10 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
         if rrd:
             files["recording"] = rrd
     buslog = BusLog(files["bus_log"])
-    wall0 = time.perf_counter()
     n_ticks = int(round(sc.duration_s / sc.tick_s))
+    end = RunEnd()
+    wall0 = time.perf_counter()
+    build_s = 0.0
     try:
         with can.Bus(interface="virtual", channel=channel) as sim_bus, \
                 can.Bus(interface="virtual", channel=channel) as rt_bus:
@@ -70,37 +75,44 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
                                     controller_overrides=controller_overrides)
             sim = build_sim(sc, bus=sim_bus, protocol=protocol, lockstep=True, recorder=recorder_sim,
                             vehicle=vehicle, track=track)
+            build_s = time.perf_counter() - wall0        # compiling is not part of the loop's speed
             t_next = time.perf_counter()
-            for k in range(n_ticks):
-                sim.begin_tick(k)
-                while (m := rt_bus.recv(0.0)) is not None:
-                    runtime.handle(m)
-                sim.end_tick(k)
-                if pace_s:
-                    t_next += pace_s
-                    time.sleep(max(0.0, t_next - time.perf_counter()))
-                if progress and k % 100 == 0:
-                    progress(k, n_ticks)
+            with run_loop(end):
+                for k in range(n_ticks):
+                    sim.begin_tick(k)
+                    while (m := rt_bus.recv(0.0)) is not None:
+                        runtime.handle(m)
+                    sim.end_tick(k)
+                    if pace_s:
+                        t_next += pace_s
+                        time.sleep(max(0.0, t_next - time.perf_counter()))
+                    if progress and k % 100 == 0:
+                        progress(k, n_ticks)
     finally:
         buslog.close()
         serving = rerun.strip().startswith("serve")
         for r in (recorder_rt, recorder_sim):
             if r is not None and not serving:
                 r.close()
-    wall = time.perf_counter() - wall0
+    wall = time.perf_counter() - wall0 - build_s
     rt, truth = runtime.trace.arrays(), sim.trace.arrays()
     runtime.trace.save(out_dir / "runtime_trace.npz")
     sim.trace.save(out_dir / "truth_trace.npz")
     files["runtime_trace"] = out_dir / "runtime_trace.npz"
     files["truth_trace"] = out_dir / "truth_trace.npz"
-    summary = {"scenario": sc.name, "controller": controller, "sim_time_s": n_ticks * sc.tick_s,
-               "wall_time_s": wall, "real_time_factor": n_ticks * sc.tick_s / wall if wall > 0 else float("inf"),
+    sim_time = sim.counters.ticks * sc.tick_s
+    summary = {"scenario": sc.name, "kind": sc.kind, "controller": controller, "sim_time_s": sim_time, "wall_time_s": wall,
+               "build_time_s": build_s, "real_time_factor": sim_time / wall if wall > 0 else float("inf"),
+               "exit_reason": str(end), "exit_code": exit_code(end),
                "runtime": runtime.summary(), "sim": sim.summary()}
-    if sc.kind == "traction":
-        summary["metrics"] = traction_metrics(truth, rt, radius_m=vehicle.wheel.radius_m)
-    else:
-        from .metrics_braking import braking_metrics
-        summary["metrics"] = braking_metrics(truth, rt, track, vehicle, sc)
+    try:
+        if sc.kind == "traction":
+            summary["metrics"] = traction_metrics(truth, rt, radius_m=vehicle.wheel.radius_m)
+        else:
+            from .metrics_braking import braking_metrics
+            summary["metrics"] = braking_metrics(truth, rt, track, vehicle, sc)
+    except Exception as exc:  # noqa: BLE001 - a cut-short run still writes its summary
+        summary["metrics_error"] = f"{type(exc).__name__}: {exc}"
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
     files["summary"] = out_dir / "summary.json"
     return RunResult(sc, controller, out_dir, rt, truth, summary, files, wall, runtime if keep_node else None,

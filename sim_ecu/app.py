@@ -1,4 +1,8 @@
-"""`hil sim`: the simulated vehicle ECU as its own process on any python-can bus."""
+"""`hil sim`: the simulated vehicle ECU as its own process on any python-can bus.
+
+Every exit writes the run (``truth_trace.npz``, ``sim_summary.json`` with ``exit_reason``, the
+bus log): Ctrl-C, SIGTERM, a fatal error, no runtime answering.
+"""
 from __future__ import annotations
 
 import json
@@ -9,13 +13,17 @@ from pathlib import Path
 from hil_runtime.canio.bus import BusConfig, describe_bus
 from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import Scenario
-from hil_runtime.runtime.app import READY_TICK, node_io
+from hil_runtime.nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
 from hil_runtime.timing import RealtimeClock, Scheduler
 
 from .build import build_sim
 from .node import SimEcu
 
 log = logging.getLogger("sim_ecu")
+
+
+class RuntimeMissing(TimeoutError):
+    """No runtime answered the lockstep handshake."""
 
 
 def wait_for_runtime(sim: SimEcu, timeout_s: float) -> bool:
@@ -38,26 +46,40 @@ def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out
     protocol = Protocol.load()
     duration = duration_s or sc.duration_s
     n_ticks = int(round(duration / sc.tick_s))
+    end = RunEnd()
+    sched = None
     with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder) as (bus, buslog):
         sim = build_sim(sc, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog, recorder=recorder)
-        print(f"hil sim: {sc.name} on {describe_bus(bus)} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s")
-        if realtime:
-            sched = Scheduler(RealtimeClock(tick_s=sc.tick_s))
-            sched.add_task("sim", lambda k, t: (sim.begin_tick(k), sim.end_tick(k)))
-            sched.run(duration_s=duration)
-            print(sched.stats.format())
-        else:
-            if not wait_for_runtime(sim, wait_s):
-                raise ConnectionError(f"no runtime answered on {describe_bus(bus)} within {wait_s:.0f} s "
-                                      "(start `hil run` on the same bus)")
-            for k in range(n_ticks):
-                sim.begin_tick(k)
-                sim.end_tick(k)
+        bus_name = describe_bus(bus)
+        print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s",
+              flush=True)
+        with run_loop(end):
+            if realtime:
+                sched = Scheduler(RealtimeClock(tick_s=sc.tick_s))
+                sched.add_task("sim", lambda k, t: (sim.begin_tick(k), sim.end_tick(k)))
+                sched.run(duration_s=duration)
+                sim.finish(n_ticks)        # ticks skipped at the end still pass for the plant
+            else:
+                print(f"waiting for the runtime on {bus_name} (start `hil run` with the same scenario and bus); "
+                      f"giving up after {wait_s:.0f} s", flush=True)
+                if not wait_for_runtime(sim, wait_s):
+                    raise RuntimeMissing(f"no runtime answered on {bus_name} within {wait_s:.0f} s "
+                                         "(start `hil run` on the same bus, or raise --wait-s)")
+                for k in range(n_ticks):
+                    sim.begin_tick(k)
+                    sim.end_tick(k)
     sim.trace.save(out_dir / "truth_trace.npz")
     summary = sim.summary()
+    summary["exit_reason"] = str(end)
+    summary["exit_code"] = exit_code(end)
+    summary["sim_time_s"] = sim.plant.t_s
+    if sched is not None:
+        summary["timing"] = sched.stats.summary()
+        print(sched.stats.format())
     (out_dir / "sim_summary.json").write_text(json.dumps(summary, indent=2, default=str))
     if summary["lost_acks"]:
         print(f"lost acknowledgements at ticks {summary['lost_acks'][:20]}")
-    print(f"sim: {summary['ticks']} ticks, {summary['frames_tx']} frames sent, fallback entries "
-          f"{summary['fallback_entries']}; files: {out_dir}")
+    print(f"sim: {summary['ticks']} ticks ({summary['missed_ticks']} missed, integrated), simulated "
+          f"{summary['sim_time_s']:.2f} s, {summary['frames_tx']} frames sent ({summary['tx_errors']} failed), "
+          f"fallback entries {summary['fallback_entries']}; run ended: {end}; files: {out_dir}")
     return summary

@@ -16,6 +16,11 @@ from .sensors import SensorConfig, Sensors
 def build_sim(sc: Scenario, *, bus=None, protocol: Protocol | None = None, lockstep=True, buslog=None,
               recorder=None, vehicle=None, track=None) -> SimEcu:
     protocol = protocol or Protocol.load()
+    if sc.faults and bus is not None:
+        from hil_runtime.faults.inject import FaultyBus, parse_faults, sim_side
+        faults = sim_side(parse_faults(list(sc.faults), sc.source))
+        if faults:
+            bus = FaultyBus(bus, protocol, faults)
     vehicle = vehicle or scenario_vehicle(sc)
     track = track or scenario_track(sc, vehicle)
     path = track.path

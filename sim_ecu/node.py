@@ -8,8 +8,10 @@ Each base tick k (t_k = k * tick):
 4. the motor follows MOTOR_TORQUE_REQUEST and the brakes BRAKE_PRESSURE_REQUEST; when a
    request frame is missing or invalid longer than its timeout the ECU follows the driver's
    demand instead (as a vehicle gateway would), says so and counts it;
-5. the plant integrates to t_{k+1}.
+5. the plant integrates to t_{k+1}. In real time a tick the scheduler skipped (overrun) is still
+   integrated, with the requests held, before the next one: simulated time equals wall time.
 It also plays the V2X gateway: the scenario's friction patches go out at their times.
+A send that fails (interface down) is counted and not logged as sent; the node keeps ticking.
 """
 from __future__ import annotations
 
@@ -23,10 +25,11 @@ import numpy as np
 
 from hil_runtime.canio.buslog import BusLog
 from hil_runtime.canio.codec import Codec
-from hil_runtime.canio.monitor import ReceiveMonitor
+from hil_runtime.canio.monitor import E2EWindow, ReceiveMonitor
 from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.config.vehicle import VehicleParams
+from hil_runtime.nodeio import READY_TICK
 from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.runtime.trace import Trace
 
@@ -44,6 +47,8 @@ SENSOR_FRAMES = ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_ACCEL", "IMU_RA
 class SimCounters:
     ticks: int = 0
     frames_tx: int = 0
+    tx_errors: int = 0
+    missed_ticks: int = 0                              # real time: ticks integrated without running
     lost_acks: list = field(default_factory=list)      # tick indices without an acknowledgement
     late_acks: list = field(default_factory=list)      # (expected tick, received tick)
     fallback_entries: dict = field(default_factory=lambda: {"torque": 0, "brake": 0})
@@ -83,7 +88,8 @@ class SimEcu:
         self.buslog = buslog
         self.recorder = recorder
         self.tick_s = scenario.tick_s
-        self.monitor = ReceiveMonitor(protocol, node="SIM_ECU", recovery_frames=1,
+        # the vehicle follows a request from its first good frame on (a gateway, not a safety ECU)
+        self.monitor = ReceiveMonitor(protocol, node="SIM_ECU", window=E2EWindow(min_ok_init=1, min_ok_invalid=1),
                                       expected=["MOTOR_TORQUE_REQUEST", "BRAKE_PRESSURE_REQUEST", "RUNTIME_STATUS"])
         self.periods = {m.name: max(1, round(m.cycle_time_s / self.tick_s))
                         for m in protocol.messages if "SIM_ECU" in m.senders and m.cycle_time_s}
@@ -93,6 +99,9 @@ class SimEcu:
         self._patches = sorted(scenario.v2x_patches, key=lambda p: p.t_s)
         self._fallback = {"torque": False, "brake": False}
         self._cmd = None
+        self._applied = (0.0, 0.0, 0.0)      # (torque Nm, brake bar, road-wheel angle rad) of the last tick
+        self._last_k: int | None = None
+        self._on_tick = getattr(bus, "on_tick", None)    # a fault-injecting bus wants the tick time
         self.ack_timeout_s = scenario.lockstep_ack_timeout_s
         self.last_status: dict = {}
 
@@ -100,6 +109,15 @@ class SimEcu:
     def begin_tick(self, k: int) -> None:
         """Driver, sensor frames due at t_k, V2X patches, and (lockstep) SIM_TICK(k)."""
         t = k * self.tick_s
+        if self._last_k is not None and k > self._last_k + 1:
+            missed = k - self._last_k - 1        # real time: ticks the scheduler skipped still pass
+            self.counters.missed_ticks += missed
+            for _ in range(missed):
+                self.plant.advance(self.tick_s, *self._applied)
+        self._last_k = k
+        if self._on_tick is not None:         # injected traffic and released delayed frames
+            for m in self._on_tick(t) or ():
+                self._log(m, t, rx=False)
         truth = self.plant.truth
         obs = DriverObservation(truth.x_m, truth.y_m, truth.yaw_rad, truth.speed_mps, truth.yaw_rate_rad_s)
         self._cmd = cmd = self.driver.step(t, self.tick_s, obs)
@@ -128,8 +146,10 @@ class SimEcu:
         """Collect the runtime's requests for tick k (lockstep: until RUNTIME_ACK(k)), apply, integrate."""
         t = k * self.tick_s
         if frames is not None:
+            keep = getattr(self.bus, "keep_received", None)
             for m in frames:
-                self._receive(m, t, k)
+                if keep is None or keep(m):
+                    self._receive(m, t, k)
         elif self.lockstep:
             self._await_ack(k, t)
         else:
@@ -141,8 +161,18 @@ class SimEcu:
         driver_brake = cmd.brake_pedal_pct * self.vehicle.brakes.max_pressure_bar / 100.0
         brake = self._choose("brake", "BRAKE_PRESSURE_REQUEST", "PressureRequest", driver_brake, t)
         self._record(k, t, cmd, torque, brake)
+        self._applied = (torque, brake, cmd.road_wheel_angle_rad)
         self.plant.advance(self.tick_s, torque, brake, cmd.road_wheel_angle_rad)
         self.counters.ticks += 1
+
+    def finish(self, n_ticks: int) -> None:
+        """Real time: integrate the ticks up to ``n_ticks`` that the scheduler skipped at the end."""
+        if self._last_k is not None and self._last_k + 1 < n_ticks:
+            missed = n_ticks - self._last_k - 1
+            self.counters.missed_ticks += missed
+            for _ in range(missed):
+                self.plant.advance(self.tick_s, *self._applied)
+            self._last_k = n_ticks - 1
 
     def _await_ack(self, k: int, t: float) -> None:
         ack_id = self.protocol["RUNTIME_ACK"].frame_id
@@ -164,7 +194,7 @@ class SimEcu:
                 acked = int(self.codec.decode(m)[1]["TickIndex"])
                 if acked == k:
                     return
-                if acked == 0xFFFFFFFF:   # the runtime's start-up "ready" frame, still in flight
+                if acked == READY_TICK:   # the runtime's start-up "ready" frame, still in flight
                     continue
                 self.counters.late_acks.append((k, acked))
                 log.error("lockstep: late RUNTIME_ACK for tick %d while waiting for tick %d", acked, k)
@@ -202,10 +232,20 @@ class SimEcu:
     # ------------------------------------------------------------------ I/O
     def send(self, name: str, values: dict, t: float) -> None:
         msg = self.codec.encode(name, values, timestamp=t)
+        sent = [msg]
         if self.bus is not None:
-            self.bus.send(msg)
+            try:
+                result = self.bus.send(msg)
+            except (can.CanError, OSError) as exc:
+                self.counters.tx_errors += 1
+                if self.counters.tx_errors in (1, 10, 100) or self.counters.tx_errors % 1000 == 0:
+                    log.warning("t=%.2f s: send %s failed (%d so far): %s", t, name, self.counters.tx_errors, exc)
+                return
+            if isinstance(result, list):      # a fault-injecting bus says what really went out
+                sent = result
         self.counters.frames_tx += 1
-        self._log(msg, t, rx=False)
+        for m in sent:
+            self._log(m, t, rx=False)
 
     def _log(self, msg, t, rx) -> None:
         if self.buslog:
@@ -237,7 +277,9 @@ class SimEcu:
 
     def summary(self) -> dict:
         c = self.counters
-        return {"ticks": c.ticks, "frames_tx": c.frames_tx, "lost_acks": list(c.lost_acks),
+        return {"ticks": c.ticks, "frames_tx": c.frames_tx, "tx_errors": c.tx_errors, "missed_ticks": c.missed_ticks,
+                "bus_failures": getattr(self.bus, "failures", 0), "lost_acks": list(c.lost_acks),
                 "late_acks": list(c.late_acks), "fallback_entries": dict(c.fallback_entries),
-                "fallback_ticks": dict(c.fallback_ticks), "rx": self.monitor.totals()}
+                "fallback_ticks": dict(c.fallback_ticks), "rx": self.monitor.totals(),
+                "faults": self.bus.summary() if hasattr(self.bus, "keep_received") else {}}
 

@@ -27,7 +27,7 @@ def stream_messages() -> list[can.Message]:
     fid = p[name].frame_id
     good = lambda k, c=None: codec.encode(name, {"WheelSpeedFL": 0.5 * k, "WheelSpeedFR": -0.25 * k}, counter=c)
     msgs = [good(k, k) for k in range(10)]                         # counters 0..9
-    msgs.append(good(10, 14))                                      # jump 9 -> 14: counter error
+    msgs.append(good(10, 14))                                      # jump 9 -> 14: WRONG_SEQUENCE
     msgs += [good(11, 15), good(12, 0)]                            # resynchronised, good
     bad_crc = bytearray(good(13, 1).data)
     bad_crc[0] ^= 0xFF
@@ -49,7 +49,7 @@ def send_stream(bus: can.BusABC, gap_s: float = 0.0005) -> int:
 
 
 def receive_stream(bus: can.BusABC, timeout_s: float = 10.0) -> dict:
-    mon = ReceiveMonitor(Protocol.load(), recovery_frames=2)
+    mon = ReceiveMonitor(Protocol.load())
     deadline = time.monotonic() + timeout_s
     validity = []
     t = 0.0

@@ -1,76 +1,136 @@
-"""Receive monitor: timeouts, recovery, error frames, non-finite / out-of-range values."""
+"""Receive monitor: AUTOSAR E2E check results, the E2E state machine with its window, timeouts,
+repeats, lost frames, unknown IDs, error frames, out-of-range values (real frames from the codec)."""
 import can
 import pytest
 
 from hil_runtime.canio.codec import Codec
-from hil_runtime.canio.monitor import ReceiveMonitor
+from hil_runtime.canio.e2e import crc_cantools
+from hil_runtime.canio.monitor import (E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, E2E_WRONG_SEQUENCE, SM_INVALID,
+                                       SM_NODATA, SM_VALID, E2EWindow, ReceiveMonitor)
 from hil_runtime.canio.protocol import Protocol
 
 P = Protocol.load()
+NAME = "WHEEL_SPEEDS_FRONT"
 
 
-def wheel_frame(codec, k):
-    return codec.encode("WHEEL_SPEEDS_FRONT", {"WheelSpeedFL": 1.0, "WheelSpeedFR": 1.0 + 0.01 * k})
+def wheel_frame(codec, k, counter=None):
+    return codec.encode(NAME, {"WheelSpeedFL": 1.0, "WheelSpeedFR": 1.0 + 0.01 * k}, counter=counter)
+
+
+def corrupt(msg):
+    data = bytearray(msg.data)
+    data[3] ^= 0x40          # a bit flip: the CRC no longer matches
+    return can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
+
+
+def feed(mon, msgs, t0=0.0, dt=0.01):
+    """Process frames one per cycle; returns the validity after each."""
+    out = []
+    for i, m in enumerate(msgs):
+        t = t0 + i * dt
+        mon.process(m, t)
+        mon.update(t)
+        out.append(mon.valid(NAME))
+    return out
 
 
 def test_timeout_is_a_multiple_of_the_dbc_cycle_time_and_configurable():
     mon = ReceiveMonitor(P)
-    assert mon.health["WHEEL_SPEEDS_FRONT"].timeout_s == pytest.approx(5 * 0.010)
+    assert mon.health[NAME].timeout_s == pytest.approx(5 * 0.010)
     assert mon.health["GPS_LATITUDE"].timeout_s == pytest.approx(5 * 0.100)
     assert mon.health["V2X_FRICTION_PATCH"].timeout_s is None          # event frame
     assert ReceiveMonitor(P, timeout_factor=10).health["DRIVER_DEMAND"].timeout_s == pytest.approx(0.2)
 
 
-def test_invalid_after_timeout_and_valid_again_when_frames_return():
+def test_nodata_after_timeout_and_valid_again_two_frames_after_they_return():
     codec = Codec(P)
-    mon = ReceiveMonitor(P, expected=["WHEEL_SPEEDS_FRONT"], recovery_frames=2)
-    t = 0.0
-    for k in range(5):
-        mon.process(wheel_frame(codec, k), t)
-        assert mon.update(t) == (k >= 1)       # valid after two good frames
-        t += 0.01
-    h = mon.health["WHEEL_SPEEDS_FRONT"]
+    mon = ReceiveMonitor(P, expected=[NAME])
+    assert feed(mon, [wheel_frame(codec, k) for k in range(5)]) == [False, True, True, True, True]
+    h = mon.health[NAME]
     last = h.last_valid_s
     assert mon.update(last + 0.05) is True     # exactly at the timeout: still valid
-    assert mon.update(last + 0.0501) is False  # past it: invalid
-    assert h.timeouts == 1
-    # frames return (the counter jumped during the outage: resynchronised, not an error)
-    codec._counters["WHEEL_SPEEDS_FRONT"] = 13
-    for k in range(10, 12):
-        t = last + 1.0 + 0.01 * k
-        mon.process(wheel_frame(codec, k), t)
-    assert mon.update(t) is True and h.counter_errors == 0
+    assert h.held(last + 0.05)                 # ... but its values are held, not fresh
+    assert mon.update(last + 0.0501) is False  # past it: no data
+    assert h.state == SM_NODATA and h.timeouts == 1
+    # frames return with a counter that moved on during the outage: resynchronised, not an error
+    codec._counters[NAME] = 13
+    assert feed(mon, [wheel_frame(codec, k) for k in range(3)], t0=last + 1.0) == [False, True, True]
+    assert h.counter_errors == 0 and h.lost == 0
 
 
-def test_error_frames_are_counted_not_fatal():
-    mon = ReceiveMonitor(P, expected=["WHEEL_SPEEDS_FRONT"])
-    err = can.Message(is_error_frame=True, arbitration_id=0x20000004, data=bytes(8))
-    assert mon.process(err, 0.0) is None
-    assert mon.totals()["error_frames"] == 1 and mon.totals()["unknown_ids"] == 0
+def test_one_crc_error_is_tolerated_a_burst_is_not_and_recovery_needs_clean_frames():
+    codec = Codec(P)
+    mon = ReceiveMonitor(P, expected=[NAME])
+    h = mon.health[NAME]
+    feed(mon, [wheel_frame(codec, k) for k in range(6)])
+    one = feed(mon, [corrupt(wheel_frame(codec, 6))] + [wheel_frame(codec, k) for k in range(7, 10)], t0=0.06)
+    assert one == [True] * 4 and h.crc_errors == 1
+    assert h.counter_errors == 0                    # the first good frame after the bad one is accepted
+    burst = [corrupt(wheel_frame(codec, k)) for k in range(10, 13)] + [wheel_frame(codec, k) for k in range(13, 18)]
+    v = feed(mon, burst, t0=0.10)
+    assert v[:2] == [True, False]                   # invalid at the second error in the window of 4
+    assert v[2:5] == [False, False, False] and v[5:] == [True, True, True]   # valid at the third clean frame
+    assert h.crc_errors == 4 and h.counter_errors == 0 and h.invalid_transitions == 1
 
 
-def test_out_of_range_raw_value_is_a_decode_error():
+def test_repeated_frame_is_discarded_not_an_error():
+    codec = Codec(P)
+    mon = ReceiveMonitor(P, expected=[NAME])
+    feed(mon, [wheel_frame(codec, k) for k in range(3)])
+    h = mon.health[NAME]
+    dup = wheel_frame(codec, 3)
+    assert mon.process(dup, 0.03) is not None
+    values = dict(h.values)
+    assert mon.process(dup, 0.035) is None          # the same frame again
+    assert h.last_status == E2E_REPEATED and h.repeated == 1 and h.rejected == 0
+    assert h.values == values and h.valid
+    assert mon.process(wheel_frame(codec, 4), 0.04) is not None and h.last_status == E2E_OK
+
+
+def test_lost_frames_by_the_counter():
+    codec = Codec(P)
+    mon = ReceiveMonitor(P, expected=[NAME])
+    h = mon.health[NAME]
+    feed(mon, [wheel_frame(codec, k, counter=k) for k in range(4)])
+    mon.process(wheel_frame(codec, 5, counter=5), 0.05)           # 3 -> 5: one lost
+    assert h.last_status == E2E_OK_SOME_LOST and h.lost == 1 and h.valid
+    mon.process(wheel_frame(codec, 9, counter=9), 0.09)           # 5 -> 9: three lost, too many
+    assert h.last_status == E2E_WRONG_SEQUENCE and h.counter_errors == 1 and h.valid
+    assert h.values["WheelSpeedFR"] == pytest.approx(1.09)        # its data is still taken
+    assert h.errors_in_window == 0                                # and it is no error in the window
+
+
+def test_out_of_range_value_counts_for_the_window_and_keeps_the_counter():
     mon = ReceiveMonitor(P, expected=["V2X_FRICTION_PATCH"])
     codec = Codec(P)
-    good = bytearray(codec.encode_payload("V2X_FRICTION_PATCH",
-                                          {"PatchId": 1, "StartDistance": 10, "PatchLength": 5, "Mu": 0.3}))
-    assert mon.process(can.Message(arbitration_id=0x200, data=good, is_extended_id=False), 0.0) is not None
-    bad = bytearray(good)
-    bad[7] = 250            # Mu = 2.5, above the DBC maximum 1.5
-    bad[1] = (bad[1] & 0xF0) | 1
-    from hil_runtime.canio.e2e import crc_cantools
+    frame = lambda mu, c: codec.encode("V2X_FRICTION_PATCH", {"PatchId": 1, "StartDistance": 10, "PatchLength": 5,
+                                                              "Mu": mu}, counter=c)
+    assert mon.process(frame(0.3, 0), 0.0) is not None
+    bad = bytearray(frame(0.3, 1).data)
+    bad[7] = 250            # Mu = 2.5, above the DBC maximum 1.5; CRC and counter valid
     bad[0] = crc_cantools(bad, P["V2X_FRICTION_PATCH"].e2e_data_id)
     assert mon.process(can.Message(arbitration_id=0x200, data=bad, is_extended_id=False), 0.01) is None
-    assert mon.health["V2X_FRICTION_PATCH"].decode_errors == 1
+    h = mon.health["V2X_FRICTION_PATCH"]
+    assert h.decode_errors == 1 and h.errors_in_window == 1
+    assert mon.process(frame(0.4, 2), 0.02) is not None and h.last_status == E2E_OK   # counter 1 -> 2
 
 
-def test_repeated_counter_is_rejected():
+def test_unknown_ids_and_error_frames_are_counted_never_a_fault():
     codec = Codec(P)
-    mon = ReceiveMonitor(P, expected=["WHEEL_SPEEDS_FRONT"])
-    m = wheel_frame(codec, 0)
-    assert mon.process(m, 0.0) is not None
-    assert mon.process(m, 0.01) is None               # frozen sender: same counter again
-    assert mon.health["WHEEL_SPEEDS_FRONT"].counter_errors == 1
+    mon = ReceiveMonitor(P, expected=[NAME])
+    foreign = can.Message(arbitration_id=0x7E5, data=bytes(8), is_extended_id=False)
+    err = can.Message(is_error_frame=True, arbitration_id=0x20000004, data=bytes(8))
+    validity = []
+    for k in range(30):
+        for _ in range(10):
+            assert mon.process(foreign, 0.01 * k) is None
+        mon.process(err, 0.01 * k)
+        mon.process(wheel_frame(codec, k), 0.01 * k)
+        mon.update(0.01 * k)
+        validity.append(mon.valid(NAME))
+    assert validity == [False] + [True] * 29
+    t = mon.totals()
+    assert t["unknown_ids"] == 300 and t["error_frames"] == 30 and mon.rejected == 0
 
 
 def test_frames_of_other_nodes_are_ignored_not_unknown():
@@ -78,3 +138,23 @@ def test_frames_of_other_nodes_are_ignored_not_unknown():
     mon = ReceiveMonitor(P)        # the runtime's view: it does not receive its own requests
     mon.process(codec.encode("MOTOR_TORQUE_REQUEST", {"TorqueRequestActive": 0, "TorqueRequest": 5}), 0.0)
     assert mon.ignored == 1 and mon.unknown_ids == 0
+
+
+def test_window_thresholds_per_message():
+    codec = Codec(P)
+    strict = E2EWindow(window_size=4, max_error_valid=0)
+    mon = ReceiveMonitor(P, expected=[NAME, "WHEEL_SPEEDS_REAR"], windows={NAME: strict})
+    feed(mon, [wheel_frame(codec, k) for k in range(4)])
+    mon.process(corrupt(wheel_frame(codec, 4)), 0.04)
+    assert mon.health[NAME].state == SM_INVALID              # no error tolerated for this one
+    assert mon.health["WHEEL_SPEEDS_REAR"].window is not mon.health[NAME].window
+    with pytest.raises(KeyError, match="GPS_NOPE"):
+        ReceiveMonitor(P, expected=[NAME], windows={"GPS_NOPE": strict})
+    assert E2EWindow(window_size=2, min_ok_valid=3).validate()[0] == "min_ok_valid"
+
+
+def test_state_valid_means_valid():
+    codec = Codec(P)
+    mon = ReceiveMonitor(P, expected=[NAME])
+    feed(mon, [wheel_frame(codec, k) for k in range(2)])
+    assert mon.health[NAME].state == SM_VALID

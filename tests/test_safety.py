@@ -1,4 +1,5 @@
-"""Safety gate and bad input in the closed loop: dropouts, corrupted frames, non-finite outputs."""
+"""Safety gate: tiers (ACTIVE, DEGRADED, BACKUP, LIMP), recovery, bumpless transitions, and the
+backup laws; bad input in the closed loop through the real bus path."""
 import math
 
 import can
@@ -7,43 +8,131 @@ import pytest
 
 from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import load_scenario
-from hil_runtime.control.base import SOLVER_FALLBACK, SOLVER_OK, ControlOutput
-from hil_runtime.estimation.estimate import DriverDemand
+from hil_runtime.config.vehicle import load_vehicle
+from hil_runtime.control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, ControlOutput
+from hil_runtime.estimation.estimate import DriverDemand, Estimate
+from hil_runtime.models.loads import grip_limited_motor_torque_Nm
+from hil_runtime.paths import resolve_config
+from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.runtime.build import build_runtime
-from hil_runtime.safety.gate import (FAULT_BAD_VALUE, FAULT_RX_E2E, FAULT_RX_TIMEOUT, FAULT_SOLVER, MODE_ACTIVE,
-                                     MODE_FALLBACK, SafetyConfig, SafetyGate)
+from hil_runtime.safety.backup import BackupConfig, BrakingBackup, TractionBackup
+from hil_runtime.safety.gate import (FAULT_BAD_VALUE, FAULT_CONTROLLER, FAULT_RX_E2E, FAULT_RX_TIMEOUT, MODE_ACTIVE,
+                                     MODE_BACKUP, MODE_DEGRADED, MODE_LIMP, MODE_NAMES, ActuatorLimits, Health,
+                                     SafetyConfig, SafetyGate)
+from hil_runtime.track.trackfile import load_track
 from sim_ecu.build import build_sim
 
-CFG = SafetyConfig(min_motor_torque_Nm=-100, max_motor_torque_Nm=280, max_brake_pressure_bar=150,
-                   fallback_max_motor_torque_Nm=150, recovery_ticks=5)
+TELL = load_vehicle(resolve_config("tell_ev", "vehicles"))
+LIMITS = ActuatorLimits(min_motor_torque_Nm=-100, max_motor_torque_Nm=280, max_brake_pressure_bar=150,
+                        brake_bar_per_pedal_pct=1.5)
 DRIVER = DriverDemand(motor_torque_Nm=250.0, brake_pedal_pct=0.0, valid=True)
+OK = Health(inputs_valid=True, inputs_fresh=True, speed_known=True, position_known=True)
+
+
+class CapBackup:
+    """A backup law that always asks for 50 Nm (to see which tier's output is sent)."""
+    def request(self, est, driver):
+        return 50.0, 0.0
+
+
+def gate(**kw):
+    return SafetyGate(SafetyConfig(**kw), LIMITS, tick_s=0.01, limp_torque_Nm=30.0, backup=CapBackup())
+
+
+def est(speed=10.0, s=0.0, slip=0.0):
+    e = Estimate(speed_mps=speed, distance_m=s, slip_ratio=(slip, slip, 0.0, 0.0))
+    e.valid = {k: True for k in ("speed_mps", "distance_m", "slip_ratio", "ax_mps2")}
+    return e
+
+
+def out(tau, status=SOLVER_OK, brake=0.0):
+    return ControlOutput(motor_torque_Nm=tau, brake_pressure_bar=brake, solver_status=status)
 
 
 def test_gate_never_passes_non_finite_or_out_of_range_values():
-    gate = SafetyGate(CFG)
+    g = gate()
+    g.apply(out(100.0), est(), DRIVER, OK)
     for bad in (float("nan"), float("inf"), -float("inf"), 1e9):
-        r = gate.apply(ControlOutput(motor_torque_Nm=bad, brake_pressure_bar=bad, solver_status=SOLVER_OK), DRIVER,
-                       inputs_valid=True)
+        r = g.apply(out(bad, brake=bad), est(), DRIVER, OK)
         assert math.isfinite(r.motor_torque_Nm) and math.isfinite(r.brake_pressure_bar)
-        assert -100 <= r.motor_torque_Nm <= 150 and 0 <= r.brake_pressure_bar <= 150
-        assert r.faults[FAULT_BAD_VALUE] and r.mode == MODE_FALLBACK
-        assert r.motor_torque_Nm == 150.0          # the driver's 250 Nm, clipped to the fallback limit
+        assert -100 <= r.motor_torque_Nm <= 280 and 0 <= r.brake_pressure_bar <= 150
+        assert r.faults[FAULT_BAD_VALUE] and r.mode == MODE_BACKUP
 
 
-def test_gate_falls_back_on_solver_fallback_and_recovers_after_clean_ticks():
-    gate = SafetyGate(CFG)
-    ok = ControlOutput(100.0, 0.0, SOLVER_OK)
-    assert gate.apply(ok, DRIVER, inputs_valid=True).mode == MODE_ACTIVE
-    r = gate.apply(ControlOutput(100.0, 0.0, SOLVER_FALLBACK), DRIVER, inputs_valid=True)
-    assert r.faults[FAULT_SOLVER] and r.mode == MODE_FALLBACK
-    modes = [gate.apply(ok, DRIVER, inputs_valid=True).mode for _ in range(6)]
-    assert modes == [MODE_FALLBACK] * 4 + [MODE_ACTIVE] * 2       # recovery_ticks = 5
-    assert gate.apply(ok, DRIVER, inputs_valid=True).motor_torque_Nm == 100.0
+def test_tiers_by_rule():
+    g = gate(recovery_cycles=1)
+    assert g.apply(out(100.0), est(), DRIVER, OK).mode == MODE_ACTIVE
+    held = Health(inputs_valid=True, inputs_fresh=False, speed_known=True, position_known=True)
+    r = g.apply(out(100.0), est(), DRIVER, held)
+    assert r.mode == MODE_DEGRADED and r.motor_torque_Nm == 100.0 and "held" in r.reason   # controller still runs
+    assert g.apply(out(100.0, SOLVER_FAILED), est(), DRIVER, OK).mode == MODE_DEGRADED    # one failed solve: held plan
+    r = g.apply(out(100.0, SOLVER_FALLBACK), est(), DRIVER, OK)
+    assert r.mode == MODE_BACKUP and r.motor_torque_Nm <= 100.0       # backup law, ramped from 100 Nm
+    bad = Health(inputs_valid=False, inputs_fresh=False, speed_known=True, position_known=True, rx_timeout=True)
+    assert g.apply(out(100.0), est(), DRIVER, bad).mode == MODE_BACKUP
+    boom = Health(inputs_valid=True, inputs_fresh=True, speed_known=True, position_known=True,
+                  controller_error="RuntimeError: x")
+    r = g.apply(None, est(), DRIVER, boom)
+    assert r.mode == MODE_BACKUP and r.faults[FAULT_CONTROLLER] and "raised" in r.reason
+    blind = Health(inputs_valid=False, speed_known=False, position_known=False)
+    r = g.apply(None, est(), DRIVER, blind)
+    assert r.mode == MODE_LIMP
 
 
-def run_with_faults(tmp_path, drop_ticks, corrupt_ticks, controller="passive"):
+def test_limp_limits_the_driver_to_a_real_safe_torque_and_rate():
+    g = gate()
+    g.apply(out(200.0), est(), DRIVER, OK)
+    blind = Health(speed_known=False, position_known=False)
+    torques = [g.apply(None, est(), DRIVER, blind).motor_torque_Nm for _ in range(20)]
+    steps = np.abs(np.diff([200.0] + torques))
+    assert steps.max() <= 2000.0 * 0.01 + 1e-9                 # 20 Nm per 10 ms tick
+    assert torques[-1] == pytest.approx(30.0)                  # the limp torque, not the driver's 250 Nm
+
+
+def test_recovery_takes_the_configured_clean_cycles_and_is_bumpless():
+    g = gate(recovery_cycles=3)
+    g.apply(out(200.0), est(), DRIVER, OK)
+    for _ in range(15):
+        r = g.apply(out(200.0, SOLVER_FALLBACK), est(), DRIVER, OK)
+    assert r.mode == MODE_BACKUP and r.motor_torque_Nm == pytest.approx(50.0)
+    modes, torques = [], []
+    for _ in range(12):
+        r = g.apply(out(200.0), est(), DRIVER, OK)
+        modes.append(r.mode)
+        torques.append(r.motor_torque_Nm)
+    assert modes[:2] == [MODE_BACKUP] * 2 and set(modes[2:]) == {MODE_ACTIVE}
+    assert np.abs(np.diff([50.0] + torques)).max() <= 20.0 + 1e-9     # ramped back up to the controller's
+    assert torques[-1] == pytest.approx(200.0)
+    assert g.fallback_entries == 1 and g.deepest == MODE_BACKUP
+
+
+def test_traction_backup_caps_at_the_grip_of_the_patch_ahead_not_the_driver():
+    fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
+    b = TractionBackup(BackupConfig(), TELL, fmap, delay_s=0.1)
+    far = b.request(est(speed=5.0, s=0.0), DRIVER)[0]
+    near = b.request(est(speed=5.0, s=9.0), DRIVER)[0]        # the front axle meets mu 0.3 within the delay
+    assert far == pytest.approx(min(250.0, 0.8 * grip_limited_motor_torque_Nm(TELL, 1.0)))
+    assert near == pytest.approx(0.8 * grip_limited_motor_torque_Nm(TELL, 0.3))
+    assert near < 0.4 * 250.0
+    spinning = b.request(est(speed=5.0, s=9.0, slip=0.12), DRIVER)[0]
+    assert spinning < near                                   # the reactive slip limiter acts on top
+
+
+def test_braking_backup_tracks_v_max_of_the_curve_ahead():
+    twizy = load_vehicle(resolve_config("zebra_twizy", "vehicles"))
+    path = load_track(resolve_config("u_turn", "tracks"), vehicle_width_m=1.2, vehicle_length_m=2.9).path  # arc 28.5-59.9 m
+    b = BrakingBackup(BackupConfig(), twizy, FrictionMap([(0.0, 1.0)]), path, safety_factor=0.8, v_veh_max_mps=22.0)
+    v_curve = math.sqrt(0.8 * 9.81 / 0.1)
+    slow_drv = DriverDemand(motor_torque_Nm=40.0, valid=True)
+    assert b.request(est(speed=5.0, s=0.0), slow_drv) == (40.0, 0.0)          # far below: the driver's request
+    tau, p = b.request(est(speed=14.0, s=20.0), slow_drv)                     # fast, 8 m before the arc
+    assert tau <= 0.0 and p > 5.0
+    assert b.allowed_speed_mps(40.0, 8.0) == pytest.approx(v_curve, rel=0.02)  # in the arc: V_max (16)
+
+
+def run_with_faults(tmp_path, drop_ticks, corrupt_ticks, controller="pre_nmpc", duration_s=3.0):
     """Lockstep run; frames of the wheel-speed and optical messages are dropped or corrupted on the way."""
-    sc = load_scenario("mu_step", duration_s=3.0)
+    sc = load_scenario("mu_step", duration_s=duration_s)
     p = Protocol.load()
     victims = {p["WHEEL_SPEEDS_FRONT"].frame_id, p["OPTICAL_SENSOR"].frame_id}
     with can.Bus(interface="virtual", channel=f"faults-{id(tmp_path)}") as sb, \
@@ -64,31 +153,25 @@ def run_with_faults(tmp_path, drop_ticks, corrupt_ticks, controller="passive"):
     return rt, sim
 
 
-def test_dropout_and_corruption_put_the_runtime_in_fallback_and_it_recovers(tmp_path):
+@pytest.mark.slow
+def test_dropout_degrades_to_backup_never_the_drivers_torque_and_recovers(tmp_path):
     rt, sim = run_with_faults(tmp_path, drop_ticks=set(range(100, 120)), corrupt_ticks={200})
     tr = rt.trace.arrays()
-    t = tr["t_s"]
-    mode = tr["mode"]
-    # dropout from 1.00 s: invalid after the 50 ms timeout, fallback, back after frames return + recovery
-    assert np.all(mode[(t > 1.06) & (t < 1.19)] == MODE_FALLBACK)
-    assert np.all(mode[(t > 1.45) & (t < 1.99)] != MODE_FALLBACK)
-    assert mode[(t >= 2.0) & (t < 2.02)].max() == MODE_FALLBACK   # the corrupted tick
-    assert mode[-1] != MODE_FALLBACK
+    t, mode = tr["t_s"], tr["mode"]
+    names = [MODE_NAMES[int(m)] for m in mode]
+    # dropout from 1.00 s: held (DEGRADED) up to the 50 ms timeout, then BACKUP, back after frames return
+    assert set(names[101:105]) == {"DEGRADED"}
+    assert set(names[106:120]) == {"BACKUP"}
+    assert set(names[130:199]) == {"ACTIVE"}
+    assert names[200] in ("ACTIVE", "DEGRADED")                 # one corrupted frame: tolerated
+    assert names[-1] == "ACTIVE"
+    backup = mode == MODE_BACKUP
+    assert np.all(tr["torque_request_Nm"][backup] < 0.9 * tr["driver_torque_Nm"][backup])
     h = rt.monitor.health
     assert h["WHEEL_SPEEDS_FRONT"].crc_errors == 1 and h["OPTICAL_SENSOR"].crc_errors == 1
-    assert h["WHEEL_SPEEDS_FRONT"].timeouts == 1 and h["OPTICAL_SENSOR"].timeouts == 1
+    assert h["WHEEL_SPEEDS_FRONT"].timeouts == 1
     assert rt.gate.fault_counts[FAULT_RX_TIMEOUT] > 0 and rt.gate.fault_counts[FAULT_RX_E2E] >= 1
-    # in fallback the driver's request passes, clipped; everything sent was finite and in range
-    fb = mode == MODE_FALLBACK
-    assert np.allclose(tr["torque_request_Nm"][fb], np.minimum(tr["driver_torque_Nm"][fb], 280.0))
+    steps = np.abs(np.diff(tr["torque_request_Nm"][100:140]))
+    assert steps.max() <= 20.0 + 1e-6                           # bumpless in and out of BACKUP
     assert np.all(np.isfinite(tr["torque_request_Nm"])) and np.all(np.isfinite(tr["brake_request_bar"]))
     assert sim.summary()["lost_acks"] == []
-
-
-@pytest.mark.slow
-def test_nmpc_run_survives_a_sensor_dropout(tmp_path):
-    rt, _ = run_with_faults(tmp_path, drop_ticks=set(range(60, 70)), corrupt_ticks={150}, controller="pre_nmpc")
-    tr = rt.trace.arrays()
-    assert np.all(np.isfinite(tr["torque_request_Nm"]))
-    assert tr["torque_request_Nm"].max() <= 280.0 and tr["torque_request_Nm"].min() >= 0.0
-    assert tr["mode"][-1] == MODE_ACTIVE

@@ -55,3 +55,28 @@ def test_realtime_two_processes_run_30_s_and_report_timing(tmp_path):
     assert np.isfinite(timing["slack_median_us"]) and np.isfinite(timing["slack_p99_us"])
     assert "slack" in out and "overruns" in out          # the printed timing table
     assert "message validity" in out and "WHEEL_SPEEDS_FRONT" in out
+
+
+@pytest.mark.slow
+def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path):
+    """An artificial overrun burst in the runtime (35 ms per 10 ms tick for 0.5 s): DEGRADED, never the
+    driver's torque; the simulated car integrates the time that passed."""
+    scenario = tmp_path / "mu_step_overrun.yaml"
+    scenario.write_text((Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "mu_step.yaml").read_text()
+                        + "faults:\n  - {type: overrun, start_s: 1.5, end_s: 2.0, extra_s: 0.025}\n")
+    common = f"{scenario} --realtime {BUS} --duration-s 4"
+    script = (f"{hil(f'run {common} --controller pre_nmpc --out {tmp_path}/rt')} > {tmp_path}/rt.txt 2>&1 & "
+              f"{hil(f'sim {common} --out {tmp_path}/sim')} > {tmp_path}/sim.txt 2>&1; wait")
+    r = run_in_netns(script, timeout_s=300)
+    out = (tmp_path / "rt.txt").read_text() + (tmp_path / "sim.txt").read_text()
+    assert r.returncode == 0, out
+    rs = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
+    ss = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
+    assert rs["overruns"] >= 5 and rs["fault_ticks"]["FaultOverrun"] > 0, rs
+    assert rs["ticks_in_mode"]["DEGRADED"] > 0 and rs["ticks_in_mode"]["BACKUP"] == 0
+    assert rs["ticks_in_mode"]["LIMP"] == 0
+    tr = load_trace(tmp_path / "rt" / "runtime_trace.npz")
+    burst = (tr["t_s"] >= 1.5) & (tr["t_s"] < 2.0)
+    assert np.all(tr["torque_request_Nm"][burst] < 0.8 * tr["driver_torque_Nm"][burst])   # still cutting on mu 0.3
+    assert ss["sim_time_s"] == pytest.approx(4.0)              # plant time = the wall time that passed
+    assert ss["ticks"] + ss["missed_ticks"] == 400

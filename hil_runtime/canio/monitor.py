@@ -1,51 +1,99 @@
-"""Receive monitor: the one place that owns counters, checksums, lengths and staleness.
+"""Receive monitor: the one place that owns counters, checksums, lengths, ranges and staleness.
 
-In the spirit of opendbc's ``CANParser``/``can_valid``: every expected message has a timeout
-(``TimeoutFactor`` x its DBC cycle time, configurable), a last-valid timestamp, counts of good
-frames, counter errors, CRC errors, wrong lengths, decode (range / non-finite) errors; unknown
-IDs and bus error frames are counted, never fatal. A message is ``valid`` when a good frame
-arrived within its timeout and the last ``recovery_frames`` frames were good; ``all_valid``
-is the overall flag. The alive counter must advance by 1 to ``max_counter_delta`` (default 2,
-one lost frame tolerated as in AUTOSAR E2E P2); a repeat or a larger jump is a counter error.
-The first frame after start or after a timeout resynchronises the counter. Times are the
-caller's clock (simulated time in lockstep, monotonic seconds in real time), never the frames' own timestamps, so lockstep runs stay deterministic.
+Per protected message, every received frame gets an AUTOSAR E2E profile-2 check result:
+OK, OK_SOME_LOST (counter advanced by 2..max_counter_delta), REPEATED (same counter: the frame is
+discarded, not an error), WRONG_SEQUENCE (a larger jump), ERROR (CRC, length, or a value out of
+the DBC range / non-finite). The results feed an E2E state machine with a window
+(AUTOSAR E2E_SM: NODATA -> INIT -> VALID <-> INVALID; thresholds in ``E2EWindow``), so one lost,
+duplicated or corrupted frame is tolerated and a burst is not. A message without a good frame for
+its timeout (``TimeoutFactor`` x cycle time) goes to NODATA. A message is ``valid`` in state
+VALID; it is ``held`` (its values are older than 1.5 cycles) when frames are briefly missing.
+Unknown IDs and error frames are counted, never a fault. The first frame after NODATA or after
+an ERROR frame resynchronises the counter (the errored frames consumed counter values).
+Times are the caller's clock (simulated time in lockstep, monotonic seconds in real time), never
+the frames' own timestamps, so lockstep runs stay deterministic.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import can
 
 from .e2e import COUNTER_MODULO, Profile2Crc
 from .protocol import MessageSpec, Protocol
 
-REJECT_UNKNOWN = "unknown_id"
-REJECT_LENGTH = "wrong_length"
-REJECT_CRC = "crc_error"
-REJECT_COUNTER = "counter_error"
-REJECT_DECODE = "decode_error"
+# E2E check results of one frame (AUTOSAR E2E_P02CheckStatusType, without INITIAL)
+E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, E2E_WRONG_SEQUENCE, E2E_ERROR = range(5)
+E2E_STATUS_NAMES = ("OK", "OK_SOME_LOST", "REPEATED", "WRONG_SEQUENCE", "ERROR")
+
+# E2E state machine states (AUTOSAR E2E_SMStateType)
+SM_NODATA, SM_INIT, SM_VALID, SM_INVALID = range(4)
+SM_NAMES = ("NODATA", "INIT", "VALID", "INVALID")
+
+# window entries: OK frames, errors, and frames that count as neither (WRONG_SEQUENCE, as in AUTOSAR)
+_W_OK, _W_ERROR, _W_NEITHER = 1, 2, 0
+
+
+@dataclass(frozen=True)
+class E2EWindow:
+    """E2E state-machine thresholds of one message (AUTOSAR E2E_SMConfigType), counts of frames."""
+    window_size: int = 4          # last frames considered
+    min_ok_init: int = 2          # INIT -> VALID: at least this many OK frames in the window ...
+    max_error_init: int = 0       # ... and at most this many errors
+    min_ok_valid: int = 1         # VALID stays VALID with at least this many OK frames ...
+    max_error_valid: int = 1      # ... and at most this many errors (one bad frame is tolerated)
+    min_ok_invalid: int = 2       # INVALID -> VALID: at least this many OK frames ...
+    max_error_invalid: int = 1    # ... and at most this many errors
+    max_counter_delta: int = 2    # counter step accepted as OK_SOME_LOST (2: one lost frame)
+
+    def validate(self):
+        if not 1 <= self.window_size <= 64:
+            return ("window_size", f"expected 1 to 64 frames, got {self.window_size}")
+        for key in ("min_ok_init", "min_ok_valid", "min_ok_invalid", "max_error_init", "max_error_valid",
+                    "max_error_invalid"):
+            if not 0 <= getattr(self, key) <= self.window_size:
+                return (key, f"expected 0 to window_size ({self.window_size}), got {getattr(self, key)}")
+        if not 1 <= self.max_counter_delta < COUNTER_MODULO:
+            return ("max_counter_delta", f"expected 1 to {COUNTER_MODULO - 1}, got {self.max_counter_delta}")
 
 
 @dataclass
 class MessageHealth:
     name: str
     timeout_s: float | None          # None: event frame, never times out
-    good: int = 0
-    counter_errors: int = 0
+    cycle_s: float | None
+    good: int = 0                    # OK and OK_SOME_LOST frames (WRONG_SEQUENCE data is taken too)
+    repeated: int = 0                # discarded repeats (frozen counter, duplicates)
+    lost: int = 0                    # frames missing by the counter
+    counter_errors: int = 0          # WRONG_SEQUENCE
     crc_errors: int = 0
     wrong_length: int = 0
-    decode_errors: int = 0
-    timeouts: int = 0                # transitions valid -> invalid by timeout
-    invalid_transitions: int = 0     # all transitions valid -> invalid
+    decode_errors: int = 0           # out of the DBC range or non-finite
+    timeouts: int = 0                # transitions to NODATA by timeout
+    invalid_transitions: int = 0     # VALID -> not VALID
     last_valid_s: float | None = None
     last_counter: int | None = None
-    good_streak: int = 0
-    valid: bool = False
+    resync: bool = True              # the next frame resynchronises the counter
+    state: int = SM_NODATA
+    last_status: int | None = None
+    errors_in_window: int = 0
+    window: list = field(default_factory=list)
     values: dict = field(default_factory=dict)
+
+    @property
+    def valid(self) -> bool:
+        return self.state == SM_VALID
 
     @property
     def rejected(self) -> int:
         return self.counter_errors + self.crc_errors + self.wrong_length + self.decode_errors
+
+    def age_s(self, now_s: float) -> float:
+        return float("inf") if self.last_valid_s is None else now_s - self.last_valid_s
+
+    def held(self, now_s: float) -> bool:
+        """Values older than 1.5 cycles (frames briefly missing): usable, but not fresh."""
+        return self.cycle_s is not None and self.age_s(now_s) > 1.5 * self.cycle_s + 1e-9
 
 
 @dataclass(frozen=True)
@@ -56,38 +104,40 @@ class RxFrame:
 
 
 class ReceiveMonitor:
-    """Checks and decodes received frames; tracks per-message health.
+    """Checks and decodes received frames; tracks per-message health with an E2E state machine.
 
     ``expected``: names of the messages this node listens to (default: every message whose
     receivers include ``node``). Frames of other known messages are ignored (not errors).
+    ``window``: default thresholds; ``windows``: per-message overrides (name -> E2EWindow).
     """
 
     def __init__(self, protocol: Protocol, node: str = "HIL_RUNTIME", expected: list[str] | None = None,
-                 timeout_factor: float | None = None, recovery_frames: int = 2,
-                 check_counter: bool = True, max_counter_delta: int = 2):
+                 timeout_factor: float | None = None, window: E2EWindow | None = None,
+                 windows: dict[str, E2EWindow] | None = None):
         self.protocol = protocol
         names = expected if expected is not None else [m.name for m in protocol.messages if node in m.receivers]
+        self.window = window or E2EWindow()
+        self.windows = {n: (windows or {}).get(n, self.window) for n in names}
+        unknown = set(windows or {}) - set(names)
+        if unknown:
+            raise KeyError(f"E2E window for {sorted(unknown)[0]!r}: not a message {node} receives "
+                           f"({', '.join(names)})")
         self.specs: dict[int, MessageSpec] = {}
         self.health: dict[str, MessageHealth] = {}
-        self._crc: dict[str, Profile2Crc] = {}
-        self._ranges: dict[str, tuple] = {}
+        self._entries = {}
         for name in names:
             spec = protocol[name]
             factor = timeout_factor if timeout_factor is not None else spec.timeout_factor
-            timeout = factor * spec.cycle_time_s if spec.cycle_time_s and spec.send_type == "Cyclic" else None
+            cyclic = spec.cycle_time_s and spec.send_type == "Cyclic"
+            h = MessageHealth(name, factor * spec.cycle_time_s if cyclic else None,
+                              spec.cycle_time_s if cyclic else None)
             self.specs[spec.frame_id] = spec
-            self.health[name] = MessageHealth(name, timeout)
-            if spec.protected:
-                self._crc[name] = Profile2Crc(spec.e2e_data_id)
-            self._ranges[name] = tuple((s.name, s.minimum - 1e-9, s.maximum + 1e-9) for s in spec.payload_signals
-                                       if s.minimum is not None)
-        # hot-path lookup: frame ID -> (spec, health, crc, ranges, decode)
-        self._entries = {fid: (spec, self.health[spec.name], self._crc.get(spec.name),
-                               self._ranges[spec.name], spec.message.decode_simple)
-                         for fid, spec in self.specs.items()}
-        self.recovery_frames = max(1, int(recovery_frames))
-        self.check_counter = check_counter
-        self.max_counter_delta = max(1, min(int(max_counter_delta), COUNTER_MODULO - 1))
+            self.health[name] = h
+            ranges = tuple((s.name, s.minimum - 1e-9, s.maximum + 1e-9) for s in spec.payload_signals
+                           if s.minimum is not None)
+            crc = Profile2Crc(spec.e2e_data_id) if spec.protected else None
+            # hot-path lookup: frame ID -> (spec, health, crc, ranges, decode, window thresholds)
+            self._entries[spec.frame_id] = (spec, h, crc, ranges, spec.message.decode_simple, self.windows[name])
         self.unknown_ids = 0
         self.error_frames = 0
         self.ignored = 0
@@ -95,42 +145,55 @@ class ReceiveMonitor:
 
     # -- per frame -----------------------------------------------------------------------
     def process(self, msg: can.Message, now_s: float) -> RxFrame | None:
-        """Check one frame; return the decoded frame if it is good, else None (and count why)."""
+        """Check one frame; return the decoded frame if its data is taken, else None (and count why)."""
         entry = self._entries.get(msg.arbitration_id)
         if entry is None or msg.is_error_frame:
             return self._not_expected(msg)
-        spec, h, crc, ranges, decode = entry
+        spec, h, crc, ranges, decode, w = entry
         data = msg.data
         if len(data) != spec.length or msg.is_remote_frame:
             h.wrong_length += 1
-            return self._reject(h, REJECT_LENGTH)
+            return self._error(h, w, "wrong_length")
+        status = E2E_OK
         if crc is not None:
             if crc(data) != data[0]:
                 h.crc_errors += 1
-                return self._reject(h, REJECT_CRC)
+                return self._error(h, w, "crc_error")
             counter = data[1] & 0x0F
             last, h.last_counter = h.last_counter, counter
-            # AUTOSAR P2 style: +1 is nominal, up to max_counter_delta tolerates lost frames,
-            # 0 (a repeated / frozen frame) or a larger jump is an error
-            if last is not None and self.check_counter and \
-                    not 0 < (counter - last) % COUNTER_MODULO <= self.max_counter_delta:
-                h.counter_errors += 1
-                return self._reject(h, REJECT_COUNTER)
+            if last is not None:
+                delta = (counter - last) % COUNTER_MODULO
+                if delta == 0:
+                    h.repeated += 1
+                    h.last_status = E2E_REPEATED
+                    return None                      # a repeat: discarded, not an error
+                if h.resync:
+                    status = E2E_OK if delta == 1 else E2E_OK_SOME_LOST
+                elif delta == 1:
+                    status = E2E_OK
+                elif delta <= w.max_counter_delta:
+                    status = E2E_OK_SOME_LOST
+                else:
+                    status = E2E_WRONG_SEQUENCE
+                    h.counter_errors += 1
+                if delta > 1 and not h.resync:
+                    h.lost += delta - 1
+            h.resync = False
         try:
             values = decode(data, decode_choices=False)
-        except Exception:
+        except Exception:  # noqa: BLE001 - cantools raises several types for undecodable data
             h.decode_errors += 1
-            return self._reject(h, REJECT_DECODE)
+            return self._error(h, w, "decode_error", keep_counter=True)
         for name, lo, hi in ranges:
             if not (lo <= values[name] <= hi):  # also false for NaN
                 h.decode_errors += 1
-                return self._reject(h, REJECT_DECODE)
-        h.good += 1
-        h.good_streak += 1
+                return self._error(h, w, "decode_error", keep_counter=True)
+        if status != E2E_WRONG_SEQUENCE:
+            h.good += 1
         h.last_valid_s = now_s
         h.values = values
-        if not h.valid and h.good_streak >= self.recovery_frames:
-            h.valid = True
+        h.last_status = status
+        self._enter(h, w, _W_NEITHER if status == E2E_WRONG_SEQUENCE else _W_OK)
         return RxFrame(spec.name, values, now_s)
 
     def _not_expected(self, msg: can.Message) -> None:
@@ -140,27 +203,61 @@ class ReceiveMonitor:
             self.ignored += 1
         else:
             self.unknown_ids += 1
-            self.last_reject = (f"0x{msg.arbitration_id:X}", REJECT_UNKNOWN)
         return None
 
-    def _reject(self, h: MessageHealth, reason: str) -> None:
-        h.good_streak = 0
-        if h.valid:
-            h.valid = False
-            h.invalid_transitions += 1
+    def _error(self, h: MessageHealth, w: E2EWindow, reason: str, keep_counter: bool = False) -> None:
+        # a frame whose CRC or length is wrong carries no trustworthy counter: resynchronise on the next
+        if not keep_counter:
+            h.resync = True
+        h.last_status = E2E_ERROR
         self.last_reject = (h.name, reason)
+        self._enter(h, w, _W_ERROR)
         return None
+
+    def _enter(self, h: MessageHealth, w: E2EWindow, entry: int) -> None:
+        """One frame's result into the window, then the state machine (AUTOSAR E2E_SMCheck)."""
+        win = h.window
+        win.append(entry)
+        if len(win) > w.window_size:
+            del win[0]
+        errors = win.count(_W_ERROR)
+        oks = win.count(_W_OK)
+        h.errors_in_window = errors
+        state = h.state
+        if state == SM_NODATA:
+            state = SM_INIT if entry != _W_ERROR else SM_NODATA
+            if state == SM_INIT and oks >= w.min_ok_init and errors <= w.max_error_init:
+                state = SM_VALID
+        elif state == SM_INIT:
+            if errors > w.max_error_init:
+                state = SM_INVALID
+            elif oks >= w.min_ok_init:
+                state = SM_VALID
+        elif state == SM_VALID:
+            if not (errors <= w.max_error_valid and oks >= w.min_ok_valid):
+                state = SM_INVALID
+        elif errors <= w.max_error_invalid and oks >= w.min_ok_invalid:
+            state = SM_VALID
+        self._set_state(h, state)
+
+    def _set_state(self, h: MessageHealth, state: int) -> None:
+        if h.state == SM_VALID and state != SM_VALID:
+            h.invalid_transitions += 1
+        h.state = state
 
     # -- per tick ------------------------------------------------------------------------
     def update(self, now_s: float) -> bool:
-        """Apply timeouts at time ``now_s``; returns ``all_valid``."""
+        """Apply timeouts at time ``now_s`` (no good frame for timeout_s: NODATA); returns ``all_valid``."""
         for h in self.health.values():
-            if h.valid and h.timeout_s is not None and now_s - h.last_valid_s > h.timeout_s + 1e-9:
-                h.valid = False
-                h.good_streak = 0
-                h.last_counter = None  # resynchronise the counter after an outage
-                h.timeouts += 1
-                h.invalid_transitions += 1
+            if h.timeout_s is None or h.state == SM_NODATA:
+                continue
+            if h.last_valid_s is None or now_s - h.last_valid_s > h.timeout_s + 1e-9:
+                if h.last_valid_s is not None:
+                    h.timeouts += 1
+                self._set_state(h, SM_NODATA)
+                h.window.clear()
+                h.errors_in_window = 0
+                h.resync = True
         return self.all_valid
 
     def valid(self, name: str) -> bool:
@@ -170,13 +267,12 @@ class ReceiveMonitor:
     def all_valid(self) -> bool:
         return all(h.valid for h in self.health.values() if h.timeout_s is not None)
 
-    def invalid_names(self) -> list[str]:
-        return [h.name for h in self.health.values() if h.timeout_s is not None and not h.valid]
-
     def totals(self) -> dict[str, int]:
         hs = self.health.values()
         return {
             "good": sum(h.good for h in hs),
+            "repeated": sum(h.repeated for h in hs),
+            "lost": sum(h.lost for h in hs),
             "counter_errors": sum(h.counter_errors for h in hs),
             "crc_errors": sum(h.crc_errors for h in hs),
             "wrong_length": sum(h.wrong_length for h in hs),
@@ -188,15 +284,22 @@ class ReceiveMonitor:
 
     @property
     def rejected(self) -> int:
-        t = self.totals()
-        return t["counter_errors"] + t["crc_errors"] + t["wrong_length"] + t["decode_errors"] + t["unknown_ids"]
+        """Frames of monitored messages whose check failed (unknown IDs are not rejections)."""
+        return sum(h.rejected for h in self.health.values())
 
     def format(self) -> str:
-        """A short per-message table: good, rejected by reason, times invalid."""
-        rows = [f"{'message':<24}{'good':>8}{'cnt':>6}{'crc':>6}{'len':>6}{'dec':>6}{'tmo':>6}{'invalid':>8}"]
+        """A short per-message table: good, rejected by reason, repeats, times invalid, state."""
+        rows = [f"{'message':<24}{'good':>8}{'rep':>6}{'lost':>6}{'seq':>6}{'crc':>6}{'len':>6}{'dec':>6}"
+                f"{'tmo':>6}{'invalid':>8}  state"]
         for h in self.health.values():
-            rows.append(f"{h.name:<24}{h.good:>8}{h.counter_errors:>6}{h.crc_errors:>6}{h.wrong_length:>6}"
-                        f"{h.decode_errors:>6}{h.timeouts:>6}{h.invalid_transitions:>8}")
+            rows.append(f"{h.name:<24}{h.good:>8}{h.repeated:>6}{h.lost:>6}{h.counter_errors:>6}{h.crc_errors:>6}"
+                        f"{h.wrong_length:>6}{h.decode_errors:>6}{h.timeouts:>6}{h.invalid_transitions:>8}  "
+                        f"{SM_NAMES[h.state]}")
         rows.append(f"unknown IDs {self.unknown_ids}, error frames {self.error_frames}")
         return "\n".join(rows)
 
+
+def windows_from_config(overrides: dict | None, base: E2EWindow | None = None) -> dict[str, E2EWindow]:
+    """Per-message E2EWindow from a mapping ``{message: {key: value}}`` (keys of E2EWindow)."""
+    base = base or E2EWindow()
+    return {name: replace(base, **keys) for name, keys in (overrides or {}).items()}

@@ -63,6 +63,8 @@ class Scenario:
     driver: dict[str, Any] = field(default_factory=dict)    # sim_ecu.driver.DriverConfig keys
     sensors: dict[str, Any] = field(default_factory=dict)   # sim_ecu.sensors.SensorConfig keys
     lockstep_ack_timeout_s: float = 2.0
+    safety: dict[str, Any] = field(default_factory=dict)    # keys of hil_runtime.safety.gate.SafetyConfig
+    faults: list[dict[str, Any]] = field(default_factory=list)   # fault injection, see hil_runtime.faults
     source: str = ""
 
     def validate(self):
@@ -96,6 +98,8 @@ class RunFile:
     rerun: str = "save"                           # off | save | serve | spawn | connect URL | save PATH
     output_dir: str | None = None
     powertrain_delay_s: float | None = None
+    safety: dict[str, Any] = field(default_factory=dict)    # merged over the scenario's safety section
+    faults: list[dict[str, Any]] = field(default_factory=list)   # added to the scenario's faults
 
     def validate(self):
         if self.controller is not None and self.controller not in CONTROLLERS:

@@ -22,7 +22,7 @@ class ControlInput:
     t_s: float
     estimate: Estimate
     driver: DriverDemand
-    driver_wheel_torque_Nm: float = 0.0   # tau_wh,driver: motor torque * gear ratio - driver brake torque
+    last_request_Nm: float | None = None  # motor torque request actually sent last tick (after the safety gate)
 
 
 @dataclass

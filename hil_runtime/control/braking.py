@@ -76,6 +76,7 @@ from ..config.vehicle import VehicleParams
 from ..nmpc.ocp import SolverOptions
 from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
+from ..preview.speed_limit import speed_limit_mps
 from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, ControlInput, ControlOutput
 from .braking_model import (alpha_R_function, braking_ocp, max_friction_brake_torque_Nm,
                             regen_capacity_Nm, static_loads_N)
@@ -163,12 +164,6 @@ def load_braking_config(path: str | Path, **overrides) -> BrakingNMPCConfig:
         if problem:
             raise ConfigError(str(path), f"controller_overrides.{problem[0]}", problem[1])
     return cfg
-
-
-def speed_limit_mps(K, mu, safety_factor: float, v_veh_max: float, k_floor: float = 1e-4) -> np.ndarray:
-    """V_max,fut (16): min(V_veh,max, sqrt(F_s mu g / |K|)) [m/s]."""
-    k = np.maximum(np.abs(np.asarray(K, float)), k_floor)
-    return np.minimum(v_veh_max, np.sqrt(safety_factor * np.asarray(mu, float) * G / k))
 
 
 class BrakingNMPC:

@@ -266,6 +266,8 @@ class TractionNMPC:
     def step(self, inp: ControlInput) -> ControlOutput:
         t0 = time.perf_counter()
         est, tau_d = inp.estimate, float(inp.driver.motor_torque_Nm)
+        if self._nd > 0 and inp.last_request_Nm is not None and not self._hist_unknown:
+            self._req_hist[-1] = inp.last_request_Nm   # what the gate really sent (BACKUP, ramps) is in the pipe
         if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not np.isfinite(tau_d):
             self._cold = True
             self._remember(tau_d if np.isfinite(tau_d) else 0.0)

@@ -1,7 +1,8 @@
 """Estimator: decoded sensor frames -> vehicle state (V, S, slip, yaw rate, sideslip, ...).
 
 - speed V: the optical sensor's longitudinal velocity when valid, else the mean of the
-  undriven wheels' tangential speeds (rear wheels on a front-driven car and vice versa);
+  undriven wheels' tangential speeds (rear wheels on a front-driven car and vice versa); while
+  its frames are briefly missing (held within the E2E window) extrapolated with the measured a_x;
 - distance S: integration of V over the base tick (deterministic); where a path and GPS are
   available, the first fix sets S to the GPS position projected onto the path, and every later
   fix corrects S towards it with a small gain;
@@ -80,12 +81,13 @@ class Estimator:
         valid["wheel_speed_rad_s"] = wf.valid and wr.valid
 
         opt = h["OPTICAL_SENSOR"]
-        undriven_ok = (wr.valid if self.undriven == (2, 3) else wf.valid)
+        acc = h["IMU_ACCEL"]
+        undriven = wr if self.undriven == (2, 3) else wf
         if cfg.use_optical_speed and opt.valid:
-            e.speed_mps = opt.values["VelocityX"]
+            e.speed_mps = opt.values["VelocityX"] + self._extrapolation(opt, acc, t_s)
             valid["speed_mps"] = True
-        elif undriven_ok:
-            e.speed_mps = 0.5 * (w[self.undriven[0]] + w[self.undriven[1]]) * R
+        elif undriven.valid:
+            e.speed_mps = 0.5 * (w[self.undriven[0]] + w[self.undriven[1]]) * R + self._extrapolation(undriven, acc, t_s)
             valid["speed_mps"] = True
         else:
             e.speed_mps = self.est.speed_mps   # hold the last value, flagged invalid
@@ -104,7 +106,7 @@ class Estimator:
         e.slip_ratio = tuple((wi * R - V) * (wi * R) / ((wi * R) ** 2 + e0) for wi in w)
         valid["slip_ratio"] = valid["speed_mps"] and wf.valid and wr.valid
 
-        rates, acc = h["IMU_RATES"], h["IMU_ACCEL"]
+        rates = h["IMU_RATES"]
         e.yaw_rate_rad_s = rates.values.get("YawRate", 0.0) * DEG
         e.ax_mps2 = acc.values.get("AccelX", 0.0)
         e.ay_mps2 = acc.values.get("AccelY", 0.0)
@@ -128,6 +130,14 @@ class Estimator:
         e.valid = valid
         self.est = e
         return e, driver
+
+    @staticmethod
+    def _extrapolation(src, acc, t_s: float) -> float:
+        """Speed change [m/s] since a held speed source's last frame, from the measured a_x (DEGRADED:
+        frames briefly missing); 0 while the source is fresh."""
+        if not src.held(t_s) or not acc.valid:
+            return 0.0
+        return acc.values.get("AccelX", 0.0) * src.age_s(t_s)
 
     def _gps_correction(self, h, valid, e: Estimate) -> None:
         lat_h, lon_h = h["GPS_LATITUDE"], h["GPS_LONGITUDE"]

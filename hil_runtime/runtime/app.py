@@ -1,4 +1,8 @@
-"""`hil run`: the runtime as its own process on any python-can bus, lockstep or real time."""
+"""`hil run`: the runtime as its own process on any python-can bus, lockstep or real time.
+
+Every exit writes the run: SIGINT, SIGTERM, a fatal error or the simulator never answering still
+leave the bus log, the traces, ``run_summary.json`` (with ``exit_reason``) and the recording.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -7,42 +11,56 @@ import logging
 import time
 from pathlib import Path
 
-import can
-
-from ..canio.bus import BusConfig, describe_bus, open_bus, set_socketcan_rcvbuf
-from ..canio.buslog import BusLog
+from ..canio.bus import BusConfig, describe_bus
 from ..canio.protocol import Protocol
 from ..config.scenario import Scenario
-from ..timing import RealtimeClock, Scheduler
+from ..nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
+from ..timing import RealtimeClock
+from ..timing.rt_setup import realtime_process
 from .build import build_runtime
 from .node import RuntimeNode
 
 log = logging.getLogger("hil_runtime.run")
 
-READY_TICK = 0xFFFFFFFF   # RUNTIME_ACK with this TickIndex: "runtime up, waiting for SIM_TICK 0"
+
+class PeerTimeout(TimeoutError):
+    """The simulator did not start or went quiet."""
 
 
 def announce_ready(node: RuntimeNode) -> None:
     """Lockstep handshake: not logged (it is not part of the run's traffic)."""
     msg = node.codec.encode("RUNTIME_ACK", {"TickIndex": READY_TICK, "AckStatus": 0, "FramesReceived": 0})
-    node.bus.send(msg)
+    try:
+        node.bus.send(msg)
+    except Exception as exc:  # noqa: BLE001 - a bus that is down: keep announcing
+        log.debug("ready frame not sent: %s", exc)
 
 
-def run_lockstep_process(node: RuntimeNode, n_ticks: int, idle_timeout_s: float = 10.0) -> None:
-    """Serve SIM_TICKs until tick n_ticks - 1 ran (or the simulator went quiet)."""
+def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, idle_timeout_s: float = 10.0,
+                         bus_name: str = "the bus") -> None:
+    """Serve SIM_TICKs until tick n_ticks - 1 ran; PeerTimeout if no SIM_TICK 0 came within
+    ``wait_s`` or the simulator went quiet for ``idle_timeout_s``."""
     last_ready = 0.0
-    last_frame = time.monotonic()
+    t0 = last_frame = last_say = time.monotonic()
     started = False
+    print(f"waiting for SIM_TICK 0 from the simulator on {bus_name} (start `hil sim` with the same scenario "
+          f"and bus); giving up after {wait_s:.0f} s", flush=True)
     while True:
         now = time.monotonic()
-        if not started and now - last_ready > 0.1:
-            announce_ready(node)
-            last_ready = now
+        if not started:
+            if now - last_ready > 0.1:
+                announce_ready(node)
+                last_ready = now
+            if now - t0 > wait_s:
+                raise PeerTimeout(f"no SIM_TICK from a simulator on {bus_name} within {wait_s:.0f} s "
+                                  "(start `hil sim SCENARIO` on the same bus, or raise --wait-s)")
+            if now - last_say > 10.0:
+                print(f"  still waiting for the simulator ({now - t0:.0f} s)", flush=True)
+                last_say = now
         msg = node.bus.recv(0.05)
         if msg is None:
             if started and time.monotonic() - last_frame > idle_timeout_s:
-                log.error("lockstep: no frame for %.0f s after tick %s; stopping", idle_timeout_s, node._last_tick)
-                return
+                raise PeerTimeout(f"the simulator went quiet for {idle_timeout_s:.0f} s after tick {node._last_tick}")
             continue
         last_frame = time.monotonic()
         k = node.handle(msg)
@@ -52,62 +70,57 @@ def run_lockstep_process(node: RuntimeNode, n_ticks: int, idle_timeout_s: float 
                 return
 
 
-def run_realtime_process(node: RuntimeNode, duration_s: float) -> Scheduler:
-    """The node's own scheduler (built on a RealtimeClock) for ``duration_s`` of wall time."""
-    node.scheduler.run(duration_s=duration_s)
-    return node.scheduler
-
-
-@contextlib.contextmanager
-def node_io(bus_cfg: BusConfig | None, ns, log_path: Path, recorder=None):
-    """(bus, bus log) for a node process; on exit (also Ctrl-C) the log and the recording are
-    flushed and closed and the bus is shut down. Ctrl-C inside ends the run, not the program."""
-    buslog = BusLog(log_path)
-    bus = open_bus(bus_cfg, ns)
-    try:
-        set_socketcan_rcvbuf(bus)
-        try:
-            yield bus, buslog
-        except KeyboardInterrupt:
-            print("interrupted: files are flushed")
-    finally:
-        buslog.close()
-        if recorder is not None:
-            recorder.close()
-        bus.shutdown()
-
-
 def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
-             duration_s: float | None = None, recorder=None, bus_log_name: str = "bus.log") -> dict:
+             duration_s: float | None = None, recorder=None, bus_log_name: str = "bus.log", wait_s: float = 60.0,
+             rt_priority: int | None = None, rt_cpus=None, rt_no_gc: bool = False) -> dict:
+    """Run the runtime node; returns the summary (``exit_reason``, ``exit_code`` inside)."""
     protocol = Protocol.load()
     duration = duration_s or sc.duration_s
     n_ticks = int(round(duration / sc.tick_s))
-    sched = None
+    end = RunEnd()
+    sched = rt_report = None
     with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder) as (bus, buslog):
         clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
         node = build_runtime(sc, controller, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog,
                              recorder=recorder, clock=clock)
-        print(f"hil run: {sc.name} with {controller} on {describe_bus(bus)} "
-              f"({'real time' if realtime else 'lockstep'}), {duration:.1f} s")
-        if realtime:
-            sched = node.scheduler
-            run_realtime_process(node, duration)
-        else:
-            run_lockstep_process(node, n_ticks)
+        bus_name = describe_bus(bus)
+        print(f"hil run: {sc.name} with {controller} on {bus_name} "
+              f"({'real time' if realtime else 'lockstep'}), {duration:.1f} s", flush=True)
+        with run_loop(end):
+            if realtime:
+                sched = node.scheduler
+                rt = realtime_process(rt_priority, rt_cpus, rt_no_gc) if (rt_priority or rt_cpus or rt_no_gc) \
+                    else contextlib.nullcontext(None)
+                with rt as rt_report:
+                    if rt_report is not None:
+                        print(f"real-time set-up: {rt_report.as_dict()}", flush=True)
+                    sched.run(duration_s=duration)
+            else:
+                run_lockstep_process(node, n_ticks, wait_s=wait_s, bus_name=bus_name)
+    return write_run_files(node, out_dir, end, sched, rt_report)
+
+
+def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, rt_report=None) -> dict:
+    """Traces and run_summary.json of a runtime process, whatever ended it."""
     node.trace.save(out_dir / "runtime_trace.npz")
     summary = node.summary()
+    summary["exit_reason"] = str(end)
+    summary["exit_code"] = exit_code(end)
     if sched is not None:
         summary["timing"] = sched.stats.summary()
         print(sched.stats.format())
+    if rt_report is not None:
+        summary["realtime_setup"] = rt_report.as_dict()
     print("message validity (times each went invalid):")
     for name, n in summary["invalid_transitions"].items():
         print(f"  {name:<24} {n}")
     print(f"ticks {summary['ticks']}, frames rx {summary['frames_rx']} tx {summary['frames_tx']} "
-          f"rejected {summary['frames_rejected']}, solver failures {summary['solver_failures']}, "
-          f"fallback entries {summary['fallback_entries']}")
+          f"rejected {summary['frames_rejected']}, tx errors {summary['tx_errors']}, bus failures "
+          f"{summary['bus_failures']}, solver failures {summary['solver_failures']}, deepest mode "
+          f"{summary['deepest_mode']}, backup/limp entries {summary['fallback_entries']}")
     (out_dir / "run_summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    print(f"files: {out_dir}")
+    print(f"run ended: {end}; files: {out_dir}")
     return summary
 
 
-__all__ = ["main_run", "run_lockstep_process", "run_realtime_process", "READY_TICK", "node_io"]
+__all__ = ["main_run", "run_lockstep_process", "write_run_files", "READY_TICK", "node_io", "PeerTimeout"]

@@ -1,16 +1,27 @@
 """Compose a RuntimeNode from a scenario (no simulator imports)."""
 from __future__ import annotations
 
+from ..canio.monitor import windows_from_config
 from ..canio.protocol import Protocol
+from ..config.loader import ConfigError, from_dict
 from ..config.scenario import Scenario
 from ..config.vehicle import VehicleParams, load_vehicle
 from ..control.factory import make_controller
 from ..estimation.estimator import Estimator
 from ..paths import resolve_config
 from ..preview.friction import FrictionMap
-from ..safety.gate import SafetyConfig, SafetyGate
+from ..safety.backup import BrakingBackup, TractionBackup, limp_torque_Nm
+from ..safety.gate import ActuatorLimits, SafetyConfig, SafetyGate
 from ..track.trackfile import load_track
-from .node import RuntimeConfig, RuntimeNode
+from .node import ALL_INPUTS, RuntimeConfig, RuntimeNode
+
+# the messages each controller cannot run without (the others, when held or invalid, make DEGRADED)
+NEEDED_INPUTS = {
+    "passive": ("DRIVER_DEMAND",),
+    "nmpc": ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "MOTOR_STATUS", "DRIVER_DEMAND"),
+    "pre_nmpc": ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "MOTOR_STATUS", "DRIVER_DEMAND"),
+    "dt_nmpc": ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_RATES", "OPTICAL_SENSOR", "DRIVER_DEMAND"),
+}
 
 
 def scenario_vehicle(sc: Scenario) -> VehicleParams:
@@ -33,6 +44,11 @@ def runtime_friction_map(sc: Scenario) -> FrictionMap:
     return FrictionMap(list(f.runtime_segments or f.segments))
 
 
+def safety_config(sc: Scenario) -> SafetyConfig:
+    """The scenario's ``safety:`` section over the SafetyConfig defaults (validated, errors name the file)."""
+    return from_dict(SafetyConfig, dict(sc.safety), source=sc.source, path="safety")
+
+
 def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol | None = None, lockstep=True,
                   buslog=None, recorder=None, vehicle: VehicleParams | None = None, track=None,
                   controller_overrides: dict | None = None, clock=None) -> RuntimeNode:
@@ -42,16 +58,44 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
     friction = runtime_friction_map(sc)
     overrides = dict(sc.controller_overrides)
     overrides.update(controller_overrides or {})
-    ctrl = make_controller(controller, vehicle, friction, period_s=sc.tick_s,
-                           delay_s=powertrain_delay_s(sc, vehicle), overrides=overrides, path=track.path,
-                           source=sc.source)
+    delay = powertrain_delay_s(sc, vehicle)
+    ctrl = make_controller(controller, vehicle, friction, period_s=sc.tick_s, delay_s=delay, overrides=overrides,
+                           path=track.path, source=sc.source)
+    if sc.faults:
+        from ..faults.inject import FaultyController, parse_faults, runtime_side
+        rt_faults = runtime_side(parse_faults(list(sc.faults), sc.source))
+        if rt_faults:
+            ctrl = FaultyController(ctrl, rt_faults, max_brake_pressure_bar=vehicle.brakes.max_pressure_bar
+                                    if controller == "dt_nmpc" else None)
+    scfg = safety_config(sc)
     m = vehicle.motor
-    gate = SafetyGate(SafetyConfig(min_motor_torque_Nm=m.min_torque_Nm, max_motor_torque_Nm=m.max_torque_Nm,
-                                   max_brake_pressure_bar=vehicle.brakes.max_pressure_bar,
-                                   fallback_max_motor_torque_Nm=m.max_torque_Nm,
-                                   brake_bar_per_pedal_pct=vehicle.brakes.max_pressure_bar / 100.0),
+    limits = ActuatorLimits(min_motor_torque_Nm=m.min_torque_Nm, max_motor_torque_Nm=m.max_torque_Nm,
+                            max_brake_pressure_bar=vehicle.brakes.max_pressure_bar,
+                            brake_bar_per_pedal_pct=vehicle.brakes.max_pressure_bar / 100.0)
+    limp = scfg.limp_max_motor_torque_Nm
+    if limp is None:
+        limp = limp_torque_Nm(vehicle, scfg.limp_mu, scfg.limp_grip_margin)
+    if controller in ("nmpc", "pre_nmpc"):
+        backup = TractionBackup(scfg.backup, vehicle, friction, delay)
+    elif controller == "dt_nmpc":
+        inner = getattr(ctrl, "inner", ctrl)
+        backup = BrakingBackup(scfg.backup, vehicle, friction, track.path, inner.cfg.safety_factor,
+                               inner.v_veh_max, inner.cfg.curvature_floor_1pm)
+    else:
+        backup = None
+    gate = SafetyGate(scfg, limits, tick_s=sc.tick_s, limp_torque_Nm=limp, backup=backup,
                       passthrough_controller=(controller == "passive"))
     est = Estimator(vehicle, path=track.path, initial_distance_m=sc.start_s_m)
-    return RuntimeNode(protocol, bus, est, ctrl, gate, friction=friction,
-                       config=RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep), buslog=buslog,
+    received = [msg.name for msg in protocol.messages if "HIL_RUNTIME" in msg.receivers]
+    for name in scfg.e2e_messages:
+        if name not in received:
+            raise ConfigError(sc.source, f"safety.e2e_messages.{name}",
+                              f"not a message the runtime receives ({', '.join(received)})")
+    try:
+        windows = windows_from_config(scfg.e2e_messages, scfg.e2e)
+    except TypeError as exc:
+        raise ConfigError(sc.source, "safety.e2e_messages", str(exc)) from None
+    cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep, required_inputs=NEEDED_INPUTS.get(controller, ALL_INPUTS),
+                        e2e=scfg.e2e, e2e_messages=windows)
+    return RuntimeNode(protocol, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,
                        recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio, clock=clock)

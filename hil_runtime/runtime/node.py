@@ -1,12 +1,15 @@
 """The runtime node: receive -> estimate -> control -> safety gate -> transmit -> status -> record.
 
-The pipeline is a list of scheduler tasks (receive, estimate, control, safety, transmit,
-status, record) at integer multiples of the base tick. Two ways to drive it:
+The pipeline is a list of scheduler tasks at integer multiples of the base tick. Two ways to drive it:
 - lockstep: ``handle(msg)`` for every received frame; frames are buffered until the
   simulator's SIM_TICK(k) arrives, then processed at t_k, tick k runs, the requests go out and
-  RUNTIME_ACK(k) follows. Results depend only on the frames, never on wall time;
+  RUNTIME_ACK(k) follows. Results depend only on the frames, never on wall time. A duplicated or
+  stale SIM_TICK is ignored and counted; a gap is a lockstep fault (DEGRADED);
 - real time: ``node.scheduler.run(...)`` on a ``RealtimeClock``; the receive task drains the
   bus without blocking.
+Nothing in the loop may crash it: every task runs guarded (an exception becomes a fault and an
+event, the controller one a BACKUP), bus errors on receive or send set FaultBusError, and a
+frame that could not be sent is counted and not logged as sent.
 The node never imports the simulator: it only sees CAN frames.
 """
 from __future__ import annotations
@@ -20,21 +23,24 @@ from dataclasses import dataclass, field
 import can
 
 from ..canio.buslog import BusLog
-from ..canio.codec import Codec
-from ..canio.monitor import ReceiveMonitor
+from ..canio.codec import Codec, EncodeError
+from ..canio.monitor import E2EWindow, ReceiveMonitor
 from ..canio.protocol import Protocol
 from ..control.base import SOLVER_NOT_RUN, ControlInput, ControlOutput, Controller
+from ..estimation.estimate import DriverDemand, Estimate
 from ..estimation.estimator import Estimator
 from ..preview.friction import FrictionMap, FrictionPatch
-from ..safety.gate import FAULTS, MODE_NAMES, SafetyGate
+from ..safety.gate import FAULTS, MODE_INIT, MODE_NAMES, MODE_RANK, Health, SafetyGate
 from ..timing import LockstepClock, Scheduler
 from .trace import Trace
 
 log = logging.getLogger("hil_runtime.runtime")
 
 CONTROLLER_IDS = {"passive": 0, "nmpc": 1, "pre_nmpc": 2, "dt_nmpc": 3}
-REQUIRED_INPUTS = ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_ACCEL", "IMU_RATES", "OPTICAL_SENSOR",
-                   "DRIVER_DEMAND", "MOTOR_STATUS", "BRAKE_STATUS")
+ALL_INPUTS = ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_ACCEL", "IMU_RATES", "OPTICAL_SENSOR",
+              "DRIVER_DEMAND", "MOTOR_STATUS", "BRAKE_STATUS")
+# tasks whose failure leaves the controller without a trustworthy input or output this tick
+_CONTROL_PATH_TASKS = ("receive", "estimate", "control")
 
 
 @dataclass
@@ -42,9 +48,13 @@ class RuntimeConfig:
     tick_s: float = 0.01
     control_period_ticks: int = 1
     lockstep: bool = True
-    required_inputs: tuple[str, ...] = REQUIRED_INPUTS
+    required_inputs: tuple[str, ...] = ALL_INPUTS   # the controller cannot run without these
+    monitored_inputs: tuple[str, ...] = ALL_INPUTS  # held or invalid ones make DEGRADED
     timeout_factor: float | None = None       # None: the DBC's TimeoutFactor per message
-    recovery_frames: int = 2
+    e2e: E2EWindow = field(default_factory=E2EWindow)
+    e2e_messages: dict = field(default_factory=dict)   # message -> E2EWindow
+    bus_error_hold_s: float = 0.1             # FaultBusError stays set this long after a bus error (one status cycle)
+    vehicle_fallback_grace_s: float = 0.1     # ignore the vehicle's FallbackActive this long after start
 
 
 @dataclass
@@ -53,9 +63,13 @@ class TickCounters:
     frames_rx: int = 0
     frames_tx: int = 0
     tx_errors: int = 0
+    encode_errors: int = 0
     lockstep_gaps: int = 0
+    duplicate_ticks: int = 0
+    task_errors: int = 0
     solver_failures: int = 0
-    mode_changes: list = field(default_factory=list)   # (t_s, mode name)
+    mode_changes: list = field(default_factory=list)   # (t_s, mode name, reason)
+    events: list = field(default_factory=list)         # (t_s, level, text), the first 1000
 
 
 class RuntimeNode:
@@ -67,7 +81,7 @@ class RuntimeNode:
         self.codec = Codec(protocol)
         self.config = cfg = config or RuntimeConfig()
         self.monitor = ReceiveMonitor(protocol, node="HIL_RUNTIME", timeout_factor=cfg.timeout_factor,
-                                      recovery_frames=cfg.recovery_frames)
+                                      window=cfg.e2e, windows=cfg.e2e_messages)
         self.estimator = estimator
         self.controller = controller
         self.gate = gate
@@ -80,14 +94,21 @@ class RuntimeNode:
         self.status_period_ticks = max(1, round(protocol["RUNTIME_STATUS"].cycle_time_s / cfg.tick_s))
         self._tx_periods = {name: max(1, round(protocol[name].cycle_time_s / cfg.tick_s))
                             for name in ("MOTOR_TORQUE_REQUEST", "BRAKE_PRESSURE_REQUEST")}
+        self._sim_tick_id = protocol["SIM_TICK"].frame_id
         self._pending: list[can.Message] = []
         self._own_ids = {m.frame_id for m in protocol.sent_by("HIL_RUNTIME")}
         self._last_tick: int | None = None
-        self._rejected_before = 0
         self._frames_this_tick = 0
         self._last_out = ControlOutput(0.0, 0.0, SOLVER_NOT_RUN)
         self._last_gate = None
         self._mode = None
+        self._controller_error: str | None = None
+        self._last_event, self._event_repeats = "", 0
+        self._task_error: str | None = None
+        self._reset_controller = False
+        self._bus_errors_seen = 0
+        self._bus_error_until = -math.inf
+        self._error_frames_seen = 0
         self.overrun_count = 0
         self.overrun_streak = 0
         self.lockstep_fault = False
@@ -95,9 +116,9 @@ class RuntimeNode:
         self.tick_exec: deque[float] = deque(maxlen=100_000)   # wall time per tick [s], bounded
         self.last_tx: dict[str, dict] = {}        # message -> values last sent (for the recorder)
         self.last_slack_s = float("nan")          # real time: the scheduler's slack of the last tick
-        self._est = self._driver = None
+        self.health = Health()
+        self._est, self._driver = Estimate(), DriverDemand()
         self._tick_frame = None
-        self._inputs_valid = False
         self._w0 = 0.0
         # lockstep: a LockstepClock driven by SIM_TICK frames; real time: a RealtimeClock
         self.scheduler = self._make_scheduler(clock)
@@ -107,13 +128,17 @@ class RuntimeNode:
         """Feed one received frame (lockstep). Returns the tick index when a tick ran."""
         if msg.arbitration_id in self._own_ids:
             return None   # our own frames echoed back (udp_multicast loops them back)
-        if msg.arbitration_id == self.protocol["SIM_TICK"].frame_id and not msg.is_error_frame and len(msg.data) == 8:
-            _, values = self.codec.decode(msg)
-            k = int(values["TickIndex"])
-            if self._last_tick is not None and k != self._last_tick + 1:
+        if msg.arbitration_id == self._sim_tick_id and not msg.is_error_frame and len(msg.data) == 8:
+            k = int(self.codec.decode(msg)[1]["TickIndex"])
+            last = self._last_tick
+            if last is not None and k <= last:
+                self.counters.duplicate_ticks += 1          # duplicated or stale: ignored
+                self._event(last * self.config.tick_s, "WARN", f"lockstep: SIM_TICK {k} again after tick {last}: ignored")
+                return None
+            if last is not None and k != last + 1:
                 self.counters.lockstep_gaps += 1
                 self.lockstep_fault = True
-                log.error("lockstep: expected SIM_TICK %d, got %d", self._last_tick + 1, k)
+                self._event(k * self.config.tick_s, "ERROR", f"lockstep: expected SIM_TICK {last + 1}, got {k}")
             t = k * self.config.tick_s
             self._tick_frame = msg      # logged by the receive task after the frames it releases
             self.run_tick(k)
@@ -128,7 +153,11 @@ class RuntimeNode:
     def drain(self, now_s: float, max_frames: int = 1000) -> None:
         """Receive everything waiting on the bus without blocking (real time)."""
         for _ in range(max_frames):
-            msg = self.bus.recv(0.0)
+            try:
+                msg = self.bus.recv(0.0)
+            except (can.CanError, OSError) as exc:     # a plain python-can bus (ResilientBus absorbs these)
+                self._bus_error(now_s, f"receive failed: {exc}")
+                break
             if msg is None:
                 break
             if msg.arbitration_id not in self._own_ids:
@@ -146,11 +175,8 @@ class RuntimeNode:
             v = frame.values
             patch = FrictionPatch(int(v["PatchId"]), v["StartDistance"], v["PatchLength"], v["Mu"])
             self.friction.apply_patch(patch)
-            log.info("V2X friction patch %d: mu %.2f over [%.1f, %.1f) m", patch.patch_id, patch.mu,
-                     patch.start_m, patch.start_m + patch.length_m)
-            if self.recorder:
-                self.recorder.text(t, "runtime/events", f"V2X patch {patch.patch_id}: mu {patch.mu:.2f} "
-                                   f"from {patch.start_m:.1f} m for {patch.length_m:.1f} m", level="INFO")
+            self._event(t, "INFO", f"V2X patch {patch.patch_id}: mu {patch.mu:.2f} from {patch.start_m:.1f} m "
+                                   f"for {patch.length_m:.1f} m")
 
     def run_tick(self, k: int) -> None:
         """Run tick k now (lockstep): the scheduler's tasks in their fixed order."""
@@ -159,7 +185,7 @@ class RuntimeNode:
     def _make_scheduler(self, clock) -> Scheduler:
         """The pipeline as scheduler tasks, in the order of DESIGN §3.2 (integer-multiple periods)."""
         cfg = self.config
-        sched = Scheduler(clock or LockstepClock(cfg.tick_s))
+        sched = Scheduler(clock or LockstepClock(cfg.tick_s), on_error=self._on_task_error)
         sched.add_task("receive", self._task_receive)
         sched.add_task("estimate", self._task_estimate)
         sched.add_task("control", self._task_control, period_ticks=cfg.control_period_ticks)
@@ -169,13 +195,23 @@ class RuntimeNode:
         sched.add_task("record", self._task_record)
         return sched
 
+    def _on_task_error(self, task: str, k: int, exc: Exception) -> None:
+        self.counters.task_errors += 1
+        text = f"task {task} failed at tick {k}: {type(exc).__name__}: {exc}"
+        log.error("%s", text, exc_info=log.isEnabledFor(logging.DEBUG))
+        self._event(k * self.config.tick_s, "ERROR", text)
+        if task in _CONTROL_PATH_TASKS:
+            self._task_error = text
+            self._reset_controller = True
+
     # -- the tasks ------------------------------------------------------------------------
     def _task_receive(self, k: int, t: float) -> None:
         self._w0 = time.perf_counter()
+        self._task_error = None
         if self.config.lockstep:
-            for m in self._pending:
+            pending, self._pending = self._pending, []
+            for m in pending:
                 self._receive_one(m, t)
-            self._pending.clear()
             if self._tick_frame is not None:
                 self._log_rx(self._tick_frame, t)
                 self._tick_frame = None
@@ -185,6 +221,13 @@ class RuntimeNode:
             self.overrun_count = stats.overruns
             self.overrun_streak = stats.consecutive_overruns
             self.last_slack_s = stats.slack_us.last * 1e-6 if stats.slack_us.count else float("nan")
+        bus_failures = getattr(self.bus, "failures", 0)
+        if bus_failures != self._bus_errors_seen:
+            self._bus_errors_seen = bus_failures
+            self._bus_error(t, f"bus: {getattr(self.bus, 'last_error', '')}")
+        if self.monitor.error_frames != self._error_frames_seen:
+            self._error_frames_seen = self.monitor.error_frames
+            self._bus_error(t, None)
 
     def _task_estimate(self, k: int, t: float) -> None:
         cfg = self.config
@@ -193,35 +236,62 @@ class RuntimeNode:
         # after skipped ticks (real-time overruns) the estimator integrates over the real gap
         dt = cfg.tick_s * (k - self._last_tick) if self._last_tick is not None and k > self._last_tick else cfg.tick_s
         self._est, self._driver = self.estimator.update(t, dt, mon)
-        self._inputs_valid = all(mon.health[n].valid for n in cfg.required_inputs if n in mon.health)
+        self.health = self._health(t)
+
+    def _health(self, t: float) -> Health:
+        mon, cfg = self.monitor.health, self.config
+        req = [mon[n] for n in cfg.required_inputs if n in mon]
+        watched = [mon[n] for n in cfg.monitored_inputs if n in mon]
+        est = self._est
+        vehicle_fallback = False
+        if self.gate.mode != MODE_INIT and t >= cfg.vehicle_fallback_grace_s:
+            vehicle_fallback = any(mon[n].valid and mon[n].values.get("FallbackActive", 0) >= 1
+                                   for n in ("MOTOR_STATUS", "BRAKE_STATUS") if n in mon)
+        return Health(
+            inputs_valid=all(h.valid for h in req),
+            inputs_fresh=all(h.valid and not h.held(t) for h in watched),
+            speed_known=est.is_valid("speed_mps"), position_known=est.is_valid("distance_m"),
+            rx_timeout=any(not h.valid for h in req),
+            e2e_error=any(h.errors_in_window > 0 for h in req),
+            bus_error=t <= self._bus_error_until, overrun_streak=self.overrun_streak,
+            lockstep_fault=self.lockstep_fault, vehicle_fallback=vehicle_fallback)
 
     def _task_control(self, k: int, t: float) -> None:
         w1 = time.perf_counter()
-        driver = self._driver
-        out = self.controller.step(ControlInput(t_s=t, estimate=self._est, driver=driver,
-                                                driver_wheel_torque_Nm=driver.motor_torque_Nm * self.gear_ratio))
+        if self._reset_controller and self._task_error is None:
+            self._reset_controller = False
+            self.controller.reset()             # cold start after an exception in the control path
+        self._controller_error = None
+        try:
+            sent = self._last_gate.motor_torque_Nm if self._last_gate is not None else None
+            out = self.controller.step(ControlInput(t_s=t, estimate=self._est, driver=self._driver,
+                                                    last_request_Nm=sent))
+        except Exception as exc:  # noqa: BLE001 - the controller must not take the loop down
+            out = None
+            self._controller_error = f"{type(exc).__name__}: {exc}"
+            self._reset_controller = True
+            self._event(t, "ERROR", f"controller {self.controller.name} raised: {self._controller_error}")
         self.solver_time_s = time.perf_counter() - w1
-        if out.solver_status >= 2 and self._inputs_valid:   # not the "no valid inputs" pass-through
+        if out is not None and out.solver_status >= 2 and self.health.inputs_valid:
             self.counters.solver_failures += 1
         self._last_out = out
 
     def _task_safety(self, k: int, t: float) -> None:
-        mon = self.monitor
-        rejected = mon.rejected
-        e2e_errors, self._rejected_before = rejected - self._rejected_before, rejected
-        res = self.gate.apply(self._last_out, self._driver, inputs_valid=self._inputs_valid, e2e_errors=e2e_errors,
-                              overrun_streak=self.overrun_streak, lockstep_fault=self.lockstep_fault)
+        h = self.health
+        h.controller_error = self._controller_error or self._task_error
+        h.lockstep_fault = self.lockstep_fault
+        res = self.gate.apply(self._last_out, self._est, self._driver, h)
         self.lockstep_fault = False
         self._last_gate = res
         if res.mode != self._mode:
+            first = self._mode is None
             self._mode = res.mode
-            self.counters.mode_changes.append((t, MODE_NAMES[res.mode]))
-            active = [f for f, on in res.faults.items() if on]
-            msg = f"mode {MODE_NAMES[res.mode]}" + (f" (faults: {', '.join(active)})" if active else "")
-            log.info("t=%.2f s: %s", t, msg)
+            self.counters.mode_changes.append((t, MODE_NAMES[res.mode], res.reason))
+            msg = f"mode {MODE_NAMES[res.mode]}" + (f" ({res.reason})" if res.reason else "")
+            level = "INFO" if first or MODE_RANK[res.mode] == 0 or res.mode == MODE_INIT else "WARN"
+            self._event(t, level, msg)
             if self.recorder:
                 self.recorder.state(t, "runtime/mode", MODE_NAMES[res.mode])
-                self.recorder.text(t, "runtime/events", msg, level="WARN" if active else "INFO")
 
     def _task_transmit(self, k: int, t: float) -> None:
         res = self._last_gate
@@ -243,58 +313,99 @@ class RuntimeNode:
         self._record(k, t, self._est, self._driver, self._last_out, self._last_gate)
         self.tick_exec.append(time.perf_counter() - self._w0)
 
-    def _send_status(self, t, out: ControlOutput, res) -> None:
+    def _send_status(self, t, out: ControlOutput | None, res) -> None:
         # wall-clock figures are not put on the bus in lockstep: they would break bit-identical runs
         solver_us = 0 if self.config.lockstep else min(65535, int(self.solver_time_s * 1e6))
-        values = {"Mode": res.mode, "SolverTime": solver_us, "SolverStatus": out.solver_status,
+        values = {"Mode": res.mode, "SolverTime": solver_us,
+                  "SolverStatus": out.solver_status if out is not None else SOLVER_NOT_RUN,
                   "ControllerId": CONTROLLER_IDS.get(self.controller.name, 15),
-                  "OverrunCount": min(self.overrun_count, 65535)}
+                  "OverrunCount": min(self.overrun_count, 4095)}
         values.update({f: int(res.faults[f]) for f in FAULTS})
         self.send("RUNTIME_STATUS", values, t)
 
-    def send(self, name: str, values: dict, t: float) -> None:
-        msg = self.codec.encode(name, values, timestamp=t)
+    def send(self, name: str, values: dict, t: float) -> bool:
+        """Encode and send; False (counted, not logged as sent, FaultBusError) when it failed."""
+        try:
+            msg = self.codec.encode(name, values, timestamp=t)
+        except EncodeError as exc:          # never sends an out-of-range or non-finite value
+            self.counters.encode_errors += 1
+            self._event(t, "ERROR", f"not sent: {exc}")
+            return False
         self.last_tx[name] = values
         if self.bus is not None:
             try:
                 self.bus.send(msg)
-                self.counters.frames_tx += 1
-            except can.CanError as exc:
+            except (can.CanError, OSError) as exc:
                 self.counters.tx_errors += 1
-                log.warning("send %s failed: %s", name, exc)
+                self._bus_error(t, f"send {name} failed: {exc}")
+                return False
+            self.counters.frames_tx += 1
         if self.buslog:
             self.buslog.write(msg, t, rx=False)
+        return True
+
+    def _bus_error(self, t: float, text: str | None) -> None:
+        if t > self._bus_error_until and text:
+            self._event(t, "WARN", text)
+        self._bus_error_until = t + self.config.bus_error_hold_s
+
+    def _event(self, t: float, level: str, text: str) -> None:
+        if text == self._last_event:          # the same event tick after tick: once, until something changes
+            self._event_repeats += 1
+            return
+        if self._event_repeats:
+            n, self._event_repeats = self._event_repeats, 0
+            self._event(t, "INFO", f"(the event before repeated {n} more times)")
+        self._last_event = text
+        (log.info if level == "INFO" else log.warning)("t=%.2f s: %s", t, text)
+        if len(self.counters.events) < 1000:
+            self.counters.events.append((round(t, 6), level, text))
+        if self.recorder:
+            self.recorder.text(t, "runtime/events", text, level=level)
 
     def _log_rx(self, msg, t) -> None:
         if self.buslog:
             self.buslog.write(msg, t, rx=True)
 
-    def _record(self, k, t, est, driver, out: ControlOutput, res) -> None:
+    def _record(self, k, t, est, driver, out: ControlOutput | None, res) -> None:
         row = {"tick": k, "t_s": t, "speed_mps": est.speed_mps, "distance_m": est.distance_m}
         for i, w in enumerate(("FL", "FR", "RL", "RR")):
             row[f"slip_ratio_{w}"] = est.slip_ratio[i]
             row[f"wheel_speed_{w}_rad_s"] = est.wheel_speed_rad_s[i]
+        c_torque = out.motor_torque_Nm if out is not None else float("nan")
+        c_brake = out.brake_pressure_bar if out is not None else float("nan")
         row.update(yaw_rate_rad_s=est.yaw_rate_rad_s, sideslip_rad=est.sideslip_rad, ax_mps2=est.ax_mps2,
                    ay_mps2=est.ay_mps2, road_wheel_angle_rad=est.road_wheel_angle_rad,
                    motor_torque_actual_Nm=est.motor_torque_Nm, brake_pressure_actual_bar=est.brake_pressure_bar,
                    driver_torque_Nm=driver.motor_torque_Nm, driver_brake_pedal_pct=driver.brake_pedal_pct,
-                   controller_torque_Nm=out.motor_torque_Nm if math.isfinite(out.motor_torque_Nm) else float("nan"),
-                   controller_brake_bar=out.brake_pressure_bar if math.isfinite(out.brake_pressure_bar) else float("nan"),
+                   controller_torque_Nm=c_torque if math.isfinite(c_torque) else float("nan"),
+                   controller_brake_bar=c_brake if math.isfinite(c_brake) else float("nan"),
                    torque_request_Nm=res.motor_torque_Nm, brake_request_bar=res.brake_pressure_bar,
-                   mode=res.mode, solver_status=out.solver_status, inputs_valid=all(est.valid.values()),
+                   mode=res.mode, solver_status=out.solver_status if out is not None else SOLVER_NOT_RUN,
+                   inputs_valid=all(est.valid.values()), inputs_fresh=self.health.inputs_fresh,
+                   fault_bits=sum(1 << i for i, f in enumerate(FAULTS) if res.faults[f]),
                    mu_here=float(self.friction.mu_at(est.distance_m)[0]) if self.friction else float("nan"))
-        for key, value in out.info.items():
-            row[f"info_{key}"] = value
+        if out is not None:
+            for key, value in out.info.items():
+                row[f"info_{key}"] = value
         self.trace.append(row)
         if self.recorder:
-            self.recorder.runtime_tick(self, t, est, driver, out, res, row)
+            self.recorder.runtime_tick(self, t, est, driver, out or self._empty_out, res, row)
+
+    _empty_out = ControlOutput(float("nan"), float("nan"), SOLVER_NOT_RUN)
 
     # ---------------------------------------------------------------- summary
     def summary(self) -> dict:
         t = self.monitor.totals()
-        return {"ticks": self.counters.ticks, "frames_rx": self.counters.frames_rx,
-                "frames_tx": self.counters.frames_tx, "frames_rejected": self.monitor.rejected,
-                "rx": t, "solver_failures": self.counters.solver_failures,
-                "fallback_entries": self.gate.fallback_entries, "lockstep_gaps": self.counters.lockstep_gaps,
-                "mode_changes": list(self.counters.mode_changes), "overruns": self.overrun_count,
+        c = self.counters
+        return {"ticks": c.ticks, "frames_rx": c.frames_rx, "frames_tx": c.frames_tx,
+                "frames_rejected": self.monitor.rejected, "tx_errors": c.tx_errors,
+                "encode_errors": c.encode_errors, "task_errors": c.task_errors,
+                "rx": t, "solver_failures": c.solver_failures,
+                "fallback_entries": self.gate.fallback_entries, "lockstep_gaps": c.lockstep_gaps,
+                "duplicate_ticks": c.duplicate_ticks, "mode_changes": list(c.mode_changes),
+                "ticks_in_mode": dict(self.gate.ticks_in), "deepest_mode": MODE_NAMES[self.gate.deepest],
+                "fault_ticks": dict(self.gate.fault_counts), "overruns": self.overrun_count,
+                "bus_failures": getattr(self.bus, "failures", 0), "bus_reopens": getattr(self.bus, "reopens", 0),
+                "events": list(c.events),
                 "invalid_transitions": {h.name: h.invalid_transitions for h in self.monitor.health.values()}}

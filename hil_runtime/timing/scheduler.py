@@ -41,10 +41,14 @@ class Scheduler:
 
     stats_window: samples kept for percentiles. warn_interval_s: overrun warnings (logger
     "hil_runtime.timing") are emitted at most once per this interval of the clock's time.
+    on_error: called as on_error(task_name, tick, exception) when a task raises; the other tasks
+    of the tick still run (None: the exception propagates).
     """
 
-    def __init__(self, clock: Clock, stats_window: int = 4096, warn_interval_s: float = 1.0):
+    def __init__(self, clock: Clock, stats_window: int = 4096, warn_interval_s: float = 1.0,
+                 on_error: Callable[[str, int, Exception], None] | None = None):
         self.clock = clock
+        self.on_error = on_error
         self.stats = SchedulerStats(stats_window)
         self.warn_interval_ns = round(warn_interval_s * 1e9)
         self._tasks: list[Task] = []
@@ -165,7 +169,13 @@ class Scheduler:
             if tick % task.period_ticks != task.phase_ticks:
                 continue
             t0 = now()
-            task.fn(tick, t_s)
+            if self.on_error is None:
+                task.fn(tick, t_s)
+            else:
+                try:
+                    task.fn(tick, t_s)
+                except Exception as exc:  # noqa: BLE001 - a guarded task: reported, the loop goes on
+                    self.on_error(task.name, tick, exc)
             record(task.name, (now() - t0) / 1e3)
             ran.append(task.name)
         return tuple(ran)

@@ -1,0 +1,241 @@
+"""`hil faults [SET]`: a matrix of injected faults on one scenario, one lockstep run per row.
+
+A set file (``configs/faults/*.yaml``) names the scenario, the controller, a default fault window
+and the rows (each a ``faults:`` list). Every row runs over the real bus path (the simulated ECU's
+frames through the fault-injecting bus, the runtime's receive monitor and safety gate) and gives:
+fault | detected | first flag (ticks after the fault start) | deepest tier | ticks to ACTIVE after
+the fault | peak slip (traction) or lane / V - V_max (braking) | max request step at a tier change
+| bad frames sent (decoded from the bus log: non-finite or outside the DBC range) | crash.
+The table goes to the terminal and, as Markdown and CSV, into the run folder.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from ..canio.protocol import Protocol
+from ..config.loader import ConfigError, from_dict, load_yaml
+from ..paths import resolve_config
+from ..safety.gate import MODE_ACTIVE, MODE_INIT, MODE_NAMES, MODE_RANK
+
+_WINDOW_KEYS = ("start_s", "end_s")
+
+
+@dataclass(frozen=True)
+class FaultRow:
+    name: str
+    faults: list[dict[str, Any]] = field(default_factory=list)
+    controller: str | None = None        # default: the set's controller
+
+
+@dataclass(frozen=True)
+class FaultSet:
+    scenario: str
+    controller: str
+    rows: list[FaultRow]
+    description: str = ""
+    start_s: float = 1.0                  # default fault window [s] for faults that give none
+    end_s: float | None = None
+    duration_s: float | None = None       # shorter than the scenario's (None: the scenario's)
+    quick: list[str] = field(default_factory=list)   # row names of the --quick subset
+    source: str = ""
+
+
+def load_fault_set(path) -> FaultSet:
+    p = resolve_config(path, "faults")
+    fs = from_dict(FaultSet, load_yaml(p), source=str(p))
+    names = [r.name for r in fs.rows]
+    for i, q in enumerate(fs.quick):
+        if q not in names:
+            raise ConfigError(str(p), f"quick[{i}]", f"no row named {q!r}")
+    return replace(fs, source=str(p))
+
+
+def _with_window(faults: list[dict], fs: FaultSet) -> list[dict]:
+    out = []
+    for f in faults:
+        f = dict(f)
+        f.setdefault("start_s", fs.start_s)
+        if fs.end_s is not None and f.get("type") not in ("duplicate", "counter_skip", "interface_down"):
+            f.setdefault("end_s", fs.end_s)
+        out.append(f)
+    return out
+
+
+def bad_frames_sent(bus_log: Path, protocol: Protocol, sender: str = "HIL_RUNTIME") -> int:
+    """Frames ``sender`` wrote to the log whose decoded values are non-finite or outside the DBC range."""
+    own = {m.frame_id: m for m in protocol.sent_by(sender)}
+    bad = 0
+    for msg in can.LogReader(str(bus_log)):
+        spec = own.get(msg.arbitration_id)
+        if spec is None or msg.is_rx:
+            continue
+        try:
+            values = spec.message.decode(bytes(msg.data), decode_choices=False)
+        except Exception:  # noqa: BLE001 - an undecodable frame is a bad frame
+            bad += 1
+            continue
+        for s in spec.signals:
+            v = values[s.name]
+            if not math.isfinite(v) or (s.minimum is not None and not s.minimum - 1e-9 <= v <= s.maximum + 1e-9):
+                bad += 1
+                break
+    return bad
+
+
+def sent_requests(bus_log: Path, protocol: Protocol) -> list[tuple]:
+    """(timestamp, id, data) of every frame the runtime sent, in order (for bit-identity)."""
+    own = {m.frame_id for m in protocol.sent_by("HIL_RUNTIME")}
+    return [(round(m.timestamp, 6), m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(bus_log))
+            if m.arbitration_id in own and not m.is_rx]
+
+
+def _window_ticks(faults: list[dict], tick_s: float, n: int) -> tuple[int, int]:
+    starts = [f.get("start_s", 0.0) for f in faults]
+    ends = [f.get("end_s") if f.get("end_s") is not None else
+            (f.get("start_s", 0.0) + f.get("duration_s", 0.0) if f.get("type") == "interface_down" else None)
+            for f in faults]
+    k0 = int(round(min(starts) / tick_s)) if starts else 0
+    k1 = n if any(e is None for e in ends) or not ends else int(round(max(ends) / tick_s))
+    if any(f.get("type") in ("duplicate", "counter_skip") and f.get("end_s") is None for f in faults):
+        k1 = min(n, k0 + 1)
+    return k0, min(k1, n)
+
+
+def row_metrics(res, row_faults: list[dict], kind: str, clean_requests=None, protocol=None) -> dict:
+    rt = res.runtime
+    mode = rt["mode"].astype(int)
+    n = len(mode)
+    k0, k1 = _window_ticks(row_faults, res.scenario.tick_s, n) if row_faults else (0, n)
+    s = res.summary
+    rts = s["runtime"]
+    started = np.flatnonzero(mode != MODE_INIT)
+    k_on = int(started[0]) if started.size else n          # INIT at the start is not a fault
+    k0 = max(k0, k_on) if row_faults else k_on
+    flagged = (mode != MODE_ACTIVE) | (rt["fault_bits"] != 0)
+    first = np.flatnonzero(flagged[k0:]) if row_faults else np.zeros(0, int)
+    after = mode[k1:]
+    seen = mode[k0:]
+    deepest = MODE_NAMES[int(seen[int(np.argmax([MODE_RANK[m] for m in seen]))])] if seen.size else "INIT"
+    to_active = None
+    if row_faults and k1 < n:
+        ok = np.flatnonzero(after == MODE_ACTIVE)
+        to_active = int(ok[0]) if ok.size else None
+    tq = rt["torque_request_Nm"]
+    steps = np.abs(np.diff(tq))
+    change = [int(i) for i in np.flatnonzero(mode[1:] != mode[:-1]) if i >= k_on]
+    near = sorted({i + d for i in change for d in range(0, 3) if i + d < len(steps)})
+    counted = rts["rx"]
+    detected = bool(first.size) or any(counted.get(k, 0) for k in
+                                       ("repeated", "lost", "counter_errors", "crc_errors", "wrong_length",
+                                        "decode_errors", "timeouts", "unknown_ids", "error_frames"))
+    out = {"detected": detected, "first_flag_ticks": int(first[0]) if first.size else None,
+           "deepest_tier": deepest, "ticks_to_active": to_active,
+           "max_step_at_change_Nm": float(steps[near].max()) if near else 0.0,
+           "bad_frames_sent": bad_frames_sent(res.files["bus_log"], protocol),
+           "crash": s["exit_reason"] != "completed", "exit_reason": s["exit_reason"],
+           "ticks_in_mode": rts["ticks_in_mode"]}
+    m = s.get("metrics", {})
+    if kind == "traction":
+        out["peak_slip"] = m.get("peak_front_slip_after_drop", float("nan"))
+    else:
+        out["left_lane"] = m.get("left_lane")
+        out["max_V_minus_Vmax_mps"] = m.get("max_V_minus_Vmax_course_mps", float("nan"))
+        out["max_lateral_deviation_m"] = m.get("max_lateral_deviation_m", float("nan"))
+    if clean_requests is not None:
+        out["requests_equal_clean"] = sent_requests(res.files["bus_log"], protocol) == clean_requests
+    return out
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return "–" if not math.isfinite(v) else (f"{v:.3f}" if abs(v) < 10 else f"{v:.0f}")
+    return str(v)
+
+
+def format_table(rows: list[dict], kind: str, markdown: bool = False) -> str:
+    cols = ["fault", "detected", "first flag (ticks)", "deepest tier", "ticks to ACTIVE after"]
+    cols += ["peak slip"] if kind == "traction" else ["left lane", "V - V_max [m/s]"]
+    cols += ["max step at tier change [Nm]", "requests = clean", "bad frames sent", "crash"]
+    keys = ["name", "detected", "first_flag_ticks", "deepest_tier", "ticks_to_active"]
+    keys += ["peak_slip"] if kind == "traction" else ["left_lane", "max_V_minus_Vmax_mps"]
+    keys += ["max_step_at_change_Nm", "requests_equal_clean", "bad_frames_sent", "crash"]
+    table = [[_fmt(r.get(k)) for k in keys] for r in rows]
+    if markdown:
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        return "\n".join(lines + ["| " + " | ".join(t) + " |" for t in table])
+    w = [max(len(c), *(len(t[i]) for t in table)) for i, c in enumerate(cols)]
+    lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(cols))]
+    lines += ["  ".join(t[i].ljust(w[i]) for i in range(len(cols))) for t in table]
+    return "\n".join(lines)
+
+
+def run_fault_set(set_file, out: Path, quick: bool = False, progress=print) -> list[dict]:
+    from ..config.scenario import load_scenario
+    from ..session import run_lockstep
+    fs = load_fault_set(set_file)
+    overrides = {"duration_s": fs.duration_s} if fs.duration_s else {}
+    sc = load_scenario(fs.scenario, **overrides)
+    protocol = Protocol.load()
+    rows = [r for r in fs.rows if not quick or not fs.quick or r.name in fs.quick]
+    progress(f"hil faults: {len(rows)} runs of {sc.name} with {fs.controller} ({fs.source}); folder {out}")
+    clean = None
+    results = []
+    for i, row in enumerate(rows):
+        faults = _with_window(row.faults, fs)
+        controller = row.controller or fs.controller
+        t0 = time.perf_counter()
+        res = run_lockstep(replace(sc, faults=faults), controller, out / f"{i:02d}_{_slug(row.name)}")
+        metrics = row_metrics(res, faults, sc.kind, clean, protocol)
+        if not faults and controller == fs.controller and clean is None:
+            clean = sent_requests(res.files["bus_log"], protocol)
+            metrics["requests_equal_clean"] = True
+        metrics.update(name=row.name, controller=controller, wall_s=time.perf_counter() - t0,
+                       faults=faults, injected=res.summary["sim"].get("faults", {}))
+        results.append(metrics)
+        key = "peak_slip" if sc.kind == "traction" else "max_lateral_deviation_m"
+        progress(f"  [{i + 1}/{len(rows)}] {row.name}: deepest {metrics['deepest_tier']}, {key} "
+                 f"{_fmt(metrics.get(key))}, {metrics['wall_s']:.1f} s")
+    text = format_table(results, sc.kind)
+    progress("\n" + text)
+    (out / "faults.md").write_text(f"# {fs.description or sc.name}: {fs.controller}\n\n"
+                                   + format_table(results, sc.kind, markdown=True) + "\n")
+    with open(out / "faults.csv", "w", newline="") as fh:
+        keys = [k for k in results[0] if k not in ("faults", "injected", "ticks_in_mode")]
+        wr = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        wr.writeheader()
+        wr.writerows(results)
+    progress(f"table: {out / 'faults.md'}, {out / 'faults.csv'}; runs in {out}")
+    return results
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name.lower()).strip("_")[:40]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("faults", help="run a fault-injection matrix on a scenario and print the table")
+    p.add_argument("set_file", nargs="?", default="mu_step_pre_nmpc",
+                   help="a fault set in configs/faults (default: mu_step_pre_nmpc; also u_turn_dt_nmpc)")
+    p.add_argument("--quick", action="store_true", help="only the set's quick rows")
+    p.add_argument("--out", help="output folder (default: runs/<timestamp>_faults_<set>)")
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args) -> int:
+    from ..paths import new_run_dir
+    out = Path(args.out) if args.out else new_run_dir(f"faults_{Path(args.set_file).stem}")
+    out.mkdir(parents=True, exist_ok=True)
+    rows = run_fault_set(args.set_file, out, quick=args.quick)
+    return 1 if any(r["crash"] or r["bad_frames_sent"] for r in rows) else 0

@@ -1,0 +1,28 @@
+"""Quasi-static axle loads: static share plus longitudinal load transfer (pure functions)."""
+from __future__ import annotations
+
+from ..config.vehicle import VehicleParams
+from .constants import G_MPS2
+
+
+def axle_loads_N(veh: VehicleParams, ax_mps2: float = 0.0) -> tuple[float, float]:
+    """(front axle, rear axle) vertical load [N] at longitudinal acceleration ``ax_mps2``;
+    each stays within [0, m g] (a wheel cannot pull the road)."""
+    c = veh.chassis
+    L = c.wheelbase_m
+    weight = c.mass_kg * G_MPS2
+    transfer = c.mass_kg * ax_mps2 * c.cog_height_m / L
+    front = min(max(weight * c.cog_to_rear_axle_m / L - transfer, 0.0), weight)
+    return front, weight - front
+
+
+def driven_axle_load_N(veh: VehicleParams, ax_mps2: float = 0.0) -> float:
+    """Vertical load on the driven axle [N]."""
+    front, rear = axle_loads_N(veh, ax_mps2)
+    return front if veh.driveline.driven_axle == "front" else rear
+
+
+def grip_limited_motor_torque_Nm(veh: VehicleParams, mu: float, ax_mps2: float = 0.0) -> float:
+    """Motor torque [Nm] whose drive force equals mu x the driven axle's load (open differential,
+    equal side loads): what the tyres can transmit at friction ``mu``."""
+    return mu * driven_axle_load_N(veh, ax_mps2) * veh.wheel.radius_m / veh.driveline.gear_ratio

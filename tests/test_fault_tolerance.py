@@ -1,0 +1,199 @@
+"""Fail-operational rules through the real bus path: lockstep sync faults, a bus that fails and comes
+back, the simulated ECU integrating missed real-time ticks, every exit writing the run, and the
+`hil faults` matrices (issue 11's numbers)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from hil_runtime.canio.codec import Codec
+from hil_runtime.canio.protocol import Protocol
+from hil_runtime.canio.resilient import ResilientBus
+from hil_runtime.config.scenario import load_scenario
+from hil_runtime.faults.matrix import bad_frames_sent, run_fault_set
+from hil_runtime.runtime.build import build_runtime
+from hil_runtime.safety.gate import FAULTS, MODE_NAMES
+from hil_runtime.canio.buslog import BusLog
+from sim_ecu.build import build_sim
+
+ROOT = Path(__file__).resolve().parents[1]
+BUS_BIT = 1 << FAULTS.index("FaultBusError")
+LOCKSTEP_BIT = 1 << FAULTS.index("FaultLockstep")
+
+
+def hil(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "hil_runtime.cli", *args], capture_output=True, text=True,
+                          cwd=ROOT, **kw)
+
+
+def test_duplicated_and_stale_sim_ticks_are_ignored_and_counted(tmp_path):
+    sc = load_scenario("mu_step", duration_s=0.5)
+    codec = Codec(Protocol.load())
+    ch = f"sync-{id(tmp_path)}"
+    with can.Bus(interface="virtual", channel=ch) as sb, can.Bus(interface="virtual", channel=ch) as rb, \
+            can.Bus(interface="virtual", channel=ch) as evil:
+        rt = build_runtime(sc, "passive", bus=rb)
+        sim = build_sim(sc, bus=sb)
+        for k in range(50):
+            sim.begin_tick(k)
+            if k in (20, 30):          # SIM_TICK of the tick before, again (duplicate), and an old one (stale)
+                evil.send(codec.encode("SIM_TICK", {"TickIndex": k - 1, "SimTime": 0.0}))
+                evil.send(codec.encode("SIM_TICK", {"TickIndex": 3, "SimTime": 0.0}))
+            while (m := rb.recv(0.0)) is not None:
+                rt.handle(m)
+            sim.end_tick(k)
+        s = rt.summary()
+    assert s["duplicate_ticks"] == 4 and s["lockstep_gaps"] == 0 and s["ticks"] == 50
+    assert sim.summary()["lost_acks"] == []
+
+
+def test_a_bus_that_fails_and_returns_is_a_bus_fault_not_a_crash(tmp_path):
+    """The runtime's interface closes under it: its sends fail (counted, not logged as sent,
+    FaultBusError), the bus is reopened by itself and the run goes on."""
+    sc = replace(load_scenario("mu_step", duration_s=1.0), lockstep_ack_timeout_s=0.05)
+    ch = f"flaky-{id(tmp_path)}"
+    opened = []
+
+    def opener():
+        opened.append(can.Bus(interface="virtual", channel=ch))
+        return opened[-1]
+
+    log = BusLog(tmp_path / "bus.log")
+    with can.Bus(interface="virtual", channel=ch) as sb:
+        rb = ResilientBus(opener, retry_s=0.0)
+        rt = build_runtime(sc, "pre_nmpc", bus=rb, buslog=log)
+        sim = build_sim(sc, bus=sb)
+        for k in range(100):
+            sim.begin_tick(k)
+            frames = []
+            while (m := rb.recv(0.0)) is not None:
+                frames.append(m)
+            if k == 40:
+                rb.bus.shutdown()             # the interface is gone before the runtime answers
+            for m in frames:
+                rt.handle(m)
+            sim.end_tick(k)
+        rb.shutdown()
+    log.close()
+    s = rt.summary()
+    tr = rt.trace.arrays()
+    assert s["tx_errors"] >= 1 and rb.reopens >= 1 and s["bus_failures"] >= 1
+    bits = tr["fault_bits"].astype(int)
+    assert np.any(bits[35:60] & BUS_BIT)
+    assert bits[-1] & BUS_BIT == 0 and MODE_NAMES[int(tr["mode"][-1])] == "ACTIVE"
+    logged_tx = sum(1 for m in can.LogReader(str(tmp_path / "bus.log")) if not m.is_rx)
+    assert logged_tx == s["frames_tx"]                # a frame that failed is not in the log as sent
+    assert bad_frames_sent(tmp_path / "bus.log", Protocol.load()) == 0
+
+
+def test_realtime_sim_integrates_the_ticks_it_missed(tmp_path):
+    sc = load_scenario("mu_step", duration_s=1.0)
+    with can.Bus(interface="virtual", channel=f"rt-{id(tmp_path)}") as sb:
+        sim = build_sim(sc, bus=sb, lockstep=False)
+        for k in (0, 1, 2, 7, 8, 20):            # the scheduler skipped 3-6 and 9-19
+            sim.begin_tick(k)
+            sim.end_tick(k)
+        sim.finish(30)
+    assert sim.plant.t_s == pytest.approx(30 * sc.tick_s)
+    assert sim.counters.missed_ticks == 30 - 6 and sim.counters.ticks == 6
+
+
+def test_run_without_a_simulator_says_what_it_waits_for_and_gives_up(tmp_path):
+    r = hil("run", "mu_step", "--controller", "passive", "-i", "virtual", "-c", f"nobody-{id(tmp_path)}",
+            "--wait-s", "1", "--out", str(tmp_path), timeout=120)
+    assert "waiting for SIM_TICK 0 from the simulator" in r.stdout
+    assert r.returncode == 1, r.stdout + r.stderr
+    summary = json.loads((tmp_path / "run_summary.json").read_text())
+    assert "no SIM_TICK from a simulator" in summary["exit_reason"] and summary["ticks"] == 0
+    assert (tmp_path / "bus.log").exists() and (tmp_path / "runtime_trace.npz").exists()
+    assert "Traceback" not in r.stderr
+
+
+def test_sigint_ends_the_demo_with_its_files_written_and_exit_130(tmp_path):
+    p = subprocess.Popen([sys.executable, "-m", "hil_runtime.cli", "demo", "mu_step", "--controller", "passive",
+                          "--no-baseline", "--duration-s", "300", "--out", str(tmp_path)],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (tmp_path / "bus.log").exists() or (tmp_path / "bus.log").stat().st_size < 200_000:
+        assert time.monotonic() < deadline and p.poll() is None, p.communicate()
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, out + err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["exit_reason"] == "interrupted: SIGINT"
+    assert 0 < summary["runtime"]["ticks"] < 30000
+    n = sum(1 for _ in can.LogReader(str(tmp_path / "bus.log")))
+    assert n > 1000                                       # the bus log is complete and readable
+    from rerun.chunk import RrdReader
+    entities = {c.entity_path for c in RrdReader(str(tmp_path / "recording.rrd")).stream().to_chunks()}
+    assert any(e.startswith("/runtime/") for e in entities) and "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_fault_matrix_traction_mu_step_pre_nmpc(tmp_path):
+    rows = {r["name"]: r for r in run_fault_set("mu_step_pre_nmpc", tmp_path, progress=lambda *a: None)}
+    assert (tmp_path / "faults.md").exists() and (tmp_path / "faults.csv").exists()
+    assert rows["passive (no fault)"]["peak_slip"] > 0.6
+    clean = rows["clean"]
+    assert clean["peak_slip"] < 0.05 and clean["deepest_tier"] == "ACTIVE"
+    assert rows["foreign traffic 1000 frames/s (whole run)"]["requests_equal_clean"] is True
+    tolerated = [f"drop 10 % seed {i}" for i in range(1, 6)] + ["one duplicated frame", "counter skip by 2"]
+    for name in tolerated:
+        r = rows[name]
+        assert r["peak_slip"] < 0.05, (name, r)
+        assert r["deepest_tier"] in ("ACTIVE", "DEGRADED"), (name, r)
+    degraded = ["drop 50 %", "silence 0.5 s", "CRC burst 100 ms", "DLC burst 100 ms", "out-of-range burst 100 ms",
+                "solver failure 200 ms", "solver exception 200 ms", "NaN plan 200 ms"]
+    for name in degraded:
+        r = rows[name]
+        assert r["peak_slip"] < 0.15, (name, r)
+        assert r["ticks_to_active"] is not None and r["ticks_to_active"] <= 5, (name, r)
+        assert r["max_step_at_change_Nm"] <= 2000.0 * 0.01 + 1e-6 or r["deepest_tier"] == "DEGRADED", (name, r)
+    for name, r in rows.items():
+        assert not r["crash"] and r["bad_frames_sent"] == 0, (name, r)
+
+
+@pytest.mark.slow
+def test_fault_matrix_braking_u_turn_dt_nmpc_stays_in_the_lane(tmp_path):
+    rows = run_fault_set("u_turn_dt_nmpc", tmp_path, progress=lambda *a: None)
+    for r in rows:
+        assert r["left_lane"] is False, r
+        assert not r["crash"] and r["bad_frames_sent"] == 0, r
+
+
+def test_fault_set_errors_name_the_file_and_key(tmp_path):
+    from hil_runtime.config.loader import ConfigError
+    from hil_runtime.faults.matrix import load_fault_set
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scenario: mu_step\ncontroller: pre_nmpc\nrows: [{name: a, faults: []}]\nquick: [b]\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml.*quick\[0\].*no row named 'b'"):
+        load_fault_set(bad)
+    sc = replace(load_scenario("mu_step", duration_s=0.1), faults=[{"type": "dorp", "message": "WHEEL_SPEEDS_FRONT"}])
+    with pytest.raises(ConfigError, match="faults\\[0\\].type.*drop"):
+        build_runtime(sc, "passive")
+
+
+@pytest.mark.parametrize("sig, code, reason", [(signal.SIGINT, 130, "interrupted: SIGINT"),
+                                               (signal.SIGTERM, 143, "terminated: SIGTERM")])
+def test_a_signal_while_hil_run_waits_writes_the_run_with_its_exit_code(tmp_path, sig, code, reason):
+    p = subprocess.Popen([sys.executable, "-m", "hil_runtime.cli", "run", "mu_step", "--controller", "passive",
+                          "-i", "virtual", "-c", f"alone-{id(tmp_path)}", "--out", str(tmp_path)],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = ""
+    while "waiting for SIM_TICK" not in line:
+        line = p.stdout.readline()
+        assert line or p.poll() is None, p.communicate()
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == code, out + err
+    assert json.loads((tmp_path / "run_summary.json").read_text())["exit_reason"] == reason
+    assert "Traceback" not in err
