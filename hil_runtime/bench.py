@@ -56,21 +56,120 @@ def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 2) ->
           f"{extra_p99:.1f} us at p99 ({100 * extra_p99 / 1e4:.2f} %); target < 5 %")
 
 
-def _tool(name: str) -> None:
-    """Run a script from the checkout's tools/ folder (not installed with the package)."""
-    import runpy
-    path = Path(__file__).resolve().parent.parent / "tools" / name
-    if not path.exists():
-        print(f"{name}: run it from a checkout of the repository (python tools/{name})")
-        return
-    import sys
-    argv, sys.argv = sys.argv, [str(path)]
-    try:
-        runpy.run_path(str(path), run_name="__main__")
-    except SystemExit:
-        pass
-    finally:
-        sys.argv = argv
+def make_frames(protocol, n: int, seed: int = 1):
+    """A realistic stream: the runtime's cyclic sensor frames in cycle order with varying values."""
+    import random
+
+    from .canio.codec import Codec
+    rng = random.Random(seed)
+    codec = Codec(protocol)
+    names = [m.name for m in protocol.messages if "HIL_RUNTIME" in m.receivers and m.send_type == "Cyclic"]
+    frames = []
+    while len(frames) < n:
+        for name in names:
+            values = {s.name: (round(rng.uniform(s.minimum, s.maximum) * 0.5 / s.scale) * s.scale
+                               if s.choices is None else s.minimum) for s in protocol[name].payload_signals}
+            frames.append(codec.encode(name, values))
+    return frames[:n]
+
+
+def bench_codec(frames: int = 20000, repeats: int = 7) -> None:
+    """Checked receive path (length, E2E CRC, counter, decode, range) vs raw cantools decode, frames/s."""
+    from .canio.monitor import ReceiveMonitor
+    from .canio.protocol import Protocol
+    protocol = Protocol.load()
+    stream = make_frames(protocol, frames)
+    ours, raw = [], []
+    for _ in range(repeats):
+        mon = ReceiveMonitor(protocol)   # fresh per repeat: counters are continuous within a repeat
+        t0 = time.perf_counter()
+        ok = sum(mon.process(m, i * 1e-3) is not None for i, m in enumerate(stream))
+        ours.append(len(stream) / (time.perf_counter() - t0))
+        if ok != len(stream):
+            raise RuntimeError(f"{len(stream) - ok} frames rejected in the benchmark stream")
+        t0 = time.perf_counter()
+        for m in stream:
+            protocol.db.decode_message(m.arbitration_id, m.data)
+        raw.append(len(stream) / (time.perf_counter() - t0))
+    mo, mr = statistics.median(ours), statistics.median(raw)
+    print(f"frames per repeat: {len(stream)}, repeats: {repeats}")
+    print(f"checked decode (hil_runtime ReceiveMonitor.process): {mo:10.0f} frames/s  ({1e6 / mo:.2f} us/frame)")
+    print(f"raw cantools decode_message                          : {mr:10.0f} frames/s  ({1e6 / mr:.2f} us/frame)")
+    print(f"ratio ours / raw: {mo / mr:.2f}  (target >= 0.5)")
+
+
+TICK_S = 0.01          # recorder bench: 100 Hz loop
+N_SCALARS = 60
+HORIZON = 20
+
+
+def _recorder_block(rec, seconds: float, t_start: float) -> dict:
+    """Paced 100 Hz loop: a fixed numpy workload, then 60 scalars + 3 series + 1 pose recorded per tick."""
+    import numpy as np
+    n = int(round(seconds / TICK_S))
+    names = [f"runtime/rx/MSG{i // 6}/Signal{i}" for i in range(N_SCALARS)]
+    x_h = np.linspace(0.0, 0.5, HORIZON)    # horizon time [s]
+    x_d = x_h * 20.0                        # distance ahead [m]
+    a = np.random.default_rng(0).standard_normal(2000)
+    out = {m: np.zeros(n) for m in ("rec", "work", "late")}
+    next_wake = time.perf_counter()
+    for k in range(n):
+        next_wake += TICK_S
+        time.sleep(max(0.0, next_wake - time.perf_counter()))
+        out["late"][k] = time.perf_counter() - next_wake
+        t = t_start + k * TICK_S
+        w0 = time.perf_counter()
+        for _ in range(20):
+            float(np.dot(a, a))
+        out["work"][k] = time.perf_counter() - w0
+        values = {p: np.sin(t + i) for i, p in enumerate(names)}
+        pred = np.cos(x_h + t)
+        c0 = time.perf_counter()
+        rec.scalars(t, values)
+        rec.series(t, "runtime/nmpc/pred/slip", x_h, {"FL": pred, "FR": -pred})
+        rec.series(t, "runtime/preview/mu", x_d, {"mu": 0.5 + 0.4 * pred})
+        rec.series(t, "runtime/preview/v_max_mps", x_d, {"v_max": 20 + pred})
+        rec.pose(t, "world/car", 20 * t, 0.0, 0.01 * t, 4.6, 1.8)
+        out["rec"][k] = time.perf_counter() - c0
+    return out
+
+
+def bench_recorder_synthetic(block_s: float = 5.0, blocks: int = 2, out: str | None = None,
+                             flush_period_s: float | None = None) -> None:
+    """Caller-side recorder cost in a paced 100 Hz loop, blocks alternating --rerun off / save."""
+    import os
+
+    import numpy as np
+
+    from .recorder import RerunSink, make_recorder
+    out = out or os.path.join(tempfile.mkdtemp(prefix="bench_rec_"), "bench.rrd")
+    off = make_recorder("off", "bench")
+    kw = {} if flush_period_s is None else {"flush_period_s": flush_period_s}
+    save = make_recorder(RerunSink("save", path=out), "bench", blueprint="traction", **kw)
+    res = {"off": [], "save": []}
+    t0, cpu0 = 0.0, save.stats.background_cpu_s
+    for _ in range(blocks):
+        for name, rec in (("off", off), ("save", save)):
+            res[name].append(_recorder_block(rec, block_s, t0))
+            t0 += block_s
+    save.close()
+    st = save.stats
+    agg = {k: {m: np.concatenate([b[m] for b in v]) * 1e6 for m in ("rec", "work", "late")} for k, v in res.items()}
+    pct = np.percentile
+    print(f"synthetic 100 Hz loop, {blocks} x {block_s:.0f} s per recorder, per tick: {N_SCALARS} scalars, "
+          f"3 series x {HORIZON} pts, 1 pose (us)")
+    print(f"{'recorder':8s} {'calls med':>10s} {'p99':>8s} {'max':>8s} | {'work med':>9s} {'p99':>7s} | "
+          f"{'late med':>9s} {'p99':>7s}")
+    for k in ("off", "save"):
+        r, w, lt = (agg[k][m] for m in ("rec", "work", "late"))
+        print(f"{k:8s} {pct(r, 50):10.1f} {pct(r, 99):8.1f} {r.max():8.1f} | {pct(w, 50):9.1f} {pct(w, 99):7.1f} | "
+              f"{pct(lt, 50):9.1f} {pct(lt, 99):7.1f}")
+    print(f"save sink: {st.samples_dropped} dropped of {st.calls} calls, {st.samples_logged} rows in "
+          f"{st.batches_sent} batches; background thread CPU {(st.background_cpu_s - cpu0) / (blocks * block_s):.1%} "
+          f"of one core; queue high water {st.queue_high_water}; file {os.path.getsize(out) / 1e6:.1f} MB at {out}")
+    share = pct(agg["save"]["rec"], 99) / 1e6 / TICK_S
+    print(f"target: recorder p99 per tick < 5 % of the 10 ms tick -> {'met' if share < 0.05 else 'NOT met'} "
+          f"({share:.2%})")
 
 
 def run_bench(what: str, args) -> int:
@@ -87,9 +186,9 @@ def run_bench(what: str, args) -> int:
         else:
             braking_main()
     elif what == "codec":
-        _tool("bench_codec.py")
+        bench_codec()
     elif what == "recorder":
         bench_recorder_closed_loop()
-        _tool("bench_recorder.py")
+        bench_recorder_synthetic()
     print(f"(benchmark took {time.perf_counter() - t0:.0f} s)")
     return 0

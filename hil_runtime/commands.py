@@ -1,7 +1,13 @@
-"""The `hil` sub-commands beyond `dbc`: demo, sim, run, compare, bench, view."""
+"""The `hil` sub-commands beyond `dbc`, `list`, `completion`: demo, sim, run, compare, bench, view.
+
+Every command that makes a run folder removes it again when it fails before writing anything.
+"""
 from __future__ import annotations
 
+import functools
+import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from .canio.bus import add_bus_arguments
@@ -9,21 +15,66 @@ from .canio.bus import add_bus_arguments
 CONTROLLER_CHOICES = ("passive", "nmpc", "pre_nmpc", "dt_nmpc")
 
 
+class UsageError(ValueError):
+    """A command-line value that does not fit; the message starts with the flag."""
+
+    def __init__(self, flag: str, message: str):
+        self.flag = flag
+        super().__init__(f"{flag}: {message}")
+
+
 def _scenario(args):
+    """(scenario with the command-line overrides, controller, run file); everything is checked
+    here, before anything is built or compiled, and errors name the flag or the file and key."""
+    from .config.loader import ConfigError
     from .config.scenario import load_run_file, load_scenario
-    run = None
-    if getattr(args, "run_file", None):
-        run = load_run_file(args.run_file)
+    from .control.factory import check_controller
+    run = load_run_file(args.run_file) if getattr(args, "run_file", None) else None
     name = args.scenario or (run.scenario if run else "mu_step")
-    overrides = {}
-    delay = args.delay_ms / 1000.0 if getattr(args, "delay_ms", None) is not None else \
-        (run.powertrain_delay_s if run else None)
-    if delay is not None:
-        overrides["powertrain_delay_s"] = delay
-    if getattr(args, "duration_s", None):
-        overrides["duration_s"] = args.duration_s
-    sc = load_scenario(name, **overrides)
-    controller = args.controller or (run.controller if run and run.controller else None) or sc.controller
+    sc = load_scenario(name)
+    overrides, flags = {}, {}
+    delay_ms = getattr(args, "delay_ms", None)
+    if delay_ms is not None:
+        overrides["powertrain_delay_s"] = delay_ms / 1000.0
+        flags["powertrain_delay_s"] = f"--delay-ms {delay_ms:g}"
+    elif run is not None and run.powertrain_delay_s is not None:
+        overrides["powertrain_delay_s"] = run.powertrain_delay_s
+        flags["powertrain_delay_s"] = f"{args.run_file}: powertrain_delay_s"
+    duration = getattr(args, "duration_s", None)
+    if duration is not None:
+        if not (math.isfinite(duration) and duration > 0):
+            raise UsageError(f"--duration-s {duration:g}", "expected a positive duration in seconds "
+                             f"(scenario {sc.name} runs {sc.duration_s:g} s without it)")
+        overrides["duration_s"] = duration
+        flags["duration_s"] = f"--duration-s {duration:g}"
+    if run is not None and (run.safety or run.faults):    # a run file adds its own safety keys and faults
+        from .faults.inject import parse_faults
+        parse_faults(list(run.faults), str(args.run_file))   # errors name the run file
+        overrides["safety"] = {**sc.safety, **run.safety}
+        overrides["faults"] = [*sc.faults, *run.faults]
+    if overrides:
+        sc = replace(sc, **overrides)
+        problem = sc.validate()
+        if problem:
+            key, message = problem
+            if key in flags:
+                raise UsageError(flags[key], f"out of range: {key} {message}")
+            raise ConfigError(sc.source, key, message)
+    if args.controller:
+        controller, where = args.controller, None
+    elif run is not None and run.controller:
+        controller, where = run.controller, (str(args.run_file), "controller")
+    else:
+        controller, where = sc.controller, (sc.source, "controller")
+    try:
+        check_controller(controller, sc.kind, sc.controller_overrides, source=sc.source)
+    except ConfigError as exc:
+        if exc.path != "controller":
+            raise
+        msg = exc.message
+        if where is None:
+            raise UsageError(f"--controller {controller}", f"{msg} (scenario {sc.name})") from None
+        raise ConfigError(where[0], where[1], f"{msg} (scenario {sc.name})") from None
     return sc, controller, run
 
 
@@ -31,9 +82,33 @@ def _out_dir(args, name: str) -> Path:
     from .paths import new_run_dir
     if getattr(args, "out", None):
         p = Path(args.out)
-        p.mkdir(parents=True, exist_ok=True)
+        if not p.exists():
+            p.mkdir(parents=True)
+            _created(args).append(p)
         return p
-    return new_run_dir(name)
+    p = new_run_dir(name)
+    _created(args).append(p)
+    return p
+
+
+def _created(args) -> list:
+    if not hasattr(args, "_created_dirs"):
+        args._created_dirs = []
+    return args._created_dirs
+
+
+def removes_empty_run_dir(fn):
+    """Decorator for command handlers: a run folder the command made and left empty is removed on failure."""
+    @functools.wraps(fn)
+    def wrapper(args):
+        try:
+            return fn(args)
+        except BaseException:
+            from .paths import remove_if_empty
+            for d in _created(args):
+                remove_if_empty(d)
+            raise
+    return wrapper
 
 
 def _add_scenario_args(p, default_controller=None):
@@ -41,27 +116,36 @@ def _add_scenario_args(p, default_controller=None):
                    help="scenario name in configs/scenarios or a YAML path (default: mu_step)")
     p.add_argument("--run-file", help="a run file (configs/runs/*.yaml) picking scenario, controller, bus")
     p.add_argument("--controller", choices=CONTROLLER_CHOICES, default=default_controller,
-                   help="controller (default: the scenario's)")
+                   help="controller (default: the scenario's): passive (any scenario), nmpc and pre_nmpc "
+                        "(traction scenarios), dt_nmpc (braking scenarios)")
     p.add_argument("--delay-ms", type=float, default=None, help="powertrain pure delay [ms] (overrides the scenario)")
     p.add_argument("--duration-s", type=float, default=None, help="simulated duration [s]")
     p.add_argument("--out", help="run folder (default: runs/<timestamp>_<scenario>)")
     p.add_argument("--bus-log", default="bus.log",
                    help="bus log file name in the run folder; the suffix picks the python-can format "
-                        "(.log candump: can.player and cantools decode read it; .asc, .blf, .trc, .csv)")
+                        "(.log candump: can.player and cantools decode read it; .asc, .blf, .trc, .csv, .mf4)")
     p.add_argument("--rerun", default=None,
-                   help="off | save [PATH.rrd] | serve | spawn | connect URL (demo default: save, run/sim: off)")
+                   help="off | save [PATH.rrd] | serve | spawn | connect URL (demo default: save, run/sim: off); "
+                        "serve also saves recording.rrd in the run folder unless --no-save")
+    p.add_argument("--no-save", action="store_true", help="with --rerun serve: do not also save the recording")
     p.add_argument("--recording-id", default=None,
                    help="Rerun recording id: give `hil run` and `hil sim` the same one to get one recording")
 
 
+@removes_empty_run_dir
 def cmd_demo(args) -> int:
     from .session import run_lockstep
     sc, controller, _ = _scenario(args)
     out = _out_dir(args, f"{sc.name}_{controller}")
-    rerun = args.rerun or "save"
+    rerun = _rerun_spec(args, "save")
     print(f"hil demo: scenario {sc.name} ({sc.description}), controller {controller}, lockstep on a virtual bus")
     res = run_lockstep(sc, controller, out, rerun=rerun, bus_log_name=args.bus_log)
     base = None
+    if res.summary["exit_code"]:                 # Ctrl-C / SIGTERM / an error: the files are written
+        from .report import print_summary
+        print_summary(res, None)
+        print(f"run ended: {res.summary['exit_reason']}")
+        return res.summary["exit_code"]
     if controller != "passive" and not args.no_baseline:
         base = run_lockstep(sc, "passive", out / "passive_baseline", rerun="off")
     from .report import print_summary
@@ -87,9 +171,17 @@ def _bus_cfg(args):
     return None
 
 
+def _rerun_spec(args, default: str) -> str:
+    """The --rerun sink spec (RerunSink.parse), with --no-save applied to serve."""
+    spec = args.rerun or default
+    if getattr(args, "no_save", False) and spec.strip().lower().startswith("serve"):
+        spec += " nosave"
+    return spec
+
+
 def _recorder(args, sc, controller, out, role):
     """`--rerun` for the two-process commands (default off); None when off."""
-    spec = args.rerun or "off"
+    spec = _rerun_spec(args, "off")
     if spec == "off":
         return None
     from .recorder.session import make_recorders
@@ -102,26 +194,30 @@ def _recorder(args, sc, controller, out, role):
     return rt if role == "runtime" else truth
 
 
+@removes_empty_run_dir
 def cmd_run(args) -> int:
     from .runtime.app import main_run
     sc, controller, _ = _scenario(args)
     out = _out_dir(args, f"run_{sc.name}_{controller}")
-    main_run(sc, controller, _bus_cfg(args), args, realtime=args.realtime, out_dir=out,
-             duration_s=args.duration_s, bus_log_name=args.bus_log,
-             recorder=_recorder(args, sc, controller, out, "runtime"))
-    return 0
+    summary = main_run(sc, controller, _bus_cfg(args), args, realtime=args.realtime, out_dir=out,
+                       duration_s=args.duration_s, bus_log_name=args.bus_log, wait_s=args.wait_s,
+                       recorder=_recorder(args, sc, controller, out, "runtime"), rt_priority=args.rt_priority,
+                       rt_cpus=args.rt_cpus, rt_no_gc=args.rt_no_gc)
+    return summary["exit_code"]
 
 
+@removes_empty_run_dir
 def cmd_sim(args) -> int:
     from sim_ecu.app import main_sim  # `hil sim` composes the simulator (DESIGN §3)
     sc, controller, _ = _scenario(args)
     out = _out_dir(args, f"sim_{sc.name}")
-    main_sim(sc, _bus_cfg(args), args, realtime=args.realtime, out_dir=out, duration_s=args.duration_s,
-             wait_s=args.wait_s, bus_log_name=args.bus_log,
-             recorder=_recorder(args, sc, controller, out, "truth"))
-    return 0
+    summary = main_sim(sc, _bus_cfg(args), args, realtime=args.realtime, out_dir=out, duration_s=args.duration_s,
+                       wait_s=args.wait_s, bus_log_name=args.bus_log,
+                       recorder=_recorder(args, sc, controller, out, "truth"))
+    return summary["exit_code"]
 
 
+@removes_empty_run_dir
 def cmd_compare(args) -> int:
     from .compare import run_compare
     run_compare(args.set_file, out=_out_dir(args, Path(args.set_file).stem), quick=args.quick)
@@ -149,6 +245,12 @@ def _run(sub):
     p = sub.add_parser("run", help="the runtime on a CAN bus (vcan0, udp_multicast, hardware)")
     _add_scenario_args(p)
     p.add_argument("--realtime", action="store_true", help="wall-clock ticks (default: lockstep with `hil sim`)")
+    p.add_argument("--wait-s", type=float, default=60.0, help="lockstep: wait this long for `hil sim` [s]")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="1-99",
+                   help="real time: SCHED_FIFO priority where the OS permits (reported)")
+    p.add_argument("--rt-cpus", type=lambda s: [int(c) for c in s.split(",")], default=None, metavar="CPU[,CPU]",
+                   help="real time: pin the loop to these CPUs (reported)")
+    p.add_argument("--rt-no-gc", action="store_true", help="real time: no automatic garbage collection during the run")
     add_bus_arguments(p)
     p.set_defaults(func=cmd_run)
 
@@ -184,3 +286,5 @@ def _view(sub):
 
 
 REGISTER = [_demo, _run, _sim, _compare, _bench, _view]
+REGISTER += __import__("hil_runtime.commands_plot", fromlist=["REGISTER"]).REGISTER   # hil plot, hil export
+REGISTER += [__import__("hil_runtime.faults.matrix", fromlist=["register"]).register]   # hil faults

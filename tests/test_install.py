@@ -54,3 +54,23 @@ def test_packages_listed_in_pyproject_cover_every_source_folder():
         pkg = ".".join(init.parent.relative_to(root).parts)
         assert f'"{pkg}"' in listed, f"{pkg} missing from [tool.setuptools] packages"
     _ = shutil
+
+
+def test_bench_codec_runs_from_an_installed_package(tmp_path):
+    r = _hil(["bench", "codec"], tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "ratio ours / raw" in r.stdout and "checkout" not in r.stdout
+
+
+def test_installed_hil_prefers_the_working_directory_configs_and_says_so(tmp_path):
+    (tmp_path / "configs" / "scenarios").mkdir(parents=True)
+    src = configs_dir() / "scenarios" / "mu_step.yaml"
+    data = yaml.safe_load(src.read_text())
+    data["description"] = "edited in ./configs"
+    (tmp_path / "configs" / "scenarios" / "mu_step.yaml").write_text(yaml.safe_dump(data))
+    r = _hil(["list", "scenarios"], tmp_path)
+    assert r.returncode == 0 and "edited in ./configs" in r.stdout and "u_turn" in r.stdout
+    r = _hil(["demo", "mu_step", "--controller", "dt_nmpc"], tmp_path)   # resolves the name, then refuses fast
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"configs from {(tmp_path / 'configs').resolve()} (working directory)" in r.stderr
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())

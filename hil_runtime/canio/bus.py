@@ -3,13 +3,16 @@ own configuration (``~/.canrc`` / ``can.ini``, ``CAN_INTERFACE`` / ``CAN_CHANNEL
 ``CAN_BITRATE``).
 
 CLI arguments are python-can's own (``can.cli.add_bus_arguments``): ``--interface``,
-``--channel``, ``--bitrate``, ``--bus-kwargs`` …, so ``hil`` reads like ``can.logger``.
-Precedence: explicit arguments > YAML bus section > python-can config/environment.
+``--channel``, ``--bitrate``, ``--fd``, ``--data-bitrate``, ``--timing``, ``--bus-kwargs``, and
+the bus is made by python-can's ``can.cli.create_bus_from_namespace``, so ``hil`` reads like
+``can.logger``. Precedence: explicit arguments > YAML bus section > python-can config/environment.
+A bus that cannot be opened raises :class:`BusOpenError`: one line with the arguments and a hint.
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +25,27 @@ from ..config.loader import ConfigError
 # loopback routes the user made (see README)
 UDP_MULTICAST_GROUP_V4 = "239.74.163.2"
 
+# the namespace attributes can.cli.create_bus_from_namespace reads (python-can 4.6)
+NS_KEYS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "can_filters", "timing", "bus_kwargs")
+
+VCAN_SETUP = "sudo modprobe vcan && sudo ip link add dev {ch} type vcan && sudo ip link set up {ch}"
+
+# what each hardware interface needs besides python-can (shown when opening fails)
+DRIVERS = {
+    "kvaser": "Kvaser CANlib (linuxcan / Kvaser drivers)", "pcan": "PEAK PCAN-Basic (libpcanbasic)",
+    "vector": "Vector XL Driver Library (Windows only)", "ixxat": "IXXAT VCI driver",
+    "neovi": "python-ics (pip install python-ics)", "slcan": "pyserial (pip install pyserial)",
+    "serial": "pyserial (pip install pyserial)", "robotell": "pyserial (pip install pyserial)",
+    "seeedstudio": "pyserial (pip install pyserial)", "gs_usb": "pyusb and gs_usb (pip install gs_usb)",
+    "cantact": "cantact (pip install cantact)", "nican": "NI-CAN (Windows only)",
+    "nixnet": "NI-XNET (Windows only)", "canalystii": "canalystii (pip install canalystii)",
+    "systec": "SYS TEC USB-CANmodul driver (Windows)", "etas": "ETAS BOA", "usb2can": "8devices usb2can driver",
+}
+
+
+class BusOpenError(ConnectionError):
+    """The bus could not be opened; the message is one line: the arguments, the cause, a hint."""
+
 
 @dataclass(frozen=True)
 class BusConfig:
@@ -33,49 +57,89 @@ class BusConfig:
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """python-can's bus arguments; ``-i`` shows INTERFACE in the usage line (choices still enforced)."""
     can.cli.add_bus_arguments(parser, filter_arg=False)
+    for action in parser._actions:
+        if action.dest == "interface" and action.choices:
+            action.metavar = "INTERFACE"
+            action.help = " ".join(action.help.split()) + " One of: " + ", ".join(action.choices) + "."
 
 
-def _namespace_has_bus(ns: argparse.Namespace) -> bool:
-    return bool(getattr(ns, "interface", None) or getattr(ns, "channel", None) or getattr(ns, "bus_kwargs", None))
+def bus_call(cfg: BusConfig | None = None, ns: argparse.Namespace | None = None) -> tuple[argparse.Namespace, dict]:
+    """(namespace, keyword arguments) for ``can.cli.create_bus_from_namespace``.
+
+    The namespace holds only the bus arguments given (not None); the keyword arguments are the YAML
+    bus section plus the udp_multicast defaults (private IPv4 group, classic frames). python-can
+    lets the namespace win over the keywords, and its config file / environment fill the rest."""
+    given = {k: getattr(ns, k) for k in NS_KEYS if ns is not None and getattr(ns, k, None) is not None}
+    base: dict[str, Any] = {}
+    if cfg is not None:
+        base.update({k: v for k, v in (("interface", cfg.interface), ("channel", cfg.channel),
+                                        ("bitrate", cfg.bitrate)) if v})
+        base.update(cfg.kwargs)
+    interface = given.get("interface") or given.get("bus_kwargs", {}).get("interface") or base.get("interface")
+    if interface == "udp_multicast":
+        base.setdefault("channel", UDP_MULTICAST_GROUP_V4)
+        base.setdefault("fd", False)
+        base.pop("bitrate", None)     # the run file's default bit rate means nothing to a UDP socket
+    elif interface == "virtual":
+        base.pop("bitrate", None)
+    return argparse.Namespace(**given), base
 
 
 def bus_kwargs(cfg: BusConfig | None = None, ns: argparse.Namespace | None = None) -> dict:
-    """The keyword arguments for ``can.Bus`` after applying the precedence rules."""
-    kw: dict[str, Any] = {}
-    if cfg is not None:
-        if cfg.interface:
-            kw["interface"] = cfg.interface
-        if cfg.channel:
-            kw["channel"] = cfg.channel
-        if cfg.bitrate:
-            kw["bitrate"] = cfg.bitrate
-        kw.update(cfg.kwargs)
-    if ns is not None and _namespace_has_bus(ns):
-        if ns.interface:
-            kw["interface"] = ns.interface
-        if ns.channel:
-            kw["channel"] = ns.channel
-        if getattr(ns, "bitrate", None):
-            kw["bitrate"] = ns.bitrate
-        kw.update(getattr(ns, "bus_kwargs", None) or {})
-    if kw.get("interface") == "udp_multicast":
-        kw.setdefault("channel", UDP_MULTICAST_GROUP_V4)
-        kw.pop("bitrate", None)  # not a CAN controller
-        kw.setdefault("fd", False)
-    if kw.get("interface") == "virtual":
-        kw.pop("bitrate", None)
+    """The keyword arguments ``can.Bus`` gets from :func:`open_bus` (before python-can's config/env)."""
+    space, base = bus_call(cfg, ns)
+    kw: dict[str, Any] = {"single_handle": True, **base}   # as create_bus_from_namespace builds it
+    for key, value in vars(space).items():
+        kw.update(value) if key == "bus_kwargs" else kw.__setitem__(key, value)
     return kw
 
 
 def open_bus(cfg: BusConfig | None = None, ns: argparse.Namespace | None = None) -> can.BusABC:
     """Open the bus; with nothing given, python-can's own config file / environment decides."""
-    kw = bus_kwargs(cfg, ns)   # no interface given: python-can reads its config file / environment
+    space, base = bus_call(cfg, ns)
     try:
-        return can.Bus(**kw)
-    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
-        desc = ", ".join(f"{k}={v!r}" for k, v in kw.items()) or "python-can defaults (config file / environment)"
-        raise ConnectionError(f"cannot open CAN bus ({desc}): {exc}") from exc
+        return can.cli.create_bus_from_namespace(space, **base)
+    except argparse.ArgumentError as exc:     # python-can wraps the interface's own error
+        cause = exc.__cause__ or exc
+        raise BusOpenError(describe_failure(bus_kwargs(cfg, ns), cause)) from cause
+
+
+def _resolved(kw: dict) -> dict:
+    """``kw`` completed by python-can's config file / environment, as can.Bus would see it."""
+    try:
+        return dict(can.util.load_config(config={k: v for k, v in kw.items() if k != "single_handle"}))
+    except Exception:
+        return kw
+
+
+def describe_failure(kw: dict, exc: BaseException) -> str:
+    """One line: what was tried, what failed, what to do."""
+    full = _resolved(kw)
+    iface, ch = full.get("interface"), full.get("channel")
+    shown = ", ".join(f"{k}={v!r}" for k, v in full.items() if k != "single_handle" and v is not None) or \
+        "no arguments (python-can config file / environment)"
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if not iface:
+        hint = (f"no CAN interface given{f' for channel {ch}' if ch else ''}: add -i/--interface "
+                "(e.g. -i socketcan -c vcan0), or set CAN_INTERFACE or python-can's config file")
+    elif isinstance(exc, TypeError) and "required positional argument" in text and "channel" in text:
+        hint = f"-i {iface} needs a channel: add -c/--channel"
+    elif isinstance(exc, TypeError) and "unexpected keyword argument" in text:
+        hint = f"interface {iface} does not take that argument (--bus-kwargs or the run file's bus section)"
+    elif iface == "socketcan" and isinstance(exc, OSError) and exc.errno == errno.EAFNOSUPPORT:
+        hint = ("this kernel has no SocketCAN; use `hil demo` (virtual bus), or udp_multicast inside a "
+                "network namespace (README)")
+    elif iface == "socketcan":
+        c = ch or "vcan0"
+        hint = f"no CAN device {c}? a virtual one: {VCAN_SETUP.format(ch=c)}"
+    elif iface in DRIVERS:
+        hint = f"the {iface} driver/library is missing or no device is connected: needs {DRIVERS[iface]}"
+    else:
+        hint = f"check the {iface} interface's arguments in python-can's documentation"
+    cause = "" if not iface else f"{type(exc).__name__}: {text}; "
+    return f"cannot open CAN bus ({shown}): {cause}{hint}"
 
 
 def describe_bus(bus: can.BusABC) -> str:

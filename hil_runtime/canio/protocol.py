@@ -70,8 +70,11 @@ def _attr(msg, name, definitions):
     attrs = msg.dbc.attributes if msg.dbc else {}
     if name in attrs:
         value = attrs[name].value
-    else:
+    elif name in definitions:
         value = definitions[name].default_value
+    else:   # e.g. a truncated file: the BA_DEF_ section near the end is missing
+        raise ValueError(f"message {msg.name}: no value and no definition (BA_DEF_) of attribute {name!r}; "
+                         "is the DBC complete?")
     definition = definitions.get(name)
     if definition is not None and definition.type_name == "ENUM" and isinstance(value, int):
         value = definition.choices[value]
@@ -128,7 +131,10 @@ def _load_cached(path: str) -> Protocol:
         raise
     except Exception as exc:  # cantools raises several parse error types
         raise ValueError(f"{path}: cannot load DBC: {exc}") from None
-    return Protocol(db, path)
+    try:
+        return Protocol(db, path)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def frame_bits_worst_case(dlc: int, extended: bool = False) -> int:

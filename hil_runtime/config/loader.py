@@ -18,6 +18,7 @@ number came from; the ``source`` text is kept out of the dataclass.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import types
 from pathlib import Path
@@ -35,6 +36,7 @@ class ConfigError(ValueError):
     def __init__(self, source: str, path: str, message: str):
         self.source = str(source)
         self.path = path
+        self.message = message
         super().__init__(f"{source}: {path or '<top>'}: {message}")
 
 
@@ -149,10 +151,10 @@ def from_dict(cls: type, data: Any, *, source: str = "<config>", path: str = "")
         raise ConfigError(source, path, f"expected a mapping ({cls.__name__}), got {data!r}")
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(set(data) - set(fields), key=str)
     if unknown:
-        raise ConfigError(source, _join(path, unknown[0]),
-                          f"unknown key; expected one of: {', '.join(sorted(fields))}")
+        raise ConfigError(source, _join(path, unknown[0]), f"unknown key{did_you_mean(unknown[0], fields)}; "
+                          f"expected one of: {', '.join(sorted(fields))}")
     kwargs = {}
     for name, field in fields.items():
         key_path = _join(path, name)
@@ -171,6 +173,27 @@ def from_dict(cls: type, data: Any, *, source: str = "<config>", path: str = "")
     return obj
 
 
+def did_you_mean(name: Any, choices) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``choices`` (difflib), else ``""``."""
+    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def check_overrides(cls: type, overrides: dict, *, source: str, path: str) -> dict:
+    """``overrides`` (keys of dataclass ``cls``) checked and converted like a config file's keys."""
+    if not isinstance(overrides, dict):
+        raise ConfigError(source, path, f"expected a mapping of {cls.__name__} keys, got {overrides!r}")
+    hints = get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls) if f.init}
+    out = {}
+    for key, value in overrides.items():
+        if key not in fields:
+            raise ConfigError(source, _join(path, key), f"unknown key for {cls.__name__}{did_you_mean(key, fields)}; "
+                              f"expected one of: {', '.join(sorted(fields))}")
+        out[key] = _convert(hints[key], value, source, _join(path, key))
+    return out
+
+
 def load_dataclass(cls: type, path: str | Path, *, key: str = ""):
     """Load ``cls`` from a YAML file (optionally from the sub-mapping ``key``)."""
     data = load_yaml(path)
@@ -181,4 +204,4 @@ def load_dataclass(cls: type, path: str | Path, *, key: str = ""):
     return from_dict(cls, data, source=str(path), path=key)
 
 
-__all__ = ["ConfigError", "load_yaml", "from_dict", "load_dataclass"]
+__all__ = ["ConfigError", "load_yaml", "from_dict", "load_dataclass", "check_overrides", "did_you_mean"]

@@ -6,6 +6,7 @@ changed model or flag recompiles and an unchanged one loads in milliseconds.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
@@ -13,6 +14,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -30,6 +32,33 @@ def cache_dir(override: str | None = None) -> Path:
 
 def compiler_available(compiler: str = "gcc") -> bool:
     return shutil.which(compiler) is not None
+
+
+PROGRESS_EVERY_S = 10.0     # a "still compiling" line this often [s]
+
+
+@contextlib.contextmanager
+def compile_progress(name: str, every_s: float = PROGRESS_EVERY_S, stream=None):
+    """While the body runs, print ``compiling <name>: <elapsed> s`` to stderr every ``every_s``
+    seconds from a background thread, then one line with the total."""
+    stream = stream or sys.stderr
+    done = threading.Event()
+    t0 = time.perf_counter()
+
+    def tick():
+        while not done.wait(every_s):
+            print(f"hil_runtime: compiling {name}: {time.perf_counter() - t0:.0f} s ...", file=stream, flush=True)
+
+    th = threading.Thread(target=tick, name=f"compile-progress-{name}", daemon=True)
+    th.start()
+    try:
+        yield
+    finally:
+        done.set()
+        th.join()
+        el = time.perf_counter() - t0
+        if el >= every_s:
+            print(f"hil_runtime: compiled {name} in {el:.0f} s", file=stream, flush=True)
 
 
 def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=("-O3", "-fPIC", "-shared"),
@@ -57,7 +86,8 @@ def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=("-O3", 
         print(f"hil_runtime: compiling {name} ({kib} KiB of C, {' '.join(cflags)}), once; cached in {out_dir}",
               file=sys.stderr, flush=True)
         t0 = time.perf_counter()
-        res = subprocess.run(cmd, capture_output=True, text=True)
+        with compile_progress(name):
+            res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             raise RuntimeError(f"compiling {c_file} failed: {res.stderr[-2000:]}")
         os.replace(tmp_lib, lib)   # atomic, so concurrent processes never load half a file
@@ -65,4 +95,4 @@ def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=("-O3", 
     return ca.external(name, str(lib))
 
 
-__all__ = ["cache_dir", "compiler_available", "compile_function"]
+__all__ = ["cache_dir", "compiler_available", "compile_function", "compile_progress"]
