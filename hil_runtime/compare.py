@@ -3,15 +3,14 @@ the braking set (``kind: braking``: U-turn and ISO 3888-2 runs, paper Fig. 5, Fi
 
 A set file (``configs/scenarios/mu_step_delay_sweep.yaml``) names a base scenario and the runs:
 controllers x delays_ms x horizons, in ``full`` and a ``quick`` subset. Each run is one
-``run_lockstep``; the table and PNG plots go to ``out``.
+``run_lockstep``; one line per finished run, then the table; the table and the PNG plots
+(``hil_runtime.figures``, shared with `hil plot`) go to ``out``, and their paths are printed.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
-
-import numpy as np
 
 from .config.loader import from_dict, load_yaml
 from .paths import resolve_config
@@ -85,9 +84,23 @@ def format_table(rows) -> str:
     return "\n".join(lines)
 
 
+def _planned_runs(rs: RunSet):
+    """(controller, delay_ms, Horizon) in run order; passive once (it has no horizon)."""
+    return [(c, d, hz) for hz in rs.horizons for d in rs.delays_ms for c in rs.controllers
+            if not (c == "passive" and hz is not rs.horizons[0])]
+
+
+def _report_files(out: Path, pngs) -> None:
+    print(f"table: {out / 'table.txt'}")
+    print("plots: " + (", ".join(str(p) for p in pngs) if pngs else "none"), flush=True)
+
+
 def run_compare(set_file, out: Path, quick: bool = False) -> list[dict]:
-    """Run the set (or its quick subset), print the table, save fig3_*.png / fig4_*.png in out.
+    """Run the set (or its quick subset), one line per finished run, print the table, save
+    table.txt and fig3_N*.png / fig4_N*.png in out and print where they are.
     A set file with ``kind: braking`` goes to ``run_braking_compare`` (``quick`` is ignored)."""
+    from .figures import Run, run_label
+    from .runtime.build import scenario_vehicle
     p = resolve_config(set_file, "scenarios") if not Path(set_file).exists() else Path(set_file)
     if load_yaml(p).get("kind") == "braking":
         return run_braking_compare(p, out)
@@ -95,80 +108,40 @@ def run_compare(set_file, out: Path, quick: bool = False) -> list[dict]:
     rs = cs.quick if (quick and cs.quick is not None) else cs.full
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rows, traces = [], {}
-    for hz in rs.horizons:
-        for d in rs.delays_ms:
-            for c in rs.controllers:
-                if c == "passive" and hz is not rs.horizons[0]:
-                    continue                      # passive has no horizon
-                row, r = run_one(cs, c, d, hz, out)
-                rows.append(row)
-                traces[(c, d, hz.N)] = (r.runtime, r.truth)
+    plan = _planned_runs(rs)
+    print(f"hil compare: {cs.name}, {len(plan)} runs into {out}", flush=True)
+    rows, runs = [], {}
+    for i, (c, d, hz) in enumerate(plan, 1):
+        row, r = run_one(cs, c, d, hz, out)
+        rows.append(row)
+        runs[(c, d, hz.N)] = Run(run_label(c, r.runtime), c, r.runtime, r.truth, r.summary["metrics"], r.scenario, r.out_dir)
+        print(f"[{i}/{len(plan)}] {r.out_dir.name}: {r.wall_s:.1f} s wall, peak FR slip after the drop "
+              f"{row['peak_slip_after_drop']:.3f}", flush=True)
     table = format_table(rows)
     print(table)
     (out / "table.txt").write_text(table + "\n")
-    _plots(rows, traces, rs, cs.fig3_delay_ms, out)
+    radius = scenario_vehicle(next(iter(runs.values())).scenario).wheel.radius_m
+    _report_files(out, _plots(rows, runs, rs, cs.fig3_delay_ms, out, radius))
     return rows
 
 
-def _plots(rows, traces, rs, fig3_delay_ms, out: Path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    cols = {"passive": "tab:gray", "nmpc": "tab:red", "pre_nmpc": "tab:blue"}
+def _plots(rows, runs, rs, fig3_delay_ms, out: Path, radius_m: float) -> list[Path]:
+    """fig3_N<N>.png (Fig. 3 at ``fig3_delay_ms``) and fig4_N<N>.png (delay sweep) per horizon."""
+    from .figures import delay_figure, traction_figure
+    paths = []
     for hz in rs.horizons:
         key = lambda c, d: (c, d, hz.N if c != "passive" else rs.horizons[0].N)   # noqa: E731
-        if any(key(c, fig3_delay_ms) in traces for c in rs.controllers):
-            fig, ax = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
-            first = True
-            for c in rs.controllers:
-                if key(c, fig3_delay_ms) not in traces:
-                    continue
-                rt, tr = traces[key(c, fig3_delay_ms)]
-                if first:
-                    ax[0].plot(rt["t_s"], rt["driver_torque_Nm"], "k--", label="driver request")
-                    ti = tr["t_s"][np.argmax(np.minimum(tr["mu_FL"], tr["mu_FR"]) < tr["mu_FR"][0] - 1e-6)]
-                    for a in ax:
-                        a.axvline(ti, color="k", ls=":")
-                    first = False
-                if c != "passive":
-                    ax[0].plot(rt["t_s"], rt["torque_request_Nm"], color=cols.get(c), ls="-.", label=f"{c} request")
-                ax[0].plot(tr["t_s"], tr["motor_torque_Nm"], color=cols.get(c), label=f"{c} actual")
-                ax[1].plot(tr["t_s"], tr["speed_mps"] * 3.6, color=cols.get(c), ls="--", label=f"{c} V")
-                ax[1].plot(tr["t_s"], tr["wheel_speed_FR_rad_s"] * _radius() * 3.6, color=cols.get(c), label=f"{c} wR FR")
-                ax[2].plot(tr["t_s"], tr["slip_ratio_FR"], color=cols.get(c), label=c)
-            ax[0].set_ylabel("motor torque [Nm]")
-            ax[1].set_ylabel("speed [km/h]")
-            ax[2].set_ylabel("slip ratio FR [-]")
-            ax[2].set_xlabel("t [s]")
-            for a in ax:
-                a.legend(fontsize=7)
-                a.grid(True)
-            fig.suptitle(f"mu step, delay {fig3_delay_ms:.0f} ms, N = {hz.N}")
-            fig.savefig(out / f"fig3_N{hz.N}.png", dpi=110)
-            plt.close(fig)
-        fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
-        for c in rs.controllers:
-            for d in rs.delays_ms:
-                if key(c, d) in traces:
-                    tr = traces[key(c, d)][1]
-                    ax[0].plot(tr["t_s"], tr["slip_ratio_FR"], color=cols.get(c),
-                               alpha=0.3 + 0.7 * d / max(max(rs.delays_ms), 1), label=f"{c} {d:.0f} ms")
-            pts = [(w["delay_ms"], w["peak_slip_after_drop"]) for w in rows
-                   if w["controller"] == c and (w["N"] == hz.N or c == "passive")]
-            if pts:
-                ax[1].plot(*zip(*pts), "o-", color=cols.get(c), label=c)
-        ax[0].set_xlabel("t [s]")
-        ax[0].set_ylabel("slip ratio FR [-]")
-        ax[0].legend(fontsize=6, ncol=3)
-        ax[1].set_xlabel("pure delay [ms]")
-        ax[1].set_ylabel("peak FR slip after the drop [-]")
-        ax[1].legend()
-        for a in ax:
-            a.grid(True)
-        fig.suptitle(f"delay sensitivity, N = {hz.N}")
-        fig.savefig(out / f"fig4_N{hz.N}.png", dpi=110)
-        plt.close(fig)
+        sel = [runs[key(c, fig3_delay_ms)] for c in rs.controllers if key(c, fig3_delay_ms) in runs]
+        if sel:
+            paths.append(traction_figure(sel, f"mu step, powertrain delay {fig3_delay_ms:.0f} ms, N = {hz.N} "
+                                              "(cf. paper Fig. 3)", out / f"fig3_N{hz.N}.png", radius_m))
+        series = [(c, d, runs[key(c, d)].truth) for c in rs.controllers for d in rs.delays_ms if key(c, d) in runs]
+        peaks = {c: [(w["delay_ms"], w["peak_slip_after_drop"]) for w in rows
+                     if w["controller"] == c and (w["N"] == hz.N or c == "passive")] for c in rs.controllers}
+        if series:
+            paths.append(delay_figure(series, peaks, f"delay sensitivity, N = {hz.N} (cf. paper Fig. 4)",
+                                      out / f"fig4_N{hz.N}.png"))
+    return paths
 
 
 # ---- braking set (paper section 4: Fig. 5 ISO 3888-2, Fig. 6 U-turn) ----------------------------
@@ -243,17 +216,20 @@ def load_braking_set(path) -> BrakingSet:
 
 
 def run_braking_compare(set_file, out: Path) -> list[dict]:
-    """Run every entry of a braking set, print one table per scenario, save table.txt and
-    fig5_<scenario>.png (ISO: path against cones, V(X), beta(X)) and fig6_<scenario>.png (XY
-    against lane limits, V(s) with V_max (16), motor torque and brake pressure over s)."""
+    """Run every entry of a braking set (one line per finished run), print one table per
+    scenario, save table.txt and per scenario fig5_<scenario>.png (ISO: Y, V, beta over X against
+    the cones), fig6_<scenario>.png (top view; V vs V_max (16), motor torque and brake pressure
+    over s) and fig7_<scenario>.png (beta, alpha_R over s), and print where they are."""
     from .config.scenario import load_scenario
     from .control.braking import load_braking_config
+    from .figures import Run, braking_figures, run_label
     from .session import run_lockstep
     bs = load_braking_set(set_file)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rows, traces = [], {}
-    for run in bs.runs:
+    print(f"hil compare: {bs.name}, {len(bs.runs)} runs into {out}", flush=True)
+    rows, runs = [], {}
+    for i, run in enumerate(bs.runs, 1):
         sc = load_scenario(run.scenario)
         ov = None
         alpha = float("nan")
@@ -264,118 +240,21 @@ def run_braking_compare(set_file, out: Path) -> list[dict]:
             alpha = load_braking_config(resolve_config("dt_nmpc", "controllers"), **ov).alpha_R_max_deg
         tag = f"{run.scenario}_{run.controller}" + (f"_a{alpha:g}" if ov is not None else "")
         r = run_lockstep(sc, run.controller, out / tag, controller_overrides=ov)
-        row = braking_row(run, r.summary["metrics"], alpha)
+        m = r.summary["metrics"]
+        row = braking_row(run, m, alpha)
         rows.append(row)
-        traces.setdefault(run.scenario, []).append((tag, row, sc, r.truth))
+        runs.setdefault(run.scenario, []).append(
+            Run(run_label(run.controller, r.runtime), run.controller, r.runtime, r.truth, m, sc, r.out_dir))
+        print(f"[{i}/{len(bs.runs)}] {tag}: {r.wall_s:.1f} s wall, entry {m['entry_speed_kph']:.1f} km/h, "
+              f"max|beta| {m['max_abs_beta_deg']:.1f} deg, cones {m['cones_hit']}", flush=True)
     table = format_braking_table(rows)
     print(table)
     (out / "table.txt").write_text(table + "\n")
-    for scn, runs in traces.items():
-        _braking_plots(scn, runs, bs, out)
+    pngs = []
+    for scn, sel in runs.items():
+        pngs += braking_figures(scn, sel, out, bs.controller_overrides)
+    _report_files(out, pngs)
     return rows
-
-
-def _braking_plots(scn, runs, bs, out: Path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from .control.braking import load_braking_config, speed_limit_mps
-    from .preview.friction import FrictionMap
-    from .runtime.build import scenario_track, scenario_vehicle
-    sc0 = runs[0][2]
-    veh = scenario_vehicle(sc0)
-    track = scenario_track(sc0, veh)
-    cols = ["tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"]
-    label = lambda row: row["controller"] + ("" if row["alpha_R_max_deg"] != row["alpha_R_max_deg"]   # noqa: E731
-                                             else f" aRmax {row['alpha_R_max_deg']:g} deg")
-    left, right = track.lane_limit_polylines()
-
-    def lanes(ax):
-        for pl in left + right:
-            ax.plot(pl[:, 0], pl[:, 1], "k-", lw=1.2)
-        if len(track.cones_xy):
-            ax.plot(track.cones_xy[:, 0], track.cones_xy[:, 1], "o", color="darkorange", ms=3)
-        ax.plot(track.path.x_m, track.path.y_m, "g--", lw=1, label="reference path")
-
-    if track.gates:                                            # Fig. 5 (ISO 3888-2)
-        fig, ax = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
-        lanes(ax[0])
-        for i, (tag, row, sc, tr) in enumerate(runs):
-            c = cols[i % len(cols)]
-            ax[0].plot(tr["x_m"], tr["y_m"], color=c, label=f"{label(row)} ({row['cones_hit']} cones)")
-            ax[1].plot(tr["x_m"], tr["speed_mps"] * 3.6, color=c, label=label(row))
-            ax[2].plot(tr["x_m"], np.degrees(tr["sideslip_rad"]), color=c, label=label(row))
-        for a in ax:
-            for g in track.gates:
-                for xv in (g.x_start_m, g.x_end_m):
-                    a.axvline(xv, color="k", ls=":", lw=0.7)
-            a.grid(True)
-            a.legend(fontsize=7)
-        ax[0].set_xlim(-20.0, 70.0)
-        ax[0].set_ylim(-2.0, 6.0)
-        ax[0].set_ylabel("Y [m]")
-        ax[1].set_ylabel("V [km/h]")
-        ax[2].set_ylabel("beta [deg]")
-        ax[2].set_ylim(-15.0, 15.0)                             # a spinning passive car leaves the plot
-        ax[2].set_xlabel("X [m]")
-        fig.suptitle(f"{scn}: obstacle avoidance (cf. paper Fig. 5)")
-        fig.tight_layout()
-        fig.savefig(out / f"fig5_{scn}.png", dpi=110)
-        plt.close(fig)
-    # Fig. 6: XY, V(s) with V_max (16), motor torque, brake pressure over s
-    fig = plt.figure(figsize=(12, 8))
-    gs = fig.add_gridspec(3, 2)
-    axy = fig.add_subplot(gs[:, 0])
-    axv, axt, axp = (fig.add_subplot(gs[i, 1]) for i in range(3))
-    lanes(axy)
-    s_grid = np.arange(0.0, track.path.length_m, 0.2)
-    over = {k: v for k, v in {**(sc0.controller_overrides or {}), **bs.controller_overrides}.items()
-            if k in ("safety_factor", "V_veh_max_mps", "curvature_floor_1pm")}
-    cfg = load_braking_config(resolve_config("dt_nmpc", "controllers"), **over)
-    vmax = speed_limit_mps(track.path.curvature_at(s_grid), FrictionMap(list(sc0.friction.segments)).mu_at(s_grid),
-                           cfg.safety_factor, cfg.V_veh_max_mps or veh.max_speed_mps, cfg.curvature_floor_1pm)
-    axv.plot(s_grid, vmax * 3.6, "k--", lw=1, label=f"V_max (16), F_s {cfg.safety_factor:g}")
-    for i, (tag, row, sc, tr) in enumerate(runs):
-        c = cols[i % len(cols)]
-        s = tr["path_s_m"]
-        axy.plot(tr["x_m"], tr["y_m"], color=c, label=label(row))
-        axv.plot(s, tr["speed_mps"] * 3.6, color=c, label=label(row))
-        axt.plot(s, tr["motor_torque_Nm"], color=c, label=label(row))
-        axp.plot(s, tr["brake_pressure_bar"], color=c, label=label(row))
-        for a in (axv, axt, axp):
-            for key in ("intervention_onset_s_m", "intervention_release_s_m"):
-                if row[key] == row[key]:
-                    a.axvline(row[key], color=c, ls=":", lw=0.8)
-    for a in (axv, axt, axp):
-        for key in ("course_start_s_m", "course_end_s_m"):
-            a.axvline(runs[0][1][key], color="k", ls="-.", lw=0.6)
-        a.grid(True)
-        a.legend(fontsize=7)
-    vtop = max(float(np.max(tr["speed_mps"])) for _, _, _, tr in runs) * 3.6
-    axv.set_ylim(0.0, 1.15 * vtop)
-    if track.gates:                                            # ISO: 61 m x 6 m, equal axes would flatten it
-        axy.set_xlim(-20.0, 70.0)
-        axy.set_ylim(-2.0, 6.0)
-    else:
-        axy.set_aspect("equal", adjustable="datalim")
-    axy.set_xlabel("X [m]")
-    axy.set_ylabel("Y [m]")
-    axy.grid(True)
-    axy.legend(fontsize=7)
-    axv.set_ylabel("V [km/h]")
-    axt.set_ylabel("motor torque [Nm]")
-    axp.set_ylabel("brake pressure [bar]")
-    axp.set_xlabel("s along the reference path [m]")
-    fig.suptitle(f"{scn} (cf. paper Fig. 6; dotted: braking onset / release, dash-dot: course)")
-    fig.tight_layout()
-    fig.savefig(out / f"fig6_{scn}.png", dpi=110)
-    plt.close(fig)
-
-
-def _radius() -> float:
-    from .config.vehicle import load_vehicle
-    from .paths import resolve_config as rc
-    return load_vehicle(rc("tell_ev", "vehicles")).wheel.radius_m
 
 
 __all__ = ["CompareSet", "RunSet", "Horizon", "load_compare_set", "run_compare", "run_one", "format_table",

@@ -1,23 +1,79 @@
-"""Bus log of a run through python-can's writers, flushed as the run goes.
+"""Bus log of a run through python-can's writers; the file suffix picks the format.
 
-The default format is candump's ``.log`` (python-can ``CanutilsLogWriter``): both
-``python -m can.player`` and ``cantools decode`` read it, and a crash leaves every flushed line
-readable. Any other python-can format (``.asc``, ``.blf``, ``.trc``, ``.csv``) is picked by the
-file suffix. In lockstep runs the frames are stamped with simulated time, so two runs give
-identical logs.
+What a crash leaves (the run calls ``flush()`` once per status tick and ``close()`` in ``finally``,
+so an exception or Ctrl-C still closes the log; "crash" here means the process is killed):
+
+- ``.log`` (default, candump: ``python -m can.player`` and ``cantools decode`` read it), ``.asc``,
+  ``.trc``, ``.csv``, ``.txt``: text, every flushed line is readable after a crash;
+  ``.log.gz`` etc.: the same through gzip (the flushed prefix decompresses).
+- ``.blf``: frames go into 128 kB compressed containers; a crash loses the open container and the
+  header's final sizes.
+- ``.db``: sqlite, committed in batches by python-can's writer thread (appends to an existing file).
+- ``.txt``: python-can's printer format, for people: nothing reads it back.
+- ``.mf4`` (ASAM MDF 4.10, needs asammdf): asammdf collects the frames in a temporary file and
+  the ``.mf4`` is written whole on ``close()``; a killed process leaves an empty ``.mf4``. The
+  shipped DBC is attached, and the timestamps are the run's clock as in the text formats (header
+  start time = Unix epoch), so ``can.LogReader`` gives the same timestamps as for ``.log``.
+
+In lockstep runs the frames are stamped with simulated time, so two runs give identical text logs.
+An unknown suffix is a one-line ``ValueError`` naming the file and the known suffixes.
 """
 from __future__ import annotations
 
+from datetime import datetime, timezone
 from pathlib import Path
 
 import can
+from can.io.logger import MESSAGE_WRITERS
+
+
+class _MF4Writer(can.MF4Writer):
+    """python-can's MF4Writer with the run's clock as channel time (it stamps the header with
+    the wall time and stores t - wall time, i.e. -1.7e9 s for simulated time)."""
+
+    def __init__(self, file, **kwargs):
+        super().__init__(file, **kwargs)
+        if hasattr(self, "_mdf") and hasattr(self, "_start_time"):
+            self._mdf.header.start_time = datetime.fromtimestamp(0, timezone.utc)
+            self._start_time = self.last_timestamp = 0.0
+
+
+_NO_GZIP = (".blf", ".db", ".mf4")      # binary containers that need seeking or their own file
+
+
+def log_formats() -> list[str]:
+    """The suffixes python-can can write (the text ones also with ``.gz``)."""
+    return sorted(MESSAGE_WRITERS)
+
+
+def _open_writer(path: Path):
+    suffixes = [s.lower() for s in path.suffixes]
+    fmt = suffixes[-2] if len(suffixes) >= 2 and suffixes[-1] == ".gz" else (suffixes[-1] if suffixes else "")
+    if fmt not in MESSAGE_WRITERS:
+        raise ValueError(f"bus log {path}: unknown format {''.join(path.suffixes[-2:]) or '(no suffix)'!r}; "
+                         f"use one of {' '.join(log_formats())} (text formats also with .gz)")
+    if suffixes[-1] == ".gz" and fmt in _NO_GZIP:
+        raise ValueError(f"bus log {path}: {fmt} cannot be gzipped; use {fmt} or a text format with .gz")
+    try:
+        if fmt == ".mf4":
+            from .protocol import default_dbc_path
+            try:
+                dbc = str(default_dbc_path())
+            except FileNotFoundError:
+                dbc = None
+            return _MF4Writer(str(path), database=dbc)
+        return can.Logger(str(path))
+    except NotImplementedError as exc:           # python-can's message when asammdf is missing
+        raise ValueError(f"bus log {path}: {fmt} needs the asammdf package (pip install asammdf)") from exc
+    except ValueError as exc:                    # e.g. .blf.gz: python-can's own one-line reason
+        raise ValueError(f"bus log {path}: {exc}") from None
 
 
 class BusLog:
     def __init__(self, path: str | Path, channel: str = "can0"):
         self.path = Path(path)
         self.channel = channel
-        self._writer = can.Logger(str(self.path))
+        self._writer = _open_writer(self.path)
         self.frames = 0
         self._closed = False
 
@@ -29,11 +85,13 @@ class BusLog:
         self.frames += 1
 
     def flush(self) -> None:
+        """Push written lines to the OS (text formats; a no-op for .mf4, see the module doc)."""
         f = getattr(self._writer, "file", None)
         if f is not None and not f.closed:
             f.flush()
 
     def close(self) -> None:
+        """Finish the file (writes the whole .mf4, the .blf header); idempotent."""
         if not self._closed:
             self._closed = True
             self._writer.stop()
