@@ -43,20 +43,26 @@ def free_port() -> int:
 
 def read_rrd(path: Path) -> tuple[list, dict[str, dict]]:
     """(recordings, {entity: {"static": bool, "rows": n, column: [values...]}}) concatenated over chunks,
-    rows sorted by sim_time for temporal entities; timelines as int64 ns."""
+    rows sorted by sim_time for temporal entities; timelines as int64 ns. An entity with temporal data
+    keeps its static columns (e.g. line styles) apart, under "static_cols"."""
     reader = RrdReader(path)
-    ents: dict[str, dict] = {}
+    parts: dict[str, list] = {}
     for chunk in reader.stream().to_chunks():
-        rb = chunk.to_record_batch()
-        e = ents.setdefault(chunk.entity_path, {"static": chunk.is_static, "rows": 0})
-        e["rows"] += chunk.num_rows
-        for name in rb.schema.names[1:]:
-            col = rb.column(name)
-            if pa.types.is_temporal(col.type):  # timelines as int64 ns
-                e.setdefault(name, []).extend(col.cast(pa.int64()).to_pylist())
-            else:
-                e.setdefault(name, []).extend(col.to_pylist())
-    for e in ents.values():
+        parts.setdefault(chunk.entity_path, []).append((chunk.is_static, chunk.num_rows, chunk.to_record_batch()))
+    ents: dict[str, dict] = {}
+    for entity, chunks in parts.items():
+        temporal = [c for c in chunks if not c[0]]
+        e = ents[entity] = {"static": not temporal, "rows": 0}
+        if temporal:
+            e["static_cols"] = {n: rb.column(n).to_pylist() for st, _, rb in chunks if st for n in rb.schema.names[1:]}
+        for _, nrows, rb in temporal or chunks:
+            e["rows"] += nrows
+            for name in rb.schema.names[1:]:
+                col = rb.column(name)
+                if pa.types.is_temporal(col.type):  # timelines as int64 ns
+                    e.setdefault(name, []).extend(col.cast(pa.int64()).to_pylist())
+                else:
+                    e.setdefault(name, []).extend(col.to_pylist())
         if "sim_time" in e:
             order = np.argsort(e["sim_time"], kind="stable")
             for k, v in e.items():
@@ -119,7 +125,7 @@ def test_save_roundtrip_values_and_paths(tmp_path):
 
     for p in ["/runtime/est/slip/FL", "/runtime/est/slip/FR", "/runtime/rx/WHEEL_SPEEDS/S7",
               "/runtime/nmpc/pred/slip/FL", "/runtime/nmpc/pred/slip/FR", "/world/car", "/world/car/heading",
-              "/world/car/trail", "/gps/car", "/gps/car/trail", "/runtime/mode", "/runtime/log",
+              "/world/car/body", "/world/car_trail", "/gps/car", "/gps/car/trail", "/runtime/mode", "/runtime/log",
               "/world/track/left", "/world/cones", "/world/friction", "/world"]:
         assert p in ents, p
 
@@ -129,19 +135,20 @@ def test_save_roundtrip_values_and_paths(tmp_path):
     np.testing.assert_allclose(vals, sent["slip_FL"], rtol=0, atol=1e-12)
     assert vals.max() == pytest.approx(max(sent["slip_FL"]), abs=1e-12)
     np.testing.assert_allclose(sim_times_s(fl), np.arange(n) * DT_S, atol=1e-9)
-    assert "wall_time" in fl
+    assert "wall_time" not in fl                        # lockstep-like: sim_time only (the blueprint's timeline)
+    slip_chunks = [c for c in RrdReader(path).stream().to_chunks() if c.entity_path == "/runtime/est/slip/FL"]
+    assert len(slip_chunks) == 1                        # optimised on close: one chunk, not one per flush
     fr = np.array([v[0] for v in ents["/runtime/est/slip/FR"]["Scalars:scalars"]])
     np.testing.assert_allclose(fr, -np.array(sent["slip_FL"]), atol=1e-12)
 
-    bar = ents["/runtime/nmpc/pred/slip/FL"]
-    assert bar["rows"] == n
+    curve = ents["/runtime/nmpc/pred/slip/FL"]          # a curve over the horizon per tick
+    assert curve["rows"] == n
     for k in (0, 137, n - 1):
-        chart = bar["BarChart:values"][k][0]
-        assert chart["shape"] == [11]
-        np.testing.assert_allclose(chart["buffer"], sent["pred"][k], atol=1e-12)
-        np.testing.assert_allclose(bar["BarChart:abscissa"][k][0]["buffer"], np.linspace(0, 0.5, 11))
-        assert sim_times_s(bar)[k] == pytest.approx(k * DT_S)
-    np.testing.assert_allclose(bar["BarChart:widths"][0], np.full(11, 0.05), rtol=1e-6)
+        pts = np.asarray(curve["LineStrips2D:strips"][k][0])
+        assert pts.shape == (11, 2)
+        np.testing.assert_allclose(pts[:, 0], np.linspace(0, 0.5, 11), atol=1e-6)
+        np.testing.assert_allclose(pts[:, 1], sent["pred"][k], atol=1e-6)
+        assert sim_times_s(curve)[k] == pytest.approx(k * DT_S)
 
     states = ents["/runtime/mode"]
     assert [s[0] for s in states["StateChange:state"]] == [m for _, m in sent["modes"]]
@@ -150,15 +157,17 @@ def test_save_roundtrip_values_and_paths(tmp_path):
     assert [s[0] for s in logs["TextLog:text"]] == [m for _, m in sent["texts"]]
     assert {s[0] for s in logs["TextLog:level"]} == {"ERROR"}
 
-    car = ents["/world/car"]
+    car = ents["/world/car"]                            # the car's frame: translation + yaw
     assert car["rows"] == n
     k = 200
     t = k * DT_S
-    np.testing.assert_allclose(car["Boxes3D:centers"][k][0][:2], [10 * t, 0.5 * t], atol=1e-5)
-    np.testing.assert_allclose(car["Boxes3D:half_sizes"][k][0][:2], [2.3, 0.9], atol=1e-6)
-    q = car["Boxes3D:quaternions"][k][0]  # xyzw, rotation about z by yaw
+    np.testing.assert_allclose(car["Transform3D:translation"][k][0][:2], [10 * t, 0.5 * t], atol=1e-5)
+    q = car["Transform3D:quaternion"][k][0]  # xyzw, rotation about z by yaw
     assert 2 * np.arctan2(q[2], q[3]) == pytest.approx(0.2 * t, abs=1e-6)
-    trail = ents["/world/car/trail"]["LineStrips3D:strips"][-1][0]
+    body = ents["/world/car/body"]
+    assert body["static"]
+    np.testing.assert_allclose(body["Boxes3D:half_sizes"][0][0][:2], [2.3, 0.9], atol=1e-6)
+    trail = ents["/world/car_trail"]["LineStrips3D:strips"][-1][0]
     assert np.asarray(trail)[-1][0] == pytest.approx(10 * (n - 1) * DT_S, abs=1e-4)
     gps = ents["/gps/car"]["GeoPoints:positions"]
     assert gps[-1][0] == pytest.approx([52.0 + 1e-6 * (n - 1), 13.0], abs=1e-9)
@@ -314,6 +323,8 @@ def test_sink_parsing_blueprints_and_view(tmp_path, monkeypatch, capsys):
     assert RerunSink.parse("run.rrd") == RerunSink("save", path="run.rrd")
     assert RerunSink.parse("serve 9000:9001") == RerunSink("serve", grpc_port=9000, web_port=9001)
     assert RerunSink.parse("serve-grpc").web_viewer is False
+    assert RerunSink.parse("serve 9000 out/r.rrd") == RerunSink("serve", path="out/r.rrd", grpc_port=9000)
+    assert RerunSink.parse("serve nosave").no_save and RerunSink.parse("serve nosave").path is None
     assert RerunSink.parse("connect").url == "rerun+http://127.0.0.1:9876/proxy"
     assert RerunSink.parse("spawn").kind == "spawn"
     for bad in ("save", "serve x", "teleport", ""):
@@ -340,3 +351,22 @@ def test_sink_parsing_blueprints_and_view(tmp_path, monkeypatch, capsys):
         printed = capsys.readouterr().out
         assert f"{rerun_binary()} {f}" in printed and "--serve-web --bind 127.0.0.1" in printed
     assert view_file(tmp_path / "missing.rrd") == 2
+
+
+def test_spawn_without_display_and_connect_without_viewer_are_one_line_errors(tmp_path):
+    """`--rerun spawn` with no display and `--rerun connect` with nothing listening: `hil: error: ...`
+    (one line with a hint, exit code 2), no traceback, before the run starts."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    for spec, words in (("spawn", "no display"), (f"connect {url}", "no Rerun viewer at")):
+        res = subprocess.run([sys.executable, "-m", "hil_runtime.cli", "demo", "--controller", "passive",
+                              "--duration-s", "0.1", "--out", str(tmp_path / spec.split()[0]), "--rerun", spec],
+                             capture_output=True, text=True, timeout=120, env=env)
+        err = [line for line in res.stderr.splitlines() if "error" in line.lower()]
+        assert res.returncode == 2, res.stderr
+        assert len(err) == 1 and err[0].startswith("hil: error: --rerun ") and words in err[0], res.stderr
+        assert res.stderr.strip().splitlines()[-1] == err[0]
+        assert "Traceback" not in res.stderr and " or " in err[0]        # ... with what to do instead

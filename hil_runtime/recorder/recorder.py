@@ -8,9 +8,13 @@ entity into columns and sends them with ``RecordingStream.send_columns`` every
 the VIEW sample is dropped and counted (``stats.samples_dropped``); the caller
 never blocks.
 
-Timelines: ``timeline`` (default "sim_time", a duration in s) and
-``wall_timeline`` (default "wall_time", a timestamp; the caller's
-``wall_time_ns`` or ``time.time_ns()`` at the call).
+Timelines: ``timeline`` (default "sim_time", a duration in s) on every sample, and
+``wall_timeline`` (default None; e.g. "wall_time" for real-time runs: a timestamp, the
+caller's ``wall_time_ns`` or ``time.time_ns()`` at the call).
+
+Saved files (sink "save", or "serve" with a path) are optimised on close with
+``rerun rrd optimize`` (large chunks: the live recorder writes one small chunk per entity
+and flush), unless ``optimize=False``.
 
 One recording from several recorders: every Recorder/process that uses the
 same ``application_id`` and ``recording_id`` writes into the same Rerun
@@ -41,7 +45,7 @@ from hil_runtime.recorder import columns as colb
 from hil_runtime.recorder.blueprint import make_blueprint
 from hil_runtime.recorder.sinks import OpenedSink, RerunSink, attach_sink
 
-_SCALARS, _SERIES, _TEXT, _STATE, _POSE, _GPS = range(6)
+_SCALARS, _SERIES, _TEXT, _STATE, _POSE, _GPS, _STRIP = range(7)
 _RING = 1 << 16  # caller-side timings kept for the p99
 _TEXT_LEVELS = ("CRITICAL", "ERROR", "WARN", "INFO", "DEBUG", "TRACE")
 _now_ns = time.time_ns
@@ -113,7 +117,7 @@ class Recorder:
         timeline: str = "sim_time",
         *,
         blueprint: str | rrb.Blueprint | None = "traction",
-        wall_timeline: str | None = "wall_time",
+        wall_timeline: str | None = None,
         queue_size: int = 4096,
         flush_period_s: float = 0.2,
         flush_rows: int = 2000,
@@ -123,6 +127,7 @@ class Recorder:
         trail_window_s: float = 30.0,
         world_root: str | None = "world",
         recording_name: str | None = None,
+        optimize: bool = True,
         announce=print,
     ) -> None:
         if sink.kind == "off":
@@ -139,6 +144,9 @@ class Recorder:
         self._poll_s = float(poll_s)
         self._trail_period_s = float(trail_period_s)
         self._trail_window_s = float(trail_window_s)
+        self._optimize = bool(optimize)
+        self._announce = announce
+        self._bodies: set[str] = set()
 
         # caller-side state (written only by the caller's thread)
         self._q: deque = deque()
@@ -207,12 +215,26 @@ class Recorder:
 
     def series(self, t_s: float, path: str, x: np.ndarray, y: Mapping[str, np.ndarray],
                wall_time_ns: int | None = None) -> None:
-        """Log curves over the horizon at t_s: entity path/<name> gets a BarChart of y[name]
-        against abscissa x (horizon time [s] or distance [m]); scrubbing shows the curve of that solve."""
+        """Log curves over the horizon at t_s: entity path/<name> gets a LineStrips2D of the points
+        (x, y[name]) (x: horizon time [s] or distance [m]); scrubbing shows the curve of that solve."""
+        xs = np.asarray(x, dtype=np.float64)
+        self.curves(t_s, path, {name: np.column_stack([xs[:len(v)], np.asarray(v, np.float64)[:len(xs)]])
+                                for name, v in y.items()}, wall_time_ns)
+
+    def curves(self, t_s: float, path: str, curves: Mapping[str, np.ndarray | Sequence[np.ndarray]],
+               wall_time_ns: int | None = None) -> None:
+        """Log 2D curves at t_s: entity path/<name> gets a LineStrips2D of curves[name], an (N, 2)
+        array or a list of them (several strips)."""
         t0 = _pc_ns()
-        xs = np.array(x, dtype=np.float64)
-        ys = {name: np.array(v, dtype=np.float64) for name, v in y.items()}
-        self._put((_SERIES, t_s, wall_time_ns or _now_ns(), path, xs, ys), t0)
+        cs = {name: [np.array(c, dtype=np.float64)] if np.ndim(c) == 2 else [np.array(s, np.float64) for s in c]
+              for name, c in curves.items()}
+        self._put((_SERIES, t_s, wall_time_ns or _now_ns(), path, None, cs), t0)
+
+    def strip(self, t_s: float, path: str, points: np.ndarray, wall_time_ns: int | None = None) -> None:
+        """Log a polyline in the top view at t_s (LineStrips3D; (N, 2|3) x, y[, z] in m), e.g. the
+        predicted path; style it once with ``static``."""
+        t0 = _pc_ns()
+        self._put((_STRIP, t_s, wall_time_ns or _now_ns(), path, _to_xyz(points)), t0)
 
     def text(self, t_s: float, path: str, message: str, level: str = "WARN",
              wall_time_ns: int | None = None) -> None:
@@ -227,8 +249,9 @@ class Recorder:
 
     def pose(self, t_s: float, path: str, x_m: float, y_m: float, yaw_rad: float,
              length_m: float, width_m: float, wall_time_ns: int | None = None) -> None:
-        """Log the car: path = Boxes3D at (x, y) rotated by yaw, path/heading = arrow,
-        path/trail = line of the last trail_window_s (updated every trail_period_s)."""
+        """Log the car: path = Transform3D to (x, y) rotated by yaw [rad]; path/body (Boxes3D) and
+        path/heading (arrow) static in the car frame (first call's size); path_trail = line of the
+        last trail_window_s (updated every trail_period_s)."""
         t0 = _pc_ns()
         self._put((_POSE, t_s, wall_time_ns or _now_ns(), path, x_m, y_m, yaw_rad, length_m, width_m), t0)
 
@@ -274,6 +297,13 @@ class Recorder:
         if not self._closed:
             self._stream.log(path, rr.SeriesLines(names=name, colors=color, widths=width), static=True)
 
+    def static(self, path: str, archetype) -> None:
+        """Log any Rerun archetype once, static (setup: plot frames, styles of curves)."""
+        if not self._closed:
+            self._stream.log(path, archetype, static=True)
+
+    plot_static = static
+
     # ----------------------------------------------------------------- lifecycle
     def flush(self, timeout_s: float = 10.0) -> bool:
         """Send everything queued so far and wait for it (not for use in the control tick)."""
@@ -299,6 +329,18 @@ class Recorder:
         finally:
             self._stream.disconnect()  # writes the .rrd footer, shuts down a served gRPC server
             self._opened.stop()
+        if self._optimize and self.file_path is not None and self.file_path.exists():
+            from hil_runtime.recorder.view import optimize_file
+            try:
+                optimize_file(self.file_path)
+            except Exception as exc:  # keep the unoptimised file: still complete and readable
+                self._announce(f"rerun: could not optimise {self.file_path} ({exc}); the file is unoptimised")
+
+    @property
+    def file_path(self):
+        """The .rrd file this recorder writes (save, or serve with a path), else None."""
+        from pathlib import Path
+        return Path(self.sink.path) if self.sink.kind in ("save", "serve") and self.sink.path else None
 
     def __enter__(self) -> Recorder:
         return self
@@ -383,13 +425,12 @@ class Recorder:
                     b[2].append(v)
                     rows += 1
             elif kind == _SERIES:
-                path, x, ys = item[3], item[4], item[5]
-                for name, y in ys.items():
-                    b = self._buf(_SERIES, f"{path}/{name}", 4)
+                path, cs = item[3], item[5]
+                for name, strips in cs.items():
+                    b = self._buf(_SERIES, f"{path}/{name}", 3)
                     b[0].append(t)
                     b[1].append(wall)
-                    b[2].append(x)
-                    b[3].append(y)
+                    b[2].append(strips)
                     rows += 1
             else:
                 payload = item[4:]
@@ -439,8 +480,11 @@ class Recorder:
                     vals = np.array([_as_float(v) for v in b[2]])
                 self._send(path, idx, [colb.scalar_column(vals)], n)
             elif kind == _SERIES:
-                widths = [_bar_widths(x) for x in b[2]]
-                self._send(path, idx, colb.bar_chart_columns(b[3], b[2], widths), n)
+                lengths = [len(s) for s in b[2]]
+                flat = [s for strips in b[2] for s in strips]
+                self._send(path, idx, rr.LineStrips2D.columns(strips=flat).partition(lengths), n)
+            elif kind == _STRIP:
+                self._send(path, idx, rr.LineStrips3D.columns(strips=b[2]), n)
             elif kind == _TEXT:
                 levels = [lv if lv in _TEXT_LEVELS else "INFO" for lv in b[3]]
                 self._send(path, idx, rr.TextLog.columns(text=b[2], level=levels), n)
@@ -459,15 +503,20 @@ class Recorder:
 
     def _send_pose(self, path: str, idx: list, b: list, n: int) -> None:
         x, y, yaw = (np.asarray(b[i], np.float64) for i in (2, 3, 4))
-        length, width = np.asarray(b[5], np.float64), np.asarray(b[6], np.float64)
-        height = 0.5
-        centers = np.column_stack([x, y, np.full(n, height / 2)])
-        half = np.column_stack([length / 2, width / 2, np.full(n, height / 2)])
+        if path not in self._bodies:  # the car in its own frame, once
+            self._bodies.add(path)
+            length, width, height = float(b[5][0]), float(b[6][0]), 0.6
+            self._stream.log(f"{path}/body", rr.Boxes3D(centers=[0.0, 0.0, height / 2],
+                                                         half_sizes=[length / 2, width / 2, height / 2],
+                                                         colors=(220, 30, 30), fill_mode="solid"), static=True)
+            self._stream.log(f"{path}/heading", rr.Arrows3D(origins=[[0.0, 0.0, height]],
+                                                             vectors=[[1.5 * length, 0.0, 0.0]],
+                                                             radii=0.12 * width, colors=(255, 200, 0)),
+                             static=True)
+        trans = np.column_stack([x, y, np.zeros(n)])
         quats = np.column_stack([np.zeros(n), np.zeros(n), np.sin(yaw / 2), np.cos(yaw / 2)])  # xyzw
-        self._send(path, idx, rr.Boxes3D.columns(centers=centers, half_sizes=half, quaternions=quats), n)
-        vec = np.column_stack([0.75 * length * np.cos(yaw), 0.75 * length * np.sin(yaw), np.zeros(n)])
-        self._send(f"{path}/heading", idx, rr.Arrows3D.columns(origins=centers, vectors=vec), n)
-        self._send_trail(path, b[0], b[1], np.column_stack([x, y, np.zeros(n)]), geo=False)
+        self._send(path, idx, rr.Transform3D.columns(translation=trans, quaternion=quats), n)
+        self._send_trail(path, b[0], b[1], trans, geo=False)
 
     def _send_trail(self, path: str, t: list, wall: list, pts: np.ndarray, *, geo: bool) -> None:
         trail = self._trails.setdefault(path, deque())
@@ -483,8 +532,8 @@ class Recorder:
         if self.wall_timeline:
             idx.append(colb.wall_time_column(self.wall_timeline, [wall[-1]]))
         cols = (rr.GeoLineStrings.columns(line_strings=[line]) if geo
-                else rr.LineStrips3D.columns(strips=[line], radii=[0.05]))
-        self._send(f"{path}/trail", idx, cols, 1)
+                else rr.LineStrips3D.columns(strips=[line], radii=[0.08]))
+        self._send(f"{path}/trail" if geo else f"{path}_trail", idx, cols, 1)
 
 
 def _as_float(v) -> float:
@@ -492,13 +541,6 @@ def _as_float(v) -> float:
         return float(v)
     except (TypeError, ValueError):
         return math.nan
-
-
-def _bar_widths(x: np.ndarray) -> np.ndarray:
-    if len(x) < 2:
-        return np.ones(len(x))
-    d = np.diff(x)
-    return np.append(d, d[-1])
 
 
 class NullRecorder:
@@ -518,6 +560,18 @@ class NullRecorder:
 
     def series(self, t_s, path, x, y, wall_time_ns=None) -> None:
         pass
+
+    def curves(self, t_s, path, curves, wall_time_ns=None) -> None:
+        pass
+
+    def strip(self, t_s, path, points, wall_time_ns=None) -> None:
+        pass
+
+    def static(self, path, archetype) -> None:
+        pass
+
+    plot_static = static
+    file_path = None
 
     def text(self, t_s, path, message, level="WARN", wall_time_ns=None) -> None:
         pass

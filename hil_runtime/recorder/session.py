@@ -5,22 +5,50 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from . import RerunSink, make_recorder, new_recording_id
+from .blueprint import make_blueprint
+from .horizon import curves_of, draw_axes, horizon_plots
 
 WHEELS = ("FL", "FR", "RL", "RR")
+DEG = 180.0 / math.pi
+
+
+def alpha_R_rad(speed_mps: float, beta_rad: float, yaw_rate_rad_s: float, b_m: float) -> float:
+    """Rear-axle slip angle [rad] from V, beta, yaw rate and CoG-to-rear-axle b (the plant's formula)."""
+    vx, vy = speed_mps * math.cos(beta_rad), speed_mps * math.sin(beta_rad)
+    return -math.atan2(vy - b_m * yaw_rate_rad_s, max(abs(vx), 0.1))
 
 
 class RuntimeView:
-    """Adapter the RuntimeNode calls: ``runtime_tick``, ``text``, ``state``."""
+    """Adapter the RuntimeNode calls: ``runtime_tick``, ``text``, ``state``.
 
-    def __init__(self, rec, radius_m: float, wall_time: bool = False):
+    kind: "traction" | "braking" (which prediction plots); vehicle: for alpha_R (b) and the plot
+    scales; track: maps the predicted positions S_n onto the top view (braking).
+    The overview signals go out every tick; the diagnostic tabs (rx, tx, monitor, faults, solver
+    info) every ``diag_every`` ticks, flags and counters also on any change; the predictions every
+    ``pred_every`` ticks (the file stays small enough for a web viewer to load quickly)."""
+
+    DISCRETE = ("runtime/monitor/", "runtime/est/valid/", "runtime/faults/", "runtime/tx/RUNTIME_STATUS/")
+
+    def __init__(self, rec, radius_m: float, wall_time: bool = False, *, kind: str = "traction",
+                 vehicle=None, track=None, diag_every: int = 5, pred_every: int = 2):
         self.rec = rec
         self.radius_m = radius_m
         self.wall_time = wall_time      # real-time runs: samples also carry the wall clock
+        self.kind = kind
+        self.b_m = vehicle.chassis.cog_to_rear_axle_m if vehicle is not None else 1.0
+        self.path = getattr(track, "path", None)
+        self._plots = {p.key: p for p in horizon_plots(kind, vehicle)}
+        self._axes_drawn = False
+        self._t_prev: float | None = None
+        self.diag_every, self.pred_every = max(1, int(diag_every)), max(1, int(pred_every))
+        self._k = 0
+        self._last_diag: dict[str, float] = {}
 
     def text(self, t_s, path, message, level="INFO"):
         self.rec.text(t_s, "runtime/log", message, level=level)
@@ -30,21 +58,51 @@ class RuntimeView:
 
     def runtime_tick(self, node, t, est, driver, out, res, row) -> None:
         R = self.radius_m
+        wall = time.time_ns() if self.wall_time else None
         v = {f"runtime/est/slip/{w}": est.slip_ratio[i] for i, w in enumerate(WHEELS)}
         v["runtime/est/speed/V_mps"] = est.speed_mps
         for i, w in enumerate(WHEELS):
             v[f"runtime/est/speed/wheel_{w}_mps"] = est.wheel_speed_rad_s[i] * R
-        v.update({"runtime/est/beta_rad": est.sideslip_rad, "runtime/est/yaw_rate_rad_s": est.yaw_rate_rad_s,
+        v.update({"runtime/est/beta_deg": est.sideslip_rad * DEG,
+                  "runtime/est/alpha_R_deg": DEG * alpha_R_rad(est.speed_mps, est.sideslip_rad,
+                                                               est.yaw_rate_rad_s, self.b_m),
+                  "runtime/est/steer_deg": est.road_wheel_angle_rad * DEG,
+                  "runtime/est/yaw_rate_rad_s": est.yaw_rate_rad_s,
                   "runtime/est/S_m": est.distance_m, "runtime/est/ax_mps2": est.ax_mps2,
                   "runtime/est/ay_mps2": est.ay_mps2,
                   "runtime/act/torque_driver_Nm": driver.motor_torque_Nm,
                   "runtime/act/torque_request_Nm": res.motor_torque_Nm,
                   "runtime/act/torque_actual_Nm": est.motor_torque_Nm,
-                  "runtime/act/brake_pressure_bar": res.brake_pressure_bar,
+                  "runtime/act/brake_request_bar": res.brake_pressure_bar,
+                  "runtime/act/brake_actual_bar": est.brake_pressure_bar,
                   "runtime/timing/solver_ms": 1e3 * node.solver_time_s,
-                  "runtime/nmpc/solver_status": out.solver_status,
-                  "runtime/monitor/all_valid": float(node.monitor.all_valid),
-                  "runtime/monitor/rejected": float(node.monitor.rejected)})
+                  "runtime/nmpc/solver_status": out.solver_status})
+        if math.isfinite(node.last_slack_s):
+            v["runtime/timing/slack_ms"] = 1e3 * node.last_slack_s
+        d = self._diagnostics(node, est, out, res)
+        k, self._k = self._k, self._k + 1
+        if k % self.diag_every == 0:
+            v.update(d)
+            self._last_diag = d
+        else:
+            last = self._last_diag
+            changed = {key: val for key, val in d.items() if key.startswith(self.DISCRETE) and last.get(key) != val}
+            v.update(changed)
+            last.update(changed)
+        p = out.prediction
+        if p and "t_s" in p:
+            self._prediction(t, p, out.info, driver, v, wall, curves=k % self.pred_every == 0)
+        self.rec.scalars(t, v, wall_time_ns=wall)
+        if node.tick_exec and self._t_prev is not None:   # the previous tick's execution time
+            self.rec.scalars(self._t_prev, {"runtime/timing/tick_exec_ms": 1e3 * node.tick_exec[-1]},
+                             wall_time_ns=wall)
+        self._t_prev = t
+
+    @staticmethod
+    def _diagnostics(node, est, out, res) -> dict[str, float]:
+        v = {"runtime/monitor/mode": float(res.mode), "runtime/monitor/overruns": float(node.overrun_count),
+             "runtime/monitor/all_valid": float(node.monitor.all_valid),
+             "runtime/monitor/rejected": float(node.monitor.rejected)}
         for name, h in node.monitor.health.items():
             v[f"runtime/monitor/valid/{name}"] = float(h.valid)
         for name, count in node.monitor.totals().items():
@@ -55,12 +113,6 @@ class RuntimeView:
             if msg != "RUNTIME_ACK":
                 for sig, val in values.items():
                     v[f"runtime/tx/{msg}/{sig}"] = float(val)
-        v["runtime/timing/overruns"] = float(node.overrun_count)
-        v["runtime/timing/mode"] = float(res.mode)
-        if node.tick_exec:
-            v["runtime/timing/tick_exec_ms"] = 1e3 * node.tick_exec[-1]
-        if math.isfinite(node.last_slack_s):
-            v["runtime/timing/slack_ms"] = 1e3 * node.last_slack_s
         for f, on in res.faults.items():
             v[f"runtime/faults/{f}"] = float(on)
         for key, val in out.info.items():
@@ -71,21 +123,41 @@ class RuntimeView:
                 for sig, val in h.values.items():
                     if sig not in ("CRC", "Counter"):
                         v[f"runtime/rx/{h.name}/{sig}"] = float(val)
-        wall = time.time_ns() if self.wall_time else None
-        self.rec.scalars(t, v, wall_time_ns=wall)
-        p = out.prediction
-        if p and "t_s" in p:
-            x = np.asarray(p["t_s"], dtype=float)
-            for key, arr in p.items():
-                arr = np.asarray(arr, dtype=float)
-                if key == "t_s" or arr.ndim != 1 or arr.size == 0:
-                    continue
-                if key in ("mu_preview", "V_max_mps", "curvature_1pm"):
-                    target = {"mu_preview": "runtime/preview/mu", "V_max_mps": "runtime/preview/v_max_mps",
-                              "curvature_1pm": "runtime/preview/curvature_1pm"}[key]
-                    self.rec.series(t, target, x[:arr.size], {"ahead": arr})
-                else:
-                    self.rec.series(t, f"runtime/nmpc/pred/{key}", x[:arr.size], {"pred": arr})
+        return v
+
+    def _prediction(self, t, p, info, driver, v, wall, curves: bool = True) -> None:
+        """Constraints now (scalars into ``v``), the curves over the horizon, the predicted path."""
+        if "sigma_ref" in p:
+            v["runtime/nmpc/sigma_ref"] = float(np.asarray(p["sigma_ref"]).ravel()[0])
+        if "V_max_mps" in p:
+            v["runtime/preview/v_max_mps"] = float(np.asarray(p["V_max_mps"]).ravel()[0])
+        amax = info.get("alpha_R_max_rad")
+        if isinstance(amax, (int, float)) and math.isfinite(amax):
+            v["runtime/nmpc/limits/alpha_R_max_deg"] = amax * DEG
+            v["runtime/nmpc/limits/alpha_R_min_deg"] = -amax * DEG
+        if not curves:
+            return
+        curves = curves_of(self.kind, p, t, info, driver.motor_torque_Nm)
+        if not self._axes_drawn:
+            self._draw_axes(float(np.asarray(p["t_s"]).ravel()[-1] - t))
+        for key, cs in curves.items():
+            if key in self._plots and cs:
+                self.rec.curves(t, f"{self._plots[key].origin}/plot", cs, wall_time_ns=wall)
+        if self.kind == "braking" and self.path is not None and "S_m" in p:
+            S = np.clip(np.asarray(p["S_m"], dtype=float).ravel(), 0.0, self.path.length_m)
+            x, y, _ = self.path.pose_at(S)
+            self.rec.strip(t, "world/nmpc/path", np.column_stack([x, y, np.full(len(S), 0.3)]), wall_time_ns=wall)
+
+    def _draw_axes(self, horizon_s: float) -> None:
+        import rerun as rr
+        self._axes_drawn = True
+        for plot in self._plots.values():
+            draw_axes(self.rec, plot, horizon_s)
+            for c in plot.curves:
+                self.rec.static(f"{plot.origin}/plot/{c.name}",
+                                rr.LineStrips2D.from_fields(colors=[c.color], radii=[rr.Radius.ui_points(c.width)],
+                                                            draw_order=c.draw_order))
+        self.rec.static("world/nmpc/path", rr.LineStrips3D.from_fields(colors=[(40, 110, 230)], radii=[0.25]))
 
     def close(self):
         self.rec.close()
@@ -109,7 +181,8 @@ class TruthView:
         for i, w in enumerate(WHEELS):
             v[f"truth/speed/wheel_{w}_mps"] = tr.wheel_speed_rad_s[i] * R
             v[f"truth/mu/{w}"] = tr.mu[i]
-        v.update({"truth/beta_rad": tr.sideslip_rad, "truth/alpha_R_rad": row["rear_axle_slip_angle_rad"],
+        v.update({"truth/beta_deg": tr.sideslip_rad * DEG, "truth/alpha_R_deg": row["rear_axle_slip_angle_rad"] * DEG,
+                  "truth/steer_deg": row.get("road_wheel_angle_rad", math.nan) * DEG,
                   "truth/yaw_rate_rad_s": tr.yaw_rate_rad_s, "truth/S_m": tr.distance_m,
                   "truth/act/torque_actual_Nm": tr.motor_torque_Nm,
                   "truth/act/brake_pressure_bar": tr.brake_pressure_bar,
@@ -151,16 +224,25 @@ def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: st
     ``role``: "both" (one process: one recorder shared), "runtime" (``hil run``) or "truth"
     (``hil sim``); two processes join one recording by passing the same ``recording_id``
     (and the sim connecting to the runtime's served URL, or saving its own file to merge with
-    ``rerun rrd merge``).
+    ``rerun rrd merge``).  "save" and "serve" (unless "serve ... nosave") write
+    ``out_dir/recording.rrd`` (``truth.rrd`` for role "truth"), optimised when the recorder closes.
+    Samples carry ``sim_time``; real-time runs also ``wall_time``.
     """
     spec = rerun.strip()
+    default_path = Path(out_dir) / ("recording.rrd" if role != "truth" else "truth.rrd")
     if spec == "save":
-        spec = f"save {Path(out_dir) / ('recording.rrd' if role != 'truth' else 'truth.rrd')}"
+        spec = f"save {default_path}"
     sink = RerunSink.parse(spec)
+    if sink.kind == "serve" and not sink.path and not sink.no_save:
+        sink = replace(sink, path=str(default_path))
     rid = recording_id or new_recording_id()
     kind = sc.kind if sc.kind in ("traction", "braking") else "traction"
-    rec = make_recorder(sink, recording_id=rid, blueprint=kind if role != "truth" else None,
-                        recording_name=f"{sc.name} {controller}")
+    blueprint = None
+    if role != "truth":
+        blueprint = make_blueprint(kind, controller=controller, realtime=realtime, vehicle=vehicle,
+                                   course_eye=_course_eye(track))
+    rec = make_recorder(sink, recording_id=rid, blueprint=blueprint, recording_name=f"{sc.name} {controller}",
+                        wall_timeline="wall_time" if realtime else None)
     rt = truth = None
     if role in ("both", "truth"):
         draw_track(rec, track, list(sc.friction.segments))
@@ -174,9 +256,53 @@ def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: st
         truth = TruthView(_Shared(rec) if role == "both" else rec, vehicle.wheel.radius_m,
                           ch.wheelbase_m + 1.2, ch.width_m, lat0, lon0)
     if role in ("both", "runtime"):
-        rt = RuntimeView(rec, vehicle.wheel.radius_m, wall_time=realtime)
-    path = getattr(sink, "path", None)
-    return rt, truth, Path(path) if sink.kind == "save" and path else None
+        style_series(rec)
+        rt = RuntimeView(rec, vehicle.wheel.radius_m, wall_time=realtime, kind=kind, vehicle=vehicle, track=track)
+    return rt, truth, getattr(rec, "file_path", None)
+
+
+# (entity, legend name, colour, width [ui points]): estimates strong, truth light and thin
+_EST_A, _EST_B, _TRUTH_A, _TRUTH_B = (40, 110, 230), (240, 140, 20), (130, 175, 245), (250, 195, 120)
+_LIMIT, _DRIVER, _REQ = (220, 40, 40), (120, 120, 120), (40, 160, 70)
+SERIES_STYLES = [
+    ("runtime/est/slip/FL", "FL estimate", _EST_A, 2.0), ("runtime/est/slip/FR", "FR estimate", _EST_B, 2.0),
+    ("truth/slip/FL", "FL truth", _TRUTH_A, 1.0), ("truth/slip/FR", "FR truth", _TRUTH_B, 1.0),
+    ("runtime/nmpc/sigma_ref", "sigma_ref (NMPC)", _LIMIT, 1.5),
+    ("runtime/est/speed/V_mps", "V estimate", _EST_A, 2.0), ("truth/speed/V_mps", "V truth", _TRUTH_A, 1.0),
+    ("runtime/est/speed/wheel_FL_mps", "wheel FL", _EST_B, 1.5),
+    ("runtime/est/speed/wheel_FR_mps", "wheel FR", (150, 90, 200), 1.5),
+    ("runtime/preview/v_max_mps", "V_max", _LIMIT, 1.5),
+    ("runtime/est/alpha_R_deg", "alpha_R estimate", _EST_A, 2.0), ("truth/alpha_R_deg", "alpha_R truth", _TRUTH_A, 1.0),
+    ("runtime/nmpc/limits/alpha_R_max_deg", "+alpha_R,max", _LIMIT, 1.5),
+    ("runtime/nmpc/limits/alpha_R_min_deg", "-alpha_R,max", _LIMIT, 1.5),
+    ("runtime/est/beta_deg", "beta estimate", _EST_A, 2.0), ("truth/beta_deg", "beta truth", _TRUTH_A, 1.0),
+    ("runtime/est/steer_deg", "steering estimate", _EST_B, 2.0), ("truth/steer_deg", "steering truth", _TRUTH_B, 1.0),
+    ("runtime/act/torque_driver_Nm", "driver", _DRIVER, 1.5), ("runtime/act/torque_request_Nm", "request", _REQ, 2.0),
+    ("runtime/act/torque_actual_Nm", "actual (measured)", _EST_A, 2.0),
+    ("truth/act/torque_actual_Nm", "actual (truth)", _TRUTH_A, 1.0),
+    ("runtime/act/brake_request_bar", "request", _REQ, 2.0),
+    ("runtime/act/brake_actual_bar", "actual (measured)", _EST_A, 2.0),
+    ("truth/act/brake_pressure_bar", "actual (truth)", _TRUTH_A, 1.0),
+    ("runtime/timing/solver_ms", "solver", _EST_A, 1.5), ("runtime/timing/tick_exec_ms", "tick execution", _EST_B, 1.0),
+    ("runtime/timing/slack_ms", "slack", _REQ, 1.0),
+]
+
+
+def style_series(rec) -> None:
+    """Static names, colours and widths of the time series the blueprints show."""
+    for path, name, color, width in SERIES_STYLES:
+        rec.series_style(path, name=name, color=color, width=width)
+
+
+def _course_eye(track) -> tuple[list[float], list[float]] | None:
+    """(eye position, look target) [m] over the middle of the track, high enough to see all of it."""
+    path = getattr(track, "path", None)
+    if path is None:
+        return None
+    x, y, _ = path.pose_at(np.linspace(0.0, path.length_m, 200))
+    cx, cy = float(x.min() + x.max()) / 2, float(y.min() + y.max()) / 2
+    span = max(float(x.max() - x.min()), 1.6 * float(y.max() - y.min()), 20.0)
+    return [cx - 0.01 * span, cy, 1.05 * span], [cx, cy, 0.0]
 
 
 class _Shared:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import urllib.parse
@@ -27,9 +28,10 @@ DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 class RerunSink:
     """Target of a recording.
 
-    kind: one of SINK_KINDS.  path: .rrd file for "save".  url: gRPC proxy URL
-    for "connect".  grpc_port / web_port: TCP ports for "serve" (0 = any free
-    port for gRPC, see OpenedSink.grpc_url); web_viewer: also host the web viewer for "serve".
+    kind: one of SINK_KINDS.  path: .rrd file for "save", and for "serve" the file it also
+    writes (None: none; run commands fill in the run folder's recording.rrd unless no_save).
+    url: gRPC proxy URL for "connect".  grpc_port / web_port: TCP ports for "serve" (0 = any
+    free port for gRPC, see OpenedSink.grpc_url); web_viewer: also host the web viewer for "serve".
     """
 
     kind: str = "off"
@@ -39,6 +41,7 @@ class RerunSink:
     web_port: int = 9090
     web_viewer: bool = True
     server_memory_limit: str = "1GiB"
+    no_save: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in SINK_KINDS:
@@ -48,8 +51,8 @@ class RerunSink:
 
     @staticmethod
     def parse(text: str) -> RerunSink:
-        """Parse "off", "save PATH.rrd" (or just "PATH.rrd"), "serve [GRPC_PORT[:WEB_PORT]]",
-        "serve-grpc [GRPC_PORT]" (no web viewer), "connect [URL]", "spawn"."""
+        """Parse "off", "save PATH.rrd" (or just "PATH.rrd"), "serve [GRPC_PORT[:WEB_PORT]] [PATH.rrd | nosave]",
+        "serve-grpc [GRPC_PORT] [PATH.rrd | nosave]" (no web viewer), "connect [URL]", "spawn"."""
         words = text.strip().split(maxsplit=1)
         if not words:
             raise ValueError("empty rerun sink; expected off | save PATH.rrd | serve | connect [URL] | spawn")
@@ -59,16 +62,23 @@ class RerunSink:
         if head == "save":
             return RerunSink("save", path=arg or None)
         if head in ("serve", "serve-grpc"):
-            grpc_port, web_port = 9876, 9090
-            if arg:
-                parts = arg.split(":")
-                try:
-                    grpc_port = int(parts[0])
-                    if len(parts) > 1:
-                        web_port = int(parts[1])
-                except ValueError:
-                    raise ValueError(f"rerun sink {text!r}: expected 'serve GRPC_PORT[:WEB_PORT]'") from None
-            return RerunSink("serve", grpc_port=grpc_port, web_port=web_port, web_viewer=head == "serve")
+            grpc_port, web_port, path, no_save = 9876, 9090, None, False
+            for word in arg.split():
+                if word.lower() == "nosave":
+                    no_save = True
+                elif word.endswith(".rrd"):
+                    path = word
+                else:
+                    parts = word.split(":")
+                    try:
+                        grpc_port = int(parts[0])
+                        if len(parts) > 1:
+                            web_port = int(parts[1])
+                    except ValueError:
+                        raise ValueError(f"rerun sink {text!r}: expected 'serve [GRPC_PORT[:WEB_PORT]] "
+                                         "[PATH.rrd | nosave]'") from None
+            return RerunSink("serve", path=None if no_save else path, grpc_port=grpc_port, web_port=web_port,
+                             web_viewer=head == "serve", no_save=no_save)
         if head == "connect":
             return RerunSink("connect", url=arg or DEFAULT_CONNECT_URL)
         if head in ("off", "spawn") and not arg:
@@ -93,6 +103,26 @@ def rerun_binary() -> str:
     if found is None:
         raise FileNotFoundError("the 'rerun' binary (rerun-sdk / rerun-cli) is not installed")
     return found
+
+
+def has_display() -> bool:
+    """True if a native viewer window can open (macOS/Windows, or $DISPLAY / $WAYLAND_DISPLAY on Linux)."""
+    if sys.platform != "linux":
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _check_listening(url: str, timeout_s: float = 1.0) -> None:
+    """ConnectionError (one line, with a hint) unless something accepts TCP at ``url``'s host:port."""
+    parsed = urllib.parse.urlparse(url.replace("rerun+", "", 1))
+    host, port = parsed.hostname or "127.0.0.1", parsed.port or 9876
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ConnectionError(
+            f"--rerun connect: no Rerun viewer at {url} ({exc.strerror or exc}); start one first "
+            f"(`{Path(sys.executable).parent / 'rerun'}` or `hil view`), or use --rerun serve / --rerun save"
+        ) from None
 
 
 def web_viewer_url(web_port: int, grpc_url: str) -> str:
@@ -127,14 +157,27 @@ def attach_sink(stream: rr.RecordingStream, sink: RerunSink, blueprint=None, *, 
         Path(sink.path).parent.mkdir(parents=True, exist_ok=True)
         stream.save(sink.path, default_blueprint=blueprint)
     elif sink.kind == "connect":
-        stream.connect_grpc(sink.url or DEFAULT_CONNECT_URL, default_blueprint=blueprint)
+        url = sink.url or DEFAULT_CONNECT_URL
+        _check_listening(url)
+        stream.connect_grpc(url, default_blueprint=blueprint)
     elif sink.kind == "spawn":
-        stream.spawn(default_blueprint=blueprint)
+        if not has_display():
+            raise ValueError("--rerun spawn: no display here ($DISPLAY and $WAYLAND_DISPLAY unset); use "
+                             "--rerun serve and open the printed URL, or --rerun save and `hil view FILE.rrd`")
+        try:
+            binary = rerun_binary()
+        except FileNotFoundError as exc:
+            raise FileNotFoundError(f"--rerun spawn: {exc}; pip install rerun-sdk") from None
+        rr.spawn(executable_path=binary, default_blueprint=blueprint, recording=stream)
     elif sink.kind == "serve":
         server = rr.GrpcServerSink(
             bind_ip="127.0.0.1", port=sink.grpc_port, server_memory_limit=sink.server_memory_limit
         )
-        stream.set_sinks(server, default_blueprint=blueprint)
+        sinks = [server]
+        if sink.path:
+            Path(sink.path).parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(sink.path)))
+        stream.set_sinks(*sinks, default_blueprint=blueprint)
         opened.grpc_url = server.uri
         if sink.web_viewer:
             cmd = [rerun_binary(), "--serve-web", "--bind", "127.0.0.1",
@@ -145,6 +188,8 @@ def attach_sink(stream: rr.RecordingStream, sink: RerunSink, blueprint=None, *, 
             opened.web_url = web_viewer_url(sink.web_port, server.uri)
             announce(f"rerun: web viewer at {opened.web_url}")
         announce(f"rerun: gRPC at {server.uri}  (native viewer: rerun --connect {server.uri})")
+        if sink.path:
+            announce(f"rerun: also saving to {sink.path}")
     elif sink.kind != "off":
         raise ValueError(f"unknown rerun sink kind {sink.kind!r}")
     return opened

@@ -8,14 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from hil_runtime.recorder.sinks import rerun_binary
-
-
-def has_display() -> bool:
-    """True if a native viewer window can open (macOS/Windows, or $DISPLAY / $WAYLAND_DISPLAY on Linux)."""
-    if sys.platform != "linux":
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+from hil_runtime.recorder.sinks import has_display, rerun_binary
 
 
 def view_command(path: str | Path, *, web: bool = False, web_port: int = 9090) -> list[str]:
@@ -52,8 +45,9 @@ def view_file(path: str | Path, *, web: bool = False, web_port: int = 9090, out=
 
 
 def optimize_file(src: str | Path, dst: str | Path | None = None, timeout_s: float = 600.0) -> Path:
-    """Compact a recorded .rrd with ``rerun rrd optimize`` (about 4x smaller: the live recorder
-    writes many small chunks).  dst None: replace src.  Returns the written path."""
+    """Compact a recorded .rrd with ``rerun rrd optimize`` (default object-store profile: chunks up
+    to 2 MiB; the live recorder writes one small chunk per entity and flush).  Keeps the
+    blueprint.  dst None: replace src.  Returns the written path."""
     src = Path(src)
     out = Path(dst) if dst is not None else src.with_suffix(".optimizing.rrd")
     subprocess.run([rerun_binary(), "rrd", "optimize", str(src), "-o", str(out)], check=True,
