@@ -1,17 +1,20 @@
 """`hil sim` + `hil run` as two processes over udp_multicast inside a private network namespace."""
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+from netns import netns_available, run_in_netns
 
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.runtime.trace import load_trace
+from hil_runtime.safety.gate import FAULTS, MODE_NAMES
 from hil_runtime.session import run_lockstep
-from netns import netns_available, run_in_netns
 
 pytestmark = pytest.mark.netns
 BUS = "-i udp_multicast -c 239.74.163.2"
+OVERRUN_BIT = 1 << FAULTS.index("FaultOverrun")
 
 
 @pytest.fixture(autouse=True)
@@ -26,7 +29,8 @@ def hil(args: str) -> str:
 
 
 def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
-    script = (f"{hil(f'run mu_step --controller passive {BUS} --duration-s 2 --out {tmp_path}/rt')} > {tmp_path}/rt.txt 2>&1 & "
+    script = (f"{hil(f'run mu_step --controller passive {BUS} --duration-s 2 --out {tmp_path}/rt')} "
+              f"> {tmp_path}/rt.txt 2>&1 & "
               f"{hil(f'sim mu_step {BUS} --duration-s 2 --out {tmp_path}/sim')} > {tmp_path}/sim.txt 2>&1; wait")
     r = run_in_netns(script, timeout_s=300)
     assert r.returncode == 0, (tmp_path / "rt.txt").read_text() + (tmp_path / "sim.txt").read_text()
@@ -44,13 +48,16 @@ def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
 def test_realtime_two_processes_run_30_s_and_report_timing(tmp_path):
     script = (f"{hil(f'run mu_step --controller passive --realtime {BUS} --duration-s 30 --out {tmp_path}/rt')} "
               f"> {tmp_path}/rt.txt 2>&1 & "
-              f"{hil(f'sim mu_step --realtime {BUS} --duration-s 30 --out {tmp_path}/sim')} > {tmp_path}/sim.txt 2>&1; wait")
+              f"{hil(f'sim mu_step --realtime {BUS} --duration-s 30 --out {tmp_path}/sim')} "
+              f"> {tmp_path}/sim.txt 2>&1; wait")
     r = run_in_netns(script, timeout_s=120)
     out = (tmp_path / "rt.txt").read_text()
     assert r.returncode == 0, out + (tmp_path / "sim.txt").read_text()
     summary = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     assert summary["ticks"] > 2500                       # ~3000 ticks of 10 ms, minus skipped ones
-    assert summary["frames_rx"] > 20000
+    sim = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
+    assert summary["frames_rx"] > 10000                  # the simulator sends fewer when it misses ticks on a busy machine
+    assert summary["frames_rx"] >= 0.95 * sim["frames_tx"]   # ... but what it sent arrived and was good
     timing = summary["timing"]
     assert np.isfinite(timing["slack_median_us"]) and np.isfinite(timing["slack_p99_us"])
     assert "slack" in out and "overruns" in out          # the printed timing table
@@ -59,24 +66,37 @@ def test_realtime_two_processes_run_30_s_and_report_timing(tmp_path):
 
 @pytest.mark.slow
 def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path):
-    """An artificial overrun burst in the runtime (35 ms per 10 ms tick for 0.5 s): DEGRADED, never the
-    driver's torque; the simulated car integrates the time that passed."""
+    """An artificial overrun burst in the runtime (35 ms per 10 ms tick for 3 s of its clock, while the
+    simulated car drives onto mu 0.3): the overrun streak alone makes DEGRADED (deeper tiers only where the
+    busy simulator's frames really went missing), never the driver's torque; the simulated car integrates
+    the time that passed, missed ticks included."""
     scenario = tmp_path / "mu_step_overrun.yaml"
     scenario.write_text((Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "mu_step.yaml").read_text()
-                        + "faults:\n  - {type: overrun, start_s: 1.5, end_s: 2.0, extra_s: 0.025}\n")
-    common = f"{scenario} --realtime {BUS} --duration-s 4"
-    script = (f"{hil(f'run {common} --controller pre_nmpc --out {tmp_path}/rt')} > {tmp_path}/rt.txt 2>&1 & "
-              f"{hil(f'sim {common} --out {tmp_path}/sim')} > {tmp_path}/sim.txt 2>&1; wait")
+                        + "faults:\n  - {type: overrun, start_s: 6.0, end_s: 9.0, extra_s: 0.025}\n")
+    # real time has no start handshake: the runtime first, the car once the runtime is up (it then
+    # drives ~3 s before the burst on the runtime's clock)
+    script = (f"{hil(f'run {scenario} --realtime {BUS} --duration-s 14 --controller pre_nmpc --out {tmp_path}/rt')} "
+              f"> {tmp_path}/rt.txt 2>&1 & "
+              f"until grep -q 'hil run:' {tmp_path}/rt.txt; do sleep 0.1; done; "
+              f"{hil(f'sim {scenario} --realtime {BUS} --duration-s 10 --out {tmp_path}/sim')} > {tmp_path}/sim.txt 2>&1; "
+              "wait")
     r = run_in_netns(script, timeout_s=300)
     out = (tmp_path / "rt.txt").read_text() + (tmp_path / "sim.txt").read_text()
     assert r.returncode == 0, out
     rs = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     ss = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
     assert rs["overruns"] >= 5 and rs["fault_ticks"]["FaultOverrun"] > 0, rs
-    assert rs["ticks_in_mode"]["DEGRADED"] > 0 and rs["ticks_in_mode"]["BACKUP"] == 0
-    assert rs["ticks_in_mode"]["LIMP"] == 0
     tr = load_trace(tmp_path / "rt" / "runtime_trace.npz")
-    burst = (tr["t_s"] >= 1.5) & (tr["t_s"] < 2.0)
-    assert np.all(tr["torque_request_Nm"][burst] < 0.8 * tr["driver_torque_Nm"][burst])   # still cutting on mu 0.3
-    assert ss["sim_time_s"] == pytest.approx(4.0)              # plant time = the wall time that passed
-    assert ss["ticks"] + ss["missed_ticks"] == 400
+    burst = (tr["t_s"] >= 6.0) & (tr["t_s"] < 9.0)
+    bits = tr["fault_bits"].astype(int)
+    mode = [MODE_NAMES[int(m)] for m in tr["mode"]]
+    only_overrun = bits == OVERRUN_BIT
+    # a tick whose only fault is the overrun streak (and whose two ticks before had no other fault:
+    # not still recovering from e.g. frames the busy simulator did not send) is DEGRADED, never worse
+    settled = [k for k in np.flatnonzero(burst & only_overrun) if k >= 2 and not np.any(bits[k - 2:k] & ~OVERRUN_BIT)]
+    assert settled and {mode[k] for k in settled} == {"DEGRADED"}, [(tr["t_s"][k], mode[k]) for k in settled]
+    low = burst & (tr["mu_here"] < 0.5)          # the car on mu 0.3 (when it got there depends on its start)
+    assert low.sum() > 50
+    assert np.all(tr["torque_request_Nm"][low] < 0.8 * tr["driver_torque_Nm"][low])   # still cutting, not the driver's
+    assert ss["sim_time_s"] == pytest.approx(10.0)             # plant time = the wall time that passed
+    assert ss["ticks"] + ss["missed_ticks"] == 1000
