@@ -11,8 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from .canio.bus import add_bus_arguments
-
-CONTROLLER_CHOICES = ("passive", "nmpc", "pre_nmpc", "dt_nmpc")
+from .control.registry import CONTROLLER_NAMES as CONTROLLER_CHOICES
 
 
 class UsageError(ValueError):
@@ -187,8 +186,12 @@ def _recorder(args, sc, controller, out, role):
     from .recorder.session import make_recorders
     from .runtime.build import scenario_track, scenario_vehicle
     vehicle = scenario_vehicle(sc)
+    origin = None
+    if role == "truth":
+        from sim_ecu.build import gps_origin_deg     # composition point (hil sim)
+        origin = gps_origin_deg(sc)
     rt, truth, rrd = make_recorders(spec, out, sc, vehicle, scenario_track(sc, vehicle), controller, role=role,
-                                    recording_id=args.recording_id, realtime=args.realtime)
+                                    recording_id=args.recording_id, realtime=args.realtime, gps_origin_deg=origin)
     if rrd:
         print(f"recording to {rrd}")
     return rt if role == "runtime" else truth
@@ -225,7 +228,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_bench
+    from .benchmarks import run_bench
     return run_bench(args.what, args)
 
 
@@ -288,3 +291,4 @@ def _view(sub):
 REGISTER = [_demo, _run, _sim, _compare, _bench, _view]
 REGISTER += __import__("hil_runtime.commands_plot", fromlist=["REGISTER"]).REGISTER   # hil plot, hil export
 REGISTER += [__import__("hil_runtime.faults.matrix", fromlist=["register"]).register]   # hil faults
+REGISTER += [__import__("hil_runtime.control.show", fromlist=["register"]).register]   # hil config show

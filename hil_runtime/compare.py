@@ -75,7 +75,8 @@ def run_one(cs: CompareSet, controller: str, delay_ms: float, hz: Horizon, out: 
 
 
 def format_table(rows) -> str:
-    head = f"{'controller':10s} {'delay_ms':>8s} {'N':>3s} {'peak_slip':>9s} {'t>0.1_s':>8s} {'mean_Nm':>8s} {'dist3s_m':>8s} {'t_cut_s':>7s} {'t_lowmu':>7s}"
+    head = (f"{'controller':10s} {'delay_ms':>8s} {'N':>3s} {'peak_slip':>9s} {'t>0.1_s':>8s} {'mean_Nm':>8s} "
+            f"{'dist3s_m':>8s} {'t_cut_s':>7s} {'t_lowmu':>7s}")
     lines = [head]
     for w in rows:
         lines.append(f"{w['controller']:10s} {w['delay_ms']:8.0f} {w['N']:3d} {w['peak_slip_after_drop']:9.3f} "
@@ -114,7 +115,8 @@ def run_compare(set_file, out: Path, quick: bool = False) -> list[dict]:
     for i, (c, d, hz) in enumerate(plan, 1):
         row, r = run_one(cs, c, d, hz, out)
         rows.append(row)
-        runs[(c, d, hz.N)] = Run(run_label(c, r.runtime), c, r.runtime, r.truth, r.summary["metrics"], r.scenario, r.out_dir)
+        runs[(c, d, hz.N)] = Run(run_label(c, r.runtime), c, r.runtime, r.truth, r.summary["metrics"], r.scenario,
+                                 r.out_dir)
         print(f"[{i}/{len(plan)}] {r.out_dir.name}: {r.wall_s:.1f} s wall, peak FR slip after the drop "
               f"{row['peak_slip_after_drop']:.3f}", flush=True)
     table = format_table(rows)
@@ -130,7 +132,7 @@ def _plots(rows, runs, rs, fig3_delay_ms, out: Path, radius_m: float) -> list[Pa
     from .figures import delay_figure, traction_figure
     paths = []
     for hz in rs.horizons:
-        key = lambda c, d: (c, d, hz.N if c != "passive" else rs.horizons[0].N)   # noqa: E731
+        key = lambda c, d, hz=hz: (c, d, hz.N if c != "passive" else rs.horizons[0].N)
         sel = [runs[key(c, fig3_delay_ms)] for c in rs.controllers if key(c, fig3_delay_ms) in runs]
         if sel:
             paths.append(traction_figure(sel, f"mu step, powertrain delay {fig3_delay_ms:.0f} ms, N = {hz.N} "
@@ -172,7 +174,8 @@ BRAKING_COLUMNS = (("controller", "controller", "10s"), ("alpha_R_max_deg", "aRm
                    ("entry_speed_kph", "entry_kph", "9.1f"), ("max_abs_beta_deg", "|beta|_deg", "10.2f"),
                    ("max_abs_alpha_R_deg", "|aR|_deg", "8.2f"), ("cones_hit", "cones", "5d"),
                    ("left_lane", "left_lane", "9s"), ("max_lateral_deviation_m", "max_dev_m", "9.2f"),
-                   ("intervention_onset_s_m", "onset_s_m", "9.1f"), ("intervention_release_s_m", "release_s_m", "11.1f"),
+                   ("intervention_onset_s_m", "onset_s_m", "9.1f"),
+                   ("intervention_release_s_m", "release_s_m", "11.1f"),
                    ("max_V_minus_Vmax_course_mps", "V-Vmax_mps", "10.2f"))
 
 
@@ -194,10 +197,11 @@ def format_braking_table(rows) -> str:
         w0 = sel[0]
         width = lambda f: int(f.rstrip("sdf").split(".")[0])   # noqa: E731
         lines = [f"{scn}: course s = {w0['course_start_s_m']:.1f} .. {w0['course_end_s_m']:.1f} m",
-                 " ".join(f"{h:<{width(f)}s}" if f.endswith("s") else f"{h:>{width(f)}s}" for _, h, f in BRAKING_COLUMNS)]
+                 " ".join(f"{h:<{width(f)}s}" if f.endswith("s") else f"{h:>{width(f)}s}"
+                          for _, h, f in BRAKING_COLUMNS)]
         for w in sel:
             cells = []
-            for key, head, f in BRAKING_COLUMNS:
+            for key, _head, f in BRAKING_COLUMNS:
                 v = w[key]
                 if f.endswith("s"):
                     cells.append(f"{v:{f}}")

@@ -43,7 +43,8 @@ def load_run_traces(run_dir) -> dict[str, dict[str, np.ndarray]]:
     for group, name in TRACES:
         p = run_dir / name
         if not p.exists():
-            raise FileNotFoundError(f"{p}: missing (a run folder holds runtime_trace.npz, truth_trace.npz, summary.json)")
+            raise FileNotFoundError(f"{p}: missing (a run folder holds runtime_trace.npz, truth_trace.npz, "
+                                    "summary.json)")
         out[group] = load_trace(p)
     return out
 

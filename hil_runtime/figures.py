@@ -81,7 +81,8 @@ def load_run(run_dir) -> Run:
     except (FileNotFoundError, ValueError) as exc:
         raise ValueError(f"{sp}: scenario {name!r} cannot be loaded ({exc})") from None
     ctrl = summary.get("controller", "?")
-    return Run(run_label(ctrl, tr["runtime"]), ctrl, tr["runtime"], tr["truth"], summary.get("metrics", {}), sc, run_dir)
+    return Run(run_label(ctrl, tr["runtime"]), ctrl, tr["runtime"], tr["truth"], summary.get("metrics", {}), sc,
+               run_dir)
 
 
 def run_kind(run: Run) -> str:
@@ -208,7 +209,8 @@ def traction_figure(runs: list[Run], title: str, path: Path, radius_m: float) ->
             speeds += [(f"{r.label} V", tr["speed_mps"] * 3.6),
                        (f"{r.label} $\\omega R$", tr["wheel_speed_FR_rad_s"] * radius_m * 3.6)]
             if r.controller != "passive":
-                ax[0].plot(rt["t_s"], rt["torque_request_Nm"], ls="-.", **{**kw, "lw": max(1.2, r.lw - 0.6), "marker": None})
+                ax[0].plot(rt["t_s"], rt["torque_request_Nm"], ls="-.",
+                           **{**kw, "lw": max(1.2, r.lw - 0.6), "marker": None})
             ax[0].plot(tr["t_s"], tr["motor_torque_Nm"], **kw)
             ax[1].plot(tr["t_s"], tr["speed_mps"] * 3.6, ls="--", **kw)
             ax[1].plot(tr["t_s"], tr["wheel_speed_FR_rad_s"] * radius_m * 3.6, **kw)
@@ -297,7 +299,8 @@ def _lanes(ax, track, Line2D):
     for pl in left + right:
         ax.plot(pl[:, 0], pl[:, 1], "k-", lw=1.2, zorder=2)
     ax.plot(track.path.x_m, track.path.y_m, color="k", ls=":", lw=1.0, zorder=2)
-    h = [Line2D([], [], color="k", lw=1.2, label="lane limits"), Line2D([], [], color="k", ls=":", label="reference path")]
+    h = [Line2D([], [], color="k", lw=1.2, label="lane limits"),
+         Line2D([], [], color="k", ls=":", label="reference path")]
     if len(track.cones_xy):
         ax.plot(track.cones_xy[:, 0], track.cones_xy[:, 1], "^", color=CONE_COLOUR, mec="k", mew=0.6, ms=6, zorder=6)
         h.append(Line2D([], [], color=CONE_COLOUR, marker="^", mec="k", mew=0.6, ls="", label="cones"))
@@ -457,7 +460,8 @@ def angles_figure(runs: list[Run], title: str, path: Path) -> Path:
         ax[0].legend(handles=hr, title="runs", **LEGEND_OUT)
         extra = [Line2D([], [], color="0.35", ls="--", label=r"$\pm\alpha_{R,max}$ (run colour)")] if limits else []
         ax[1].legend(handles=extra + h_s, **LEGEND_OUT)
-        for a, series, name in ((ax[0], betas, r"sideslip $\beta$ [deg]"), (ax[1], alphas, r"rear axle slip $\alpha_R$ [deg]")):
+        for a, series, name in ((ax[0], betas, r"sideslip $\beta$ [deg]"),
+                                (ax[1], alphas, r"rear axle slip $\alpha_R$ [deg]")):
             lim, off = _clip_abs(series, cap=20.0)
             if a is ax[1] and limits:
                 lim = max(lim, 1.15 * max(limits))

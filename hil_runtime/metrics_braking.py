@@ -16,7 +16,6 @@ from .safety.gate import MODE_ACTIVE
 from .track.judge import judge
 
 
-
 def course_range(track) -> tuple[float, float]:
     """(start, end) s of the part that matters: the U-turn arc or the ISO course [m]."""
     mk = track.markers
@@ -28,25 +27,24 @@ def course_range(track) -> tuple[float, float]:
 
 
 def _dt_nmpc_speed_limit(track, s, sc):
-    from .config.loader import ConfigError
+    """(dt_nmpc config, V_max(V_veh_max) along s); a bad dt_nmpc config or override raises (it names the file)."""
     from .control.braking import load_braking_config, speed_limit_mps
     from .paths import resolve_config
     from .preview.friction import FrictionMap
-    try:
-        over = {k: v for k, v in (sc.controller_overrides or {}).items()
-                if k in ("safety_factor", "V_veh_max_mps", "curvature_floor_1pm")}
-        cfg = load_braking_config(resolve_config("dt_nmpc", "controllers"), **over)
-    except (ConfigError, FileNotFoundError):
-        return None, None
-    return cfg, (lambda vmax_veh: speed_limit_mps(track.path.curvature_at(s), FrictionMap(list(sc.friction.segments)).mu_at(s),
-                                                 cfg.safety_factor, vmax_veh, cfg.curvature_floor_1pm))
+    over = {k: v for k, v in (sc.controller_overrides or {}).items()
+            if k in ("safety_factor", "V_veh_max_mps", "curvature_floor_1pm")}
+    cfg = load_braking_config(resolve_config("dt_nmpc", "controllers"), **over)
+    mu = FrictionMap(list(sc.friction.segments)).mu_at(s)
+    return cfg, (lambda vmax_veh: speed_limit_mps(track.path.curvature_at(s), mu, cfg.safety_factor, vmax_veh,
+                                                 cfg.curvature_floor_1pm))
 
 
 def intervention_mask(rt: dict, brake_bar_per_pct: float, margin_Nm: float = 1.0) -> np.ndarray:
     """Ticks where the runtime (in ACTIVE mode) requests less torque than the driver or more brake."""
     drv_p = rt["driver_brake_pedal_pct"] * brake_bar_per_pct
     active = rt["mode"] == MODE_ACTIVE
-    return active & ((rt["brake_request_bar"] > drv_p + 0.05) | (rt["torque_request_Nm"] < rt["driver_torque_Nm"] - margin_Nm))
+    less_torque = rt["torque_request_Nm"] < rt["driver_torque_Nm"] - margin_Nm
+    return active & ((rt["brake_request_bar"] > drv_p + 0.05) | less_torque)
 
 
 def braking_metrics(truth: dict, rt: dict, track, vehicle, sc, margin_Nm: float = 1.0) -> dict:
@@ -64,7 +62,8 @@ def braking_metrics(truth: dict, rt: dict, track, vehicle, sc, margin_Nm: float 
         "entry_speed_mps": float(V[i_entry]) if i_entry is not None else float("nan"),
         "max_abs_beta_deg": float(np.degrees(np.abs(truth["sideslip_rad"]).max())),
         "max_abs_alpha_R_deg": float(np.degrees(np.abs(truth["rear_axle_slip_angle_rad"]).max())),
-        "max_abs_beta_course_deg": float(np.degrees(np.abs(truth["sideslip_rad"][in_course]).max())) if in_course.any() else float("nan"),
+        "max_abs_beta_course_deg": (float(np.degrees(np.abs(truth["sideslip_rad"][in_course]).max()))
+                                    if in_course.any() else float("nan")),
         "cones_hit": int(jr.cones_hit),
         "left_lane": bool(jr.left_lane),
         "max_outside_lane_m": float(jr.max_outside_m),
@@ -90,7 +89,7 @@ def braking_metrics(truth: dict, rt: dict, track, vehicle, sc, margin_Nm: float 
     out["intervention_onset_s_m"], out["intervention_release_s_m"] = onset, release
     # V vs V_max (16) over the course
     cfg, vmax_fn = _dt_nmpc_speed_limit(track, s, sc)
-    if vmax_fn is not None and in_course.any():
+    if in_course.any():
         vmax = vmax_fn(cfg.V_veh_max_mps or vehicle.max_speed_mps)
         out["max_V_minus_Vmax_course_mps"] = float((V - vmax)[in_course].max())
         out["min_Vmax_course_mps"] = float(vmax[in_course].min())

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
+DEFAULT_DBC = "hil_vehicle.dbc"          # the protocol's file name under dbc/
 _announce = False
 _announced: set[Path] = set()
 
@@ -60,7 +61,6 @@ def configs_dir() -> Path:
 
 def dbc_dir() -> Path:
     """The preferred ``dbc/`` folder that holds the protocol (``./dbc`` when present)."""
-    from .canio.protocol import DEFAULT_DBC
     for root in _roots("dbc"):
         if (root / DEFAULT_DBC).is_file():
             _note(root, "DBC")

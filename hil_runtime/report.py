@@ -4,8 +4,9 @@ from __future__ import annotations
 
 def _fmt_metrics(m: dict) -> str:
     if "peak_front_slip_after_drop" in m:
-        return (f"peak front slip {m['peak_front_slip_after_drop']:.3f} after the mu drop (t = {m['t_low_mu_s']:.2f} s), "
-                f"time > 0.1: {m['time_above_threshold_s']:.2f} s, speed {3.6 * m['final_speed_mps']:.1f} km/h at the end, "
+        return (f"peak front slip {m['peak_front_slip_after_drop']:.3f} after the mu drop "
+                f"(t = {m['t_low_mu_s']:.2f} s), time > 0.1: {m['time_above_threshold_s']:.2f} s, "
+                f"speed {3.6 * m['final_speed_mps']:.1f} km/h at the end, "
                 f"front wheels up to {3.6 * m['peak_front_wheel_tangential_mps']:.1f} km/h, "
                 f"distance in 3 s {m['distance_3s_m']:.1f} m")
     if "entry_speed_kph" in m:
@@ -14,7 +15,8 @@ def _fmt_metrics(m: dict) -> str:
         brake = (f"intervenes from s = {onset:.1f} m to {release:.1f} m" if onset == onset
                  else "no intervention")
         return (f"course entry {m['entry_speed_kph']:.1f} km/h, max in course {m['max_speed_course_kph']:.1f} km/h "
-                f"(V - V_max <= {m['max_V_minus_Vmax_course_mps']:+.2f} m/s), max|beta| {m['max_abs_beta_deg']:.1f} deg, "
+                f"(V - V_max <= {m['max_V_minus_Vmax_course_mps']:+.2f} m/s), "
+                f"max|beta| {m['max_abs_beta_deg']:.1f} deg, "
                 f"max|alpha_R| {m['max_abs_alpha_R_deg']:.1f} deg, cones hit {m['cones_hit']}, "
                 f"{'LEFT the lane' if m['left_lane'] else 'stayed in the lane'} "
                 f"(max deviation {m['max_lateral_deviation_m']:.2f} m), {brake}")

@@ -48,7 +48,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
 
     ``pace_s``: hold each tick to this wall period (e.g. 0.01: lockstep paced at 100 Hz, as a
     real-time run would be; results are the same, only the timing figures change)."""
-    from sim_ecu.build import build_sim  # composition point: the runtime itself never imports sim_ecu
+    from sim_ecu.build import build_sim, gps_origin_deg  # composition point: the runtime never imports sim_ecu
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     protocol = Protocol.load()
@@ -59,7 +59,8 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     recorder_rt = recorder_sim = None
     if rerun != "off":
         from .recorder.session import make_recorders
-        recorder_rt, recorder_sim, rrd = make_recorders(rerun, out_dir, sc, vehicle, track, controller)
+        recorder_rt, recorder_sim, rrd = make_recorders(rerun, out_dir, sc, vehicle, track, controller,
+                                                        gps_origin_deg=gps_origin_deg(sc))
         if rrd:
             files["recording"] = rrd
     buslog = BusLog(files["bus_log"])
@@ -101,8 +102,9 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     files["runtime_trace"] = out_dir / "runtime_trace.npz"
     files["truth_trace"] = out_dir / "truth_trace.npz"
     sim_time = sim.counters.ticks * sc.tick_s
-    summary = {"scenario": sc.name, "kind": sc.kind, "controller": controller, "sim_time_s": sim_time, "wall_time_s": wall,
-               "build_time_s": build_s, "real_time_factor": sim_time / wall if wall > 0 else float("inf"),
+    summary = {"scenario": sc.name, "kind": sc.kind, "controller": controller, "sim_time_s": sim_time,
+               "wall_time_s": wall, "build_time_s": build_s,
+               "real_time_factor": sim_time / wall if wall > 0 else float("inf"),
                "exit_reason": str(end), "exit_code": exit_code(end),
                "runtime": runtime.summary(), "sim": sim.summary()}
     try:

@@ -5,7 +5,7 @@ from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.loader import from_dict
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.preview.friction import FrictionMap
-from hil_runtime.runtime.build import powertrain_delay_s, scenario_track, scenario_vehicle
+from hil_runtime.scenario_parts import powertrain_delay_s, scenario_track, scenario_vehicle
 
 from .driver import Driver, DriverConfig
 from .node import SimEcu, WheelFriction
@@ -26,13 +26,24 @@ def build_sim(sc: Scenario, *, bus=None, protocol: Protocol | None = None, locks
     path = track.path
     driver_cfg = DriverConfig.from_vehicle(vehicle)
     driver_cfg = from_dict(DriverConfig, {**_config_dict(driver_cfg), **sc.driver}, source=sc.source, path="driver")
-    sensors = Sensors(protocol, from_dict(SensorConfig, sc.sensors, source=sc.source, path="sensors"))
+    sensors = Sensors(protocol, sensor_config(sc))
     x0, y0, yaw0 = path.pose_at(sc.start_s_m)
     plant = VehiclePlant(vehicle, speed0_mps=sc.initial_speed_mps, x0_m=float(x0), y0_m=float(y0),
                          yaw0_rad=float(yaw0), friction=WheelFriction(FrictionMap(list(sc.friction.segments)), path),
                          pure_delay_s=powertrain_delay_s(sc, vehicle))
     return SimEcu(protocol, bus, sc, vehicle, track, Driver(driver_cfg, path), plant, sensors,
                   lockstep=lockstep, buslog=buslog, recorder=recorder)
+
+
+def sensor_config(sc: Scenario) -> SensorConfig:
+    """The scenario's ``sensors:`` section over the SensorConfig defaults (validated, errors name the file)."""
+    return from_dict(SensorConfig, sc.sensors, source=sc.source, path="sensors")
+
+
+def gps_origin_deg(sc: Scenario) -> tuple[float, float]:
+    """(lat, lon) [deg] of the local frame the simulated GPS reports in: what a recorder needs for its map."""
+    c = sensor_config(sc)
+    return c.gps_origin_lat_deg, c.gps_origin_lon_deg
 
 
 def _config_dict(cfg) -> dict:

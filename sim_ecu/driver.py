@@ -98,8 +98,9 @@ class DriverConfig:
         understeer gradient K_us of the feed-forward (linear MF cornering stiffness, static loads)."""
         ch, st, wh = vehicle.chassis, vehicle.steering, vehicle.wheel
         br, mo, dl = vehicle.brakes, vehicle.motor, vehicle.driveline
-        from hil_runtime.control.braking_model import rear_sideslip_gradient, understeer_gradient   # casadi-free for floats
-        brake_force_N = 2.0 * (br.front_torque_per_bar_Nm + br.rear_torque_per_bar_Nm) * br.max_pressure_bar / wh.radius_m
+        from hil_runtime.models.handling import rear_sideslip_gradient, understeer_gradient
+        brake_torque_Nm = 2.0 * (br.front_torque_per_bar_Nm + br.rear_torque_per_bar_Nm) * br.max_pressure_bar
+        brake_force_N = brake_torque_Nm / wh.radius_m
         base = dict(wheelbase_m=ch.wheelbase_m, steering_ratio=st.ratio,
                     max_road_wheel_angle_rad=math.radians(st.max_road_wheel_angle_deg),
                     understeer_gradient_rad_s2_per_m=float(understeer_gradient(vehicle)),

@@ -30,8 +30,8 @@ from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.config.vehicle import VehicleParams
 from hil_runtime.nodeio import READY_TICK
+from hil_runtime.nodeio.trace import Trace
 from hil_runtime.preview.friction import FrictionMap
-from hil_runtime.runtime.trace import Trace
 
 from .driver import Driver, DriverObservation
 from .plant.vehicle_plant import VehiclePlant

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil_runtime.canio.protocol import Protocol
-from hil_runtime.estimation.estimator import local_to_latlon
+from hil_runtime.models.geo import ORIGIN_LAT_DEG, ORIGIN_LON_DEG, local_to_latlon
 
 from .plant.vehicle_plant import PlantTruth
 
@@ -38,8 +38,8 @@ class SensorConfig:
     seed: int = 1
     noise: SensorNoise = field(default_factory=SensorNoise)
     bias: SensorNoise = field(default_factory=SensorNoise)
-    gps_origin_lat_deg: float = 51.2426   # Surrey, Guildford
-    gps_origin_lon_deg: float = -0.5895
+    gps_origin_lat_deg: float = ORIGIN_LAT_DEG
+    gps_origin_lon_deg: float = ORIGIN_LON_DEG
     gps_fix_type: int = 5                  # RTK_FIXED
     gps_satellites: int = 14
 

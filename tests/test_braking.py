@@ -72,7 +72,8 @@ def test_speed_limit_driver_torque_and_actuation_split():
     mot, p = c.split(-regen - 300.0, 10.0)
     assert mot == pytest.approx(-regen / 9.23) and p == pytest.approx(300.0 / per_bar)
     c.set_alpha_R_max(math.radians(3.0))
-    assert c.solver.UH[1, 0] == pytest.approx(math.radians(3.0)) and c.solver.LH[2, -1] == pytest.approx(-math.radians(3.0))
+    assert c.solver.UH[1, 0] == pytest.approx(math.radians(3.0))
+    assert c.solver.LH[2, -1] == pytest.approx(-math.radians(3.0))
     # a steady 11 m/s on the entry straight, curve 23.5 m ahead: the first solve already cuts torque,
     # a few RTI iterations on the same data bring the plan within the speed limit (16)
     R = TWIZY.wheel.radius_m
@@ -97,6 +98,7 @@ def u_turn_runs(tmp_path_factory):
             "dt_nmpc": run_lockstep(sc, "dt_nmpc", out / "dt_nmpc", controller_overrides=NOCG)}
 
 
+@pytest.mark.slow
 def test_u_turn_passive_is_too_fast_and_leaves_the_lane(u_turn_runs):
     m = u_turn_runs["passive"].summary["metrics"]
     assert m["entry_speed_mps"] == pytest.approx(12.2, abs=0.6)          # accelerated from 20 km/h
@@ -105,6 +107,7 @@ def test_u_turn_passive_is_too_fast_and_leaves_the_lane(u_turn_runs):
     assert math.isnan(m["intervention_onset_s_m"])
 
 
+@pytest.mark.slow
 def test_u_turn_dt_nmpc_pre_empts_the_curve_and_stays_in_lane(u_turn_runs):
     r = u_turn_runs["dt_nmpc"]
     m, rt = r.summary["metrics"], r.runtime
@@ -128,6 +131,7 @@ def iso_runs(tmp_path_factory):
             for a in (3.0, 6.0, 9.0)}
 
 
+@pytest.mark.slow
 def test_iso3888_2_dt_nmpc_brakes_before_the_course_and_completes_it(iso_runs):
     r = iso_runs[6.0]
     m = r.summary["metrics"]
@@ -141,6 +145,7 @@ def test_iso3888_2_dt_nmpc_brakes_before_the_course_and_completes_it(iso_runs):
     assert np.all(st != SOLVER_FALLBACK) and np.sum(st != 0) <= 25
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("alpha_deg", [3.0, 6.0, 9.0])
 def test_iso3888_2_dt_nmpc_hits_no_cone_and_stays_in_the_lanes(iso_runs, alpha_deg):
     """Body 3.59 m x 1.674 m against the cones: section 1 leaves 0.11 m per side. The reference line
@@ -152,6 +157,7 @@ def test_iso3888_2_dt_nmpc_hits_no_cone_and_stays_in_the_lanes(iso_runs, alpha_d
     assert m["max_lateral_deviation_m"] < 0.11
 
 
+@pytest.mark.slow
 def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_smaller_beta(iso_runs):
     """Paper Fig. 5, the part reproduced: alpha_R,max = 3 deg brakes more before the course (lower
     entry speed), limits alpha_R and gives a smaller sideslip than 6 and 9 deg."""
@@ -171,12 +177,14 @@ def test_iso3888_2_smaller_alpha_R_max_means_slower_entry_and_smaller_beta(iso_r
                    "needs speeds above the grip limit, which (16) with F_s <= 1 does not allow here; with a smoother "
                    "reference line (higher V_max) or node sampling the car leaves the course above alpha_R ~6.5-7 deg "
                    "(README: the runs tried)")
+@pytest.mark.slow
 def test_iso3888_2_9deg_faster_and_more_sideslip_than_6deg(iso_runs):
     m6, m9 = iso_runs[6.0].summary["metrics"], iso_runs[9.0].summary["metrics"]
     assert m9["entry_speed_kph"] > m6["entry_speed_kph"] + 0.3
     assert m9["max_abs_beta_deg"] > m6["max_abs_beta_deg"] + 0.5
 
 
+@pytest.mark.slow
 def test_failed_solves_keep_the_last_valid_plan_then_fall_back():
     """A failed QP keeps the last valid (shifted, re-simulated) plan's torque for failure_hold_ticks
     ticks (SOLVER_FAILED), instead of passing the driver's torque; then SOLVER_FALLBACK."""
@@ -199,6 +207,7 @@ def test_failed_solves_keep_the_last_valid_plan_then_fall_back():
     assert c.step(inp).solver_status == 0                                                   # and it recovers
 
 
+@pytest.mark.slow
 def test_iso3888_2_full_grip_speed_limit_keeps_the_plan(iso_runs):
     """F_s = 1.0 on the ISO course (the scenario's value): before the grip cap on tau_min and the plan
     hold, the RTI lost the plan at X ~ -20 m (FALLBACK, the driver's wound-up torque passed) and the

@@ -66,7 +66,11 @@ CASES = [   # argv, substrings the one error line must contain
 ]
 
 
-@pytest.mark.parametrize("argv,needles", CASES, ids=[" ".join(a) for a, _ in CASES])
+FAST_CASES = {"run -c vcan0", "demo mu_stp", "demo bad_override.yaml"}   # the rest: `slow` (a process start each)
+
+
+@pytest.mark.parametrize("argv,needles", [
+    pytest.param(a, n, id=" ".join(a), marks=() if " ".join(a) in FAST_CASES else pytest.mark.slow) for a, n in CASES])
 def test_bad_input_is_one_line_exit_2_no_traceback(workdir, argv, needles):
     r = hil(argv, workdir)
     assert r.returncode == 2, r.stdout + r.stderr
@@ -81,6 +85,7 @@ def test_bad_input_is_one_line_exit_2_no_traceback(workdir, argv, needles):
     assert not runs.exists() or not any(runs.iterdir()), list(runs.iterdir())
 
 
+@pytest.mark.slow
 def test_debug_shows_the_traceback(workdir):
     r = hil(["demo", "--duration-s", "0", "--debug"], workdir)
     assert r.returncode == 2 and "Traceback" in r.stderr and "hil: error: --duration-s 0" in r.stderr
@@ -157,6 +162,7 @@ def test_remove_if_empty_keeps_folders_with_data(tmp_path):
     assert not remove_if_empty(tmp_path / "b") and (tmp_path / "b" / "bus.log").exists()
 
 
+@pytest.mark.slow
 def test_hil_list_every_kind_one_line_each(tmp_path):
     r = hil(["list"], tmp_path)
     assert r.returncode == 0, r.stderr
@@ -173,6 +179,7 @@ def test_hil_list_every_kind_one_line_each(tmp_path):
     assert r.returncode == 0 and "none found" in r.stdout
 
 
+@pytest.mark.slow
 def test_working_directory_configs_and_dbc_win_and_are_named(tmp_path):
     (tmp_path / "configs" / "scenarios").mkdir(parents=True)
     text = (ROOT / "configs" / "scenarios" / "mu_step.yaml").read_text()

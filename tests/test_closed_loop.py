@@ -39,6 +39,7 @@ def test_passive_front_wheels_spin_up_on_low_mu_bounded_by_the_motor(passive_run
     assert passive_run.summary["sim"]["lost_acks"] == []
 
 
+@pytest.mark.slow
 def test_bus_log_is_read_by_python_can_and_cantools(passive_run):
     log = passive_run.files["bus_log"]
     msgs = list(can.LogReader(str(log)))
@@ -68,21 +69,15 @@ def test_two_lockstep_runs_are_bit_identical(tmp_path):
             assert np.array_equal(tr_a[k], tr_b[k], equal_nan=True), k
 
 
-def test_sim_falls_back_to_the_driver_when_requests_stop(tmp_path):
-    """The runtime goes silent from tick 50: the sim ECU reports lost acknowledgements by tick and follows the driver."""
+def test_sim_falls_back_to_the_driver_when_requests_stop(virtual_bus_pair, lockstep_run, scenario):
+    """The runtime goes silent from tick 50: the sim ECU reports lost acknowledgements by tick and follows
+    the driver."""
     from hil_runtime.runtime.build import build_runtime
     from sim_ecu.build import build_sim
-    sc = replace(load_scenario("mu_step", duration_s=1.0), lockstep_ack_timeout_s=0.05)
-    with can.Bus(interface="virtual", channel="fallback-test") as sb, \
-            can.Bus(interface="virtual", channel="fallback-test") as rb:
-        rt = build_runtime(sc, "passive", bus=rb)
-        sim = build_sim(sc, bus=sb)
-        for k in range(100):
-            sim.begin_tick(k)
-            while (m := rb.recv(0.0)) is not None:
-                if k < 50:
-                    rt.handle(m)
-            sim.end_tick(k)
+    sc = replace(scenario("mu_step", duration_s=1.0), lockstep_ack_timeout_s=0.05)
+    rt = build_runtime(sc, "passive", bus=virtual_bus_pair.runtime)
+    sim = build_sim(sc, bus=virtual_bus_pair.sim)
+    lockstep_run(sim, rt, virtual_bus_pair.runtime, range(100), frames=lambda k, got: got if k < 50 else [])
     s = sim.summary()
     assert s["lost_acks"] == list(range(50, 100))
     assert s["fallback_entries"]["torque"] == 1
@@ -108,6 +103,7 @@ def test_bad_scenario_files_name_file_key_and_expectation(tmp_path):
         load_scenario(bad)
 
 
+@pytest.mark.slow
 def test_hil_cli_reports_config_errors_in_one_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nvehicle: tell_ev\nduration_s: 1\ncontroller: turbo\n")

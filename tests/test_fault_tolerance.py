@@ -2,7 +2,6 @@
 back, the simulated ECU integrating missed real-time ticks, every exit writing the run, and the
 `hil faults` matrices (issue 11's numbers)."""
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -14,6 +13,7 @@ import can
 import numpy as np
 import pytest
 
+from hil_runtime.canio.buslog import BusLog
 from hil_runtime.canio.codec import Codec
 from hil_runtime.canio.protocol import Protocol
 from hil_runtime.canio.resilient import ResilientBus
@@ -21,7 +21,6 @@ from hil_runtime.config.scenario import load_scenario
 from hil_runtime.faults.matrix import bad_frames_sent, run_fault_set
 from hil_runtime.runtime.build import build_runtime
 from hil_runtime.safety.gate import FAULTS, MODE_NAMES
-from hil_runtime.canio.buslog import BusLog
 from sim_ecu.build import build_sim
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,28 +33,25 @@ def hil(*args, **kw):
                           cwd=ROOT, **kw)
 
 
-def test_duplicated_and_stale_sim_ticks_are_ignored_and_counted(tmp_path):
-    sc = load_scenario("mu_step", duration_s=0.5)
-    codec = Codec(Protocol.load())
-    ch = f"sync-{id(tmp_path)}"
-    with can.Bus(interface="virtual", channel=ch) as sb, can.Bus(interface="virtual", channel=ch) as rb, \
-            can.Bus(interface="virtual", channel=ch) as evil:
-        rt = build_runtime(sc, "passive", bus=rb)
-        sim = build_sim(sc, bus=sb)
-        for k in range(50):
-            sim.begin_tick(k)
+def test_duplicated_and_stale_sim_ticks_are_ignored_and_counted(virtual_bus_pair, lockstep_run, protocol, scenario):
+    sc = scenario("mu_step", duration_s=0.5)
+    codec = Codec(protocol)
+    with can.Bus(interface="virtual", channel=virtual_bus_pair.channel) as evil:
+        rt = build_runtime(sc, "passive", bus=virtual_bus_pair.runtime)
+        sim = build_sim(sc, bus=virtual_bus_pair.sim)
+
+        def inject(k):
             if k in (20, 30):          # SIM_TICK of the tick before, again (duplicate), and an old one (stale)
                 evil.send(codec.encode("SIM_TICK", {"TickIndex": k - 1, "SimTime": 0.0}))
                 evil.send(codec.encode("SIM_TICK", {"TickIndex": 3, "SimTime": 0.0}))
-            while (m := rb.recv(0.0)) is not None:
-                rt.handle(m)
-            sim.end_tick(k)
+
+        lockstep_run(sim, rt, virtual_bus_pair.runtime, range(50), before_rx=inject)
         s = rt.summary()
     assert s["duplicate_ticks"] == 4 and s["lockstep_gaps"] == 0 and s["ticks"] == 50
     assert sim.summary()["lost_acks"] == []
 
 
-def test_a_bus_that_fails_and_returns_is_a_bus_fault_not_a_crash(tmp_path):
+def test_a_bus_that_fails_and_returns_is_a_bus_fault_not_a_crash(tmp_path, lockstep_run):
     """The runtime's interface closes under it: its sends fail (counted, not logged as sent,
     FaultBusError), the bus is reopened by itself and the run goes on."""
     sc = replace(load_scenario("mu_step", duration_s=1.0), lockstep_ack_timeout_s=0.05)
@@ -71,16 +67,13 @@ def test_a_bus_that_fails_and_returns_is_a_bus_fault_not_a_crash(tmp_path):
         rb = ResilientBus(opener, retry_s=0.0)
         rt = build_runtime(sc, "pre_nmpc", bus=rb, buslog=log)
         sim = build_sim(sc, bus=sb)
-        for k in range(100):
-            sim.begin_tick(k)
-            frames = []
-            while (m := rb.recv(0.0)) is not None:
-                frames.append(m)
+
+        def cut_at_40(k, frames):
             if k == 40:
                 rb.bus.shutdown()             # the interface is gone before the runtime answers
-            for m in frames:
-                rt.handle(m)
-            sim.end_tick(k)
+            return frames
+
+        lockstep_run(sim, rt, rb, range(100), frames=cut_at_40)
         rb.shutdown()
     log.close()
     s = rt.summary()
@@ -106,6 +99,7 @@ def test_realtime_sim_integrates_the_ticks_it_missed(tmp_path):
     assert sim.counters.missed_ticks == 30 - 6 and sim.counters.ticks == 6
 
 
+@pytest.mark.slow
 def test_run_without_a_simulator_says_what_it_waits_for_and_gives_up(tmp_path):
     r = hil("run", "mu_step", "--controller", "passive", "-i", "virtual", "-c", f"nobody-{id(tmp_path)}",
             "--wait-s", "1", "--out", str(tmp_path), timeout=120)
@@ -117,6 +111,7 @@ def test_run_without_a_simulator_says_what_it_waits_for_and_gives_up(tmp_path):
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_sigint_ends_the_demo_with_its_files_written_and_exit_130(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "hil_runtime.cli", "demo", "mu_step", "--controller", "passive",
                           "--no-baseline", "--duration-s", "300", "--out", str(tmp_path)],

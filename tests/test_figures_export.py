@@ -32,6 +32,7 @@ def _png_size(path):
     return struct.unpack(">II", head[16:24])
 
 
+@pytest.mark.slow
 def test_plot_two_runs_writes_the_figures(runs, tmp_path, capsys):
     a, b = runs
     assert main(["plot", str(a.out_dir), str(b.out_dir), "--out", str(tmp_path)]) == 0
@@ -140,6 +141,7 @@ def test_compare_prints_one_line_per_run_and_where_the_files_are(tmp_path, capsy
     assert {"fig3_N10.png", "fig4_N10.png"} <= {p.name for p in out.glob("*.png")}
 
 
+@pytest.mark.slow
 def test_plot_braking_run_writes_fig5_6_7(tmp_path, capsys):
     r = run_lockstep(load_scenario("iso3888_2", duration_s=4.0), "passive", tmp_path / "iso")
     assert main(["plot", str(r.out_dir)]) == 0

@@ -30,6 +30,7 @@ def test_hil_help_and_dbc_report_from_any_folder(tmp_path):
     assert "--interface" in r.stdout and "--bus-kwargs" in r.stdout and "--bitrate" in r.stdout
 
 
+@pytest.mark.slow
 def test_hil_demo_runs_from_outside_the_checkout(tmp_path):
     r = _hil(["demo", "--duration-s", "1.5", "--out", str(tmp_path / "run")], tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -56,12 +57,14 @@ def test_packages_listed_in_pyproject_cover_every_source_folder():
     _ = shutil
 
 
+@pytest.mark.slow
 def test_bench_codec_runs_from_an_installed_package(tmp_path):
     r = _hil(["bench", "codec"], tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "ratio ours / raw" in r.stdout and "checkout" not in r.stdout
 
 
+@pytest.mark.slow
 def test_installed_hil_prefers_the_working_directory_configs_and_says_so(tmp_path):
     (tmp_path / "configs" / "scenarios").mkdir(parents=True)
     src = configs_dir() / "scenarios" / "mu_step.yaml"

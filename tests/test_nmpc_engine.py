@@ -160,6 +160,7 @@ def pendulum_ocp_finite():
     return ocp
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not compiler_available(), reason="no C compiler")
 def test_direct_hpipm_converges_to_ipopt_and_agrees_with_conic(tmp_path):
     ocp = pendulum_ocp_finite()
@@ -252,6 +253,7 @@ def test_rollout_cold_start_is_the_simulated_model():
     assert abs(s.X[0, -1] - 0.2) > 0.1           # it moved: not the constant initial guess
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not compiler_available(), reason="no C compiler")
 def test_direct_hpipm_state_bounds_match_conic(tmp_path):
     """States bounded at stages 1..N (HPIPM's idxbx path): the speed limit of the pendulum as a box

@@ -135,7 +135,7 @@ def test_pure_delay_is_exact(tell, delay_ms):
 def test_pure_delay_exact_across_10ms_ticks(tell):
     plant = VehiclePlant(tell, pure_delay_s=0.055)
     run(plant, 0.3, brake=100.0)
-    t0, req, T = plant.t_s, 150.0, tell.motor.time_constant_s
+    req, T = 150.0, tell.motor.time_constant_s
     hist = run(plant, 0.2, torque=req, brake=100.0)  # 10 ms ticks, delay = 5.5 ticks
     tau = [h.motor_torque_Nm for h in hist]
     assert tau[:5] == [0.0] * 5                  # up to t0 + 50 ms
@@ -166,6 +166,7 @@ def test_full_throttle_launch_low_mu(tell):
     assert abs(hist[-1].slip_ratio[2]) < 0.02
 
 
+@pytest.mark.slow
 def test_standstill_is_stable(tell, twizy):
     for p in (tell, twizy):
         plant = VehiclePlant(p)

@@ -251,6 +251,7 @@ def test_serve_second_client_and_truth_from_second_recorder(tmp_path):
     assert rec._opened.web_process is None  # web viewer child stopped by close()
 
 
+@pytest.mark.slow
 def test_two_processes_same_recording_merge(tmp_path):
     a, b, merged = tmp_path / "runtime.rrd", tmp_path / "truth.rrd", tmp_path / "both.rrd"
     script = textwrap.dedent(f"""
@@ -353,6 +354,7 @@ def test_sink_parsing_blueprints_and_view(tmp_path, monkeypatch, capsys):
     assert view_file(tmp_path / "missing.rrd") == 2
 
 
+@pytest.mark.slow
 def test_spawn_without_display_and_connect_without_viewer_are_one_line_errors(tmp_path):
     """`--rerun spawn` with no display and `--rerun connect` with nothing listening: `hil: error: ...`
     (one line with a hint, exit code 2), no traceback, before the run starts."""

@@ -6,7 +6,6 @@ import can
 import numpy as np
 import pytest
 
-from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.config.vehicle import load_vehicle
 from hil_runtime.control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, ControlOutput
@@ -120,7 +119,8 @@ def test_traction_backup_caps_at_the_grip_of_the_patch_ahead_not_the_driver():
 
 def test_braking_backup_tracks_v_max_of_the_curve_ahead():
     twizy = load_vehicle(resolve_config("zebra_twizy", "vehicles"))
-    path = load_track(resolve_config("u_turn", "tracks"), vehicle_width_m=1.2, vehicle_length_m=2.9).path  # arc 28.5-59.9 m
+    # arc 28.5-59.9 m
+    path = load_track(resolve_config("u_turn", "tracks"), vehicle_width_m=1.2, vehicle_length_m=2.9).path
     b = BrakingBackup(BackupConfig(), twizy, FrictionMap([(0.0, 1.0)]), path, safety_factor=0.8, v_veh_max_mps=22.0)
     v_curve = math.sqrt(0.8 * 9.81 / 0.1)
     slow_drv = DriverDemand(motor_torque_Nm=40.0, valid=True)
@@ -130,34 +130,35 @@ def test_braking_backup_tracks_v_max_of_the_curve_ahead():
     assert b.allowed_speed_mps(40.0, 8.0) == pytest.approx(v_curve, rel=0.02)  # in the arc: V_max (16)
 
 
-def run_with_faults(tmp_path, drop_ticks, corrupt_ticks, controller="pre_nmpc", duration_s=3.0):
+def run_with_faults(buses, lockstep_run, protocol, drop_ticks, corrupt_ticks, controller="pre_nmpc", duration_s=3.0):
     """Lockstep run; frames of the wheel-speed and optical messages are dropped or corrupted on the way."""
     sc = load_scenario("mu_step", duration_s=duration_s)
-    p = Protocol.load()
-    victims = {p["WHEEL_SPEEDS_FRONT"].frame_id, p["OPTICAL_SENSOR"].frame_id}
-    with can.Bus(interface="virtual", channel=f"faults-{id(tmp_path)}") as sb, \
-            can.Bus(interface="virtual", channel=f"faults-{id(tmp_path)}") as rb:
-        rt = build_runtime(sc, controller, bus=rb)
-        sim = build_sim(sc, bus=sb)
-        for k in range(int(sc.duration_s / sc.tick_s)):
-            sim.begin_tick(k)
-            while (m := rb.recv(0.0)) is not None:
-                if m.arbitration_id in victims and k in drop_ticks:
-                    continue
-                if m.arbitration_id in victims and k in corrupt_ticks:
-                    data = bytearray(m.data)
-                    data[3] ^= 0x40                    # a bit flip: the CRC no longer matches
-                    m = can.Message(arbitration_id=m.arbitration_id, data=data, is_extended_id=False)
-                rt.handle(m)
-            sim.end_tick(k)
+    victims = {protocol["WHEEL_SPEEDS_FRONT"].frame_id, protocol["OPTICAL_SENSOR"].frame_id}
+
+    def tamper(k, frames):
+        out = []
+        for m in frames:
+            if m.arbitration_id in victims and k in drop_ticks:
+                continue
+            if m.arbitration_id in victims and k in corrupt_ticks:
+                data = bytearray(m.data)
+                data[3] ^= 0x40                    # a bit flip: the CRC no longer matches
+                m = can.Message(arbitration_id=m.arbitration_id, data=data, is_extended_id=False)
+            out.append(m)
+        return out
+
+    rt = build_runtime(sc, controller, bus=buses.runtime)
+    sim = build_sim(sc, bus=buses.sim)
+    lockstep_run(sim, rt, buses.runtime, range(int(sc.duration_s / sc.tick_s)), frames=tamper)
     return rt, sim
 
 
 @pytest.mark.slow
-def test_dropout_degrades_to_backup_never_the_drivers_torque_and_recovers(tmp_path):
-    rt, sim = run_with_faults(tmp_path, drop_ticks=set(range(100, 120)), corrupt_ticks={200})
+def test_dropout_degrades_to_backup_never_the_drivers_torque_and_recovers(virtual_bus_pair, lockstep_run, protocol):
+    rt, sim = run_with_faults(virtual_bus_pair, lockstep_run, protocol, drop_ticks=set(range(100, 120)),
+                              corrupt_ticks={200})
     tr = rt.trace.arrays()
-    t, mode = tr["t_s"], tr["mode"]
+    mode = tr["mode"]
     names = [MODE_NAMES[int(m)] for m in mode]
     # dropout from 1.00 s: held (DEGRADED) up to the 50 ms timeout, then BACKUP, back after frames return
     assert set(names[101:105]) == {"DEGRADED"}

@@ -12,9 +12,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from hil_runtime.timing import (RUNTIME_TASK_ORDER, LockstepClock, RealtimeClock, RingBuffer,
-                                Scheduler, SchedulerStats, apply_realtime, percentile,
-                                restore_realtime)
+from hil_runtime.timing import (LockstepClock, RealtimeClock, RingBuffer, Scheduler, SchedulerStats, apply_realtime,
+                                percentile, restore_realtime)
 
 
 class FakeTime:
@@ -39,6 +38,7 @@ def fake_rt(tick_s=0.01, policy="skip"):
 
 
 # --- order, periods, phases ----------------------------------------------------------------
+RUNTIME_TASK_ORDER = ("receive", "estimate", "control", "safety", "transmit", "status", "record")   # an example order
 PERIODS = {"receive": (1, 0), "estimate": (1, 0), "control": (5, 2), "safety": (1, 0),
            "transmit": (1, 0), "status": (10, 3), "record": (2, 1)}
 
@@ -291,6 +291,7 @@ def test_ring_buffer_keeps_last_window():
     assert st.summary()["slack_median_us"] == 19.5 and st.slack_us.min == 0.0
 
 
+@pytest.mark.slow
 def test_bounded_memory_over_long_run():
     s = Scheduler(LockstepClock(), stats_window=64)
     for name in ("a", "b", "c"):

@@ -6,12 +6,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
+from test_transports import vcan_reason
 
 from hil_runtime.runtime.trace import load_trace
 from hil_runtime.safety.gate import FAULTS
-from test_transports import vcan_reason
 
 ROOT = Path(__file__).resolve().parents[1]
 BUS_BIT = 1 << FAULTS.index("FaultBusError")

@@ -33,7 +33,8 @@ def test_arc_curvature_heading_and_end_point():
 
 def test_clothoid_curvature_linear_and_position_exact():
     L, k1 = 20.0, 0.1
-    p = Path.from_segments([Segment.straight(3.0), Segment.clothoid(L, 0.0, k1), Segment.arc(curvature_1pm=k1, length_m=5.0)])
+    p = Path.from_segments([Segment.straight(3.0), Segment.clothoid(L, 0.0, k1),
+                            Segment.arc(curvature_1pm=k1, length_m=5.0)])
     s = np.linspace(3.0, 3.0 + L, 41)
     np.testing.assert_allclose(p.curvature_at(s), k1 * (s - 3.0) / L, atol=1e-12)
     assert p.pose_at(3.0 + L).heading_rad == pytest.approx(k1 * L / 2, abs=1e-12)
@@ -72,7 +73,8 @@ def test_project_round_trips_pose_at():
     x, y, _ = p.pose_at(45.0)
     assert p.project(x, y, s_hint=5.0).s_m == pytest.approx(45.0, abs=2e-3)
     # beyond the start: negative s along the tangent
-    assert p.project(-2.0, 0.3).s_m == pytest.approx(-2.0) and p.project(-2.0, 0.3).lateral_offset_m == pytest.approx(0.3)
+    assert p.project(-2.0, 0.3).s_m == pytest.approx(-2.0)
+    assert p.project(-2.0, 0.3).lateral_offset_m == pytest.approx(0.3)
     # vectorised projection agrees
     xs, ys = rng.uniform(0, 35, 200), rng.uniform(-1, 21, 200)
     s_many, lat_many = p.project_many(xs, ys)

@@ -19,17 +19,20 @@ def must_show(tmp_path_factory):
     return {c: _run(tmp, c).summary["metrics"] for c in ("passive", "nmpc", "pre_nmpc")}
 
 
+@pytest.mark.slow
 def test_pre_nmpc_keeps_slip_below_005_and_cuts_before_low_mu(must_show):
     m = must_show["pre_nmpc"]
     assert m["peak_front_slip_after_drop"] < 0.05
     assert m["t_torque_cut_s"] < m["t_low_mu_s"]
 
 
+@pytest.mark.slow
 def test_passive_and_nmpc_spin(must_show):
     assert must_show["passive"]["peak_front_slip_after_drop"] > 0.6
     assert must_show["nmpc"]["peak_front_slip_after_drop"] >= 4 * must_show["pre_nmpc"]["peak_front_slip_after_drop"]
 
 
+@pytest.mark.slow
 def test_delay_sweep_trend(tmp_path):
     """N = 10, delays 0 / 100 / 200 ms: pre_nmpc flat (< 0.02 apart), nmpc grows with the delay."""
     pk = {c: [_run(tmp_path, c, d).summary["metrics"]["peak_front_slip_after_drop"] for d in (0.0, 0.1, 0.2)]
@@ -39,6 +42,7 @@ def test_delay_sweep_trend(tmp_path):
     assert max(pk["pre_nmpc"]) < 0.05
 
 
+@pytest.mark.slow
 def test_constant_speed_preview_degrades_with_delay(tmp_path):
     """The paper's constant-speed S_fut (10) under full-throttle acceleration: the cut comes late at
     200 ms, by more than the 0.02 the delay sweep allows (the default constant-acceleration form
@@ -48,6 +52,7 @@ def test_constant_speed_preview_degrades_with_delay(tmp_path):
     assert slow[1] > slow[0] + 0.02
 
 
+@pytest.mark.slow
 def test_v2x_patch_moves_the_torque_cut(tmp_path):
     """Runtime map has no drop; the road drops at 6 m; a V2X patch at t = 0.3 s tells the runtime."""
     base = load_scenario("mu_step", duration_s=2.0, powertrain_delay_s=0.1)

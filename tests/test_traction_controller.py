@@ -61,6 +61,7 @@ def test_slip_reference_table_from_tyre_and_casadi_matches_numpy():
         assert float(f(m_, z_)) == pytest.approx(tab.value(m_, z_), abs=1e-12)
 
 
+@pytest.mark.slow
 def test_preview_reduces_torque_before_the_drop_reactive_does_not():
     pre = approach(make("pre_nmpc"))
     rea = approach(make("nmpc"))
@@ -129,6 +130,7 @@ def test_invalid_estimate_passes_driver_request():
     assert out.solver_status == SOLVER_FALLBACK and out.motor_torque_Nm == 100.0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not compiler_available(), reason="no C compiler")
 def test_codegen_and_pure_casadi_give_the_same_solution():
     """Same QP interface (casadi conic): compiled and SX-interpreted model functions agree to

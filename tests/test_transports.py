@@ -9,9 +9,8 @@ import warnings
 from pathlib import Path
 
 import can
-import pytest
-
 import can_stream
+import pytest
 from netns import netns_available, run_in_netns
 
 HERE = Path(__file__).parent
@@ -27,6 +26,7 @@ def test_virtual_bus_two_nodes():
     can_stream.check(totals)
 
 
+@pytest.mark.slow
 @pytest.mark.netns
 def test_udp_multicast_between_two_processes_in_a_private_netns():
     reason = netns_available()

@@ -28,6 +28,7 @@ def hil(args: str) -> str:
     return f"{sys.executable} -m hil_runtime.cli {args}"
 
 
+@pytest.mark.slow
 def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
     script = (f"{hil(f'run mu_step --controller passive {BUS} --duration-s 2 --out {tmp_path}/rt')} "
               f"> {tmp_path}/rt.txt 2>&1 & "
@@ -56,7 +57,8 @@ def test_realtime_two_processes_run_30_s_and_report_timing(tmp_path):
     summary = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     assert summary["ticks"] > 2500                       # ~3000 ticks of 10 ms, minus skipped ones
     sim = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
-    assert summary["frames_rx"] > 10000                  # the simulator sends fewer when it misses ticks on a busy machine
+    # the simulator sends fewer when it misses ticks on a busy machine
+    assert summary["frames_rx"] > 10000
     assert summary["frames_rx"] >= 0.95 * sim["frames_tx"]   # ... but what it sent arrived and was good
     timing = summary["timing"]
     assert np.isfinite(timing["slack_median_us"]) and np.isfinite(timing["slack_p99_us"])
@@ -78,7 +80,8 @@ def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path)
     script = (f"{hil(f'run {scenario} --realtime {BUS} --duration-s 14 --controller pre_nmpc --out {tmp_path}/rt')} "
               f"> {tmp_path}/rt.txt 2>&1 & "
               f"until grep -q 'hil run:' {tmp_path}/rt.txt; do sleep 0.1; done; "
-              f"{hil(f'sim {scenario} --realtime {BUS} --duration-s 10 --out {tmp_path}/sim')} > {tmp_path}/sim.txt 2>&1; "
+              f"{hil(f'sim {scenario} --realtime {BUS} --duration-s 10 --out {tmp_path}/sim')} "
+              f"> {tmp_path}/sim.txt 2>&1; "
               "wait")
     r = run_in_netns(script, timeout_s=300)
     out = (tmp_path / "rt.txt").read_text() + (tmp_path / "sim.txt").read_text()

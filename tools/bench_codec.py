@@ -1,10 +1,10 @@
-"""Checked receive path vs raw cantools decode (the code lives in hil_runtime.bench; same as `hil bench codec`).
+"""Checked receive path vs raw cantools decode (the code lives in hil_runtime.benchmarks; same as `hil bench codec`).
 
     python tools/bench_codec.py [--frames 20000] [--repeats 7]
 """
 import argparse
 
-from hil_runtime.bench import bench_codec
+from hil_runtime.benchmarks import bench_codec
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -1,11 +1,11 @@
-"""Recorder cost in a synthetic paced 100 Hz loop (the code lives in hil_runtime.bench; `hil bench recorder`
+"""Recorder cost in a synthetic paced 100 Hz loop (the code lives in hil_runtime.benchmarks; `hil bench recorder`
 runs it after the closed-loop measurement).
 
     python tools/bench_recorder.py [--block-s 5] [--blocks 2] [--out /tmp/bench.rrd] [--flush-period-s S]
 """
 import argparse
 
-from hil_runtime.bench import bench_recorder_synthetic
+from hil_runtime.benchmarks import bench_recorder_synthetic
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

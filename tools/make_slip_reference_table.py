@@ -16,7 +16,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +62,8 @@ def main(argv=None) -> int:
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "w") as fh:
-        fh.write("# Reference slip ratio sigma_ref(mu, F_z) for the traction NMPC (paper eq. 8). GENERATED, do not edit.\n")
+        fh.write("# Reference slip ratio sigma_ref(mu, F_z) for the traction NMPC (paper eq. 8). "
+                 "GENERATED, do not edit.\n")
         yaml.safe_dump(data, fh, sort_keys=False, default_flow_style=None, width=120)
     print(f"wrote {out}")
     return 0

@@ -11,15 +11,12 @@ A bus that cannot be opened raises :class:`BusOpenError`: one line with the argu
 from __future__ import annotations
 
 import argparse
-import contextlib
 import errno
 from dataclasses import dataclass, field
 from typing import Any
 
 import can
 import can.cli
-
-from ..config.loader import ConfigError
 
 # a private IPv4 group for udp_multicast; only ever used inside a network namespace or on
 # loopback routes the user made (see README)
@@ -110,7 +107,7 @@ def _resolved(kw: dict) -> dict:
     """``kw`` completed by python-can's config file / environment, as can.Bus would see it."""
     try:
         return dict(can.util.load_config(config={k: v for k, v in kw.items() if k != "single_handle"}))
-    except Exception:
+    except Exception:  # noqa: BLE001 - only for the error message: a broken python-can config must not hide the error
         return kw
 
 
@@ -149,23 +146,6 @@ def describe_bus(bus: can.BusABC) -> str:
         return info
     iface = type(bus).__module__.split(".")[-2] if "interfaces" in type(bus).__module__ else type(bus).__name__
     return f"{iface} {getattr(bus, 'channel', '') or ''}".strip()
-
-
-def bus_config_from_dict(data: dict, source: str, path: str = "bus") -> BusConfig:
-    from ..config.loader import from_dict
-    if not isinstance(data, dict):
-        raise ConfigError(source, path, f"expected a mapping (BusConfig), got {data!r}")
-    return from_dict(BusConfig, data, source=source, path=path)
-
-
-@contextlib.contextmanager
-def opened_bus(cfg: BusConfig | None = None, ns: argparse.Namespace | None = None):
-    """Context manager that always shuts the bus down (no 'not properly shut down' warnings)."""
-    bus = open_bus(cfg, ns)
-    try:
-        yield bus
-    finally:
-        bus.shutdown()
 
 
 def set_socketcan_rcvbuf(bus: can.BusABC, size_bytes: int = 4 * 1024 * 1024) -> bool:

@@ -58,7 +58,3 @@ def protect(payload: bytearray, data_id: int, counter: int) -> bytearray:
     payload[1] = (payload[1] & 0xF0) | (counter & 0x0F)
     payload[0] = crc_cantools(payload, data_id)
     return payload
-
-
-def counter_of(payload) -> int:
-    return payload[1] & 0x0F

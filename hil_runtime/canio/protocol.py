@@ -14,13 +14,13 @@ from pathlib import Path
 
 import cantools
 
-DEFAULT_DBC = "hil_vehicle.dbc"
+from ..paths import DEFAULT_DBC, dbc_dir
+
 BITRATE_BPS = 500_000
 
 
 def default_dbc_path() -> Path:
     """The repository's ``dbc/hil_vehicle.dbc`` (installed as ``hil_runtime/dbc``)."""
-    from ..paths import dbc_dir
     p = dbc_dir() / DEFAULT_DBC
     if not p.exists():
         raise FileNotFoundError(f"{p}: the protocol DBC is missing")
@@ -179,13 +179,15 @@ def format_report(protocol: Protocol, bitrate_bps: int = BITRATE_BPS) -> str:
     lines, total = bus_load(protocol, bitrate_bps)
     _, total_rt = bus_load(protocol, bitrate_bps, include_lockstep=False)
     load_by_name = {line.name: line for line in lines}
-    out = [f"DBC {protocol.path}: {len(protocol.messages)} messages, classic CAN at {bitrate_bps / 1000:.0f} kbit/s", ""]
+    out = [f"DBC {protocol.path}: {len(protocol.messages)} messages, classic CAN at {bitrate_bps / 1000:.0f} kbit/s",
+           ""]
     for m in protocol.messages:
         cyc = f"{m.cycle_time_s * 1000:.0f} ms" if m.cycle_time_s else "event"
         e2e = f"E2E P2 id {m.e2e_data_id}" if m.protected else "no E2E"
         load = load_by_name[m.name]
         out.append(f"0x{m.frame_id:03X} {m.name:<24} {'/'.join(m.senders):<12} -> {','.join(m.receivers):<12} "
-                   f"{cyc:>7} {m.send_type:<12} {e2e:<14} {load.bits:>3} bit {100 * load.bits_per_s / bitrate_bps:5.2f} %")
+                   f"{cyc:>7} {m.send_type:<12} {e2e:<14} {load.bits:>3} bit "
+                   f"{100 * load.bits_per_s / bitrate_bps:5.2f} %")
         for s in m.signals:
             rng = "" if s.minimum is None else f"[{_fmt(s.minimum)} .. {_fmt(s.maximum)}]"
             extra = f" {s.choices}" if s.choices else ""

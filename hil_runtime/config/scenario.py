@@ -13,9 +13,8 @@ from typing import Any, Literal
 
 from ..canio.bus import BusConfig
 from ..paths import resolve_config
+from .controllers import CONTROLLER_NAMES as CONTROLLERS
 from .loader import ConfigError, from_dict, load_yaml
-
-CONTROLLERS = ("passive", "nmpc", "pre_nmpc", "dt_nmpc")
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,13 @@ class Chassis:
     def wheelbase_m(self) -> float:
         return self.cog_to_front_axle_m + self.cog_to_rear_axle_m
 
+    OVERHANG_M = 0.6                 # assumed body overhang ahead of the front / behind the rear axle [m]
+
+    @property
+    def length_m(self) -> float:
+        """Body length [m]: wheelbase + the two assumed overhangs (track builder, cone judge, views)."""
+        return self.wheelbase_m + 2 * self.OVERHANG_M
+
     def validate(self):
         if self.mass_kg <= 0:
             return ("mass_kg", f"expected a positive mass, got {self.mass_kg}")

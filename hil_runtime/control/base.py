@@ -7,14 +7,8 @@ from typing import Protocol
 import numpy as np
 
 from ..estimation.estimate import DriverDemand, Estimate
-
-
-# solver status codes, as in the DBC value table of RUNTIME_STATUS.SolverStatus
-SOLVER_OK = 0
-SOLVER_NOT_RUN = 1
-SOLVER_FAILED = 2        # QP failed or result non-finite; the previous (shifted) solution is used
-SOLVER_FALLBACK = 3      # failed too often in a row (traction: twice; dt_nmpc: failure_hold_ticks):
-                         # the safety gate takes over
+from ..nmpc import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK  # noqa: F401 - re-exported
+# (traction falls back after 2 failed solves in a row, dt_nmpc after failure_hold_ticks + 1)
 
 
 @dataclass

@@ -1,78 +1,28 @@
 """Pre-emptive braking DT-NMPC `dt_nmpc` (paper section 4, eqs. (10), (12)-(17)).
 
-Each call: S_fut = S + V t_fut (10); K_ref,fut = path.curvature_at(S_fut) (17); mu along the
-horizon from the FrictionMap at S_fut ("map") or one value ("constant"); V_max,fut,n =
-min(V_veh,max, sqrt(F_s mu g / |K_n|)) (16). One RTI step of the OCP in ``braking_model``:
-cost (14), tau_min <= tau_wh <= tau_wh,driver hard, V_n - eps_V <= V_max,n and
-|alpha_R,n| - eps_aR <= alpha_R,max soft (15). alpha_R,max is a runtime parameter
-(``set_alpha_R_max``).
-
-tau_wh,driver = driver motor torque * i_g - pedal % * p_max / 100 * (sum of torque per bar).
-
-Steering over the horizon (config ``steering``), default "path": delta_n = atan(L K_n) +
-K_us V_n^2 K_n, the steer a path-following driver needs at the predicted speed. Holding the
-measured road-wheel angle ("measured") predicts a straight car on the approach to a curve or
-a lane change, so the alpha_R constraint could only act once the driver already steers, too
-late for the ISO 3888-2 entry; the path is known anyway (it is the curvature preview).
-"tracking": the feed-forward plus the path-tracking driver's P feedback on the predicted lateral
-and heading errors (two more states, ``driver_*`` gains, see braking_model): in a lane change the
-driver's feedback adds steer and the rear slip angle, which the feed-forward alone under-predicts
-by about 1 deg (3.4 vs 4.4 deg on ISO 3888-2 at 14 m/s). The errors start at e = 0, e_psi = -beta
-(the car on the line, moving along it): the runtime does not measure the lateral offset.
-
-Curvature along the horizon (``curvature_sampling``): "node" takes K at the 18 shooting nodes
-S_fut,n of (10), 3-4 m apart at 15-20 m/s, which misses a curvature peak 3 m long (ISO 3888-2 after
-section 1: K = 0.045 1/m, seen as <= 0.035). "interval" (default): V_max,fut,n of (16) from the
-largest |K| between S_fut,n - V T_s and S_fut,n + V T_s (braking into a curve the car is faster
-than V_n until the next node, accelerating out of it since the previous one: V_n <= V_max over both
-stretches keeps the speed under the limit in between, and the intervention ends as the car leaves
-the curve, not one stage before: U-turn release 59.8 m, arc end 59.9 m; 58.0 m with the forward
-stretch only), and the steer of stage n from the mean curvature over the stage (piecewise-constant
-steer with the right area).
-
-Integrator: the wheel-speed states are stiff at T_s = 0.2 s (wheel-slip eigenvalue ~ -R^2 C_x /
-(J_w V) = -300 ... -1300 1/s against body modes of ~ -10 ... -30 1/s): explicit RK4 would need
-~50-100 substeps per interval. The engine's L-stable 2-stage Rosenbrock "ros2" with 2 substeps
-(h = 0.1 s) damps the wheel mode onto its quasi-static slip and keeps the body accurate (against
-RK4 with 400 substeps over the 3.4 s horizon: V < 0.05 m/s, beta and alpha_R < 0.6 deg in
-lane-change and curve-braking rollouts; 1 substep: ~1.2 deg, 3 substeps: 2x the solve time).
-The MF curves are made flat beyond the peak slip (``saturate_slip``) so that no unstable wheel
-mode remains for the RTI linearisation (see braking_model).
-
-Actuation split of the first input tau_wh: tau >= 0 -> motor tau / i_g; tau < 0 -> regenerative
-motor torque down to the motor's envelope min(|T_min|, P_max / omega_m), then friction brake
-pressure -rest / (sum over wheels of torque per bar). If tau_wh is within ``passthrough_margin_Nm``
-of the driver demand, the driver's own request (motor torque and pedal pressure) goes through.
-
-Lower torque bound: tau_min = max(actuators, -tau_min_grip_share mu m g R) when the share is set: a
-planned torque beyond what the tyres transmit locks the predicted wheels, whose (saturated, flat)
-force then has no sensitivity to the torque and the RTI step diverges (seen at F_s = 1 on ISO 3888-2).
-Upper torque bound of the planned stages (``tau_max_grip_share``, null = off): tau_wh,n <= max(tau_min,
-min(tau_wh,driver, share mu_n F_z,driven,static R)) for n >= 1; stage 0 (the applied torque) keeps the
-driver's demand, so pass-through and acceleration are unchanged. Without it, the driver's wound-up
-demand (ISO 3888-2 approach: +2222 Nm while the NMPC brakes) is what cost (14) asks for at the far
-stages; in the lane changes the inner driven wheel is nearly unloaded, that torque spins it through the
-open differential, its (saturated, flat) force has no sensitivity and the predicted wheel speeds of
-the last stages diverge (1e3-1e5 rad/s) until a QP fails (15-17 per run at 6-9 deg, 8 at 3 deg; none with share 0.1).
-(A torque-rate term with an actuator state in the model was tried and did not remove them: ISO 6
-deg, 19-20 failed ticks with W = 1.)
-Solver failure: the last valid plan (shifted, re-simulated from the measured state) keeps being
-applied for up to ``failure_hold_ticks`` failed solves in a row (SOLVER_FAILED), then SOLVER_FALLBACK
-(driver's request, cold restart). A cold restart rolls out the last commanded torque, not the
-driver's (a driver winding up against the braking would start the RTI far beyond the grip limit).
+Each tick: preview S_fut = S + V t_fut (10) of the path curvature K (17) and the friction mu,
+speed limit V_max,n = min(V_veh,max, sqrt(F_s mu g / |K_n|)) [m/s] (16), then one RTI step of the
+OCP in ``braking_model``: cost (14), tau_min <= tau_wh <= tau_wh,driver [Nm] hard, V and
+|alpha_R| <= alpha_R,max [rad] soft (15). The wheel torque tau_wh goes to the motor when positive,
+else to regen first and the friction brakes for the rest [bar]; within ``passthrough_margin_Nm``
+of the driver's demand the driver's own request passes. Why: braking before a curve or a lane
+change, not in it. Failed solves keep the last valid plan for ``failure_hold_ticks``, then
+SOLVER_FALLBACK (the driver's request). Study notes and numbers: docs/braking-study.md.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
 import numpy as np
 
-from ..config.loader import ConfigError, load_dataclass
+from ..config.layers import Layer, resolve_layers
+from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
+from ..models.constants import G_MPS2
 from ..nmpc.ocp import SolverOptions
 from ..nmpc.rti import RTISolver
 from ..preview.friction import FrictionMap
@@ -81,12 +31,13 @@ from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, Con
 from .braking_model import (alpha_R_function, braking_ocp, max_friction_brake_torque_Nm,
                             regen_capacity_Nm, static_loads_N)
 
-G = 9.81
+_WHEELS = ("omega_FL", "omega_FR", "omega_RL", "omega_RR")
+ALPHA_R_MAX_LIMIT_DEG = 30.0    # alpha_R,max must be in (0, this) [deg]: the config check and set_alpha_R_max
 
 
 @dataclass(frozen=True)
 class BrakingNMPCConfig:
-    """configs/controllers/dt_nmpc.yaml."""
+    """The defaults of `dt_nmpc`; configs/controllers/dt_nmpc.yaml and scenarios state what differs."""
     name: str = "dt_nmpc"
     horizon_steps: int = 17                    # N; H_P = N step_s = 3.4 s (paper, real time on ZEBRA)
     step_s: float = 0.2                        # T_s [s]
@@ -98,28 +49,29 @@ class BrakingNMPCConfig:
     alpha_R_max_deg: float = 6.0               # alpha_R,max of (15) [deg] (runtime-settable)
     mu_source: Literal["map", "constant"] = "map"   # mu in (16) and the tyres: FrictionMap(S_fut) or one value
     mu_constant: Optional[float] = None        # "constant": this value; null: the map at the current S
-    steering: Literal["path", "measured", "tracking"] = "path"  # steer over the horizon (see module docstring)
+    steering: Literal["path", "measured", "tracking"] = "path"  # path: atan(L K) + K_us V^2 K | measured: held
+    #                                            | tracking: path + the driver model's P feedback (2 more states)
     tau_min_Nm: Optional[float] = None         # [Nm] wheel torque lower bound; null: -(brakes at max pressure + regen)
     V_veh_max_mps: Optional[float] = None      # V_veh,max of (16) [m/s]; null: vehicle max_speed_mps
     curvature_floor_1pm: float = 1.0e-4        # |K| below this counts as straight [1/m]
     use_regen: bool = True                     # negative wheel torque: regen first, then friction brakes
     passthrough_margin_Nm: float = 1.0         # tau_wh within this of the driver demand -> driver request as is
     reroll_threshold_Nm: float = 50.0          # warm start clipped by more than this -> states re-simulated
-    tyre_model: Literal["combined", "pure"] = "combined"
+    tyre_model: Literal["combined", "pure"] = "combined"   # MF 5.2 combined-slip weighting | pure slip
     tyre_speed_floor_mps: float = 1.0          # v0 of the tyre slip regularisation [m/s]
     saturate_slip: bool = True                 # MF flat beyond the peak slip (robust RTI, see braking_model)
     load_transfer: Literal["forces", "kinematic"] = "kinematic"   # a_x ~ tau/(m R) | from the forces (plant-like)
-    integrator: Literal["rk4", "ros2", "irk_euler"] = "ros2"
-    substeps: int = 2                          # per shooting interval
+    integrator: Literal["rk4", "ros2", "irk_euler"] = "ros2"   # L-stable: wheel speeds are stiff at T_s = 0.2 s
+    substeps: int = 2                          # per shooting interval (h = 0.1 s)
     qp_solver: str = "hpipm"
     qp_fallback: Optional[str] = None
     hessian_reg: float = 1.0e-6
     codegen: bool = True                       # C code + gcc (cached), else pure casadi
     call_period_s: float = 0.0                 # 0: the runtime's control period
-    tau_min_grip_share: Optional[float] = None  # tau_min >= -share mu m g R (what the tyres transmit); null: off
-    failure_hold_ticks: int = 20               # failed solves in a row that keep the last valid plan
+    tau_min_grip_share: Optional[float] = 0.8   # tau_min >= -share mu m g R (what the tyres transmit); null: off
+    failure_hold_ticks: int = 20               # failed solves in a row that keep the last valid plan (then FALLBACK)
     steering_preview_s: float = 0.0            # [s] "path" steer from K at S_n + V_n * this (driver preview)
-    curvature_sampling: Literal["node", "interval"] = "interval"   # K of (16)/(17) at the nodes or over each stage
+    curvature_sampling: Literal["node", "interval"] = "interval"   # K of (16)/(17) at the nodes | over each stage
     driver_kp_lateral_rad_per_m: float = 0.15  # "tracking": the driver model's gains (sim_ecu DriverConfig
     driver_kp_heading: float = 0.9             #   kp_lateral_rad_per_m, kp_heading, schedule_speed_mps)
     driver_schedule_speed_mps: float = 8.0     #   [m/s], 0 = no speed scheduling
@@ -133,8 +85,8 @@ class BrakingNMPCConfig:
             return ("step_s", "expected > 0")
         if not 0.0 < self.safety_factor <= 1.0:
             return ("safety_factor", "expected 0 < F_s <= 1")
-        if not 0.0 < self.alpha_R_max_deg < 30.0:
-            return ("alpha_R_max_deg", "expected 0 to 30 deg")
+        if not 0.0 < self.alpha_R_max_deg < ALPHA_R_MAX_LIMIT_DEG:
+            return ("alpha_R_max_deg", f"expected 0 to {ALPHA_R_MAX_LIMIT_DEG:g} deg")
         if self.tau_min_grip_share is not None and not 0.0 < self.tau_min_grip_share <= 1.5:
             return ("tau_min_grip_share", "expected 0 < share <= 1.5")
         if self.failure_hold_ticks < 1:
@@ -154,16 +106,9 @@ class BrakingNMPCConfig:
 
 
 def load_braking_config(path: str | Path, **overrides) -> BrakingNMPCConfig:
-    cfg = load_dataclass(BrakingNMPCConfig, path)
-    if overrides:
-        try:
-            cfg = replace(cfg, **overrides)
-        except TypeError as exc:
-            raise ConfigError(str(path), "controller_overrides", str(exc)) from None
-        problem = cfg.validate()
-        if problem:
-            raise ConfigError(str(path), f"controller_overrides.{problem[0]}", problem[1])
-    return cfg
+    """The defaults with the keys of ``path`` and then ``overrides`` (errors name ``path``), validated."""
+    return resolve_layers(BrakingNMPCConfig, [Layer(str(path), load_yaml(path)),
+                                              Layer(str(path), overrides, "controller_overrides")]).config
 
 
 class BrakingNMPC:
@@ -192,8 +137,14 @@ class BrakingNMPC:
                                saturate_slip=cfg.saturate_slip, load_transfer=cfg.load_transfer,
                                driver_model=self._driver_model)
         self.opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
-                                  qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
+                                  qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen,
+                                  fallback_after=cfg.failure_hold_ticks + 1)
         self.solver = RTISolver(self.ocp, self.opts)
+        sol = self.solver
+        self._ix, self._ip = sol.ix, sol.ip
+        self._iw = [sol.ix[n] for n in _WHEELS]
+        self._tau_lb, self._tau_ub = sol.input_bounds("tau_wh")
+        self._vmax_ub = sol.h_bounds("V_soft")[1]
         self._alpha = alpha_R_function(vehicle, cfg.tyre_model, cfg.tyre_speed_floor_mps,
                                        self._driver_model).map(N + 1)
         self.N, self.Ts = N, Ts
@@ -205,11 +156,11 @@ class BrakingNMPC:
     # ---- runtime parameters ---------------------------------------------------------------
     def set_alpha_R_max(self, alpha_rad: float) -> None:
         """alpha_R,max of (15) [rad], constant over the horizon, may change between calls."""
-        if not 0.0 < alpha_rad < 0.6:
-            raise ValueError(f"alpha_R_max {alpha_rad} rad: expected 0 to 0.6 rad")
+        if not 0.0 < alpha_rad < math.radians(ALPHA_R_MAX_LIMIT_DEG):
+            raise ValueError(f"alpha_R_max {alpha_rad} rad: expected 0 to {ALPHA_R_MAX_LIMIT_DEG:g} deg")
         self.alpha_R_max = float(alpha_rad)
-        self.solver.UH[1, :] = self.alpha_R_max
-        self.solver.LH[2, :] = -self.alpha_R_max
+        self.solver.h_bounds("alpha_R_upper")[1][:] = self.alpha_R_max
+        self.solver.h_bounds("alpha_R_lower")[0][:] = -self.alpha_R_max
 
     def reset(self) -> None:
         self._cold = True
@@ -272,64 +223,68 @@ class BrakingNMPC:
         V, S = float(est.speed_mps), float(est.distance_m)
         tau_d = self.driver_wheel_torque_Nm(tau_m_d, pedal)
         ub = max(tau_d, self.tau_min)
-        x0 = self._x0
-        x0[0], x0[1] = S, V
-        x0[2] = est.sideslip_rad if est.is_valid("sideslip_rad") else 0.0
-        x0[3] = est.yaw_rate_rad_s if est.is_valid("yaw_rate_rad_s") else 0.0
-        x0[4:8] = est.wheel_speed_rad_s
-        if self._driver_model is not None:
-            x0[8], x0[9] = 0.0, -x0[2]     # on the line, moving along it (lateral offset not measured)
+        x0, ix, ip = self._x0, self._ix, self._ip
+        x0[ix["S"]], x0[ix["V"]] = S, V
+        x0[ix["beta"]] = est.sideslip_rad if est.is_valid("sideslip_rad") else 0.0
+        x0[ix["psi_dot"]] = est.yaw_rate_rad_s if est.is_valid("yaw_rate_rad_s") else 0.0
+        x0[self._iw] = est.wheel_speed_rad_s
+        if self._driver_model is not None:   # on the line, moving along it (lateral offset not measured)
+            x0[ix["e_lat"]], x0[ix["e_psi"]] = 0.0, -x0[ix["beta"]]
         S_fut, K, mu, vmax = self._preview(S, V)
         sol = self.solver
         tmin = self.tau_min
         if self.cfg.tau_min_grip_share is not None:
             c = self.veh.chassis
-            tmin = max(tmin, -self.cfg.tau_min_grip_share * float(mu[0]) * c.mass_kg * G * self.veh.wheel.radius_m)
+            tmin = max(tmin, -self.cfg.tau_min_grip_share * float(mu[0]) * c.mass_kg * G_MPS2 * self.veh.wheel.radius_m)
         ub = max(tau_d, tmin)
         P = sol.P
-        P[0], P[1] = K, mu
+        P[ip["K_ref"]], P[ip["mu"]] = K, mu
         if self.path is not None and (self.cfg.steering_preview_s > 0 or self.cfg.curvature_sampling == "interval"
                                       or self._driver_model is not None):
             # steer curvature along the predicted positions (the last plan's, S_fut (10) when cold),
             # a preview time ahead as the driver model looks; K_car at the car for the heading error
-            Sn, Vn = (sol.X[0], sol.X[1]) if not self._cold else (S_fut, np.full(self.N + 1, V))
+            Sn, Vn = (sol.state("S"), sol.state("V")) if not self._cold else (S_fut, np.full(self.N + 1, V))
             tp = self.cfg.steering_preview_s
             if self.cfg.curvature_sampling == "interval":
                 S1 = np.append(Sn[1:], Sn[-1] + Vn[-1] * self.Ts)
                 V1 = np.append(Vn[1:], Vn[-1])
-                P[0] = self._stage_curvature(Sn + Vn * tp, S1 + V1 * tp, "mean")
+                P[ip["K_ref"]] = self._stage_curvature(Sn + Vn * tp, S1 + V1 * tp, "mean")
                 if self._driver_model is not None:
-                    P[6] = self._stage_curvature(Sn, S1, "mean")
+                    P[ip["K_car"]] = self._stage_curvature(Sn, S1, "mean")
             else:
-                P[0] = self.path.curvature_at(Sn + Vn * tp)
+                P[ip["K_ref"]] = self.path.curvature_at(Sn + Vn * tp)
                 if self._driver_model is not None:
-                    P[6] = self.path.curvature_at(Sn)
+                    P[ip["K_car"]] = self.path.curvature_at(Sn)
         elif self._driver_model is not None:
-            P[6] = K
-        P[2] = est.road_wheel_angle_rad if est.is_valid("road_wheel_angle_rad") else 0.0
-        P[3] = 0.0 if self.cfg.steering == "measured" else 1.0
-        P[4] = tau_d
-        P[5] = regen_capacity_Nm(self.veh, V) if self.cfg.use_regen else 0.0
-        sol.UBU[0] = ub
+            P[ip["K_car"]] = K
+        P[ip["delta_meas"]] = est.road_wheel_angle_rad if est.is_valid("road_wheel_angle_rad") else 0.0
+        P[ip["w_path"]] = 0.0 if self.cfg.steering == "measured" else 1.0
+        P[ip["tau_wh_driver"]] = tau_d
+        P[ip["regen_max"]] = regen_capacity_Nm(self.veh, V) if self.cfg.use_regen else 0.0
+        tau_ub = self._tau_ub
+        tau_ub[:] = ub
         if self.cfg.tau_max_grip_share is not None:
             # no planned traction torque beyond what the driven axle transmits (stages n >= 1; stage 0
             # keeps the driver's demand): a wound-up driver demand spins the predicted driven wheels,
             # whose flat (saturated) force lets them diverge and the RTI linearisation with them
             cap = self.cfg.tau_max_grip_share * mu[1:self.N] * self._fz_driven_N * self.veh.wheel.radius_m
-            sol.UBU[0, 1:] = np.maximum(np.minimum(ub, cap), tmin)
-        sol.LBU[0] = tmin
-        sol.UH[0] = vmax[:self.N]
+            tau_ub[1:] = np.maximum(np.minimum(ub, cap), tmin)
+        self._tau_lb[:] = tmin
+        self._vmax_ub[:] = vmax[:self.N]
         if self._cold:
             # cold (re)start from the last commanded torque, not the driver's (a driver winding up
             # against the braking would put the first linearisation far beyond the grip limit)
             u_start = ub if self._tau_last is None else min(ub, max(self._tau_last, tmin))
-            sol.rollout(x0, np.array([u_start, 0.0, 0.0]))
-            sol._fail_count = 0
+            u0 = np.zeros(sol.nu)
+            u0[sol.iu["tau_wh"]] = u_start
+            sol.rollout(x0, u0)
+            sol.reset_failures()
             self._cold = False
         else:
             sol.shift(self.period_s)
-            over = float(np.max(sol.U[0] - sol.UBU[0]))
-            np.clip(sol.U[0], tmin, sol.UBU[0], out=sol.U[0])
+            tau_plan = sol.input("tau_wh")
+            over = float(np.max(tau_plan - tau_ub))
+            np.clip(tau_plan, tmin, tau_ub, out=tau_plan)
             if over > self.cfg.reroll_threshold_Nm:
                 # the driver's demand dropped below the planned torque: re-simulate the states with
                 # the clipped inputs, so the RTI does not start from large shooting gaps
@@ -337,16 +292,14 @@ class BrakingNMPC:
         try:
             status = sol.step(x0)
         except RuntimeError:        # casadi's QP interface raises on NaN bounds (diverged linearisation)
-            sol._fail_count += 1
-            status = SOLVER_FAILED if sol._fail_count == 1 else SOLVER_FALLBACK
+            status = sol.record_failure()
             sol.last_info = {"qp_violation": float("nan"), "qp_solver": "exception", "qp_ok": 0.0,
                              "solve_time_s": time.perf_counter() - t0}
         finite = bool(np.all(np.isfinite(sol.X)) and np.all(np.isfinite(sol.U)))
         if status != SOLVER_OK:
-            # keep the last valid (shifted) plan for up to failure_hold_ticks failed solves in a row,
-            # re-simulated from the measured state so the next RTI starts without shooting gaps
-            if finite and sol._fail_count <= self.cfg.failure_hold_ticks:
-                status = SOLVER_FAILED
+            # SOLVER_FAILED (up to failure_hold_ticks in a row, SolverOptions.fallback_after): keep the last
+            # valid (shifted) plan, re-simulated from the measured state so the next RTI starts without gaps
+            if finite and status == SOLVER_FAILED:
                 sol.rollout(x0)
                 finite = bool(np.all(np.isfinite(sol.X)))
             else:
@@ -358,22 +311,23 @@ class BrakingNMPC:
             tau_cmd = tau_d
             self._tau_last = None
         else:
-            tau_cmd = float(min(max(sol.U[0, 0], tmin), ub))
+            tau_cmd = float(min(max(sol.input("tau_wh")[0], tmin), ub))
             self._tau_last = tau_cmd
         if tau_cmd >= tau_d - self.cfg.passthrough_margin_Nm:
             motor, brake = tau_m_d, p_driver
         else:
             motor, brake = self.split(tau_cmd, V)
-        X, U = sol.X, sol.U
-        pred = {"t_s": inp.t_s + self.t_fut, "S_m": X[0].copy(), "S_fut_m": S_fut, "V_mps": X[1].copy(),
+        X, st, u = sol.X, sol.state, sol.input
+        pred = {"t_s": inp.t_s + self.t_fut, "S_m": st("S").copy(), "S_fut_m": S_fut, "V_mps": st("V").copy(),
                 "V_max_mps": vmax, "curvature_1pm": K, "mu_preview": mu,
-                "alpha_R_rad": np.array(self._alpha(X)).ravel(), "beta_rad": X[2].copy(),
-                "tau_wh_Nm": U[0].copy(), "eps_V": U[1].copy(), "eps_alphaR": U[2].copy()}
+                "alpha_R_rad": np.array(self._alpha(X)).ravel(), "beta_rad": st("beta").copy(),
+                "tau_wh_Nm": u("tau_wh").copy(), "eps_V": u("eps_V").copy(), "eps_alphaR": u("eps_alphaR").copy()}
         info = dict(sol.last_info)
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
         info.update(codegen=1.0 if sol.backend == "codegen" else 0.0, tau_wh_driver_Nm=tau_d, tau_wh_Nm=tau_cmd,
                     V_max_now_mps=float(vmax[0]), V_max_min_mps=float(vmax.min()),
-                    alpha_R_max_rad=self.alpha_R_max, eps_V_max=float(U[1].max()), eps_alphaR_max=float(U[2].max()))
+                    alpha_R_max_rad=self.alpha_R_max, eps_V_max=float(pred["eps_V"].max()),
+                    eps_alphaR_max=float(pred["eps_alphaR"].max()))
         return ControlOutput(motor_torque_Nm=float(motor), brake_pressure_bar=float(brake), solver_status=status,
                              solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)
 

@@ -8,7 +8,7 @@ Param  p = [K, mu, delta_meas, w_path, tau_wh_driver, regen_max]  per stage
              w_path in [0, 1] blends the steering source (see below), regen_max >= 0 the
              regenerative wheel-torque capacity of the driven axle, held over the horizon.
 
-Double-track model of vehicle-models.md 2.7 at the CoG, ISO 8855 axes:
+Double-track model at the CoG, ISO 8855 axes:
   V' = (Fx cos b + Fy sin b)/m,  b' = (-Fx sin b + Fy cos b)/(m V) - r,  r' = Mz/I_z,  S' = V,
   front wheels steered by delta, body forces from the four tyre forces, aero drag on Fx.
 Steering over the horizon: delta = w_path (atan(L K) + K_us V^2 K) + (1 - w_path) delta_meas,
@@ -22,10 +22,7 @@ Steering over the horizon: delta = w_path (atan(L K) + K_us V^2 K) + (1 - w_path
   more parameter p[6] = K_car (curvature at the car; p[0] is the feed-forward curvature at the
   driver's preview point), delta = w_path (FF(p[0]) - kp_e e - kp_h e_psi) + (1 - w_path) delta_meas
   (sideslip feed-forward true: kp_h (e_psi + beta_ss), beta_ss = K_car (b - m a V^2/(L C_R)), as the driver).
-  Feed-forward alone predicts the car a path-following driver would NOT produce in a lane change:
-  the body lags the path, the driver's feedback adds steer, and the rear slip angle is larger
-  (ISO 3888-2 at 14 m/s: alpha_R peak 3.4 deg with the feed-forward steer, 4.5 deg with the driver
-  model, 4.4 deg in the plant).
+  Feed-forward alone under-predicts the rear slip angle of a lane change (docs/braking-study.md).
 Wheels: J_w w_j' = T_j - R F_x,j - R f_R F_z,j. Driven axle with an ideal open differential and
   rigid half-shafts: the reflected motor + carrier inertia J_c = J_m i_g^2 + J_diff acts on the
   axle's mean speed, so (w_L + w_R)' has inertia 2 J_w + J_c and (w_L - w_R)' has 2 J_w.
@@ -58,40 +55,19 @@ import casadi as ca
 import numpy as np
 
 from ..config.vehicle import VehicleParams
-from ..models.tyre import (combined_forces, lateral_coefficients, longitudinal_coefficients, peak_longitudinal_slip, pure_lateral_force,
+from ..models.tyre import (combined_forces, longitudinal_coefficients, peak_longitudinal_slip,
+                           pure_lateral_force,
                            pure_longitudinal_force)
+from ..models.constants import G_MPS2
+from ..models.handling import rear_sideslip_gradient, understeer_gradient
+from ..models.loads import static_wheel_loads_N as static_loads_N   # one front and one rear wheel [N]
 from ..nmpc.ocp import OCP, Model
 
-G = 9.81
 NX, NU, NP = 8, 3, 6
 NX_DRIVER, NP_DRIVER = 10, 7          # with the path-tracking driver model (states e, e_psi; param K_car)
 X_NAMES = ("S", "V", "beta", "psi_dot", "omega_FL", "omega_FR", "omega_RL", "omega_RR")
 P_NAMES = ("K_ref", "mu", "delta_meas", "w_path", "tau_wh_driver", "regen_max")
-
-
-def static_loads_N(veh: VehicleParams) -> tuple[float, float]:
-    """Static load of one front and one rear wheel [N]."""
-    c = veh.chassis
-    L = c.wheelbase_m
-    return c.mass_kg * G * c.cog_to_rear_axle_m / (2 * L), c.mass_kg * G * c.cog_to_front_axle_m / (2 * L)
-
-
-def understeer_gradient(veh: VehicleParams) -> float:
-    """K_us [rad/(m/s^2)] = m_F/C_F - m_R/C_R from the MF cornering stiffness at static load."""
-    c = veh.chassis
-    L = c.wheelbase_m
-    fzf, fzr = static_loads_N(veh)
-    bf, cf, df, _ = lateral_coefficients(veh.tyre, fzf, 1.0)
-    br, cr, dr, _ = lateral_coefficients(veh.tyre, fzr, 1.0)
-    CF, CR = 2 * float(bf * cf * df), 2 * float(br * cr * dr)
-    return c.mass_kg * c.cog_to_rear_axle_m / L / CF - c.mass_kg * c.cog_to_front_axle_m / L / CR
-
-
-def rear_sideslip_gradient(veh: VehicleParams) -> float:
-    """m a / (L C_R) [s^2/m]: linear steady-state sideslip beta_ss = K (b - this V^2)."""
-    c = veh.chassis
-    br, cr, dr, _ = lateral_coefficients(veh.tyre, static_loads_N(veh)[1], 1.0)
-    return c.mass_kg * c.cog_to_front_axle_m / (c.wheelbase_m * 2 * float(br * cr * dr))
+H_NAMES = ("V_soft", "alpha_R_upper", "alpha_R_lower")   # V - eps_V, alpha_R - eps_aR, alpha_R + eps_aR
 
 
 def brake_front_share(veh: VehicleParams) -> float:
@@ -180,7 +156,8 @@ def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps:
             if tyre_model == "combined":
                 fx, fy = combined_forces(veh.tyre, kappa, alpha, fz[j], mu)
             else:
-                fx, fy = pure_longitudinal_force(veh.tyre, kappa, fz[j], mu), pure_lateral_force(veh.tyre, alpha, fz[j], mu)
+                fx = pure_longitudinal_force(veh.tyre, kappa, fz[j], mu)
+                fy = pure_lateral_force(veh.tyre, alpha, fz[j], mu)
             fxw.append(fx)
             fyw.append(fy)
             if j < 2:
@@ -207,12 +184,10 @@ def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps:
         # "forces": longitudinal transfer from the body-x acceleration the plant uses (sum F_x / m),
         # made of the non-stiff parts: tau/(m R), aero drag, rolling resistance and the cornering drag
         # -F_y,F sin(delta) of a first tyre pass at the kinematic loads (one fixed-point iteration, no
-        # algebraic loop; the wheels' F_x itself follows the stiff wheel slips). Coasting through the
-        # ISO 3888-2 lane changes a_x ~ -0.6 m/s^2 where tau/(m R) says 0: the front axle is loaded
-        # more, the car understeers less and alpha_R is larger (model vs plant fed the same steer:
-        # peak alpha_R 3.57 -> 3.74 deg against the plant's 3.99). a_y stays V r (sum F_y / m was worse).
+        # algebraic loop; the wheels' F_x itself follows the stiff wheel slips); a_y stays V r.
+        # Why and by how much: docs/braking-study.md (load transfer).
         fyw0 = tyres(loads(tau / (m * R), V * r))[3]
-        ax0 = (tau / R - drag - fR * m * G - (fyw0[0] + fyw0[1]) * sd) / m
+        ax0 = (tau / R - drag - fR * m * G_MPS2 - (fyw0[0] + fyw0[1]) * sd) / m
         fz = loads(ax0, V * r)
     fxb, fyb, fxw, _ = tyres(fz)
     Fx = sum(fxb) - drag
@@ -272,8 +247,9 @@ def braking_ocp(veh: VehicleParams, N: int, Ts: float, *, weight_slack_V: float,
     return OCP(model=model, N=N, Ts=Ts, residual=residual,
                weights=np.array([weight_slack_V, weight_slack_alpha, weight_torque], float),
                lbu=np.array([tau_min_Nm, 0.0, 0.0]), ubu=np.array([0.0, big, 10.0]),
-               h=h, lh=np.array([-big, -big, -0.1]), uh=np.array([v_veh, 0.1, big]),
-               x_scale=np.array([10.0, 5.0, 0.05, 0.3] + [0.2 * w0] * 4 + ([0.2, 0.05] if driver_model is not None else [])),
+               h=h, lh=np.array([-big, -big, -0.1]), uh=np.array([v_veh, 0.1, big]), h_names=H_NAMES,
+               x_scale=np.array([10.0, 5.0, 0.05, 0.3] + [0.2 * w0] * 4
+                                + ([0.2, 0.05] if driver_model is not None else [])),
                u_scale=np.array([torque_scale_Nm, 0.5, 0.02]), h_scale=np.array([1.0, 0.02, 0.02]))
 
 
@@ -298,5 +274,6 @@ def max_friction_brake_torque_Nm(veh: VehicleParams, pressure_bar: float | None 
 
 
 __all__ = ["braking_model", "braking_ocp", "alpha_R_function", "understeer_gradient", "static_loads_N",
-           "regen_capacity_Nm", "peak_slips", "rear_sideslip_gradient", "max_friction_brake_torque_Nm", "brake_front_share", "NX", "NU", "NP", "NX_DRIVER", "NP_DRIVER",
-           "X_NAMES", "P_NAMES"]
+           "regen_capacity_Nm", "peak_slips", "rear_sideslip_gradient", "max_friction_brake_torque_Nm",
+           "brake_front_share", "NX", "NU", "NP", "NX_DRIVER", "NP_DRIVER",
+           "X_NAMES", "P_NAMES", "H_NAMES"]

@@ -7,8 +7,7 @@ Two additions, both config switches: (a) the delay predictor: the measured state
 over dt_delay with the internal model and the requests already in the powertrain's pipe, so
 node 0 of the OCP is t + dt_delay, where (11) already puts the friction map; (b)
 ``preview_kinematics: constant_acceleration`` extrapolates S_fut and dx_delay with the measured
-a_x (>= 0) as well as V: at full throttle (a_x ~ 4 m/s^2) the paper's constant-speed form places
-the drop 0.25 m (100 ms delay) to 0.4 m (200 ms) too far ahead and the cut comes too late.
+a_x (>= 0) as well as V, so the torque cut is not late under full throttle (docs/braking-study.md).
 mu_fut feeds sigma_ref(mu, F_z) (8) and the tyre model of the prediction (see
 ``traction_model`` for exactly what the internal model contains). Cost (5), constraints (6)-(7).
 The motor request is the first input of the RTI solution, clipped to [0, tau_m_driver].
@@ -16,28 +15,32 @@ The motor request is the first input of the RTI solution, clipped to [0, tau_m_d
 from __future__ import annotations
 
 import bisect
+import logging
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
-from ..config.loader import load_dataclass
+from ..config.layers import Layer, resolve_layers
+from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
 from ..nmpc.ocp import SolverOptions, discretize
 from ..nmpc.codegen import compile_function, compiler_available
 from ..nmpc.rti import RTISolver
+from ..models.constants import G_MPS2
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
 from .traction_model import front_loads_N, smoothed_slip, stiffest_rate_table, traction_ocp
 
+log = logging.getLogger("hil_runtime.control")
 
 
 @dataclass(frozen=True)
 class TractionNMPCConfig:
-    """configs/controllers/pre_nmpc.yaml and nmpc.yaml."""
+    """Defaults of ``pre_nmpc`` and ``nmpc``; configs/controllers/{pre_nmpc,nmpc}.yaml state what differs."""
     name: str                                  # "pre_nmpc" or "nmpc"
     preview: bool                              # friction preview + delay compensation
     horizon_steps: int = 10                    # N
@@ -45,20 +48,18 @@ class TractionNMPCConfig:
     delay_compensation_s: float = 0.1          # dt_delay of eq. (11) (the powertrain pure delay)
     weight_slack: float = 1.0e5                # W_eps, per (slip ratio)^2
     weight_torque: float = 1.0                 # W_tau, per (torque / motor max torque)^2
-    weight_torque_rate: float = 0.0            # addition to (5): per ((tau_mod - tau_m) / max torque)^2, = T_pt dtau_m/dt
+    weight_torque_rate: float = 3.0            # addition to (5), anti-jerk: per ((tau_mod - tau_m) / max torque)^2
+    #                                            = (T_pt dtau_m/dt / max torque)^2; 0 = the paper
     slip_reference_table: str = "configs/tables/slip_reference_tell_ev.yaml"
     slip_smoothing_m2ps2: float = 0.1          # e0 in sigma = s w R / ((w R)^2 + e0)
-    tyre_speed_floor_mps: float = 0.5          # v0 in kappa = s / sqrt(V^2 + v0^2)
+    tyre_speed_floor_mps: float = 2.5          # v0 [m/s] in kappa = s / sqrt(V^2 + v0^2): caps the slip stiffness
     map_offset_m: float = 0.0                  # friction looked up at S + offset (front contact patch)
-    # S_fut of (10) and dx_delay of (11): "constant_speed" is the paper's V(k) extrapolation;
-    # "constant_acceleration" adds 1/2 a_x t^2 (a_x measured, >= 0). Under full throttle (a_x ~ 4
-    # m/s^2) the constant-speed preview places the mu drop 0.25 m (100 ms delay) to 0.4 m (200 ms)
-    # too far ahead, so the torque cut comes late and grows with the delay; see README.
+    # S_fut (10) and dx_delay (11): "constant_speed" (the paper) | "constant_acceleration" (+ 1/2 a_x t^2)
     preview_kinematics: str = "constant_acceleration"
     use_measured_ax: bool = True               # load transfer from measured a_x (else driver torque)
     integrator: str = "rk4"                    # "rk4" | "ros2" | "irk_euler" | "radau3" | "radau5"
-    substeps: int = 10                         # per shooting interval (the finest, always safe)
-    substep_variants: tuple[int, ...] = ()     # coarser substep counts, picked per tick by the speed (see below)
+    substeps: int = 25                         # per shooting interval (the finest, always safe): RK4 step 1 ms
+    substep_variants: tuple[int, ...] = (16, 11, 8, 6)   # coarser counts, picked per tick by speed and load
     rk4_h_lambda_max: float = 2.5              # variant allowed where h |lambda_max(V, F_z)| <= this (RK4 limit 2.78)
     newton_iters: int = 3                      # radau*: unrolled Newton iterations per step
     qp_solver: str = "hpipm"
@@ -89,7 +90,8 @@ class TractionNMPCConfig:
 
 
 def load_traction_config(path: str | Path) -> TractionNMPCConfig:
-    return load_dataclass(TractionNMPCConfig, path)
+    """The defaults with the keys of ``path`` (configs/controllers/{pre_nmpc,nmpc}.yaml), validated."""
+    return resolve_layers(TractionNMPCConfig, [Layer(str(path), load_yaml(path))]).config
 
 
 class TractionNMPC:
@@ -97,8 +99,9 @@ class TractionNMPC:
 
     def __init__(self, cfg: TractionNMPCConfig, vehicle: VehicleParams, friction: FrictionMap,
                  period_s: float = 0.01, **overrides):
-        if overrides:
-            cfg = replace(cfg, **overrides)
+        if overrides:   # checked and validated like a scenario's controller_overrides
+            cfg = resolve_layers(TractionNMPCConfig, [Layer(cfg.name, asdict(cfg)),
+                                                      Layer("TractionNMPC(**overrides)", overrides)]).config
         self.cfg, self.veh, self.friction = cfg, vehicle, friction
         self.name = cfg.name
         self.period_s = cfg.call_period_s or period_s
@@ -115,6 +118,15 @@ class TractionNMPC:
                              qp_fallback=cfg.qp_fallback, qp_interface=cfg.qp_interface,
                              hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, opts)
+        sol = self.solver
+        ix, ip = sol.ix, sol.ip
+        self._i_tau, self._i_s, self._i_w = ix["tau_m"], [ix["s_FL"], ix["s_FR"]], [ix["omega_FL"], ix["omega_FR"]]
+        self._ip = ip
+        self._tau_plan = sol.input("tau_m_mod")          # views into the solver's buffers
+        self._tau_ub = sol.input_bounds("tau_m_mod")[1]
+        # rows of the delay predictor's [u; p] per control period
+        self._up_u = sol.iu["tau_m_mod"]
+        self._up_p = [sol.nu + ip[n] for n in ("mu", "Fz_FL", "Fz_FR", "tau_m_driver")]
         self.N, self.Ts = N, Ts
         self._init_step_schedule()
         self._n_hold = max(1, min(N, int(round(self.period_s / Ts))))   # shooting intervals per control period
@@ -216,8 +228,8 @@ class TractionNMPC:
         if self.cfg.codegen and compiler_available():
             try:
                 return compile_function(fun)
-            except Exception:  # noqa: BLE001 - compiler problem: stay with the SX function
-                pass
+            except Exception as exc:  # noqa: BLE001 - compiler problem: stay with the SX function, say so
+                log.warning("compiling %s failed (%s): using casadi's virtual machine", fun.name(), exc)
         return fun
 
     def reset(self) -> None:
@@ -227,18 +239,19 @@ class TractionNMPC:
     def _predict_delay(self, x0, S_front, V, fzl, fzr, tau_d):
         """x after dt_delay from x0 under the requests of the last dt_delay (oldest first)."""
         UP = self._UP
-        UP[0] = self._req_hist
+        i_mu, i_fzl, i_fzr, i_tau_d = self._up_p
+        UP[self._up_u] = self._req_hist
         a = self._accel_now
         t = self._pred_t
-        UP[3] = self.friction.mu_at(S_front + t * (V + 0.5 * a * t) if a else S_front + V * t)
-        UP[4], UP[5], UP[6] = fzl, fzr, tau_d
+        UP[i_mu] = self.friction.mu_at(S_front + t * (V + 0.5 * a * t) if a else S_front + V * t)
+        UP[i_fzl], UP[i_fzr], UP[i_tau_d] = fzl, fzr, tau_d
         self._pred_x0[:] = x0
         self._pred_eval()
         xp = self._pred_out
         if not np.isfinite(xp).all():
             return x0
         xp = xp.copy()
-        xp[0] = min(max(xp[0], 0.0), self._tmax)
+        xp[self._i_tau] = min(max(xp[self._i_tau], 0.0), self._tmax)
         return xp
 
     def _accel(self, est) -> float:
@@ -260,7 +273,7 @@ class TractionNMPC:
             ax = est.ax_mps2
         else:
             v = self.veh
-            ax = min(max(tau_d, 0.0) * v.driveline.gear_ratio / v.wheel.radius_m / v.chassis.mass_kg, mu0 * 9.81)
+            ax = min(max(tau_d, 0.0) * v.driveline.gear_ratio / v.wheel.radius_m / v.chassis.mass_kg, mu0 * G_MPS2)
         return front_loads_N(self.veh, ax)
 
     def step(self, inp: ControlInput) -> ControlOutput:
@@ -278,9 +291,9 @@ class TractionNMPC:
         w = est.wheel_speed_rad_s
         R = self._R
         x0 = self._x0
-        x0[0] = est.motor_torque_Nm
-        x0[3], x0[4] = w[0], w[1]
-        x0[1], x0[2] = w[0] * R - V, w[1] * R - V
+        x0[self._i_tau] = est.motor_torque_Nm
+        x0[self._i_w] = w[0], w[1]
+        x0[self._i_s] = w[0] * R - V, w[1] * R - V
         # preview (9)-(11)
         Sfut = self._S
         if self.cfg.preview:
@@ -300,23 +313,23 @@ class TractionNMPC:
             sol.set_variant(self._pick_variant(V, max(fzl, fzr)))
         if self._nd > 0:
             if self._hist_unknown:     # first tick: assume the pipe holds the measured motor torque
-                self._req_hist[:] = x0[0]
+                self._req_hist[:] = x0[self._i_tau]
                 self._hist_unknown = False
             x0 = self._predict_delay(x0, S + self.cfg.map_offset_m, V, fzl, fzr, tau_d)
-        P = sol.P
-        P[0] = mu
-        P[1] = fzl
-        P[2] = fzr
-        P[3] = tau_d
+        P, ip = sol.P, self._ip
+        P[ip["mu"]] = mu
+        P[ip["Fz_FL"]] = fzl
+        P[ip["Fz_FR"]] = fzr
+        P[ip["tau_m_driver"]] = tau_d
         ub = min(max(tau_d, 0.0), self._tmax)
         self._ub[0] = ub
-        sol.UBU[0] = ub
+        self._tau_ub[:] = ub
         if self._cold:
             sol.init_trajectory(x0, np.array([ub, 0.0, 0.0]))
             self._cold = False
         else:
             sol.shift(self.period_s)
-            np.minimum(sol.U[0], ub, out=sol.U[0])
+            np.minimum(self._tau_plan, ub, out=self._tau_plan)
         status = sol.step(x0)
         if status == SOLVER_FALLBACK:
             self._cold = True
@@ -324,17 +337,18 @@ class TractionNMPC:
         else:
             # the plan averaged over the control period it will be held for (ZOH): with T_s shorter
             # than the period (N = 50: 5 ms vs 10 ms) the first input alone is not what the plant gets
-            u0 = float(sol.U[0, :self._n_hold].mean()) if self._n_hold > 1 else float(sol.U[0, 0])
+            plan = self._tau_plan
+            u0 = float(plan[:self._n_hold].mean()) if self._n_hold > 1 else float(plan[0])
             tau_out = min(max(u0, 0.0), ub) if tau_d > 0 else tau_d
         self._remember(tau_out)
-        X, U = sol.X, sol.U
-        sig = smoothed_slip(X[1:3], X[3:5], R, self.cfg.slip_smoothing_m2ps2)
+        X, u = sol.X, sol.input
+        sig = smoothed_slip(X[self._i_s], X[self._i_w], R, self.cfg.slip_smoothing_m2ps2)
         if not self.cfg.preview:
             Sfut = S + V * self.t_fut
         pred = {"t_s": inp.t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
                 "sigma_ref": np.interp(mu, self._mu_grid, self.table.row_at(fzl)),
-                "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[0].copy(),
-                "eps_FL": U[1].copy(), "eps_FR": U[2].copy()}
+                "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[self._i_tau].copy(),
+                "eps_FL": u("eps_FL").copy(), "eps_FR": u("eps_FR").copy()}
         info = dict(sol.last_info)
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
         info["dx_delay_m"] = V * self._dt_delay
@@ -353,11 +367,5 @@ def horizon_overrides(cfg: TractionNMPCConfig, N: int, step_s: float) -> dict:
     return {"horizon_steps": N, "step_s": step_s, "substeps": substeps, "substep_variants": variants}
 
 
-def make_traction_controller(config_path: str | Path, vehicle: VehicleParams, friction: FrictionMap,
-                             period_s: float = 0.01, **overrides) -> TractionNMPC:
-    """Load configs/controllers/{pre_nmpc,nmpc}.yaml and build the controller."""
-    return TractionNMPC(load_traction_config(config_path), vehicle, friction, period_s, **overrides)
-
-
-__all__ = ["TractionNMPCConfig", "TractionNMPC", "load_traction_config", "make_traction_controller", "horizon_overrides",
+__all__ = ["TractionNMPCConfig", "TractionNMPC", "load_traction_config", "horizon_overrides",
            "SOLVER_OK"]

@@ -10,7 +10,7 @@ What the model contains (and leaves out, relative to the sim_ecu plant):
 - driveline: single-speed gear i_g and an ideal open differential with RIGID half-shafts
   (no compliance); the motor + carrier inertia J_c = J_m i_g^2 + J_diff is reflected to the
   carrier, giving one common side-shaft torque
-  T = [i_g tau_m + J_c/(2 J_w) R (F_x,FL + F_x,FR)] / (2 + J_c/J_w)  (vehicle-models.md 2.4);
+  T = [i_g tau_m + J_c/(2 J_w) R (F_x,FL + F_x,FR)] / (2 + J_c/J_w);
 - wheels: J_w omega_j' = T - R F_x,j - R f_R F_z,j;
 - tyres: pure longitudinal Magic Formula of hil_runtime.models.tyre (no combined slip, no
   relaxation length) with mu_scale = mu of the stage (the preview) and the stage's load;
@@ -29,15 +29,25 @@ import casadi as ca
 import numpy as np
 
 from ..config.vehicle import VehicleParams
+from ..models.constants import G_MPS2
+from ..models.loads import axle_loads_N
 from ..models.tyre import pure_longitudinal_force
 from ..nmpc.ocp import OCP, Model
 from .slip_reference import SlipReferenceTable
 
-G = 9.81
+
+def _config_default(key: str):
+    from .traction import TractionNMPCConfig   # the one place of the defaults (imports this module)
+    return TractionNMPCConfig.__dataclass_fields__[key].default
 
 
-def traction_model(veh: VehicleParams, slip_eps_m2ps2: float = 0.1, tyre_v0_mps: float = 0.5):
-    """(Model, sigma expressions (2,), sigma_ref-free helpers) for the TELL-like front axle."""
+def traction_model(veh: VehicleParams, slip_eps_m2ps2: float | None = None, tyre_v0_mps: float | None = None):
+    """(Model, sigma expressions (2,)) for the TELL-like front axle; e0 [m^2/s^2] and v0 [m/s]
+    default to TractionNMPCConfig's slip_smoothing_m2ps2 and tyre_speed_floor_mps."""
+    if slip_eps_m2ps2 is None:
+        slip_eps_m2ps2 = _config_default("slip_smoothing_m2ps2")
+    if tyre_v0_mps is None:
+        tyre_v0_mps = _config_default("tyre_speed_floor_mps")
     x = ca.SX.sym("x", 5)
     u = ca.SX.sym("u", 3)
     p = ca.SX.sym("p", 4)
@@ -54,7 +64,7 @@ def traction_model(veh: VehicleParams, slip_eps_m2ps2: float = 0.1, tyre_v0_mps:
     fx = ca.vertcat(*[pure_longitudinal_force(veh.tyre, kappa[j], fz[j], mu) for j in range(2)])
     T = (ig * tau_m + Jc / (2.0 * Jw) * R * (fx[0] + fx[1])) / (2.0 + Jc / Jw)
     wdot = (T - R * fx - R * fR * fz) / Jw
-    fz_rear = m * G - fz[0] - fz[1]
+    fz_rear = m * G_MPS2 - fz[0] - fz[1]
     aero = 0.5 * veh.aero.air_density_kg_per_m3 * veh.aero.drag_coefficient * veh.aero.frontal_area_m2
     Vdot = (fx[0] + fx[1] - fR * fz_rear - aero * V * ca.fabs(V)) / m_eq
     sdot = R * wdot - Vdot
@@ -72,7 +82,8 @@ def traction_model(veh: VehicleParams, slip_eps_m2ps2: float = 0.1, tyre_v0_mps:
 
 def traction_ocp(veh: VehicleParams, table: SlipReferenceTable, N: int, Ts: float,
                  weight_slack: float, weight_torque: float,
-                 slip_eps_m2ps2: float = 0.1, tyre_v0_mps: float = 0.5, weight_torque_rate: float = 0.0) -> OCP:
+                 slip_eps_m2ps2: float | None = None, tyre_v0_mps: float | None = None,
+                 weight_torque_rate: float = 0.0) -> OCP:
     """The OCP (4)-(7): cost (5), 0 <= tau_mod <= tau_driver (bounds set per tick),
     e_j + eps_j >= 0, eps_j >= 0; optionally (addition) a motor-torque rate term
     W_rate ((tau_mod - tau_m) / tmax)^2 = W_rate (T_pt dtau_m/dt / tmax)^2 on every stage."""
@@ -113,11 +124,8 @@ def stiffest_rate_table(model, veh: VehicleParams, speeds_mps, fz_N: float) -> n
 
 def front_loads_N(veh: VehicleParams, ax_mps2: float) -> tuple[float, float]:
     """Quasi-static front wheel loads [N]: static share + longitudinal transfer (clipped)."""
-    c = veh.chassis
-    L = c.wheelbase_m
-    static = c.mass_kg * G * c.cog_to_rear_axle_m / (2.0 * L)
-    fz = static - c.mass_kg * ax_mps2 * c.cog_height_m / (2.0 * L)
-    fz = min(max(fz, 0.3 * static), 1.7 * static)
+    static = 0.5 * axle_loads_N(veh, 0.0)[0]
+    fz = min(max(0.5 * axle_loads_N(veh, ax_mps2)[0], 0.3 * static), 1.7 * static)
     return fz, fz
 
 

@@ -14,37 +14,21 @@ Each quantity has a validity flag derived from the receive monitor.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ..canio.monitor import ReceiveMonitor
 from ..config.vehicle import VehicleParams
+from ..models.geo import DEG, ORIGIN_LAT_DEG, ORIGIN_LON_DEG, latlon_to_local
 from .estimate import DriverDemand, Estimate
-
-EARTH_RADIUS_M = 6_378_137.0
-DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
     slip_denominator_e0_m2ps2: float = 0.01   # e0 in sigma = s omega R / ((omega R)^2 + e0)
     gps_distance_gain: float = 0.2            # share of the GPS distance error corrected per fix
-    gps_origin_lat_deg: float = 51.2426       # local frame origin (default: Surrey, Guildford)
-    gps_origin_lon_deg: float = -0.5895
+    gps_origin_lat_deg: float = ORIGIN_LAT_DEG   # local frame origin
+    gps_origin_lon_deg: float = ORIGIN_LON_DEG
     use_optical_speed: bool = True
-
-
-def latlon_to_local(lat_deg: float, lon_deg: float, lat0_deg: float, lon0_deg: float) -> tuple[float, float]:
-    """Equirectangular projection around the origin: (east x, north y) in m. Good to mm over a few km."""
-    x = (lon_deg - lon0_deg) * DEG * EARTH_RADIUS_M * math.cos(lat0_deg * DEG)
-    y = (lat_deg - lat0_deg) * DEG * EARTH_RADIUS_M
-    return x, y
-
-
-def local_to_latlon(x_m: float, y_m: float, lat0_deg: float, lon0_deg: float) -> tuple[float, float]:
-    lat = lat0_deg + y_m / EARTH_RADIUS_M / DEG
-    lon = lon0_deg + x_m / (EARTH_RADIUS_M * math.cos(lat0_deg * DEG)) / DEG
-    return lat, lon
 
 
 class Estimator:
@@ -87,7 +71,8 @@ class Estimator:
             e.speed_mps = opt.values["VelocityX"] + self._extrapolation(opt, acc, t_s)
             valid["speed_mps"] = True
         elif undriven.valid:
-            e.speed_mps = 0.5 * (w[self.undriven[0]] + w[self.undriven[1]]) * R + self._extrapolation(undriven, acc, t_s)
+            e.speed_mps = (0.5 * (w[self.undriven[0]] + w[self.undriven[1]]) * R
+                           + self._extrapolation(undriven, acc, t_s))
             valid["speed_mps"] = True
         else:
             e.speed_mps = self.est.speed_mps   # hold the last value, flagged invalid

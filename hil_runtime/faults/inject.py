@@ -234,7 +234,8 @@ def _resolve(f: FaultSpec, source: str, path: str, protocol: Protocol) -> FaultS
         return f
     spec = _message(f, protocol, bad)
     if f.type == "wrong_dlc" and not 0 <= f.dlc < spec.length:
-        raise bad("dlc", f"expected a length 0..{spec.length - 1} bytes (shorter than {spec.name}'s {spec.length}), got {f.dlc}")
+        raise bad("dlc", f"expected a length 0..{spec.length - 1} bytes (shorter than {spec.name}'s {spec.length}), "
+                         f"got {f.dlc}")
     if f.signal is not None:
         names = [s.name for s in spec.payload_signals]
         if f.signal not in names:
@@ -296,7 +297,8 @@ def _resolve_raw(f: FaultSpec, spec: MessageSpec, bad) -> FaultSpec:
     if inside:
         what = "the largest raw value" if f.raw_value is None else "raw value"
         raise bad("raw_value", f"{what} {raw} of {spec.name}.{sig.name} decodes to {phys:g}, inside the DBC range "
-                               f"[{sig.minimum:g}, {sig.maximum:g}]; give a raw_value {lo}..{hi} that decodes outside it")
+                               f"[{sig.minimum:g}, {sig.maximum:g}]; give a raw_value {lo}..{hi} that decodes "
+                               "outside it")
     return dataclasses.replace(f, raw_value=raw)
 
 

@@ -5,6 +5,13 @@ from ..config.vehicle import VehicleParams
 from .constants import G_MPS2
 
 
+def static_wheel_loads_N(veh: VehicleParams) -> tuple[float, float]:
+    """Static load of one front and one rear wheel [N]."""
+    c = veh.chassis
+    L = c.wheelbase_m
+    return c.mass_kg * G_MPS2 * c.cog_to_rear_axle_m / (2 * L), c.mass_kg * G_MPS2 * c.cog_to_front_axle_m / (2 * L)
+
+
 def axle_loads_N(veh: VehicleParams, ax_mps2: float = 0.0) -> tuple[float, float]:
     """(front axle, rear axle) vertical load [N] at longitudinal acceleration ``ax_mps2``;
     each stays within [0, m g] (a wheel cannot pull the road)."""

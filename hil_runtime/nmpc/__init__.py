@@ -25,11 +25,20 @@ Defining a new OCP (e.g. DT-NMPC braking)::
     solver.P[:] = preview            # (np, N+1) array, in place
     solver.set_bounds(ubu=...)       # vector (all stages) or (nu, N) array
     solver.shift(period_s)           # warm start moved by the call period (interpolated)
-    status = solver.step(x0)         # SOLVER_OK / SOLVER_FAILED / SOLVER_FALLBACK
+    status = solver.step(x0)         # SOLVER_OK / SOLVER_FAILED / SOLVER_FALLBACK (hil_runtime.nmpc)
     u0 = solver.U[:, 0]; X_pred = solver.X
 
 Notes: use finite bounds where possible (hpipm replaces inf by 1e8, which hurt its
 convergence on the traction OCP); stiff models need an RK4 step below the stability limit
 (|h lambda| < 2.78) or the "ros2"/"irk_euler" integrators; ``solver.inject_failure(n)`` is
-the test hook for the failure path; ``solver.backend`` says "codegen" or "casadi".
+the test hook for the failure path (``SolverOptions.fallback_after`` sets when it falls back);
+named rows from the model's / OCP's names: ``solver.param("mu")``, ``solver.h_bounds(name)``,
+``solver.ix[name]``; ``solver.backend`` says "codegen" or "casadi".
 """
+
+# solver status codes (the DBC value table RUNTIME_STATUS.SolverStatus; control.base re-exports them);
+# here, not in ocp/rti, so that reading them imports no casadi
+SOLVER_OK = 0
+SOLVER_NOT_RUN = 1
+SOLVER_FAILED = 2        # QP failed or result non-finite; the previous (shifted) solution is kept
+SOLVER_FALLBACK = 3      # SolverOptions.fallback_after failed solves in a row: the caller's fallback takes over

@@ -67,7 +67,8 @@ def _load(path: Path):
     lib = ctypes.CDLL(str(path))
     lib.hil_qp_create.restype = ctypes.c_void_p
     lib.hil_qp_create.argtypes = [ctypes.c_int] * 5 + [ctypes.POINTER(ctypes.c_int), ctypes.c_int, ctypes.c_int,
-                                                        ctypes.POINTER(ctypes.c_char_p), _P, ctypes.POINTER(ctypes.c_int)]
+                                                        ctypes.POINTER(ctypes.c_char_p), _P,
+                                                        ctypes.POINTER(ctypes.c_int)]
     lib.hil_qp_bind.restype = None
     lib.hil_qp_bind.argtypes = [ctypes.c_void_p] + [_P] * 15
     lib.hil_qp_solve.restype = ctypes.c_int

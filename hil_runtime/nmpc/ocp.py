@@ -76,6 +76,7 @@ class OCP:
     x_scale: Optional[np.ndarray] = None
     u_scale: Optional[np.ndarray] = None
     h_scale: Optional[np.ndarray] = None
+    h_names: Sequence[str] = ()           # one per row of h (named bounds: RTISolver.ih)
 
     @property
     def nh(self) -> int:
@@ -118,6 +119,7 @@ class SolverOptions:
     qp_fallback: Optional[str] = None
     qp_interface: Literal["auto", "direct", "conic"] = "auto"   # hpipm: direct binding or casadi conic
     qp_feas_tol: float = 1e-5            # max scaled constraint violation of an accepted QP step
+    fallback_after: int = 2               # failed solves in a row from which step() returns SOLVER_FALLBACK
     hessian_reg: float = 1e-6             # added to the scaled Gauss-Newton Hessian diagonal
     codegen: bool = True                  # C code + gcc + casadi.external; else pure casadi
     cache_dir: Optional[str] = None       # default $HIL_CACHE_DIR or ~/.cache/hil_runtime/codegen

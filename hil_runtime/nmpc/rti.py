@@ -11,8 +11,9 @@ gap_n: A_n dx_n + B_n du_n - dx_{n+1} = -(phi(x_n, u_n, p_n) - x_{n+1}), lincon_
 linearised h(x_n, u_n, p_n). x_0 enters as the bound dx_0 = x0 - X_0.
 
 Failure handling: a QP that reports failure or returns non-finite numbers leaves the shifted
-warm start in place; the first such tick returns SOLVER_FAILED, the second in a row
-SOLVER_FALLBACK; the next good solve returns SOLVER_OK. ``inject_failure(n)`` makes the next
+warm start in place; such ticks return SOLVER_FAILED until ``SolverOptions.fallback_after``
+failures in a row, then SOLVER_FALLBACK; the next good solve returns SOLVER_OK (``fail_count``,
+``record_failure``, ``reset_failures``). ``inject_failure(n)`` makes the next
 n solves see NaN in the QP gradient (the real detection path runs, for tests).
 """
 from __future__ import annotations
@@ -25,8 +26,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 
-from ..control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
-from . import hpipm_direct
+from . import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, hpipm_direct
 from .codegen import compile_function, compiler_available
 from .ocp import OCP, SolverOptions, discretize, discretize_with_jacobian
 
@@ -49,6 +49,21 @@ def _merge(a: dict, b: dict) -> dict:
 
 STAGE_OUTPUTS = ("Hs", "HN", "gs", "gN", "Gs", "gaps", "Cs", "lcs", "ucs", "lbs", "ubs", "lbN", "ubN")
 QP_INPUTS = ("X", "U", "P", "x0", "LBU", "UBU", "LBX", "UBX", "LH", "UH", "variant")
+
+
+def _index(names, n: int, what: str) -> dict:
+    """{name: row}; empty when the model gives no names (named access then raises)."""
+    names = tuple(names or ())
+    if names and len(names) != n:
+        raise ValueError(f"{what}: {len(names)} names for {n} rows")
+    return {name: i for i, name in enumerate(names)}
+
+
+def _lookup(index: dict, name: str, what: str) -> int:
+    try:
+        return index[name]
+    except KeyError:
+        raise KeyError(f"no {what} {name!r}; expected one of {', '.join(index) or '(no names given)'}") from None
 
 
 def substep_counts(opts: SolverOptions) -> list[int]:
@@ -244,6 +259,48 @@ class RTISolver:
         self._fail_count = 0
         self._shift_cache = {}
         self.last_info = {}
+        # named rows of X / U / P and of the h bounds, from the model's and the OCP's names
+        self.ix, self.iu, self.ip = (_index(names, n, what) for names, n, what in
+                                     ((m.x_names, nx, "x_names"), (m.u_names, nu, "u_names"),
+                                      (m.p_names, self.np, "p_names")))
+        self.ih = _index(ocp.h_names, self.nh, "h_names")
+
+    # ---- named access ---------------------------------------------------------------------
+    def param(self, name: str) -> np.ndarray:
+        """Row of P (per-stage parameter ``name`` of the model's p_names; a writable view)."""
+        return self.P[_lookup(self.ip, name, "parameter")]
+
+    def state(self, name: str) -> np.ndarray:
+        """Row of X (predicted state ``name``; a writable view)."""
+        return self.X[_lookup(self.ix, name, "state")]
+
+    def input(self, name: str) -> np.ndarray:
+        """Row of U (input ``name``; a writable view)."""
+        return self.U[_lookup(self.iu, name, "input")]
+
+    def input_bounds(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(LBU row, UBU row) of input ``name`` (writable views)."""
+        i = _lookup(self.iu, name, "input")
+        return self.LBU[i], self.UBU[i]
+
+    def h_bounds(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(LH row, UH row) of path constraint ``name`` (the OCP's h_names; writable views)."""
+        i = _lookup(self.ih, name, "constraint")
+        return self.LH[i], self.UH[i]
+
+    # ---- failure policy -------------------------------------------------------------------
+    @property
+    def fail_count(self) -> int:
+        """Failed solves in a row."""
+        return self._fail_count
+
+    def record_failure(self) -> int:
+        """Count one failed solve (also one the caller detected); SOLVER_FAILED or SOLVER_FALLBACK."""
+        self._fail_count += 1
+        return SOLVER_FAILED if self._fail_count < max(1, self.opts.fallback_after) else SOLVER_FALLBACK
+
+    def reset_failures(self) -> None:
+        self._fail_count = 0
 
     def _pick_interface(self, d) -> str:
         want = self.opts.qp_interface
@@ -353,7 +410,7 @@ class RTISolver:
             if u is not None:
                 u = np.asarray(u, float)
                 self.U[...] = u[:, None] if u.ndim == 1 else u
-        self._fail_count = 0
+        self.reset_failures()
 
     def rollout(self, x0, u=None):
         """X simulated from x0 with the model under U (set to u first: vector or (nu, N)) and the
@@ -448,11 +505,10 @@ class RTISolver:
             used = self.opts.qp_fallback
         if ok:
             self._apply_step(res)
-            self._fail_count = 0
+            self.reset_failures()
             status = SOLVER_OK
         else:
-            self._fail_count += 1
-            status = SOLVER_FAILED if self._fail_count == 1 else SOLVER_FALLBACK
+            status = self.record_failure()
         self.last_info = {"qp_violation": viol, "qp_solver": used, "qp_ok": float(ok),
                           "solve_time_s": time.perf_counter() - t0}
         if used == "hpipm" and self.qp_interface == "direct":

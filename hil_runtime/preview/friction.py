@@ -52,14 +52,3 @@ class FrictionMap:
             inside = (s >= p.start_m) & (s < p.start_m + p.length_m)
             mu = np.where(inside, p.mu, mu)
         return mu
-
-    def first_change_after(self, s_m: float, tol: float = 1e-6) -> float | None:
-        """Distance of the next mu change beyond ``s_m`` (for reports), or None."""
-        cands = [float(x) for x in self._starts if x > s_m]
-        for p in self._patches.values():
-            cands += [x for x in (p.start_m, p.start_m + p.length_m) if x > s_m]
-        here = float(self.mu_at(s_m)[0])
-        for c in sorted(cands):
-            if abs(float(self.mu_at(c + tol)[0]) - here) > 1e-9:
-                return c
-        return None

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..models.geo import ORIGIN_LAT_DEG, ORIGIN_LON_DEG, local_to_latlon
 from . import RerunSink, make_recorder, new_recording_id
 from .blueprint import make_blueprint
 from .horizon import curves_of, draw_axes, horizon_plots
@@ -191,7 +192,6 @@ class TruthView:
         self.rec.scalars(t, v)
         self.rec.pose(t, "world/car", tr.x_m, tr.y_m, tr.yaw_rad, self.length_m, self.width_m)
         if self._k % 10 == 0:
-            from ..estimation.estimator import local_to_latlon
             lat, lon = local_to_latlon(tr.x_m, tr.y_m, self.lat0, self.lon0)
             self.rec.gps(t, "gps/car", lat, lon)
         self._k += 1
@@ -218,7 +218,8 @@ def draw_track(rec, track, friction_segments) -> None:
 
 
 def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: str, *,
-                   role: str = "both", recording_id: str | None = None, realtime: bool = False):
+                   role: str = "both", recording_id: str | None = None, realtime: bool = False,
+                   gps_origin_deg: tuple[float, float] | None = None):
     """(runtime adapter, truth adapter, .rrd path or None) for the sink spec ``rerun``.
 
     ``role``: "both" (one process: one recorder shared), "runtime" (``hil run``) or "truth"
@@ -226,7 +227,8 @@ def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: st
     (and the sim connecting to the runtime's served URL, or saving its own file to merge with
     ``rerun rrd merge``).  "save" and "serve" (unless "serve ... nosave") write
     ``out_dir/recording.rrd`` (``truth.rrd`` for role "truth"), optimised when the recorder closes.
-    Samples carry ``sim_time``; real-time runs also ``wall_time``.
+    Samples carry ``sim_time``; real-time runs also ``wall_time``. ``gps_origin_deg``: (lat, lon) of the
+    local frame the truth's map positions are drawn in (the simulated GPS's; the caller knows it).
     """
     spec = rerun.strip()
     default_path = Path(out_dir) / ("recording.rrd" if role != "truth" else "truth.rrd")
@@ -246,12 +248,7 @@ def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: st
     rt = truth = None
     if role in ("both", "truth"):
         draw_track(rec, track, list(sc.friction.segments))
-        lat0, lon0 = 51.2426, -0.5895
-        if sc.sensors:
-            from ..config.loader import from_dict
-            from sim_ecu.sensors import SensorConfig
-            c = from_dict(SensorConfig, sc.sensors, source=sc.source, path="sensors")
-            lat0, lon0 = c.gps_origin_lat_deg, c.gps_origin_lon_deg
+        lat0, lon0 = gps_origin_deg or (ORIGIN_LAT_DEG, ORIGIN_LON_DEG)
         ch = vehicle.chassis
         truth = TruthView(_Shared(rec) if role == "both" else rec, vehicle.wheel.radius_m,
                           ch.wheelbase_m + 1.2, ch.width_m, lat0, lon0)

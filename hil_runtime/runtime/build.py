@@ -5,36 +5,16 @@ from ..canio.monitor import windows_from_config
 from ..canio.protocol import Protocol
 from ..config.loader import ConfigError, from_dict
 from ..config.scenario import Scenario
-from ..config.vehicle import VehicleParams, load_vehicle
+from ..config.vehicle import VehicleParams
 from ..control.factory import make_controller
+from ..control.registry import NEEDED_INPUTS  # the messages each controller cannot run without
 from ..estimation.estimator import Estimator
-from ..paths import resolve_config
 from ..preview.friction import FrictionMap
 from ..safety.backup import BrakingBackup, TractionBackup, limp_torque_Nm
 from ..safety.gate import ActuatorLimits, SafetyConfig, SafetyGate
-from ..track.trackfile import load_track
+from ..scenario_parts import powertrain_delay_s, scenario_track, scenario_vehicle
 from .node import ALL_INPUTS, RuntimeConfig, RuntimeNode
 
-# the messages each controller cannot run without (the others, when held or invalid, make DEGRADED)
-NEEDED_INPUTS = {
-    "passive": ("DRIVER_DEMAND",),
-    "nmpc": ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "MOTOR_STATUS", "DRIVER_DEMAND"),
-    "pre_nmpc": ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "MOTOR_STATUS", "DRIVER_DEMAND"),
-    "dt_nmpc": ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_RATES", "OPTICAL_SENSOR", "DRIVER_DEMAND"),
-}
-
-
-def scenario_vehicle(sc: Scenario) -> VehicleParams:
-    return load_vehicle(resolve_config(sc.vehicle, "vehicles"))
-
-
-def scenario_track(sc: Scenario, vehicle: VehicleParams):
-    return load_track(resolve_config(sc.track, "tracks"), vehicle_width_m=vehicle.chassis.width_m,
-                      vehicle_length_m=vehicle.chassis.wheelbase_m + 1.2)
-
-
-def powertrain_delay_s(sc: Scenario, vehicle: VehicleParams) -> float:
-    return vehicle.motor.pure_delay_s if sc.powertrain_delay_s is None else sc.powertrain_delay_s
 
 
 def runtime_friction_map(sc: Scenario) -> FrictionMap:
@@ -56,11 +36,10 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
     vehicle = vehicle or scenario_vehicle(sc)
     track = track or scenario_track(sc, vehicle)
     friction = runtime_friction_map(sc)
-    overrides = dict(sc.controller_overrides)
-    overrides.update(controller_overrides or {})
     delay = powertrain_delay_s(sc, vehicle)
-    ctrl = make_controller(controller, vehicle, friction, period_s=sc.tick_s, delay_s=delay, overrides=overrides,
-                           path=track.path, source=sc.source)
+    ctrl = make_controller(controller, vehicle, friction, period_s=sc.tick_s, delay_s=delay,
+                           overrides=dict(sc.controller_overrides), path=track.path, source=sc.source,
+                           cli_overrides=controller_overrides)
     if sc.faults:
         from ..faults.inject import FaultyController, parse_faults, runtime_side
         rt_faults = runtime_side(parse_faults(list(sc.faults), sc.source))

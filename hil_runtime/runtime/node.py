@@ -26,7 +26,7 @@ from ..canio.buslog import BusLog
 from ..canio.codec import Codec, EncodeError
 from ..canio.monitor import E2EWindow, ReceiveMonitor
 from ..canio.protocol import Protocol
-from ..control.base import SOLVER_NOT_RUN, ControlInput, ControlOutput, Controller
+from ..control.base import SOLVER_NOT_RUN, ControlInput, Controller, ControlOutput
 from ..estimation.estimate import DriverDemand, Estimate
 from ..estimation.estimator import Estimator
 from ..preview.friction import FrictionMap, FrictionPatch
@@ -36,9 +36,11 @@ from .trace import Trace
 
 log = logging.getLogger("hil_runtime.runtime")
 
-CONTROLLER_IDS = {"passive": 0, "nmpc": 1, "pre_nmpc": 2, "dt_nmpc": 3}
+from ..control.registry import CONTROLLER_IDS  # noqa: E402 - the DBC ControllerId of each controller
 ALL_INPUTS = ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_ACCEL", "IMU_RATES", "OPTICAL_SENSOR",
               "DRIVER_DEMAND", "MOTOR_STATUS", "BRAKE_STATUS")
+# the pipeline's task order within one tick (DESIGN §3.2)
+RUNTIME_TASK_ORDER = ("receive", "estimate", "control", "safety", "transmit", "status", "record")
 # tasks whose failure leaves the controller without a trustworthy input or output this tick
 _CONTROL_PATH_TASKS = ("receive", "estimate", "control")
 
@@ -133,7 +135,8 @@ class RuntimeNode:
             last = self._last_tick
             if last is not None and k <= last:
                 self.counters.duplicate_ticks += 1          # duplicated or stale: ignored
-                self._event(last * self.config.tick_s, "WARN", f"lockstep: SIM_TICK {k} again after tick {last}: ignored")
+                self._event(last * self.config.tick_s, "WARN",
+                            f"lockstep: SIM_TICK {k} again after tick {last}: ignored")
                 return None
             if last is not None and k != last + 1:
                 self.counters.lockstep_gaps += 1
@@ -193,6 +196,7 @@ class RuntimeNode:
         sched.add_task("transmit", self._task_transmit)
         sched.add_task("status", self._task_status, period_ticks=self.status_period_ticks)
         sched.add_task("record", self._task_record)
+        sched.set_order(RUNTIME_TASK_ORDER)
         return sched
 
     def _on_task_error(self, task: str, k: int, exc: Exception) -> None:

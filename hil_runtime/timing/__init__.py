@@ -1,12 +1,12 @@
 """Deterministic fixed-rate scheduler, its clocks (lockstep / real time) and timing statistics."""
 from .clocks import OVERRUN_POLICIES, Clock, LockstepClock, RealtimeClock, TickEnd
 from .rt_setup import RealtimeReport, apply_realtime, realtime_process, restore_realtime
-from .scheduler import RUNTIME_TASK_ORDER, Scheduler, Task
+from .scheduler import Scheduler, Task
 from .stats import JITTER_EDGES_US, Histogram, RingBuffer, SampleStats, SchedulerStats, percentile
 
 __all__ = [
     "Clock", "LockstepClock", "RealtimeClock", "TickEnd", "OVERRUN_POLICIES",
-    "Scheduler", "Task", "RUNTIME_TASK_ORDER",
+    "Scheduler", "Task",
     "SchedulerStats", "SampleStats", "RingBuffer", "Histogram", "percentile", "JITTER_EDGES_US",
     "RealtimeReport", "apply_realtime", "restore_realtime", "realtime_process",
 ]

@@ -19,9 +19,6 @@ from .stats import SchedulerStats
 
 log = logging.getLogger("hil_runtime.timing")
 
-# the runtime's task order within one tick
-RUNTIME_TASK_ORDER = ("receive", "estimate", "control", "safety", "transmit", "status", "record")
-
 TaskFn = Callable[[int, float], None]
 
 

@@ -57,9 +57,6 @@ class Segment:
     def clothoid(length_m: float, k_start_1pm: float, k_end_1pm: float) -> "Segment":
         return Segment(float(length_m), float(k_start_1pm), float(k_end_1pm))
 
-    def heading_change_rad(self) -> float:
-        return 0.5 * (self.k_start_1pm + self.k_end_1pm) * self.length_m
-
 
 class Pose(NamedTuple):
     x_m: np.ndarray | float

@@ -1,6 +1,7 @@
 """Smooth reference line y(x) through a corridor of gates, by a small convex QP (casadi + HiGHS).
 
-Minimises sum (y'')^2 + w3 sum (y''')^2 (+ w_peak max |y''|) on a uniform x grid (approx. curvature, its rate, its peak),
+Minimises sum (y'')^2 + w3 sum (y''')^2 (+ w_peak max |y''|) on a uniform x grid (approx. curvature, its rate,
+its peak),
 subject to: every point of the car body (a length x width rectangle, centred with heading
 atan y' on the line) stays inside [y_lo + margin, y_hi - margin] wherever a bound is given.
 The body constraint is linearised for small heading: a body point at longitudinal offset l from
@@ -49,11 +50,11 @@ def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, 
             j = i + k
             if j < 0 or j >= n or not bounded[j]:
                 continue
-            l = k * dx
+            off_m = k * dx
             row = np.zeros(nv)
             row[i] = 1.0
-            row[i + 1] += l / (2 * dx)
-            row[i - 1] -= l / (2 * dx)
+            row[i + 1] += off_m / (2 * dx)
+            row[i - 1] -= off_m / (2 * dx)
             lo = y_lo_m[j] + h + margin_m if np.isfinite(y_lo_m[j]) else -np.inf
             hi = y_hi_m[j] - h - margin_m if np.isfinite(y_hi_m[j]) else np.inf
             rows.append(row); lbs.append(lo); ubs.append(hi)

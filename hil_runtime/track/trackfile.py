@@ -82,7 +82,8 @@ class Iso3888Params:
     vehicle_length_m: Optional[float] = None    # body length the min-curvature line clears cones for;
                                                 # null: load_track's argument, else 4.0 m
     body_margin_m: float = 0.05                 # extra clearance body-to-cone in that QP [m]
-    wide_gate_margin_m: float = 0.15            # clearance in sections 3 and 5 (wider lanes) [m]; the larger of it and body_margin_m is used
+    # clearance in sections 3 and 5 (wider lanes) [m]; the larger of it and body_margin_m is used
+    wide_gate_margin_m: float = 0.15
     peak_curvature_weight: float = 0.0          # that QP also minimises this x max|K| [per 1/m]: 0 = integral only
     transition_margin_m: tuple[float, float] = (1.5, 1.0)   # lane_centres: after gate end, before next gate
 

@@ -44,7 +44,8 @@ def bench(path: str = "configs/vehicles/tell_ev.yaml", seconds: float = 10.0, co
 
 if __name__ == "__main__":
     args = sys.argv[1:]
-    paths = [a for a in args if a.endswith(".yaml")] or ["configs/vehicles/tell_ev.yaml", "configs/vehicles/zebra_twizy.yaml"]
+    paths = ([a for a in args if a.endswith(".yaml")]
+             or ["configs/vehicles/tell_ev.yaml", "configs/vehicles/zebra_twizy.yaml"])
     secs = next((float(a) for a in args if not a.endswith(".yaml")), 10.0)
     for path in paths:
         for comp in (True, False):

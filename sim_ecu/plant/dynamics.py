@@ -294,8 +294,10 @@ def step_function(p: VehicleParams, dt_s: float, num: Numerics = Numerics()) -> 
     # sliding limit: a relaxed slip cannot exceed max(peak slip, |steady-state slip|) (deflection saturates)
     k_pk, t_pk = peak_slips(p)
     ks, ts = _steady_slips(p, xn, u[2], num)
-    kap = [ca.fmin(ca.fmax(xn[IK + i], -ca.fmax(k_pk, ca.fabs(ks[i]))), ca.fmax(k_pk, ca.fabs(ks[i]))) for i in range(4)]
-    tal = [ca.fmin(ca.fmax(xn[IA + i], -ca.fmax(t_pk, ca.fabs(ts[i]))), ca.fmax(t_pk, ca.fabs(ts[i]))) for i in range(4)]
+    kap_lim = [ca.fmax(k_pk, ca.fabs(ks[i])) for i in range(4)]
+    tal_lim = [ca.fmax(t_pk, ca.fabs(ts[i])) for i in range(4)]
+    kap = [ca.fmin(ca.fmax(xn[IK + i], -kap_lim[i]), kap_lim[i]) for i in range(4)]
+    tal = [ca.fmin(ca.fmax(xn[IA + i], -tal_lim[i]), tal_lim[i]) for i in range(4)]
     xn = ca.vertcat(xn[:IK], *kap, *tal, xn[IA + 4:])
     return ca.Function("plant_step", [x, u], [xn], ["x", "u"], ["x_next"])
 

@@ -4,7 +4,7 @@ The plant of the bench loop is the controller's own internal model (fine RK4 at 
 period, plus a pure delay FIFO on the torque request), accelerating at full driver torque
 from 3 m/s towards a mu drop 1.0 -> 0.3, so the solver sees realistic warm-started problems.
 
-    python -m hil_runtime.nmpc.bench            # table for N = 10 and 50, codegen on/off
+    python -m hil_runtime.benchmarks.traction_nmpc           # table for N = 10 and 50, codegen on/off
 """
 from __future__ import annotations
 
@@ -120,7 +120,8 @@ def _speed_bands(V) -> dict:
 def main() -> None:
     """Table per (N, codegen, QP interface); then the direct HPIPM binding vs casadi's conic on
     the same closed loop, as ratios of medians and p99 measured in this run."""
-    print(f"{'N':>4} {'codegen':>8} {'qp':>7} {'median_us':>10} {'p99_us':>9} {'max_us':>9} {'not_ok':>7} {'max_slip':>9}")
+    print(f"{'N':>4} {'codegen':>8} {'qp':>7} {'median_us':>10} {'p99_us':>9} {'max_us':>9} {'not_ok':>7} "
+          f"{'max_slip':>9}")
     rows = {}
     for N in (10, 50):
         for cg, qp in ((True, "direct"), (True, "conic"), (False, "conic")):
@@ -130,7 +131,8 @@ def main() -> None:
                   f"{r['n_not_ok']:>7d} {r['max_slip_FL']:>9.3f}", flush=True)
     for N in (10, 50):
         d, c = rows[N, True, "direct"], rows[N, True, "conic"]
-        print(f"N = {N}: direct / conic  median {d['median_us'] / c['median_us']:.2f}  p99 {d['p99_us'] / c['p99_us']:.2f}")
+        print(f"N = {N}: direct / conic  median {d['median_us'] / c['median_us']:.2f}  "
+              f"p99 {d['p99_us'] / c['p99_us']:.2f}")
     d = rows[10, True, "direct"]
     print("N = 10 direct, median by speed (RK4 substeps scheduled by speed): "
           + ", ".join(f"{band} {us:.0f} us" for band, us in d["by_speed"].items()))

@@ -6,7 +6,7 @@ driver torque towards the 10 m radius arc and the controller cuts torque / brake
 call is a warm-started RTI on a moving preview (the same path the closed-loop tests drive).
 H_P = 3.4 s is kept: step_s = 3.4 / N.
 
-    python -m hil_runtime.nmpc.bench_braking          # N = 17 and 34, codegen on and off
+    python -m hil_runtime.benchmarks.braking_nmpc          # N = 17 and 34, codegen on and off
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`hil bench`: timing lives here, never in the tests.
+"""`hil bench`: every benchmark lives in this package (timing never goes into the tests).
 
     hil bench loop      lockstep real-time factor of mu_step (simulated s per wall s), passive and pre_nmpc
     hil bench nmpc      time per control step of the traction NMPC (N = 10, 50; codegen on/off), median/p99
@@ -14,8 +14,8 @@ from pathlib import Path
 
 
 def bench_loop(repeats: int = 3) -> None:
-    from .config.scenario import load_scenario
-    from .session import run_lockstep
+    from ..config.scenario import load_scenario
+    from ..session import run_lockstep
     sc = load_scenario("mu_step")
     print(f"lockstep real-time factor, scenario {sc.name} ({sc.duration_s:.1f} s simulated), {repeats} runs each")
     for controller in ("passive", "pre_nmpc"):
@@ -33,8 +33,8 @@ def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 2) ->
     """Runtime tick cost in the real closed loop paced at 100 Hz, everything recorded vs --rerun off."""
     import numpy as np
 
-    from .config.scenario import load_scenario
-    from .session import run_lockstep
+    from ..config.scenario import load_scenario
+    from ..session import run_lockstep
     sc = load_scenario("mu_step")
     res = {"off": [], "save": []}
     with tempfile.TemporaryDirectory() as d:
@@ -60,7 +60,7 @@ def make_frames(protocol, n: int, seed: int = 1):
     """A realistic stream: the runtime's cyclic sensor frames in cycle order with varying values."""
     import random
 
-    from .canio.codec import Codec
+    from ..canio.codec import Codec
     rng = random.Random(seed)
     codec = Codec(protocol)
     names = [m.name for m in protocol.messages if "HIL_RUNTIME" in m.receivers and m.send_type == "Cyclic"]
@@ -75,8 +75,8 @@ def make_frames(protocol, n: int, seed: int = 1):
 
 def bench_codec(frames: int = 20000, repeats: int = 7) -> None:
     """Checked receive path (length, E2E CRC, counter, decode, range) vs raw cantools decode, frames/s."""
-    from .canio.monitor import ReceiveMonitor
-    from .canio.protocol import Protocol
+    from ..canio.monitor import ReceiveMonitor
+    from ..canio.protocol import Protocol
     protocol = Protocol.load()
     stream = make_frames(protocol, frames)
     ours, raw = [], []
@@ -141,7 +141,7 @@ def bench_recorder_synthetic(block_s: float = 5.0, blocks: int = 2, out: str | N
 
     import numpy as np
 
-    from .recorder import RerunSink, make_recorder
+    from ..recorder import RerunSink, make_recorder
     out = out or os.path.join(tempfile.mkdtemp(prefix="bench_rec_"), "bench.rrd")
     off = make_recorder("off", "bench")
     kw = {} if flush_period_s is None else {"flush_period_s": flush_period_s}
@@ -177,14 +177,10 @@ def run_bench(what: str, args) -> int:
     if what == "loop":
         bench_loop()
     elif what == "nmpc":
-        from .nmpc.bench import main as nmpc_main
-        nmpc_main()
-        try:
-            from .nmpc.bench_braking import main as braking_main
-        except ImportError:
-            print("dt_nmpc benchmark: not available (hil_runtime.nmpc.bench_braking missing)")
-        else:
-            braking_main()
+        from .braking_nmpc import main as braking_main
+        from .traction_nmpc import main as traction_main
+        traction_main()
+        braking_main()
     elif what == "codec":
         bench_codec()
     elif what == "recorder":
