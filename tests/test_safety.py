@@ -115,6 +115,9 @@ def test_traction_backup_caps_at_the_grip_of_the_patch_ahead_not_the_driver():
     assert near < 0.4 * 250.0
     spinning = b.request(est(speed=5.0, s=9.0, slip=0.12), DRIVER)[0]
     assert spinning < near                                   # the reactive slip limiter acts on top
+    reactive = TractionBackup(BackupConfig(), TELL, fmap, delay_s=0.1, preview=False)   # for nmpc: no preview
+    assert reactive.request(est(speed=5.0, s=9.0), DRIVER)[0] == pytest.approx(far)
+    assert reactive.request(est(speed=5.0, s=10.0), DRIVER)[0] == pytest.approx(near)
 
 
 def test_braking_backup_tracks_v_max_of_the_curve_ahead():

@@ -55,7 +55,7 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
     if limp is None:
         limp = limp_torque_Nm(vehicle, scfg.limp_mu, scfg.limp_grip_margin)
     if controller in ("nmpc", "pre_nmpc"):
-        backup = TractionBackup(scfg.backup, vehicle, friction, delay)
+        backup = TractionBackup(scfg.backup, vehicle, friction, delay, preview=ctrl.cfg.preview)
     elif controller == "dt_nmpc":
         inner = getattr(ctrl, "inner", ctrl)
         backup = BrakingBackup(scfg.backup, vehicle, friction, track.path, inner.cfg.safety_factor,

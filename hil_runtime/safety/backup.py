@@ -4,7 +4,8 @@ No optimiser, still looking ahead (DESIGN 3.3, BACKUP tier):
 - traction: the grip-limited torque cap from the friction preview, mu taken as the lowest friction
   the front contact patch meets until the torque sent now acts (powertrain delay plus the motor's
   lag plus a margin), times ``grip_margin``; combined with a reactive slip limiter on the measured
-  driven-wheel slip while the wheel speeds are valid;
+  driven-wheel slip while the wheel speeds are valid. Standing in for the reactive ``nmpc`` it uses
+  mu where the contact patch is now (no preview: the information that controller has);
 - braking: a V_max tracker on the curvature preview: the highest speed from which braking at a
   share of the available grip still reaches V_max (16) at every point ahead; above it the motor
   torque goes to zero and the friction brakes close the gap.
@@ -52,9 +53,11 @@ def _driver_brake_bar(veh: VehicleParams, driver: DriverDemand) -> float:
 class TractionBackup:
     """Grip-limited torque cap from the friction preview at the delay-shifted position + slip limiter."""
 
-    def __init__(self, cfg: BackupConfig, vehicle: VehicleParams, friction: FrictionMap, delay_s: float):
+    def __init__(self, cfg: BackupConfig, vehicle: VehicleParams, friction: FrictionMap, delay_s: float,
+                 preview: bool = True):
         self.cfg, self.veh, self.friction = cfg, vehicle, friction
-        self.lookahead_s = delay_s + 2.0 * vehicle.motor.time_constant_s + cfg.preview_margin_s
+        # the same information as the controller it stands in for: the reactive nmpc has no preview
+        self.lookahead_s = delay_s + 2.0 * vehicle.motor.time_constant_s + cfg.preview_margin_s if preview else 0.0
         self.offset_m = vehicle.chassis.cog_to_front_axle_m if vehicle.driveline.driven_axle == "front" \
             else -vehicle.chassis.cog_to_rear_axle_m
         self.driven = (0, 1) if vehicle.driveline.driven_axle == "front" else (2, 3)
