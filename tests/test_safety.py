@@ -179,3 +179,16 @@ def test_dropout_degrades_to_backup_never_the_drivers_torque_and_recovers(virtua
     assert steps.max() <= 20.0 + 1e-6                           # bumpless in and out of BACKUP
     assert np.all(np.isfinite(tr["torque_request_Nm"])) and np.all(np.isfinite(tr["brake_request_bar"]))
     assert sim.summary()["lost_acks"] == []
+
+
+def test_per_message_e2e_windows_are_checked_with_the_file_and_key():
+    from dataclasses import replace
+
+    from hil_runtime.config.loader import ConfigError
+    sc = load_scenario("mu_step", duration_s=0.1)
+    node = build_runtime(replace(sc, safety={"e2e_messages": {"WHEEL_SPEEDS_FRONT": {"window_size": 6}}}), "passive")
+    assert node.monitor.windows["WHEEL_SPEEDS_FRONT"].window_size == 6
+    with pytest.raises(ConfigError, match=r"mu_step.yaml: safety.e2e_messages.WHEEL_SPEEDS_FRONT.min_ok_valid"):
+        build_runtime(replace(sc, safety={"e2e_messages": {"WHEEL_SPEEDS_FRONT": {"min_ok_valid": 9}}}), "passive")
+    with pytest.raises(ConfigError, match=r"safety.e2e_messages.GPS_NOPE: not a message the runtime receives"):
+        build_runtime(replace(sc, safety={"e2e_messages": {"GPS_NOPE": {}}}), "passive")

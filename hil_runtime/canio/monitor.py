@@ -15,7 +15,7 @@ the frames' own timestamps, so lockstep runs stay deterministic.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import can
 
@@ -298,8 +298,3 @@ class ReceiveMonitor:
         rows.append(f"unknown IDs {self.unknown_ids}, error frames {self.error_frames}")
         return "\n".join(rows)
 
-
-def windows_from_config(overrides: dict | None, base: E2EWindow | None = None) -> dict[str, E2EWindow]:
-    """Per-message E2EWindow from a mapping ``{message: {key: value}}`` (keys of E2EWindow)."""
-    base = base or E2EWindow()
-    return {name: replace(base, **keys) for name, keys in (overrides or {}).items()}

@@ -1,7 +1,9 @@
 """Compose a RuntimeNode from a scenario (no simulator imports)."""
 from __future__ import annotations
 
-from ..canio.monitor import windows_from_config
+import dataclasses
+
+from ..canio.monitor import E2EWindow
 from ..canio.protocol import Protocol
 from ..config.loader import ConfigError, from_dict
 from ..config.scenario import Scenario
@@ -70,10 +72,9 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
         if name not in received:
             raise ConfigError(sc.source, f"safety.e2e_messages.{name}",
                               f"not a message the runtime receives ({', '.join(received)})")
-    try:
-        windows = windows_from_config(scfg.e2e_messages, scfg.e2e)
-    except TypeError as exc:
-        raise ConfigError(sc.source, "safety.e2e_messages", str(exc)) from None
+    # per-message keys over the run's window, through the loader: types checked, thresholds validated
+    windows = {name: from_dict(E2EWindow, {**dataclasses.asdict(scfg.e2e), **keys}, source=sc.source,
+                               path=f"safety.e2e_messages.{name}") for name, keys in scfg.e2e_messages.items()}
     cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep, required_inputs=NEEDED_INPUTS.get(controller, ALL_INPUTS),
                         e2e=scfg.e2e, e2e_messages=windows)
     return RuntimeNode(protocol, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,

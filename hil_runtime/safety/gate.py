@@ -152,7 +152,7 @@ class SafetyGate:
             plan_ok = in_range and out.solver_status != SOLVER_FALLBACK
         return f, plan_ok
 
-    def _candidate(self, out, h: Health, faults: dict, plan_ok: bool) -> tuple[int, str]:
+    def _candidate(self, h: Health, faults: dict, plan_ok: bool) -> tuple[int, str]:
         if self.passthrough:
             return MODE_PASSTHROUGH, ""
         if not (h.speed_known and h.position_known):
@@ -178,7 +178,7 @@ class SafetyGate:
         faults, plan_ok = self._faults(out, health)
         for name, on in faults.items():
             self.fault_counts[name] += on
-        cand, reason = self._candidate(out, health, faults, plan_ok)
+        cand, reason = self._candidate(health, faults, plan_ok)
         prev = self.mode
         if self.mode == MODE_INIT:
             if health.inputs_valid and health.speed_known or self.passthrough:
