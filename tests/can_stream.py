@@ -2,13 +2,16 @@
 
 ``send_stream`` writes it on any python-can bus; ``receive_stream`` runs it through a real
 ReceiveMonitor and returns what it counted. Also runnable as a peer process:
-``python tests/can_stream.py send|receive INTERFACE CHANNEL``.
+``python tests/can_stream.py send|receive INTERFACE CHANNEL READY_FILE``: the receiver creates
+READY_FILE once its bus is open and the sender waits for it, so no frame goes out before anyone
+listens (a fixed start-up delay lost the whole stream on a loaded CI machine).
 """
 from __future__ import annotations
 
 import json
 import sys
 import time
+from pathlib import Path
 
 import can
 
@@ -77,12 +80,22 @@ def check(totals: dict) -> None:
     assert False in totals["validity"] and totals["validity"][-2] is True
 
 
+def wait_for(path: Path, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        if time.monotonic() > deadline:
+            sys.exit(f"receiver never became ready: {path} missing after {timeout_s:.0f} s")
+        time.sleep(0.01)
+
+
 if __name__ == "__main__":
-    role, interface, channel = sys.argv[1:4]
+    role, interface, channel, ready = sys.argv[1:5]
     kwargs = {"fd": False} if interface == "udp_multicast" else {}
+    if role == "send":
+        wait_for(Path(ready))
     with can.Bus(interface=interface, channel=channel, **kwargs) as bus:
         if role == "send":
-            time.sleep(0.3)
             print(send_stream(bus))
         else:
+            Path(ready).touch()          # the group is joined once the bus is constructed
             print(json.dumps(receive_stream(bus)))

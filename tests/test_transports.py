@@ -28,16 +28,16 @@ def test_virtual_bus_two_nodes():
 
 @pytest.mark.slow
 @pytest.mark.netns
-def test_udp_multicast_between_two_processes_in_a_private_netns():
+def test_udp_multicast_between_two_processes_in_a_private_netns(tmp_path):
     reason = netns_available()
     if reason:
         pytest.skip(reason)
     py = sys.executable
-    script = (f"{py} {HERE / 'can_stream.py'} receive udp_multicast 239.74.163.2 > \"$OUT\" & "
-              f"{py} {HERE / 'can_stream.py'} send udp_multicast 239.74.163.2; wait")
-    out = HERE.parent / "runs" / "test_udp_multicast.json"
-    out.parent.mkdir(exist_ok=True)
-    r = run_in_netns(script, env=dict(os.environ, OUT=str(out)))
+    stream = f"{py} {HERE / 'can_stream.py'}"
+    script = (f"{stream} receive udp_multicast 239.74.163.2 \"$READY\" > \"$OUT\" & "
+              f"{stream} send udp_multicast 239.74.163.2 \"$READY\"; wait")
+    out, ready = tmp_path / "udp_multicast.json", tmp_path / "receiver.ready"
+    r = run_in_netns(script, env=dict(os.environ, OUT=str(out), READY=str(ready)))
     assert r.returncode == 0, r.stderr
     can_stream.check(json.loads(out.read_text()))
 
