@@ -186,12 +186,9 @@ def _recorder(args, sc, controller, out, role):
     from .recorder.session import make_recorders
     from .runtime.build import scenario_track, scenario_vehicle
     vehicle = scenario_vehicle(sc)
-    origin = None
-    if role == "truth":
-        from sim_ecu.build import gps_origin_deg     # composition point (hil sim)
-        origin = gps_origin_deg(sc)
     rt, truth, rrd = make_recorders(spec, out, sc, vehicle, scenario_track(sc, vehicle), controller, role=role,
-                                    recording_id=args.recording_id, realtime=args.realtime, gps_origin_deg=origin)
+                                    recording_id=args.recording_id, realtime=args.realtime,
+                                    gps_origin_deg=sc.gps_origin_deg)
     if rrd:
         print(f"recording to {rrd}")
     return rt if role == "runtime" else truth

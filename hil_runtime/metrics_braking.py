@@ -54,7 +54,7 @@ def braking_metrics(truth: dict, rt: dict, track, vehicle, sc, margin_Nm: float 
     in_course = (s >= s0) & (s <= s1)
     i_entry = int(np.argmax(s >= s0)) if np.any(s >= s0) else None
     ch = vehicle.chassis
-    length = ch.wheelbase_m + 1.2          # as the track builder assumes (0.6 m overhangs)
+    length = ch.length_m
     jr = judge(track, truth["x_m"], truth["y_m"], truth["yaw_rad"], length, ch.width_m,
                ref_to_front_m=None)   # mid-length, as the ISO reference line (track builder) assumes
     out = {

@@ -102,8 +102,8 @@ def _not_found(name: str, kind: str) -> str:
 
 
 def cache_dir() -> Path:
-    """Compiled solver code and other caches (never inside the git tree)."""
-    d = Path(os.environ.get("HIL_CACHE_DIR") or Path.home() / ".cache" / "hil_runtime")
+    """Compiled code (solvers, plant): $HIL_CACHE_DIR, else ~/.cache/hil_runtime/codegen (never in git)."""
+    d = Path(os.environ.get("HIL_CACHE_DIR") or Path.home() / ".cache" / "hil_runtime" / "codegen")
     d.mkdir(parents=True, exist_ok=True)
     return d
 

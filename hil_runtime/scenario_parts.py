@@ -16,7 +16,7 @@ def scenario_vehicle(sc: Scenario) -> VehicleParams:
 
 def scenario_track(sc: Scenario, vehicle: VehicleParams):
     return load_track(resolve_config(sc.track, "tracks"), vehicle_width_m=vehicle.chassis.width_m,
-                      vehicle_length_m=vehicle.chassis.wheelbase_m + 1.2)
+                      vehicle_length_m=vehicle.chassis.length_m)
 
 
 def powertrain_delay_s(sc: Scenario, vehicle: VehicleParams) -> float:

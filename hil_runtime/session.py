@@ -48,7 +48,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
 
     ``pace_s``: hold each tick to this wall period (e.g. 0.01: lockstep paced at 100 Hz, as a
     real-time run would be; results are the same, only the timing figures change)."""
-    from sim_ecu.build import build_sim, gps_origin_deg  # composition point: the runtime never imports sim_ecu
+    from sim_ecu.build import build_sim  # composition point: the runtime never imports sim_ecu
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     protocol = Protocol.load()
@@ -60,7 +60,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     if rerun != "off":
         from .recorder.session import make_recorders
         recorder_rt, recorder_sim, rrd = make_recorders(rerun, out_dir, sc, vehicle, track, controller,
-                                                        gps_origin_deg=gps_origin_deg(sc))
+                                                        gps_origin_deg=sc.gps_origin_deg)
         if rrd:
             files["recording"] = rrd
     buslog = BusLog(files["bus_log"])

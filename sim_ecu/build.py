@@ -26,7 +26,7 @@ def build_sim(sc: Scenario, *, bus=None, protocol: Protocol | None = None, locks
     path = track.path
     driver_cfg = DriverConfig.from_vehicle(vehicle)
     driver_cfg = from_dict(DriverConfig, {**_config_dict(driver_cfg), **sc.driver}, source=sc.source, path="driver")
-    sensors = Sensors(protocol, sensor_config(sc))
+    sensors = Sensors(protocol, sensor_config(sc), gps_origin_deg=sc.gps_origin_deg)
     x0, y0, yaw0 = path.pose_at(sc.start_s_m)
     plant = VehiclePlant(vehicle, speed0_mps=sc.initial_speed_mps, x0_m=float(x0), y0_m=float(y0),
                          yaw0_rad=float(yaw0), friction=WheelFriction(FrictionMap(list(sc.friction.segments)), path),
@@ -38,12 +38,6 @@ def build_sim(sc: Scenario, *, bus=None, protocol: Protocol | None = None, locks
 def sensor_config(sc: Scenario) -> SensorConfig:
     """The scenario's ``sensors:`` section over the SensorConfig defaults (validated, errors name the file)."""
     return from_dict(SensorConfig, sc.sensors, source=sc.source, path="sensors")
-
-
-def gps_origin_deg(sc: Scenario) -> tuple[float, float]:
-    """(lat, lon) [deg] of the local frame the simulated GPS reports in: what a recorder needs for its map."""
-    c = sensor_config(sc)
-    return c.gps_origin_lat_deg, c.gps_origin_lon_deg
 
 
 def _config_dict(cfg) -> dict:

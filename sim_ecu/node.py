@@ -273,7 +273,7 @@ class SimEcu:
                    fallback_torque=self._fallback["torque"], fallback_brake=self._fallback["brake"])
         self.trace.append(row)
         if self.recorder:
-            self.recorder.truth_tick(t, tr, row)
+            self.recorder.truth_tick(t, row)
 
     def summary(self) -> dict:
         c = self.counters

@@ -13,11 +13,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil_runtime.canio.protocol import Protocol
-from hil_runtime.models.geo import ORIGIN_LAT_DEG, ORIGIN_LON_DEG, local_to_latlon
+from hil_runtime.config.scenario import GPS_ORIGIN_DEG
+from hil_runtime.models.constants import G_MPS2
+from hil_runtime.models.geo import local_to_latlon
 
 from .plant.vehicle_plant import PlantTruth
 
-G = 9.81
 
 
 @dataclass(frozen=True)
@@ -38,15 +39,15 @@ class SensorConfig:
     seed: int = 1
     noise: SensorNoise = field(default_factory=SensorNoise)
     bias: SensorNoise = field(default_factory=SensorNoise)
-    gps_origin_lat_deg: float = ORIGIN_LAT_DEG
-    gps_origin_lon_deg: float = ORIGIN_LON_DEG
     gps_fix_type: int = 5                  # RTK_FIXED
     gps_satellites: int = 14
 
 
 class Sensors:
-    def __init__(self, protocol: Protocol, config: SensorConfig | None = None):
+    def __init__(self, protocol: Protocol, config: SensorConfig | None = None,
+                 gps_origin_deg: tuple[float, float] = GPS_ORIGIN_DEG):
         self.config = config or SensorConfig()
+        self.gps_origin_deg = gps_origin_deg      # (lat, lon) [deg]: the scenario's local frame
         self.rng = np.random.default_rng(self.config.seed)
         self._limits = {m.name: {s.name: (s.minimum, s.maximum) for s in m.payload_signals}
                         for m in protocol.messages}
@@ -71,7 +72,7 @@ class Sensors:
             v = {"WheelSpeedRL": w[2] + n("wheel_speed_rad_s"), "WheelSpeedRR": w[3] + n("wheel_speed_rad_s")}
         elif name == "IMU_ACCEL":
             v = {"AccelX": truth.ax_mps2 + n("accel_mps2"), "AccelY": truth.ay_mps2 + n("accel_mps2"),
-                 "AccelZ": G + n("accel_mps2")}
+                 "AccelZ": G_MPS2 + n("accel_mps2")}
         elif name == "IMU_RATES":
             v = {"YawRate": math.degrees(truth.yaw_rate_rad_s) + n("rate_deg_s"),
                  "RollRate": n("rate_deg_s"), "PitchRate": n("rate_deg_s")}
@@ -82,7 +83,7 @@ class Sensors:
         elif name in ("GPS_LATITUDE", "GPS_LONGITUDE"):
             c = self.config
             lat, lon = local_to_latlon(truth.x_m + n("gps_position_m"), truth.y_m + n("gps_position_m"),
-                                       c.gps_origin_lat_deg, c.gps_origin_lon_deg)
+                                       *self.gps_origin_deg)
             v = ({"Latitude": lat, "FixType": c.gps_fix_type, "Satellites": c.gps_satellites}
                  if name == "GPS_LATITUDE" else {"Longitude": lon})
         elif name == "GPS_VELOCITY":

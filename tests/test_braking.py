@@ -58,6 +58,7 @@ def test_prediction_model_ros2_matches_fine_rk4_while_braking_in_a_curve():
     assert np.abs(explicit[:, 4:] - ref[:, 4:]).max() > 10 * np.abs(got[:, 4:] - ref[:, 4:]).max()
 
 
+@pytest.mark.slow
 def test_speed_limit_driver_torque_and_actuation_split():
     assert speed_limit_mps([0.0, 0.1], [1.0, 1.0], 0.8, 22.2) == pytest.approx([22.2, math.sqrt(0.8 * 9.81 / 0.1)])
     track = load_track(ROOT / "configs/tracks/u_turn.yaml", vehicle_width_m=TWIZY.chassis.width_m)

@@ -66,7 +66,7 @@ CASES = [   # argv, substrings the one error line must contain
 ]
 
 
-FAST_CASES = {"run -c vcan0", "demo mu_stp", "demo bad_override.yaml"}   # the rest: `slow` (a process start each)
+FAST_CASES = {"demo mu_stp"}   # the rest: `slow` (a process start each, ~2 s)
 
 
 @pytest.mark.parametrize("argv,needles", [
@@ -196,6 +196,7 @@ def test_working_directory_configs_and_dbc_win_and_are_named(tmp_path):
     assert "hil: DBC from" in r.stderr
 
 
+@pytest.mark.slow
 def test_bash_completion_script_completes_commands_options_and_choices(tmp_path):
     bash = shutil.which("bash")
     if bash is None:
@@ -239,7 +240,7 @@ def test_compile_progress_prints_elapsed_time_while_the_body_runs():
     import io
     import time
 
-    from hil_runtime.nmpc.codegen import compile_progress
+    from hil_runtime.codegen import compile_progress
     out = io.StringIO()
     with compile_progress("qp_stages", every_s=0.05, stream=out):
         deadline = time.monotonic() + 30.0      # wait for the background thread's line (no timing asserted)

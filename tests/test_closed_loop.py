@@ -69,6 +69,7 @@ def test_two_lockstep_runs_are_bit_identical(tmp_path):
             assert np.array_equal(tr_a[k], tr_b[k], equal_nan=True), k
 
 
+@pytest.mark.slow
 def test_sim_falls_back_to_the_driver_when_requests_stop(virtual_bus_pair, lockstep_run, scenario):
     """The runtime goes silent from tick 50: the sim ECU reports lost acknowledgements by tick and follows
     the driver."""

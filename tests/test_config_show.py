@@ -53,6 +53,7 @@ def test_show_names_each_source():
     assert "powertrain delay" in _line(pre, "delay_compensation_s")
 
 
+@pytest.mark.slow
 def test_cli_config_show():
     out = subprocess.run([sys.executable, "-m", "hil_runtime.cli", "config", "show", "dt_nmpc", "--scenario",
                           "iso3888_2", "--set", "failure_hold_ticks=5"], capture_output=True, text=True, cwd=ROOT)
@@ -77,16 +78,18 @@ def test_override_errors_name_the_file_that_set_the_value(tmp_path):
 
 def test_changed_default_reaches_every_user(monkeypatch):
     """A new dataclass default shows in `hil config show`, the loaded config and the built controller."""
-    field = TractionNMPCConfig.__dataclass_fields__["rk4_h_lambda_max"]
-    monkeypatch.setattr(field, "default", 2.25)
-    line = _line(show_lines("nmpc", "mu_step"), "rk4_h_lambda_max")
-    assert " 2.25 " in line and line.endswith("dataclass default")
-    assert load_traction_config(resolve_config("nmpc", "controllers")).rk4_h_lambda_max == 2.25
+    # a solver option, not a model constant: the controller builds from the compile cache (no new C code)
+    field = TractionNMPCConfig.__dataclass_fields__["qp_iter_max"]
+    monkeypatch.setattr(field, "default", 37)
+    line = _line(show_lines("nmpc", "mu_step"), "qp_iter_max")
+    assert " 37 " in line and line.endswith("dataclass default")
+    assert load_traction_config(resolve_config("nmpc", "controllers")).qp_iter_max == 37
     sc = load_scenario("mu_step")
     veh = scenario_vehicle(sc)
     ctrl = make_controller("nmpc", veh, FrictionMap([(0.0, 1.0)]), period_s=0.01, delay_s=0.1,
                            source=sc.source)
-    assert ctrl.cfg.rk4_h_lambda_max == 2.25
+    assert ctrl.cfg.qp_iter_max == 37
+    assert ctrl.solver.opts.qp_options["hpipm"]["iter_max"] == 37     # and the QP solver gets it
 
 
 def test_registry_matches_dbc_and_consumers():

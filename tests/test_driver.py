@@ -120,16 +120,7 @@ def test_steering_outputs_ratio_and_clip():
     assert cmd.road_wheel_angle_rad < 0 and cmd.lateral_error_m == pytest.approx(0.2)
 
 
-def _plant_available():
-    try:
-        from sim_ecu.plant import VehiclePlant  # noqa: F401
-        return (REPO / "configs/vehicles/zebra_twizy.yaml").exists()
-    except Exception:
-        return False
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not _plant_available(), reason="sim_ecu.plant.VehiclePlant not available")
 def test_u_turn_with_real_plant_low_speed():
     from hil_runtime.config.vehicle import load_vehicle
     from sim_ecu.plant import VehiclePlant

@@ -16,8 +16,9 @@ from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.control.base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
-from hil_runtime.faults import (DEFAULT_FOREIGN_IDS, FaultyBus, FaultyController, interface_down, parse_faults,
-                                runtime_side, sim_side)
+from hil_runtime.faults.controller import FaultyController
+from hil_runtime.faults.inject import (DEFAULT_FOREIGN_IDS, FaultyBus, interface_down, parse_faults,
+                                       runtime_side, sim_side)
 
 P = Protocol.load()
 WSF = P["WHEEL_SPEEDS_FRONT"]

@@ -177,6 +177,7 @@ def test_fault_set_errors_name_the_file_and_key(tmp_path):
         build_runtime(sc, "passive")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, code, reason", [(signal.SIGINT, 130, "interrupted: SIGINT"),
                                                (signal.SIGTERM, 143, "terminated: SIGTERM")])
 def test_a_signal_while_hil_run_waits_writes_the_run_with_its_exit_code(tmp_path, sig, code, reason):

@@ -21,6 +21,7 @@ def _hil(args, cwd):
                           env=dict(os.environ, PYTHONPATH=""))
 
 
+@pytest.mark.slow
 def test_hil_help_and_dbc_report_from_any_folder(tmp_path):
     r = _hil(["--help"], tmp_path)
     assert r.returncode == 0 and "demo" in r.stdout and "dbc" in r.stdout

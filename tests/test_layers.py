@@ -21,11 +21,11 @@ SOURCES = ("hil_runtime", "sim_ecu")
 # bottom up, and bottom up within layers 0-4; the README's Layout section names the same layers
 LAYERS = {
     0: ("hil_runtime", "hil_runtime.paths"),                    # version, where files are
-    1: ("hil_runtime.timing", "hil_runtime.canio", "hil_runtime.config", "hil_runtime.models"),
+    1: ("hil_runtime.codegen", "hil_runtime.timing", "hil_runtime.canio", "hil_runtime.config", "hil_runtime.models"),
     2: ("hil_runtime.nodeio",),
     3: ("hil_runtime.estimation", "hil_runtime.preview", "hil_runtime.nmpc", "hil_runtime.track",
-        "hil_runtime.scenario_parts"),
-    4: ("hil_runtime.control", "hil_runtime.safety", "hil_runtime.faults"),
+        "hil_runtime.scenario_parts", "hil_runtime.faults"),
+    4: ("hil_runtime.control", "hil_runtime.safety", "hil_runtime.faults.controller"),
     5: ("hil_runtime.runtime", "sim_ecu"),
     6: ("hil_runtime.recorder", "hil_runtime.faults.matrix", "hil_runtime.benchmarks", "hil_runtime.session",
         "hil_runtime.compare", "hil_runtime.figures", "hil_runtime.export",
@@ -141,6 +141,20 @@ def test_no_upward_or_sideways_import():
             continue
         bad += [f"{w}  ({src} -> {dst}: {why})" for w in where]
     assert not bad, "imports against the layers:\n" + "\n".join(bad)
+
+
+def test_the_simulated_vehicle_reaches_no_controller_code():
+    """Not even through a unit it imports: sim_ecu's whole import closure is free of control and safety."""
+    edges, _ = import_graph()
+    graph = defaultdict(set)
+    for a, b in edges:
+        graph[a].add(b)
+    seen, todo = set(), ["sim_ecu"]
+    while todo:
+        for nxt in graph[todo.pop()] - seen:
+            seen.add(nxt)
+            todo.append(nxt)
+    assert not seen & NOT_FOR_SIM_ECU, sorted(seen)
 
 
 def test_no_cycle_between_units():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hil_runtime.control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
-from hil_runtime.nmpc.codegen import compiler_available
+from hil_runtime.codegen import compiler_available
 from hil_runtime.nmpc.ocp import OCP, Model, SolverOptions, discretize, discretize_with_jacobian
 from hil_runtime.nmpc.rti import RTISolver
 

@@ -230,7 +230,7 @@ def test_serve_second_client_and_truth_from_second_recorder(tmp_path):
                 if all(ents.get(p, {}).get("rows", 0) >= n for p in
                        ("/runtime/est/speed/V_mps", "/truth/speed/V_mps")) and "/runtime/log" in ents:
                     break
-            except Exception:  # file still being written
+            except (RuntimeError, ValueError):  # not there yet, or too short to be an RRD
                 pass
             time.sleep(0.2)
     finally:
@@ -278,6 +278,7 @@ def test_two_processes_same_recording_merge(tmp_path):
     assert ents2["/truth/slip/FL"]["Scalars:scalars"] == ents["/truth/slip/FL"]["Scalars:scalars"]
 
 
+@pytest.mark.slow
 def test_exit_without_close_flushes_the_file(tmp_path):
     path = tmp_path / "interrupted.rrd"
     script = textwrap.dedent(f"""

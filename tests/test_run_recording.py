@@ -78,6 +78,7 @@ def test_every_blueprint_view_shows_logged_entities(tmp_path, scenario, kind):
                                               contents={"timing": ["+ /runtime/timing/nothing"]}))
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")   # polled while the client still writes
 def test_served_run_reaches_a_second_client(tmp_path):
     """`--rerun serve`: a second client (the rerun binary saving the stream) gets the whole run."""
@@ -105,7 +106,7 @@ def test_served_run_reaches_a_second_client(tmp_path):
                 _, ents = read_rrd(out)
                 if ents.get("/truth/slip/FR", {}).get("rows", 0) >= n:
                     break
-            except Exception:  # still being written
+            except (RuntimeError, ValueError):  # not there yet, or too short to be an RRD
                 pass
             time.sleep(0.2)
     finally:

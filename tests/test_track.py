@@ -128,6 +128,7 @@ def test_iso_reference_path_clears_all_cones(line):
     assert r.max_lateral_deviation_m < 1e-3
 
 
+@pytest.mark.slow
 def test_iso_peak_curvature_weight_lowers_the_peak_and_still_clears_the_cones(iso):
     """The L-infinity term spreads the turning: a lower peak |K| (a higher V_max of (16)) for a
     little more integral of K^2, the body still clear of every cone."""

@@ -12,7 +12,7 @@ from hil_runtime.control.slip_reference import load_slip_reference
 from hil_runtime.control.traction import TractionNMPC, load_traction_config
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
 from hil_runtime.models.tyre import peak_longitudinal_slip
-from hil_runtime.nmpc.codegen import compiler_available
+from hil_runtime.codegen import compiler_available
 from hil_runtime.preview.friction import FrictionMap
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -20,6 +20,7 @@ from ..control.base import ControlInput
 from ..control.traction import TractionNMPC, horizon_overrides, load_traction_config
 from ..control.traction_model import traction_model
 from ..estimation.estimate import DriverDemand, Estimate
+from ..models.loads import static_wheel_loads_N
 from ..nmpc.ocp import SolverOptions, discretize
 from ..preview.friction import FrictionMap
 
@@ -53,7 +54,7 @@ class ModelPlant:
         self.fifo.append(tau_req)
         tau = self.fifo.popleft()
         mu = float(self.friction.mu_at(self.S)[0])
-        fz = self.veh.chassis.mass_kg * 9.81 * self.veh.chassis.cog_to_rear_axle_m / (2 * self.veh.chassis.wheelbase_m)
+        fz = static_wheel_loads_N(self.veh)[0]
         V0 = self.V
         self.x = np.array(self.phi(self.x, [tau, 0, 0], [mu, fz, fz, tau])).ravel()
         self.S += 0.5 * (V0 + self.V) * self.dt

@@ -43,6 +43,9 @@ class V2XPatchEvent:
     mu: float
 
 
+GPS_ORIGIN_DEG = (51.2426, -0.5895)   # (lat, lon) [deg] of the default test site (Guildford, Surrey)
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -54,6 +57,8 @@ class Scenario:
     tick_s: float = 0.01
     initial_speed_mps: float = 0.0
     start_s_m: float = 0.0                        # where on the path the CoG starts
+    gps_origin_deg: tuple[float, float] = GPS_ORIGIN_DEG   # (lat, lon) of the local frame: the simulated
+                                                  # GPS reports in it, the runtime projects fixes back with it
     friction: FrictionConfig = field(default_factory=FrictionConfig)
     v2x_patches: list[V2XPatchEvent] = field(default_factory=list)
     powertrain_delay_s: float | None = None       # overrides the vehicle's motor.pure_delay_s
@@ -73,6 +78,9 @@ class Scenario:
             return ("controller", f"expected one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
         if not 0.001 <= self.tick_s <= 0.1:
             return ("tick_s", f"expected 0.001 to 0.1 s, got {self.tick_s}")
+        lat, lon = self.gps_origin_deg
+        if not (-90.0 < lat < 90.0 and -180.0 <= lon <= 180.0):
+            return ("gps_origin_deg", f"expected (lat in (-90, 90), lon in [-180, 180]) deg, got {self.gps_origin_deg}")
         if self.powertrain_delay_s is not None and not 0.0 <= self.powertrain_delay_s <= 0.3:
             return ("powertrain_delay_s", f"expected 0 to 0.3 s, got {self.powertrain_delay_s}")
 

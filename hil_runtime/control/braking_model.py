@@ -55,11 +55,11 @@ import casadi as ca
 import numpy as np
 
 from ..config.vehicle import VehicleParams
-from ..models.tyre import (combined_forces, longitudinal_coefficients, peak_longitudinal_slip,
-                           pure_lateral_force,
-                           pure_longitudinal_force)
+from ..models.tyre import combined_forces, longitudinal_coefficients, pure_lateral_force, pure_longitudinal_force
+from ..models.tyre import peak_slips as tyre_peak_slips
 from ..models.constants import G_MPS2
 from ..models.handling import rear_sideslip_gradient, understeer_gradient
+from ..models.loads import mean_static_wheel_load_N
 from ..models.loads import static_wheel_loads_N as static_loads_N   # one front and one rear wheel [N]
 from ..nmpc.ocp import OCP, Model
 
@@ -77,11 +77,7 @@ def brake_front_share(veh: VehicleParams) -> float:
 
 def peak_slips(veh: VehicleParams) -> tuple[float, float]:
     """(kappa_peak, alpha_peak [rad]) of the MF curves at the average static load, mu = 1."""
-    fz = 0.5 * sum(static_loads_N(veh))
-    kp = peak_longitudinal_slip(veh.tyre, fz, 1.0)
-    al = np.radians(np.linspace(0.5, 25.0, 491))
-    fy = [float(pure_lateral_force(veh.tyre, a, fz, 1.0)) for a in al]
-    return kp, float(al[int(np.argmax(fy))])
+    return tyre_peak_slips(veh.tyre, mean_static_wheel_load_N(veh))
 
 
 def longitudinal_slip_stiffness(tyre, fz):

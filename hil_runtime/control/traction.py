@@ -15,7 +15,6 @@ The motor request is the first input of the RTI solution, clipped to [0, tau_m_d
 from __future__ import annotations
 
 import bisect
-import logging
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,16 +25,14 @@ import numpy as np
 from ..config.layers import Layer, resolve_layers
 from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
+from ..codegen import compiled_or_interpreted
 from ..nmpc.ocp import SolverOptions, discretize
-from ..nmpc.codegen import compile_function, compiler_available
 from ..nmpc.rti import RTISolver
 from ..models.constants import G_MPS2
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
 from .traction_model import front_loads_N, smoothed_slip, stiffest_rate_table, traction_ocp
-
-log = logging.getLogger("hil_runtime.control")
 
 
 @dataclass(frozen=True)
@@ -224,13 +221,8 @@ class TractionNMPC:
         return 0
 
     def _compiled(self, fun):
-        """fun compiled with the engine's codegen cache when codegen is on (else fun)."""
-        if self.cfg.codegen and compiler_available():
-            try:
-                return compile_function(fun)
-            except Exception as exc:  # noqa: BLE001 - compiler problem: stay with the SX function, say so
-                log.warning("compiling %s failed (%s): using casadi's virtual machine", fun.name(), exc)
-        return fun
+        """fun compiled through the project's compile cache when codegen is on (else fun)."""
+        return compiled_or_interpreted(fun) if self.cfg.codegen else fun
 
     def reset(self) -> None:
         self._cold = True

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 from ..canio.monitor import ReceiveMonitor
 from ..config.vehicle import VehicleParams
-from ..models.geo import DEG, ORIGIN_LAT_DEG, ORIGIN_LON_DEG, latlon_to_local
+from ..config.scenario import GPS_ORIGIN_DEG
+from ..models.geo import DEG, latlon_to_local
 from .estimate import DriverDemand, Estimate
 
 
@@ -26,15 +27,14 @@ from .estimate import DriverDemand, Estimate
 class EstimatorConfig:
     slip_denominator_e0_m2ps2: float = 0.01   # e0 in sigma = s omega R / ((omega R)^2 + e0)
     gps_distance_gain: float = 0.2            # share of the GPS distance error corrected per fix
-    gps_origin_lat_deg: float = ORIGIN_LAT_DEG   # local frame origin
-    gps_origin_lon_deg: float = ORIGIN_LON_DEG
     use_optical_speed: bool = True
 
 
 class Estimator:
     def __init__(self, vehicle: VehicleParams, config: EstimatorConfig | None = None, path=None,
-                 initial_distance_m: float = 0.0):
+                 initial_distance_m: float = 0.0, gps_origin_deg: tuple[float, float] = GPS_ORIGIN_DEG):
         self.vehicle = vehicle
+        self.gps_origin_deg = gps_origin_deg      # (lat, lon) [deg]: the scenario's local frame
         self.config = config or EstimatorConfig()
         self.path = path                      # optional hil_runtime.track Path with project(x, y, s_hint)
         self.radius_m = vehicle.wheel.radius_m
@@ -131,7 +131,7 @@ class Estimator:
             return
         lat, lon = lat_h.values["Latitude"], lon_h.values["Longitude"]
         cfg = self.config
-        e.x_m, e.y_m = latlon_to_local(lat, lon, cfg.gps_origin_lat_deg, cfg.gps_origin_lon_deg)
+        e.x_m, e.y_m = latlon_to_local(lat, lon, *self.gps_origin_deg)
         if self.path is None or lat == self._last_gps_lat:
             return
         self._last_gps_lat = lat

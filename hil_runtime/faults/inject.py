@@ -1,4 +1,4 @@
-"""Fault injection for users (what CANoe's fault-injection blocks give): parsing, a bus wrapper, a controller wrapper.
+"""Fault injection for users (what CANoe's fault-injection blocks give): parsing and the fault-injecting bus.
 
 A ``faults:`` list in a scenario or run file, e.g.::
 
@@ -30,7 +30,8 @@ due, then sends foreign traffic and error frames for (last call, t_s], N = floor
 time) - already sent, and starts ``interface_down`` once at start_s. ``recv()`` applies request_drop
 to the runtime's frames at the time of the last ``on_tick``. Every random number comes from one
 ``numpy.random.default_rng(seed)`` per fault, drawn in frame order: a lockstep run with faults is
-bit-reproducible. ``FaultyController`` wraps a controller for the runtime-side types.
+bit-reproducible. ``faults.controller.FaultyController`` wraps a controller for the runtime-side types
+(this module knows no controller: the simulated ECU builds on it).
 """
 from __future__ import annotations
 
@@ -52,7 +53,6 @@ import numpy as np
 from ..canio.e2e import COUNTER_MODULO, protect
 from ..canio.protocol import MessageSpec, Protocol
 from ..config.loader import ConfigError, from_dict
-from ..control.base import SOLVER_FALLBACK, ControlInput, ControlOutput
 
 log = logging.getLogger("hil_runtime.faults")
 
@@ -313,7 +313,7 @@ def runtime_side(faults) -> tuple[FaultSpec, ...]:
 
 
 # ---------------------------------------------------------------------------------------- bus side
-class _State:
+class State:
     """Run-time state of one fault."""
 
     def __init__(self, spec: FaultSpec):
@@ -394,13 +394,13 @@ class FaultyBus:
         self.ip_cmd = tuple(ip_cmd)
         faults = sim_side(faults)
         self.faults = faults
-        self._tx: dict[int, list[_State]] = {}
-        self._rx: dict[int, list[_State]] = {}
-        self._traffic: list[_State] = []
-        self._ifdown: list[tuple[_State, str]] = []
+        self._tx: dict[int, list[State]] = {}
+        self._rx: dict[int, list[State]] = {}
+        self._traffic: list[State] = []
+        self._ifdown: list[tuple[State, str]] = []
         order = {t: i for i, t in enumerate(_TX_ORDER)}
         for f in faults:
-            st = _State(f)
+            st = State(f)
             if f.type == "request_drop":
                 self._rx.setdefault(protocol[f.message].frame_id, []).append(st)
             elif f.type in ("foreign_traffic", "error_frames"):
@@ -537,7 +537,7 @@ class FaultyBus:
                     self.stats[st.spec.index]["injected"] += 1
         return sent
 
-    def _traffic_frames(self, st: _State, n: int, t_s: float) -> list[can.Message]:
+    def _traffic_frames(self, st: State, n: int, t_s: float) -> list[can.Message]:
         if n <= 0:
             return []
         if st.spec.type == "error_frames":
@@ -550,7 +550,7 @@ class FaultyBus:
             st.id_cursor += 1
         return out
 
-    def _send_own(self, m: can.Message, st: _State | None) -> bool:
+    def _send_own(self, m: can.Message, st: State | None) -> bool:
         try:
             self.bus.send(m)
             return True
@@ -560,7 +560,7 @@ class FaultyBus:
                 self.stats[st.spec.index]["tx_errors"] += 1
             return False
 
-    def _start_ifdown(self, st: _State, channel: str, t_s: float) -> None:
+    def _start_ifdown(self, st: State, channel: str, t_s: float) -> None:
         def report(text: str) -> None:
             self.events.append((t_s, text))
             log.error("%s", text)
@@ -576,7 +576,7 @@ class FaultyBus:
         th.start()
 
     # ------------------------------------------------------------------ one frame
-    def _apply(self, msg: can.Message, states: list[_State]) -> tuple[list[can.Message], float]:
+    def _apply(self, msg: can.Message, states: list[State]) -> tuple[list[can.Message], float]:
         """The frames (original first, then copies) this send puts out, and their delay [s]."""
         t = float(msg.timestamp)
         spec = self.protocol.by_id[msg.arbitration_id]
@@ -681,62 +681,5 @@ class FaultyBus:
                 "pending_delayed": sum(len(g) for *_, g in self._queue)}
 
 
-# ---------------------------------------------------------------------------------------- runtime side
-class FaultyController:
-    """A controller with the runtime-side faults: the inner step runs every tick (it keeps tracking),
-    then, while a fault is active at ``inp.t_s`` (precedence: overrun waits first, then
-    solver_exception > nan_plan > solver_failure):
-
-    - solver_failure: the inner output, ``solver_status=SOLVER_FALLBACK``, motor torque = the driver's
-      request (and brake pressure = the driver's pedal pressure if ``max_brake_pressure_bar`` is given);
-    - solver_exception: ``RuntimeError("injected solver exception")``;
-    - nan_plan: motor torque and brake pressure NaN, the inner status;
-    - overrun: busy-waits ``extra_s`` of wall time, then the inner output."""
-
-    def __init__(self, inner, faults, *, max_brake_pressure_bar: float | None = None):
-        self.inner = inner
-        self.name = inner.name
-        self.max_brake_pressure_bar = max_brake_pressure_bar
-        self.faults = runtime_side(faults)
-        self._states = [_State(f) for f in self.faults]
-        self.stats = {f.index: {"type": f.type, "affected": 0} for f in self.faults}
-
-    def __getattr__(self, name):
-        inner = self.__dict__.get("inner")
-        if inner is None:
-            raise AttributeError(name)
-        return getattr(inner, name)
-
-    def reset(self) -> None:
-        self.inner.reset()
-
-    def step(self, inp: ControlInput) -> ControlOutput:
-        out = self.inner.step(inp)
-        active = set()
-        for st in self._states:
-            if st.active(inp.t_s):
-                st.affected += 1
-                self.stats[st.spec.index]["affected"] += 1
-                active.add(st.spec.type)
-                if st.spec.type == "overrun":
-                    t_end = time.perf_counter() + st.spec.extra_s
-                    while time.perf_counter() < t_end:
-                        pass
-        if not active:
-            return out
-        info = dict(out.info, fault_injected=1.0)
-        if "solver_exception" in active:
-            raise RuntimeError("injected solver exception")
-        if "nan_plan" in active:
-            return dataclasses.replace(out, motor_torque_Nm=math.nan, brake_pressure_bar=math.nan, info=info)
-        if "solver_failure" in active:
-            brake = out.brake_pressure_bar
-            if self.max_brake_pressure_bar is not None:
-                brake = max(float(inp.driver.brake_pedal_pct), 0.0) * self.max_brake_pressure_bar / 100.0
-            return dataclasses.replace(out, motor_torque_Nm=float(inp.driver.motor_torque_Nm), brake_pressure_bar=brake,
-                                       solver_status=SOLVER_FALLBACK, info=info)
-        return dataclasses.replace(out, info=info)
-
-
-__all__ = ["FaultSpec", "parse_faults", "sim_side", "runtime_side", "FaultyBus", "FaultyController",
+__all__ = ["FaultSpec", "parse_faults", "sim_side", "runtime_side", "FaultyBus", "State",
            "interface_down", "KEYS", "SIM_TYPES", "RUNTIME_TYPES", "DEFAULT_FOREIGN_IDS"]

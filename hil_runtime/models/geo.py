@@ -5,7 +5,6 @@ import math
 
 EARTH_RADIUS_M = 6_378_137.0
 DEG = math.pi / 180.0
-ORIGIN_LAT_DEG, ORIGIN_LON_DEG = 51.2426, -0.5895     # the default local frame origin (Surrey, Guildford)
 
 
 def latlon_to_local(lat_deg: float, lon_deg: float, lat0_deg: float, lon0_deg: float) -> tuple[float, float]:

@@ -12,6 +12,11 @@ def static_wheel_loads_N(veh: VehicleParams) -> tuple[float, float]:
     return c.mass_kg * G_MPS2 * c.cog_to_rear_axle_m / (2 * L), c.mass_kg * G_MPS2 * c.cog_to_front_axle_m / (2 * L)
 
 
+def mean_static_wheel_load_N(veh: VehicleParams) -> float:
+    """m g / 4 [N]: the load of the average wheel (tyre peaks, damping times)."""
+    return veh.chassis.mass_kg * G_MPS2 / 4.0
+
+
 def axle_loads_N(veh: VehicleParams, ax_mps2: float = 0.0) -> tuple[float, float]:
     """(front axle, rear axle) vertical load [N] at longitudinal acceleration ``ax_mps2``;
     each stays within [0, m g] (a wheel cannot pull the road)."""

@@ -13,6 +13,8 @@ a smaller slip, as in MF 5.2. Forces in N.
 """
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 from ..config.vehicle import Tyre
@@ -80,3 +82,21 @@ def peak_longitudinal_slip(tyre: Tyre, fz: float, mu_scale: float, kappa_max: fl
         if f > best_f:
             best_k, best_f = k, f
     return best_k
+
+
+def peak_lateral_slip_rad(tyre: Tyre, fz: float, mu_scale: float = 1.0, alpha_max_deg: float = 25.0,
+                          n: int = 491) -> float:
+    """Slip angle [rad] at which the pure lateral force peaks (grid 0.5 deg to ``alpha_max_deg``)."""
+    best_a, best_f = 0.0, -1.0
+    for i in range(n):
+        a = math.radians(0.5 + (alpha_max_deg - 0.5) * i / (n - 1))
+        f = float(pure_lateral_force(tyre, a, float(fz), float(mu_scale)))
+        if f > best_f:
+            best_a, best_f = a, f
+    return best_a
+
+
+def peak_slips(tyre: Tyre, fz: float, mu_scale: float = 1.0) -> tuple[float, float]:
+    """(kappa_peak, alpha_peak [rad]) of the pure-slip curves at load ``fz`` [N]."""
+    return peak_longitudinal_slip(tyre, fz, mu_scale), peak_lateral_slip_rad(tyre, fz, mu_scale)
+

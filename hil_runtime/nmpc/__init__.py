@@ -1,8 +1,8 @@
 """Generic NMPC engine: multiple shooting, Gauss-Newton real-time iteration, casadi conic QP.
 
 Modules: ``ocp`` (Model, OCP, SolverOptions dataclasses; ``discretize``), ``rti`` (RTISolver,
-build_qp_function), ``codegen`` (C code + gcc -O3, cached by source hash in $HIL_CACHE_DIR or
-~/.cache/hil_runtime/codegen, loaded with casadi.external), ``bench`` (traction timing).
+build_qp_function), ``hpipm_direct`` (HPIPM on the stage blocks); compiled code comes from
+``hil_runtime.codegen`` (the project's one compile cache).
 
 Defining a new OCP (e.g. DT-NMPC braking)::
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .codegen import cache_dir, compiler_available
+from ..codegen import CFLAGS, cache_dir, compiler_available
 
 SOURCE = Path(__file__).with_name("hpipm_ocp_qp.c")
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
@@ -41,7 +41,7 @@ def available(compiler: str = "gcc") -> bool:
             and (d / "libhpipm.so").exists() and (d / "libblasfeo.so").exists())
 
 
-def build_library(compiler: str = "gcc", cflags=("-O3", "-fPIC", "-shared"), directory: str | None = None) -> Path:
+def build_library(compiler: str = "gcc", cflags=CFLAGS, directory: str | None = None) -> Path:
     """Compile hpipm_ocp_qp.c once (cached); returns the .so path (raises on failure)."""
     d = _casadi_dir()
     src = SOURCE.read_text()

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from . import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, hpipm_direct
-from .codegen import compile_function, compiler_available
+from ..codegen import compile_function, compiler_available
 from .ocp import OCP, SolverOptions, discretize, discretize_with_jacobian
 
 log = logging.getLogger("hil_runtime.nmpc")

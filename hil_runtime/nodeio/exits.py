@@ -11,7 +11,7 @@ EXIT_CODES = {"completed": 0, "error": 1, "interrupted": 130, "terminated": 143}
 
 
 class Terminated(Exception):
-    """SIGTERM arrived (raised in the main thread by ``handle_sigterm``)."""
+    """SIGTERM arrived (raised in the main thread by ``handle_signals``)."""
 
 
 @dataclass
@@ -29,8 +29,9 @@ def exit_code(end: RunEnd) -> int:
 
 
 @contextlib.contextmanager
-def handle_sigterm():
-    """Inside: SIGTERM raises ``Terminated`` in the main thread (outside the main thread: no-op)."""
+def handle_signals():
+    """Inside: SIGTERM raises ``Terminated`` and SIGINT ``KeyboardInterrupt`` in the main thread, also
+    when the process inherited SIGINT ignored (a background job of a shell); outside the main thread: no-op."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -38,11 +39,13 @@ def handle_sigterm():
     def _raise(signum, frame):
         raise Terminated("SIGTERM")
 
-    old = signal.signal(signal.SIGTERM, _raise)
+    old_term = signal.signal(signal.SIGTERM, _raise)
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
 
 
 @contextlib.contextmanager
@@ -50,7 +53,7 @@ def run_loop(end: RunEnd):
     """Turns the ways a run loop can stop into ``end`` instead of an exception."""
     import logging
     try:
-        with handle_sigterm():
+        with handle_signals():
             yield end
     except KeyboardInterrupt:
         end.reason, end.detail = "interrupted", "SIGINT"

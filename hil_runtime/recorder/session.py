@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..models.geo import ORIGIN_LAT_DEG, ORIGIN_LON_DEG, local_to_latlon
+from ..config.scenario import GPS_ORIGIN_DEG
+from ..models.geo import local_to_latlon
 from . import RerunSink, make_recorder, new_recording_id
 from .blueprint import make_blueprint
 from .horizon import curves_of, draw_axes, horizon_plots
@@ -58,26 +59,28 @@ class RuntimeView:
         self.rec.state(t_s, "runtime/mode", state)
 
     def runtime_tick(self, node, t, est, driver, out, res, row) -> None:
+        """Log tick ``t`` [s]: the estimates and requests from ``row`` (the trace's record,
+        ``runtime.record.COLUMNS``), monitor and controller diagnostics from the node."""
         R = self.radius_m
         wall = time.time_ns() if self.wall_time else None
-        v = {f"runtime/est/slip/{w}": est.slip_ratio[i] for i, w in enumerate(WHEELS)}
-        v["runtime/est/speed/V_mps"] = est.speed_mps
-        for i, w in enumerate(WHEELS):
-            v[f"runtime/est/speed/wheel_{w}_mps"] = est.wheel_speed_rad_s[i] * R
-        v.update({"runtime/est/beta_deg": est.sideslip_rad * DEG,
-                  "runtime/est/alpha_R_deg": DEG * alpha_R_rad(est.speed_mps, est.sideslip_rad,
-                                                               est.yaw_rate_rad_s, self.b_m),
-                  "runtime/est/steer_deg": est.road_wheel_angle_rad * DEG,
-                  "runtime/est/yaw_rate_rad_s": est.yaw_rate_rad_s,
-                  "runtime/est/S_m": est.distance_m, "runtime/est/ax_mps2": est.ax_mps2,
-                  "runtime/est/ay_mps2": est.ay_mps2,
-                  "runtime/act/torque_driver_Nm": driver.motor_torque_Nm,
-                  "runtime/act/torque_request_Nm": res.motor_torque_Nm,
-                  "runtime/act/torque_actual_Nm": est.motor_torque_Nm,
-                  "runtime/act/brake_request_bar": res.brake_pressure_bar,
-                  "runtime/act/brake_actual_bar": est.brake_pressure_bar,
-                  "runtime/timing/solver_ms": 1e3 * node.solver_time_s,
-                  "runtime/nmpc/solver_status": out.solver_status})
+        v = {f"runtime/est/slip/{w}": row[f"slip_ratio_{w}"] for w in WHEELS}
+        v["runtime/est/speed/V_mps"] = row["speed_mps"]
+        for w in WHEELS:
+            v[f"runtime/est/speed/wheel_{w}_mps"] = row[f"wheel_speed_{w}_rad_s"] * R
+        v.update({"runtime/est/beta_deg": row["sideslip_rad"] * DEG,
+                  "runtime/est/alpha_R_deg": DEG * alpha_R_rad(row["speed_mps"], row["sideslip_rad"],
+                                                               row["yaw_rate_rad_s"], self.b_m),
+                  "runtime/est/steer_deg": row["road_wheel_angle_rad"] * DEG,
+                  "runtime/est/yaw_rate_rad_s": row["yaw_rate_rad_s"],
+                  "runtime/est/S_m": row["distance_m"], "runtime/est/ax_mps2": row["ax_mps2"],
+                  "runtime/est/ay_mps2": row["ay_mps2"],
+                  "runtime/act/torque_driver_Nm": row["driver_torque_Nm"],
+                  "runtime/act/torque_request_Nm": row["torque_request_Nm"],
+                  "runtime/act/torque_actual_Nm": row["motor_torque_actual_Nm"],
+                  "runtime/act/brake_request_bar": row["brake_request_bar"],
+                  "runtime/act/brake_actual_bar": row["brake_pressure_actual_bar"],
+                  "runtime/timing/solver_ms": 1e3 * node.solver_time_s,      # wall clock: not in the trace
+                  "runtime/nmpc/solver_status": row["solver_status"]})
         if math.isfinite(node.last_slack_s):
             v["runtime/timing/slack_ms"] = 1e3 * node.last_slack_s
         d = self._diagnostics(node, est, out, res)
@@ -175,24 +178,27 @@ class TruthView:
     def text(self, t_s, path, message, level="WARN"):
         self.rec.text(t_s, "truth/log", message, level=level)
 
-    def truth_tick(self, t, tr, row) -> None:
+    def truth_tick(self, t, row) -> None:
+        """Log tick ``t`` [s] of the simulator from its trace row (the columns of truth_trace.npz)."""
         R = self.radius_m
-        v = {f"truth/slip/{w}": tr.slip_ratio[i] for i, w in enumerate(WHEELS)}
-        v["truth/speed/V_mps"] = tr.speed_mps
-        for i, w in enumerate(WHEELS):
-            v[f"truth/speed/wheel_{w}_mps"] = tr.wheel_speed_rad_s[i] * R
-            v[f"truth/mu/{w}"] = tr.mu[i]
-        v.update({"truth/beta_deg": tr.sideslip_rad * DEG, "truth/alpha_R_deg": row["rear_axle_slip_angle_rad"] * DEG,
+        v = {f"truth/slip/{w}": row[f"slip_ratio_{w}"] for w in WHEELS}
+        v["truth/speed/V_mps"] = row["speed_mps"]
+        for w in WHEELS:
+            v[f"truth/speed/wheel_{w}_mps"] = row[f"wheel_speed_{w}_rad_s"] * R
+            v[f"truth/mu/{w}"] = row[f"mu_{w}"]
+        v.update({"truth/beta_deg": row["sideslip_rad"] * DEG,
+                  "truth/alpha_R_deg": row["rear_axle_slip_angle_rad"] * DEG,
                   "truth/steer_deg": row.get("road_wheel_angle_rad", math.nan) * DEG,
-                  "truth/yaw_rate_rad_s": tr.yaw_rate_rad_s, "truth/S_m": tr.distance_m,
-                  "truth/act/torque_actual_Nm": tr.motor_torque_Nm,
-                  "truth/act/brake_pressure_bar": tr.brake_pressure_bar,
+                  "truth/yaw_rate_rad_s": row["yaw_rate_rad_s"], "truth/S_m": row["distance_m"],
+                  "truth/act/torque_actual_Nm": row["motor_torque_Nm"],
+                  "truth/act/brake_pressure_bar": row["brake_pressure_bar"],
                   "truth/act/torque_applied_request_Nm": row["torque_applied_request_Nm"],
                   "truth/lateral_error_m": row["lateral_error_m"]})
         self.rec.scalars(t, v)
-        self.rec.pose(t, "world/car", tr.x_m, tr.y_m, tr.yaw_rad, self.length_m, self.width_m)
+        x, y = row["x_m"], row["y_m"]
+        self.rec.pose(t, "world/car", x, y, row["yaw_rad"], self.length_m, self.width_m)
         if self._k % 10 == 0:
-            lat, lon = local_to_latlon(tr.x_m, tr.y_m, self.lat0, self.lon0)
+            lat, lon = local_to_latlon(x, y, self.lat0, self.lon0)
             self.rec.gps(t, "gps/car", lat, lon)
         self._k += 1
 
@@ -248,10 +254,10 @@ def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: st
     rt = truth = None
     if role in ("both", "truth"):
         draw_track(rec, track, list(sc.friction.segments))
-        lat0, lon0 = gps_origin_deg or (ORIGIN_LAT_DEG, ORIGIN_LON_DEG)
+        lat0, lon0 = gps_origin_deg or GPS_ORIGIN_DEG
         ch = vehicle.chassis
         truth = TruthView(_Shared(rec) if role == "both" else rec, vehicle.wheel.radius_m,
-                          ch.wheelbase_m + 1.2, ch.width_m, lat0, lon0)
+                          ch.length_m, ch.width_m, lat0, lon0)
     if role in ("both", "runtime"):
         style_series(rec)
         rt = RuntimeView(rec, vehicle.wheel.radius_m, wall_time=realtime, kind=kind, vehicle=vehicle, track=track)

@@ -43,7 +43,8 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
                            overrides=dict(sc.controller_overrides), path=track.path, source=sc.source,
                            cli_overrides=controller_overrides)
     if sc.faults:
-        from ..faults.inject import FaultyController, parse_faults, runtime_side
+        from ..faults.controller import FaultyController
+        from ..faults.inject import parse_faults, runtime_side
         rt_faults = runtime_side(parse_faults(list(sc.faults), sc.source))
         if rt_faults:
             ctrl = FaultyController(ctrl, rt_faults, max_brake_pressure_bar=vehicle.brakes.max_pressure_bar
@@ -66,7 +67,8 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
         backup = None
     gate = SafetyGate(scfg, limits, tick_s=sc.tick_s, limp_torque_Nm=limp, backup=backup,
                       passthrough_controller=(controller == "passive"))
-    est = Estimator(vehicle, path=track.path, initial_distance_m=sc.start_s_m)
+    est = Estimator(vehicle, path=track.path, initial_distance_m=sc.start_s_m,
+                    gps_origin_deg=sc.gps_origin_deg)
     received = [msg.name for msg in protocol.messages if "HIL_RUNTIME" in msg.receivers]
     for name in scfg.e2e_messages:
         if name not in received:

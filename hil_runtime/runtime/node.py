@@ -32,6 +32,7 @@ from ..estimation.estimator import Estimator
 from ..preview.friction import FrictionMap, FrictionPatch
 from ..safety.gate import FAULTS, MODE_INIT, MODE_NAMES, MODE_RANK, Health, SafetyGate
 from ..timing import LockstepClock, Scheduler
+from .record import tick_record
 from .trace import Trace
 
 log = logging.getLogger("hil_runtime.runtime")
@@ -372,26 +373,8 @@ class RuntimeNode:
             self.buslog.write(msg, t, rx=True)
 
     def _record(self, k, t, est, driver, out: ControlOutput | None, res) -> None:
-        row = {"tick": k, "t_s": t, "speed_mps": est.speed_mps, "distance_m": est.distance_m}
-        for i, w in enumerate(("FL", "FR", "RL", "RR")):
-            row[f"slip_ratio_{w}"] = est.slip_ratio[i]
-            row[f"wheel_speed_{w}_rad_s"] = est.wheel_speed_rad_s[i]
-        c_torque = out.motor_torque_Nm if out is not None else float("nan")
-        c_brake = out.brake_pressure_bar if out is not None else float("nan")
-        row.update(yaw_rate_rad_s=est.yaw_rate_rad_s, sideslip_rad=est.sideslip_rad, ax_mps2=est.ax_mps2,
-                   ay_mps2=est.ay_mps2, road_wheel_angle_rad=est.road_wheel_angle_rad,
-                   motor_torque_actual_Nm=est.motor_torque_Nm, brake_pressure_actual_bar=est.brake_pressure_bar,
-                   driver_torque_Nm=driver.motor_torque_Nm, driver_brake_pedal_pct=driver.brake_pedal_pct,
-                   controller_torque_Nm=c_torque if math.isfinite(c_torque) else float("nan"),
-                   controller_brake_bar=c_brake if math.isfinite(c_brake) else float("nan"),
-                   torque_request_Nm=res.motor_torque_Nm, brake_request_bar=res.brake_pressure_bar,
-                   mode=res.mode, solver_status=out.solver_status if out is not None else SOLVER_NOT_RUN,
-                   inputs_valid=all(est.valid.values()), inputs_fresh=self.health.inputs_fresh,
-                   fault_bits=sum(1 << i for i, f in enumerate(FAULTS) if res.faults[f]),
-                   mu_here=float(self.friction.mu_at(est.distance_m)[0]) if self.friction else float("nan"))
-        if out is not None:
-            for key, value in out.info.items():
-                row[f"info_{key}"] = value
+        mu_here = float(self.friction.mu_at(est.distance_m)[0]) if self.friction else float("nan")
+        row = tick_record(k, t, est, driver, out, res, self.health.inputs_fresh, mu_here)
         self.trace.append(row)
         if self.recorder:
             self.recorder.runtime_tick(self, t, est, driver, out or self._empty_out, res, row)

@@ -53,9 +53,10 @@ from dataclasses import dataclass
 import casadi as ca
 
 from hil_runtime.config.vehicle import VehicleParams
-from hil_runtime.models.tyre import combined_forces, peak_longitudinal_slip, pure_lateral_force
+from hil_runtime.models.constants import G_MPS2
+from hil_runtime.models.loads import mean_static_wheel_load_N
+from hil_runtime.models.tyre import combined_forces, peak_slips
 
-G_MPS2 = 9.81
 NX = 26
 NU = 7
 IX, IY, IPSI, IVX, IVY, IR = range(6)
@@ -103,7 +104,7 @@ def carrier_inertia(p: VehicleParams) -> float:
 def _tyre_damping_times(p: VehicleParams):
     """tau_d [s] for the longitudinal (wheel/tyre) and lateral (body/tyre) low-speed modes."""
     t, c, w = p.tyre, p.chassis, p.wheel
-    fz = c.mass_kg * G_MPS2 / 4.0
+    fz = mean_static_wheel_load_N(p)
     dfz = (fz - t.nominal_load_N) / t.nominal_load_N
     c_kappa = fz * (t.pkx1 + t.pkx2 * dfz) * math.exp(t.pkx3 * dfz)
     c_alpha = abs(t.pky1) * t.nominal_load_N * math.sin(2.0 * math.atan(fz / (t.pky2 * t.nominal_load_N)))
@@ -231,19 +232,6 @@ def _parts(p: VehicleParams, x, u, sgn, frz, num: Numerics):
     return dx, out, ca.vertcat(*t_other)
 
 
-def peak_slips(p: VehicleParams):
-    """(kappa_peak, tan(alpha_peak)) of the pure-slip curves at the mean static load, mu = 1."""
-    fz = p.chassis.mass_kg * G_MPS2 / 4.0
-    k_pk = peak_longitudinal_slip(p.tyre, fz, 1.0)
-    best_a, best_f = 0.0, -1.0
-    for i in range(1, 601):
-        a = 0.5 * i / 600
-        f = float(pure_lateral_force(p.tyre, a, fz, 1.0))
-        if f > best_f:
-            best_a, best_f = a, f
-    return k_pk, math.tan(best_a)
-
-
 def _steady_slips(p: VehicleParams, x, delta, num: Numerics):
     """Regularised steady-state slips (kappa, tan alpha) per wheel from the state."""
     vx, vy, r, R = x[IVX], x[IVY], x[IR], p.wheel.radius_m
@@ -292,7 +280,8 @@ def step_function(p: VehicleParams, dt_s: float, num: Numerics = Numerics()) -> 
         rows.append(ca.if_else(frz[i], held, moving))
     xn = ca.vertcat(xn[:IW], *rows, xn[IW + 4:])
     # sliding limit: a relaxed slip cannot exceed max(peak slip, |steady-state slip|) (deflection saturates)
-    k_pk, t_pk = peak_slips(p)
+    k_pk, a_pk = peak_slips(p.tyre, mean_static_wheel_load_N(p))
+    t_pk = math.tan(a_pk)
     ks, ts = _steady_slips(p, xn, u[2], num)
     kap_lim = [ca.fmax(k_pk, ca.fabs(ks[i])) for i in range(4)]
     tal_lim = [ca.fmax(t_pk, ca.fabs(ts[i])) for i in range(4)]

@@ -34,10 +34,10 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from hil_runtime.codegen import compiled_or_interpreted
 from hil_runtime.config.vehicle import VehicleParams
 
 from . import dynamics as dyn
-from .compile import compiled
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,7 @@ class VehiclePlant:
         step = dyn.step_function(params, self.dt_s, numerics)
         out = dyn.output_function(params, numerics)
         if compile is None or compile:
-            step, out = compiled(step), compiled(out)
+            step, out = compiled_or_interpreted(step), compiled_or_interpreted(out)
         self._step, self._out = step, out
         self._funcs: dict[int, ca.Function] = {}
         self._pos = np.array(dyn.wheel_positions(params))

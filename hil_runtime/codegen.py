@@ -1,8 +1,10 @@
 """Compile a casadi Function to C, cache the shared library by source hash, load it back.
 
-Cache dir: $HIL_CACHE_DIR, else ~/.cache/hil_runtime/codegen (never inside the git tree).
-The file name is the SHA-256 of the generated C source plus the compiler flags, so a
-changed model or flag recompiles and an unchanged one loads in milliseconds.
+The one compile cache of the project (NMPC solvers, HPIPM binding, the simulated plant):
+``paths.cache_dir()`` = $HIL_CACHE_DIR, else ~/.cache/hil_runtime/codegen (never inside the git
+tree). The file name is the SHA-256 of the generated C source plus the compiler flags, so a
+changed model or flag recompiles and an unchanged one loads in milliseconds. No -ffast-math:
+compiled code gives the IEEE results of casadi's virtual machine.
 """
 from __future__ import annotations
 
@@ -20,14 +22,15 @@ from pathlib import Path
 
 import casadi as ca
 
-log = logging.getLogger("hil_runtime.nmpc")
+from . import paths
+
+log = logging.getLogger("hil_runtime.codegen")
+CFLAGS = ("-O3", "-fPIC", "-shared")     # the one flag set (no fast-math: IEEE results)
 
 
 def cache_dir(override: str | None = None) -> Path:
-    if override:
-        return Path(override)
-    env = os.environ.get("HIL_CACHE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "hil_runtime" / "codegen"
+    """Where compiled code goes: ``override`` if given, else ``paths.cache_dir()``."""
+    return Path(override) if override else paths.cache_dir()
 
 
 def compiler_available(compiler: str = "gcc") -> bool:
@@ -61,7 +64,7 @@ def compile_progress(name: str, every_s: float = PROGRESS_EVERY_S, stream=None):
             print(f"hil_runtime: compiled {name} in {el:.0f} s", file=stream, flush=True)
 
 
-def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=("-O3", "-fPIC", "-shared"),
+def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=CFLAGS,
                      directory: str | None = None) -> ca.Function:
     """Return ``casadi.external`` of ``fun`` compiled to a cached .so (raises on failure)."""
     name = fun.name()
@@ -95,4 +98,17 @@ def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=("-O3", 
     return ca.external(name, str(lib))
 
 
-__all__ = ["cache_dir", "compiler_available", "compile_function", "compile_progress"]
+def compiled_or_interpreted(fun: ca.Function, compiler: str = "gcc") -> ca.Function:
+    """``fun`` compiled, or ``fun`` itself (casadi's virtual machine, same results, slower) when
+    there is no compiler or compiling fails; a failure is logged once with its reason."""
+    if not compiler_available(compiler):
+        return fun
+    try:
+        return compile_function(fun, compiler=compiler)
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        log.warning("compiling %s failed, running it in casadi's virtual machine: %s", fun.name(), exc)
+        return fun
+
+
+__all__ = ["CFLAGS", "cache_dir", "compiler_available", "compile_function", "compile_progress",
+           "compiled_or_interpreted"]

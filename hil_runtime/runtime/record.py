@@ -1,0 +1,81 @@
+"""The runtime's per-tick record: one row per tick, the one schema that ``runtime_trace.npz`` stores and
+the recorder shows (it reads these columns, never the estimator or the gate directly).
+
+``COLUMNS``: name -> what it is, with its unit. Controller diagnostics follow as ``info_<key>``
+(``ControlOutput.info``). Wall-clock figures (solver time, slack) stay out: the trace of a lockstep
+run is bit-reproducible.
+"""
+from __future__ import annotations
+
+import math
+
+from ..control.base import SOLVER_NOT_RUN, ControlOutput
+from ..estimation.estimate import DriverDemand, Estimate
+from ..safety.gate import FAULTS
+
+WHEELS = ("FL", "FR", "RL", "RR")
+NAN = float("nan")
+
+COLUMNS: dict[str, str] = {
+    "tick": "tick index k [-]",
+    "t_s": "tick time k * tick_s [s]",
+    "speed_mps": "estimated vehicle speed V [m/s]",
+    "distance_m": "estimated distance along the path S [m]",
+    "x_m": "estimated position east of the scenario's GPS origin [m]",
+    "y_m": "estimated position north of the scenario's GPS origin [m]",
+    **{f"slip_ratio_{w}": f"estimated slip ratio {w} [-]" for w in WHEELS},
+    **{f"wheel_speed_{w}_rad_s": f"measured wheel speed {w} [rad/s]" for w in WHEELS},
+    "yaw_rate_rad_s": "measured yaw rate [rad/s]",
+    "sideslip_rad": "estimated sideslip beta [rad]",
+    "ax_mps2": "measured longitudinal acceleration [m/s^2]",
+    "ay_mps2": "measured lateral acceleration [m/s^2]",
+    "road_wheel_angle_rad": "driver's road-wheel angle [rad]",
+    "motor_torque_actual_Nm": "motor torque the vehicle reports [Nm]",
+    "brake_pressure_actual_bar": "brake pressure the vehicle reports [bar]",
+    "driver_torque_Nm": "driver's motor torque demand [Nm]",
+    "driver_brake_pedal_pct": "driver's brake pedal [%]",
+    "controller_torque_Nm": "the controller's torque before the safety gate (NaN: none) [Nm]",
+    "controller_brake_bar": "the controller's brake pressure before the safety gate (NaN: none) [bar]",
+    "torque_request_Nm": "motor torque request sent [Nm]",
+    "brake_request_bar": "brake pressure request sent [bar]",
+    "mode": "safety mode (RUNTIME_STATUS RuntimeMode) [-]",
+    "solver_status": "controller status (control.base SOLVER_*) [-]",
+    "inputs_valid": "every estimator input valid [0/1]",
+    "inputs_fresh": "every monitored input fresh [0/1]",
+    "fault_bits": "active faults, bit i = safety.gate.FAULTS[i] [-]",
+    "mu_here": "friction the runtime's map gives at S (NaN: no map) [-]",
+}
+
+
+def _finite_or_nan(x: float) -> float:
+    return x if math.isfinite(x) else NAN
+
+
+def tick_record(k: int, t: float, est: Estimate, driver: DriverDemand, out: ControlOutput | None, res,
+                inputs_fresh: bool, mu_here: float) -> dict[str, float]:
+    """The row of tick ``k``: the ``COLUMNS`` in their order, then ``info_<key>`` of ``out``.
+    ``res`` is the safety gate's result of the tick."""
+    row = {"tick": k, "t_s": t, "speed_mps": est.speed_mps, "distance_m": est.distance_m,
+           "x_m": est.x_m, "y_m": est.y_m}
+    for i, w in enumerate(WHEELS):
+        row[f"slip_ratio_{w}"] = est.slip_ratio[i]
+    for i, w in enumerate(WHEELS):
+        row[f"wheel_speed_{w}_rad_s"] = est.wheel_speed_rad_s[i]
+    row.update(yaw_rate_rad_s=est.yaw_rate_rad_s, sideslip_rad=est.sideslip_rad, ax_mps2=est.ax_mps2,
+               ay_mps2=est.ay_mps2, road_wheel_angle_rad=est.road_wheel_angle_rad,
+               motor_torque_actual_Nm=est.motor_torque_Nm, brake_pressure_actual_bar=est.brake_pressure_bar,
+               driver_torque_Nm=driver.motor_torque_Nm, driver_brake_pedal_pct=driver.brake_pedal_pct,
+               controller_torque_Nm=_finite_or_nan(out.motor_torque_Nm) if out is not None else NAN,
+               controller_brake_bar=_finite_or_nan(out.brake_pressure_bar) if out is not None else NAN,
+               torque_request_Nm=res.motor_torque_Nm, brake_request_bar=res.brake_pressure_bar,
+               mode=res.mode, solver_status=out.solver_status if out is not None else SOLVER_NOT_RUN,
+               inputs_valid=all(est.valid.values()), inputs_fresh=inputs_fresh,
+               fault_bits=sum(1 << i for i, f in enumerate(FAULTS) if res.faults[f]),
+               mu_here=mu_here)
+    if out is not None:
+        for key, value in out.info.items():
+            row[f"info_{key}"] = value
+    return row
+
+
+__all__ = ["COLUMNS", "WHEELS", "tick_record"]
