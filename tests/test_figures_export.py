@@ -124,7 +124,6 @@ def test_unknown_bus_log_suffix_is_one_line(tmp_path):
     assert not (tmp_path / "bus.xyz").exists()
 
 
-@pytest.mark.slow
 def test_compare_prints_one_line_per_run_and_where_the_files_are(tmp_path, capsys):
     set_file = tmp_path / "tiny_set.yaml"
     set_file.write_text("name: tiny\nscenario: mu_step\nduration_s: 0.5\nfig3_delay_ms: 100\n"

@@ -56,7 +56,7 @@ import numpy as np
 
 from ..config.vehicle import VehicleParams
 from ..models.tyre import combined_forces, longitudinal_coefficients, pure_lateral_force, pure_longitudinal_force
-from ..models.tyre import peak_slips as tyre_peak_slips
+from ..models.tyre import peak_slips
 from ..models.constants import G_MPS2
 from ..models.handling import rear_sideslip_gradient, understeer_gradient
 from ..models.loads import mean_static_wheel_load_N
@@ -73,11 +73,6 @@ H_NAMES = ("V_soft", "alpha_R_upper", "alpha_R_lower")   # V - eps_V, alpha_R - 
 def brake_front_share(veh: VehicleParams) -> float:
     b = veh.brakes
     return b.front_torque_per_bar_Nm / (b.front_torque_per_bar_Nm + b.rear_torque_per_bar_Nm)
-
-
-def peak_slips(veh: VehicleParams) -> tuple[float, float]:
-    """(kappa_peak, alpha_peak [rad]) of the MF curves at the average static load, mu = 1."""
-    return tyre_peak_slips(veh.tyre, mean_static_wheel_load_N(veh))
 
 
 def longitudinal_slip_stiffness(tyre, fz):
@@ -109,7 +104,7 @@ def braking_model(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_mps:
     R, Jw, fR = wh.radius_m, wh.inertia_kgm2, wh.rolling_resistance_coeff
     Jc = veh.motor.inertia_kgm2 * dl.gear_ratio ** 2 + dl.differential_inertia_kgm2
     kus = understeer_gradient(veh)
-    k_pk, a_pk = peak_slips(veh)
+    k_pk, a_pk = peak_slips(veh.tyre, mean_static_wheel_load_N(veh))   # mean static load, mu = 1
     delta_path = ca.atan(L * K) + kus * V * V * K
     if driver_model is not None:
         kp_e, kp_h, v_s, beta_ff = driver_model
@@ -270,6 +265,6 @@ def max_friction_brake_torque_Nm(veh: VehicleParams, pressure_bar: float | None 
 
 
 __all__ = ["braking_model", "braking_ocp", "alpha_R_function", "understeer_gradient", "static_loads_N",
-           "regen_capacity_Nm", "peak_slips", "rear_sideslip_gradient", "max_friction_brake_torque_Nm",
+           "regen_capacity_Nm", "rear_sideslip_gradient", "max_friction_brake_torque_Nm",
            "brake_front_share", "NX", "NU", "NP", "NX_DRIVER", "NP_DRIVER",
            "X_NAMES", "P_NAMES", "H_NAMES"]

@@ -1,0 +1,53 @@
+"""The process-level apps in one process (fast tier): `hil run` and `hil sim` as their two main
+functions on one virtual bus, the demo's summary printout, and the codec and plant benchmarks on tiny work
+(the NMPC benchmarks build their own solver variants, minutes of compiling on a cold cache: `hil bench nmpc`)."""
+import json
+import threading
+
+import numpy as np
+
+from hil_runtime.benchmarks import bench_codec
+from hil_runtime.canio.bus import BusConfig
+from hil_runtime.report import print_summary
+from hil_runtime.runtime.app import main_run
+from hil_runtime.session import run_lockstep
+from sim_ecu.app import main_sim
+from sim_ecu.plant.bench import bench as plant_bench
+
+
+def test_run_and_sim_apps_close_the_loop_over_one_bus(tmp_path, scenario):
+    sc = scenario("mu_step", duration_s=0.5)
+    cfg = BusConfig(interface="virtual", channel=f"apps-{id(tmp_path)}")
+    (tmp_path / "rt").mkdir()
+    (tmp_path / "sim").mkdir()
+    sim_summary = {}
+    th = threading.Thread(target=lambda: sim_summary.update(
+        main_sim(sc, cfg, None, realtime=False, out_dir=tmp_path / "sim", wait_s=30)))
+    th.start()
+    rt_summary = main_run(sc, "passive", cfg, None, realtime=False, out_dir=tmp_path / "rt", wait_s=30)
+    th.join(60)
+    assert rt_summary["exit_code"] == 0 and rt_summary["exit_reason"] == "completed"
+    assert rt_summary["ticks"] == 50 and rt_summary["frames_rejected"] == 0
+    assert sim_summary["exit_code"] == 0 and sim_summary["ticks"] == 50 and sim_summary["lost_acks"] == []
+    assert json.loads((tmp_path / "rt" / "run_summary.json").read_text())["ticks"] == 50
+    rt = np.load(tmp_path / "rt" / "runtime_trace.npz")
+    tr = np.load(tmp_path / "sim" / "truth_trace.npz")
+    assert len(rt["tick"]) == 50 and len(tr["tick"]) == 50
+    # passive: the request is the driver's demand, tick for tick
+    assert np.array_equal(rt["torque_request_Nm"], rt["driver_torque_Nm"])
+
+
+def test_demo_summary_names_the_numbers(tmp_path, scenario, capsys):
+    res = run_lockstep(scenario("mu_step", duration_s=0.5), "passive", tmp_path)
+    print_summary(res)
+    out = capsys.readouterr().out
+    assert f"ticks {res.summary['runtime']['ticks']} (" in out and "frames: runtime received" in out
+
+
+def test_codec_and_plant_benchmarks_run_on_tiny_work(capsys):
+    bench_codec(frames=500, repeats=1)
+    out = capsys.readouterr().out
+    assert "frames per repeat: 500" in out and "ratio ours / raw:" in out
+    r = plant_bench(seconds=0.2)
+    assert r["advance_10ms_median_ms"] > 0 and r["advance_10ms_p99_ms"] >= r["advance_10ms_median_ms"]
+
