@@ -287,5 +287,6 @@ def _view(sub):
 
 REGISTER = [_demo, _run, _sim, _compare, _bench, _view]
 REGISTER += __import__("hil_runtime.commands_plot", fromlist=["REGISTER"]).REGISTER   # hil plot, hil export
+REGISTER += __import__("hil_runtime.commands_replay", fromlist=["REGISTER"]).REGISTER  # hil replay
 REGISTER += [__import__("hil_runtime.faults.matrix", fromlist=["register"]).register]   # hil faults
 REGISTER += [__import__("hil_runtime.control.show", fromlist=["register"]).register]   # hil config show

@@ -30,6 +30,7 @@ LAYERS = {
     6: ("hil_runtime.recorder", "hil_runtime.faults.matrix", "hil_runtime.benchmarks", "hil_runtime.session",
         "hil_runtime.compare", "hil_runtime.figures", "hil_runtime.export",
         "hil_runtime.cli", "hil_runtime.commands", "hil_runtime.commands_plot", "hil_runtime.report",
+        "hil_runtime.replay", "hil_runtime.commands_replay",
         "hil_runtime.metrics", "hil_runtime.metrics_braking"),
 }
 SIDE_BY_SIDE = {"hil_runtime.runtime", "sim_ecu"}               # layer 5: neither imports the other

@@ -1,0 +1,92 @@
+"""`hil replay`: a recorded bus log through the runtime, with --check against the runtime's own frames."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import yaml
+
+
+def _overrides(pairs: list[str]) -> dict:
+    """--set KEY=VALUE (VALUE as YAML: 3, 0.5, true, [1, 2]) -> controller keys."""
+    out = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set {pair}: expected KEY=VALUE (a key of the controller file)")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def cmd_replay(args) -> int:
+    from .commands import removes_empty_run_dir     # a run folder left empty by an error is removed
+    return removes_empty_run_dir(_replay)(args)
+
+
+def _replay(args) -> int:
+    from .commands import UsageError, _out_dir, _rerun_spec
+    from .config.scenario import load_scenario
+    from .control.factory import check_controller
+    from .replay import format_report, replay, scenario_of_log
+    from .runtime.app import write_run_files
+    log = Path(args.log)
+    if not log.exists():
+        raise UsageError(f"hil replay {args.log}", "no such bus log")
+    found_sc, found_ctrl = scenario_of_log(log)
+    name = args.scenario or found_sc
+    if not name:
+        raise UsageError(f"hil replay {args.log}", "no summary.json beside the log names its scenario: "
+                         "give --scenario NAME")
+    sc = load_scenario(name)
+    controller = args.controller or found_ctrl or sc.controller
+    overrides = _overrides(args.set)
+    check_controller(controller, sc.kind, sc.controller_overrides, source=sc.source)
+    out = _out_dir(args, f"replay_{sc.name}_{controller}")
+    recorder = None
+    spec = _rerun_spec(args, "off")
+    if spec != "off":
+        from .recorder.session import make_recorders
+        from .runtime.build import scenario_track, scenario_vehicle
+        vehicle = scenario_vehicle(sc)
+        recorder, _, rrd = make_recorders(spec, out, sc, vehicle, scenario_track(sc, vehicle), controller,
+                                          role="runtime", gps_origin_deg=sc.gps_origin_deg)
+        if rrd:
+            print(f"recording to {rrd}")
+    print(f"hil replay: {log} through {controller} on scenario {sc.name}"
+          f"{' with ' + ', '.join(f'{k}={v!r}' for k, v in overrides.items()) if overrides else ''}", flush=True)
+    try:
+        report, node = replay(log, sc, controller, out, recorder=recorder, controller_overrides=overrides or None,
+                              duration_s=args.duration_s)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    from .nodeio import RunEnd
+    write_run_files(node, out, RunEnd())
+    (out / "replay.json").write_text(json.dumps(report.to_dict(), indent=2, default=str))
+    print(format_report(report, args.check))
+    print(f"files: {out} (bus.log: what the replayed runtime received and sent; replay.json)")
+    if args.check:
+        if not report.recorded_runtime_frames:
+            return 1
+        return 0 if report.identical else 1
+    return 0
+
+
+def _register(sub):
+    p = sub.add_parser("replay", help="a recorded bus log (.log .asc .blf .trc .mf4 ...) through the runtime; "
+                                      "--check compares with the runtime's frames in the log")
+    p.add_argument("log", metavar="LOG", help="bus log of any python-can format (hil demo/run write bus.log)")
+    p.add_argument("--scenario", default=None,
+                   help="scenario of the drive (default: from summary.json beside the log)")
+    p.add_argument("--controller", default=None, help="controller to replay (default: the recorded one)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="change a key of the controller file for the replay (repeatable), e.g. --set weight_torque=2")
+    p.add_argument("--check", action="store_true",
+                   help="compare the replayed requests with the log's; exit 1 on the first difference")
+    p.add_argument("--duration-s", type=float, default=None, help="replay only the first seconds")
+    p.add_argument("--rerun", default="off", help="off (default) | save | serve | spawn | connect URL | save PATH")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<time>_replay_...)")
+    p.set_defaults(func=cmd_replay)
+
+
+REGISTER = [_register]

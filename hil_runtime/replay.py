@@ -1,0 +1,245 @@
+"""Replay a recorded bus log through the runtime: regression by replaying logs (openpilot's process_replay).
+
+The log is read lazily with ``can.LogReader`` (any python-can format: .log, .asc, .blf, .trc, .mf4, ...).
+The vehicle side's frames (every message the DBC does not list ``HIL_RUNTIME`` as sender of) go to a
+lockstep runtime node in log order; it runs tick k when SIM_TICK k comes, as in the recorded run. A
+log without SIM_TICK frames (a test drive, a real-time run) gets ticks at the recorded timestamps:
+tick k at t0 + k tick_s, with every frame up to that time. The node's requests go out on a private
+virtual bus and are read back there; the runtime's frames in the log (if any) are the reference for
+``check``: per arbitration ID, the n-th replayed frame against the n-th recorded one, bytes first,
+the first differing signal named. Memory stays bounded: only the frames of the ticks in flight are held.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import time
+from collections import defaultdict, deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import can
+
+from .canio.buslog import BusLog
+from .canio.protocol import Protocol
+from .config.scenario import Scenario
+from .runtime.build import build_runtime
+
+RUNTIME_NODE = "HIL_RUNTIME"           # the DBC node name of the runtime
+_channels = itertools.count()
+
+
+@dataclass(frozen=True)
+class Difference:
+    """The first place where the replayed requests differ from the recorded ones."""
+    tick: int
+    message: str
+    signal: str
+    recorded: object
+    replayed: object
+
+    def __str__(self) -> str:
+        return f"tick {self.tick}: {self.message}.{self.signal} recorded {self.recorded}, replayed {self.replayed}"
+
+
+@dataclass
+class ReplayReport:
+    log: str
+    frames_read: int = 0               # every frame of the log
+    frames_fed: int = 0                # vehicle-side frames given to the runtime
+    ticks: int = 0
+    synthetic_ticks: bool = False      # no SIM_TICK in the log: ticks at the recorded timestamps
+    frames_sent: int = 0               # what the replayed runtime sent
+    recorded_runtime_frames: int = 0   # the runtime's frames in the log (the reference)
+    compared: int = 0
+    differing: int = 0                 # compared frames whose bytes differ
+    unmatched_recorded: int = 0        # recorded runtime frames the replay did not send
+    unmatched_replayed: int = 0        # replayed frames the log has no counterpart for
+    first_difference: Difference | None = None
+    wall_s: float = 0.0
+    by_message: dict = field(default_factory=dict)   # message -> [compared, differing]
+
+    @property
+    def identical(self) -> bool:
+        return self.compared > 0 and self.differing == 0 and not self.unmatched_recorded \
+            and not self.unmatched_replayed
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["first_difference"] = str(self.first_difference) if self.first_difference else None
+        d["identical"] = self.identical
+        return d
+
+
+class _Comparator:
+    """Per arbitration ID, FIFOs of recorded and replayed frames, paired as both arrive."""
+
+    def __init__(self, protocol: Protocol, report: ReplayReport):
+        self.protocol, self.report = protocol, report
+        self.recorded: dict[int, deque] = defaultdict(deque)
+        self.replayed: dict[int, deque] = defaultdict(deque)
+
+    def add(self, side: str, msg: can.Message, tick: int) -> None:
+        mine, other = (self.recorded, self.replayed) if side == "recorded" else (self.replayed, self.recorded)
+        q = other[msg.arbitration_id]
+        if q:
+            rec, rep = (msg, q.popleft()[0]) if side == "recorded" else (q.popleft()[0], msg)
+            self._compare(rec, rep, tick)
+        else:
+            mine[msg.arbitration_id].append((msg, tick))
+
+    def _compare(self, rec: can.Message, rep: can.Message, tick: int) -> None:
+        r = self.report
+        r.compared += 1
+        name = self._name(rec.arbitration_id)
+        counts = r.by_message.setdefault(name, [0, 0])
+        counts[0] += 1
+        if bytes(rec.data) == bytes(rep.data):
+            return
+        r.differing += 1
+        counts[1] += 1
+        if r.first_difference is None:
+            r.first_difference = self._first_signal(name, rec, rep, tick)
+
+    def _name(self, arb_id: int) -> str:
+        spec = self.protocol.by_id.get(arb_id)
+        return spec.name if spec else f"0x{arb_id:X}"
+
+    def _first_signal(self, name: str, rec: can.Message, rep: can.Message, tick: int) -> Difference:
+        try:
+            a = self.protocol.db.decode_message(rec.arbitration_id, rec.data, decode_choices=False)
+            b = self.protocol.db.decode_message(rep.arbitration_id, rep.data, decode_choices=False)
+            payload = [s.name for s in self.protocol[name].payload_signals] if name in self.protocol.by_name else []
+            for sig in [*payload, *(s for s in a if s not in payload)]:   # values first, then counter and CRC
+                if a[sig] != b.get(sig):
+                    return Difference(tick, name, sig, a[sig], b.get(sig))
+        except Exception:  # noqa: BLE001 - undecodable bytes: report the bytes
+            pass
+        return Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
+
+    def finish(self) -> None:
+        self.report.unmatched_recorded = sum(len(q) for q in self.recorded.values())
+        self.report.unmatched_replayed = sum(len(q) for q in self.replayed.values())
+        for side, queues in (("recorded", self.recorded), ("replayed", self.replayed)):
+            for q in queues.values():
+                if q and self.report.first_difference is None:
+                    msg, tick = q[0]
+                    self.report.first_difference = Difference(tick, self._name(msg.arbitration_id), "frame",
+                                                              "present" if side == "recorded" else "missing",
+                                                              "missing" if side == "recorded" else "present")
+
+
+def runtime_frame_ids(protocol: Protocol) -> set[int]:
+    """Arbitration IDs of the messages the runtime sends (its requests, status, acknowledgements)."""
+    return {m.frame_id for m in protocol.sent_by(RUNTIME_NODE)}
+
+
+def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, recorder=None,
+           controller_overrides: dict | None = None, protocol: Protocol | None = None,
+           duration_s: float | None = None, progress=None) -> tuple[ReplayReport, object]:
+    """Replay ``log`` through ``controller`` on scenario ``sc``; (report, runtime node). The node's
+    bus log (``out_dir/bus.log``: what it received and sent) and traces are written by the caller
+    through the node (``runtime.app.write_run_files``)."""
+    log = Path(log)
+    if not log.exists():
+        raise FileNotFoundError(f"bus log {log}: no such file")
+    protocol = protocol or Protocol.load()
+    report = ReplayReport(log=str(log))
+    cmp = _Comparator(protocol, report)
+    rt_ids = runtime_frame_ids(protocol)
+    tick_id = protocol["SIM_TICK"].frame_id
+    channel = f"hil-replay-{next(_channels)}-{id(report)}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t_wall = time.perf_counter()
+    with can.Bus(interface="virtual", channel=channel) as node_bus, \
+            can.Bus(interface="virtual", channel=channel) as capture:
+        buslog = BusLog(out_dir / "bus.log")
+        try:
+            node = build_runtime(sc, controller, bus=node_bus, protocol=protocol, lockstep=True, buslog=buslog,
+                                 recorder=recorder, controller_overrides=controller_overrides)
+            tick = -1
+
+            def collect(k: int) -> None:
+                while (m := capture.recv(0.0)) is not None:
+                    report.frames_sent += 1
+                    cmp.add("replayed", m, k)
+
+            def feed(msg: can.Message) -> None:
+                nonlocal tick
+                report.frames_fed += 1
+                k = node.handle(msg)
+                if k is not None:
+                    tick = k
+                    report.ticks += 1
+                    collect(k)
+                    if progress and k % 1000 == 0:
+                        progress(k)
+
+            frames = iter(can.LogReader(str(log)))
+            head = list(itertools.islice(frames, 2000))      # does the log carry the lockstep ticks?
+            report.synthetic_ticks = not any(m.arbitration_id == tick_id for m in head)
+            t_next = None
+            end_t = None
+            for msg in itertools.chain(head, frames):
+                report.frames_read += 1
+                if msg.arbitration_id in rt_ids:
+                    report.recorded_runtime_frames += 1
+                    cmp.add("recorded", msg, tick)
+                    continue
+                if report.synthetic_ticks:
+                    if t_next is None:
+                        t_next = msg.timestamp
+                        end_t = t_next + duration_s if duration_s else None
+                    while msg.timestamp > t_next + 1e-9:
+                        if end_t is not None and t_next > end_t + 1e-9:
+                            break
+                        feed(node.codec.encode("SIM_TICK", {"TickIndex": tick + 1, "SimTime": (tick + 1) * sc.tick_s}))
+                        t_next += sc.tick_s
+                    if end_t is not None and t_next > end_t + 1e-9:
+                        break
+                elif msg.arbitration_id == tick_id and duration_s is not None and \
+                        (tick + 1) * sc.tick_s >= duration_s - 1e-9:
+                    break
+                feed(msg)
+            if report.synthetic_ticks and t_next is not None:
+                feed(node.codec.encode("SIM_TICK", {"TickIndex": tick + 1, "SimTime": (tick + 1) * sc.tick_s}))
+            collect(tick)
+        finally:
+            buslog.close()
+    cmp.finish()
+    report.wall_s = time.perf_counter() - t_wall
+    return report, node
+
+
+def scenario_of_log(log: Path) -> tuple[str | None, str | None]:
+    """(scenario, controller) from the run folder the log lies in (summary.json of `hil demo`,
+    run_summary.json of `hil run`), else (None, None)."""
+    for name in ("summary.json", "run_summary.json"):
+        p = log.parent / name
+        if p.exists():
+            try:
+                d = json.loads(p.read_text())
+            except ValueError:
+                continue
+            return d.get("scenario"), d.get("controller")
+    return None, None
+
+
+def format_report(r: ReplayReport, check: bool) -> str:
+    lines = [f"replayed {r.log}: {r.frames_read} frames read, {r.frames_fed} fed to the runtime, {r.ticks} ticks"
+             f"{' (at the recorded timestamps: no SIM_TICK in the log)' if r.synthetic_ticks else ''}, "
+             f"{r.frames_sent} frames sent, in {r.wall_s:.1f} s"]
+    if check:
+        if not r.recorded_runtime_frames:
+            lines.append("check: the log holds no frames of the runtime to compare with")
+        elif r.identical:
+            lines.append(f"check: identical: {r.compared} runtime frames, bit for bit "
+                         f"({', '.join(f'{k} {v[0]}' for k, v in sorted(r.by_message.items()))})")
+        else:
+            lines.append(f"check: DIFFERENT: first at {r.first_difference}; {r.differing} of {r.compared} compared "
+                         f"frames differ, {r.unmatched_recorded} recorded frames not replayed, "
+                         f"{r.unmatched_replayed} replayed frames not in the log")
+    return "\n".join(lines)
+
+
+__all__ = ["Difference", "ReplayReport", "replay", "runtime_frame_ids", "scenario_of_log", "format_report"]

@@ -1,0 +1,88 @@
+"""hil replay: a recorded demo bus log through the runtime reproduces every request bit for bit, from
+.log, .blf and .asc copies and without the lockstep ticks; a changed controller setting is caught with
+the first difference named; `hil replay --check` gates on it with its exit code."""
+import can
+import numpy as np
+import pytest
+
+from hil_runtime.cli import main
+from hil_runtime.replay import replay
+from hil_runtime.session import run_lockstep
+
+SIM_TICK_ID = 0x001
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory, scenario):
+    out = tmp_path_factory.mktemp("demo")
+    return run_lockstep(scenario("mu_step", duration_s=1.5), "pre_nmpc", out)
+
+
+def _copy(src, dst, keep=lambda m: True):
+    writer = can.Logger(str(dst))
+    for m in can.LogReader(str(src)):
+        if keep(m):
+            writer.on_message_received(m)
+    writer.stop()
+    return dst
+
+
+def test_a_short_passive_log_replays_identically(scenario, tmp_path):
+    """Fast tier: the whole path on a 0.3 s passive run."""
+    res = run_lockstep(scenario("mu_step", duration_s=0.3), "passive", tmp_path / "run")
+    report, _ = replay(res.files["bus_log"], res.scenario, "passive", tmp_path / "out")
+    assert report.ticks == 30 and report.identical and report.compared == report.recorded_runtime_frames > 60
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("suffix", [".log", ".blf", ".asc"])
+def test_replay_of_a_demo_log_reproduces_every_request_bit_for_bit(demo_run, tmp_path, suffix):
+    log = demo_run.files["bus_log"]
+    if suffix != ".log":
+        log = _copy(log, tmp_path / f"bus{suffix}")
+    report, node = replay(log, demo_run.scenario, "pre_nmpc", tmp_path / "out")
+    assert report.ticks == 150 and not report.synthetic_ticks
+    assert report.identical, report.to_dict()
+    assert report.compared == report.recorded_runtime_frames == report.frames_sent >= 3 * 150
+    replayed = node.trace.arrays()
+    for key in ("torque_request_Nm", "brake_request_bar", "slip_ratio_FL", "mode", "info_tau_plan_Nm"):
+        if key in demo_run.runtime:
+            assert np.array_equal(replayed[key], demo_run.runtime[key], equal_nan=True), key
+
+
+@pytest.mark.slow
+def test_a_log_without_lockstep_ticks_replays_on_its_timestamps(demo_run, tmp_path):
+    log = _copy(demo_run.files["bus_log"], tmp_path / "drive.log", keep=lambda m: m.arbitration_id != SIM_TICK_ID)
+    report, _ = replay(log, demo_run.scenario, "pre_nmpc", tmp_path / "out")
+    assert report.synthetic_ticks and report.ticks == 150
+    assert report.identical, report.to_dict()
+
+
+@pytest.mark.slow
+def test_a_changed_setting_is_caught_with_the_first_difference(demo_run, tmp_path):
+    report, _ = replay(demo_run.files["bus_log"], demo_run.scenario, "pre_nmpc", tmp_path / "out",
+                       controller_overrides={"delay_margin_s": 0.05})
+    assert not report.identical and report.differing > 0
+    d = report.first_difference
+    assert d.message == "MOTOR_TORQUE_REQUEST" and d.signal == "TorqueRequest" and d.recorded != d.replayed
+    assert 0 <= d.tick < 150
+
+
+@pytest.mark.slow
+def test_hil_replay_check_exit_codes(demo_run, tmp_path, capsys):
+    log = str(demo_run.files["bus_log"])
+    assert main(["replay", log, "--check", "--out", str(tmp_path / "same")]) == 0
+    assert "check: identical:" in capsys.readouterr().out
+    assert main(["replay", log, "--check", "--set", "delay_margin_s=0.05", "--out", str(tmp_path / "changed")]) == 1
+    out = capsys.readouterr().out
+    assert "check: DIFFERENT: first at tick " in out and "MOTOR_TORQUE_REQUEST.TorqueRequest recorded" in out
+    assert (tmp_path / "changed" / "replay.json").exists() and (tmp_path / "changed" / "runtime_trace.npz").exists()
+
+
+def test_hil_replay_errors_name_what_is_missing(tmp_path, capsys):
+    assert main(["replay", str(tmp_path / "nope.log")]) == 2
+    assert "nope.log: no such bus log" in capsys.readouterr().err
+    lone = tmp_path / "lone.log"
+    lone.write_text("(0.000000) can0 001#0000000000000000 R\n")
+    assert main(["replay", str(lone)]) == 2
+    assert "give --scenario NAME" in capsys.readouterr().err
