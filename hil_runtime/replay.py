@@ -56,8 +56,16 @@ class ReplayReport:
     unmatched_recorded: int = 0        # recorded runtime frames the replay did not send
     unmatched_replayed: int = 0        # replayed frames the log has no counterpart for
     first_difference: Difference | None = None
-    wall_s: float = 0.0
+    wall_s: float = 0.0                # build + replay [s]
+    build_s: float = 0.0               # runtime node built (controller compiled or loaded) [s]
+    recorded_s: float = 0.0            # time span of the replayed ticks [s]
     by_message: dict = field(default_factory=dict)   # message -> [compared, differing]
+
+    @property
+    def real_time_factor(self) -> float:
+        """Recorded time per wall time of the replay loop (build excluded)."""
+        loop = self.wall_s - self.build_s
+        return self.recorded_s / loop if loop > 0 else float("inf")
 
     @property
     def identical(self) -> bool:
@@ -68,6 +76,7 @@ class ReplayReport:
         d = asdict(self)
         d["first_difference"] = str(self.first_difference) if self.first_difference else None
         d["identical"] = self.identical
+        d["real_time_factor"] = self.real_time_factor
         return d
 
 
@@ -157,6 +166,7 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
         try:
             node = build_runtime(sc, controller, bus=node_bus, protocol=protocol, lockstep=True, buslog=buslog,
                                  recorder=recorder, controller_overrides=controller_overrides)
+            report.build_s = time.perf_counter() - t_wall
             tick = -1
 
             def collect(k: int) -> None:
@@ -204,6 +214,7 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
             if report.synthetic_ticks and t_next is not None:
                 feed(node.codec.encode("SIM_TICK", {"TickIndex": tick + 1, "SimTime": (tick + 1) * sc.tick_s}))
             collect(tick)
+            report.recorded_s = report.ticks * sc.tick_s
         finally:
             buslog.close()
     cmp.finish()
@@ -228,7 +239,8 @@ def scenario_of_log(log: Path) -> tuple[str | None, str | None]:
 def format_report(r: ReplayReport, check: bool) -> str:
     lines = [f"replayed {r.log}: {r.frames_read} frames read, {r.frames_fed} fed to the runtime, {r.ticks} ticks"
              f"{' (at the recorded timestamps: no SIM_TICK in the log)' if r.synthetic_ticks else ''}, "
-             f"{r.frames_sent} frames sent, in {r.wall_s:.1f} s"]
+             f"{r.frames_sent} frames sent, in {r.wall_s:.1f} s ({r.build_s:.1f} s building the runtime; "
+             f"{r.real_time_factor:.1f}x real time)"]
     if check:
         if not r.recorded_runtime_frames:
             lines.append("check: the log holds no frames of the runtime to compare with")

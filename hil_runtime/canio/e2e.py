@@ -53,8 +53,14 @@ class Profile2Crc:
                 ^ self._t5[p[5]] ^ self._t6[p[6]] ^ self._t7[p[7]])
 
 
+_CRCS: dict[int, Profile2Crc] = {}     # per data ID; the tables are cantools' CRC, tabulated once
+
+
 def protect(payload: bytearray, data_id: int, counter: int) -> bytearray:
     """Write the alive counter (low nibble of byte 1) and then the CRC (byte 0), in place."""
     payload[1] = (payload[1] & 0xF0) | (counter & 0x0F)
-    payload[0] = crc_cantools(payload, data_id)
+    crc = _CRCS.get(data_id)
+    if crc is None:
+        crc = _CRCS[data_id] = Profile2Crc(data_id)
+    payload[0] = crc(payload)
     return payload

@@ -1,0 +1,44 @@
+"""A long bus log for the replay benchmark: the `long_drive` scenario (or another) run in lockstep,
+simulator and runtime over a virtual bus, as `hil demo` does, for as long as asked.
+
+    python tools/make_long_log.py [--minutes 60] [--scenario long_drive] [--controller pre_nmpc] [--out DIR]
+
+Writes DIR/bus.log (candump text, ~5.9 million frames per hour of long_drive with its 500 frames/s
+of other ECUs' traffic) with summary.json and traces beside it, so `hil replay DIR/bus.log --check`
+finds the scenario and controller. Takes as long as the closed loop needs (about 1/2 to 1/3 of the
+simulated time on the 2-core machines).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hil_runtime.config.scenario import load_scenario  # noqa: E402
+from hil_runtime.session import run_lockstep  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--minutes", type=float, default=60.0, help="simulated drive length [min]")
+    ap.add_argument("--scenario", default="long_drive")
+    ap.add_argument("--controller", default="pre_nmpc")
+    ap.add_argument("--out", type=Path, default=Path("runs/long_drive_log"))
+    a = ap.parse_args()
+    sc = replace(load_scenario(a.scenario), duration_s=60.0 * a.minutes)
+    t0 = time.perf_counter()
+    res = run_lockstep(sc, a.controller, a.out,
+                       progress=lambda k, n: print(f"\r  tick {k}/{n}", end="", file=sys.stderr, flush=True)
+                       if k % 30000 == 0 else None)
+    s = res.summary
+    print(f"\n{res.files['bus_log']}: {s['sim_time_s']:.0f} s simulated in {time.perf_counter() - t0:.0f} s, "
+          f"runtime rx {s['runtime']['frames_rx']} tx {s['runtime']['frames_tx']}, deepest mode "
+          f"{s['runtime']['deepest_mode']}, solver failures {s['runtime']['solver_failures']}")
+
+
+if __name__ == "__main__":
+    main()
