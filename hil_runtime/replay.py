@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import can
+from cantools.database.errors import DecodeError
 
 from .canio.buslog import BusLog
 from .canio.protocol import Protocol
@@ -122,8 +123,8 @@ class _Comparator:
             for sig in [*payload, *(s for s in a if s not in payload)]:   # values first, then counter and CRC
                 if a[sig] != b.get(sig):
                     return Difference(tick, name, sig, a[sig], b.get(sig))
-        except Exception:  # noqa: BLE001 - undecodable bytes: report the bytes
-            pass
+        except (DecodeError, KeyError, ValueError):     # undecodable bytes: report the bytes
+            return Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
         return Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
 
     def finish(self) -> None:

@@ -135,7 +135,7 @@ def test_sigint_ends_the_demo_with_its_files_written_and_exit_130(tmp_path):
 
 @pytest.mark.slow
 def test_fault_matrix_traction_mu_step_pre_nmpc(tmp_path):
-    rows = {r["name"]: r for r in run_fault_set("mu_step_pre_nmpc", tmp_path, progress=lambda *a: None)}
+    rows = {r["name"]: r for r in run_fault_set("mu_step_pre_nmpc", tmp_path, progress=lambda *a: None, jobs=2)}
     assert (tmp_path / "faults.md").exists() and (tmp_path / "faults.csv").exists()
     assert rows["passive (no fault)"]["peak_slip"] > 0.6
     clean = rows["clean"]
@@ -159,10 +159,27 @@ def test_fault_matrix_traction_mu_step_pre_nmpc(tmp_path):
 
 @pytest.mark.slow
 def test_fault_matrix_braking_u_turn_dt_nmpc_stays_in_the_lane(tmp_path):
-    rows = run_fault_set("u_turn_dt_nmpc", tmp_path, progress=lambda *a: None)
+    rows = run_fault_set("u_turn_dt_nmpc", tmp_path, progress=lambda *a: None, jobs=2)
     for r in rows:
         assert r["left_lane"] is False, r
         assert not r["crash"] and r["bad_frames_sent"] == 0, r
+
+
+@pytest.mark.slow
+def test_runs_at_a_time_do_not_change_the_table(tmp_path):
+    """`hil faults -j 2` (worker processes) gives the table of `-j 1`, wall times aside."""
+    fs = tmp_path / "tiny.yaml"
+    fs.write_text("scenario: mu_step\ncontroller: passive\nduration_s: 0.5\nstart_s: 0.2\nrows:\n"
+                  "  - {name: clean, faults: []}\n"
+                  "  - {name: drop, faults: [{type: drop, message: WHEEL_SPEEDS_FRONT, rate: 0.3, seed: 2}]}\n"
+                  "  - {name: silence, faults: [{type: silence, message: IMU_ACCEL, end_s: 0.3}]}\n")
+    one = run_fault_set(fs, tmp_path / "one", progress=lambda *a: None, jobs=1)
+    two = run_fault_set(fs, tmp_path / "two", progress=lambda *a: None, jobs=2)
+
+    def table(rows):       # NaN-safe, without the wall time
+        return [json.dumps({k: v for k, v in r.items() if k != "wall_s"}, sort_keys=True, default=str) for r in rows]
+    assert table(one) == table(two)
+    assert [r["name"] for r in two] == ["clean", "drop", "silence"] and two[1]["detected"]
 
 
 def test_fault_set_errors_name_the_file_and_key(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -181,32 +182,58 @@ def format_table(rows: list[dict], kind: str, markdown: bool = False) -> str:
     return "\n".join(lines)
 
 
-def run_fault_set(set_file, out: Path, quick: bool = False, progress=print) -> list[dict]:
-    from ..config.scenario import load_scenario
+def _run_row(sc, controller: str, faults: list[dict], out: Path):
+    """One row's lockstep run (module level: a worker process calls it); (result, wall time [s])."""
     from ..session import run_lockstep
+    t0 = time.perf_counter()
+    res = run_lockstep(replace(sc, faults=faults), controller, out)
+    return res, time.perf_counter() - t0
+
+
+def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs: int = 1) -> list[dict]:
+    """Every row of the set as a lockstep run, ``jobs`` at a time (worker processes; each run is
+    bit-reproducible, so the table does not depend on ``jobs``); the rows' metrics in set order."""
+    from ..config.scenario import load_scenario
     fs = load_fault_set(set_file)
     overrides = {"duration_s": fs.duration_s} if fs.duration_s else {}
     sc = load_scenario(fs.scenario, **overrides)
     protocol = Protocol.load()
     rows = [r for r in fs.rows if not quick or not fs.quick or r.name in fs.quick]
-    progress(f"hil faults: {len(rows)} runs of {sc.name} with {fs.controller} ({fs.source}); folder {out}")
-    clean = None
+    jobs = max(1, min(int(jobs), len(rows)))
+    progress(f"hil faults: {len(rows)} runs of {sc.name} with {fs.controller} ({fs.source}), "
+             f"{jobs} at a time; folder {out}")
+    plan = [(row, _with_window(row.faults, fs), row.controller or fs.controller) for row in rows]
+    done: dict[int, tuple] = {}
+
+    def finished(i: int, res, wall_s: float) -> None:
+        done[i] = (res, wall_s)
+        progress(f"  [{len(done)}/{len(rows)}] {plan[i][0].name}: done in {wall_s:.1f} s")
+
+    args = [(sc, ctrl, faults, out / f"{i:02d}_{_slug(row.name)}") for i, (row, faults, ctrl) in enumerate(plan)]
+    if jobs == 1:
+        for i, a in enumerate(args):
+            finished(i, *_run_row(*a))
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        # spawn: fresh interpreters (no threads of this process forked); each loads the compiled code once
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(_run_row, *a): i for i, a in enumerate(args)}
+            for fut in as_completed(futures):
+                finished(futures[fut], *fut.result())
+    clean_i = next((i for i, (_, faults, ctrl) in enumerate(plan) if not faults and ctrl == fs.controller), None)
+    clean = sent_requests(done[clean_i][0].files["bus_log"], protocol) if clean_i is not None else None
     results = []
-    for i, row in enumerate(rows):
-        faults = _with_window(row.faults, fs)
-        controller = row.controller or fs.controller
-        t0 = time.perf_counter()
-        res = run_lockstep(replace(sc, faults=faults), controller, out / f"{i:02d}_{_slug(row.name)}")
-        metrics = row_metrics(res, faults, sc.kind, clean, protocol)
-        if not faults and controller == fs.controller and clean is None:
-            clean = sent_requests(res.files["bus_log"], protocol)
+    key = "peak_slip" if sc.kind == "traction" else "max_lateral_deviation_m"
+    for i, (row, faults, controller) in enumerate(plan):
+        res, wall_s = done[i]
+        metrics = row_metrics(res, faults, sc.kind, clean if i != clean_i else None, protocol)
+        if i == clean_i:
             metrics["requests_equal_clean"] = True
-        metrics.update(name=row.name, controller=controller, wall_s=time.perf_counter() - t0,
+        metrics.update(name=row.name, controller=controller, wall_s=wall_s,
                        faults=faults, injected=res.summary["sim"].get("faults", {}))
         results.append(metrics)
-        key = "peak_slip" if sc.kind == "traction" else "max_lateral_deviation_m"
-        progress(f"  [{i + 1}/{len(rows)}] {row.name}: deepest {metrics['deepest_tier']}, {key} "
-                 f"{_fmt(metrics.get(key))}, {metrics['wall_s']:.1f} s")
+        progress(f"  {row.name}: deepest {metrics['deepest_tier']}, {key} {_fmt(metrics.get(key))}")
     text = format_table(results, sc.kind)
     progress("\n" + text)
     (out / "faults.md").write_text(f"# {fs.description or sc.name}: {fs.controller}\n\n"
@@ -229,6 +256,8 @@ def register(sub) -> None:
     p.add_argument("set_file", nargs="?", default="mu_step_pre_nmpc",
                    help="a fault set in configs/faults (default: mu_step_pre_nmpc; also u_turn_dt_nmpc)")
     p.add_argument("--quick", action="store_true", help="only the set's quick rows")
+    p.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1,
+                   help="runs at a time, one worker process each (default: the number of CPUs)")
     p.add_argument("--out", help="output folder (default: runs/<timestamp>_faults_<set>)")
     p.set_defaults(func=_cmd)
 
@@ -237,5 +266,5 @@ def _cmd(args) -> int:
     from ..paths import new_run_dir
     out = Path(args.out) if args.out else new_run_dir(f"faults_{Path(args.set_file).stem}")
     out.mkdir(parents=True, exist_ok=True)
-    rows = run_fault_set(args.set_file, out, quick=args.quick)
+    rows = run_fault_set(args.set_file, out, quick=args.quick, jobs=args.jobs)
     return 1 if any(r["crash"] or r["bad_frames_sent"] for r in rows) else 0
