@@ -121,6 +121,38 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
                      recorder_rt if rerun.strip().startswith("serve") else None)
 
 
+def _run_timed(sc: Scenario, controller: str, out_dir: Path, kwargs: dict) -> tuple[RunResult, float]:
+    t0 = time.perf_counter()
+    res = run_lockstep(sc, controller, out_dir, **kwargs)
+    return res, time.perf_counter() - t0
+
+
+def run_lockstep_many(runs: list[tuple], jobs: int = 1, done=None) -> list[tuple[RunResult, float]]:
+    """``runs``: (scenario, controller, out_dir[, run_lockstep keyword dict]) each; returns (result, wall [s])
+    in the same order. ``jobs`` > 1: that many at a time in worker processes (spawn: fresh interpreters,
+    no thread of this process forked); every run is bit-reproducible, so results do not depend on
+    ``jobs``. ``done(i, result, wall_s)`` is called as each finishes."""
+    args = [(r[0], r[1], Path(r[2]), dict(r[3]) if len(r) > 3 else {}) for r in runs]
+    out: list = [None] * len(args)
+    jobs = max(1, min(int(jobs), len(args)))
+    if jobs == 1:
+        for i, a in enumerate(args):
+            out[i] = _run_timed(*a)
+            if done:
+                done(i, *out[i])
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_run_timed, *a): i for i, a in enumerate(args)}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            out[i] = fut.result()
+            if done:
+                done(i, *out[i])
+    return out
+
+
 def _jsonable(x):
     try:
         return float(x)

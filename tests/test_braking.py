@@ -19,7 +19,7 @@ from hil_runtime.control.braking_model import braking_model, regen_capacity_Nm
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
 from hil_runtime.nmpc.ocp import SolverOptions, discretize
 from hil_runtime.preview.friction import FrictionMap
-from hil_runtime.session import run_lockstep
+from hil_runtime.session import run_lockstep_many
 from hil_runtime.track.trackfile import load_track
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,8 +95,9 @@ def test_speed_limit_driver_torque_and_actuation_split():
 def u_turn_runs(tmp_path_factory):
     sc = load_scenario("u_turn")
     out = tmp_path_factory.mktemp("u_turn")
-    return {"sc": sc, "passive": run_lockstep(sc, "passive", out / "passive"),
-            "dt_nmpc": run_lockstep(sc, "dt_nmpc", out / "dt_nmpc", controller_overrides=NOCG)}
+    runs = [(sc, "passive", out / "passive"), (sc, "dt_nmpc", out / "dt_nmpc", {"controller_overrides": NOCG})]
+    (passive, _), (dt, _) = run_lockstep_many(runs, jobs=2)
+    return {"sc": sc, "passive": passive, "dt_nmpc": dt}
 
 
 @pytest.mark.slow
@@ -128,8 +129,10 @@ def iso_runs(tmp_path_factory):
     gains) + alpha_R,max = 3, 6, 9 deg."""
     sc = load_scenario("iso3888_2")
     out = tmp_path_factory.mktemp("iso")
-    return {a: run_lockstep(sc, "dt_nmpc", out / f"a{a:g}", controller_overrides={**NOCG, "alpha_R_max_deg": a})
-            for a in (3.0, 6.0, 9.0)}
+    alphas = (3.0, 6.0, 9.0)
+    runs = run_lockstep_many([(sc, "dt_nmpc", out / f"a{a:g}", {"controller_overrides": {**NOCG, "alpha_R_max_deg": a}})
+                              for a in alphas], jobs=3)      # at a time, in worker processes
+    return {a: res for a, (res, _) in zip(alphas, runs)}
 
 
 @pytest.mark.slow

@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -182,18 +181,11 @@ def format_table(rows: list[dict], kind: str, markdown: bool = False) -> str:
     return "\n".join(lines)
 
 
-def _run_row(sc, controller: str, faults: list[dict], out: Path):
-    """One row's lockstep run (module level: a worker process calls it); (result, wall time [s])."""
-    from ..session import run_lockstep
-    t0 = time.perf_counter()
-    res = run_lockstep(replace(sc, faults=faults), controller, out)
-    return res, time.perf_counter() - t0
-
-
 def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs: int = 1) -> list[dict]:
     """Every row of the set as a lockstep run, ``jobs`` at a time (worker processes; each run is
     bit-reproducible, so the table does not depend on ``jobs``); the rows' metrics in set order."""
     from ..config.scenario import load_scenario
+    from ..session import run_lockstep_many
     fs = load_fault_set(set_file)
     overrides = {"duration_s": fs.duration_s} if fs.duration_s else {}
     sc = load_scenario(fs.scenario, **overrides)
@@ -209,18 +201,8 @@ def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs
         done[i] = (res, wall_s)
         progress(f"  [{len(done)}/{len(rows)}] {plan[i][0].name}: done in {wall_s:.1f} s")
 
-    args = [(sc, ctrl, faults, out / f"{i:02d}_{_slug(row.name)}") for i, (row, faults, ctrl) in enumerate(plan)]
-    if jobs == 1:
-        for i, a in enumerate(args):
-            finished(i, *_run_row(*a))
-    else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        # spawn: fresh interpreters (no threads of this process forked); each loads the compiled code once
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_run_row, *a): i for i, a in enumerate(args)}
-            for fut in as_completed(futures):
-                finished(futures[fut], *fut.result())
+    run_lockstep_many([(replace(sc, faults=faults), ctrl, out / f"{i:02d}_{_slug(row.name)}")
+                       for i, (row, faults, ctrl) in enumerate(plan)], jobs, done=finished)
     clean_i = next((i for i, (_, faults, ctrl) in enumerate(plan) if not faults and ctrl == fs.controller), None)
     clean = sent_requests(done[clean_i][0].files["bus_log"], protocol) if clean_i is not None else None
     results = []
