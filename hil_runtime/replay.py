@@ -186,11 +186,17 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
                     if progress and k % 1000 == 0:
                         progress(k)
 
+            max_ticks = round(duration_s / sc.tick_s) if duration_s else None
+            done = lambda: max_ticks is not None and report.ticks >= max_ticks  # noqa: E731
+
+            def sim_tick() -> None:           # a log without lockstep ticks: tick k at t0 + k tick_s
+                k = tick + 1
+                feed(node.codec.encode("SIM_TICK", {"TickIndex": k, "SimTime": k * sc.tick_s}))
+
             frames = iter(can.LogReader(str(log)))
             head = list(itertools.islice(frames, 2000))      # does the log carry the lockstep ticks?
             report.synthetic_ticks = not any(m.arbitration_id == tick_id for m in head)
-            t_next = None
-            end_t = None
+            t0 = None
             for msg in itertools.chain(head, frames):
                 report.frames_read += 1
                 if msg.arbitration_id in rt_ids:
@@ -198,22 +204,14 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
                     cmp.add("recorded", msg, tick)
                     continue
                 if report.synthetic_ticks:
-                    if t_next is None:
-                        t_next = msg.timestamp
-                        end_t = t_next + duration_s if duration_s else None
-                    while msg.timestamp > t_next + 1e-9:
-                        if end_t is not None and t_next > end_t + 1e-9:
-                            break
-                        feed(node.codec.encode("SIM_TICK", {"TickIndex": tick + 1, "SimTime": (tick + 1) * sc.tick_s}))
-                        t_next += sc.tick_s
-                    if end_t is not None and t_next > end_t + 1e-9:
-                        break
-                elif msg.arbitration_id == tick_id and duration_s is not None and \
-                        (tick + 1) * sc.tick_s >= duration_s - 1e-9:
+                    t0 = msg.timestamp if t0 is None else t0
+                    while not done() and msg.timestamp > t0 + (tick + 1) * sc.tick_s + 1e-9:
+                        sim_tick()            # every frame up to the tick's time is in
+                if done():
                     break
                 feed(msg)
-            if report.synthetic_ticks and t_next is not None:
-                feed(node.codec.encode("SIM_TICK", {"TickIndex": tick + 1, "SimTime": (tick + 1) * sc.tick_s}))
+            if report.synthetic_ticks and t0 is not None and not done():
+                sim_tick()
             collect(tick)
             report.recorded_s = report.ticks * sc.tick_s
         finally:

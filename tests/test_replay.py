@@ -32,6 +32,8 @@ def test_a_short_passive_log_replays_identically(scenario, tmp_path):
     res = run_lockstep(scenario("mu_step", duration_s=0.3), "passive", tmp_path / "run")
     report, _ = replay(res.files["bus_log"], res.scenario, "passive", tmp_path / "out")
     assert report.ticks == 30 and report.identical and report.compared == report.recorded_runtime_frames > 60
+    first, _ = replay(res.files["bus_log"], res.scenario, "passive", tmp_path / "first", duration_s=0.1)
+    assert first.ticks == 10 and first.compared == first.recorded_runtime_frames and first.differing == 0
 
 
 @pytest.mark.slow
@@ -56,6 +58,8 @@ def test_a_log_without_lockstep_ticks_replays_on_its_timestamps(demo_run, tmp_pa
     report, _ = replay(log, demo_run.scenario, "pre_nmpc", tmp_path / "out")
     assert report.synthetic_ticks and report.ticks == 150
     assert report.identical, report.to_dict()
+    first, _ = replay(log, demo_run.scenario, "pre_nmpc", tmp_path / "first", duration_s=0.5)
+    assert first.ticks == 50 and first.differing == 0 and first.compared >= 3 * 50
 
 
 @pytest.mark.slow
