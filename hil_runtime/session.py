@@ -80,6 +80,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
             t_next = time.perf_counter()
             with run_loop(end):
                 for k in range(n_ticks):
+                    end.check()                      # Ctrl-C / SIGTERM: stop here, between ticks
                     sim.begin_tick(k)
                     while (m := rt_bus.recv(0.0)) is not None:
                         runtime.handle(m)

@@ -26,11 +26,13 @@ class RuntimeMissing(TimeoutError):
     """No runtime answered the lockstep handshake."""
 
 
-def wait_for_runtime(sim: SimEcu, timeout_s: float) -> bool:
+def wait_for_runtime(sim: SimEcu, timeout_s: float, end: RunEnd | None = None) -> bool:
     """Lockstep handshake: wait for the runtime's ready acknowledgement (not logged)."""
     ack = sim.protocol["RUNTIME_ACK"].frame_id
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
+        if end is not None:
+            end.check()
         m = sim.bus.recv(0.1)
         if m is not None and m.arbitration_id == ack and sim.codec.decode(m)[1]["TickIndex"] == READY_TICK:
             # drain the other ready frames so they are not taken for acknowledgements
@@ -57,15 +59,17 @@ def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out
             if realtime:
                 sched = Scheduler(RealtimeClock(tick_s=sc.tick_s))
                 sched.add_task("sim", lambda k, t: (sim.begin_tick(k), sim.end_tick(k)))
+                end.on_stop = sched.stop             # SIGTERM: stop after the current tick
                 sched.run(duration_s=duration)
                 sim.finish(n_ticks)        # ticks skipped at the end still pass for the plant
             else:
                 print(f"waiting for the runtime on {bus_name} (start `hil run` with the same scenario and bus); "
                       f"giving up after {wait_s:.0f} s", flush=True)
-                if not wait_for_runtime(sim, wait_s):
+                if not wait_for_runtime(sim, wait_s, end):
                     raise RuntimeMissing(f"no runtime answered on {bus_name} within {wait_s:.0f} s "
                                          "(start `hil run` on the same bus, or raise --wait-s)")
                 for k in range(n_ticks):
+                    end.check()
                     sim.begin_tick(k)
                     sim.end_tick(k)
     sim.trace.save(out_dir / "truth_trace.npz")

@@ -2,9 +2,11 @@
 back, the simulated ECU integrating missed real-time ticks, every exit writing the run, and the
 `hil faults` matrices (issue 11's numbers)."""
 import json
+import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -19,6 +21,7 @@ from hil_runtime.canio.protocol import Protocol
 from hil_runtime.canio.resilient import ResilientBus
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.faults.matrix import bad_frames_sent, run_fault_set
+from hil_runtime.nodeio import RunEnd, exit_code, run_loop
 from hil_runtime.runtime.build import build_runtime
 from hil_runtime.safety.gate import FAULTS, MODE_NAMES
 from sim_ecu.build import build_sim
@@ -109,6 +112,29 @@ def test_run_without_a_simulator_says_what_it_waits_for_and_gives_up(tmp_path):
     assert "no SIM_TICK from a simulator" in summary["exit_reason"] and summary["ticks"] == 0
     assert (tmp_path / "bus.log").exists() and (tmp_path / "runtime_trace.npz").exists()
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("sig, reason", [(signal.SIGTERM, "terminated: SIGTERM"),
+                                         (signal.SIGINT, "interrupted: SIGINT")])
+def test_a_signal_ends_the_loop_at_its_next_check_not_inside_a_call(sig, reason):
+    """The signal arrives inside the body (here: while a lock is held, as inside a bus call); the
+    iteration finishes, the loop stops at its next check; a second signal of the kind stops at once."""
+    end, lock, finished = RunEnd(), threading.Lock(), []
+    with run_loop(end):
+        for i in range(5):
+            end.check()
+            with lock:
+                os.kill(os.getpid(), sig)
+                time.sleep(0.01)              # the handler runs here; it must not raise here
+                finished.append(i)
+    assert finished == [0] and str(end) == reason and exit_code(end) in (130, 143) and not lock.locked()
+    again = RunEnd()
+    with run_loop(again):
+        os.kill(os.getpid(), sig)
+        os.kill(os.getpid(), sig)             # asked twice: out at once
+        time.sleep(0.5)
+        pytest.fail("a second signal did not stop the loop")
+    assert str(again) == reason
 
 
 @pytest.mark.slow

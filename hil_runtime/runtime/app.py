@@ -37,15 +37,17 @@ def announce_ready(node: RuntimeNode) -> None:
 
 
 def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, idle_timeout_s: float = 10.0,
-                         bus_name: str = "the bus") -> None:
+                         bus_name: str = "the bus", end: RunEnd | None = None) -> None:
     """Serve SIM_TICKs until tick n_ticks - 1 ran; PeerTimeout if no SIM_TICK 0 came within
-    ``wait_s`` or the simulator went quiet for ``idle_timeout_s``."""
+    ``wait_s`` or the simulator went quiet for ``idle_timeout_s``; stops where ``end`` asks to."""
     last_ready = 0.0
     t0 = last_frame = last_say = time.monotonic()
     started = False
     print(f"waiting for SIM_TICK 0 from the simulator on {bus_name} (start `hil sim` with the same scenario "
           f"and bus); giving up after {wait_s:.0f} s", flush=True)
     while True:
+        if end is not None:
+            end.check()
         now = time.monotonic()
         if not started:
             if now - last_ready > 0.1:
@@ -89,6 +91,7 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
         with run_loop(end):
             if realtime:
                 sched = node.scheduler
+                end.on_stop = sched.stop             # SIGTERM: stop after the current tick
                 rt = realtime_process(rt_priority, rt_cpus, rt_no_gc) if (rt_priority or rt_cpus or rt_no_gc) \
                     else contextlib.nullcontext(None)
                 with rt as rt_report:
@@ -96,7 +99,7 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
                         print(f"real-time set-up: {rt_report.as_dict()}", flush=True)
                     sched.run(duration_s=duration)
             else:
-                run_lockstep_process(node, n_ticks, wait_s=wait_s, bus_name=bus_name)
+                run_lockstep_process(node, n_ticks, wait_s=wait_s, bus_name=bus_name, end=end)
     return write_run_files(node, out_dir, end, sched, rt_report)
 
 
