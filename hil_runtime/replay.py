@@ -82,12 +82,16 @@ class ReplayReport:
 
 
 class _Comparator:
-    """Per arbitration ID, FIFOs of recorded and replayed frames, paired as both arrive."""
+    """Per arbitration ID, FIFOs of recorded and replayed frames, paired as both arrive. A FIFO holds
+    at most ``MAX_LAG`` frames (a log without the runtime's frames would otherwise grow one without
+    bound); older ones count as unmatched."""
+    MAX_LAG = 1000
 
     def __init__(self, protocol: Protocol, report: ReplayReport):
         self.protocol, self.report = protocol, report
-        self.recorded: dict[int, deque] = defaultdict(deque)
-        self.replayed: dict[int, deque] = defaultdict(deque)
+        self.recorded: dict[int, deque] = defaultdict(lambda: deque(maxlen=self.MAX_LAG))
+        self.replayed: dict[int, deque] = defaultdict(lambda: deque(maxlen=self.MAX_LAG))
+        self.dropped = {"recorded": 0, "replayed": 0}
 
     def add(self, side: str, msg: can.Message, tick: int) -> None:
         mine, other = (self.recorded, self.replayed) if side == "recorded" else (self.replayed, self.recorded)
@@ -96,7 +100,11 @@ class _Comparator:
             rec, rep = (msg, q.popleft()[0]) if side == "recorded" else (q.popleft()[0], msg)
             self._compare(rec, rep, tick)
         else:
-            mine[msg.arbitration_id].append((msg, tick))
+            q = mine[msg.arbitration_id]
+            if len(q) == self.MAX_LAG:
+                self.dropped[side] += 1
+                self._unmatched(side, *q[0])
+            q.append((msg, tick))
 
     def _compare(self, rec: can.Message, rep: can.Message, tick: int) -> None:
         r = self.report
@@ -127,16 +135,20 @@ class _Comparator:
             return Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
         return Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
 
+    def _unmatched(self, side: str, msg: can.Message, tick: int) -> None:
+        if self.report.first_difference is None:
+            there = "present" if side == "recorded" else "missing"
+            here = "missing" if side == "recorded" else "present"
+            self.report.first_difference = Difference(tick, self._name(msg.arbitration_id), "frame", there, here)
+
     def finish(self) -> None:
-        self.report.unmatched_recorded = sum(len(q) for q in self.recorded.values())
-        self.report.unmatched_replayed = sum(len(q) for q in self.replayed.values())
+        r = self.report
+        r.unmatched_recorded = self.dropped["recorded"] + sum(len(q) for q in self.recorded.values())
+        r.unmatched_replayed = self.dropped["replayed"] + sum(len(q) for q in self.replayed.values())
         for side, queues in (("recorded", self.recorded), ("replayed", self.replayed)):
             for q in queues.values():
-                if q and self.report.first_difference is None:
-                    msg, tick = q[0]
-                    self.report.first_difference = Difference(tick, self._name(msg.arbitration_id), "frame",
-                                                              "present" if side == "recorded" else "missing",
-                                                              "missing" if side == "recorded" else "present")
+                if q:
+                    self._unmatched(side, *q[0])
 
 
 def runtime_frame_ids(protocol: Protocol) -> set[int]:
