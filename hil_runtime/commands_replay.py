@@ -4,19 +4,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import yaml
-
-
-def _overrides(pairs: list[str]) -> dict:
-    """--set KEY=VALUE (VALUE as YAML: 3, 0.5, true, [1, 2]) -> controller keys."""
-    out = {}
-    for pair in pairs or []:
-        key, sep, value = pair.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--set {pair}: expected KEY=VALUE (a key of the controller file)")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
 
 def cmd_replay(args) -> int:
     from .commands import removes_empty_run_dir     # a run folder left empty by an error is removed
@@ -27,6 +14,7 @@ def _replay(args) -> int:
     from .commands import UsageError, _out_dir, _rerun_spec
     from .config.scenario import load_scenario
     from .control.factory import check_controller
+    from .control.show import parse_sets
     from .replay import format_report, replay, scenario_of_log
     from .runtime.app import write_run_files
     log = Path(args.log)
@@ -39,7 +27,7 @@ def _replay(args) -> int:
                          "give --scenario NAME")
     sc = load_scenario(name)
     controller = args.controller or found_ctrl or sc.controller
-    overrides = _overrides(args.set)
+    overrides = parse_sets(args.set)
     check_controller(controller, sc.kind, sc.controller_overrides, source=sc.source)
     out = _out_dir(args, f"replay_{sc.name}_{controller}")
     recorder = None

@@ -124,6 +124,8 @@ class _Comparator:
         return spec.name if spec else f"0x{arb_id:X}"
 
     def _first_signal(self, name: str, rec: can.Message, rep: can.Message, tick: int) -> Difference:
+        """The first payload signal (then counter, CRC) that differs; the bytes if none decodes apart."""
+        as_bytes = Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
         try:
             a = self.protocol.db.decode_message(rec.arbitration_id, rec.data, decode_choices=False)
             b = self.protocol.db.decode_message(rep.arbitration_id, rep.data, decode_choices=False)
@@ -131,9 +133,9 @@ class _Comparator:
             for sig in [*payload, *(s for s in a if s not in payload)]:   # values first, then counter and CRC
                 if a[sig] != b.get(sig):
                     return Difference(tick, name, sig, a[sig], b.get(sig))
-        except (DecodeError, KeyError, ValueError):     # undecodable bytes: report the bytes
-            return Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
-        return Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
+        except (DecodeError, KeyError, ValueError):     # undecodable bytes
+            return as_bytes
+        return as_bytes
 
     def _unmatched(self, side: str, msg: can.Message, tick: int) -> None:
         if self.report.first_difference is None:

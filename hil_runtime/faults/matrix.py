@@ -195,14 +195,11 @@ def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs
     progress(f"hil faults: {len(rows)} runs of {sc.name} with {fs.controller} ({fs.source}), "
              f"{jobs} at a time; folder {out}")
     plan = [(row, _with_window(row.faults, fs), row.controller or fs.controller) for row in rows]
-    done: dict[int, tuple] = {}
-
-    def finished(i: int, res, wall_s: float) -> None:
-        done[i] = (res, wall_s)
-        progress(f"  [{len(done)}/{len(rows)}] {plan[i][0].name}: done in {wall_s:.1f} s")
-
-    run_lockstep_many([(replace(sc, faults=faults), ctrl, out / f"{i:02d}_{_slug(row.name)}")
-                       for i, (row, faults, ctrl) in enumerate(plan)], jobs, done=finished)
+    finished = iter(range(1, len(rows) + 1))
+    done = run_lockstep_many([(replace(sc, faults=faults), ctrl, out / f"{i:02d}_{_slug(row.name)}")
+                              for i, (row, faults, ctrl) in enumerate(plan)], jobs,
+                             done=lambda i, res, wall_s: progress(f"  [{next(finished)}/{len(rows)}] "
+                                                                  f"{plan[i][0].name}: done in {wall_s:.1f} s"))
     clean_i = next((i for i, (_, faults, ctrl) in enumerate(plan) if not faults and ctrl == fs.controller), None)
     clean = sent_requests(done[clean_i][0].files["bus_log"], protocol) if clean_i is not None else None
     results = []
