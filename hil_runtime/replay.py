@@ -1,7 +1,7 @@
 """Replay a recorded bus log through the runtime: regression by replaying logs (openpilot's process_replay).
 
 The log is read lazily with ``can.LogReader`` (any python-can format: .log, .asc, .blf, .trc, .mf4, ...).
-The vehicle side's frames (every message the DBC does not list ``HIL_RUNTIME`` as sender of) go to a
+The vehicle side's frames (every message the interface map does not list as sent by the runtime) go to a
 lockstep runtime node in log order; it runs tick k when SIM_TICK k comes, as in the recorded run. A
 log without SIM_TICK frames (a test drive, a real-time run) gets ticks at the recorded timestamps:
 tick k at t0 + k tick_s, with every frame up to that time. The node's requests go out on a private
@@ -22,11 +22,10 @@ import can
 from cantools.database.errors import DecodeError
 
 from .canio.buslog import BusLog
-from .canio.protocol import Protocol
+from .interface import Interface, load_interface
 from .config.scenario import Scenario
 from .runtime.build import build_runtime
 
-RUNTIME_NODE = "HIL_RUNTIME"           # the DBC node name of the runtime
 _channels = itertools.count()
 
 
@@ -87,8 +86,8 @@ class _Comparator:
     bound); older ones count as unmatched."""
     MAX_LAG = 1000
 
-    def __init__(self, protocol: Protocol, report: ReplayReport):
-        self.protocol, self.report = protocol, report
+    def __init__(self, iface: Interface, report: ReplayReport):
+        self.iface, self.protocol, self.report = iface, iface.protocol, report
         self.recorded: dict[int, deque] = defaultdict(lambda: deque(maxlen=self.MAX_LAG))
         self.replayed: dict[int, deque] = defaultdict(lambda: deque(maxlen=self.MAX_LAG))
         self.dropped = {"recorded": 0, "replayed": 0}
@@ -129,7 +128,8 @@ class _Comparator:
         try:
             a = self.protocol.db.decode_message(rec.arbitration_id, rec.data, decode_choices=False)
             b = self.protocol.db.decode_message(rep.arbitration_id, rep.data, decode_choices=False)
-            payload = [s.name for s in self.protocol[name].payload_signals] if name in self.protocol.by_name else []
+            mb = self.iface.messages.get(name)
+            payload = [s.name for s in mb.payload_signals] if mb else []
             for sig in [*payload, *(s for s in a if s not in payload)]:   # values first, then counter and CRC
                 if a[sig] != b.get(sig):
                     return Difference(tick, name, sig, a[sig], b.get(sig))
@@ -153,13 +153,13 @@ class _Comparator:
                     self._unmatched(side, *q[0])
 
 
-def runtime_frame_ids(protocol: Protocol) -> set[int]:
+def runtime_frame_ids(iface: Interface) -> set[int]:
     """Arbitration IDs of the messages the runtime sends (its requests, status, acknowledgements)."""
-    return {m.frame_id for m in protocol.sent_by(RUNTIME_NODE)}
+    return {m.frame_id for m in iface.sent_by_runtime()}
 
 
 def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, recorder=None,
-           controller_overrides: dict | None = None, protocol: Protocol | None = None,
+           controller_overrides: dict | None = None, iface: Interface | None = None,
            duration_s: float | None = None, progress=None) -> tuple[ReplayReport, object]:
     """Replay ``log`` through ``controller`` on scenario ``sc``; (report, runtime node). The node's
     bus log (``out_dir/bus.log``: what it received and sent) and traces are written by the caller
@@ -167,11 +167,13 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
     log = Path(log)
     if not log.exists():
         raise FileNotFoundError(f"bus log {log}: no such file")
-    protocol = protocol or Protocol.load()
+    iface = iface or load_interface()
+    if iface.tick is None:
+        raise ValueError(f"{iface.source}: replay runs the runtime in lockstep and needs the map's lockstep: section")
     report = ReplayReport(log=str(log))
-    cmp = _Comparator(protocol, report)
-    rt_ids = runtime_frame_ids(protocol)
-    tick_id = protocol["SIM_TICK"].frame_id
+    cmp = _Comparator(iface, report)
+    rt_ids = runtime_frame_ids(iface)
+    tick_id = iface.tick.frame_id
     channel = f"hil-replay-{next(_channels)}-{id(report)}"
     out_dir.mkdir(parents=True, exist_ok=True)
     t_wall = time.perf_counter()
@@ -179,7 +181,7 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
             can.Bus(interface="virtual", channel=channel) as capture:
         buslog = BusLog(out_dir / "bus.log")
         try:
-            node = build_runtime(sc, controller, bus=node_bus, protocol=protocol, lockstep=True, buslog=buslog,
+            node = build_runtime(sc, controller, bus=node_bus, iface=iface, lockstep=True, buslog=buslog,
                                  recorder=recorder, controller_overrides=controller_overrides)
             report.build_s = time.perf_counter() - t_wall
             tick = -1
@@ -205,7 +207,9 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
 
             def sim_tick() -> None:           # a log without lockstep ticks: tick k at t0 + k tick_s
                 k = tick + 1
-                feed(node.codec.encode("SIM_TICK", {"TickIndex": k, "SimTime": k * sc.tick_s}))
+                name = iface.tick.name
+                feed(node.codec.encode(name, iface.encode_values(name, {"tick_index": k, "sim_time": k * sc.tick_s},
+                                                                 saturate=True)))
 
             frames = iter(can.LogReader(str(log)))
             head = list(itertools.islice(frames, 2000))      # does the log carry the lockstep ticks?

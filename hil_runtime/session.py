@@ -18,7 +18,7 @@ from pathlib import Path
 import can
 
 from .canio.buslog import BusLog
-from .canio.protocol import Protocol
+from .interface import load_interface
 from .config.scenario import Scenario
 from .metrics import traction_metrics
 from .nodeio import RunEnd, exit_code, run_loop
@@ -43,16 +43,20 @@ class RunResult:
 
 def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "off",
                  controller_overrides: dict | None = None, bus_log_name: str = "bus.log",
-                 progress=None, keep_node: bool = False, pace_s: float | None = None) -> RunResult:
+                 progress=None, keep_node: bool = False, pace_s: float | None = None,
+                 interface: str | None = None, dbc: str | None = None) -> RunResult:
     """Run ``sc`` with ``controller`` for its duration; returns traces and the summary.
+
+    ``interface``/``dbc``: the interface map (a path or a name under configs/interfaces/) and its DBC
+    (default: the map's own); both nodes speak it.
 
     ``pace_s``: hold each tick to this wall period (e.g. 0.01: lockstep paced at 100 Hz, as a
     real-time run would be; results are the same, only the timing figures change)."""
     from sim_ecu.build import build_sim  # composition point: the runtime never imports sim_ecu
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    protocol = Protocol.load()
     vehicle = scenario_vehicle(sc)
+    iface = load_interface(interface, dbc, wheel_radius_m=vehicle.wheel.radius_m)
     track = scenario_track(sc, vehicle)
     channel = f"hil-demo-{next(_channels)}-{id(sc)}"
     files = {"bus_log": out_dir / bus_log_name}
@@ -71,10 +75,10 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     try:
         with can.Bus(interface="virtual", channel=channel) as sim_bus, \
                 can.Bus(interface="virtual", channel=channel) as rt_bus:
-            runtime = build_runtime(sc, controller, bus=rt_bus, protocol=protocol, lockstep=True, buslog=buslog,
+            runtime = build_runtime(sc, controller, bus=rt_bus, iface=iface, lockstep=True, buslog=buslog,
                                     recorder=recorder_rt, vehicle=vehicle, track=track,
                                     controller_overrides=controller_overrides)
-            sim = build_sim(sc, bus=sim_bus, protocol=protocol, lockstep=True, recorder=recorder_sim,
+            sim = build_sim(sc, bus=sim_bus, iface=iface, lockstep=True, recorder=recorder_sim,
                             vehicle=vehicle, track=track)
             build_s = time.perf_counter() - wall0        # compiling is not part of the loop's speed
             t_next = time.perf_counter()

@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 from hil_runtime.canio.bus import BusConfig, describe_bus
-from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import Scenario
+from hil_runtime.interface import Interface
 from hil_runtime.nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
 from hil_runtime.timing import RealtimeClock, Scheduler
 
@@ -28,13 +28,15 @@ class RuntimeMissing(TimeoutError):
 
 def wait_for_runtime(sim: SimEcu, timeout_s: float, end: RunEnd | None = None) -> bool:
     """Lockstep handshake: wait for the runtime's ready acknowledgement (not logged)."""
-    ack = sim.protocol["RUNTIME_ACK"].frame_id
+    ack = sim.iface.ack
+    index = next(b for b in ack.bindings if b.logical == "tick_index")
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if end is not None:
             end.check()
         m = sim.bus.recv(0.1)
-        if m is not None and m.arbitration_id == ack and sim.codec.decode(m)[1]["TickIndex"] == READY_TICK:
+        if m is not None and m.arbitration_id == ack.frame_id and \
+                round(index.to_runtime(sim.codec.decode(m)[1][index.signal])) == READY_TICK:
             # drain the other ready frames so they are not taken for acknowledgements
             while (m := sim.bus.recv(0.05)) is not None:
                 pass
@@ -44,14 +46,13 @@ def wait_for_runtime(sim: SimEcu, timeout_s: float, end: RunEnd | None = None) -
 
 def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
              duration_s: float | None = None, wait_s: float = 60.0, recorder=None,
-             bus_log_name: str = "bus.log") -> dict:
-    protocol = Protocol.load()
+             bus_log_name: str = "bus.log", iface: Interface | None = None) -> dict:
     duration = duration_s or sc.duration_s
     n_ticks = int(round(duration / sc.tick_s))
     end = RunEnd()
     sched = None
     with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder) as (bus, buslog):
-        sim = build_sim(sc, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog, recorder=recorder)
+        sim = build_sim(sc, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog, recorder=recorder)
         bus_name = describe_bus(bus)
         print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s",
               flush=True)

@@ -1,8 +1,8 @@
 """Compose the simulated vehicle ECU from a scenario."""
 from __future__ import annotations
 
-from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.loader import from_dict
+from hil_runtime.interface import Interface, load_interface
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.scenario_parts import powertrain_delay_s, scenario_track, scenario_vehicle
@@ -13,25 +13,25 @@ from .plant.vehicle_plant import VehiclePlant
 from .sensors import SensorConfig, Sensors
 
 
-def build_sim(sc: Scenario, *, bus=None, protocol: Protocol | None = None, lockstep=True, buslog=None,
+def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockstep=True, buslog=None,
               recorder=None, vehicle=None, track=None) -> SimEcu:
-    protocol = protocol or Protocol.load()
+    vehicle = vehicle or scenario_vehicle(sc)
+    iface = iface or load_interface(wheel_radius_m=vehicle.wheel.radius_m)
     if sc.faults and bus is not None:
         from hil_runtime.faults.inject import FaultyBus, parse_faults, sim_side
-        faults = sim_side(parse_faults(list(sc.faults), sc.source))
+        faults = sim_side(parse_faults(list(sc.faults), sc.source, iface=iface))
         if faults:
-            bus = FaultyBus(bus, protocol, faults)
-    vehicle = vehicle or scenario_vehicle(sc)
+            bus = FaultyBus(bus, iface, faults)
     track = track or scenario_track(sc, vehicle)
     path = track.path
     driver_cfg = DriverConfig.from_vehicle(vehicle)
     driver_cfg = from_dict(DriverConfig, {**_config_dict(driver_cfg), **sc.driver}, source=sc.source, path="driver")
-    sensors = Sensors(protocol, sensor_config(sc), gps_origin_deg=sc.gps_origin_deg)
+    sensors = Sensors(sensor_config(sc), gps_origin_deg=sc.gps_origin_deg)
     x0, y0, yaw0 = path.pose_at(sc.start_s_m)
     plant = VehiclePlant(vehicle, speed0_mps=sc.initial_speed_mps, x0_m=float(x0), y0_m=float(y0),
                          yaw0_rad=float(yaw0), friction=WheelFriction(FrictionMap(list(sc.friction.segments)), path),
                          pure_delay_s=powertrain_delay_s(sc, vehicle))
-    return SimEcu(protocol, bus, sc, vehicle, track, Driver(driver_cfg, path), plant, sensors,
+    return SimEcu(iface, bus, sc, vehicle, track, Driver(driver_cfg, path), plant, sensors,
                   lockstep=lockstep, buslog=buslog, recorder=recorder)
 
 

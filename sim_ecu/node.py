@@ -1,12 +1,13 @@
-"""The simulated vehicle ECU: a CAN node that only talks through the DBC frames.
+"""The simulated vehicle ECU: a CAN node that only talks through the frames of an interface map.
 
+It speaks the vehicle's side of the map: it sends the runtime's inputs and receives its outputs.
 Each base tick k (t_k = k * tick):
 1. the driver model acts on the true state at t_k;
-2. the sensor frames due at t_k (DBC cycle times) are sent, then, in lockstep, SIM_TICK(k);
-3. lockstep: it reads frames until RUNTIME_ACK(k) arrives (a lost or late acknowledgement is
+2. the input frames due at t_k (their cycle times) are sent, then, in lockstep, the tick frame k;
+3. lockstep: it reads frames until the acknowledgement of k arrives (a lost or late one is
    reported with its tick index); real time: it takes whatever requests have arrived;
-4. the motor follows MOTOR_TORQUE_REQUEST and the brakes BRAKE_PRESSURE_REQUEST; when a
-   request frame is missing or invalid longer than its timeout the ECU follows the driver's
+4. the motor follows the torque request and the brakes the pressure request; when a request
+   frame is missing or invalid longer than its timeout the ECU follows the driver's
    demand instead (as a vehicle gateway would), says so and counts it;
 5. the plant integrates to t_{k+1}. In real time a tick the scheduler skipped (overrun) is still
    integrated, with the requests held, before the next one: simulated time equals wall time.
@@ -24,23 +25,20 @@ import can
 import numpy as np
 
 from hil_runtime.canio.buslog import BusLog
-from hil_runtime.canio.codec import Codec
 from hil_runtime.canio.monitor import E2EWindow, ReceiveMonitor
-from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.config.vehicle import VehicleParams
+from hil_runtime.interface import Interface
 from hil_runtime.nodeio import READY_TICK
 from hil_runtime.nodeio.trace import Trace
 from hil_runtime.preview.friction import FrictionMap
 
 from .driver import Driver, DriverObservation
 from .plant.vehicle_plant import VehiclePlant
-from .sensors import Sensors
+from .sensors import SENSOR_INPUTS, Sensors
 
 log = logging.getLogger("sim_ecu")
-
-SENSOR_FRAMES = ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_ACCEL", "IMU_RATES", "OPTICAL_SENSOR",
-                 "GPS_LATITUDE", "GPS_LONGITUDE", "GPS_VELOCITY")
+V2X_INPUTS = ("v2x_patch_id", "v2x_start", "v2x_length", "v2x_mu")
 
 
 @dataclass
@@ -72,12 +70,13 @@ class WheelFriction:
 
 
 class SimEcu:
-    def __init__(self, protocol: Protocol, bus: can.BusABC | None, scenario: Scenario, vehicle: VehicleParams,
+    def __init__(self, iface: Interface, bus: can.BusABC | None, scenario: Scenario, vehicle: VehicleParams,
                  track, driver: Driver, plant: VehiclePlant, sensors: Sensors, *, lockstep: bool = True,
                  buslog: BusLog | None = None, recorder=None):
-        self.protocol = protocol
+        self.iface = iface
+        self.protocol = iface.protocol
         self.bus = bus
-        self.codec = Codec(protocol)
+        self.codec = iface.codec()
         self.scenario = scenario
         self.vehicle = vehicle
         self.track = track
@@ -89,13 +88,20 @@ class SimEcu:
         self.recorder = recorder
         self.tick_s = scenario.tick_s
         # the vehicle follows a request from its first good frame on (a gateway, not a safety ECU)
-        self.monitor = ReceiveMonitor(protocol, node="SIM_ECU", window=E2EWindow(min_ok_init=1, min_ok_invalid=1),
-                                      expected=["MOTOR_TORQUE_REQUEST", "BRAKE_PRESSURE_REQUEST", "RUNTIME_STATUS"])
-        self.periods = {m.name: max(1, round(m.cycle_time_s / self.tick_s))
-                        for m in protocol.messages if "SIM_ECU" in m.senders and m.cycle_time_s}
+        self.monitor = ReceiveMonitor(self.protocol, iface.rx_rules("vehicle"),
+                                      window=E2EWindow(min_ok_init=1, min_ok_invalid=1))
+        if lockstep and iface.tick is None:
+            raise ValueError(f"{iface.source}: no lockstep: section (tick and ack messages); "
+                             "lockstep runs need one, real-time runs do not")
+        inputs = [m for m in iface.messages.values() if m.role == "input"]
+        # cyclic input frames: (name, period in ticks, the logical inputs they carry)
+        self._cyclic = [(m.name, max(1, round(m.cycle_s / self.tick_s)), tuple(b.logical for b in m.bindings))
+                        for m in inputs if m.cycle_s]
+        self._v2x = next((m.name for m in inputs if not m.cycle_s and any(b.logical in V2X_INPUTS
+                                                                           for b in m.bindings)), None)
         self.counters = SimCounters()
         self.trace = Trace()
-        self._own_ids = {m.frame_id for m in protocol.messages if set(m.senders) & {"SIM_ECU", "V2X_GW"}}
+        self._own_ids = {m.frame_id for m in iface.sent_by_vehicle()}
         self._patches = sorted(scenario.v2x_patches, key=lambda p: p.t_s)
         self._fallback = {"torque": False, "brake": False}
         self._cmd = None
@@ -103,7 +109,6 @@ class SimEcu:
         self._last_k: int | None = None
         self._on_tick = getattr(bus, "on_tick", None)    # a fault-injecting bus wants the tick time
         self.ack_timeout_s = scenario.lockstep_ack_timeout_s
-        self.last_status: dict = {}
 
     # ------------------------------------------------------------------ one tick
     def begin_tick(self, k: int) -> None:
@@ -121,26 +126,41 @@ class SimEcu:
         truth = self.plant.truth
         obs = DriverObservation(truth.x_m, truth.y_m, truth.yaw_rad, truth.speed_mps, truth.yaw_rate_rad_s)
         self._cmd = cmd = self.driver.step(t, self.tick_s, obs)
-        for name in SENSOR_FRAMES:
-            if k % self.periods[name] == 0:
-                self.send(name, self.sensors.frame_values(name, truth), t)
-        if k % self.periods["DRIVER_DEMAND"] == 0:
-            self.send("DRIVER_DEMAND", {"DriverTorqueRequest": round(cmd.motor_torque_Nm, 1),
-                                        "BrakePedal": round(cmd.brake_pedal_pct, 1),
-                                        "SteeringWheelAngle": max(-900.0, min(900.0, cmd.steering_wheel_angle_deg))}, t)
-        if k % self.periods["MOTOR_STATUS"] == 0:
-            self.send("MOTOR_STATUS", {"FallbackActive": int(self._fallback["torque"]),
-                                       "MotorTorqueActual": max(-400.0, min(400.0, truth.motor_torque_Nm)),
-                                       "MotorSpeed": max(-15000.0, min(15000.0, truth.motor_speed_rpm))}, t)
-        if k % self.periods["BRAKE_STATUS"] == 0:
-            self.send("BRAKE_STATUS", {"FallbackActive": int(self._fallback["brake"]),
-                                       "MasterCylinderPressure": max(0.0, min(250.0, truth.brake_pressure_bar))}, t)
+        for name, period, logicals in self._cyclic:
+            if k % period == 0:
+                values = {n: self._input_value(n, truth, cmd) for n in logicals}
+                self.send(name, self.iface.encode_values(name, values, saturate=True), t)
         while self._patches and self._patches[0].t_s <= t + 1e-9:
             p = self._patches.pop(0)
-            self.send("V2X_FRICTION_PATCH", {"PatchId": p.patch_id, "StartDistance": p.start_m,
-                                             "PatchLength": p.length_m, "Mu": p.mu}, t)
+            if self._v2x is not None:
+                values = {"v2x_patch_id": p.patch_id, "v2x_start": p.start_m, "v2x_length": p.length_m, "v2x_mu": p.mu}
+                self.send(self._v2x, self.iface.encode_values(self._v2x, values), t)
         if self.lockstep:
-            self.send("SIM_TICK", {"TickIndex": k, "SimTime": round(t, 6)}, t)
+            tick = self.iface.tick.name
+            self.send(tick, self.iface.encode_values(tick, {"tick_index": k, "sim_time": round(t, 6)},
+                                                     saturate=True), t)
+
+    def _input_value(self, name: str, truth, cmd) -> float:
+        """One logical input as the vehicle measures it (runtime units)."""
+        if name in SENSOR_INPUTS:
+            return self.sensors.value(name, truth)
+        if name == "driver_torque":
+            return cmd.motor_torque_Nm
+        if name == "brake_pedal":
+            return cmd.brake_pedal_pct
+        if name == "steering_wheel_angle":
+            return cmd.steering_wheel_angle_deg
+        if name == "motor_torque":
+            return truth.motor_torque_Nm
+        if name == "motor_speed":
+            return truth.motor_speed_rpm
+        if name == "brake_pressure":
+            return truth.brake_pressure_bar
+        if name == "motor_fallback":
+            return int(self._fallback["torque"])
+        if name == "brake_fallback":
+            return int(self._fallback["brake"])
+        raise KeyError(f"{self.iface.source}: the simulated vehicle cannot send {name} cyclically")
 
     def end_tick(self, k: int, frames: list[can.Message] | None = None) -> None:
         """Collect the runtime's requests for tick k (lockstep: until RUNTIME_ACK(k)), apply, integrate."""
@@ -157,9 +177,9 @@ class SimEcu:
                 self._receive(m, t, k)
         self.monitor.update(t)
         cmd = self._cmd
-        torque = self._choose("torque", "MOTOR_TORQUE_REQUEST", "TorqueRequest", cmd.motor_torque_Nm, t)
+        torque = self._choose("torque", "torque_request", cmd.motor_torque_Nm, t)
         driver_brake = cmd.brake_pedal_pct * self.vehicle.brakes.max_pressure_bar / 100.0
-        brake = self._choose("brake", "BRAKE_PRESSURE_REQUEST", "PressureRequest", driver_brake, t)
+        brake = self._choose("brake", "brake_request", driver_brake, t)
         self._record(k, t, cmd, torque, brake)
         self._applied = (torque, brake, cmd.road_wheel_angle_rad)
         self.plant.advance(self.tick_s, torque, brake, cmd.road_wheel_angle_rad)
@@ -175,7 +195,9 @@ class SimEcu:
             self._last_k = n_ticks - 1
 
     def _await_ack(self, k: int, t: float) -> None:
-        ack_id = self.protocol["RUNTIME_ACK"].frame_id
+        ack = self.iface.ack
+        ack_id = ack.frame_id
+        index = next(b for b in ack.bindings if b.logical == "tick_index")
         deadline = time.monotonic() + self.ack_timeout_s
         while True:
             remaining = deadline - time.monotonic()
@@ -191,7 +213,7 @@ class SimEcu:
                 continue
             if m.arbitration_id == ack_id:
                 self._log(m, t, rx=True)
-                acked = int(self.codec.decode(m)[1]["TickIndex"])
+                acked = int(round(index.to_runtime(self.codec.decode(m)[1][index.signal])))
                 if acked == k:
                     return
                 if acked == READY_TICK:   # the runtime's start-up "ready" frame, still in flight
@@ -205,13 +227,13 @@ class SimEcu:
         if m.arbitration_id in self._own_ids:
             return   # our own frames echoed back (udp_multicast loops them back)
         self._log(m, t, rx=True)
-        frame = self.monitor.process(m, t)
-        if frame is not None and frame.name == "RUNTIME_STATUS":
-            self.last_status = frame.values
+        self.monitor.process(m, t)
 
-    def _choose(self, key: str, msg: str, signal: str, driver_value: float, t: float) -> float:
-        h = self.monitor.health[msg]
-        fallback = not h.valid
+    def _choose(self, key: str, logical: str, driver_value: float, t: float) -> float:
+        b = self.iface.outputs.get(logical)
+        h = self.monitor.health[b.message] if b is not None else None
+        msg = b.message if b is not None else f"{logical} (not mapped)"
+        fallback = h is None or not h.valid
         if fallback != self._fallback[key]:
             self._fallback[key] = fallback
             if fallback:
@@ -227,7 +249,7 @@ class SimEcu:
         if fallback:
             self.counters.fallback_ticks[key] += 1
             return driver_value
-        return h.values[signal]
+        return b.to_runtime(h.values[b.signal])
 
     # ------------------------------------------------------------------ I/O
     def send(self, name: str, values: dict, t: float) -> None:

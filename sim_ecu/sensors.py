@@ -1,9 +1,9 @@
-"""Sensor models of the simulated vehicle: plant truth -> physical values of the DBC frames.
+"""Sensor models of the simulated vehicle: plant truth -> logical sensor inputs (runtime units).
 
-Gaussian noise (standard deviation) and a constant bias per quantity, from a seeded
-generator so runs are reproducible; quantisation is the DBC's own (the encoder rounds to the
-signal resolution); values are saturated to the DBC range as a real sensor would. GPS is
-latitude/longitude around a configured origin (equirectangular projection).
+Gaussian noise (standard deviation) and a constant bias per quantity (in the units of
+``SensorNoise``), from a seeded generator so runs are reproducible; quantisation is the DBC's
+own (the encoder rounds to the signal resolution) and the node saturates values to the DBC
+range as a real sensor would. GPS is latitude/longitude around a configured origin (equirectangular projection).
 """
 from __future__ import annotations
 
@@ -12,13 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.scenario import GPS_ORIGIN_DEG
 from hil_runtime.models.constants import G_MPS2
 from hil_runtime.models.geo import local_to_latlon
 
 from .plant.vehicle_plant import PlantTruth
-
 
 
 @dataclass(frozen=True)
@@ -44,53 +42,59 @@ class SensorConfig:
 
 
 class Sensors:
-    def __init__(self, protocol: Protocol, config: SensorConfig | None = None,
-                 gps_origin_deg: tuple[float, float] = GPS_ORIGIN_DEG):
+    def __init__(self, config: SensorConfig | None = None, gps_origin_deg: tuple[float, float] = GPS_ORIGIN_DEG):
         self.config = config or SensorConfig()
         self.gps_origin_deg = gps_origin_deg      # (lat, lon) [deg]: the scenario's local frame
         self.rng = np.random.default_rng(self.config.seed)
-        self._limits = {m.name: {s.name: (s.minimum, s.maximum) for s in m.payload_signals}
-                        for m in protocol.messages}
 
     def _n(self, key: str) -> float:
         sd = getattr(self.config.noise, key)
         b = getattr(self.config.bias, key)
         return b + (float(self.rng.normal(0.0, sd)) if sd > 0 else 0.0)
 
-    def _sat(self, msg: str, values: dict) -> dict:
-        lim = self._limits[msg]
-        return {k: min(max(v, lim[k][0]), lim[k][1]) if k in lim and lim[k][0] is not None else v
-                for k, v in values.items()}
-
-    def frame_values(self, name: str, truth: PlantTruth, motor_status: dict | None = None) -> dict:
-        """Physical values of sensor message ``name`` for this truth."""
-        w = truth.wheel_speed_rad_s
+    def value(self, name: str, truth: PlantTruth) -> float:
+        """Logical sensor input ``name`` (interface catalogue, runtime units) for this truth, with noise."""
         n = self._n
-        if name == "WHEEL_SPEEDS_FRONT":
-            v = {"WheelSpeedFL": w[0] + n("wheel_speed_rad_s"), "WheelSpeedFR": w[1] + n("wheel_speed_rad_s")}
-        elif name == "WHEEL_SPEEDS_REAR":
-            v = {"WheelSpeedRL": w[2] + n("wheel_speed_rad_s"), "WheelSpeedRR": w[3] + n("wheel_speed_rad_s")}
-        elif name == "IMU_ACCEL":
-            v = {"AccelX": truth.ax_mps2 + n("accel_mps2"), "AccelY": truth.ay_mps2 + n("accel_mps2"),
-                 "AccelZ": G_MPS2 + n("accel_mps2")}
-        elif name == "IMU_RATES":
-            v = {"YawRate": math.degrees(truth.yaw_rate_rad_s) + n("rate_deg_s"),
-                 "RollRate": n("rate_deg_s"), "PitchRate": n("rate_deg_s")}
-        elif name == "OPTICAL_SENSOR":
-            v = {"VelocityX": truth.vx_mps + n("optical_velocity_mps"),
-                 "VelocityY": truth.vy_mps + n("optical_velocity_mps"),
-                 "SideslipAngle": math.degrees(truth.sideslip_rad) + n("sideslip_deg")}
-        elif name in ("GPS_LATITUDE", "GPS_LONGITUDE"):
-            c = self.config
+        w = truth.wheel_speed_rad_s
+        wheel = _WHEEL_INDEX.get(name)
+        if wheel is not None:
+            return w[wheel] + n("wheel_speed_rad_s")
+        if name == "accel_x":
+            return truth.ax_mps2 + n("accel_mps2")
+        if name == "accel_y":
+            return truth.ay_mps2 + n("accel_mps2")
+        if name == "accel_z":
+            return G_MPS2 + n("accel_mps2")
+        if name == "yaw_rate":
+            return truth.yaw_rate_rad_s + math.radians(n("rate_deg_s"))
+        if name in ("roll_rate", "pitch_rate"):
+            return math.radians(n("rate_deg_s"))
+        if name == "optical_vx":
+            return truth.vx_mps + n("optical_velocity_mps")
+        if name == "optical_vy":
+            return truth.vy_mps + n("optical_velocity_mps")
+        if name == "optical_sideslip":
+            return truth.sideslip_rad + math.radians(n("sideslip_deg"))
+        if name in ("gps_latitude", "gps_longitude"):
             lat, lon = local_to_latlon(truth.x_m + n("gps_position_m"), truth.y_m + n("gps_position_m"),
                                        *self.gps_origin_deg)
-            v = ({"Latitude": lat, "FixType": c.gps_fix_type, "Satellites": c.gps_satellites}
-                 if name == "GPS_LATITUDE" else {"Longitude": lon})
-        elif name == "GPS_VELOCITY":
+            return lat if name == "gps_latitude" else lon
+        if name == "gps_fix":
+            return self.config.gps_fix_type
+        if name == "gps_satellites":
+            return self.config.gps_satellites
+        if name == "gps_speed":
+            return max(0.0, truth.speed_mps + n("gps_speed_mps"))
+        if name == "gps_heading":
             course = math.degrees(truth.yaw_rad + truth.sideslip_rad) + n("gps_heading_deg")
-            heading = (90.0 - course) % 360.0   # ISO yaw (CCW from east) -> compass heading
-            v = {"SpeedOverGround": max(0.0, truth.speed_mps + n("gps_speed_mps")), "Heading": min(heading, 359.99),
-                 "HDOP": 0.8}
-        else:
-            raise KeyError(f"no sensor model for message {name}")
-        return self._sat(name, v)
+            return min((90.0 - course) % 360.0, 359.99)   # ISO yaw (CCW from east) -> compass heading
+        if name == "gps_hdop":
+            return 0.8
+        raise KeyError(f"no sensor model for input {name}")
+
+
+_WHEEL_INDEX = {"wheel_speed_fl": 0, "wheel_speed_fr": 1, "wheel_speed_rl": 2, "wheel_speed_rr": 3}
+SENSOR_INPUTS = frozenset(_WHEEL_INDEX) | {"accel_x", "accel_y", "accel_z", "yaw_rate", "roll_rate", "pitch_rate",
+                                          "optical_vx", "optical_vy", "optical_sideslip", "gps_latitude",
+                                          "gps_longitude", "gps_fix", "gps_satellites", "gps_speed", "gps_heading",
+                                          "gps_hdop"}

@@ -15,19 +15,18 @@ from pathlib import Path
 
 import can
 
-from hil_runtime.canio.codec import Codec
-from hil_runtime.canio.monitor import ReceiveMonitor
-from hil_runtime.canio.protocol import Protocol
+from hil_runtime.canio.monitor import ReceiveMonitor, RxRule
+from hil_runtime.interface import load_interface
 
 END_TICK = 0xFFFFFFFF
 EXPECTED = {"good": 20, "counter_errors": 1, "crc_errors": 1, "wrong_length": 1, "unknown_ids": 1}
 
 
 def stream_messages() -> list[can.Message]:
-    p = Protocol.load()
-    codec = Codec(p)
+    iface = load_interface()
+    codec = iface.codec()
     name = "WHEEL_SPEEDS_FRONT"
-    fid = p[name].frame_id
+    fid = iface.protocol[name].frame_id
     good = lambda k, c=None: codec.encode(name, {"WheelSpeedFL": 0.5 * k, "WheelSpeedFR": -0.25 * k}, counter=c)
     msgs = [good(k, k) for k in range(10)]                         # counters 0..9
     msgs.append(good(10, 14))                                      # jump 9 -> 14: WRONG_SEQUENCE
@@ -52,7 +51,8 @@ def send_stream(bus: can.BusABC, gap_s: float = 0.0005) -> int:
 
 
 def receive_stream(bus: can.BusABC, timeout_s: float = 10.0) -> dict:
-    mon = ReceiveMonitor(Protocol.load())
+    iface = load_interface()
+    mon = ReceiveMonitor(iface.protocol, {**iface.rx_rules("runtime"), "SIM_TICK": RxRule()})
     deadline = time.monotonic() + timeout_s
     validity = []
     t = 0.0

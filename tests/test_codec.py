@@ -3,16 +3,22 @@ import random
 
 import pytest
 
-from hil_runtime.canio.codec import Codec, EncodeError
+from hil_runtime.canio.codec import EncodeError
 from hil_runtime.canio.e2e import Profile2Crc, crc_cantools
-from hil_runtime.canio.protocol import Protocol, bus_load, format_report
+from hil_runtime.canio.protocol import bus_load, format_report
+from hil_runtime.interface import load_interface
 
-PROTOCOL = Protocol.load()
+IFACE = load_interface()            # the default map of dbc/hil_vehicle.dbc
+PROTOCOL = IFACE.protocol
+
+
+def payload(spec):
+    return IFACE.messages[spec.name].payload_signals
 
 
 def random_values(spec, rng):
     vals = {}
-    for s in spec.payload_signals:
+    for s in payload(spec):
         if s.choices:
             vals[s.name] = rng.choice(sorted(s.choices))
         else:
@@ -23,21 +29,21 @@ def random_values(spec, rng):
 @pytest.mark.parametrize("name", [m.name for m in PROTOCOL.messages])
 def test_every_message_round_trips_within_one_resolution_step(name):
     rng = random.Random(name)
-    codec = Codec(PROTOCOL)
+    codec = IFACE.codec()
     spec = PROTOCOL[name]
     cases = [random_values(spec, rng) for _ in range(50)]
-    cases.append({s.name: s.minimum for s in spec.payload_signals})
-    cases.append({s.name: s.maximum for s in spec.payload_signals})
+    cases.append({s.name: s.minimum for s in payload(spec)})
+    cases.append({s.name: s.maximum for s in payload(spec)})
     for values in cases:
         msg = codec.encode(name, values)
         assert msg.arbitration_id == spec.frame_id and msg.dlc == 8 and len(msg.data) == 8
         decoded = spec.message.decode(bytes(msg.data), decode_choices=False)
-        for s in spec.payload_signals:
+        for s in payload(spec):
             assert abs(decoded[s.name] - values[s.name]) <= s.scale * (1 + 1e-9), (name, s.name)
 
 
 def test_protected_frames_carry_counter_and_cantools_crc():
-    codec = Codec(PROTOCOL)
+    codec = IFACE.codec()
     spec = PROTOCOL["WHEEL_SPEEDS_FRONT"]
     for k in range(20):
         data = codec.encode_payload(spec.name, {"WheelSpeedFL": 1.0 * k, "WheelSpeedFR": 2.0})
@@ -46,13 +52,12 @@ def test_protected_frames_carry_counter_and_cantools_crc():
 
 
 def test_every_safety_relevant_frame_is_protected_with_a_unique_data_id():
-    protected = [m for m in PROTOCOL.messages if m.protected]
-    ids = [m.e2e_data_id for m in protected]
-    assert len(ids) == len(set(ids))
+    protected = [m for m in IFACE.messages.values() if m.protection.kind == "e2e_profile2"]
+    ids = [m.protection.data_id for m in protected]
+    assert len(ids) == len(set(ids)) and ids == [m.spec.e2e_data_id for m in protected]   # the DBC's E2EDataID
     for m in PROTOCOL.messages:
         if m.send_type != "LockstepOnly":
-            assert m.protected, m.name
-            assert {s.name for s in m.signals} >= {"CRC", "Counter"}
+            assert m.name in {p.name for p in protected}, m.name
 
 
 @pytest.mark.parametrize("signal,value,text", [
@@ -62,14 +67,14 @@ def test_every_safety_relevant_frame_is_protected_with_a_unique_data_id():
     ("WheelSpeedFR", "fast", "WHEEL_SPEEDS_FRONT.WheelSpeedFR: expected a number"),
 ])
 def test_bad_values_are_rejected_naming_message_and_signal(signal, value, text):
-    codec = Codec(PROTOCOL)
+    codec = IFACE.codec()
     values = {"WheelSpeedFL": 0.0, "WheelSpeedFR": 0.0, signal: value}
     with pytest.raises(EncodeError, match=text.replace("(", r"\(").replace(".", r"\.")):
         codec.encode("WHEEL_SPEEDS_FRONT", values)
 
 
 def test_missing_and_unknown_signals_are_rejected():
-    codec = Codec(PROTOCOL)
+    codec = IFACE.codec()
     with pytest.raises(EncodeError, match=r"MOTOR_TORQUE_REQUEST\.TorqueRequest: missing value"):
         codec.encode("MOTOR_TORQUE_REQUEST", {"TorqueRequestActive": 1})
     with pytest.raises(EncodeError, match=r"MOTOR_TORQUE_REQUEST\.Torque: no such signal"):
@@ -80,7 +85,7 @@ def test_missing_and_unknown_signals_are_rejected():
 
 def test_fast_crc_equals_cantools_on_every_byte_position_and_random_payloads():
     rng = random.Random(7)
-    for spec in [m for m in PROTOCOL.messages if m.protected]:
+    for spec in [m for m in PROTOCOL.messages if m.e2e_data_id is not None]:
         fast = Profile2Crc(spec.e2e_data_id)
         for pos in range(1, 8):
             for v in range(256):
@@ -116,7 +121,7 @@ def test_every_periodic_frame_has_a_cycle_time_and_units():
     for m in PROTOCOL.messages:
         if m.send_type in ("Cyclic", "LockstepOnly"):
             assert m.cycle_time_s and m.cycle_time_s > 0, m.name
-        for s in m.payload_signals:
+        for s in payload(m):
             if s.choices is None and s.length > 1 and s.name not in ("TickIndex", "Satellites", "PatchId",
                                                                      "OverrunCount", "FramesReceived", "HDOP", "Mu",
                                                                      "AckStatus"):

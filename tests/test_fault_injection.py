@@ -10,17 +10,17 @@ import can
 import pytest
 from cantools.autosar.end_to_end import check_profile2_crc
 
-from hil_runtime.canio.codec import Codec
 from hil_runtime.canio.e2e import crc_cantools
-from hil_runtime.canio.protocol import Protocol
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.control.base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
 from hil_runtime.faults.controller import FaultyController
 from hil_runtime.faults.inject import (DEFAULT_FOREIGN_IDS, FaultyBus, interface_down, parse_faults,
                                        runtime_side, sim_side)
+from hil_runtime.interface import load_interface
 
-P = Protocol.load()
+IFACE = load_interface()            # the default map of dbc/hil_vehicle.dbc
+P = IFACE.protocol
 WSF = P["WHEEL_SPEEDS_FRONT"]
 TICK = 0.01
 _chan = itertools.count()
@@ -33,10 +33,10 @@ def parse(*items):
 def run_stream(faults, n=400, name="WHEEL_SPEEDS_FRONT", extra_ticks=20):
     """Send frame k (WheelSpeedFL = 0.01 k) at t = k * TICK through a FaultyBus; return (received, bus)."""
     ch = f"faults-{next(_chan)}"
-    codec = Codec(P)
+    codec = IFACE.codec()
     with can.Bus(interface="virtual", channel=ch, preserve_timestamps=True) as tx, \
             can.Bus(interface="virtual", channel=ch) as rx:
-        fb = FaultyBus(tx, P, faults)
+        fb = FaultyBus(tx, IFACE, faults)
         for k in range(n + extra_ticks):
             t = k * TICK
             fb.on_tick(t)
@@ -214,10 +214,10 @@ def test_request_drop_on_frames_the_sim_receives():
     faults = parse({"type": "request_drop", "message": "MOTOR_TORQUE_REQUEST", "rate": 0.5, "seed": 1,
                     "start_s": 1.0, "end_s": 2.0})
     ch = f"faults-{next(_chan)}"
-    codec = Codec(P)
+    codec = IFACE.codec()
     kept = []
     with can.Bus(interface="virtual", channel=ch) as sim_bus, can.Bus(interface="virtual", channel=ch) as rt_bus:
-        fb = FaultyBus(sim_bus, P, faults)
+        fb = FaultyBus(sim_bus, IFACE, faults)
         for k in range(300):
             fb.on_tick(k * TICK)
             rt_bus.send(codec.encode("MOTOR_TORQUE_REQUEST", {"TorqueRequestActive": 1, "TorqueRequest": 0.1 * k}))
@@ -304,7 +304,7 @@ def test_interface_down_needs_a_socketcan_bus():
     faults = parse({"type": "interface_down", "start_s": 1.0, "duration_s": 0.5, "channel": "vcan0"})
     with can.Bus(interface="virtual", channel=f"faults-{next(_chan)}") as bus:
         with pytest.raises(ConfigError, match="socketcan"):
-            FaultyBus(bus, P, faults)
+            FaultyBus(bus, IFACE, faults)
 
 
 def fake_ip(tmp_path, exit_down=0):
@@ -343,7 +343,7 @@ class ChannelBus:
 def test_interface_down_starts_once_from_on_tick_and_shutdown_waits_for_it(tmp_path):
     cmd, logf = fake_ip(tmp_path)
     faults = parse({"type": "interface_down", "start_s": 0.05, "duration_s": 0.1})
-    fb = FaultyBus(ChannelBus(can.Bus(interface="virtual", channel=f"faults-{next(_chan)}")), P, faults, ip_cmd=cmd)
+    fb = FaultyBus(ChannelBus(can.Bus(interface="virtual", channel=f"faults-{next(_chan)}")), IFACE, faults, ip_cmd=cmd)
     for k in range(20):
         fb.on_tick(k * TICK)
     fb.shutdown()

@@ -17,7 +17,7 @@ import pytest
 
 from hil_runtime.canio.buslog import BusLog
 from hil_runtime.canio.codec import Codec
-from hil_runtime.canio.protocol import Protocol
+from hil_runtime.interface import load_interface
 from hil_runtime.canio.resilient import ResilientBus
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.faults.matrix import bad_frames_sent, run_fault_set
@@ -27,8 +27,8 @@ from hil_runtime.safety.gate import FAULTS, MODE_NAMES
 from sim_ecu.build import build_sim
 
 ROOT = Path(__file__).resolve().parents[1]
-BUS_BIT = 1 << FAULTS.index("FaultBusError")
-LOCKSTEP_BIT = 1 << FAULTS.index("FaultLockstep")
+BUS_BIT = 1 << FAULTS.index("bus_error")
+LOCKSTEP_BIT = 1 << FAULTS.index("lockstep")
 
 
 def hil(*args, **kw):
@@ -87,7 +87,7 @@ def test_a_bus_that_fails_and_returns_is_a_bus_fault_not_a_crash(tmp_path, locks
     assert bits[-1] & BUS_BIT == 0 and MODE_NAMES[int(tr["mode"][-1])] == "ACTIVE"
     logged_tx = sum(1 for m in can.LogReader(str(tmp_path / "bus.log")) if not m.is_rx)
     assert logged_tx == s["frames_tx"]                # a frame that failed is not in the log as sent
-    assert bad_frames_sent(tmp_path / "bus.log", Protocol.load()) == 0
+    assert bad_frames_sent(tmp_path / "bus.log", load_interface()) == 0
 
 
 def test_realtime_sim_integrates_the_ticks_it_missed(tmp_path):

@@ -3,14 +3,19 @@ repeats, lost frames, unknown IDs, error frames, out-of-range values (real frame
 import can
 import pytest
 
-from hil_runtime.canio.codec import Codec
 from hil_runtime.canio.e2e import crc_cantools
 from hil_runtime.canio.monitor import (E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, E2E_WRONG_SEQUENCE, SM_INVALID,
                                        SM_NODATA, SM_VALID, E2EWindow, ReceiveMonitor)
-from hil_runtime.canio.protocol import Protocol
+from hil_runtime.interface import load_interface
 
-P = Protocol.load()
+IFACE = load_interface()            # the default map of dbc/hil_vehicle.dbc
+P = IFACE.protocol
+RULES = IFACE.rx_rules("runtime")
 NAME = "WHEEL_SPEEDS_FRONT"
+
+
+def only(*names):
+    return {n: RULES[n] for n in names}
 
 
 def wheel_frame(codec, k, counter=None):
@@ -35,16 +40,16 @@ def feed(mon, msgs, t0=0.0, dt=0.01):
 
 
 def test_timeout_is_a_multiple_of_the_dbc_cycle_time_and_configurable():
-    mon = ReceiveMonitor(P)
+    mon = ReceiveMonitor(P, RULES)
     assert mon.health[NAME].timeout_s == pytest.approx(5 * 0.010)
     assert mon.health["GPS_LATITUDE"].timeout_s == pytest.approx(5 * 0.100)
     assert mon.health["V2X_FRICTION_PATCH"].timeout_s is None          # event frame
-    assert ReceiveMonitor(P, timeout_factor=10).health["DRIVER_DEMAND"].timeout_s == pytest.approx(0.2)
+    assert ReceiveMonitor(P, RULES, timeout_factor=10).health["DRIVER_DEMAND"].timeout_s == pytest.approx(0.2)
 
 
 def test_nodata_after_timeout_and_valid_again_two_frames_after_they_return():
-    codec = Codec(P)
-    mon = ReceiveMonitor(P, expected=[NAME])
+    codec = IFACE.codec()
+    mon = ReceiveMonitor(P, only(NAME))
     assert feed(mon, [wheel_frame(codec, k) for k in range(5)]) == [False, True, True, True, True]
     h = mon.health[NAME]
     last = h.last_valid_s
@@ -59,8 +64,8 @@ def test_nodata_after_timeout_and_valid_again_two_frames_after_they_return():
 
 
 def test_one_crc_error_is_tolerated_a_burst_is_not_and_recovery_needs_clean_frames():
-    codec = Codec(P)
-    mon = ReceiveMonitor(P, expected=[NAME])
+    codec = IFACE.codec()
+    mon = ReceiveMonitor(P, only(NAME))
     h = mon.health[NAME]
     feed(mon, [wheel_frame(codec, k) for k in range(6)])
     one = feed(mon, [corrupt(wheel_frame(codec, 6))] + [wheel_frame(codec, k) for k in range(7, 10)], t0=0.06)
@@ -74,8 +79,8 @@ def test_one_crc_error_is_tolerated_a_burst_is_not_and_recovery_needs_clean_fram
 
 
 def test_repeated_frame_is_discarded_not_an_error():
-    codec = Codec(P)
-    mon = ReceiveMonitor(P, expected=[NAME])
+    codec = IFACE.codec()
+    mon = ReceiveMonitor(P, only(NAME))
     feed(mon, [wheel_frame(codec, k) for k in range(3)])
     h = mon.health[NAME]
     dup = wheel_frame(codec, 3)
@@ -88,8 +93,8 @@ def test_repeated_frame_is_discarded_not_an_error():
 
 
 def test_lost_frames_by_the_counter():
-    codec = Codec(P)
-    mon = ReceiveMonitor(P, expected=[NAME])
+    codec = IFACE.codec()
+    mon = ReceiveMonitor(P, only(NAME))
     h = mon.health[NAME]
     feed(mon, [wheel_frame(codec, k, counter=k) for k in range(4)])
     mon.process(wheel_frame(codec, 5, counter=5), 0.05)           # 3 -> 5: one lost
@@ -101,14 +106,14 @@ def test_lost_frames_by_the_counter():
 
 
 def test_out_of_range_value_counts_for_the_window_and_keeps_the_counter():
-    mon = ReceiveMonitor(P, expected=["V2X_FRICTION_PATCH"])
-    codec = Codec(P)
+    mon = ReceiveMonitor(P, only("V2X_FRICTION_PATCH"))
+    codec = IFACE.codec()
     frame = lambda mu, c: codec.encode("V2X_FRICTION_PATCH", {"PatchId": 1, "StartDistance": 10, "PatchLength": 5,
                                                               "Mu": mu}, counter=c)
     assert mon.process(frame(0.3, 0), 0.0) is not None
     bad = bytearray(frame(0.3, 1).data)
     bad[7] = 250            # Mu = 2.5, above the DBC maximum 1.5; CRC and counter valid
-    bad[0] = crc_cantools(bad, P["V2X_FRICTION_PATCH"].e2e_data_id)
+    bad[0] = crc_cantools(bad, IFACE.messages["V2X_FRICTION_PATCH"].protection.data_id)
     assert mon.process(can.Message(arbitration_id=0x200, data=bad, is_extended_id=False), 0.01) is None
     h = mon.health["V2X_FRICTION_PATCH"]
     assert h.decode_errors == 1 and h.errors_in_window == 1
@@ -116,8 +121,8 @@ def test_out_of_range_value_counts_for_the_window_and_keeps_the_counter():
 
 
 def test_unknown_ids_and_error_frames_are_counted_never_a_fault():
-    codec = Codec(P)
-    mon = ReceiveMonitor(P, expected=[NAME])
+    codec = IFACE.codec()
+    mon = ReceiveMonitor(P, only(NAME))
     foreign = can.Message(arbitration_id=0x7E5, data=bytes(8), is_extended_id=False)
     err = can.Message(is_error_frame=True, arbitration_id=0x20000004, data=bytes(8))
     validity = []
@@ -134,27 +139,27 @@ def test_unknown_ids_and_error_frames_are_counted_never_a_fault():
 
 
 def test_frames_of_other_nodes_are_ignored_not_unknown():
-    codec = Codec(P)
-    mon = ReceiveMonitor(P)        # the runtime's view: it does not receive its own requests
+    codec = IFACE.codec()
+    mon = ReceiveMonitor(P, RULES)        # the runtime's view: it does not receive its own requests
     mon.process(codec.encode("MOTOR_TORQUE_REQUEST", {"TorqueRequestActive": 0, "TorqueRequest": 5}), 0.0)
     assert mon.ignored == 1 and mon.unknown_ids == 0
 
 
 def test_window_thresholds_per_message():
-    codec = Codec(P)
+    codec = IFACE.codec()
     strict = E2EWindow(window_size=4, max_error_valid=0)
-    mon = ReceiveMonitor(P, expected=[NAME, "WHEEL_SPEEDS_REAR"], windows={NAME: strict})
+    mon = ReceiveMonitor(P, only(NAME, "WHEEL_SPEEDS_REAR"), windows={NAME: strict})
     feed(mon, [wheel_frame(codec, k) for k in range(4)])
     mon.process(corrupt(wheel_frame(codec, 4)), 0.04)
     assert mon.health[NAME].state == SM_INVALID              # no error tolerated for this one
     assert mon.health["WHEEL_SPEEDS_REAR"].window is not mon.health[NAME].window
     with pytest.raises(KeyError, match="GPS_NOPE"):
-        ReceiveMonitor(P, expected=[NAME], windows={"GPS_NOPE": strict})
+        ReceiveMonitor(P, only(NAME), windows={"GPS_NOPE": strict})
     assert E2EWindow(window_size=2, min_ok_valid=3).validate()[0] == "min_ok_valid"
 
 
 def test_state_valid_means_valid():
-    codec = Codec(P)
-    mon = ReceiveMonitor(P, expected=[NAME])
+    codec = IFACE.codec()
+    mon = ReceiveMonitor(P, only(NAME))
     feed(mon, [wheel_frame(codec, k) for k in range(2)])
     assert mon.health[NAME].state == SM_VALID

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hil_runtime.cli import main
-from hil_runtime.canio.protocol import Protocol
+from hil_runtime.interface import load_interface
 from hil_runtime.replay import replay, runtime_frame_ids
 from hil_runtime.session import run_lockstep
 
@@ -37,7 +37,7 @@ def test_a_short_passive_log_replays_identically(scenario, tmp_path):
     assert first.ticks == 10 and first.compared == first.recorded_runtime_frames and first.differing == 0
     # a drive without the runtime on the bus: nothing to compare, what it would send is counted, not held
     drive = _copy(res.files["bus_log"], tmp_path / "drive.log",
-                  keep=lambda m: m.arbitration_id not in runtime_frame_ids(Protocol.load()))
+                  keep=lambda m: m.arbitration_id not in runtime_frame_ids(load_interface()))
     alone, _ = replay(drive, res.scenario, "passive", tmp_path / "alone")
     assert alone.recorded_runtime_frames == 0 and alone.compared == 0 and not alone.identical
     assert alone.unmatched_replayed == alone.frames_sent == report.frames_sent

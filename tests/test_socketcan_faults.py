@@ -13,7 +13,7 @@ from hil_runtime.runtime.trace import load_trace
 from hil_runtime.safety.gate import FAULTS
 
 ROOT = Path(__file__).resolve().parents[1]
-BUS_BIT = 1 << FAULTS.index("FaultBusError")
+BUS_BIT = 1 << FAULTS.index("bus_error")
 
 
 @pytest.mark.socketcan
@@ -37,7 +37,7 @@ def test_vcan0_down_for_half_a_second_degrades_and_both_processes_recover(tmp_pa
     rs = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     ss = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
     assert rs["exit_reason"] == "completed" and ss["exit_reason"] == "completed"
-    assert rs["fault_ticks"]["FaultBusError"] > 0 and rs["bus_failures"] > 0, rs
+    assert rs["fault_ticks"]["bus_error"] > 0 and rs["bus_failures"] > 0, rs
     assert ss["tx_errors"] > 0 and ss["bus_failures"] > 0, ss
     assert [v["type"] for v in ss["faults"]["faults"].values()] == ["interface_down"]
     assert "down for 0.5 s" in ss["faults"]["events"][0]["text"], ss["faults"]

@@ -14,7 +14,7 @@ from hil_runtime.session import run_lockstep
 
 pytestmark = pytest.mark.netns
 BUS = "-i udp_multicast -c 239.74.163.2"
-OVERRUN_BIT = 1 << FAULTS.index("FaultOverrun")
+OVERRUN_BIT = 1 << FAULTS.index("overrun")
 
 
 @pytest.fixture(autouse=True)
@@ -88,7 +88,7 @@ def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path)
     assert r.returncode == 0, out
     rs = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     ss = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
-    assert rs["overruns"] >= 5 and rs["fault_ticks"]["FaultOverrun"] > 0, rs
+    assert rs["overruns"] >= 5 and rs["fault_ticks"]["overrun"] > 0, rs
     tr = load_trace(tmp_path / "rt" / "runtime_trace.npz")
     burst = (tr["t_s"] >= 6.0) & (tr["t_s"] < 9.0)
     bits = tr["fault_bits"].astype(int)

@@ -56,32 +56,32 @@ def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 2) ->
           f"{extra_p99:.1f} us at p99 ({100 * extra_p99 / 1e4:.2f} %); target < 5 %")
 
 
-def make_frames(protocol, n: int, seed: int = 1):
-    """A realistic stream: the runtime's cyclic sensor frames in cycle order with varying values."""
+def make_frames(iface, n: int, seed: int = 1):
+    """A realistic stream: the runtime's cyclic input frames in cycle order with varying values."""
     import random
 
-    from ..canio.codec import Codec
     rng = random.Random(seed)
-    codec = Codec(protocol)
-    names = [m.name for m in protocol.messages if "HIL_RUNTIME" in m.receivers and m.send_type == "Cyclic"]
+    codec = iface.codec()
+    msgs = [m for m in iface.messages.values() if m.role == "input" and m.cycle_s]
     frames = []
     while len(frames) < n:
-        for name in names:
+        for m in msgs:
             values = {s.name: (round(rng.uniform(s.minimum, s.maximum) * 0.5 / s.scale) * s.scale
-                               if s.choices is None else s.minimum) for s in protocol[name].payload_signals}
-            frames.append(codec.encode(name, values))
+                               if s.choices is None else s.minimum) for s in m.payload_signals}
+            frames.append(codec.encode(m.name, values))
     return frames[:n]
 
 
 def bench_codec(frames: int = 20000, repeats: int = 7) -> None:
     """Checked receive path (length, E2E CRC, counter, decode, range) vs raw cantools decode, frames/s."""
     from ..canio.monitor import ReceiveMonitor
-    from ..canio.protocol import Protocol
-    protocol = Protocol.load()
-    stream = make_frames(protocol, frames)
+    from ..interface import load_interface
+    iface = load_interface()
+    protocol = iface.protocol
+    stream = make_frames(iface, frames)
     ours, raw = [], []
     for _ in range(repeats):
-        mon = ReceiveMonitor(protocol)   # fresh per repeat: counters are continuous within a repeat
+        mon = ReceiveMonitor(protocol, iface.rx_rules("runtime"))   # fresh per repeat: counters continue within one
         t0 = time.perf_counter()
         ok = sum(mon.process(m, i * 1e-3) is not None for i, m in enumerate(stream))
         ours.append(len(stream) / (time.perf_counter() - t0))

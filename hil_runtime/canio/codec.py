@@ -1,17 +1,19 @@
-"""Encode and decode frames by message name through cantools, with E2E protection on send.
+"""Encode and decode frames by message name through cantools, with counter and CRC on send.
 
-The transmit side owns one alive counter per protected message and fills counter and CRC
-itself. Values are checked before they go on the bus: non-finite or outside the DBC range
-raises ``EncodeError`` naming message and signal (nothing out of range is ever sent).
-Receive-side checking (counter, CRC, length, staleness) lives in ``monitor.py``.
+The transmit side owns one alive counter per message that has one (its ``Protection``) and
+fills counter and CRC itself. Values are checked before they go on the bus: non-finite or
+outside the DBC range raises ``EncodeError`` naming message and signal (nothing out of range is
+ever sent); signals not given take the message's constants. Receive-side checking (counter, CRC,
+length, staleness) lives in ``monitor.py``.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import can
 
-from .e2e import COUNTER_MODULO, protect
+from .protection import NONE, Protection
 from .protocol import MessageSpec, Protocol
 
 
@@ -20,15 +22,28 @@ class EncodeError(ValueError):
 
 
 class Codec:
-    def __init__(self, protocol: Protocol):
+    """``protections``: message name -> Protection (others: none); ``constants``: message name ->
+    {signal: value} for signals the caller does not set."""
+
+    def __init__(self, protocol: Protocol, protections: Mapping[str, Protection] | None = None,
+                 constants: Mapping[str, Mapping[str, float]] | None = None):
         self.protocol = protocol
-        self._counters = {m.name: 0 for m in protocol.messages if m.protected}
-        # (name, minimum, maximum) per payload signal, precomputed for the hot path
-        self._limits = {m.name: tuple((s.name, s.minimum, s.maximum) for s in m.payload_signals)
-                        for m in protocol.messages}
+        self.protections = dict(protections or {})
+        self.constants = {k: dict(v) for k, v in (constants or {}).items()}
+        self._counters = {name: 0 for name, p in self.protections.items() if p.has_counter}
+        self._limits: dict[str, tuple] = {}
+
+    def _payload_limits(self, spec: MessageSpec) -> tuple:
+        lim = self._limits.get(spec.name)
+        if lim is None:
+            own = set(self.protections.get(spec.name, NONE).own_signals)
+            lim = self._limits[spec.name] = tuple((s.name, s.minimum, s.maximum) for s in spec.signals
+                                                  if s.name not in own)
+        return lim
 
     def check_values(self, spec: MessageSpec, values: dict) -> None:
-        for name, lo, hi in self._limits[spec.name]:
+        limits = self._payload_limits(spec)
+        for name, lo, hi in limits:
             if name not in values:
                 raise EncodeError(f"{spec.name}.{name}: missing value")
             v = values[name]
@@ -40,22 +55,29 @@ class Codec:
                 raise EncodeError(f"{spec.name}.{name}: non-finite value {v!r}")
             if (lo is not None and fv < lo - 1e-9) or (hi is not None and fv > hi + 1e-9):
                 raise EncodeError(f"{spec.name}.{name}: {fv:g} outside the DBC range [{lo:g}, {hi:g}]")
-        unknown = set(values) - {n for n, _, _ in self._limits[spec.name]}
-        if unknown:
-            raise EncodeError(f"{spec.name}.{sorted(unknown)[0]}: no such signal in {self.protocol.path}")
+        if len(values) != len(limits):
+            unknown = set(values) - {n for n, _, _ in limits}
+            if unknown:
+                raise EncodeError(f"{spec.name}.{sorted(unknown)[0]}: no such signal in {self.protocol.path}")
 
     def encode_payload(self, name: str, values: dict, counter: int | None = None) -> bytes:
-        """8 data bytes of message ``name``; protected frames get counter and CRC."""
+        """The data bytes of message ``name``; counter and CRC filled in by its protection."""
         spec = self.protocol[name]
+        const = self.constants.get(name)
+        if const:
+            values = {**const, **values}
         self.check_values(spec, values)
-        if spec.protected:
-            full = dict(values, CRC=0, Counter=0)
-            data = bytearray(spec.message.encode(full, scaling=True, strict=False))
-            if counter is None:
-                counter = self._counters[name]
-                self._counters[name] = (counter + 1) % COUNTER_MODULO
-            return bytes(protect(data, spec.e2e_data_id, counter))
-        return bytes(spec.message.encode(values, scaling=True, strict=False))
+        prot = self.protections.get(name, NONE)
+        if prot.kind == "none":
+            return bytes(spec.message.encode(values, scaling=True, strict=False))
+        full = dict(values)
+        for s in prot.own_signals:
+            full[s] = 0
+        data = bytearray(spec.message.encode(full, scaling=True, strict=False))
+        if prot.has_counter and counter is None:
+            counter = self._counters[name]
+            self._counters[name] = (counter + 1) % prot.counter_modulo
+        return bytes(prot.seal(data, counter))
 
     def encode(self, name: str, values: dict, timestamp: float = 0.0, counter: int | None = None) -> can.Message:
         """A python-can Message ready to send."""

@@ -1,12 +1,14 @@
 """Receive monitor: the one place that owns counters, checksums, lengths, ranges and staleness.
 
-Per protected message, every received frame gets an AUTOSAR E2E profile-2 check result:
+Which messages it watches, their protection (``protection.Protection``: counter and CRC
+signals, E2E profile) and their timeouts come from the interface map (``RxRule`` per message).
+Per message with a counter, every received frame gets an AUTOSAR E2E check result:
 OK, OK_SOME_LOST (counter advanced by 2..max_counter_delta), REPEATED (same counter: the frame is
 discarded, not an error), WRONG_SEQUENCE (a larger jump), ERROR (CRC, length, or a value out of
 the DBC range / non-finite). The results feed an E2E state machine with a window
 (AUTOSAR E2E_SM: NODATA -> INIT -> VALID <-> INVALID; thresholds in ``E2EWindow``), so one lost,
 duplicated or corrupted frame is tolerated and a burst is not. A message without a good frame for
-its timeout (``TimeoutFactor`` x cycle time) goes to NODATA. A message is ``valid`` in state
+its timeout goes to NODATA. A message is ``valid`` in state
 VALID; it is ``held`` (its values are older than 1.5 cycles) when frames are briefly missing.
 Unknown IDs and error frames are counted, never a fault. The first frame after NODATA or after
 an ERROR frame resynchronises the counter (the errored frames consumed counter values).
@@ -19,7 +21,8 @@ from dataclasses import dataclass, field
 
 import can
 
-from .e2e import COUNTER_MODULO, Profile2Crc
+from .e2e import COUNTER_MODULO
+from .protection import NONE, Protection
 from .protocol import MessageSpec, Protocol
 
 # E2E check results of one frame (AUTOSAR E2E_P02CheckStatusType, without INITIAL)
@@ -55,6 +58,14 @@ class E2EWindow:
                 return (key, f"expected 0 to window_size ({self.window_size}), got {getattr(self, key)}")
         if not 1 <= self.max_counter_delta < COUNTER_MODULO:
             return ("max_counter_delta", f"expected 1 to {COUNTER_MODULO - 1}, got {self.max_counter_delta}")
+
+
+@dataclass(frozen=True)
+class RxRule:
+    """How one received message is checked: protection, cycle [s] (None: event) and timeout [s]."""
+    protection: Protection = NONE
+    cycle_s: float | None = None
+    timeout_s: float | None = None       # None: never times out (event frames)
 
 
 @dataclass
@@ -106,38 +117,41 @@ class RxFrame:
 class ReceiveMonitor:
     """Checks and decodes received frames; tracks per-message health with an E2E state machine.
 
-    ``expected``: names of the messages this node listens to (default: every message whose
-    receivers include ``node``). Frames of other known messages are ignored (not errors).
-    ``window``: default thresholds; ``windows``: per-message overrides (name -> E2EWindow).
+    ``rules``: message name -> RxRule for every message this node listens to (the interface map's
+    receive side); frames of other known messages are ignored (not errors). ``timeout_factor``
+    overrides every timeout as that multiple of the cycle. ``window``: default thresholds;
+    ``windows``: per-message overrides (name -> E2EWindow).
     """
 
-    def __init__(self, protocol: Protocol, node: str = "HIL_RUNTIME", expected: list[str] | None = None,
-                 timeout_factor: float | None = None, window: E2EWindow | None = None,
-                 windows: dict[str, E2EWindow] | None = None):
+    def __init__(self, protocol: Protocol, rules: dict[str, RxRule], timeout_factor: float | None = None,
+                 window: E2EWindow | None = None, windows: dict[str, E2EWindow] | None = None):
         self.protocol = protocol
-        names = expected if expected is not None else [m.name for m in protocol.messages if node in m.receivers]
+        names = list(rules)
         self.window = window or E2EWindow()
         self.windows = {n: (windows or {}).get(n, self.window) for n in names}
         unknown = set(windows or {}) - set(names)
         if unknown:
-            raise KeyError(f"E2E window for {sorted(unknown)[0]!r}: not a message {node} receives "
+            raise KeyError(f"E2E window for {sorted(unknown)[0]!r}: not a received message "
                            f"({', '.join(names)})")
         self.specs: dict[int, MessageSpec] = {}
         self.health: dict[str, MessageHealth] = {}
         self._entries = {}
-        for name in names:
+        for name, rule in rules.items():
             spec = protocol[name]
-            factor = timeout_factor if timeout_factor is not None else spec.timeout_factor
-            cyclic = spec.cycle_time_s and spec.send_type == "Cyclic"
-            h = MessageHealth(name, factor * spec.cycle_time_s if cyclic else None,
-                              spec.cycle_time_s if cyclic else None)
+            timeout = rule.timeout_s
+            if timeout_factor is not None and rule.cycle_s and timeout is not None:
+                timeout = timeout_factor * rule.cycle_s
+            h = MessageHealth(name, timeout, rule.cycle_s)
             self.specs[spec.frame_id] = spec
             self.health[name] = h
-            ranges = tuple((s.name, s.minimum - 1e-9, s.maximum + 1e-9) for s in spec.payload_signals
-                           if s.minimum is not None)
-            crc = Profile2Crc(spec.e2e_data_id) if spec.protected else None
-            # hot-path lookup: frame ID -> (spec, health, crc, ranges, decode, window thresholds)
-            self._entries[spec.frame_id] = (spec, h, crc, ranges, spec.message.decode_simple, self.windows[name])
+            prot = rule.protection
+            own = set(prot.own_signals)
+            ranges = tuple((s.name, s.minimum - 1e-9, s.maximum + 1e-9) for s in spec.signals
+                           if s.minimum is not None and s.name not in own)
+            counter = prot.counter_reader()
+            # hot-path lookup: frame ID -> (spec, health, crc check, counter read, modulo, ranges, decode, window)
+            self._entries[spec.frame_id] = (spec, h, prot.crc_checker(), counter, prot.counter_modulo, ranges,
+                                            spec.message.decode_simple, self.windows[name])
         self.unknown_ids = 0
         self.error_frames = 0
         self.ignored = 0
@@ -149,20 +163,20 @@ class ReceiveMonitor:
         entry = self._entries.get(msg.arbitration_id)
         if entry is None or msg.is_error_frame:
             return self._not_expected(msg)
-        spec, h, crc, ranges, decode, w = entry
+        spec, h, crc_ok, read_counter, modulo, ranges, decode, w = entry
         data = msg.data
         if len(data) != spec.length or msg.is_remote_frame:
             h.wrong_length += 1
             return self._error(h, w, "wrong_length")
         status = E2E_OK
-        if crc is not None:
-            if crc(data) != data[0]:
-                h.crc_errors += 1
-                return self._error(h, w, "crc_error")
-            counter = data[1] & 0x0F
+        if crc_ok is not None and not crc_ok(data):
+            h.crc_errors += 1
+            return self._error(h, w, "crc_error")
+        if read_counter is not None:
+            counter = read_counter(data)
             last, h.last_counter = h.last_counter, counter
             if last is not None:
-                delta = (counter - last) % COUNTER_MODULO
+                delta = (counter - last) % modulo
                 if delta == 0:
                     h.repeated += 1
                     h.last_status = E2E_REPEATED

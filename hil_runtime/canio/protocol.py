@@ -1,9 +1,9 @@
-"""The CAN protocol as the DBC describes it: messages, cycle times, E2E data IDs, bus load.
+"""The CAN protocol as a DBC describes it: messages, signals, cycle times, attributes, bus load.
 
-The DBC (``dbc/hil_vehicle.dbc``) is the single source of truth: cycle times come from
-``GenMsgCycleTime``, the send type from ``GenMsgSendType``, the AUTOSAR E2E profile-2 data ID
-of every protected frame from the custom attribute ``E2EDataID`` (-1 = unprotected) and the
-receive-timeout multiple from ``TimeoutFactor``.
+Cycle times come from ``GenMsgCycleTime``, the send type from ``GenMsgSendType`` (default
+Cyclic), an AUTOSAR E2E data ID from the optional attribute ``E2EDataID`` (-1 or absent: none)
+and the receive-timeout multiple from the optional ``TimeoutFactor``. Which signals carry what,
+and how each message is protected, is the interface map's business (``hil_runtime.interface``).
 """
 from __future__ import annotations
 
@@ -47,34 +47,25 @@ class MessageSpec:
     length: int
     cycle_time_s: float | None      # None for event frames
     send_type: str                  # "Cyclic", "Event" or "LockstepOnly"
-    e2e_data_id: int | None         # AUTOSAR E2E profile 2 data ID; None = unprotected
-    timeout_factor: int             # receive timeout = factor x cycle time
+    e2e_data_id: int | None         # the DBC's E2EDataID attribute; None = absent or -1
+    timeout_factor: int | None      # the DBC's TimeoutFactor attribute; None = absent
     senders: tuple[str, ...]
     receivers: tuple[str, ...]
     signals: tuple[SignalSpec, ...]
     message: cantools.database.Message
 
-    @property
-    def protected(self) -> bool:
-        return self.e2e_data_id is not None
-
-    @property
-    def payload_signals(self) -> tuple[SignalSpec, ...]:
-        """Signals other than the E2E CRC and Counter."""
-        if not self.protected:
-            return self.signals
-        return tuple(s for s in self.signals if s.name not in ("CRC", "Counter"))
+    def signal(self, name: str) -> SignalSpec | None:
+        return next((s for s in self.signals if s.name == name), None)
 
 
-def _attr(msg, name, definitions):
+def _attr(msg, name, definitions, default=None):
     attrs = msg.dbc.attributes if msg.dbc else {}
     if name in attrs:
         value = attrs[name].value
     elif name in definitions:
         value = definitions[name].default_value
-    else:   # e.g. a truncated file: the BA_DEF_ section near the end is missing
-        raise ValueError(f"message {msg.name}: no value and no definition (BA_DEF_) of attribute {name!r}; "
-                         "is the DBC complete?")
+    else:
+        return default
     definition = definitions.get(name)
     if definition is not None and definition.type_name == "ENUM" and isinstance(value, int):
         value = definition.choices[value]
@@ -87,17 +78,18 @@ class Protocol:
     def __init__(self, db: cantools.database.Database, path: str = "<dbc>"):
         self.db = db
         self.path = str(path)
-        defs = db.dbc.attribute_definitions
+        defs = db.dbc.attribute_definitions if db.dbc else {}
         specs = []
         for m in db.messages:
             cycle = m.cycle_time
-            data_id = int(_attr(m, "E2EDataID", defs))
+            data_id = int(_attr(m, "E2EDataID", defs, -1))
+            factor = _attr(m, "TimeoutFactor", defs)
             specs.append(MessageSpec(
                 name=m.name, frame_id=m.frame_id, length=m.length,
                 cycle_time_s=(cycle / 1000.0) if cycle else None,
-                send_type=str(_attr(m, "GenMsgSendType", defs)),
+                send_type=str(_attr(m, "GenMsgSendType", defs, "Cyclic")),
                 e2e_data_id=None if data_id < 0 else data_id,
-                timeout_factor=int(_attr(m, "TimeoutFactor", defs)),
+                timeout_factor=None if factor is None else int(factor),
                 senders=tuple(m.senders),
                 receivers=tuple(sorted({r for s in m.signals for r in s.receivers})),
                 signals=tuple(SignalSpec(s.name, s.unit or "", s.minimum, s.maximum, float(s.scale),
@@ -183,7 +175,7 @@ def format_report(protocol: Protocol, bitrate_bps: int = BITRATE_BPS) -> str:
            ""]
     for m in protocol.messages:
         cyc = f"{m.cycle_time_s * 1000:.0f} ms" if m.cycle_time_s else "event"
-        e2e = f"E2E P2 id {m.e2e_data_id}" if m.protected else "no E2E"
+        e2e = f"E2EDataID {m.e2e_data_id}" if m.e2e_data_id is not None else ""
         load = load_by_name[m.name]
         out.append(f"0x{m.frame_id:03X} {m.name:<24} {'/'.join(m.senders):<12} -> {','.join(m.receivers):<12} "
                    f"{cyc:>7} {m.send_type:<12} {e2e:<14} {load.bits:>3} bit "

@@ -6,7 +6,7 @@ is unplugged). A node must not die of that: ``ResilientBus`` wraps the bus a nod
 every failure, and after ``reopen_after`` send failures in a row (at once for a receive failure or
 a vanished or downed interface) shuts the bus down and reopens it through the same opener, with exponential back-off.
 While it is down ``recv`` returns None (after waiting out its timeout) and ``send`` raises
-``can.CanOperationError``; the node reports FaultBusError and keeps ticking. Bus error frames
+``can.CanOperationError``; the node reports the bus_error fault and keeps ticking. Bus error frames
 are not failures here: they arrive as messages and the receive monitor counts them.
 """
 from __future__ import annotations

@@ -8,26 +8,28 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-_WHEELS = ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR")
+# logical inputs (hil_runtime.interface.catalogue) the interface map must bind for each controller
+_WHEELS = ("wheel_speed_fl", "wheel_speed_fr", "wheel_speed_rl", "wheel_speed_rr")
+_DRIVER = ("driver_torque", "brake_pedal", "steering_wheel_angle")
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
     name: str
-    controller_id: int                     # DBC value table RUNTIME_STATUS.ControllerId
+    controller_id: int                     # the status output controller_id (the DBC's value table, checked)
     kinds: tuple[str, ...]                 # scenario kinds it is made for
-    needed_inputs: tuple[str, ...]         # messages it cannot run without (the others: DEGRADED)
+    needed_inputs: tuple[str, ...]         # logical inputs it cannot run without (their messages' health)
     controller_class: str                  # "module:Class"
     config_class: str | None = None        # "module:Class" of configs/controllers/<name>.yaml; None: no file
 
 
 _TRACTION = ("hil_runtime.control.traction:TractionNMPC", "hil_runtime.control.traction:TractionNMPCConfig")
 REGISTRY: dict[str, ControllerSpec] = {s.name: s for s in (
-    ControllerSpec("passive", 0, ("traction", "braking"), ("DRIVER_DEMAND",),
+    ControllerSpec("passive", 0, ("traction", "braking"), _DRIVER,
                    "hil_runtime.control.passive:PassiveController"),
-    ControllerSpec("nmpc", 1, ("traction",), _WHEELS + ("MOTOR_STATUS", "DRIVER_DEMAND"), *_TRACTION),
-    ControllerSpec("pre_nmpc", 2, ("traction",), _WHEELS + ("MOTOR_STATUS", "DRIVER_DEMAND"), *_TRACTION),
-    ControllerSpec("dt_nmpc", 3, ("braking",), _WHEELS + ("IMU_RATES", "OPTICAL_SENSOR", "DRIVER_DEMAND"),
+    ControllerSpec("nmpc", 1, ("traction",), _WHEELS + ("motor_torque",) + _DRIVER, *_TRACTION),
+    ControllerSpec("pre_nmpc", 2, ("traction",), _WHEELS + ("motor_torque",) + _DRIVER, *_TRACTION),
+    ControllerSpec("dt_nmpc", 3, ("braking",), _WHEELS + ("yaw_rate", "optical_vx", "optical_sideslip") + _DRIVER,
                    "hil_runtime.control.braking:BrakingNMPC", "hil_runtime.control.braking:BrakingNMPCConfig"),
 )}
 

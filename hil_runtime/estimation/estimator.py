@@ -10,15 +10,17 @@
   (omega R)^2 + e0 so it stays finite at standstill;
 - yaw rate, accelerations from the IMU; sideslip from the optical sensor; road-wheel angle
   from the steering-wheel angle and the steering ratio.
-Each quantity has a validity flag derived from the receive monitor.
+Each quantity has a validity flag derived from the receive monitor. Inputs are the interface
+map's logical signals in runtime units (``interface.inputs.Inputs``); an input the map does not
+bind is never valid.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..canio.monitor import ReceiveMonitor
-from ..config.vehicle import VehicleParams
 from ..config.scenario import GPS_ORIGIN_DEG
+from ..config.vehicle import VehicleParams
+from ..interface.inputs import Inputs
 from ..models.geo import DEG, latlon_to_local
 from .estimate import DriverDemand, Estimate
 
@@ -50,86 +52,85 @@ class Estimator:
         self._gps_locked = False
         self.est = Estimate()
 
-    def update(self, t_s: float, dt_s: float, mon: ReceiveMonitor) -> tuple[Estimate, DriverDemand]:
-        h = mon.health
+    def update(self, t_s: float, dt_s: float, inp: Inputs) -> tuple[Estimate, DriverDemand]:
         cfg = self.config
         valid = {}
         e = Estimate(t_s=t_s)
         R = self.radius_m
+        val, health = inp.value, inp.health
 
-        wf, wr = h["WHEEL_SPEEDS_FRONT"], h["WHEEL_SPEEDS_REAR"]
-        w = (wf.values.get("WheelSpeedFL", 0.0), wf.values.get("WheelSpeedFR", 0.0),
-             wr.values.get("WheelSpeedRL", 0.0), wr.values.get("WheelSpeedRR", 0.0))
+        wf, wr = health("wheel_speed_fl"), health("wheel_speed_rl")
+        wf_ok = wf.valid and health("wheel_speed_fr").valid
+        wr_ok = wr.valid and health("wheel_speed_rr").valid
+        w = (val("wheel_speed_fl"), val("wheel_speed_fr"), val("wheel_speed_rl"), val("wheel_speed_rr"))
         e.wheel_speed_rad_s = w
-        valid["wheel_speed_front"], valid["wheel_speed_rear"] = wf.valid, wr.valid
-        valid["wheel_speed_rad_s"] = wf.valid and wr.valid
+        valid["wheel_speed_front"], valid["wheel_speed_rear"] = wf_ok, wr_ok
+        valid["wheel_speed_rad_s"] = wf_ok and wr_ok
 
-        opt = h["OPTICAL_SENSOR"]
-        acc = h["IMU_ACCEL"]
-        undriven = wr if self.undriven == (2, 3) else wf
+        opt = health("optical_vx")
+        acc = health("accel_x")
+        undriven, undriven_ok = (wr, wr_ok) if self.undriven == (2, 3) else (wf, wf_ok)
         if cfg.use_optical_speed and opt.valid:
-            e.speed_mps = opt.values["VelocityX"] + self._extrapolation(opt, acc, t_s)
+            e.speed_mps = val("optical_vx") + self._extrapolation(opt, acc, t_s, val("accel_x"))
             valid["speed_mps"] = True
-        elif undriven.valid:
+        elif undriven_ok:
             e.speed_mps = (0.5 * (w[self.undriven[0]] + w[self.undriven[1]]) * R
-                           + self._extrapolation(undriven, acc, t_s))
+                           + self._extrapolation(undriven, acc, t_s, val("accel_x")))
             valid["speed_mps"] = True
         else:
             e.speed_mps = self.est.speed_mps   # hold the last value, flagged invalid
             valid["speed_mps"] = False
-        e.sideslip_rad = opt.values.get("SideslipAngle", 0.0) * DEG
-        valid["sideslip_rad"] = opt.valid
+        e.sideslip_rad = val("optical_sideslip")
+        valid["sideslip_rad"] = health("optical_sideslip").valid
 
         # distance: integrate the speed over the tick (a held speed still integrates, flagged)
         self.distance_m += e.speed_mps * dt_s
-        self._gps_correction(h, valid, e)
+        self._gps_correction(inp, valid, e)
         e.distance_m = self.distance_m
         valid["distance_m"] = valid["speed_mps"]
 
         e0 = cfg.slip_denominator_e0_m2ps2
         V = e.speed_mps
         e.slip_ratio = tuple((wi * R - V) * (wi * R) / ((wi * R) ** 2 + e0) for wi in w)
-        valid["slip_ratio"] = valid["speed_mps"] and wf.valid and wr.valid
+        valid["slip_ratio"] = valid["speed_mps"] and wf_ok and wr_ok
 
-        rates = h["IMU_RATES"]
-        e.yaw_rate_rad_s = rates.values.get("YawRate", 0.0) * DEG
-        e.ax_mps2 = acc.values.get("AccelX", 0.0)
-        e.ay_mps2 = acc.values.get("AccelY", 0.0)
-        valid["yaw_rate_rad_s"] = rates.valid
-        valid["ax_mps2"] = valid["ay_mps2"] = acc.valid
+        e.yaw_rate_rad_s = val("yaw_rate")
+        e.ax_mps2 = val("accel_x")
+        e.ay_mps2 = val("accel_y")
+        valid["yaw_rate_rad_s"] = health("yaw_rate").valid
+        valid["ax_mps2"] = acc.valid
+        valid["ay_mps2"] = health("accel_y").valid
 
-        motor, brake = h["MOTOR_STATUS"], h["BRAKE_STATUS"]
-        e.motor_torque_Nm = motor.values.get("MotorTorqueActual", 0.0)
-        e.motor_speed_rpm = motor.values.get("MotorSpeed", 0.0)
-        e.brake_pressure_bar = brake.values.get("MasterCylinderPressure", 0.0)
-        valid["motor_torque_Nm"] = motor.valid
-        valid["brake_pressure_bar"] = brake.valid
+        e.motor_torque_Nm = val("motor_torque")
+        e.motor_speed_rpm = val("motor_speed")
+        e.brake_pressure_bar = val("brake_pressure")
+        valid["motor_torque_Nm"] = health("motor_torque").valid
+        valid["brake_pressure_bar"] = health("brake_pressure").valid
 
-        dd = h["DRIVER_DEMAND"]
-        driver = DriverDemand(motor_torque_Nm=dd.values.get("DriverTorqueRequest", 0.0),
-                              brake_pedal_pct=dd.values.get("BrakePedal", 0.0),
-                              steering_wheel_angle_deg=dd.values.get("SteeringWheelAngle", 0.0),
-                              valid=dd.valid)
+        dd = health("driver_torque")
+        driver = DriverDemand(motor_torque_Nm=val("driver_torque"), brake_pedal_pct=val("brake_pedal"),
+                              steering_wheel_angle_deg=val("steering_wheel_angle"), valid=dd.valid)
         e.road_wheel_angle_rad = driver.steering_wheel_angle_deg * DEG / self.vehicle.steering.ratio
-        valid["road_wheel_angle_rad"] = dd.valid
+        valid["road_wheel_angle_rad"] = health("steering_wheel_angle").valid
         e.valid = valid
         self.est = e
         return e, driver
 
     @staticmethod
-    def _extrapolation(src, acc, t_s: float) -> float:
+    def _extrapolation(src, acc, t_s: float, ax_mps2: float) -> float:
         """Speed change [m/s] since a held speed source's last frame, from the measured a_x (DEGRADED:
         frames briefly missing); 0 while the source is fresh."""
         if not src.held(t_s) or not acc.valid:
             return 0.0
-        return acc.values.get("AccelX", 0.0) * src.age_s(t_s)
+        return ax_mps2 * src.age_s(t_s)
 
-    def _gps_correction(self, h, valid, e: Estimate) -> None:
-        lat_h, lon_h = h["GPS_LATITUDE"], h["GPS_LONGITUDE"]
-        valid["position"] = lat_h.valid and lon_h.valid and lat_h.values.get("FixType", 0) >= 2
+    def _gps_correction(self, inp: Inputs, valid, e: Estimate) -> None:
+        fix_ok = inp.value("gps_fix", 2) >= 2 if inp.mapped("gps_fix") else True
+        valid["position"] = inp.health("gps_latitude").valid and inp.health("gps_longitude").valid and \
+            (inp.health("gps_fix").valid if inp.mapped("gps_fix") else True) and fix_ok
         if not valid["position"]:
             return
-        lat, lon = lat_h.values["Latitude"], lon_h.values["Longitude"]
+        lat, lon = inp.value("gps_latitude"), inp.value("gps_longitude")
         cfg = self.config
         e.x_m, e.y_m = latlon_to_local(lat, lon, *self.gps_origin_deg)
         if self.path is None or lat == self._last_gps_lat:

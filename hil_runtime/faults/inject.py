@@ -17,7 +17,7 @@ with ``count``, for at most that many frames (or controller calls).
    out_of_range (raw value written into the signal), counter_skip (the alive counter jumps once by
    ``by`` extra values and continues from there), counter_freeze (the counter stays at its value
    of the window's first frame; afterwards it continues from that value + 1); any of these
-   re-protects the frame with the profile-2 CRC (``canio.e2e.protect``, cantools' CRC);
+   re-protects the frame with the message's protection (the interface map's counter and CRC);
    then crc_corrupt (bit 0 of byte 2 flipped after the CRC) and wrong_dlc (data truncated to ``dlc``);
 2. loss on the bus: silence, then drop (one draw per frame in the window, also for silenced frames,
    so a fault's random stream never depends on another fault);
@@ -50,15 +50,14 @@ from typing import Any
 import can
 import numpy as np
 
-from ..canio.e2e import COUNTER_MODULO, protect
-from ..canio.protocol import MessageSpec, Protocol
+from ..canio.e2e import COUNTER_MODULO
+from ..canio.protocol import MessageSpec
 from ..config.loader import ConfigError, from_dict
+from ..interface import Interface, load_interface
 
 log = logging.getLogger("hil_runtime.faults")
 
 EPS_S = 1e-9
-SIM_NODES = ("SIM_ECU", "V2X_GW")          # senders whose frames FaultyBus.send() sees
-RUNTIME_NODE = "HIL_RUNTIME"               # sender of the frames request_drop targets
 DEFAULT_FOREIGN_IDS = (0x0A5, 0x1A0, 0x3B3, 0x6F1)   # standard IDs not in dbc/hil_vehicle.dbc
 ERROR_FRAME_ID = 0x008                     # SocketCAN error class CAN_ERR_PROT (protocol violation)
 MAX_FRAMES_PER_S = 10_000.0                # more than a 1 Mbit/s classic CAN bus carries
@@ -155,15 +154,16 @@ def _fmt_value(v: Any) -> str:
 
 
 # ---------------------------------------------------------------------------------------- parsing
-def parse_faults(data: Any, source: str, path: str = "faults", protocol: Protocol | None = None
+def parse_faults(data: Any, source: str, path: str = "faults", iface: Interface | None = None
                  ) -> tuple[FaultSpec, ...]:
-    """Check a YAML ``faults:`` list against the DBC; every error is a ConfigError naming file and key."""
+    """Check a YAML ``faults:`` list against the interface map and its DBC; every error is a ConfigError
+    naming file and key."""
     if data is None:
         return ()
     if not isinstance(data, (list, tuple)):
         raise ConfigError(source, path, f"expected a list of faults, got {data!r}")
-    protocol = protocol or Protocol.load()
-    return tuple(_parse_one(item, i, source, f"{path}[{i}]", protocol) for i, item in enumerate(data))
+    iface = iface or load_interface()
+    return tuple(_parse_one(item, i, source, f"{path}[{i}]", iface) for i, item in enumerate(data))
 
 
 def _did_you_mean(word: Any, options) -> str:
@@ -173,7 +173,7 @@ def _did_you_mean(word: Any, options) -> str:
     return f" (did you mean {by_lower[close[0]]!r}?)" if close else ""
 
 
-def _parse_one(item: Any, index: int, source: str, path: str, protocol: Protocol) -> FaultSpec:
+def _parse_one(item: Any, index: int, source: str, path: str, iface: Interface) -> FaultSpec:
     if not isinstance(item, dict):
         raise ConfigError(source, path, f"expected a mapping with a 'type' key, got {item!r}")
     kind = item.get("type")
@@ -195,10 +195,12 @@ def _parse_one(item: Any, index: int, source: str, path: str, protocol: Protocol
         if key not in item:
             raise ConfigError(source, f"{path}.{key}", f"missing required key for type {kind}")
     spec = from_dict(FaultSpec, item, source=source, path=path)
-    return _resolve(dataclasses.replace(spec, index=index, source=str(source)), source, path, protocol)
+    return _resolve(dataclasses.replace(spec, index=index, source=str(source)), source, path, iface)
 
 
-def _resolve(f: FaultSpec, source: str, path: str, protocol: Protocol) -> FaultSpec:
+def _resolve(f: FaultSpec, source: str, path: str, iface: Interface) -> FaultSpec:
+    protocol = iface.protocol
+
     def bad(key: str, text: str):
         return ConfigError(source, f"{path}.{key}", text)
 
@@ -232,39 +234,43 @@ def _resolve(f: FaultSpec, source: str, path: str, protocol: Protocol) -> FaultS
         f = _resolve_ids(f, protocol, bad)
     if f.message is None:
         return f
-    spec = _message(f, protocol, bad)
+    spec = _message(f, iface, bad)
     if f.type == "wrong_dlc" and not 0 <= f.dlc < spec.length:
         raise bad("dlc", f"expected a length 0..{spec.length - 1} bytes (shorter than {spec.name}'s {spec.length}), "
                          f"got {f.dlc}")
     if f.signal is not None:
-        names = [s.name for s in spec.payload_signals]
+        names = [s.name for s in iface.messages[spec.name].payload_signals]
         if f.signal not in names:
             raise bad("signal", f"no payload signal {f.signal!r} in {spec.name}{_did_you_mean(f.signal, names)}; "
                                 f"expected one of: {', '.join(names)}")
     if f.type == "out_of_range":
-        f = _resolve_raw(f, spec, bad)
+        f = _resolve_raw(f, iface.messages[spec.name], bad)
     return f
 
 
-def _message(f: FaultSpec, protocol: Protocol, bad) -> MessageSpec:
+def _message(f: FaultSpec, iface: Interface, bad) -> MessageSpec:
+    protocol = iface.protocol
     if f.message not in protocol.by_name:
         raise bad("message", f"no message {f.message!r} in {protocol.path}"
                              f"{_did_you_mean(f.message, protocol.by_name)}")
     spec = protocol.by_name[f.message]
+    runtime = [m.name for m in iface.sent_by_runtime()]
+    vehicle = [m.name for m in iface.sent_by_vehicle()]
     if f.type == "request_drop":
-        if RUNTIME_NODE not in spec.senders:
-            sent = [m.name for m in protocol.sent_by(RUNTIME_NODE)]
-            raise bad("message", f"request_drop acts on frames the runtime sends; {spec.name} is sent by "
-                                 f"{'/'.join(spec.senders)} (expected one of: {', '.join(sent)})")
-    elif not set(spec.senders) & set(SIM_NODES):
-        raise bad("message", f"{f.type} acts on frames the simulated ECU sends; {spec.name} is sent by "
-                             f"{'/'.join(spec.senders)} (use request_drop for the runtime's frames)")
-    if f.type in PROTECTED_ONLY and not spec.protected:
-        raise bad("message", f"{f.type} needs an E2E-protected message; {spec.name} has no CRC/counter")
+        if spec.name not in runtime:
+            raise bad("message", f"request_drop acts on frames the runtime sends; {iface.source} does not map "
+                                 f"{spec.name} as one (expected one of: {', '.join(runtime)})")
+    elif spec.name not in vehicle:
+        raise bad("message", f"{f.type} acts on frames the simulated ECU sends; {spec.name} is not one of them in "
+                             f"{iface.source} (use request_drop for the runtime's frames)")
+    prot = iface.messages[spec.name].protection
+    if f.type in PROTECTED_ONLY and not (prot.has_crc if f.type == "crc_corrupt" else prot.has_counter):
+        raise bad("message", f"{f.type} needs an E2E-protected message; {spec.name} has no "
+                             f"{'CRC' if f.type == 'crc_corrupt' else 'counter'} in {iface.source}")
     return spec
 
 
-def _resolve_ids(f: FaultSpec, protocol: Protocol, bad) -> FaultSpec:
+def _resolve_ids(f: FaultSpec, protocol, bad) -> FaultSpec:
     if f.ids is None:
         return dataclasses.replace(f, ids=tuple(i for i in DEFAULT_FOREIGN_IDS if i not in protocol.by_id))
     if not f.ids:
@@ -284,8 +290,9 @@ def _raw_limits(sig) -> tuple[int, int]:
     return 0, (1 << sig.length) - 1
 
 
-def _resolve_raw(f: FaultSpec, spec: MessageSpec, bad) -> FaultSpec:
-    sig = next(s for s in spec.payload_signals if s.name == f.signal)
+def _resolve_raw(f: FaultSpec, mb, bad) -> FaultSpec:
+    spec = mb.spec
+    sig = next(s for s in mb.payload_signals if s.name == f.signal)
     lo, hi = _raw_limits(sig)
     raw = hi if f.raw_value is None else f.raw_value
     if not lo <= raw <= hi:
@@ -388,7 +395,9 @@ class FaultyBus:
     error frames) they are counted in ``stats[i]["tx_errors"]`` and kept in ``last_error``.
     ``bus`` is the wrapped bus (may be reassigned, e.g. after a reopen). Other attributes pass through."""
 
-    def __init__(self, bus, protocol: Protocol, faults, *, ip_cmd=("ip",)):
+    def __init__(self, bus, iface: Interface, faults, *, ip_cmd=("ip",)):
+        self.iface = iface
+        protocol = iface.protocol
         self.bus = bus
         self.protocol = protocol
         self.ip_cmd = tuple(ip_cmd)
@@ -582,8 +591,11 @@ class FaultyBus:
         spec = self.protocol.by_id[msg.arbitration_id]
         aid = spec.frame_id
         data = bytes(msg.data)
-        protected = spec.protected and len(data) >= 2
-        counter_in = data[1] & 0x0F if protected else 0
+        mb = self.iface.messages[spec.name]
+        prot = mb.protection
+        protected = prot.kind != "none" and len(data) == spec.length
+        counter_in = prot.counter_bits.read(data) if protected and prot.has_counter else 0
+        COUNTER_MODULO = prot.counter_modulo   # noqa: N806 - this message's counter range
         counter = (counter_in + self._offset.get(aid, 0)) % COUNTER_MODULO
         raw = None
         reprotect = counter != counter_in
@@ -616,7 +628,7 @@ class FaultyBus:
             if kind == "stale_payload":
                 raw = raw if raw is not None else self._decode_raw(spec, data)
                 if st.frozen is None:
-                    names = [f.signal] if f.signal else [s.name for s in spec.payload_signals]
+                    names = [f.signal] if f.signal else [s.name for s in mb.payload_signals]
                     st.frozen = {n: raw[n] for n in names}
                 raw.update(st.frozen)
             elif kind == "out_of_range":
@@ -658,7 +670,7 @@ class FaultyBus:
             buf = bytearray(spec.message.encode(raw, scaling=False, padding=False, strict=False)) \
                 if raw is not None else bytearray(data)
             if protected:
-                protect(buf, spec.e2e_data_id, counter)
+                prot.seal(buf, counter if prot.has_counter else None)
             data = bytes(buf)
         if flip is not None and len(data) > flip[0]:
             buf = bytearray(data)

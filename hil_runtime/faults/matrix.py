@@ -20,7 +20,7 @@ from typing import Any
 import can
 import numpy as np
 
-from ..canio.protocol import Protocol
+from ..interface import Interface, load_interface
 from ..config.loader import ConfigError, from_dict, load_yaml
 from ..paths import resolve_config
 from ..safety.gate import MODE_ACTIVE, MODE_INIT, MODE_NAMES, MODE_RANK
@@ -69,9 +69,9 @@ def _with_window(faults: list[dict], fs: FaultSet) -> list[dict]:
     return out
 
 
-def bad_frames_sent(bus_log: Path, protocol: Protocol, sender: str = "HIL_RUNTIME") -> int:
-    """Frames ``sender`` wrote to the log whose decoded values are non-finite or outside the DBC range."""
-    own = {m.frame_id: m for m in protocol.sent_by(sender)}
+def bad_frames_sent(bus_log: Path, iface: Interface) -> int:
+    """Frames the runtime wrote to the log whose decoded values are non-finite or outside the DBC range."""
+    own = {m.frame_id: m.spec for m in iface.sent_by_runtime()}
     bad = 0
     for msg in can.LogReader(str(bus_log)):
         spec = own.get(msg.arbitration_id)
@@ -90,9 +90,9 @@ def bad_frames_sent(bus_log: Path, protocol: Protocol, sender: str = "HIL_RUNTIM
     return bad
 
 
-def sent_requests(bus_log: Path, protocol: Protocol) -> list[tuple]:
+def sent_requests(bus_log: Path, iface: Interface) -> list[tuple]:
     """(timestamp, id, data) of every frame the runtime sent, in order (for bit-identity)."""
-    own = {m.frame_id for m in protocol.sent_by("HIL_RUNTIME")}
+    own = {m.frame_id for m in iface.sent_by_runtime()}
     return [(round(m.timestamp, 6), m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(bus_log))
             if m.arbitration_id in own and not m.is_rx]
 
@@ -109,7 +109,7 @@ def _window_ticks(faults: list[dict], tick_s: float, n: int) -> tuple[int, int]:
     return k0, min(k1, n)
 
 
-def row_metrics(res, row_faults: list[dict], kind: str, clean_requests=None, protocol=None) -> dict:
+def row_metrics(res, row_faults: list[dict], kind: str, clean_requests=None, iface=None) -> dict:
     rt = res.runtime
     mode = rt["mode"].astype(int)
     n = len(mode)
@@ -139,7 +139,7 @@ def row_metrics(res, row_faults: list[dict], kind: str, clean_requests=None, pro
     out = {"detected": detected, "first_flag_ticks": int(first[0]) if first.size else None,
            "deepest_tier": deepest, "ticks_to_active": to_active,
            "max_step_at_change_Nm": float(steps[near].max()) if near else 0.0,
-           "bad_frames_sent": bad_frames_sent(res.files["bus_log"], protocol),
+           "bad_frames_sent": bad_frames_sent(res.files["bus_log"], iface),
            "crash": s["exit_reason"] != "completed", "exit_reason": s["exit_reason"],
            "ticks_in_mode": rts["ticks_in_mode"]}
     m = s.get("metrics", {})
@@ -150,7 +150,7 @@ def row_metrics(res, row_faults: list[dict], kind: str, clean_requests=None, pro
         out["max_V_minus_Vmax_mps"] = m.get("max_V_minus_Vmax_course_mps", float("nan"))
         out["max_lateral_deviation_m"] = m.get("max_lateral_deviation_m", float("nan"))
     if clean_requests is not None:
-        out["requests_equal_clean"] = sent_requests(res.files["bus_log"], protocol) == clean_requests
+        out["requests_equal_clean"] = sent_requests(res.files["bus_log"], iface) == clean_requests
     return out
 
 
@@ -189,7 +189,7 @@ def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs
     fs = load_fault_set(set_file)
     overrides = {"duration_s": fs.duration_s} if fs.duration_s else {}
     sc = load_scenario(fs.scenario, **overrides)
-    protocol = Protocol.load()
+    iface = load_interface()
     rows = [r for r in fs.rows if not quick or not fs.quick or r.name in fs.quick]
     jobs = max(1, min(int(jobs), len(rows)))
     progress(f"hil faults: {len(rows)} runs of {sc.name} with {fs.controller} ({fs.source}), "
@@ -201,12 +201,12 @@ def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs
                              done=lambda i, res, wall_s: progress(f"  [{next(finished)}/{len(rows)}] "
                                                                   f"{plan[i][0].name}: done in {wall_s:.1f} s"))
     clean_i = next((i for i, (_, faults, ctrl) in enumerate(plan) if not faults and ctrl == fs.controller), None)
-    clean = sent_requests(done[clean_i][0].files["bus_log"], protocol) if clean_i is not None else None
+    clean = sent_requests(done[clean_i][0].files["bus_log"], iface) if clean_i is not None else None
     results = []
     key = "peak_slip" if sc.kind == "traction" else "max_lateral_deviation_m"
     for i, (row, faults, controller) in enumerate(plan):
         res, wall_s = done[i]
-        metrics = row_metrics(res, faults, sc.kind, clean if i != clean_i else None, protocol)
+        metrics = row_metrics(res, faults, sc.kind, clean if i != clean_i else None, iface)
         if i == clean_i:
             metrics["requests_equal_clean"] = True
         metrics.update(name=row.name, controller=controller, wall_s=wall_s,

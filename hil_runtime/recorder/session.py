@@ -35,7 +35,7 @@ class RuntimeView:
     info) every ``diag_every`` ticks, flags and counters also on any change; the predictions every
     ``pred_every`` ticks (the file stays small enough for a web viewer to load quickly)."""
 
-    DISCRETE = ("runtime/monitor/", "runtime/est/valid/", "runtime/faults/", "runtime/tx/RUNTIME_STATUS/")
+    DISCRETE = ("runtime/monitor/", "runtime/est/valid/", "runtime/faults/")   # + the status messages (per run)
 
     def __init__(self, rec, radius_m: float, wall_time: bool = False, *, kind: str = "traction",
                  vehicle=None, track=None, diag_every: int = 5, pred_every: int = 2):
@@ -51,6 +51,7 @@ class RuntimeView:
         self.diag_every, self.pred_every = max(1, int(diag_every)), max(1, int(pred_every))
         self._k = 0
         self._last_diag: dict[str, float] = {}
+        self._discrete: tuple[str, ...] | None = None
 
     def text(self, t_s, path, message, level="INFO"):
         self.rec.text(t_s, "runtime/log", message, level=level)
@@ -90,7 +91,11 @@ class RuntimeView:
             self._last_diag = d
         else:
             last = self._last_diag
-            changed = {key: val for key, val in d.items() if key.startswith(self.DISCRETE) and last.get(key) != val}
+            if self._discrete is None:      # the status messages' flags are discrete too
+                status = [m.name for m in node.iface.messages.values()
+                          if m.role == "output" and any(b.logical == "mode" for b in m.bindings)]
+                self._discrete = self.DISCRETE + tuple(f"runtime/tx/{n}/" for n in status)
+            changed = {key: val for key, val in d.items() if key.startswith(self._discrete) and last.get(key) != val}
             v.update(changed)
             last.update(changed)
         p = out.prediction
@@ -113,8 +118,9 @@ class RuntimeView:
             v[f"runtime/monitor/count/{name}"] = float(count)
         for name, ok in est.valid.items():
             v[f"runtime/est/valid/{name}"] = float(ok)
+        ack = node.iface.ack.name if node.iface.ack else None
         for msg, values in node.last_tx.items():
-            if msg != "RUNTIME_ACK":
+            if msg != ack:
                 for sig, val in values.items():
                     v[f"runtime/tx/{msg}/{sig}"] = float(val)
         for f, on in res.faults.items():
@@ -122,11 +128,12 @@ class RuntimeView:
         for key, val in out.info.items():
             if isinstance(val, (int, float)) and math.isfinite(val):
                 v[f"runtime/nmpc/info/{key}"] = float(val)
-        if node.monitor.health["WHEEL_SPEEDS_FRONT"].values:
-            for h in node.monitor.health.values():
-                for sig, val in h.values.items():
-                    if sig not in ("CRC", "Counter"):
-                        v[f"runtime/rx/{h.name}/{sig}"] = float(val)
+        own = node.protection_signals
+        for h in node.monitor.health.values():
+            skip = own.get(h.name, ())
+            for sig, val in h.values.items():
+                if sig not in skip:
+                    v[f"runtime/rx/{h.name}/{sig}"] = float(val)
         return v
 
     def _prediction(self, t, p, info, driver, v, wall, curves: bool = True) -> None:

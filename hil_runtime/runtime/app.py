@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 from ..canio.bus import BusConfig, describe_bus
-from ..canio.protocol import Protocol
 from ..config.scenario import Scenario
+from ..interface import Interface
 from ..nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
 from ..timing import RealtimeClock
 from ..timing.rt_setup import realtime_process
@@ -29,7 +29,9 @@ class PeerTimeout(TimeoutError):
 
 def announce_ready(node: RuntimeNode) -> None:
     """Lockstep handshake: not logged (it is not part of the run's traffic)."""
-    msg = node.codec.encode("RUNTIME_ACK", {"TickIndex": READY_TICK, "AckStatus": 0, "FramesReceived": 0})
+    ack = node.iface.ack.name
+    msg = node.codec.encode(ack, node.iface.encode_values(ack, {"tick_index": READY_TICK, "ack_status": 0,
+                                                                "frames_received": 0}))
     try:
         node.bus.send(msg)
     except Exception as exc:  # noqa: BLE001 - a bus that is down: keep announcing
@@ -38,13 +40,13 @@ def announce_ready(node: RuntimeNode) -> None:
 
 def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, idle_timeout_s: float = 10.0,
                          bus_name: str = "the bus", end: RunEnd | None = None) -> None:
-    """Serve SIM_TICKs until tick n_ticks - 1 ran; PeerTimeout if no SIM_TICK 0 came within
+    """Serve tick frames until tick n_ticks - 1 ran; PeerTimeout if no tick frame 0 came within
     ``wait_s`` or the simulator went quiet for ``idle_timeout_s``; stops where ``end`` asks to."""
     last_ready = 0.0
     t0 = last_frame = last_say = time.monotonic()
     started = False
-    print(f"waiting for SIM_TICK 0 from the simulator on {bus_name} (start `hil sim` with the same scenario "
-          f"and bus); giving up after {wait_s:.0f} s", flush=True)
+    print(f"waiting for tick 0 ({node.iface.tick.name}) from the simulator on {bus_name} (start `hil sim` with "
+          f"the same scenario and bus); giving up after {wait_s:.0f} s", flush=True)
     while True:
         if end is not None:
             end.check()
@@ -54,7 +56,7 @@ def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, 
                 announce_ready(node)
                 last_ready = now
             if now - t0 > wait_s:
-                raise PeerTimeout(f"no SIM_TICK from a simulator on {bus_name} within {wait_s:.0f} s "
+                raise PeerTimeout(f"no {node.iface.tick.name} from a simulator on {bus_name} within {wait_s:.0f} s "
                                   "(start `hil sim SCENARIO` on the same bus, or raise --wait-s)")
             if now - last_say > 10.0:
                 print(f"  still waiting for the simulator ({now - t0:.0f} s)", flush=True)
@@ -74,16 +76,16 @@ def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, 
 
 def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
              duration_s: float | None = None, recorder=None, bus_log_name: str = "bus.log", wait_s: float = 60.0,
-             rt_priority: int | None = None, rt_cpus=None, rt_no_gc: bool = False) -> dict:
+             rt_priority: int | None = None, rt_cpus=None, rt_no_gc: bool = False,
+             iface: Interface | None = None) -> dict:
     """Run the runtime node; returns the summary (``exit_reason``, ``exit_code`` inside)."""
-    protocol = Protocol.load()
     duration = duration_s or sc.duration_s
     n_ticks = int(round(duration / sc.tick_s))
     end = RunEnd()
     sched = rt_report = None
     with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder) as (bus, buslog):
         clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
-        node = build_runtime(sc, controller, bus=bus, protocol=protocol, lockstep=not realtime, buslog=buslog,
+        node = build_runtime(sc, controller, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog,
                              recorder=recorder, clock=clock)
         bus_name = describe_bus(bus)
         print(f"hil run: {sc.name} with {controller} on {bus_name} "

@@ -4,18 +4,21 @@ from __future__ import annotations
 import dataclasses
 
 from ..canio.monitor import E2EWindow
-from ..canio.protocol import Protocol
 from ..config.loader import ConfigError, from_dict
 from ..config.scenario import Scenario
 from ..config.vehicle import VehicleParams
 from ..control.factory import make_controller
-from ..control.registry import NEEDED_INPUTS  # the messages each controller cannot run without
+from ..control.registry import CONTROLLER_IDS, NEEDED_INPUTS  # logical inputs each controller cannot run without
 from ..estimation.estimator import Estimator
+from ..interface import Interface, load_interface
+from ..interface.catalogue import MONITORED
+from ..nodeio import READY_TICK
 from ..preview.friction import FrictionMap
 from ..safety.backup import BrakingBackup, TractionBackup, limp_torque_Nm
-from ..safety.gate import ActuatorLimits, SafetyConfig, SafetyGate
+from ..safety.gate import MODE_NAMES, ActuatorLimits, SafetyConfig, SafetyGate
 from ..scenario_parts import powertrain_delay_s, scenario_track, scenario_vehicle
-from .node import ALL_INPUTS, RuntimeConfig, RuntimeNode
+from ..control.base import SOLVER_FALLBACK
+from .node import RuntimeConfig, RuntimeNode
 
 
 
@@ -31,11 +34,24 @@ def safety_config(sc: Scenario) -> SafetyConfig:
     return from_dict(SafetyConfig, dict(sc.safety), source=sc.source, path="safety")
 
 
-def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol | None = None, lockstep=True,
+def runtime_interface(iface: Interface | None, vehicle: VehicleParams, controller: str) -> Interface:
+    """The interface map (default: the project's), checked for this controller and vehicle: every input
+    the controller needs is mapped and every output value fits its DBC signal."""
+    iface = iface or load_interface(wheel_radius_m=vehicle.wheel.radius_m)
+    iface.check_needs(NEEDED_INPUTS.get(controller, MONITORED), f"controller {controller}")
+    m = vehicle.motor
+    iface.check_output_ranges({
+        "torque_request": (m.min_torque_Nm, m.max_torque_Nm), "brake_request": (0.0, vehicle.brakes.max_pressure_bar),
+        "mode": (0, max(MODE_NAMES)), "ack_status": (0, max(MODE_NAMES)), "solver_status": (0, SOLVER_FALLBACK),
+        "controller_id": (0, CONTROLLER_IDS.get(controller, 15)), "tick_index": (0, READY_TICK)})
+    return iface
+
+
+def build_runtime(sc: Scenario, controller: str, *, bus=None, iface: Interface | None = None, lockstep=True,
                   buslog=None, recorder=None, vehicle: VehicleParams | None = None, track=None,
                   controller_overrides: dict | None = None, clock=None) -> RuntimeNode:
-    protocol = protocol or Protocol.load()
     vehicle = vehicle or scenario_vehicle(sc)
+    iface = runtime_interface(iface, vehicle, controller)
     track = track or scenario_track(sc, vehicle)
     friction = runtime_friction_map(sc)
     delay = powertrain_delay_s(sc, vehicle)
@@ -69,7 +85,7 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
                       passthrough_controller=(controller == "passive"))
     est = Estimator(vehicle, path=track.path, initial_distance_m=sc.start_s_m,
                     gps_origin_deg=sc.gps_origin_deg)
-    received = [msg.name for msg in protocol.messages if "HIL_RUNTIME" in msg.receivers]
+    received = list(iface.rx_rules("runtime"))
     for name in scfg.e2e_messages:
         if name not in received:
             raise ConfigError(sc.source, f"safety.e2e_messages.{name}",
@@ -77,7 +93,7 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, protocol: Protocol
     # per-message keys over the run's window, through the loader: types checked, thresholds validated
     windows = {name: from_dict(E2EWindow, {**dataclasses.asdict(scfg.e2e), **keys}, source=sc.source,
                                path=f"safety.e2e_messages.{name}") for name, keys in scfg.e2e_messages.items()}
-    cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep, required_inputs=NEEDED_INPUTS.get(controller, ALL_INPUTS),
+    cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep, required_inputs=NEEDED_INPUTS.get(controller, MONITORED),
                         e2e=scfg.e2e, e2e_messages=windows)
-    return RuntimeNode(protocol, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,
+    return RuntimeNode(iface, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,
                        recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio, clock=clock)

@@ -2,9 +2,10 @@
 
 The pipeline is a list of scheduler tasks at integer multiples of the base tick. Two ways to drive it:
 - lockstep: ``handle(msg)`` for every received frame; frames are buffered until the
-  simulator's SIM_TICK(k) arrives, then processed at t_k, tick k runs, the requests go out and
-  RUNTIME_ACK(k) follows. Results depend only on the frames, never on wall time. A duplicated or
-  stale SIM_TICK is ignored and counted; a gap is a lockstep fault (DEGRADED);
+  simulator's tick frame for k (the map's ``lockstep.tick``) arrives, then processed at t_k, tick k
+  runs, the requests go out and the acknowledgement of k (``lockstep.ack``) follows. Results
+  depend only on the frames, never on wall time. A duplicated or
+  stale tick frame is ignored and counted; a gap is a lockstep fault (DEGRADED);
 - real time: ``node.scheduler.run(...)`` on a ``RealtimeClock``; the receive task drains the
   bus without blocking.
 Nothing in the loop may crash it: every task runs guarded (an exception becomes a fault and an
@@ -23,12 +24,15 @@ from dataclasses import dataclass, field
 import can
 
 from ..canio.buslog import BusLog
-from ..canio.codec import Codec, EncodeError
+from ..canio.codec import EncodeError
 from ..canio.monitor import E2EWindow, ReceiveMonitor
-from ..canio.protocol import Protocol
 from ..control.base import SOLVER_NOT_RUN, ControlInput, Controller, ControlOutput
+from ..control.registry import CONTROLLER_IDS  # the status ControllerId of each controller
 from ..estimation.estimate import DriverDemand, Estimate
 from ..estimation.estimator import Estimator
+from ..interface import Interface
+from ..interface.catalogue import MONITORED
+from ..interface.inputs import Inputs
 from ..preview.friction import FrictionMap, FrictionPatch
 from ..safety.gate import FAULTS, MODE_INIT, MODE_NAMES, MODE_RANK, Health, SafetyGate
 from ..timing import LockstepClock, Scheduler
@@ -37,9 +41,7 @@ from .trace import Trace
 
 log = logging.getLogger("hil_runtime.runtime")
 
-from ..control.registry import CONTROLLER_IDS  # noqa: E402 - the DBC ControllerId of each controller
-ALL_INPUTS = ("WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR", "IMU_ACCEL", "IMU_RATES", "OPTICAL_SENSOR",
-              "DRIVER_DEMAND", "MOTOR_STATUS", "BRAKE_STATUS")
+BUSLOG_FLUSH_S = 0.1          # the bus log is flushed this often (what a killed process can lose)
 # the pipeline's task order within one tick (DESIGN §3.2)
 RUNTIME_TASK_ORDER = ("receive", "estimate", "control", "safety", "transmit", "status", "record")
 # tasks whose failure leaves the controller without a trustworthy input or output this tick
@@ -51,9 +53,9 @@ class RuntimeConfig:
     tick_s: float = 0.01
     control_period_ticks: int = 1
     lockstep: bool = True
-    required_inputs: tuple[str, ...] = ALL_INPUTS   # the controller cannot run without these
-    monitored_inputs: tuple[str, ...] = ALL_INPUTS  # held or invalid ones make DEGRADED
-    timeout_factor: float | None = None       # None: the DBC's TimeoutFactor per message
+    required_inputs: tuple[str, ...] = MONITORED    # logical inputs the controller cannot run without
+    monitored_inputs: tuple[str, ...] = MONITORED   # held or invalid ones make DEGRADED
+    timeout_factor: float | None = None       # None: the interface map's timeout per message
     e2e: E2EWindow = field(default_factory=E2EWindow)
     e2e_messages: dict = field(default_factory=dict)   # message -> E2EWindow
     bus_error_hold_s: float = 0.1             # FaultBusError stays set this long after a bus error (one status cycle)
@@ -76,15 +78,26 @@ class TickCounters:
 
 
 class RuntimeNode:
-    def __init__(self, protocol: Protocol, bus: can.BusABC | None, estimator: Estimator, controller: Controller,
+    def __init__(self, iface: Interface, bus: can.BusABC | None, estimator: Estimator, controller: Controller,
                  gate: SafetyGate, friction: FrictionMap | None = None, config: RuntimeConfig | None = None,
                  buslog: BusLog | None = None, recorder=None, gear_ratio: float = 1.0, clock=None):
-        self.protocol = protocol
+        self.iface = iface
+        self.protocol = protocol = iface.protocol
         self.bus = bus
-        self.codec = Codec(protocol)
+        self.codec = iface.codec()
         self.config = cfg = config or RuntimeConfig()
-        self.monitor = ReceiveMonitor(protocol, node="HIL_RUNTIME", timeout_factor=cfg.timeout_factor,
+        self.monitor = ReceiveMonitor(protocol, iface.rx_rules("runtime"), timeout_factor=cfg.timeout_factor,
                                       window=cfg.e2e, windows=cfg.e2e_messages)
+        self.inputs = Inputs(iface, self.monitor)
+        # logical inputs -> the messages whose health counts (an unmapped input is simply absent)
+        self._required = tuple(dict.fromkeys(iface.inputs[n].message for n in cfg.required_inputs
+                                             if n in iface.inputs))
+        self._watched = tuple(dict.fromkeys(iface.inputs[n].message for n in cfg.monitored_inputs
+                                            if n in iface.inputs))
+        self._fallback_flags = tuple(n for n in ("motor_fallback", "brake_fallback") if n in iface.inputs)
+        self._v2x = iface.message_of("v2x_patch_id")
+        # per message: its counter and CRC signals (not payload, e.g. for the recorder)
+        self.protection_signals = {n: m.protection.own_signals for n, m in iface.messages.items()}
         self.estimator = estimator
         self.controller = controller
         self.gate = gate
@@ -94,12 +107,20 @@ class RuntimeNode:
         self.gear_ratio = gear_ratio
         self.trace = Trace()
         self.counters = TickCounters()
-        self.status_period_ticks = max(1, round(protocol["RUNTIME_STATUS"].cycle_time_s / cfg.tick_s))
-        self._tx_periods = {name: max(1, round(protocol[name].cycle_time_s / cfg.tick_s))
-                            for name in ("MOTOR_TORQUE_REQUEST", "BRAKE_PRESSURE_REQUEST")}
-        self._sim_tick_id = protocol["SIM_TICK"].frame_id
+        self.status_period_ticks = max(1, round(BUSLOG_FLUSH_S / cfg.tick_s))
+        # output messages: (name, period in ticks, the logical outputs they carry)
+        self._tx = [(m.name, max(1, round(m.cycle_s / cfg.tick_s)), tuple(b.logical for b in m.bindings))
+                    for m in iface.messages.values() if m.role == "output"]
+        self._sat = {n: iface.limits(n) for n in ("solver_time", "overrun_count", "controller_id")
+                     if n in iface.outputs}
+        if cfg.lockstep and iface.tick is None:
+            raise ValueError(f"{iface.source}: no lockstep: section (tick and ack messages); "
+                             "lockstep runs need one, real-time runs do not")
+        self._tick = iface.tick
+        self._sim_tick_id = iface.tick.frame_id if iface.tick else None
+        self._tick_length = iface.tick.spec.length if iface.tick else None
         self._pending: list[can.Message] = []
-        self._own_ids = {m.frame_id for m in protocol.sent_by("HIL_RUNTIME")}
+        self._own_ids = {m.frame_id for m in iface.sent_by_runtime()}
         self._last_tick: int | None = None
         self._frames_this_tick = 0
         self._last_out = ControlOutput(0.0, 0.0, SOLVER_NOT_RUN)
@@ -131,8 +152,9 @@ class RuntimeNode:
         """Feed one received frame (lockstep). Returns the tick index when a tick ran."""
         if msg.arbitration_id in self._own_ids:
             return None   # our own frames echoed back (udp_multicast loops them back)
-        if msg.arbitration_id == self._sim_tick_id and not msg.is_error_frame and len(msg.data) == 8:
-            k = int(self.codec.decode(msg)[1]["TickIndex"])
+        if msg.arbitration_id == self._sim_tick_id and not msg.is_error_frame and len(msg.data) == self._tick_length:
+            b = next(x for x in self._tick.bindings if x.logical == "tick_index")
+            k = int(round(b.to_runtime(self.codec.decode(msg)[1][b.signal])))
             last = self._last_tick
             if last is not None and k <= last:
                 self.counters.duplicate_ticks += 1          # duplicated or stale: ignored
@@ -146,8 +168,7 @@ class RuntimeNode:
             t = k * self.config.tick_s
             self._tick_frame = msg      # logged by the receive task after the frames it releases
             self.run_tick(k)
-            self.send("RUNTIME_ACK", {"TickIndex": k, "AckStatus": self.gate.mode,
-                                      "FramesReceived": min(self._frames_this_tick, 65535)}, t)
+            self.send_ack(k, t)
             self._frames_this_tick = 0
             return k
         self._pending.append(msg)
@@ -175,9 +196,9 @@ class RuntimeNode:
             return
         self._frames_this_tick += 1
         self.counters.frames_rx += 1
-        if frame.name == "V2X_FRICTION_PATCH" and self.friction is not None:
-            v = frame.values
-            patch = FrictionPatch(int(v["PatchId"]), v["StartDistance"], v["PatchLength"], v["Mu"])
+        if frame.name == self._v2x and self.friction is not None:
+            inp = self.inputs.value
+            patch = FrictionPatch(int(round(inp("v2x_patch_id"))), inp("v2x_start"), inp("v2x_length"), inp("v2x_mu"))
             self.friction.apply_patch(patch)
             self._event(t, "INFO", f"V2X patch {patch.patch_id}: mu {patch.mu:.2f} from {patch.start_m:.1f} m "
                                    f"for {patch.length_m:.1f} m")
@@ -240,18 +261,17 @@ class RuntimeNode:
         mon.update(t)
         # after skipped ticks (real-time overruns) the estimator integrates over the real gap
         dt = cfg.tick_s * (k - self._last_tick) if self._last_tick is not None and k > self._last_tick else cfg.tick_s
-        self._est, self._driver = self.estimator.update(t, dt, mon)
+        self._est, self._driver = self.estimator.update(t, dt, self.inputs)
         self.health = self._health(t)
 
     def _health(self, t: float) -> Health:
-        mon, cfg = self.monitor.health, self.config
-        req = [mon[n] for n in cfg.required_inputs if n in mon]
-        watched = [mon[n] for n in cfg.monitored_inputs if n in mon]
+        mon, cfg, inp = self.monitor.health, self.config, self.inputs
+        req = [mon[n] for n in self._required]
+        watched = [mon[n] for n in self._watched]
         est = self._est
         vehicle_fallback = False
         if self.gate.mode != MODE_INIT and t >= cfg.vehicle_fallback_grace_s:
-            vehicle_fallback = any(mon[n].valid and mon[n].values.get("FallbackActive", 0) >= 1
-                                   for n in ("MOTOR_STATUS", "BRAKE_STATUS") if n in mon)
+            vehicle_fallback = any(inp.health(n).valid and inp.value(n) >= 1 for n in self._fallback_flags)
         return Health(
             inputs_valid=all(h.valid for h in req),
             inputs_fresh=all(h.valid and not h.held(t) for h in watched),
@@ -299,16 +319,15 @@ class RuntimeNode:
                 self.recorder.state(t, "runtime/mode", MODE_NAMES[res.mode])
 
     def _task_transmit(self, k: int, t: float) -> None:
-        res = self._last_gate
-        if k % self._tx_periods["MOTOR_TORQUE_REQUEST"] == 0:
-            self.send("MOTOR_TORQUE_REQUEST", {"TorqueRequestActive": int(res.modified),
-                                               "TorqueRequest": round(res.motor_torque_Nm, 1)}, t)
-        if k % self._tx_periods["BRAKE_PRESSURE_REQUEST"] == 0:
-            self.send("BRAKE_PRESSURE_REQUEST", {"PressureRequestActive": int(res.brake_pressure_bar > 0),
-                                                 "PressureRequest": round(res.brake_pressure_bar, 2)}, t)
+        """Every output message due at tick k, from the logical outputs it carries."""
+        values = None
+        for name, period, _ in self._tx:
+            if k % period == 0:
+                if values is None:
+                    values = self._outputs(self._last_out, self._last_gate)
+                self.send(name, self.iface.encode_values(name, values), t)
 
     def _task_status(self, k: int, t: float) -> None:
-        self._send_status(t, self._last_out, self._last_gate)
         if self.buslog:
             self.buslog.flush()
 
@@ -318,15 +337,26 @@ class RuntimeNode:
         self._record(k, t, self._est, self._driver, self._last_out, self._last_gate)
         self.tick_exec.append(time.perf_counter() - self._w0)
 
-    def _send_status(self, t, out: ControlOutput | None, res) -> None:
+    def _outputs(self, out: ControlOutput | None, res) -> dict:
+        """The logical outputs of this tick (runtime units); counts saturate at their signal's maximum."""
         # wall-clock figures are not put on the bus in lockstep: they would break bit-identical runs
-        solver_us = 0 if self.config.lockstep else min(65535, int(self.solver_time_s * 1e6))
-        values = {"Mode": res.mode, "SolverTime": solver_us,
-                  "SolverStatus": out.solver_status if out is not None else SOLVER_NOT_RUN,
-                  "ControllerId": CONTROLLER_IDS.get(self.controller.name, 15),
-                  "OverrunCount": min(self.overrun_count, 4095)}
-        values.update({f: int(res.faults[f]) for f in FAULTS})
-        self.send("RUNTIME_STATUS", values, t)
+        sat = self._sat
+        solver_us = 0 if self.config.lockstep or "solver_time" not in sat else \
+            min(sat["solver_time"][1], int(self.solver_time_s * 1e6))
+        values = {"torque_request": res.motor_torque_Nm, "torque_request_active": int(res.modified),
+                  "brake_request": res.brake_pressure_bar, "brake_request_active": int(res.brake_pressure_bar > 0),
+                  "mode": res.mode, "solver_time": solver_us,
+                  "solver_status": out.solver_status if out is not None else SOLVER_NOT_RUN,
+                  "controller_id": CONTROLLER_IDS.get(self.controller.name, 15),
+                  "overrun_count": min(self.overrun_count, sat.get("overrun_count", (0, 4095))[1])}
+        values.update({f"fault_{f}": int(res.faults[f]) for f in FAULTS})
+        return values
+
+    def send_ack(self, k: int, t: float) -> bool:
+        """The lockstep acknowledgement of tick k (``k = READY_TICK``: up and waiting)."""
+        lim = self.iface.limits("frames_received")[1]
+        values = {"tick_index": k, "ack_status": self.gate.mode, "frames_received": min(self._frames_this_tick, lim)}
+        return self.send(self.iface.ack.name, self.iface.encode_values(self.iface.ack.name, values), t)
 
     def send(self, name: str, values: dict, t: float) -> bool:
         """Encode and send; False (counted, not logged as sent, FaultBusError) when it failed."""

@@ -15,7 +15,7 @@ A worse tier is entered at once; a better one after ``recovery_cycles`` consecut
 qualify for it. In BACKUP and LIMP, and after leaving them until the request has caught up, the
 torque request moves at most ``torque_rate_Nm_per_s``: transitions are bumpless. In every tier the
 requests are clipped to the actuator range and a non-finite value is replaced: nothing non-finite
-or out of range is ever sent. Mode values are those of RUNTIME_STATUS.Mode in the DBC.
+or out of range is ever sent. Mode values are those the status output ``mode`` carries.
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from ..canio.monitor import E2EWindow
 from ..control.base import SOLVER_FAILED, SOLVER_FALLBACK, ControlOutput
 from ..estimation.estimate import DriverDemand, Estimate
+from ..interface.catalogue import FAULT_FLAGS
 from .backup import BackupConfig
 
 MODE_INIT, MODE_ACTIVE, MODE_PASSTHROUGH, MODE_DEGRADED, MODE_BACKUP, MODE_LIMP = range(6)
@@ -33,18 +34,10 @@ MODE_NAMES = {MODE_INIT: "INIT", MODE_ACTIVE: "ACTIVE", MODE_PASSTHROUGH: "PASST
 # how far from full function: a larger rank is a deeper tier
 MODE_RANK = {MODE_ACTIVE: 0, MODE_PASSTHROUGH: 0, MODE_DEGRADED: 1, MODE_BACKUP: 2, MODE_LIMP: 3, MODE_INIT: 4}
 
-FAULT_RX_TIMEOUT = "FaultRxTimeout"
-FAULT_RX_E2E = "FaultRxE2E"
-FAULT_BAD_VALUE = "FaultBadValue"
-FAULT_SOLVER = "FaultSolver"
-FAULT_OVERRUN = "FaultOverrun"
-FAULT_BUS = "FaultBusError"
-FAULT_LOCKSTEP = "FaultLockstep"
-FAULT_CONFIG = "FaultConfig"
-FAULT_VEHICLE_FALLBACK = "FaultVehicleFallback"
-FAULT_CONTROLLER = "FaultController"
-FAULTS = (FAULT_RX_TIMEOUT, FAULT_RX_E2E, FAULT_BAD_VALUE, FAULT_SOLVER, FAULT_OVERRUN, FAULT_BUS,
-          FAULT_LOCKSTEP, FAULT_CONFIG, FAULT_VEHICLE_FALLBACK, FAULT_CONTROLLER)
+# the fault flags, as the status output names them (fault_<flag>)
+FAULTS = FAULT_FLAGS
+(FAULT_RX_TIMEOUT, FAULT_RX_E2E, FAULT_BAD_VALUE, FAULT_SOLVER, FAULT_OVERRUN, FAULT_BUS, FAULT_LOCKSTEP, FAULT_CONFIG,
+ FAULT_VEHICLE_FALLBACK, FAULT_CONTROLLER) = FAULT_FLAGS
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,124 @@
+"""Per-message protection of a frame: alive counter and CRC, at the positions of DBC signals.
+
+Kinds: ``none``; ``counter`` (an alive counter signal, no CRC); ``e2e_profile2`` (AUTOSAR E2E
+profile 2: CRC-8/AUTOSAR of bytes 1..n plus an 8-bit data ID, in byte 0); ``e2e_profile5``
+(profile 5: CRC-16/AUTOSAR of bytes 2..n plus a 16-bit data ID, in bytes 0..1 little-endian).
+The CRCs are cantools' (``cantools.autosar.end_to_end``), which fixes where they sit (offset 0),
+so a map whose CRC signal is elsewhere is refused at start-up. Counters sit wherever the DBC puts
+them: ``signal_bits`` reads and writes a signal's raw bits in either byte order (cantools decodes
+whole messages only; the counter is needed before decoding, and written after encoding).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from cantools.autosar.end_to_end import compute_profile5_crc
+
+from .e2e import Profile2Crc
+
+KINDS = ("none", "counter", "e2e_profile2", "e2e_profile5")
+CRC_LAYOUT = {"e2e_profile2": (0, 8), "e2e_profile5": (0, 16)}   # (Intel start bit, length) cantools assumes
+
+
+@dataclass(frozen=True)
+class SignalBits:
+    """Where a signal's raw value sits in a frame of ``frame_bytes`` bytes."""
+    shift: int          # right shift of the frame read as one big-endian (Motorola) or little-endian integer
+    mask: int
+    big_endian: bool
+    frame_bytes: int
+
+    def read(self, data) -> int:
+        word = int.from_bytes(bytes(data[:self.frame_bytes]), "big" if self.big_endian else "little")
+        return (word >> self.shift) & self.mask
+
+    def reader(self):
+        """``read`` as a function; one byte lookup when the signal lies within one byte (hot path)."""
+        off, mask = self.shift % 8, self.mask
+        if off + self.mask.bit_length() <= 8:
+            i = self.shift // 8 if not self.big_endian else self.frame_bytes - 1 - self.shift // 8
+            return lambda d: (d[i] >> off) & mask
+        return self.read
+
+    def write(self, data: bytearray, raw: int) -> None:
+        order = "big" if self.big_endian else "little"
+        word = int.from_bytes(bytes(data[:self.frame_bytes]), order)
+        word = (word & ~(self.mask << self.shift)) | ((raw & self.mask) << self.shift)
+        data[:self.frame_bytes] = word.to_bytes(self.frame_bytes, order)
+
+
+def signal_bits(signal, frame_bytes: int) -> SignalBits:
+    """Bit position of a cantools signal (DBC start-bit convention for both byte orders)."""
+    n = signal.length
+    if signal.byte_order == "little_endian":
+        return SignalBits(signal.start, (1 << n) - 1, False, frame_bytes)
+    # Motorola: the DBC start bit is the MSB, numbered byte*8 + bit-in-byte (bit 7 = MSB of the byte)
+    msb_index = 8 * (signal.start // 8) + (7 - signal.start % 8)       # from the frame's first bit
+    return SignalBits(8 * frame_bytes - msb_index - n, (1 << n) - 1, True, frame_bytes)
+
+
+@dataclass(frozen=True)
+class Protection:
+    kind: str = "none"
+    counter_signal: str | None = None
+    crc_signal: str | None = None
+    data_id: int | None = None
+    counter_modulo: int = 16
+    counter_bits: SignalBits | None = None
+    frame_bytes: int = 8
+
+    @property
+    def has_counter(self) -> bool:
+        return self.counter_signal is not None
+
+    @property
+    def has_crc(self) -> bool:
+        return self.kind in CRC_LAYOUT
+
+    @property
+    def own_signals(self) -> tuple[str, ...]:
+        """Signals this protection writes (not payload)."""
+        return tuple(s for s in (self.counter_signal, self.crc_signal) if s)
+
+    def counter_reader(self):
+        """A function data -> raw counter value (None without a counter)."""
+        return self.counter_bits.reader() if self.counter_bits is not None else None
+
+    def crc_checker(self):
+        """A function data -> bool (CRC matches); None without a CRC."""
+        if self.kind == "e2e_profile2":
+            crc = Profile2Crc(self.data_id) if self.frame_bytes == 8 else None
+            if crc is not None:
+                return lambda d: crc(d) == d[0]
+            from cantools.autosar.end_to_end import compute_profile2_crc
+            return lambda d: compute_profile2_crc(bytes(d), self.data_id) == d[0]
+        if self.kind == "e2e_profile5":
+            return lambda d: compute_profile5_crc(bytes(d), self.data_id) == (d[0] | (d[1] << 8))
+        return None
+
+    def seal(self, data: bytearray, counter: int | None) -> bytearray:
+        """Write the counter (if given) and then the CRC into an encoded frame, in place."""
+        if counter is not None and self.counter_bits is not None:
+            self.counter_bits.write(data, counter % self.counter_modulo)
+        if self.kind == "e2e_profile2":
+            data[0] = _p2(self.data_id)(data) if self.frame_bytes == 8 else _p2_slow(data, self.data_id)
+        elif self.kind == "e2e_profile5":
+            crc = compute_profile5_crc(bytes(data), self.data_id)
+            data[0], data[1] = crc & 0xFF, crc >> 8
+        return data
+
+
+NONE = Protection()
+_P2: dict[int, Profile2Crc] = {}
+
+
+def _p2(data_id: int) -> Profile2Crc:
+    crc = _P2.get(data_id)
+    if crc is None:
+        crc = _P2[data_id] = Profile2Crc(data_id)
+    return crc
+
+
+def _p2_slow(data, data_id: int) -> int:
+    from cantools.autosar.end_to_end import compute_profile2_crc
+    return compute_profile2_crc(bytes(data), data_id)

@@ -1,0 +1,436 @@
+"""Load an interface map (YAML) against a DBC and resolve it into bindings, with start-up checks.
+
+A map binds logical signals (``catalogue.py``) to messages and signals of one DBC::
+
+    inputs:                       # frames the runtime receives
+      WHEEL_SPEEDS:               # a DBC message
+        timeout_s: 0.05           # optional; default the DBC's TimeoutFactor (else 5) x GenMsgCycleTime
+        protection: {kind: e2e_profile5, counter: WS_Counter, crc: WS_CRC, data_id: 0x1234}
+        signals:
+          wheel_speed_fl: {signal: WS_FL, unit: km/h}      # unit: must match the DBC's unit string
+          yaw_rate: {signal: YawRate, sign: -1}            # sign and offset: value = sign * (raw + offset)
+          wheel_speed_fr: WS_FR                            # short form: unit from the DBC
+    outputs:                      # frames the runtime sends
+      TORQUE_CMD: {cycle_s: 0.01, constants: {Mode_Req: 2}, signals: {torque_request: TrqReq}}
+    lockstep: {tick: {message: SYNC_TICK, signals: {...}}, ack: {...}}   # only for lockstep runs
+
+Every check names the map file and the key: unknown messages and signals (with the closest DBC
+names), units that do not convert, signals mapped twice, protections whose CRC is not where the
+profile puts it, output ranges the DBC cannot carry, inputs a controller needs but the map lacks.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Literal
+
+from ..canio.codec import Codec
+from ..canio.monitor import RxRule
+from ..canio.protection import CRC_LAYOUT, NONE, Protection, signal_bits
+from ..canio.protocol import MessageSpec, Protocol
+from ..config.loader import ConfigError, did_you_mean, from_dict, load_yaml
+from ..paths import dbc_dir, resolve_config
+from .catalogue import INPUTS, LOCKSTEP, OUTPUTS, Quantity
+from .units import DIMENSIONS, dimension_of, factor, normalise
+
+DEFAULT_INTERFACE = "hil_vehicle"           # configs/interfaces/<name>.yaml: the map of dbc/hil_vehicle.dbc
+DEFAULT_TIMEOUT_FACTOR = 5                  # receive timeout in cycles when neither map nor DBC gives one
+
+
+# ---------------------------------------------------------------------------- the file's schema
+@dataclass(frozen=True)
+class ProtectionMap:
+    kind: Literal["none", "counter", "e2e_profile2", "e2e_profile5"] = "none"
+    counter: str | None = None              # the DBC signal of the alive counter
+    crc: str | None = None                  # the DBC signal of the CRC (profiles only)
+    data_id: int | None = None              # profile data ID; default the DBC attribute E2EDataID
+
+
+@dataclass(frozen=True)
+class SignalMap:
+    signal: str                             # the DBC signal
+    unit: str | None = None                 # the DBC signal's unit; default its DBC unit string
+    sign: Literal[1, -1] = 1                # -1: the DBC's positive direction is the runtime's negative
+    offset: float = 0.0                     # [the signal's unit] added to the raw value before conversion
+
+
+@dataclass(frozen=True)
+class MessageMap:
+    signals: dict = field(default_factory=dict)        # logical name -> SignalMap
+    protection: ProtectionMap = field(default_factory=ProtectionMap)
+    cycle_s: float | None = None            # outputs: send period; default GenMsgCycleTime
+    timeout_s: float | None = None          # inputs: receive timeout; default timeout_factor x cycle
+    timeout_factor: float | None = None     # default the DBC's TimeoutFactor, else DEFAULT_TIMEOUT_FACTOR
+    constants: dict = field(default_factory=dict)      # DBC signal -> value for signals nobody maps
+
+
+@dataclass(frozen=True)
+class SyncMap(MessageMap):
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class LockstepMap:
+    tick: SyncMap
+    ack: SyncMap
+
+
+@dataclass(frozen=True)
+class InterfaceMap:
+    dbc: str | None = None                  # the DBC this map is written for (a path, or a name under dbc/)
+    description: str = ""
+    inputs: dict = field(default_factory=dict)         # DBC message -> MessageMap
+    outputs: dict = field(default_factory=dict)
+    lockstep: LockstepMap | None = None
+
+
+# ---------------------------------------------------------------------------- resolved
+@dataclass(frozen=True)
+class Binding:
+    """One logical signal in one DBC signal: ``value = scale * (raw + offset)`` in the runtime's unit."""
+    logical: str
+    message: str
+    signal: str
+    unit: str                               # the DBC side's unit
+    scale: float
+    offset: float
+    lo: float | None                        # DBC range of the signal [its unit]
+    hi: float | None
+
+    def to_runtime(self, raw: float) -> float:
+        return self.scale * (raw + self.offset)
+
+    def to_dbc(self, value: float) -> float:
+        return value / self.scale - self.offset
+
+    def runtime_range(self) -> tuple[float, float]:
+        """The DBC range in the runtime's unit (lo <= hi)."""
+        a, b = self.to_runtime(self.lo if self.lo is not None else -math.inf), \
+            self.to_runtime(self.hi if self.hi is not None else math.inf)
+        return (min(a, b), max(a, b))
+
+
+@dataclass(frozen=True)
+class MessageBinding:
+    name: str
+    frame_id: int
+    role: str                               # "input", "output", "tick" or "ack"
+    cycle_s: float | None
+    timeout_s: float | None
+    protection: Protection
+    bindings: tuple[Binding, ...]
+    constants: dict
+    spec: MessageSpec
+    key: str = ""                           # where the map defines it, e.g. "outputs.TORQUE_CMD"
+
+    @property
+    def payload_signals(self) -> tuple:
+        own = set(self.protection.own_signals)
+        return tuple(s for s in self.spec.signals if s.name not in own)
+
+
+class Interface:
+    """A resolved map: bindings by logical name and by message, rules for both nodes' monitors."""
+
+    def __init__(self, source: str, protocol: Protocol, messages: list[MessageBinding], spec: InterfaceMap):
+        self.source = source
+        self.protocol = protocol
+        self.spec = spec
+        self.messages = {m.name: m for m in messages}
+        self.inputs = {b.logical: b for m in messages if m.role == "input" for b in m.bindings}
+        self.outputs = {b.logical: b for m in messages if m.role == "output" for b in m.bindings}
+        self.tick = next((m for m in messages if m.role == "tick"), None)
+        self.ack = next((m for m in messages if m.role == "ack"), None)
+
+    # -- which node sends what
+    def sent_by_runtime(self) -> list[MessageBinding]:
+        return [m for m in self.messages.values() if m.role in ("output", "ack")]
+
+    def sent_by_vehicle(self) -> list[MessageBinding]:
+        return [m for m in self.messages.values() if m.role in ("input", "tick")]
+
+    def rx_rules(self, side: str) -> dict[str, RxRule]:
+        """Monitor rules of the runtime's cyclic inputs (side "runtime") or of the vehicle's view of the
+        runtime's outputs (side "vehicle"); the sync pair is handled by the lockstep code."""
+        role = "input" if side == "runtime" else "output"
+        return {m.name: RxRule(m.protection, m.cycle_s, m.timeout_s) for m in self.messages.values()
+                if m.role == role}
+
+    def codec(self) -> Codec:
+        return Codec(self.protocol, {n: m.protection for n, m in self.messages.items()},
+                     {n: m.constants for n, m in self.messages.items()})
+
+    def message_of(self, logical: str) -> str | None:
+        b = self.inputs.get(logical) or self.outputs.get(logical)
+        return b.message if b else None
+
+    def encode_values(self, message: str, values: dict, saturate: bool = False) -> dict:
+        """DBC signal values of ``message`` from logical ``values`` (runtime units); signals of the
+        message without a value are left to the codec's constants. ``saturate`` clips to the DBC range
+        (a sensor does); otherwise an out-of-range value is the codec's EncodeError."""
+        out = {}
+        for b in self.messages[message].bindings:
+            if b.logical in values:
+                raw = b.to_dbc(values[b.logical])
+                if saturate and b.lo is not None and raw == raw:
+                    raw = min(max(raw, b.lo), b.hi)
+                out[b.signal] = raw
+        return out
+
+    def check_needs(self, needed, who: str) -> None:
+        """ConfigError naming the map if a logical input ``who`` needs is not mapped."""
+        missing = [n for n in needed if n not in self.inputs]
+        if missing:
+            raise ConfigError(self.source, "inputs", f"{who} needs {', '.join(missing)}, which the map does not bind "
+                              f"(mapped: {', '.join(sorted(self.inputs)) or 'nothing'})")
+
+    def check_output_ranges(self, given: dict[str, tuple[float, float]]) -> None:
+        """Each output's value range (fixed in the catalogue or ``given``) must fit its DBC signal."""
+        for m in self.messages.values():
+            if m.role not in ("output", "ack", "tick"):
+                continue
+            table = OUTPUTS if m.role == "output" else LOCKSTEP[m.role]
+            for b in m.bindings:
+                want = table[b.logical].range
+                if want == "given":
+                    want = given.get(b.logical)
+                if not isinstance(want, tuple):
+                    continue
+                lo, hi = b.runtime_range()
+                if want[0] < lo - 1e-6 * max(1.0, abs(lo)) or want[1] > hi + 1e-6 * max(1.0, abs(hi)):
+                    raise ConfigError(self.source, f"{m.key}.signals.{b.logical}",
+                                      f"{b.message}.{b.signal} carries [{lo:g}, {hi:g}] {table[b.logical].unit}, "
+                                      f"but the runtime sends [{want[0]:g}, {want[1]:g}]")
+
+    def limits(self, logical: str) -> tuple[float, float]:
+        """An output's DBC range in the runtime's unit (for saturating values)."""
+        b = self.outputs.get(logical)
+        if b is None:
+            for m in (self.tick, self.ack):
+                b = next((x for x in (m.bindings if m else ()) if x.logical == logical), b)
+        return b.runtime_range()
+
+    def format(self) -> str:
+        """The resolved table of ``hil interface check``."""
+        rows = [f"interface {self.source} on {self.protocol.path}", ""]
+        for m in self.messages.values():
+            p = m.protection
+            prot = ("alive counter only" if p.kind == "counter" else p.kind) + \
+                (f" data_id {p.data_id}" if p.data_id is not None else "") + \
+                (f", counter {p.counter_signal} (mod {p.counter_modulo})" if p.counter_signal else "") + \
+                (f", crc {p.crc_signal}" if p.crc_signal else "")
+            timing = (f"cycle {1e3 * m.cycle_s:.0f} ms" if m.cycle_s else "event") + \
+                (f", timeout {1e3 * m.timeout_s:.0f} ms" if m.timeout_s and m.role == "input" else "")
+            rows.append(f"{m.role:<6} 0x{m.frame_id:03X} {m.name:<26} {timing:<28} {prot}")
+            table = INPUTS if m.role == "input" else OUTPUTS if m.role == "output" else LOCKSTEP[m.role]
+            for b in m.bindings:
+                conv = f"x {b.scale:.6g}" + (f" after {b.offset:+g}" if b.offset else "")
+                arrow = "<-" if m.role in ("input", "tick") else "->"
+                rows.append(f"         {b.logical:<24} {arrow} {b.signal:<22} [{b.unit or '-'}] {conv} = "
+                            f"[{table[b.logical].unit or '-'}]")
+            for sig, v in m.constants.items():
+                rows.append(f"         {'(constant)':<24}    {sig:<22} = {v:g}")
+        unmapped = [n for n in INPUTS if n not in self.inputs]
+        sync = f"tick {self.tick.name}, ack {self.ack.name}" if self.tick else "not mapped (real time only)"
+        rows += ["", f"inputs not mapped: {', '.join(unmapped) or 'none'}", f"lockstep: {sync}"]
+        return "\n".join(rows)
+
+
+# ---------------------------------------------------------------------------- loading
+def load_interface(map_path: str | Path | None = None, dbc: str | Path | None = None,
+                   wheel_radius_m: float | None = None) -> Interface:
+    """Read and resolve an interface map (a path, or a name under configs/interfaces/) against ``dbc``
+    (default: the map's ``dbc:`` key, relative to the map file or under dbc/). Resolved once per
+    (map, DBC, radius): an Interface is read-only, each node makes its own codec and monitor."""
+    path = resolve_config(map_path or DEFAULT_INTERFACE, "interfaces")
+    dbc_key = str(Path(dbc).resolve()) if dbc else None
+    return _load(str(path), dbc_key, wheel_radius_m, path.stat().st_mtime_ns)
+
+
+@lru_cache(maxsize=16)
+def _load(path_s: str, dbc: str | None, wheel_radius_m: float | None, _mtime: int) -> Interface:
+    path = Path(path_s)
+    source = path_s
+    data = load_yaml(path)
+    spec = from_dict(InterfaceMap, _normalise(data, source), source=source)
+    dbc_path = _dbc_path(dbc, spec.dbc, path, source)
+    protocol = Protocol.load(dbc_path)
+    return resolve(spec, protocol, source, wheel_radius_m)
+
+
+def _dbc_path(cli: str | Path | None, in_map: str | None, map_path: Path, source: str) -> Path:
+    if cli:
+        p = Path(cli)
+        if not p.exists():
+            raise ConfigError(str(p), "", "DBC file not found")
+        return p
+    if not in_map:
+        raise ConfigError(source, "dbc", "the map names no DBC; give one with --dbc FILE or a dbc: key")
+    for p in (map_path.parent / in_map, dbc_dir() / in_map, Path(in_map)):
+        if p.exists():
+            return p
+    raise ConfigError(source, "dbc", f"{in_map}: not found next to the map or under {dbc_dir()}")
+
+
+def _normalise(data: dict, source: str) -> dict:
+    """Short forms to the schema's mappings: ``logical: SIGNAL`` means ``{signal: SIGNAL}``."""
+    def signals(sig: Any, where: str) -> dict:
+        if not isinstance(sig, dict):
+            raise ConfigError(source, where, f"expected a mapping of logical name -> DBC signal, got {sig!r}")
+        return {k: from_dict(SignalMap, {"signal": v} if isinstance(v, str) else v, source=source,
+                             path=f"{where}.{k}") for k, v in sig.items()}
+
+    out = dict(data)
+    for side in ("inputs", "outputs"):
+        msgs = data.get(side) or {}
+        if not isinstance(msgs, dict):
+            raise ConfigError(source, side, f"expected a mapping of DBC message -> its map, got {msgs!r}")
+        out[side] = {name: from_dict(MessageMap, {**(m or {}), "signals": signals((m or {}).get("signals", {}),
+                                                                                   f"{side}.{name}.signals")},
+                                     source=source, path=f"{side}.{name}") for name, m in msgs.items()}
+    if isinstance(data.get("lockstep"), dict):
+        ls = dict(data["lockstep"])
+        for role in ("tick", "ack"):
+            if isinstance(ls.get(role), dict):
+                ls[role] = {**ls[role], "signals": signals(ls[role].get("signals", {}), f"lockstep.{role}.signals")}
+        out["lockstep"] = ls
+    return out
+
+
+def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m: float | None = None) -> Interface:
+    messages, seen = [], {}
+    for role, side in (("input", "inputs"), ("output", "outputs")):
+        for name, mm in getattr(spec, side).items():
+            messages.append(_message(name, mm, role, f"{side}.{name}", INPUTS if role == "input" else OUTPUTS,
+                                     protocol, source, wheel_radius_m, seen))
+    if spec.lockstep is not None:
+        for role in ("tick", "ack"):
+            sm = getattr(spec.lockstep, role)
+            messages.append(_message(sm.message, sm, role, f"lockstep.{role}", LOCKSTEP[role], protocol, source,
+                                     wheel_radius_m, seen))
+    return Interface(source, protocol, messages, spec)
+
+
+def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str, Quantity], protocol: Protocol,
+             source: str, radius: float | None, seen: dict) -> MessageBinding:
+    def bad(sub: str, text: str):
+        return ConfigError(source, f"{key}.{sub}" if sub else key, text)
+
+    if name not in protocol.by_name:
+        raise bad("", f"no message {name!r} in {protocol.path}{did_you_mean(name, protocol.by_name)}")
+    if name in seen:
+        raise bad("", f"message {name} is already mapped at {seen[name]}")
+    seen[name] = key
+    spec = protocol[name]
+    signals = {s.name: s for s in spec.signals}
+    cantools_signals = {s.name: s for s in spec.message.signals}
+    protection = _protection(mm.protection, spec, cantools_signals, lambda sub, t: bad(f"protection.{sub}", t))
+    used = {s: "protection" for s in protection.own_signals}
+    bindings = []
+    for logical, sm in mm.signals.items():
+        where = f"signals.{logical}"
+        if logical not in catalogue:
+            raise bad(where, f"unknown logical signal{did_you_mean(logical, catalogue)}; "
+                      f"expected one of: {', '.join(catalogue)}")
+        if sm.signal not in signals:
+            raise bad(f"{where}.signal", f"no signal {sm.signal!r} in message {name} of {protocol.path}"
+                      f"{did_you_mean(sm.signal, signals)}")
+        if sm.signal in used:
+            raise bad(f"{where}.signal", f"{name}.{sm.signal} is already used by {used[sm.signal]}")
+        used[sm.signal] = logical
+        s = signals[sm.signal]
+        dbc_unit = normalise(s.unit)
+        unit = dbc_unit if sm.unit is None else normalise(sm.unit)
+        if sm.unit is not None and dbc_unit and unit != dbc_unit:
+            raise bad(f"{where}.unit", f"the map says {sm.unit!r} but {protocol.path} gives {name}.{sm.signal} "
+                      f"the unit {s.unit!r}")
+        want = catalogue[logical].unit
+        try:
+            scale = factor(unit, want, wheel_radius_m=radius) * sm.sign
+        except ValueError as exc:
+            hint = " (a road speed needs the vehicle's wheel radius)" if dimension_of(unit) == "speed" and \
+                dimension_of(want) == "angular_speed" and not radius else ""
+            raise bad(f"{where}.unit", f"{name}.{sm.signal} [{unit or 'no unit'}] -> {logical} [{want or 'no unit'}]: "
+                      f"{exc}{hint}") from None
+        bindings.append(Binding(logical, name, sm.signal, unit, scale, float(sm.offset), s.minimum, s.maximum))
+        if (role, logical) in seen:
+            raise bad(where, f"{logical} is already mapped at {seen[role, logical]}")
+        seen[role, logical] = f"{key}.{where}"
+    for sig, value in mm.constants.items():
+        if sig not in signals:
+            raise bad(f"constants.{sig}", f"no signal {sig!r} in message {name}{did_you_mean(sig, signals)}")
+        if sig in used:
+            raise bad(f"constants.{sig}", f"{name}.{sig} is already used by {used[sig]}")
+        s = signals[sig]
+        if not isinstance(value, (int, float)) or not math.isfinite(value) or \
+                (s.minimum is not None and not s.minimum - 1e-9 <= value <= s.maximum + 1e-9):
+            raise bad(f"constants.{sig}", f"expected a number in the DBC range [{s.minimum:g}, {s.maximum:g}], "
+                      f"got {value!r}")
+    cycle = mm.cycle_s if mm.cycle_s is not None else spec.cycle_time_s
+    timeout = None
+    if role in ("input", "output") and cycle:
+        tf = mm.timeout_factor or spec.timeout_factor or DEFAULT_TIMEOUT_FACTOR
+        timeout = mm.timeout_s if mm.timeout_s is not None else tf * cycle
+    if cycle is not None and cycle <= 0:
+        raise bad("cycle_s", f"expected > 0 s, got {cycle}")
+    if role == "output" and not cycle:
+        raise bad("cycle_s", f"{name} has no GenMsgCycleTime in {protocol.path}; give the send period")
+    constants = dict(mm.constants)
+    if role in ("output", "tick", "ack"):
+        free = [s for s in signals if s not in used and s not in constants]
+        if free:   # every signal of a frame the runtime (or the simulator) sends must have a value
+            constants.update({s: _neutral(signals[s]) for s in free})
+    return MessageBinding(name, spec.frame_id, role, cycle, timeout, protection, tuple(bindings), constants, spec,
+                          key)
+
+
+def _neutral(s) -> float:
+    """0 if the DBC range holds it, else the range's lower end (an unmapped, unconstrained signal)."""
+    if s.minimum is None or s.minimum <= 0 <= s.maximum:
+        return 0
+    return s.minimum
+
+
+def _protection(pm: ProtectionMap, spec: MessageSpec, signals: dict, bad) -> Protection:
+    if pm.kind == "none":
+        if pm.counter or pm.crc:
+            raise bad("kind", "counter/crc given but kind is none; use counter, e2e_profile2 or e2e_profile5")
+        return NONE
+    if not pm.counter:
+        raise bad("counter", f"{pm.kind} needs the DBC signal of the alive counter")
+    if pm.counter not in signals:
+        raise bad("counter", f"no signal {pm.counter!r} in message {spec.name}{did_you_mean(pm.counter, signals)}")
+    counter = signals[pm.counter]
+    modulo = 1 << counter.length
+    if counter.maximum is not None and counter.maximum + 1 < modulo:
+        modulo = int(counter.maximum) + 1
+    crc_name, data_id = None, None
+    if pm.kind in CRC_LAYOUT:
+        if pm.crc not in signals:
+            raise bad("crc", f"{pm.kind} needs the CRC signal; {pm.crc!r} is not in {spec.name}"
+                      f"{did_you_mean(pm.crc or '', signals)}")
+        crc = signals[pm.crc]
+        start, length = CRC_LAYOUT[pm.kind]
+        if (crc.start, crc.length, crc.byte_order) != (start, length, "little_endian"):
+            raise bad("crc", f"{spec.name}.{pm.crc} is {crc.length} bit at start bit {crc.start} ({crc.byte_order}); "
+                      f"{pm.kind} (cantools) puts the CRC in {length} bit at start bit {start}, Intel")
+        if pm.kind == "e2e_profile2" and pm.counter and (counter.start, counter.length) != (8, 4):
+            raise bad("counter", f"profile 2 puts the counter in the low nibble of byte 1 (start bit 8, 4 bit); "
+                      f"{spec.name}.{pm.counter} starts at bit {counter.start} with {counter.length} bit")
+        crc_name = pm.crc
+        data_id = pm.data_id if pm.data_id is not None else spec.e2e_data_id
+        limit = 255 if pm.kind == "e2e_profile2" else 65535
+        if data_id is None or not 0 <= data_id <= limit:
+            raise bad("data_id", f"{pm.kind} needs a data ID 0..{limit} (here or as the DBC attribute E2EDataID), "
+                      f"got {data_id}")
+        if spec.length < (2 if pm.kind == "e2e_profile2" else 4):
+            raise bad("kind", f"{spec.name} has {spec.length} bytes: too short for {pm.kind}")
+    elif pm.crc:
+        raise bad("crc", "kind counter has no CRC; use e2e_profile2 or e2e_profile5")
+    return Protection(pm.kind, pm.counter, crc_name, data_id, modulo, signal_bits(counter, spec.length), spec.length)
+
+
+__all__ = ["InterfaceMap", "Binding", "MessageBinding", "Interface", "load_interface", "resolve",
+           "DEFAULT_INTERFACE", "DIMENSIONS"]
