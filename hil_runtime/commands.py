@@ -129,16 +129,43 @@ def _add_scenario_args(p, default_controller=None):
     p.add_argument("--no-save", action="store_true", help="with --rerun serve: do not also save the recording")
     p.add_argument("--recording-id", default=None,
                    help="Rerun recording id: give `hil run` and `hil sim` the same one to get one recording")
+    add_map_arguments(p)
+
+
+def add_map_arguments(p):
+    """--map/--dbc: the interface map both nodes speak (python-can's -i/--interface names the bus)."""
+    p.add_argument("--map", dest="interface_map", default=None, metavar="MAP",
+                   help="interface map binding the runtime's inputs and outputs to DBC signals: a name under "
+                        "configs/interfaces/ or a YAML path (default: hil_vehicle, the project's own DBC)")
+    p.add_argument("--dbc", default=None, metavar="FILE", help="the DBC for the map (default: the map's dbc: key)")
+
+
+def interface_choice(args, run=None) -> tuple[str | None, str | None]:
+    """(map, DBC) from the command line, else the run file, else the defaults (None)."""
+    m = getattr(args, "interface_map", None) or (run.interface_map if run is not None else None)
+    d = getattr(args, "dbc", None) or (run.dbc if run is not None else None)
+    return m, d
+
+
+def load_map(args, sc, run=None):
+    """The chosen interface map resolved for the scenario's vehicle (errors name the map file and key)."""
+    from .interface import load_interface
+    from .scenario_parts import scenario_vehicle
+    m, d = interface_choice(args, run)
+    return load_interface(m, d, wheel_radius_m=scenario_vehicle(sc).wheel.radius_m)
 
 
 @removes_empty_run_dir
 def cmd_demo(args) -> int:
     from .session import run_lockstep
-    sc, controller, _ = _scenario(args)
+    sc, controller, run = _scenario(args)
+    imap, dbc = interface_choice(args, run)
+    iface = load_map(args, sc, run)             # checked before anything is built
     out = _out_dir(args, f"{sc.name}_{controller}")
     rerun = _rerun_spec(args, "save")
-    print(f"hil demo: scenario {sc.name} ({sc.description}), controller {controller}, lockstep on a virtual bus")
-    res = run_lockstep(sc, controller, out, rerun=rerun, bus_log_name=args.bus_log)
+    print(f"hil demo: scenario {sc.name} ({sc.description}), controller {controller}, lockstep on a virtual bus"
+          + (f", interface map {iface.source}" if imap or dbc else ""))
+    res = run_lockstep(sc, controller, out, rerun=rerun, bus_log_name=args.bus_log, interface=imap, dbc=dbc)
     base = None
     if res.summary["exit_code"]:                 # Ctrl-C / SIGTERM / an error: the files are written
         from .report import print_summary
@@ -146,7 +173,7 @@ def cmd_demo(args) -> int:
         print(f"run ended: {res.summary['exit_reason']}")
         return res.summary["exit_code"]
     if controller != "passive" and not args.no_baseline:
-        base = run_lockstep(sc, "passive", out / "passive_baseline", rerun="off")
+        base = run_lockstep(sc, "passive", out / "passive_baseline", rerun="off", interface=imap, dbc=dbc)
     from .report import print_summary
     print_summary(res, base)
     if res.recorder is not None:
@@ -197,23 +224,25 @@ def _recorder(args, sc, controller, out, role):
 @removes_empty_run_dir
 def cmd_run(args) -> int:
     from .runtime.app import main_run
-    sc, controller, _ = _scenario(args)
+    sc, controller, run = _scenario(args)
+    iface = load_map(args, sc, run)
     out = _out_dir(args, f"run_{sc.name}_{controller}")
     summary = main_run(sc, controller, _bus_cfg(args), args, realtime=args.realtime, out_dir=out,
                        duration_s=args.duration_s, bus_log_name=args.bus_log, wait_s=args.wait_s,
                        recorder=_recorder(args, sc, controller, out, "runtime"), rt_priority=args.rt_priority,
-                       rt_cpus=args.rt_cpus, rt_no_gc=args.rt_no_gc)
+                       rt_cpus=args.rt_cpus, rt_no_gc=args.rt_no_gc, iface=iface)
     return summary["exit_code"]
 
 
 @removes_empty_run_dir
 def cmd_sim(args) -> int:
     from sim_ecu.app import main_sim  # `hil sim` composes the simulator (DESIGN §3)
-    sc, controller, _ = _scenario(args)
+    sc, controller, run = _scenario(args)
+    iface = load_map(args, sc, run)
     out = _out_dir(args, f"sim_{sc.name}")
     summary = main_sim(sc, _bus_cfg(args), args, realtime=args.realtime, out_dir=out, duration_s=args.duration_s,
                        wait_s=args.wait_s, bus_log_name=args.bus_log,
-                       recorder=_recorder(args, sc, controller, out, "truth"))
+                       recorder=_recorder(args, sc, controller, out, "truth"), iface=iface)
     return summary["exit_code"]
 
 
@@ -227,6 +256,47 @@ def cmd_compare(args) -> int:
 def cmd_bench(args) -> int:
     from .benchmarks import run_bench
     return run_bench(args.what, args)
+
+
+def cmd_interface_check(args) -> int:
+    """`hil interface check MAP [DBC]`: resolve the map, check it for the controllers, print the table."""
+    from .config.loader import ConfigError
+    from .config.vehicle import load_vehicle
+    from .control.registry import CONTROLLER_NAMES, NEEDED_INPUTS
+    from .interface import load_interface
+    from .paths import resolve_config
+    from .runtime.build import runtime_interface
+    vehicle = load_vehicle(resolve_config(args.vehicle, "vehicles"))
+    iface = load_interface(args.map, args.dbc_file, wheel_radius_m=vehicle.wheel.radius_m)
+    names = [args.controller] if args.controller else list(CONTROLLER_NAMES)
+    served = {}
+    for name in names:
+        try:
+            runtime_interface(iface, vehicle, name)
+            served[name] = "ok"
+        except ConfigError as exc:
+            if args.controller:
+                raise
+            served[name] = f"not served: {exc.message}"
+    print(iface.format())
+    print(f"vehicle {vehicle.name}: wheel radius {vehicle.wheel.radius_m:g} m")
+    for name, text in served.items():
+        print(f"controller {name}: {text} (needs {', '.join(NEEDED_INPUTS[name])})")
+    if not any(t == "ok" for t in served.values()):
+        raise ConfigError(iface.source, "inputs", "the map serves none of the controllers")
+    return 0
+
+
+def _interface(sub):
+    p = sub.add_parser("interface", help="interface maps: `hil interface check MAP [DBC]` prints the resolved table")
+    s = p.add_subparsers(dest="interface_command", metavar="ACTION", required=True)
+    c = s.add_parser("check", help="resolve MAP against DBC, check units, ranges and the controllers' inputs")
+    c.add_argument("map", metavar="MAP", help="a name under configs/interfaces/ or a YAML path")
+    c.add_argument("dbc_file", nargs="?", default=None, metavar="DBC", help="the DBC (default: the map's dbc: key)")
+    c.add_argument("--controller", choices=CONTROLLER_CHOICES, default=None,
+                   help="check for this controller only (an unmet input is then an error)")
+    c.add_argument("--vehicle", default="tell_ev", help="vehicle file for the wheel radius and actuator ranges")
+    c.set_defaults(func=cmd_interface_check)
 
 
 def cmd_view(args) -> int:
@@ -285,7 +355,7 @@ def _view(sub):
     p.set_defaults(func=cmd_view)
 
 
-REGISTER = [_demo, _run, _sim, _compare, _bench, _view]
+REGISTER = [_demo, _run, _sim, _compare, _bench, _view, _interface]
 REGISTER += __import__("hil_runtime.commands_plot", fromlist=["REGISTER"]).REGISTER   # hil plot, hil export
 REGISTER += __import__("hil_runtime.commands_replay", fromlist=["REGISTER"]).REGISTER  # hil replay
 REGISTER += [__import__("hil_runtime.faults.matrix", fromlist=["register"]).register]   # hil faults

@@ -11,7 +11,7 @@ def cmd_replay(args) -> int:
 
 
 def _replay(args) -> int:
-    from .commands import UsageError, _out_dir, _rerun_spec
+    from .commands import UsageError, _out_dir, _rerun_spec, load_map
     from .config.scenario import load_scenario
     from .control.factory import check_controller
     from .control.show import parse_sets
@@ -29,6 +29,7 @@ def _replay(args) -> int:
     controller = args.controller or found_ctrl or sc.controller
     overrides = parse_sets(args.set)
     check_controller(controller, sc.kind, sc.controller_overrides, source=sc.source)
+    iface = load_map(args, sc)
     out = _out_dir(args, f"replay_{sc.name}_{controller}")
     recorder = None
     spec = _rerun_spec(args, "off")
@@ -44,7 +45,7 @@ def _replay(args) -> int:
           f"{' with ' + ', '.join(f'{k}={v!r}' for k, v in overrides.items()) if overrides else ''}", flush=True)
     try:
         report, node = replay(log, sc, controller, out, recorder=recorder, controller_overrides=overrides or None,
-                              duration_s=args.duration_s)
+                              duration_s=args.duration_s, iface=iface)
     finally:
         if recorder is not None:
             recorder.close()
@@ -74,6 +75,8 @@ def _register(sub):
     p.add_argument("--duration-s", type=float, default=None, help="replay only the first seconds")
     p.add_argument("--rerun", default="off", help="off (default) | save | serve | spawn | connect URL | save PATH")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<time>_replay_...)")
+    from .commands import add_map_arguments
+    add_map_arguments(p)
     p.set_defaults(func=cmd_replay)
 
 

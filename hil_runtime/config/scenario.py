@@ -107,6 +107,8 @@ class RunFile:
     powertrain_delay_s: float | None = None
     safety: dict[str, Any] = field(default_factory=dict)    # merged over the scenario's safety section
     faults: list[dict[str, Any]] = field(default_factory=list)   # added to the scenario's faults
+    interface_map: str | None = None              # configs/interfaces/<name>.yaml or a path (default hil_vehicle)
+    dbc: str | None = None                        # the DBC the map is resolved against (default: the map's dbc:)
 
     def validate(self):
         if self.controller is not None and self.controller not in CONTROLLERS:

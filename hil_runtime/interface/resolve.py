@@ -184,7 +184,7 @@ class Interface:
         missing = [n for n in needed if n not in self.inputs]
         if missing:
             raise ConfigError(self.source, "inputs", f"{who} needs {', '.join(missing)}, which the map does not bind "
-                              f"(mapped: {', '.join(sorted(self.inputs)) or 'nothing'})")
+                              f"(add {'them' if len(missing) > 1 else 'it'} under inputs: <message>: signals:)")
 
     def check_output_ranges(self, given: dict[str, tuple[float, float]]) -> None:
         """Each output's value range (fixed in the catalogue or ``given``) must fit its DBC signal."""
