@@ -266,7 +266,7 @@ def _message(f: FaultSpec, iface: Interface, bad) -> MessageSpec:
     prot = iface.messages[spec.name].protection
     if f.type in PROTECTED_ONLY and not (prot.has_crc if f.type == "crc_corrupt" else prot.has_counter):
         raise bad("message", f"{f.type} needs an E2E-protected message; {spec.name} has no "
-                             f"{'CRC' if f.type == 'crc_corrupt' else 'counter'} in {iface.source}")
+                             f"{'CRC signal' if f.type == 'crc_corrupt' else 'alive counter'} in {iface.source}")
     return spec
 
 
