@@ -15,7 +15,7 @@ def _replay(args) -> int:
     from .config.scenario import load_scenario
     from .control.factory import check_controller
     from .control.show import parse_sets
-    from .replay import format_report, replay, scenario_of_log
+    from .replay import format_report, map_of_log, replay, scenario_of_log
     from .runtime.app import write_run_files
     log = Path(args.log)
     if not log.exists():
@@ -29,6 +29,8 @@ def _replay(args) -> int:
     controller = args.controller or found_ctrl or sc.controller
     overrides = parse_sets(args.set)
     check_controller(controller, sc.kind, sc.controller_overrides, source=sc.source)
+    if not args.interface_map and not args.dbc:      # the map the recorded run spoke, if its summary says
+        args.interface_map, args.dbc = map_of_log(log)
     iface = load_map(args, sc)
     out = _out_dir(args, f"replay_{sc.name}_{controller}")
     recorder = None

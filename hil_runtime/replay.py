@@ -253,9 +253,23 @@ def scenario_of_log(log: Path) -> tuple[str | None, str | None]:
     return None, None
 
 
+def map_of_log(log: Path) -> tuple[str | None, str | None]:
+    """(interface map, DBC) the run beside the log spoke, from its summary; (None, None) if not said."""
+    for name in ("summary.json", "run_summary.json"):
+        p = log.parent / name
+        if p.exists():
+            try:
+                d = json.loads(p.read_text())
+            except ValueError:
+                continue
+            d = d.get("runtime", d)
+            return d.get("interface_map"), d.get("dbc")
+    return None, None
+
+
 def format_report(r: ReplayReport, check: bool) -> str:
     lines = [f"replayed {r.log}: {r.frames_read} frames read, {r.frames_fed} fed to the runtime, {r.ticks} ticks"
-             f"{' (at the recorded timestamps: no SIM_TICK in the log)' if r.synthetic_ticks else ''}, "
+             f"{' (at the recorded timestamps: no tick frames in the log)' if r.synthetic_ticks else ''}, "
              f"{r.frames_sent} frames sent, in {r.wall_s:.1f} s ({r.build_s:.1f} s building the runtime; "
              f"{r.real_time_factor:.1f}x real time)"]
     if check:
@@ -271,4 +285,5 @@ def format_report(r: ReplayReport, check: bool) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["Difference", "ReplayReport", "replay", "runtime_frame_ids", "scenario_of_log", "format_report"]
+__all__ = ["Difference", "ReplayReport", "replay", "runtime_frame_ids", "scenario_of_log", "map_of_log",
+           "format_report"]

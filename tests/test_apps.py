@@ -51,3 +51,25 @@ def test_codec_and_plant_benchmarks_run_on_tiny_work(capsys):
     r = plant_bench(seconds=0.2)
     assert r["advance_10ms_median_ms"] > 0 and r["advance_10ms_p99_ms"] >= r["advance_10ms_median_ms"]
 
+
+
+def test_hil_run_and_hil_sim_speak_the_same_vehicle_map_over_one_bus(tmp_path):
+    """`hil sim --map M` and `hil run --map M` (the command lines, in one process): the vehicle's own
+    layout on the bus, both ends checked by the same map."""
+    import can
+
+    from hil_runtime.cli import main
+    from hil_runtime.interface import load_interface
+    common = ["mu_step", "--duration-s", "0.5", "--map", "example_vehicle", "--interface", "virtual",
+              "--channel", f"apps-map-{id(tmp_path)}"]
+    rc = {}
+    th = threading.Thread(target=lambda: rc.update(sim=main(["sim", *common, "--out", str(tmp_path / "sim")])))
+    th.start()
+    rc["run"] = main(["run", *common, "--controller", "pre_nmpc", "--out", str(tmp_path / "rt")])
+    th.join(60)
+    assert rc == {"sim": 0, "run": 0}
+    summary = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
+    assert summary["ticks"] == 50 and summary["frames_rejected"] == 0 and summary["deepest_mode"] == "ACTIVE"
+    assert set(summary["invalid_transitions"]) >= {"WHL_SPD", "VEH_DYN", "DRV_INPUT"}
+    ids = {m.frame_id for m in load_interface("example_vehicle", wheel_radius_m=0.304).protocol.messages}
+    assert {m.arbitration_id for m in can.LogReader(str(tmp_path / "rt" / "bus.log"))} <= ids

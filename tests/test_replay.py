@@ -97,3 +97,18 @@ def test_hil_replay_errors_name_what_is_missing(tmp_path, capsys):
     lone.write_text("(0.000000) can0 001#0000000000000000 R\n")
     assert main(["replay", str(lone)]) == 2
     assert "give --scenario NAME" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_log_of_another_vehicle_layout_replays_through_its_map(scenario, tmp_path, capsys):
+    """`hil replay LOG --check` on the example layout's log (profile-5 requests, Motorola signals): the map
+    comes from the run's summary, every request is reproduced bit for bit; a changed setting names the
+    example DBC's message and signal."""
+    res = run_lockstep(scenario("mu_step", duration_s=0.6), "pre_nmpc", tmp_path / "run", interface="example_vehicle")
+    log = str(res.files["bus_log"])
+    assert main(["replay", log, "--check", "--out", str(tmp_path / "same")]) == 0
+    assert "check: identical" in capsys.readouterr().out
+    assert main(["replay", log, "--map", "example_vehicle", "--check", "--set", "delay_margin_s=0.05",
+                 "--out", str(tmp_path / "changed")]) == 1
+    out = capsys.readouterr().out
+    assert "check: DIFFERENT: first at tick" in out and "RCP_MOT_CMD.RCP_TrqReq" in out, out

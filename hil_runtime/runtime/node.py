@@ -415,7 +415,8 @@ class RuntimeNode:
     def summary(self) -> dict:
         t = self.monitor.totals()
         c = self.counters
-        return {"ticks": c.ticks, "frames_rx": c.frames_rx, "frames_tx": c.frames_tx,
+        return {"interface_map": self.iface.source, "dbc": self.protocol.path,
+                "ticks": c.ticks, "frames_rx": c.frames_rx, "frames_tx": c.frames_tx,
                 "frames_rejected": self.monitor.rejected, "tx_errors": c.tx_errors,
                 "encode_errors": c.encode_errors, "task_errors": c.task_errors,
                 "rx": t, "solver_failures": c.solver_failures,
