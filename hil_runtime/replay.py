@@ -23,6 +23,7 @@ from cantools.database.errors import DecodeError
 
 from .canio.buslog import BusLog
 from .interface import Interface, load_interface
+from .nodeio.trace import Trace
 from .config.scenario import Scenario
 from .runtime.build import build_runtime
 
@@ -184,6 +185,7 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
             node = build_runtime(sc, controller, bus=node_bus, iface=iface, lockstep=True, buslog=buslog,
                                  recorder=recorder, controller_overrides=controller_overrides)
             report.build_s = time.perf_counter() - t_wall
+            node.trace = Trace(spill_dir=out_dir / ".trace_chunks")   # a long log: rows go to disk
             tick = -1
 
             def collect(k: int) -> None:
