@@ -55,7 +55,7 @@ def _replay(args) -> int:
     write_run_files(node, out, RunEnd())
     (out / "replay.json").write_text(json.dumps(report.to_dict(), indent=2, default=str))
     print(format_report(report, args.check))
-    print(f"files: {out} (bus.log: what the replayed runtime received and sent; replay.json)")
+    print(f"files: {out} (bus.log: what the replayed runtime sent; replay.json)")
     if args.check:
         if not report.recorded_runtime_frames:
             return 1

@@ -27,7 +27,6 @@ from .nodeio.trace import Trace
 from .config.scenario import Scenario
 from .runtime.build import build_runtime
 
-_channels = itertools.count()
 
 
 @dataclass(frozen=True)
@@ -159,12 +158,28 @@ def runtime_frame_ids(iface: Interface) -> set[int]:
     return {m.frame_id for m in iface.sent_by_runtime()}
 
 
+class _Capture(can.BusABC):
+    """The replayed runtime's bus: every frame it sends is kept for the comparison, nothing is received.
+    (A python-can virtual bus pair would deep-copy each frame and hand it over through a queue: a
+    tenth of a long replay's time, for frames that never leave this process.)"""
+
+    def __init__(self):
+        super().__init__(channel="replay")
+        self.sent: deque = deque()
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append(msg)
+
+    def _recv_internal(self, timeout):
+        return None, False
+
+
 def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, recorder=None,
            controller_overrides: dict | None = None, iface: Interface | None = None,
            duration_s: float | None = None, progress=None) -> tuple[ReplayReport, object]:
     """Replay ``log`` through ``controller`` on scenario ``sc``; (report, runtime node). The node's
-    bus log (``out_dir/bus.log``: what it received and sent) and traces are written by the caller
-    through the node (``runtime.app.write_run_files``)."""
+    bus log (``out_dir/bus.log``: what it sent) is written here, its traces by the caller through the
+    node (``runtime.app.write_run_files``)."""
     log = Path(log)
     if not log.exists():
         raise FileNotFoundError(f"bus log {log}: no such file")
@@ -175,12 +190,11 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
     cmp = _Comparator(iface, report)
     rt_ids = runtime_frame_ids(iface)
     tick_id = iface.tick.frame_id
-    channel = f"hil-replay-{next(_channels)}-{id(report)}"
     out_dir.mkdir(parents=True, exist_ok=True)
     t_wall = time.perf_counter()
-    with can.Bus(interface="virtual", channel=channel) as node_bus, \
-            can.Bus(interface="virtual", channel=channel) as capture:
-        buslog = BusLog(out_dir / "bus.log")
+    with _Capture() as node_bus:
+        buslog = BusLog(out_dir / "bus.log", log_rx=False)
+        sent = node_bus.sent
         try:
             node = build_runtime(sc, controller, bus=node_bus, iface=iface, lockstep=True, buslog=buslog,
                                  recorder=recorder, controller_overrides=controller_overrides)
@@ -189,9 +203,9 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
             tick = -1
 
             def collect(k: int) -> None:
-                while (m := capture.recv(0.0)) is not None:
+                while sent:
                     report.frames_sent += 1
-                    cmp.add("replayed", m, k)
+                    cmp.add("replayed", sent.popleft(), k)
 
             def feed(msg: can.Message) -> None:
                 nonlocal tick

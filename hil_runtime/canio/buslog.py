@@ -70,14 +70,19 @@ def _open_writer(path: Path):
 
 
 class BusLog:
-    def __init__(self, path: str | Path, channel: str = "can0"):
+    """``log_rx=False``: only the frames the node sent (a replay: what it received is the input log)."""
+
+    def __init__(self, path: str | Path, channel: str = "can0", log_rx: bool = True):
         self.path = Path(path)
         self.channel = channel
+        self.log_rx = log_rx
         self._writer = _open_writer(self.path)
         self.frames = 0
         self._closed = False
 
     def write(self, msg: can.Message, t_s: float, rx: bool) -> None:
+        if rx and not self.log_rx:
+            return
         m = can.Message(timestamp=t_s, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                         is_error_frame=msg.is_error_frame, is_remote_frame=msg.is_remote_frame,
                         dlc=msg.dlc, data=bytes(msg.data), is_rx=rx, channel=self.channel)
