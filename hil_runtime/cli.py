@@ -45,6 +45,9 @@ class HilParser(argparse.ArgumentParser):
 def cmd_dbc(args) -> int:
     from .canio.protocol import Protocol, format_report
     protocol = Protocol.load(args.dbc)
+    if protocol.messages and not any(m.cycle_time_s for m in protocol.messages):
+        raise ValueError(f"{protocol.path}: no message has a cycle time (GenMsgCycleTime, BA_DEF_/BA_ near the "
+                         "end of the file); is the DBC complete?")
     print(format_report(protocol, args.bitrate_bps))
     return 0
 

@@ -52,7 +52,7 @@ CASES = [   # argv, substrings the one error line must contain
     (["sim", "-b", "250000"], ["-i/--interface", "bitrate=250000"]),
     (["run", "-i", "kvaser", "-c", "0"], ["interface='kvaser'", "driver/library is missing"]),
     (["run", "-i", "kvaser"], ["interface='kvaser'", "-c/--channel"]),
-    (["dbc", "--dbc", "truncated.dbc"], ["truncated.dbc", "E2EDataID", "complete"]),
+    (["dbc", "--dbc", "truncated.dbc"], ["truncated.dbc", "GenMsgCycleTime", "complete"]),
     (["demo", "--delay-ms", "-5"], ["--delay-ms -5", "0 to 0.3 s"]),
     (["demo", "mu_stp"], ["scenario 'mu_stp'", "did you mean 'mu_step'", "iso3888_2", "u_turn"]),
     (["demo", "--duration-s", "0"], ["--duration-s 0", "positive"]),

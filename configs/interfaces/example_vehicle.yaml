@@ -39,7 +39,8 @@ inputs:
   BRK_STAT:
     protection: {kind: counter, counter: BRK_Cnt}
     signals: {brake_fallback: BRK_Fallback, brake_pressure: BRK_MCPress}
-  V2X_MU:
+  V2X_MU:                                   # sent when a patch arrives: no timeout
+    event: true
     protection: {kind: counter, counter: V2X_Cnt}
     signals: {v2x_patch_id: V2X_Id, v2x_start: V2X_Start, v2x_length: V2X_Len, v2x_mu: V2X_Mu}
 

@@ -64,6 +64,7 @@ class MessageMap:
     timeout_s: float | None = None          # inputs: receive timeout; default timeout_factor x cycle
     timeout_factor: float | None = None     # default the DBC's TimeoutFactor, else DEFAULT_TIMEOUT_FACTOR
     constants: dict = field(default_factory=dict)      # DBC signal -> value for signals nobody maps
+    event: bool = False                     # inputs: sent on events, no timeout (default: GenMsgSendType Event)
 
 
 @dataclass(frozen=True)
@@ -370,13 +371,16 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
                       f"got {value!r}")
     cycle = mm.cycle_s if mm.cycle_s is not None else spec.cycle_time_s
     timeout = None
-    if role in ("input", "output") and cycle:
+    if role in ("input", "output"):
         tf = mm.timeout_factor or spec.timeout_factor or DEFAULT_TIMEOUT_FACTOR
-        timeout = mm.timeout_s if mm.timeout_s is not None else tf * cycle
+        timeout = mm.timeout_s if mm.timeout_s is not None else tf * cycle if cycle else None
     if cycle is not None and cycle <= 0:
         raise bad("cycle_s", f"expected > 0 s, got {cycle}")
     if role == "output" and not cycle:
         raise bad("cycle_s", f"{name} has no GenMsgCycleTime in {protocol.path}; give the send period")
+    if role == "input" and not cycle and mm.timeout_s is None and not mm.event and spec.send_type != "Event":
+        raise bad("cycle_s", f"{name} has no GenMsgCycleTime in {protocol.path}: give cycle_s (its receive timeout "
+                  "follows) or timeout_s, or event: true for a frame sent only on events")
     constants = dict(mm.constants)
     if role in ("output", "tick", "ack"):
         free = [s for s in signals if s not in used and s not in constants]
