@@ -149,10 +149,10 @@ def interface_choice(args, run=None) -> tuple[str | None, str | None]:
 
 def load_map(args, sc, run=None):
     """The chosen interface map resolved for the scenario's vehicle (errors name the map file and key)."""
-    from .interface import load_interface
+    from .interface import vehicle_interface
     from .scenario_parts import scenario_vehicle
     m, d = interface_choice(args, run)
-    return load_interface(m, d, wheel_radius_m=scenario_vehicle(sc).wheel.radius_m)
+    return vehicle_interface(m, d, scenario_vehicle(sc))
 
 
 @removes_empty_run_dir
@@ -263,11 +263,11 @@ def cmd_interface_check(args) -> int:
     from .config.loader import ConfigError
     from .config.vehicle import load_vehicle
     from .control.registry import CONTROLLER_NAMES, NEEDED_INPUTS
-    from .interface import load_interface
+    from .interface import vehicle_interface
     from .paths import resolve_config
     from .runtime.build import runtime_interface
     vehicle = load_vehicle(resolve_config(args.vehicle, "vehicles"))
-    iface = load_interface(args.map, args.dbc_file, wheel_radius_m=vehicle.wheel.radius_m)
+    iface = vehicle_interface(args.map, args.dbc_file, vehicle)
     names = [args.controller] if args.controller else list(CONTROLLER_NAMES)
     served = {}
     for name in names:

@@ -18,7 +18,7 @@ from pathlib import Path
 import can
 
 from .canio.buslog import BusLog
-from .interface import load_interface
+from .interface import vehicle_interface
 from .config.scenario import Scenario
 from .metrics import traction_metrics
 from .nodeio import RunEnd, exit_code, run_loop
@@ -56,7 +56,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     vehicle = scenario_vehicle(sc)
-    iface = load_interface(interface, dbc, wheel_radius_m=vehicle.wheel.radius_m)
+    iface = vehicle_interface(interface, dbc, vehicle)
     track = scenario_track(sc, vehicle)
     channel = f"hil-demo-{next(_channels)}-{id(sc)}"
     files = {"bus_log": out_dir / bus_log_name}
@@ -67,7 +67,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
                                                         gps_origin_deg=sc.gps_origin_deg)
         if rrd:
             files["recording"] = rrd
-    buslog = BusLog(files["bus_log"])
+    buslog = BusLog(files["bus_log"], dbc=iface.protocol.path)
     n_ticks = int(round(sc.duration_s / sc.tick_s))
     end = RunEnd()
     wall0 = time.perf_counter()

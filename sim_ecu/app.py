@@ -51,7 +51,8 @@ def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out
     n_ticks = int(round(duration / sc.tick_s))
     end = RunEnd()
     sched = None
-    with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder) as (bus, buslog):
+    with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder, dbc=iface.protocol.path if iface else None) \
+            as (bus, buslog):
         sim = build_sim(sc, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog, recorder=recorder)
         bus_name = describe_bus(bus)
         print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s",

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from hil_runtime.config.loader import from_dict
-from hil_runtime.interface import Interface, load_interface
+from hil_runtime.interface import Interface, vehicle_interface
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.scenario_parts import powertrain_delay_s, scenario_track, scenario_vehicle
@@ -16,7 +16,7 @@ from .sensors import SensorConfig, Sensors
 def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockstep=True, buslog=None,
               recorder=None, vehicle=None, track=None) -> SimEcu:
     vehicle = vehicle or scenario_vehicle(sc)
-    iface = iface or load_interface(wheel_radius_m=vehicle.wheel.radius_m)
+    iface = iface or vehicle_interface(None, None, vehicle)
     if sc.faults and bus is not None:
         from hil_runtime.faults.inject import FaultyBus, parse_faults, sim_side
         faults = sim_side(parse_faults(list(sc.faults), sc.source, iface=iface))

@@ -187,3 +187,15 @@ def test_no_message_or_signal_name_of_the_project_dbc_is_left_in_runtime_or_simu
             for pkg in ("hil_runtime", "sim_ecu") for path in sorted((ROOT / pkg).rglob("*.py"))
             for line, text in _code_strings(path) if text in names]
     assert not hits, "\n".join(hits)
+
+
+def test_a_value_taken_at_the_other_shaft_converts_through_the_gear_ratio(tmp_path):
+    path = _map(tmp_path, ("motor_speed: MOT_Spd}", "motor_speed: {signal: MOT_Spd, at: wheel}}"))
+    iface = load_interface(path, wheel_radius_m=R, gear_ratio=9.0)
+    assert iface.inputs["motor_speed"].to_runtime(10.0) == pytest.approx(10.0 * 60 / (2 * math.pi) * 9.0)
+    with pytest.raises(ConfigError, match="motor_speed.at: converting between motor and wheel needs the vehicle's "
+                                          "gear ratio"):
+        load_interface(path, wheel_radius_m=R)
+    axle = _map(tmp_path, ("torque_request: RCP_TrqReq,", "torque_request: {signal: RCP_TrqReq, at: wheel},"))
+    b = load_interface(axle, wheel_radius_m=R, gear_ratio=9.0).outputs["torque_request"]
+    assert b.to_dbc(10.0) == pytest.approx(90.0)          # 10 Nm at the motor is 90 Nm at the axle

@@ -13,7 +13,8 @@ so an exception or Ctrl-C still closes the log; "crash" here means the process i
 - ``.mf4`` (ASAM MDF 4.10, needs asammdf): asammdf collects the frames in a temporary file and
   the ``.mf4`` is written whole on ``close()``; a killed process leaves an empty ``.mf4``. The
   shipped DBC is attached, and the timestamps are the run's clock as in the text formats (header
-  start time = Unix epoch), so ``can.LogReader`` gives the same timestamps as for ``.log``.
+  start time = Unix epoch), so ``can.LogReader`` gives the same timestamps as for ``.log``. The run's
+  DBC is attached (``dbc=``; default the project's).
 
 In lockstep runs the frames are stamped with simulated time, so two runs give identical text logs.
 An unknown suffix is a one-line ``ValueError`` naming the file and the known suffixes.
@@ -46,7 +47,7 @@ def log_formats() -> list[str]:
     return sorted(MESSAGE_WRITERS)
 
 
-def _open_writer(path: Path):
+def _open_writer(path: Path, dbc: str | Path | None = None):
     suffixes = [s.lower() for s in path.suffixes]
     fmt = suffixes[-2] if len(suffixes) >= 2 and suffixes[-1] == ".gz" else (suffixes[-1] if suffixes else "")
     if fmt not in MESSAGE_WRITERS:
@@ -58,7 +59,7 @@ def _open_writer(path: Path):
         if fmt == ".mf4":
             from .protocol import default_dbc_path
             try:
-                dbc = str(default_dbc_path())
+                dbc = str(dbc or default_dbc_path())
             except FileNotFoundError:
                 dbc = None
             return _MF4Writer(str(path), database=dbc)
@@ -72,11 +73,11 @@ def _open_writer(path: Path):
 class BusLog:
     """``log_rx=False``: only the frames the node sent (a replay: what it received is the input log)."""
 
-    def __init__(self, path: str | Path, channel: str = "can0", log_rx: bool = True):
+    def __init__(self, path: str | Path, channel: str = "can0", log_rx: bool = True, dbc: str | Path | None = None):
         self.path = Path(path)
         self.channel = channel
         self.log_rx = log_rx
-        self._writer = _open_writer(self.path)
+        self._writer = _open_writer(self.path, dbc)
         self.frames = 0
         self._closed = False
 

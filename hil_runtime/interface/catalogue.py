@@ -20,14 +20,15 @@ class Quantity:
     unit: str                    # the runtime's unit ("" = dimensionless or a code)
     meaning: str
     range: tuple | str | None = None   # outputs: (lo, hi), "given" or "saturate"; inputs: None
+    shaft: str | None = None     # "motor" or "wheel": where a speed or torque is taken (a map's ``at:``)
 
 
 _WHEEL = "angular wheel speed, positive forward"
 INPUTS: dict[str, Quantity] = {
-    "wheel_speed_fl": Quantity("rad/s", f"front-left {_WHEEL}"),
-    "wheel_speed_fr": Quantity("rad/s", f"front-right {_WHEEL}"),
-    "wheel_speed_rl": Quantity("rad/s", f"rear-left {_WHEEL}"),
-    "wheel_speed_rr": Quantity("rad/s", f"rear-right {_WHEEL}"),
+    "wheel_speed_fl": Quantity("rad/s", f"front-left {_WHEEL}", shaft="wheel"),
+    "wheel_speed_fr": Quantity("rad/s", f"front-right {_WHEEL}", shaft="wheel"),
+    "wheel_speed_rl": Quantity("rad/s", f"rear-left {_WHEEL}", shaft="wheel"),
+    "wheel_speed_rr": Quantity("rad/s", f"rear-right {_WHEEL}", shaft="wheel"),
     "accel_x": Quantity("m/s^2", "longitudinal acceleration at the CoG, forward positive"),
     "accel_y": Quantity("m/s^2", "lateral acceleration at the CoG, left positive"),
     "accel_z": Quantity("m/s^2", "vertical acceleration (simulator only; the runtime ignores it)"),
@@ -44,11 +45,11 @@ INPUTS: dict[str, Quantity] = {
     "optical_vx": Quantity("m/s", "optical sensor longitudinal velocity at the CoG"),
     "optical_vy": Quantity("m/s", "optical sensor lateral velocity at the CoG, left positive"),
     "optical_sideslip": Quantity("rad", "body sideslip angle at the CoG, counter-clockwise positive"),
-    "driver_torque": Quantity("Nm", "driver's motor torque demand (motor shaft, pedal map)"),
+    "driver_torque": Quantity("Nm", "driver's motor torque demand (motor shaft, pedal map)", shaft="motor"),
     "brake_pedal": Quantity("%", "brake pedal travel"),
     "steering_wheel_angle": Quantity("deg", "steering-wheel angle, left positive"),
-    "motor_torque": Quantity("Nm", "actual motor torque (motor shaft)"),
-    "motor_speed": Quantity("rpm", "motor speed"),
+    "motor_torque": Quantity("Nm", "actual motor torque (motor shaft)", shaft="motor"),
+    "motor_speed": Quantity("rpm", "motor speed", shaft="motor"),
     "brake_pressure": Quantity("bar", "master-cylinder pressure"),
     "motor_fallback": Quantity("", "1 = the motor follows the driver, not the runtime"),
     "brake_fallback": Quantity("", "1 = the brakes follow the driver, not the runtime"),
@@ -59,7 +60,7 @@ INPUTS: dict[str, Quantity] = {
 }
 
 OUTPUTS: dict[str, Quantity] = {
-    "torque_request": Quantity("Nm", "motor torque request (motor shaft)", "given"),
+    "torque_request": Quantity("Nm", "motor torque request (motor shaft)", "given", shaft="motor"),
     "torque_request_active": Quantity("", "1 = the controller modified the driver's request", (0, 1)),
     "brake_request": Quantity("bar", "master-cylinder pressure request", "given"),
     "brake_request_active": Quantity("", "1 = a pressure is requested", (0, 1)),

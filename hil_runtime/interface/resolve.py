@@ -54,6 +54,8 @@ class SignalMap:
     unit: str | None = None                 # the DBC signal's unit; default its DBC unit string
     sign: Literal[1, -1] = 1                # -1: the DBC's positive direction is the runtime's negative
     offset: float = 0.0                     # [the signal's unit] added to the raw value before conversion
+    at: Literal["motor", "wheel"] | None = None   # the shaft the DBC value is taken at (default: the runtime's):
+    #                                         torques and speeds convert through the vehicle's gear ratio
 
 
 @dataclass(frozen=True)
@@ -240,25 +242,32 @@ class Interface:
 
 
 # ---------------------------------------------------------------------------- loading
+def vehicle_interface(map_path: str | Path | None, dbc: str | Path | None, vehicle) -> Interface:
+    """``load_interface`` with a vehicle's wheel radius and gear ratio (road speeds, other shafts)."""
+    return load_interface(map_path, dbc, wheel_radius_m=vehicle.wheel.radius_m,
+                          gear_ratio=vehicle.driveline.gear_ratio)
+
+
 def load_interface(map_path: str | Path | None = None, dbc: str | Path | None = None,
-                   wheel_radius_m: float | None = None) -> Interface:
+                   wheel_radius_m: float | None = None, gear_ratio: float | None = None) -> Interface:
     """Read and resolve an interface map (a path, or a name under configs/interfaces/) against ``dbc``
     (default: the map's ``dbc:`` key, relative to the map file or under dbc/). Resolved once per
-    (map, DBC, radius): an Interface is read-only, each node makes its own codec and monitor."""
+    (map, DBC, radius, gear ratio): an Interface is read-only, each node makes its own codec and monitor."""
     path = resolve_config(map_path or DEFAULT_INTERFACE, "interfaces")
     dbc_key = str(Path(dbc).resolve()) if dbc else None
-    return _load(str(path), dbc_key, wheel_radius_m, path.stat().st_mtime_ns)
+    return _load(str(path), dbc_key, wheel_radius_m, gear_ratio, path.stat().st_mtime_ns)
 
 
 @lru_cache(maxsize=16)
-def _load(path_s: str, dbc: str | None, wheel_radius_m: float | None, _mtime: int) -> Interface:
+def _load(path_s: str, dbc: str | None, wheel_radius_m: float | None, gear_ratio: float | None,
+          _mtime: int) -> Interface:
     path = Path(path_s)
     source = path_s
     data = load_yaml(path)
     spec = from_dict(InterfaceMap, _normalise(data, source), source=source)
     dbc_path = _dbc_path(dbc, spec.dbc, path, source)
     protocol = Protocol.load(dbc_path)
-    return resolve(spec, protocol, source, wheel_radius_m)
+    return resolve(spec, protocol, source, wheel_radius_m, gear_ratio)
 
 
 def _dbc_path(cli: str | Path | None, in_map: str | None, map_path: Path, source: str) -> Path:
@@ -300,22 +309,24 @@ def _normalise(data: dict, source: str) -> dict:
     return out
 
 
-def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m: float | None = None) -> Interface:
+def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m: float | None = None,
+            gear_ratio: float | None = None) -> Interface:
     messages, seen = [], {}
+    vehicle = (wheel_radius_m, gear_ratio)             # what unit conversions may need of the vehicle
     for role, side in (("input", "inputs"), ("output", "outputs")):
         for name, mm in getattr(spec, side).items():
             messages.append(_message(name, mm, role, f"{side}.{name}", INPUTS if role == "input" else OUTPUTS,
-                                     protocol, source, wheel_radius_m, seen))
+                                     protocol, source, vehicle, seen))
     if spec.lockstep is not None:
         for role in ("tick", "ack"):
             sm = getattr(spec.lockstep, role)
             messages.append(_message(sm.message, sm, role, f"lockstep.{role}", LOCKSTEP[role], protocol, source,
-                                     wheel_radius_m, seen))
+                                     vehicle, seen))
     return Interface(source, protocol, messages, spec)
 
 
 def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str, Quantity], protocol: Protocol,
-             source: str, radius: float | None, seen: dict) -> MessageBinding:
+             source: str, vehicle: tuple, seen: dict) -> MessageBinding:
     def bad(sub: str, text: str):
         return ConfigError(source, f"{key}.{sub}" if sub else key, text)
 
@@ -348,6 +359,7 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
             raise bad(f"{where}.unit", f"the map says {sm.unit!r} but {protocol.path} gives {name}.{sm.signal} "
                       f"the unit {s.unit!r}")
         want = catalogue[logical].unit
+        radius, ratio = vehicle
         try:
             scale = factor(unit, want, wheel_radius_m=radius) * sm.sign
         except ValueError as exc:
@@ -355,6 +367,15 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
                 dimension_of(want) == "angular_speed" and not radius else ""
             raise bad(f"{where}.unit", f"{name}.{sm.signal} [{unit or 'no unit'}] -> {logical} [{want or 'no unit'}]: "
                       f"{exc}{hint}") from None
+        shaft = catalogue[logical].shaft
+        if sm.at is not None and sm.at != shaft:
+            if shaft is None:
+                raise bad(f"{where}.at", f"{logical} is not a speed or torque of a shaft; leave at: out")
+            if not ratio:
+                raise bad(f"{where}.at", "converting between motor and wheel needs the vehicle's gear ratio")
+            # speeds: motor = i_g x wheel; torques: motor = wheel / i_g (no losses)
+            per = ratio if dimension_of(want) == "angular_speed" else 1.0 / ratio
+            scale *= per if shaft == "motor" else 1.0 / per
         bindings.append(Binding(logical, name, sm.signal, unit, scale, float(sm.offset), s.minimum, s.maximum))
         if (role, logical) in seen:
             raise bad(where, f"{logical} is already mapped at {seen[role, logical]}")
@@ -436,5 +457,5 @@ def _protection(pm: ProtectionMap, spec: MessageSpec, signals: dict, bad) -> Pro
     return Protection(pm.kind, pm.counter, crc_name, data_id, modulo, signal_bits(counter, spec.length), spec.length)
 
 
-__all__ = ["InterfaceMap", "Binding", "MessageBinding", "Interface", "load_interface", "resolve",
+__all__ = ["InterfaceMap", "Binding", "MessageBinding", "Interface", "load_interface", "vehicle_interface", "resolve",
            "DEFAULT_INTERFACE", "DIMENSIONS"]

@@ -15,10 +15,10 @@ def open_resilient(bus_cfg: BusConfig | None, ns) -> ResilientBus:
 
 
 @contextlib.contextmanager
-def node_io(bus_cfg: BusConfig | None, ns, log_path: Path, recorder=None):
+def node_io(bus_cfg: BusConfig | None, ns, log_path: Path, recorder=None, dbc: str | None = None):
     """(bus, bus log) for a node process; on any exit the log and the recording are flushed and
-    closed and the bus is shut down."""
-    buslog = BusLog(log_path)
+    closed and the bus is shut down. ``dbc``: attached to an ``.mf4`` log."""
+    buslog = BusLog(log_path, dbc=dbc)
     try:
         bus = open_resilient(bus_cfg, ns)
     except BaseException:

@@ -83,7 +83,8 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
     n_ticks = int(round(duration / sc.tick_s))
     end = RunEnd()
     sched = rt_report = None
-    with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder) as (bus, buslog):
+    with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder, dbc=iface.protocol.path if iface else None) \
+            as (bus, buslog):
         clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
         node = build_runtime(sc, controller, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog,
                              recorder=recorder, clock=clock)

@@ -10,7 +10,7 @@ from ..config.vehicle import VehicleParams
 from ..control.factory import make_controller
 from ..control.registry import CONTROLLER_IDS, NEEDED_INPUTS  # logical inputs each controller cannot run without
 from ..estimation.estimator import Estimator
-from ..interface import Interface, load_interface
+from ..interface import Interface, vehicle_interface
 from ..interface.catalogue import MONITORED
 from ..nodeio import READY_TICK
 from ..preview.friction import FrictionMap
@@ -37,7 +37,7 @@ def safety_config(sc: Scenario) -> SafetyConfig:
 def runtime_interface(iface: Interface | None, vehicle: VehicleParams, controller: str) -> Interface:
     """The interface map (default: the project's), checked for this controller and vehicle: every input
     the controller needs is mapped and every output value fits its DBC signal."""
-    iface = iface or load_interface(wheel_radius_m=vehicle.wheel.radius_m)
+    iface = iface or vehicle_interface(None, None, vehicle)
     iface.check_needs(NEEDED_INPUTS.get(controller, MONITORED), f"controller {controller}")
     m = vehicle.motor
     iface.check_output_ranges({
