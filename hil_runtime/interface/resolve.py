@@ -351,35 +351,11 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
                       f"{did_you_mean(sm.signal, signals)}")
         if sm.signal in used:
             raise bad(f"{where}.signal", f"{name}.{sm.signal} is already used by {used[sm.signal]}")
-        used[sm.signal] = logical
-        s = signals[sm.signal]
-        dbc_unit = normalise(s.unit)
-        unit = dbc_unit if sm.unit is None else normalise(sm.unit)
-        if sm.unit is not None and dbc_unit and unit != dbc_unit:
-            raise bad(f"{where}.unit", f"the map says {sm.unit!r} but {protocol.path} gives {name}.{sm.signal} "
-                      f"the unit {s.unit!r}")
-        want = catalogue[logical].unit
-        radius, ratio = vehicle
-        try:
-            scale = factor(unit, want, wheel_radius_m=radius) * sm.sign
-        except ValueError as exc:
-            hint = " (a road speed needs the vehicle's wheel radius)" if dimension_of(unit) == "speed" and \
-                dimension_of(want) == "angular_speed" and not radius else ""
-            raise bad(f"{where}.unit", f"{name}.{sm.signal} [{unit or 'no unit'}] -> {logical} [{want or 'no unit'}]: "
-                      f"{exc}{hint}") from None
-        shaft = catalogue[logical].shaft
-        if sm.at is not None and sm.at != shaft:
-            if shaft is None:
-                raise bad(f"{where}.at", f"{logical} is not a speed or torque of a shaft; leave at: out")
-            if not ratio:
-                raise bad(f"{where}.at", "converting between motor and wheel needs the vehicle's gear ratio")
-            # speeds: motor = i_g x wheel; torques: motor = wheel / i_g (no losses)
-            per = ratio if dimension_of(want) == "angular_speed" else 1.0 / ratio
-            scale *= per if shaft == "motor" else 1.0 / per
-        bindings.append(Binding(logical, name, sm.signal, unit, scale, float(sm.offset), s.minimum, s.maximum))
         if (role, logical) in seen:
             raise bad(where, f"{logical} is already mapped at {seen[role, logical]}")
-        seen[role, logical] = f"{key}.{where}"
+        used[sm.signal], seen[role, logical] = logical, f"{key}.{where}"
+        bindings.append(_binding(name, logical, sm, signals[sm.signal], catalogue[logical], vehicle, protocol.path,
+                                 lambda sub, t, w=where: bad(f"{w}.{sub}", t)))
     for sig, value in mm.constants.items():
         if sig not in signals:
             raise bad(f"constants.{sig}", f"no signal {sig!r} in message {name}{did_you_mean(sig, signals)}")
@@ -403,12 +379,36 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
         raise bad("cycle_s", f"{name} has no GenMsgCycleTime in {protocol.path}: give cycle_s (its receive timeout "
                   "follows) or timeout_s, or event: true for a frame sent only on events")
     constants = dict(mm.constants)
-    if role in ("output", "tick", "ack"):
-        free = [s for s in signals if s not in used and s not in constants]
-        if free:   # every signal of a frame the runtime (or the simulator) sends must have a value
-            constants.update({s: _neutral(signals[s]) for s in free})
+    free = [s for s in signals if s not in used and s not in constants]
+    if free:   # every signal of a frame the runtime (or the simulated vehicle) sends must have a value
+        constants.update({s: _neutral(signals[s]) for s in free})
     return MessageBinding(name, spec.frame_id, role, cycle, timeout, protection, tuple(bindings), constants, spec,
                           key)
+
+
+def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, vehicle: tuple, dbc: str, bad) -> Binding:
+    """One logical signal on one DBC signal: the unit checked against the DBC's, its factor, sign, shaft."""
+    dbc_unit = normalise(s.unit)
+    unit = dbc_unit if sm.unit is None else normalise(sm.unit)
+    if sm.unit is not None and dbc_unit and unit != dbc_unit:
+        raise bad("unit", f"the map says {sm.unit!r} but {dbc} gives {message}.{sm.signal} the unit {s.unit!r}")
+    radius, ratio = vehicle
+    try:
+        scale = factor(unit, q.unit, wheel_radius_m=radius) * sm.sign
+    except ValueError as exc:
+        hint = " (a road speed needs the vehicle's wheel radius)" if dimension_of(unit) == "speed" and \
+            dimension_of(q.unit) == "angular_speed" and not radius else ""
+        raise bad("unit", f"{message}.{sm.signal} [{unit or 'no unit'}] -> {logical} [{q.unit or 'no unit'}]: "
+                  f"{exc}{hint}") from None
+    if sm.at is not None and sm.at != q.shaft:
+        if q.shaft is None:
+            raise bad("at", f"{logical} is not a speed or torque of a shaft; leave at: out")
+        if not ratio:
+            raise bad("at", "converting between motor and wheel needs the vehicle's gear ratio")
+        # speeds: motor = i_g x wheel; torques: motor = wheel / i_g (no losses)
+        per = ratio if dimension_of(q.unit) == "angular_speed" else 1.0 / ratio
+        scale *= per if q.shaft == "motor" else 1.0 / per
+    return Binding(logical, message, sm.signal, unit, scale, float(sm.offset), s.minimum, s.maximum)
 
 
 def _neutral(s) -> float:
