@@ -175,8 +175,8 @@ def test_hil_list_every_kind_one_line_each(tmp_path):
     assert "Delay sweep" in lines["mu_step_delay_sweep"]
     r = hil(["list", "sets", "--names"], tmp_path)
     assert r.stdout.split() == ["braking_set", "mu_step_delay_sweep"]
-    r = hil(["list", "interfaces"], tmp_path)      # configs/interfaces may not exist: not an error
-    assert r.returncode == 0 and "none found" in r.stdout
+    r = hil(["list", "interfaces"], tmp_path)      # the interface maps, with their description
+    assert r.returncode == 0 and "hil_vehicle      dbc/hil_vehicle.dbc" in r.stdout and "example_vehicle" in r.stdout
 
 
 @pytest.mark.slow

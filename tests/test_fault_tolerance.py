@@ -106,7 +106,7 @@ def test_realtime_sim_integrates_the_ticks_it_missed(tmp_path):
 def test_run_without_a_simulator_says_what_it_waits_for_and_gives_up(tmp_path):
     r = hil("run", "mu_step", "--controller", "passive", "-i", "virtual", "-c", f"nobody-{id(tmp_path)}",
             "--wait-s", "1", "--out", str(tmp_path), timeout=120)
-    assert "waiting for SIM_TICK 0 from the simulator" in r.stdout
+    assert "waiting for tick 0 (SIM_TICK) from the simulator" in r.stdout
     assert r.returncode == 1, r.stdout + r.stderr
     summary = json.loads((tmp_path / "run_summary.json").read_text())
     assert "no SIM_TICK from a simulator" in summary["exit_reason"] and summary["ticks"] == 0
@@ -228,7 +228,7 @@ def test_a_signal_while_hil_run_waits_writes_the_run_with_its_exit_code(tmp_path
                           "-i", "virtual", "-c", f"alone-{id(tmp_path)}", "--out", str(tmp_path)],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = ""
-    while "waiting for SIM_TICK" not in line:
+    while "waiting for tick 0" not in line:
         line = p.stdout.readline()
         assert line or p.poll() is None, p.communicate()
     p.send_signal(sig)
