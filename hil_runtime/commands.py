@@ -360,3 +360,4 @@ REGISTER += __import__("hil_runtime.commands_plot", fromlist=["REGISTER"]).REGIS
 REGISTER += __import__("hil_runtime.commands_replay", fromlist=["REGISTER"]).REGISTER  # hil replay
 REGISTER += [__import__("hil_runtime.faults.matrix", fromlist=["register"]).register]   # hil faults
 REGISTER += [__import__("hil_runtime.control.show", fromlist=["register"]).register]   # hil config show
+REGISTER += __import__("hil_runtime.commands_sweep", fromlist=["REGISTER"]).REGISTER  # hil sweep

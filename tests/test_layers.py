@@ -31,7 +31,7 @@ LAYERS = {
         "hil_runtime.compare", "hil_runtime.figures", "hil_runtime.export",
         "hil_runtime.cli", "hil_runtime.commands", "hil_runtime.commands_plot", "hil_runtime.report",
         "hil_runtime.replay", "hil_runtime.commands_replay",
-        "hil_runtime.metrics", "hil_runtime.metrics_braking"),
+        "hil_runtime.metrics", "hil_runtime.metrics_braking", "hil_runtime.sweep", "hil_runtime.commands_sweep"),
 }
 SIDE_BY_SIDE = {"hil_runtime.runtime", "sim_ecu"}               # layer 5: neither imports the other
 NOT_FOR_SIM_ECU = {"hil_runtime.control", "hil_runtime.safety"}  # the vehicle knows no controller

@@ -1,0 +1,79 @@
+"""`hil sweep FILE` (a parameter sweep of lockstep runs on Dask) and `hil sweep plot TABLE`."""
+from __future__ import annotations
+
+from pathlib import Path
+
+RUN_ONLY = (("workers", "--workers"), ("scheduler", "--scheduler"), ("out", "--out"), ("keep_runs", "--keep-runs"),
+            ("quick", "--quick"))
+
+
+def cmd_sweep(args) -> int:
+    from .commands import removes_empty_run_dir     # a run folder left empty by an error is removed
+    if args.file == "plot":
+        return _plot(args)
+    return removes_empty_run_dir(_sweep)(args)
+
+
+def _sweep(args) -> int:
+    import logging
+
+    from .commands import UsageError, _out_dir
+    from .sweep.design import load_sweep
+    from .sweep.runner import run_sweep
+    if args.table is not None:
+        raise UsageError(f"hil sweep {args.file} {args.table}", "one sweep file (`hil sweep plot TABLE` plots a table)")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}", "expected at least 1 worker process")
+    if not getattr(args, "verbose", 0):     # the scheduler's start/stop chatter: -v shows it
+        import distributed  # noqa: F401  (its import sets its loggers' levels: set ours after it)
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+    sweep = load_sweep(args.file, quick=args.quick)
+    out = _out_dir(args, f"sweep_{sweep.name}")
+    res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, keep_runs=args.keep_runs,
+                    plot_x=args.x, plot_y=args.y)
+    return 0 if res.failed == 0 else 1
+
+
+def _plot(args) -> int:
+    from .commands import UsageError
+    from .sweep.plots import plot_table
+    from .sweep.table import CSV_NAME
+    if args.table is None:
+        raise UsageError("hil sweep plot", "give the TABLE: a sweep folder's table.csv or table.parquet")
+    for dest, flag in RUN_ONLY:
+        if getattr(args, dest):
+            raise UsageError(flag, "only for `hil sweep FILE`, not for `hil sweep plot`")
+    table = Path(args.table)
+    if table.is_dir():
+        table = table / CSV_NAME
+    for p in plot_table(table, x=args.x, y=args.y):
+        print(p)
+    return 0
+
+
+def _sweep_parser(sub):
+    p = sub.add_parser("sweep", help="a parameter sweep of lockstep runs on Dask (configs/sweeps/*.yaml); "
+                                     "`hil sweep plot TABLE` plots its table",
+                       description="hil sweep FILE: every case of a sweep file, one lockstep run each, on a local "
+                                   "Dask cluster or --scheduler; the table (table.csv as rows arrive, table.parquet) "
+                                   "and plots go to the sweep folder; --out with an existing sweep folder resumes it. "
+                                   "hil sweep plot TABLE: the plots of a saved table. Exit code 1 if a run failed.")
+    p.add_argument("file", metavar="FILE|plot", help="a sweep file (path or name in configs/sweeps), or `plot`")
+    p.add_argument("table", nargs="?", default=None, metavar="TABLE",
+                   help="plot: the table (table.csv, table.parquet or the sweep folder)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes, one thread each (default: the number of CPUs)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="a running Dask scheduler, tcp://HOST:PORT (default: $DASK_SCHEDULER_ADDRESS, else local)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="sweep folder (default: runs/<time>_sweep_<name>); an existing one is resumed")
+    p.add_argument("--keep-runs", action="store_true", help="keep each run's folder under OUT/runs/ (default: removed)")
+    p.add_argument("--quick", action="store_true", help="the file's quick: subset (CI-sized)")
+    p.add_argument("--x", action="append", default=None, metavar="KEY",
+                   help="plot over this swept key (twice: a heatmap over both; default: the sweep's keys)")
+    p.add_argument("--y", default=None, metavar="METRIC",
+                   help="the metric to plot (default: peak_front_slip_after_drop or max_abs_beta_deg)")
+    p.set_defaults(func=cmd_sweep)
+
+
+REGISTER = [_sweep_parser]

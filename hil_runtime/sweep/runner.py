@@ -1,0 +1,267 @@
+"""Run a sweep's cases on Dask: a local cluster of worker processes (one thread each) or the
+scheduler at ``--scheduler``/``$DASK_SCHEDULER_ADDRESS``.
+
+Each task is one ``run_lockstep`` (``run_case``) and returns one flat row; a failed run is a row
+with its error, never the end of the sweep. Rows are written to ``table.csv`` as they arrive (the
+whole file, sorted by case index, so the table never depends on the number of workers) and to
+``table.parquet`` at the end. A sweep folder given again (``out``) is resumed: cases whose id is
+in its table with status ok are not run again. One exception stops the sweep: a run that fails on
+an unknown key under a swept path (``sensors.bias.gps_positon_m``), a typo in the sweep file
+that only the simulator's own config can tell.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import shutil
+import tempfile
+import time
+import traceback
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..config.loader import ConfigError
+from .design import Case, Sweep, build_scenario
+from .table import CSV_NAME, META_NAME, PARQUET_NAME, cell, flatten, read_csv, sort_rows, write_csv, write_parquet
+
+
+@dataclass
+class SweepResult:
+    """What ``run_sweep`` did: the table's rows (sorted by case index) and the counts of this call."""
+    out_dir: Path
+    rows: list[dict]
+    ran: int                                        # cases run now
+    skipped: int                                    # cases already ok in the table
+    failed: int                                     # of the table's rows
+    elapsed_s: float                                # first submit to last result [s]
+    workers: int
+    files: dict = field(default_factory=dict)
+
+    @property
+    def runs_per_min(self) -> float:
+        return 60.0 * self.ran / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+
+
+def _print(text: str) -> None:
+    print(text, flush=True)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = "; ".join(s.strip() for s in str(exc).splitlines() if s.strip())
+    if not isinstance(exc, ValueError):          # ConfigError is a ValueError: it names file and key
+        where = next((f" (at {Path(f.filename).name}:{f.lineno} in {f.name})"
+                      for f in reversed(traceback.extract_tb(exc.__traceback__))
+                      if "hil_runtime" in f.filename or "sim_ecu" in f.filename), "")
+        text = f"{type(exc).__name__}: {text or repr(exc)}{where}"
+    return text if len(text) <= 500 else text[:497] + "..."
+
+
+def summary_row(summary: dict) -> dict:
+    """The table cells of one run's summary."""
+    ok = summary.get("exit_code", 1) == 0 and "metrics_error" not in summary
+    error = "" if ok else summary.get("metrics_error") or summary.get("exit_reason", "")
+    fb = (summary.get("sim") or {}).get("fallback_ticks") or {}
+    row = {"status": "ok" if ok else "failed", "error": error, "loop_wall_s": cell(summary.get("wall_time_s")),
+           "exit_reason": str(summary.get("exit_reason", "")),
+           "solver_failures": cell((summary.get("runtime") or {}).get("solver_failures", 0)),
+           "fallback_ticks_torque": cell(fb.get("torque", 0)), "fallback_ticks_brake": cell(fb.get("brake", 0))}
+    row.update(flatten(summary.get("metrics") or {}))
+    return row
+
+
+def case_row(case: Case) -> dict:
+    return {"case_index": case.index, "case_id": case.id, "controller": case.controller, "seed": case.seed,
+            **{k: cell(v) for k, v in case.values.items()}}
+
+
+def run_case(case: Case, run_dir: str | None = None) -> dict:
+    """The Dask task: build the case's scenario, run it in lockstep (no recording) into ``run_dir``
+    (None: a temporary folder, removed afterwards) and return its row. Never raises."""
+    t0 = time.perf_counter()
+    row = case_row(case)
+    out = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix=f"hil_sweep_{case.id}_"))
+    try:
+        from ..control.factory import check_controller
+        from ..session import run_lockstep
+        sc = build_scenario(case)
+        check_controller(case.controller, sc.kind, sc.controller_overrides, source=sc.source)
+        res = run_lockstep(sc, case.controller, out, rerun="off")
+        row.update(summary_row(res.summary))
+    except Exception as exc:  # noqa: BLE001 - a failed run is a row
+        row.update(status="failed", error=_one_line(exc))
+        if isinstance(exc, ConfigError):
+            row["_config"] = (exc.path, exc.message)
+    finally:
+        if not run_dir:
+            shutil.rmtree(out, ignore_errors=True)
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+@contextlib.contextmanager
+def open_client(workers: int | None, scheduler: str | None, n_cases: int, log=None):
+    """(client, worker slots): the scheduler at ``scheduler`` (or $DASK_SCHEDULER_ADDRESS), else a
+    LocalCluster on 127.0.0.1 of ``workers`` processes (default: the CPU count), one thread each."""
+    from distributed import Client, LocalCluster
+    log = log or _print
+    address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
+    if address:
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(1, timeout=60)
+            slots = sum(client.nthreads().values())
+            log(f"cluster: scheduler {address}, {slots} worker thread(s); {_dashboard(client)}")
+            yield client, slots
+        return
+    w = max(1, min(int(workers or os.cpu_count() or 1), max(n_cases, 1)))
+    with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:8787", silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        log(f"cluster: {w} local worker process(es) on 127.0.0.1; {_dashboard(client, local=True)}")
+        yield client, w
+
+
+def _dashboard(client, local: bool = False) -> str:
+    """The dashboard's link; locally without bokeh its pages are missing (say so)."""
+    import importlib.util
+    try:
+        if not client.scheduler_info(n_workers=0).get("services", {}).get("dashboard"):
+            return "dashboard: off"
+        link = client.dashboard_link
+    except Exception:  # noqa: BLE001 - only the link
+        return "dashboard: off"
+    return f"dashboard: {link}" + (" (its pages need bokeh: pip install bokeh)"
+                                   if local and importlib.util.find_spec("bokeh") is None else "")
+
+
+def _previous(out: Path, sweep: Sweep) -> tuple[dict[str, dict], int]:
+    """The ok rows of an existing table (case index renumbered from the design) and the number of
+    its failed rows (run again). A row of another sweep is an error: the table must not mix designs."""
+    p = out / CSV_NAME
+    if not p.is_file():
+        return {}, 0
+    by_id = {c.id: c for c in sweep.cases}
+    rows = read_csv(p)
+    foreign = [r for r in rows if r.get("case_id") not in by_id]
+    if foreign:
+        raise ValueError(f"{p}: {len(foreign)} of its {len(rows)} rows are no case of {sweep.source} (another "
+                         "sweep file, other base: values or --quick); give another --out")
+    ok = {r["case_id"]: {**r, "case_index": by_id[r["case_id"]].index} for r in rows if r.get("status") == "ok"}
+    return ok, len(rows) - len(ok)
+
+
+def _design_error(config: tuple[str, str], sweep: Sweep) -> ConfigError | None:
+    """A run's 'unknown key' under a path the sweep sets: the sweep file's error, not the case's."""
+    path, message = config
+    if not message.startswith("unknown key"):
+        return None
+    for k, key in sweep.where.items():
+        if k == path or k.startswith(path + ".") or k.startswith(path + "["):
+            return ConfigError(sweep.source, key, f"{message} (from the first run that built {path})")
+    return None
+
+
+def _fmt_eta(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+def _values_text(case: Case) -> str:
+    return " ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}" for k, v in case.values.items())
+
+
+def write_meta(out: Path, sweep: Sweep) -> Path:
+    import json
+    meta = {"name": sweep.name, "file": sweep.source, "description": sweep.spec.description,
+            "scenario": sweep.scenario_name, "controllers": sweep.controllers, "axes": sweep.axes,
+            "linked": sweep.linked, "design": sweep.spec.design, "repeats": sweep.spec.repeats,
+            "cases": len(sweep.cases)}
+    (out / META_NAME).write_text(json.dumps(meta, indent=2) + "\n")
+    src = Path(sweep.source)
+    if src.resolve() != (out / "sweep.yaml").resolve():
+        shutil.copyfile(src, out / "sweep.yaml")
+    return out / META_NAME
+
+
+def run_sweep(sweep: Sweep, out, *, workers: int | None = None, scheduler: str | None = None,
+              keep_runs: bool = False, plots: bool = True, plot_x: list[str] | None = None,
+              plot_y: str | None = None, log=None) -> SweepResult:
+    """Run every case of ``sweep`` not yet ok in ``out``'s table; returns the whole table."""
+    log = log or _print
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows, n_failed_before = _previous(out, sweep)
+    todo = [c for c in sweep.cases if c.id not in rows]
+    log(f"hil sweep: {sweep.name}, {len(sweep.cases)} cases ({sweep.spec.design}: "
+        f"{', '.join(sweep.axes) or 'no axes'}; {', '.join(sweep.controllers)}) into {out}")
+    if rows or n_failed_before:
+        log(f"resume: {len(rows)} cases already ok in {CSV_NAME} (skipped), {len(todo)} to run"
+            + (f" ({n_failed_before} failed before)" if n_failed_before else ""))
+    meta = write_meta(out, sweep)
+    csv_path = write_csv(out / CSV_NAME, list(rows.values()), sweep.columns)
+    slots, elapsed = _run_todo(sweep, todo, rows, out, workers, scheduler, keep_runs, log) if todo else (0, 0.0)
+    table = sort_rows(list(rows.values()))
+    write_csv(csv_path, table, sweep.columns)
+    pq_meta = {"name": sweep.name, "axes": sweep.axes, "linked": sweep.linked, "controllers": sweep.controllers}
+    files = {"csv": csv_path, "parquet": write_parquet(out / PARQUET_NAME, table, sweep.columns, meta=pq_meta),
+             "meta": meta}
+    res = SweepResult(out, table, len(todo), len(sweep.cases) - len(todo),
+                      sum(r.get("status") != "ok" for r in table), elapsed, slots, files)
+    if plots:
+        from .plots import sweep_plots
+        try:
+            files["plots"] = sweep_plots(table, pq_meta, out, x=plot_x, y=plot_y)
+        except Exception as exc:  # noqa: BLE001 - the table is written; a plot must not lose the summary
+            log(f"plots: none ({_one_line(exc)})")
+            files["plots"] = []
+    rate = f", {res.runs_per_min:.1f} runs/min on {slots} worker(s)" if todo else ""
+    n_ok = sum(rows[c.id].get("status") == "ok" for c in todo)
+    log(f"done: {res.ran} runs ({n_ok} ok), {res.skipped} skipped, {res.failed} failed in the table; "
+        f"{elapsed:.1f} s{rate}")
+    log(f"table: {csv_path}, {files['parquet']}")
+    if files.get("plots"):
+        log("plots: " + ", ".join(str(p) for p in files["plots"]))
+    return res
+
+
+def _run_todo(sweep, todo, rows, out, workers, scheduler, keep_runs, log) -> tuple[int, float]:
+    """Submit ``todo`` and collect rows into ``rows`` (id -> row) as they arrive; returns (worker slots,
+    first submit to last result [s])."""
+    from distributed import as_completed
+    csv_path = out / CSV_NAME
+    with open_client(workers, scheduler, len(todo), log) as (client, slots):
+        t0 = time.perf_counter()
+        run_dir = (lambda c: str(out / "runs" / f"{c.id}_{c.controller}")) if keep_runs else (lambda c: None)
+        token = uuid.uuid4().hex[:8]             # this call's tasks: another sweep on the scheduler has its own
+        futures = {client.submit(run_case, c, run_dir(c), key=f"hil_sweep-{c.id}-{token}"): c for c in todo}
+        n_done = n_failed = 0
+        try:
+            for fut in as_completed(futures):
+                c = futures[fut]
+                try:
+                    row = fut.result()
+                except Exception as exc:  # noqa: BLE001 - e.g. the worker died: the case fails, the sweep goes on
+                    row = {**case_row(c), "status": "failed", "error": _one_line(exc), "wall_s": float("nan")}
+                config = row.pop("_config", None)
+                rows[c.id] = row
+                n_done += 1
+                n_failed += row["status"] != "ok"
+                write_csv(csv_path, list(rows.values()), sweep.columns)
+                dt = time.perf_counter() - t0
+                eta = _fmt_eta(dt / n_done * (len(todo) - n_done))
+                log(f"[{n_done}/{len(todo)}] failed {n_failed}, ETA {eta} | {row['status']:6s} {c.id} {c.controller} "
+                    f"{_values_text(c)} ({row['wall_s']:.1f} s)" + (f": {row['error']}" if row["error"] else ""))
+                err = _design_error(config, sweep) if config else None
+                if err is not None:
+                    client.cancel(list(futures))
+                    raise err
+        except KeyboardInterrupt:
+            client.cancel(list(futures))
+            log(f"interrupted: {len(rows)} rows in {csv_path}; run again with --out {out} to go on")
+            raise
+        elapsed = time.perf_counter() - t0
+    return slots, elapsed
+
+
+__all__ = ["run_sweep", "run_case", "open_client", "SweepResult", "summary_row"]
