@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import itertools
 import json
+import queue
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from .canio.buslog import BusLog
 from .interface import vehicle_interface
@@ -25,6 +27,34 @@ from .nodeio import RunEnd, exit_code, run_loop
 from .runtime.build import build_runtime, scenario_track, scenario_vehicle
 
 _channels = itertools.count()
+
+
+class LockstepVirtualBus(VirtualBus):
+    """python-can's ``virtual`` bus with a plain copy per receiver instead of ``copy.deepcopy``.
+
+    The copy is what deepcopy gives for a CAN frame (a new Message with its own ``bytearray``; the
+    channel is overwritten by the receiver's anyway), at a fraction of the cost: deepcopy was a
+    tenth of a lockstep run. Timestamps, ``is_rx``, ordering and the shared channel queues are
+    python-can's; both nodes of a run use this class."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            copy = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                               is_error_frame=msg.is_error_frame, channel=self.channel_id, dlc=msg.dlc,
+                               data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=bus_queue is not self.queue,
+                               bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator)
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
 
 
 @dataclass
@@ -73,8 +103,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     wall0 = time.perf_counter()
     build_s = 0.0
     try:
-        with can.Bus(interface="virtual", channel=channel) as sim_bus, \
-                can.Bus(interface="virtual", channel=channel) as rt_bus:
+        with LockstepVirtualBus(channel=channel) as sim_bus, LockstepVirtualBus(channel=channel) as rt_bus:
             runtime = build_runtime(sc, controller, bus=rt_bus, iface=iface, lockstep=True, buslog=buslog,
                                     recorder=recorder_rt, vehicle=vehicle, track=track,
                                     controller_overrides=controller_overrides)

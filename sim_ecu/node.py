@@ -62,11 +62,13 @@ class WheelFriction:
         self._hints = [None] * 4
 
     def __call__(self, wheel_xy: np.ndarray) -> np.ndarray:
-        s = np.empty(4)
-        for i in range(4):
-            s[i] = self.path.project(float(wheel_xy[i, 0]), float(wheel_xy[i, 1]), s_hint=self._hints[i])[0]
-            self._hints[i] = s[i]
-        return self.friction.mu_at(s)
+        """(4,) mu of the wheels at ``wheel_xy`` (4, 2) [m]; each projection starts from the wheel's last one."""
+        hints, project, mu_at1 = self._hints, self.path.project, self.friction.mu_at1
+        mu = []
+        for i, (x, y) in enumerate(wheel_xy.tolist()):
+            s = hints[i] = project(x, y, s_hint=hints[i])[0]
+            mu.append(mu_at1(s))
+        return np.array(mu)
 
 
 class SimEcu:
@@ -95,7 +97,8 @@ class SimEcu:
                              "lockstep runs need one, real-time runs do not")
         inputs = [m for m in iface.messages.values() if m.role == "input"]
         # cyclic input frames: (name, period in ticks, the logical inputs they carry)
-        self._cyclic = [(m.name, max(1, round(m.cycle_s / self.tick_s)), tuple(b.logical for b in m.bindings))
+        self._cyclic = [(m.name, max(1, round(m.cycle_s / self.tick_s)),
+                         tuple((b.logical, self._input_reader(b.logical)) for b in m.bindings))
                         for m in inputs if m.cycle_s]
         self._v2x = next((m.name for m in inputs if not m.cycle_s and any(b.logical in V2X_INPUTS
                                                                            for b in m.bindings)), None)
@@ -128,7 +131,7 @@ class SimEcu:
         self._cmd = cmd = self.driver.step(t, self.tick_s, obs)
         for name, period, logicals in self._cyclic:
             if k % period == 0:
-                values = {n: self._input_value(n, truth, cmd) for n in logicals}
+                values = {n: read(truth, cmd) for n, read in logicals}
                 self.send(name, self.iface.encode_values(name, values, saturate=True), t)
         while self._patches and self._patches[0].t_s <= t + 1e-9:
             p = self._patches.pop(0)
@@ -140,27 +143,28 @@ class SimEcu:
             self.send(tick, self.iface.encode_values(tick, {"tick_index": k, "sim_time": round(t, 6)},
                                                      saturate=True), t)
 
-    def _input_value(self, name: str, truth, cmd) -> float:
-        """One logical input as the vehicle measures it (runtime units)."""
+    def _input_reader(self, name: str):
+        """One logical input as the vehicle measures it (runtime units): a function (truth, driver command) -> value.
+        A name the vehicle cannot send raises KeyError when it is read."""
         if name in SENSOR_INPUTS:
-            return self.sensors.value(name, truth)
-        if name == "driver_torque":
-            return cmd.motor_torque_Nm
-        if name == "brake_pedal":
-            return cmd.brake_pedal_pct
-        if name == "steering_wheel_angle":
-            return cmd.steering_wheel_angle_deg
-        if name == "motor_torque":
-            return truth.motor_torque_Nm
-        if name == "motor_speed":
-            return truth.motor_speed_rpm
-        if name == "brake_pressure":
-            return truth.brake_pressure_bar
-        if name == "motor_fallback":
-            return int(self._fallback["torque"])
-        if name == "brake_fallback":
-            return int(self._fallback["brake"])
-        raise KeyError(f"{self.iface.source}: the simulated vehicle cannot send {name} cyclically")
+            sensor = self.sensors.reader(name)
+            return lambda truth, cmd: sensor(truth)
+        readers = {
+            "driver_torque": lambda truth, cmd: cmd.motor_torque_Nm,
+            "brake_pedal": lambda truth, cmd: cmd.brake_pedal_pct,
+            "steering_wheel_angle": lambda truth, cmd: cmd.steering_wheel_angle_deg,
+            "motor_torque": lambda truth, cmd: truth.motor_torque_Nm,
+            "motor_speed": lambda truth, cmd: truth.motor_speed_rpm,
+            "brake_pressure": lambda truth, cmd: truth.brake_pressure_bar,
+            "motor_fallback": lambda truth, cmd: int(self._fallback["torque"]),
+            "brake_fallback": lambda truth, cmd: int(self._fallback["brake"]),
+        }
+        if name in readers:
+            return readers[name]
+
+        def unknown(truth, cmd):
+            raise KeyError(f"{self.iface.source}: the simulated vehicle cannot send {name} cyclically")
+        return unknown
 
     def end_tick(self, k: int, frames: list[can.Message] | None = None) -> None:
         """Collect the runtime's requests for tick k (lockstep: until RUNTIME_ACK(k)), apply, integrate."""

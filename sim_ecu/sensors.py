@@ -46,51 +46,73 @@ class Sensors:
         self.config = config or SensorConfig()
         self.gps_origin_deg = gps_origin_deg      # (lat, lon) [deg]: the scenario's local frame
         self.rng = np.random.default_rng(self.config.seed)
+        self._readers: dict = {}           # logical input -> truth -> value
 
-    def _n(self, key: str) -> float:
+    def _noise(self, key: str):
+        """``_n(key)`` as a function without arguments: bias plus one draw (none when the deviation is 0)."""
         sd = getattr(self.config.noise, key)
         b = getattr(self.config.bias, key)
-        return b + (float(self.rng.normal(0.0, sd)) if sd > 0 else 0.0)
+        if sd > 0:
+            return lambda: b + float(self.rng.normal(0.0, sd))
+        return lambda: b + 0.0
 
     def value(self, name: str, truth: PlantTruth) -> float:
         """Logical sensor input ``name`` (interface catalogue, runtime units) for this truth, with noise."""
-        n = self._n
-        w = truth.wheel_speed_rad_s
+        return self.reader(name)(truth)
+
+    def reader(self, name: str):
+        """``value(name, ·)`` as a function truth -> value, built once per name (the same draws in the
+        same order as ``value``); KeyError for a name without a sensor model."""
+        fn = self._readers.get(name)
+        if fn is None:
+            fn = self._readers[name] = self._make_reader(name)
+        return fn
+
+    def _make_reader(self, name: str):
         wheel = _WHEEL_INDEX.get(name)
         if wheel is not None:
-            return w[wheel] + n("wheel_speed_rad_s")
-        if name == "accel_x":
-            return truth.ax_mps2 + n("accel_mps2")
-        if name == "accel_y":
-            return truth.ay_mps2 + n("accel_mps2")
-        if name == "accel_z":
-            return G_MPS2 + n("accel_mps2")
+            n = self._noise("wheel_speed_rad_s")
+            return lambda tr: tr.wheel_speed_rad_s[wheel] + n()
+        if name in ("accel_x", "accel_y", "accel_z"):
+            n = self._noise("accel_mps2")
+            if name == "accel_x":
+                return lambda tr: tr.ax_mps2 + n()
+            if name == "accel_y":
+                return lambda tr: tr.ay_mps2 + n()
+            return lambda tr: G_MPS2 + n()
         if name == "yaw_rate":
-            return truth.yaw_rate_rad_s + math.radians(n("rate_deg_s"))
+            n = self._noise("rate_deg_s")
+            return lambda tr: tr.yaw_rate_rad_s + math.radians(n())
         if name in ("roll_rate", "pitch_rate"):
-            return math.radians(n("rate_deg_s"))
-        if name == "optical_vx":
-            return truth.vx_mps + n("optical_velocity_mps")
-        if name == "optical_vy":
-            return truth.vy_mps + n("optical_velocity_mps")
+            n = self._noise("rate_deg_s")
+            return lambda tr: math.radians(n())
+        if name in ("optical_vx", "optical_vy"):
+            n = self._noise("optical_velocity_mps")
+            return (lambda tr: tr.vx_mps + n()) if name == "optical_vx" else (lambda tr: tr.vy_mps + n())
         if name == "optical_sideslip":
-            return truth.sideslip_rad + math.radians(n("sideslip_deg"))
+            n = self._noise("sideslip_deg")
+            return lambda tr: tr.sideslip_rad + math.radians(n())
         if name in ("gps_latitude", "gps_longitude"):
-            lat, lon = local_to_latlon(truth.x_m + n("gps_position_m"), truth.y_m + n("gps_position_m"),
-                                       *self.gps_origin_deg)
-            return lat if name == "gps_latitude" else lon
+            n, i = self._noise("gps_position_m"), 0 if name == "gps_latitude" else 1
+            return lambda tr: local_to_latlon(tr.x_m + n(), tr.y_m + n(), *self.gps_origin_deg)[i]
         if name == "gps_fix":
-            return self.config.gps_fix_type
+            return lambda tr: self.config.gps_fix_type
         if name == "gps_satellites":
-            return self.config.gps_satellites
+            return lambda tr: self.config.gps_satellites
         if name == "gps_speed":
-            return max(0.0, truth.speed_mps + n("gps_speed_mps"))
+            n = self._noise("gps_speed_mps")
+            return lambda tr: max(0.0, tr.speed_mps + n())
         if name == "gps_heading":
-            course = math.degrees(truth.yaw_rad + truth.sideslip_rad) + n("gps_heading_deg")
-            return min((90.0 - course) % 360.0, 359.99)   # ISO yaw (CCW from east) -> compass heading
+            n = self._noise("gps_heading_deg")
+            return lambda tr: _compass(math.degrees(tr.yaw_rad + tr.sideslip_rad) + n())
         if name == "gps_hdop":
-            return 0.8
+            return lambda tr: 0.8
         raise KeyError(f"no sensor model for input {name}")
+
+
+def _compass(course_deg: float) -> float:
+    """ISO yaw course (CCW from east) [deg] -> compass heading [deg] in [0, 359.99]."""
+    return min((90.0 - course_deg) % 360.0, 359.99)
 
 
 _WHEEL_INDEX = {"wheel_speed_fl": 0, "wheel_speed_fr": 1, "wheel_speed_rl": 2, "wheel_speed_rr": 3}

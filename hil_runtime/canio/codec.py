@@ -32,6 +32,7 @@ class Codec:
         self.constants = {k: dict(v) for k, v in (constants or {}).items()}
         self._counters = {name: 0 for name, p in self.protections.items() if p.has_counter}
         self._limits: dict[str, tuple] = {}
+        self._entries: dict[str, tuple] = {}
 
     def _payload_limits(self, spec: MessageSpec) -> tuple:
         lim = self._limits.get(spec.name)
@@ -41,52 +42,73 @@ class Codec:
                                                   if s.name not in own)
         return lim
 
+    def _entry(self, name: str) -> tuple:
+        """Per message, built on first use: (spec, constants or None, protection, payload limits,
+        cantools encode, frame ID, extended ID)."""
+        e = self._entries.get(name)
+        if e is None:
+            spec = self.protocol[name]
+            e = self._entries[name] = (spec, self.constants.get(name) or None, self.protections.get(name, NONE),
+                                       self._payload_limits(spec), spec.message.encode, spec.frame_id,
+                                       spec.message.is_extended_frame)
+        return e
+
     def check_values(self, spec: MessageSpec, values: dict) -> None:
-        limits = self._payload_limits(spec)
-        for name, lo, hi in limits:
-            if name not in values:
-                raise EncodeError(f"{spec.name}.{name}: missing value")
-            v = values[name]
-            try:
-                fv = float(v)
-            except (TypeError, ValueError):
-                raise EncodeError(f"{spec.name}.{name}: expected a number, got {v!r}") from None
-            if not math.isfinite(fv):
-                raise EncodeError(f"{spec.name}.{name}: non-finite value {v!r}")
-            if (lo is not None and fv < lo - 1e-9) or (hi is not None and fv > hi + 1e-9):
-                raise EncodeError(f"{spec.name}.{name}: {fv:g} outside the DBC range [{lo:g}, {hi:g}]")
-        if len(values) != len(limits):
-            unknown = set(values) - {n for n, _, _ in limits}
-            if unknown:
-                raise EncodeError(f"{spec.name}.{sorted(unknown)[0]}: no such signal in {self.protocol.path}")
+        _check(spec.name, self._payload_limits(spec), values, self.protocol.path)
 
     def encode_payload(self, name: str, values: dict, counter: int | None = None) -> bytes:
         """The data bytes of message ``name``; counter and CRC filled in by its protection."""
-        spec = self.protocol[name]
-        const = self.constants.get(name)
+        return self._payload(self._entry(name), values, counter)
+
+    def _payload(self, entry: tuple, values: dict, counter: int | None) -> bytes:
+        spec, const, prot, limits, encode = entry[:5]
         if const:
             values = {**const, **values}
-        self.check_values(spec, values)
-        prot = self.protections.get(name, NONE)
+        _check(spec.name, limits, values, self.protocol.path)
         if prot.kind == "none":
-            return bytes(spec.message.encode(values, scaling=True, strict=False))
+            return bytes(encode(values, scaling=True, strict=False))
         full = dict(values)
         for s in prot.own_signals:
             full[s] = 0
-        data = bytearray(spec.message.encode(full, scaling=True, strict=False))
+        data = bytearray(encode(full, scaling=True, strict=False))
         if prot.has_counter and counter is None:
+            name = spec.name
             counter = self._counters[name]
             self._counters[name] = (counter + 1) % prot.counter_modulo
         return bytes(prot.seal(data, counter))
 
     def encode(self, name: str, values: dict, timestamp: float = 0.0, counter: int | None = None) -> can.Message:
         """A python-can Message ready to send."""
-        spec = self.protocol[name]
-        data = self.encode_payload(name, values, counter)
-        return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.message.is_extended_frame,
-                           data=data, dlc=spec.length, timestamp=timestamp, is_fd=False)
+        entry = self._entry(name)
+        data = self._payload(entry, values, counter)
+        return can.Message(arbitration_id=entry[5], is_extended_id=entry[6],
+                           data=data, dlc=entry[0].length, timestamp=timestamp, is_fd=False)
 
     def decode(self, msg: can.Message) -> tuple[str, dict]:
         """Unchecked decode (for logs and tools): (message name, physical values)."""
         spec = self.protocol.by_id[msg.arbitration_id]
         return spec.name, spec.message.decode(bytes(msg.data), decode_choices=False, scaling=True)
+
+
+_MISSING = object()
+
+
+def _check(message: str, limits: tuple, values: dict, dbc: str) -> None:
+    """EncodeError naming ``message`` and the signal unless ``values`` has exactly the payload signals of
+    ``limits`` ((name, lo, hi) each), every one a finite number inside [lo, hi] (1e-9 tolerance)."""
+    for name, lo, hi in limits:
+        v = values.get(name, _MISSING)
+        if v is _MISSING:
+            raise EncodeError(f"{message}.{name}: missing value")
+        try:
+            fv = float(v)
+        except (TypeError, ValueError):
+            raise EncodeError(f"{message}.{name}: expected a number, got {v!r}") from None
+        if not math.isfinite(fv):
+            raise EncodeError(f"{message}.{name}: non-finite value {v!r}")
+        if (lo is not None and fv < lo - 1e-9) or (hi is not None and fv > hi + 1e-9):
+            raise EncodeError(f"{message}.{name}: {fv:g} outside the DBC range [{lo:g}, {hi:g}]")
+    if len(values) != len(limits):
+        unknown = set(values) - {n for n, _, _ in limits}
+        if unknown:
+            raise EncodeError(f"{message}.{sorted(unknown)[0]}: no such signal in {dbc}")

@@ -11,6 +11,7 @@ whole messages only; the counter is needed before decoding, and written after en
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 from cantools.autosar.end_to_end import compute_profile5_crc
 
@@ -32,15 +33,26 @@ class SignalBits:
         word = int.from_bytes(bytes(data[:self.frame_bytes]), "big" if self.big_endian else "little")
         return (word >> self.shift) & self.mask
 
+    @cached_property
+    def _byte(self) -> tuple[int, int] | None:
+        """(byte index, bit offset in it) when the signal lies within one byte, else None."""
+        off = self.shift % 8
+        if off + self.mask.bit_length() <= 8:
+            return (self.shift // 8 if not self.big_endian else self.frame_bytes - 1 - self.shift // 8), off
+        return None
+
     def reader(self):
         """``read`` as a function; one byte lookup when the signal lies within one byte (hot path)."""
-        off, mask = self.shift % 8, self.mask
-        if off + self.mask.bit_length() <= 8:
-            i = self.shift // 8 if not self.big_endian else self.frame_bytes - 1 - self.shift // 8
+        if self._byte is not None:
+            (i, off), mask = self._byte, self.mask
             return lambda d: (d[i] >> off) & mask
         return self.read
 
     def write(self, data: bytearray, raw: int) -> None:
+        if self._byte is not None:        # within one byte: the same bits as the whole-word path below
+            i, off = self._byte
+            data[i] = (data[i] & ~(self.mask << off) & 0xFF) | ((raw & self.mask) << off)
+            return
         order = "big" if self.big_endian else "little"
         word = int.from_bytes(bytes(data[:self.frame_bytes]), order)
         word = (word & ~(self.mask << self.shift)) | ((raw & self.mask) << self.shift)
@@ -75,7 +87,7 @@ class Protection:
     def has_crc(self) -> bool:
         return self.kind in CRC_LAYOUT
 
-    @property
+    @cached_property
     def own_signals(self) -> tuple[str, ...]:
         """Signals this protection writes (not payload)."""
         return tuple(s for s in (self.counter_signal, self.crc_signal) if s)

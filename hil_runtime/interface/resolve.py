@@ -146,6 +146,9 @@ class Interface:
         self.outputs = {b.logical: b for m in messages if m.role == "output" for b in m.bindings}
         self.tick = next((m for m in messages if m.role == "tick"), None)
         self.ack = next((m for m in messages if m.role == "ack"), None)
+        # per message, for encode_values (per frame): (logical, DBC signal, scale, offset, lo, hi) per binding
+        self._encode_rows = {m.name: tuple((b.logical, b.signal, b.scale, b.offset, b.lo, b.hi) for b in m.bindings)
+                             for m in messages}
 
     # -- which node sends what
     def sent_by_runtime(self) -> list[MessageBinding]:
@@ -174,12 +177,15 @@ class Interface:
         message without a value are left to the codec's constants. ``saturate`` clips to the DBC range
         (a sensor does); otherwise an out-of-range value is the codec's EncodeError."""
         out = {}
-        for b in self.messages[message].bindings:
-            if b.logical in values:
-                raw = b.to_dbc(values[b.logical])
-                if saturate and b.lo is not None and raw == raw:
-                    raw = min(max(raw, b.lo), b.hi)
-                out[b.signal] = raw
+        rows = self._encode_rows.get(message)
+        if rows is None:
+            raise KeyError(message)
+        for logical, signal, scale, offset, lo, hi in rows:
+            if logical in values:
+                raw = values[logical] / scale - offset          # Binding.to_dbc
+                if saturate and lo is not None and raw == raw:
+                    raw = min(max(raw, lo), hi)
+                out[signal] = raw
         return out
 
     def check_needs(self, needed, who: str) -> None:

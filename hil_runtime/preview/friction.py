@@ -6,6 +6,7 @@ removes it. Patches win over the base map where they overlap (newest id last).
 """
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ class FrictionMap:
         self._starts = np.array([s for s, _ in segs], dtype=float)
         self._mus = np.array([m for _, m in segs], dtype=float)
         self._first_mu = float(self._mus[0])
+        self._starts_list, self._mus_list = self._starts.tolist(), self._mus.tolist()   # for mu_at1
         self._patches: dict[int, FrictionPatch] = {}
         self.version = 0  # bumps on every change, so users can tell the map moved
 
@@ -52,3 +54,12 @@ class FrictionMap:
             inside = (s >= p.start_m) & (s < p.start_m + p.length_m)
             mu = np.where(inside, p.mu, mu)
         return mu
+
+    def mu_at1(self, s_m: float) -> float:
+        """``mu_at`` of one distance [m] as a float [-], without numpy (the same lookup: NaN past the last start)."""
+        i = max(bisect_right(self._starts_list, s_m) - 1, 0)
+        mu = self._mus_list[i]
+        for p in self._patches.values():
+            if p.start_m <= s_m < p.start_m + p.length_m:
+                mu = p.mu
+        return float(mu)

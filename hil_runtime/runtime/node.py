@@ -403,7 +403,7 @@ class RuntimeNode:
             self.buslog.write(msg, t, rx=True)
 
     def _record(self, k, t, est, driver, out: ControlOutput | None, res) -> None:
-        mu_here = float(self.friction.mu_at(est.distance_m)[0]) if self.friction else float("nan")
+        mu_here = self.friction.mu_at1(est.distance_m) if self.friction else float("nan")
         row = tick_record(k, t, est, driver, out, res, self.health.inputs_fresh, mu_here)
         self.trace.append(row)
         if self.recorder:

@@ -10,6 +10,7 @@ line along the end tangents (curvature 0 there).
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 from dataclasses import dataclass
 from typing import Literal, NamedTuple, Optional, Sequence
 
@@ -21,6 +22,16 @@ DEFAULT_STEP_M = 0.1
 def wrap_angle(a):
     """Wrap angle(s) to [-pi, pi) [rad]."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _searchsorted1(sorted_list: list, v: float) -> int:
+    """``np.searchsorted(arr, v)`` (side left) of one float in the list of ``arr``: NaN sorts last as in numpy."""
+    return bisect_left(sorted_list, v) if v == v else len(sorted_list)
+
+
+def _wrap1(a: float) -> float:
+    """``wrap_angle`` of one float [rad]: Python's float ``%`` is numpy's remainder (same IEEE result)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -89,6 +100,10 @@ class Path:
             raise ValueError("Path: arrays must be 1-D, of equal length >= 2")
         if np.any(np.diff(self.s_m) <= 0):
             raise ValueError("Path: s_m must be strictly increasing")
+        # the samples as Python floats, for the scalar queries at 100 Hz (same values, no numpy per call)
+        for name in ("s_m", "x_m", "y_m", "heading_rad", "curvature_1pm"):
+            object.__setattr__(self, f"_{name}", getattr(self, name).tolist())
+        object.__setattr__(self, "_ds_m", float(self.s_m[-1]) / (n - 1))     # mean sample spacing [m]
 
     # ---- construction -------------------------------------------------------------------------
     @staticmethod
@@ -188,8 +203,8 @@ class Path:
         if s_hint is None:
             lo, hi = 0, n
         else:
-            c = int(np.searchsorted(self.s_m, s_hint))
-            w = int(window_m / max(self.length_m / (n - 1), 1e-9)) + 2
+            c = _searchsorted1(self._s_m, s_hint)
+            w = int(window_m / max(self._ds_m, 1e-9)) + 2
             lo, hi = max(0, c - w), min(n, c + w + 1)
         xs, ys = self.x_m[lo:hi], self.y_m[lo:hi]
         d2 = (xs - x_m) ** 2 + (ys - y_m) ** 2
@@ -198,7 +213,7 @@ class Path:
         if s_hint is not None and ((j == 0 and lo > 0) or (j == hi - lo - 1 and hi < n)):
             return self.project(x_m, y_m, None, yaw_rad)
         s = self._refine(i, x_m, y_m)
-        ds_max = self.length_m / (n - 1)
+        ds_max = self._ds_m
         for _ in range(2):   # Newton on the tangential error (removes the chord error off curves)
             px, py, ph, k = self._pose1(s)
             c, sn = math.cos(ph), math.sin(ph)
@@ -207,33 +222,34 @@ class Path:
             s += min(max(tang / den if den > 0.1 else tang, -ds_max), ds_max)
         px, py, ph, _ = self._pose1(s)
         lat = -(x_m - px) * math.sin(ph) + (y_m - py) * math.cos(ph)
-        he = float(wrap_angle(yaw_rad - ph)) if yaw_rad is not None else float("nan")
+        he = _wrap1(yaw_rad - ph) if yaw_rad is not None else float("nan")
         return Projection(float(s), float(lat), he)
 
     def _pose1(self, s: float) -> tuple:
         """Scalar (x, y, heading, curvature) at s; fast path of pose_at/curvature_at."""
-        sa = self.s_m
-        n = sa.size
+        sa = self._s_m
         if s <= sa[0] or s >= sa[-1]:
-            e = 0 if s <= sa[0] else n - 1
-            d, h = s - sa[e], float(self.heading_rad[e])
-            return (float(self.x_m[e]) + d * math.cos(h), float(self.y_m[e]) + d * math.sin(h), h,
-                    float(self.curvature_1pm[e]) if d == 0.0 else 0.0)
-        i = int(np.searchsorted(sa, s))
+            e = 0 if s <= sa[0] else len(sa) - 1
+            d, h = s - sa[e], self._heading_rad[e]
+            return (self._x_m[e] + d * math.cos(h), self._y_m[e] + d * math.sin(h), h,
+                    self._curvature_1pm[e] if d == 0.0 else 0.0)
+        i = _searchsorted1(sa, s)
         a = i - 1
         t = (s - sa[a]) / (sa[i] - sa[a])
-        f = lambda arr: float(arr[a] + t * (arr[i] - arr[a]))  # noqa: E731
-        return f(self.x_m), f(self.y_m), f(self.heading_rad), f(self.curvature_1pm)
+        x, y, h, k = self._x_m, self._y_m, self._heading_rad, self._curvature_1pm
+        return (x[a] + t * (x[i] - x[a]), y[a] + t * (y[i] - y[a]), h[a] + t * (h[i] - h[a]),
+                k[a] + t * (k[i] - k[a]))
 
     def _refine(self, i: int, x: float, y: float) -> float:
         """Project onto the chords next to sample i; extends beyond the ends along the tangent."""
-        n = self.s_m.size
-        best = (math.inf, float(self.s_m[i]))
+        sa, xa, ya = self._s_m, self._x_m, self._y_m
+        n = len(sa)
+        best = (math.inf, sa[i])
         for a in (i - 1, i):
             if a < 0 or a + 1 >= n:
                 continue
-            ax, ay = self.x_m[a], self.y_m[a]
-            ex, ey = self.x_m[a + 1] - ax, self.y_m[a + 1] - ay
+            ax, ay = xa[a], ya[a]
+            ex, ey = xa[a + 1] - ax, ya[a + 1] - ay
             L2 = ex * ex + ey * ey
             t = ((x - ax) * ex + (y - ay) * ey) / L2
             lo_t = -math.inf if a == 0 else 0.0
@@ -241,7 +257,7 @@ class Path:
             t = min(max(t, lo_t), hi_t)
             d2 = (ax + t * ex - x) ** 2 + (ay + t * ey - y) ** 2
             if d2 < best[0]:
-                best = (d2, float(self.s_m[a] + t * (self.s_m[a + 1] - self.s_m[a])))
+                best = (d2, sa[a] + t * (sa[a + 1] - sa[a]))
         return best[1]
 
     def project_many(self, x_m, y_m, s_hint=None, window_m: float = 6.0, chunk: int = 512) -> tuple:
