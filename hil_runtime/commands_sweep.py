@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 RUN_ONLY = (("workers", "--workers"), ("scheduler", "--scheduler"), ("out", "--out"), ("keep_runs", "--keep-runs"),
-            ("quick", "--quick"))
+            ("quick", "--quick"), ("compare_workers", "--compare-workers"))
 
 
 def cmd_sweep(args) -> int:
@@ -31,7 +31,23 @@ def _sweep(args) -> int:
     out = _out_dir(args, f"sweep_{sweep.name}")
     res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, keep_runs=args.keep_runs,
                     plot_x=args.x, plot_y=args.y)
+    if args.compare_workers:
+        _compare_workers(sweep, res, args.compare_workers)
     return 0 if res.failed == 0 else 1
+
+
+def _compare_workers(sweep, res, workers: int) -> None:
+    """The same cases again on ``workers`` local workers (a throw-away folder): the throughput ratio."""
+    import tempfile
+
+    from .sweep.runner import run_sweep
+    if not res.ran:
+        print("throughput: nothing ran in this call (all resumed): nothing to compare")
+        return
+    with tempfile.TemporaryDirectory(prefix="hil_sweep_compare_") as tmp:
+        other = run_sweep(sweep, tmp, workers=workers, plots=False, log=lambda text: None)
+    print(f"throughput: {res.runs_per_min:.1f} runs/min on {res.workers} worker(s), {other.runs_per_min:.1f} runs/min "
+          f"on {other.workers}: ratio {res.runs_per_min / other.runs_per_min:.2f} ({res.ran} and {other.ran} runs)")
 
 
 def _plot(args) -> int:
@@ -69,6 +85,8 @@ def _sweep_parser(sub):
                    help="sweep folder (default: runs/<time>_sweep_<name>); an existing one is resumed")
     p.add_argument("--keep-runs", action="store_true", help="keep each run's folder under OUT/runs/ (default: removed)")
     p.add_argument("--quick", action="store_true", help="the file's quick: subset (CI-sized)")
+    p.add_argument("--compare-workers", type=int, default=None, metavar="N",
+                   help="afterwards run the same cases on N local workers and print the throughput ratio")
     p.add_argument("--x", action="append", default=None, metavar="KEY",
                    help="plot over this swept key (twice: a heatmap over both; default: the sweep's keys)")
     p.add_argument("--y", default=None, metavar="METRIC",

@@ -2,6 +2,7 @@
 failed runs, --scheduler) and the plots. Real runs: the passive controller on 0.3 s of mu_step."""
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -204,9 +205,11 @@ def test_one_worker_table_with_a_failed_case(one_worker):
 def test_two_workers_through_the_cli_give_the_same_table(one_worker, tiny_file, tmp_path, capsys):
     _, out1 = one_worker
     out2 = tmp_path / "w2"
-    rc = cli.main(["sweep", str(tiny_file), "--workers", "2", "--out", str(out2)])
+    rc = cli.main(["sweep", str(tiny_file), "--workers", "2", "--out", str(out2), "--compare-workers", "1"])
     text = capsys.readouterr().out
     assert rc == 1                                    # a run failed
+    assert re.search(r"throughput: [0-9.]+ runs/min on 2 worker\(s\), [0-9.]+ runs/min on 1: ratio [0-9.]+ "
+                     r"\(6 and 6 runs\)", text), text
     assert "cluster: 2 local worker process(es) on 127.0.0.1" in text and "dashboard" in text
     assert "[6/6] failed 2, ETA 0:00" in text and "runs/min on 2 worker(s)" in text
     _assert_same_table(read_csv(out1 / "table.csv"), read_csv(out2 / "table.csv"))
