@@ -255,32 +255,30 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
     return report, node
 
 
-def scenario_of_log(log: Path) -> tuple[str | None, str | None]:
-    """(scenario, controller) from the run folder the log lies in (summary.json of `hil demo`,
-    run_summary.json of `hil run`), else (None, None)."""
+def _summary_beside(log: Path) -> dict:
+    """The summary of the run folder the log lies in (summary.json of `hil demo`, run_summary.json of
+    `hil run`), else {}."""
     for name in ("summary.json", "run_summary.json"):
         p = log.parent / name
         if p.exists():
             try:
-                d = json.loads(p.read_text())
+                return json.loads(p.read_text())
             except ValueError:
                 continue
-            return d.get("scenario"), d.get("controller")
-    return None, None
+    return {}
+
+
+def scenario_of_log(log: Path) -> tuple[str | None, str | None]:
+    """(scenario, controller) of the run the log comes from, else (None, None)."""
+    d = _summary_beside(log)
+    return d.get("scenario"), d.get("controller")
 
 
 def map_of_log(log: Path) -> tuple[str | None, str | None]:
     """(interface map, DBC) the run beside the log spoke, from its summary; (None, None) if not said."""
-    for name in ("summary.json", "run_summary.json"):
-        p = log.parent / name
-        if p.exists():
-            try:
-                d = json.loads(p.read_text())
-            except ValueError:
-                continue
-            d = d.get("runtime", d)
-            return d.get("interface_map"), d.get("dbc")
-    return None, None
+    d = _summary_beside(log)
+    d = d.get("runtime", d)
+    return d.get("interface_map"), d.get("dbc")
 
 
 def format_report(r: ReplayReport, check: bool) -> str:
