@@ -45,6 +45,7 @@ def print_summary(res, baseline=None) -> None:
     if "recording" in res.files:
         print(f"open the recording: rerun {res.files['recording']}   (or: hil view {res.files['recording']})")
     log = res.files['bus_log']
-    decode = (f"cantools decode dbc/hil_vehicle.dbc < {log}" if str(log).endswith(".log")   # candump text only
-              else f"python -m can.logconvert {log} bus.log, then cantools decode dbc/hil_vehicle.dbc < bus.log")
+    dbc = rt.get("dbc") or "dbc/hil_vehicle.dbc"          # the DBC the run's interface map spoke
+    decode = (f"cantools decode {dbc} < {log}" if str(log).endswith(".log")   # candump text only
+              else f"python -m can.logconvert {log} bus.log, then cantools decode {dbc} < bus.log")
     print(f"replay the bus: python -m can.player -i virtual {log}; decode: {decode}")
