@@ -36,10 +36,16 @@ def _clean(res):
     assert res.summary["sim"]["fallback_entries"] == {"torque": 0, "brake": 0}
 
 
-def test_mu_step_pre_nmpc_over_the_example_layout_matches_the_default_map(runs):
-    a, b = runs["mu_step", None], runs["mu_step", "example_vehicle"]
+def _pair(runs, scenario):
+    """(default-map run, example-map run) of ``scenario``, both checked clean."""
+    a, b = runs[scenario, None], runs[scenario, "example_vehicle"]
     for r in (a, b):
         _clean(r)
+    return a, b
+
+
+def test_mu_step_pre_nmpc_over_the_example_layout_matches_the_default_map(runs):
+    a, b = _pair(runs, "mu_step")
     ma, mb = a.summary["metrics"], b.summary["metrics"]
     print({k: (ma[k], mb[k]) for k in ("peak_front_slip", "peak_front_slip_after_drop", "distance_3s_m",
                                          "final_speed_mps", "mean_motor_torque_Nm", "t_torque_cut_s")})
@@ -56,9 +62,7 @@ def test_mu_step_pre_nmpc_over_the_example_layout_matches_the_default_map(runs):
 
 
 def test_u_turn_dt_nmpc_over_the_example_layout_matches_the_default_map(runs):
-    a, b = runs["u_turn", None], runs["u_turn", "example_vehicle"]
-    for r in (a, b):
-        _clean(r)
+    a, b = _pair(runs, "u_turn")
     ma, mb = a.summary["metrics"], b.summary["metrics"]
     print({k: (ma[k], mb[k]) for k in ("entry_speed_mps", "max_abs_beta_deg", "max_abs_alpha_R_deg",
                                          "max_lateral_deviation_m", "intervention_time_s")})

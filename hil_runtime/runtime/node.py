@@ -116,7 +116,9 @@ class RuntimeNode:
         if cfg.lockstep and iface.tick is None:
             raise ValueError(f"{iface.source}: no lockstep: section (tick and ack messages); "
                              "lockstep runs need one, real-time runs do not")
-        self._tick = iface.tick
+        # the tick frame's tick_index binding, looked up once (every tick frame needs it)
+        self._tick_index = next((b for b in iface.tick.bindings if b.logical == "tick_index"), None) \
+            if iface.tick else None
         self._sim_tick_id = iface.tick.frame_id if iface.tick else None
         self._tick_length = iface.tick.spec.length if iface.tick else None
         self._pending: list[can.Message] = []
@@ -153,7 +155,7 @@ class RuntimeNode:
         if msg.arbitration_id in self._own_ids:
             return None   # our own frames echoed back (udp_multicast loops them back)
         if msg.arbitration_id == self._sim_tick_id and not msg.is_error_frame and len(msg.data) == self._tick_length:
-            b = next(x for x in self._tick.bindings if x.logical == "tick_index")
+            b = self._tick_index
             k = int(round(b.to_runtime(self.codec.decode(msg)[1][b.signal])))
             last = self._last_tick
             if last is not None and k <= last:
