@@ -18,6 +18,7 @@ from pathlib import Path
 
 import can
 from can.interfaces.virtual import VirtualBus
+from can.interfaces.virtual import channels_lock as virtual_channels_lock
 
 from .canio.buslog import BusLog
 from .interface import vehicle_interface
@@ -25,6 +26,7 @@ from .config.scenario import Scenario
 from .metrics import traction_metrics
 from .nodeio import RunEnd, exit_code, run_loop
 from .runtime.build import build_runtime, scenario_track, scenario_vehicle
+from .xcp import XcpConfig
 
 _channels = itertools.count()
 
@@ -57,6 +59,28 @@ class LockstepVirtualBus(VirtualBus):
             raise can.CanOperationError("Could not send message to one or more recipients")
 
 
+class _AcceptQueue(queue.Queue):
+    """A receive queue that keeps only frames of the given IDs (a filter at the sender, as a CAN
+    controller's acceptance filter would: the XCP server's thread is not woken by sensor frames)."""
+
+    def __init__(self, ids):
+        super().__init__()
+        self.ids = frozenset(ids)
+
+    def put(self, item, block=True, timeout=None):
+        if item.arbitration_id in self.ids:
+            super().put(item, block, timeout)
+
+
+def accept_only(bus: VirtualBus, ids) -> VirtualBus:
+    """``bus`` (a virtual bus) receives only frames with these arbitration IDs from now on."""
+    q = _AcceptQueue(ids)
+    with virtual_channels_lock:
+        bus.channel[bus.channel.index(bus.queue)] = q
+    bus.queue = q
+    return bus
+
+
 @dataclass
 class RunResult:
     scenario: Scenario
@@ -74,11 +98,19 @@ class RunResult:
 def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "off",
                  controller_overrides: dict | None = None, bus_log_name: str = "bus.log",
                  progress=None, keep_node: bool = False, pace_s: float | None = None,
-                 interface: str | None = None, dbc: str | None = None) -> RunResult:
+                 interface: str | None = None, dbc: str | None = None, xcp: XcpConfig | None = None,
+                 cal_file: str | Path | None = None, cal_schedule: dict | None = None,
+                 between_ticks=None, channel: str | None = None) -> RunResult:
     """Run ``sc`` with ``controller`` for its duration; returns traces and the summary.
 
     ``interface``/``dbc``: the interface map (a path or a name under configs/interfaces/) and its DBC
     (default: the map's own); both nodes speak it.
+
+    ``xcp``: serve XCP from the runtime (its own bus on the run's channel); ``cal_file``: a calibration
+    file for the first tick; ``cal_schedule``: {tick: {name: value}} staged at those ticks;
+    ``between_ticks(k, node)``: called after tick k with the runtime node (e.g. an XCP master acting
+    while the run waits);
+    ``channel``: the virtual bus channel (default: a fresh one per run), for a master to join.
 
     ``pace_s``: hold each tick to this wall period (e.g. 0.01: lockstep paced at 100 Hz, as a
     real-time run would be; results are the same, only the timing figures change)."""
@@ -88,7 +120,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     vehicle = scenario_vehicle(sc)
     iface = vehicle_interface(interface, dbc, vehicle)
     track = scenario_track(sc, vehicle)
-    channel = f"hil-demo-{next(_channels)}-{id(sc)}"
+    channel = channel or f"hil-demo-{next(_channels)}-{id(sc)}"
     files = {"bus_log": out_dir / bus_log_name}
     recorder_rt = recorder_sim = None
     if rerun != "off":
@@ -103,10 +135,15 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     wall0 = time.perf_counter()
     build_s = 0.0
     try:
-        with LockstepVirtualBus(channel=channel) as sim_bus, LockstepVirtualBus(channel=channel) as rt_bus:
+        with LockstepVirtualBus(channel=channel) as sim_bus, LockstepVirtualBus(channel=channel) as rt_bus, \
+                LockstepVirtualBus(channel=channel) as xcp_bus:
+            xcp_on = xcp is not None and xcp.enabled
+            accept_only(xcp_bus, [xcp.request_id] if xcp_on else [])
             runtime = build_runtime(sc, controller, bus=rt_bus, iface=iface, lockstep=True, buslog=buslog,
                                     recorder=recorder_rt, vehicle=vehicle, track=track,
-                                    controller_overrides=controller_overrides)
+                                    controller_overrides=controller_overrides, xcp=xcp,
+                                    xcp_bus=xcp_bus if xcp_on else None, cal_file=cal_file,
+                                    cal_schedule=cal_schedule)
             sim = build_sim(sc, bus=sim_bus, iface=iface, lockstep=True, recorder=recorder_sim,
                             vehicle=vehicle, track=track)
             build_s = time.perf_counter() - wall0        # compiling is not part of the loop's speed
@@ -118,12 +155,17 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
                     while (m := rt_bus.recv(0.0)) is not None:
                         runtime.handle(m)
                     sim.end_tick(k)
+                    if between_ticks is not None:
+                        between_ticks(k, runtime)
                     if pace_s:
                         t_next += pace_s
                         time.sleep(max(0.0, t_next - time.perf_counter()))
                     if progress and k % 100 == 0:
                         progress(k, n_ticks)
     finally:
+        server = getattr(getattr(runtime, "live", None), "server", None) if "runtime" in locals() else None
+        if server is not None:
+            server.close()
         buslog.close()
         serving = rerun.strip().startswith("serve")
         for r in (recorder_rt, recorder_sim):

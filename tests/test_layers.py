@@ -22,7 +22,7 @@ SOURCES = ("hil_runtime", "sim_ecu")
 LAYERS = {
     0: ("hil_runtime", "hil_runtime.paths"),                    # version, where files are
     1: ("hil_runtime.codegen", "hil_runtime.timing", "hil_runtime.canio", "hil_runtime.config", "hil_runtime.models"),
-    2: ("hil_runtime.nodeio", "hil_runtime.interface"),
+    2: ("hil_runtime.nodeio", "hil_runtime.interface", "hil_runtime.xcp"),
     3: ("hil_runtime.estimation", "hil_runtime.preview", "hil_runtime.nmpc", "hil_runtime.track",
         "hil_runtime.scenario_parts", "hil_runtime.faults"),
     4: ("hil_runtime.control", "hil_runtime.safety", "hil_runtime.faults.controller"),
@@ -31,7 +31,8 @@ LAYERS = {
         "hil_runtime.compare", "hil_runtime.figures", "hil_runtime.export",
         "hil_runtime.cli", "hil_runtime.commands", "hil_runtime.commands_plot", "hil_runtime.report",
         "hil_runtime.replay", "hil_runtime.commands_replay",
-        "hil_runtime.metrics", "hil_runtime.metrics_braking", "hil_runtime.sweep", "hil_runtime.commands_sweep"),
+        "hil_runtime.metrics", "hil_runtime.metrics_braking", "hil_runtime.sweep", "hil_runtime.commands_sweep",
+        "hil_runtime.commands_xcp"),
 }
 SIDE_BY_SIDE = {"hil_runtime.runtime", "sim_ecu"}               # layer 5: neither imports the other
 NOT_FOR_SIM_ECU = {"hil_runtime.control", "hil_runtime.safety"}  # the vehicle knows no controller

@@ -19,6 +19,7 @@ from typing import Literal, Optional
 
 import numpy as np
 
+from ..config.tunable import tunable
 from ..config.layers import Layer, resolve_layers
 from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
@@ -45,8 +46,8 @@ class BrakingNMPCConfig:
     weight_slack_alpha: float = 1.0e5          # W_eps,alphaR per rad^2
     weight_torque: float = 1.0                 # W_tau per (tau / torque_scale_Nm)^2
     torque_scale_Nm: float = 1000.0            # wheel-torque normalisation of the cost [Nm]
-    safety_factor: float = 0.8                 # F_s of (16), <= 1
-    alpha_R_max_deg: float = 6.0               # alpha_R,max of (15) [deg] (runtime-settable)
+    safety_factor: float = tunable(0.8, "-", 0.05, 1.0, "F_s of (16): share of the grip the speed limit uses")
+    alpha_R_max_deg: float = tunable(6.0, "deg", 0.5, 29.5, "alpha_R,max of (15): rear slip-angle bound")
     mu_source: Literal["map", "constant"] = "map"   # mu in (16) and the tyres: FrictionMap(S_fut) or one value
     mu_constant: Optional[float] = None        # "constant": this value; null: the map at the current S
     steering: Literal["path", "measured", "tracking"] = "path"  # path: atan(L K) + K_us V^2 K | measured: held
@@ -55,7 +56,7 @@ class BrakingNMPCConfig:
     V_veh_max_mps: Optional[float] = None      # V_veh,max of (16) [m/s]; null: vehicle max_speed_mps
     curvature_floor_1pm: float = 1.0e-4        # |K| below this counts as straight [1/m]
     use_regen: bool = True                     # negative wheel torque: regen first, then friction brakes
-    passthrough_margin_Nm: float = 1.0         # tau_wh within this of the driver demand -> driver request as is
+    passthrough_margin_Nm: float = tunable(1.0, "Nm", 0.0, 200.0, "tau_wh this near the driver demand: driver as is")
     reroll_threshold_Nm: float = 50.0          # warm start clipped by more than this -> states re-simulated
     tyre_model: Literal["combined", "pure"] = "combined"   # MF 5.2 combined-slip weighting | pure slip
     tyre_speed_floor_mps: float = 1.0          # v0 of the tyre slip regularisation [m/s]
@@ -161,6 +162,11 @@ class BrakingNMPC:
         self.alpha_R_max = float(alpha_rad)
         self.solver.h_bounds("alpha_R_upper")[1][:] = self.alpha_R_max
         self.solver.h_bounds("alpha_R_lower")[0][:] = -self.alpha_R_max
+
+    def retuned(self, values: dict) -> None:
+        """Live calibration replaced ``self.cfg`` with ``values``: move what derives from them."""
+        if "alpha_R_max_deg" in values:
+            self.set_alpha_R_max(math.radians(self.cfg.alpha_R_max_deg))
 
     def reset(self) -> None:
         self._cold = True

@@ -22,6 +22,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..config.tunable import tunable
 from ..config.layers import Layer, resolve_layers
 from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
@@ -50,7 +51,7 @@ class TractionNMPCConfig:
     slip_reference_table: str = "configs/tables/slip_reference_tell_ev.yaml"
     slip_smoothing_m2ps2: float = 0.1          # e0 in sigma = s w R / ((w R)^2 + e0)
     tyre_speed_floor_mps: float = 2.5          # v0 [m/s] in kappa = s / sqrt(V^2 + v0^2): caps the slip stiffness
-    map_offset_m: float = 0.0                  # friction looked up at S + offset (front contact patch)
+    map_offset_m: float = tunable(0.0, "m", -20.0, 20.0, "friction looked up at S + offset (contact patch)")
     # S_fut (10) and dx_delay (11): "constant_speed" (the paper) | "constant_acceleration" (+ 1/2 a_x t^2)
     preview_kinematics: str = "constant_acceleration"
     use_measured_ax: bool = True               # load transfer from measured a_x (else driver torque)

@@ -18,6 +18,10 @@ from ..safety.backup import BrakingBackup, TractionBackup, limp_torque_Nm
 from ..safety.gate import MODE_NAMES, ActuatorLimits, SafetyConfig, SafetyGate
 from ..scenario_parts import powertrain_delay_s, scenario_track, scenario_vehicle
 from ..control.base import SOLVER_FALLBACK
+from ..xcp import XcpConfig
+from ..xcp.server import XcpServer
+from ..xcp.slave import XcpSlave
+from .calibration import Calibration, LiveCalibration
 from .node import RuntimeConfig, RuntimeNode
 
 
@@ -49,7 +53,8 @@ def runtime_interface(iface: Interface | None, vehicle: VehicleParams, controlle
 
 def build_runtime(sc: Scenario, controller: str, *, bus=None, iface: Interface | None = None, lockstep=True,
                   buslog=None, recorder=None, vehicle: VehicleParams | None = None, track=None,
-                  controller_overrides: dict | None = None, clock=None) -> RuntimeNode:
+                  controller_overrides: dict | None = None, clock=None, xcp: XcpConfig | None = None,
+                  xcp_bus=None, cal_file=None, cal_schedule=None) -> RuntimeNode:
     vehicle = vehicle or scenario_vehicle(sc)
     iface = runtime_interface(iface, vehicle, controller)
     track = track or scenario_track(sc, vehicle)
@@ -95,5 +100,31 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, iface: Interface |
                                path=f"safety.e2e_messages.{name}") for name, keys in scfg.e2e_messages.items()}
     cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep, required_inputs=NEEDED_INPUTS.get(controller, MONITORED),
                         e2e=scfg.e2e, e2e_messages=windows)
-    return RuntimeNode(iface, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,
+    node = RuntimeNode(iface, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,
                        recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio, clock=clock)
+    attach_calibration(node, getattr(ctrl, "inner", ctrl), backup, iface, xcp=xcp, xcp_bus=xcp_bus,
+                       cal_file=cal_file, schedule=cal_schedule)
+    return node
+
+
+def attach_calibration(node: RuntimeNode, controller, backup, iface: Interface, *, xcp: XcpConfig | None = None,
+                       xcp_bus=None, cal_file=None, schedule=None) -> None:
+    """Live calibration of ``node``: its controller's and backup's tunable values, a calibration file
+    staged for the first tick, scheduled values (tick -> {name: value}) and, with ``xcp`` enabled,
+    the XCP slave served on ``xcp_bus`` (a bus of its own on the runtime's channel)."""
+    cal = Calibration({"controller": controller, "backup": backup}, ident=f"hil_runtime {node.controller.name}")
+    if cal_file:
+        cal.stage_file(cal_file)
+    server, ignore = None, ()
+    if xcp is not None and xcp.enabled:
+        ids = (xcp.request_id, xcp.response_id)
+        taken = {i: iface.protocol.by_id[i].name for i in ids if i in iface.protocol.by_id}
+        if taken:
+            i, name = next(iter(taken.items()))
+            raise ConfigError(iface.source, "xcp", f"CAN ID 0x{i:X} is message {name} of {iface.protocol.path}: "
+                                                   "choose other XCP identifiers")
+        if xcp_bus is None:
+            raise ValueError("XCP enabled without a bus for it")
+        server = XcpServer(XcpSlave(cal.image), xcp_bus, xcp).start()
+        ignore = (xcp.request_id, xcp.response_id)
+    node.attach_calibration(LiveCalibration(cal, server, schedule, tick_s=node.config.tick_s), ignore_ids=ignore)

@@ -146,8 +146,15 @@ class RuntimeNode:
         self._est, self._driver = Estimate(), DriverDemand()
         self._tick_frame = None
         self._w0 = 0.0
+        self.live = None                          # LiveCalibration (attach_calibration)
         # lockstep: a LockstepClock driven by SIM_TICK frames; real time: a RealtimeClock
         self.scheduler = self._make_scheduler(clock)
+
+    def attach_calibration(self, live, ignore_ids=()) -> None:
+        """Live calibration (``runtime.calibration.LiveCalibration``); ``ignore_ids``: frames not
+        for the pipeline (the XCP server's, which it receives on a bus of its own)."""
+        self.live = live
+        self._own_ids = self._own_ids | set(ignore_ids)
 
     # ---------------------------------------------------------------- lockstep entry
     def handle(self, msg: can.Message) -> int | None:
@@ -236,6 +243,8 @@ class RuntimeNode:
     def _task_receive(self, k: int, t: float) -> None:
         self._w0 = time.perf_counter()
         self._task_error = None
+        if self.live is not None:
+            self.live.at_tick(k, t, self._event)        # staged calibration: taken at the tick boundary
         if self.config.lockstep:
             pending, self._pending = self._pending, []
             for m in pending:
@@ -328,6 +337,8 @@ class RuntimeNode:
                 if values is None:
                     values = self._outputs(self._last_out, self._last_gate)
                 self.send(name, self.iface.encode_values(name, values), t)
+        if self.live is not None:
+            self.live.after_transmit(k, self._est, self._driver, self._last_out, self._last_gate)
 
     def _task_status(self, k: int, t: float) -> None:
         if self.buslog:
@@ -428,4 +439,5 @@ class RuntimeNode:
                 "fault_ticks": dict(self.gate.fault_counts), "overruns": self.overrun_count,
                 "bus_failures": getattr(self.bus, "failures", 0), "bus_reopens": getattr(self.bus, "reopens", 0),
                 "events": list(c.events),
+                **({"calibration": self.live.summary()} if self.live is not None else {}),
                 "invalid_transitions": {h.name: h.invalid_transitions for h in self.monitor.health.values()}}

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config.tunable import tunable
 from ..config.vehicle import VehicleParams
 from ..estimation.estimate import DriverDemand, Estimate
 from ..models.constants import G_MPS2
@@ -28,11 +29,11 @@ from ..preview.speed_limit import speed_limit_mps
 @dataclass(frozen=True)
 class BackupConfig:
     """Backup and limp-home laws (keys of the ``safety:`` section)."""
-    grip_margin: float = 0.8                 # share of the grip-limited torque sent [-]
+    grip_margin: float = tunable(0.8, "-", 0.05, 1.0, "share of the grip-limited torque the backup sends")
     preview_margin_s: float = 0.1            # look-ahead beyond delay + motor lag [s]
-    slip_limit: float = 0.06                 # reactive limiter: driven-wheel slip ratio where it starts [-]
-    slip_gain: float = 10.0                  # torque share removed per unit slip above the limit [-]
-    brake_decel_share: float = 0.5           # braking: planned deceleration as a share of mu g [-]
+    slip_limit: float = tunable(0.06, "-", 0.01, 0.5, "reactive limiter: driven-wheel slip ratio where it starts")
+    slip_gain: float = tunable(10.0, "-", 0.0, 100.0, "torque share removed per unit slip above the limit")
+    brake_decel_share: float = tunable(0.5, "-", 0.05, 1.0, "braking: planned deceleration as a share of mu g")
     speed_gain_per_s: float = 2.0            # braking: extra deceleration per m/s above the allowed speed [1/s]
     speed_band_mps: float = 1.0              # braking: coast (no traction torque) this close below the allowed speed
     preview_s: float = 3.4                   # braking: look-ahead time of the curvature preview [s]

@@ -1,0 +1,336 @@
+"""The XCP slave's protocol layer (ASAM MCD-1 XCP 1.x): one command packet in, one response out.
+
+Pure bytes in and out, no I/O: ``XcpServer`` carries the packets over CAN. The slave answers the
+commands a calibration tool needs (connect, status, memory upload/download through the MTA,
+checksum) and dynamic DAQ with one event channel, "control tick"; every other command gets the
+error packet ERR_CMD_UNKNOWN. Byte order Intel, address granularity BYTE, MAX_CTO = MAX_DTO = 8
+(classic CAN), DTO identification field: absolute ODT number.
+"""
+from __future__ import annotations
+
+import struct
+import threading
+import zlib
+from dataclasses import dataclass, field
+
+from .image import EVENTS, ID_BASE, CalibrationError, MemoryImage
+
+PID_RES, PID_ERR = 0xFF, 0xFE
+ERR_CMD_SYNCH, ERR_CMD_BUSY, ERR_CMD_UNKNOWN, ERR_CMD_SYNTAX = 0x00, 0x10, 0x20, 0x21
+ERR_OUT_OF_RANGE, ERR_WRITE_PROTECTED, ERR_ACCESS_DENIED = 0x22, 0x23, 0x24
+ERR_DAQ_ACTIVE, ERR_DAQ_CONFIG, ERR_MEMORY_OVERFLOW, ERR_SEQUENCE = 0x2A, 0x2B, 0x2C, 0x29
+
+CMD = {"CONNECT": 0xFF, "DISCONNECT": 0xFE, "GET_STATUS": 0xFD, "SYNCH": 0xFC, "GET_COMM_MODE_INFO": 0xFB,
+       "GET_ID": 0xFA, "SET_MTA": 0xF6, "UPLOAD": 0xF5, "SHORT_UPLOAD": 0xF4, "BUILD_CHECKSUM": 0xF3,
+       "DOWNLOAD": 0xF0, "DOWNLOAD_NEXT": 0xEF, "SHORT_DOWNLOAD": 0xED, "SET_DAQ_PTR": 0xE2, "WRITE_DAQ": 0xE1,
+       "SET_DAQ_LIST_MODE": 0xE0,
+       "START_STOP_DAQ_LIST": 0xDE, "START_STOP_SYNCH": 0xDD, "GET_DAQ_PROCESSOR_INFO": 0xDA,
+       "GET_DAQ_RESOLUTION_INFO": 0xD9, "GET_DAQ_EVENT_INFO": 0xD7, "FREE_DAQ": 0xD6, "ALLOC_DAQ": 0xD5,
+       "ALLOC_ODT": 0xD4, "ALLOC_ODT_ENTRY": 0xD3}
+MAX_CTO = MAX_DTO = 8
+MAX_BS = 8                        # master block mode: DOWNLOAD + DOWNLOAD_NEXT packets per block
+CHECKSUM_CRC32 = 0x09
+STOP, START, SELECT = 0, 1, 2       # START_STOP_DAQ_LIST / START_STOP_SYNCH actions
+MAX_ODT_ENTRIES = 7               # per ODT (one byte each at least: MAX_DTO - 1 payload bytes)
+
+
+@dataclass
+class DaqList:
+    odts: list[list[tuple[int, int]]] = field(default_factory=list)   # per ODT: (address, size) entries
+    event: int = 0
+    prescaler: int = 1
+    mode: int = 0
+    selected: bool = False
+    running: bool = False
+    first_pid: int = 0
+    _count: int = 0
+
+
+class XcpSlave:
+    """Protocol state of one slave over ``image``; ``request`` and ``daq_packets`` may run on
+    different threads (one lock)."""
+
+    def __init__(self, image: MemoryImage, on_calibration=None):
+        self.image = image
+        self.on_calibration = on_calibration    # called with (names, source) after a staged write
+        self.connected = False
+        self.mta = 0
+        self.daq: list[DaqList] = []
+        self.ptr: tuple[int, int, int] | None = None
+        self.lost_odts = 0
+        self.refused = 0                      # calibration writes refused (range)
+        self._block_left = 0                  # master block mode: bytes still expected
+        self._lock = threading.Lock()
+        self._handlers = {code: getattr(self, "_" + name.lower()) for name, code in CMD.items()}
+
+    # -- commands ------------------------------------------------------------------------------
+    def request(self, cmd: bytes) -> bytes | None:
+        """The response packet to one command packet (None: no response, e.g. not connected)."""
+        if not cmd:
+            return None
+        code = cmd[0]
+        with self._lock:
+            if not self.connected and code != CMD["CONNECT"]:
+                return None                    # a slave not connected stays silent
+            handler = self._handlers.get(code)
+            if handler is None:
+                return _err(ERR_CMD_UNKNOWN)
+            try:
+                return handler(cmd)
+            except (struct.error, IndexError):
+                return _err(ERR_CMD_SYNTAX)
+
+    def _connect(self, c):
+        self.connected = True
+        resource = 0x01 | 0x04                 # CAL/PAG, DAQ
+        comm_basic = 0x80                      # OPTIONAL (GET_COMM_MODE_INFO); Intel, BYTE granularity
+        return struct.pack("<BBBBHBB", PID_RES, resource, comm_basic, MAX_CTO, MAX_DTO, 1, 1)
+
+    def _disconnect(self, c):
+        self.connected = False
+        self._stop_all()
+        return bytes([PID_RES])
+
+    def _get_status(self, c):
+        daq_running = any(d.running for d in self.daq)
+        return struct.pack("<BBBBH", PID_RES, 0x40 if daq_running else 0x00, 0, 0, 0)
+
+    def _synch(self, c):
+        return _err(ERR_CMD_SYNCH)
+
+    def _get_comm_mode_info(self, c):
+        # COMM_MODE_OPTIONAL: MASTER_BLOCK_MODE; MAX_BS packets, MIN_ST 0, no queue; driver version 1.0
+        return struct.pack("<BBBBBBBB", PID_RES, 0, 0x01, 0, MAX_BS, 0, 0, 0x10)
+
+    def _get_id(self, c):
+        self.mta = ID_BASE
+        return struct.pack("<BBHI", PID_RES, 0, 0, len(self.image.ident))
+
+    def _set_mta(self, c):
+        self.mta = struct.unpack_from("<I", c, 4)[0]
+        return bytes([PID_RES])
+
+    def _read(self, address: int, n: int):
+        if n > MAX_CTO - 1:
+            return None, _err(ERR_OUT_OF_RANGE)
+        try:
+            return self.image.read(address, n), None
+        except CalibrationError:
+            return None, _err(ERR_ACCESS_DENIED)
+
+    def _upload(self, c):
+        data, err = self._read(self.mta, c[1])
+        if err:
+            return err
+        self.mta += c[1]
+        return bytes([PID_RES]) + data
+
+    def _short_upload(self, c):
+        data, err = self._read(struct.unpack_from("<I", c, 4)[0], c[1])
+        return err or bytes([PID_RES]) + data
+
+    def _build_checksum(self, c):
+        size = struct.unpack_from("<I", c, 4)[0]
+        try:
+            block = self.image.read(self.mta, size)
+        except CalibrationError:
+            return _err(ERR_ACCESS_DENIED)
+        self.mta += size
+        return struct.pack("<BBHI", PID_RES, CHECKSUM_CRC32, 0, zlib.crc32(block))
+
+    def _write(self, address: int, data: bytes):
+        try:
+            names = self.image.write(address, data)
+        except CalibrationError:
+            self.refused += 1
+            return _err(ERR_OUT_OF_RANGE if self._in_cal(address, len(data)) else ERR_WRITE_PROTECTED)
+        if names and self.on_calibration:
+            self.on_calibration(names, "XCP")
+        return bytes([PID_RES])
+
+    def _in_cal(self, address, n):
+        seg = self.image.segment(address, n)
+        return seg is not None and seg[0] is self.image._page
+
+    def _download(self, c):
+        """DOWNLOAD: n bytes at the MTA; n beyond one packet starts a master block (DOWNLOAD_NEXT
+        carries the rest; only the block's last packet, or an error, is answered)."""
+        n = c[1]
+        if n > MAX_BS * (MAX_CTO - 2):
+            return _err(ERR_OUT_OF_RANGE)
+        self._block_left = n
+        return self._download_part(c)
+
+    def _download_next(self, c):
+        if self._block_left == 0 or c[1] != self._block_left:
+            self._block_left = 0
+            return _err(ERR_SEQUENCE)
+        return self._download_part(c)
+
+    def _download_part(self, c):
+        k = min(self._block_left, MAX_CTO - 2)
+        if len(c) < 2 + k:
+            self._block_left = 0
+            return _err(ERR_CMD_SYNTAX)
+        resp = self._write(self.mta, bytes(c[2:2 + k]))
+        if resp[0] != PID_RES:
+            self._block_left = 0
+            return resp
+        self.mta += k
+        self._block_left -= k
+        return resp if self._block_left == 0 else None
+
+    def _short_download(self, c):
+        n = c[1]
+        if len(c) < 8 + n:
+            return _err(ERR_OUT_OF_RANGE)      # classic CAN: no room for data after the header
+        return self._write(struct.unpack_from("<I", c, 4)[0], bytes(c[8:8 + n]))
+
+    # -- DAQ configuration ------------------------------------------------------------------------
+    def _get_daq_processor_info(self, c):
+        props = 0x01                           # DAQ_CONFIG_TYPE dynamic; no prescaler/resume/timestamp
+        return struct.pack("<BBHHBB", PID_RES, props, len(self.daq), len(EVENTS), 0, 0x00)
+
+    def _get_daq_resolution_info(self, c):
+        return struct.pack("<BBBBBBH", PID_RES, 1, MAX_DTO - 1, 1, 0, 0, 0)
+
+    def _get_daq_event_info(self, c):
+        ev = struct.unpack_from("<H", c, 2)[0]
+        if ev >= len(EVENTS):
+            return _err(ERR_OUT_OF_RANGE)
+        name = EVENTS[ev].encode()
+        self.mta = self.image.event_name_address(ev)
+        # properties DAQ, 1 list max, name length, cycle 10 ms (unit 1 ms = 6), priority 0
+        return struct.pack("<BBBBBBB", PID_RES, 0x04, 1, len(name), 10, 6, 0)
+
+    def _free_daq(self, c):
+        self._stop_all()
+        self.daq, self.ptr = [], None
+        return bytes([PID_RES])
+
+    def _alloc_daq(self, c):
+        if any(d.running for d in self.daq):
+            return _err(ERR_DAQ_ACTIVE)
+        n = struct.unpack_from("<H", c, 2)[0]
+        if self.daq or n > 16:
+            return _err(ERR_SEQUENCE if self.daq else ERR_MEMORY_OVERFLOW)
+        self.daq = [DaqList() for _ in range(n)]
+        return bytes([PID_RES])
+
+    def _alloc_odt(self, c):
+        daq, n = struct.unpack_from("<HB", c, 2)
+        if daq >= len(self.daq) or self.daq[daq].odts:
+            return _err(ERR_OUT_OF_RANGE if daq >= len(self.daq) else ERR_SEQUENCE)
+        if sum(len(d.odts) for d in self.daq) + n > 0xFC:      # PIDs 0..0xFB are DTOs
+            return _err(ERR_MEMORY_OVERFLOW)
+        self.daq[daq].odts = [[] for _ in range(n)]
+        self._number_pids()
+        return bytes([PID_RES])
+
+    def _alloc_odt_entry(self, c):
+        daq, odt, n = struct.unpack_from("<HBB", c, 2)
+        if daq >= len(self.daq) or odt >= len(self.daq[daq].odts):
+            return _err(ERR_OUT_OF_RANGE)
+        if n > MAX_ODT_ENTRIES:
+            return _err(ERR_MEMORY_OVERFLOW)
+        self.daq[daq].odts[odt] = [(0, 0)] * n
+        return bytes([PID_RES])
+
+    def _set_daq_ptr(self, c):
+        daq, odt, entry = struct.unpack_from("<HBB", c, 2)
+        if daq >= len(self.daq) or odt >= len(self.daq[daq].odts) or entry >= len(self.daq[daq].odts[odt]):
+            return _err(ERR_OUT_OF_RANGE)
+        if self.daq[daq].running:
+            return _err(ERR_DAQ_ACTIVE)
+        self.ptr = (daq, odt, entry)
+        return bytes([PID_RES])
+
+    def _write_daq(self, c):
+        bit, size, _ext, address = struct.unpack_from("<BBBI", c, 1)
+        if self.ptr is None:
+            return _err(ERR_SEQUENCE)
+        daq, odt, entry = self.ptr
+        entries = self.daq[daq].odts[odt]
+        if entry >= len(entries):
+            return _err(ERR_OUT_OF_RANGE)
+        if bit != 0xFF or size == 0 or self.image.segment(address, size) is None:
+            return _err(ERR_OUT_OF_RANGE)
+        used = sum(s for i, (_, s) in enumerate(entries) if i != entry)
+        if used + size > MAX_DTO - 1:
+            return _err(ERR_DAQ_CONFIG)        # the ODT's entries must fit one DTO
+        entries[entry] = (address, size)
+        self.ptr = (daq, odt, entry + 1)
+        return bytes([PID_RES])
+
+    def _set_daq_list_mode(self, c):
+        mode, daq, event, prescaler, _prio = struct.unpack_from("<BHHBB", c, 1)
+        if daq >= len(self.daq) or event >= len(EVENTS) or prescaler < 1:
+            return _err(ERR_OUT_OF_RANGE)
+        if mode & 0x02 or mode & 0x20 or mode & 0x10:    # STIM / PID_OFF / timestamp: not supported
+            return _err(ERR_OUT_OF_RANGE)
+        d = self.daq[daq]
+        d.mode, d.event, d.prescaler = mode, event, prescaler
+        return bytes([PID_RES])
+
+    def _start_stop_daq_list(self, c):
+        action, daq = struct.unpack_from("<BH", c, 1)
+        if daq >= len(self.daq) or action not in (STOP, START, SELECT):
+            return _err(ERR_OUT_OF_RANGE)
+        d = self.daq[daq]
+        if action == STOP:
+            d.running = False
+        elif action == START:
+            d.running, d._count = True, 0
+        else:
+            d.selected = True
+        return struct.pack("<BB", PID_RES, d.first_pid)
+
+    def _start_stop_synch(self, c):
+        action = c[1]                          # 0 stop all, 1 start selected, 2 stop selected
+        if action == STOP:
+            self._stop_all()
+        elif action in (START, SELECT):
+            for d in self.daq:
+                if d.selected:
+                    d.running, d._count = action == START, 0
+                    d.selected = False
+        else:
+            return _err(ERR_OUT_OF_RANGE)
+        return bytes([PID_RES])
+
+    def _stop_all(self):
+        for d in self.daq:
+            d.running = d.selected = False
+
+    def _number_pids(self):
+        pid = 0
+        for d in self.daq:
+            d.first_pid = pid
+            pid += len(d.odts)
+
+    # -- DAQ transmission ---------------------------------------------------------------------------
+    def daq_packets(self, event: int = 0) -> list[bytes]:
+        """The DTO packets of event channel ``event`` now (call once per event occurrence)."""
+        out = []
+        with self._lock:
+            if not self.connected:
+                return out
+            for d in self.daq:
+                if not d.running or d.event != event:
+                    continue
+                d._count += 1
+                if d._count < d.prescaler:
+                    continue
+                d._count = 0
+                for i, entries in enumerate(d.odts):
+                    payload = b"".join(self.image.read(a, s) for a, s in entries if s)
+                    out.append(bytes([d.first_pid + i]) + payload)
+        return out
+
+
+def _err(code: int) -> bytes:
+    return bytes([PID_ERR, code])
+
+
+__all__ = ["XcpSlave", "CMD", "EVENTS", "MAX_CTO", "MAX_DTO", "ERR_OUT_OF_RANGE", "ERR_CMD_UNKNOWN",
+           "ERR_ACCESS_DENIED", "ERR_WRITE_PROTECTED"]
