@@ -7,6 +7,7 @@
     hil compare SCENARIO     a set of runs and the comparison table + plots
     hil bench nmpc|loop      benchmarks (timing lives here, not in tests)
     hil view FILE.rrd        open a saved recording in the Rerun viewer
+    hil a2l                  the A2L file of the XCP-on-CAN slave (--controller, --out)
     hil completion bash      a bash completion script
 
 Bus arguments are python-can's own (--interface/--channel/--bitrate/--fd/--bus-kwargs ...).
@@ -202,8 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _extra_commands():
     """Sub-commands that live in their own modules (imported lazily by their handlers)."""
-    from . import commands
-    return commands.REGISTER
+    from . import commands, commands_xcp
+    return commands.REGISTER + commands_xcp.REGISTER
 
 
 def format_error(exc: BaseException) -> str:

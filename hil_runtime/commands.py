@@ -12,6 +12,7 @@ from pathlib import Path
 
 from .canio.bus import add_bus_arguments
 from .control.registry import CONTROLLER_NAMES as CONTROLLER_CHOICES
+from .xcp import XcpConfig
 
 
 class UsageError(ValueError):
@@ -165,7 +166,9 @@ def cmd_demo(args) -> int:
     rerun = _rerun_spec(args, "save")
     print(f"hil demo: scenario {sc.name} ({sc.description}), controller {controller}, lockstep on a virtual bus"
           + (f", interface map {iface.source}" if imap or dbc else ""))
-    res = run_lockstep(sc, controller, out, rerun=rerun, bus_log_name=args.bus_log, interface=imap, dbc=dbc)
+    res = run_lockstep(sc, controller, out, rerun=rerun, bus_log_name=args.bus_log, interface=imap, dbc=dbc,
+                       cal_file=args.cal)
+    _save_cal(args, controller, res.summary["runtime"])
     base = None
     if res.summary["exit_code"]:                 # Ctrl-C / SIGTERM / an error: the files are written
         from .report import print_summary
@@ -195,6 +198,27 @@ def _bus_cfg(args):
     if getattr(args, "run_file", None):
         return load_run_file(args.run_file).bus
     return None
+
+
+def _save_cal(args, controller: str, runtime_summary: dict) -> None:
+    """--save-cal: the calibration values the run ended with, as a file --cal loads."""
+    if not getattr(args, "save_cal", None):
+        return
+    from .runtime.calibration import calibration_groups, write_cal_file
+    from .xcp.image import calibration_entries
+    values = runtime_summary.get("calibration", {}).get("values", {})
+    path = write_cal_file(args.save_cal, values, calibration_entries(calibration_groups(controller)))
+    print(f"calibration saved: {path} ({len(values)} values)")
+
+
+def _add_cal_args(p, xcp: bool = False) -> None:
+    p.add_argument("--cal", type=Path, default=None, metavar="FILE",
+                   help="calibration file (YAML name: value, `hil a2l` names) applied at the first tick")
+    p.add_argument("--save-cal", type=Path, default=None, metavar="FILE",
+                   help="write the calibration values the run ended with (loads with --cal)")
+    if xcp:
+        p.add_argument("--xcp", action="store_true",
+                       help="serve XCP on CAN (request 0x7F0, response 0x7F1) for live calibration and DAQ")
 
 
 def _rerun_spec(args, default: str) -> str:
@@ -230,7 +254,9 @@ def cmd_run(args) -> int:
     summary = main_run(sc, controller, _bus_cfg(args), args, realtime=args.realtime, out_dir=out,
                        duration_s=args.duration_s, bus_log_name=args.bus_log, wait_s=args.wait_s,
                        recorder=_recorder(args, sc, controller, out, "runtime"), rt_priority=args.rt_priority,
-                       rt_cpus=args.rt_cpus, rt_no_gc=args.rt_no_gc, iface=iface)
+                       rt_cpus=args.rt_cpus, rt_no_gc=args.rt_no_gc, iface=iface,
+                       xcp=XcpConfig(enabled=True) if args.xcp else None, cal_file=args.cal)
+    _save_cal(args, controller, summary)
     return summary["exit_code"]
 
 
@@ -308,6 +334,7 @@ def _demo(sub):
     p = sub.add_parser("demo", help="closed loop in one process: simulated car + runtime on a virtual bus")
     _add_scenario_args(p)
     p.add_argument("--no-baseline", action="store_true", help="skip the passive comparison run")
+    _add_cal_args(p)
     p.set_defaults(func=cmd_demo)
 
 
@@ -321,6 +348,7 @@ def _run(sub):
     p.add_argument("--rt-cpus", type=lambda s: [int(c) for c in s.split(",")], default=None, metavar="CPU[,CPU]",
                    help="real time: pin the loop to these CPUs (reported)")
     p.add_argument("--rt-no-gc", action="store_true", help="real time: no automatic garbage collection during the run")
+    _add_cal_args(p, xcp=True)
     add_bus_arguments(p)
     p.set_defaults(func=cmd_run)
 

@@ -27,6 +27,69 @@ def bench_loop(repeats: int = 3) -> None:
                 rtf.append(r.summary["real_time_factor"])
         print(f"  {controller:<9} median {statistics.median(rtf):5.1f}x  (runs: {', '.join(f'{x:.1f}' for x in rtf)})"
               "  target >= 5x")
+    bench_xcp_cost()
+
+
+DAQ_VALUES = 20      # measurements a DAQ list carries in the XCP cost benchmark
+
+
+def _start_daq(slave, n_values: int) -> None:
+    """Dynamic DAQ through the slave's own protocol: one ODT per measurement, event 0, prescaler 1."""
+    import struct
+
+    from ..xcp.image import measurement_entries
+    meas = measurement_entries()[:n_values]
+    cmds = [[0xFF, 0], [0xD6], [0xD5, 0, 1, 0], [0xD4, 0, 0, 0, len(meas)]]
+    for i in range(len(meas)):
+        cmds.append([0xD3, 0, 0, 0, i, 1])
+    for i, e in enumerate(meas):
+        cmds += [[0xE2, 0, 0, 0, i, 0], [0xE1, 0xFF, e.size, 0, *struct.pack("<I", e.address)]]
+    cmds += [[0xE0, 0, 0, 0, 0, 0, 1, 0], [0xDE, 2, 0, 0], [0xDD, 1]]
+    for c in cmds:
+        r = slave.request(bytes(c))
+        if r is None or r[0] != 0xFF:
+            raise RuntimeError(f"XCP command {bytes(c).hex()} answered {r!r}")
+
+
+def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
+    """Runtime tick cost with the XCP slave off, idle (served, no master) and sending a DAQ list of
+    ``DAQ_VALUES`` measurements every tick (100 Hz); interleaved runs, medians and p99 of the node's
+    own per-tick time (receive .. record)."""
+    import numpy as np
+
+    from ..config.scenario import load_scenario
+    from ..session import run_lockstep
+    from ..xcp import XcpConfig
+    sc = load_scenario("mu_step")
+    modes = ("off", "idle", f"daq{DAQ_VALUES}")
+    ticks = {m: [] for m in modes}
+    load = 0.0
+    with tempfile.TemporaryDirectory() as d:
+        run_lockstep(sc, controller, Path(d) / "warmup")
+        for i in range(repeats):
+            for mode in modes:                      # interleaved: machine load hits every mode alike
+                def hook(k, node, mode=mode):
+                    if k == 0 and mode.startswith("daq"):
+                        _start_daq(node.live.server.slave, DAQ_VALUES)
+
+                kw = {} if mode == "off" else {"xcp": XcpConfig(enabled=True)}
+                r = run_lockstep(sc, controller, Path(d) / f"{mode}{i}", keep_node=True, between_ticks=hook, **kw)
+                ticks[mode].extend(list(r.node.tick_exec)[1:])
+                if mode.startswith("daq"):
+                    load = r.summary["runtime"]["calibration"]["xcp"]["dto_bus_load"]
+    print(f"XCP cost per runtime tick, lockstep {controller} on mu_step, {repeats} interleaved runs each (us):")
+    med = {}
+    for mode in modes:
+        a = np.asarray(ticks[mode]) * 1e6
+        med[mode] = (float(np.median(a)), float(np.percentile(a, 99)))
+        print(f"  XCP {mode:<6} median {med[mode][0]:7.1f}  p99 {med[mode][1]:7.1f}")
+    base = med["off"][0]
+    for mode in modes[1:]:
+        extra = med[mode][0] - base
+        print(f"  {mode}: {extra:+.1f} us median = {100 * extra / base:+.1f} % of the tick"
+              + ("  (target < 3 %)" if mode.startswith("daq") else "  (idle: within noise)"))
+    print(f"  DAQ of {DAQ_VALUES} values at 100 Hz: {DAQ_VALUES * 100} DTO frames/s, "
+          f"{100 * load:.1f} % of a 500 kbit/s bus")
 
 
 def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 2) -> None:

@@ -11,12 +11,13 @@ import logging
 import time
 from pathlib import Path
 
-from ..canio.bus import BusConfig, describe_bus
+from ..canio.bus import BusConfig, describe_bus, open_bus
 from ..config.scenario import Scenario
 from ..interface import Interface
 from ..nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
 from ..timing import RealtimeClock
 from ..timing.rt_setup import realtime_process
+from ..xcp import XcpConfig
 from .build import build_runtime
 from .node import RuntimeNode
 
@@ -77,17 +78,24 @@ def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, 
 def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
              duration_s: float | None = None, recorder=None, bus_log_name: str = "bus.log", wait_s: float = 60.0,
              rt_priority: int | None = None, rt_cpus=None, rt_no_gc: bool = False,
-             iface: Interface | None = None) -> dict:
+             iface: Interface | None = None, xcp: XcpConfig | None = None, cal_file=None) -> dict:
     """Run the runtime node; returns the summary (``exit_reason``, ``exit_code`` inside)."""
     duration = duration_s or sc.duration_s
     n_ticks = int(round(duration / sc.tick_s))
     end = RunEnd()
     sched = rt_report = None
     with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder, dbc=iface.protocol.path if iface else None) \
-            as (bus, buslog):
+            as (bus, buslog), contextlib.ExitStack() as stack:
         clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
+        xcp_bus = xcp_bus_for(bus_cfg, ns, xcp) if xcp is not None and xcp.enabled else None
+        stack.callback(lambda: xcp_bus is not None and xcp_bus.shutdown())
         node = build_runtime(sc, controller, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog,
-                             recorder=recorder, clock=clock)
+                             recorder=recorder, clock=clock, xcp=xcp, xcp_bus=xcp_bus, cal_file=cal_file)
+        server = node.live.server
+        if server is not None:
+            stack.callback(server.close)
+            print(f"hil run: XCP on CAN, request 0x{xcp.request_id:X}, response 0x{xcp.response_id:X} "
+                  f"(`hil a2l --controller {controller}` writes the A2L)", flush=True)
         bus_name = describe_bus(bus)
         print(f"hil run: {sc.name} with {controller} on {bus_name} "
               f"({'real time' if realtime else 'lockstep'}), {duration:.1f} s", flush=True)
@@ -104,6 +112,14 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
             else:
                 run_lockstep_process(node, n_ticks, wait_s=wait_s, bus_name=bus_name, end=end)
     return write_run_files(node, out_dir, end, sched, rt_report)
+
+
+def xcp_bus_for(bus_cfg: BusConfig | None, ns, xcp: XcpConfig):
+    """A second bus on the runtime's interface and channel for the XCP server, filtered to its
+    request ID (in the kernel for SocketCAN; python-can's software filter elsewhere)."""
+    bus = open_bus(bus_cfg, ns)
+    bus.set_filters([{"can_id": xcp.request_id, "can_mask": 0x7FF, "extended": False}])
+    return bus
 
 
 def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, rt_report=None) -> dict:
