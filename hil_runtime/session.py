@@ -9,6 +9,7 @@ the ticks that ran, with ``exit_reason`` in the summary.
 """
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import queue
@@ -45,6 +46,9 @@ class LockstepVirtualBus(VirtualBus):
         all_sent = True
         for bus_queue in self.channel:
             if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            accepted = getattr(bus_queue, "ids", None)        # an acceptance filter (accept_only)
+            if accepted is not None and msg.arbitration_id not in accepted:
                 continue
             copy = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
                                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
@@ -135,15 +139,15 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     wall0 = time.perf_counter()
     build_s = 0.0
     try:
+        xcp_on = xcp is not None and xcp.enabled
         with LockstepVirtualBus(channel=channel) as sim_bus, LockstepVirtualBus(channel=channel) as rt_bus, \
-                LockstepVirtualBus(channel=channel) as xcp_bus:
-            xcp_on = xcp is not None and xcp.enabled
-            accept_only(xcp_bus, [xcp.request_id] if xcp_on else [])
+                (LockstepVirtualBus(channel=channel) if xcp_on else contextlib.nullcontext()) as xcp_bus:
+            if xcp_on:
+                accept_only(xcp_bus, [xcp.request_id])       # the XCP server hears its requests only
             runtime = build_runtime(sc, controller, bus=rt_bus, iface=iface, lockstep=True, buslog=buslog,
                                     recorder=recorder_rt, vehicle=vehicle, track=track,
-                                    controller_overrides=controller_overrides, xcp=xcp,
-                                    xcp_bus=xcp_bus if xcp_on else None, cal_file=cal_file,
-                                    cal_schedule=cal_schedule)
+                                    controller_overrides=controller_overrides, xcp=xcp, xcp_bus=xcp_bus,
+                                    cal_file=cal_file, cal_schedule=cal_schedule)
             sim = build_sim(sc, bus=sim_bus, iface=iface, lockstep=True, recorder=recorder_sim,
                             vehicle=vehicle, track=track)
             build_s = time.perf_counter() - wall0        # compiling is not part of the loop's speed

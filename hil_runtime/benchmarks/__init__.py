@@ -53,8 +53,8 @@ def _start_daq(slave, n_values: int) -> None:
 
 def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
     """Runtime tick cost with the XCP slave off, idle (served, no master) and sending a DAQ list of
-    ``DAQ_VALUES`` measurements every tick (100 Hz); interleaved runs, medians and p99 of the node's
-    own per-tick time (receive .. record)."""
+    ``DAQ_VALUES`` measurements every tick, in the closed loop paced at 100 Hz as in real time (the DAQ
+    thread sends between ticks); interleaved runs, medians and p99 of the node's per-tick time."""
     import numpy as np
 
     from ..config.scenario import load_scenario
@@ -63,6 +63,7 @@ def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
     sc = load_scenario("mu_step")
     modes = ("off", "idle", f"daq{DAQ_VALUES}")
     ticks = {m: [] for m in modes}
+    own = {m: [] for m in modes[1:]}          # the control thread's XCP work per tick (sample + hand over)
     load = 0.0
     with tempfile.TemporaryDirectory() as d:
         run_lockstep(sc, controller, Path(d) / "warmup")
@@ -73,11 +74,14 @@ def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
                         _start_daq(node.live.server.slave, DAQ_VALUES)
 
                 kw = {} if mode == "off" else {"xcp": XcpConfig(enabled=True)}
-                r = run_lockstep(sc, controller, Path(d) / f"{mode}{i}", keep_node=True, between_ticks=hook, **kw)
+                r = run_lockstep(sc, controller, Path(d) / f"{mode}{i}", keep_node=True, between_ticks=hook,
+                                 pace_s=sc.tick_s, **kw)
                 ticks[mode].extend(list(r.node.tick_exec)[1:])
+                if mode != "off":
+                    own[mode].extend(r.node.live.cost_s[1:])
                 if mode.startswith("daq"):
                     load = r.summary["runtime"]["calibration"]["xcp"]["dto_bus_load"]
-    print(f"XCP cost per runtime tick, lockstep {controller} on mu_step, {repeats} interleaved runs each (us):")
+    print(f"XCP cost per runtime tick, {controller} on mu_step paced at 100 Hz, {repeats} interleaved runs each (us):")
     med = {}
     for mode in modes:
         a = np.asarray(ticks[mode]) * 1e6
@@ -86,8 +90,10 @@ def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
     base = med["off"][0]
     for mode in modes[1:]:
         extra = med[mode][0] - base
-        print(f"  {mode}: {extra:+.1f} us median = {100 * extra / base:+.1f} % of the tick"
-              + ("  (target < 3 %)" if mode.startswith("daq") else "  (idle: within noise)"))
+        a = np.asarray(own[mode]) * 1e6
+        print(f"  {mode}: tick median {extra:+.1f} us vs off ({100 * extra / base:+.1f} %, machine noise included); "
+              f"the tick's own XCP work median {np.median(a):.1f} us, p99 {np.percentile(a, 99):.1f} us = "
+              f"{100 * np.median(a) / base:.2f} % of the tick" + ("  (target < 3 %)" if mode.startswith("daq") else ""))
     print(f"  DAQ of {DAQ_VALUES} values at 100 Hz: {DAQ_VALUES * 100} DTO frames/s, "
           f"{100 * load:.1f} % of a 500 kbit/s bus")
 

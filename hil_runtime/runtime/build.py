@@ -125,6 +125,10 @@ def attach_calibration(node: RuntimeNode, controller, backup, iface: Interface, 
                                                    "choose other XCP identifiers")
         if xcp_bus is None:
             raise ValueError("XCP enabled without a bus for it")
-        server = XcpServer(XcpSlave(cal.image), xcp_bus, xcp).start()
+        server = XcpServer(XcpSlave(cal.image), xcp_bus, xcp)
         ignore = (xcp.request_id, xcp.response_id)
-    node.attach_calibration(LiveCalibration(cal, server, schedule, tick_s=node.config.tick_s), ignore_ids=ignore)
+    live = LiveCalibration(cal, server, schedule, tick_s=node.config.tick_s)
+    if server is not None:
+        server.slave.on_connect = live.refresh
+        server.start()
+    node.attach_calibration(live, ignore_ids=ignore)

@@ -9,6 +9,7 @@ moves derived state (e.g. the NMPC's slip-angle bounds). Calibration files are Y
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 
 import yaml
@@ -101,6 +102,8 @@ class LiveCalibration:
         self.schedule = {int(k): dict(v) for k, v in (schedule or {}).items()}
         self.changes: list[tuple[float, str, float, float]] = []     # (t [s], name, old, new)
         self._t0 = self._t = None                                     # first and last tick [s]
+        self._last = None                     # the last tick's (k, estimate, driver, output, gate result)
+        self.cost_s: list[float] = []         # XCP: the control thread's time per tick in after_transmit [s]
 
     def at_tick(self, k: int, t: float, event) -> None:
         self._t0 = t if self._t0 is None else self._t0
@@ -118,8 +121,19 @@ class LiveCalibration:
     def after_transmit(self, k: int, est, driver, out, gate) -> None:
         if self.server is None:
             return
-        self.cal.image.measure(measurements(k, est, driver, out, gate))
-        self.server.event(0)
+        w = time.perf_counter()
+        self._last = (k, est, driver, out, gate)
+        if self.server.slave.connected:      # no master: nothing packed (``refresh`` does it at CONNECT)
+            self.cal.image.measure(measurements(k, est, driver, out, gate))
+            self.server.event(0)
+        if len(self.cost_s) < 1_000_000:
+            self.cost_s.append(time.perf_counter() - w)
+
+    def refresh(self) -> None:
+        """The last tick's measurements into the image (a master connects: its first reads are current)."""
+        last = self._last
+        if last is not None:
+            self.cal.image.measure(measurements(*last))
 
     def summary(self) -> dict:
         d = {"values": self.cal.values(), "changes": [list(c) for c in self.changes]}

@@ -111,6 +111,18 @@ class MemoryImage:
                 return buf, address - base
         return None
 
+    def locate(self, address: int, n: int) -> tuple[int, int] | None:
+        """(segment base, offset) of ``n`` bytes at ``address``, or None outside every segment."""
+        for base, buf in ((CAL_BASE, self._page), (MEAS_BASE, self._meas), (ID_BASE, self._id_seg)):
+            if base <= address and address + n <= base + len(buf):
+                return base, address - base
+        return None
+
+    def snapshot(self) -> dict[int, bytes]:
+        """Every segment's bytes at one instant (segment base -> bytes): what one DAQ event samples."""
+        with self.lock:
+            return {CAL_BASE: bytes(self._page), MEAS_BASE: bytes(self._meas), ID_BASE: self._id_seg}
+
     def read(self, address: int, n: int) -> bytes:
         with self.lock:
             seg = self.segment(address, n)

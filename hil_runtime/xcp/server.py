@@ -7,6 +7,7 @@ waits: the tick itself only pays for its DAQ packets (``event``) and the staged 
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 
 import can
@@ -27,6 +28,8 @@ class XcpServer:
         self.send_errors = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="hil-xcp", daemon=True)
+        self._dto = queue.SimpleQueue()          # (event, image snapshot) per occurrence, for the DAQ thread
+        self._daq_thread = threading.Thread(target=self._send_daq, name="hil-xcp-daq", daemon=True)
 
     def start(self) -> "XcpServer":
         """Serve from now on. Commands already waiting (a master's CONNECT retries while the runtime was
@@ -38,12 +41,15 @@ class XcpServer:
             except (can.CanError, OSError):
                 break
         self._thread.start()
+        self._daq_thread.start()
         return self
 
     def close(self) -> None:
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(2.0)
+        self._dto.put(None)
+        for t in (self._thread, self._daq_thread):
+            if t.is_alive():
+                t.join(2.0)
 
     def _send(self, data: bytes) -> None:
         try:
@@ -68,14 +74,22 @@ class XcpServer:
             if resp is not None:
                 self._send(resp)
 
-    def event(self, channel: int = 0) -> int:
-        """Event ``channel`` occurred: send its DAQ packets now; returns how many."""
-        packets = self.slave.daq_packets(channel)
-        for p in packets:
-            self._send(p)
-        self.dto_frames += len(packets)
-        self.dto_bits += sum(frame_bits_worst_case(len(p), False) for p in packets)
-        return len(packets)
+    def event(self, channel: int = 0) -> bool:
+        """Event ``channel`` occurred: the image is sampled now (one snapshot) and handed to the DAQ
+        thread, which builds and sends the DTOs in order; the tick pays for the snapshot only.
+        Returns whether a DAQ list sampled it."""
+        mem = self.slave.sample(channel)
+        if mem is not None:
+            self._dto.put((channel, mem))
+        return mem is not None
+
+    def _send_daq(self) -> None:
+        while (item := self._dto.get()) is not None:
+            packets = self.slave.daq_packets(*item)
+            for p in packets:
+                self._send(p)
+            self.dto_frames += len(packets)
+            self.dto_bits += sum(frame_bits_worst_case(len(p), False) for p in packets)
 
 
 __all__ = ["XcpServer"]

@@ -36,7 +36,7 @@ MAX_ODT_ENTRIES = 7               # per ODT (one byte each at least: MAX_DTO - 1
 
 @dataclass
 class DaqList:
-    odts: list[list[tuple[int, int]]] = field(default_factory=list)   # per ODT: (address, size) entries
+    odts: list[list[tuple[int, int, int]]] = field(default_factory=list)  # per ODT: (segment, offset, size)
     event: int = 0
     prescaler: int = 1
     mode: int = 0
@@ -44,15 +44,17 @@ class DaqList:
     running: bool = False
     first_pid: int = 0
     _count: int = 0
+    _plan: list | None = None        # per ODT: (PID byte, [(segment, start, stop)]), built when started
 
 
 class XcpSlave:
     """Protocol state of one slave over ``image``; ``request`` and ``daq_packets`` may run on
     different threads (one lock)."""
 
-    def __init__(self, image: MemoryImage, on_calibration=None):
+    def __init__(self, image: MemoryImage, on_calibration=None, on_connect=None):
         self.image = image
         self.on_calibration = on_calibration    # called with (names, source) after a staged write
+        self.on_connect = on_connect            # called at CONNECT (e.g. to refresh the measurements)
         self.connected = False
         self.mta = 0
         self.daq: list[DaqList] = []
@@ -81,6 +83,8 @@ class XcpSlave:
                 return _err(ERR_CMD_SYNTAX)
 
     def _connect(self, c):
+        if self.on_connect is not None:
+            self.on_connect()
         self.connected = True
         resource = 0x01 | 0x04                 # CAL/PAG, DAQ
         comm_basic = 0x80                      # OPTIONAL (GET_COMM_MODE_INFO); Intel, BYTE granularity
@@ -225,6 +229,8 @@ class XcpSlave:
             return _err(ERR_MEMORY_OVERFLOW)
         self.daq[daq].odts = [[] for _ in range(n)]
         self._number_pids()
+        for d in self.daq:
+            d._plan = None
         return bytes([PID_RES])
 
     def _alloc_odt_entry(self, c):
@@ -233,7 +239,7 @@ class XcpSlave:
             return _err(ERR_OUT_OF_RANGE)
         if n > MAX_ODT_ENTRIES:
             return _err(ERR_MEMORY_OVERFLOW)
-        self.daq[daq].odts[odt] = [(0, 0)] * n
+        self.daq[daq].odts[odt] = [(0, 0, 0)] * n
         return bytes([PID_RES])
 
     def _set_daq_ptr(self, c):
@@ -253,12 +259,14 @@ class XcpSlave:
         entries = self.daq[daq].odts[odt]
         if entry >= len(entries):
             return _err(ERR_OUT_OF_RANGE)
-        if bit != 0xFF or size == 0 or self.image.segment(address, size) is None:
+        where = self.image.locate(address, size) if size else None
+        if bit != 0xFF or where is None:
             return _err(ERR_OUT_OF_RANGE)
-        used = sum(s for i, (_, s) in enumerate(entries) if i != entry)
+        used = sum(e[2] for i, e in enumerate(entries) if i != entry)
         if used + size > MAX_DTO - 1:
             return _err(ERR_DAQ_CONFIG)        # the ODT's entries must fit one DTO
-        entries[entry] = (address, size)
+        entries[entry] = (*where, size)
+        self.daq[daq]._plan = None
         self.ptr = (daq, odt, entry + 1)
         return bytes([PID_RES])
 
@@ -309,12 +317,21 @@ class XcpSlave:
             pid += len(d.odts)
 
     # -- DAQ transmission ---------------------------------------------------------------------------
-    def daq_packets(self, event: int = 0) -> list[bytes]:
-        """The DTO packets of event channel ``event`` now (call once per event occurrence)."""
+    def sample(self, event: int = 0) -> dict[int, bytes] | None:
+        """The image at event ``event`` (a snapshot), or None when no running DAQ list samples it."""
+        with self._lock:
+            if not self.connected or not any(d.running and d.event == event for d in self.daq):
+                return None
+        return self.image.snapshot()
+
+    def daq_packets(self, event: int = 0, mem: dict[int, bytes] | None = None) -> list[bytes]:
+        """The DTO packets of one occurrence of event ``event``, from ``mem`` (a ``sample``; default:
+        the image now). Call once per occurrence, in order (prescalers count them)."""
         out = []
         with self._lock:
-            if not self.connected:
+            if not self.connected or not any(d.running for d in self.daq):
                 return out
+            mem = mem if mem is not None else self.image.snapshot()
             for d in self.daq:
                 if not d.running or d.event != event:
                     continue
@@ -322,9 +339,15 @@ class XcpSlave:
                 if d._count < d.prescaler:
                     continue
                 d._count = 0
-                for i, entries in enumerate(d.odts):
-                    payload = b"".join(self.image.read(a, s) for a, s in entries if s)
-                    out.append(bytes([d.first_pid + i]) + payload)
+                if d._plan is None:
+                    d._plan = [(bytes([d.first_pid + i]), [(b, o, o + s) for b, o, s in entries if s])
+                               for i, entries in enumerate(d.odts)]
+                for pid, parts in d._plan:
+                    if len(parts) == 1:
+                        b, lo, hi = parts[0]
+                        out.append(pid + mem[b][lo:hi])
+                    else:
+                        out.append(pid + b"".join([mem[b][lo:hi] for b, lo, hi in parts]))
         return out
 
 
