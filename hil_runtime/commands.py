@@ -12,7 +12,6 @@ from pathlib import Path
 
 from .canio.bus import add_bus_arguments
 from .control.registry import CONTROLLER_NAMES as CONTROLLER_CHOICES
-from .xcp import XcpConfig
 
 
 class UsageError(ValueError):
@@ -218,7 +217,7 @@ def _add_cal_args(p, xcp: bool = False) -> None:
                    help="write the calibration values the run ended with (loads with --cal)")
     if xcp:
         p.add_argument("--xcp", action="store_true",
-                       help="serve XCP on CAN (request 0x7F0, response 0x7F1) for live calibration and DAQ")
+                       help="serve XCP on CAN for live calibration and DAQ (CAN IDs: the map's xcp: section)")
 
 
 def _rerun_spec(args, default: str) -> str:
@@ -255,7 +254,7 @@ def cmd_run(args) -> int:
                        duration_s=args.duration_s, bus_log_name=args.bus_log, wait_s=args.wait_s,
                        recorder=_recorder(args, sc, controller, out, "runtime"), rt_priority=args.rt_priority,
                        rt_cpus=args.rt_cpus, rt_no_gc=args.rt_no_gc, iface=iface,
-                       xcp=XcpConfig(enabled=True) if args.xcp else None, cal_file=args.cal)
+                       xcp=replace(iface.xcp, enabled=True) if args.xcp else None, cal_file=args.cal)
     _save_cal(args, controller, summary)
     return summary["exit_code"]
 

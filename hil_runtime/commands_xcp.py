@@ -24,8 +24,22 @@ def write_a2l(controller: str, path: str | Path, xcp: XcpConfig = XcpConfig()) -
     return path, len(cal), len(meas)
 
 
+def xcp_ids(args) -> XcpConfig:
+    """The XCP CAN IDs of the interface map the arguments name (default: the project's map)."""
+    from .config.vehicle import load_vehicle
+    from .interface import vehicle_interface
+    from .paths import resolve_config
+    vehicle = load_vehicle(resolve_config("tell_ev", "vehicles"))     # IDs do not depend on the vehicle
+    return vehicle_interface(args.map, args.dbc_file, vehicle).xcp
+
+
+def _map_args(p) -> None:
+    p.add_argument("--map", default=None, metavar="MAP", help="interface map whose xcp: section has the CAN IDs")
+    p.add_argument("--dbc", dest="dbc_file", default=None, metavar="FILE", help="the map's DBC (default: its own)")
+
+
 def cmd_a2l(args) -> int:
-    xcp = XcpConfig()
+    xcp = xcp_ids(args)
     path, n_cal, n_meas = write_a2l(args.controller, args.out or f"{args.controller}.a2l", xcp)
     print(path)
     print(f"{n_cal} CHARACTERISTICs, {n_meas} MEASUREMENTs, CAN 0x{xcp.request_id:X}/0x{xcp.response_id:X}")
@@ -36,6 +50,7 @@ def _a2l(sub):
     p = sub.add_parser("a2l", help="the A2L file of the XCP-on-CAN slave (calibration values, measurements)")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default="dt_nmpc", help="the controller's image")
     p.add_argument("--out", type=Path, default=None, help="A2L file to write (default: ./CONTROLLER.a2l)")
+    _map_args(p)
     p.set_defaults(func=cmd_a2l)
 
 
@@ -98,7 +113,7 @@ def cmd_cal(args) -> int:
             rng = f"[{e.tunable.minimum:g}, {e.tunable.maximum:g}] {e.tunable.doc}" if e.size == 8 else e.doc
             print(f"{e.name:<28} {kind:<12} {_unit(e):<7} 0x{e.address:08X} {rng}")
         return 0
-    xcp = XcpConfig()
+    xcp = xcp_ids(args)
     try:
         m = _master(args, xcp)
     except XcpTimeoutError as exc:
@@ -148,6 +163,7 @@ def _cal(sub):
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default="dt_nmpc", help="the runtime's controller")
     p.add_argument("--period-s", type=float, default=0.1, help="watch: sampling period [s]")
     p.add_argument("--count", type=int, default=None, help="watch: this many samples (default: until Ctrl-C)")
+    _map_args(p)
     add_bus_arguments(p)
     p.set_defaults(func=cmd_cal)
 

@@ -292,3 +292,21 @@ def test_a_bad_calibration_file_is_refused_naming_file_and_key(tmp_path, text, m
     (tmp_path / "in.cal.yaml").write_text(text)
     with pytest.raises(ConfigError, match=message):
         Calibration({"controller": Holder()}).stage_file(tmp_path / "in.cal.yaml")
+
+
+@pytest.mark.parametrize("section, key, message", [
+    ("{request_id: 0x100, response_id: 0x7F1}", "xcp.request_id", "0x100 is message"),
+    ("{request_id: 0x900, response_id: 0x7F1}", "xcp.request_id", "expected an 11-bit CAN ID"),
+    ("{request_id: 0x7F1, response_id: 0x7F1}", "xcp.response_id", "must differ from xcp.request_id"),
+    ("{enabled: true}", "xcp.enabled", "not a map key"),
+])
+def test_the_maps_xcp_ids_are_checked_against_its_dbc(tmp_path, section, key, message):
+    from hil_runtime.config.loader import ConfigError
+    from hil_runtime.interface import load_interface
+    from hil_runtime.paths import dbc_dir, resolve_config
+    src = resolve_config("hil_vehicle", "interfaces").read_text()
+    text = src[:src.index("\nxcp:")] + f"\nxcp: {section}\n"
+    m = tmp_path / "m.yaml"
+    m.write_text(text.replace("dbc: hil_vehicle.dbc", f"dbc: {dbc_dir() / 'hil_vehicle.dbc'}"))
+    with pytest.raises(ConfigError, match=f"m.yaml: {key}: .*{message}"):
+        load_interface(m)

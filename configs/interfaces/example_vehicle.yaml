@@ -65,3 +65,7 @@ outputs:
 lockstep:
   tick: {message: RCP_SYNC_TICK, signals: {tick_index: SyncTick, sim_time: SyncTime}}
   ack: {message: RCP_SYNC_ACK, signals: {tick_index: AckTick, ack_status: AckMode, frames_received: AckFrames}}
+
+xcp:                            # this DBC has its lockstep pair at 0x7F0/0x7F1: the XCP slave uses other IDs
+  request_id: 0x6F0             # master -> slave [11-bit CAN ID]
+  response_id: 0x6F1            # slave -> master, also the DAQ DTOs

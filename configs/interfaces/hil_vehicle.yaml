@@ -71,3 +71,7 @@ outputs:                        # frames the runtime sends, at GenMsgCycleTime
 lockstep:                       # the sync pair of lockstep runs with the simulated vehicle ECU
   tick: {message: SIM_TICK, signals: {tick_index: TickIndex, sim_time: SimTime}}
   ack: {message: RUNTIME_ACK, signals: {tick_index: TickIndex, ack_status: AckStatus, frames_received: FramesReceived}}
+
+xcp:                            # the runtime's XCP-on-CAN slave (`hil run --xcp`, `hil a2l`, `hil cal`)
+  request_id: 0x7F0             # master -> slave [11-bit CAN ID]
+  response_id: 0x7F1            # slave -> master, also the DAQ DTOs

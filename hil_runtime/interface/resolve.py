@@ -32,6 +32,7 @@ from ..canio.protection import CRC_LAYOUT, NONE, Protection, signal_bits
 from ..canio.protocol import MessageSpec, Protocol
 from ..config.loader import ConfigError, did_you_mean, from_dict, load_yaml
 from ..paths import dbc_dir, resolve_config
+from ..xcp import XcpConfig
 from .catalogue import INPUTS, LOCKSTEP, OUTPUTS, Quantity
 from .units import DIMENSIONS, dimension_of, factor, normalise
 
@@ -87,6 +88,7 @@ class InterfaceMap:
     inputs: dict = field(default_factory=dict)         # DBC message -> MessageMap
     outputs: dict = field(default_factory=dict)
     lockstep: LockstepMap | None = None
+    xcp: XcpConfig = field(default_factory=XcpConfig)  # the XCP slave's CAN IDs (served with `hil run --xcp`)
 
 
 # ---------------------------------------------------------------------------- resolved
@@ -144,6 +146,7 @@ class Interface:
         self.messages = {m.name: m for m in messages}
         self.inputs = {b.logical: b for m in messages if m.role == "input" for b in m.bindings}
         self.outputs = {b.logical: b for m in messages if m.role == "output" for b in m.bindings}
+        self.xcp = spec.xcp                 # XCP CAN IDs (enabled False: a command line turns it on)
         self.tick = next((m for m in messages if m.role == "tick"), None)
         self.ack = next((m for m in messages if m.role == "ack"), None)
         # per message, for encode_values (per frame): (logical, DBC signal, scale, offset, lo, hi) per binding
@@ -328,7 +331,23 @@ def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m:
             sm = getattr(spec.lockstep, role)
             messages.append(_message(sm.message, sm, role, f"lockstep.{role}", LOCKSTEP[role], protocol, source,
                                      vehicle, seen))
+    _check_xcp(spec.xcp, protocol, source)
     return Interface(source, protocol, messages, spec)
+
+
+def _check_xcp(xcp: XcpConfig, protocol: Protocol, source: str) -> None:
+    """The XCP IDs are 11-bit, differ, and are no message of the DBC."""
+    if xcp.enabled:
+        raise ConfigError(source, "xcp.enabled", "not a map key: XCP is served with `hil run --xcp`")
+    for key in ("request_id", "response_id"):
+        i = getattr(xcp, key)
+        if not 0 <= i <= 0x7FF:
+            raise ConfigError(source, f"xcp.{key}", f"0x{i:X}: expected an 11-bit CAN ID (0 .. 0x7FF)")
+        if i in protocol.by_id:
+            raise ConfigError(source, f"xcp.{key}", f"0x{i:X} is message {protocol.by_id[i].name} of "
+                                                    f"{protocol.path}: choose another ID")
+    if xcp.request_id == xcp.response_id:
+        raise ConfigError(source, "xcp.response_id", "must differ from xcp.request_id")
 
 
 def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str, Quantity], protocol: Protocol,

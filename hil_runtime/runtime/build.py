@@ -117,12 +117,6 @@ def attach_calibration(node: RuntimeNode, controller, backup, iface: Interface, 
         cal.stage_file(cal_file)
     server, ignore = None, ()
     if xcp is not None and xcp.enabled:
-        ids = (xcp.request_id, xcp.response_id)
-        taken = {i: iface.protocol.by_id[i].name for i in ids if i in iface.protocol.by_id}
-        if taken:
-            i, name = next(iter(taken.items()))
-            raise ConfigError(iface.source, "xcp", f"CAN ID 0x{i:X} is message {name} of {iface.protocol.path}: "
-                                                   "choose other XCP identifiers")
         if xcp_bus is None:
             raise ValueError("XCP enabled without a bus for it")
         server = XcpServer(XcpSlave(cal.image), xcp_bus, xcp)
