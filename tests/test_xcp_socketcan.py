@@ -67,3 +67,4 @@ def test_pyxcp_calibrates_a_running_dt_nmpc_over_vcan0(tmp_path):
     assert cal["xcp"]["refused_writes"] == 1 and cal["values"]["alpha_R_max_deg"] == 3.0
     assert "alpha_R_max_deg: 3.0" in (tmp_path / "end.cal.yaml").read_text()
     assert "XCP on CAN, request 0x7F0, response 0x7F1" in rt_out
+    assert "XCP: " in rt_out and "1 writes refused; calibration changes 1" in rt_out

@@ -140,6 +140,11 @@ def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, r
           f"rejected {summary['frames_rejected']}, tx errors {summary['tx_errors']}, bus failures "
           f"{summary['bus_failures']}, solver failures {summary['solver_failures']}, deepest mode "
           f"{summary['deepest_mode']}, backup/limp entries {summary['fallback_entries']}")
+    x = summary.get("calibration", {}).get("xcp")
+    if x is not None:
+        print(f"XCP: {x['commands']} commands, {x['dto_frames']} DAQ frames ({100 * x['dto_bus_load']:.1f} % of a "
+              f"500 kbit/s bus), {x['refused_writes']} writes refused; calibration changes "
+              f"{len(summary['calibration']['changes'])}")
     (out_dir / "run_summary.json").write_text(json.dumps(summary, indent=2, default=str))
     print(f"run ended: {end}; files: {out_dir}")
     return summary
