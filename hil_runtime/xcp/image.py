@@ -62,6 +62,7 @@ class CalEntry:
 
 @dataclass(frozen=True)
 class MeasEntry:
+    """One measurement: ``name``, its ``unit`` and meaning, float32 at ``address``."""
     name: str
     unit: str
     doc: str
@@ -104,16 +105,12 @@ class MemoryImage:
         self._staged: dict[str, float] = {}
 
     # -- memory access (XCP) ---------------------------------------------------------------
-    def segment(self, address: int, n: int) -> tuple[bytearray | bytes, int] | None:
-        """(buffer, offset) holding ``n`` bytes at ``address``, or None outside every segment."""
-        for base, buf in ((CAL_BASE, self._page), (MEAS_BASE, self._meas), (ID_BASE, self._id_seg)):
-            if base <= address and address + n <= base + len(buf):
-                return buf, address - base
-        return None
+    def _segments(self):
+        return {CAL_BASE: self._page, MEAS_BASE: self._meas, ID_BASE: self._id_seg}
 
     def locate(self, address: int, n: int) -> tuple[int, int] | None:
         """(segment base, offset) of ``n`` bytes at ``address``, or None outside every segment."""
-        for base, buf in ((CAL_BASE, self._page), (MEAS_BASE, self._meas), (ID_BASE, self._id_seg)):
+        for base, buf in self._segments().items():
             if base <= address and address + n <= base + len(buf):
                 return base, address - base
         return None
@@ -125,13 +122,13 @@ class MemoryImage:
 
     def read(self, address: int, n: int) -> bytes:
         with self.lock:
-            seg = self.segment(address, n)
-            if seg is None:
+            where = self.locate(address, n)
+            if where is None:
                 raise CalibrationError(f"0x{address:08X}+{n}: outside the image")
-            buf, off = seg
-            return bytes(buf[off:off + n])
+            base, off = where
+            return bytes(self._segments()[base][off:off + n])
 
-    def write(self, address: int, data: bytes, source: str = "XCP") -> list[str]:
+    def write(self, address: int, data: bytes) -> list[str]:
         """Write into the calibration page; returns the names of values now complete and staged.
         Raises CalibrationError (the value reverted) for a complete value outside its range."""
         n = len(data)

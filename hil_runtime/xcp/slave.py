@@ -13,7 +13,7 @@ import threading
 import zlib
 from dataclasses import dataclass, field
 
-from .image import EVENTS, ID_BASE, CalibrationError, MemoryImage
+from .image import CAL_BASE, EVENTS, ID_BASE, CalibrationError, MemoryImage
 
 PID_RES, PID_ERR = 0xFF, 0xFE
 ERR_CMD_SYNCH, ERR_CMD_BUSY, ERR_CMD_UNKNOWN, ERR_CMD_SYNTAX = 0x00, 0x10, 0x20, 0x21
@@ -51,15 +51,13 @@ class XcpSlave:
     """Protocol state of one slave over ``image``; ``request`` and ``daq_packets`` may run on
     different threads (one lock)."""
 
-    def __init__(self, image: MemoryImage, on_calibration=None, on_connect=None):
+    def __init__(self, image: MemoryImage, on_connect=None):
         self.image = image
-        self.on_calibration = on_calibration    # called with (names, source) after a staged write
         self.on_connect = on_connect            # called at CONNECT (e.g. to refresh the measurements)
         self.connected = False
         self.mta = 0
         self.daq: list[DaqList] = []
         self.ptr: tuple[int, int, int] | None = None
-        self.lost_odts = 0
         self.refused = 0                      # calibration writes refused (range)
         self._block_left = 0                  # master block mode: bytes still expected
         self._lock = threading.Lock()
@@ -144,17 +142,12 @@ class XcpSlave:
 
     def _write(self, address: int, data: bytes):
         try:
-            names = self.image.write(address, data)
+            self.image.write(address, data)
         except CalibrationError:
             self.refused += 1
-            return _err(ERR_OUT_OF_RANGE if self._in_cal(address, len(data)) else ERR_WRITE_PROTECTED)
-        if names and self.on_calibration:
-            self.on_calibration(names, "XCP")
+            where = self.image.locate(address, len(data))
+            return _err(ERR_OUT_OF_RANGE if where is not None and where[0] == CAL_BASE else ERR_WRITE_PROTECTED)
         return bytes([PID_RES])
-
-    def _in_cal(self, address, n):
-        seg = self.image.segment(address, n)
-        return seg is not None and seg[0] is self.image._page
 
     def _download(self, c):
         """DOWNLOAD: n bytes at the MTA; n beyond one packet starts a master block (DOWNLOAD_NEXT
