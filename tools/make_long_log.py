@@ -2,9 +2,11 @@
 simulator and runtime over a virtual bus, as `hil demo` does, for as long as asked.
 
     python tools/make_long_log.py [--minutes 60] [--scenario long_drive] [--controller pre_nmpc] [--out DIR]
+                                  [--bus-log bus.blf]
 
 Writes DIR/bus.log (candump text, ~5.9 million frames per hour of long_drive with its 500 frames/s
-of other ECUs' traffic) with summary.json and traces beside it, so `hil replay DIR/bus.log --check`
+of other ECUs' traffic; ``--bus-log bus.blf``: Vector BLF, or any python-can suffix) with summary.json
+and traces beside it, so `hil replay DIR/bus.log --check`
 finds the scenario and controller. Takes as long as the closed loop needs (about 1/2 to 1/3 of the
 simulated time on the 2-core machines).
 """
@@ -28,10 +30,11 @@ def main() -> None:
     ap.add_argument("--scenario", default="long_drive")
     ap.add_argument("--controller", default="pre_nmpc")
     ap.add_argument("--out", type=Path, default=Path("runs/long_drive_log"))
+    ap.add_argument("--bus-log", default="bus.log", help="log file name; its suffix picks the python-can writer")
     a = ap.parse_args()
     sc = replace(load_scenario(a.scenario), duration_s=60.0 * a.minutes)
     t0 = time.perf_counter()
-    res = run_lockstep(sc, a.controller, a.out,
+    res = run_lockstep(sc, a.controller, a.out, bus_log_name=a.bus_log,
                        progress=lambda k, n: print(f"\r  tick {k}/{n}", end="", file=sys.stderr, flush=True)
                        if k % 30000 == 0 else None)
     s = res.summary
