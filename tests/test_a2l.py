@@ -24,11 +24,22 @@ from hil_runtime.xcp.slave import MAX_BS
 DIAGNOSTIC = re.compile(r"^.*\[(?:warning|error|critical)\].*$", re.MULTILINE)   # spdlog's "[a2lparser] [error] ..."
 
 
-def load(path, capfd, caplog):
+@pytest.fixture
+def opened():
+    """The pya2ldb sessions a test opens, closed in the test's own thread (their SQLite connection is
+    thread-bound: left to the garbage collector, one is closed later from whatever thread runs then)."""
+    sessions: list = []
+    yield sessions
+    for session in sessions:
+        session.close()
+
+
+def load(path, capfd, caplog, opened):
     """(pya2ldb session of ``path``, every diagnostic of the import and the validator)."""
     capfd.readouterr()
     with caplog.at_level(logging.WARNING, logger="pya2l"):
         session = import_a2l(str(path), in_memory=True, progress_bar=False, loglevel="WARN")
+        opened.append(session)
         session.setup_ifdata_parser(loglevel="WARN")
     out, err = capfd.readouterr()
     problems = DIAGNOSTIC.findall(out + err)
@@ -45,9 +56,9 @@ def if_data(session, sections) -> dict:
 
 
 @pytest.mark.parametrize("controller", ["dt_nmpc", "pre_nmpc"])
-def test_the_a2l_loads_cleanly_and_matches_the_image(controller, tmp_path, capfd, caplog):
+def test_the_a2l_loads_cleanly_and_matches_the_image(controller, tmp_path, capfd, caplog, opened):
     path, n_cal, n_meas = write_a2l(controller, tmp_path / f"{controller}.a2l")
-    session, problems = load(path, capfd, caplog)
+    session, problems = load(path, capfd, caplog, opened)
     assert problems == []
     module = session.query(model.Module).one()
     assert module.name == controller
@@ -95,13 +106,13 @@ def test_the_a2l_loads_cleanly_and_matches_the_image(controller, tmp_path, capfd
     assert not list(tmp_path.glob("*.a2ldb"))
 
 
-def test_a_malformed_a2l_is_reported(tmp_path, capfd, caplog):
+def test_a_malformed_a2l_is_reported(tmp_path, capfd, caplog, opened):
     """The check above sees pya2ldb's diagnostics: a CHARACTERISTIC without its limits is one."""
     text = a2l_text("dt_nmpc", calibration_entries(calibration_groups("dt_nmpc")), measurement_entries(), XcpConfig())
     broken = re.sub(r"(VALUE 0x10000 RL_FLOAT64 0 \w+) \S+ \S+", r"\1", text, count=1)
     assert broken != text
     (tmp_path / "broken.a2l").write_text(broken)
-    _, problems = load(tmp_path / "broken.a2l", capfd, caplog)
+    _, problems = load(tmp_path / "broken.a2l", capfd, caplog, opened)
     assert any("CHARACTERISTIC" in p for p in problems), problems
 
 
