@@ -40,7 +40,8 @@ def _map_args(p) -> None:
 
 def cmd_a2l(args) -> int:
     xcp = xcp_ids(args)
-    path, n_cal, n_meas = write_a2l(args.controller, args.out or f"{args.controller}.a2l", xcp)
+    from .paths import runs_root
+    path, n_cal, n_meas = write_a2l(args.controller, args.out or runs_root() / f"{args.controller}.a2l", xcp)
     print(path)
     print(f"{n_cal} CHARACTERISTICs, {n_meas} MEASUREMENTs, CAN 0x{xcp.request_id:X}/0x{xcp.response_id:X}")
     return 0
@@ -49,7 +50,7 @@ def cmd_a2l(args) -> int:
 def _a2l(sub):
     p = sub.add_parser("a2l", help="the A2L file of the XCP-on-CAN slave (calibration values, measurements)")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default="dt_nmpc", help="the controller's image")
-    p.add_argument("--out", type=Path, default=None, help="A2L file to write (default: ./CONTROLLER.a2l)")
+    p.add_argument("--out", type=Path, default=None, help="A2L file to write (default: runs/CONTROLLER.a2l)")
     _map_args(p)
     p.set_defaults(func=cmd_a2l)
 

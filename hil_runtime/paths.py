@@ -108,9 +108,14 @@ def cache_dir() -> Path:
     return d
 
 
+def runs_root() -> Path:
+    """Where generated files go: $HIL_RUNS_DIR, else ./runs (never in git)."""
+    return Path(os.environ.get("HIL_RUNS_DIR") or Path.cwd() / "runs")
+
+
 def new_run_dir(name: str, root: str | Path | None = None) -> Path:
-    """``runs/<timestamp>_<name>/`` under ``root`` (default: $HIL_RUNS_DIR or ./runs)."""
-    base = Path(root or os.environ.get("HIL_RUNS_DIR") or Path.cwd() / "runs")
+    """``runs/<timestamp>_<name>/`` under ``root`` (default: ``runs_root()``)."""
+    base = Path(root) if root else runs_root()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     d = base / f"{stamp}_{name}"
     k = 1

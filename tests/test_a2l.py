@@ -124,6 +124,7 @@ def test_hil_a2l_writes_the_file_and_prints_the_summary(tmp_path, capsys, monkey
         str(out), f"{n} CHARACTERISTICs, {len(measurement_entries())} MEASUREMENTs, CAN 0x7F0/0x7F1"]
     assert out.read_text() == a2l_text("dt_nmpc", calibration_entries(calibration_groups("dt_nmpc")),
                                        measurement_entries(), XcpConfig())
-    monkeypatch.chdir(tmp_path)                      # default --out: CONTROLLER.a2l here
+    monkeypatch.setenv("HIL_RUNS_DIR", str(tmp_path / "runs"))   # default --out: the runs folder
     assert main(["a2l", "--controller", "pre_nmpc"]) == 0
-    assert (tmp_path / "pre_nmpc.a2l").exists() and capsys.readouterr().out.startswith("pre_nmpc.a2l\n")
+    written = tmp_path / "runs" / "pre_nmpc.a2l"
+    assert written.exists() and capsys.readouterr().out.startswith(f"{written}\n")
