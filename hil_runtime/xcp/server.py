@@ -60,13 +60,17 @@ class XcpServer:
 
     def _serve(self) -> None:
         req = self.cfg.request_id
+        failing = False
         while not self._stop.is_set():
             try:
                 msg = self.bus.recv(0.05)
             except (can.CanError, OSError) as exc:
-                log.warning("XCP: receive failed: %s", exc)
+                if not failing:               # once per outage, not every retry
+                    log.warning("XCP: receive failed: %s (retrying)", exc)
+                failing = True
                 self._stop.wait(0.1)
                 continue
+            failing = False
             if msg is None or msg.arbitration_id != req or msg.is_error_frame or msg.is_extended_id:
                 continue
             self.commands += 1
