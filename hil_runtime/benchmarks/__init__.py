@@ -38,13 +38,15 @@ def _start_daq(slave, n_values: int) -> None:
     import struct
 
     from ..xcp.image import measurement_entries
+    from ..xcp.slave import CMD, SELECT, START
     meas = measurement_entries()[:n_values]
-    cmds = [[0xFF, 0], [0xD6], [0xD5, 0, 1, 0], [0xD4, 0, 0, 0, len(meas)]]
-    for i in range(len(meas)):
-        cmds.append([0xD3, 0, 0, 0, i, 1])
+    cmds = [[CMD["CONNECT"], 0], [CMD["FREE_DAQ"]], [CMD["ALLOC_DAQ"], 0, 1, 0], [CMD["ALLOC_ODT"], 0, 0, 0, len(meas)]]
+    cmds += [[CMD["ALLOC_ODT_ENTRY"], 0, 0, 0, i, 1] for i in range(len(meas))]
     for i, e in enumerate(meas):
-        cmds += [[0xE2, 0, 0, 0, i, 0], [0xE1, 0xFF, e.size, 0, *struct.pack("<I", e.address)]]
-    cmds += [[0xE0, 0, 0, 0, 0, 0, 1, 0], [0xDE, 2, 0, 0], [0xDD, 1]]
+        cmds += [[CMD["SET_DAQ_PTR"], 0, 0, 0, i, 0],
+                 [CMD["WRITE_DAQ"], 0xFF, e.size, 0, *struct.pack("<I", e.address)]]
+    cmds += [[CMD["SET_DAQ_LIST_MODE"], 0, 0, 0, 0, 0, 1, 0],      # DAQ list 0 on event 0, prescaler 1
+             [CMD["START_STOP_DAQ_LIST"], SELECT, 0, 0], [CMD["START_STOP_SYNCH"], START]]
     for c in cmds:
         r = slave.request(bytes(c))
         if r is None or r[0] != 0xFF:

@@ -77,9 +77,6 @@ class Calibration:
             except (TypeError, ValueError) as exc:
                 raise ConfigError(str(path), str(name), str(exc)) from None
 
-    def save(self, path: str | Path) -> Path:
-        return write_cal_file(path, self.values(), self.image.cal)
-
 
 def write_cal_file(path: str | Path, values: dict[str, float], entries) -> Path:
     """A calibration file (YAML name: value, unit and meaning as comments) that ``--cal`` loads."""

@@ -39,7 +39,6 @@ class DaqList:
     odts: list[list[tuple[int, int, int]]] = field(default_factory=list)  # per ODT: (segment, offset, size)
     event: int = 0
     prescaler: int = 1
-    mode: int = 0
     selected: bool = False
     running: bool = False
     first_pid: int = 0
@@ -270,7 +269,7 @@ class XcpSlave:
         if mode & 0x02 or mode & 0x20 or mode & 0x10:    # STIM / PID_OFF / timestamp: not supported
             return _err(ERR_OUT_OF_RANGE)
         d = self.daq[daq]
-        d.mode, d.event, d.prescaler = mode, event, prescaler
+        d.event, d.prescaler = event, prescaler
         return bytes([PID_RES])
 
     def _start_stop_daq_list(self, c):
