@@ -67,6 +67,13 @@ def compile_progress(name: str, every_s: float = PROGRESS_EVERY_S, stream=None):
 def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=CFLAGS,
                      directory: str | None = None) -> ca.Function:
     """Return ``casadi.external`` of ``fun`` compiled to a cached .so (raises on failure)."""
+    return ca.external(fun.name(), str(compile_library(fun, compiler=compiler, cflags=cflags, directory=directory)))
+
+
+def compile_library(fun: ca.Function, *, compiler: str = "gcc", cflags=CFLAGS,
+                    directory: str | None = None) -> Path:
+    """``fun`` as C compiled to a cached shared library exporting ``fun.name()`` with casadi's
+    calling convention (raises on failure); returns its path."""
     name = fun.name()
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -95,7 +102,7 @@ def compile_function(fun: ca.Function, *, compiler: str = "gcc", cflags=CFLAGS,
             raise RuntimeError(f"compiling {c_file} failed: {res.stderr[-2000:]}")
         os.replace(tmp_lib, lib)   # atomic, so concurrent processes never load half a file
         log.info("compiled %s in %.1f s", lib, time.perf_counter() - t0)
-    return ca.external(name, str(lib))
+    return lib
 
 
 def compiled_or_interpreted(fun: ca.Function, compiler: str = "gcc") -> ca.Function:
@@ -110,5 +117,5 @@ def compiled_or_interpreted(fun: ca.Function, compiler: str = "gcc") -> ca.Funct
         return fun
 
 
-__all__ = ["CFLAGS", "cache_dir", "compiler_available", "compile_function", "compile_progress",
+__all__ = ["CFLAGS", "cache_dir", "compiler_available", "compile_function", "compile_library", "compile_progress",
            "compiled_or_interpreted"]

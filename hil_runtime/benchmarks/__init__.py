@@ -1,7 +1,8 @@
 """`hil bench`: every benchmark lives in this package (timing never goes into the tests).
 
     hil bench loop      lockstep real-time factor of mu_step (simulated s per wall s), passive and pre_nmpc
-    hil bench nmpc      time per control step of the traction NMPC (N = 10, 50; codegen on/off), median/p99
+    hil bench nmpc      NMPC time per control step (traction N = 10, 50; dt_nmpc N = 17, 34), median/p99,
+                        and the QP alone per condensing mode on the same recorded QPs
     hil bench codec     checked decode vs raw cantools decode (frames/s, ratio)
     hil bench recorder  recording cost per tick vs --rerun off
 """
@@ -248,10 +249,8 @@ def run_bench(what: str, args) -> int:
     if what == "loop":
         bench_loop()
     elif what == "nmpc":
-        from .braking_nmpc import main as braking_main
-        from .traction_nmpc import main as traction_main
-        traction_main()
-        braking_main()
+        from .nmpc_engine import main as nmpc_main
+        nmpc_main()
     elif what == "codec":
         bench_codec()
     elif what == "recorder":

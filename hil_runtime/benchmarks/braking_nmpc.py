@@ -27,14 +27,19 @@ VALID = dict.fromkeys(("speed_mps", "distance_m", "wheel_speed_rad_s", "sideslip
                        "road_wheel_angle_rad"), True)
 
 
-def bench_dt_nmpc(N: int = 17, codegen: bool = True, steps: int = 600, dt: float = 0.01,
-                  vehicle: str = "zebra_twizy", warmup: int = 20) -> dict:
-    """Median / p99 of BrakingNMPC.step() wall time [us] over ``steps`` closed-loop calls."""
+def closed_loop(N: int = 17, codegen: bool = True, steps: int = 600, dt: float = 0.01, vehicle: str = "zebra_twizy",
+                warmup: int = 20, overrides: dict | None = None, after_step=None, on_controller=None):
+    """The dt_nmpc against its own model on the U-turn for ``steps`` calls after ``warmup``; returns
+    (controller, step() wall times [s], solver statuses). ``after_step(ctrl)`` runs after each timed
+    step past the warm-up (e.g. to record the QP); ``on_controller(ctrl)`` once before the loop."""
     from ..paths import resolve_config
     veh = load_vehicle(resolve_config(vehicle, "vehicles"))
     track = load_track(resolve_config("u_turn", "tracks"), vehicle_width_m=veh.chassis.width_m)
     ctrl = make_braking_controller(veh, FrictionMap([(0.0, 1.0)]), track.path, period_s=dt,
-                                   overrides={"horizon_steps": N, "step_s": 3.4 / N, "codegen": codegen})
+                                   overrides={"horizon_steps": N, "step_s": 3.4 / N, "codegen": codegen,
+                                              **(overrides or {})})
+    if on_controller is not None:
+        on_controller(ctrl)
     model = ctrl.ocp.model
     phi = discretize(model, dt, SolverOptions(integrator="rk4", substeps=40))
     R, ig = veh.wheel.radius_m, veh.driveline.gear_ratio
@@ -56,6 +61,8 @@ def bench_dt_nmpc(N: int = 17, codegen: bool = True, steps: int = 600, dt: float
             if k >= warmup:
                 times.append(t1 - t0)
                 status.append(out.solver_status)
+                if after_step is not None:
+                    after_step(ctrl)
             tau = float(out.info.get("tau_wh_Nm", drv.motor_torque_Nm * ig))
             p = np.array([K, 1.0, 0.0, 1.0, tau, 0.0])
             x = np.array(phi(x, np.array([tau, 0.0, 0.0]), p)).ravel()
@@ -63,10 +70,19 @@ def bench_dt_nmpc(N: int = 17, codegen: bool = True, steps: int = 600, dt: float
                 x[0] = 0.0   # start the lap again (the preview jumps back: a cold-ish problem)
     finally:
         gc.enable()
-    us = np.array(times) * 1e6
-    return {"N": N, "codegen": ctrl.solver.backend == "codegen", "median_us": float(np.median(us)),
+    return ctrl, np.array(times), np.array(status)
+
+
+def bench_dt_nmpc(N: int = 17, codegen: bool = True, steps: int = 600, dt: float = 0.01,
+                  vehicle: str = "zebra_twizy", warmup: int = 20, overrides: dict | None = None) -> dict:
+    """Median / p99 of BrakingNMPC.step() wall time [us] over ``steps`` closed-loop calls."""
+    ctrl, times, status = closed_loop(N, codegen, steps, dt, vehicle, warmup, overrides)
+    us = times * 1e6
+    sol = ctrl.solver
+    return {"N": N, "codegen": sol.backend == "codegen", "median_us": float(np.median(us)),
             "p99_us": float(np.percentile(us, 99)), "max_us": float(us.max()),
-            "ok_share": float(np.mean(np.array(status) == 0)), "steps": len(us)}
+            "ok_share": float(np.mean(status == 0)), "steps": len(us), "qp": sol.qp_interface,
+            "condensing": sol.condensing}
 
 
 def main() -> None:

@@ -61,8 +61,9 @@ class ModelPlant:
 
 
 def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s: float = 0.1,
-                period_s: float = 0.01, v0_mps: float = 3.0, tau_driver: float | None = None):
-    """Run ctrl against ModelPlant; returns (times_us array, log dict of arrays)."""
+                period_s: float = 0.01, v0_mps: float = 3.0, tau_driver: float | None = None, after_step=None):
+    """Run ctrl against ModelPlant; returns (times_us array, log dict of arrays). ``after_step(ctrl)``
+    runs after each timed step (e.g. to record the QP)."""
     fmap = ctrl.friction
     plant = ModelPlant(ctrl.veh, fmap, period_s, delay_s, v0_mps)
     tau_d = ctrl.veh.motor.max_torque_Nm if tau_driver is None else tau_driver
@@ -79,6 +80,8 @@ def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s
             t0 = time.perf_counter()
             out = ctrl.step(inp)
             times[k] = (time.perf_counter() - t0) * 1e6
+            if after_step is not None:
+                after_step(ctrl)
             x = plant.x
             log["t"][k], log["S"][k], log["V"][k] = t, plant.S, plant.V
             log["tau_req"][k], log["status"][k] = out.motor_torque_Nm, out.solver_status
@@ -93,18 +96,26 @@ def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s
     return times, log
 
 
-def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = True,
-                   vehicle: str = "configs/vehicles/tell_ev.yaml", qp_interface: str = "auto") -> dict:
-    """step() time per call [us] of the traction NMPC with horizon N (H_P = 250 ms)."""
+def make_controller(N: int, codegen: bool = True, preview: bool = True, vehicle: str = "tell_ev",
+                    qp_interface: str = "auto", **overrides) -> TractionNMPC:
+    """The traction NMPC with horizon N (H_P = 250 ms at the configured integration steps) and a
+    mu drop 1.0 -> 0.3 at 10 m in its map."""
     from ..paths import resolve_config
     veh = load_vehicle(resolve_config(Path(vehicle).stem, "vehicles"))
     cfg = load_traction_config(resolve_config("pre_nmpc" if preview else "nmpc", "controllers"))
     fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
-    ov = horizon_overrides(cfg, N, 0.25 / N)      # H_P = 250 ms at the configured integration steps
-    ctrl = TractionNMPC(cfg, veh, fmap, 0.01, codegen=codegen, qp_interface=qp_interface, **ov)
+    ov = horizon_overrides(cfg, N, 0.25 / N)
+    return TractionNMPC(cfg, veh, fmap, 0.01, codegen=codegen, qp_interface=qp_interface, **ov, **overrides)
+
+
+def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = True,
+                   vehicle: str = "tell_ev", qp_interface: str = "auto", **overrides) -> dict:
+    """step() time per call [us] of the traction NMPC with horizon N (H_P = 250 ms)."""
+    ctrl = make_controller(N, codegen, preview, vehicle, qp_interface, **overrides)
     closed_loop(ctrl, 50)  # warm-up (allocations, caches)
     times, log = closed_loop(ctrl, steps)
-    return {"N": N, "codegen": codegen, "backend": ctrl.solver.backend, "qp": ctrl.solver.qp_interface, "steps": steps,
+    return {"N": N, "codegen": codegen, "backend": ctrl.solver.backend, "qp": ctrl.solver.qp_interface,
+            "condensing": ctrl.solver.condensing, "steps": steps,
             "median_us": float(np.median(times)), "p99_us": float(np.percentile(times, 99)),
             "max_us": float(times.max()), "mean_us": float(times.mean()),
             "n_not_ok": int(np.sum(log["status"] != 0)),

@@ -66,6 +66,8 @@ class BrakingNMPCConfig:
     substeps: int = 2                          # per shooting interval (h = 0.1 s)
     qp_solver: str = "hpipm"
     qp_fallback: Optional[str] = None
+    qp_condensing: Literal["auto", "none", "partial", "full"] = "auto"   # HPIPM direct binding; auto: by N
+    qp_cond_stages: int = 0                    # partial condensing: stages of the condensed QP (0: by N)
     hessian_reg: float = 1.0e-6
     codegen: bool = True                       # C code + gcc (cached), else pure casadi
     call_period_s: float = 0.0                 # 0: the runtime's control period
@@ -100,6 +102,8 @@ class BrakingNMPCConfig:
             return ("tau_max_grip_share", "expected 0 < share <= 1.5")
         if self.substeps < 1:
             return ("substeps", "expected >= 1")
+        if self.qp_cond_stages < 0 or self.qp_cond_stages > self.horizon_steps:
+            return ("qp_cond_stages", f"expected 0 (by N) to horizon_steps = {self.horizon_steps}")
         if self.tau_min_Nm is not None and self.tau_min_Nm >= 0:
             return ("tau_min_Nm", "expected a negative wheel torque [Nm]")
         if self.mu_constant is not None and not 0.0 < self.mu_constant <= 1.5:
@@ -139,6 +143,7 @@ class BrakingNMPC:
                                driver_model=self._driver_model)
         self.opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
                                   qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen,
+                                  qp_condensing=cfg.qp_condensing, qp_cond_stages=cfg.qp_cond_stages,
                                   fallback_after=cfg.failure_hold_ticks + 1)
         self.solver = RTISolver(self.ocp, self.opts)
         sol = self.solver

@@ -66,6 +66,8 @@ class TractionNMPCConfig:
     qp_tol_comp: float = 1.0e-7                # hpipm complementarity tolerance (scaled QP; its default 1e-8)
     qp_fallback: Optional[str] = None          # e.g. "qrqp": tried in the same tick if the QP fails
     qp_interface: str = "auto"                 # hpipm: "direct" (memory created once) | "conic" (casadi) | "auto"
+    qp_condensing: str = "auto"                # direct: "none" | "partial" | "full" | "auto" (by N)
+    qp_cond_stages: int = 0                    # partial condensing: stages of the condensed QP (0: by N)
     hessian_reg: float = 1.0e-6
     codegen: bool = True
     call_period_s: float = 0.0                 # 0: use the period given to the constructor
@@ -83,6 +85,10 @@ class TractionNMPCConfig:
             return ("integrator", "expected rk4, ros2, irk_euler, radau3 or radau5")
         if self.substeps < 1:
             return ("substeps", "expected >= 1")
+        if self.qp_condensing not in ("auto", "none", "partial", "full"):
+            return ("qp_condensing", "expected auto, none, partial or full")
+        if self.qp_cond_stages < 0 or self.qp_cond_stages > self.horizon_steps:
+            return ("qp_cond_stages", f"expected 0 (by N) to horizon_steps = {self.horizon_steps}")
         if not 0.0 <= self.delay_compensation_s <= 0.5:
             return ("delay_compensation_s", "expected 0 to 0.5 s")
 
@@ -114,6 +120,7 @@ class TractionNMPC:
                              qp_options={"hpipm": {"iter_max": cfg.qp_iter_max, "mu0": cfg.qp_mu0,
                                                    "res_m_max": cfg.qp_tol_comp}} if cfg.qp_solver == "hpipm" else {},
                              qp_fallback=cfg.qp_fallback, qp_interface=cfg.qp_interface,
+                             qp_condensing=cfg.qp_condensing, qp_cond_stages=cfg.qp_cond_stages,
                              hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, opts)
         sol = self.solver

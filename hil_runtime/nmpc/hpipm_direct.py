@@ -3,7 +3,8 @@
 Built like the model functions: compiled once with gcc against the HPIPM/BLASFEO libraries and
 headers inside the installed casadi wheel, cached by a hash of source + flags + library path.
 ``available()`` says whether that can work here (compiler, headers and libraries present);
-otherwise ``rti.RTISolver`` stays with casadi's conic interface.
+otherwise ``rti.RTISolver`` stays with casadi's conic interface. ``blasfeo_build()`` names the
+BLASFEO target that wheel ships (benchmarks report it).
 """
 from __future__ import annotations
 
@@ -20,12 +21,14 @@ from ..codegen import CFLAGS, cache_dir, compiler_available
 
 SOURCE = Path(__file__).with_name("hpipm_ocp_qp.c")
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
+CONDENSING = {"none": 0, "partial": 1, "full": 2}
 INFO_FIELDS = ("status", "iterations", "violation", "res_stat", "res_comp")
 # HPIPM ipm-argument names (d_ocp_qp_ipm_arg_set) accepted here, True = integer
 OPTIONS = {"iter_max": True, "mu0": False, "alpha_min": False, "tol_stat": False, "tol_eq": False,
            "tol_ineq": False, "tol_comp": False, "reg_prim": False, "warm_start": True, "pred_corr": True,
            "cond_pred_corr": True, "ric_alg": True, "split_step": True, "comp_res_exit": True,
            "t_lam_min": True}
+OCP_ONLY = {"ric_alg"}          # not an argument of HPIPM's dense IPM (full condensing)
 # casadi's conic("hpipm") takes the struct field names; the same options under HPIPM's names
 CASADI_NAMES = {"res_g_max": "tol_stat", "res_b_max": "tol_eq", "res_d_max": "tol_ineq", "res_m_max": "tol_comp"}
 
@@ -39,6 +42,19 @@ def available(compiler: str = "gcc") -> bool:
     d = _casadi_dir()
     return (compiler_available(compiler) and SOURCE.exists() and (d / "include" / "hpipm_d_ocp_qp_ipm.h").exists()
             and (d / "libhpipm.so").exists() and (d / "libblasfeo.so").exists())
+
+
+def blasfeo_build() -> str:
+    """The BLASFEO target of the casadi wheel's library, e.g. "GENERIC" (plain C, no AVX) or
+    "X64_INTEL_HASWELL", from its blasfeo_target.h ("unknown" if absent)."""
+    import re
+    try:
+        text = (_casadi_dir() / "include" / "blasfeo_target.h").read_text()
+    except OSError:
+        return "unknown"
+    found = [t for t in re.findall(r"#define TARGET_([A-Z0-9_]+)", text) if t not in ("PHANTOM",)
+             and not t.startswith("NEED_FEATURE")]
+    return found[0] if found else "unknown"
 
 
 def build_library(compiler: str = "gcc", cflags=CFLAGS, directory: str | None = None) -> Path:
@@ -61,6 +77,7 @@ def build_library(compiler: str = "gcc", cflags=CFLAGS, directory: str | None = 
 
 
 _P = ctypes.POINTER(ctypes.c_double)
+_PP = ctypes.POINTER(_P)
 
 
 def _load(path: Path):
@@ -68,14 +85,42 @@ def _load(path: Path):
     lib.hil_qp_create.restype = ctypes.c_void_p
     lib.hil_qp_create.argtypes = [ctypes.c_int] * 5 + [ctypes.POINTER(ctypes.c_int), ctypes.c_int, ctypes.c_int,
                                                         ctypes.POINTER(ctypes.c_char_p), _P,
-                                                        ctypes.POINTER(ctypes.c_int)]
+                                                        ctypes.POINTER(ctypes.c_int)] + [ctypes.c_int] * 3
     lib.hil_qp_bind.restype = None
     lib.hil_qp_bind.argtypes = [ctypes.c_void_p] + [_P] * 15
+    lib.hil_qp_bind_model.restype = ctypes.c_int
+    lib.hil_qp_bind_model.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, _PP,
+                                      ctypes.c_int, _PP, _P, _P, _P, _P, ctypes.c_double]
     lib.hil_qp_solve.restype = ctypes.c_int
     lib.hil_qp_solve.argtypes = [ctypes.c_void_p]
+    lib.hil_qp_tick.restype = ctypes.c_int
+    lib.hil_qp_tick.argtypes = [ctypes.c_void_p, ctypes.c_int]
     lib.hil_qp_free.restype = None
     lib.hil_qp_free.argtypes = [ctypes.c_void_p]
     return lib
+
+
+def default_cond_stages(N: int) -> int:
+    """Stages of the partially condensed QP for horizon N: blocks of two shooting intervals, the
+    fastest measured on the traction (N = 10, 50) and dt_nmpc (N = 17, 34) QPs with the casadi
+    wheel's BLASFEO (docs/perf_nmpc.md)."""
+    return max(1, N // 2)
+
+
+def auto_condensing(N: int) -> str:
+    """Condensing for horizon N when the config says "auto": partial from N = 4 (full condensing
+    was slower on every OCP measured with the generic BLASFEO; docs/perf_nmpc.md)."""
+    return "partial" if N >= 4 else "none"
+
+
+def _pointers(arrays) -> ctypes.Array:
+    return (_P * max(1, len(arrays)))(*[a.ctypes.data_as(_P) for a in arrays])
+
+
+def _check(arrays, what: str) -> None:
+    for a in arrays:
+        if a.dtype != np.float64 or not (a.flags.f_contiguous or a.size == 0):
+            raise ValueError(f"HpipmOcpQp.{what}: arrays must be contiguous float64 (column-major)")
 
 
 class HpipmOcpQp:
@@ -84,17 +129,34 @@ class HpipmOcpQp:
     ``bind`` registers the stage arrays (float64, contiguous, column-major as casadi writes
     them) and the output ``dw``; ``solve()`` then runs one IPM on their current contents and
     returns HPIPM's status (0 success, 1 max iterations, 2 min step, 3 NaN); ``info`` then holds
-    ``INFO_FIELDS``: status, iterations, max constraint violation of dw, res_stat, res_comp."""
+    ``INFO_FIELDS``: status, iterations, max constraint violation of dw, res_stat, res_comp.
+    ``bind_model`` adds the compiled model function and the trajectories: ``tick()`` is then
+    one RTI in one call (evaluate, check, solve, apply the step; see ``TICK_*``).
+    ``condensing``: "none" (HPIPM's Riccati IPM on the N stages), "partial" (condensed to
+    ``cond_stages`` stages, default ``default_cond_stages(N)``), "full" (one dense QP of the
+    inputs, HPIPM's dense IPM). ``eliminate_x0``: the fixed initial state leaves the QP."""
 
     def __init__(self, N: int, nx: int, nu: int, ng: int, idxbx=(), mode: str = "speed_abs",
-                 options: dict | None = None, compiler: str = "gcc", directory: str | None = None):
+                 options: dict | None = None, compiler: str = "gcc", directory: str | None = None,
+                 condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True):
         if mode not in MODES:
             raise ValueError(f"hpipm mode {mode!r}: expected one of {', '.join(MODES)}")
+        if condensing not in CONDENSING:
+            raise ValueError(f"qp condensing {condensing!r}: expected one of {', '.join(CONDENSING)}")
         options = {CASADI_NAMES.get(k, k): v for k, v in (options or {}).items()}
         unknown = sorted(set(options) - set(OPTIONS))
         if unknown:
             raise ValueError(f"hpipm options {unknown} not supported by the direct interface "
                              f"(known: {', '.join(sorted(OPTIONS))})")
+        if condensing == "full":
+            options = {k: v for k, v in options.items() if k not in OCP_ONLY}
+        self.N, self.nx, self.nu = N, nx, nu
+        self.condensing = condensing
+        self.cond_stages = (int(cond_stages) or default_cond_stages(N)) if condensing == "partial" else \
+            (1 if condensing == "full" else N)
+        if not 1 <= self.cond_stages <= N:
+            raise ValueError(f"qp cond_stages {cond_stages}: expected 1 to N = {N}")
+        self.eliminate_x0 = bool(eliminate_x0)
         self._lib = _load(build_library(compiler, directory=directory))
         idx = (ctypes.c_int * max(1, len(idxbx)))(*[int(i) for i in idxbx])
         names = list(options)
@@ -102,23 +164,51 @@ class HpipmOcpQp:
         values = np.array([float(options[n]) for n in names] or [0.0])
         is_int = (ctypes.c_int * max(1, len(names)))(*[int(OPTIONS[n]) for n in names])
         self._h = self._lib.hil_qp_create(N, nx, nu, ng, len(idxbx), idx, MODES[mode], len(names), c_names,
-                                          values.ctypes.data_as(_P), is_int)
+                                          values.ctypes.data_as(_P), is_int, CONDENSING[condensing],
+                                          self.cond_stages, int(self.eliminate_x0))
         if not self._h:
             raise MemoryError("hil_qp_create: allocation failed")
         self.info = np.zeros(len(INFO_FIELDS))
         self._keep = ()
+        self._keep_model = ()
         self._solve = self._lib.hil_qp_solve
+        self._tick = None
 
     def bind(self, Hs, HN, gs, gN, Gs, gaps, Cs, lcs, ucs, lbs, ubs, lbN, ubN, dw) -> None:
         arrs = (Hs, HN, gs, gN, Gs, gaps, Cs, lcs, ucs, lbs, ubs, lbN, ubN, dw, self.info)
-        for a in arrs:
-            if a.dtype != np.float64 or not (a.flags.f_contiguous or a.size == 0):
-                raise ValueError("HpipmOcpQp.bind: arrays must be contiguous float64")
+        _check(arrs, "bind")
         self._keep = arrs   # the C side holds raw pointers: keep the arrays alive
         self._lib.hil_qp_bind(self._h, *[a.ctypes.data_as(_P) for a in arrs])
 
+    def bind_model(self, library: Path, name: str, inputs, outputs, X, U, x_scale, u_scale,
+                   feas_tol: float) -> None:
+        """The compiled casadi function ``name`` in ``library`` (its outputs must be the arrays
+        given to ``bind``, in STAGE_OUTPUTS order), its input arrays, the trajectories and scales."""
+        lib = ctypes.CDLL(str(library))
+        int_size = getattr(lib, f"{name}_casadi_int_size", None)
+        if int_size is not None and int_size() != ctypes.sizeof(ctypes.c_longlong):
+            raise RuntimeError(f"{library}: casadi_int is {int_size()} bytes, the binding expects 8")
+        fun = ctypes.cast(getattr(lib, name), ctypes.c_void_p)
+        work = getattr(lib, f"{name}_work", None)
+        work_p = ctypes.cast(work, ctypes.c_void_p) if work is not None else None
+        arrs = (*inputs, *outputs, X, U, x_scale, u_scale)
+        _check(arrs, "bind_model")
+        ins, outs = _pointers(inputs), _pointers(outputs)
+        self._keep_model = (lib, arrs, ins, outs)
+        rc = self._lib.hil_qp_bind_model(self._h, fun, work_p, len(inputs), ctypes.cast(ins, _PP), len(outputs),
+                                         ctypes.cast(outs, _PP), *[a.ctypes.data_as(_P) for a in (X, U, x_scale,
+                                                                                                    u_scale)],
+                                         float(feas_tol))
+        if rc != 0:
+            raise MemoryError("hil_qp_bind_model: allocation failed")
+        self._tick = self._lib.hil_qp_tick
+
     def solve(self) -> int:
         return self._solve(self._h)
+
+    def tick(self, inject: bool = False) -> int:
+        """One RTI (after ``bind_model``): TICK_OK, TICK_QP_FAILED, TICK_MODEL_NAN or TICK_MODEL_ERROR."""
+        return self._tick(self._h, int(inject))
 
     def __del__(self):
         h, self._h = getattr(self, "_h", None), None
@@ -126,4 +216,8 @@ class HpipmOcpQp:
             self._lib.hil_qp_free(h)
 
 
-__all__ = ["HpipmOcpQp", "available", "build_library", "INFO_FIELDS", "MODES"]
+TICK_OK, TICK_QP_FAILED, TICK_MODEL_NAN, TICK_MODEL_ERROR = 0, 1, 2, 3
+
+__all__ = ["HpipmOcpQp", "available", "blasfeo_build", "build_library", "auto_condensing", "default_cond_stages",
+           "CONDENSING",
+           "INFO_FIELDS", "MODES", "TICK_OK", "TICK_QP_FAILED", "TICK_MODEL_NAN", "TICK_MODEL_ERROR"]

@@ -1,13 +1,13 @@
-/* Direct binding of HPIPM's OCP QP interior-point solver for the RTI engine (rti.py).
+/* Direct binding of HPIPM for the RTI engine (rti.py): one call per tick evaluates the compiled
+ * model function, checks it, condenses and solves the QP and applies the step.
  *
  * Why by hand: casadi's conic("hpipm") re-creates HPIPM's dimensions, QP, solution, argument
  * and workspace (malloc + create) on every call and converts the sparse QP to stage blocks,
  * which costs ~150 us per tick on the traction OCP (N = 10) while HPIPM's iterations take
  * ~20 us; casadi's code generation of that conic fails on the second call (min-step status
- * from stale workspace) in casadi 3.8.2. This file creates everything once and per tick only
- * copies the stage blocks (already laid out per stage by the fused casadi function) into
- * HPIPM and runs its IPM. The HPIPM and BLASFEO libraries and headers are the ones shipped in
- * the casadi wheel.
+ * from stale workspace) in casadi 3.8.2; and neither offers HPIPM's condensing. This file
+ * creates everything once and per tick only copies the stage blocks (laid out per stage by the
+ * fused casadi function) into HPIPM. HPIPM and BLASFEO are the ones shipped in the casadi wheel.
  *
  * Stage data (column-major, the layout of rti.build_stage_function's outputs), nz = nx + nu:
  *   Hs  nz x nz*N   [Q S'; S R] per stage        HN  nx x nx
@@ -15,8 +15,13 @@
  *   Gs  nx x nz*N   [A B]                        gaps nx x N   (b_k: dx+ = A dx + B du + b)
  *   Cs  ng x nz*N   [C D]                        lcs, ucs ng x N
  *   lbs, ubs nz x N [x bounds; u bounds]         lbN, ubN nx
- * Stage 0 bounds all nx states (lbx = ubx: the measured initial state); stages 1..N bound the
- * states listed in idxbx (may be none); every stage bounds all nu inputs.
+ * Stage 0's state is fixed (lbx = ubx = the measured initial state, dx0). With ``elim_x0`` it is
+ * eliminated (HPIPM's stage 0 has no state; A0 dx0, S0 dx0 and C0 dx0 move into b0, r0 and the
+ * bounds of g0): fewer variables and no equality-as-box, so fewer IPM iterations; otherwise it
+ * is a box with lb = ub. Stages 1..N bound the states listed in idxbx (may be none); every
+ * stage bounds all nu inputs.
+ * Condensing: 0 none (HPIPM's OCP IPM on N stages), 1 partial (d_part_cond to N2 stages, then
+ * the OCP IPM), 2 full (d_cond to one dense QP of the inputs, then the dense IPM).
  * Output dw = [dx_0 du_0 ... dx_{N-1} du_{N-1} dx_N] and info = [status, iterations,
  * max constraint violation of dw (dynamics, general and box constraints), res_stat, res_comp].
  */
@@ -24,105 +29,167 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "hpipm_d_cond.h"
+#include "hpipm_d_dense_qp.h"
+#include "hpipm_d_dense_qp_dim.h"
+#include "hpipm_d_dense_qp_ipm.h"
+#include "hpipm_d_dense_qp_sol.h"
 #include "hpipm_d_ocp_qp.h"
 #include "hpipm_d_ocp_qp_dim.h"
 #include "hpipm_d_ocp_qp_ipm.h"
 #include "hpipm_d_ocp_qp_sol.h"
+#include "hpipm_d_part_cond.h"
+
+typedef long long cs_int;   /* casadi_int of the generated code (checked from Python) */
+typedef int (*cs_fun)(const double **arg, double **res, cs_int *iw, double *w, int mem);
+typedef int (*cs_work)(cs_int *sz_arg, cs_int *sz_res, cs_int *sz_iw, cs_int *sz_w);
+
+#define MAX_ALLOCS 96
 
 typedef struct {
-    int N, nx, nu, ng, nbx_mid;
+    int N, nx, nu, ng, nbx_mid, cond, N2, elim;
+    void *allocs[MAX_ALLOCS];
+    int n_allocs;
     int *nx_v, *nu_v, *nbx_v, *nbu_v, *ng_v, *ns_v;
-    int *idxbx0, *idxbx_mid, *idxbu;
-    void *dim_mem, *qp_mem, *sol_mem, *arg_mem, *ws_mem;
-    struct d_ocp_qp_dim dim;
-    struct d_ocp_qp qp;
-    struct d_ocp_qp_sol sol;
-    struct d_ocp_qp_ipm_arg arg;
+    int *idxbx0, *idxbx_mid, *idxbu, *block_size;
+    struct d_ocp_qp_dim dim, dim2;          /* the stage QP; the partially condensed one */
+    struct d_ocp_qp qp, qp2;
+    struct d_ocp_qp_sol sol, sol2;
+    struct d_ocp_qp_ipm_arg arg;            /* OCP IPM (on qp or qp2) */
     struct d_ocp_qp_ipm_ws ws;
+    struct d_part_cond_qp_arg pc_arg;
+    struct d_part_cond_qp_ws pc_ws;
+    struct d_dense_qp_dim ddim;
+    struct d_dense_qp dqp;
+    struct d_dense_qp_sol dsol;
+    struct d_dense_qp_ipm_arg darg;
+    struct d_dense_qp_ipm_ws dws;
+    struct d_cond_qp_arg c_arg;
+    struct d_cond_qp_ws c_ws;
     double *Q, *S, *R, *lbx, *ubx;          /* per-stage copies (non-contiguous in the input) */
+    double *b0, *r0, *lg0, *ug0;            /* stage 0 with x0 eliminated */
     double **hA, **hB, **hb, **hQ, **hS, **hR, **hq, **hr, **hlbx, **hubx, **hlbu, **hubu;
     double **hC, **hD, **hlg, **hug;
     int **hidxbx, **hidxbu;
     /* bound data: pointers registered once by hil_qp_bind */
     const double *Hs, *HN, *gs, *gN, *Gs, *gaps, *Cs, *lcs, *ucs, *lbs, *ubs, *lbN, *ubN;
     double *dw, *info;
+    /* the fused tick (hil_qp_bind_model): model function, its work arrays, the trajectories */
+    cs_fun fun;
+    const double **f_arg;
+    double **f_res, *f_w;
+    cs_int *f_iw;
+    double *X, *U;
+    const double *sx, *su;
+    double feas_tol;
 } hil_qp;
 
-static void *zalloc(size_t n) { void *p = calloc(1, n ? n : 1); return p; }
+static void *take(hil_qp *s, size_t n) {
+    if (s->n_allocs >= MAX_ALLOCS) return NULL;
+    void *p = calloc(1, n ? n : 1);
+    if (p) s->allocs[s->n_allocs++] = p;
+    return p;
+}
 
 void hil_qp_free(hil_qp *s) {
     if (!s) return;
-    void *ptrs[] = {s->nx_v, s->nu_v, s->nbx_v, s->nbu_v, s->ng_v, s->ns_v, s->idxbx0, s->idxbx_mid,
-                    s->idxbu, s->dim_mem, s->qp_mem, s->sol_mem, s->arg_mem, s->ws_mem, s->Q, s->S, s->R,
-                    s->lbx, s->ubx, s->hA, s->hB, s->hb, s->hQ, s->hS, s->hR, s->hq, s->hr, s->hlbx,
-                    s->hubx, s->hlbu, s->hubu, s->hC, s->hD, s->hlg, s->hug, s->hidxbx, s->hidxbu};
-    for (size_t i = 0; i < sizeof(ptrs) / sizeof(ptrs[0]); ++i) free(ptrs[i]);
+    for (int i = 0; i < s->n_allocs; ++i) free(s->allocs[i]);
     free(s);
 }
 
-/* mode: 0 speed_abs, 1 speed, 2 balance, 3 robust (HPIPM's defaults for that mode), then
- * n_opt options by HPIPM's argument names (d_ocp_qp_ipm_arg_set), integer ones where is_int. */
+static int set_options(hil_qp *s, int n_opt, char **names, const double *values, const int *is_int) {
+    for (int i = 0; i < n_opt; ++i) {
+        int iv = (int)values[i];
+        double dv = values[i];
+        void *v = is_int[i] ? (void *)&iv : (void *)&dv;
+        if (s->cond == 2) d_dense_qp_ipm_arg_set(names[i], v, &s->darg);
+        else d_ocp_qp_ipm_arg_set(names[i], v, &s->arg);
+    }
+    return 0;
+}
+
+/* mode: 0 speed_abs, 1 speed, 2 balance, 3 robust (HPIPM's defaults for that mode), then n_opt
+ * options by HPIPM's argument names (d_ocp_qp_ipm_arg_set / d_dense_qp_ipm_arg_set), integer
+ * ones where is_int. cond: 0 none, 1 partial to N2 stages, 2 full. elim: eliminate x0. */
 hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idxbx_mid, int mode,
-                      int n_opt, char **opt_names, const double *opt_values, const int *opt_is_int) {
-    hil_qp *s = zalloc(sizeof(hil_qp));
+                      int n_opt, char **opt_names, const double *opt_values, const int *opt_is_int,
+                      int cond, int N2, int elim) {
+    hil_qp *s = calloc(1, sizeof(hil_qp));
     if (!s) return NULL;
-    int n1 = N + 1, nz = nx + nu;
+    int n1 = N + 1;
     s->N = N; s->nx = nx; s->nu = nu; s->ng = ng; s->nbx_mid = nbx_mid;
-    s->nx_v = zalloc(n1 * sizeof(int)); s->nu_v = zalloc(n1 * sizeof(int));
-    s->nbx_v = zalloc(n1 * sizeof(int)); s->nbu_v = zalloc(n1 * sizeof(int));
-    s->ng_v = zalloc(n1 * sizeof(int)); s->ns_v = zalloc(n1 * sizeof(int));
-    s->idxbx0 = zalloc(nx * sizeof(int)); s->idxbx_mid = zalloc((nbx_mid + 1) * sizeof(int));
-    s->idxbu = zalloc(nu * sizeof(int));
+    s->cond = cond; s->N2 = N2 < 1 ? 1 : (N2 > N ? N : N2); s->elim = elim;
+    s->nx_v = take(s, n1 * sizeof(int)); s->nu_v = take(s, n1 * sizeof(int));
+    s->nbx_v = take(s, n1 * sizeof(int)); s->nbu_v = take(s, n1 * sizeof(int));
+    s->ng_v = take(s, n1 * sizeof(int)); s->ns_v = take(s, n1 * sizeof(int));
+    s->idxbx0 = take(s, nx * sizeof(int)); s->idxbx_mid = take(s, (nbx_mid + 1) * sizeof(int));
+    s->idxbu = take(s, nu * sizeof(int)); s->block_size = take(s, (N + 1) * sizeof(int));
+    if (!s->block_size) { hil_qp_free(s); return NULL; }
     for (int i = 0; i < nx; ++i) s->idxbx0[i] = i;
     for (int i = 0; i < nbx_mid; ++i) s->idxbx_mid[i] = idxbx_mid[i];
     for (int i = 0; i < nu; ++i) s->idxbu[i] = i;
     for (int k = 0; k < n1; ++k) {
-        s->nx_v[k] = nx;
+        s->nx_v[k] = (k == 0 && elim) ? 0 : nx;
         s->nu_v[k] = k < N ? nu : 0;
-        s->nbx_v[k] = k == 0 ? nx : nbx_mid;
+        s->nbx_v[k] = k == 0 ? (elim ? 0 : nx) : nbx_mid;
         s->nbu_v[k] = k < N ? nu : 0;
         s->ng_v[k] = k < N ? ng : 0;
     }
-    s->dim_mem = zalloc(d_ocp_qp_dim_memsize(N));
-    d_ocp_qp_dim_create(N, &s->dim, s->dim_mem);
+    d_ocp_qp_dim_create(N, &s->dim, take(s, d_ocp_qp_dim_memsize(N)));
     d_ocp_qp_dim_set_all(s->nx_v, s->nu_v, s->nbx_v, s->nbu_v, s->ng_v, s->ns_v, &s->dim);
-    s->qp_mem = zalloc(d_ocp_qp_memsize(&s->dim));
-    d_ocp_qp_create(&s->dim, &s->qp, s->qp_mem);
-    s->sol_mem = zalloc(d_ocp_qp_sol_memsize(&s->dim));
-    d_ocp_qp_sol_create(&s->dim, &s->sol, s->sol_mem);
-    s->arg_mem = zalloc(d_ocp_qp_ipm_arg_memsize(&s->dim));
-    d_ocp_qp_ipm_arg_create(&s->dim, &s->arg, s->arg_mem);
-    d_ocp_qp_ipm_arg_set_default((enum hpipm_mode)mode, &s->arg);
-    for (int i = 0; i < n_opt; ++i) {
-        if (opt_is_int[i]) {
-            int v = (int)opt_values[i];
-            d_ocp_qp_ipm_arg_set(opt_names[i], &v, &s->arg);
-        } else {
-            double v = opt_values[i];
-            d_ocp_qp_ipm_arg_set(opt_names[i], &v, &s->arg);
+    d_ocp_qp_create(&s->dim, &s->qp, take(s, d_ocp_qp_memsize(&s->dim)));
+    d_ocp_qp_sol_create(&s->dim, &s->sol, take(s, d_ocp_qp_sol_memsize(&s->dim)));
+    if (cond == 0 || cond == 1) {
+        struct d_ocp_qp_dim *d = &s->dim;
+        if (cond == 1) {
+            int N2_ = s->N2;
+            d_part_cond_qp_compute_block_size(N, N2_, s->block_size);
+            d_ocp_qp_dim_create(N2_, &s->dim2, take(s, d_ocp_qp_dim_memsize(N2_)));
+            d_part_cond_qp_compute_dim(&s->dim, s->block_size, &s->dim2);
+            d_part_cond_qp_arg_create(N2_, &s->pc_arg, take(s, d_part_cond_qp_arg_memsize(N2_)));
+            d_part_cond_qp_arg_set_default(&s->pc_arg);
+            d_part_cond_qp_ws_create(&s->dim, s->block_size, &s->dim2, &s->pc_arg, &s->pc_ws,
+                                     take(s, d_part_cond_qp_ws_memsize(&s->dim, s->block_size, &s->dim2, &s->pc_arg)));
+            d_ocp_qp_create(&s->dim2, &s->qp2, take(s, d_ocp_qp_memsize(&s->dim2)));
+            d_ocp_qp_sol_create(&s->dim2, &s->sol2, take(s, d_ocp_qp_sol_memsize(&s->dim2)));
+            d = &s->dim2;
         }
+        d_ocp_qp_ipm_arg_create(d, &s->arg, take(s, d_ocp_qp_ipm_arg_memsize(d)));
+        d_ocp_qp_ipm_arg_set_default((enum hpipm_mode)mode, &s->arg);
+        set_options(s, n_opt, opt_names, opt_values, opt_is_int);
+        d_ocp_qp_ipm_ws_create(d, &s->arg, &s->ws, take(s, d_ocp_qp_ipm_ws_memsize(d, &s->arg)));
+    } else {
+        d_dense_qp_dim_create(&s->ddim, take(s, d_dense_qp_dim_memsize()));
+        d_cond_qp_compute_dim(&s->dim, &s->ddim);
+        d_cond_qp_arg_create(&s->c_arg, take(s, d_cond_qp_arg_memsize()));
+        d_cond_qp_arg_set_default(&s->c_arg);
+        d_cond_qp_ws_create(&s->dim, &s->c_arg, &s->c_ws, take(s, d_cond_qp_ws_memsize(&s->dim, &s->c_arg)));
+        d_dense_qp_create(&s->ddim, &s->dqp, take(s, d_dense_qp_memsize(&s->ddim)));
+        d_dense_qp_sol_create(&s->ddim, &s->dsol, take(s, d_dense_qp_sol_memsize(&s->ddim)));
+        d_dense_qp_ipm_arg_create(&s->ddim, &s->darg, take(s, d_dense_qp_ipm_arg_memsize(&s->ddim)));
+        d_dense_qp_ipm_arg_set_default((enum hpipm_mode)mode, &s->darg);
+        set_options(s, n_opt, opt_names, opt_values, opt_is_int);
+        d_dense_qp_ipm_ws_create(&s->ddim, &s->darg, &s->dws, take(s, d_dense_qp_ipm_ws_memsize(&s->ddim, &s->darg)));
     }
-    s->ws_mem = zalloc(d_ocp_qp_ipm_ws_memsize(&s->dim, &s->arg));
-    d_ocp_qp_ipm_ws_create(&s->dim, &s->arg, &s->ws, s->ws_mem);
-
-    s->Q = zalloc(n1 * nx * nx * sizeof(double));
-    s->S = zalloc(n1 * nu * nx * sizeof(double) + sizeof(double));
-    s->R = zalloc(n1 * nu * nu * sizeof(double) + sizeof(double));
-    s->lbx = zalloc(n1 * nx * sizeof(double)); s->ubx = zalloc(n1 * nx * sizeof(double));
+    s->Q = take(s, n1 * nx * nx * sizeof(double));
+    s->S = take(s, n1 * nu * nx * sizeof(double) + sizeof(double));
+    s->R = take(s, n1 * nu * nu * sizeof(double) + sizeof(double));
+    s->lbx = take(s, n1 * nx * sizeof(double)); s->ubx = take(s, n1 * nx * sizeof(double));
+    s->b0 = take(s, nx * sizeof(double)); s->r0 = take(s, (nu + 1) * sizeof(double));
+    s->lg0 = take(s, (ng + 1) * sizeof(double)); s->ug0 = take(s, (ng + 1) * sizeof(double));
     size_t pp = n1 * sizeof(double *);
-    s->hA = zalloc(pp); s->hB = zalloc(pp); s->hb = zalloc(pp); s->hQ = zalloc(pp); s->hS = zalloc(pp);
-    s->hR = zalloc(pp); s->hq = zalloc(pp); s->hr = zalloc(pp); s->hlbx = zalloc(pp);
-    s->hubx = zalloc(pp); s->hlbu = zalloc(pp); s->hubu = zalloc(pp); s->hC = zalloc(pp);
-    s->hD = zalloc(pp); s->hlg = zalloc(pp); s->hug = zalloc(pp);
-    s->hidxbx = zalloc(n1 * sizeof(int *)); s->hidxbu = zalloc(n1 * sizeof(int *));
-    if (!s->ws_mem || !s->hidxbu) { hil_qp_free(s); return NULL; }
+    s->hA = take(s, pp); s->hB = take(s, pp); s->hb = take(s, pp); s->hQ = take(s, pp); s->hS = take(s, pp);
+    s->hR = take(s, pp); s->hq = take(s, pp); s->hr = take(s, pp); s->hlbx = take(s, pp);
+    s->hubx = take(s, pp); s->hlbu = take(s, pp); s->hubu = take(s, pp); s->hC = take(s, pp);
+    s->hD = take(s, pp); s->hlg = take(s, pp); s->hug = take(s, pp);
+    s->hidxbx = take(s, n1 * sizeof(int *)); s->hidxbu = take(s, n1 * sizeof(int *));
+    if (!s->hidxbu) { hil_qp_free(s); return NULL; }
     for (int k = 0; k < n1; ++k) {
         s->hQ[k] = s->Q + k * nx * nx; s->hS[k] = s->S + k * nu * nx; s->hR[k] = s->R + k * nu * nu;
         s->hlbx[k] = s->lbx + k * nx; s->hubx[k] = s->ubx + k * nx;
         s->hidxbx[k] = k == 0 ? s->idxbx0 : s->idxbx_mid;
         s->hidxbu[k] = s->idxbu;
     }
-    (void)nz;
     return s;
 }
 
@@ -148,12 +215,14 @@ void hil_qp_bind(hil_qp *s, const double *Hs, const double *HN, const double *gs
         s->hug[k] = (double *)ucs + k * ng;
     }
     s->hq[N] = (double *)gN;
+    if (s->elim) { s->hb[0] = s->b0; s->hr[0] = s->r0; s->hlg[0] = s->lg0; s->hug[0] = s->ug0; }
 }
 
-/* Copy the non-contiguous blocks, solve, write dw and info. Returns HPIPM's status
- * (0 success, 1 max iterations, 2 minimum step, 3 NaN). */
+/* Copy the non-contiguous blocks (and fold dx0 into stage 0), solve, write dw and info.
+ * Returns HPIPM's status (0 success, 1 max iterations, 2 minimum step, 3 NaN). */
 int hil_qp_solve(hil_qp *s) {
     int N = s->N, nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu, nb = s->nbx_mid;
+    const double *dx0 = s->lbs;     /* stage 0's state bounds: lb = ub = dx0 */
     for (int k = 0; k < N; ++k) {
         const double *H = s->Hs + k * nz * nz;
         double *Q = s->hQ[k], *S = s->hS[k], *R = s->hR[k];
@@ -179,19 +248,48 @@ int hil_qp_solve(hil_qp *s) {
         s->hlbx[N][i] = s->lbN[s->idxbx_mid[i]];
         s->hubx[N][i] = s->ubN[s->idxbx_mid[i]];
     }
+    if (s->elim) {   /* b0 = gap0 + A0 dx0, r0 = r0 + S0 dx0, g0 bounds - C0 dx0 */
+        const double *A0 = s->Gs, *S0 = s->hS[0], *C0 = s->Cs, *r = s->gs + nx;
+        for (int i = 0; i < nx; ++i) s->b0[i] = s->gaps[i];
+        for (int i = 0; i < nu; ++i) s->r0[i] = r[i];
+        for (int i = 0; i < ng; ++i) { s->lg0[i] = s->lcs[i]; s->ug0[i] = s->ucs[i]; }
+        for (int j = 0; j < nx; ++j) {
+            double d = dx0[j];
+            for (int i = 0; i < nx; ++i) s->b0[i] += A0[i + j * nx] * d;
+            for (int i = 0; i < nu; ++i) s->r0[i] += S0[i + j * nu] * d;
+            for (int i = 0; i < ng; ++i) { double c = C0[i + j * ng] * d; s->lg0[i] -= c; s->ug0[i] -= c; }
+        }
+    }
     d_ocp_qp_set_all(s->hA, s->hB, s->hb, s->hQ, s->hS, s->hR, s->hq, s->hr, s->hidxbx, s->hlbx,
                      s->hubx, s->hidxbu, s->hlbu, s->hubu, s->hC, s->hD, s->hlg, s->hug, NULL, NULL,
                      NULL, NULL, NULL, NULL, NULL, NULL, &s->qp);
-    d_ocp_qp_ipm_solve(&s->qp, &s->sol, &s->arg, &s->ws);
     int status = 0, iter = 0;
     double res_stat = 0, res_comp = 0;
-    d_ocp_qp_ipm_get_status(&s->ws, &status);
-    d_ocp_qp_ipm_get_iter(&s->ws, &iter);
-    d_ocp_qp_ipm_get_max_res_stat(&s->ws, &res_stat);
-    d_ocp_qp_ipm_get_max_res_comp(&s->ws, &res_comp);
+    if (s->cond == 2) {
+        d_cond_qp_cond(&s->qp, &s->dqp, &s->c_arg, &s->c_ws);
+        d_dense_qp_ipm_solve(&s->dqp, &s->dsol, &s->darg, &s->dws);
+        d_cond_qp_expand_sol(&s->qp, &s->dsol, &s->sol, &s->c_arg, &s->c_ws);
+        d_dense_qp_ipm_get_status(&s->dws, &status);
+        d_dense_qp_ipm_get_iter(&s->dws, &iter);
+        d_dense_qp_ipm_get_max_res_stat(&s->dws, &res_stat);
+        d_dense_qp_ipm_get_max_res_comp(&s->dws, &res_comp);
+    } else {
+        if (s->cond == 1) {
+            d_part_cond_qp_cond(&s->qp, &s->qp2, &s->pc_arg, &s->pc_ws);
+            d_ocp_qp_ipm_solve(&s->qp2, &s->sol2, &s->arg, &s->ws);
+            d_part_cond_qp_expand_sol(&s->qp, &s->sol2, &s->sol, &s->pc_arg, &s->pc_ws);
+        } else {
+            d_ocp_qp_ipm_solve(&s->qp, &s->sol, &s->arg, &s->ws);
+        }
+        d_ocp_qp_ipm_get_status(&s->ws, &status);
+        d_ocp_qp_ipm_get_iter(&s->ws, &iter);
+        d_ocp_qp_ipm_get_max_res_stat(&s->ws, &res_stat);
+        d_ocp_qp_ipm_get_max_res_comp(&s->ws, &res_comp);
+    }
     double *dw = s->dw;
     for (int k = 0; k <= N; ++k) {
-        d_ocp_qp_sol_get_x(k, &s->sol, dw + k * nz);
+        if (k == 0 && s->elim) memcpy(dw, dx0, nx * sizeof(double));
+        else d_ocp_qp_sol_get_x(k, &s->sol, dw + k * nz);
         if (k < N) d_ocp_qp_sol_get_u(k, &s->sol, dw + k * nz + nx);
     }
     /* max violation of the QP's own constraints by dw (NaN propagates as +inf) */
@@ -226,4 +324,59 @@ int hil_qp_solve(hil_qp *s) {
     s->info[0] = status; s->info[1] = iter; s->info[2] = viol;
     s->info[3] = res_stat; s->info[4] = res_comp;
     return status;
+}
+
+/* Register the compiled model function (casadi codegen: fun + its _work sizes), its n_in input
+ * and n_out output pointers, the trajectories X (nx, N+1) and U (nu, N) the step is applied to,
+ * their scales and the accepted violation. Returns 0, or -1 if out of memory. */
+int hil_qp_bind_model(hil_qp *s, cs_fun fun, cs_work work, int n_in, const double **ins, int n_out,
+                      double **outs, double *X, double *U, const double *sx, const double *su,
+                      double feas_tol) {
+    cs_int sz_arg = n_in, sz_res = n_out, sz_iw = 0, sz_w = 0;
+    if (work && work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return -1;
+    if (sz_arg < n_in) sz_arg = n_in;
+    if (sz_res < n_out) sz_res = n_out;
+    s->f_arg = take(s, sz_arg * sizeof(double *));
+    s->f_res = take(s, sz_res * sizeof(double *));
+    s->f_iw = take(s, (sz_iw + 1) * sizeof(cs_int));
+    s->f_w = take(s, (sz_w + 1) * sizeof(double));
+    if (!s->f_w) return -1;
+    for (int i = 0; i < n_in; ++i) s->f_arg[i] = ins[i];
+    for (int i = 0; i < n_out; ++i) s->f_res[i] = outs[i];
+    s->fun = fun; s->X = X; s->U = U; s->sx = sx; s->su = su; s->feas_tol = feas_tol;
+    return 0;
+}
+
+static int all_finite(const double *a, int n) {
+    double t = 0.0;
+    for (int i = 0; i < n; ++i) t += a[i] * 0.0;   /* 0 for finite, NaN for NaN or inf */
+    return t == 0.0;
+}
+
+/* One RTI: evaluate the model (linearisations, gaps, bounds), solve, apply the step to X and U.
+ * Returns 0 step applied; 1 the QP failed (status, violation or non-finite step; X, U kept);
+ * 2 the linearisation is not finite (no QP run); 3 the model function reported an error.
+ * ``inject``: a test hook, NaN in stage 0's input gradient (used with or without x0 elimination)
+ * after the model check. */
+int hil_qp_tick(hil_qp *s, int inject) {
+    int N = s->N, nx = s->nx, nu = s->nu, nz = nx + nu;
+    if (s->fun(s->f_arg, s->f_res, s->f_iw, s->f_w, 0)) { s->info[1] = 0; s->info[2] = NAN; return 3; }
+    if (!all_finite(s->gaps, nx * N) || !all_finite(s->gs, nz * N) || !all_finite(s->Gs, nx * nz * N)) {
+        s->info[1] = 0; s->info[2] = NAN;
+        return 2;
+    }
+    if (inject) ((double *)s->gs)[nx] = NAN;
+    hil_qp_solve(s);
+    double *dw = s->dw;
+    if (!(s->info[2] < s->feas_tol) || !all_finite(dw, N * nz + nx)) return 1;
+    for (int k = 0; k <= N; ++k) {
+        const double *d = dw + k * nz;
+        double *x = s->X + k * nx;
+        for (int i = 0; i < nx; ++i) x[i] += s->sx[i] * d[i];
+        if (k < N) {
+            double *u = s->U + k * nu;
+            for (int i = 0; i < nu; ++i) u[i] += s->su[i] * d[nx + i];
+        }
+    }
+    return 0;
 }

@@ -109,6 +109,8 @@ class SolverOptions:
     solver tried in the same tick when the first fails (None: none). qp_interface: "direct"
     calls HPIPM on the stage blocks with memory created once (needs codegen and gcc; see
     ``hpipm_direct``), "conic" goes through casadi's conic, "auto" takes direct when it can.
+    qp_condensing (direct only): "none", "partial" (to qp_cond_stages stages, 0 = by N) or
+    "full" (one dense QP); "auto" picks by N (``hpipm_direct.auto_condensing``).
     """
     integrator: Literal["rk4", "irk_euler", "ros2", "radau3", "radau5"] = "ros2"
     substeps: int = 2
@@ -118,6 +120,9 @@ class SolverOptions:
     qp_options: dict = field(default_factory=dict)
     qp_fallback: Optional[str] = None
     qp_interface: Literal["auto", "direct", "conic"] = "auto"   # hpipm: direct binding or casadi conic
+    qp_condensing: Literal["auto", "none", "partial", "full"] = "auto"   # direct binding: HPIPM condensing
+    qp_cond_stages: int = 0               # partial condensing: stages of the condensed QP (0: by N)
+    qp_eliminate_x0: bool = True          # direct binding: the fixed initial state leaves the QP
     qp_feas_tol: float = 1e-5            # max scaled constraint violation of an accepted QP step
     fallback_after: int = 2               # failed solves in a row from which step() returns SOLVER_FALLBACK
     hessian_reg: float = 1e-6             # added to the scaled Gauss-Newton Hessian diagonal

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from . import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, hpipm_direct
-from ..codegen import compile_function, compiler_available
+from ..codegen import compile_library, compiler_available
 from .ocp import OCP, SolverOptions, discretize, discretize_with_jacobian
 
 log = logging.getLogger("hil_runtime.nmpc")
@@ -202,10 +202,12 @@ class RTISolver:
         self.n_variants = len(substep_counts(self.opts))
         fun = (build_stage_function if self.qp_interface == "direct" else build_qp_function)(ocp, self.opts)
         self.backend = "casadi"
+        self._library = None        # the compiled model function's .so (the direct tick calls it from C)
         if self.opts.codegen and compiler_available(self.opts.compiler):
             try:
-                fun = compile_function(fun, compiler=self.opts.compiler, cflags=tuple(self.opts.cflags),
-                                       directory=self.opts.cache_dir)
+                self._library = compile_library(fun, compiler=self.opts.compiler, cflags=tuple(self.opts.cflags),
+                                                directory=self.opts.cache_dir)
+                fun = ca.external(fun.name(), str(self._library))
                 self.backend = "codegen"
             except Exception as exc:  # noqa: BLE001 - any compiler problem -> fall back
                 log.warning("codegen failed (%s); using pure casadi", exc)
@@ -215,8 +217,13 @@ class RTISolver:
             fun = fun.expand()
         why = "" if self.backend == "codegen" else (" (codegen disabled)" if not self.opts.codegen else
                                                       " (no compiler or compile failed)")
-        log.info("NMPC %s N=%d: model functions via %s%s, QP %s (%s)", m.name, N, self.backend, why,
-                 self.opts.qp_solver, self.qp_interface)
+        self.condensing = "none"
+        if self.qp_interface == "direct":
+            want = self.opts.qp_condensing
+            self.condensing = hpipm_direct.auto_condensing(N) if want == "auto" else want
+        log.info("NMPC %s N=%d: model functions via %s%s, QP %s (%s%s)", m.name, N, self.backend, why,
+                 self.opts.qp_solver, self.qp_interface,
+                 f", {self.condensing} condensing" if self.qp_interface == "direct" else "")
         self.qp_data = fun
         # numpy buffers: inputs
         self.X = np.zeros((nx, N + 1), order="F")
@@ -254,6 +261,13 @@ class RTISolver:
             self._qp_sp = {"h": fun.sparsity_out("H"), "a": fun.sparsity_out("A")}
             self._make_qp(self.opts.qp_solver)
         self._sx, self._su = self.x_scale[:, None], self.u_scale[:, None]
+        self._fused = False         # one C call per tick: model, checks, QP, step (direct + compiled)
+        if self.qp_interface == "direct" and self._library is not None:
+            self._x_scale_f = np.ascontiguousarray(self.x_scale, float)
+            self._u_scale_f = np.ascontiguousarray(self.u_scale, float)
+            self._direct.bind_model(self._library, fun.name(), self._ins, self._outs, self.X, self.U,
+                                    self._x_scale_f, self._u_scale_f, self.opts.qp_feas_tol)
+            self._fused = True
         self._inject = 0
         self._phi = None                # discretised model for rollouts (built on first use)
         self._fail_count = 0
@@ -333,10 +347,40 @@ class RTISolver:
         hp = {**_QP_DEFAULTS["hpipm"]["hpipm"], **self.opts.qp_options.get("hpipm", {})}
         mode = hp.pop("mode", "speed_abs")
         qp = hpipm_direct.HpipmOcpQp(self.N, self.nx, self.nu, self.nh, idxbx, mode=mode, options=hp,
-                                     compiler=self.opts.compiler, directory=self.opts.cache_dir)
+                                     compiler=self.opts.compiler, directory=self.opts.cache_dir,
+                                     condensing=self.condensing, cond_stages=self.opts.qp_cond_stages,
+                                     eliminate_x0=self.opts.qp_eliminate_x0)
         st = self._stage
         qp.bind(*[st[k] for k in STAGE_OUTPUTS], self._dw)
         return qp
+
+    def direct_qp(self, condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True,
+                  options: dict | None = None):
+        """A new HPIPM QP of this OCP's dimensions, bound to copies of the current stage blocks (the
+        QP of the last step, direct interface only): (HpipmOcpQp, {name: bound block}, dw). For
+        comparing condensing modes and solver options on the same QP (write other recorded blocks
+        into the dict's arrays to solve those); ``options`` replace the solver's HPIPM options."""
+        if self.qp_interface != "direct":
+            raise ValueError("direct_qp: the solver uses casadi's conic interface, it has no stage blocks")
+        d = self.ocp.defaults()
+        idxbx = [i for i in range(self.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]
+        hp = {**_QP_DEFAULTS["hpipm"]["hpipm"], **self.opts.qp_options.get("hpipm", {})} if options is None \
+            else dict(options)
+        mode = hp.pop("mode", "speed_abs")
+        qp = hpipm_direct.HpipmOcpQp(self.N, self.nx, self.nu, self.nh, idxbx, mode=mode, options=hp,
+                                     compiler=self.opts.compiler, directory=self.opts.cache_dir,
+                                     condensing=condensing, cond_stages=cond_stages, eliminate_x0=eliminate_x0)
+        blocks = self.stage_blocks(copy=True)
+        dw = np.zeros(self.nw)
+        qp.bind(*[blocks[k] for k in STAGE_OUTPUTS], dw)
+        return qp, blocks, dw
+
+    def stage_blocks(self, copy: bool = False) -> dict:
+        """The QP of the last step as stage blocks {STAGE_OUTPUTS name: array} (direct interface;
+        views into the engine's buffers unless ``copy``)."""
+        if self.qp_interface != "direct":
+            raise ValueError("stage_blocks: the solver uses casadi's conic interface, it has no stage blocks")
+        return {k: (np.array(v, order="F", copy=True) if copy else v) for k, v in self._stage.items()}
 
     # ---- QP solvers --------------------------------------------------------------------
     def _make_qp(self, plugin: str):
@@ -487,17 +531,40 @@ class RTISolver:
         from the model, so the QP solver and its failure detection run)."""
         self._inject = n
 
+    def _step_fused(self, t0: float) -> int:
+        """The direct tick: one C call evaluates, checks, solves and applies the step."""
+        inject = self._inject > 0
+        if inject:
+            self._inject -= 1
+        rc = self._direct.tick(inject)
+        info = self._direct.info
+        if rc == hpipm_direct.TICK_OK:
+            self.reset_failures()
+            status = SOLVER_OK
+        else:
+            status = self.record_failure()
+        model_ok = rc in (hpipm_direct.TICK_OK, hpipm_direct.TICK_QP_FAILED)
+        self.last_info = {"qp_violation": float(info[2]), "qp_solver": self.opts.qp_solver if model_ok else "none",
+                          "qp_ok": float(rc == hpipm_direct.TICK_OK), "solve_time_s": time.perf_counter() - t0,
+                          "qp_iterations": float(info[1])}
+        return status
+
     def step(self, x0) -> int:
         """One RTI: linearise at (X, U), solve one QP, update. Returns a SOLVER_* code."""
         t0 = time.perf_counter()
         self.x0[:] = x0
+        if self._fused:
+            return self._step_fused(t0)
         self._eval()
         if self._nan_in_qp():   # the model diverged on some stage: no QP solver can use this
             ok, res, viol, used = False, None, float("nan"), "none"
         else:
             if self._inject > 0:    # test hook: after the model check, so the QP path runs
                 self._inject -= 1
-                (self._stage["gs"] if self.qp_interface == "direct" else self.g).flat[0] = np.nan
+                if self.qp_interface == "direct":
+                    self._stage["gs"][self.nx, 0] = np.nan      # stage 0's input gradient (x0 may be eliminated)
+                else:
+                    self.g[0] = np.nan
             ok, res, viol = self._solve_qp(self.opts.qp_solver)
             used = self.opts.qp_solver
         if not ok and used != "none" and self.opts.qp_fallback:

@@ -1,0 +1,115 @@
+"""`hil bench nmpc`: the NMPC engine per control step, and its QP alone in each QP form.
+
+Four OCPs: traction (pre_nmpc, H_P = 250 ms) N = 10 and 50, dt_nmpc (H_P = 3.4 s) N = 17 and 34,
+each in its benchmark closed loop against its own model (``traction_nmpc``, ``braking_nmpc``).
+1. ``step()`` per control step with the configured condensing (auto): median, p99, p99 / median;
+   of which the one C call per tick (model, checks, QP, step) and the controller's Python (the rest).
+2. The loop's QPs recorded and solved again by each QP form, interleaved QP by QP (the same work
+   at the same moment of a shared machine): uncondensed with x0 as a zero-width box (the engine
+   before x0 elimination), uncondensed with x0 eliminated, partial condensing to N/2 stages, full
+   condensing; median / p99 per QP, median iterations, ratio of medians to the first form.
+The targets are the acados figures of issue 18 (same OCPs, measured on the issue's machine).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..nmpc import hpipm_direct
+from ..nmpc.rti import STAGE_OUTPUTS
+from . import braking_nmpc, traction_nmpc
+
+TARGETS_US = {("traction", 10): 220, ("traction", 50): 360, ("dt_nmpc", 17): 1500, ("dt_nmpc", 34): 2800}
+P99_OVER_MEDIAN_MAX = 2.5
+FORMS = (("none, x0 as box", "none", 0, False), ("none", "none", 0, True),
+         ("partial N/2", "partial", 0, True), ("full", "full", 0, True))
+
+
+def _timed_tick(solver, out: list):
+    """Wrap the solver's one C call per tick so that its wall time [us] is appended to ``out``."""
+    tick = solver._direct.tick
+
+    def timed(inject=False):
+        t0 = time.perf_counter()
+        rc = tick(inject)
+        out.append((time.perf_counter() - t0) * 1e6)
+        return rc
+    solver._direct.tick = timed
+
+
+def _loop(kind: str, N: int, record: int):
+    """(controller, step times [us], C tick times [us], recorded stage blocks) of one benchmark loop."""
+    recorded, ticks = [], []
+
+    def keep(ctrl):
+        if len(recorded) < record:
+            recorded.append(ctrl.solver.stage_blocks(copy=True))
+
+    if kind == "traction":
+        ctrl = traction_nmpc.make_controller(N)
+        traction_nmpc.closed_loop(ctrl, 50)                          # warm-up
+        _timed_tick(ctrl.solver, ticks)
+        times, _ = traction_nmpc.closed_loop(ctrl, 1500, after_step=keep)
+    else:
+        def keep_timed(ctrl):
+            if not recorded:
+                del ticks[:-1]                                     # the warm-up's ticks
+            keep(ctrl)
+        ctrl, times, _ = braking_nmpc.closed_loop(N, steps=600, after_step=keep_timed,
+                                                  on_controller=lambda c: _timed_tick(c.solver, ticks))
+        times = times * 1e6
+    return ctrl, np.asarray(times), np.asarray(ticks), recorded
+
+
+def _qp_forms(solver, recorded, rounds: int):
+    """Per QP form: solve times [us] and iterations over the recorded QPs, interleaved QP by QP."""
+    forms = []
+    for label, cond, n2, elim in FORMS:
+        qp, blocks, _ = solver.direct_qp(cond, n2, elim)
+        forms.append((label, qp, blocks))
+    times = {f[0]: [] for f in forms}
+    iters = {f[0]: [] for f in forms}
+    for _ in range(rounds):
+        for data in recorded:
+            for label, qp, blocks in forms:
+                for k in STAGE_OUTPUTS:
+                    blocks[k][...] = data[k]
+                t0 = time.perf_counter()
+                qp.solve()
+                times[label].append((time.perf_counter() - t0) * 1e6)
+                iters[label].append(qp.info[1])
+    return {label: (np.asarray(times[label]), np.asarray(iters[label]), qp.cond_stages) for label, qp, _ in forms}
+
+
+def main(rounds: int = 2, record: int = 300) -> None:
+    import casadi
+    print(f"HPIPM and BLASFEO: the casadi {casadi.__version__} wheel's libraries, BLASFEO target "
+          f"{hpipm_direct.blasfeo_build()} (no other build is installable from the package registries "
+          "here: docs/perf_nmpc.md)")
+    print("per control step, configured condensing (target: acados on the issue's machine)")
+    print(f"{'OCP':>14} {'condensing':>14} {'median_us':>10} {'p99_us':>8} {'p99/med':>8} {'target':>7}"
+          f"          {'C tick (model + QP)':>20} {'Python':>7}")
+    qp_rows = []
+    for kind, N in TARGETS_US:
+        ctrl, t, ticks, recorded = _loop(kind, N, record)
+        sol = ctrl.solver
+        stages = sol.opts.qp_cond_stages or hpipm_direct.default_cond_stages(N)
+        mode = sol.condensing + (f" to {stages}" if sol.condensing == "partial" else "")
+        med, p99 = float(np.median(t)), float(np.percentile(t, 99))
+        tgt = TARGETS_US[kind, N]
+        print(f"{kind + ' N=' + str(N):>14} {mode:>14} {med:10.0f} {p99:8.0f} {p99 / med:8.2f} {tgt:7d}"
+              f"  {'met' if med <= tgt and p99 <= P99_OVER_MEDIAN_MAX * med else 'not met':>7} "
+              f"{np.median(ticks):20.0f} {med - np.median(ticks):7.0f}", flush=True)
+        qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds)))
+    print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds):")
+    print(f"{'OCP':>14} {'QP form':>18} {'stages':>6} {'median_us':>10} {'p99_us':>8} {'iters':>5} {'vs box':>7}")
+    for kind, N, res in qp_rows:
+        base = float(np.median(res[FORMS[0][0]][0]))
+        for label, (t, it, stages) in res.items():
+            print(f"{kind + ' N=' + str(N):>14} {label:>18} {stages:6d} {np.median(t):10.1f} "
+                  f"{np.percentile(t, 99):8.1f} {np.median(it):5.0f} {np.median(t) / base:7.2f}")
+
+
+if __name__ == "__main__":
+    main()
