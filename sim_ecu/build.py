@@ -8,7 +8,7 @@ from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.scenario_parts import powertrain_delay_s, scenario_track, scenario_vehicle
 
 from .driver import Driver, DriverConfig
-from .node import SimEcu, WheelFriction
+from .node import SimEcu, WheelFriction, constant_mu
 from .plant.vehicle_plant import VehiclePlant
 from .sensors import SensorConfig, Sensors
 
@@ -28,9 +28,10 @@ def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockste
     driver_cfg = from_dict(DriverConfig, {**_config_dict(driver_cfg), **sc.driver}, source=sc.source, path="driver")
     sensors = Sensors(sensor_config(sc), gps_origin_deg=sc.gps_origin_deg)
     x0, y0, yaw0 = path.pose_at(sc.start_s_m)
+    segments = list(sc.friction.segments)
+    friction = WheelFriction(FrictionMap(segments), path, constant_mu=constant_mu(segments))
     plant = VehiclePlant(vehicle, speed0_mps=sc.initial_speed_mps, x0_m=float(x0), y0_m=float(y0),
-                         yaw0_rad=float(yaw0), friction=WheelFriction(FrictionMap(list(sc.friction.segments)), path),
-                         pure_delay_s=powertrain_delay_s(sc, vehicle))
+                         yaw0_rad=float(yaw0), friction=friction, pure_delay_s=powertrain_delay_s(sc, vehicle))
     return SimEcu(iface, bus, sc, vehicle, track, Driver(driver_cfg, path), plant, sensors,
                   lockstep=lockstep, buslog=buslog, recorder=recorder)
 

@@ -39,6 +39,9 @@ from .sensors import SENSOR_INPUTS, Sensors
 
 log = logging.getLogger("sim_ecu")
 V2X_INPUTS = ("v2x_patch_id", "v2x_start", "v2x_length", "v2x_mu")
+# truth trace columns per wheel (FL, FR, RL, RR), in the order _record writes them
+_WHEEL_COLUMNS = tuple((f"wheel_speed_{w}_rad_s", f"slip_ratio_{w}", f"slip_angle_{w}_rad", f"mu_{w}",
+                        f"wheel_load_{w}_N") for w in ("FL", "FR", "RL", "RR"))
 
 
 @dataclass
@@ -53,16 +56,31 @@ class SimCounters:
     fallback_ticks: dict = field(default_factory=lambda: {"torque": 0, "brake": 0})
 
 
-class WheelFriction:
-    """Road mu per wheel: each wheel centre projected onto the path, then mu(s) from the map."""
+def constant_mu(segments) -> float | None:
+    """The one mu [-] of a base friction map made of ``segments`` ([(start_m, mu), ...]; none: FrictionMap's
+    default 1.0) when it is the same on every segment, else None."""
+    mus = {float(mu) for _, mu in segments} if segments else {1.0}
+    return mus.pop() if len(mus) == 1 else None
 
-    def __init__(self, friction: FrictionMap, path):
+
+class WheelFriction:
+    """Road mu per wheel: each wheel centre projected onto the path, then mu(s) from the map.
+
+    ``constant_mu``: the map's one mu (see ``constant_mu``) when it has the same mu everywhere; while the
+    map is unpatched (its ``version`` unchanged) every wheel gets it without projecting (mu(s) is that
+    value for every s, NaN included)."""
+
+    def __init__(self, friction: FrictionMap, path, constant_mu: float | None = None):
         self.friction = friction
         self.path = path
         self._hints = [None] * 4
+        self._constant = constant_mu
+        self._version = friction.version
 
     def __call__(self, wheel_xy: np.ndarray) -> np.ndarray:
         """(4,) mu of the wheels at ``wheel_xy`` (4, 2) [m]; each projection starts from the wheel's last one."""
+        if self._constant is not None and self.friction.version == self._version:
+            return np.full(4, self._constant)
         hints, project, mu_at1 = self._hints, self.path.project, self.friction.mu_at1
         mu = []
         for i, (x, y) in enumerate(wheel_xy.tolist()):
@@ -283,12 +301,9 @@ class SimEcu:
                "vy_mps": tr.vy_mps, "speed_mps": tr.speed_mps, "sideslip_rad": tr.sideslip_rad,
                "yaw_rate_rad_s": tr.yaw_rate_rad_s, "ax_mps2": tr.ax_mps2, "ay_mps2": tr.ay_mps2,
                "distance_m": tr.distance_m}
-        for i, w in enumerate(("FL", "FR", "RL", "RR")):
-            row[f"wheel_speed_{w}_rad_s"] = tr.wheel_speed_rad_s[i]
-            row[f"slip_ratio_{w}"] = tr.slip_ratio[i]
-            row[f"slip_angle_{w}_rad"] = tr.slip_angle_rad[i]
-            row[f"mu_{w}"] = tr.mu[i]
-            row[f"wheel_load_{w}_N"] = tr.wheel_load_N[i]
+        for keys, ws, sr, sa, mu, fz in zip(_WHEEL_COLUMNS, tr.wheel_speed_rad_s, tr.slip_ratio, tr.slip_angle_rad,
+                                             tr.mu, tr.wheel_load_N):
+            row[keys[0]], row[keys[1]], row[keys[2]], row[keys[3]], row[keys[4]] = ws, sr, sa, mu, fz
         b = self.vehicle.chassis.cog_to_rear_axle_m
         row["rear_axle_slip_angle_rad"] = -math.atan2(tr.vy_mps - b * tr.yaw_rate_rad_s, max(abs(tr.vx_mps), 0.1))
         row.update(motor_torque_Nm=tr.motor_torque_Nm, motor_speed_rpm=tr.motor_speed_rpm,

@@ -82,11 +82,12 @@ class BusLog:
         self._closed = False
 
     def write(self, msg: can.Message, t_s: float, rx: bool) -> None:
+        """Log ``msg`` stamped ``t_s`` [s] (a copy with its own data bytes: the writer may keep it)."""
         if rx and not self.log_rx:
             return
         m = can.Message(timestamp=t_s, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                         is_error_frame=msg.is_error_frame, is_remote_frame=msg.is_remote_frame,
-                        dlc=msg.dlc, data=bytes(msg.data), is_rx=rx, channel=self.channel)
+                        dlc=msg.dlc, data=bytearray(msg.data), is_rx=rx, channel=self.channel)
         self._writer.on_message_received(m)
         self.frames += 1
 

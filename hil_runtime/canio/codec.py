@@ -9,6 +9,7 @@ length, staleness) lives in ``monitor.py``.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping
 
 import can
@@ -44,13 +45,14 @@ class Codec:
 
     def _entry(self, name: str) -> tuple:
         """Per message, built on first use: (spec, constants or None, protection, payload limits,
-        cantools encode, frame ID, extended ID)."""
+        cantools encode, frame ID, extended ID, the limits' accept bounds for ``_check``)."""
         e = self._entries.get(name)
         if e is None:
             spec = self.protocol[name]
+            limits = self._payload_limits(spec)
             e = self._entries[name] = (spec, self.constants.get(name) or None, self.protections.get(name, NONE),
-                                       self._payload_limits(spec), spec.message.encode, spec.frame_id,
-                                       spec.message.is_extended_frame)
+                                       limits, spec.message.encode, spec.frame_id,
+                                       spec.message.is_extended_frame, _fast_limits(limits))
         return e
 
     def check_values(self, spec: MessageSpec, values: dict) -> None:
@@ -64,7 +66,7 @@ class Codec:
         spec, const, prot, limits, encode = entry[:5]
         if const:
             values = {**const, **values}
-        _check(spec.name, limits, values, self.protocol.path)
+        _check(spec.name, limits, values, self.protocol.path, entry[7])
         if prot.kind == "none":
             return bytes(encode(values, scaling=True, strict=False))
         full = dict(values)
@@ -91,11 +93,37 @@ class Codec:
 
 
 _MISSING = object()
+_FMAX = sys.float_info.max
 
 
-def _check(message: str, limits: tuple, values: dict, dbc: str) -> None:
+def _accept_bounds(lo: float | None, hi: float | None) -> tuple[float, float]:
+    """The interval [a, b] of the values ``_check`` accepts for a signal with DBC range [lo, hi] (None: open):
+    the range widened by 1e-9 and clipped to the finite floats, so that ``a <= v <= b`` alone also rejects
+    NaN and infinities. A NaN bound limits nothing, as in the full check's comparisons."""
+    a = -_FMAX if lo is None else (lo - 1e-9 if lo - 1e-9 > -_FMAX else -_FMAX)
+    b = _FMAX if hi is None else (hi + 1e-9 if hi + 1e-9 < _FMAX else _FMAX)
+    return a, b
+
+
+def _fast_limits(limits: tuple) -> tuple:
+    """``limits`` ((name, lo, hi) each) as (name, a, b) of ``_accept_bounds`` each, for ``_check``."""
+    return tuple((name, *_accept_bounds(lo, hi)) for name, lo, hi in limits)
+
+
+def _check(message: str, limits: tuple, values: dict, dbc: str, fast: tuple | None = None) -> None:
     """EncodeError naming ``message`` and the signal unless ``values`` has exactly the payload signals of
-    ``limits`` ((name, lo, hi) each), every one a finite number inside [lo, hi] (1e-9 tolerance)."""
+    ``limits`` ((name, lo, hi) each), every one a finite number inside [lo, hi] (1e-9 tolerance).
+    ``fast``: ``_fast_limits(limits)``; values inside those bounds pass with one comparison each, anything
+    else goes through the full check below (which raises, or accepts what the bounds could not decide)."""
+    if fast is not None and len(values) == len(fast):
+        try:
+            for name, a, b in fast:
+                if not a <= float(values[name]) <= b:
+                    break
+            else:
+                return
+        except (KeyError, TypeError, ValueError):
+            pass
     for name, lo, hi in limits:
         v = values.get(name, _MISSING)
         if v is _MISSING:

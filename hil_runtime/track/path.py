@@ -206,9 +206,14 @@ class Path:
             c = _searchsorted1(self._s_m, s_hint)
             w = int(window_m / max(self._ds_m, 1e-9)) + 2
             lo, hi = max(0, c - w), min(n, c + w + 1)
-        xs, ys = self.x_m[lo:hi], self.y_m[lo:hi]
-        d2 = (xs - x_m) ** 2 + (ys - y_m) ** 2
-        j = int(np.argmin(d2))
+        # squared distances (x - x_m)^2 + (y - y_m)^2 of the searched samples, in place: the same
+        # IEEE values as the plain expression with fewer temporaries; the first minimum, as np.argmin
+        d2 = self.x_m[lo:hi] - x_m
+        d2 *= d2
+        dy = self.y_m[lo:hi] - y_m
+        dy *= dy
+        d2 += dy
+        j = int(d2.argmin())
         i = lo + j
         if s_hint is not None and ((j == 0 and lo > 0) or (j == hi - lo - 1 and hi < n)):
             return self.project(x_m, y_m, None, yaw_rad)

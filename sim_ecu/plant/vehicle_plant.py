@@ -72,6 +72,32 @@ class PlantTruth:
 
 
 SLIP_RATIO_EPS_M2PS2 = 0.01
+WHEELS = ("FL", "FR", "RL", "RR")
+# rows of the output function that make a PlantTruth (indices into dyn.OUTPUT_NAMES)
+_OUT = {name: i for i, name in enumerate(dyn.OUTPUT_NAMES)}
+_ROWS = {q: tuple(_OUT[f"{q}_{w}"] for w in WHEELS) for q in ("kappa_in", "alpha_in", "fz", "fx", "fy")}
+
+
+class _Buffered:
+    """One casadi Function (x [NX], U [NU x n]) -> (x_n, y) evaluated in place on numpy buffers
+    (casadi's buffer API): no numpy <-> DM conversion per call, the same arithmetic as ``f(x, U)``.
+    ``u`` is the (n, NU) C-ordered view of U (column-major in casadi: row j is step j's input)."""
+
+    def __init__(self, f: ca.Function, n: int):
+        if not all(f.sparsity_in(i).is_dense() for i in range(2)) or \
+                not all(f.sparsity_out(i).is_dense() for i in range(2)):
+            raise ValueError(f"{f.name()}: buffered evaluation needs dense inputs and outputs")
+        self.x, self.u = np.empty(dyn.NX), np.empty((n, dyn.NU))
+        self.x_next, self.y = np.empty(dyn.NX), np.empty(len(dyn.OUTPUT_NAMES))
+        self._buf, self._eval = f.buffer()
+        for i, a in enumerate((self.x, self.u)):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self.x_next, self.y)):
+            self._buf.set_res(i, memoryview(a))
+
+    def __call__(self) -> None:
+        """Evaluate: ``x_next``, ``y`` from the current ``x``, ``u``."""
+        self._eval()
 
 
 class VehiclePlant:
@@ -98,7 +124,10 @@ class VehiclePlant:
             step, out = compiled_or_interpreted(step), compiled_or_interpreted(out)
         self._step, self._out = step, out
         self._funcs: dict[int, ca.Function] = {}
+        self._buffers: dict[int, _Buffered] = {}
         self._pos = np.array(dyn.wheel_positions(params))
+        self._pos_l = self._pos.tolist()
+        self._wheel_xy: np.ndarray | None = None     # wheel_xy() of the current state (cleared on a step)
         self._R = params.wheel.radius_m
         x = np.zeros(dyn.NX)
         x[dyn.IX], x[dyn.IY], x[dyn.IPSI], x[dyn.IVX] = x0_m, y0_m, yaw0_rad, speed0_mps
@@ -123,18 +152,31 @@ class VehiclePlant:
             self._funcs[n] = f
         return f
 
-    def wheel_xy(self) -> np.ndarray:
-        """(4, 2) global wheel-centre positions [m]."""
-        x, y, psi = self._x[dyn.IX], self._x[dyn.IY], self._x[dyn.IPSI]
-        c, s = math.cos(psi), math.sin(psi)
-        return self._pos @ np.array(((c, s), (-s, c))) + np.array((x, y))
+    def _buffered(self, n: int) -> _Buffered:
+        """``_fn(n)`` on its own in-place buffers, built on first use."""
+        b = self._buffers.get(n)
+        if b is None:
+            b = self._buffers[n] = _Buffered(self._fn(n), n)
+        return b
 
-    def _mu_now(self) -> np.ndarray:
+    def wheel_xy(self) -> np.ndarray:
+        """(4, 2) global wheel-centre positions [m] (read-only; computed once per state)."""
+        w = self._wheel_xy
+        if w is None:
+            x, y, psi = self._x[dyn.IX], self._x[dyn.IY], self._x[dyn.IPSI]
+            c, s = math.cos(psi), math.sin(psi)
+            w = self._wheel_xy = self._pos @ np.array(((c, s), (-s, c))) + np.array((x, y))
+            w.setflags(write=False)
+        return w
+
+    def _mu_now(self) -> list:
+        """The four road mu [-] at the wheels now, as floats (1 without a friction callable)."""
         if self._friction is None:
-            return np.ones(4)
-        mu = np.asarray(self._friction(self.wheel_xy()), dtype=float).reshape(4)
-        if not np.all(np.isfinite(mu)) or np.any(mu < 0):
-            raise ValueError(f"friction callable returned invalid mu {mu}")
+            return [1.0] * 4
+        mu = np.asarray(self._friction(self.wheel_xy()), dtype=float).reshape(4).tolist()
+        for v in mu:
+            if not 0.0 <= v < math.inf:          # also false for NaN: non-finite or negative
+                raise ValueError(f"friction callable returned invalid mu {np.array(mu)}")
         return mu
 
     # ---- public --------------------------------------------------------------------------
@@ -157,23 +199,25 @@ class VehiclePlant:
         if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s} s is not a non-negative multiple of dt_s {self.dt_s} s")
         req = (float(motor_torque_request_Nm), float(brake_pressure_request_bar), float(road_wheel_angle_rad))
-        if not all(math.isfinite(v) for v in req):
+        if not (math.isfinite(req[0]) and math.isfinite(req[1]) and math.isfinite(req[2])):
             raise ValueError(f"non-finite request {req}")
         done = 0
         while done < n:
             m = min(self._chunk, n - done)
+            b = self._buffered(m)
+            u = b.u                                  # (m, NU): row j is the input of step j
             # pure delay: FIFO in plant steps
             seq = np.concatenate((self._fifo, np.full(m, req[0])))
-            applied, self._fifo = seq[:m], seq[m:]
-            u = np.empty((dyn.NU, m))
-            u[0] = applied
-            u[1] = req[1]
-            u[2] = req[2]
-            u[3:7] = self._mu_now()[:, None]
-            xn, y = self._fn(m)(self._x, u)
-            self._x = xn.full().ravel()
-            self._y = y.full().ravel()
-            self._last_u = u[:, -1].copy()
+            u[:, 0], self._fifo = seq[:m], seq[m:]
+            u[:, 1] = req[1]
+            u[:, 2] = req[2]
+            u[:, 3:7] = self._mu_now()
+            b.x[:] = self._x
+            b()
+            self._x = b.x_next.copy()
+            self._y = b.y.copy()
+            self._wheel_xy = None
+            self._last_u = u[-1].copy()
             self._k += m
             done += m
         self._truth = None
@@ -185,37 +229,38 @@ class VehiclePlant:
         return self._truth
 
     def _make_truth(self) -> PlantTruth:
-        x, p, R = self._x, self.params, self._R
-        o = dict(zip(dyn.OUTPUT_NAMES, self._y.tolist()))
+        """PlantTruth of the current state, in Python floats (the same IEEE operations as numpy's)."""
+        x, o, R = self._x.tolist(), self._y.tolist(), self._R
         vx, vy, r = x[dyn.IVX], x[dyn.IVY], x[dyn.IR]
         om = x[dyn.IW:dyn.IW + 4]
-        delta = self._last_u[2]
-        vxw = []
-        for i in range(4):
-            vxi = vx - r * self._pos[i, 1]
-            vyi = vy + r * self._pos[i, 0]
-            vxw.append(math.cos(delta) * vxi + math.sin(delta) * vyi if i < 2 else vxi)
-        wr = om * R
-        sigma = (wr - np.array(vxw)) * wr / (wr * wr + SLIP_RATIO_EPS_M2PS2)
-        wn = "FL FR RL RR".split()
+        last_u = self._last_u.tolist()
+        delta = last_u[2]
+        cd, sd = math.cos(delta), math.sin(delta)
+        sigma = []
+        for i, (px, py) in enumerate(self._pos_l):
+            vxi = vx - r * py
+            vxw = cd * vxi + sd * (vy + r * px) if i < 2 else vxi
+            wr = om[i] * R
+            sigma.append((wr - vxw) * wr / (wr * wr + SLIP_RATIO_EPS_M2PS2))
+        rows = _ROWS
         return PlantTruth(
-            t_s=self.t_s, x_m=float(x[dyn.IX]), y_m=float(x[dyn.IY]), yaw_rad=float(x[dyn.IPSI]),
-            vx_mps=float(vx), vy_mps=float(vy), speed_mps=float(math.hypot(vx, vy)),
-            sideslip_rad=float(math.atan2(vy, vx)) if abs(vx) > 1e-9 or abs(vy) > 1e-9 else 0.0,
-            yaw_rate_rad_s=float(r), ax_mps2=float(o["ax"]), ay_mps2=float(o["ay"]),
-            distance_m=float(x[dyn.IS]),
-            wheel_speed_rad_s=tuple(float(v) for v in om),
-            slip_ratio=tuple(float(v) for v in sigma),
-            long_slip_kappa=tuple(float(o[f"kappa_in_{w}"]) for w in wn),
-            slip_angle_rad=tuple(float(o[f"alpha_in_{w}"]) for w in wn),
-            wheel_load_N=tuple(float(o[f"fz_{w}"]) for w in wn),
-            mu=tuple(float(v) for v in self._last_u[3:7]),
-            fx_N=tuple(float(o[f"fx_{w}"]) for w in wn),
-            fy_N=tuple(float(o[f"fy_{w}"]) for w in wn),
-            motor_torque_Nm=float(o["tau_motor"]),
-            motor_speed_rpm=float(x[dyn.IWC] * p.driveline.gear_ratio * 30.0 / math.pi),
-            motor_torque_request_applied_Nm=float(self._last_u[0]),
-            brake_pressure_bar=float(max(x[dyn.IP], 0.0)),
-            halfshaft_torque_Nm=(float(o["T_hs_L"]), float(o["T_hs_R"])),
+            t_s=self.t_s, x_m=x[dyn.IX], y_m=x[dyn.IY], yaw_rad=x[dyn.IPSI],
+            vx_mps=vx, vy_mps=vy, speed_mps=math.hypot(vx, vy),
+            sideslip_rad=math.atan2(vy, vx) if abs(vx) > 1e-9 or abs(vy) > 1e-9 else 0.0,
+            yaw_rate_rad_s=r, ax_mps2=o[_OUT["ax"]], ay_mps2=o[_OUT["ay"]],
+            distance_m=x[dyn.IS],
+            wheel_speed_rad_s=tuple(om),
+            slip_ratio=tuple(sigma),
+            long_slip_kappa=tuple(o[i] for i in rows["kappa_in"]),
+            slip_angle_rad=tuple(o[i] for i in rows["alpha_in"]),
+            wheel_load_N=tuple(o[i] for i in rows["fz"]),
+            mu=tuple(last_u[3:7]),
+            fx_N=tuple(o[i] for i in rows["fx"]),
+            fy_N=tuple(o[i] for i in rows["fy"]),
+            motor_torque_Nm=o[_OUT["tau_motor"]],
+            motor_speed_rpm=x[dyn.IWC] * self.params.driveline.gear_ratio * 30.0 / math.pi,
+            motor_torque_request_applied_Nm=last_u[0],
+            brake_pressure_bar=max(x[dyn.IP], 0.0),
+            halfshaft_torque_Nm=(o[_OUT["T_hs_L"]], o[_OUT["T_hs_R"]]),
             wheel_xy_m=self.wheel_xy(),
         )
