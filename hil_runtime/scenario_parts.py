@@ -22,3 +22,18 @@ def scenario_track(sc: Scenario, vehicle: VehicleParams):
 def powertrain_delay_s(sc: Scenario, vehicle: VehicleParams) -> float:
     """The scenario's powertrain delay [s] when set, else the vehicle's motor pure delay."""
     return vehicle.motor.pure_delay_s if sc.powertrain_delay_s is None else sc.powertrain_delay_s
+
+
+def controller_delay_s(sc: Scenario, vehicle: VehicleParams) -> float:
+    """The delay [s] the runtime assumes: the scenario's ``controller_delay_s``, else the powertrain's."""
+    return powertrain_delay_s(sc, vehicle) if sc.controller_delay_s is None else sc.controller_delay_s
+
+
+def runtime_vehicle(sc: Scenario, plant: VehicleParams) -> VehicleParams:
+    """The runtime's vehicle: ``controller_vehicle`` (else the plant's) scaled by ``model_mismatch``
+    (errors name the scenario file and the key)."""
+    from .config.loader import from_dict
+    from .config.mismatch import ModelMismatch, mismatched
+    base = plant if sc.controller_vehicle is None else load_vehicle(resolve_config(sc.controller_vehicle, "vehicles"))
+    return mismatched(base, from_dict(ModelMismatch, dict(sc.model_mismatch), source=sc.source,
+                                      path="model_mismatch"))

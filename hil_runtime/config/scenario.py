@@ -62,6 +62,9 @@ class Scenario:
     friction: FrictionConfig = field(default_factory=FrictionConfig)
     v2x_patches: list[V2XPatchEvent] = field(default_factory=list)
     powertrain_delay_s: float | None = None       # overrides the vehicle's motor.pure_delay_s
+    controller_delay_s: float | None = None       # the delay the runtime assumes [s] (default: the powertrain's)
+    controller_vehicle: str | None = None         # the runtime's vehicle file (default: the scenario's vehicle)
+    model_mismatch: dict[str, Any] = field(default_factory=dict)   # config.mismatch.ModelMismatch scale factors
     controller: str = "passive"
     controller_overrides: dict[str, Any] = field(default_factory=dict)  # keys of the controller file
     driver: dict[str, Any] = field(default_factory=dict)    # sim_ecu.driver.DriverConfig keys
@@ -83,6 +86,8 @@ class Scenario:
             return ("gps_origin_deg", f"expected (lat in (-90, 90), lon in [-180, 180]) deg, got {self.gps_origin_deg}")
         if self.powertrain_delay_s is not None and not 0.0 <= self.powertrain_delay_s <= 0.3:
             return ("powertrain_delay_s", f"expected 0 to 0.3 s, got {self.powertrain_delay_s}")
+        if self.controller_delay_s is not None and not 0.0 <= self.controller_delay_s <= 0.3:
+            return ("controller_delay_s", f"expected 0 to 0.3 s, got {self.controller_delay_s}")
 
 
 def load_scenario(path_or_name: str | Path, **overrides) -> Scenario:

@@ -30,6 +30,7 @@ from ..codegen import compiled_or_interpreted
 from ..nmpc.ocp import SolverOptions, discretize
 from ..nmpc.rti import RTISolver
 from ..models.constants import G_MPS2
+from ..estimation.delay import DelayEstimateConfig, DelayEstimator
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
@@ -73,6 +74,8 @@ class TractionNMPCConfig:
     call_period_s: float = 0.0                 # 0: use the period given to the constructor
     delay_margin_s: float = 0.0                # added to dt_delay (bus/lockstep transport latency)
     delay_predictor: bool = True               # preview on: x_in = internal model run over dt_delay
+    delay_estimate: bool = True                # preview on: dt_delay estimated online from request vs motor torque
+    delay_estimate_max_s: float = 0.3          # largest delay the estimate considers [s]
 
     def validate(self):
         if self.horizon_steps < 2:
@@ -89,6 +92,8 @@ class TractionNMPCConfig:
             return ("qp_condensing", "expected auto, none, partial or full")
         if self.qp_cond_stages < 0 or self.qp_cond_stages > self.horizon_steps:
             return ("qp_cond_stages", f"expected 0 (by N) to horizon_steps = {self.horizon_steps}")
+        if not 0.0 < self.delay_estimate_max_s <= 0.5:
+            return ("delay_estimate_max_s", "expected 0 to 0.5 s")
         if not 0.0 <= self.delay_compensation_s <= 0.5:
             return ("delay_compensation_s", "expected 0 to 0.5 s")
 
@@ -150,11 +155,20 @@ class TractionNMPC:
         # OCP's node 0 is t + dt_delay, so x_in is the measured state propagated over dt_delay with
         # the internal model and the requests already sent (they are in the powertrain's pipe).
         self._dt_delay = cfg.delay_compensation_s + cfg.delay_margin_s if cfg.preview else 0.0
-        nd = int(round(self._dt_delay / self.period_s)) if (cfg.preview and cfg.delay_predictor) else 0
+        # online estimate of dt_delay (the configured value is its prior): the predictor then runs over
+        # up to delay_estimate_max_s, the periods beyond the estimate switched off (identity)
+        self._delay_est = None
+        if cfg.preview and cfg.delay_estimate:
+            self._delay_est = DelayEstimator(self.period_s, vehicle.motor.time_constant_s, cfg.delay_compensation_s,
+                                             DelayEstimateConfig(max_delay_s=cfg.delay_estimate_max_s))
+        predict = cfg.preview and cfg.delay_predictor
+        nd = int(round(self._dt_delay / self.period_s)) if predict else 0
+        if predict and self._delay_est is not None:
+            nd = max(nd, self._delay_est.n + int(round(cfg.delay_margin_s / self.period_s)))
         self._nd = nd
         if nd > 0:
-            pred = self._predictor_function(nd)
-            self._UP = np.zeros((7, nd), order="F")
+            pred = self._predictor_function(nd, switchable=self._delay_est is not None)
+            self._UP = np.zeros((8 if self._delay_est is not None else 7, nd), order="F")
             self._pred_x0 = np.zeros(5)
             self._pred_out = np.zeros(5)
             self._pred_buf, self._pred_eval = pred.buffer()
@@ -167,24 +181,31 @@ class TractionNMPC:
         self._req_hist = np.zeros(max(nd, 1))
         self.reset()
 
-    def _predictor_function(self, nd: int):
+    def _predictor_function(self, nd: int, switchable: bool = False):
         """(x, [u; p] per control period (7, nd), variant) -> x after nd periods: the internal model
         with the OCP's integrator at (at most) the step size of each of its variants. One period
-        is an SX function; the nd periods are a loop (mapaccum), so the code does not grow with nd."""
+        is an SX function; the nd periods are a loop (mapaccum), so the code does not grow with nd.
+        ``switchable``: an 8th row per period, 1 = the period runs, 0 = it is skipped (x unchanged)."""
         import casadi as ca
         cfg = self.cfg
         model = self.ocp.model
-        xs, up = ca.SX.sym("x", 5), ca.SX.sym("up", 7)
-        X, UP, iv = ca.MX.sym("x", 5), ca.MX.sym("UP", 7, nd), ca.MX.sym("variant")
+        rows = 8 if switchable else 7
+        xs, up = ca.SX.sym("x", 5), ca.SX.sym("up", rows)
+        X, UP, iv = ca.MX.sym("x", 5), ca.MX.sym("UP", rows, nd), ca.MX.sym("variant")
         branches = []
         for n in [cfg.substeps, *cfg.substep_variants]:
             per_period = max(1, int(np.ceil(n * self.period_s / cfg.step_s - 1e-9)))
             phi = discretize(model, self.period_s, SolverOptions(integrator=cfg.integrator, substeps=per_period))
-            one = ca.Function(f"pred_period_{per_period}", [xs, up], [phi(xs, up[:3], up[3:])])
+            one = ca.Function(f"pred_period_{per_period}", [xs, up], [phi(xs, up[:3], up[3:7])])
+            if switchable:      # a switch, not if_else: a period that is off costs nothing
+                skip = ca.Function(f"pred_skip_{per_period}", [xs, up], [xs])
+                sel = ca.Function.conditional(f"pred_sel_{per_period}", [skip], one)
+                xm, um = ca.MX.sym("x", 5), ca.MX.sym("up", rows)
+                one = ca.Function(f"pred_period_sw_{per_period}", [xm, um], [sel(um[7], xm, um)])
             branches.append(ca.Function(f"pred_{per_period}", [X, UP], [one.mapaccum("acc", nd)(X, UP)[:, -1]]))
         sw = ca.Function.conditional("pred_sw", branches, branches[0]) if len(branches) > 1 else None
         out = branches[0](X, UP) if sw is None else sw(iv, X, UP)
-        fun = ca.Function("traction_pred", [X, UP, iv], [out])
+        fun = ca.Function("traction_pred_sw" if switchable else "traction_pred", [X, UP, iv], [out])
         compiled = self._compiled(fun)
         # pure casadi: a switch stays MX (expand would evaluate every branch); one branch: SX
         return compiled if compiled is not fun or sw is not None else fun.expand()
@@ -235,6 +256,24 @@ class TractionNMPC:
     def reset(self) -> None:
         self._cold = True
         self._hist_unknown = True      # requests in the powertrain's pipe: not known before the first tick
+
+    def _delay_now(self, inp: ControlInput) -> float:
+        """dt_delay of this tick [s]: the online estimate (updated with the request sent last period and
+        the motor torque measured now) or the configured value; with the estimate the predictor's
+        periods beyond it are switched off."""
+        de = self._delay_est
+        if de is None:
+            return self._dt_delay
+        est = inp.estimate
+        if inp.last_request_Nm is not None and est.is_valid("motor_torque_Nm"):
+            de.update(float(inp.last_request_Nm), float(est.motor_torque_Nm))
+        dt = de.delay_s + self.cfg.delay_margin_s     # the margin as on the configured value (transport)
+        if self._nd > 0:
+            n_on = min(self._nd, int(round(dt / self.period_s)))
+            j = np.arange(self._nd) - (self._nd - n_on)         # index among the periods that run
+            self._UP[7] = j >= 0
+            self._pred_t = np.where(j >= 0, (j + 0.5) * self.period_s, 0.0)
+        return dt
 
     def _predict_delay(self, x0, S_front, V, fzl, fzr, tau_d):
         """x after dt_delay from x0 under the requests of the last dt_delay (oldest first)."""
@@ -294,11 +333,12 @@ class TractionNMPC:
         x0[self._i_tau] = est.motor_torque_Nm
         x0[self._i_w] = w[0], w[1]
         x0[self._i_s] = w[0] * R - V, w[1] * R - V
+        dt_delay = self._delay_now(inp)
         # preview (9)-(11)
         Sfut = self._S
         if self.cfg.preview:
             a = self._accel(est)
-            tt = self.t_fut + self._dt_delay
+            tt = self.t_fut + dt_delay
             np.multiply(tt, V, out=Sfut)
             if a:
                 Sfut += 0.5 * a * tt * tt
@@ -351,7 +391,10 @@ class TractionNMPC:
                 "eps_FL": u("eps_FL").copy(), "eps_FR": u("eps_FR").copy()}
         info = dict(sol.last_info)
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
-        info["dx_delay_m"] = V * self._dt_delay
+        info["dx_delay_m"] = V * dt_delay
+        if self._delay_est is not None:
+            info["delay_estimate_s"] = dt_delay
+            info["delay_identified"] = float(self._delay_est.identified)
         info["codegen"] = 1.0 if sol.backend == "codegen" else 0.0
         return ControlOutput(motor_torque_Nm=tau_out, brake_pressure_bar=0.0, solver_status=status,
                              solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)

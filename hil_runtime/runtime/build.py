@@ -16,7 +16,7 @@ from ..nodeio import READY_TICK
 from ..preview.friction import FrictionMap
 from ..safety.backup import BrakingBackup, TractionBackup, limp_torque_Nm
 from ..safety.gate import MODE_NAMES, ActuatorLimits, SafetyConfig, SafetyGate
-from ..scenario_parts import powertrain_delay_s, scenario_track, scenario_vehicle
+from ..scenario_parts import controller_delay_s, runtime_vehicle, scenario_track, scenario_vehicle
 from ..control.base import SOLVER_FALLBACK
 from ..xcp import XcpConfig
 from ..xcp.server import XcpServer
@@ -55,11 +55,12 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, iface: Interface |
                   buslog=None, recorder=None, vehicle: VehicleParams | None = None, track=None,
                   controller_overrides: dict | None = None, clock=None, xcp: XcpConfig | None = None,
                   xcp_bus=None, cal_file=None, cal_schedule=None) -> RuntimeNode:
-    vehicle = vehicle or scenario_vehicle(sc)
+    plant_vehicle = vehicle or scenario_vehicle(sc)
+    vehicle = runtime_vehicle(sc, plant_vehicle)            # what the runtime believes (model_mismatch)
     iface = runtime_interface(iface, vehicle, controller)
-    track = track or scenario_track(sc, vehicle)
+    track = track or scenario_track(sc, plant_vehicle)
     friction = runtime_friction_map(sc)
-    delay = powertrain_delay_s(sc, vehicle)
+    delay = controller_delay_s(sc, plant_vehicle)
     ctrl = make_controller(controller, vehicle, friction, period_s=sc.tick_s, delay_s=delay,
                            overrides=dict(sc.controller_overrides), path=track.path, source=sc.source,
                            cli_overrides=controller_overrides)
