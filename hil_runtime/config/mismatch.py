@@ -38,7 +38,8 @@ def mismatched(vehicle: VehicleParams, m: ModelMismatch) -> VehicleParams:
     c, w, t = vehicle.chassis, vehicle.wheel, vehicle.tyre
     return replace(vehicle, name=f"{vehicle.name}_mismatched",
                    chassis=replace(c, mass_kg=c.mass_kg * m.mass, yaw_inertia_kgm2=c.yaw_inertia_kgm2 * m.yaw_inertia),
-                   wheel=replace(w, radius_m=w.radius_m * m.wheel_radius, inertia_kgm2=w.inertia_kgm2 * m.wheel_inertia),
+                   wheel=replace(w, radius_m=w.radius_m * m.wheel_radius,
+                                 inertia_kgm2=w.inertia_kgm2 * m.wheel_inertia),
                    tyre=replace(t, pkx1=t.pkx1 * m.tyre_stiffness, pky1=t.pky1 * m.tyre_stiffness,
                                 pdx1=t.pdx1 * m.tyre_peak, pdx2=t.pdx2 * m.tyre_peak,
                                 pdy1=t.pdy1 * m.tyre_peak, pdy2=t.pdy2 * m.tyre_peak))

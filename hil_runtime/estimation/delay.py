@@ -22,7 +22,7 @@ class DelayEstimateConfig:
     """How the delay is estimated; every field has its unit in its name."""
     max_delay_s: float = 0.3            # largest candidate delay [s]
     forget_s: float = 2.0               # time constant of the error's forgetting [s]
-    min_spread_Nm2: float = 25.0        # identified once the second-best candidate's error exceeds the best's by this [Nm^2]
+    min_spread_Nm2: float = 25.0        # identified once the second-best error exceeds the best by this [Nm^2]
     switch_ratio: float = 0.8           # a new candidate is taken when its error is below this share of the current's
 
     def validate(self):
