@@ -22,6 +22,7 @@ import can
 from cantools.database.errors import DecodeError
 
 from .canio.buslog import BusLog
+from .canio.secoc import key_from_environment, run_key_beside
 from .interface import Interface, load_interface
 from .nodeio.trace import Trace
 from .config.scenario import Scenario
@@ -197,7 +198,8 @@ def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, rec
         sent = node_bus.sent
         try:
             node = build_runtime(sc, controller, bus=node_bus, iface=iface, lockstep=True, buslog=buslog,
-                                 recorder=recorder, controller_overrides=controller_overrides)
+                                 recorder=recorder, controller_overrides=controller_overrides,
+                                 secoc_key=key_from_environment() or run_key_beside(log))
             report.build_s = time.perf_counter() - t_wall
             node.trace = Trace(spill_dir=out_dir / ".trace_chunks")   # a long log: rows go to disk
             tick = -1

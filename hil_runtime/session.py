@@ -22,6 +22,7 @@ from can.interfaces.virtual import VirtualBus
 from can.interfaces.virtual import channels_lock as virtual_channels_lock
 
 from .canio.buslog import BusLog
+from .canio.secoc import key_from_environment, throwaway_key, write_run_key
 from .interface import vehicle_interface
 from .config.scenario import Scenario
 from .metrics import traction_metrics
@@ -104,7 +105,7 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
                  progress=None, keep_node: bool = False, pace_s: float | None = None,
                  interface: str | None = None, dbc: str | None = None, xcp: XcpConfig | None = None,
                  cal_file: str | Path | None = None, cal_schedule: dict | None = None,
-                 between_ticks=None, channel: str | None = None) -> RunResult:
+                 between_ticks=None, channel: str | None = None, secoc_key: bytes | None = None) -> RunResult:
     """Run ``sc`` with ``controller`` for its duration; returns traces and the summary.
 
     ``interface``/``dbc``: the interface map (a path or a name under configs/interfaces/) and its DBC
@@ -115,6 +116,8 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     ``between_ticks(k, node)``: called after tick k with the runtime node (e.g. an XCP master acting
     while the run waits);
     ``channel``: the virtual bus channel (default: a fresh one per run), for a master to join.
+    ``secoc_key``: the V2X SecOC key of both nodes (default: $HIL_V2X_KEY / $HIL_V2X_KEY_FILE, else a
+    throw-away key for this run; written to the run folder as ``v2x_key.hex`` for ``hil replay``).
 
     ``pace_s``: hold each tick to this wall period (e.g. 0.01: lockstep paced at 100 Hz, as a
     real-time run would be; results are the same, only the timing figures change)."""
@@ -126,6 +129,8 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
     track = scenario_track(sc, vehicle)
     channel = channel or f"hil-demo-{next(_channels)}-{id(sc)}"
     files = {"bus_log": out_dir / bus_log_name}
+    key = secoc_key or key_from_environment() or throwaway_key()     # both nodes: one process, one key
+    files["v2x_key"] = write_run_key(out_dir, key)                      # for `hil replay` of this run's log
     recorder_rt = recorder_sim = None
     if rerun != "off":
         from .recorder.session import make_recorders
@@ -147,9 +152,9 @@ def run_lockstep(sc: Scenario, controller: str, out_dir: Path, *, rerun: str = "
             runtime = build_runtime(sc, controller, bus=rt_bus, iface=iface, lockstep=True, buslog=buslog,
                                     recorder=recorder_rt, vehicle=vehicle, track=track,
                                     controller_overrides=controller_overrides, xcp=xcp, xcp_bus=xcp_bus,
-                                    cal_file=cal_file, cal_schedule=cal_schedule)
+                                    cal_file=cal_file, cal_schedule=cal_schedule, secoc_key=key)
             sim = build_sim(sc, bus=sim_bus, iface=iface, lockstep=True, recorder=recorder_sim,
-                            vehicle=vehicle, track=track)
+                            vehicle=vehicle, track=track, secoc_key=key)
             build_s = time.perf_counter() - wall0        # compiling is not part of the loop's speed
             t_next = time.perf_counter()
             with run_loop(end):

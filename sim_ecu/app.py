@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from hil_runtime.canio.bus import BusConfig, describe_bus
+from hil_runtime.canio.secoc import key_from_environment
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.interface import Interface
 from hil_runtime.nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
@@ -53,7 +54,8 @@ def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out
     sched = None
     with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder, dbc=iface.protocol.path if iface else None) \
             as (bus, buslog):
-        sim = build_sim(sc, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog, recorder=recorder)
+        sim = build_sim(sc, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog, recorder=recorder,
+                        secoc_key=key_from_environment())        # two processes: the key both were given
         bus_name = describe_bus(bus)
         print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s",
               flush=True)

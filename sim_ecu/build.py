@@ -14,7 +14,7 @@ from .sensors import SensorConfig, Sensors
 
 
 def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockstep=True, buslog=None,
-              recorder=None, vehicle=None, track=None) -> SimEcu:
+              recorder=None, vehicle=None, track=None, secoc_key: bytes | None = None) -> SimEcu:
     vehicle = vehicle or scenario_vehicle(sc)
     iface = iface or vehicle_interface(None, None, vehicle)
     if sc.faults and bus is not None:
@@ -32,7 +32,7 @@ def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockste
     friction = WheelFriction(FrictionMap(segments), path, constant_mu=constant_mu(segments))
     plant = VehiclePlant(vehicle, speed0_mps=sc.initial_speed_mps, x0_m=float(x0), y0_m=float(y0),
                          yaw0_rad=float(yaw0), friction=friction, pure_delay_s=powertrain_delay_s(sc, vehicle))
-    return SimEcu(iface, bus, sc, vehicle, track, Driver(driver_cfg, path), plant, sensors,
+    return SimEcu(iface, bus, sc, vehicle, track, Driver(driver_cfg, path), plant, sensors, secoc_key=secoc_key,
                   lockstep=lockstep, buslog=buslog, recorder=recorder)
 
 

@@ -92,11 +92,11 @@ class WheelFriction:
 class SimEcu:
     def __init__(self, iface: Interface, bus: can.BusABC | None, scenario: Scenario, vehicle: VehicleParams,
                  track, driver: Driver, plant: VehiclePlant, sensors: Sensors, *, lockstep: bool = True,
-                 buslog: BusLog | None = None, recorder=None):
+                 buslog: BusLog | None = None, recorder=None, secoc_key: bytes | None = None):
         self.iface = iface
         self.protocol = iface.protocol
         self.bus = bus
-        self.codec = iface.codec()
+        self.codec = iface.codec(secoc_key)     # the V2X gateway's patches are SecOC-authenticated
         self.scenario = scenario
         self.vehicle = vehicle
         self.track = track

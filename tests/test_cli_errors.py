@@ -124,11 +124,11 @@ def test_udp_multicast_alone_maps_to_the_private_group_without_opening(monkeypat
     ns = _hil_ns(["-i", "udp_multicast"])
     space, base = bus_call(None, ns)
     assert vars(space) == {"interface": "udp_multicast"}
-    assert base == {"channel": UDP_MULTICAST_GROUP_V4, "fd": False}
+    assert base == {"channel": UDP_MULTICAST_GROUP_V4, "fd": True}      # CAN FD: the V2X patch is an FD frame
     ours = bus_kwargs(None, ns)
     # python-can's own parser given the same choices explicitly builds the same call
     assert ours == _can_cli_kwargs(["-i", "udp_multicast", "-c", UDP_MULTICAST_GROUP_V4],
-                                   monkeypatch, fd=False)
+                                   monkeypatch, fd=True)
     cfg = can.util.load_config(config={k: v for k, v in ours.items() if k != "single_handle"})
     assert cfg["interface"] == "udp_multicast" and cfg["channel"] == UDP_MULTICAST_GROUP_V4
     # --fd and -c on the command line win over the defaults

@@ -29,14 +29,16 @@ def random_values(spec, rng):
 @pytest.mark.parametrize("name", [m.name for m in PROTOCOL.messages])
 def test_every_message_round_trips_within_one_resolution_step(name):
     rng = random.Random(name)
-    codec = IFACE.codec()
+    codec = IFACE.codec(secoc_key=bytes(range(16)))        # the V2X patch is SecOC-authenticated
     spec = PROTOCOL[name]
     cases = [random_values(spec, rng) for _ in range(50)]
     cases.append({s.name: s.minimum for s in payload(spec)})
     cases.append({s.name: s.maximum for s in payload(spec)})
+    fd = name == "V2X_FRICTION_PATCH"                         # the one CAN FD frame: 16 bytes
     for values in cases:
         msg = codec.encode(name, values)
-        assert msg.arbitration_id == spec.frame_id and msg.dlc == 8 and len(msg.data) == 8
+        assert msg.arbitration_id == spec.frame_id and msg.is_fd == fd
+        assert msg.dlc == len(msg.data) == (16 if fd else 8)
         decoded = spec.message.decode(bytes(msg.data), decode_choices=False)
         for s in payload(spec):
             assert abs(decoded[s.name] - values[s.name]) <= s.scale * (1 + 1e-9), (name, s.name)
@@ -52,7 +54,9 @@ def test_protected_frames_carry_counter_and_cantools_crc():
 
 
 def test_every_safety_relevant_frame_is_protected_with_a_unique_data_id():
-    protected = [m for m in IFACE.messages.values() if m.protection.kind == "e2e_profile2"]
+    """E2E profile 2 on every cyclic frame, SecOC on the V2X patch (which anyone on the bus could send)."""
+    protected = [m for m in IFACE.messages.values() if m.protection.kind in ("e2e_profile2", "secoc")]
+    assert [m.name for m in protected if m.protection.kind == "secoc"] == ["V2X_FRICTION_PATCH"]
     ids = [m.protection.data_id for m in protected]
     assert len(ids) == len(set(ids)) and ids == [m.spec.e2e_data_id for m in protected]   # the DBC's E2EDataID
     for m in PROTOCOL.messages:
@@ -107,8 +111,9 @@ def test_wheel_speed_resolution_resolves_slip_of_0_005_at_10_kmh():
 def test_bus_load_under_35_percent_and_report_lists_everything():
     lines, total = bus_load(PROTOCOL, 500_000)
     assert 0.2 < total < 0.35
-    # 8-byte standard frame, worst-case stuffing: 135 bits
-    assert {line.bits for line in lines} == {135}
+    # 8-byte standard frame, worst-case stuffing: 135 bits; the 16-byte CAN FD V2X patch: 227 bits
+    assert {line.bits for line in lines if line.name != "V2X_FRICTION_PATCH"} == {135}
+    assert {line.bits for line in lines if line.name == "V2X_FRICTION_PATCH"} == {227}
     report = format_report(PROTOCOL)
     for m in PROTOCOL.messages:
         assert m.name in report and f"0x{m.frame_id:03X}" in report

@@ -106,18 +106,18 @@ def test_lost_frames_by_the_counter():
 
 
 def test_out_of_range_value_counts_for_the_window_and_keeps_the_counter():
-    mon = ReceiveMonitor(P, only("V2X_FRICTION_PATCH"))
+    mon = ReceiveMonitor(P, only("MOTOR_STATUS"))
     codec = IFACE.codec()
-    frame = lambda mu, c: codec.encode("V2X_FRICTION_PATCH", {"PatchId": 1, "StartDistance": 10, "PatchLength": 5,
-                                                              "Mu": mu}, counter=c)
-    assert mon.process(frame(0.3, 0), 0.0) is not None
-    bad = bytearray(frame(0.3, 1).data)
-    bad[7] = 250            # Mu = 2.5, above the DBC maximum 1.5; CRC and counter valid
-    bad[0] = crc_cantools(bad, IFACE.messages["V2X_FRICTION_PATCH"].protection.data_id)
-    assert mon.process(can.Message(arbitration_id=0x200, data=bad, is_extended_id=False), 0.01) is None
-    h = mon.health["V2X_FRICTION_PATCH"]
+    frame = lambda tq, c: codec.encode("MOTOR_STATUS", {"FallbackActive": 0, "MotorTorqueActual": tq,
+                                                        "MotorSpeed": 100}, counter=c)
+    assert mon.process(frame(30.0, 0), 0.0) is not None
+    bad = bytearray(frame(30.0, 1).data)
+    bad[2], bad[3] = 0x50, 0x46        # MotorTorqueActual 1800 Nm, above the DBC maximum 400; CRC and counter valid
+    bad[0] = crc_cantools(bad, IFACE.messages["MOTOR_STATUS"].protection.data_id)
+    assert mon.process(can.Message(arbitration_id=0x150, data=bad, is_extended_id=False), 0.01) is None
+    h = mon.health["MOTOR_STATUS"]
     assert h.decode_errors == 1 and h.errors_in_window == 1
-    assert mon.process(frame(0.4, 2), 0.02) is not None and h.last_status == E2E_OK   # counter 1 -> 2
+    assert mon.process(frame(40.0, 2), 0.02) is not None and h.last_status == E2E_OK   # counter 1 -> 2
 
 
 def test_unknown_ids_and_error_frames_are_counted_never_a_fault():

@@ -66,3 +66,33 @@ def test_socketcan_vcan0_two_sockets():
         can_stream.send_stream(tx, gap_s=0.0005)
         reader.join(15)
     can_stream.check(result)
+
+
+@pytest.mark.socketcan
+def test_socketcan_vcan0_carries_the_secoc_v2x_patch_as_can_fd():
+    """The bus as `hil run -i socketcan` opens it (CAN FD on), the 16-byte SecOC V2X frame through vcan0
+    (MTU 72), accepted by the runtime's monitor with the key, refused with another."""
+    reason = vcan_reason()
+    if reason:
+        pytest.skip(reason)
+    from hil_runtime.canio.bus import BusConfig, open_bus
+    from hil_runtime.canio.monitor import ReceiveMonitor
+    from hil_runtime.interface import load_interface
+    iface = load_interface()
+    key = bytes(range(16))
+    cfg = BusConfig(interface="socketcan", channel="vcan0")
+    rules = {"V2X_FRICTION_PATCH": iface.rx_rules("runtime")["V2X_FRICTION_PATCH"]}
+    with open_bus(cfg) as rx, open_bus(cfg) as tx:
+        codec = iface.codec(key)           # one sender: freshness 1, 2, 3
+        sent = [codec.encode("V2X_FRICTION_PATCH", {"PatchId": 1, "StartDistance": 6.0, "PatchLength": 50.0,
+                                                    "Mu": 0.3}) for _ in range(3)]
+        for m in sent:
+            tx.send(m)
+        got = [rx.recv(2.0) for _ in sent]
+    assert all(g is not None and g.is_fd and len(g.data) == 16 for g in got)
+    assert [bytes(g.data) for g in got] == [bytes(m.data) for m in sent]
+    ok = ReceiveMonitor(iface.protocol, rules, secoc_key=key)
+    assert all(ok.process(g, 0.0) is not None for g in got)
+    other = ReceiveMonitor(iface.protocol, rules, secoc_key=bytes(16))
+    assert all(other.process(g, 0.0) is None for g in got)
+    assert other.health["V2X_FRICTION_PATCH"].auth_errors == 3

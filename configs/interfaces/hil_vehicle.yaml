@@ -38,8 +38,8 @@ inputs:                         # frames the runtime receives; timeouts: Timeout
   BRAKE_STATUS:
     protection: {kind: e2e_profile2, counter: Counter, crc: CRC}
     signals: {brake_fallback: FallbackActive, brake_pressure: MasterCylinderPressure}
-  V2X_FRICTION_PATCH:           # event frame: no timeout
-    protection: {kind: e2e_profile2, counter: Counter, crc: CRC}
+  V2X_FRICTION_PATCH:           # event frame: no timeout; CAN FD, AUTOSAR SecOC (key: $HIL_V2X_KEY)
+    protection: {kind: secoc, freshness: FreshnessValue, mac: Authenticator}
     signals: {v2x_patch_id: PatchId, v2x_start: StartDistance, v2x_length: PatchLength, v2x_mu: Mu}
 
 outputs:                        # frames the runtime sends, at GenMsgCycleTime

@@ -3,7 +3,7 @@
     hil bench loop      lockstep real-time factor of mu_step (simulated s per wall s), passive and pre_nmpc
     hil bench nmpc      NMPC time per control step (traction N = 10, 50; dt_nmpc N = 17, 34), median/p99,
                         and the QP alone per condensing mode on the same recorded QPs
-    hil bench codec     checked decode vs raw cantools decode (frames/s, ratio)
+    hil bench codec     checked decode vs raw cantools decode (frames/s, ratio); SecOC check per V2X frame
     hil bench recorder  recording cost per tick vs --rerun off
 """
 from __future__ import annotations
@@ -168,6 +168,38 @@ def bench_codec(frames: int = 20000, repeats: int = 7) -> None:
     print(f"checked decode (hil_runtime ReceiveMonitor.process): {mo:10.0f} frames/s  ({1e6 / mo:.2f} us/frame)")
     print(f"raw cantools decode_message                          : {mr:10.0f} frames/s  ({1e6 / mr:.2f} us/frame)")
     print(f"ratio ours / raw: {mo / mr:.2f}  (target >= 0.5)")
+    bench_secoc()
+
+
+def bench_secoc(frames: int = 5000, repeats: int = 5) -> None:
+    """SecOC receive check (AES-CMAC over data ID, payload and freshness; freshness rebuilt) per V2X
+    frame, through the monitor, vs the same monitor path of an E2E profile-2 frame (CRC only)."""
+    import numpy as np
+
+    from ..canio.monitor import ReceiveMonitor
+    from ..canio.secoc import throwaway_key
+    from ..interface import load_interface
+    iface = load_interface()
+    key = throwaway_key()
+    codec = iface.codec(key)
+    v2x_msg, e2e_msg = iface.message_of("v2x_patch_id"), iface.message_of("motor_torque")
+    patch = iface.encode_values(v2x_msg, {"v2x_patch_id": 1, "v2x_start": 10.0, "v2x_length": 5.0, "v2x_mu": 0.3})
+    motor = iface.encode_values(e2e_msg, {"motor_fallback": 0, "motor_torque": 10.0, "motor_speed": 10.0})
+    v2x = [codec.encode(v2x_msg, patch) for _ in range(frames)]
+    e2e = [codec.encode(e2e_msg, motor) for _ in range(frames)]
+    per = {"secoc": [], "e2e": []}
+    rules = iface.rx_rules("runtime")
+    for _ in range(repeats):
+        for name, msgs, msg_name in (("secoc", v2x, v2x_msg), ("e2e", e2e, e2e_msg)):
+            mon = ReceiveMonitor(iface.protocol, {msg_name: rules[msg_name]}, secoc_key=key)
+            t0 = time.perf_counter()
+            ok = sum(mon.process(m, 0.0) is not None for m in msgs)
+            per[name].append((time.perf_counter() - t0) / len(msgs) * 1e6)
+            if ok != len(msgs):
+                raise RuntimeError(f"{len(msgs) - ok} {msg_name} frames rejected in the benchmark stream")
+    s, e = np.median(per["secoc"]), np.median(per["e2e"])
+    print(f"SecOC V2X frame (AES-128-CMAC, freshness): {s:6.1f} us/frame through the monitor; E2E profile-2 frame "
+          f"{e:5.1f} us; SecOC costs {s - e:.1f} us more (target: MAC check < 50 us/frame)")
 
 
 TICK_S = 0.01          # recorder bench: 100 Hz loop

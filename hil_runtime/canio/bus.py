@@ -66,7 +66,8 @@ def bus_call(cfg: BusConfig | None = None, ns: argparse.Namespace | None = None)
     """(namespace, keyword arguments) for ``can.cli.create_bus_from_namespace``.
 
     The namespace holds only the bus arguments given (not None); the keyword arguments are the YAML
-    bus section plus the udp_multicast defaults (private IPv4 group, classic frames). python-can
+    bus section plus the udp_multicast defaults (private IPv4 group) and CAN FD on socketcan and
+    udp_multicast (the V2X patch is a CAN FD frame). python-can
     lets the namespace win over the keywords, and its config file / environment fill the rest."""
     given = {k: getattr(ns, k) for k in NS_KEYS if ns is not None and getattr(ns, k, None) is not None}
     base: dict[str, Any] = {}
@@ -77,8 +78,10 @@ def bus_call(cfg: BusConfig | None = None, ns: argparse.Namespace | None = None)
     interface = given.get("interface") or given.get("bus_kwargs", {}).get("interface") or base.get("interface")
     if interface == "udp_multicast":
         base.setdefault("channel", UDP_MULTICAST_GROUP_V4)
-        base.setdefault("fd", False)
+        base.setdefault("fd", True)   # the V2X patch is a CAN FD frame
         base.pop("bitrate", None)     # the run file's default bit rate means nothing to a UDP socket
+    elif interface == "socketcan":
+        base.setdefault("fd", True)   # CAN_RAW_FD_FRAMES: the V2X patch is a CAN FD frame (vcan: MTU 72)
     elif interface == "virtual":
         base.pop("bitrate", None)
     return argparse.Namespace(**given), base

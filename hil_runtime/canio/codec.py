@@ -27,8 +27,10 @@ class Codec:
     {signal: value} for signals the caller does not set."""
 
     def __init__(self, protocol: Protocol, protections: Mapping[str, Protection] | None = None,
-                 constants: Mapping[str, Mapping[str, float]] | None = None):
+                 constants: Mapping[str, Mapping[str, float]] | None = None, secoc_key: bytes | None = None):
         self.protocol = protocol
+        self.secoc_key = secoc_key
+        self._secoc: dict[str, object] = {}            # message name -> SecOCSender (built on first send)
         self.protections = dict(protections or {})
         self.constants = {k: dict(v) for k, v in (constants or {}).items()}
         self._counters = {name: 0 for name, p in self.protections.items() if p.has_counter}
@@ -45,14 +47,14 @@ class Codec:
 
     def _entry(self, name: str) -> tuple:
         """Per message, built on first use: (spec, constants or None, protection, payload limits,
-        cantools encode, frame ID, extended ID, the limits' accept bounds for ``_check``)."""
+        cantools encode, frame ID, extended ID, the limits' accept bounds for ``_check``, CAN FD)."""
         e = self._entries.get(name)
         if e is None:
             spec = self.protocol[name]
             limits = self._payload_limits(spec)
             e = self._entries[name] = (spec, self.constants.get(name) or None, self.protections.get(name, NONE),
                                        limits, spec.message.encode, spec.frame_id,
-                                       spec.message.is_extended_frame, _fast_limits(limits))
+                                       spec.message.is_extended_frame, _fast_limits(limits), spec.message.is_fd)
         return e
 
     def check_values(self, spec: MessageSpec, values: dict) -> None:
@@ -73,18 +75,32 @@ class Codec:
         for s in prot.own_signals:
             full[s] = 0
         data = bytearray(encode(full, scaling=True, strict=False))
+        if prot.kind == "secoc":
+            return self._secoc_sender(spec, prot).seal(data, counter)
         if prot.has_counter and counter is None:
             name = spec.name
             counter = self._counters[name]
             self._counters[name] = (counter + 1) % prot.counter_modulo
         return bytes(prot.seal(data, counter))
 
+    def _secoc_sender(self, spec: MessageSpec, prot: Protection):
+        sender = self._secoc.get(spec.name)
+        if sender is None:
+            from .secoc import KEY_ENV, KEY_FILE_ENV, SecOCSender, attach_properties
+            if self.secoc_key is None:
+                raise EncodeError(f"{spec.name}: a SecOC message needs a key; set ${KEY_ENV} (32 hex digits) or "
+                                  f"${KEY_FILE_ENV} for both nodes")
+            attach_properties(spec.message, prot.secoc_layout[0], prot.data_id,
+                              prot.secoc_layout[1], prot.secoc_layout[2])
+            sender = self._secoc[spec.name] = SecOCSender(spec.message, self.secoc_key)
+        return sender
+
     def encode(self, name: str, values: dict, timestamp: float = 0.0, counter: int | None = None) -> can.Message:
         """A python-can Message ready to send."""
         entry = self._entry(name)
         data = self._payload(entry, values, counter)
-        return can.Message(arbitration_id=entry[5], is_extended_id=entry[6],
-                           data=data, dlc=entry[0].length, timestamp=timestamp, is_fd=False)
+        return can.Message(arbitration_id=entry[5], is_extended_id=entry[6], data=data, dlc=entry[0].length,
+                           timestamp=timestamp, is_fd=entry[8])
 
     def decode(self, msg: can.Message) -> tuple[str, dict]:
         """Unchecked decode (for logs and tools): (message name, physical values)."""

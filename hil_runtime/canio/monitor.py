@@ -80,6 +80,8 @@ class MessageHealth:
     crc_errors: int = 0
     wrong_length: int = 0
     decode_errors: int = 0           # out of the DBC range or non-finite
+    auth_errors: int = 0             # SecOC: MAC does not verify (forged, corrupted, another key, no key here)
+    stale_frames: int = 0            # SecOC: a valid MAC for an old freshness value (a replay)
     timeouts: int = 0                # transitions to NODATA by timeout
     invalid_transitions: int = 0     # VALID -> not VALID
     last_valid_s: float | None = None
@@ -97,7 +99,8 @@ class MessageHealth:
 
     @property
     def rejected(self) -> int:
-        return self.counter_errors + self.crc_errors + self.wrong_length + self.decode_errors
+        return self.counter_errors + self.crc_errors + self.wrong_length + self.decode_errors + self.auth_errors \
+            + self.stale_frames
 
     def age_s(self, now_s: float) -> float:
         return float("inf") if self.last_valid_s is None else now_s - self.last_valid_s
@@ -114,6 +117,35 @@ class RxFrame:
     t_s: float
 
 
+def _secoc_check(spec: MessageSpec, prot, key: bytes | None, h: MessageHealth):
+    """data -> bool for a SecOC message: MAC and freshness verified (``secoc.SecOCReceiver``); a
+    refused frame counts in ``h.auth_errors`` or ``h.stale_frames``. Without a key nothing verifies."""
+    from .secoc import SecOCReceiver, attach_properties
+    if key is None:
+        def check(_data) -> bool:
+            h.auth_errors += 1
+            check.last = "secoc_no_key"
+            return False
+    else:
+        attach_properties(spec.message, *prot.secoc_layout[:1], prot.data_id, *prot.secoc_layout[1:])
+        receiver = SecOCReceiver(spec.message, key)
+
+        def check(data) -> bool:
+            result = receiver.check(data)
+            if result == "ok":
+                return True
+            if result == "stale":
+                h.stale_frames += 1
+            else:
+                h.auth_errors += 1
+            check.last = "secoc_" + result
+            return False
+        check.receiver = receiver
+    check.secoc = True
+    check.last = ""
+    return check
+
+
 class ReceiveMonitor:
     """Checks and decodes received frames; tracks per-message health with an E2E state machine.
 
@@ -124,7 +156,8 @@ class ReceiveMonitor:
     """
 
     def __init__(self, protocol: Protocol, rules: dict[str, RxRule], timeout_factor: float | None = None,
-                 window: E2EWindow | None = None, windows: dict[str, E2EWindow] | None = None):
+                 window: E2EWindow | None = None, windows: dict[str, E2EWindow] | None = None,
+                 secoc_key: bytes | None = None):
         self.protocol = protocol
         names = list(rules)
         self.window = window or E2EWindow()
@@ -149,8 +182,9 @@ class ReceiveMonitor:
             ranges = tuple((s.name, s.minimum - 1e-9, s.maximum + 1e-9) for s in spec.signals
                            if s.minimum is not None and s.name not in own)
             counter = prot.counter_reader()
-            # hot-path lookup: frame ID -> (spec, health, crc check, counter read, modulo, ranges, decode, window)
-            self._entries[spec.frame_id] = (spec, h, prot.crc_checker(), counter, prot.counter_modulo, ranges,
+            check = prot.crc_checker() if prot.kind != "secoc" else _secoc_check(spec, prot, secoc_key, h)
+            # hot-path lookup: frame ID -> (spec, health, crc / MAC check, counter read, modulo, ranges, decode, window)
+            self._entries[spec.frame_id] = (spec, h, check, counter, prot.counter_modulo, ranges,
                                             spec.message.decode_simple, self.windows[name])
         self.unknown_ids = 0
         self.error_frames = 0
@@ -170,6 +204,8 @@ class ReceiveMonitor:
             return self._error(h, w, "wrong_length")
         status = E2E_OK
         if crc_ok is not None and not crc_ok(data):
+            if getattr(crc_ok, "secoc", False):      # the SecOC check counted why (bad MAC or stale)
+                return self._error(h, w, crc_ok.last)
             h.crc_errors += 1
             return self._error(h, w, "crc_error")
         if read_counter is not None:
@@ -291,6 +327,8 @@ class ReceiveMonitor:
             "crc_errors": sum(h.crc_errors for h in hs),
             "wrong_length": sum(h.wrong_length for h in hs),
             "decode_errors": sum(h.decode_errors for h in hs),
+            "secoc_auth_errors": sum(h.auth_errors for h in hs),
+            "secoc_stale": sum(h.stale_frames for h in hs),
             "timeouts": sum(h.timeouts for h in hs),
             "unknown_ids": self.unknown_ids,
             "error_frames": self.error_frames,

@@ -2,7 +2,9 @@
 
 Kinds: ``none``; ``counter`` (an alive counter signal, no CRC); ``e2e_profile2`` (AUTOSAR E2E
 profile 2: CRC-8/AUTOSAR of bytes 1..n plus an 8-bit data ID, in byte 0); ``e2e_profile5``
-(profile 5: CRC-16/AUTOSAR of bytes 2..n plus a 16-bit data ID, in bytes 0..1 little-endian).
+(profile 5: CRC-16/AUTOSAR of bytes 2..n plus a 16-bit data ID, in bytes 0..1 little-endian);
+``secoc`` (AUTOSAR SecOC: truncated freshness value and MAC after the payload, ``secoc.py``; the
+codec and the monitor apply it, as it needs the key and the freshness state).
 The CRCs are cantools' (``cantools.autosar.end_to_end``), which fixes where they sit (offset 0),
 so a map whose CRC signal is elsewhere is refused at start-up. Counters sit wherever the DBC puts
 them: ``signal_bits`` reads and writes a signal's raw bits in either byte order (cantools decodes
@@ -17,7 +19,7 @@ from cantools.autosar.end_to_end import compute_profile5_crc
 
 from .e2e import Profile2Crc
 
-KINDS = ("none", "counter", "e2e_profile2", "e2e_profile5")
+KINDS = ("none", "counter", "e2e_profile2", "e2e_profile5", "secoc")
 CRC_LAYOUT = {"e2e_profile2": (0, 8), "e2e_profile5": (0, 16)}   # (Intel start bit, length) cantools assumes
 
 
@@ -78,6 +80,9 @@ class Protection:
     counter_modulo: int = 16
     counter_bits: SignalBits | None = None
     frame_bytes: int = 8
+    freshness_signal: str | None = None      # secoc: the truncated freshness value's signal
+    mac_signal: str | None = None            # secoc: the truncated MAC's signal
+    secoc_layout: tuple[int, int, int] | None = None   # secoc: (payload bytes, freshness bits, MAC bits)
 
     @property
     def has_counter(self) -> bool:
@@ -90,7 +95,7 @@ class Protection:
     @cached_property
     def own_signals(self) -> tuple[str, ...]:
         """Signals this protection writes (not payload)."""
-        return tuple(s for s in (self.counter_signal, self.crc_signal) if s)
+        return tuple(s for s in (self.counter_signal, self.crc_signal, self.freshness_signal, self.mac_signal) if s)
 
     def counter_reader(self):
         """A function data -> raw counter value (None without a counter)."""

@@ -140,6 +140,17 @@ def frame_bits_worst_case(dlc: int, extended: bool = False) -> int:
     return 8 * dlc + 47 + (34 + 8 * dlc - 1) // 4
 
 
+def fd_frame_bits_worst_case(n_bytes: int, extended: bool = False) -> int:
+    """Bits of a CAN FD data frame sent without bit-rate switch (all at the nominal rate), worst-case
+    stuffing (ISO 11898-1:2015): header SOF..DLC (22 bits standard ID, 41 extended) and data stuffed
+    dynamically (one bit per 4), the stuff count and CRC (17 bits up to 16 bytes, else 21) with one
+    fixed stuff bit per 4, CRC delimiter, ACK, EOF and the 3-bit interframe space."""
+    head = 41 if extended else 22
+    dynamic = head + 8 * n_bytes
+    crc = 4 + (17 if n_bytes <= 16 else 21)
+    return dynamic + (dynamic - 1) // 4 + crc + -(-crc // 4) + 1 + 2 + 7 + 3
+
+
 @dataclass(frozen=True)
 class LoadLine:
     name: str
@@ -158,7 +169,8 @@ def bus_load(protocol: Protocol, bitrate_bps: int = BITRATE_BPS,
     """
     lines = []
     for m in protocol.messages:
-        bits = frame_bits_worst_case(m.length, m.message.is_extended_frame)
+        bits = (fd_frame_bits_worst_case if m.message.is_fd else frame_bits_worst_case)(
+            m.length, m.message.is_extended_frame)
         cyclic = m.cycle_time_s and (m.send_type == "Cyclic" or (include_lockstep and m.send_type == "LockstepOnly"))
         rate = bits / m.cycle_time_s if cyclic else 0.0
         lines.append(LoadLine(m.name, m.frame_id, m.cycle_time_s, bits, rate))
@@ -171,7 +183,9 @@ def format_report(protocol: Protocol, bitrate_bps: int = BITRATE_BPS) -> str:
     lines, total = bus_load(protocol, bitrate_bps)
     _, total_rt = bus_load(protocol, bitrate_bps, include_lockstep=False)
     load_by_name = {line.name: line for line in lines}
-    out = [f"DBC {protocol.path}: {len(protocol.messages)} messages, classic CAN at {bitrate_bps / 1000:.0f} kbit/s",
+    fd = [m.name for m in protocol.messages if m.message.is_fd]
+    out = [f"DBC {protocol.path}: {len(protocol.messages)} messages, classic CAN at {bitrate_bps / 1000:.0f} kbit/s"
+           + (f" (CAN FD without bit-rate switch: {', '.join(fd)})" if fd else ""),
            ""]
     for m in protocol.messages:
         cyc = f"{m.cycle_time_s * 1000:.0f} ms" if m.cycle_time_s else "event"

@@ -43,10 +43,12 @@ DEFAULT_TIMEOUT_FACTOR = 5                  # receive timeout in cycles when nei
 # ---------------------------------------------------------------------------- the file's schema
 @dataclass(frozen=True)
 class ProtectionMap:
-    kind: Literal["none", "counter", "e2e_profile2", "e2e_profile5"] = "none"
+    kind: Literal["none", "counter", "e2e_profile2", "e2e_profile5", "secoc"] = "none"
     counter: str | None = None              # the DBC signal of the alive counter
     crc: str | None = None                  # the DBC signal of the CRC (profiles only)
-    data_id: int | None = None              # profile data ID; default the DBC attribute E2EDataID
+    data_id: int | None = None              # profile / SecOC data ID; default the DBC attribute E2EDataID
+    freshness: str | None = None            # secoc: the DBC signal of the truncated freshness value
+    mac: str | None = None                  # secoc: the DBC signal of the truncated MAC
 
 
 @dataclass(frozen=True)
@@ -167,9 +169,10 @@ class Interface:
         return {m.name: RxRule(m.protection, m.cycle_s, m.timeout_s) for m in self.messages.values()
                 if m.role == role}
 
-    def codec(self) -> Codec:
+    def codec(self, secoc_key: bytes | None = None) -> Codec:
+        """The transmit codec; ``secoc_key``: the SecOC key of the secured messages (None: they cannot be sent)."""
         return Codec(self.protocol, {n: m.protection for n, m in self.messages.items()},
-                     {n: m.constants for n, m in self.messages.items()})
+                     {n: m.constants for n, m in self.messages.items()}, secoc_key=secoc_key)
 
     def message_of(self, logical: str) -> str | None:
         b = self.inputs.get(logical) or self.outputs.get(logical)
@@ -232,7 +235,9 @@ class Interface:
             prot = ("alive counter only" if p.kind == "counter" else p.kind) + \
                 (f" data_id {p.data_id}" if p.data_id is not None else "") + \
                 (f", counter {p.counter_signal} (mod {p.counter_modulo})" if p.counter_signal else "") + \
-                (f", crc {p.crc_signal}" if p.crc_signal else "")
+                (f", crc {p.crc_signal}" if p.crc_signal else "") + \
+                (f", freshness {p.freshness_signal} ({p.secoc_layout[1]} bit), MAC {p.mac_signal} "
+                 f"({p.secoc_layout[2]} bit, AES-128-CMAC)" if p.kind == "secoc" else "")
             timing = (f"cycle {1e3 * m.cycle_s:.0f} ms" if m.cycle_s else "event") + \
                 (f", timeout {1e3 * m.timeout_s:.0f} ms" if m.timeout_s and m.role == "input" else "")
             rows.append(f"{m.role:<6} 0x{m.frame_id:03X} {m.name:<26} {timing:<28} {prot}")
@@ -443,7 +448,41 @@ def _neutral(s) -> float:
     return s.minimum
 
 
+def _msb_position(s) -> int:
+    """Bit index from the frame's first bit (MSB-first) of a big-endian signal's most significant bit."""
+    return 8 * (s.start // 8) + (7 - s.start % 8)
+
+
+def _secoc_protection(pm: ProtectionMap, spec: MessageSpec, signals: dict, bad) -> Protection:
+    """SecOC as cantools lays it out: the payload bytes, then the freshness value, then the MAC to
+    the frame's end, both big-endian (MSB first)."""
+    if pm.counter or pm.crc:
+        raise bad("kind", "secoc carries a freshness value and a MAC, not counter / crc; give freshness and mac")
+    for key, name in (("freshness", pm.freshness), ("mac", pm.mac)):
+        if name not in signals:
+            what = "truncated freshness value" if key == "freshness" else "truncated MAC"
+            raise bad(key, f"secoc needs the DBC signal of the {what}; {name!r} is not in {spec.name}"
+                      f"{did_you_mean(name or '', signals)}")
+    fr, mac = signals[pm.freshness], signals[pm.mac]
+    if fr.byte_order != "big_endian" or mac.byte_order != "big_endian":
+        raise bad("freshness", f"{spec.name}: SecOC freshness and MAC are big-endian (Motorola) signals "
+                  "in cantools' layout")
+    pos = _msb_position(fr)
+    if pos % 8 or _msb_position(mac) != pos + fr.length or pos + fr.length + mac.length != 8 * spec.length:
+        raise bad("mac", f"{spec.name}: expected the payload bytes, then {pm.freshness}, then {pm.mac} up to the "
+                  f"frame's end (byte {spec.length}), as cantools' SecOC writes them")
+    data_id = pm.data_id if pm.data_id is not None else spec.e2e_data_id
+    if data_id is None or not 0 <= data_id <= 65535:
+        raise bad("data_id", f"secoc needs a data ID 0..65535 (here or as the DBC attribute E2EDataID), got {data_id}")
+    return Protection("secoc", data_id=data_id, frame_bytes=spec.length, freshness_signal=pm.freshness,
+                      mac_signal=pm.mac, secoc_layout=(pos // 8, fr.length, mac.length))
+
+
 def _protection(pm: ProtectionMap, spec: MessageSpec, signals: dict, bad) -> Protection:
+    if pm.kind == "secoc":
+        return _secoc_protection(pm, spec, signals, bad)
+    if pm.freshness or pm.mac:
+        raise bad("kind", "freshness / mac belong to kind secoc")
     if pm.kind == "none":
         if pm.counter or pm.crc:
             raise bad("kind", "counter/crc given but kind is none; use counter, e2e_profile2 or e2e_profile5")

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from ..canio.bus import BusConfig, describe_bus, open_bus
+from ..canio.secoc import key_from_environment
 from ..config.scenario import Scenario
 from ..interface import Interface
 from ..nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
@@ -90,7 +91,8 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
         xcp_bus = xcp_bus_for(bus_cfg, ns, xcp) if xcp is not None and xcp.enabled else None
         stack.callback(lambda: xcp_bus is not None and xcp_bus.shutdown())
         node = build_runtime(sc, controller, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog,
-                             recorder=recorder, clock=clock, xcp=xcp, xcp_bus=xcp_bus, cal_file=cal_file)
+                             recorder=recorder, clock=clock, xcp=xcp, xcp_bus=xcp_bus, cal_file=cal_file,
+                             secoc_key=key_from_environment())     # two processes: the key both were given
         server = node.live.server
         if server is not None:
             stack.callback(server.close)

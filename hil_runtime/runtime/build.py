@@ -54,7 +54,7 @@ def runtime_interface(iface: Interface | None, vehicle: VehicleParams, controlle
 def build_runtime(sc: Scenario, controller: str, *, bus=None, iface: Interface | None = None, lockstep=True,
                   buslog=None, recorder=None, vehicle: VehicleParams | None = None, track=None,
                   controller_overrides: dict | None = None, clock=None, xcp: XcpConfig | None = None,
-                  xcp_bus=None, cal_file=None, cal_schedule=None) -> RuntimeNode:
+                  xcp_bus=None, cal_file=None, cal_schedule=None, secoc_key: bytes | None = None) -> RuntimeNode:
     plant_vehicle = vehicle or scenario_vehicle(sc)
     vehicle = runtime_vehicle(sc, plant_vehicle)            # what the runtime believes (model_mismatch)
     iface = runtime_interface(iface, vehicle, controller)
@@ -102,7 +102,7 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, iface: Interface |
     cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep, required_inputs=NEEDED_INPUTS.get(controller, MONITORED),
                         e2e=scfg.e2e, e2e_messages=windows)
     node = RuntimeNode(iface, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,
-                       recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio, clock=clock)
+                       recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio, clock=clock, secoc_key=secoc_key)
     attach_calibration(node, getattr(ctrl, "inner", ctrl), backup, iface, xcp=xcp, xcp_bus=xcp_bus,
                        cal_file=cal_file, schedule=cal_schedule)
     return node

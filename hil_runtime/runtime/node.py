@@ -80,14 +80,15 @@ class TickCounters:
 class RuntimeNode:
     def __init__(self, iface: Interface, bus: can.BusABC | None, estimator: Estimator, controller: Controller,
                  gate: SafetyGate, friction: FrictionMap | None = None, config: RuntimeConfig | None = None,
-                 buslog: BusLog | None = None, recorder=None, gear_ratio: float = 1.0, clock=None):
+                 buslog: BusLog | None = None, recorder=None, gear_ratio: float = 1.0, clock=None,
+                 secoc_key: bytes | None = None):
         self.iface = iface
         self.protocol = protocol = iface.protocol
         self.bus = bus
-        self.codec = iface.codec()
+        self.codec = iface.codec(secoc_key)
         self.config = cfg = config or RuntimeConfig()
         self.monitor = ReceiveMonitor(protocol, iface.rx_rules("runtime"), timeout_factor=cfg.timeout_factor,
-                                      window=cfg.e2e, windows=cfg.e2e_messages)
+                                      window=cfg.e2e, windows=cfg.e2e_messages, secoc_key=secoc_key)
         self.inputs = Inputs(iface, self.monitor)
         # logical inputs -> the messages whose health counts (an unmapped input is simply absent)
         self._required = tuple(dict.fromkeys(iface.inputs[n].message for n in cfg.required_inputs
