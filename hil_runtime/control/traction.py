@@ -166,6 +166,7 @@ class TractionNMPC:
         if predict and self._delay_est is not None:
             nd = max(nd, self._delay_est.n + int(round(cfg.delay_margin_s / self.period_s)))
         self._nd = nd
+        self._n_on = -1                 # periods of the predictor switched on (delay estimate), -1: not set yet
         if nd > 0:
             pred = self._predictor_function(nd, switchable=self._delay_est is not None)
             self._UP = np.zeros((8 if self._delay_est is not None else 7, nd), order="F")
@@ -179,6 +180,7 @@ class TractionNMPC:
             self._pred = pred
             self._pred_t = (np.arange(nd) + 0.5) * self.period_s
         self._req_hist = np.zeros(max(nd, 1))
+        self.predictions = True         # fill ControlOutput.prediction (the recorder's horizon view)
         self.reset()
 
     def _predictor_function(self, nd: int, switchable: bool = False):
@@ -270,9 +272,11 @@ class TractionNMPC:
         dt = de.delay_s + self.cfg.delay_margin_s     # the margin as on the configured value (transport)
         if self._nd > 0:
             n_on = min(self._nd, int(round(dt / self.period_s)))
-            j = np.arange(self._nd) - (self._nd - n_on)         # index among the periods that run
-            self._UP[7] = j >= 0
-            self._pred_t = np.where(j >= 0, (j + 0.5) * self.period_s, 0.0)
+            if n_on != self._n_on:                     # the estimate moved: which periods run, and when
+                self._n_on = n_on
+                j = np.arange(self._nd) - (self._nd - n_on)     # index among the periods that run
+                self._UP[7] = j >= 0
+                self._pred_t = np.where(j >= 0, (j + 0.5) * self.period_s, 0.0)
         return dt
 
     def _predict_delay(self, x0, S_front, V, fzl, fzr, tau_d):
@@ -382,13 +386,15 @@ class TractionNMPC:
             tau_out = min(max(u0, 0.0), ub) if tau_d > 0 else tau_d
         self._remember(tau_out)
         X, u = sol.X, sol.input
-        sig = smoothed_slip(X[self._i_s], X[self._i_w], R, self.cfg.slip_smoothing_m2ps2)
-        if not self.cfg.preview:
-            Sfut = S + V * self.t_fut
-        pred = {"t_s": inp.t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
-                "sigma_ref": np.interp(mu, self._mu_grid, self.table.row_at(fzl)),
-                "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[self._i_tau].copy(),
-                "eps_FL": u("eps_FL").copy(), "eps_FR": u("eps_FR").copy()}
+        pred = {}
+        if self.predictions:
+            sig = smoothed_slip(X[self._i_s], X[self._i_w], R, self.cfg.slip_smoothing_m2ps2)
+            if not self.cfg.preview:
+                Sfut = S + V * self.t_fut
+            pred = {"t_s": inp.t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
+                    "sigma_ref": np.interp(mu, self._mu_grid, self.table.row_at(fzl)),
+                    "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[self._i_tau].copy(),
+                    "eps_FL": u("eps_FL").copy(), "eps_FR": u("eps_FR").copy()}
         info = dict(sol.last_info)
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
         info["dx_delay_m"] = V * dt_delay

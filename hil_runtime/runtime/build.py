@@ -103,6 +103,8 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, iface: Interface |
                         e2e=scfg.e2e, e2e_messages=windows)
     node = RuntimeNode(iface, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,
                        recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio, clock=clock, secoc_key=secoc_key)
+    if recorder is None and hasattr(getattr(ctrl, "inner", ctrl), "predictions"):
+        getattr(ctrl, "inner", ctrl).predictions = False      # only the recorder draws the horizon
     attach_calibration(node, getattr(ctrl, "inner", ctrl), backup, iface, xcp=xcp, xcp_bus=xcp_bus,
                        cal_file=cal_file, schedule=cal_schedule)
     return node
