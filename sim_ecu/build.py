@@ -1,7 +1,7 @@
 """Compose the simulated vehicle ECU from a scenario."""
 from __future__ import annotations
 
-from hil_runtime.config.loader import from_dict
+from hil_runtime.config.loader import ConfigError, from_dict
 from hil_runtime.interface import Interface, vehicle_interface
 from hil_runtime.config.scenario import Scenario
 from hil_runtime.preview.friction import FrictionMap
@@ -17,6 +17,11 @@ def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockste
               recorder=None, vehicle=None, track=None, secoc_key: bytes | None = None) -> SimEcu:
     vehicle = vehicle or scenario_vehicle(sc)
     iface = iface or vehicle_interface(None, None, vehicle)
+    v2x = iface.message_of("v2x_patch_id")
+    if sc.v2x_patches and secoc_key is None and v2x and iface.messages[v2x].protection.kind == "secoc":
+        from hil_runtime.canio.secoc import KEY_ENV, KEY_FILE_ENV
+        raise ConfigError(sc.source, "v2x_patches", f"{v2x} is SecOC-authenticated and no key is set: set ${KEY_ENV} "
+                          f"(32 hex digits) or ${KEY_FILE_ENV}, the same for hil sim and hil run")
     if sc.faults and bus is not None:
         from hil_runtime.faults.inject import FaultyBus, parse_faults, sim_side
         faults = sim_side(parse_faults(list(sc.faults), sc.source, iface=iface))

@@ -133,3 +133,13 @@ def test_forged_replayed_and_old_patches_are_rejected_and_the_run_equals_the_cle
     m = clean.summary["metrics"]
     assert m["t_torque_cut_s"] < m["t_low_mu_s"]                  # the authentic patch did its job
     assert run_key_beside(tmp_path / "clean" / "bus.log") == KEY   # the run's key, for `hil replay`
+
+
+def test_the_sim_refuses_to_start_v2x_patches_without_a_key(monkeypatch):
+    from hil_runtime.config.loader import ConfigError
+    from sim_ecu.build import build_sim
+    monkeypatch.delenv("HIL_V2X_KEY", raising=False)
+    monkeypatch.delenv("HIL_V2X_KEY_FILE", raising=False)
+    with pytest.raises(ConfigError, match=r"v2x_patches: V2X_FRICTION_PATCH is SecOC-authenticated and no key is set"):
+        build_sim(_v2x_scenario())
+    assert build_sim(_v2x_scenario(), secoc_key=KEY) is not None
