@@ -90,8 +90,7 @@ class Codec:
             if self.secoc_key is None:
                 raise EncodeError(f"{spec.name}: a SecOC message needs a key; set ${KEY_ENV} (32 hex digits) or "
                                   f"${KEY_FILE_ENV} for both nodes")
-            attach_properties(spec.message, prot.secoc_layout[0], prot.data_id,
-                              prot.secoc_layout[1], prot.secoc_layout[2])
+            attach_properties(spec.message, prot.data_id, prot.secoc_layout)
             sender = self._secoc[spec.name] = SecOCSender(spec.message, self.secoc_key)
         return sender
 

@@ -127,7 +127,7 @@ def _secoc_check(spec: MessageSpec, prot, key: bytes | None, h: MessageHealth):
             check.last = "secoc_no_key"
             return False
     else:
-        attach_properties(spec.message, *prot.secoc_layout[:1], prot.data_id, *prot.secoc_layout[1:])
+        attach_properties(spec.message, prot.data_id, prot.secoc_layout)
         receiver = SecOCReceiver(spec.message, key)
 
         def check(data) -> bool:

@@ -112,8 +112,10 @@ def _authenticated(message, authenticate):
     return seal
 
 
-def attach_properties(message, payload_bytes: int, data_id: int, freshness_tx_bits: int, mac_bits: int) -> None:
-    """Give a cantools message the SecOC properties cantools' functions read (a DBC has no SecOC section)."""
+def attach_properties(message, data_id: int, layout: tuple[int, int, int]) -> None:
+    """Give a cantools message the SecOC properties cantools' functions read (a DBC has no SecOC
+    section); ``layout``: (payload bytes, truncated freshness bits, truncated MAC bits)."""
+    payload_bytes, freshness_tx_bits, mac_bits = layout
     spec = message.autosar or AutosarMessageSpecifics()
     spec._secoc = AutosarSecOCProperties(auth_algorithm_name="AES-CMAC-128", freshness_algorithm_name="counter",
                                          payload_length=payload_bytes, data_id=data_id, auth_tx_bit_length=mac_bits,

@@ -254,7 +254,7 @@ class RTISolver:
         if self.qp_interface == "direct":
             self._stage = dict(zip(STAGE_OUTPUTS, self._outs))
             self._dw = np.zeros(self.nw)
-            self._direct = self._make_direct(d)
+            self._direct = self._make_direct()
         else:
             self.Hnz, self.g, self.Anz, self.lba, self.uba, self.lbw, self.ubw = self._outs
             self._lam_x, self._lam_a = np.zeros(self.nw), np.zeros(fun.size1_out("lba"))
@@ -340,19 +340,24 @@ class RTISolver:
             return "conic"
         return "direct"
 
-    def _make_direct(self, d):
-        """HPIPM bound to the stage buffers; states bounded at stages 1..N where the OCP's
-        default lbx/ubx is finite on either side."""
-        idxbx = [i for i in range(self.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]
-        hp = {**_QP_DEFAULTS["hpipm"]["hpipm"], **self.opts.qp_options.get("hpipm", {})}
-        mode = hp.pop("mode", "speed_abs")
-        qp = hpipm_direct.HpipmOcpQp(self.N, self.nx, self.nu, self.nh, idxbx, mode=mode, options=hp,
-                                     compiler=self.opts.compiler, directory=self.opts.cache_dir,
-                                     condensing=self.condensing, cond_stages=self.opts.qp_cond_stages,
-                                     eliminate_x0=self.opts.qp_eliminate_x0)
+    def _make_direct(self):
+        """HPIPM bound to the stage buffers, with the configured condensing."""
+        qp = self._new_direct_qp(self.condensing, self.opts.qp_cond_stages, self.opts.qp_eliminate_x0)
         st = self._stage
         qp.bind(*[st[k] for k in STAGE_OUTPUTS], self._dw)
         return qp
+
+    def _new_direct_qp(self, condensing: str, cond_stages: int, eliminate_x0: bool, options: dict | None = None):
+        """An unbound HpipmOcpQp of this OCP; states bounded at stages 1..N where the OCP's default
+        lbx/ubx is finite on either side; ``options`` replace the solver's HPIPM options."""
+        d = self.ocp.defaults()
+        idxbx = [i for i in range(self.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]
+        hp = {**_QP_DEFAULTS["hpipm"]["hpipm"], **self.opts.qp_options.get("hpipm", {})} if options is None \
+            else dict(options)
+        mode = hp.pop("mode", "speed_abs")
+        return hpipm_direct.HpipmOcpQp(self.N, self.nx, self.nu, self.nh, idxbx, mode=mode, options=hp,
+                                       compiler=self.opts.compiler, directory=self.opts.cache_dir,
+                                       condensing=condensing, cond_stages=cond_stages, eliminate_x0=eliminate_x0)
 
     def direct_qp(self, condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True,
                   options: dict | None = None):
@@ -362,14 +367,7 @@ class RTISolver:
         into the dict's arrays to solve those); ``options`` replace the solver's HPIPM options."""
         if self.qp_interface != "direct":
             raise ValueError("direct_qp: the solver uses casadi's conic interface, it has no stage blocks")
-        d = self.ocp.defaults()
-        idxbx = [i for i in range(self.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]
-        hp = {**_QP_DEFAULTS["hpipm"]["hpipm"], **self.opts.qp_options.get("hpipm", {})} if options is None \
-            else dict(options)
-        mode = hp.pop("mode", "speed_abs")
-        qp = hpipm_direct.HpipmOcpQp(self.N, self.nx, self.nu, self.nh, idxbx, mode=mode, options=hp,
-                                     compiler=self.opts.compiler, directory=self.opts.cache_dir,
-                                     condensing=condensing, cond_stages=cond_stages, eliminate_x0=eliminate_x0)
+        qp = self._new_direct_qp(condensing, cond_stages, eliminate_x0, options)
         blocks = self.stage_blocks(copy=True)
         dw = np.zeros(self.nw)
         qp.bind(*[blocks[k] for k in STAGE_OUTPUTS], dw)
