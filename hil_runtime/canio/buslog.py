@@ -87,7 +87,8 @@ class BusLog:
             return
         m = can.Message(timestamp=t_s, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                         is_error_frame=msg.is_error_frame, is_remote_frame=msg.is_remote_frame,
-                        dlc=msg.dlc, data=bytearray(msg.data), is_rx=rx, channel=self.channel)
+                        dlc=msg.dlc, data=bytearray(msg.data), is_rx=rx, channel=self.channel,
+                        is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch)   # CAN FD (the V2X patch) stays FD
         self._writer.on_message_received(m)
         self.frames += 1
 
