@@ -46,6 +46,10 @@ def _scenario(args):
                              f"(scenario {sc.name} runs {sc.duration_s:g} s without it)")
         overrides["duration_s"] = duration
         flags["duration_s"] = f"--duration-s {duration:g}"
+    if getattr(args, "perfect_sensors", False):
+        overrides["perfect_sensors"] = True
+    if getattr(args, "a_priori_map", False):
+        overrides["friction"] = replace(sc.friction, known_to_runtime=True)
     if run is not None and (run.safety or run.faults):    # a run file adds its own safety keys and faults
         from .faults.inject import parse_faults
         parse_faults(list(run.faults), str(args.run_file))   # errors name the run file
@@ -119,6 +123,10 @@ def _add_scenario_args(p, default_controller=None):
                         "(traction scenarios), dt_nmpc (braking scenarios)")
     p.add_argument("--delay-ms", type=float, default=None, help="powertrain pure delay [ms] (overrides the scenario)")
     p.add_argument("--duration-s", type=float, default=None, help="simulated duration [s]")
+    p.add_argument("--perfect-sensors", action="store_true",
+                   help="no sensor errors beyond the scenario's own sensors: entries (docs/sensors.md)")
+    p.add_argument("--a-priori-map", action="store_true",
+                   help="program the road's friction map into the runtime (default: only V2X patches from the bus)")
     p.add_argument("--out", help="run folder (default: runs/<timestamp>_<scenario>)")
     p.add_argument("--bus-log", default="bus.log",
                    help="bus log file name in the run folder; the suffix picks the python-can format "

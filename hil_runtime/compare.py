@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Optional
 
 from .config.loader import from_dict, load_yaml
+from .config.scenario import CONDITIONS, with_conditions
 from .paths import resolve_config
 
 
@@ -37,8 +38,11 @@ class CompareSet:
     quick: Optional[RunSet] = None            # the CI-sized subset
     duration_s: Optional[float] = None        # [s] per run; None: the scenario's
     fig3_delay_ms: float = 100.0
+    conditions: str = "realistic"             # "paper": perfect sensors, map a priori (config.scenario.with_conditions)
 
     def validate(self):
+        if self.conditions not in CONDITIONS:
+            return ("conditions", f"expected one of {', '.join(CONDITIONS)}, got {self.conditions!r}")
         for key, rs in (("full", self.full), ("quick", self.quick)):
             if rs is not None and any(not 0 <= d <= 300 for d in rs.delays_ms):
                 return (f"{key}.delays_ms", "expected 0 to 300 ms")
@@ -56,7 +60,7 @@ def run_one(cs: CompareSet, controller: str, delay_ms: float, hz: Horizon, out: 
     kw = {"powertrain_delay_s": delay_ms / 1000.0}
     if cs.duration_s:
         kw["duration_s"] = cs.duration_s
-    sc = load_scenario(cs.scenario, **kw)
+    sc = with_conditions(load_scenario(cs.scenario, **kw), cs.conditions)
     ov = None
     if controller != "passive":
         from .control.traction import horizon_overrides, load_traction_config
@@ -153,6 +157,11 @@ class BrakingRun:
     scenario: str
     controller: str = "dt_nmpc"
     alpha_R_max_deg: Optional[float] = None      # dt_nmpc only; None: the config's / scenario's
+    conditions: str = "realistic"                # "paper": perfect sensors, map a priori (with_conditions)
+
+    def validate(self):
+        if self.conditions not in CONDITIONS:
+            return ("conditions", f"expected one of {', '.join(CONDITIONS)}, got {self.conditions!r}")
 
 
 @dataclass(frozen=True)
@@ -170,7 +179,8 @@ class BrakingSet:
             return ("runs", "expected at least one run")
 
 
-BRAKING_COLUMNS = (("controller", "controller", "10s"), ("alpha_R_max_deg", "aRmax_deg", "9.1f"),
+BRAKING_COLUMNS = (("controller", "controller", "10s"), ("conditions", "sensors", "9s"),
+                   ("alpha_R_max_deg", "aRmax_deg", "9.1f"),
                    ("entry_speed_kph", "entry_kph", "9.1f"), ("max_abs_beta_deg", "|beta|_deg", "10.2f"),
                    ("max_abs_alpha_R_deg", "|aR|_deg", "8.2f"), ("cones_hit", "cones", "5d"),
                    ("left_lane", "left_lane", "9s"), ("max_lateral_deviation_m", "max_dev_m", "9.2f"),
@@ -181,8 +191,9 @@ BRAKING_COLUMNS = (("controller", "controller", "10s"), ("alpha_R_max_deg", "aRm
 
 def braking_row(run: BrakingRun, metrics: dict, alpha_deg: float) -> dict:
     row = {"scenario": run.scenario, "controller": run.controller,
+           "conditions": "perfect" if run.conditions == "paper" else "realistic",
            "alpha_R_max_deg": alpha_deg if run.controller != "passive" else float("nan")}
-    for key, _, _ in BRAKING_COLUMNS[2:]:
+    for key, _, _ in BRAKING_COLUMNS[3:]:
         row[key] = metrics.get(key, float("nan"))
     row["left_lane"] = "yes" if row["left_lane"] else "no"
     row["course_start_s_m"], row["course_end_s_m"] = metrics["course_start_s_m"], metrics["course_end_s_m"]
@@ -234,7 +245,7 @@ def run_braking_compare(set_file, out: Path) -> list[dict]:
     print(f"hil compare: {bs.name}, {len(bs.runs)} runs into {out}", flush=True)
     rows, runs = [], {}
     for i, run in enumerate(bs.runs, 1):
-        sc = load_scenario(run.scenario)
+        sc = with_conditions(load_scenario(run.scenario), run.conditions)
         ov = None
         alpha = float("nan")
         if run.controller != "passive":
@@ -242,7 +253,8 @@ def run_braking_compare(set_file, out: Path) -> list[dict]:
             if run.alpha_R_max_deg is not None:
                 ov["alpha_R_max_deg"] = run.alpha_R_max_deg
             alpha = load_braking_config(resolve_config("dt_nmpc", "controllers"), **ov).alpha_R_max_deg
-        tag = f"{run.scenario}_{run.controller}" + (f"_a{alpha:g}" if ov is not None else "")
+        tag = f"{run.scenario}_{run.controller}" + (f"_a{alpha:g}" if ov is not None else "") + \
+            ("_perfect" if run.conditions == "paper" else "")
         r = run_lockstep(sc, run.controller, out / tag, controller_overrides=ov)
         m = r.summary["metrics"]
         row = braking_row(run, m, alpha)

@@ -1,6 +1,8 @@
 """Compose the simulated vehicle ECU from a scenario."""
 from __future__ import annotations
 
+import logging
+
 from hil_runtime.config.loader import ConfigError, from_dict
 from hil_runtime.interface import Interface, vehicle_interface
 from hil_runtime.config.scenario import Scenario
@@ -10,7 +12,10 @@ from hil_runtime.scenario_parts import powertrain_delay_s, scenario_track, scena
 from .driver import Driver, DriverConfig
 from .node import SimEcu, WheelFriction, constant_mu
 from .plant.vehicle_plant import VehiclePlant
-from .sensors import SensorConfig, Sensors
+from .sensors import SensorConfig, Sensors, sensor_settings
+from .v2x_gateway import V2XGateway, V2XGatewayConfig
+
+log = logging.getLogger("sim_ecu")
 
 
 def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockstep=True, buslog=None,
@@ -18,10 +23,16 @@ def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockste
     vehicle = vehicle or scenario_vehicle(sc)
     iface = iface or vehicle_interface(None, None, vehicle)
     v2x = iface.message_of("v2x_patch_id")
-    if sc.v2x_patches and secoc_key is None and v2x and iface.messages[v2x].protection.kind == "secoc":
+    gateway = v2x_gateway(sc)
+    if secoc_key is None and v2x and iface.messages[v2x].protection.kind == "secoc" and (sc.v2x_patches or gateway):
         from hil_runtime.canio.secoc import KEY_ENV, KEY_FILE_ENV
-        raise ConfigError(sc.source, "v2x_patches", f"{v2x} is SecOC-authenticated and no key is set: set ${KEY_ENV} "
-                          f"(32 hex digits) or ${KEY_FILE_ENV}, the same for hil sim and hil run")
+        if not sc.v2x_patches:
+            log.warning("%s is SecOC-authenticated and no key is set ($%s or $%s, the same for hil sim and hil run): "
+                        "the V2X gateway is off, the runtime gets no friction map", v2x, KEY_ENV, KEY_FILE_ENV)
+            gateway = None
+        else:
+            raise ConfigError(sc.source, "v2x_patches", f"{v2x} is SecOC-authenticated and no key is set: "
+                              f"set ${KEY_ENV} (32 hex digits) or ${KEY_FILE_ENV}, the same for hil sim and hil run")
     if sc.faults and bus is not None:
         from hil_runtime.faults.inject import FaultyBus, parse_faults, sim_side
         faults = sim_side(parse_faults(list(sc.faults), sc.source, iface=iface))
@@ -31,19 +42,27 @@ def build_sim(sc: Scenario, *, bus=None, iface: Interface | None = None, lockste
     path = track.path
     driver_cfg = DriverConfig.from_vehicle(vehicle)
     driver_cfg = from_dict(DriverConfig, {**_config_dict(driver_cfg), **sc.driver}, source=sc.source, path="driver")
-    sensors = Sensors(sensor_config(sc), gps_origin_deg=sc.gps_origin_deg)
+    sensors = Sensors(sensor_config(sc), gps_origin_deg=sc.gps_origin_deg, tick_s=sc.tick_s)
     x0, y0, yaw0 = path.pose_at(sc.start_s_m)
     segments = list(sc.friction.segments)
     friction = WheelFriction(FrictionMap(segments), path, constant_mu=constant_mu(segments))
     plant = VehiclePlant(vehicle, speed0_mps=sc.initial_speed_mps, x0_m=float(x0), y0_m=float(y0),
                          yaw0_rad=float(yaw0), friction=friction, pure_delay_s=powertrain_delay_s(sc, vehicle))
     return SimEcu(iface, bus, sc, vehicle, track, Driver(driver_cfg, path), plant, sensors, secoc_key=secoc_key,
+                  gateway=gateway,
                   lockstep=lockstep, buslog=buslog, recorder=recorder)
 
 
 def sensor_config(sc: Scenario) -> SensorConfig:
-    """The scenario's ``sensors:`` section over the SensorConfig defaults (validated, errors name the file)."""
-    return from_dict(SensorConfig, sc.sensors, source=sc.source, path="sensors")
+    """The scenario's ``sensors:`` section over the realistic sensors (``perfect_sensors``: over none),
+    validated; errors name the file and key."""
+    return from_dict(SensorConfig, sensor_settings(sc.sensors, sc.perfect_sensors), source=sc.source, path="sensors")
+
+
+def v2x_gateway(sc: Scenario) -> V2XGateway | None:
+    """The V2X gateway of the scenario's ``v2x:`` section (None when ``enabled: false``), validated."""
+    cfg = from_dict(V2XGatewayConfig, sc.v2x, source=sc.source, path="v2x")
+    return V2XGateway(cfg, list(sc.friction.segments), sc.tick_s) if cfg.enabled else None
 
 
 def _config_dict(cfg) -> dict:

@@ -11,7 +11,9 @@ Each base tick k (t_k = k * tick):
    demand instead (as a vehicle gateway would), says so and counts it;
 5. the plant integrates to t_{k+1}. In real time a tick the scheduler skipped (overrun) is still
    integrated, with the requests held, before the next one: simulated time equals wall time.
-It also plays the V2X gateway: the scenario's friction patches go out at their times.
+It also plays the V2X gateway (``v2x_gateway``: the road's map as patches, with rate, latency,
+loss and map errors) and sends the scenario's scripted patches at their times. Sensor frames
+of a group with a dropout this tick are not sent (``sensors``).
 A send that fails (interface down) is counted and not logged as sent; the node keeps ticking.
 """
 from __future__ import annotations
@@ -35,7 +37,7 @@ from hil_runtime.preview.friction import FrictionMap
 
 from .driver import Driver, DriverObservation
 from .plant.vehicle_plant import VehiclePlant
-from .sensors import SENSOR_INPUTS, Sensors
+from .sensors import GROUP_OF, SENSOR_INPUTS, Sensors
 
 log = logging.getLogger("sim_ecu")
 V2X_INPUTS = ("v2x_patch_id", "v2x_start", "v2x_length", "v2x_mu")
@@ -50,6 +52,7 @@ class SimCounters:
     frames_tx: int = 0
     tx_errors: int = 0
     missed_ticks: int = 0                              # real time: ticks integrated without running
+    dropouts: int = 0                                  # sensor frames not sent (sensor dropouts)
     lost_acks: list = field(default_factory=list)      # tick indices without an acknowledgement
     late_acks: list = field(default_factory=list)      # (expected tick, received tick)
     fallback_entries: dict = field(default_factory=lambda: {"torque": 0, "brake": 0})
@@ -92,7 +95,7 @@ class WheelFriction:
 class SimEcu:
     def __init__(self, iface: Interface, bus: can.BusABC | None, scenario: Scenario, vehicle: VehicleParams,
                  track, driver: Driver, plant: VehiclePlant, sensors: Sensors, *, lockstep: bool = True,
-                 buslog: BusLog | None = None, recorder=None, secoc_key: bytes | None = None):
+                 buslog: BusLog | None = None, recorder=None, secoc_key: bytes | None = None, gateway=None):
         self.iface = iface
         self.protocol = iface.protocol
         self.bus = bus
@@ -103,6 +106,7 @@ class SimEcu:
         self.driver = driver
         self.plant = plant
         self.sensors = sensors
+        self.gateway = gateway                  # sim_ecu.v2x_gateway.V2XGateway or None
         self.lockstep = lockstep
         self.buslog = buslog
         self.recorder = recorder
@@ -114,8 +118,9 @@ class SimEcu:
             raise ValueError(f"{iface.source}: no lockstep: section (tick and ack messages); "
                              "lockstep runs need one, real-time runs do not")
         inputs = [m for m in iface.messages.values() if m.role == "input"]
-        # cyclic input frames: (name, period in ticks, the logical inputs they carry)
+        # cyclic input frames: (name, period in ticks, sensor group or None, the logical inputs they carry)
         self._cyclic = [(m.name, max(1, round(m.cycle_s / self.tick_s)),
+                         next((GROUP_OF[b.logical] for b in m.bindings if b.logical in GROUP_OF), None),
                          tuple((b.logical, self._input_reader(b.logical)) for b in m.bindings))
                         for m in inputs if m.cycle_s]
         self._v2x = next((m.name for m in inputs if not m.cycle_s and any(b.logical in V2X_INPUTS
@@ -147,10 +152,18 @@ class SimEcu:
         truth = self.plant.truth
         obs = DriverObservation(truth.x_m, truth.y_m, truth.yaw_rad, truth.speed_mps, truth.yaw_rate_rad_s)
         self._cmd = cmd = self.driver.step(t, self.tick_s, obs)
-        for name, period, logicals in self._cyclic:
+        sensors = self.sensors
+        sensors.observe(truth)
+        for name, period, group, logicals in self._cyclic:
             if k % period == 0:
+                if group is not None and sensors.dropped(group):
+                    self.counters.dropouts += 1
+                    continue
                 values = {n: read(truth, cmd) for n, read in logicals}
                 self.send(name, self.iface.encode_values(name, values, saturate=True), t)
+        if self.gateway is not None and self._v2x is not None:
+            for values in self.gateway.due(k, cmd.s_m):
+                self.send(self._v2x, self.iface.encode_values(self._v2x, values, saturate=True), t)
         while self._patches and self._patches[0].t_s <= t + 1e-9:
             p = self._patches.pop(0)
             if self._v2x is not None:
@@ -321,6 +334,7 @@ class SimEcu:
         return {"ticks": c.ticks, "frames_tx": c.frames_tx, "tx_errors": c.tx_errors, "missed_ticks": c.missed_ticks,
                 "bus_failures": getattr(self.bus, "failures", 0), "lost_acks": list(c.lost_acks),
                 "late_acks": list(c.late_acks), "fallback_entries": dict(c.fallback_entries),
-                "fallback_ticks": dict(c.fallback_ticks), "rx": self.monitor.totals(),
+                "fallback_ticks": dict(c.fallback_ticks), "rx": self.monitor.totals(), "sensor_dropouts": c.dropouts,
+                "v2x_gateway": self.gateway.summary() if self.gateway is not None else None,
                 "faults": self.bus.summary() if hasattr(self.bus, "keep_received") else {}}
 

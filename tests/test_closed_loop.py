@@ -60,8 +60,9 @@ def test_bus_log_is_read_by_python_can_and_cantools(passive_run):
 
 def test_two_lockstep_runs_are_bit_identical(tmp_path):
     sc = load_scenario("mu_step", duration_s=1.5)
-    a = run_lockstep(sc, "passive", tmp_path / "a")
-    b = run_lockstep(sc, "passive", tmp_path / "b")
+    key = bytes(range(16))          # each run's throw-away SecOC key would change the V2X frames' MACs
+    a = run_lockstep(sc, "passive", tmp_path / "a", secoc_key=key)
+    b = run_lockstep(sc, "passive", tmp_path / "b", secoc_key=key)
     assert (tmp_path / "a" / "bus.log").read_bytes() == (tmp_path / "b" / "bus.log").read_bytes()
     for tr_a, tr_b in ((a.runtime, b.runtime), (a.truth, b.truth)):
         assert tr_a.keys() == tr_b.keys()

@@ -62,11 +62,13 @@ def test_config_is_checked(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("plant_delay_s", [0.05, 0.15])
 def test_pre_nmpc_told_100ms_keeps_slip_low_with_the_estimate(plant_delay_s, tmp_path):
-    """Controller configured for 100 ms, plant at 50 / 150 ms: with the estimate the peak slip after the
-    mu drop stays < 0.05 (without it 0.143 at 150 ms), and the estimate converges within 1 s."""
+    """Controller configured for 100 ms, plant at 50 / 150 ms, the defaults (map over V2X, realistic sensors):
+    with the estimate the peak slip after the mu drop stays < 0.05, and the estimate converges within 1 s.
+    Without it (and without the localisation margin, which also covers a late preview) > 0.1 at 150 ms."""
     sc = load_scenario("mu_step", powertrain_delay_s=plant_delay_s, controller_delay_s=0.1)
-    res = {on: run_lockstep(sc, "pre_nmpc", tmp_path / f"est{on}", controller_overrides={"delay_estimate": on})
-           for on in (False, True)}
+    off = {"delay_estimate": False, "localisation_margin_m": 0.0}
+    res = {on: run_lockstep(sc, "pre_nmpc", tmp_path / f"est{on}",
+                            controller_overrides={"delay_estimate": True} if on else off) for on in (False, True)}
     peak = {on: r.summary["metrics"]["peak_front_slip_after_drop"] for on, r in res.items()}
     rt = res[True].runtime
     assert peak[True] < 0.05

@@ -21,8 +21,10 @@ from hil_runtime.session import run_lockstep
 def runs(tmp_path_factory):
     """Two identical passive runs, one logging the bus as .log, one as .mf4."""
     root = tmp_path_factory.mktemp("runs")
-    a = run_lockstep(load_scenario("mu_step", duration_s=0.5), "passive", root / "run_log")
-    b = run_lockstep(load_scenario("mu_step", duration_s=0.5), "passive", root / "run_mf4", bus_log_name="bus.mf4")
+    key = bytes(range(16))          # the same SecOC key: the same V2X frames
+    a = run_lockstep(load_scenario("mu_step", duration_s=0.5), "passive", root / "run_log", secoc_key=key)
+    b = run_lockstep(load_scenario("mu_step", duration_s=0.5), "passive", root / "run_mf4", bus_log_name="bus.mf4",
+                     secoc_key=key)
     return a, b
 
 

@@ -22,7 +22,7 @@ MAPS = (None, "example_vehicle")
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("maps")
-    plan = [(load_scenario(sc), ctrl, out / f"{sc}_{m or 'default'}", {"interface": m})
+    plan = [(load_scenario(sc, perfect_sensors=True), ctrl, out / f"{sc}_{m or 'default'}", {"interface": m})
             for sc, ctrl in (("mu_step", "pre_nmpc"), ("u_turn", "dt_nmpc")) for m in MAPS]
     done = run_lockstep_many(plan, jobs=2)
     return {(p[0].name, p[3]["interface"]): r for p, (r, _) in zip(plan, done)}

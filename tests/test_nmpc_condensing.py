@@ -11,7 +11,7 @@ import pytest
 
 from hil_runtime.benchmarks import braking_nmpc, traction_nmpc
 from hil_runtime.codegen import compiler_available
-from hil_runtime.config.scenario import load_scenario
+from hil_runtime.config.scenario import load_scenario, with_conditions
 from hil_runtime.nmpc import hpipm_direct
 from hil_runtime.session import run_lockstep
 
@@ -90,7 +90,7 @@ def test_closed_loops_keep_the_readme_numbers_with_partial_condensing(tmp_path):
     for ctrl, sc, metric in (("pre_nmpc", "mu_step", "peak_front_slip_after_drop"),
                              ("dt_nmpc", "u_turn", "entry_speed_kph")):
         for cond in ("auto", "none"):
-            r = run_lockstep(load_scenario(sc), ctrl, tmp_path / f"{ctrl}_{cond}",
+            r = run_lockstep(with_conditions(load_scenario(sc), "paper"), ctrl, tmp_path / f"{ctrl}_{cond}",
                              controller_overrides={"qp_condensing": cond})
             res[ctrl, cond] = r.summary["metrics"][metric]
     assert res["pre_nmpc", "auto"] == pytest.approx(0.025, abs=0.002)

@@ -1,10 +1,14 @@
 """hil replay: a recorded demo bus log through the runtime reproduces every request bit for bit, from
 .log, .blf and .asc copies and without the lockstep ticks; a changed controller setting is caught with
 the first difference named; `hil replay --check` gates on it with its exit code."""
+import shutil
+from pathlib import Path
+
 import can
 import numpy as np
 import pytest
 
+from hil_runtime.canio.secoc import RUN_KEY_FILE
 from hil_runtime.cli import main
 from hil_runtime.interface import load_interface
 from hil_runtime.replay import replay, runtime_frame_ids
@@ -20,11 +24,15 @@ def demo_run(tmp_path_factory, scenario):
 
 
 def _copy(src, dst, keep=lambda m: True):
+    """A copy of a bus log (another format by the suffix), with the run's SecOC key beside it."""
     writer = can.Logger(str(dst))
     for m in can.LogReader(str(src)):
         if keep(m):
             writer.on_message_received(m)
     writer.stop()
+    key = Path(src).parent / RUN_KEY_FILE
+    if key.exists() and Path(dst).parent != Path(src).parent:
+        shutil.copy(key, Path(dst).parent / RUN_KEY_FILE)
     return dst
 
 

@@ -134,8 +134,10 @@ def test_braking_backup_tracks_v_max_of_the_curve_ahead():
 
 
 def run_with_faults(buses, lockstep_run, protocol, drop_ticks, corrupt_ticks, controller="pre_nmpc", duration_s=3.0):
-    """Lockstep run; frames of the wheel-speed and optical messages are dropped or corrupted on the way."""
-    sc = load_scenario("mu_step", duration_s=duration_s)
+    """Lockstep run; frames of the wheel-speed and optical messages are dropped or corrupted on the way
+    (perfect sensors: the sensors' own dropouts would blur the injected ones; the map over V2X)."""
+    sc = load_scenario("mu_step", duration_s=duration_s, perfect_sensors=True)
+    key = bytes(range(16))
     victims = {protocol["WHEEL_SPEEDS_FRONT"].frame_id, protocol["OPTICAL_SENSOR"].frame_id}
 
     def tamper(k, frames):
@@ -150,8 +152,8 @@ def run_with_faults(buses, lockstep_run, protocol, drop_ticks, corrupt_ticks, co
             out.append(m)
         return out
 
-    rt = build_runtime(sc, controller, bus=buses.runtime)
-    sim = build_sim(sc, bus=buses.sim)
+    rt = build_runtime(sc, controller, bus=buses.runtime, secoc_key=key)
+    sim = build_sim(sc, bus=buses.sim, secoc_key=key)
     lockstep_run(sim, rt, buses.runtime, range(int(sc.duration_s / sc.tick_s)), frames=tamper)
     return rt, sim
 

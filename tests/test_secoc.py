@@ -91,10 +91,9 @@ def _v2x_scenario():
     (far ahead, harmless) at 0.5 s."""
     base = load_scenario("mu_step", duration_s=1.5, powertrain_delay_s=0.1)
     fr = FrictionConfig(segments=[(0.0, 1.0), (6.0, 0.3)], known_to_runtime=True, runtime_segments=[(0.0, 1.0)])
-    return replace(base, friction=fr, v2x_patches=[V2XPatchEvent(t_s=0.3, patch_id=1, start_m=6.0, length_m=50.0,
-                                                                 mu=0.3),
-                                                   V2XPatchEvent(t_s=0.5, patch_id=2, start_m=200.0, length_m=10.0,
-                                                                 mu=0.9)])
+    return replace(base, friction=fr, v2x={"enabled": False}, safety={"v2x_patch_expiry_s": 0.0},   # sent once
+                   v2x_patches=[V2XPatchEvent(t_s=0.3, patch_id=1, start_m=6.0, length_m=50.0, mu=0.3),
+                                V2XPatchEvent(t_s=0.5, patch_id=2, start_m=200.0, length_m=10.0, mu=0.9)])
 
 
 @pytest.mark.slow

@@ -47,7 +47,7 @@ def test_constant_speed_preview_degrades_with_delay(tmp_path):
     """The paper's constant-speed S_fut (10) under full-throttle acceleration: the cut comes late at
     200 ms, by more than the 0.02 the delay sweep allows (the default constant-acceleration form
     stays within it, test above)."""
-    ov = {"preview_kinematics": "constant_speed"}
+    ov = {"preview_kinematics": "constant_speed", "localisation_margin_m": 0.0}   # the margin would hide it
     slow = [_run(tmp_path, "pre_nmpc", d, ov).summary["metrics"]["peak_front_slip_after_drop"] for d in (0.0, 0.2)]
     assert slow[1] > slow[0] + 0.02
 
@@ -58,6 +58,8 @@ def test_v2x_patch_moves_the_torque_cut(tmp_path):
     base = load_scenario("mu_step", duration_s=2.0, powertrain_delay_s=0.1)
     fr = FrictionConfig(segments=[(0.0, 1.0), (6.0, 0.3)], known_to_runtime=True,
                         runtime_segments=[(0.0, 1.0)])
+    base = replace(base, v2x={"enabled": False},       # only the scripted patch tells the runtime, sent once:
+                   safety={"v2x_patch_expiry_s": 0.0})  # it never expires
     patch = V2XPatchEvent(t_s=0.3, patch_id=1, start_m=6.0, length_m=50.0, mu=0.3)
     r_no = run_lockstep(replace(base, friction=fr), "pre_nmpc", tmp_path / "nopatch")
     r_p = run_lockstep(replace(base, friction=fr, v2x_patches=[patch]), "pre_nmpc", tmp_path / "patch")

@@ -23,8 +23,11 @@ TAU_DRIVER = 150.0   # Nm: well inside mu = 1 grip, far above mu = 0.3 grip at 3
 
 
 def make(name, **kw):
+    """The controller on a map with a drop at S = 10 m; the paper's preview (no localisation margin) unless
+    ``localisation_margin_m`` is given."""
     cfg = load_traction_config(ROOT / f"configs/controllers/{name}.yaml")
     kw.setdefault("codegen", False)
+    kw.setdefault("localisation_margin_m", 0.0)
     return TractionNMPC(cfg, VEH, FrictionMap([(0.0, 1.0), (10.0, 0.3)]), 0.01,
                         delay_compensation_s=0.1, **kw)
 
@@ -75,6 +78,16 @@ def test_preview_reduces_torque_before_the_drop_reactive_does_not():
     assert 8.6 < first < 10.0
     assert np.all(rea[rea[:, 0] < 10.0, 1] > 0.97 * TAU_DRIVER)  # reactive: nothing before S = 10
     assert rea[rea[:, 0] >= 10.0, 1].min() < 0.9 * TAU_DRIVER    # ... then it reacts
+
+
+def test_the_localisation_margin_shows_the_drop_that_much_earlier():
+    drv = DriverDemand(motor_torque_Nm=TAU_DRIVER, valid=True)
+    for margin in (0.0, 2.0):
+        ctrl = make("pre_nmpc", localisation_margin_m=margin)
+        p = ctrl.step(ControlInput(t_s=1.0, estimate=estimate(1.0, 9.5 - margin), driver=drv)).prediction
+        assert p["mu_preview"][0] == 1.0 and p["mu_preview"][-1] == 0.3       # the same preview, 2 m earlier
+        assert np.flatnonzero(p["mu_preview"] < 1.0)[0] == \
+            np.flatnonzero(p["S_m"] + margin >= 10.0)[0]
 
 
 def test_prediction_arrays_and_output_limits():

@@ -14,6 +14,7 @@ from hil_runtime.session import run_lockstep
 
 pytestmark = pytest.mark.netns
 BUS = "-i udp_multicast -c 239.74.163.2"
+KEY = "00112233445566778899aabbccddeeff"      # the V2X SecOC key of both processes (so the map gets through)
 OVERRUN_BIT = 1 << FAULTS.index("overrun")
 
 
@@ -25,17 +26,19 @@ def _need_netns():
 
 
 def hil(args: str) -> str:
-    return f"{sys.executable} -m hil_runtime.cli {args}"
+    return f"HIL_V2X_KEY={KEY} {sys.executable} -m hil_runtime.cli {args}"
 
 
 @pytest.mark.slow
 def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
-    script = (f"{hil(f'run mu_step --controller passive {BUS} --duration-s 2 --out {tmp_path}/rt')} "
+    script = (
+              f"{hil(f'run mu_step --controller passive {BUS} --duration-s 2 --out {tmp_path}/rt')} "
               f"> {tmp_path}/rt.txt 2>&1 & "
               f"{hil(f'sim mu_step {BUS} --duration-s 2 --out {tmp_path}/sim')} > {tmp_path}/sim.txt 2>&1; wait")
     r = run_in_netns(script, timeout_s=300)
     assert r.returncode == 0, (tmp_path / "rt.txt").read_text() + (tmp_path / "sim.txt").read_text()
-    one = run_lockstep(load_scenario("mu_step", duration_s=2.0), "passive", tmp_path / "one")
+    one = run_lockstep(load_scenario("mu_step", duration_s=2.0), "passive", tmp_path / "one",
+                       secoc_key=bytes.fromhex(KEY))
     assert (tmp_path / "one" / "bus.log").read_bytes() == (tmp_path / "rt" / "bus.log").read_bytes()
     for mine, other in ((one.runtime, load_trace(tmp_path / "rt" / "runtime_trace.npz")),
                         (one.truth, load_trace(tmp_path / "sim" / "truth_trace.npz"))):

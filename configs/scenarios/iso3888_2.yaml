@@ -14,7 +14,6 @@ initial_speed_mps: 23.6      # 85 km/h at X = -80 m (s = 0)
 start_s_m: 0.0               # [m]
 friction:
   segments: [[0.0, 1.0]]     # dry tarmac
-  known_to_runtime: true
 controller: dt_nmpc          # or passive
 controller_overrides:        # keys of configs/controllers/dt_nmpc.yaml
   alpha_R_max_deg: 6.0       # [deg] the paper's study: 3, 6, 9

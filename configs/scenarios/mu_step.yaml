@@ -12,7 +12,7 @@ initial_speed_mps: 1.39      # 5 km/h
 start_s_m: 0.0               # CoG on the path at t = 0 [m]
 friction:
   segments: [[0.0, 1.0], [3.5, 0.3]]    # [start_m, mu]: dry tarmac, then soapy boards
-  known_to_runtime: true                # the runtime's static V2X map equals the road
+  # the runtime learns the map only from the V2X gateway's patches (v2x: defaults, sim_ecu/v2x_gateway.py)
 powertrain_delay_s: 0.1      # pure delay of the powertrain [s] (real EVs exceed 100 ms)
 controller: pre_nmpc
 driver:

@@ -13,7 +13,6 @@ initial_speed_mps: 5.56      # 20 km/h at s = 0
 start_s_m: 0.0               # [m]
 friction:
   segments: [[0.0, 1.0]]     # dry tarmac (the runtime's map equals the road)
-  known_to_runtime: true
 controller: dt_nmpc          # or passive
 controller_overrides: {}     # keys of configs/controllers/dt_nmpc.yaml
 driver:

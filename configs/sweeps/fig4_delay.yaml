@@ -6,7 +6,11 @@
 description: "mu_step: powertrain delay 0..200 ms x horizon N 10/50, pre_nmpc vs nmpc (cf. paper Fig. 4)"
 scenario: mu_step
 controller: [pre_nmpc, nmpc]
-base: {duration_s: 3.0}                # [s] per run
+base:                                  # the paper's setting (as `hil compare mu_step_delay_sweep`):
+  duration_s: 3.0                      # [s] per run
+  perfect_sensors: true                # no sensor errors beyond mu_step's own noise
+  friction.known_to_runtime: true      # the map programmed a priori
+  controller_overrides.localisation_margin_m: 0.0   # the paper's preview: mu at S_fut itself
 axes:
   powertrain_delay_s: {range: [0.0, 0.2], step: 0.025}     # [s]
   controller_overrides.horizon_steps:  # N; the keys under with: change with it, value by value

@@ -1,9 +1,9 @@
 """Scenario and run files.
 
 A scenario (``configs/scenarios/<name>.yaml``) fixes the manoeuvre: vehicle, track, road
-friction, driver, sensors, duration. A run file (``configs/runs/<name>.yaml``) picks a
+friction, the V2X gateway, driver, sensors, duration. A run file (``configs/runs/<name>.yaml``) picks a
 scenario, a controller and the bus. Sections that belong to the simulator (``driver``,
-``sensors``) are kept as mappings here and checked by ``sim_ecu`` with the same error style.
+``sensors``, ``v2x``) are kept as mappings here and checked by ``sim_ecu`` with the same error style.
 """
 from __future__ import annotations
 
@@ -21,8 +21,9 @@ from .loader import ConfigError, from_dict, load_yaml
 class FrictionConfig:
     """Road friction mu(s) along the path: [[start_m, mu], ...], mu holds until the next start."""
     segments: list[tuple[float, float]] = field(default_factory=lambda: [(0.0, 1.0)])
-    known_to_runtime: bool = True    # the runtime gets this map as its static V2X map
-    runtime_segments: list[tuple[float, float]] | None = None   # a different map for the runtime (stale map)
+    known_to_runtime: bool = False   # programmed a priori: the runtime starts with this map (default: it knows
+    #                                  only what the V2X gateway sends, see the scenario's v2x: section)
+    runtime_segments: list[tuple[float, float]] | None = None   # the a-priori map when it differs (a stale map)
 
     def validate(self):
         starts = [s for s, _ in self.segments]
@@ -68,7 +69,9 @@ class Scenario:
     controller: str = "passive"
     controller_overrides: dict[str, Any] = field(default_factory=dict)  # keys of the controller file
     driver: dict[str, Any] = field(default_factory=dict)    # sim_ecu.driver.DriverConfig keys
-    sensors: dict[str, Any] = field(default_factory=dict)   # sim_ecu.sensors.SensorConfig keys
+    sensors: dict[str, Any] = field(default_factory=dict)   # sim_ecu.sensors.SensorConfig keys (over REALISTIC)
+    perfect_sensors: bool = False                 # True: no sensor errors beyond the sensors: section's own
+    v2x: dict[str, Any] = field(default_factory=dict)       # sim_ecu.v2x_gateway.V2XGatewayConfig keys
     lockstep_ack_timeout_s: float = 2.0
     safety: dict[str, Any] = field(default_factory=dict)    # keys of hil_runtime.safety.gate.SafetyConfig
     faults: list[dict[str, Any]] = field(default_factory=list)   # fault injection, see hil_runtime.faults
@@ -88,6 +91,23 @@ class Scenario:
             return ("powertrain_delay_s", f"expected 0 to 0.3 s, got {self.powertrain_delay_s}")
         if self.controller_delay_s is not None and not 0.0 <= self.controller_delay_s <= 0.3:
             return ("controller_delay_s", f"expected 0 to 0.3 s, got {self.controller_delay_s}")
+
+
+CONDITIONS = ("realistic", "paper")
+
+
+def with_conditions(sc: Scenario, conditions: str) -> Scenario:
+    """``sc`` as it is ("realistic": its sensors, map over V2X) or in the paper's idealised setting ("paper"):
+    perfect sensors, the road's map programmed a priori, no localisation margin in the traction preview."""
+    if conditions == "realistic":
+        return sc
+    if conditions != "paper":
+        raise ValueError(f"conditions {conditions!r}: expected one of {', '.join(CONDITIONS)}")
+    ov = dict(sc.controller_overrides)
+    if sc.kind == "traction":
+        ov["localisation_margin_m"] = 0.0
+    return replace(sc, perfect_sensors=True, friction=replace(sc.friction, known_to_runtime=True),
+                   controller_overrides=ov)
 
 
 def load_scenario(path_or_name: str | Path, **overrides) -> Scenario:

@@ -1,7 +1,8 @@
 """Traction NMPC `pre_nmpc` (friction preview + delay compensation) and `nmpc` (reactive).
 
 One implementation (paper section 3.1); ``TractionNMPCConfig.preview`` switches:
-- preview on:  mu_fut = mu_map(S_fut + dx_delay), S_fut = S + V t_fut (10), dx_delay = V dt_delay (11);
+- preview on:  mu_fut = mu_map(S_fut + dx_delay), S_fut = S + V t_fut (10), dx_delay = V dt_delay (11),
+  mu_map eroded by ``localisation_margin_m`` (the lowest mu within +- the margin: GPS error);
 - preview off: mu_fut = mu_map(S) on every node, dx_delay = 0.
 Two additions, both config switches: (a) the delay predictor: the measured state is propagated
 over dt_delay with the internal model and the requests already in the powertrain's pipe, so
@@ -53,6 +54,8 @@ class TractionNMPCConfig:
     slip_smoothing_m2ps2: float = 0.1          # e0 in sigma = s w R / ((w R)^2 + e0)
     tyre_speed_floor_mps: float = 2.5          # v0 [m/s] in kappa = s / sqrt(V^2 + v0^2): caps the slip stiffness
     map_offset_m: float = tunable(0.0, "m", -20.0, 20.0, "friction looked up at S + offset (contact patch)")
+    localisation_margin_m: float = tunable(2.0, "m", 0.0, 20.0, "preview: lowest mu within +- this of S_fut "
+                                           "(the along-path position error the preview tolerates)")
     # S_fut (10) and dx_delay (11): "constant_speed" (the paper) | "constant_acceleration" (+ 1/2 a_x t^2)
     preview_kinematics: str = "constant_acceleration"
     use_measured_ax: bool = True               # load transfer from measured a_x (else driver torque)
@@ -286,7 +289,8 @@ class TractionNMPC:
         UP[self._up_u] = self._req_hist
         a = self._accel_now
         t = self._pred_t
-        UP[i_mu] = self.friction.mu_at(S_front + t * (V + 0.5 * a * t) if a else S_front + V * t)
+        UP[i_mu] = self.friction.mu_at_min(S_front + t * (V + 0.5 * a * t) if a else S_front + V * t,
+                                           self.cfg.localisation_margin_m)
         UP[i_fzl], UP[i_fzr], UP[i_tau_d] = fzl, fzr, tau_d
         self._pred_x0[:] = x0
         self._pred_eval()
@@ -347,7 +351,7 @@ class TractionNMPC:
             if a:
                 Sfut += 0.5 * a * tt * tt
             Sfut += S + self.cfg.map_offset_m
-            mu = self.friction.mu_at(Sfut)
+            mu = self.friction.mu_at_min(Sfut, self.cfg.localisation_margin_m)
         else:
             Sfut[:] = S + self.cfg.map_offset_m
             mu = np.full(self.N + 1, float(self.friction.mu_at(Sfut[0])[0]))

@@ -1,8 +1,11 @@
 """Friction map mu(S): tyre-road friction ahead as a function of travelled distance S.
 
-A static base map (piecewise constant, from the scenario config) plus V2X patches received
-live on the bus. A patch with an id already known replaces the old one; a patch of length 0
-removes it. Patches win over the base map where they overlap (newest id last).
+A static base map (piecewise constant: programmed a priori, or the nominal mu when nothing is
+known) plus V2X patches received live on the bus. A patch with an id already known replaces the
+old one; a patch of length 0 removes it; a patch not refreshed within the expiry is dropped.
+Patches win over the base map where they overlap (newest id last). ``mu_at_min`` is the map
+eroded by a position uncertainty: the lowest mu within +-margin of each distance, so a preview
+placed up to ``margin`` metres off still sees a friction drop in time.
 """
 from __future__ import annotations
 
@@ -10,6 +13,8 @@ from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
+
+NOMINAL_MU = 1.0   # [-] assumed where nothing is known (dry tarmac)
 
 
 @dataclass(frozen=True)
@@ -21,7 +26,7 @@ class FrictionPatch:
 
 
 class FrictionMap:
-    def __init__(self, segments: list[tuple[float, float]] | None = None, default_mu: float = 1.0):
+    def __init__(self, segments: list[tuple[float, float]] | None = None, default_mu: float = NOMINAL_MU):
         """``segments``: [(start_m, mu), ...] sorted by start; mu holds until the next start."""
         segs = sorted(segments or [(0.0, default_mu)])
         self._starts = np.array([s for s, _ in segs], dtype=float)
@@ -29,14 +34,33 @@ class FrictionMap:
         self._first_mu = float(self._mus[0])
         self._starts_list, self._mus_list = self._starts.tolist(), self._mus.tolist()   # for mu_at1
         self._patches: dict[int, FrictionPatch] = {}
+        self._received: dict[int, float] = {}      # patch id -> time it was last received [s]
+        self._eroded: tuple | None = None          # (version, margin, starts, mus) of mu_at_min
         self.version = 0  # bumps on every change, so users can tell the map moved
 
-    def apply_patch(self, patch: FrictionPatch) -> None:
+    def apply_patch(self, patch: FrictionPatch, t_s: float | None = None) -> bool:
+        """Add, replace or (length 0) remove a patch, received at ``t_s`` [s]; True when the map changed."""
+        if t_s is not None:
+            self._received[patch.patch_id] = t_s
         if patch.length_m <= 0.0:
-            self._patches.pop(patch.patch_id, None)
+            changed = self._patches.pop(patch.patch_id, None) is not None
+            self._received.pop(patch.patch_id, None)
         else:
+            changed = self._patches.get(patch.patch_id) != patch
             self._patches[patch.patch_id] = patch
-        self.version += 1
+        if changed:
+            self.version += 1
+        return changed
+
+    def expire(self, t_s: float, max_age_s: float) -> list[int]:
+        """Drop the patches not received within ``max_age_s`` before ``t_s`` [s]; the ids dropped."""
+        old = [i for i, t in self._received.items() if t_s - t > max_age_s]
+        for i in old:
+            del self._received[i]
+            self._patches.pop(i, None)
+        if old:
+            self.version += 1
+        return old
 
     @property
     def patches(self) -> list[FrictionPatch]:
@@ -63,3 +87,36 @@ class FrictionMap:
             if p.start_m <= s_m < p.start_m + p.length_m:
                 mu = p.mu
         return float(mu)
+
+    def pieces(self) -> tuple[np.ndarray, np.ndarray]:
+        """The whole map (base and patches) as piecewise-constant (starts [m], mu [-])."""
+        edges = set(self._starts_list)
+        for p in self._patches.values():
+            edges.update((p.start_m, p.start_m + p.length_m))
+        starts = np.array(sorted(edges))
+        return starts, self.mu_at(starts)
+
+    def mu_at_min(self, s_m, margin_m: float) -> np.ndarray:
+        """The lowest mu [-] within [s - margin, s + margin] of each distance ``s_m`` [m] (margin 0: ``mu_at``)."""
+        if margin_m <= 0.0:
+            return self.mu_at(s_m)
+        e = self._eroded
+        if e is None or e[0] != self.version or e[1] != margin_m:
+            e = self._eroded = (self.version, margin_m, *eroded_pieces(*self.pieces(), margin_m))
+        s = np.atleast_1d(np.asarray(s_m, dtype=float))
+        idx = np.searchsorted(e[2], s, side="right") - 1
+        np.maximum(idx, 0, out=idx)
+        return e[3][idx]
+
+
+def eroded_pieces(starts: np.ndarray, mus: np.ndarray, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Piecewise-constant map (starts, mu) -> the map of min mu over [s - margin, s + margin] (same form)."""
+    edges = np.unique(np.concatenate([starts - margin_m, starts + margin_m]))
+    out = np.empty(len(edges))
+    for j, a in enumerate(edges):
+        b = edges[j + 1] if j + 1 < len(edges) else a + 2.0 * margin_m
+        c = 0.5 * (a + b)                              # the window of any s in [a, b) meets the same pieces
+        lo = max(np.searchsorted(starts, c - margin_m, side="right") - 1, 0)
+        hi = max(np.searchsorted(starts, c + margin_m, side="right") - 1, 0)
+        out[j] = mus[lo:hi + 1].min()
+    return edges, out

@@ -44,6 +44,7 @@ class RuntimeView:
         self.wall_time = wall_time      # real-time runs: samples also carry the wall clock
         self.kind = kind
         self.b_m = vehicle.chassis.cog_to_rear_axle_m if vehicle is not None else 1.0
+        self.a_m = vehicle.chassis.cog_to_front_axle_m if vehicle is not None else 1.0
         self.path = getattr(track, "path", None)
         self._plots = {p.key: p for p in horizon_plots(kind, vehicle)}
         self._axes_drawn = False
@@ -84,6 +85,8 @@ class RuntimeView:
                   "runtime/nmpc/solver_status": row["solver_status"]})
         if math.isfinite(node.last_slack_s):
             v["runtime/timing/slack_ms"] = 1e3 * node.last_slack_s
+        if node.friction is not None:     # what the runtime's map says under its front axle (V2X / a priori)
+            v["runtime/v2x/mu_front"] = node.friction.mu_at1(row["distance_m"] + self.a_m)
         d = self._diagnostics(node, est, out, res)
         k, self._k = self._k, self._k + 1
         if k % self.diag_every == 0:
@@ -111,7 +114,8 @@ class RuntimeView:
     def _diagnostics(node, est, out, res) -> dict[str, float]:
         v = {"runtime/monitor/mode": float(res.mode), "runtime/monitor/overruns": float(node.overrun_count),
              "runtime/monitor/all_valid": float(node.monitor.all_valid),
-             "runtime/monitor/rejected": float(node.monitor.rejected)}
+             "runtime/monitor/rejected": float(node.monitor.rejected),
+             "runtime/v2x/patches_known": float(len(node.friction.patches)) if node.friction is not None else 0.0}
         for name, h in node.monitor.health.items():
             v[f"runtime/monitor/valid/{name}"] = float(h.valid)
         for name, count in node.monitor.totals().items():
@@ -295,6 +299,8 @@ SERIES_STYLES = [
     ("truth/act/brake_pressure_bar", "actual (truth)", _TRUTH_A, 1.0),
     ("runtime/timing/solver_ms", "solver", _EST_A, 1.5), ("runtime/timing/tick_exec_ms", "tick execution", _EST_B, 1.0),
     ("runtime/timing/slack_ms", "slack", _REQ, 1.0),
+    ("runtime/v2x/mu_front", "V2X map at the front axle (runtime)", _EST_A, 2.0),
+    ("truth/mu/FL", "road FL (truth)", _TRUTH_A, 1.0), ("truth/mu/FR", "road FR (truth)", _TRUTH_B, 1.0),
 ]
 
 

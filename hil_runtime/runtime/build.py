@@ -27,9 +27,11 @@ from .node import RuntimeConfig, RuntimeNode
 
 
 def runtime_friction_map(sc: Scenario) -> FrictionMap:
+    """The runtime's map at the start: the a-priori map when the scenario programs one, else the nominal mu
+    (all else comes from V2X patches on the bus)."""
     f = sc.friction
     if not f.known_to_runtime:
-        return FrictionMap([(0.0, f.segments[0][1])])
+        return FrictionMap()
     return FrictionMap(list(f.runtime_segments or f.segments))
 
 
@@ -100,7 +102,7 @@ def build_runtime(sc: Scenario, controller: str, *, bus=None, iface: Interface |
     windows = {name: from_dict(E2EWindow, {**dataclasses.asdict(scfg.e2e), **keys}, source=sc.source,
                                path=f"safety.e2e_messages.{name}") for name, keys in scfg.e2e_messages.items()}
     cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=lockstep, required_inputs=NEEDED_INPUTS.get(controller, MONITORED),
-                        e2e=scfg.e2e, e2e_messages=windows)
+                        e2e=scfg.e2e, e2e_messages=windows, v2x_patch_expiry_s=scfg.v2x_patch_expiry_s)
     node = RuntimeNode(iface, bus, est, ctrl, gate, friction=friction, config=cfg, buslog=buslog,
                        recorder=recorder, gear_ratio=vehicle.driveline.gear_ratio, clock=clock, secoc_key=secoc_key)
     if recorder is None and hasattr(getattr(ctrl, "inner", ctrl), "predictions"):

@@ -34,7 +34,7 @@ from ..interface import Interface
 from ..interface.catalogue import MONITORED
 from ..interface.inputs import Inputs
 from ..preview.friction import FrictionMap, FrictionPatch
-from ..safety.gate import FAULTS, MODE_INIT, MODE_NAMES, MODE_RANK, Health, SafetyGate
+from ..safety.gate import FAULTS, MODE_INIT, MODE_NAMES, MODE_RANK, Health, SafetyConfig, SafetyGate
 from ..timing import LockstepClock, Scheduler
 from .record import tick_record
 from .trace import Trace
@@ -60,6 +60,7 @@ class RuntimeConfig:
     e2e_messages: dict = field(default_factory=dict)   # message -> E2EWindow
     bus_error_hold_s: float = 0.1             # FaultBusError stays set this long after a bus error (one status cycle)
     vehicle_fallback_grace_s: float = 0.1     # ignore the vehicle's FallbackActive this long after start
+    v2x_patch_expiry_s: float = SafetyConfig.v2x_patch_expiry_s   # [s], 0: never (SafetyConfig)
 
 
 @dataclass
@@ -73,6 +74,8 @@ class TickCounters:
     duplicate_ticks: int = 0
     task_errors: int = 0
     solver_failures: int = 0
+    v2x_patches: int = 0                                # authentic V2X patch frames received
+    v2x_expired: int = 0                                # patches forgotten (not refreshed in time)
     mode_changes: list = field(default_factory=list)   # (t_s, mode name, reason)
     events: list = field(default_factory=list)         # (t_s, level, text), the first 1000
 
@@ -97,6 +100,7 @@ class RuntimeNode:
                                             if n in iface.inputs))
         self._fallback_flags = tuple(n for n in ("motor_fallback", "brake_fallback") if n in iface.inputs)
         self._v2x = iface.message_of("v2x_patch_id")
+        self._v2x_ids: dict[int, tuple[float, float]] = {}    # received patch id -> (start m, mu) last logged
         # per message: its counter and CRC signals (not payload, e.g. for the recorder)
         self.protection_signals = {n: m.protection.own_signals for n, m in iface.messages.items()}
         self.estimator = estimator
@@ -209,9 +213,16 @@ class RuntimeNode:
         if frame.name == self._v2x and self.friction is not None:
             inp = self.inputs.value
             patch = FrictionPatch(int(round(inp("v2x_patch_id"))), inp("v2x_start"), inp("v2x_length"), inp("v2x_mu"))
-            self.friction.apply_patch(patch)
-            self._event(t, "INFO", f"V2X patch {patch.patch_id}: mu {patch.mu:.2f} from {patch.start_m:.1f} m "
-                                   f"for {patch.length_m:.1f} m")
+            self.counters.v2x_patches += 1
+            new = patch.patch_id not in self._v2x_ids
+            if self.friction.apply_patch(patch, t) and (new or patch.length_m <= 0.0 or self._v2x_ids[patch.patch_id]
+                                                         != (patch.start_m, patch.mu)):
+                self._event(t, "INFO", f"V2X patch {patch.patch_id}: mu {patch.mu:.2f} from {patch.start_m:.1f} m "
+                                       f"for {patch.length_m:.1f} m")
+            if patch.length_m > 0.0:
+                self._v2x_ids[patch.patch_id] = (patch.start_m, patch.mu)
+            else:
+                self._v2x_ids.pop(patch.patch_id, None)
 
     def run_tick(self, k: int) -> None:
         """Run tick k now (lockstep): the scheduler's tasks in their fixed order."""
@@ -266,6 +277,11 @@ class RuntimeNode:
         if self.monitor.error_frames != self._error_frames_seen:
             self._error_frames_seen = self.monitor.error_frames
             self._bus_error(t, None)
+        if self._v2x_ids and self.config.v2x_patch_expiry_s > 0:
+            for i in self.friction.expire(t, self.config.v2x_patch_expiry_s):
+                self._v2x_ids.pop(i, None)
+                self.counters.v2x_expired += 1
+                self._event(t, "WARN", f"V2X patch {i} expired: not received for {self.config.v2x_patch_expiry_s:g} s")
 
     def _task_estimate(self, k: int, t: float) -> None:
         cfg = self.config
@@ -440,5 +456,7 @@ class RuntimeNode:
                 "fault_ticks": dict(self.gate.fault_counts), "overruns": self.overrun_count,
                 "bus_failures": getattr(self.bus, "failures", 0), "bus_reopens": getattr(self.bus, "reopens", 0),
                 "events": list(c.events),
+                "v2x": {"patches_rx": c.v2x_patches, "expired": c.v2x_expired,
+                        "known": len(self.friction.patches) if self.friction is not None else 0},
                 **({"calibration": self.live.summary()} if self.live is not None else {}),
                 "invalid_transitions": {h.name: h.invalid_transitions for h in self.monitor.health.values()}}

@@ -52,8 +52,12 @@ class SafetyConfig:
     backup: BackupConfig = field(default_factory=BackupConfig)
     e2e: E2EWindow = field(default_factory=E2EWindow)      # receive window of every message
     e2e_messages: dict = field(default_factory=dict)       # message -> keys of E2EWindow (overrides)
+    v2x_patch_expiry_s: float = 1.0           # a V2X patch not received again within this is forgotten [s]
+    #                                           (0: never; the gateway re-sends every 0.2 s)
 
     def validate(self):
+        if self.v2x_patch_expiry_s < 0:
+            return ("v2x_patch_expiry_s", f"expected >= 0 s (0: never), got {self.v2x_patch_expiry_s}")
         if self.recovery_cycles < 1:
             return ("recovery_cycles", f"expected >= 1, got {self.recovery_cycles}")
         if self.torque_rate_Nm_per_s <= 0:
