@@ -39,6 +39,12 @@ def print_summary(res, baseline=None) -> None:
           f"simulator sent {sim['frames_tx']}; lost acks {len(sim['lost_acks'])}; "
           f"solver failures {rt['solver_failures']}; deepest mode {rt['deepest_mode']}, "
           f"backup/limp entries {rt['fallback_entries']}")
+    v2x, gw, rx = rt.get("v2x", {}), sim.get("v2x_gateway") or {}, rt.get("rx", {})
+    sensors = "perfect" if res.scenario.perfect_sensors else "realistic"
+    print(f"V2X: {v2x.get('patches_rx', 0)} authentic patches received ({gw.get('patches_lost', 0)} lost on the way, "
+          f"{rx.get('secoc_auth_errors', 0) + rx.get('secoc_stale', 0)} rejected, {v2x.get('expired', 0)} expired)"
+          f"{', map a priori' if res.scenario.friction.known_to_runtime else ''}; sensors {sensors} "
+          f"({sim.get('sensor_dropouts', 0)} frames dropped)")
     print(f"files in {res.out_dir}:")
     for name, p in res.files.items():
         print(f"  {name:<14} {p}")

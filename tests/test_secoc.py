@@ -134,6 +134,44 @@ def test_forged_replayed_and_old_patches_are_rejected_and_the_run_equals_the_cle
     assert run_key_beside(tmp_path / "clean" / "bus.log") == KEY   # the run's key, for `hil replay`
 
 
+@pytest.mark.slow
+def test_attacks_on_the_gateways_map_change_nothing(tmp_path):
+    """The default mu_step (the map only from the gateway's patches, realistic sensors): replayed authentic
+    patches, forged "mu 1.0" patches under another key and a tampered one are rejected and counted, and
+    the run equals the clean one bit for bit."""
+    sc = load_scenario("mu_step", duration_s=2.0)
+    clean = run_lockstep(sc, "pre_nmpc", tmp_path / "clean", secoc_key=KEY)
+    forger = IFACE.codec(OTHER)
+    v2x_id = IFACE.messages[NAME].frame_id
+    with can.Bus(interface="virtual", channel="secoc-gateway") as attacker:
+        captured = []
+
+        def attack(k, node):
+            while (m := attacker.recv(0.0)) is not None:
+                if m.arbitration_id == v2x_id:
+                    captured.append(m)
+            if k in (50, 90):                 # the first authentic patch again: an old freshness value
+                attacker.send(captured[0])
+            if k in (60, 61, 62):             # "no ice": patch 1 as mu 1.0, a fresh-looking value, another key
+                attacker.send(_frame(forger, {"PatchId": 1, "StartDistance": 3.5, "PatchLength": 300.0, "Mu": 1.0},
+                                     freshness=10_000 + k))
+            if k == 70:                       # the newest authentic patch with its mu changed, the MAC kept
+                data = bytearray(captured[-1].data)
+                data[5] ^= 0x20
+                attacker.send(can.Message(arbitration_id=v2x_id, data=data, is_fd=True, is_extended_id=False))
+
+        attacked = run_lockstep(sc, "pre_nmpc", tmp_path / "attacked", secoc_key=KEY, channel="secoc-gateway",
+                                between_ticks=attack)
+    rx_clean, rx_att = clean.summary["runtime"]["rx"], attacked.summary["runtime"]["rx"]
+    assert (rx_clean["secoc_stale"], rx_clean["secoc_auth_errors"]) == (0, 0)
+    assert (rx_att["secoc_stale"], rx_att["secoc_auth_errors"]) == (2, 4)
+    assert attacked.summary["runtime"]["v2x"]["patches_rx"] == clean.summary["runtime"]["v2x"]["patches_rx"] > 10
+    for key in ("torque_request_Nm", "mode", "mu_here"):
+        assert np.array_equal(clean.runtime[key], attacked.runtime[key], equal_nan=True), key
+    m = clean.summary["metrics"]
+    assert m["t_torque_cut_s"] < m["t_low_mu_s"] and m["peak_front_slip_after_drop"] < 0.05
+
+
 def test_the_sim_refuses_to_start_v2x_patches_without_a_key(monkeypatch):
     from hil_runtime.config.loader import ConfigError
     from sim_ecu.build import build_sim

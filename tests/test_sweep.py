@@ -86,7 +86,7 @@ def test_design_sizes_grid_cases_random_lhs(tmp_path):
 
 
 def test_shipped_sweep_files_load():
-    for name, full, quick in (("localisation_error", 99, 9), ("fig4_delay", 36, 6), ("tiny", 4, None)):
+    for name, full, quick in (("localisation_error", 198, 9), ("fig4_delay", 36, 6), ("tiny", 4, None)):
         assert len(load_sweep(name).cases) == full, name
         if quick:
             assert len(load_sweep(name, quick=True).cases) == quick, name
