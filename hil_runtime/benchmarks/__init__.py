@@ -19,7 +19,7 @@ def bench_loop(repeats: int = 3) -> None:
     from ..session import run_lockstep
     sc = load_scenario("mu_step")
     print(f"lockstep real-time factor, scenario {sc.name} ({sc.duration_s:.1f} s simulated), {repeats} runs each")
-    for controller in ("passive", "pre_nmpc"):
+    for controller, target in (("passive", 20.0), ("pre_nmpc", 8.0)):     # issue 14's targets
         rtf = []
         with tempfile.TemporaryDirectory() as d:
             run_lockstep(sc, controller, Path(d) / "warmup")        # compile / cache outside the timing
@@ -27,7 +27,7 @@ def bench_loop(repeats: int = 3) -> None:
                 r = run_lockstep(sc, controller, Path(d) / str(i))
                 rtf.append(r.summary["real_time_factor"])
         print(f"  {controller:<9} median {statistics.median(rtf):5.1f}x  (runs: {', '.join(f'{x:.1f}' for x in rtf)})"
-              "  target >= 5x")
+              f"  target >= {target:g}x")
     bench_xcp_cost()
 
 
