@@ -214,15 +214,15 @@ class RuntimeNode:
             inp = self.inputs.value
             patch = FrictionPatch(int(round(inp("v2x_patch_id"))), inp("v2x_start"), inp("v2x_length"), inp("v2x_mu"))
             self.counters.v2x_patches += 1
-            new = patch.patch_id not in self._v2x_ids
-            if self.friction.apply_patch(patch, t) and (new or patch.length_m <= 0.0 or self._v2x_ids[patch.patch_id]
-                                                         != (patch.start_m, patch.mu)):
+            self.friction.apply_patch(patch, t)
+            known = self._v2x_ids.get(patch.patch_id)      # a re-sent patch (or only a longer one) is no event
+            if patch.length_m <= 0.0:
+                if self._v2x_ids.pop(patch.patch_id, None) is not None:
+                    self._event(t, "INFO", f"V2X patch {patch.patch_id} removed")
+            elif known != (patch.start_m, patch.mu):
+                self._v2x_ids[patch.patch_id] = (patch.start_m, patch.mu)
                 self._event(t, "INFO", f"V2X patch {patch.patch_id}: mu {patch.mu:.2f} from {patch.start_m:.1f} m "
                                        f"for {patch.length_m:.1f} m")
-            if patch.length_m > 0.0:
-                self._v2x_ids[patch.patch_id] = (patch.start_m, patch.mu)
-            else:
-                self._v2x_ids.pop(patch.patch_id, None)
 
     def run_tick(self, k: int) -> None:
         """Run tick k now (lockstep): the scheduler's tasks in their fixed order."""
