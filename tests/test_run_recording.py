@@ -38,6 +38,12 @@ def test_recording_of_a_run_matches_its_traces(tmp_path):
         assert e["static"] or "sim_time" in e, path
         assert "wall_time" not in e, path
     np.testing.assert_allclose(_scalars(ents["/truth/beta_deg"]), np.degrees(res.truth["sideslip_rad"]))
+    # the runtime's V2X map under its front axle against the road under the front wheels: nominal 1.0 until
+    # the gateway's patches say otherwise, then the drop within a few ticks of the wheels' (GPS, sensor lag)
+    mu_map, mu_road = _scalars(ents["/runtime/v2x/mu_front"]), _scalars(ents["/truth/mu/FL"])
+    assert mu_map.size == mu_road.size == res.runtime["t_s"].size
+    assert mu_map[0] == 1.0 and mu_map.min() == pytest.approx(0.3) and mu_road.min() == pytest.approx(0.3)
+    assert abs(int(np.argmax(mu_map < 0.5)) - int(np.argmax(mu_road < 0.5))) <= 5
 
 
 def _missing_views(rrd, blueprint) -> list[str]:
