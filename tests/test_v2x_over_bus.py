@@ -22,7 +22,8 @@ def _mu_step(**kw):
 
 
 def _gps_bias(b_m: float) -> dict:
-    return {"seed": 1, "bias": {"gps_position_m": b_m}}
+    """mu_step's sensors: section with a GPS position bias [m] (east and north: along the straight road)."""
+    return {**load_scenario("mu_step").sensors, "bias": {"gps_position_m": b_m}}
 
 
 def test_the_runtime_starts_without_the_road_unless_it_is_programmed_a_priori():
