@@ -54,7 +54,7 @@ class SensorGroups:
 
 @dataclass(frozen=True)
 class GpsConfig:
-    fix_rate_hz: float = 0.0                  # new fixes per second (0: every GPS frame is a fresh fix)
+    fix_rate_hz: float = 0.0                  # new fixes per second (0: every GPS frame a fresh fix, no drift)
     random_walk_m_per_sqrt_s: float = 0.0     # position drift per axis [m/sqrt(s)]
     random_walk_tau_s: float = 0.0            # Gauss-Markov correlation time [s] (0: a pure random walk)
     hdop: float = 0.8                         # reported horizontal dilution of precision [-]
@@ -112,7 +112,6 @@ class Sensors:
                  tick_s: float = 0.01):
         self.config = cfg = config or SensorConfig()
         self.gps_origin_deg = gps_origin_deg      # (lat, lon) [deg]: the scenario's local frame
-        self.tick_s = tick_s
         self.rng = np.random.default_rng(cfg.seed)                 # noise
         self._drop_rng = np.random.default_rng([cfg.seed, 1])      # dropouts
         self._walk_rng = np.random.default_rng([cfg.seed, 2])      # GPS random walk
@@ -121,7 +120,7 @@ class Sensors:
         self._dropped = dict.fromkeys(_GROUPS, False)
         self._readers: dict = {}           # logical input -> truth -> value
         self._fix = None                   # GPS: (x, y, speed, heading) of the current fix
-        self._fix_t, self._next_fix_t = -math.inf, -math.inf
+        self._next_fix_t = -math.inf
         self._gps_errors = tuple(self._error(k) for k in ("gps_position_m", "gps_position_m", "gps_speed_mps",
                                                              "gps_heading_deg"))
         self._walk = [0.0, 0.0]            # GPS random-walk state (east, north) [m]
@@ -235,18 +234,19 @@ class Sensors:
         return position
 
     def _gps_fix(self, truth: PlantTruth) -> tuple[float, float, float, float]:
-        """The current GPS fix (east, north [m], speed [m/s], compass heading [deg]); a new one when it is due."""
+        """The current GPS fix (east, north [m], speed [m/s], compass heading [deg]); a new one when it is due
+        (fix_rate_hz > 0)."""
         gps = self.config.gps
         t = truth.t_s
-        if self._fix is not None and (t < self._next_fix_t - 1e-9 or t == self._fix_t):
+        if self._fix is not None and t < self._next_fix_t - 1e-9:
             return self._fix
-        period = 1.0 / gps.fix_rate_hz if gps.fix_rate_hz > 0 else 0.0
+        period = 1.0 / gps.fix_rate_hz
         first = self._fix is None
-        self._fix_t, self._next_fix_t = t, t + period
+        self._next_fix_t = t + period
         q = gps.random_walk_m_per_sqrt_s
         if q > 0 and not first:
             a = math.exp(-period / gps.random_walk_tau_s) if gps.random_walk_tau_s > 0 else 1.0
-            step = q * math.sqrt(period if period > 0 else self.tick_s)
+            step = q * math.sqrt(period)
             self._walk = [a * w + step * float(self._walk_rng.standard_normal()) for w in self._walk]
         tr = self._delayed("gps", truth)
         ex, ey, speed, heading = self._gps_errors
