@@ -93,7 +93,8 @@ def test_pre_nmpc_with_the_map_over_the_bus_realistic_sensors_and_gps_bias(tmp_p
     assert m["peak_front_slip_after_drop"] < 0.05
     assert m["t_torque_cut_s"] < m["t_low_mu_s"]                     # pre-emptive: before the front wheels meet it
     assert s["v2x"]["patches_rx"] > 20 and s["rx"]["secoc_auth_errors"] == 0
-    assert r.summary["sim"]["sensor_dropouts"] > 0 and r.summary["sim"]["v2x_gateway"]["patches_lost"] >= 0
+    assert r.summary["sim"]["sensor_dropouts"] > 0
+    assert r.summary["sim"]["v2x_gateway"]["patches_sent"] == s["v2x"]["patches_rx"]   # every frame sent arrived
     assert sorted((p.start_m, p.mu) for p in r.node.friction.patches) == [(0.0, 1.0), (3.5, 0.3)]
     # the runtime's position carries the bias: its estimated distance is off by about the bias
     est_err = r.runtime["distance_m"][-1] - r.truth["distance_m"][-1]
