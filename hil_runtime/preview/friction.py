@@ -62,6 +62,10 @@ class FrictionMap:
             self.version += 1
         return old
 
+    def patch(self, patch_id: int) -> FrictionPatch | None:
+        """The patch held under ``patch_id``, if any."""
+        return self._patches.get(patch_id)
+
     @property
     def patches(self) -> list[FrictionPatch]:
         return list(self._patches.values())

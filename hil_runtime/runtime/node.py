@@ -100,7 +100,6 @@ class RuntimeNode:
                                             if n in iface.inputs))
         self._fallback_flags = tuple(n for n in ("motor_fallback", "brake_fallback") if n in iface.inputs)
         self._v2x = iface.message_of("v2x_patch_id")
-        self._v2x_ids: dict[int, tuple[float, float]] = {}    # received patch id -> (start m, mu) last logged
         # per message: its counter and CRC signals (not payload, e.g. for the recorder)
         self.protection_signals = {n: m.protection.own_signals for n, m in iface.messages.items()}
         self.estimator = estimator
@@ -214,13 +213,12 @@ class RuntimeNode:
             inp = self.inputs.value
             patch = FrictionPatch(int(round(inp("v2x_patch_id"))), inp("v2x_start"), inp("v2x_length"), inp("v2x_mu"))
             self.counters.v2x_patches += 1
+            old = self.friction.patch(patch.patch_id)
             self.friction.apply_patch(patch, t)
-            known = self._v2x_ids.get(patch.patch_id)      # a re-sent patch (or only a longer one) is no event
             if patch.length_m <= 0.0:
-                if self._v2x_ids.pop(patch.patch_id, None) is not None:
+                if old is not None:
                     self._event(t, "INFO", f"V2X patch {patch.patch_id} removed")
-            elif known != (patch.start_m, patch.mu):
-                self._v2x_ids[patch.patch_id] = (patch.start_m, patch.mu)
+            elif old is None or (old.start_m, old.mu) != (patch.start_m, patch.mu):   # re-sent or longer: no event
                 self._event(t, "INFO", f"V2X patch {patch.patch_id}: mu {patch.mu:.2f} from {patch.start_m:.1f} m "
                                        f"for {patch.length_m:.1f} m")
 
@@ -277,9 +275,8 @@ class RuntimeNode:
         if self.monitor.error_frames != self._error_frames_seen:
             self._error_frames_seen = self.monitor.error_frames
             self._bus_error(t, None)
-        if self._v2x_ids and self.config.v2x_patch_expiry_s > 0:
+        if self.friction is not None and self.config.v2x_patch_expiry_s > 0:
             for i in self.friction.expire(t, self.config.v2x_patch_expiry_s):
-                self._v2x_ids.pop(i, None)
                 self.counters.v2x_expired += 1
                 self._event(t, "WARN", f"V2X patch {i} expired: not received for {self.config.v2x_patch_expiry_s:g} s")
 
