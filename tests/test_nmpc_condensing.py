@@ -97,3 +97,62 @@ def test_closed_loops_keep_the_readme_numbers_with_partial_condensing(tmp_path):
     assert res["pre_nmpc", "auto"] == pytest.approx(res["pre_nmpc", "none"], abs=0.002)
     assert res["dt_nmpc", "auto"] == pytest.approx(31.8, abs=0.1)
     assert res["dt_nmpc", "auto"] == pytest.approx(res["dt_nmpc", "none"], abs=0.1)
+
+
+def _acados_or_skip():
+    from hil_runtime.nmpc import blas_builds
+    try:
+        return blas_builds.acados_build()
+    except RuntimeError as exc:        # a CPU without AVX2/FMA, or no package registry reachable
+        pytest.skip(f"acados' AVX2 HPIPM/BLASFEO not available here: {exc}")
+
+
+@pytest.mark.parametrize("ocp", ["traction_solver", "braking_solver"])
+def test_the_avx2_build_solves_the_same_qps_as_the_casadi_wheels(ocp, request):
+    """Upstream HPIPM on the AVX2 BLASFEO (acados' build) against the casadi wheel's fork on GENERIC:
+    each condensing mode gives the casadi build's uncondensed solution to 1e-8."""
+    from hil_runtime.nmpc import blas_builds
+    acados, casadi_build = _acados_or_skip(), blas_builds.casadi_build()
+    assert acados.target == "X64_INTEL_HASWELL" and casadi_build.target == "GENERIC"
+    solver = request.getfixturevalue(ocp)
+    ref_qp, _, ref = solver.direct_qp("none", options=EXACT, build=casadi_build)
+    ref_qp.solve()
+    assert ref_qp.build is casadi_build and ref_qp.info[3] < 1e-10
+    for cond, n2 in (("none", 0), ("partial", 2), ("partial", 0), ("full", 0)):
+        qp, _, dw = solver.direct_qp(cond, n2, options=EXACT, build=acados)
+        assert qp.solve() in (0, 1)                     # converged, or at iter_max with residuals ~1e-15
+        assert qp.build is acados and qp.info[3] < 1e-10
+        assert np.max(np.abs(dw - ref)) < 1e-8, (cond, n2)
+
+
+def test_both_hpipm_builds_share_one_process_without_a_clash(traction_solver):
+    """acados' libraries are renamed (sonames) when cached: with them loaded, casadi's own hpipm plugin
+    still loads its own libhpipm and solves a QP, and both libraries are mapped side by side."""
+    import casadi as ca
+    acados = _acados_or_skip()
+    qp, _, _ = traction_solver.direct_qp("partial", build=acados)
+    assert qp.solve() == 0
+    x = ca.SX.sym("x", 2)
+    solver = ca.qpsol("q", "hpipm", {"x": x, "f": ca.sumsqr(x - ca.DM([1.0, -2.0])), "g": x[0] + x[1]},
+                      {"error_on_fail": False, "print_time": False, "hpipm": {"iter_max": 50}})
+    sol = solver(lbg=0.0, ubg=0.0)                      # min |x - (1, -2)|^2 s.t. x0 + x1 = 0 -> (1.5, -1.5)
+    assert np.allclose(np.array(sol["x"]).ravel(), [1.5, -1.5], atol=1e-6)
+    maps = open("/proc/self/maps").read()
+    assert "libhil_acados_hpipm.so" in maps and "libhil_acados_blasfeo.so" in maps
+    from hil_runtime.nmpc import blas_builds
+    assert f"{blas_builds.casadi_build().lib_dir}/libhpipm.so" in maps
+
+
+def test_the_build_choice_is_named_and_a_bad_one_refused(monkeypatch):
+    from hil_runtime.nmpc import blas_builds
+    monkeypatch.setenv("HIL_BLASFEO", "openblas")
+    with pytest.raises(ValueError, match=r"HIL_BLASFEO='openblas': expected one of auto, acados, casadi"):
+        blas_builds.selected()
+    monkeypatch.setenv("HIL_BLASFEO", "casadi")
+    assert blas_builds.selected().name == "casadi"
+    assert blas_builds.cpu_missing(("avx2", "no_such_cpu_flag")) in (["no_such_cpu_flag"],
+                                                                      ["avx2", "no_such_cpu_flag"])
+    monkeypatch.setenv("HIL_BLASFEO", "auto")
+    acados = _acados_or_skip()
+    assert blas_builds.selected() == acados          # never the slower build where the faster one runs
+    assert hpipm_direct.blasfeo_build() == "X64_INTEL_HASWELL"

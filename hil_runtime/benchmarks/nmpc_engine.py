@@ -4,10 +4,12 @@ Four OCPs: traction (pre_nmpc, H_P = 250 ms) N = 10 and 50, dt_nmpc (H_P = 3.4 s
 each in its benchmark closed loop against its own model (``traction_nmpc``, ``braking_nmpc``).
 1. ``step()`` per control step with the configured condensing (auto): median, p99, p99 / median;
    of which the one C call per tick (model, checks, QP, step) and the controller's Python (the rest).
-2. The loop's QPs recorded and solved again by each QP form, interleaved QP by QP (the same work
-   at the same moment of a shared machine): uncondensed with x0 as a zero-width box (the engine
-   before x0 elimination), uncondensed with x0 eliminated, partial condensing to N/2 stages, full
-   condensing; median / p99 per QP, median iterations, ratio of medians to the first form.
+2. The loop's QPs recorded and solved again by each QP form and each HPIPM/BLASFEO build,
+   interleaved QP by QP (the same work at the same moment of a shared machine): uncondensed with
+   x0 as a zero-width box (the engine before x0 elimination), uncondensed with x0 eliminated,
+   partial condensing to N/2 stages, full condensing; each with the casadi wheel's build and with
+   acados' AVX2 build (``nmpc.blas_builds``, where this CPU runs it); median / p99 per QP, median
+   iterations, ratio of medians to the first form of the casadi build.
 The targets are the acados figures of issue 18 (same OCPs, measured on the issue's machine).
 """
 from __future__ import annotations
@@ -16,7 +18,7 @@ import time
 
 import numpy as np
 
-from ..nmpc import hpipm_direct
+from ..nmpc import blas_builds, hpipm_direct
 from ..nmpc.rti import STAGE_OUTPUTS
 from . import braking_nmpc, traction_nmpc
 
@@ -62,12 +64,23 @@ def _loop(kind: str, N: int, record: int):
     return ctrl, np.asarray(times), np.asarray(ticks), recorded
 
 
-def _qp_forms(solver, recorded, rounds: int):
-    """Per QP form: solve times [us] and iterations over the recorded QPs, interleaved QP by QP."""
+def _builds() -> list:
+    """The HPIPM/BLASFEO builds to compare: the casadi wheel's, and acados' where this machine runs it."""
+    builds = [blas_builds.casadi_build()]
+    try:
+        builds.append(blas_builds.acados_build())
+    except RuntimeError as exc:
+        print(f"acados' AVX2 build not compared: {exc}")
+    return [b for b in builds if b is not None]
+
+
+def _qp_forms(solver, recorded, rounds: int, builds):
+    """Per (build, QP form): solve times [us] and iterations over the recorded QPs, interleaved QP by QP."""
     forms = []
-    for label, cond, n2, elim in FORMS:
-        qp, blocks, _ = solver.direct_qp(cond, n2, elim)
-        forms.append((label, qp, blocks))
+    for build in builds:
+        for label, cond, n2, elim in FORMS:
+            qp, blocks, _ = solver.direct_qp(cond, n2, elim, build=build)
+            forms.append((f"{build.name}: {label}", qp, blocks))
     times = {f[0]: [] for f in forms}
     iters = {f[0]: [] for f in forms}
     for _ in range(rounds):
@@ -83,10 +96,9 @@ def _qp_forms(solver, recorded, rounds: int):
 
 
 def main(rounds: int = 2, record: int = 300) -> None:
-    import casadi
-    print(f"HPIPM and BLASFEO: the casadi {casadi.__version__} wheel's libraries, BLASFEO target "
-          f"{hpipm_direct.blasfeo_build()} (no other build is installable from the package registries "
-          "here: docs/perf_nmpc.md)")
+    builds = _builds()
+    print(f"HPIPM and BLASFEO in use: {blas_builds.selected().describe()} ($HIL_BLASFEO: "
+          f"{', '.join(blas_builds.CHOICES)}; docs/perf_nmpc.md)")
     print("per control step, configured condensing (target: acados on the issue's machine)")
     print(f"{'OCP':>14} {'condensing':>14} {'median_us':>10} {'p99_us':>8} {'p99/med':>8} {'target':>7}"
           f"          {'C tick (model + QP)':>20} {'Python':>7}")
@@ -101,14 +113,16 @@ def main(rounds: int = 2, record: int = 300) -> None:
         print(f"{kind + ' N=' + str(N):>14} {mode:>14} {med:10.0f} {p99:8.0f} {p99 / med:8.2f} {tgt:7d}"
               f"  {'met' if med <= tgt and p99 <= P99_OVER_MEDIAN_MAX * med else 'not met':>7} "
               f"{np.median(ticks):20.0f} {med - np.median(ticks):7.0f}", flush=True)
-        qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds)))
-    print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds):")
-    print(f"{'OCP':>14} {'QP form':>18} {'stages':>6} {'median_us':>10} {'p99_us':>8} {'iters':>5} {'vs box':>7}")
+        qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds, builds)))
+    print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds); "
+          f"'vs first': median over that of {FORMS[0][0]!r} with the casadi build:")
+    print(f"{'OCP':>14} {'build: QP form':>26} {'stages':>6} {'median_us':>10} {'p99_us':>8} {'iters':>5} "
+          f"{'vs first':>8}")
     for kind, N, res in qp_rows:
-        base = float(np.median(res[FORMS[0][0]][0]))
+        base = float(np.median(res[f"casadi: {FORMS[0][0]}"][0]))
         for label, (t, it, stages) in res.items():
-            print(f"{kind + ' N=' + str(N):>14} {label:>18} {stages:6d} {np.median(t):10.1f} "
-                  f"{np.percentile(t, 99):8.1f} {np.median(it):5.0f} {np.median(t) / base:7.2f}")
+            print(f"{kind + ' N=' + str(N):>14} {label:>26} {stages:6d} {np.median(t):10.1f} "
+                  f"{np.percentile(t, 99):8.1f} {np.median(it):5.0f} {np.median(t) / base:8.2f}")
 
 
 if __name__ == "__main__":

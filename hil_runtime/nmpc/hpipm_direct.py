@@ -1,10 +1,11 @@
 """HPIPM called directly (``hpipm_ocp_qp.c`` via ctypes) on the stage blocks of the RTI.
 
-Built like the model functions: compiled once with gcc against the HPIPM/BLASFEO libraries and
-headers inside the installed casadi wheel, cached by a hash of source + flags + library path.
-``available()`` says whether that can work here (compiler, headers and libraries present);
-otherwise ``rti.RTISolver`` stays with casadi's conic interface. ``blasfeo_build()`` names the
-BLASFEO target that wheel ships (benchmarks report it).
+Built like the model functions: compiled once with gcc against an HPIPM/BLASFEO build
+(``blas_builds.selected()``: acados' AVX2 build where the CPU has it, else the casadi wheel's),
+cached by a hash of source + flags + library path. ``available()`` says whether that can work here
+(compiler and the casadi wheel's headers and libraries present); otherwise ``rti.RTISolver`` stays
+with casadi's conic interface. ``blasfeo_build()`` names the BLASFEO target in use (benchmarks
+report it).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..codegen import CFLAGS, cache_dir, compiler_available
+from . import blas_builds
 
 SOURCE = Path(__file__).with_name("hpipm_ocp_qp.c")
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
@@ -33,42 +35,33 @@ OCP_ONLY = {"ric_alg"}          # not an argument of HPIPM's dense IPM (full con
 CASADI_NAMES = {"res_g_max": "tol_stat", "res_b_max": "tol_eq", "res_d_max": "tol_ineq", "res_m_max": "tol_comp"}
 
 
-def _casadi_dir() -> Path:
-    import casadi
-    return Path(casadi.__file__).parent
-
-
 def available(compiler: str = "gcc") -> bool:
-    d = _casadi_dir()
-    return (compiler_available(compiler) and SOURCE.exists() and (d / "include" / "hpipm_d_ocp_qp_ipm.h").exists()
-            and (d / "libhpipm.so").exists() and (d / "libblasfeo.so").exists())
+    """Whether the binding can be built here: a compiler, its source and the casadi wheel's HPIPM
+    (the build that is always there; ``blas_builds.selected()`` may pick a faster one)."""
+    return compiler_available(compiler) and SOURCE.exists() and blas_builds.casadi_build() is not None
 
 
-def blasfeo_build() -> str:
-    """The BLASFEO target of the casadi wheel's library, e.g. "GENERIC" (plain C, no AVX) or
-    "X64_INTEL_HASWELL", from its blasfeo_target.h ("unknown" if absent)."""
-    import re
-    try:
-        text = (_casadi_dir() / "include" / "blasfeo_target.h").read_text()
-    except OSError:
-        return "unknown"
-    found = [t for t in re.findall(r"#define TARGET_([A-Z0-9_]+)", text) if t not in ("PHANTOM",)
-             and not t.startswith("NEED_FEATURE")]
-    return found[0] if found else "unknown"
+def blasfeo_build(build: blas_builds.BlasBuild | None = None) -> str:
+    """The BLASFEO target the binding links (of ``build``, default the selected one), e.g.
+    "GENERIC" (plain C, no AVX) or "X64_INTEL_HASWELL" (AVX2 + FMA)."""
+    return (build or blas_builds.selected()).target
 
 
-def build_library(compiler: str = "gcc", cflags=CFLAGS, directory: str | None = None) -> Path:
-    """Compile hpipm_ocp_qp.c once (cached); returns the .so path (raises on failure)."""
-    d = _casadi_dir()
+def build_library(compiler: str = "gcc", cflags=CFLAGS, directory: str | None = None,
+                  build: blas_builds.BlasBuild | None = None) -> Path:
+    """Compile hpipm_ocp_qp.c once per HPIPM/BLASFEO build (cached); returns the .so path (raises
+    on failure). ``build``: default ``blas_builds.selected()``."""
+    build = build or blas_builds.selected(directory=directory)
     src = SOURCE.read_text()
-    flags = [*cflags, f"-I{d / 'include'}", f"-L{d}", "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{d}", "-lm"]
+    flags = [*cflags, *build.link_flags(), "-lm"]
     digest = hashlib.sha256((src + compiler + " ".join(flags)).encode()).hexdigest()[:24]
     out_dir = cache_dir(directory)
     out_dir.mkdir(parents=True, exist_ok=True)
-    lib = out_dir / f"hpipm_ocp_qp_{digest}.so"
+    lib = out_dir / f"hpipm_ocp_qp_{build.name}_{digest}.so"
     if not lib.exists():
         tmp = out_dir / f".hpipm_ocp_qp_{digest}.{os.getpid()}.so"
-        print(f"hil_runtime: compiling the HPIPM binding once; cached in {out_dir}", file=sys.stderr, flush=True)
+        print(f"hil_runtime: compiling the HPIPM binding once against {build.describe()}; cached in {out_dir}",
+              file=sys.stderr, flush=True)
         res = subprocess.run([compiler, str(SOURCE), "-o", str(tmp), *flags], capture_output=True, text=True)
         if res.returncode != 0:
             raise RuntimeError(f"compiling {SOURCE} failed: {res.stderr[-2000:]}")
@@ -134,11 +127,13 @@ class HpipmOcpQp:
     one RTI in one call (evaluate, check, solve, apply the step; see ``TICK_*``).
     ``condensing``: "none" (HPIPM's Riccati IPM on the N stages), "partial" (condensed to
     ``cond_stages`` stages, default ``default_cond_stages(N)``), "full" (one dense QP of the
-    inputs, HPIPM's dense IPM). ``eliminate_x0``: the fixed initial state leaves the QP."""
+    inputs, HPIPM's dense IPM). ``eliminate_x0``: the fixed initial state leaves the QP.
+    ``build``: the HPIPM/BLASFEO to link (default ``blas_builds.selected()``)."""
 
     def __init__(self, N: int, nx: int, nu: int, ng: int, idxbx=(), mode: str = "speed_abs",
                  options: dict | None = None, compiler: str = "gcc", directory: str | None = None,
-                 condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True):
+                 condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True,
+                 build: blas_builds.BlasBuild | None = None):
         if mode not in MODES:
             raise ValueError(f"hpipm mode {mode!r}: expected one of {', '.join(MODES)}")
         if condensing not in CONDENSING:
@@ -157,7 +152,8 @@ class HpipmOcpQp:
         if not 1 <= self.cond_stages <= N:
             raise ValueError(f"qp cond_stages {cond_stages}: expected 1 to N = {N}")
         self.eliminate_x0 = bool(eliminate_x0)
-        self._lib = _load(build_library(compiler, directory=directory))
+        self.build = build or blas_builds.selected(directory=directory)
+        self._lib = _load(build_library(compiler, directory=directory, build=self.build))
         idx = (ctypes.c_int * max(1, len(idxbx)))(*[int(i) for i in idxbx])
         names = list(options)
         c_names = (ctypes.c_char_p * max(1, len(names)))(*[n.encode() for n in names])

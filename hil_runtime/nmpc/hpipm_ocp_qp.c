@@ -7,7 +7,10 @@
  * ~20 us; casadi's code generation of that conic fails on the second call (min-step status
  * from stale workspace) in casadi 3.8.2; and neither offers HPIPM's condensing. This file
  * creates everything once and per tick only copies the stage blocks (laid out per stage by the
- * fused casadi function) into HPIPM. HPIPM and BLASFEO are the ones shipped in the casadi wheel.
+ * fused casadi function) into HPIPM. It compiles against either HPIPM: the casadi wheel's (a fork
+ * whose API has one soft-constraint count per stage and idxs_rev) or upstream's as acados ships it
+ * (HIL_HPIPM_UPSTREAM: nsbx/nsbu/nsg and the partially condensed QP in expand_sol); hpipm_direct.py
+ * picks the BLASFEO/HPIPM build (blas_builds.py).
  *
  * Stage data (column-major, the layout of rti.build_stage_function's outputs), nz = nx + nu:
  *   Hs  nz x nz*N   [Q S'; S R] per stage        HN  nx x nx
@@ -136,7 +139,11 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
         s->ng_v[k] = k < N ? ng : 0;
     }
     d_ocp_qp_dim_create(N, &s->dim, take(s, d_ocp_qp_dim_memsize(N)));
+#ifdef HIL_HPIPM_UPSTREAM
+    d_ocp_qp_dim_set_all(s->nx_v, s->nu_v, s->nbx_v, s->nbu_v, s->ng_v, s->ns_v, s->ns_v, s->ns_v, &s->dim);
+#else
     d_ocp_qp_dim_set_all(s->nx_v, s->nu_v, s->nbx_v, s->nbu_v, s->ng_v, s->ns_v, &s->dim);
+#endif
     d_ocp_qp_create(&s->dim, &s->qp, take(s, d_ocp_qp_memsize(&s->dim)));
     d_ocp_qp_sol_create(&s->dim, &s->sol, take(s, d_ocp_qp_sol_memsize(&s->dim)));
     if (cond == 0 || cond == 1) {
@@ -262,7 +269,11 @@ int hil_qp_solve(hil_qp *s) {
     }
     d_ocp_qp_set_all(s->hA, s->hB, s->hb, s->hQ, s->hS, s->hR, s->hq, s->hr, s->hidxbx, s->hlbx,
                      s->hubx, s->hidxbu, s->hlbu, s->hubu, s->hC, s->hD, s->hlg, s->hug, NULL, NULL,
+#ifdef HIL_HPIPM_UPSTREAM
+                     NULL, NULL, NULL, NULL, NULL, &s->qp);
+#else
                      NULL, NULL, NULL, NULL, NULL, NULL, &s->qp);
+#endif
     int status = 0, iter = 0;
     double res_stat = 0, res_comp = 0;
     if (s->cond == 2) {
@@ -277,7 +288,11 @@ int hil_qp_solve(hil_qp *s) {
         if (s->cond == 1) {
             d_part_cond_qp_cond(&s->qp, &s->qp2, &s->pc_arg, &s->pc_ws);
             d_ocp_qp_ipm_solve(&s->qp2, &s->sol2, &s->arg, &s->ws);
+#ifdef HIL_HPIPM_UPSTREAM
+            d_part_cond_qp_expand_sol(&s->qp, &s->qp2, &s->sol2, &s->sol, &s->pc_arg, &s->pc_ws);
+#else
             d_part_cond_qp_expand_sol(&s->qp, &s->sol2, &s->sol, &s->pc_arg, &s->pc_ws);
+#endif
         } else {
             d_ocp_qp_ipm_solve(&s->qp, &s->sol, &s->arg, &s->ws);
         }

@@ -347,7 +347,8 @@ class RTISolver:
         qp.bind(*[st[k] for k in STAGE_OUTPUTS], self._dw)
         return qp
 
-    def _new_direct_qp(self, condensing: str, cond_stages: int, eliminate_x0: bool, options: dict | None = None):
+    def _new_direct_qp(self, condensing: str, cond_stages: int, eliminate_x0: bool, options: dict | None = None,
+                       build=None):
         """An unbound HpipmOcpQp of this OCP; states bounded at stages 1..N where the OCP's default
         lbx/ubx is finite on either side; ``options`` replace the solver's HPIPM options."""
         d = self.ocp.defaults()
@@ -357,17 +358,19 @@ class RTISolver:
         mode = hp.pop("mode", "speed_abs")
         return hpipm_direct.HpipmOcpQp(self.N, self.nx, self.nu, self.nh, idxbx, mode=mode, options=hp,
                                        compiler=self.opts.compiler, directory=self.opts.cache_dir,
-                                       condensing=condensing, cond_stages=cond_stages, eliminate_x0=eliminate_x0)
+                                       condensing=condensing, cond_stages=cond_stages, eliminate_x0=eliminate_x0,
+                                       build=build)
 
     def direct_qp(self, condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True,
-                  options: dict | None = None):
+                  options: dict | None = None, build=None):
         """A new HPIPM QP of this OCP's dimensions, bound to copies of the current stage blocks (the
         QP of the last step, direct interface only): (HpipmOcpQp, {name: bound block}, dw). For
-        comparing condensing modes and solver options on the same QP (write other recorded blocks
-        into the dict's arrays to solve those); ``options`` replace the solver's HPIPM options."""
+        comparing condensing modes, solver options and HPIPM/BLASFEO builds on the same QP (write
+        other recorded blocks into the dict's arrays to solve those); ``options`` replace the
+        solver's HPIPM options; ``build``: a ``blas_builds.BlasBuild`` (default: the selected one)."""
         if self.qp_interface != "direct":
             raise ValueError("direct_qp: the solver uses casadi's conic interface, it has no stage blocks")
-        qp = self._new_direct_qp(condensing, cond_stages, eliminate_x0, options)
+        qp = self._new_direct_qp(condensing, cond_stages, eliminate_x0, options, build)
         blocks = self.stage_blocks(copy=True)
         dw = np.zeros(self.nw)
         qp.bind(*[blocks[k] for k in STAGE_OUTPUTS], dw)
