@@ -29,6 +29,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +42,7 @@ PATCHELF_PACKAGE = "patchelf==0.19.3.0"
 ACADOS_FEATURES = ("avx2", "fma")                      # what its BLASFEO target executes (SIGILL without)
 CHOICES = ("auto", "acados", "casadi")
 FETCH_TIMEOUT_S = 120.0
+RETRY_FETCH_AFTER_S = 86400.0        # a failed fetch (offline machine) is not retried by "auto" before this [s]
 _LIBS = {"hpipm": "libhil_acados_hpipm.so", "blasfeo": "libhil_acados_blasfeo.so"}
 
 
@@ -111,9 +113,10 @@ def _acados_from(root: Path) -> BlasBuild | None:
                      ("HIL_HPIPM_UPSTREAM",))
 
 
-def acados_build(fetch: bool = True, directory: str | None = None) -> BlasBuild:
+def acados_build(fetch: bool = True, directory: str | None = None, retry: bool = False) -> BlasBuild:
     """acados' AVX2 HPIPM/BLASFEO, fetched into the cache on first use; raises RuntimeError with
-    the reason when this machine cannot run it or the fetch fails."""
+    the reason when this machine cannot run it or the fetch fails. A failed fetch is remembered in
+    the cache for ``RETRY_FETCH_AFTER_S`` unless ``retry``."""
     missing = cpu_missing()
     if missing:
         raise RuntimeError(f"the CPU lacks {', '.join(missing)} "
@@ -125,11 +128,20 @@ def acados_build(fetch: bool = True, directory: str | None = None) -> BlasBuild:
             raise RuntimeError(f"{ACADOS_PACKAGE} is not in the cache ({root})")
         return found
     root.parent.mkdir(parents=True, exist_ok=True)
+    failed = root.parent / f"{root.name}.failed"
     with open(root.parent / ".fetch.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)          # one process fetches; the others wait, then reuse it
         found = _acados_from(root)
         if found is None:
-            _fetch(root)
+            if not retry and failed.exists() and time.time() - failed.stat().st_mtime < RETRY_FETCH_AFTER_S:
+                raise RuntimeError(f"{failed.read_text().strip()} (at {time.ctime(failed.stat().st_mtime)}; "
+                                   f"retried after a day, or now with HIL_BLASFEO=acados)")
+            try:
+                _fetch(root)
+            except RuntimeError as exc:
+                failed.write_text(str(exc))
+                raise
+            failed.unlink(missing_ok=True)
             found = _acados_from(root)
     return found
 
@@ -145,7 +157,8 @@ def _fetch(root: Path) -> None:
         except (OSError, subprocess.TimeoutExpired) as exc:
             raise RuntimeError(f"pip install {ACADOS_PACKAGE}: {exc}") from exc
         if res.returncode != 0:
-            raise RuntimeError(f"pip install {ACADOS_PACKAGE} failed: {res.stderr.strip()[-800:]}")
+            errors = [ln for ln in res.stderr.splitlines() if ln.startswith("ERROR")] or res.stderr.splitlines()
+            raise RuntimeError(f"pip install {ACADOS_PACKAGE} failed: {' '.join(errors)[-600:]}")
         src = Path(tmp) / "acados" / "install"
         patchelf = Path(tmp) / "bin" / "patchelf"
         stage = Path(tmp) / "build"
@@ -183,7 +196,7 @@ def selected(choice: str | None = None, directory: str | None = None) -> BlasBui
             raise RuntimeError("the installed casadi ships no HPIPM/BLASFEO headers and libraries")
         return build
     try:
-        return acados_build(directory=directory)
+        return acados_build(directory=directory, retry=choice == "acados")
     except RuntimeError as exc:
         if choice == "acados":
             raise RuntimeError(f"HIL_BLASFEO=acados: {exc}") from exc
