@@ -1,6 +1,7 @@
 """`hil bench`: every benchmark lives in this package (timing never goes into the tests).
 
-    hil bench loop      lockstep real-time factor of mu_step (simulated s per wall s), passive and pre_nmpc
+    hil bench loop      lockstep real-time factor of mu_step (simulated s per wall s), passive and pre_nmpc,
+                        and where a tick's time goes (the runtime's tasks, the simulated ECU)
     hil bench nmpc      NMPC time per control step (traction N = 10, 50; dt_nmpc N = 17, 34), median/p99,
                         and the QP alone per condensing mode on the same recorded QPs
     hil bench codec     checked decode vs raw cantools decode (frames/s, ratio); SecOC check per V2X frame
@@ -26,9 +27,29 @@ def bench_loop(repeats: int = 3) -> None:
             for i in range(repeats):
                 r = run_lockstep(sc, controller, Path(d) / str(i))
                 rtf.append(r.summary["real_time_factor"])
+            split = tick_split(run_lockstep, sc, controller, Path(d) / "split")
         print(f"  {controller:<9} median {statistics.median(rtf):5.1f}x  (runs: {', '.join(f'{x:.1f}' for x in rtf)})"
               f"  target >= {target:g}x")
+        print("            per tick (us, mean over the run's ticks): " +
+              ", ".join(f"{name} {us:.0f}" for name, us in split.items()))
     bench_xcp_cost()
+
+
+def tick_split(run_lockstep, sc, controller: str, out: Path) -> dict:
+    """Where a lockstep tick's wall time goes [us per tick, mean]: the runtime's scheduler tasks as
+    the scheduler itself measures them (receive = decode + checks of the tick's frames, estimate,
+    control, safety, transmit = encode + send, status, record) and the rest of the tick (the simulated
+    ECU: driver, plant, sensors, V2X gateway, its encode/send/receive, and the bus log)."""
+    stamps = []
+    res = run_lockstep(sc, controller, out, keep_node=True,
+                       between_ticks=lambda k, node: stamps.append(time.perf_counter()))
+    stats = res.node.scheduler.stats
+    if any(t.count > stats.window for t in stats.tasks.values()):
+        raise ValueError(f"tick_split: {sc.name} runs more ticks than the scheduler keeps ({stats.window})")
+    ticks = len(stamps) - 1                    # the wall time between the first and the last tick's end
+    wall_us = (stamps[-1] - stamps[0]) * 1e6 / ticks
+    per_task = {name: float(t.ring.values().sum()) / stats.ticks for name, t in stats.tasks.items()}
+    return {"tick": wall_us, **per_task, "simulated ECU + bus": wall_us - sum(per_task.values())}
 
 
 DAQ_VALUES = 20      # measurements a DAQ list carries in the XCP cost benchmark
