@@ -18,6 +18,7 @@ A send that fails (interface down) is counted and not logged as sent; the node k
 """
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 import time
@@ -71,7 +72,13 @@ class WheelFriction:
 
     ``constant_mu``: the map's one mu (see ``constant_mu``) when it has the same mu everywhere; while the
     map is unpatched (its ``version`` unchanged) every wheel gets it without projecting (mu(s) is that
-    value for every s, NaN included)."""
+    value for every s, NaN included).
+
+    A wheel is projected again only once it may have reached an edge of the map: after a projection at
+    s with lateral offset d, the projection moves at most |dp| / (1 - kappa_max |d|) along the path for
+    a displacement dp, so while the wheel stays within (distance from s to the nearest edge) x
+    (1 - kappa_max |d|) of where it was projected (less 10 % and 1 um), mu(s) is unchanged: the same mu
+    as projecting (only off-path wheels, kappa_max |d| >= 0.5, are projected every call)."""
 
     def __init__(self, friction: FrictionMap, path, constant_mu: float | None = None):
         self.friction = friction
@@ -79,16 +86,43 @@ class WheelFriction:
         self._hints = [None] * 4
         self._constant = constant_mu
         self._version = friction.version
+        self._kappa_max = float(np.max(np.abs(path.curvature_1pm))) if len(path.curvature_1pm) else 0.0
+        self._edges_version = None
+        self._edges: list[float] = []
+        self._held = [None] * 4         # per wheel: (x, y, squared radius it may move within [m^2], mu)
+
+    def _room_m(self, s: float, lateral_m: float) -> float:
+        """How far [m] the wheel may move from where it projected to s before mu(s) can change."""
+        kd = self._kappa_max * abs(lateral_m)
+        if not kd < 0.5:
+            return 0.0
+        edges = self._edges
+        i = bisect.bisect_left(edges, s)
+        near = min((abs(edges[j] - s) for j in (i - 1, i) if 0 <= j < len(edges)), default=math.inf)
+        return max(0.0, 0.9 * near * (1.0 - kd) - 1e-6)       # margins for the projection's rounding
 
     def __call__(self, wheel_xy: np.ndarray) -> np.ndarray:
         """(4,) mu of the wheels at ``wheel_xy`` (4, 2) [m]; each projection starts from the wheel's last one."""
-        if self._constant is not None and self.friction.version == self._version:
+        fm = self.friction
+        if self._constant is not None and fm.version == self._version:
             return np.full(4, self._constant)
-        hints, project, mu_at1 = self._hints, self.path.project, self.friction.mu_at1
+        if self._edges_version != fm.version:
+            self._edges = fm.pieces()[0].tolist()
+            self._edges_version = fm.version
+            self._held = [None] * 4
+        hints, held, project, mu_at1 = self._hints, self._held, self.path.project, fm.mu_at1
         mu = []
         for i, (x, y) in enumerate(wheel_xy.tolist()):
-            s = hints[i] = project(x, y, s_hint=hints[i])[0]
-            mu.append(mu_at1(s))
+            h = held[i]
+            if h is not None and (x - h[0]) ** 2 + (y - h[1]) ** 2 < h[2]:
+                mu.append(h[3])
+                continue
+            s, lateral, _ = project(x, y, s_hint=hints[i])
+            hints[i] = s
+            m = mu_at1(s)
+            room = self._room_m(s, lateral)
+            held[i] = (x, y, room * room, m) if room > 0.0 else None
+            mu.append(m)
         return np.array(mu)
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from hil_runtime.config.vehicle import load_vehicle
+from hil_runtime.track.path import Segment
 from sim_ecu.plant import VehiclePlant
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -226,3 +227,48 @@ def test_deterministic_and_compiled_equals_vm(tell):
     b = go(False)
     assert np.array_equal(b, go(False))
     assert np.allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("segments", [[Segment.straight(60.0)],
+                                      [Segment.straight(10.0), Segment.arc(radius_m=8.0, angle_rad=math.pi),
+                                       Segment.clothoid(10.0, 0.125, 0.0), Segment.straight(20.0)]],
+                         ids=["straight", "u_turn_with_clothoid"])
+def test_wheel_friction_projects_only_near_an_edge_and_gives_the_projected_mu(segments):
+    """The simulator's per-wheel mu equals projecting every wheel at every call (exactly), over wheels
+    driving along the path with lateral offsets up to 2.5 m, a 0.5 m patch and a removed patch; and it
+    projects far less often."""
+    from hil_runtime.preview.friction import FrictionMap, FrictionPatch
+    from hil_runtime.track.path import Path as TrackPath
+    from sim_ecu.node import WheelFriction
+    path = TrackPath.from_segments(segments)
+    fmap = FrictionMap([(0.0, 1.0), (11.3, 0.3), (14.0, 0.8), (30.0, 0.5)])
+    calls = []
+    project = path.project
+
+    class CountingPath:               # the real path's projections, counted
+        curvature_1pm = path.curvature_1pm
+
+        def project(self, *a, **kw):
+            calls.append(1)
+            return project(*a, **kw)
+    wf = WheelFriction(fmap, CountingPath())
+    rng = np.random.default_rng(3)
+    offsets = np.array([[1.1, 0.8], [1.1, -0.8], [-1.5, 0.8], [-1.5, -0.8]])   # wheel positions in the car [m]
+    lateral = rng.uniform(-1.2, 1.2)
+    n, mismatches = 0, 0
+    for k, s in enumerate(np.arange(2.0, path.length_m - 3.0, 0.02)):        # 2 cm per call (100 Hz at 2 m/s)
+        if k == 400:
+            fmap.apply_patch(FrictionPatch(patch_id=1, start_m=20.0, length_m=0.5, mu=0.1))
+        if k == 900:
+            fmap.apply_patch(FrictionPatch(patch_id=1, start_m=20.0, length_m=0.0, mu=0.1))
+        lateral = float(np.clip(lateral + rng.normal(0.0, 0.02), -1.7, 1.7))
+        x, y, h = path.pose_at(float(s))
+        c, sn = math.cos(h), math.sin(h)
+        xy = np.array([[x + ox * c - (oy + lateral) * sn, y + ox * sn + (oy + lateral) * c] for ox, oy in offsets])
+        got = wf(xy)
+        want = [fmap.mu_at1(project(px, py)[0]) for px, py in xy]
+        mismatches += int(not np.array_equal(got, want))
+        n += 4
+    assert mismatches == 0
+    assert len(set(fmap.pieces()[1].tolist())) >= 4           # the map really changes along the way
+    assert len(calls) < 0.2 * n, (len(calls), n)
