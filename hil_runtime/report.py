@@ -45,6 +45,12 @@ def print_summary(res, baseline=None) -> None:
           f"{rx.get('secoc_auth_errors', 0) + rx.get('secoc_stale', 0)} rejected, {v2x.get('expired', 0)} expired)"
           f"{', map a priori' if res.scenario.friction.known_to_runtime else ''}; sensors {sensors} "
           f"({sim.get('sensor_dropouts', 0)} frames dropped)")
+    nmpc = rt.get("solver")
+    if nmpc:
+        qp = (f"HPIPM direct, {nmpc['condensing']} condensing" + (f" to {nmpc['cond_stages']} stages"
+              if nmpc["condensing"] == "partial" else "") + f", {nmpc['hpipm']}"
+              if nmpc["qp_interface"] == "direct" else f"{nmpc['qp_solver']} through casadi's conic interface")
+        print(f"NMPC N = {nmpc['horizon_steps']}: model functions {nmpc['model_functions']}; QP {qp}")
     print(f"files in {res.out_dir}:")
     for name, p in res.files.items():
         print(f"  {name:<14} {p}")

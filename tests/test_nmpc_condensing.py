@@ -93,6 +93,10 @@ def test_closed_loops_keep_the_readme_numbers_with_partial_condensing(tmp_path):
             r = run_lockstep(with_conditions(load_scenario(sc), "paper"), ctrl, tmp_path / f"{ctrl}_{cond}",
                              controller_overrides={"qp_condensing": cond})
             res[ctrl, cond] = r.summary["metrics"][metric]
+            solver = r.summary["runtime"]["solver"]            # the run says how it computed
+            assert solver["qp_interface"] == "direct" and solver["model_functions"] == "codegen"
+            assert solver["condensing"] == ("partial" if cond == "auto" else "none")
+            assert solver["blasfeo_target"] == hpipm_direct.blasfeo_build()
     assert res["pre_nmpc", "auto"] == pytest.approx(0.025, abs=0.002)
     assert res["pre_nmpc", "auto"] == pytest.approx(res["pre_nmpc", "none"], abs=0.002)
     assert res["dt_nmpc", "auto"] == pytest.approx(31.8, abs=0.1)

@@ -302,6 +302,15 @@ class RTISolver:
         i = _lookup(self.ih, name, "constraint")
         return self.LH[i], self.UH[i]
 
+    def describe(self) -> dict:
+        """How this solver computes (for run summaries): model functions, QP path, condensing, HPIPM build."""
+        d = {"model_functions": self.backend, "qp_solver": self.opts.qp_solver, "qp_interface": self.qp_interface,
+             "horizon_steps": self.N}
+        if self.qp_interface == "direct":
+            d.update(condensing=self.condensing, cond_stages=self._direct.cond_stages,
+                     hpipm=self._direct.build.describe(), blasfeo_target=self._direct.build.target)
+        return d
+
     # ---- failure policy -------------------------------------------------------------------
     @property
     def fail_count(self) -> int:

@@ -456,4 +456,6 @@ class RuntimeNode:
                 "v2x": {"patches_rx": c.v2x_patches, "expired": c.v2x_expired,
                         "known": len(self.friction.patches) if self.friction is not None else 0},
                 **({"calibration": self.live.summary()} if self.live is not None else {}),
+                **({"solver": solver.describe()} if (solver := getattr(self.controller, "solver", None)) is not None
+                   and hasattr(solver, "describe") else {}),
                 "invalid_transitions": {h.name: h.invalid_transitions for h in self.monitor.health.values()}}
