@@ -2,8 +2,10 @@
 
 Four OCPs: traction (pre_nmpc, H_P = 250 ms) N = 10 and 50, dt_nmpc (H_P = 3.4 s) N = 17 and 34,
 each in its benchmark closed loop against its own model (``traction_nmpc``, ``braking_nmpc``).
-1. ``step()`` per control step with the configured condensing (auto): median, p99, p99 / median;
-   of which the one C call per tick (model, checks, QP, step) and the controller's Python (the rest).
+1. ``step()`` per control step with the configured condensing (auto): median and p99 of the
+   controller's step and of the solver's part of it (``shift`` + ``step``, what issue 18 drove
+   acados with, so its targets are judged on that), the one C call per tick (model, checks, QP,
+   step) and the controller's Python around the solver (the rest).
 2. The loop's QPs recorded and solved again by each QP form and each HPIPM/BLASFEO build,
    interleaved QP by QP (the same work at the same moment of a shared machine): uncondensed with
    x0 as a zero-width box (the engine before x0 elimination), uncondensed with x0 eliminated,
@@ -28,21 +30,38 @@ FORMS = (("none, x0 as box", "none", 0, False), ("none", "none", 0, True),
          ("partial N/2", "partial", 0, True), ("full", "full", 0, True))
 
 
-def _timed_tick(solver, out: list):
-    """Wrap the solver's one C call per tick so that its wall time [us] is appended to ``out``."""
-    tick = solver._direct.tick
+def _timed_tick(solver, out: list, solver_out: list):
+    """Wrap the solver's one C call per tick so that its wall time [us] is appended to ``out``, and
+    the solver's own part of a control step (``shift`` + ``step``: bounds and parameters written by
+    the controller, the warm start shifted, the tick, the step copied out; what issue 18 drove acados
+    with) so that it is appended to ``solver_out``."""
+    tick, shift, step = solver._direct.tick, solver.shift, solver.step
+    pending = [0.0]
 
     def timed(inject=False):
         t0 = time.perf_counter()
         rc = tick(inject)
         out.append((time.perf_counter() - t0) * 1e6)
         return rc
-    solver._direct.tick = timed
+
+    def timed_shift(*a, **kw):
+        t0 = time.perf_counter()
+        shift(*a, **kw)
+        pending[0] = time.perf_counter() - t0
+
+    def timed_step(*a, **kw):
+        t0 = time.perf_counter()
+        rc = step(*a, **kw)
+        solver_out.append((time.perf_counter() - t0 + pending[0]) * 1e6)
+        pending[0] = 0.0
+        return rc
+    solver._direct.tick, solver.shift, solver.step = timed, timed_shift, timed_step
 
 
 def _loop(kind: str, N: int, record: int):
-    """(controller, step times [us], C tick times [us], recorded stage blocks) of one benchmark loop."""
-    recorded, ticks = [], []
+    """(controller, step times [us], C tick times [us], solver times [us], recorded stage blocks) of one
+    benchmark loop."""
+    recorded, ticks, solver_times = [], [], []
 
     def keep(ctrl):
         if len(recorded) < record:
@@ -51,17 +70,19 @@ def _loop(kind: str, N: int, record: int):
     if kind == "traction":
         ctrl = traction_nmpc.make_controller(N)
         traction_nmpc.closed_loop(ctrl, 50)                          # warm-up
-        _timed_tick(ctrl.solver, ticks)
+        _timed_tick(ctrl.solver, ticks, solver_times)
         times, _ = traction_nmpc.closed_loop(ctrl, 1500, after_step=keep)
     else:
         def keep_timed(ctrl):
             if not recorded:
                 del ticks[:-1]                                     # the warm-up's ticks
+                del solver_times[:-1]
             keep(ctrl)
         ctrl, times, _ = braking_nmpc.closed_loop(N, steps=600, after_step=keep_timed,
-                                                  on_controller=lambda c: _timed_tick(c.solver, ticks))
+                                                  on_controller=lambda c: _timed_tick(c.solver, ticks,
+                                                                                      solver_times))
         times = times * 1e6
-    return ctrl, np.asarray(times), np.asarray(ticks), recorded
+    return ctrl, np.asarray(times), np.asarray(ticks), np.asarray(solver_times), recorded
 
 
 def _builds() -> list:
@@ -99,20 +120,25 @@ def main(rounds: int = 2, record: int = 300) -> None:
     builds = _builds()
     print(f"HPIPM and BLASFEO in use: {blas_builds.selected().describe()} ($HIL_BLASFEO: "
           f"{', '.join(blas_builds.CHOICES)}; docs/perf_nmpc.md)")
-    print("per control step, configured condensing (target: acados on the issue's machine)")
-    print(f"{'OCP':>14} {'condensing':>14} {'median_us':>10} {'p99_us':>8} {'p99/med':>8} {'target':>7}"
-          f"          {'C tick (model + QP)':>20} {'Python':>7}")
+    print("per control step, configured condensing. 'solver': the solver's part of the step (shift + step:")
+    print("what issue 18 drove acados with, so the target, acados on the issue's machine, is judged on it;")
+    print("'met' also needs its p99 <= 2.5 x median); 'C tick': model + QP in one C call; 'controller': the")
+    print("controller's Python around the solver (preview, loads, delay predictor, records)")
+    print(f"{'OCP':>14} {'condensing':>14} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
+          f"{'target':>6}          {'C tick':>7} {'controller':>10}")
     qp_rows = []
     for kind, N in TARGETS_US:
-        ctrl, t, ticks, recorded = _loop(kind, N, record)
+        ctrl, t, ticks, solver_t, recorded = _loop(kind, N, record)
         sol = ctrl.solver
         stages = sol.opts.qp_cond_stages or hpipm_direct.default_cond_stages(N)
         mode = sol.condensing + (f" to {stages}" if sol.condensing == "partial" else "")
         med, p99 = float(np.median(t)), float(np.percentile(t, 99))
+        smed, sp99 = float(np.median(solver_t)), float(np.percentile(solver_t, 99))
         tgt = TARGETS_US[kind, N]
-        print(f"{kind + ' N=' + str(N):>14} {mode:>14} {med:10.0f} {p99:8.0f} {p99 / med:8.2f} {tgt:7d}"
-              f"  {'met' if med <= tgt and p99 <= P99_OVER_MEDIAN_MAX * med else 'not met':>7} "
-              f"{np.median(ticks):20.0f} {med - np.median(ticks):7.0f}", flush=True)
+        met = smed <= tgt and sp99 <= P99_OVER_MEDIAN_MAX * smed
+        print(f"{kind + ' N=' + str(N):>14} {mode:>14} {med:6.0f}/{p99:<6.0f} {smed:7.0f}/{sp99:<7.0f} "
+              f"{sp99 / smed:7.2f} {tgt:6d}  {'met' if met else 'not met':>7} {np.median(ticks):7.0f} "
+              f"{med - smed:10.0f}", flush=True)
         qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds, builds)))
     print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds); "
           f"'vs first': median over that of {FORMS[0][0]!r} with the casadi build:")
