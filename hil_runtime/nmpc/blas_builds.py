@@ -104,7 +104,7 @@ def _acados_dir(directory: str | None = None) -> Path:
 
 def _acados_from(root: Path) -> BlasBuild | None:
     meta = root / "build.json"
-    if not meta.exists():
+    if not (meta.exists() and all((root / "lib" / name).exists() for name in _LIBS.values())):
         return None
     info = json.loads(meta.read_text())
     return BlasBuild("acados", info["target"], info["origin"],
