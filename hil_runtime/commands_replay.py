@@ -15,7 +15,7 @@ def _replay(args) -> int:
     from .config.scenario import load_scenario
     from .control.factory import check_controller
     from .control.show import parse_sets
-    from .replay import format_report, map_of_log, replay, scenario_of_log
+    from .replay import format_report, map_of_log, replay, scenario_of_log, solver_note, solver_of_log
     from .runtime.app import write_run_files
     log = Path(args.log)
     if not log.exists():
@@ -55,6 +55,9 @@ def _replay(args) -> int:
     write_run_files(node, out, RunEnd())
     (out / "replay.json").write_text(json.dumps(report.to_dict(), indent=2, default=str))
     print(format_report(report, args.check))
+    note = solver_note(solver_of_log(log), node.summary().get("solver"))
+    if note:
+        print(note)
     print(f"files: {out} (bus.log: what the replayed runtime sent; replay.json)")
     if args.check:
         if not report.recorded_runtime_frames:

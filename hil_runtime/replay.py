@@ -276,6 +276,21 @@ def scenario_of_log(log: Path) -> tuple[str | None, str | None]:
     return d.get("scenario"), d.get("controller")
 
 
+def solver_of_log(log: Path) -> dict | None:
+    """How the NMPC of the run beside the log computed (its summary's ``runtime.solver``), else None."""
+    return _summary_beside(log).get("runtime", {}).get("solver")
+
+
+def solver_note(recorded: dict | None, replayed: dict | None) -> str | None:
+    """A line saying that the recorded run and the replay solved their QPs with different HPIPM/BLASFEO
+    builds (whose roundoff differs in the last bits), or None when they did not or one is not known."""
+    if not recorded or not replayed or recorded.get("hpipm") == replayed.get("hpipm"):
+        return None
+    return (f"note: the recorded run solved its QPs with {recorded.get('hpipm') or recorded.get('qp_interface')}, "
+            f"this replay with {replayed.get('hpipm') or replayed.get('qp_interface')}: NMPC requests can differ "
+            "in the last bits; $HIL_BLASFEO (auto, acados, casadi) picks the build")
+
+
 def map_of_log(log: Path) -> tuple[str | None, str | None]:
     """(interface map, DBC) the run beside the log spoke, from its summary; (None, None) if not said."""
     d = _summary_beside(log)

@@ -98,6 +98,27 @@ def test_hil_replay_check_exit_codes(demo_run, tmp_path, capsys):
     assert (tmp_path / "changed" / "replay.json").exists() and (tmp_path / "changed" / "runtime_trace.npz").exists()
 
 
+@pytest.mark.slow
+def test_hil_replay_names_a_changed_hpipm_build(demo_run, tmp_path, capsys, monkeypatch):
+    """A log recorded with one HPIPM/BLASFEO build and replayed with the other says so (the requests may
+    then differ in the last bits); with the same build there is no such line."""
+    from hil_runtime.nmpc import blas_builds
+    try:
+        blas_builds.acados_build()
+    except RuntimeError as exc:
+        pytest.skip(f"only one HPIPM/BLASFEO build on this machine: {exc}")
+    log = str(demo_run.files["bus_log"])
+    used = demo_run.summary["runtime"]["solver"]["hpipm"]
+    other = "casadi" if used.startswith("acados") else "acados"
+    monkeypatch.setenv("HIL_BLASFEO", other)
+    main(["replay", log, "--out", str(tmp_path / "other")])
+    out = capsys.readouterr().out
+    assert f"note: the recorded run solved its QPs with {used}, this replay with {other} (" in out
+    monkeypatch.delenv("HIL_BLASFEO")
+    assert main(["replay", log, "--out", str(tmp_path / "same")]) == 0
+    assert "note: the recorded run solved its QPs" not in capsys.readouterr().out
+
+
 def test_hil_replay_errors_name_what_is_missing(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "nope.log")]) == 2
     assert "nope.log: no such bus log" in capsys.readouterr().err
