@@ -13,6 +13,7 @@ from hil_runtime.benchmarks import braking_nmpc, traction_nmpc
 from hil_runtime.codegen import compiler_available
 from hil_runtime.config.scenario import load_scenario, with_conditions
 from hil_runtime.nmpc import hpipm_direct
+from hil_runtime.nmpc.rti import STAGE_OUTPUTS
 from hil_runtime.session import run_lockstep
 
 pytestmark = pytest.mark.skipif(not (compiler_available() and hpipm_direct.available()),
@@ -160,3 +161,24 @@ def test_the_build_choice_is_named_and_a_bad_one_refused(monkeypatch):
     acados = _acados_or_skip()
     assert blas_builds.selected() == acados          # never the slower build where the faster one runs
     assert hpipm_direct.blasfeo_build() == "X64_INTEL_HASWELL"
+
+
+def test_a_broken_avx2_build_falls_back_to_the_casadi_wheels(traction_solver, tmp_path, caplog):
+    """auto: when the binding cannot be compiled against acados' build (here its headers are gone from a
+    fresh cache), the QP is built against the casadi wheel's, with a warning, and solves."""
+    from hil_runtime.nmpc import blas_builds
+    _acados_or_skip()
+    acados = blas_builds.acados_build(directory=str(tmp_path))          # fetched into this cache
+    (acados.include_dirs[0] / "hpipm_d_ocp_qp_ipm.h").unlink()
+    s = traction_solver
+    d = s.ocp.defaults()
+    idxbx = [i for i in range(s.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]
+    with caplog.at_level("WARNING", logger="hil_runtime.nmpc.hpipm_direct"):
+        qp = hpipm_direct.HpipmOcpQp(s.N, s.nx, s.nu, s.nh, idxbx, directory=str(tmp_path))
+    assert qp.build.name == "casadi"
+    assert "HPIPM binding against acados (BLASFEO X64_INTEL_HASWELL" in caplog.text
+    assert "failed, using casadi" in caplog.text
+    blocks = s.stage_blocks(copy=True)
+    dw = np.zeros(s.nw)
+    qp.bind(*[blocks[k] for k in STAGE_OUTPUTS], dw)
+    assert qp.solve() == 0 and np.abs(dw).max() > 1e-3

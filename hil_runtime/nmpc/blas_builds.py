@@ -13,8 +13,9 @@ Two builds can be had on a fresh machine from the package registries:
 
 ``selected()`` is what the binding uses: ``$HIL_BLASFEO`` = ``auto`` (default: acados where the CPU
 has AVX2 and FMA and the fetch works, else casadi, with the reason logged once), ``acados`` (an
-error if it cannot be had) or ``casadi``. Measured on these machines (``hil bench nmpc``, the same
-recorded QPs through both): docs/perf_nmpc.md.
+error if it cannot be had) or ``casadi``; in auto, a binding that does not compile against acados'
+build falls back to the casadi one too (``HpipmOcpQp``, logged). Measured on these machines
+(``hil bench nmpc``, the same recorded QPs through both): docs/perf_nmpc.md.
 """
 from __future__ import annotations
 

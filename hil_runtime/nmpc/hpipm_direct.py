@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import logging
 import os
 import subprocess
 import sys
@@ -21,6 +22,7 @@ import numpy as np
 from ..codegen import CFLAGS, cache_dir, compiler_available
 from . import blas_builds
 
+log = logging.getLogger("hil_runtime.nmpc.hpipm_direct")
 SOURCE = Path(__file__).with_name("hpipm_ocp_qp.c")
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
 CONDENSING = {"none": 0, "partial": 1, "full": 2}
@@ -153,7 +155,17 @@ class HpipmOcpQp:
             raise ValueError(f"qp cond_stages {cond_stages}: expected 1 to N = {N}")
         self.eliminate_x0 = bool(eliminate_x0)
         self.build = build or blas_builds.selected(directory=directory)
-        self._lib = _load(build_library(compiler, directory=directory, build=self.build))
+        try:
+            lib = build_library(compiler, directory=directory, build=self.build)
+        except RuntimeError as exc:
+            fallback = blas_builds.casadi_build()
+            if build is not None or fallback is None or self.build == fallback:
+                raise
+            log.warning("HPIPM binding against %s failed, using %s: %s", self.build.describe(),
+                        fallback.describe(), exc)
+            self.build = fallback
+            lib = build_library(compiler, directory=directory, build=fallback)
+        self._lib = _load(lib)
         idx = (ctypes.c_int * max(1, len(idxbx)))(*[int(i) for i in idxbx])
         names = list(options)
         c_names = (ctypes.c_char_p * max(1, len(names)))(*[n.encode() for n in names])
