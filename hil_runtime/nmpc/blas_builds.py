@@ -160,27 +160,35 @@ def _fetch(root: Path) -> None:
         if res.returncode != 0:
             errors = [ln for ln in res.stderr.splitlines() if ln.startswith("ERROR")] or res.stderr.splitlines()
             raise RuntimeError(f"pip install {ACADOS_PACKAGE} failed: {' '.join(errors)[-600:]}")
-        src = Path(tmp) / "acados" / "install"
-        patchelf = Path(tmp) / "bin" / "patchelf"
-        stage = Path(tmp) / "build"
-        (stage / "lib").mkdir(parents=True)
-        for sub in ("hpipm", "blasfeo"):
-            shutil.copytree(src / "include" / sub, stage / "include" / sub)
-        hp, bf = stage / "lib" / _LIBS["hpipm"], stage / "lib" / _LIBS["blasfeo"]
-        shutil.copy2(src / "lib" / "libhpipm.so", hp)
-        shutil.copy2(src / "lib" / "libblasfeo.so", bf)
-        for args in (["--set-soname", bf.name, str(bf)],
-                     ["--set-soname", hp.name, "--replace-needed", "libblasfeo.so", bf.name,
-                      "--set-rpath", "$ORIGIN", str(hp)]):
-            res = subprocess.run([str(patchelf), *args], capture_output=True, text=True)
-            if res.returncode != 0:
-                raise RuntimeError(f"patchelf {' '.join(args)}: {res.stderr.strip()}")
-        target = blasfeo_target(stage / "include" / "blasfeo" / "include" / "blasfeo_target.h")
-        (stage / "build.json").write_text(json.dumps({"origin": ACADOS_PACKAGE.replace("==", " "),
-                                                      "target": target}))
-        with contextlib.suppress(FileNotFoundError):
-            shutil.rmtree(root)
-        os.replace(stage, root)
+        try:
+            _unpack(Path(tmp), root)
+        except OSError as exc:                 # a wheel laid out otherwise than the pinned one
+            raise RuntimeError(f"unpacking {ACADOS_PACKAGE}: {exc}") from exc
+
+
+def _unpack(tmp: Path, root: Path) -> None:
+    """From the wheel installed into ``tmp``: the two libraries, renamed, and their headers into ``root``."""
+    src = tmp / "acados" / "install"
+    patchelf = tmp / "bin" / "patchelf"
+    stage = tmp / "build"
+    (stage / "lib").mkdir(parents=True)
+    for sub in ("hpipm", "blasfeo"):
+        shutil.copytree(src / "include" / sub, stage / "include" / sub)
+    hp, bf = stage / "lib" / _LIBS["hpipm"], stage / "lib" / _LIBS["blasfeo"]
+    shutil.copy2(src / "lib" / "libhpipm.so", hp)
+    shutil.copy2(src / "lib" / "libblasfeo.so", bf)
+    for args in (["--set-soname", bf.name, str(bf)],
+                 ["--set-soname", hp.name, "--replace-needed", "libblasfeo.so", bf.name,
+                  "--set-rpath", "$ORIGIN", str(hp)]):
+        res = subprocess.run([str(patchelf), *args], capture_output=True, text=True)
+        if res.returncode != 0:
+            raise RuntimeError(f"patchelf {' '.join(args)}: {res.stderr.strip()}")
+    target = blasfeo_target(stage / "include" / "blasfeo" / "include" / "blasfeo_target.h")
+    (stage / "build.json").write_text(json.dumps({"origin": ACADOS_PACKAGE.replace("==", " "),
+                                                  "target": target}))
+    with contextlib.suppress(FileNotFoundError):
+        shutil.rmtree(root)
+    os.replace(stage, root)
 
 
 _fallback_said: set[str] = set()
