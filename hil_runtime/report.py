@@ -47,9 +47,11 @@ def print_summary(res, baseline=None) -> None:
           f"({sim.get('sensor_dropouts', 0)} frames dropped)")
     nmpc = rt.get("solver")
     if nmpc:
-        qp = (f"HPIPM direct, {nmpc['condensing']} condensing" + (f" to {nmpc['cond_stages']} stages"
-              if nmpc["condensing"] == "partial" else "") + f", {nmpc['hpipm']}"
-              if nmpc["qp_interface"] == "direct" else f"{nmpc['qp_solver']} through casadi's conic interface")
+        if nmpc["qp_interface"] == "direct":
+            stages = f" to {nmpc['cond_stages']} stages" if nmpc["condensing"] == "partial" else ""
+            qp = f"HPIPM direct, {nmpc['condensing']} condensing{stages}, {nmpc['hpipm']}"
+        else:
+            qp = f"{nmpc['qp_solver']} through casadi's conic interface"
         print(f"NMPC N = {nmpc['horizon_steps']}: model functions {nmpc['model_functions']}; QP {qp}")
     print(f"files in {res.out_dir}:")
     for name, p in res.files.items():

@@ -114,7 +114,7 @@ def _acados_from(root: Path) -> BlasBuild | None:
                      ("HIL_HPIPM_UPSTREAM",))
 
 
-def acados_build(fetch: bool = True, directory: str | None = None, retry: bool = False) -> BlasBuild:
+def acados_build(directory: str | None = None, retry: bool = False) -> BlasBuild:
     """acados' AVX2 HPIPM/BLASFEO, fetched into the cache on first use; raises RuntimeError with
     the reason when this machine cannot run it or the fetch fails. A failed fetch is remembered in
     the cache for ``RETRY_FETCH_AFTER_S`` unless ``retry``."""
@@ -124,9 +124,7 @@ def acados_build(fetch: bool = True, directory: str | None = None, retry: bool =
                            f"(acados' BLASFEO build needs {', '.join(ACADOS_FEATURES)})")
     root = _acados_dir(directory)
     found = _acados_from(root)
-    if found is not None or not fetch:
-        if found is None:
-            raise RuntimeError(f"{ACADOS_PACKAGE} is not in the cache ({root})")
+    if found is not None:
         return found
     root.parent.mkdir(parents=True, exist_ok=True)
     failed = root.parent / f"{root.name}.failed"

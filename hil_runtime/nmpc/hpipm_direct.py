@@ -43,10 +43,10 @@ def available(compiler: str = "gcc") -> bool:
     return compiler_available(compiler) and SOURCE.exists() and blas_builds.casadi_build() is not None
 
 
-def blasfeo_build(build: blas_builds.BlasBuild | None = None) -> str:
-    """The BLASFEO target the binding links (of ``build``, default the selected one), e.g.
-    "GENERIC" (plain C, no AVX) or "X64_INTEL_HASWELL" (AVX2 + FMA)."""
-    return (build or blas_builds.selected()).target
+def blasfeo_build() -> str:
+    """The BLASFEO target the binding links (of the selected build), e.g. "GENERIC" (plain C, no AVX)
+    or "X64_INTEL_HASWELL" (AVX2 + FMA)."""
+    return blas_builds.selected().target
 
 
 def build_library(compiler: str = "gcc", cflags=CFLAGS, directory: str | None = None,
