@@ -27,7 +27,7 @@ EXACT = {"mode": "robust", "iter_max": 300, "tol_stat": 1e-14, "tol_eq": 1e-14, 
 @pytest.fixture(scope="module")
 def traction_solver():
     ctrl = traction_nmpc.make_controller(10)
-    traction_nmpc.closed_loop(ctrl, 120)          # past the mu drop: slip constraints active
+    traction_nmpc.closed_loop(ctrl, 138)          # past the mu drop: a slip constraint relaxed by its slack
     return ctrl.solver
 
 
@@ -57,6 +57,44 @@ def test_each_condensing_mode_equals_the_uncondensed_qp(ocp, request):
         assert np.max(np.abs(dw - ref)) < 1e-8, (cond, n2)
 
 
+@pytest.mark.parametrize("ocp", ["traction_solver", "braking_solver"])
+def test_slack_inputs_as_soft_constraints_give_the_same_solution(ocp, request):
+    """The OCPs' slack inputs (traction eps_FL, eps_FR; dt_nmpc eps_V, eps_alphaR, the latter in two
+    rows) leave the QP as HPIPM soft constraints: one QP input per stage instead of three, and in
+    each condensing mode the slack-input QP's step to 1e-8, the slacks recovered included."""
+    solver = request.getfixturevalue(ocp)
+    assert solver.soft_slacks is not None and solver.soft_slacks.n == 2
+    assert solver.describe()["soft_slacks"] == 2
+    ref_qp, ref = _solve(solver, "none")
+    nz = solver.nx + solver.nu
+    du = ref[:solver.N * nz].reshape((nz, solver.N), order="F")[solver.nx + 1:]
+    eps = solver.U[1:] + solver.u_scale[1:, None] * du                 # the slacks after this step
+    for cond in ("none", "partial", "full"):
+        qp, _, dw = solver.direct_qp(cond, options=EXACT, soft=True)
+        qp.solve()
+        assert qp.soft is not None and qp.soft.soft_rows == solver.nh
+        assert qp.info[3] < 1e-10 and qp.info[2] < 1e-10, cond
+        assert np.max(np.abs(dw - ref)) < 1e-8, cond
+    assert eps.max() > 1e-4                                 # a slack in use: the soft side binds
+
+
+def test_only_pure_slacks_are_taken_as_soft():
+    """A slack that also enters the dynamics, or shares its residual row, stays an input."""
+    import casadi as ca
+    from hil_runtime.nmpc.ocp import OCP, Model
+    from hil_runtime.nmpc.slacks import find_soft_slacks
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u", 2), ca.SX.sym("p", 0)
+
+    def ocp(f, residual):
+        return OCP(model=Model(x=x, u=u, p=p, f=f), N=3, Ts=0.1, residual=residual, weights=np.ones(2),
+                   lbu=np.array([-1.0, 0.0]), ubu=np.array([1.0, 5.0]), h=x + u[1], lh=np.zeros(1),
+                   uh=np.full(1, 9.0))
+    assert find_soft_slacks(ocp(-x + u[0], ca.vertcat(u[0], u[1]))).slack_of_row == (0,)
+    assert find_soft_slacks(ocp(-x + u[0] + u[1], ca.vertcat(u[0], u[1]))) is None
+    assert find_soft_slacks(ocp(-x + u[0], ca.vertcat(u[0], u[1] + x))) is None
+    assert find_soft_slacks(ocp(-x + u[0], ca.vertcat(u[0] + u[1], u[1]))) is None
+
+
 def test_eliminated_x0_is_the_box_form_in_fewer_iterations(traction_solver):
     """With the solver's own options: the same step within the IPM tolerance, one iteration fewer
     (x0 as a zero-width box costs the IPM one; the eliminated form has no such constraint)."""
@@ -69,8 +107,14 @@ def test_eliminated_x0_is_the_box_form_in_fewer_iterations(traction_solver):
     assert el_qp.info[1] < box_qp.info[1]
 
 
-def test_auto_condensing_is_partial_and_a_bad_choice_is_refused(traction_solver):
-    assert traction_solver.condensing == "partial" and hpipm_direct.auto_condensing(10) == "partial"
+def test_auto_condensing_by_dense_qp_size_and_a_bad_choice_is_refused(traction_solver):
+    """auto: full condensing for the small dense QPs (N x QP inputs) the measured builds solve faster so."""
+    assert traction_solver.condensing == "full"                          # N = 10, one QP input (soft slacks)
+    assert hpipm_direct.auto_condensing(10, 1, "GENERIC") == "full"
+    assert hpipm_direct.auto_condensing(10, 3, "GENERIC") == "partial"
+    assert hpipm_direct.auto_condensing(50, 1, "X64_INTEL_HASWELL") == "full"
+    assert hpipm_direct.auto_condensing(34, 3, "X64_INTEL_HASWELL") == "partial"
+    assert hpipm_direct.auto_condensing(3, 30, "GENERIC") == "none"
     with pytest.raises(ValueError, match="qp condensing 'dense'"):
         traction_solver.direct_qp("dense")
     with pytest.raises(ValueError, match="cond_stages 11: expected 1 to N = 10"):
@@ -84,19 +128,20 @@ def test_the_controller_config_refuses_cond_stages_beyond_the_horizon():
 
 
 @pytest.mark.slow
-def test_closed_loops_keep_the_readme_numbers_with_partial_condensing(tmp_path):
+def test_closed_loops_keep_the_readme_numbers_with_condensing_and_soft_slacks(tmp_path):
     """mu_step at 100 ms: pre_nmpc peak slip 0.025 (README delay table); u_turn dt_nmpc: entry 31.8 km/h
-    (README braking table); each within 0.002 / 0.1 km/h of the uncondensed QP's run."""
+    (README braking table); each within 0.002 / 0.1 km/h of the run with the uncondensed slack-input QP."""
     res = {}
     for ctrl, sc, metric in (("pre_nmpc", "mu_step", "peak_front_slip_after_drop"),
                              ("dt_nmpc", "u_turn", "entry_speed_kph")):
         for cond in ("auto", "none"):
             r = run_lockstep(with_conditions(load_scenario(sc), "paper"), ctrl, tmp_path / f"{ctrl}_{cond}",
-                             controller_overrides={"qp_condensing": cond})
+                             controller_overrides={"qp_condensing": cond, "qp_soft_slacks": cond == "auto"})
             res[ctrl, cond] = r.summary["metrics"][metric]
             solver = r.summary["runtime"]["solver"]            # the run says how it computed
             assert solver["qp_interface"] == "direct" and solver["model_functions"] == "codegen"
-            assert solver["condensing"] == ("partial" if cond == "auto" else "none")
+            assert solver["condensing"] == ("full" if cond == "auto" else "none")
+            assert solver["soft_slacks"] == (2 if cond == "auto" else 0)
             assert solver["blasfeo_target"] == hpipm_direct.blasfeo_build()
     assert res["pre_nmpc", "auto"] == pytest.approx(0.025, abs=0.002)
     assert res["pre_nmpc", "auto"] == pytest.approx(res["pre_nmpc", "none"], abs=0.002)

@@ -68,6 +68,7 @@ class BrakingNMPCConfig:
     qp_fallback: Optional[str] = None
     qp_condensing: Literal["auto", "none", "partial", "full"] = "auto"   # HPIPM direct binding; auto: by N
     qp_cond_stages: int = 0                    # partial condensing: stages of the condensed QP (0: by N)
+    qp_soft_slacks: bool = True                # direct: slack inputs as HPIPM soft constraints (nmpc.slacks)
     hessian_reg: float = 1.0e-6
     codegen: bool = True                       # C code + gcc (cached), else pure casadi
     call_period_s: float = 0.0                 # 0: the runtime's control period
@@ -144,6 +145,7 @@ class BrakingNMPC:
         self.opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
                                   qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen,
                                   qp_condensing=cfg.qp_condensing, qp_cond_stages=cfg.qp_cond_stages,
+                                  qp_soft_slacks=cfg.qp_soft_slacks,
                                   fallback_after=cfg.failure_hold_ticks + 1)
         self.solver = RTISolver(self.ocp, self.opts)
         sol = self.solver

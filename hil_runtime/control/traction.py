@@ -72,6 +72,7 @@ class TractionNMPCConfig:
     qp_interface: str = "auto"                 # hpipm: "direct" (memory created once) | "conic" (casadi) | "auto"
     qp_condensing: str = "auto"                # direct: "none" | "partial" | "full" | "auto" (by N)
     qp_cond_stages: int = 0                    # partial condensing: stages of the condensed QP (0: by N)
+    qp_soft_slacks: bool = True                # direct: slack inputs as HPIPM soft constraints (nmpc.slacks)
     hessian_reg: float = 1.0e-6
     codegen: bool = True
     call_period_s: float = 0.0                 # 0: use the period given to the constructor
@@ -129,6 +130,7 @@ class TractionNMPC:
                                                    "res_m_max": cfg.qp_tol_comp}} if cfg.qp_solver == "hpipm" else {},
                              qp_fallback=cfg.qp_fallback, qp_interface=cfg.qp_interface,
                              qp_condensing=cfg.qp_condensing, qp_cond_stages=cfg.qp_cond_stages,
+                             qp_soft_slacks=cfg.qp_soft_slacks,
                              hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
         self.solver = RTISolver(self.ocp, opts)
         sol = self.solver

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..codegen import CFLAGS, cache_dir, compiler_available
-from . import blas_builds
+from . import blas_builds, slacks
 
 log = logging.getLogger("hil_runtime.nmpc.hpipm_direct")
 SOURCE = Path(__file__).with_name("hpipm_ocp_qp.c")
@@ -80,7 +80,8 @@ def _load(path: Path):
     lib.hil_qp_create.restype = ctypes.c_void_p
     lib.hil_qp_create.argtypes = [ctypes.c_int] * 5 + [ctypes.POINTER(ctypes.c_int), ctypes.c_int, ctypes.c_int,
                                                         ctypes.POINTER(ctypes.c_char_p), _P,
-                                                        ctypes.POINTER(ctypes.c_int)] + [ctypes.c_int] * 3
+                                                        ctypes.POINTER(ctypes.c_int)] + [ctypes.c_int] * 4 + \
+        [ctypes.POINTER(ctypes.c_int)]
     lib.hil_qp_bind.restype = None
     lib.hil_qp_bind.argtypes = [ctypes.c_void_p] + [_P] * 15
     lib.hil_qp_bind_model.restype = ctypes.c_int
@@ -102,9 +103,19 @@ def default_cond_stages(N: int) -> int:
     return max(1, N // 2)
 
 
-def auto_condensing(N: int) -> str:
-    """Condensing for horizon N when the config says "auto": partial from N = 4 (full condensing
-    was slower on every OCP measured with the generic BLASFEO; docs/perf_nmpc.md)."""
+# largest dense QP (horizon x QP inputs) for which full condensing beats partial, per BLASFEO target
+# (any other target: "vectorised"); on the four benchmark OCPs (docs/perf_nmpc.md) full condensing
+# was the fastest up to 50 variables with the AVX2 build, up to 17 with the generic one
+FULL_CONDENSING_MAX_VARS = {"GENERIC": 20, "vectorised": 50}
+
+
+def auto_condensing(N: int, nu_qp: int, blasfeo_target: str) -> str:
+    """Condensing for horizon N with nu_qp QP inputs per stage when the config says "auto": full
+    when the dense QP has at most FULL_CONDENSING_MAX_VARS variables for this BLASFEO target,
+    else partial (from N = 4), else none."""
+    limit = FULL_CONDENSING_MAX_VARS.get(blasfeo_target, FULL_CONDENSING_MAX_VARS["vectorised"])
+    if N * nu_qp <= limit:
+        return "full"
     return "partial" if N >= 4 else "none"
 
 
@@ -130,12 +141,14 @@ class HpipmOcpQp:
     ``condensing``: "none" (HPIPM's Riccati IPM on the N stages), "partial" (condensed to
     ``cond_stages`` stages, default ``default_cond_stages(N)``), "full" (one dense QP of the
     inputs, HPIPM's dense IPM). ``eliminate_x0``: the fixed initial state leaves the QP.
+    ``soft``: a ``slacks.SoftSlacks`` (the trailing slack inputs leave the QP, their rows become
+    HPIPM soft constraints; None: every input is a QP input).
     ``build``: the HPIPM/BLASFEO to link (default ``blas_builds.selected()``)."""
 
     def __init__(self, N: int, nx: int, nu: int, ng: int, idxbx=(), mode: str = "speed_abs",
                  options: dict | None = None, compiler: str = "gcc", directory: str | None = None,
                  condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True,
-                 build: blas_builds.BlasBuild | None = None):
+                 build: blas_builds.BlasBuild | None = None, soft: slacks.SoftSlacks | None = None):
         if mode not in MODES:
             raise ValueError(f"hpipm mode {mode!r}: expected one of {', '.join(MODES)}")
         if condensing not in CONDENSING:
@@ -154,6 +167,9 @@ class HpipmOcpQp:
         if not 1 <= self.cond_stages <= N:
             raise ValueError(f"qp cond_stages {cond_stages}: expected 1 to N = {N}")
         self.eliminate_x0 = bool(eliminate_x0)
+        if soft is not None:
+            slacks.check_soft_slacks(soft, nu, ng)
+        self.soft = soft
         self.build = build or blas_builds.selected(directory=directory)
         try:
             lib = build_library(compiler, directory=directory, build=self.build)
@@ -171,9 +187,10 @@ class HpipmOcpQp:
         c_names = (ctypes.c_char_p * max(1, len(names)))(*[n.encode() for n in names])
         values = np.array([float(options[n]) for n in names] or [0.0])
         is_int = (ctypes.c_int * max(1, len(names)))(*[int(OPTIONS[n]) for n in names])
+        rows = (ctypes.c_int * max(1, ng))(*(soft.slack_of_row if soft else [-1] * ng))
         self._h = self._lib.hil_qp_create(N, nx, nu, ng, len(idxbx), idx, MODES[mode], len(names), c_names,
                                           values.ctypes.data_as(_P), is_int, CONDENSING[condensing],
-                                          self.cond_stages, int(self.eliminate_x0))
+                                          self.cond_stages, int(self.eliminate_x0), soft.n if soft else 0, rows)
         if not self._h:
             raise MemoryError("hil_qp_create: allocation failed")
         self.info = np.zeros(len(INFO_FIELDS))
@@ -227,5 +244,6 @@ class HpipmOcpQp:
 TICK_OK, TICK_QP_FAILED, TICK_MODEL_NAN, TICK_MODEL_ERROR = 0, 1, 2, 3
 
 __all__ = ["HpipmOcpQp", "available", "blasfeo_build", "build_library", "auto_condensing", "default_cond_stages",
+           "FULL_CONDENSING_MAX_VARS",
            "CONDENSING",
            "INFO_FIELDS", "MODES", "TICK_OK", "TICK_QP_FAILED", "TICK_MODEL_NAN", "TICK_MODEL_ERROR"]

@@ -25,6 +25,12 @@
  * stage bounds all nu inputs.
  * Condensing: 0 none (HPIPM's OCP IPM on N stages), 1 partial (d_part_cond to N2 stages, then
  * the OCP IPM), 2 full (d_cond to one dense QP of the inputs, then the dense IPM).
+ * Soft slacks (ns_u > 0, slacks.py): the trailing ns_u inputs are pure slacks (eps >= 0, own cost
+ * row, linear in the path-constraint rows soft_row names, not in the dynamics); HPIPM's QP then has
+ * nu - ns_u inputs and each such row is soft. With t = du_s - lb_s >= 0 (eps in scaled units) and
+ * c the row's coefficient of du_s: lg - c lb_s <= C dz + D dv + c t <= ug - c lb_s, so the side c t
+ * relaxes gets HPIPM's slack |c| t, cost Z = H_ss / c^2 and z = (H_ss lb_s + g_s) / |c| (the other
+ * side the same Z, z = 0); the step recovers t as the largest of its rows' slacks over |c|.
  * Output dw = [dx_0 du_0 ... dx_{N-1} du_{N-1} dx_N] and info = [status, iterations,
  * max constraint violation of dw (dynamics, general and box constraints), res_stat, res_comp].
  */
@@ -51,6 +57,11 @@ typedef int (*cs_work)(cs_int *sz_arg, cs_int *sz_res, cs_int *sz_iw, cs_int *sz
 
 typedef struct {
     int N, nx, nu, ng, nbx_mid, cond, N2, elim;
+    int nu_q, ns_u, nsg;                    /* QP inputs, trailing slack inputs, soft rows per stage */
+    int *soft_row, *soft_list;              /* per h row: slack or -1; the soft rows in order */
+    double *Zl, *Zu, *zl, *zu, *ls0, *lgc, *ugc, *slv, *suv;
+    double **hZl, **hZu, **hzl, **hzu, **hls;
+    int *nsg_v, **hidxs, **hidxs_rev;
     void *allocs[MAX_ALLOCS];
     int n_allocs;
     int *nx_v, *nu_v, *nbx_v, *nbu_v, *ng_v, *ns_v;
@@ -116,12 +127,20 @@ static int set_options(hil_qp *s, int n_opt, char **names, const double *values,
  * ones where is_int. cond: 0 none, 1 partial to N2 stages, 2 full. elim: eliminate x0. */
 hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idxbx_mid, int mode,
                       int n_opt, char **opt_names, const double *opt_values, const int *opt_is_int,
-                      int cond, int N2, int elim) {
+                      int cond, int N2, int elim, int ns_u, const int *soft_row) {
     hil_qp *s = calloc(1, sizeof(hil_qp));
     if (!s) return NULL;
     int n1 = N + 1;
     s->N = N; s->nx = nx; s->nu = nu; s->ng = ng; s->nbx_mid = nbx_mid;
     s->cond = cond; s->N2 = N2 < 1 ? 1 : (N2 > N ? N : N2); s->elim = elim;
+    s->ns_u = ns_u > 0 ? ns_u : 0; s->nu_q = nu - s->ns_u;
+    s->soft_row = take(s, (ng + 1) * sizeof(int)); s->soft_list = take(s, (ng + 1) * sizeof(int));
+    s->nsg_v = take(s, n1 * sizeof(int));
+    if (!s->nsg_v) { hil_qp_free(s); return NULL; }
+    for (int i = 0; i < ng; ++i) {
+        s->soft_row[i] = s->ns_u ? soft_row[i] : -1;
+        if (s->soft_row[i] >= 0) s->soft_list[s->nsg++] = i;
+    }
     s->nx_v = take(s, n1 * sizeof(int)); s->nu_v = take(s, n1 * sizeof(int));
     s->nbx_v = take(s, n1 * sizeof(int)); s->nbu_v = take(s, n1 * sizeof(int));
     s->ng_v = take(s, n1 * sizeof(int)); s->ns_v = take(s, n1 * sizeof(int));
@@ -133,16 +152,17 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
     for (int i = 0; i < nu; ++i) s->idxbu[i] = i;
     for (int k = 0; k < n1; ++k) {
         s->nx_v[k] = (k == 0 && elim) ? 0 : nx;
-        s->nu_v[k] = k < N ? nu : 0;
+        s->nu_v[k] = k < N ? s->nu_q : 0;
         s->nbx_v[k] = k == 0 ? (elim ? 0 : nx) : nbx_mid;
-        s->nbu_v[k] = k < N ? nu : 0;
+        s->nbu_v[k] = k < N ? s->nu_q : 0;
         s->ng_v[k] = k < N ? ng : 0;
+        s->nsg_v[k] = k < N ? s->nsg : 0;
     }
     d_ocp_qp_dim_create(N, &s->dim, take(s, d_ocp_qp_dim_memsize(N)));
 #ifdef HIL_HPIPM_UPSTREAM
-    d_ocp_qp_dim_set_all(s->nx_v, s->nu_v, s->nbx_v, s->nbu_v, s->ng_v, s->ns_v, s->ns_v, s->ns_v, &s->dim);
+    d_ocp_qp_dim_set_all(s->nx_v, s->nu_v, s->nbx_v, s->nbu_v, s->ng_v, s->ns_v, s->ns_v, s->nsg_v, &s->dim);
 #else
-    d_ocp_qp_dim_set_all(s->nx_v, s->nu_v, s->nbx_v, s->nbu_v, s->ng_v, s->ns_v, &s->dim);
+    d_ocp_qp_dim_set_all(s->nx_v, s->nu_v, s->nbx_v, s->nbu_v, s->ng_v, s->nsg_v, &s->dim);
 #endif
     d_ocp_qp_create(&s->dim, &s->qp, take(s, d_ocp_qp_memsize(&s->dim)));
     d_ocp_qp_sol_create(&s->dim, &s->sol, take(s, d_ocp_qp_sol_memsize(&s->dim)));
@@ -197,6 +217,31 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
         s->hidxbx[k] = k == 0 ? s->idxbx0 : s->idxbx_mid;
         s->hidxbu[k] = s->idxbu;
     }
+    if (s->nsg) {   /* soft rows: cost and slack bounds per stage, constraint bounds copied */
+        int m = s->nsg;
+        size_t sv = (n1 * m + 1) * sizeof(double);
+        s->Zl = take(s, sv); s->Zu = take(s, sv); s->zl = take(s, sv); s->zu = take(s, sv);
+        s->ls0 = take(s, sv); s->slv = take(s, sv); s->suv = take(s, sv);
+        s->lgc = take(s, (N * ng + 1) * sizeof(double)); s->ugc = take(s, (N * ng + 1) * sizeof(double));
+        s->hZl = take(s, pp); s->hZu = take(s, pp); s->hzl = take(s, pp); s->hzu = take(s, pp);
+        s->hls = take(s, pp);
+        int nc_max = nu + nx + ng;   /* constraints of a stage: its boxes and general rows */
+        s->hidxs = take(s, n1 * sizeof(int *)); s->hidxs_rev = take(s, n1 * sizeof(int *));
+        int *idxs = take(s, n1 * (m + 1) * sizeof(int)), *idxs_rev = take(s, n1 * (nc_max + 1) * sizeof(int));
+        if (!idxs_rev) { hil_qp_free(s); return NULL; }
+        for (int k = 0; k < n1; ++k) {
+            int nb = s->nbu_v[k] + s->nbx_v[k], nc = nb + s->ng_v[k];
+            s->hZl[k] = s->Zl + k * m; s->hZu[k] = s->Zu + k * m; s->hzl[k] = s->zl + k * m;
+            s->hzu[k] = s->zu + k * m; s->hls[k] = s->ls0 + k * m;
+            s->hidxs[k] = idxs + k * (m + 1);
+            s->hidxs_rev[k] = idxs_rev + k * (nc_max + 1);
+            for (int i = 0; i < nc; ++i) s->hidxs_rev[k][i] = -1;
+            if (k < N) for (int j = 0; j < m; ++j) {
+                s->hidxs[k][j] = nb + s->soft_list[j];
+                s->hidxs_rev[k][nb + s->soft_list[j]] = j;
+            }
+        }
+    }
     return s;
 }
 
@@ -223,22 +268,61 @@ void hil_qp_bind(hil_qp *s, const double *Hs, const double *HN, const double *gs
     }
     s->hq[N] = (double *)gN;
     if (s->elim) { s->hb[0] = s->b0; s->hr[0] = s->r0; s->hlg[0] = s->lg0; s->hug[0] = s->ug0; }
+    if (s->nsg) for (int k = 0; k < N; ++k) { s->hlg[k] = s->lgc + k * ng; s->hug[k] = s->ugc + k * ng; }
+}
+
+/* The soft rows' bounds and costs from the stage data (see the header comment); after x0 elimination. */
+static void soft_data(hil_qp *s) {
+    int N = s->N, nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu, m = s->nsg;
+    for (int k = 0; k < N; ++k) {
+        const double *lc = (k == 0 && s->elim) ? s->lg0 : s->lcs + k * ng;
+        const double *uc = (k == 0 && s->elim) ? s->ug0 : s->ucs + k * ng;
+        double *lg = s->lgc + k * ng, *ug = s->ugc + k * ng;
+        memcpy(lg, lc, ng * sizeof(double));
+        memcpy(ug, uc, ng * sizeof(double));
+        const double *C = s->Cs + k * ng * nz, *H = s->Hs + k * nz * nz, *g = s->gs + k * nz;
+        const double *lb = s->lbs + k * nz;
+        for (int j = 0; j < m; ++j) {
+            int i = s->soft_list[j], v = nx + s->nu_q + s->soft_row[i];
+            double c = C[i + v * ng], a = fabs(c), shift = c * lb[v];
+            lg[i] -= shift; ug[i] -= shift;
+            double Z = H[v + v * nz] / (c * c), z = (H[v + v * nz] * lb[v] + g[v]) / a;
+            s->hZl[k][j] = Z; s->hZu[k][j] = Z;
+            s->hzl[k][j] = c > 0 ? z : 0.0;
+            s->hzu[k][j] = c > 0 ? 0.0 : z;
+        }
+    }
+}
+
+/* du of the slack inputs at stage k from HPIPM's slacks: lb_s + the largest relaxation over |c|. */
+static void soft_step(hil_qp *s, int k, double *z) {
+    int nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu, m = s->nsg;
+    const double *C = s->Cs + k * ng * nz, *lb = s->lbs + k * nz;
+    d_ocp_qp_sol_get_sl(k, &s->sol, s->slv);
+    d_ocp_qp_sol_get_su(k, &s->sol, s->suv);
+    for (int q = 0; q < s->ns_u; ++q) z[nx + s->nu_q + q] = 0.0;
+    for (int j = 0; j < m; ++j) {
+        int i = s->soft_list[j], v = nx + s->nu_q + s->soft_row[i];
+        double c = C[i + v * ng], t = (c > 0 ? s->slv[j] : s->suv[j]) / fabs(c);
+        if (t > z[v]) z[v] = t;
+    }
+    for (int q = 0; q < s->ns_u; ++q) z[nx + s->nu_q + q] += lb[nx + s->nu_q + q];
 }
 
 /* Copy the non-contiguous blocks (and fold dx0 into stage 0), solve, write dw and info.
  * Returns HPIPM's status (0 success, 1 max iterations, 2 minimum step, 3 NaN). */
 int hil_qp_solve(hil_qp *s) {
-    int N = s->N, nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu, nb = s->nbx_mid;
+    int N = s->N, nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu, nb = s->nbx_mid, nq = s->nu_q;
     const double *dx0 = s->lbs;     /* stage 0's state bounds: lb = ub = dx0 */
     for (int k = 0; k < N; ++k) {
         const double *H = s->Hs + k * nz * nz;
         double *Q = s->hQ[k], *S = s->hS[k], *R = s->hR[k];
         for (int j = 0; j < nx; ++j) {
             for (int i = 0; i < nx; ++i) Q[i + j * nx] = H[i + j * nz];
-            for (int i = 0; i < nu; ++i) S[i + j * nu] = H[nx + i + j * nz];
+            for (int i = 0; i < nq; ++i) S[i + j * nq] = H[nx + i + j * nz];
         }
-        for (int j = 0; j < nu; ++j)
-            for (int i = 0; i < nu; ++i) R[i + j * nu] = H[nx + i + (nx + j) * nz];
+        for (int j = 0; j < nq; ++j)
+            for (int i = 0; i < nq; ++i) R[i + j * nq] = H[nx + i + (nx + j) * nz];
         const double *lb = s->lbs + k * nz, *ub = s->ubs + k * nz;
         if (k == 0) {
             memcpy(s->hlbx[0], lb, nx * sizeof(double));
@@ -258,21 +342,22 @@ int hil_qp_solve(hil_qp *s) {
     if (s->elim) {   /* b0 = gap0 + A0 dx0, r0 = r0 + S0 dx0, g0 bounds - C0 dx0 */
         const double *A0 = s->Gs, *S0 = s->hS[0], *C0 = s->Cs, *r = s->gs + nx;
         for (int i = 0; i < nx; ++i) s->b0[i] = s->gaps[i];
-        for (int i = 0; i < nu; ++i) s->r0[i] = r[i];
+        for (int i = 0; i < nq; ++i) s->r0[i] = r[i];
         for (int i = 0; i < ng; ++i) { s->lg0[i] = s->lcs[i]; s->ug0[i] = s->ucs[i]; }
         for (int j = 0; j < nx; ++j) {
             double d = dx0[j];
             for (int i = 0; i < nx; ++i) s->b0[i] += A0[i + j * nx] * d;
-            for (int i = 0; i < nu; ++i) s->r0[i] += S0[i + j * nu] * d;
+            for (int i = 0; i < nq; ++i) s->r0[i] += S0[i + j * nq] * d;
             for (int i = 0; i < ng; ++i) { double c = C0[i + j * ng] * d; s->lg0[i] -= c; s->ug0[i] -= c; }
         }
     }
+    if (s->nsg) soft_data(s);
     d_ocp_qp_set_all(s->hA, s->hB, s->hb, s->hQ, s->hS, s->hR, s->hq, s->hr, s->hidxbx, s->hlbx,
-                     s->hubx, s->hidxbu, s->hlbu, s->hubu, s->hC, s->hD, s->hlg, s->hug, NULL, NULL,
+                     s->hubx, s->hidxbu, s->hlbu, s->hubu, s->hC, s->hD, s->hlg, s->hug, s->hZl, s->hZu,
 #ifdef HIL_HPIPM_UPSTREAM
-                     NULL, NULL, NULL, NULL, NULL, &s->qp);
+                     s->hzl, s->hzu, s->hidxs, s->hls, s->hls, &s->qp);
 #else
-                     NULL, NULL, NULL, NULL, NULL, NULL, &s->qp);
+                     s->hzl, s->hzu, s->hidxs, s->hidxs_rev, s->hls, s->hls, &s->qp);
 #endif
     int status = 0, iter = 0;
     double res_stat = 0, res_comp = 0;
@@ -306,6 +391,7 @@ int hil_qp_solve(hil_qp *s) {
         if (k == 0 && s->elim) memcpy(dw, dx0, nx * sizeof(double));
         else d_ocp_qp_sol_get_x(k, &s->sol, dw + k * nz);
         if (k < N) d_ocp_qp_sol_get_u(k, &s->sol, dw + k * nz + nx);
+        if (k < N && s->nsg) soft_step(s, k, dw + k * nz);
     }
     /* max violation of the QP's own constraints by dw (NaN propagates as +inf) */
     double viol = 0.0;

@@ -110,7 +110,10 @@ class SolverOptions:
     calls HPIPM on the stage blocks with memory created once (needs codegen and gcc; see
     ``hpipm_direct``), "conic" goes through casadi's conic, "auto" takes direct when it can.
     qp_condensing (direct only): "none", "partial" (to qp_cond_stages stages, 0 = by N) or
-    "full" (one dense QP); "auto" picks by N (``hpipm_direct.auto_condensing``).
+    "full" (one dense QP); "auto" picks by the dense QP's size and the BLASFEO build
+    (``hpipm_direct.auto_condensing``). qp_soft_slacks
+    (direct only): trailing inputs that are pure slacks leave the QP and their constraint rows
+    become HPIPM soft constraints, the same solution with fewer inputs (``slacks``).
     """
     integrator: Literal["rk4", "irk_euler", "ros2", "radau3", "radau5"] = "ros2"
     substeps: int = 2
@@ -123,6 +126,7 @@ class SolverOptions:
     qp_condensing: Literal["auto", "none", "partial", "full"] = "auto"   # direct binding: HPIPM condensing
     qp_cond_stages: int = 0               # partial condensing: stages of the condensed QP (0: by N)
     qp_eliminate_x0: bool = True          # direct binding: the fixed initial state leaves the QP
+    qp_soft_slacks: bool = True           # direct binding: pure slack inputs become HPIPM soft constraints (slacks.py)
     qp_feas_tol: float = 1e-5            # max scaled constraint violation of an accepted QP step
     fallback_after: int = 2               # failed solves in a row from which step() returns SOLVER_FALLBACK
     hessian_reg: float = 1e-6             # added to the scaled Gauss-Newton Hessian diagonal

@@ -26,7 +26,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 
-from . import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, hpipm_direct
+from . import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, blas_builds, hpipm_direct, slacks
 from ..codegen import compile_library, compiler_available
 from .ocp import OCP, SolverOptions, discretize, discretize_with_jacobian
 
@@ -218,9 +218,13 @@ class RTISolver:
         why = "" if self.backend == "codegen" else (" (codegen disabled)" if not self.opts.codegen else
                                                       " (no compiler or compile failed)")
         self.condensing = "none"
+        self.soft_slacks = None     # slacks.SoftSlacks the direct QP takes as soft constraints
         if self.qp_interface == "direct":
+            self.soft_slacks = slacks.find_soft_slacks(ocp) if self.opts.qp_soft_slacks else None
             want = self.opts.qp_condensing
-            self.condensing = hpipm_direct.auto_condensing(N) if want == "auto" else want
+            nu_qp = nu - (self.soft_slacks.n if self.soft_slacks else 0)
+            self.condensing = want if want != "auto" else hpipm_direct.auto_condensing(
+                N, nu_qp, blas_builds.selected(directory=self.opts.cache_dir).target)
         log.info("NMPC %s N=%d: model functions via %s%s, QP %s (%s%s)", m.name, N, self.backend, why,
                  self.opts.qp_solver, self.qp_interface,
                  f", {self.condensing} condensing" if self.qp_interface == "direct" else "")
@@ -308,6 +312,7 @@ class RTISolver:
              "horizon_steps": self.N}
         if self.qp_interface == "direct":
             d.update(condensing=self.condensing, cond_stages=self._direct.cond_stages,
+                     soft_slacks=self.soft_slacks.n if self.soft_slacks else 0,
                      hpipm=self._direct.build.describe(), blasfeo_target=self._direct.build.target)
         return d
 
@@ -351,15 +356,17 @@ class RTISolver:
 
     def _make_direct(self):
         """HPIPM bound to the stage buffers, with the configured condensing."""
-        qp = self._new_direct_qp(self.condensing, self.opts.qp_cond_stages, self.opts.qp_eliminate_x0)
+        qp = self._new_direct_qp(self.condensing, self.opts.qp_cond_stages, self.opts.qp_eliminate_x0,
+                                 soft=self.soft_slacks)
         st = self._stage
         qp.bind(*[st[k] for k in STAGE_OUTPUTS], self._dw)
         return qp
 
     def _new_direct_qp(self, condensing: str, cond_stages: int, eliminate_x0: bool, options: dict | None = None,
-                       build=None):
+                       build=None, soft=None):
         """An unbound HpipmOcpQp of this OCP; states bounded at stages 1..N where the OCP's default
-        lbx/ubx is finite on either side; ``options`` replace the solver's HPIPM options."""
+        lbx/ubx is finite on either side; ``options`` replace the solver's HPIPM options; ``soft``:
+        the slacks.SoftSlacks taken as soft constraints (None: none)."""
         d = self.ocp.defaults()
         idxbx = [i for i in range(self.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]
         hp = {**_QP_DEFAULTS["hpipm"]["hpipm"], **self.opts.qp_options.get("hpipm", {})} if options is None \
@@ -368,18 +375,20 @@ class RTISolver:
         return hpipm_direct.HpipmOcpQp(self.N, self.nx, self.nu, self.nh, idxbx, mode=mode, options=hp,
                                        compiler=self.opts.compiler, directory=self.opts.cache_dir,
                                        condensing=condensing, cond_stages=cond_stages, eliminate_x0=eliminate_x0,
-                                       build=build)
+                                       build=build, soft=soft)
 
     def direct_qp(self, condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True,
-                  options: dict | None = None, build=None):
+                  options: dict | None = None, build=None, soft: bool = False):
         """A new HPIPM QP of this OCP's dimensions, bound to copies of the current stage blocks (the
         QP of the last step, direct interface only): (HpipmOcpQp, {name: bound block}, dw). For
         comparing condensing modes, solver options and HPIPM/BLASFEO builds on the same QP (write
         other recorded blocks into the dict's arrays to solve those); ``options`` replace the
-        solver's HPIPM options; ``build``: a ``blas_builds.BlasBuild`` (default: the selected one)."""
+        solver's HPIPM options; ``build``: a ``blas_builds.BlasBuild`` (default: the selected one);
+        ``soft``: the OCP's pure slack inputs as soft constraints (where it has any)."""
         if self.qp_interface != "direct":
             raise ValueError("direct_qp: the solver uses casadi's conic interface, it has no stage blocks")
-        qp = self._new_direct_qp(condensing, cond_stages, eliminate_x0, options, build)
+        qp = self._new_direct_qp(condensing, cond_stages, eliminate_x0, options, build,
+                                 slacks.find_soft_slacks(self.ocp) if soft else None)
         blocks = self.stage_blocks(copy=True)
         dw = np.zeros(self.nw)
         qp.bind(*[blocks[k] for k in STAGE_OUTPUTS], dw)
