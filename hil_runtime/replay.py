@@ -281,14 +281,25 @@ def solver_of_log(log: Path) -> dict | None:
     return _summary_beside(log).get("runtime", {}).get("solver")
 
 
+QP_FORM = ("condensing", "cond_stages", "soft_slacks")   # runtime.solver keys that shape the QP
+
+
 def solver_note(recorded: dict | None, replayed: dict | None) -> str | None:
     """A line saying that the recorded run and the replay solved their QPs with different HPIPM/BLASFEO
-    builds (whose roundoff differs in the last bits), or None when they did not or one is not known."""
-    if not recorded or not replayed or recorded.get("hpipm") == replayed.get("hpipm"):
+    builds (whose roundoff differs in the last bits) or in another QP form (condensing, soft slacks:
+    the same solution within the IPM's tolerance), or None when not or when one is not known."""
+    if not recorded or not replayed:
         return None
-    return (f"note: the recorded run solved its QPs with {recorded.get('hpipm') or recorded.get('qp_interface')}, "
-            f"this replay with {replayed.get('hpipm') or replayed.get('qp_interface')}: NMPC requests can differ "
-            "in the last bits; $HIL_BLASFEO (auto, acados, casadi) picks the build")
+    if recorded.get("hpipm") != replayed.get("hpipm"):
+        return (f"note: the recorded run solved its QPs with {recorded.get('hpipm') or recorded.get('qp_interface')}, "
+                f"this replay with {replayed.get('hpipm') or replayed.get('qp_interface')}: NMPC requests can differ "
+                "in the last bits; $HIL_BLASFEO (auto, acados, casadi) picks the build")
+    form = lambda d: ", ".join(f"{k} {d.get(k, '?')}" for k in QP_FORM)
+    if any(recorded.get(k) != replayed.get(k) for k in QP_FORM):
+        return (f"note: the recorded run's QP form was {form(recorded)}, this replay's {form(replayed)}: NMPC "
+                "requests can differ within the QP solver's tolerance (qp_condensing, qp_soft_slacks in the "
+                "controller config)")
+    return None
 
 
 def map_of_log(log: Path) -> tuple[str | None, str | None]:

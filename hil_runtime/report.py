@@ -49,7 +49,8 @@ def print_summary(res, baseline=None) -> None:
     if nmpc:
         if nmpc["qp_interface"] == "direct":
             stages = f" to {nmpc['cond_stages']} stages" if nmpc["condensing"] == "partial" else ""
-            qp = f"HPIPM direct, {nmpc['condensing']} condensing{stages}, {nmpc['hpipm']}"
+            soft = ", slacks as soft constraints" if nmpc.get("soft_slacks") else ""
+            qp = f"HPIPM direct, {nmpc['condensing']} condensing{stages}{soft}, {nmpc['hpipm']}"
         else:
             qp = f"{nmpc['qp_solver']} through casadi's conic interface"
         print(f"NMPC N = {nmpc['horizon_steps']}: model functions {nmpc['model_functions']}; QP {qp}")

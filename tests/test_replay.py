@@ -119,6 +119,21 @@ def test_hil_replay_names_a_changed_hpipm_build(demo_run, tmp_path, capsys, monk
     assert "note: the recorded run solved its QPs" not in capsys.readouterr().out
 
 
+@pytest.mark.slow
+def test_hil_replay_names_a_changed_qp_form(demo_run, tmp_path, capsys):
+    """Replayed with the slack inputs kept in the QP (not HPIPM soft constraints): the replay says the QP
+    form differs from the recorded run's, and the requests are the same on the bus (the DBC's 0.1 Nm steps
+    are far coarser than the two QPs' difference, measured bit for bit)."""
+    recorded = demo_run.summary["runtime"]["solver"]
+    assert recorded["soft_slacks"] == 2
+    log = str(demo_run.files["bus_log"])
+    rc = main(["replay", log, "--check", "--set", "qp_soft_slacks=false", "--out", str(tmp_path / "form")])
+    out = capsys.readouterr().out
+    assert "note: the recorded run's QP form was " in out and "soft_slacks 2" in out and "soft_slacks 0" in out
+    assert "note: the recorded run solved its QPs with" not in out
+    assert rc == 0 and "check: identical: " in out and "runtime frames, bit for bit" in out
+
+
 def test_hil_replay_errors_name_what_is_missing(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "nope.log")]) == 2
     assert "nope.log: no such bus log" in capsys.readouterr().err

@@ -9,7 +9,8 @@ each in its benchmark closed loop against its own model (``traction_nmpc``, ``br
 2. The loop's QPs recorded and solved again by each QP form and each HPIPM/BLASFEO build,
    interleaved QP by QP (the same work at the same moment of a shared machine): uncondensed with
    x0 as a zero-width box (the engine before x0 elimination), uncondensed with x0 eliminated,
-   partial condensing to N/2 stages, full condensing; each with the casadi wheel's build and with
+   partial condensing to N/2 stages, full condensing, and the last three with the slack inputs as
+   HPIPM soft constraints (``nmpc.slacks``); each with the casadi wheel's build and with
    acados' AVX2 build (``nmpc.blas_builds``, where this CPU runs it); median / p99 per QP, median
    iterations, ratio of medians to the first form of the casadi build.
 The targets are the acados figures of issue 18 (same OCPs, measured on the issue's machine).
@@ -26,8 +27,10 @@ from . import braking_nmpc, traction_nmpc
 
 TARGETS_US = {("traction", 10): 220, ("traction", 50): 360, ("dt_nmpc", 17): 1500, ("dt_nmpc", 34): 2800}
 P99_OVER_MEDIAN_MAX = 2.5
-FORMS = (("none, x0 as box", "none", 0, False), ("none", "none", 0, True),
-         ("partial N/2", "partial", 0, True), ("full", "full", 0, True))
+FORMS = (("none, x0 as box", "none", 0, False, False), ("none", "none", 0, True, False),
+         ("partial N/2", "partial", 0, True, False), ("full", "full", 0, True, False),
+         ("none, soft", "none", 0, True, True), ("partial N/2, soft", "partial", 0, True, True),
+         ("full, soft", "full", 0, True, True))
 
 
 def _timed_tick(solver, out: list, solver_out: list):
@@ -99,8 +102,8 @@ def _qp_forms(solver, recorded, rounds: int, builds):
     """Per (build, QP form): solve times [us] and iterations over the recorded QPs, interleaved QP by QP."""
     forms = []
     for build in builds:
-        for label, cond, n2, elim in FORMS:
-            qp, blocks, _ = solver.direct_qp(cond, n2, elim, build=build)
+        for label, cond, n2, elim, soft in FORMS:
+            qp, blocks, _ = solver.direct_qp(cond, n2, elim, build=build, soft=soft)
             forms.append((f"{build.name}: {label}", qp, blocks))
     times = {f[0]: [] for f in forms}
     iters = {f[0]: [] for f in forms}
@@ -124,30 +127,31 @@ def main(rounds: int = 2, record: int = 300) -> None:
     print("what issue 18 drove acados with, so the target, acados on the issue's machine, is judged on it;")
     print("'met' also needs its p99 <= 2.5 x median); 'C tick': model + QP in one C call; 'controller': the")
     print("controller's Python around the solver (preview, loads, delay predictor, records)")
-    print(f"{'OCP':>14} {'condensing':>14} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
+    print(f"{'OCP':>14} {'condensing':>20} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
           f"{'target':>6}          {'C tick':>7} {'controller':>10}")
     qp_rows = []
     for kind, N in TARGETS_US:
         ctrl, t, ticks, solver_t, recorded = _loop(kind, N, record)
         sol = ctrl.solver
         stages = sol.opts.qp_cond_stages or hpipm_direct.default_cond_stages(N)
-        mode = sol.condensing + (f" to {stages}" if sol.condensing == "partial" else "")
+        mode = sol.condensing + (f" to {stages}" if sol.condensing == "partial" else "") + \
+            (", soft" if sol.soft_slacks else "")
         med, p99 = float(np.median(t)), float(np.percentile(t, 99))
         smed, sp99 = float(np.median(solver_t)), float(np.percentile(solver_t, 99))
         tgt = TARGETS_US[kind, N]
         met = smed <= tgt and sp99 <= P99_OVER_MEDIAN_MAX * smed
-        print(f"{kind + ' N=' + str(N):>14} {mode:>14} {med:6.0f}/{p99:<6.0f} {smed:7.0f}/{sp99:<7.0f} "
+        print(f"{kind + ' N=' + str(N):>14} {mode:>20} {med:6.0f}/{p99:<6.0f} {smed:7.0f}/{sp99:<7.0f} "
               f"{sp99 / smed:7.2f} {tgt:6d}  {'met' if met else 'not met':>7} {np.median(ticks):7.0f} "
               f"{med - smed:10.0f}", flush=True)
         qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds, builds)))
     print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds); "
           f"'vs first': median over that of {FORMS[0][0]!r} with the casadi build:")
-    print(f"{'OCP':>14} {'build: QP form':>26} {'stages':>6} {'median_us':>10} {'p99_us':>8} {'iters':>5} "
+    print(f"{'OCP':>14} {'build: QP form':>32} {'stages':>6} {'median_us':>10} {'p99_us':>8} {'iters':>5} "
           f"{'vs first':>8}")
     for kind, N, res in qp_rows:
         base = float(np.median(res[f"casadi: {FORMS[0][0]}"][0]))
         for label, (t, it, stages) in res.items():
-            print(f"{kind + ' N=' + str(N):>14} {label:>26} {stages:6d} {np.median(t):10.1f} "
+            print(f"{kind + ' N=' + str(N):>14} {label:>32} {stages:6d} {np.median(t):10.1f} "
                   f"{np.percentile(t, 99):8.1f} {np.median(it):5.0f} {np.median(t) / base:8.2f}")
 
 
