@@ -184,6 +184,23 @@ def test_direct_hpipm_converges_to_ipopt_and_agrees_with_conic(tmp_path):
 
 
 @pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_the_direct_ticks_shift_in_c_is_the_matrix_shift(tmp_path):
+    """The compiled tick shifts X and U in place (C); the same warm start shifted by the cached matrices
+    of the conic path gives the same trajectories, for fractional, whole, zero and beyond-horizon dt."""
+    s = RTISolver(pendulum_ocp_finite(), SolverOptions(substeps=1, codegen=True, cache_dir=str(tmp_path)))
+    m = RTISolver(pendulum_ocp_finite(), SolverOptions(substeps=1, codegen=False))
+    assert s._fused and not m._fused
+    rng = np.random.default_rng(3)
+    for dt in (0.25 * TS, TS, 0.0, 2.5 * TS, 40 * TS):
+        X, U = rng.normal(size=s.X.shape), rng.normal(size=s.U.shape)
+        for sol in (s, m):
+            sol.X[...], sol.U[...] = X, U
+            sol.shift(dt)
+        assert np.allclose(s.X, m.X, rtol=0, atol=1e-15) and np.array_equal(s.U, m.U), dt
+        assert (dt == 0) == np.array_equal(s.X, X)
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
 def test_direct_hpipm_failure_is_detected(tmp_path):
     s = RTISolver(pendulum_ocp_finite(), SolverOptions(substeps=1, codegen=True, cache_dir=str(tmp_path)))
     assert s.qp_interface == "direct"

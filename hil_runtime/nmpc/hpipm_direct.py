@@ -89,6 +89,8 @@ def _load(path: Path):
                                       ctypes.c_int, _PP, _P, _P, _P, _P, ctypes.c_double]
     lib.hil_qp_solve.restype = ctypes.c_int
     lib.hil_qp_solve.argtypes = [ctypes.c_void_p]
+    lib.hil_qp_shift.restype = None
+    lib.hil_qp_shift.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.hil_qp_tick.restype = ctypes.c_int
     lib.hil_qp_tick.argtypes = [ctypes.c_void_p, ctypes.c_int]
     lib.hil_qp_free.restype = None
@@ -227,9 +229,14 @@ class HpipmOcpQp:
         if rc != 0:
             raise MemoryError("hil_qp_bind_model: allocation failed")
         self._tick = self._lib.hil_qp_tick
+        self._shift = self._lib.hil_qp_shift
 
     def solve(self) -> int:
         return self._solve(self._h)
+
+    def shift(self, key: float) -> None:
+        """Move the bound trajectories X, U forward by ``key`` shooting intervals (after ``bind_model``)."""
+        self._shift(self._h, key)
 
     def tick(self, inject: bool = False) -> int:
         """One RTI (after ``bind_model``): TICK_OK, TICK_QP_FAILED, TICK_MODEL_NAN or TICK_MODEL_ERROR."""

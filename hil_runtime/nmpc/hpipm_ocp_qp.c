@@ -448,6 +448,28 @@ int hil_qp_bind_model(hil_qp *s, cs_fun fun, cs_work work, int n_in, const doubl
     return 0;
 }
 
+/* Move the warm start forward by key = dt / T_s shooting intervals (key >= 0), in place: node i of X
+ * becomes X linearly interpolated at time i + key (clipped to node N), U piecewise constant (the
+ * interval holding i + key, the last one held); rti.RTISolver.shift documents the same map. Forward
+ * in i, every read is at a node >= i, so nothing is overwritten before it is read. */
+void hil_qp_shift(hil_qp *s, double key) {
+    int N = s->N, nx = s->nx, nu = s->nu;
+    double *X = s->X, *U = s->U;
+    for (int i = 0; i <= N; ++i) {
+        double pos = i + key;
+        if (pos > N) pos = N;
+        int i0 = (int)floor(pos + 1e-9);
+        if (i0 > N) i0 = N;
+        int i1 = i0 + 1 > N ? N : i0 + 1;
+        double w = pos - i0;
+        for (int r = 0; r < nx; ++r) X[r + i * nx] = X[r + i0 * nx] * (1.0 - w) + X[r + i1 * nx] * w;
+        if (i < N) {
+            int j = i0 > N - 1 ? N - 1 : i0;
+            if (j != i) for (int r = 0; r < nu; ++r) U[r + i * nu] = U[r + j * nu];
+        }
+    }
+}
+
 static int all_finite(const double *a, int n) {
     double t = 0.0;
     for (int i = 0; i < n; ++i) t += a[i] * 0.0;   /* 0 for finite, NaN for NaN or inf */

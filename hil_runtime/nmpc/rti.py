@@ -492,8 +492,13 @@ class RTISolver:
     def shift(self, dt: float):
         """Move the warm start forward by dt (any dt >= 0): X linearly interpolated in time
         between nodes, U piecewise constant, the end held. dt = T_s is the classic shift.
-        Both are linear maps of the trajectories, cached per dt as matrices."""
+        Both are linear maps of the trajectories: in C on the direct tick's buffers, else cached
+        per dt as matrices."""
         key = round(dt / self.ocp.Ts, 9)
+        if self._fused:
+            if key:
+                self._direct.shift(key)
+            return
         maps = self._shift_cache.get(key)
         if maps is None:
             N = self.N
