@@ -126,7 +126,8 @@ def main(rounds: int = 2, record: int = 300) -> None:
     print("per control step, configured condensing. 'solver': the solver's part of the step (shift + step:")
     print("what issue 18 drove acados with, so the target, acados on the issue's machine, is judged on it;")
     print("'met' also needs its p99 <= 2.5 x median); 'C tick': model + QP in one C call; 'controller': the")
-    print("controller's Python around the solver (preview, loads, delay predictor, records)")
+    print("controller's Python around the solver (preview, loads, delay predictor, records). acados itself on")
+    print("this host, same OCPs and recorded inputs: tools/bench_acados.py (docs/perf_acados.md)")
     print(f"{'OCP':>14} {'condensing':>20} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
           f"{'target':>6}          {'C tick':>7} {'controller':>10}")
     qp_rows = []
