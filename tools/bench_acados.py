@@ -68,6 +68,7 @@ import numpy as np
 from hil_runtime.codegen import cache_dir
 from hil_runtime.nmpc.ocp import discretize
 from hil_runtime.nmpc.rti import substep_counts
+from hil_runtime.nmpc.slacks import find_soft_slacks
 
 ACADOS_PACKAGE = "comma-deps-acados==0.2.2.post92"
 CYTHON_PACKAGE = "cython==3.0.11"
@@ -225,19 +226,15 @@ def soft_form(ocp) -> Form:
     linear in them, default lbu = 0) dropped, their h rows made soft constraints on the side the slack
     relaxes with weight W c_r^2 / c_h^2 (the same cost), rows that become identical merged into one
     two-sided row (dt_nmpc: alpha_R - eps <= max and alpha_R + eps >= -max -> |alpha_R| <= max)."""
-    m, d = ocp.model, ocp.defaults()
+    m = ocp.model
     nu, r, W = m.nu, ocp.residual, np.asarray(ocp.weights, float)
-    slack_rows = {}                                  # input j -> (residual row, c_r)
-    for j in range(nu - 1, 0, -1):
-        uj = m.u[j]
-        rows = [k for k in range(r.numel()) if ca.depends_on(r[k], uj)]
-        others = ca.vertcat(m.x, m.p, *[m.u[i] for i in range(nu) if i != j])
-        if (ca.depends_on(m.f, uj) or len(rows) != 1 or ca.depends_on(r[rows[0]], others)
-                or d["lbu"][j] != 0.0 or _linear_coeff(r[rows[0]], uj) is None):
-            break
-        slack_rows[j] = (rows[0], _linear_coeff(r[rows[0]], uj))
-    if not slack_rows:
+    soft = find_soft_slacks(ocp)                     # the project's own test of what a pure slack is
+    if soft is None:
         raise ValueError(f"{m.name}: no trailing pure slack inputs")
+    slack_rows = {}                                  # input j -> (its residual row, c_r)
+    for j in range(nu - soft.n, nu):
+        k = next(k for k in range(r.numel()) if ca.depends_on(r[k], m.u[j]))
+        slack_rows[j] = (k, _linear_coeff(r[k], m.u[j]))
     keep = [i for i in range(nu) if i not in slack_rows]
     u = ca.SX.sym("u", len(keep))
     u_full = ca.vertcat(*[u[keep.index(i)] if i in keep else ca.SX(0) for i in range(nu)])
