@@ -221,7 +221,8 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
         int m = s->nsg;
         size_t sv = (n1 * m + 1) * sizeof(double);
         s->Zl = take(s, sv); s->Zu = take(s, sv); s->zl = take(s, sv); s->zu = take(s, sv);
-        s->ls0 = take(s, sv); s->slv = take(s, sv); s->suv = take(s, sv);
+        s->ls0 = take(s, sv);
+        s->slv = take(s, (m + 1) * sizeof(double)); s->suv = take(s, (m + 1) * sizeof(double));   /* one stage */
         s->lgc = take(s, (N * ng + 1) * sizeof(double)); s->ugc = take(s, (N * ng + 1) * sizeof(double));
         s->hZl = take(s, pp); s->hZu = take(s, pp); s->hzl = take(s, pp); s->hzu = take(s, pp);
         s->hls = take(s, pp);

@@ -36,10 +36,6 @@ class SoftSlacks:
         return sum(1 for s in self.slack_of_row if s >= 0)
 
 
-def _constant(expr: ca.SX) -> bool:
-    return expr.is_constant() if hasattr(expr, "is_constant") else not ca.symvar(expr)
-
-
 def _is_pure_slack(ocp: OCP, j: int, others: list[int]) -> list[int] | None:
     """The h rows of input j if it is a pure slack (see the module docstring), else None."""
     m = ocp.model
@@ -61,7 +57,7 @@ def _is_pure_slack(ocp: OCP, j: int, others: list[int]) -> list[int] | None:
         hi = ocp.h[i]
         if not ca.depends_on(hi, uj):
             continue
-        if not ca.is_linear(hi, uj) or not _constant(ca.simplify(ca.jacobian(hi, uj))):
+        if not ca.is_linear(hi, uj) or not ca.simplify(ca.jacobian(hi, uj)).is_constant():
             return None
         if any(ca.depends_on(hi, m.u[o]) for o in others):
             return None
