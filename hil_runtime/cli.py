@@ -40,7 +40,8 @@ class HilParser(argparse.ArgumentParser):
             close = difflib.get_close_matches(m.group(1), choices, n=1, cutoff=0.5)
             if close:
                 message += f"; did you mean {close[0]!r}?"
-        self.exit(EXIT_ERROR, f"hil: error: {self.prog}: {message} (see `{self.prog} --help`)\n")
+        command = self.prog.removeprefix("hil").strip()          # "demo" for `hil demo`, "" for `hil` itself
+        self.exit(EXIT_ERROR, f"hil: error: {command + ': ' if command else ''}{message} (see `{self.prog} --help`)\n")
 
 
 def cmd_dbc(args) -> int:

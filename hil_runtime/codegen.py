@@ -9,6 +9,7 @@ compiled code gives the IEEE results of casadi's virtual machine.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import logging
 import os
@@ -18,6 +19,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -84,24 +86,60 @@ def compile_library(fun: ca.Function, *, compiler: str = "gcc", cflags=CFLAGS,
     out_dir = cache_dir(directory)
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / f"{name}_{digest}.so"
-    if lib.exists():
-        log.debug("codegen cache hit %s", lib)
-    else:
+
+    def build(tmp_lib: Path) -> None:
         c_file = out_dir / f"{name}_{digest}.c"
         c_file.write_text(src)
-        tmp_lib = out_dir / f".{name}_{digest}.{os.getpid()}.so"
         cmd = [compiler, *cflags, str(c_file), "-o", str(tmp_lib), "-lm"]
-        kib = len(src) // 1024
         # a first run compiles once per OCP (seconds to ~2 min for large ones): say so, do not look hung
-        print(f"hil_runtime: compiling {name} ({kib} KiB of C, {' '.join(cflags)}), once; cached in {out_dir}",
-              file=sys.stderr, flush=True)
+        print(f"hil_runtime: compiling {name} ({len(src) // 1024} KiB of C, {' '.join(cflags)}), once; "
+              f"cached in {out_dir}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         with compile_progress(name):
             res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             raise RuntimeError(f"compiling {c_file} failed: {res.stderr[-2000:]}")
-        os.replace(tmp_lib, lib)   # atomic, so concurrent processes never load half a file
         log.info("compiled %s in %.1f s", lib, time.perf_counter() - t0)
+
+    return build_once(lib, name, build)
+
+
+@contextlib.contextmanager
+def key_lock(path: Path, name: str, stream=None):
+    """An exclusive lock on ``path`` for one cache key, across processes (``flock``: the kernel drops
+    it when its holder dies, so a lock left by a killed process is taken over at once). A process that
+    has to wait says for whom."""
+    with open(path, "a+") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            print(f"hil_runtime: waiting for {holder}, which is compiling {name}", file=stream or sys.stderr,
+                  flush=True)
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}")
+        fh.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def build_once(lib: Path, name: str, build: Callable[[Path], None]) -> Path:
+    """``lib`` from the cache, or built once: ``build(tmp)`` writes a temporary file under the key's
+    lock, which is then moved onto ``lib`` atomically (so no process ever loads half a file). A second
+    process asking for the same key meanwhile waits for the first and loads its library."""
+    if lib.exists():
+        log.debug("codegen cache hit %s", lib)
+        return lib
+    with key_lock(lib.with_name(f".{lib.stem}.lock"), name):
+        if not lib.exists():
+            tmp = lib.with_name(f".{lib.stem}.{os.getpid()}{lib.suffix}")
+            build(tmp)
+            os.replace(tmp, lib)
     return lib
 
 
@@ -117,5 +155,5 @@ def compiled_or_interpreted(fun: ca.Function, compiler: str = "gcc") -> ca.Funct
         return fun
 
 
-__all__ = ["CFLAGS", "cache_dir", "compiler_available", "compile_function", "compile_library", "compile_progress",
-           "compiled_or_interpreted"]
+__all__ = ["CFLAGS", "build_once", "cache_dir", "compiler_available", "compile_function", "compile_library",
+           "compile_progress", "compiled_or_interpreted", "key_lock"]

@@ -88,7 +88,8 @@ def export_mf4(run_dir, out_dir=None, name: str = "traces.mf4") -> Path:
             raise ValueError(f"{run_dir / (group + '_trace.npz')}: no t_s column (the time base)")
         t = np.asarray(tr["t_s"], dtype=np.float64)
         sigs = [Signal(samples=np.asarray(v, dtype=np.float64), timestamps=t, name=f"{group}.{k}", unit=unit_of(k),
-                       comment=f"{group} trace key {k}") for k, v in tr.items() if k != "t_s"]
+                       comment=f"{group} trace key {k}", master_metadata=("t_s", 1))   # 1: time master
+                for k, v in tr.items() if k != "t_s"]
         mdf.append(sigs, acq_name=group, comment=f"{group} trace of {run_dir.name}")
     p = out_dir / name
     mdf.save(p, overwrite=True)

@@ -37,6 +37,7 @@ def traction_metrics(truth: dict, runtime: dict | None = None, slip_threshold: f
         "time_above_threshold_s": float((slip_f > slip_threshold).sum() * dt),
         "mean_motor_torque_Nm": float(truth["motor_torque_Nm"].mean()),
         "distance_3s_m": float(np.interp(min(3.0, t[-1]), t, truth["distance_m"]) - truth["distance_m"][0]),
+        "distance_window_s": float(min(3.0, t[-1])),          # shorter than 3 s in a shorter run
         "final_speed_mps": float(truth["speed_mps"][-1]),
         "speed_at_drop_mps": float(truth["speed_mps"][i_drop]) if i_drop is not None else float("nan"),
     }

@@ -8,7 +8,7 @@ def _fmt_metrics(m: dict) -> str:
                 f"(t = {m['t_low_mu_s']:.2f} s), time > 0.1: {m['time_above_threshold_s']:.2f} s, "
                 f"speed {3.6 * m['final_speed_mps']:.1f} km/h at the end, "
                 f"front wheels up to {3.6 * m['peak_front_wheel_tangential_mps']:.1f} km/h, "
-                f"distance in 3 s {m['distance_3s_m']:.1f} m")
+                f"distance in {m.get('distance_window_s', 3.0):.3g} s {m['distance_3s_m']:.1f} m")
     if "entry_speed_kph" in m:
         onset = m.get("intervention_onset_s_m", float("nan"))
         release = m.get("intervention_release_s_m", float("nan"))

@@ -97,6 +97,10 @@ def test_export_mf4_reads_back_with_asammdf(runs, tmp_path):
                 assert np.array_equal(sig.timestamps, tr["t_s"]), k
                 assert sig.unit == unit_of(k)
         assert mdf.get("truth.speed_mps").unit == "m/s"
+        masters = {mdf.groups[i].channels[mdf.masters_db[i]].name for i in range(len(mdf.groups))}
+        assert masters == {"t_s"}                          # the time base is named as the README says
+        t = mdf.get("t_s", group=0)
+        assert np.array_equal(t.samples, load_trace(a.out_dir / "runtime_trace.npz")["t_s"])
     finally:
         mdf.close()
 

@@ -150,11 +150,13 @@ def test_closed_loops_keep_the_readme_numbers_with_condensing_and_soft_slacks(tm
 
 
 def _acados_or_skip():
+    """acados' build, skipped only where it cannot run: a CPU without AVX2/FMA (every CPU off x86-64
+    Linux, where no wheel of it exists). Elsewhere it is installed with the package, so its absence fails."""
     from hil_runtime.nmpc import blas_builds
-    try:
-        return blas_builds.acados_build()
-    except RuntimeError as exc:        # a CPU without AVX2/FMA, or no package registry reachable
-        pytest.skip(f"acados' AVX2 HPIPM/BLASFEO not available here: {exc}")
+    missing = blas_builds.cpu_missing()
+    if missing:
+        pytest.skip(f"this CPU lacks {', '.join(missing)}, which acados' BLASFEO build needs")
+    return blas_builds.acados_build()
 
 
 @pytest.mark.parametrize("ocp", ["traction_solver", "braking_solver"])
@@ -208,13 +210,18 @@ def test_the_build_choice_is_named_and_a_bad_one_refused(monkeypatch):
     assert hpipm_direct.blasfeo_build() == "X64_INTEL_HASWELL"
 
 
-def test_a_broken_avx2_build_falls_back_to_the_casadi_wheels(traction_solver, tmp_path, caplog):
-    """auto: when the binding cannot be compiled against acados' build (here its headers are gone from a
-    fresh cache), the QP is built against the casadi wheel's, with a warning, and solves."""
-    from hil_runtime.nmpc import blas_builds
+def test_a_broken_avx2_build_falls_back_to_the_casadi_wheels(traction_solver, tmp_path, caplog, monkeypatch):
+    """auto: when the binding cannot be compiled against acados' build (here a copy of the installed
+    bundle with a header gone), the QP is built against the casadi wheel's, with a warning, and solves."""
+    import shutil
+
+    from hil_runtime.nmpc import blas_builds, blas_bundle
     _acados_or_skip()
-    acados = blas_builds.acados_build(directory=str(tmp_path))          # fetched into this cache
-    (acados.include_dirs[0] / "hpipm_d_ocp_qp_ipm.h").unlink()
+    broken = tmp_path / "bundle"
+    shutil.copytree(blas_bundle.installed(), broken)
+    (broken / "include" / "hpipm" / "include" / "hpipm_d_ocp_qp_ipm.h").unlink()
+    monkeypatch.setattr(blas_bundle, "installed", lambda: broken)
+    assert blas_builds.selected().lib_dir == broken / "lib"
     s = traction_solver
     d = s.ocp.defaults()
     idxbx = [i for i in range(s.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]

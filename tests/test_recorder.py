@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -201,7 +202,8 @@ def test_serve_second_client_and_truth_from_second_recorder(tmp_path):
     gport, wport = free_port(), free_port()
     rec = Recorder(RerunSink("serve", grpc_port=gport, web_port=wport, web_viewer=True), "rid-serve",
                    blueprint="braking", announce=lambda s: None)
-    assert rec.grpc_url == f"rerun+http://127.0.0.1:{gport}/proxy"
+    served = urllib.parse.urlsplit(rec.grpc_url)            # the URL rerun itself gives, on loopback
+    assert served.scheme == "rerun+http" and (served.hostname, served.port) == ("127.0.0.1", gport)
     # the web viewer (rerun --serve-web --bind 127.0.0.1) answers on loopback
     body = b""
     for _ in range(100):
@@ -327,7 +329,8 @@ def test_sink_parsing_blueprints_and_view(tmp_path, monkeypatch, capsys):
     assert RerunSink.parse("serve-grpc").web_viewer is False
     assert RerunSink.parse("serve 9000 out/r.rrd") == RerunSink("serve", path="out/r.rrd", grpc_port=9000)
     assert RerunSink.parse("serve nosave").no_save and RerunSink.parse("serve nosave").path is None
-    assert RerunSink.parse("connect").url == "rerun+http://127.0.0.1:9876/proxy"
+    default = urllib.parse.urlsplit(RerunSink.parse("connect").url)   # rerun's own default viewer address
+    assert (default.hostname, default.port) == ("127.0.0.1", 9876)
     assert RerunSink.parse("spawn").kind == "spawn"
     for bad in ("save", "serve x", "teleport", ""):
         with pytest.raises(ValueError):
@@ -363,7 +366,7 @@ def test_spawn_without_display_and_connect_without_viewer_are_one_line_errors(tm
 
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
-    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    url = f"rerun+http://127.0.0.1:{free_port()}/relay"
     for spec, words in (("spawn", "no display"), (f"connect {url}", "no Rerun viewer at")):
         res = subprocess.run([sys.executable, "-m", "hil_runtime.cli", "demo", "--controller", "passive",
                               "--duration-s", "0.1", "--out", str(tmp_path / spec.split()[0]), "--rerun", spec],

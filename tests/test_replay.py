@@ -103,10 +103,9 @@ def test_hil_replay_names_a_changed_hpipm_build(demo_run, tmp_path, capsys, monk
     """A log recorded with one HPIPM/BLASFEO build and replayed with the other says so (the requests may
     then differ in the last bits); with the same build there is no such line."""
     from hil_runtime.nmpc import blas_builds
-    try:
-        blas_builds.acados_build()
-    except RuntimeError as exc:
-        pytest.skip(f"only one HPIPM/BLASFEO build on this machine: {exc}")
+    missing = blas_builds.cpu_missing()
+    if missing:
+        pytest.skip(f"only one HPIPM/BLASFEO build on this machine: the CPU lacks {', '.join(missing)}")
     log = str(demo_run.files["bus_log"])
     used = demo_run.summary["runtime"]["solver"]["hpipm"]
     other = "casadi" if used.startswith("acados") else "acados"

@@ -99,7 +99,7 @@ def test_served_run_reaches_a_second_client(tmp_path):
     res = run_lockstep(load_scenario("mu_step", duration_s=1.0), "passive", tmp_path,
                        rerun=f"serve-grpc {gport}")
     out = tmp_path / "client.rrd"
-    client = subprocess.Popen([rerun_binary(), f"rerun+http://127.0.0.1:{gport}/proxy", "--save", str(out),
+    client = subprocess.Popen([rerun_binary(), res.recorder.rec.grpc_url, "--save", str(out),
                                "--bind", "127.0.0.1", "--port", str(free_port())],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     n = res.truth["slip_ratio_FR"].size

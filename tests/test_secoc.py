@@ -180,3 +180,22 @@ def test_the_sim_refuses_to_start_v2x_patches_without_a_key(monkeypatch):
     with pytest.raises(ConfigError, match=r"v2x_patches: V2X_FRICTION_PATCH is SecOC-authenticated and no key is set"):
         build_sim(_v2x_scenario())
     assert build_sim(_v2x_scenario(), secoc_key=KEY) is not None
+
+
+def test_hil_key_new_writes_a_key_the_nodes_load(tmp_path, monkeypatch, capsys):
+    import os
+    import stat
+
+    from hil_runtime.canio.secoc import KEY_BYTES, key_from_environment
+    from hil_runtime.cli import main
+    path = tmp_path / "keys" / "v2x.key"
+    assert main(["key", "new", str(path)]) == 0
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+    assert f"export HIL_V2X_KEY_FILE={path}" in capsys.readouterr().out
+    monkeypatch.delenv("HIL_V2X_KEY", raising=False)
+    monkeypatch.setenv("HIL_V2X_KEY_FILE", str(path))
+    key = key_from_environment()
+    assert len(key) == KEY_BYTES and key.hex() == path.read_text().strip()
+    assert main(["key", "new", str(path)]) == 2                   # never overwrites a key by accident
+    assert "exists (--force replaces it" in capsys.readouterr().err
+    assert main(["key", "new", str(path), "--force"]) == 0 and key_from_environment() != key

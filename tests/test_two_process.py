@@ -106,3 +106,23 @@ def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path)
     assert np.all(tr["torque_request_Nm"][low] < 0.8 * tr["driver_torque_Nm"][low])   # still cutting, not the driver's
     assert ss["sim_time_s"] == pytest.approx(10.0)             # plant time = the wall time that passed
     assert ss["ticks"] + ss["missed_ticks"] == 1000
+
+
+@pytest.mark.slow
+def test_hil_run_without_a_key_says_no_v2x_map_arrived_and_what_it_means(tmp_path):
+    """Neither process has a V2X key: the gateway is off and the runtime could authenticate no patch.
+    `hil run` warns at the start, and its summary and last lines say that no map arrived and why."""
+    bare = f"env -u HIL_V2X_KEY -u HIL_V2X_KEY_FILE {sys.executable} -m hil_runtime.cli"
+    script = (f"{bare} run mu_step --controller pre_nmpc {BUS} --duration-s 1.5 --out {tmp_path}/rt "
+              f"> {tmp_path}/rt.txt 2>&1 & "
+              f"{bare} sim mu_step {BUS} --duration-s 1.5 --out {tmp_path}/sim > {tmp_path}/sim.txt 2>&1; wait")
+    r = run_in_netns(script, timeout_s=300)
+    out = (tmp_path / "rt.txt").read_text()
+    assert r.returncode == 0, out + (tmp_path / "sim.txt").read_text()
+    summary = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
+    assert summary["v2x"]["patches_rx"] == 0
+    missing = summary["v2x"]["missing"]
+    assert missing.startswith("no V2X friction map arrived: no key is set ($HIL_V2X_KEY or $HIL_V2X_KEY_FILE)")
+    assert "pre_nmpc cannot pre-empt" in missing and "hil key new" in missing
+    assert "hil run: warning: no V2X key" in out and f"V2X: {missing}" in out
+    assert [e for e in summary["events"] if e[2] == missing][0][0] == pytest.approx(1.0)   # said once, at 1 s

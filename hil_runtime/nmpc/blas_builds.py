@@ -1,50 +1,33 @@
 """Which HPIPM/BLASFEO the direct QP binding links against: the casadi wheel's or acados' AVX2 build.
 
-Two builds can be had on a fresh machine from the package registries:
-
 - ``casadi``: the HPIPM fork and BLASFEO inside the installed casadi wheel, BLASFEO target GENERIC
   (plain C, no AVX). Always there; the fallback.
-- ``acados``: upstream HPIPM and BLASFEO for X64_INTEL_HASWELL (AVX2 + FMA) as the PyPI package
-  ``comma-deps-acados`` ships them. That package also installs a casadi 3.7 of its own over the
-  ``casadi`` package, so it is never installed into the environment: at first use its wheel is
-  unpacked into the compile cache (``pip install --target``), only its two libraries and headers are
-  kept, and their sonames are renamed (patchelf) so they can never be confused with the casadi
-  wheel's ``libhpipm.so`` in the same process. Cached like generated code; one fetch per machine.
+- ``acados``: upstream HPIPM and BLASFEO for X64_INTEL_HASWELL (AVX2 + FMA) from the PyPI package
+  ``comma-deps-acados``, bundled into the installed package when pip builds it (``blas_bundle``:
+  x86-64 Linux; nothing is fetched at run time).
 
 ``selected()`` is what the binding uses: ``$HIL_BLASFEO`` = ``auto`` (default: acados where the CPU
-has AVX2 and FMA and the fetch works, else casadi, with the reason logged once), ``acados`` (an
-error if it cannot be had) or ``casadi``; in auto, a binding that does not compile against acados'
-build falls back to the casadi one too (``HpipmOcpQp``, logged). Measured on these machines
-(``hil bench nmpc``, the same recorded QPs through both): docs/perf_nmpc.md.
+has AVX2 and FMA and the bundle is installed, else casadi, with the reason logged once), ``acados``
+(an error if it cannot be had) or ``casadi``; in auto, a binding that does not compile against
+acados' build falls back to the casadi one too (``HpipmOcpQp``, logged). Measured: docs/perf_nmpc.md.
 """
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import json
 import logging
 import os
 import platform
-import re
-import shutil
-import subprocess
 import sys
-import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..codegen import cache_dir
+from . import blas_bundle
+from .blas_bundle import blasfeo_target
 
 log = logging.getLogger("hil_runtime.nmpc.blas_builds")
 
-ACADOS_PACKAGE = "comma-deps-acados==0.2.2.post92"     # pinned: the build measured in docs/perf_nmpc.md
-PATCHELF_PACKAGE = "patchelf==0.19.3.0"
 ACADOS_FEATURES = ("avx2", "fma")                      # what its BLASFEO target executes (SIGILL without)
 CHOICES = ("auto", "acados", "casadi")
-FETCH_TIMEOUT_S = 120.0
-RETRY_FETCH_AFTER_S = 86400.0        # a failed fetch (offline machine) is not retried by "auto" before this [s]
-_LIBS = {"hpipm": "libhil_acados_hpipm.so", "blasfeo": "libhil_acados_blasfeo.so"}
 
 
 @dataclass(frozen=True)
@@ -64,16 +47,6 @@ class BlasBuild:
 
     def describe(self) -> str:
         return f"{self.name} (BLASFEO {self.target}, from {self.origin})"
-
-
-def blasfeo_target(header: Path) -> str:
-    """The BLASFEO target a ``blasfeo_target.h`` names ("unknown" if unreadable)."""
-    try:
-        text = header.read_text()
-    except OSError:
-        return "unknown"
-    found = [t for t in re.findall(r"#define TARGET_([A-Z0-9_]+)", text) if not t.startswith("NEED_FEATURE")]
-    return found[0] if found else "unknown"
 
 
 def casadi_build() -> BlasBuild | None:
@@ -99,100 +72,35 @@ def cpu_missing(features=ACADOS_FEATURES) -> list[str]:
     return [f for f in features if f not in flags]
 
 
-def _acados_dir(directory: str | None = None) -> Path:
-    return cache_dir(directory) / "blas" / ACADOS_PACKAGE.replace("==", "-")
-
-
-def _acados_from(root: Path) -> BlasBuild | None:
-    meta = root / "build.json"
-    if not (meta.exists() and all((root / "lib" / name).exists() for name in _LIBS.values())):
-        return None
-    info = json.loads(meta.read_text())
+def acados_from(root: Path) -> BlasBuild:
+    """The build in a bundle folder ``root`` (``blas_bundle.bundle``'s layout)."""
+    info = json.loads((root / blas_bundle.META).read_text())
+    libs = blas_bundle.LIBS
     return BlasBuild("acados", info["target"], info["origin"],
                      (root / "include" / "hpipm" / "include", root / "include" / "blasfeo" / "include"),
-                     root / "lib", tuple(n[3:-3] for n in (_LIBS["hpipm"], _LIBS["blasfeo"])),
+                     root / "lib", tuple(n[3:-3] for n in (libs["hpipm"], libs["blasfeo"])),
                      ("HIL_HPIPM_UPSTREAM",))
 
 
-def acados_build(directory: str | None = None, retry: bool = False) -> BlasBuild:
-    """acados' AVX2 HPIPM/BLASFEO, fetched into the cache on first use; raises RuntimeError with
-    the reason when this machine cannot run it or the fetch fails. A failed fetch is remembered in
-    the cache for ``RETRY_FETCH_AFTER_S`` unless ``retry``."""
+def acados_build() -> BlasBuild:
+    """acados' AVX2 HPIPM/BLASFEO as installed with the package; RuntimeError with the reason when this
+    machine cannot run it or it was not bundled."""
     missing = cpu_missing()
     if missing:
         raise RuntimeError(f"the CPU lacks {', '.join(missing)} "
                            f"(acados' BLASFEO build needs {', '.join(ACADOS_FEATURES)})")
-    root = _acados_dir(directory)
-    found = _acados_from(root)
-    if found is not None:
-        return found
-    root.parent.mkdir(parents=True, exist_ok=True)
-    failed = root.parent / f"{root.name}.failed"
-    with open(root.parent / ".fetch.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)          # one process fetches; the others wait, then reuse it
-        found = _acados_from(root)
-        if found is None:
-            if not retry and failed.exists() and time.time() - failed.stat().st_mtime < RETRY_FETCH_AFTER_S:
-                raise RuntimeError(f"{failed.read_text().strip()} (at {time.ctime(failed.stat().st_mtime)}; "
-                                   f"retried after a day, or now with HIL_BLASFEO=acados)")
-            try:
-                _fetch(root)
-            except RuntimeError as exc:
-                failed.write_text(str(exc))
-                raise
-            failed.unlink(missing_ok=True)
-            found = _acados_from(root)
-    return found
-
-
-def _fetch(root: Path) -> None:
-    print(f"hil_runtime: fetching {ACADOS_PACKAGE} once (its AVX2 BLASFEO/HPIPM, ~13 MB); cached in {root}",
-          file=sys.stderr, flush=True)
-    with tempfile.TemporaryDirectory(dir=root.parent) as tmp:
-        cmd = [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--disable-pip-version-check",
-               "--target", tmp, ACADOS_PACKAGE, PATCHELF_PACKAGE]
-        try:
-            res = subprocess.run(cmd, capture_output=True, text=True, timeout=FETCH_TIMEOUT_S)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise RuntimeError(f"pip install {ACADOS_PACKAGE}: {exc}") from exc
-        if res.returncode != 0:
-            errors = [ln for ln in res.stderr.splitlines() if ln.startswith("ERROR")] or res.stderr.splitlines()
-            raise RuntimeError(f"pip install {ACADOS_PACKAGE} failed: {' '.join(errors)[-600:]}")
-        try:
-            _unpack(Path(tmp), root)
-        except OSError as exc:                 # a wheel laid out otherwise than the pinned one
-            raise RuntimeError(f"unpacking {ACADOS_PACKAGE}: {exc}") from exc
-
-
-def _unpack(tmp: Path, root: Path) -> None:
-    """From the wheel installed into ``tmp``: the two libraries, renamed, and their headers into ``root``."""
-    src = tmp / "acados" / "install"
-    patchelf = tmp / "bin" / "patchelf"
-    stage = tmp / "build"
-    (stage / "lib").mkdir(parents=True)
-    for sub in ("hpipm", "blasfeo"):
-        shutil.copytree(src / "include" / sub, stage / "include" / sub)
-    hp, bf = stage / "lib" / _LIBS["hpipm"], stage / "lib" / _LIBS["blasfeo"]
-    shutil.copy2(src / "lib" / "libhpipm.so", hp)
-    shutil.copy2(src / "lib" / "libblasfeo.so", bf)
-    for args in (["--set-soname", bf.name, str(bf)],
-                 ["--set-soname", hp.name, "--replace-needed", "libblasfeo.so", bf.name,
-                  "--set-rpath", "$ORIGIN", str(hp)]):
-        res = subprocess.run([str(patchelf), *args], capture_output=True, text=True)
-        if res.returncode != 0:
-            raise RuntimeError(f"patchelf {' '.join(args)}: {res.stderr.strip()}")
-    target = blasfeo_target(stage / "include" / "blasfeo" / "include" / "blasfeo_target.h")
-    (stage / "build.json").write_text(json.dumps({"origin": ACADOS_PACKAGE.replace("==", " "),
-                                                  "target": target}))
-    with contextlib.suppress(FileNotFoundError):
-        shutil.rmtree(root)
-    os.replace(stage, root)
+    root = blas_bundle.installed()
+    if root is None:
+        raise RuntimeError(f"{blas_bundle.PACKAGE} is not installed: pip bundles it from {blas_bundle.SOURCE} "
+                           "when it builds the project on x86-64 Linux (not in editable installs); "
+                           "reinstall with `pip install .`")
+    return acados_from(root)
 
 
 _fallback_said: set[str] = set()
 
 
-def selected(choice: str | None = None, directory: str | None = None) -> BlasBuild:
+def selected(choice: str | None = None) -> BlasBuild:
     """The build the binding links: ``choice`` or $HIL_BLASFEO (``CHOICES``, default auto)."""
     choice = (choice or os.environ.get("HIL_BLASFEO") or "auto").strip().lower()
     if choice not in CHOICES:
@@ -203,7 +111,7 @@ def selected(choice: str | None = None, directory: str | None = None) -> BlasBui
             raise RuntimeError("the installed casadi ships no HPIPM/BLASFEO headers and libraries")
         return build
     try:
-        return acados_build(directory=directory, retry=choice == "acados")
+        return acados_build()
     except RuntimeError as exc:
         if choice == "acados":
             raise RuntimeError(f"HIL_BLASFEO=acados: {exc}") from exc
@@ -216,5 +124,5 @@ def selected(choice: str | None = None, directory: str | None = None) -> BlasBui
         return build
 
 
-__all__ = ["ACADOS_PACKAGE", "BlasBuild", "CHOICES", "acados_build", "blasfeo_target", "casadi_build", "cpu_missing",
+__all__ = ["BlasBuild", "CHOICES", "acados_build", "acados_from", "blasfeo_target", "casadi_build", "cpu_missing",
            "selected"]

@@ -12,14 +12,13 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import logging
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from ..codegen import CFLAGS, cache_dir, compiler_available
+from ..codegen import CFLAGS, build_once, cache_dir, compiler_available
 from . import blas_builds, slacks
 
 log = logging.getLogger("hil_runtime.nmpc.hpipm_direct")
@@ -53,22 +52,22 @@ def build_library(compiler: str = "gcc", cflags=CFLAGS, directory: str | None = 
                   build: blas_builds.BlasBuild | None = None) -> Path:
     """Compile hpipm_ocp_qp.c once per HPIPM/BLASFEO build (cached); returns the .so path (raises
     on failure). ``build``: default ``blas_builds.selected()``."""
-    build = build or blas_builds.selected(directory=directory)
+    build = build or blas_builds.selected()
     src = SOURCE.read_text()
     flags = [*cflags, *build.link_flags(), "-lm"]
     digest = hashlib.sha256((src + compiler + " ".join(flags)).encode()).hexdigest()[:24]
     out_dir = cache_dir(directory)
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / f"hpipm_ocp_qp_{build.name}_{digest}.so"
-    if not lib.exists():
-        tmp = out_dir / f".hpipm_ocp_qp_{digest}.{os.getpid()}.so"
+
+    def compile_binding(tmp: Path) -> None:
         print(f"hil_runtime: compiling the HPIPM binding once against {build.describe()}; cached in {out_dir}",
               file=sys.stderr, flush=True)
         res = subprocess.run([compiler, str(SOURCE), "-o", str(tmp), *flags], capture_output=True, text=True)
         if res.returncode != 0:
             raise RuntimeError(f"compiling {SOURCE} failed: {res.stderr[-2000:]}")
-        os.replace(tmp, lib)
-    return lib
+
+    return build_once(lib, "the HPIPM binding", compile_binding)
 
 
 _P = ctypes.POINTER(ctypes.c_double)
@@ -172,7 +171,7 @@ class HpipmOcpQp:
         if soft is not None:
             slacks.check_soft_slacks(soft, nu, ng)
         self.soft = soft
-        self.build = build or blas_builds.selected(directory=directory)
+        self.build = build or blas_builds.selected()
         try:
             lib = build_library(compiler, directory=directory, build=self.build)
         except RuntimeError as exc:

@@ -224,7 +224,7 @@ class RTISolver:
             want = self.opts.qp_condensing
             nu_qp = nu - (self.soft_slacks.n if self.soft_slacks else 0)
             self.condensing = want if want != "auto" else hpipm_direct.auto_condensing(
-                N, nu_qp, blas_builds.selected(directory=self.opts.cache_dir).target)
+                N, nu_qp, blas_builds.selected().target)
         log.info("NMPC %s N=%d: model functions via %s%s, QP %s (%s%s)", m.name, N, self.backend, why,
                  self.opts.qp_solver, self.qp_interface,
                  f", {self.condensing} condensing" if self.qp_interface == "direct" else "")

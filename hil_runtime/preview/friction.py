@@ -29,6 +29,7 @@ class FrictionMap:
     def __init__(self, segments: list[tuple[float, float]] | None = None, default_mu: float = NOMINAL_MU):
         """``segments``: [(start_m, mu), ...] sorted by start; mu holds until the next start."""
         segs = sorted(segments or [(0.0, default_mu)])
+        self.a_priori = bool(segments)             # a map given before the run (else the nominal mu + V2X)
         self._starts = np.array([s for s, _ in segs], dtype=float)
         self._mus = np.array([m for _, m in segs], dtype=float)
         self._first_mu = float(self._mus[0])

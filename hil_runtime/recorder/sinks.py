@@ -21,7 +21,10 @@ from pathlib import Path
 import rerun as rr
 
 SINK_KINDS = ("off", "save", "serve", "connect", "spawn")
-DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
+# rerun-sdk 0.47 renamed its gRPC server sink (GrpcServerSink -> RelayServerSink) and serves on /relay
+# (/proxy still accepted); the older name and path where it is older
+ServerSink = getattr(rr, "RelayServerSink", None) or rr.GrpcServerSink
+DEFAULT_CONNECT_URL = f"rerun+http://127.0.0.1:9876/{'relay' if hasattr(rr, 'RelayServerSink') else 'proxy'}"
 
 
 @dataclass(frozen=True)
@@ -170,7 +173,7 @@ def attach_sink(stream: rr.RecordingStream, sink: RerunSink, blueprint=None, *, 
             raise FileNotFoundError(f"--rerun spawn: {exc}; pip install rerun-sdk") from None
         rr.spawn(executable_path=binary, default_blueprint=blueprint, recording=stream)
     elif sink.kind == "serve":
-        server = rr.GrpcServerSink(
+        server = ServerSink(
             bind_ip="127.0.0.1", port=sink.grpc_port, server_memory_limit=sink.server_memory_limit
         )
         sinks = [server]

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from ..canio.bus import BusConfig, describe_bus, open_bus
-from ..canio.secoc import key_from_environment
+from ..canio.secoc import KEY_ENV, KEY_FILE_ENV, key_from_environment
 from ..config.scenario import Scenario
 from ..interface import Interface
 from ..nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
@@ -93,6 +93,10 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
         node = build_runtime(sc, controller, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog,
                              recorder=recorder, clock=clock, xcp=xcp, xcp_bus=xcp_bus, cal_file=cal_file,
                              secoc_key=key_from_environment())     # two processes: the key both were given
+        if node.v2x_keyless and node.v2x_expected:
+            print(f"hil run: warning: no V2X key (${KEY_ENV} or ${KEY_FILE_ENV}): every friction patch on the bus "
+                  f"will be refused and {controller} runs on the nominal mu 1.0 (no friction preview); "
+                  "`hil key new FILE` writes a key for both processes", flush=True)
         server = node.live.server
         if server is not None:
             stack.callback(server.close)
@@ -142,6 +146,8 @@ def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, r
           f"rejected {summary['frames_rejected']}, tx errors {summary['tx_errors']}, bus failures "
           f"{summary['bus_failures']}, solver failures {summary['solver_failures']}, deepest mode "
           f"{summary['deepest_mode']}, backup/limp entries {summary['fallback_entries']}")
+    if summary["v2x"].get("missing"):
+        print(f"V2X: {summary['v2x']['missing']}")
     x = summary.get("calibration", {}).get("xcp")
     if x is not None:
         print(f"XCP: {x['commands']} commands, {x['dto_frames']} DAQ frames ({100 * x['dto_bus_load']:.1f} % of a "

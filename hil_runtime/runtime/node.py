@@ -26,6 +26,7 @@ import can
 from ..canio.buslog import BusLog
 from ..canio.codec import EncodeError
 from ..canio.monitor import E2EWindow, ReceiveMonitor
+from ..canio.secoc import KEY_ENV, KEY_FILE_ENV
 from ..control.base import SOLVER_NOT_RUN, ControlInput, Controller, ControlOutput
 from ..control.registry import CONTROLLER_IDS  # the status ControllerId of each controller
 from ..estimation.estimate import DriverDemand, Estimate
@@ -61,6 +62,7 @@ class RuntimeConfig:
     bus_error_hold_s: float = 0.1             # FaultBusError stays set this long after a bus error (one status cycle)
     vehicle_fallback_grace_s: float = 0.1     # ignore the vehicle's FallbackActive this long after start
     v2x_patch_expiry_s: float = SafetyConfig.v2x_patch_expiry_s   # [s], 0: never (SafetyConfig)
+    v2x_missing_after_s: float = 1.0          # no V2X patch by then: say so (event, summary) [s]
 
 
 @dataclass
@@ -100,6 +102,11 @@ class RuntimeNode:
                                             if n in iface.inputs))
         self._fallback_flags = tuple(n for n in ("motor_fallback", "brake_fallback") if n in iface.inputs)
         self._v2x = iface.message_of("v2x_patch_id")
+        # the map comes only over V2X (no a-priori map): a run where none arrives says so and why
+        self.v2x_expected = self._v2x is not None and friction is not None and not friction.a_priori
+        self.v2x_keyless = self._v2x is not None and secoc_key is None and \
+            iface.messages[self._v2x].protection.kind == "secoc"
+        self._v2x_said = False
         # per message: its counter and CRC signals (not payload, e.g. for the recorder)
         self.protection_signals = {n: m.protection.own_signals for n, m in iface.messages.items()}
         self.estimator = estimator
@@ -357,6 +364,20 @@ class RuntimeNode:
     def _task_status(self, k: int, t: float) -> None:
         if self.buslog:
             self.buslog.flush()
+        if not self._v2x_said and t >= self.config.v2x_missing_after_s and self.v2x_missing() is not None:
+            self._v2x_said = True
+            self._event(t, "WARN", self.v2x_missing())
+
+    def v2x_missing(self) -> str | None:
+        """Why no V2X friction map arrived and what the controller does without one; None if one did
+        (or the run does not expect one: an a-priori map, or no V2X message in the interface)."""
+        if not self.v2x_expected or self.counters.v2x_patches:
+            return None
+        why = (f"no key is set (${KEY_ENV} or ${KEY_FILE_ENV}), so every SecOC-authenticated patch is refused; "
+               "give `hil sim` and `hil run` the same key (`hil key new FILE` writes one)") if self.v2x_keyless \
+            else "no authentic patch came (the simulator's V2X gateway off, another key, or no gateway on this bus)"
+        return (f"no V2X friction map arrived: {why}. The controller sees the nominal mu 1.0 everywhere: "
+                "no friction preview (pre_nmpc cannot pre-empt a low-mu patch) and no map for the backup's cap")
 
     def _task_record(self, k: int, t: float) -> None:
         self.counters.ticks += 1
@@ -454,7 +475,8 @@ class RuntimeNode:
                 "bus_failures": getattr(self.bus, "failures", 0), "bus_reopens": getattr(self.bus, "reopens", 0),
                 "events": list(c.events),
                 "v2x": {"patches_rx": c.v2x_patches, "expired": c.v2x_expired,
-                        "known": len(self.friction.patches) if self.friction is not None else 0},
+                        "known": len(self.friction.patches) if self.friction is not None else 0,
+                        **({"missing": missing} if (missing := self.v2x_missing()) else {})},
                 **({"calibration": self.live.summary()} if self.live is not None else {}),
                 **({"solver": solver.describe()} if (solver := getattr(self.controller, "solver", None)) is not None
                    and hasattr(solver, "describe") else {}),
