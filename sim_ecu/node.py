@@ -318,7 +318,7 @@ class SimEcu:
         if fallback:
             self.counters.fallback_ticks[key] += 1
             return driver_value
-        return b.to_runtime(h.values[b.signal])
+        return b.to_runtime(h.values[b.signal], h.values)
 
     # ------------------------------------------------------------------ I/O
     def send(self, name: str, values: dict, t: float) -> None:

@@ -4,11 +4,11 @@ Which messages it watches, their protection (``protection.Protection``: counter 
 signals, E2E profile) and their timeouts come from the interface map (``RxRule`` per message).
 Per message with a counter, every received frame gets an AUTOSAR E2E check result:
 OK, OK_SOME_LOST (counter advanced by 2..max_counter_delta), REPEATED (same counter: the frame is
-discarded, not an error), WRONG_SEQUENCE (a larger jump), ERROR (CRC, length, or a value out of
-the DBC range / non-finite). The results feed an E2E state machine with a window
-(AUTOSAR E2E_SM: NODATA -> INIT -> VALID <-> INVALID; thresholds in ``E2EWindow``), so one lost,
-duplicated or corrupted frame is tolerated and a burst is not. A message without a good frame for
-its timeout goes to NODATA. A message is ``valid`` in state
+discarded, not an error), WRONG_SEQUENCE (a larger jump), ERROR (CRC, length, a value out of
+the DBC range / non-finite, a value that means "no value" (VAL_ SNA ...), a validity flag not set).
+The results feed an E2E state machine with a window (AUTOSAR E2E_SM: NODATA -> INIT -> VALID <->
+INVALID; thresholds in ``E2EWindow``), so one lost, duplicated or corrupted frame is tolerated and
+a burst is not. A message without a good frame for its timeout goes to NODATA. A message is ``valid`` in state
 VALID; it is ``held`` (its values are older than 1.5 cycles) when frames are briefly missing.
 Unknown IDs and error frames are counted, never a fault. The first frame after NODATA or after
 an ERROR frame resynchronises the counter (the errored frames consumed counter values).
@@ -66,6 +66,8 @@ class RxRule:
     protection: Protection = NONE
     cycle_s: float | None = None
     timeout_s: float | None = None       # None: never times out (event frames)
+    invalid: tuple = ()                  # (signal, frozenset of values meaning "no value", e.g. VAL_ SNA) per signal
+    validity: tuple = ()                 # (flag signal, frozenset of its values meaning valid) per flag
 
 
 @dataclass
@@ -82,6 +84,8 @@ class MessageHealth:
     decode_errors: int = 0           # out of the DBC range or non-finite
     auth_errors: int = 0             # SecOC: MAC does not verify (forged, corrupted, another key, no key here)
     stale_frames: int = 0            # SecOC: a valid MAC for an old freshness value (a replay)
+    no_value: int = 0                # a signal at a value that means "no value" (SNA, INVALID, ...), or its
+    #                                  validity flag not set
     timeouts: int = 0                # transitions to NODATA by timeout
     invalid_transitions: int = 0     # VALID -> not VALID
     last_valid_s: float | None = None
@@ -100,7 +104,7 @@ class MessageHealth:
     @property
     def rejected(self) -> int:
         return self.counter_errors + self.crc_errors + self.wrong_length + self.decode_errors + self.auth_errors \
-            + self.stale_frames
+            + self.stale_frames + self.no_value
 
     def age_s(self, now_s: float) -> float:
         return float("inf") if self.last_valid_s is None else now_s - self.last_valid_s
@@ -183,9 +187,13 @@ class ReceiveMonitor:
                            if s.minimum is not None and s.name not in own)
             counter = prot.counter_reader()
             check = prot.crc_checker() if prot.kind != "secoc" else _secoc_check(spec, prot, secoc_key, h)
-            # hot-path lookup: frame ID -> (spec, health, crc / MAC check, counter read, modulo, ranges, decode, window)
+            # "no value" checks: (signal, values that mean none, True if the set lists the valid ones instead)
+            conventions = tuple((sig, vals, False) for sig, vals in rule.invalid) + \
+                tuple((sig, vals, True) for sig, vals in rule.validity)
+            # hot-path lookup: frame ID -> (spec, health, crc / MAC check, counter read, modulo, ranges, decode, window,
+            # conventions)
             self._entries[spec.frame_id] = (spec, h, check, counter, prot.counter_modulo, ranges,
-                                            spec.message.decode_simple, self.windows[name])
+                                            spec.message.decode_simple, self.windows[name], conventions)
         self.unknown_ids = 0
         self.error_frames = 0
         self.ignored = 0
@@ -197,7 +205,7 @@ class ReceiveMonitor:
         entry = self._entries.get(msg.arbitration_id)
         if entry is None or msg.is_error_frame:
             return self._not_expected(msg)
-        spec, h, crc_ok, read_counter, modulo, ranges, decode, w = entry
+        spec, h, crc_ok, read_counter, modulo, ranges, decode, w, conventions = entry
         data = msg.data
         if len(data) != spec.length or msg.is_remote_frame:
             h.wrong_length += 1
@@ -234,6 +242,10 @@ class ReceiveMonitor:
         except Exception:  # noqa: BLE001 - cantools raises several types for undecodable data
             h.decode_errors += 1
             return self._error(h, w, "decode_error", keep_counter=True)
+        for name, vals, listed_valid in conventions:     # before the ranges: an SNA value may lie outside them
+            if (values[name] in vals) != listed_valid:
+                h.no_value += 1
+                return self._error(h, w, "invalid_flag" if listed_valid else "no_value", keep_counter=True)
         for name, lo, hi in ranges:
             if not (lo <= values[name] <= hi):  # also false for NaN
                 h.decode_errors += 1
@@ -329,6 +341,7 @@ class ReceiveMonitor:
             "decode_errors": sum(h.decode_errors for h in hs),
             "secoc_auth_errors": sum(h.auth_errors for h in hs),
             "secoc_stale": sum(h.stale_frames for h in hs),
+            "no_value": sum(h.no_value for h in hs),
             "timeouts": sum(h.timeouts for h in hs),
             "unknown_ids": self.unknown_ids,
             "error_frames": self.error_frames,

@@ -4,22 +4,30 @@ Kinds: ``none``; ``counter`` (an alive counter signal, no CRC); ``e2e_profile2``
 profile 2: CRC-8/AUTOSAR of bytes 1..n plus an 8-bit data ID, in byte 0); ``e2e_profile5``
 (profile 5: CRC-16/AUTOSAR of bytes 2..n plus a 16-bit data ID, in bytes 0..1 little-endian);
 ``secoc`` (AUTOSAR SecOC: truncated freshness value and MAC after the payload, ``secoc.py``; the
-codec and the monitor apply it, as it needs the key and the freshness state).
-The CRCs are cantools' (``cantools.autosar.end_to_end``), which fixes where they sit (offset 0),
-so a map whose CRC signal is elsewhere is refused at start-up. Counters sit wherever the DBC puts
-them: ``signal_bits`` reads and writes a signal's raw bits in either byte order (cantools decodes
-whole messages only; the counter is needed before decoding, and written after encoding).
+codec and the monitor apply it, as it needs the key and the freshness state); the OEM checksums of
+production cars as opendbc names and computes them (``oem_checksums.py``: tesla, toyota, honda,
+vw_mqb, ...) and ``python`` (a user's function), at the DBC's own checksum signal wherever it sits.
+The E2E CRCs are cantools' (``cantools.autosar.end_to_end``), which fixes where they sit (offset 0),
+so a map whose CRC signal is elsewhere is refused at start-up. Profile 2 takes its data ID from a
+DataIDList indexed by the counter (one entry: the same data ID for every counter value). Counters
+sit wherever the DBC puts them: ``signal_bits`` reads and writes a signal's raw bits in either byte
+order (cantools decodes whole messages only; the counter is needed before decoding, and written
+after encoding).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from functools import cached_property
 
 from cantools.autosar.end_to_end import compute_profile5_crc
 
 from .e2e import Profile2Crc
 
-KINDS = ("none", "counter", "e2e_profile2", "e2e_profile5", "secoc")
+from .oem_checksums import OEM_KINDS
+
+KINDS = ("none", "counter", "e2e_profile2", "e2e_profile5", "secoc", *OEM_KINDS, "python")
+CHECKSUM_KINDS = (*OEM_KINDS, "python")      # a checksum function over the frame, at the DBC's checksum signal
 CRC_LAYOUT = {"e2e_profile2": (0, 8), "e2e_profile5": (0, 16)}   # (Intel start bit, length) cantools assumes
 
 
@@ -83,6 +91,11 @@ class Protection:
     freshness_signal: str | None = None      # secoc: the truncated freshness value's signal
     mac_signal: str | None = None            # secoc: the truncated MAC's signal
     secoc_layout: tuple[int, int, int] | None = None   # secoc: (payload bytes, freshness bits, MAC bits)
+    data_id_list: tuple[int, ...] | None = None  # e2e_profile2: the data ID per counter value (1 or 16 entries)
+    frame_id: int = 0                           # checksum kinds: the arbitration ID the function may include
+    checksum: Callable | None = field(default=None, compare=False)   # checksum kinds: (id, sig, data) -> int
+    checksum_sig: object = field(default=None, compare=False)        # the checksum signal as opendbc describes it
+    checksum_bits: SignalBits | None = None     # checksum kinds: where the checksum sits
 
     @property
     def has_counter(self) -> bool:
@@ -90,7 +103,7 @@ class Protection:
 
     @property
     def has_crc(self) -> bool:
-        return self.kind in CRC_LAYOUT
+        return self.kind in CRC_LAYOUT or self.checksum is not None
 
     @cached_property
     def own_signals(self) -> tuple[str, ...]:
@@ -101,8 +114,41 @@ class Protection:
         """A function data -> raw counter value (None without a counter)."""
         return self.counter_bits.reader() if self.counter_bits is not None else None
 
+    def expected_checksum(self, data) -> int:
+        """The checksum or CRC this protection computes for ``data`` (the frame as received or encoded)."""
+        if self.checksum is not None:
+            return self.checksum(self.frame_id, self.checksum_sig, bytearray(data)) & self.checksum_bits.mask
+        if self.kind == "e2e_profile2":
+            return self._p2_for(data)(data) if self.frame_bytes == 8 else _p2_slow(data, self._p2_data_id(data))
+        if self.kind == "e2e_profile5":
+            return compute_profile5_crc(bytes(data), self.data_id)
+        raise ValueError(f"protection {self.kind} has no checksum")
+
+    def found_checksum(self, data) -> int:
+        """The checksum or CRC a frame carries."""
+        if self.checksum_bits is not None:
+            return self.checksum_bits.read(data)
+        return data[0] if self.kind == "e2e_profile2" else data[0] | (data[1] << 8)
+
+    def _p2_data_id(self, data) -> int:
+        ids = self.data_id_list
+        return self.data_id if not ids or len(ids) == 1 else ids[self.counter_bits.read(data) % len(ids)]
+
+    def _p2_for(self, data) -> "Profile2Crc":
+        return _p2(self._p2_data_id(data))
+
     def crc_checker(self):
         """A function data -> bool (CRC matches); None without a CRC."""
+        if self.checksum is not None:
+            fn, sig, fid, read, mask = self.checksum, self.checksum_sig, self.frame_id, \
+                self.checksum_bits.reader(), self.checksum_bits.mask
+            return lambda d: (fn(fid, sig, bytearray(d)) & mask) == read(d)
+        if self.kind == "e2e_profile2" and self.data_id_list and len(self.data_id_list) > 1:
+            crcs, counter, n = [Profile2Crc(i) for i in self.data_id_list], self.counter_bits.reader(), \
+                len(self.data_id_list)
+            if self.frame_bytes == 8:
+                return lambda d: crcs[counter(d) % n](d) == d[0]
+            return lambda d: _p2_slow(d, self.data_id_list[counter(d) % n]) == d[0]
         if self.kind == "e2e_profile2":
             crc = Profile2Crc(self.data_id) if self.frame_bytes == 8 else None
             if crc is not None:
@@ -117,8 +163,10 @@ class Protection:
         """Write the counter (if given) and then the CRC into an encoded frame, in place."""
         if counter is not None and self.counter_bits is not None:
             self.counter_bits.write(data, counter % self.counter_modulo)
-        if self.kind == "e2e_profile2":
-            data[0] = _p2(self.data_id)(data) if self.frame_bytes == 8 else _p2_slow(data, self.data_id)
+        if self.checksum is not None:
+            self.checksum_bits.write(data, self.expected_checksum(data))
+        elif self.kind == "e2e_profile2":
+            data[0] = self.expected_checksum(data)
         elif self.kind == "e2e_profile5":
             crc = compute_profile5_crc(bytes(data), self.data_id)
             data[0], data[1] = crc & 0xFF, crc >> 8

@@ -11,8 +11,8 @@ class Inputs:
     """``value(name)`` converts the latest accepted frame's signal; ``health(name)`` is its message's health."""
 
     def __init__(self, iface: Interface, monitor: ReceiveMonitor):
-        self._rows = {n: (monitor.health[b.message], b.signal, b.scale, b.offset) for n, b in iface.inputs.items()
-                      if b.message in monitor.health}
+        self._rows = {n: (monitor.health[b.message], b.signal, b.scale, b.offset, None if b.plain else b)
+                      for n, b in iface.inputs.items() if b.message in monitor.health}
 
     def mapped(self, name: str) -> bool:
         return name in self._rows
@@ -25,5 +25,8 @@ class Inputs:
         row = self._rows.get(name)
         if row is None:
             return default
-        raw = row[0].values.get(row[1])
-        return default if raw is None else row[2] * (raw + row[3])
+        values = row[0].values
+        raw = values.get(row[1])
+        if raw is None:
+            return default
+        return row[2] * (raw + row[3]) if row[4] is None else row[4].to_runtime(raw, values)

@@ -1,6 +1,7 @@
 """Load an interface map (YAML) against a DBC and resolve it into bindings, with start-up checks.
 
-A map binds logical signals (``catalogue.py``) to messages and signals of one DBC::
+A map binds logical signals (``catalogue.py``) to messages and signals of one or more DBCs (``dbc:``
+a name or a list: a car's production DBC, unmodified, plus add-ons for what the car lacks)::
 
     inputs:                       # frames the runtime receives
       WHEEL_SPEEDS:               # a DBC message
@@ -10,16 +11,23 @@ A map binds logical signals (``catalogue.py``) to messages and signals of one DB
           wheel_speed_fl: {signal: WS_FL, unit: km/h}      # unit: must match the DBC's unit string
           yaw_rate: {signal: YawRate, sign: -1}            # sign and offset: value = sign * (raw + offset)
           wheel_speed_fr: WS_FR                            # short form: unit from the DBC
+          driver_torque: {signal: Pedal, table: [[0, 0], [100, 250]]}   # a monotone table (DBC value -> ours)
+          yaw_rate: {signal: YawAbs, sign: {signal: YawSign, negative: 1}}  # sign + magnitude
+          steering_wheel_angle: {signal: Angle, valid: {signal: AngleValidity, values: [1]}}
     outputs:                      # frames the runtime sends
       TORQUE_CMD: {cycle_s: 0.01, constants: {Mode_Req: 2}, signals: {torque_request: TrqReq}}
-    lockstep: {tick: {message: SYNC_TICK, signals: {...}}, ack: {...}}   # only for lockstep runs
+    lockstep: {tick: {message: SYNC_TICK, signals: {...}}, ack: {...}}   # default: dbc/hil_lockstep.dbc's pair
 
 Every check names the map file and the key: unknown messages and signals (with the closest DBC
 names), units that do not convert, signals mapped twice, protections whose CRC is not where the
 profile puts it, output ranges the DBC cannot carry, inputs a controller needs but the map lacks.
+Real signal conventions: a raw value whose VAL_ name says there is no value (``invalid_names``:
+SNA, INVALID, INIT, ERROR, NOT_AVAILABLE) makes that frame invalid, as does a bound validity flag
+(``valid:``) that is not set; ``switch:`` reads a two-state signal (a brake light switch).
 """
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -28,7 +36,8 @@ from typing import Any, Literal
 
 from ..canio.codec import Codec
 from ..canio.monitor import RxRule
-from ..canio.protection import CRC_LAYOUT, NONE, Protection, signal_bits
+from ..canio import oem_checksums
+from ..canio.protection import CHECKSUM_KINDS, CRC_LAYOUT, KINDS, NONE, Protection, signal_bits
 from ..canio.protocol import MessageSpec, Protocol
 from ..config.loader import ConfigError, did_you_mean, from_dict, load_yaml
 from ..paths import dbc_dir, resolve_config
@@ -36,29 +45,79 @@ from ..xcp import XcpConfig
 from .catalogue import INPUTS, LOCKSTEP, OUTPUTS, Quantity
 from .units import DIMENSIONS, dimension_of, factor, normalise
 
+log = logging.getLogger("hil_runtime.interface")
 DEFAULT_INTERFACE = "hil_vehicle"           # configs/interfaces/<name>.yaml: the map of dbc/hil_vehicle.dbc
 DEFAULT_TIMEOUT_FACTOR = 5                  # receive timeout in cycles when neither map nor DBC gives one
+LOCKSTEP_DBC = "hil_lockstep.dbc"           # the sync pair a map gets when it maps none (dbc/)
+INVALID_NAMES = ("SNA", "INVALID", "INIT", "ERROR", "NOT_AVAILABLE")   # VAL_ names meaning "no value"
 
 
 # ---------------------------------------------------------------------------- the file's schema
 @dataclass(frozen=True)
 class ProtectionMap:
-    kind: Literal["none", "counter", "e2e_profile2", "e2e_profile5", "secoc"] = "none"
+    kind: str = "none"                      # one of canio.protection.KINDS (OEM kinds as opendbc names them)
     counter: str | None = None              # the DBC signal of the alive counter
-    crc: str | None = None                  # the DBC signal of the CRC (profiles only)
+    crc: str | None = None                  # the DBC signal of the CRC or checksum (not for none / counter)
     data_id: int | None = None              # profile / SecOC data ID; default the DBC attribute E2EDataID
+    data_id_list: tuple[int, ...] | None = None   # e2e_profile2: the DataIDList, one data ID per counter value
+    function: str | None = None             # kind python: module:callable, (frame_id, signal, data) -> checksum
     freshness: str | None = None            # secoc: the DBC signal of the truncated freshness value
     mac: str | None = None                  # secoc: the DBC signal of the truncated MAC
+
+    def validate(self):
+        if self.kind not in KINDS:
+            return ("kind", f"unknown protection kind {self.kind!r}{did_you_mean(self.kind, KINDS)}; "
+                            f"expected one of: {', '.join(KINDS)}")
+
+
+@dataclass(frozen=True)
+class SignSignal:
+    signal: str                             # the DBC signal that carries the sign of a magnitude
+    negative: float = 1                     # its value when the quantity is negative
+
+
+@dataclass(frozen=True)
+class ValidFlag:
+    signal: str                             # a validity / quality signal of the same message
+    values: tuple[float, ...] = (1,)        # its values that mean "valid"; any other makes the frame invalid
+
+
+@dataclass(frozen=True)
+class Switch:
+    raw: float = 1                          # the DBC signal's value when the switch is on
+    value: float = 100.0                    # [the runtime's unit] the value it then stands for (else 0)
 
 
 @dataclass(frozen=True)
 class SignalMap:
     signal: str                             # the DBC signal
-    unit: str | None = None                 # the DBC signal's unit; default its DBC unit string
-    sign: Literal[1, -1] = 1                # -1: the DBC's positive direction is the runtime's negative
+    unit: str | None = None                 # the DBC signal's unit; default its DBC unit string (a different
+    #                                         one overrides the DBC's, with a warning)
+    sign: Literal[1, -1] | SignSignal = 1   # -1: the DBC's positive direction is the runtime's negative
     offset: float = 0.0                     # [the signal's unit] added to the raw value before conversion
+    scale: float | None = None              # runtime value = scale * (raw + offset), instead of the unit's factor
+    table: tuple[tuple[float, float], ...] | None = None   # [[DBC value, runtime value], ...], monotone
+    switch: Switch | None = None            # a two-state signal: raw -> value, anything else 0
+    valid: ValidFlag | None = None          # a validity flag in the same message
+    invalid: tuple[float, ...] | None = None   # raw values meaning "no value" (default: from the VAL_ names)
     at: Literal["motor", "wheel"] | None = None   # the shaft the DBC value is taken at (default: the runtime's):
     #                                         torques and speeds convert through the vehicle's gear ratio
+
+    def validate(self):
+        given = [k for k in ("scale", "table", "switch") if getattr(self, k) is not None]
+        if len(given) > 1:
+            return (given[1], f"give one of scale, table and switch, not {' and '.join(given)}")
+        if self.scale is not None and not (math.isfinite(self.scale) and self.scale != 0):
+            return ("scale", f"expected a finite non-zero factor, got {self.scale}")
+        if self.table is not None:
+            xs, ys = [p[0] for p in self.table], [p[1] for p in self.table]
+            if len(self.table) < 2 or not all(math.isfinite(v) for v in xs + ys):
+                return ("table", "expected at least two finite [DBC value, runtime value] pairs")
+            if any(b <= a for a, b in zip(xs, xs[1:])):
+                return ("table", f"the DBC values must increase strictly, got {xs}")
+            dy = [b - a for a, b in zip(ys, ys[1:])]
+            if not (all(d > 0 for d in dy) or all(d < 0 for d in dy)):
+                return ("table", f"the runtime values must be strictly monotone (invertible), got {ys}")
 
 
 @dataclass(frozen=True)
@@ -83,9 +142,17 @@ class LockstepMap:
     ack: SyncMap
 
 
+DEFAULT_LOCKSTEP = LockstepMap(                 # the pair of dbc/hil_lockstep.dbc (and of hil_vehicle.dbc)
+    tick=SyncMap(message="SIM_TICK", signals={"tick_index": SignalMap("TickIndex"), "sim_time": SignalMap("SimTime")}),
+    ack=SyncMap(message="RUNTIME_ACK", signals={"tick_index": SignalMap("TickIndex"),
+                                                "ack_status": SignalMap("AckStatus"),
+                                                "frames_received": SignalMap("FramesReceived")}))
+
+
 @dataclass(frozen=True)
 class InterfaceMap:
-    dbc: str | None = None                  # the DBC this map is written for (a path, or a name under dbc/)
+    dbc: str | tuple[str, ...] | None = None   # the DBC(s) this map is written for (paths, or names under dbc/)
+    invalid_names: tuple[str, ...] = INVALID_NAMES   # VAL_ names (case-insensitive) that mean "no value"
     description: str = ""
     inputs: dict = field(default_factory=dict)         # DBC message -> MessageMap
     outputs: dict = field(default_factory=dict)
@@ -96,7 +163,8 @@ class InterfaceMap:
 # ---------------------------------------------------------------------------- resolved
 @dataclass(frozen=True)
 class Binding:
-    """One logical signal in one DBC signal: ``value = scale * (raw + offset)`` in the runtime's unit."""
+    """One logical signal in one DBC signal: ``value = scale * (raw + offset)`` in the runtime's unit, or
+    through a monotone ``table`` or a ``switch``; with ``sign_signal``, the sign comes from that signal."""
     logical: str
     message: str
     signal: str
@@ -105,18 +173,70 @@ class Binding:
     offset: float
     lo: float | None                        # DBC range of the signal [its unit]
     hi: float | None
+    table: tuple | None = None              # ((DBC values...), (runtime values...)), DBC values increasing
+    switch: Switch | None = None
+    sign_signal: str | None = None          # sign + magnitude: the sign's DBC signal ...
+    sign_negative: float = 1.0              # ... and its value for a negative quantity
+    valid_signal: str | None = None         # a validity flag of the message ...
+    valid_values: tuple = ()                # ... and its values that mean valid
+    invalid_values: tuple = ()              # DBC values (physical) that mean "no value" (VAL_ SNA, ...)
 
-    def to_runtime(self, raw: float) -> float:
-        return self.scale * (raw + self.offset)
+    @property
+    def plain(self) -> bool:
+        """``scale * (raw + offset)`` alone (the fast path)."""
+        return self.table is None and self.switch is None and self.sign_signal is None
+
+    def to_runtime(self, raw: float, values: dict | None = None) -> float:
+        """The runtime value of the DBC value ``raw``; ``values``: the frame's other signals (for the sign)."""
+        if self.table is not None:
+            v = _interp(raw, *self.table)
+        elif self.switch is not None:
+            v = self.switch.value if raw == self.switch.raw else 0.0
+        else:
+            v = self.scale * (raw + self.offset)
+        if self.sign_signal is not None and values is not None and values.get(self.sign_signal) == self.sign_negative:
+            v = -v
+        return v
 
     def to_dbc(self, value: float) -> float:
+        """The DBC value of a runtime ``value`` (the magnitude where the sign is a signal of its own)."""
+        if self.sign_signal is not None:
+            value = abs(value)
+        if self.table is not None:
+            xs, ys = self.table
+            return _interp(value, ys, xs) if ys[0] < ys[-1] else _interp(value, ys[::-1], xs[::-1])
+        if self.switch is not None:
+            return self.switch.raw if value > 0.0 else (0.0 if self.switch.raw != 0 else 1.0)
         return value / self.scale - self.offset
+
+    def encode_into(self, out: dict, value: float) -> None:
+        """``out[signal]`` (and the sign signal) for a runtime ``value``."""
+        out[self.signal] = self.to_dbc(value)
+        if self.sign_signal is not None:
+            positive = 0.0 if self.sign_negative != 0 else 1.0
+            out[self.sign_signal] = self.sign_negative if value < 0 else positive
 
     def runtime_range(self) -> tuple[float, float]:
         """The DBC range in the runtime's unit (lo <= hi)."""
+        if self.table is not None:
+            return (min(self.table[1]), max(self.table[1]))
+        if self.switch is not None:
+            return (min(0.0, self.switch.value), max(0.0, self.switch.value))
         a, b = self.to_runtime(self.lo if self.lo is not None else -math.inf), \
             self.to_runtime(self.hi if self.hi is not None else math.inf)
-        return (min(a, b), max(a, b))
+        lo, hi = min(a, b), max(a, b)
+        return (min(lo, -hi), max(hi, -lo)) if self.sign_signal is not None else (lo, hi)
+
+
+def _interp(x: float, xs, ys) -> float:
+    """Piecewise-linear ``ys(x)`` over increasing ``xs``, held at the ends."""
+    if x <= xs[0]:
+        return float(ys[0])
+    for i in range(1, len(xs)):
+        if x <= xs[i]:
+            f = (x - xs[i - 1]) / (xs[i] - xs[i - 1])
+            return float(ys[i - 1] + f * (ys[i] - ys[i - 1]))
+    return float(ys[-1])
 
 
 @dataclass(frozen=True)
@@ -137,11 +257,19 @@ class MessageBinding:
         own = set(self.protection.own_signals)
         return tuple(s for s in self.spec.signals if s.name not in own)
 
+    def rx_rule(self) -> RxRule:
+        """How the receiving node checks this message (the monitor's rule)."""
+        return RxRule(self.protection, self.cycle_s, self.timeout_s,
+                      invalid=tuple((b.signal, frozenset(b.invalid_values)) for b in self.bindings if b.invalid_values),
+                      validity=tuple((b.valid_signal, frozenset(b.valid_values)) for b in self.bindings
+                                     if b.valid_signal))
+
 
 class Interface:
     """A resolved map: bindings by logical name and by message, rules for both nodes' monitors."""
 
-    def __init__(self, source: str, protocol: Protocol, messages: list[MessageBinding], spec: InterfaceMap):
+    def __init__(self, source: str, protocol: Protocol, messages: list[MessageBinding], spec: InterfaceMap,
+                 warnings=()):
         self.source = source
         self.protocol = protocol
         self.spec = spec
@@ -151,9 +279,11 @@ class Interface:
         self.xcp = spec.xcp                 # XCP CAN IDs (enabled False: a command line turns it on)
         self.tick = next((m for m in messages if m.role == "tick"), None)
         self.ack = next((m for m in messages if m.role == "ack"), None)
-        # per message, for encode_values (per frame): (logical, DBC signal, scale, offset, lo, hi) per binding
-        self._encode_rows = {m.name: tuple((b.logical, b.signal, b.scale, b.offset, b.lo, b.hi) for b in m.bindings)
-                             for m in messages}
+        # per message, for encode_values (per frame): (logical, DBC signal, scale, offset, lo, hi, binding if
+        # not plain) per binding
+        self._encode_rows = {m.name: tuple((b.logical, b.signal, b.scale, b.offset, b.lo, b.hi,
+                                            None if b.plain else b) for b in m.bindings) for m in messages}
+        self.warnings = tuple(warnings)     # what was accepted with a caveat (unit overrides, non-strict DBCs)
 
     # -- which node sends what
     def sent_by_runtime(self) -> list[MessageBinding]:
@@ -166,8 +296,7 @@ class Interface:
         """Monitor rules of the runtime's cyclic inputs (side "runtime") or of the vehicle's view of the
         runtime's outputs (side "vehicle"); the sync pair is handled by the lockstep code."""
         role = "input" if side == "runtime" else "output"
-        return {m.name: RxRule(m.protection, m.cycle_s, m.timeout_s) for m in self.messages.values()
-                if m.role == role}
+        return {m.name: m.rx_rule() for m in self.messages.values() if m.role == role}
 
     def codec(self, secoc_key: bytes | None = None) -> Codec:
         """The transmit codec; ``secoc_key``: the SecOC key of the secured messages (None: they cannot be sent)."""
@@ -186,9 +315,13 @@ class Interface:
         rows = self._encode_rows.get(message)
         if rows is None:
             raise KeyError(message)
-        for logical, signal, scale, offset, lo, hi in rows:
+        for logical, signal, scale, offset, lo, hi, special in rows:
             if logical in values:
-                raw = values[logical] / scale - offset          # Binding.to_dbc
+                if special is not None:
+                    special.encode_into(out, values[logical])
+                    raw = out[signal]
+                else:
+                    raw = values[logical] / scale - offset          # Binding.to_dbc
                 if saturate and lo is not None and raw == raw:
                     raw = min(max(raw, lo), hi)
                 out[signal] = raw
@@ -243,7 +376,12 @@ class Interface:
             rows.append(f"{m.role:<6} 0x{m.frame_id:03X} {m.name:<26} {timing:<28} {prot}")
             table = INPUTS if m.role == "input" else OUTPUTS if m.role == "output" else LOCKSTEP[m.role]
             for b in m.bindings:
-                conv = f"x {b.scale:.6g}" + (f" after {b.offset:+g}" if b.offset else "")
+                conv = (f"table {list(zip(*b.table))}" if b.table else
+                        f"switch: {b.switch.raw:g} -> {b.switch.value:g}, else 0" if b.switch else
+                        f"x {b.scale:.6g}" + (f" after {b.offset:+g}" if b.offset else "")) + \
+                    (f", sign from {b.sign_signal} ({b.sign_negative:g} = negative)" if b.sign_signal else "") + \
+                    (f", valid if {b.valid_signal} in {list(b.valid_values)}" if b.valid_signal else "") + \
+                    (f", no value at {[round(v, 9) for v in b.invalid_values]}" if b.invalid_values else "")
                 arrow = "<-" if m.role in ("input", "tick") else "->"
                 rows.append(f"         {b.logical:<24} {arrow} {b.signal:<22} [{b.unit or '-'}] {conv} = "
                             f"[{table[b.logical].unit or '-'}]")
@@ -252,6 +390,7 @@ class Interface:
         unmapped = [n for n in INPUTS if n not in self.inputs]
         sync = f"tick {self.tick.name}, ack {self.ack.name}" if self.tick else "not mapped (real time only)"
         rows += ["", f"inputs not mapped: {', '.join(unmapped) or 'none'}", f"lockstep: {sync}"]
+        rows += [f"warning: {w}" for w in self.warnings]
         return "\n".join(rows)
 
 
@@ -279,23 +418,51 @@ def _load(path_s: str, dbc: str | None, wheel_radius_m: float | None, gear_ratio
     source = path_s
     data = load_yaml(path)
     spec = from_dict(InterfaceMap, _normalise(data, source), source=source)
-    dbc_path = _dbc_path(dbc, spec.dbc, path, source)
-    protocol = Protocol.load(dbc_path)
+    dbc_paths = _dbc_paths(dbc, spec.dbc, path, source)
+    if spec.lockstep is None:                  # the sync pair from the project's own small DBC
+        dbc_paths.append(dbc_dir() / LOCKSTEP_DBC)
+    try:
+        protocol = Protocol.load_many(dbc_paths)
+    except ValueError as exc:
+        hint = " (map the lockstep pair onto other IDs with a lockstep: section)" if spec.lockstep is None else ""
+        raise ConfigError(source, "dbc", f"{exc}{hint}") from None
     return resolve(spec, protocol, source, wheel_radius_m, gear_ratio)
 
 
-def _dbc_path(cli: str | Path | None, in_map: str | None, map_path: Path, source: str) -> Path:
+def _dbc_paths(cli: str | Path | None, in_map, map_path: Path, source: str) -> list[Path]:
+    """The map's DBC files: ``--dbc`` (replaces the map's first, the car's own), else the ``dbc:`` key."""
+    names = [in_map] if isinstance(in_map, str) else list(in_map or ())
     if cli:
         p = Path(cli)
         if not p.exists():
             raise ConfigError(str(p), "", "DBC file not found")
-        return p
-    if not in_map:
+        return [p, *[_dbc_path(n, map_path, source, f"dbc[{i + 1}]") for i, n in enumerate(names[1:])]]
+    if not names:
         raise ConfigError(source, "dbc", "the map names no DBC; give one with --dbc FILE or a dbc: key")
-    for p in (map_path.parent / in_map, dbc_dir() / in_map, Path(in_map)):
+    return [_dbc_path(n, map_path, source, "dbc" if isinstance(in_map, str) else f"dbc[{i}]")
+            for i, n in enumerate(names)]
+
+
+def _dbc_path(name: str, map_path: Path, source: str, key: str) -> Path:
+    """One DBC of a map: next to the map, under dbc/, as given, or ``opendbc:NAME`` from the opendbc package."""
+    if name.startswith("opendbc:"):
+        return opendbc_dbc(name.partition(":")[2], source, key)
+    for p in (map_path.parent / name, dbc_dir() / name, Path(name)):
         if p.exists():
             return p
-    raise ConfigError(source, "dbc", f"{in_map}: not found next to the map or under {dbc_dir()}")
+    raise ConfigError(source, key, f"{name}: not found next to the map or under {dbc_dir()}")
+
+
+def opendbc_dbc(name: str, source: str = "", key: str = "dbc") -> Path:
+    """A DBC file shipped in the opendbc package (``opendbc:tesla_model3_party.dbc``)."""
+    import importlib.util
+    spec = importlib.util.find_spec("opendbc")
+    if spec is None or not spec.submodule_search_locations:
+        raise ConfigError(source, key, f"opendbc:{name} needs the opendbc package: pip install 'hil_runtime[opendbc]'")
+    p = Path(next(iter(spec.submodule_search_locations))) / "dbc" / name
+    if not p.exists():
+        raise ConfigError(source, key, f"opendbc:{name}: no such DBC in {p.parent}")
+    return p
 
 
 def _normalise(data: dict, source: str) -> dict:
@@ -325,19 +492,28 @@ def _normalise(data: dict, source: str) -> dict:
 
 def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m: float | None = None,
             gear_ratio: float | None = None) -> Interface:
-    messages, seen = [], {}
+    messages, seen, warnings = [], {}, [*getattr(protocol, "warnings", ())]
     vehicle = (wheel_radius_m, gear_ratio)             # what unit conversions may need of the vehicle
+
+    def warner(key):
+        return lambda sub, text: warnings.append(f"{source}: {key}.{sub}: {text}")
+
     for role, side in (("input", "inputs"), ("output", "outputs")):
         for name, mm in getattr(spec, side).items():
-            messages.append(_message(name, mm, role, f"{side}.{name}", INPUTS if role == "input" else OUTPUTS,
-                                     protocol, source, vehicle, seen))
-    if spec.lockstep is not None:
+            key = f"{side}.{name}"
+            messages.append(_message(name, mm, role, key, INPUTS if role == "input" else OUTPUTS,
+                                     protocol, source, vehicle, seen, warner(key),
+                                     spec.invalid_names if role == "input" else ()))
+    lockstep = spec.lockstep or (DEFAULT_LOCKSTEP if DEFAULT_LOCKSTEP.tick.message in protocol.by_name else None)
+    if lockstep is not None:
         for role in ("tick", "ack"):
-            sm = getattr(spec.lockstep, role)
+            sm = getattr(lockstep, role)
             messages.append(_message(sm.message, sm, role, f"lockstep.{role}", LOCKSTEP[role], protocol, source,
                                      vehicle, seen))
     _check_xcp(spec.xcp, protocol, source)
-    return Interface(source, protocol, messages, spec)
+    for w in warnings:
+        log.warning("%s", w)
+    return Interface(source, protocol, messages, spec, warnings)
 
 
 def _check_xcp(xcp: XcpConfig, protocol: Protocol, source: str) -> None:
@@ -356,9 +532,11 @@ def _check_xcp(xcp: XcpConfig, protocol: Protocol, source: str) -> None:
 
 
 def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str, Quantity], protocol: Protocol,
-             source: str, vehicle: tuple, seen: dict) -> MessageBinding:
+             source: str, vehicle: tuple, seen: dict, warn=None, invalid_names=INVALID_NAMES) -> MessageBinding:
     def bad(sub: str, text: str):
         return ConfigError(source, f"{key}.{sub}" if sub else key, text)
+
+    warn = warn or (lambda sub, text: None)
 
     if name not in protocol.by_name:
         raise bad("", f"no message {name!r} in {protocol.path}{did_you_mean(name, protocol.by_name)}")
@@ -384,8 +562,18 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
         if (role, logical) in seen:
             raise bad(where, f"{logical} is already mapped at {seen[role, logical]}")
         used[sm.signal], seen[role, logical] = logical, f"{key}.{where}"
-        bindings.append(_binding(name, logical, sm, signals[sm.signal], catalogue[logical], vehicle, protocol.path,
-                                 lambda sub, t, w=where: bad(f"{w}.{sub}", t)))
+        for sub, extra in (("sign.signal", sm.sign.signal if isinstance(sm.sign, SignSignal) else None),
+                           ("valid.signal", sm.valid.signal if sm.valid is not None else None)):
+            if extra is None:
+                continue
+            if extra not in signals:
+                raise bad(f"{where}.{sub}", f"no signal {extra!r} in message {name}{did_you_mean(extra, signals)}")
+            claim = "a validity flag" if sub == "valid.signal" else f"the sign of {logical}"
+            if extra in used and not (claim == "a validity flag" == used[extra]):   # one flag may serve several
+                raise bad(f"{where}.{sub}", f"{name}.{extra} is already used by {used[extra]}")
+            used[extra] = claim
+        bindings.append(_binding(name, logical, sm, signals[sm.signal], catalogue[logical], vehicle, protocol,
+                                 lambda sub, t, w=where: bad(f"{w}.{sub}", t), warn, invalid_names))
     for sig, value in mm.constants.items():
         if sig not in signals:
             raise bad(f"constants.{sig}", f"no signal {sig!r} in message {name}{did_you_mean(sig, signals)}")
@@ -409,6 +597,9 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
         raise bad("cycle_s", f"{name} has no GenMsgCycleTime in {protocol.path}: give cycle_s (its receive timeout "
                   "follows) or timeout_s, or event: true for a frame sent only on events")
     constants = dict(mm.constants)
+    for b in bindings:                 # a sender sets a bound validity flag to its first "valid" value
+        if b.valid_signal is not None:
+            constants[b.valid_signal] = b.valid_values[0]
     free = [s for s in signals if s not in used and s not in constants]
     if free:   # every signal of a frame the runtime (or the simulated vehicle) sends must have a value
         constants.update({s: _neutral(signals[s]) for s in free})
@@ -416,20 +607,27 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
                           key)
 
 
-def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, vehicle: tuple, dbc: str, bad) -> Binding:
-    """One logical signal on one DBC signal: the unit checked against the DBC's, its factor, sign, shaft."""
+def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, vehicle: tuple, protocol: Protocol, bad,
+             warn, invalid_names) -> Binding:
+    """One logical signal on one DBC signal: the unit checked against the DBC's, its factor, sign, shaft,
+    table or switch, validity flag and the raw values that mean "no value"."""
+    dbc = protocol.path
     dbc_unit = normalise(s.unit)
     unit = dbc_unit if sm.unit is None else normalise(sm.unit)
     if sm.unit is not None and dbc_unit and unit != dbc_unit:
-        raise bad("unit", f"the map says {sm.unit!r} but {dbc} gives {message}.{sm.signal} the unit {s.unit!r}")
+        warn("unit", f"the map's unit {sm.unit!r} overrides {s.unit!r}, which {dbc} gives {message}.{sm.signal}")
     radius, ratio = vehicle
-    try:
-        scale = factor(unit, q.unit, wheel_radius_m=radius) * sm.sign
-    except ValueError as exc:
-        hint = " (a road speed needs the vehicle's wheel radius)" if dimension_of(unit) == "speed" and \
-            dimension_of(q.unit) == "angular_speed" and not radius else ""
-        raise bad("unit", f"{message}.{sm.signal} [{unit or 'no unit'}] -> {logical} [{q.unit or 'no unit'}]: "
-                  f"{exc}{hint}") from None
+    sign = sm.sign if isinstance(sm.sign, int) else 1
+    if sm.scale is not None or sm.table is not None or sm.switch is not None:
+        scale = (sm.scale if sm.scale is not None else 1.0) * sign      # the map states the conversion itself
+    else:
+        try:
+            scale = factor(unit, q.unit, wheel_radius_m=radius) * sign
+        except ValueError as exc:
+            hint = " (a road speed needs the vehicle's wheel radius)" if dimension_of(unit) == "speed" and \
+                dimension_of(q.unit) == "angular_speed" and not radius else ""
+            raise bad("unit", f"{message}.{sm.signal} [{unit or 'no unit'}] -> {logical} [{q.unit or 'no unit'}]: "
+                      f"{exc}{hint}; or give the conversion with scale: or table:") from None
     if sm.at is not None and sm.at != q.shaft:
         if q.shaft is None:
             raise bad("at", f"{logical} is not a speed or torque of a shaft; leave at: out")
@@ -438,7 +636,32 @@ def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, vehicle:
         # speeds: motor = i_g x wheel; torques: motor = wheel / i_g (no losses)
         per = ratio if dimension_of(q.unit) == "angular_speed" else 1.0 / ratio
         scale *= per if q.shaft == "motor" else 1.0 / per
-    return Binding(logical, message, sm.signal, unit, scale, float(sm.offset), s.minimum, s.maximum)
+    table = None
+    if sm.table is not None:
+        table = (tuple(float(p[0]) for p in sm.table), tuple(sign * float(p[1]) for p in sm.table))
+        if s.minimum is not None and (s.minimum < table[0][0] - 1e-9 or s.maximum > table[0][-1] + 1e-9):
+            warn("table", f"covers {table[0][0]:g}..{table[0][-1]:g} of {message}.{sm.signal}'s DBC range "
+                          f"[{s.minimum:g}, {s.maximum:g}]: values beyond are held at the ends")
+    sign_signal = sm.sign if isinstance(sm.sign, SignSignal) else None
+    return Binding(logical, message, sm.signal, unit, scale, float(sm.offset), s.minimum, s.maximum, table=table,
+                   switch=sm.switch, sign_signal=sign_signal.signal if sign_signal else None,
+                   sign_negative=float(sign_signal.negative) if sign_signal else 1.0,
+                   valid_signal=sm.valid.signal if sm.valid else None,
+                   valid_values=tuple(float(v) for v in sm.valid.values) if sm.valid else (),
+                   invalid_values=_invalid_values(s, sm.invalid, invalid_names))
+
+
+def _invalid_values(s, given, names) -> tuple:
+    """The physical DBC values of signal ``s`` that mean "no value": ``given`` raw values, else those
+    whose VAL_ name is one of ``names`` (case-insensitive; also as a prefix or suffix: DI_GEAR_SNA)."""
+    if given is not None:
+        raws = list(given)
+    else:
+        upper = tuple(n.upper() for n in names)
+        raws = [raw for raw, name in (s.choices or {}).items()
+                if any(str(name).upper() == n or str(name).upper().endswith("_" + n) or
+                       str(name).upper().startswith(n + "_") for n in upper)]
+    return tuple(float(raw) * s.scale + s.offset for raw in raws)
 
 
 def _neutral(s) -> float:
@@ -483,19 +706,20 @@ def _protection(pm: ProtectionMap, spec: MessageSpec, signals: dict, bad) -> Pro
         return _secoc_protection(pm, spec, signals, bad)
     if pm.freshness or pm.mac:
         raise bad("kind", "freshness / mac belong to kind secoc")
+    if pm.function and pm.kind != "python":
+        raise bad("function", "function: belongs to kind python")
+    if pm.data_id_list is not None and pm.kind != "e2e_profile2":
+        raise bad("data_id_list", "a DataIDList belongs to kind e2e_profile2")
     if pm.kind == "none":
         if pm.counter or pm.crc:
             raise bad("kind", "counter/crc given but kind is none; use counter, e2e_profile2 or e2e_profile5")
         return NONE
+    if pm.kind in CHECKSUM_KINDS:
+        return _checksum_protection(pm, spec, signals, bad)
     if not pm.counter:
         raise bad("counter", f"{pm.kind} needs the DBC signal of the alive counter")
-    if pm.counter not in signals:
-        raise bad("counter", f"no signal {pm.counter!r} in message {spec.name}{did_you_mean(pm.counter, signals)}")
-    counter = signals[pm.counter]
-    modulo = 1 << counter.length
-    if counter.maximum is not None and counter.maximum + 1 < modulo:
-        modulo = int(counter.maximum) + 1
-    crc_name, data_id = None, None
+    counter, modulo = _counter(pm, spec, signals, bad)
+    crc_name, data_id, id_list = None, None, None
     if pm.kind in CRC_LAYOUT:
         if pm.crc not in signals:
             raise bad("crc", f"{pm.kind} needs the CRC signal; {pm.crc!r} is not in {spec.name}"
@@ -509,16 +733,63 @@ def _protection(pm: ProtectionMap, spec: MessageSpec, signals: dict, bad) -> Pro
             raise bad("counter", f"profile 2 puts the counter in the low nibble of byte 1 (start bit 8, 4 bit); "
                       f"{spec.name}.{pm.counter} starts at bit {counter.start} with {counter.length} bit")
         crc_name = pm.crc
-        data_id = pm.data_id if pm.data_id is not None else spec.e2e_data_id
         limit = 255 if pm.kind == "e2e_profile2" else 65535
+        if pm.data_id_list is not None:
+            id_list = tuple(int(i) for i in pm.data_id_list)
+            if len(id_list) not in (1, 16) or not all(0 <= i <= 255 for i in id_list):
+                raise bad("data_id_list", f"expected 1 or 16 data IDs 0..255 (one per counter value), got "
+                                          f"{len(id_list)}: {list(id_list)}")
+            if pm.data_id is not None:
+                raise bad("data_id", "give data_id or data_id_list, not both")
+            data_id = id_list[0]
+        else:
+            data_id = pm.data_id if pm.data_id is not None else spec.e2e_data_id
         if data_id is None or not 0 <= data_id <= limit:
-            raise bad("data_id", f"{pm.kind} needs a data ID 0..{limit} (here or as the DBC attribute E2EDataID), "
-                      f"got {data_id}")
+            raise bad("data_id", f"{pm.kind} needs a data ID 0..{limit} (here, as a data_id_list, or as the DBC "
+                      f"attribute E2EDataID), got {data_id}")
         if spec.length < (2 if pm.kind == "e2e_profile2" else 4):
             raise bad("kind", f"{spec.name} has {spec.length} bytes: too short for {pm.kind}")
     elif pm.crc:
-        raise bad("crc", "kind counter has no CRC; use e2e_profile2 or e2e_profile5")
-    return Protection(pm.kind, pm.counter, crc_name, data_id, modulo, signal_bits(counter, spec.length), spec.length)
+        raise bad("crc", "kind counter has no CRC; use e2e_profile2, e2e_profile5 or an OEM checksum kind")
+    return Protection(pm.kind, pm.counter, crc_name, data_id, modulo, signal_bits(counter, spec.length), spec.length,
+                      data_id_list=id_list)
+
+
+def _counter(pm: ProtectionMap, spec: MessageSpec, signals: dict, bad):
+    """(the counter's cantools signal, its modulo)."""
+    if pm.counter not in signals:
+        raise bad("counter", f"no signal {pm.counter!r} in message {spec.name}{did_you_mean(pm.counter, signals)}")
+    counter = signals[pm.counter]
+    modulo = 1 << counter.length
+    if counter.maximum is not None and 0 < counter.maximum + 1 < modulo:
+        modulo = int(counter.maximum) + 1
+    return counter, modulo
+
+
+def _checksum_protection(pm: ProtectionMap, spec: MessageSpec, signals: dict, bad) -> Protection:
+    """An OEM checksum (opendbc's function) or a user's (kind python) at the DBC's checksum signal, and
+    the alive counter if the message has one."""
+    if pm.crc not in signals:
+        raise bad("crc", f"{pm.kind} needs the DBC signal of the checksum; {pm.crc!r} is not in {spec.name}"
+                  f"{did_you_mean(pm.crc or '', signals)}")
+    if pm.data_id is not None:
+        raise bad("data_id", f"{pm.kind} has no data ID (the algorithm is opendbc's, per frame ID)")
+    try:
+        if pm.kind == "python":
+            if not pm.function:
+                raise bad("function", "kind python needs function: module:callable, called as "
+                                      "(frame_id, signal, data) -> checksum")
+            fn = oem_checksums.user_function(pm.function)
+        else:
+            fn = oem_checksums.function(pm.kind)
+    except (ValueError, ImportError) as exc:
+        raise bad("function" if pm.kind == "python" else "kind", str(exc)) from None
+    counter, modulo = _counter(pm, spec, signals, bad) if pm.counter else (None, 16)
+    crc = signals[pm.crc]
+    return Protection(pm.kind, pm.counter, pm.crc, None, modulo,
+                      signal_bits(counter, spec.length) if counter is not None else None, spec.length,
+                      frame_id=spec.frame_id, checksum=fn, checksum_sig=oem_checksums.opendbc_signal(crc),
+                      checksum_bits=signal_bits(crc, spec.length))
 
 
 __all__ = ["InterfaceMap", "Binding", "MessageBinding", "Interface", "load_interface", "vehicle_interface", "resolve",
