@@ -292,14 +292,30 @@ def cmd_bench(args) -> int:
 
 
 def cmd_interface_check(args) -> int:
-    """`hil interface check MAP [DBC]`: resolve the map, check it for the controllers, print the table."""
+    """`hil interface check MAP [DBC]`: resolve the map, check it for the controllers, print the table; with
+    `--log FILE`: check a recorded bus log against the map (exit 1 when a mapped message in it fails)."""
     from .config.loader import ConfigError
     from .config.vehicle import load_vehicle
     from .control.registry import CONTROLLER_NAMES, NEEDED_INPUTS
     from .interface import vehicle_interface
     from .paths import resolve_config
     from .runtime.build import runtime_interface
+    if args.write_cycles and not args.log:
+        raise UsageError("--write-cycles", "needs --log FILE: the cycle times are the log's median periods")
     vehicle = load_vehicle(resolve_config(args.vehicle, "vehicles"))
+    if args.log:
+        from .interface import logcheck
+        imap = args.map
+        if args.write_cycles:
+            out = Path(args.write_cycles)
+            print("\n".join(logcheck.write_cycles(resolve_config(args.map, "interfaces"), args.dbc_file, args.log,
+                                                   out)))
+            imap = out
+        iface = vehicle_interface(imap, args.dbc_file, vehicle)
+        key, key_source = logcheck.log_key(iface, args.log)
+        report = logcheck.check_log(iface, logcheck.iter_log(args.log), key)
+        print(logcheck.format_report(report, args.log, key_source))
+        return 0 if report.passed else 1
     iface = vehicle_interface(args.map, args.dbc_file, vehicle)
     names = [args.controller] if args.controller else list(CONTROLLER_NAMES)
     served = {}
@@ -321,7 +337,8 @@ def cmd_interface_check(args) -> int:
 
 
 def _interface(sub):
-    p = sub.add_parser("interface", help="interface maps: `hil interface check MAP [DBC]` prints the resolved table")
+    p = sub.add_parser("interface", help="interface maps: `hil interface check MAP [DBC]` prints the resolved table, "
+                                           "`--log FILE` checks a bus log against it")
     s = p.add_subparsers(dest="interface_command", metavar="ACTION", required=True)
     c = s.add_parser("check", help="resolve MAP against DBC, check units, ranges and the controllers' inputs")
     c.add_argument("map", metavar="MAP", help="a name under configs/interfaces/ or a YAML path")
@@ -329,6 +346,13 @@ def _interface(sub):
     c.add_argument("--controller", choices=CONTROLLER_CHOICES, default=None,
                    help="check for this controller only (an unmet input is then an error)")
     c.add_argument("--vehicle", default="tell_ev", help="vehicle file for the wheel radius and actuator ranges")
+    c.add_argument("--log", default=None, metavar="FILE",
+                   help="check a recorded bus log (any python-can format) against the map: checksums, counters, "
+                        "lengths, ranges, no-value conventions, cycle times; exit 1 when a mapped message fails")
+    c.add_argument("--write-cycles", default=None, metavar="OUT.yaml",
+                   help="with --log: write a copy of the map with cycle_s from the log's median periods (1 ms) for "
+                        "cyclic messages with no cycle time in the DBC or the map, then check against it "
+                        "(a YAML dump: the map's comments are lost)")
     c.set_defaults(func=cmd_interface_check)
 
 

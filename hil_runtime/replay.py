@@ -127,8 +127,9 @@ class _Comparator:
         """The first payload signal (then counter, CRC) that differs; the bytes if none decodes apart."""
         as_bytes = Difference(tick, name, "data", bytes(rec.data).hex(), bytes(rep.data).hex())
         try:
-            a = self.protocol.db.decode_message(rec.arbitration_id, rec.data, decode_choices=False)
-            b = self.protocol.db.decode_message(rep.arbitration_id, rep.data, decode_choices=False)
+            message = self.protocol.by_id[rec.arbitration_id].message      # of whichever of the map's DBCs
+            a = message.decode(bytes(rec.data), decode_choices=False)
+            b = message.decode(bytes(rep.data), decode_choices=False)
             mb = self.iface.messages.get(name)
             payload = [s.name for s in mb.payload_signals] if mb else []
             for sig in [*payload, *(s for s in a if s not in payload)]:   # values first, then counter and CRC
@@ -306,7 +307,8 @@ def map_of_log(log: Path) -> tuple[str | None, str | None]:
     """(interface map, DBC) the run beside the log spoke, from its summary; (None, None) if not said."""
     d = _summary_beside(log)
     d = d.get("runtime", d)
-    return d.get("interface_map"), d.get("dbc")
+    dbc = d.get("dbc")
+    return d.get("interface_map"), dbc if isinstance(dbc, str) else None   # several: the map names them
 
 
 def format_report(r: ReplayReport, check: bool) -> str:

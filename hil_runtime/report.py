@@ -60,7 +60,9 @@ def print_summary(res, baseline=None) -> None:
     if "recording" in res.files:
         print(f"open the recording: rerun {res.files['recording']}   (or: hil view {res.files['recording']})")
     log = res.files['bus_log']
-    dbc = rt.get("dbc") or "dbc/hil_vehicle.dbc"          # the DBC the run's interface map spoke
+    dbc = rt.get("dbc") or "dbc/hil_vehicle.dbc"          # the DBC(s) the run's interface map spoke
+    if not isinstance(dbc, str):
+        dbc = dbc[0]                                      # cantools decodes with one DBC: the car's own
     decode = (f"cantools decode {dbc} < {log}" if str(log).endswith(".log")   # candump text only
               else f"python -m can.logconvert {log} bus.log, then cantools decode {dbc} < bus.log")
     print(f"replay the bus: python -m can.player -i virtual {log}; decode: {decode}")

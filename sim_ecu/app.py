@@ -52,8 +52,8 @@ def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out
     n_ticks = int(round(duration / sc.tick_s))
     end = RunEnd()
     sched = None
-    with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder, dbc=iface.protocol.path if iface else None) \
-            as (bus, buslog):
+    dbc = iface.protocol.paths[0] if iface else None
+    with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder, dbc=dbc) as (bus, buslog):
         sim = build_sim(sc, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog, recorder=recorder,
                         secoc_key=key_from_environment())        # two processes: the key both were given
         bus_name = describe_bus(bus)

@@ -134,8 +134,6 @@ def _map(tmp_path, edit) -> str:
      "'km/h' \\(speed\\) does not convert to 'rad' \\(angle\\)"),
     (("      wheel_speed_rr: {signal: WHL_SPD_RR, unit: km/h}\n", ""), "inputs",
      "controller pre_nmpc needs wheel_speed_rr, which the map does not bind"),
-    (("accel_x: {signal: LongAccel, unit: g}", "accel_x: {signal: LongAccel, unit: m/s^2}"),
-     "inputs.VEH_DYN.signals.accel_x.unit", "the map says 'm/s\\^2' but .* gives VEH_DYN.LongAccel the unit 'g'"),
     (("RCP_CtrlMode: 2", "RCP_CtrlMode: 9"), "outputs.RCP_MOT_CMD.constants.RCP_CtrlMode", "DBC range \\[0, 7\\]"),
     (("crc: VEH_DYN_CRC", "crc: VEH_DYN_Cnt"), "inputs.VEH_DYN.protection", "VEH_DYN_Cnt is already used|puts the CRC"),
 ])
@@ -175,6 +173,15 @@ def _code_strings(path: Path) -> list[tuple[int, str]]:
             and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
     return [(n.lineno, n.value) for n in ast.walk(tree)
             if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs]
+
+
+def test_a_map_unit_overrides_the_dbcs_with_a_warning(tmp_path):
+    """An OEM DBC's unit string may be wrong: the map's ``unit:`` wins, and the interface says so."""
+    path = _map(tmp_path, ("accel_x: {signal: LongAccel, unit: g}", "accel_x: {signal: LongAccel, unit: m/s^2}"))
+    iface = load_interface(path, wheel_radius_m=R)
+    assert iface.inputs["accel_x"].scale == pytest.approx(1.0)              # taken as m/s^2, not g
+    assert any("inputs.VEH_DYN.accel_x" not in w and "VEH_DYN.LongAccel" in w and "'m/s^2' overrides 'g'" in w
+               for w in iface.warnings), iface.warnings
 
 
 def test_no_message_or_signal_name_of_the_project_dbc_is_left_in_runtime_or_simulator_code():

@@ -322,7 +322,10 @@ class TractionNMPC:
             ax = est.ax_mps2
         else:
             v = self.veh
-            ax = min(max(tau_d, 0.0) * v.driveline.gear_ratio / v.wheel.radius_m / v.chassis.mass_kg, mu0 * G_MPS2)
+            # a measured acceleration not valid yet (a slower IMU frame at start-up): the motor's actual torque,
+            # not the driver's demand, which the powertrain's delay has not delivered yet
+            tau = est.motor_torque_Nm if self.cfg.use_measured_ax and est.is_valid("motor_torque_Nm") else tau_d
+            ax = min(max(tau, 0.0) * v.driveline.gear_ratio / v.wheel.radius_m / v.chassis.mass_kg, mu0 * G_MPS2)
         return front_loads_N(self.veh, ax)
 
     def step(self, inp: ControlInput) -> ControlOutput:

@@ -66,8 +66,10 @@ class ProtectionMap:
 
     def validate(self):
         if self.kind not in KINDS:
-            return ("kind", f"unknown protection kind {self.kind!r}{did_you_mean(self.kind, KINDS)}; "
-                            f"expected one of: {', '.join(KINDS)}")
+            by_function = {f: k for k, f in oem_checksums.OEM_KINDS.items()}     # opendbc's function names
+            hint = f" (did you mean {by_function[self.kind]!r}?)" if self.kind in by_function else \
+                did_you_mean(self.kind, KINDS)
+            return ("kind", f"unknown protection kind {self.kind!r}{hint}; expected one of: {', '.join(KINDS)}")
 
 
 @dataclass(frozen=True)
@@ -142,11 +144,17 @@ class LockstepMap:
     ack: SyncMap
 
 
-DEFAULT_LOCKSTEP = LockstepMap(                 # the pair of dbc/hil_lockstep.dbc (and of hil_vehicle.dbc)
-    tick=SyncMap(message="SIM_TICK", signals={"tick_index": SignalMap("TickIndex"), "sim_time": SignalMap("SimTime")}),
-    ack=SyncMap(message="RUNTIME_ACK", signals={"tick_index": SignalMap("TickIndex"),
-                                                "ack_status": SignalMap("AckStatus"),
-                                                "frames_received": SignalMap("FramesReceived")}))
+def default_lockstep(protocol: Protocol) -> LockstepMap | None:
+    """The sync pair of ``dbc/hil_lockstep.dbc`` when ``protocol`` holds it (its two messages, their signals in
+    the order of the catalogue's LOCKSTEP entries), else None. Read from that DBC, so no name is written twice."""
+    pair = Protocol.load(dbc_dir() / LOCKSTEP_DBC).messages
+    if any(protocol.by_id.get(m.frame_id) is None or protocol.by_id[m.frame_id].name != m.name for m in pair):
+        return None
+    maps = {}
+    for role, spec in zip(("tick", "ack"), sorted(pair, key=lambda m: m.frame_id)):
+        maps[role] = SyncMap(message=spec.name, signals={logical: SignalMap(sig.name) for logical, sig
+                                                           in zip(LOCKSTEP[role], spec.signals)})
+    return LockstepMap(**maps)
 
 
 @dataclass(frozen=True)
@@ -188,10 +196,10 @@ class Binding:
 
     def to_runtime(self, raw: float, values: dict | None = None) -> float:
         """The runtime value of the DBC value ``raw``; ``values``: the frame's other signals (for the sign)."""
-        if self.table is not None:
-            v = _interp(raw, *self.table)
+        if self.table is not None:            # scale: the sign and the shaft (at:) the map folds in
+            v = self.scale * _interp(raw + self.offset, *self.table)
         elif self.switch is not None:
-            v = self.switch.value if raw == self.switch.raw else 0.0
+            v = self.scale * (self.switch.value if raw == self.switch.raw else 0.0)
         else:
             v = self.scale * (raw + self.offset)
         if self.sign_signal is not None and values is not None and values.get(self.sign_signal) == self.sign_negative:
@@ -204,9 +212,11 @@ class Binding:
             value = abs(value)
         if self.table is not None:
             xs, ys = self.table
-            return _interp(value, ys, xs) if ys[0] < ys[-1] else _interp(value, ys[::-1], xs[::-1])
+            y = value / self.scale
+            return (_interp(y, ys, xs) if ys[0] < ys[-1] else _interp(y, ys[::-1], xs[::-1])) - self.offset
         if self.switch is not None:
-            return self.switch.raw if value > 0.0 else (0.0 if self.switch.raw != 0 else 1.0)
+            on = value / self.scale * self.switch.value > 0.0          # the same sign as the "on" value
+            return self.switch.raw if on else (0.0 if self.switch.raw != 0 else 1.0)
         return value / self.scale - self.offset
 
     def encode_into(self, out: dict, value: float) -> None:
@@ -219,9 +229,11 @@ class Binding:
     def runtime_range(self) -> tuple[float, float]:
         """The DBC range in the runtime's unit (lo <= hi)."""
         if self.table is not None:
-            return (min(self.table[1]), max(self.table[1]))
+            ends = (self.scale * min(self.table[1]), self.scale * max(self.table[1]))
+            return (min(ends), max(ends))
         if self.switch is not None:
-            return (min(0.0, self.switch.value), max(0.0, self.switch.value))
+            on = self.scale * self.switch.value
+            return (min(0.0, on), max(0.0, on))
         a, b = self.to_runtime(self.lo if self.lo is not None else -math.inf), \
             self.to_runtime(self.hi if self.hi is not None else math.inf)
         lo, hi = min(a, b), max(a, b)
@@ -418,18 +430,19 @@ def _load(path_s: str, dbc: str | None, wheel_radius_m: float | None, gear_ratio
     source = path_s
     data = load_yaml(path)
     spec = from_dict(InterfaceMap, _normalise(data, source), source=source)
-    dbc_paths = _dbc_paths(dbc, spec.dbc, path, source)
+    files = dbc_paths(dbc, spec.dbc, path, source)
     if spec.lockstep is None:                  # the sync pair from the project's own small DBC
-        dbc_paths.append(dbc_dir() / LOCKSTEP_DBC)
+        files.append(dbc_dir() / LOCKSTEP_DBC)
     try:
-        protocol = Protocol.load_many(dbc_paths)
+        protocol = Protocol.load_many(files)
     except ValueError as exc:
-        hint = " (map the lockstep pair onto other IDs with a lockstep: section)" if spec.lockstep is None else ""
+        hint = " (map the lockstep pair onto other IDs with a lockstep: section)" \
+            if spec.lockstep is None and LOCKSTEP_DBC in str(exc) else ""
         raise ConfigError(source, "dbc", f"{exc}{hint}") from None
     return resolve(spec, protocol, source, wheel_radius_m, gear_ratio)
 
 
-def _dbc_paths(cli: str | Path | None, in_map, map_path: Path, source: str) -> list[Path]:
+def dbc_paths(cli: str | Path | None, in_map, map_path: Path, source: str) -> list[Path]:
     """The map's DBC files: ``--dbc`` (replaces the map's first, the car's own), else the ``dbc:`` key."""
     names = [in_map] if isinstance(in_map, str) else list(in_map or ())
     if cli:
@@ -504,7 +517,7 @@ def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m:
             messages.append(_message(name, mm, role, key, INPUTS if role == "input" else OUTPUTS,
                                      protocol, source, vehicle, seen, warner(key),
                                      spec.invalid_names if role == "input" else ()))
-    lockstep = spec.lockstep or (DEFAULT_LOCKSTEP if DEFAULT_LOCKSTEP.tick.message in protocol.by_name else None)
+    lockstep = spec.lockstep or default_lockstep(protocol)
     if lockstep is not None:
         for role in ("tick", "ack"):
             sm = getattr(lockstep, role)
@@ -568,12 +581,20 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
                 continue
             if extra not in signals:
                 raise bad(f"{where}.{sub}", f"no signal {extra!r} in message {name}{did_you_mean(extra, signals)}")
+            flag = signals[extra]
+            wanted = list(sm.valid.values) if sub == "valid.signal" else [sm.sign.negative]
+            out = [v for v in wanted if flag.minimum is not None and not flag.minimum <= v <= flag.maximum]
+            if out:
+                flag_key = "valid.values" if sub == "valid.signal" else "sign.negative"
+                raise bad(f"{where}.{flag_key}", f"{out[0]:g} is outside {name}.{extra}'s DBC range "
+                                            f"[{flag.minimum:g}, {flag.maximum:g}]")
             claim = "a validity flag" if sub == "valid.signal" else f"the sign of {logical}"
             if extra in used and not (claim == "a validity flag" == used[extra]):   # one flag may serve several
                 raise bad(f"{where}.{sub}", f"{name}.{extra} is already used by {used[extra]}")
             used[extra] = claim
         bindings.append(_binding(name, logical, sm, signals[sm.signal], catalogue[logical], vehicle, protocol,
-                                 lambda sub, t, w=where: bad(f"{w}.{sub}", t), warn, invalid_names))
+                                 lambda sub, t, w=where: bad(f"{w}.{sub}", t),
+                                 lambda sub, t, w=where: warn(f"{w}.{sub}", t), invalid_names))
     for sig, value in mm.constants.items():
         if sig not in signals:
             raise bad(f"constants.{sig}", f"no signal {sig!r} in message {name}{did_you_mean(sig, signals)}")
@@ -611,7 +632,7 @@ def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, vehicle:
              warn, invalid_names) -> Binding:
     """One logical signal on one DBC signal: the unit checked against the DBC's, its factor, sign, shaft,
     table or switch, validity flag and the raw values that mean "no value"."""
-    dbc = protocol.path
+    dbc = protocol.by_name[message].source or protocol.path
     dbc_unit = normalise(s.unit)
     unit = dbc_unit if sm.unit is None else normalise(sm.unit)
     if sm.unit is not None and dbc_unit and unit != dbc_unit:
@@ -636,9 +657,12 @@ def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, vehicle:
         # speeds: motor = i_g x wheel; torques: motor = wheel / i_g (no losses)
         per = ratio if dimension_of(q.unit) == "angular_speed" else 1.0 / ratio
         scale *= per if q.shaft == "motor" else 1.0 / per
+    if sm.switch is not None and s.minimum is not None and not s.minimum <= sm.switch.raw <= s.maximum:
+        raise bad("switch.raw", f"raw {sm.switch.raw:g} is outside {message}.{sm.signal}'s DBC range "
+                            f"[{s.minimum:g}, {s.maximum:g}]")
     table = None
     if sm.table is not None:
-        table = (tuple(float(p[0]) for p in sm.table), tuple(sign * float(p[1]) for p in sm.table))
+        table = (tuple(float(p[0]) for p in sm.table), tuple(float(p[1]) for p in sm.table))
         if s.minimum is not None and (s.minimum < table[0][0] - 1e-9 or s.maximum > table[0][-1] + 1e-9):
             warn("table", f"covers {table[0][0]:g}..{table[0][-1]:g} of {message}.{sm.signal}'s DBC range "
                           f"[{s.minimum:g}, {s.maximum:g}]: values beyond are held at the ends")
@@ -786,10 +810,19 @@ def _checksum_protection(pm: ProtectionMap, spec: MessageSpec, signals: dict, ba
         raise bad("function" if pm.kind == "python" else "kind", str(exc)) from None
     counter, modulo = _counter(pm, spec, signals, bad) if pm.counter else (None, 16)
     crc = signals[pm.crc]
-    return Protection(pm.kind, pm.counter, pm.crc, None, modulo,
+    prot = Protection(pm.kind, pm.counter, pm.crc, None, modulo,
                       signal_bits(counter, spec.length) if counter is not None else None, spec.length,
                       frame_id=spec.frame_id, checksum=fn, checksum_sig=oem_checksums.opendbc_signal(crc),
                       checksum_bits=signal_bits(crc, spec.length))
+    probe = bytearray(spec.length)           # a frame it seals must verify: the checksum sits where the algorithm
+    for i in range(spec.length):             # skips it (an algorithm skips one fixed byte or nibble)
+        probe[i] = (37 * i + 11) & 0xFF
+    prot.seal(probe, 1 if counter is not None else None)
+    if not prot.crc_checker()(probe):
+        raise bad("crc", f"{pm.kind} cannot verify {spec.name} with its checksum in {pm.crc} ({crc.length} bit at "
+                         f"start bit {crc.start}, {crc.byte_order}): the algorithm expects it elsewhere; is the kind "
+                         "right for this car?")
+    return prot
 
 
 __all__ = ["InterfaceMap", "Binding", "MessageBinding", "Interface", "load_interface", "vehicle_interface", "resolve",

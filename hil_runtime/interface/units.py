@@ -3,6 +3,12 @@
 A DBC unit string is normalised (``m/s²``, ``m/s2`` -> ``m/s^2``; ``°/s`` -> ``deg/s``; ``kph`` ->
 ``km/h``; ``N.m`` -> ``Nm``) and looked up in its dimension's table of factors to that dimension's
 base unit. Wheel speeds accept angular units and road speeds (divided by the wheel radius).
+
+The aliases cover the unit strings of production DBCs (opendbc's): the VW/AUTOSAR ``Unit_...`` names
+(``Unit_KiloMeterPerHour``, ``Unit_MinutInver``: their spelling, truncated words and all), German and
+French spellings (``U/min``, ``°Grad/s``, ``Degré/s``) and case variants (``KPH``, ``MPH``). Markers
+that are no unit (``-``, ``1``, ``unitless``, ``counts``, ``flag``, ``SED``) normalise to "". A UTF-8
+unit that cantools read as cp1252 (``Â°C``) is repaired first.
 """
 from __future__ import annotations
 
@@ -18,19 +24,62 @@ DIMENSIONS: dict[str, dict[str, float]] = {
     "angle": {"rad": 1.0, "deg": math.pi / 180.0},
     "torque": {"Nm": 1.0, "kNm": 1000.0},
     "pressure": {"bar": 1.0, "kPa": 0.01, "MPa": 10.0, "Pa": 1e-5, "psi": 0.0689475729},
-    "length": {"m": 1.0, "km": 1000.0, "cm": 0.01},
+    "length": {"m": 1.0, "km": 1000.0, "cm": 0.01, "mm": 1e-3},
     "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6},
     "percent": {"%": 1.0},
     "none": {"": 1.0},
 }
-_ALIASES = {"m/s²": "m/s^2", "m/s2": "m/s^2", "m/s/s": "m/s^2", "°/s": "deg/s", "deg/sec": "deg/s",
-            "rad/sec": "rad/s", "1/min": "rpm", "rev/min": "rpm", "RPM": "rpm", "kph": "km/h", "kmh": "km/h",
-            "km/hr": "km/h", "N.m": "Nm", "N*m": "Nm", "N m": "Nm", "°": "deg", "degree": "deg", "degrees": "deg",
-            "G": "g", "µs": "us", "-": "", "1": "", "pct": "%", "percent": "%"}
+# unit -> the DBC spellings that mean it ("" for strings that are no unit); one spelling, one unit
+_SPELLINGS: dict[str, tuple[str, ...]] = {
+    "rad/s": ("rad/sec", "radians/second", "radians/sec"),
+    "deg/s": ("°/s", "deg/sec", "Deg/s", "deg/S", "deg/sek", "degree/s", "degrees/second", "degrees/sec",
+              "Unit_DegreOfArcPerSecon", "Unit_DegreePerSecond", "grad/s", "Grad/sec", "°Grad/s", "Degré/s", "º/s"),
+    "rpm": ("1/min", "rev/min", "RPM", "Unit_MinutInver", "U/min", "R/min", "r/min", "upm", "Umin"),
+    "m/s": ("m/sec", "meters/sec", "Unit_MeterPerSecond", "Unit_MeterPerSecon"),
+    "km/h": ("kph", "kmh", "km/hr", "KPH", "Kph", "Km/h", "km / h", "km^h", "kilometer/hour",
+             "Unit_KiloMeterPerHour", "Unit_KilometerPerHour"),
+    "mph": ("MPH",),
+    "m/s^2": ("m/s²", "m/s2", "m/s/s", "m/s**2", "m/sec^2", "Unit_MeterPerSeconSquar", "Unit_MeterPerSquareSecond"),
+    "g": ("G", "Unit_ForceOfGravi"),
+    "rad": ("radians",),
+    "deg": ("°", "degree", "degrees", "Deg", "Degree", "Degrees", "degs", "°Grad", "Unit_DegreOfArc",
+            "Unit_DegreeOfArc"),
+    "Nm": ("N.m", "N*m", "N m", "NM", "nM", "Unit_NewtoMeter"),
+    "bar": ("Bar", "Unit_Bar"),
+    "kPa": ("kpa", "KPa", "KiloPascal", "kilopascal"),
+    "MPa": ("Mpa",),
+    "psi": ("PSI", "Psi"),
+    "m": ("meter", "Meters", "Unit_Meter"),
+    "km": ("Km", "kilometer", "Unit_KiloMeter"),
+    "cm": ("Unit_Centimeter",),
+    "mm": ("millimeter", "Unit_MilliMeter"),
+    "s": ("sec", "secs", "second", "seconds", "Seconds", "Unit_Secon"),
+    "ms": ("millisecond", "Unit_MilliSecon"),
+    "us": ("µs", "usec", "uSec"),
+    "%": ("pct", "percent", "Percent", "Unit_PerCent", "Unit_Percent", "percent duty cycle", "% full",
+          "% Intensity", "% Indication", "% water"),
+    "": ("-", "0", "1", "x", "unitless", "Unitless", "Unit_None", "N/A", "Number", "counts", "Counts", "Cnt",
+         "Zaehler", "Steps", "Stage", "Pulse", "pulse count", "Detents", "Detentions", "reps", "piece", "rows",
+         "Bars_On", "# of Bars", "flag", "Binary", "yes/no", "on/off", "Enum", "Discrete", "direction", "ASCII",
+         "BCD", "Encrypted", "passwrd", "SED", "SE", "SES", "Unit_Bit", "Unit_ObjectID", "Color Index", "Cyl Nr.",
+         "Vent./Zyl.", "Kennlinie"),
+}
+_ALIASES = {spelling: unit for unit, spellings in _SPELLINGS.items() for spelling in spellings}
+
+
+def _repair(unit: str) -> str:
+    """A UTF-8 unit string that was read as cp1252 (``Â°C``), back as written (``°C``); others unchanged."""
+    if unit.isascii():
+        return unit
+    try:
+        return unit.encode("cp1252").decode("utf-8")
+    except UnicodeError:
+        return unit
 
 
 def normalise(unit: str | None) -> str:
-    u = (unit or "").strip()
+    """The runtime's spelling of a DBC unit string ("" for none); unknown strings come back stripped."""
+    u = _repair((unit or "").strip())
     return _ALIASES.get(u, u)
 
 

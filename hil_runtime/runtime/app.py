@@ -85,7 +85,7 @@ def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, re
     n_ticks = int(round(duration / sc.tick_s))
     end = RunEnd()
     sched = rt_report = None
-    with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder, dbc=iface.protocol.path if iface else None) \
+    with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder, dbc=iface.protocol.paths[0] if iface else None) \
             as (bus, buslog), contextlib.ExitStack() as stack:
         clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
         xcp_bus = xcp_bus_for(bus_cfg, ns, xcp) if xcp is not None and xcp.enabled else None

@@ -463,7 +463,8 @@ class RuntimeNode:
     def summary(self) -> dict:
         t = self.monitor.totals()
         c = self.counters
-        return {"interface_map": self.iface.source, "dbc": self.protocol.path,
+        paths = self.protocol.paths
+        return {"interface_map": self.iface.source, "dbc": paths[0] if len(paths) == 1 else list(paths),
                 "ticks": c.ticks, "frames_rx": c.frames_rx, "frames_tx": c.frames_tx,
                 "frames_rejected": self.monitor.rejected, "tx_errors": c.tx_errors,
                 "encode_errors": c.encode_errors, "task_errors": c.task_errors,
