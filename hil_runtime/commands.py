@@ -155,26 +155,28 @@ def interface_choice(args, run=None) -> tuple[str | None, str | None]:
     return m, d
 
 
-def load_map(args, sc, run=None):
-    """The chosen interface map resolved for the scenario's vehicle (errors name the map file and key)."""
-    from .interface import vehicle_interface
-    from .scenario_parts import scenario_vehicle
-    m, d = interface_choice(args, run)
-    return vehicle_interface(m, d, scenario_vehicle(sc))
+def run_plan(args):
+    """(the run's plan, its run file): the scenario with the run file's and the command line's overrides,
+    resolved once (every section typed and checked, errors naming the flag or the file and key) before
+    anything is built or compiled."""
+    from .plan import resolve
+    sc, controller, run = _scenario(args)
+    imap, dbc = interface_choice(args, run)
+    return resolve(sc, controller, interface=imap, dbc=dbc), run
 
 
 @removes_empty_run_dir
 def cmd_demo(args) -> int:
+    from .plan import RunOptions, resolve
     from .session import run_lockstep
-    sc, controller, run = _scenario(args)
+    plan, run = run_plan(args)
+    sc, controller = plan.scenario, plan.controller
     imap, dbc = interface_choice(args, run)
-    iface = load_map(args, sc, run)             # checked before anything is built
     out = _out_dir(args, f"{sc.name}_{controller}")
-    rerun = _rerun_spec(args, "save")
     print(f"hil demo: scenario {sc.name} ({sc.description}), controller {controller}, lockstep on a virtual bus"
-          + (f", interface map {iface.source}" if imap or dbc else ""))
-    res = run_lockstep(sc, controller, out, rerun=rerun, bus_log_name=args.bus_log, interface=imap, dbc=dbc,
-                       cal_file=args.cal)
+          + (f", interface map {plan.interface.source}" if imap or dbc else ""))
+    res = run_lockstep(plan, out, RunOptions(rerun=_rerun_spec(args, "save"), bus_log_name=args.bus_log,
+                                             cal_file=args.cal))
     _save_cal(args, controller, res.summary["runtime"])
     base = None
     if res.summary["exit_code"]:                 # Ctrl-C / SIGTERM / an error: the files are written
@@ -183,7 +185,7 @@ def cmd_demo(args) -> int:
         print(f"run ended: {res.summary['exit_reason']}")
         return res.summary["exit_code"]
     if controller != "passive" and not args.no_baseline:
-        base = run_lockstep(sc, "passive", out / "passive_baseline", rerun="off", interface=imap, dbc=dbc)
+        base = run_lockstep(resolve(sc, "passive", interface=imap, dbc=dbc), out / "passive_baseline")
     from .report import print_summary
     print_summary(res, base)
     if res.recorder is not None:
@@ -236,15 +238,14 @@ def _rerun_spec(args, default: str) -> str:
     return spec
 
 
-def _recorder(args, sc, controller, out, role):
+def _recorder(args, plan, out, role):
     """`--rerun` for the two-process commands (default off); None when off."""
     spec = _rerun_spec(args, "off")
     if spec == "off":
         return None
     from .recorder.session import make_recorders
-    from .runtime.build import scenario_track, scenario_vehicle
-    vehicle = scenario_vehicle(sc)
-    rt, truth, rrd = make_recorders(spec, out, sc, vehicle, scenario_track(sc, vehicle), controller, role=role,
+    sc = plan.scenario
+    rt, truth, rrd = make_recorders(spec, out, sc, plan.plant_vehicle, plan.track, plan.controller, role=role,
                                     recording_id=args.recording_id, realtime=args.realtime,
                                     gps_origin_deg=sc.gps_origin_deg)
     if rrd:
@@ -254,28 +255,30 @@ def _recorder(args, sc, controller, out, role):
 
 @removes_empty_run_dir
 def cmd_run(args) -> int:
+    from .nodeio import ProcessOptions
+    from .plan import RunOptions
     from .runtime.app import main_run
-    sc, controller, run = _scenario(args)
-    iface = load_map(args, sc, run)
-    out = _out_dir(args, f"run_{sc.name}_{controller}")
-    summary = main_run(sc, controller, _bus_cfg(args), args, realtime=args.realtime, out_dir=out,
-                       duration_s=args.duration_s, bus_log_name=args.bus_log, wait_s=args.wait_s,
-                       recorder=_recorder(args, sc, controller, out, "runtime"), rt_priority=args.rt_priority,
-                       rt_cpus=args.rt_cpus, rt_no_gc=args.rt_no_gc, iface=iface,
-                       xcp=replace(iface.xcp, enabled=True) if args.xcp else None, cal_file=args.cal)
-    _save_cal(args, controller, summary)
+    plan, _ = run_plan(args)
+    out = _out_dir(args, f"run_{plan.scenario.name}_{plan.controller}")
+    options = RunOptions(bus_log_name=args.bus_log, cal_file=args.cal,
+                         xcp=replace(plan.interface.xcp, enabled=True) if args.xcp else None)
+    process = ProcessOptions(realtime=args.realtime, wait_s=args.wait_s, rt_priority=args.rt_priority,
+                             rt_cpus=tuple(args.rt_cpus) if args.rt_cpus else None, rt_no_gc=args.rt_no_gc)
+    summary = main_run(plan, _bus_cfg(args), args, out, options, process, _recorder(args, plan, out, "runtime"))
+    _save_cal(args, plan.controller, summary)
     return summary["exit_code"]
 
 
 @removes_empty_run_dir
 def cmd_sim(args) -> int:
     from sim_ecu.app import main_sim  # `hil sim` composes the simulator (DESIGN §3)
-    sc, controller, run = _scenario(args)
-    iface = load_map(args, sc, run)
-    out = _out_dir(args, f"sim_{sc.name}")
-    summary = main_sim(sc, _bus_cfg(args), args, realtime=args.realtime, out_dir=out, duration_s=args.duration_s,
-                       wait_s=args.wait_s, bus_log_name=args.bus_log,
-                       recorder=_recorder(args, sc, controller, out, "truth"), iface=iface)
+
+    from .nodeio import ProcessOptions
+    from .plan import RunOptions
+    plan, _ = run_plan(args)
+    out = _out_dir(args, f"sim_{plan.scenario.name}")
+    summary = main_sim(plan.sim, _bus_cfg(args), args, out, RunOptions(bus_log_name=args.bus_log),
+                       ProcessOptions(realtime=args.realtime, wait_s=args.wait_s), _recorder(args, plan, out, "truth"))
     return summary["exit_code"]
 
 
@@ -299,7 +302,7 @@ def cmd_interface_check(args) -> int:
     from .control.registry import CONTROLLER_NAMES, NEEDED_INPUTS
     from .interface import vehicle_interface
     from .paths import resolve_config
-    from .runtime.build import runtime_interface
+    from .plan import checked_interface
     if args.write_cycles and not args.log:
         raise UsageError("--write-cycles", "needs --log FILE: the cycle times are the log's median periods")
     vehicle = load_vehicle(resolve_config(args.vehicle, "vehicles"))
@@ -321,7 +324,7 @@ def cmd_interface_check(args) -> int:
     served = {}
     for name in names:
         try:
-            runtime_interface(iface, vehicle, name)
+            checked_interface(iface, vehicle, name)
             served[name] = "ok"
         except ConfigError as exc:
             if args.controller:

@@ -11,10 +11,10 @@ def cmd_replay(args) -> int:
 
 
 def _replay(args) -> int:
-    from .commands import UsageError, _out_dir, _rerun_spec, load_map
+    from .commands import UsageError, _out_dir, _rerun_spec
     from .config.scenario import load_scenario
-    from .control.factory import check_controller
     from .control.show import parse_sets
+    from .plan import resolve
     from .replay import format_report, map_of_log, replay, scenario_of_log, solver_note, solver_of_log
     from .runtime.app import write_run_files
     log = Path(args.log)
@@ -28,26 +28,22 @@ def _replay(args) -> int:
     sc = load_scenario(name)
     controller = args.controller or found_ctrl or sc.controller
     overrides = parse_sets(args.set)
-    check_controller(controller, sc.kind, sc.controller_overrides, source=sc.source)
     if not args.interface_map and not args.dbc:      # the map the recorded run spoke, if its summary says
         args.interface_map, args.dbc = map_of_log(log)
-    iface = load_map(args, sc)
+    plan = resolve(sc, controller, interface=args.interface_map, dbc=args.dbc, cli_overrides=overrides or None)
     out = _out_dir(args, f"replay_{sc.name}_{controller}")
     recorder = None
     spec = _rerun_spec(args, "off")
     if spec != "off":
         from .recorder.session import make_recorders
-        from .runtime.build import scenario_track, scenario_vehicle
-        vehicle = scenario_vehicle(sc)
-        recorder, _, rrd = make_recorders(spec, out, sc, vehicle, scenario_track(sc, vehicle), controller,
+        recorder, _, rrd = make_recorders(spec, out, sc, plan.plant_vehicle, plan.track, controller,
                                           role="runtime", gps_origin_deg=sc.gps_origin_deg)
         if rrd:
             print(f"recording to {rrd}")
     print(f"hil replay: {log} through {controller} on scenario {sc.name}"
           f"{' with ' + ', '.join(f'{k}={v!r}' for k, v in overrides.items()) if overrides else ''}", flush=True)
     try:
-        report, node = replay(log, sc, controller, out, recorder=recorder, controller_overrides=overrides or None,
-                              duration_s=args.duration_s, iface=iface)
+        report, node = replay(log, plan, out, recorder=recorder, duration_s=args.duration_s)
     finally:
         if recorder is not None:
             recorder.close()

@@ -15,6 +15,7 @@ from typing import Optional
 from .config.loader import from_dict, load_yaml
 from .config.scenario import CONDITIONS, with_conditions
 from .paths import resolve_config
+from .plan import resolve
 
 
 @dataclass(frozen=True)
@@ -67,7 +68,7 @@ def run_one(cs: CompareSet, controller: str, delay_ms: float, hz: Horizon, out: 
         from .paths import resolve_config
         ov = horizon_overrides(load_traction_config(resolve_config(controller, "controllers")), hz.N, hz.step_s)
     tag = f"{controller}_d{int(round(delay_ms))}_N{hz.N}"
-    r = run_lockstep(sc, controller, out / tag, controller_overrides=ov)
+    r = run_lockstep(resolve(sc, controller, cli_overrides=ov), out / tag)
     m = r.summary["metrics"]
     row = {"controller": controller, "delay_ms": delay_ms, "N": hz.N if ov else 0,
            "peak_slip_after_drop": m["peak_front_slip_after_drop"],
@@ -105,7 +106,7 @@ def run_compare(set_file, out: Path, quick: bool = False) -> list[dict]:
     table.txt and fig3_N*.png / fig4_N*.png in out and print where they are.
     A set file with ``kind: braking`` goes to ``run_braking_compare`` (``quick`` is ignored)."""
     from .figures import Run, run_label
-    from .runtime.build import scenario_vehicle
+    from .scenario_parts import scenario_vehicle
     p = resolve_config(set_file, "scenarios") if not Path(set_file).exists() else Path(set_file)
     if load_yaml(p).get("kind") == "braking":
         return run_braking_compare(p, out)
@@ -255,7 +256,7 @@ def run_braking_compare(set_file, out: Path) -> list[dict]:
             alpha = load_braking_config(resolve_config("dt_nmpc", "controllers"), **ov).alpha_R_max_deg
         tag = f"{run.scenario}_{run.controller}" + (f"_a{alpha:g}" if ov is not None else "") + \
             ("_perfect" if run.conditions == "paper" else "")
-        r = run_lockstep(sc, run.controller, out / tag, controller_overrides=ov)
+        r = run_lockstep(resolve(sc, run.controller, cli_overrides=ov), out / tag)
         m = r.summary["metrics"]
         row = braking_row(run, m, alpha)
         rows.append(row)

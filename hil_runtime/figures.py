@@ -481,7 +481,7 @@ def braking_figures(scn: str, runs: list[Run], out: Path, controller_overrides: 
     from .control.braking import load_braking_config, speed_limit_mps
     from .paths import resolve_config
     from .preview.friction import FrictionMap
-    from .runtime.build import scenario_track, scenario_vehicle
+    from .scenario_parts import scenario_track, scenario_vehicle
     sc0 = runs[0].scenario
     veh = scenario_vehicle(sc0)
     track = scenario_track(sc0, veh)
@@ -507,7 +507,7 @@ def braking_figures(scn: str, runs: list[Run], out: Path, controller_overrides: 
 def plot_runs(run_dirs, out=None) -> list[Path]:
     """The figures of saved runs, overlaid per scenario: traction -> fig3_<scenario>.png,
     braking -> fig5/6/7_<scenario>.png, into ``out`` (default: the first run folder)."""
-    from .runtime.build import scenario_vehicle
+    from .scenario_parts import scenario_vehicle
     runs = [load_run(d) for d in run_dirs]
     seen: dict[tuple, int] = {}
     for r in runs:

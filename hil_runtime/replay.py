@@ -23,9 +23,9 @@ from cantools.database.errors import DecodeError
 
 from .canio.buslog import BusLog
 from .canio.secoc import key_from_environment, run_key_beside
-from .interface import Interface, load_interface
+from .interface import Interface
 from .nodeio.trace import Trace
-from .config.scenario import Scenario
+from .plan import NodeWiring, RunOptions, RunPlan
 from .runtime.build import build_runtime
 
 
@@ -176,86 +176,95 @@ class _Capture(can.BusABC):
         return None, False
 
 
-def replay(log: str | Path, sc: Scenario, controller: str, out_dir: Path, *, recorder=None,
-           controller_overrides: dict | None = None, iface: Interface | None = None,
-           duration_s: float | None = None, progress=None) -> tuple[ReplayReport, object]:
-    """Replay ``log`` through ``controller`` on scenario ``sc``; (report, runtime node). The node's
-    bus log (``out_dir/bus.log``: what it sent) is written here, its traces by the caller through the
-    node (``runtime.app.write_run_files``)."""
+def replay(log: str | Path, plan: RunPlan, out_dir: Path, *, recorder=None, duration_s: float | None = None,
+           progress=None) -> tuple[ReplayReport, object]:
+    """Replay ``log`` through the runtime of ``plan``; (report, runtime node). The node's bus log
+    (``out_dir/bus.log``: what it sent) is written here, its traces by the caller through the node
+    (``runtime.app.write_run_files``)."""
     log = Path(log)
     if not log.exists():
         raise FileNotFoundError(f"bus log {log}: no such file")
-    iface = iface or load_interface()
+    iface = plan.interface
     if iface.tick is None:
         raise ValueError(f"{iface.source}: replay runs the runtime in lockstep and needs the map's lockstep: section")
     report = ReplayReport(log=str(log))
     cmp = _Comparator(iface, report)
-    rt_ids = runtime_frame_ids(iface)
-    tick_id = iface.tick.frame_id
     out_dir.mkdir(parents=True, exist_ok=True)
     t_wall = time.perf_counter()
     with _Capture() as node_bus:
         buslog = BusLog(out_dir / "bus.log", log_rx=False)
-        sent = node_bus.sent
         try:
-            node = build_runtime(sc, controller, bus=node_bus, iface=iface, lockstep=True, buslog=buslog,
-                                 recorder=recorder, controller_overrides=controller_overrides,
-                                 secoc_key=key_from_environment() or run_key_beside(log))
+            node = build_runtime(plan, NodeWiring(bus=node_bus, buslog=buslog, recorder=recorder),
+                                 RunOptions(secoc_key=key_from_environment() or run_key_beside(log)))
             report.build_s = time.perf_counter() - t_wall
             node.trace = Trace(spill_dir=out_dir / ".trace_chunks")   # a long log: rows go to disk
-            tick = -1
-
-            def collect(k: int) -> None:
-                while sent:
-                    report.frames_sent += 1
-                    cmp.add("replayed", sent.popleft(), k)
-
-            def feed(msg: can.Message) -> None:
-                nonlocal tick
-                report.frames_fed += 1
-                k = node.handle(msg)
-                if k is not None:
-                    tick = k
-                    report.ticks += 1
-                    collect(k)
-                    if progress and k % 1000 == 0:
-                        progress(k)
-
-            max_ticks = round(duration_s / sc.tick_s) if duration_s else None
-            done = lambda: max_ticks is not None and report.ticks >= max_ticks  # noqa: E731
-
-            def sim_tick() -> None:           # a log without lockstep ticks: tick k at t0 + k tick_s
-                k = tick + 1
-                name = iface.tick.name
-                feed(node.codec.encode(name, iface.encode_values(name, {"tick_index": k, "sim_time": k * sc.tick_s},
-                                                                 saturate=True)))
-
-            frames = iter(can.LogReader(str(log)))
-            head = list(itertools.islice(frames, 2000))      # does the log carry the lockstep ticks?
-            report.synthetic_ticks = not any(m.arbitration_id == tick_id for m in head)
-            t0 = None
-            for msg in itertools.chain(head, frames):
-                report.frames_read += 1
-                if msg.arbitration_id in rt_ids:
-                    report.recorded_runtime_frames += 1
-                    cmp.add("recorded", msg, tick)
-                    continue
-                if report.synthetic_ticks:
-                    t0 = msg.timestamp if t0 is None else t0
-                    while not done() and msg.timestamp > t0 + (tick + 1) * sc.tick_s + 1e-9:
-                        sim_tick()            # every frame up to the tick's time is in
-                if done():
-                    break
-                feed(msg)
-            if report.synthetic_ticks and t0 is not None and not done():
-                sim_tick()
-            collect(tick)
-            report.recorded_s = report.ticks * sc.tick_s
+            max_ticks = round(duration_s / plan.scenario.tick_s) if duration_s else None
+            _Feeder(plan, node, node_bus.sent, cmp, report, max_ticks, progress).run(can.LogReader(str(log)))
         finally:
             buslog.close()
     cmp.finish()
     report.wall_s = time.perf_counter() - t_wall
     return report, node
+
+
+class _Feeder:
+    """Feeds a log's frames to the runtime node tick by tick (the log's own tick frames, or synthetic ones at
+    the recorded timestamps) and hands what the node sends to the comparison."""
+
+    def __init__(self, plan: RunPlan, node, sent, cmp: "_Comparator", report: ReplayReport, max_ticks, progress):
+        self.plan, self.node, self.sent, self.cmp, self.report = plan, node, sent, cmp, report
+        self.max_ticks, self.progress = max_ticks, progress
+        self.rt_ids = runtime_frame_ids(plan.interface)
+        self.tick = -1
+
+    def done(self) -> bool:
+        return self.max_ticks is not None and self.report.ticks >= self.max_ticks
+
+    def collect(self, k: int) -> None:
+        while self.sent:
+            self.report.frames_sent += 1
+            self.cmp.add("replayed", self.sent.popleft(), k)
+
+    def feed(self, msg: can.Message) -> None:
+        self.report.frames_fed += 1
+        k = self.node.handle(msg)
+        if k is not None:
+            self.tick = k
+            self.report.ticks += 1
+            self.collect(k)
+            if self.progress and k % 1000 == 0:
+                self.progress(k)
+
+    def sim_tick(self) -> None:
+        """A log without lockstep ticks: tick k at t0 + k tick_s."""
+        k, iface, tick_s = self.tick + 1, self.plan.interface, self.plan.scenario.tick_s
+        name = iface.tick.name
+        self.feed(self.node.codec.encode(name, iface.encode_values(name, {"tick_index": k, "sim_time": k * tick_s},
+                                                                   saturate=True)))
+
+    def run(self, reader) -> None:
+        report, tick_s = self.report, self.plan.scenario.tick_s
+        frames = iter(reader)
+        head = list(itertools.islice(frames, 2000))      # does the log carry the lockstep ticks?
+        report.synthetic_ticks = not any(m.arbitration_id == self.plan.interface.tick.frame_id for m in head)
+        t0 = None
+        for msg in itertools.chain(head, frames):
+            report.frames_read += 1
+            if msg.arbitration_id in self.rt_ids:
+                report.recorded_runtime_frames += 1
+                self.cmp.add("recorded", msg, self.tick)
+                continue
+            if report.synthetic_ticks:
+                t0 = msg.timestamp if t0 is None else t0
+                while not self.done() and msg.timestamp > t0 + (self.tick + 1) * tick_s + 1e-9:
+                    self.sim_tick()            # every frame up to the tick's time is in
+            if self.done():
+                break
+            self.feed(msg)
+        if report.synthetic_ticks and t0 is not None and not self.done():
+            self.sim_tick()
+        self.collect(self.tick)
+        report.recorded_s = report.ticks * tick_s
 
 
 def _summary_beside(log: Path) -> dict:

@@ -8,13 +8,13 @@ from __future__ import annotations
 import json
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from hil_runtime.canio.bus import BusConfig, describe_bus
 from hil_runtime.canio.secoc import key_from_environment
-from hil_runtime.config.scenario import Scenario
-from hil_runtime.interface import Interface
-from hil_runtime.nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
+from hil_runtime.nodeio import READY_TICK, NodeWiring, ProcessOptions, RunEnd, RunOptions, exit_code, node_io, run_loop
+from hil_runtime.scenario_parts import SimPlan
 from hil_runtime.timing import RealtimeClock, Scheduler
 
 from .build import build_sim
@@ -45,37 +45,52 @@ def wait_for_runtime(sim: SimEcu, timeout_s: float, end: RunEnd | None = None) -
     return False
 
 
-def main_sim(sc: Scenario, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
-             duration_s: float | None = None, wait_s: float = 60.0, recorder=None,
-             bus_log_name: str = "bus.log", iface: Interface | None = None) -> dict:
-    duration = duration_s or sc.duration_s
-    n_ticks = int(round(duration / sc.tick_s))
+def main_sim(plan: SimPlan, bus_cfg: BusConfig | None, ns, out_dir: Path, options: RunOptions = RunOptions(),
+             process: ProcessOptions = ProcessOptions(), recorder=None) -> dict:
+    """Run the simulated vehicle ECU of ``plan`` on the bus; returns its summary."""
+    sc, realtime = plan.scenario, process.realtime
     end = RunEnd()
     sched = None
-    dbc = iface.protocol.paths[0] if iface else None
-    with node_io(bus_cfg, ns, out_dir / ("sim_" + bus_log_name), recorder, dbc=dbc) as (bus, buslog):
-        sim = build_sim(sc, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog, recorder=recorder,
-                        secoc_key=key_from_environment())        # two processes: the key both were given
+    options = replace(options, secoc_key=options.secoc_key or key_from_environment())   # both processes: one key
+    dbc = plan.interface.protocol.paths[0]
+    with node_io(bus_cfg, ns, out_dir / ("sim_" + options.bus_log_name), recorder, dbc=dbc) as (bus, buslog):
+        sim = build_sim(plan, NodeWiring(bus=bus, buslog=buslog, recorder=recorder, lockstep=not realtime), options)
         bus_name = describe_bus(bus)
-        print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), {duration:.1f} s",
-              flush=True)
+        print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), "
+              f"{sc.duration_s:.1f} s", flush=True)
         with run_loop(end):
             if realtime:
-                sched = Scheduler(RealtimeClock(tick_s=sc.tick_s))
-                sched.add_task("sim", lambda k, t: (sim.begin_tick(k), sim.end_tick(k)))
-                end.on_stop = sched.stop             # SIGTERM: stop after the current tick
-                sched.run(duration_s=duration)
-                sim.finish(n_ticks)        # ticks skipped at the end still pass for the plant
+                sched = run_sim_realtime(sim, plan, end)
             else:
-                print(f"waiting for the runtime on {bus_name} (start `hil run` with the same scenario and bus); "
-                      f"giving up after {wait_s:.0f} s", flush=True)
-                if not wait_for_runtime(sim, wait_s, end):
-                    raise RuntimeMissing(f"no runtime answered on {bus_name} within {wait_s:.0f} s "
-                                         "(start `hil run` on the same bus, or raise --wait-s)")
-                for k in range(n_ticks):
-                    end.check()
-                    sim.begin_tick(k)
-                    sim.end_tick(k)
+                run_sim_lockstep(sim, plan, end, bus_name, process.wait_s)
+    return write_sim_files(sim, out_dir, end, sched)
+
+
+def run_sim_realtime(sim: SimEcu, plan: SimPlan, end: RunEnd) -> Scheduler:
+    """The simulator on the wall clock for the scenario's duration; returns its scheduler (timing figures)."""
+    sched = Scheduler(RealtimeClock(tick_s=plan.scenario.tick_s))
+    sched.add_task("sim", lambda k, t: (sim.begin_tick(k), sim.end_tick(k)))
+    end.on_stop = sched.stop             # SIGTERM: stop after the current tick
+    sched.run(duration_s=plan.scenario.duration_s)
+    sim.finish(plan.n_ticks)        # ticks skipped at the end still pass for the plant
+    return sched
+
+
+def run_sim_lockstep(sim: SimEcu, plan: SimPlan, end: RunEnd, bus_name: str, wait_s: float) -> None:
+    """Tick by tick with the runtime's acknowledgements, after its ready frame."""
+    print(f"waiting for the runtime on {bus_name} (start `hil run` with the same scenario and bus); "
+          f"giving up after {wait_s:.0f} s", flush=True)
+    if not wait_for_runtime(sim, wait_s, end):
+        raise RuntimeMissing(f"no runtime answered on {bus_name} within {wait_s:.0f} s "
+                             "(start `hil run` on the same bus, or raise --wait-s)")
+    for k in range(plan.n_ticks):
+        end.check()
+        sim.begin_tick(k)
+        sim.end_tick(k)
+
+
+def write_sim_files(sim: SimEcu, out_dir: Path, end: RunEnd, sched=None) -> dict:
+    """Truth trace and sim_summary.json of a simulator process, whatever ended it."""
     sim.trace.save(out_dir / "truth_trace.npz")
     summary = sim.summary()
     summary["exit_reason"] = str(end)

@@ -25,91 +25,12 @@ a pure function of (config, path, state, t, dt, observation); ``Driver`` only ho
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Literal, Optional
+from dataclasses import dataclass
+from typing import Optional
 
-import numpy as np
 
+from hil_runtime.config.driver import DriverConfig, SpeedProfile
 from hil_runtime.track.path import Path
-
-
-@dataclass(frozen=True)
-class SpeedProfile:
-    """Reference speed V_ref [m/s] over ``over`` ('s': path distance [m], 't': time [s]),
-    linear between breakpoints, held beyond them."""
-    breakpoints: tuple[float, ...] = (0.0,)
-    speeds_mps: tuple[float, ...] = (10.0,)
-    over: Literal["s", "t"] = "s"
-
-    @staticmethod
-    def constant(speed_mps: float) -> "SpeedProfile":
-        return SpeedProfile((0.0,), (float(speed_mps),), "s")
-
-    def at(self, s_m: float, t_s: float) -> float:
-        q = s_m if self.over == "s" else t_s
-        return float(np.interp(q, self.breakpoints, self.speeds_mps))
-
-    def validate(self):
-        if len(self.breakpoints) != len(self.speeds_mps) or not self.breakpoints:
-            return ("speeds_mps", "expected as many speeds as breakpoints (>= 1)")
-        if np.any(np.diff(self.breakpoints) <= 0):
-            return ("breakpoints", "expected strictly increasing breakpoints")
-        return None
-
-
-@dataclass(frozen=True)
-class DriverConfig:
-    # vehicle
-    wheelbase_m: float = 2.6
-    steering_ratio: float = 16.0                 # steering-wheel / road-wheel angle
-    max_road_wheel_angle_rad: float = 0.6
-    max_road_wheel_rate_rad_s: float = 1.5       # steering rate limit (road wheel)
-    understeer_gradient_rad_s2_per_m: float = 0.0  # K_us: delta = L k + K_us a_y [rad per m/s^2]
-    # path tracking
-    preview_time_s: float = 0.1                  # feed-forward curvature taken V * t ahead ...
-    preview_distance_m: float = 0.0              # ... plus this [m]
-    kp_lateral_rad_per_m: float = 0.15           # (ISO 3888-2 scenario: 2.4 / 3.6 + sideslip feed-forward,
-    ki_lateral_rad_per_ms: float = 0.05          # [rad / (m s)]   tracking < 0.1 m in the ~53 km/h lane
-    kp_heading: float = 0.9                      # [rad / rad]     changes, 0.25-0.3 m with these defaults)
-    sideslip_feedforward: bool = False           # heading error e_psi + beta_ss (from_vehicle fills the two:)
-    sideslip_b_m: float = 0.0                    # [m] b (CoG to rear axle): kinematic beta_ss = k b
-    sideslip_v2_s2_per_m: float = 0.0            # [s^2/m] m a / (L C_R): beta_ss = k (b - this V^2)
-    lateral_integral_limit_ms: float = 1.0       # |int e dt| <= this [m s]
-    lateral_integral_band_m: float = 0.25        # integrate only while |e| < this
-    schedule_speed_mps: float = 8.0              # gains scaled down above this speed (0: off)
-    projection_window_m: float = 5.0
-    # speed control
-    mode: Literal["speed_pi", "full_throttle", "hold_then_zero"] = "speed_pi"
-    speed_profile: SpeedProfile = field(default_factory=SpeedProfile)
-    kp_speed_mps2_per_mps: float = 1.0           # [1/s]
-    ki_speed_mps2_per_m: float = 0.3             # [1/s^2]
-    speed_integral_limit_m: float = 5.0          # |int (V_ref - V) dt| <= this [m]
-    speed_integral_band_mps: float = 1.0         # integrate only while |V_ref - V| < this
-    torque_per_mps2_Nm: float = 50.0             # motor torque per m/s^2 (~ m R / gear)
-    max_motor_torque_Nm: float = 100.0
-    full_pedal_decel_mps2: float = 8.0           # deceleration at 100 % pedal (for scaling)
-    brake_deadband_mps2: float = 0.2             # no brake for demands above -this (coast instead)
-    throttle_start_s: float = 0.0                # full_throttle
-    release_x_m: float = 0.0                     # hold_then_zero
-
-    @staticmethod
-    def from_vehicle(vehicle, **overrides) -> "DriverConfig":
-        """Fill the vehicle-dependent fields from a hil_runtime.config.vehicle.VehicleParams, incl. the
-        understeer gradient K_us of the feed-forward (linear MF cornering stiffness, static loads)."""
-        ch, st, wh = vehicle.chassis, vehicle.steering, vehicle.wheel
-        br, mo, dl = vehicle.brakes, vehicle.motor, vehicle.driveline
-        from hil_runtime.models.handling import rear_sideslip_gradient, understeer_gradient
-        brake_torque_Nm = 2.0 * (br.front_torque_per_bar_Nm + br.rear_torque_per_bar_Nm) * br.max_pressure_bar
-        brake_force_N = brake_torque_Nm / wh.radius_m
-        base = dict(wheelbase_m=ch.wheelbase_m, steering_ratio=st.ratio,
-                    max_road_wheel_angle_rad=math.radians(st.max_road_wheel_angle_deg),
-                    understeer_gradient_rad_s2_per_m=float(understeer_gradient(vehicle)),
-                    sideslip_b_m=ch.cog_to_rear_axle_m, sideslip_v2_s2_per_m=float(rear_sideslip_gradient(vehicle)),
-                    torque_per_mps2_Nm=ch.mass_kg * wh.radius_m / dl.gear_ratio,
-                    max_motor_torque_Nm=mo.max_torque_Nm,
-                    full_pedal_decel_mps2=brake_force_N / ch.mass_kg)
-        base.update(overrides)
-        return DriverConfig(**base)
 
 
 @dataclass(frozen=True)

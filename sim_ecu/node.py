@@ -27,14 +27,11 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from hil_runtime.canio.buslog import BusLog
 from hil_runtime.canio.monitor import E2EWindow, ReceiveMonitor
-from hil_runtime.config.scenario import Scenario
-from hil_runtime.config.vehicle import VehicleParams
-from hil_runtime.interface import Interface
-from hil_runtime.nodeio import READY_TICK
+from hil_runtime.nodeio import READY_TICK, NodeWiring
 from hil_runtime.nodeio.trace import Trace
 from hil_runtime.preview.friction import FrictionMap
+from hil_runtime.scenario_parts import SimPlan
 
 from .driver import Driver, DriverObservation
 from .plant.vehicle_plant import VehiclePlant
@@ -126,24 +123,28 @@ class WheelFriction:
         return np.array(mu)
 
 
+@dataclass
+class SimParts:
+    """The simulated vehicle's models: driver, plant, sensors and the V2X gateway (None: no broadcast)."""
+    driver: Driver
+    plant: VehiclePlant
+    sensors: Sensors
+    gateway: object = None                  # sim_ecu.v2x_gateway.V2XGateway or None
+
+
 class SimEcu:
-    def __init__(self, iface: Interface, bus: can.BusABC | None, scenario: Scenario, vehicle: VehicleParams,
-                 track, driver: Driver, plant: VehiclePlant, sensors: Sensors, *, lockstep: bool = True,
-                 buslog: BusLog | None = None, recorder=None, secoc_key: bytes | None = None, gateway=None):
-        self.iface = iface
+    def __init__(self, plan: SimPlan, parts: SimParts, wiring: NodeWiring, secoc_key: bytes | None = None):
+        self.iface = iface = plan.interface
         self.protocol = iface.protocol
-        self.bus = bus
+        self.bus = bus = wiring.bus
         self.codec = iface.codec(secoc_key)     # the V2X gateway's patches are SecOC-authenticated
-        self.scenario = scenario
-        self.vehicle = vehicle
-        self.track = track
-        self.driver = driver
-        self.plant = plant
-        self.sensors = sensors
-        self.gateway = gateway                  # sim_ecu.v2x_gateway.V2XGateway or None
-        self.lockstep = lockstep
-        self.buslog = buslog
-        self.recorder = recorder
+        self.scenario = scenario = plan.scenario
+        self.vehicle = plan.plant_vehicle
+        self.track = plan.track
+        self.driver, self.plant, self.sensors, self.gateway = parts.driver, parts.plant, parts.sensors, parts.gateway
+        self.lockstep = lockstep = wiring.lockstep
+        self.buslog = wiring.buslog
+        self.recorder = wiring.recorder
         self.tick_s = scenario.tick_s
         # the vehicle follows a request from its first good frame on (a gateway, not a safety ECU)
         self.monitor = ReceiveMonitor(self.protocol, iface.rx_rules("vehicle"),

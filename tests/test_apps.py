@@ -8,6 +8,8 @@ import numpy as np
 
 from hil_runtime.benchmarks import bench_codec
 from hil_runtime.canio.bus import BusConfig
+from hil_runtime.nodeio import ProcessOptions
+from hil_runtime.plan import resolve
 from hil_runtime.report import print_summary
 from hil_runtime.runtime.app import main_run
 from hil_runtime.session import run_lockstep
@@ -22,9 +24,10 @@ def test_run_and_sim_apps_close_the_loop_over_one_bus(tmp_path, scenario):
     (tmp_path / "sim").mkdir()
     sim_summary = {}
     th = threading.Thread(target=lambda: sim_summary.update(
-        main_sim(sc, cfg, None, realtime=False, out_dir=tmp_path / "sim", wait_s=30)))
+        main_sim(resolve(sc).sim, cfg, None, tmp_path / "sim", process=ProcessOptions(realtime=False, wait_s=30))))
     th.start()
-    rt_summary = main_run(sc, "passive", cfg, None, realtime=False, out_dir=tmp_path / "rt", wait_s=30)
+    rt_summary = main_run(resolve(sc, "passive"), cfg, None, tmp_path / "rt",
+                          process=ProcessOptions(realtime=False, wait_s=30))
     th.join(60)
     assert rt_summary["exit_code"] == 0 and rt_summary["exit_reason"] == "completed"
     assert rt_summary["ticks"] == 50 and rt_summary["frames_rejected"] == 0
@@ -38,7 +41,7 @@ def test_run_and_sim_apps_close_the_loop_over_one_bus(tmp_path, scenario):
 
 
 def test_demo_summary_names_the_numbers(tmp_path, scenario, capsys):
-    res = run_lockstep(scenario("mu_step", duration_s=0.5), "passive", tmp_path)
+    res = run_lockstep(resolve(scenario("mu_step", duration_s=0.5), "passive"), tmp_path)
     print_summary(res)
     out = capsys.readouterr().out
     assert f"ticks {res.summary['runtime']['ticks']} (" in out and "frames: runtime received" in out

@@ -95,7 +95,7 @@ def test_speed_limit_driver_torque_and_actuation_split():
 def u_turn_runs(tmp_path_factory):
     sc = load_scenario("u_turn")
     out = tmp_path_factory.mktemp("u_turn")
-    runs = [(sc, "passive", out / "passive"), (sc, "dt_nmpc", out / "dt_nmpc", {"controller_overrides": NOCG})]
+    runs = [(sc, "passive", out / "passive"), (sc, "dt_nmpc", out / "dt_nmpc", {"cli_overrides": NOCG})]
     (passive, _), (dt, _) = run_lockstep_many(runs, jobs=2)
     return {"sc": sc, "passive": passive, "dt_nmpc": dt}
 
@@ -130,7 +130,7 @@ def iso_runs(tmp_path_factory):
     sc = load_scenario("iso3888_2")
     out = tmp_path_factory.mktemp("iso")
     alphas = (3.0, 6.0, 9.0)
-    runs = run_lockstep_many([(sc, "dt_nmpc", out / f"a{a:g}", {"controller_overrides": {**NOCG, "alpha_R_max_deg": a}})
+    runs = run_lockstep_many([(sc, "dt_nmpc", out / f"a{a:g}", {"cli_overrides": {**NOCG, "alpha_R_max_deg": a}})
                               for a in alphas], jobs=3)      # at a time, in worker processes
     return {a: res for a, (res, _) in zip(alphas, runs)}
 

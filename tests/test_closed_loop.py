@@ -11,7 +11,8 @@ import pytest
 
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.scenario import load_scenario
-from hil_runtime.runtime.build import scenario_vehicle
+from hil_runtime.plan import NodeWiring, RunOptions, resolve
+from hil_runtime.scenario_parts import scenario_vehicle
 from hil_runtime.session import run_lockstep
 
 REPO = Path(__file__).resolve().parents[1]
@@ -20,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def passive_run(tmp_path_factory):
     sc = load_scenario("mu_step")
-    return run_lockstep(sc, "passive", tmp_path_factory.mktemp("passive"))
+    return run_lockstep(resolve(sc, "passive"), tmp_path_factory.mktemp("passive"))
 
 
 def test_passive_front_wheels_spin_up_on_low_mu_bounded_by_the_motor(passive_run):
@@ -61,8 +62,8 @@ def test_bus_log_is_read_by_python_can_and_cantools(passive_run):
 def test_two_lockstep_runs_are_bit_identical(tmp_path):
     sc = load_scenario("mu_step", duration_s=1.5)
     key = bytes(range(16))          # each run's throw-away SecOC key would change the V2X frames' MACs
-    a = run_lockstep(sc, "passive", tmp_path / "a", secoc_key=key)
-    b = run_lockstep(sc, "passive", tmp_path / "b", secoc_key=key)
+    a = run_lockstep(resolve(sc, "passive"), tmp_path / "a", RunOptions(secoc_key=key))
+    b = run_lockstep(resolve(sc, "passive"), tmp_path / "b", RunOptions(secoc_key=key))
     assert (tmp_path / "a" / "bus.log").read_bytes() == (tmp_path / "b" / "bus.log").read_bytes()
     for tr_a, tr_b in ((a.runtime, b.runtime), (a.truth, b.truth)):
         assert tr_a.keys() == tr_b.keys()
@@ -77,8 +78,9 @@ def test_sim_falls_back_to_the_driver_when_requests_stop(virtual_bus_pair, locks
     from hil_runtime.runtime.build import build_runtime
     from sim_ecu.build import build_sim
     sc = replace(scenario("mu_step", duration_s=1.0), lockstep_ack_timeout_s=0.05)
-    rt = build_runtime(sc, "passive", bus=virtual_bus_pair.runtime)
-    sim = build_sim(sc, bus=virtual_bus_pair.sim)
+    plan = resolve(sc, "passive")
+    rt = build_runtime(plan, NodeWiring(bus=virtual_bus_pair.runtime))
+    sim = build_sim(plan.sim, NodeWiring(bus=virtual_bus_pair.sim))
     lockstep_run(sim, rt, virtual_bus_pair.runtime, range(100), frames=lambda k, got: got if k < 50 else [])
     s = sim.summary()
     assert s["lost_acks"] == list(range(50, 100))

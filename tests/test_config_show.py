@@ -86,8 +86,8 @@ def test_changed_default_reaches_every_user(monkeypatch):
     assert load_traction_config(resolve_config("nmpc", "controllers")).qp_iter_max == 37
     sc = load_scenario("mu_step")
     veh = scenario_vehicle(sc)
-    ctrl = make_controller("nmpc", veh, FrictionMap([(0.0, 1.0)]), period_s=0.01, delay_s=0.1,
-                           source=sc.source)
+    cfg = resolve_controller_config("nmpc", vehicle=veh, delay_s=0.1, source=sc.source).config
+    ctrl = make_controller("nmpc", cfg, veh, FrictionMap([(0.0, 1.0)]), period_s=0.01)
     assert ctrl.cfg.qp_iter_max == 37
     assert ctrl.solver.opts.qp_options["hpipm"]["iter_max"] == 37     # and the QP solver gets it
 
@@ -98,7 +98,7 @@ def test_registry_matches_dbc_and_consumers():
     assert check_dbc_ids(table) == ""
     assert "registry" in check_dbc_ids({0: "passive"})
     from hil_runtime.commands import CONTROLLER_CHOICES
-    from hil_runtime.runtime.build import NEEDED_INPUTS
+    from hil_runtime.control.registry import NEEDED_INPUTS
     from hil_runtime.runtime.node import CONTROLLER_IDS as NODE_IDS
     assert CONTROLLERS == CONTROLLER_CHOICES == tuple(REGISTRY)
     assert NODE_IDS is CONTROLLER_IDS and set(NEEDED_INPUTS) == set(REGISTRY)

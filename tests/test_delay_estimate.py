@@ -11,6 +11,7 @@ import pytest
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.estimation.delay import DelayEstimateConfig, DelayEstimator
+from hil_runtime.plan import resolve
 from hil_runtime.session import run_lockstep
 
 TS = 0.01
@@ -55,8 +56,8 @@ def test_no_excitation_keeps_the_prior_and_gaps_are_skipped():
 def test_config_is_checked(tmp_path):
     assert DelayEstimateConfig(max_delay_s=2.0).validate()[0] == "max_delay_s"
     with pytest.raises(ConfigError, match="delay_estimate_max_s"):
-        run_lockstep(load_scenario("mu_step", duration_s=0.1), "pre_nmpc", tmp_path,
-                     controller_overrides={"delay_estimate_max_s": 0.0})
+        run_lockstep(resolve(load_scenario("mu_step", duration_s=0.1), "pre_nmpc",
+                             cli_overrides={"delay_estimate_max_s": 0.0}), tmp_path)
 
 
 @pytest.mark.slow
@@ -67,8 +68,8 @@ def test_pre_nmpc_told_100ms_keeps_slip_low_with_the_estimate(plant_delay_s, tmp
     Without it (and without the localisation margin, which also covers a late preview) > 0.1 at 150 ms."""
     sc = load_scenario("mu_step", powertrain_delay_s=plant_delay_s, controller_delay_s=0.1)
     off = {"delay_estimate": False, "localisation_margin_m": 0.0}
-    res = {on: run_lockstep(sc, "pre_nmpc", tmp_path / f"est{on}",
-                            controller_overrides={"delay_estimate": True} if on else off) for on in (False, True)}
+    res = {on: run_lockstep(resolve(sc, "pre_nmpc", cli_overrides={"delay_estimate": True} if on else off),
+                            tmp_path / f"est{on}") for on in (False, True)}
     peak = {on: r.summary["metrics"]["peak_front_slip_after_drop"] for on, r in res.items()}
     rt = res[True].runtime
     assert peak[True] < 0.05

@@ -9,7 +9,8 @@ import pytest
 
 from hil_runtime.track.courses import straight, u_turn
 from hil_runtime.track.judge import judge
-from sim_ecu.driver import Driver, DriverConfig, DriverObservation, SpeedProfile
+from hil_runtime.config.driver import DriverConfig, SpeedProfile
+from sim_ecu.driver import Driver, DriverObservation
 
 REPO = FsPath(__file__).resolve().parents[1]
 G = 9.81

@@ -22,6 +22,7 @@ from hil_runtime.canio.resilient import ResilientBus
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.faults.matrix import bad_frames_sent, run_fault_set
 from hil_runtime.nodeio import RunEnd, exit_code, run_loop
+from hil_runtime.plan import NodeWiring, resolve
 from hil_runtime.runtime.build import build_runtime
 from hil_runtime.safety.gate import FAULTS, MODE_NAMES
 from sim_ecu.build import build_sim
@@ -40,8 +41,9 @@ def test_duplicated_and_stale_sim_ticks_are_ignored_and_counted(virtual_bus_pair
     sc = scenario("mu_step", duration_s=0.5)
     codec = Codec(protocol)
     with can.Bus(interface="virtual", channel=virtual_bus_pair.channel) as evil:
-        rt = build_runtime(sc, "passive", bus=virtual_bus_pair.runtime)
-        sim = build_sim(sc, bus=virtual_bus_pair.sim)
+        plan = resolve(sc, "passive")
+        rt = build_runtime(plan, NodeWiring(bus=virtual_bus_pair.runtime))
+        sim = build_sim(plan.sim, NodeWiring(bus=virtual_bus_pair.sim))
 
         def inject(k):
             if k in (20, 30):          # SIM_TICK of the tick before, again (duplicate), and an old one (stale)
@@ -68,8 +70,9 @@ def test_a_bus_that_fails_and_returns_is_a_bus_fault_not_a_crash(tmp_path, locks
     log = BusLog(tmp_path / "bus.log")
     with can.Bus(interface="virtual", channel=ch) as sb:
         rb = ResilientBus(opener, retry_s=0.0)
-        rt = build_runtime(sc, "pre_nmpc", bus=rb, buslog=log)
-        sim = build_sim(sc, bus=sb)
+        plan = resolve(sc, "pre_nmpc")
+        rt = build_runtime(plan, NodeWiring(bus=rb, buslog=log))
+        sim = build_sim(plan.sim, NodeWiring(bus=sb))
 
         def cut_at_40(k, frames):
             if k == 40:
@@ -93,7 +96,7 @@ def test_a_bus_that_fails_and_returns_is_a_bus_fault_not_a_crash(tmp_path, locks
 def test_realtime_sim_integrates_the_ticks_it_missed(tmp_path):
     sc = load_scenario("mu_step", duration_s=1.0)
     with can.Bus(interface="virtual", channel=f"rt-{id(tmp_path)}") as sb:
-        sim = build_sim(sc, bus=sb, lockstep=False)
+        sim = build_sim(resolve(sc).sim, NodeWiring(bus=sb, lockstep=False))
         for k in (0, 1, 2, 7, 8, 20):            # the scheduler skipped 3-6 and 9-19
             sim.begin_tick(k)
             sim.end_tick(k)
@@ -217,7 +220,7 @@ def test_fault_set_errors_name_the_file_and_key(tmp_path):
         load_fault_set(bad)
     sc = replace(load_scenario("mu_step", duration_s=0.1), faults=[{"type": "dorp", "message": "WHEEL_SPEEDS_FRONT"}])
     with pytest.raises(ConfigError, match="faults\\[0\\].type.*drop"):
-        build_runtime(sc, "passive")
+        build_runtime(resolve(sc, "passive"), NodeWiring())
 
 
 @pytest.mark.slow

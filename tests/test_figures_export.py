@@ -14,6 +14,7 @@ from hil_runtime.config.scenario import load_scenario
 from hil_runtime.export import unit_of
 from hil_runtime.figures import load_run, merge_identical, merge_labels
 from hil_runtime.runtime.trace import load_trace
+from hil_runtime.plan import RunOptions, resolve
 from hil_runtime.session import run_lockstep
 
 
@@ -22,9 +23,10 @@ def runs(tmp_path_factory):
     """Two identical passive runs, one logging the bus as .log, one as .mf4."""
     root = tmp_path_factory.mktemp("runs")
     key = bytes(range(16))          # the same SecOC key: the same V2X frames
-    a = run_lockstep(load_scenario("mu_step", duration_s=0.5), "passive", root / "run_log", secoc_key=key)
-    b = run_lockstep(load_scenario("mu_step", duration_s=0.5), "passive", root / "run_mf4", bus_log_name="bus.mf4",
-                     secoc_key=key)
+    a = run_lockstep(resolve(load_scenario("mu_step", duration_s=0.5), "passive"), root / "run_log",
+                     RunOptions(secoc_key=key))
+    b = run_lockstep(resolve(load_scenario("mu_step", duration_s=0.5), "passive"), root / "run_mf4",
+                     RunOptions(bus_log_name="bus.mf4", secoc_key=key))
     return a, b
 
 
@@ -149,7 +151,7 @@ def test_compare_prints_one_line_per_run_and_where_the_files_are(tmp_path, capsy
 
 @pytest.mark.slow
 def test_plot_braking_run_writes_fig5_6_7(tmp_path, capsys):
-    r = run_lockstep(load_scenario("iso3888_2", duration_s=4.0), "passive", tmp_path / "iso")
+    r = run_lockstep(resolve(load_scenario("iso3888_2", duration_s=4.0), "passive"), tmp_path / "iso")
     assert main(["plot", str(r.out_dir)]) == 0
     printed = capsys.readouterr().out.splitlines()
     for n in (5, 6, 7):

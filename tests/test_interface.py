@@ -156,13 +156,14 @@ def test_interface_check_prints_the_resolved_table(capsys):
 
 def test_an_output_range_the_dbc_cannot_carry_is_refused(tmp_path):
     from hil_runtime.config.scenario import load_scenario
+    from hil_runtime.plan import NodeWiring, resolve
     from hil_runtime.runtime.build import build_runtime
     path = _map(tmp_path, ("torque_request: RCP_TrqReq,", "torque_request: {signal: RCP_GearLimit, unit: Nm},"))
     Path(path).write_text(Path(path).read_text().replace("RCP_GearLimit: 1, ", ""))
-    iface = load_interface(path, wheel_radius_m=R)       # resolves: the unit is declared where the DBC has none
+    load_interface(path, wheel_radius_m=R)       # resolves: the unit is declared where the DBC has none
     with pytest.raises(ConfigError, match="outputs.RCP_MOT_CMD.signals.torque_request: RCP_MOT_CMD.RCP_GearLimit "
                                           "carries \\[0, 15\\] Nm, but the runtime sends \\[-"):
-        build_runtime(load_scenario("mu_step"), "passive", iface=iface)
+        build_runtime(resolve(load_scenario("mu_step"), "passive", interface=path), NodeWiring())
 
 
 def _code_strings(path: Path) -> list[tuple[int, str]]:

@@ -23,6 +23,7 @@ from hil_runtime.interface import vehicle_interface
 from hil_runtime.interface.logcheck import (check_log, counter_finding, cycle_check, iter_log, length_finding,
                                             median_periods)
 from hil_runtime.paths import dbc_dir, resolve_config
+from hil_runtime.plan import resolve
 from hil_runtime.session import run_lockstep
 
 pytest.importorskip("opendbc")
@@ -33,7 +34,7 @@ TESLA = "tesla_model3"
 def tesla_log(tmp_path_factory) -> Path:
     """A 1 s passive run on the Tesla map: its bus.log (python-can candump) and v2x_key.hex beside it."""
     out = tmp_path_factory.mktemp("tesla_run")
-    run_lockstep(load_scenario("mu_step", duration_s=1.0), "passive", out, interface=TESLA)
+    run_lockstep(resolve(load_scenario("mu_step", duration_s=1.0), "passive", interface=TESLA), out)
     return out / "bus.log"
 
 

@@ -22,10 +22,10 @@ SOURCES = ("hil_runtime", "sim_ecu")
 LAYERS = {
     0: ("hil_runtime", "hil_runtime.paths"),                    # version, where files are
     1: ("hil_runtime.codegen", "hil_runtime.timing", "hil_runtime.canio", "hil_runtime.config", "hil_runtime.models"),
-    2: ("hil_runtime.nodeio", "hil_runtime.xcp", "hil_runtime.interface"),
+    2: ("hil_runtime.xcp", "hil_runtime.nodeio", "hil_runtime.interface"),
     3: ("hil_runtime.estimation", "hil_runtime.preview", "hil_runtime.nmpc", "hil_runtime.track",
-        "hil_runtime.scenario_parts", "hil_runtime.faults"),
-    4: ("hil_runtime.control", "hil_runtime.safety", "hil_runtime.faults.controller"),
+        "hil_runtime.faults", "hil_runtime.scenario_parts"),
+    4: ("hil_runtime.control", "hil_runtime.safety", "hil_runtime.faults.controller", "hil_runtime.plan"),
     5: ("hil_runtime.runtime", "sim_ecu"),
     6: ("hil_runtime.recorder", "hil_runtime.faults.matrix", "hil_runtime.benchmarks", "hil_runtime.session",
         "hil_runtime.compare", "hil_runtime.figures", "hil_runtime.export",

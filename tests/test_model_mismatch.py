@@ -7,6 +7,7 @@ import pytest
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.mismatch import ModelMismatch, mismatched
 from hil_runtime.config.scenario import load_scenario
+from hil_runtime.plan import NodeWiring, resolve
 from hil_runtime.runtime.build import build_runtime
 from hil_runtime.scenario_parts import controller_delay_s, runtime_vehicle, scenario_vehicle
 from hil_runtime.session import run_lockstep
@@ -30,9 +31,9 @@ def test_scale_factors_reach_the_parameters_and_identity_is_the_same_object():
 def test_a_bad_mismatch_names_the_scenario_key(tmp_path):
     sc = load_scenario("mu_step", model_mismatch={"mass": 0.0})
     with pytest.raises(ConfigError, match=r"model_mismatch.*mass.*scale factor"):
-        build_runtime(sc, "passive")
+        build_runtime(resolve(sc, "passive"), NodeWiring())
     with pytest.raises(ConfigError, match=r"model_mismatch.*tyre_grip"):
-        build_runtime(load_scenario("mu_step", model_mismatch={"tyre_grip": 0.9}), "passive")
+        build_runtime(resolve(load_scenario("mu_step", model_mismatch={"tyre_grip": 0.9}), "passive"), NodeWiring())
     with pytest.raises(ConfigError, match="controller_delay_s"):
         load_scenario("mu_step", controller_delay_s=0.5)
 
@@ -40,7 +41,7 @@ def test_a_bad_mismatch_names_the_scenario_key(tmp_path):
 def test_the_controller_is_told_its_own_delay():
     sc = load_scenario("mu_step", powertrain_delay_s=0.15, controller_delay_s=0.1)
     assert controller_delay_s(sc, scenario_vehicle(sc)) == 0.1
-    node = build_runtime(sc, "pre_nmpc", controller_overrides=NOCG)
+    node = build_runtime(resolve(sc, "pre_nmpc", cli_overrides=NOCG), NodeWiring())
     assert node.controller.cfg.delay_compensation_s == 0.1
 
 
@@ -48,7 +49,7 @@ def test_the_controller_is_told_its_own_delay():
 def test_pre_nmpc_with_a_heavier_car_and_weaker_tyres_in_its_model(tmp_path):
     """Mass +15 %, tyre peak -10 %, slip stiffness -20 % in the controller's model: peak slip < 0.06."""
     sc = load_scenario("mu_step", model_mismatch=MISMATCH)
-    r = run_lockstep(sc, "pre_nmpc", tmp_path / "mm", controller_overrides=NOCG)
+    r = run_lockstep(resolve(sc, "pre_nmpc", cli_overrides=NOCG), tmp_path / "mm")
     assert r.summary["metrics"]["peak_front_slip_after_drop"] < 0.06
     assert r.summary["metrics"]["t_torque_cut_s"] < r.summary["metrics"]["t_low_mu_s"]
 
@@ -56,6 +57,6 @@ def test_pre_nmpc_with_a_heavier_car_and_weaker_tyres_in_its_model(tmp_path):
 @pytest.mark.slow
 def test_dt_nmpc_with_the_mismatched_model_stays_in_the_lane(tmp_path):
     sc = load_scenario("u_turn", model_mismatch=MISMATCH)
-    m = run_lockstep(sc, "dt_nmpc", tmp_path / "mm", controller_overrides=NOCG).summary["metrics"]
+    m = run_lockstep(resolve(sc, "dt_nmpc", cli_overrides=NOCG), tmp_path / "mm").summary["metrics"]
     assert not m["left_lane"] and m["max_lateral_deviation_m"] < 0.5
     assert m["max_speed_course_kph"] < 33.0

@@ -14,6 +14,7 @@ from hil_runtime.codegen import compiler_available
 from hil_runtime.config.scenario import load_scenario, with_conditions
 from hil_runtime.nmpc import hpipm_direct
 from hil_runtime.nmpc.rti import STAGE_OUTPUTS
+from hil_runtime.plan import resolve
 from hil_runtime.session import run_lockstep
 
 pytestmark = pytest.mark.skipif(not (compiler_available() and hpipm_direct.available()),
@@ -135,8 +136,9 @@ def test_closed_loops_keep_the_readme_numbers_with_condensing_and_soft_slacks(tm
     for ctrl, sc, metric in (("pre_nmpc", "mu_step", "peak_front_slip_after_drop"),
                              ("dt_nmpc", "u_turn", "entry_speed_kph")):
         for cond in ("auto", "none"):
-            r = run_lockstep(with_conditions(load_scenario(sc), "paper"), ctrl, tmp_path / f"{ctrl}_{cond}",
-                             controller_overrides={"qp_condensing": cond, "qp_soft_slacks": cond == "auto"})
+            r = run_lockstep(resolve(with_conditions(load_scenario(sc), "paper"), ctrl,
+                                     cli_overrides={"qp_condensing": cond, "qp_soft_slacks": cond == "auto"}),
+                             tmp_path / f"{ctrl}_{cond}")
             res[ctrl, cond] = r.summary["metrics"][metric]
             solver = r.summary["runtime"]["solver"]            # the run says how it computed
             assert solver["qp_interface"] == "direct" and solver["model_functions"] == "codegen"

@@ -11,7 +11,8 @@ import pytest
 from hil_runtime.cli import main
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.interface import vehicle_interface
-from hil_runtime.runtime.build import scenario_vehicle
+from hil_runtime.plan import resolve
+from hil_runtime.scenario_parts import scenario_vehicle
 from hil_runtime.session import run_lockstep
 
 opendbc_can = pytest.importorskip("opendbc.can", reason="the opendbc extra is not installed (Python 3.11-3.12)")
@@ -25,8 +26,8 @@ ADDON_MESSAGES = ("HIL_imu", "HIL_optical", "HIL_gnssStatus", "HIL_brakeStatus",
 def tesla_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("tesla")
     sc = load_scenario("mu_step")
-    return (run_lockstep(sc, "pre_nmpc", out / "tesla", interface="tesla_model3"),
-            run_lockstep(sc, "pre_nmpc", out / "default"))
+    return (run_lockstep(resolve(sc, "pre_nmpc", interface="tesla_model3"), out / "tesla"),
+            run_lockstep(resolve(sc, "pre_nmpc"), out / "default"))
 
 
 @pytest.mark.slow

@@ -5,13 +5,14 @@ import pytest
 
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.runtime.record import COLUMNS
+from hil_runtime.plan import resolve
 from hil_runtime.session import run_lockstep
 
 
 @pytest.mark.parametrize("origin", [(51.2426, -0.5895), (-33.8568, 151.2153)])
 def test_a_scenario_gps_origin_moves_both_nodes_frames(scenario, tmp_path, origin):
     sc = scenario("u_turn", duration_s=1.0, gps_origin_deg=origin, perfect_sensors=True)   # no GPS latency
-    res = run_lockstep(sc, "passive", tmp_path)
+    res = run_lockstep(resolve(sc, "passive"), tmp_path)
     rt, tr = res.runtime, res.truth
     assert [c for c in rt if not c.startswith("info_")] == list(COLUMNS)   # the trace is the schema
     n = min(len(rt["tick"]), len(tr["tick"]))

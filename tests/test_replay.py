@@ -11,6 +11,7 @@ import pytest
 from hil_runtime.canio.secoc import RUN_KEY_FILE
 from hil_runtime.cli import main
 from hil_runtime.interface import load_interface
+from hil_runtime.plan import resolve
 from hil_runtime.replay import replay, runtime_frame_ids
 from hil_runtime.session import run_lockstep
 
@@ -20,7 +21,7 @@ SIM_TICK_ID = 0x001
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory, scenario):
     out = tmp_path_factory.mktemp("demo")
-    return run_lockstep(scenario("mu_step", duration_s=1.5), "pre_nmpc", out)
+    return run_lockstep(resolve(scenario("mu_step", duration_s=1.5), "pre_nmpc"), out)
 
 
 def _copy(src, dst, keep=lambda m: True):
@@ -38,15 +39,15 @@ def _copy(src, dst, keep=lambda m: True):
 
 def test_a_short_passive_log_replays_identically(scenario, tmp_path):
     """Fast tier: the whole path on a 0.3 s passive run."""
-    res = run_lockstep(scenario("mu_step", duration_s=0.3), "passive", tmp_path / "run")
-    report, _ = replay(res.files["bus_log"], res.scenario, "passive", tmp_path / "out")
+    res = run_lockstep(resolve(scenario("mu_step", duration_s=0.3), "passive"), tmp_path / "run")
+    report, _ = replay(res.files["bus_log"], resolve(res.scenario, "passive"), tmp_path / "out")
     assert report.ticks == 30 and report.identical and report.compared == report.recorded_runtime_frames > 60
-    first, _ = replay(res.files["bus_log"], res.scenario, "passive", tmp_path / "first", duration_s=0.1)
+    first, _ = replay(res.files["bus_log"], resolve(res.scenario, "passive"), tmp_path / "first", duration_s=0.1)
     assert first.ticks == 10 and first.compared == first.recorded_runtime_frames and first.differing == 0
     # a drive without the runtime on the bus: nothing to compare, what it would send is counted, not held
     drive = _copy(res.files["bus_log"], tmp_path / "drive.log",
                   keep=lambda m: m.arbitration_id not in runtime_frame_ids(load_interface()))
-    alone, _ = replay(drive, res.scenario, "passive", tmp_path / "alone")
+    alone, _ = replay(drive, resolve(res.scenario, "passive"), tmp_path / "alone")
     assert alone.recorded_runtime_frames == 0 and alone.compared == 0 and not alone.identical
     assert alone.unmatched_replayed == alone.frames_sent == report.frames_sent
 
@@ -57,7 +58,7 @@ def test_replay_of_a_demo_log_reproduces_every_request_bit_for_bit(demo_run, tmp
     log = demo_run.files["bus_log"]
     if suffix != ".log":
         log = _copy(log, tmp_path / f"bus{suffix}")
-    report, node = replay(log, demo_run.scenario, "pre_nmpc", tmp_path / "out")
+    report, node = replay(log, resolve(demo_run.scenario, "pre_nmpc"), tmp_path / "out")
     assert report.ticks == 150 and not report.synthetic_ticks
     assert report.identical, report.to_dict()
     assert report.compared == report.recorded_runtime_frames == report.frames_sent >= 3 * 150
@@ -70,17 +71,17 @@ def test_replay_of_a_demo_log_reproduces_every_request_bit_for_bit(demo_run, tmp
 @pytest.mark.slow
 def test_a_log_without_lockstep_ticks_replays_on_its_timestamps(demo_run, tmp_path):
     log = _copy(demo_run.files["bus_log"], tmp_path / "drive.log", keep=lambda m: m.arbitration_id != SIM_TICK_ID)
-    report, _ = replay(log, demo_run.scenario, "pre_nmpc", tmp_path / "out")
+    report, _ = replay(log, resolve(demo_run.scenario, "pre_nmpc"), tmp_path / "out")
     assert report.synthetic_ticks and report.ticks == 150
     assert report.identical, report.to_dict()
-    first, _ = replay(log, demo_run.scenario, "pre_nmpc", tmp_path / "first", duration_s=0.5)
+    first, _ = replay(log, resolve(demo_run.scenario, "pre_nmpc"), tmp_path / "first", duration_s=0.5)
     assert first.ticks == 50 and first.differing == 0 and first.compared >= 3 * 50
 
 
 @pytest.mark.slow
 def test_a_changed_setting_is_caught_with_the_first_difference(demo_run, tmp_path):
-    report, _ = replay(demo_run.files["bus_log"], demo_run.scenario, "pre_nmpc", tmp_path / "out",
-                       controller_overrides={"delay_margin_s": 0.05})
+    report, _ = replay(demo_run.files["bus_log"],
+                       resolve(demo_run.scenario, "pre_nmpc", cli_overrides={"delay_margin_s": 0.05}), tmp_path / "out")
     assert not report.identical and report.differing > 0
     d = report.first_difference
     assert d.message == "MOTOR_TORQUE_REQUEST" and d.signal == "TorqueRequest" and d.recorded != d.replayed
@@ -147,7 +148,8 @@ def test_a_log_of_another_vehicle_layout_replays_through_its_map(scenario, tmp_p
     """`hil replay LOG --check` on the example layout's log (profile-5 requests, Motorola signals): the map
     comes from the run's summary, every request is reproduced bit for bit; a changed setting names the
     example DBC's message and signal."""
-    res = run_lockstep(scenario("mu_step", duration_s=0.6), "pre_nmpc", tmp_path / "run", interface="example_vehicle")
+    res = run_lockstep(resolve(scenario("mu_step", duration_s=0.6), "pre_nmpc", interface="example_vehicle"),
+                       tmp_path / "run")
     log = str(res.files["bus_log"])
     assert main(["replay", log, "--check", "--out", str(tmp_path / "same")]) == 0
     assert "check: identical" in capsys.readouterr().out

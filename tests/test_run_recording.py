@@ -5,6 +5,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from hil_runtime.config.scenario import load_scenario
+from hil_runtime.plan import RunOptions, resolve
 from hil_runtime.recorder.blueprint import make_blueprint, view_queries
 from hil_runtime.session import run_lockstep
 from test_recorder import read_rrd
@@ -17,7 +18,7 @@ def _scalars(ent):
 
 def test_recording_of_a_run_matches_its_traces(tmp_path):
     sc = load_scenario("mu_step", duration_s=2.0)
-    res = run_lockstep(sc, "passive", tmp_path, rerun="save")
+    res = run_lockstep(resolve(sc, "passive"), tmp_path, RunOptions(rerun="save"))
     rrd = res.files["recording"]
     recordings, ents = read_rrd(rrd)
     assert len(recordings) == 1                               # runtime and truth in one recording
@@ -70,7 +71,7 @@ def test_every_blueprint_view_shows_logged_entities(tmp_path, scenario, kind):
     the optimised one (one chunk per entity and column set) and carries the blueprint it was made with."""
     sc = load_scenario(scenario, duration_s=0.5)
     assert sc.kind == kind
-    res = run_lockstep(sc, "passive", tmp_path, rerun="save")
+    res = run_lockstep(resolve(sc, "passive"), tmp_path, RunOptions(rerun="save"))
     rrd = res.files["recording"]
     bp = make_blueprint(kind, controller="passive")
     views = view_queries(bp)
@@ -96,8 +97,8 @@ def test_served_run_reaches_a_second_client(tmp_path):
     from test_recorder import free_port
 
     gport = free_port()
-    res = run_lockstep(load_scenario("mu_step", duration_s=1.0), "passive", tmp_path,
-                       rerun=f"serve-grpc {gport}")
+    res = run_lockstep(resolve(load_scenario("mu_step", duration_s=1.0), "passive"), tmp_path,
+                       RunOptions(rerun=f"serve-grpc {gport}"))
     out = tmp_path / "client.rrd"
     client = subprocess.Popen([rerun_binary(), res.recorder.rec.grpc_url, "--save", str(out),
                                "--bind", "127.0.0.1", "--port", str(free_port())],

@@ -12,6 +12,7 @@ from hil_runtime.control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, 
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
 from hil_runtime.models.loads import grip_limited_motor_torque_Nm
 from hil_runtime.paths import resolve_config
+from hil_runtime.plan import NodeWiring, RunOptions, resolve
 from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.runtime.build import build_runtime
 from hil_runtime.safety.backup import BackupConfig, BrakingBackup, TractionBackup
@@ -152,8 +153,9 @@ def run_with_faults(buses, lockstep_run, protocol, drop_ticks, corrupt_ticks, co
             out.append(m)
         return out
 
-    rt = build_runtime(sc, controller, bus=buses.runtime, secoc_key=key)
-    sim = build_sim(sc, bus=buses.sim, secoc_key=key)
+    plan = resolve(sc, controller)
+    rt = build_runtime(plan, NodeWiring(bus=buses.runtime), RunOptions(secoc_key=key))
+    sim = build_sim(plan.sim, NodeWiring(bus=buses.sim), RunOptions(secoc_key=key))
     lockstep_run(sim, rt, buses.runtime, range(int(sc.duration_s / sc.tick_s)), frames=tamper)
     return rt, sim
 
@@ -188,9 +190,11 @@ def test_per_message_e2e_windows_are_checked_with_the_file_and_key():
 
     from hil_runtime.config.loader import ConfigError
     sc = load_scenario("mu_step", duration_s=0.1)
-    node = build_runtime(replace(sc, safety={"e2e_messages": {"WHEEL_SPEEDS_FRONT": {"window_size": 6}}}), "passive")
+    node = build_runtime(resolve(replace(sc, safety={"e2e_messages": {"WHEEL_SPEEDS_FRONT": {"window_size": 6}}}),
+                                 "passive"), NodeWiring())
     assert node.monitor.windows["WHEEL_SPEEDS_FRONT"].window_size == 6
     with pytest.raises(ConfigError, match=r"mu_step.yaml: safety.e2e_messages.WHEEL_SPEEDS_FRONT.min_ok_valid"):
-        build_runtime(replace(sc, safety={"e2e_messages": {"WHEEL_SPEEDS_FRONT": {"min_ok_valid": 9}}}), "passive")
+        build_runtime(resolve(replace(sc, safety={"e2e_messages": {"WHEEL_SPEEDS_FRONT": {"min_ok_valid": 9}}}),
+                              "passive"), NodeWiring())
     with pytest.raises(ConfigError, match=r"safety.e2e_messages.GPS_NOPE: not a message the runtime receives"):
-        build_runtime(replace(sc, safety={"e2e_messages": {"GPS_NOPE": {}}}), "passive")
+        build_runtime(resolve(replace(sc, safety={"e2e_messages": {"GPS_NOPE": {}}}), "passive"), NodeWiring())

@@ -5,10 +5,11 @@ import can
 import numpy as np
 
 from hil_runtime.preview.friction import FrictionMap, FrictionPatch
-from hil_runtime.session import LockstepVirtualBus
+from hil_runtime.canio.virtual import LockstepVirtualBus
 from hil_runtime.track.path import Path, Segment
 from sim_ecu.plant.vehicle_plant import PlantTruth
-from sim_ecu.sensors import SENSOR_INPUTS, SensorConfig, SensorNoise, Sensors
+from hil_runtime.config.sensors import SensorConfig, SensorNoise
+from sim_ecu.sensors import SENSOR_INPUTS, Sensors
 
 
 def test_mu_at1_equals_mu_at_with_patches_and_nan():

@@ -16,6 +16,7 @@ from hil_runtime.canio.monitor import ReceiveMonitor
 from hil_runtime.canio.secoc import SecOCKeyError, SecOCReceiver, parse_key, run_key_beside
 from hil_runtime.config.scenario import FrictionConfig, V2XPatchEvent, load_scenario
 from hil_runtime.interface import load_interface
+from hil_runtime.plan import NodeWiring, RunOptions, resolve
 from hil_runtime.session import run_lockstep
 
 IFACE = load_interface()
@@ -99,7 +100,7 @@ def _v2x_scenario():
 @pytest.mark.slow
 def test_forged_replayed_and_old_patches_are_rejected_and_the_run_equals_the_clean_one(tmp_path):
     sc = _v2x_scenario()
-    clean = run_lockstep(sc, "pre_nmpc", tmp_path / "clean", secoc_key=KEY)
+    clean = run_lockstep(resolve(sc, "pre_nmpc"), tmp_path / "clean", RunOptions(secoc_key=KEY))
     channel = "secoc-attack"
     forger = IFACE.codec(OTHER)
     with can.Bus(interface="virtual", channel=channel) as attacker:
@@ -121,8 +122,8 @@ def test_forged_replayed_and_old_patches_are_rejected_and_the_run_equals_the_cle
                 data[5] = 10
                 attacker.send(can.Message(arbitration_id=0x200, data=data, is_fd=True, is_extended_id=False))
 
-        attacked = run_lockstep(sc, "pre_nmpc", tmp_path / "attacked", secoc_key=KEY, channel=channel,
-                                between_ticks=attack)
+        attacked = run_lockstep(resolve(sc, "pre_nmpc"), tmp_path / "attacked",
+                                RunOptions(secoc_key=KEY, channel=channel), between_ticks=attack)
     assert len(captured) == 2
     rx_clean, rx_att = clean.summary["runtime"]["rx"], attacked.summary["runtime"]["rx"]
     assert (rx_clean["secoc_stale"], rx_clean["secoc_auth_errors"]) == (0, 0)
@@ -140,7 +141,7 @@ def test_attacks_on_the_gateways_map_change_nothing(tmp_path):
     patches, forged "mu 1.0" patches under another key and a tampered one are rejected and counted, and
     the run equals the clean one bit for bit."""
     sc = load_scenario("mu_step", duration_s=2.0)
-    clean = run_lockstep(sc, "pre_nmpc", tmp_path / "clean", secoc_key=KEY)
+    clean = run_lockstep(resolve(sc, "pre_nmpc"), tmp_path / "clean", RunOptions(secoc_key=KEY))
     forger = IFACE.codec(OTHER)
     v2x_id = IFACE.messages[NAME].frame_id
     with can.Bus(interface="virtual", channel="secoc-gateway") as attacker:
@@ -160,8 +161,8 @@ def test_attacks_on_the_gateways_map_change_nothing(tmp_path):
                 data[5] ^= 0x20
                 attacker.send(can.Message(arbitration_id=v2x_id, data=data, is_fd=True, is_extended_id=False))
 
-        attacked = run_lockstep(sc, "pre_nmpc", tmp_path / "attacked", secoc_key=KEY, channel="secoc-gateway",
-                                between_ticks=attack)
+        attacked = run_lockstep(resolve(sc, "pre_nmpc"), tmp_path / "attacked",
+                                RunOptions(secoc_key=KEY, channel="secoc-gateway"), between_ticks=attack)
     rx_clean, rx_att = clean.summary["runtime"]["rx"], attacked.summary["runtime"]["rx"]
     assert (rx_clean["secoc_stale"], rx_clean["secoc_auth_errors"]) == (0, 0)
     assert (rx_att["secoc_stale"], rx_att["secoc_auth_errors"]) == (2, 4)
@@ -178,8 +179,8 @@ def test_the_sim_refuses_to_start_v2x_patches_without_a_key(monkeypatch):
     monkeypatch.delenv("HIL_V2X_KEY", raising=False)
     monkeypatch.delenv("HIL_V2X_KEY_FILE", raising=False)
     with pytest.raises(ConfigError, match=r"v2x_patches: V2X_FRICTION_PATCH is SecOC-authenticated and no key is set"):
-        build_sim(_v2x_scenario())
-    assert build_sim(_v2x_scenario(), secoc_key=KEY) is not None
+        build_sim(resolve(_v2x_scenario()).sim, NodeWiring())
+    assert build_sim(resolve(_v2x_scenario()).sim, NodeWiring(), RunOptions(secoc_key=KEY)) is not None
 
 
 def test_hil_key_new_writes_a_key_the_nodes_load(tmp_path, monkeypatch, capsys):

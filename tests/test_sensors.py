@@ -12,10 +12,13 @@ from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.interface import load_interface
 from hil_runtime.models.geo import latlon_to_local
+from hil_runtime.plan import NodeWiring, resolve
+from hil_runtime.scenario_parts import sensor_config
 from hil_runtime.session import run_lockstep
-from sim_ecu.build import build_sim, sensor_config
+from sim_ecu.build import build_sim
 from sim_ecu.plant.vehicle_plant import PlantTruth
-from sim_ecu.sensors import REALISTIC, GpsConfig, SensorConfig, SensorGroups, SensorNoise, Sensors
+from hil_runtime.config.sensors import REALISTIC, GpsConfig, SensorConfig, SensorGroups, SensorNoise
+from sim_ecu.sensors import Sensors
 
 Z4 = (0.0, 0.0, 0.0, 0.0)
 TICK = 0.01
@@ -103,9 +106,9 @@ def test_a_scenario_gets_the_realistic_values_under_its_own_and_bad_keys_are_nam
     assert own.noise.rate_deg_s == 0.2 and own.noise.accel_mps2 == REALISTIC["noise"]["accel_mps2"]
     assert sensor_config(load_scenario("u_turn", perfect_sensors=True)) == SensorConfig(seed=1)
     with pytest.raises(ConfigError, match=r"u_turn.yaml.*sensors.*dropout.*optical.*expected 0 <= value < 1"):
-        build_sim(load_scenario("u_turn", sensors={"dropout": {"optical": 1.5}}))
+        build_sim(resolve(load_scenario("u_turn", sensors={"dropout": {"optical": 1.5}})).sim, NodeWiring())
     with pytest.raises(ConfigError, match=r"sensors.*latency_s.*gsp"):
-        build_sim(load_scenario("u_turn", sensors={"latency_s": {"gsp": 0.1}}))
+        build_sim(resolve(load_scenario("u_turn", sensors={"latency_s": {"gsp": 0.1}})).sim, NodeWiring())
 
 
 def test_a_dropped_group_sends_no_frame_that_tick_and_the_sim_counts_it(tmp_path):
@@ -114,7 +117,7 @@ def test_a_dropped_group_sends_no_frame_that_tick_and_the_sim_counts_it(tmp_path
     import can
     sc = load_scenario("u_turn", duration_s=1.0, sensors={"dropout": {"wheel_speed": 0.0, "imu": 0.0, "optical": 0.3,
                                                                       "gps": 0.0}})
-    r = run_lockstep(replace(sc, v2x={"enabled": False}), "passive", tmp_path)
+    r = run_lockstep(resolve(replace(sc, v2x={"enabled": False}), "passive"), tmp_path)
     iface = load_interface()
     frame_id = iface.messages[iface.message_of("optical_vx")].frame_id
     dropped = r.summary["sim"]["sensor_dropouts"]

@@ -4,13 +4,14 @@ from dataclasses import replace
 import pytest
 
 from hil_runtime.config.scenario import FrictionConfig, V2XPatchEvent, load_scenario
+from hil_runtime.plan import resolve
 from hil_runtime.session import run_lockstep
 
 
 def _run(tmp_path, ctrl, delay_s=0.1, overrides=None, **sc_kw):
     sc = load_scenario("mu_step", duration_s=sc_kw.pop("duration_s", 2.0), powertrain_delay_s=delay_s, **sc_kw)
     tag = "_".join(f"{k}{v}" for k, v in (overrides or {}).items())
-    return run_lockstep(sc, ctrl, tmp_path / f"{ctrl}_{delay_s}{tag}", controller_overrides=overrides)
+    return run_lockstep(resolve(sc, ctrl, cli_overrides=overrides), tmp_path / f"{ctrl}_{delay_s}{tag}")
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +62,8 @@ def test_v2x_patch_moves_the_torque_cut(tmp_path):
     base = replace(base, v2x={"enabled": False},       # only the scripted patch tells the runtime, sent once:
                    safety={"v2x_patch_expiry_s": 0.0})  # it never expires
     patch = V2XPatchEvent(t_s=0.3, patch_id=1, start_m=6.0, length_m=50.0, mu=0.3)
-    r_no = run_lockstep(replace(base, friction=fr), "pre_nmpc", tmp_path / "nopatch")
-    r_p = run_lockstep(replace(base, friction=fr, v2x_patches=[patch]), "pre_nmpc", tmp_path / "patch")
+    r_no = run_lockstep(resolve(replace(base, friction=fr), "pre_nmpc"), tmp_path / "nopatch")
+    r_p = run_lockstep(resolve(replace(base, friction=fr, v2x_patches=[patch]), "pre_nmpc"), tmp_path / "patch")
     m_no, m_p = r_no.summary["metrics"], r_p.summary["metrics"]
     assert m_p["t_torque_cut_s"] < m_p["t_low_mu_s"]                 # cut before the (new) drop
     assert not (m_no["t_torque_cut_s"] < m_no["t_low_mu_s"])         # without the patch: no pre-emptive cut

@@ -10,6 +10,7 @@ from netns import netns_available, run_in_netns
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.runtime.trace import load_trace
 from hil_runtime.safety.gate import FAULTS, MODE_NAMES
+from hil_runtime.plan import RunOptions, resolve
 from hil_runtime.session import run_lockstep
 
 pytestmark = pytest.mark.netns
@@ -37,8 +38,8 @@ def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
               f"{hil(f'sim mu_step {BUS} --duration-s 2 --out {tmp_path}/sim')} > {tmp_path}/sim.txt 2>&1; wait")
     r = run_in_netns(script, timeout_s=300)
     assert r.returncode == 0, (tmp_path / "rt.txt").read_text() + (tmp_path / "sim.txt").read_text()
-    one = run_lockstep(load_scenario("mu_step", duration_s=2.0), "passive", tmp_path / "one",
-                       secoc_key=bytes.fromhex(KEY))
+    one = run_lockstep(resolve(load_scenario("mu_step", duration_s=2.0), "passive"), tmp_path / "one",
+                       RunOptions(secoc_key=bytes.fromhex(KEY)))
     assert (tmp_path / "one" / "bus.log").read_bytes() == (tmp_path / "rt" / "bus.log").read_bytes()
     for mine, other in ((one.runtime, load_trace(tmp_path / "rt" / "runtime_trace.npz")),
                         (one.truth, load_trace(tmp_path / "sim" / "truth_trace.npz"))):

@@ -9,11 +9,13 @@ import pytest
 
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.scenario import FrictionConfig, load_scenario
+from hil_runtime.plan import NodeWiring, RunOptions, resolve
 from hil_runtime.preview.friction import FrictionMap, FrictionPatch, eroded_pieces
 from hil_runtime.runtime.build import runtime_friction_map
 from hil_runtime.session import run_lockstep
 from sim_ecu.build import build_sim
-from sim_ecu.v2x_gateway import V2XGateway, V2XGatewayConfig
+from hil_runtime.config.v2x import V2XGatewayConfig
+from sim_ecu.v2x_gateway import V2XGateway
 
 
 def _mu_step(**kw):
@@ -62,9 +64,9 @@ def test_gateway_loss_is_seeded_and_close_to_its_rate():
 
 def test_a_bad_v2x_key_names_the_scenario_and_the_key():
     with pytest.raises(ConfigError, match=r"mu_step.yaml.*v2x.*loss"):
-        build_sim(_mu_step(v2x={"loss": 1.5}))
+        build_sim(resolve(_mu_step(v2x={"loss": 1.5})).sim, NodeWiring())
     with pytest.raises(ConfigError, match=r"v2x.*rate_hzz"):
-        build_sim(_mu_step(v2x={"rate_hzz": 5.0}))
+        build_sim(resolve(_mu_step(v2x={"rate_hzz": 5.0})).sim, NodeWiring())
 
 
 def test_patches_expire_and_the_eroded_map_sees_a_drop_within_the_margin():
@@ -88,7 +90,7 @@ def test_patches_expire_and_the_eroded_map_sees_a_drop_within_the_margin():
 @pytest.mark.parametrize("bias_m", [1.5, -1.5])
 def test_pre_nmpc_with_the_map_over_the_bus_realistic_sensors_and_gps_bias(tmp_path, bias_m):
     """The issue's case: map only from V2X patches, realistic sensors, GPS +-1.5 m along the road."""
-    r = run_lockstep(_mu_step(sensors=_gps_bias(bias_m)), "pre_nmpc", tmp_path / "b", keep_node=True)
+    r = run_lockstep(resolve(_mu_step(sensors=_gps_bias(bias_m)), "pre_nmpc"), tmp_path / "b", keep_node=True)
     m, s = r.summary["metrics"], r.summary["runtime"]
     assert m["peak_front_slip_after_drop"] < 0.05
     assert m["t_torque_cut_s"] < m["t_low_mu_s"]                     # pre-emptive: before the front wheels meet it
@@ -104,8 +106,8 @@ def test_pre_nmpc_with_the_map_over_the_bus_realistic_sensors_and_gps_bias(tmp_p
 @pytest.mark.slow
 def test_without_any_patch_pre_nmpc_behaves_like_nmpc(tmp_path):
     sc = _mu_step(v2x={"enabled": False})
-    pre = run_lockstep(sc, "pre_nmpc", tmp_path / "pre").summary
-    nmpc = run_lockstep(sc, "nmpc", tmp_path / "nmpc").summary
+    pre = run_lockstep(resolve(sc, "pre_nmpc"), tmp_path / "pre").summary
+    nmpc = run_lockstep(resolve(sc, "nmpc"), tmp_path / "nmpc").summary
     assert pre["runtime"]["v2x"]["patches_rx"] == 0
     a, b = pre["metrics"]["peak_front_slip_after_drop"], nmpc["metrics"]["peak_front_slip_after_drop"]
     assert a > 0.3 and b > 0.3 and abs(a - b) < 0.1                 # both react only once the wheels spin
@@ -117,17 +119,18 @@ def test_map_errors_reach_the_runtime_and_lost_patches_expire(tmp_path):
     """A map placed 1 m late and 0.1 too grippy is what the runtime holds; with 90 % loss patches expire
     (events, counters) and the run goes on."""
     sc = _mu_step(v2x={"position_offset_m": 1.0, "mu_error": 0.1, "loss": 0.0}, duration_s=1.0)
-    r = run_lockstep(sc, "passive", tmp_path / "err", keep_node=True)
+    r = run_lockstep(resolve(sc, "passive"), tmp_path / "err", keep_node=True)
     got = sorted((round(p.start_m, 3), round(p.mu, 3)) for p in r.node.friction.patches)
     assert got == [(1.0, 1.1), (4.5, 0.4)]
-    lossy = run_lockstep(_mu_step(v2x={"loss": 0.9, "seed": 2}), "passive", tmp_path / "loss").summary["runtime"]
+    lossy = run_lockstep(resolve(_mu_step(v2x={"loss": 0.9, "seed": 2}), "passive"),
+                         tmp_path / "loss").summary["runtime"]
     assert lossy["v2x"]["expired"] > 0
     assert any("expired" in text for _, _, text in lossy["events"])
     assert lossy["ticks"] == 300 and lossy["task_errors"] == 0
 
 
 def test_perfect_sensors_leave_only_the_scenarios_own_errors():
-    from sim_ecu.build import sensor_config
+    from hil_runtime.scenario_parts import sensor_config
     perfect = sensor_config(_mu_step(perfect_sensors=True))
     real = sensor_config(_mu_step())
     assert perfect.latency_s.gps == 0.0 and perfect.dropout.optical == 0.0 and perfect.gps.fix_rate_hz == 0.0
@@ -138,7 +141,7 @@ def test_perfect_sensors_leave_only_the_scenarios_own_errors():
 
 def test_without_a_key_the_sim_says_so_and_sends_no_patch(caplog):
     with caplog.at_level("WARNING", logger="sim_ecu"):
-        sim = build_sim(_mu_step())
+        sim = build_sim(resolve(_mu_step()).sim, NodeWiring())
     assert sim.gateway is None
     assert "no key is set" in caplog.text and "HIL_V2X_KEY" in caplog.text and "gateway is off" in caplog.text
-    assert build_sim(_mu_step(), secoc_key=bytes(16)).gateway is not None
+    assert build_sim(resolve(_mu_step()).sim, NodeWiring(), RunOptions(secoc_key=bytes(16))).gateway is not None

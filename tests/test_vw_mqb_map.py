@@ -12,7 +12,8 @@ import pytest
 
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.interface import vehicle_interface
-from hil_runtime.runtime.build import scenario_vehicle
+from hil_runtime.plan import resolve
+from hil_runtime.scenario_parts import scenario_vehicle
 from hil_runtime.session import run_lockstep
 
 pytest.importorskip("opendbc.can", reason="the opendbc extra is not installed (Python 3.11-3.12)")
@@ -69,8 +70,8 @@ def test_the_map_loads_non_strict_with_vws_sign_and_qualifier_bits():
 def vw_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("vw_mqb")
     sc = load_scenario("mu_step")
-    return (run_lockstep(sc, "pre_nmpc", out / "vw", interface="vw_mqb"),
-            run_lockstep(sc, "pre_nmpc", out / "default"))
+    return (run_lockstep(resolve(sc, "pre_nmpc", interface="vw_mqb"), out / "vw"),
+            run_lockstep(resolve(sc, "pre_nmpc"), out / "default"))
 
 
 @pytest.mark.slow
@@ -130,7 +131,7 @@ def test_a_negative_yaw_rate_and_steering_angle_set_the_vz_bits_end_to_end(tmp_p
     negative, 0 where positive, the magnitude matches, and the runtime decodes the pair back to the sign."""
     from opendbc.can import CANParser
     sc = dataclasses.replace(load_scenario("iso3888_2"), duration_s=6.0)
-    run = run_lockstep(sc, "passive", tmp_path / "iso", interface="vw_mqb")
+    run = run_lockstep(resolve(sc, "passive", interface="vw_mqb"), tmp_path / "iso")
     assert run.summary["runtime"]["frames_rejected"] == 0
     truth, rt = np.load(run.files["truth_trace"]), np.load(run.files["runtime_trace"])
     iface = _vw("iso3888_2")

@@ -15,6 +15,7 @@ from pyxcp.master import Master
 from pyxcp.types import XcpResponseError
 
 from hil_runtime.config.scenario import load_scenario
+from hil_runtime.plan import RunOptions, resolve
 from hil_runtime.session import run_lockstep
 from hil_runtime.xcp import XcpConfig
 from hil_runtime.xcp.image import CAL_BASE, MEAS_BASE, MemoryImage, calibration_entries, measurement_entries
@@ -97,8 +98,8 @@ def calibrated_by_xcp(u_turn, tmp_path_factory):
             seen["page"] = x.fetch(n)
             x.disconnect()
 
-    run = run_lockstep(u_turn, "dt_nmpc", tmp_path_factory.mktemp("xcp"), controller_overrides={"alpha_R_max_deg": 9.0},
-                       xcp=XCP, between_ticks=act, channel=channel)
+    run = run_lockstep(resolve(u_turn, "dt_nmpc", cli_overrides={"alpha_R_max_deg": 9.0}),
+                       tmp_path_factory.mktemp("xcp"), RunOptions(xcp=XCP, channel=channel), between_ticks=act)
     return run, seen
 
 
@@ -120,10 +121,10 @@ def test_xcp_change_equals_a_configured_change_at_that_tick(calibrated_by_xcp, u
     """Determinism survives live calibration: the XCP write equals a scheduled one at tick K + 1, and
     differs from the run without the change only from tick K + 1 on."""
     run, _ = calibrated_by_xcp
-    scheduled = run_lockstep(u_turn, "dt_nmpc", tmp_path / "s", controller_overrides={"alpha_R_max_deg": 9.0},
-                             cal_schedule={K + 1: {"alpha_R_max_deg": 3.0}})
+    scheduled = run_lockstep(resolve(u_turn, "dt_nmpc", cli_overrides={"alpha_R_max_deg": 9.0}), tmp_path / "s",
+                             RunOptions(cal_schedule={K + 1: {"alpha_R_max_deg": 3.0}}))
     assert_same(run, scheduled)
-    unchanged = run_lockstep(u_turn, "dt_nmpc", tmp_path / "u", controller_overrides={"alpha_R_max_deg": 9.0})
+    unchanged = run_lockstep(resolve(u_turn, "dt_nmpc", cli_overrides={"alpha_R_max_deg": 9.0}), tmp_path / "u")
     cols = [k for k, v in compared(run.runtime).items() if v.ndim == 1]
     first = min(int(np.argmax(differs(run.runtime[k], unchanged.runtime[k]))) for k in cols
                 if differs(run.runtime[k], unchanged.runtime[k]).any())
@@ -179,7 +180,8 @@ def test_daq_delivers_the_estimated_speed_every_control_tick_for_2_s(tmp_path):
             x.disconnect()
             x.__exit__(None, None, None)
 
-    run = run_lockstep(sc, "passive", tmp_path / "daq", xcp=XCP, between_ticks=act, channel=channel)
+    run = run_lockstep(resolve(sc, "passive"), tmp_path / "daq", RunOptions(xcp=XCP, channel=channel),
+                       between_ticks=act)
     ticks = [struct.unpack("<f", d[1:5])[0] for d in collector.dtos if d[0] == 0]
     speeds = [struct.unpack("<f", d[1:5])[0] for d in collector.dtos if d[0] == 1]
     n = last                                           # every tick after the one that started DAQ
@@ -242,7 +244,7 @@ def test_hil_cal_sets_and_gets_over_the_bus_and_refuses_out_of_range(u_turn, tmp
             codes["watch"] = main(["cal", "watch", "tick_index", "--count", "2", "--period-s", "0", *bus])
 
     sc = load_scenario("u_turn", duration_s=0.4)
-    run = run_lockstep(sc, "dt_nmpc", tmp_path / "r", xcp=XCP, between_ticks=act, channel=channel)
+    run = run_lockstep(resolve(sc, "dt_nmpc"), tmp_path / "r", RunOptions(xcp=XCP, channel=channel), between_ticks=act)
     cap = capsys.readouterr()
     out = cap.out
     assert codes == {"set": 0, "bad": 1, "get": 0, "watch": 0}, cap.out + cap.err

@@ -3,7 +3,7 @@
 What it measures: microseconds per control step, driven from Python, of the project's RTI solver
 (``RTISolver.step``) and of acados (SQP_RTI + HPIPM) on the same OCP, for the four benchmark OCPs of
 ``hil bench nmpc`` (traction N = 10, 50; dt_nmpc N = 17, 34), so that "ours / acados" ratios come
-from one run on one machine (the issue's absolute acados figures were taken on another host).
+from one run on one machine (the absolute acados targets of ``hil bench nmpc`` come from another host).
 
 How:
 1. Record. The benchmark closed loops of ``hil bench nmpc`` (``traction_nmpc.closed_loop``,
@@ -31,7 +31,7 @@ Reported per OCP and solver (pooled over rounds and ticks): median_us / p99_us o
 timers of solve() (median, in C, without the Python setters): C_us, ours/C = median ours / C_us,
 lin_us (linearisation: model functions), qp_us (condensing + HPIPM); ok = share of ticks solved;
 u0 agreement on the first input (traction: motor torque request, dt_nmpc: wheel torque, Nm):
-du0_ours = max |u0 - u0 ours| at the configured tolerances (the issue's measure), du0_ref = max
+du0_ours = max |u0 - u0 ours| at the configured tolerances (the agreement measure), du0_ref = max
 |u0 - reference| with the reference = ours solved to complementarity 1e-12, du0_tight = the same with
 this solver's QP also solved to 1e-12 (the check that both solve the same OCP; untimed pass).
 
@@ -87,9 +87,9 @@ VARIANTS = {
     "dt17": [("slack", "partial", 8), ("slack", "full", 1), ("soft", "partial", 8), ("soft", "full", 1)],
     "dt34": [("slack", "partial", 17), ("slack", "full", 1), ("soft", "partial", 17), ("soft", "full", 1)],
 }
-# the best acados variants of the issue (its figures: traction 220 / 360 us, dt_nmpc 1500 / 2800 us)
-ISSUE_BEST = {"traction10": ("soft", "full", 1), "traction50": ("soft", "partial", 10),
-              "dt17": ("slack", "partial", 8), "dt34": ("soft", "partial", 17)}
+# the acados variant per OCP the targets of `hil bench nmpc` (nmpc_engine.TARGETS_US) were taken with
+TARGET_VARIANT = {"traction10": ("soft", "full", 1), "traction50": ("soft", "partial", 10),
+                  "dt17": ("slack", "partial", 8), "dt34": ("soft", "partial", 17)}
 TIGHT_TOL = 1e-12        # the agreement check: both QPs solved to this complementarity tolerance
 _LOADED: list = []       # acados' libraries, kept loaded
 
@@ -614,10 +614,10 @@ def print_table(b: dict, rows: list[dict]) -> None:
           f"{d.get('soft_slacks', 0)} slacks as soft constraints, HPIPM {d.get('hpipm', '?')}; HPIPM options "
           f"{b['hpipm']}; ticks per integrator substeps {b['variants_used']}; ours replayed vs live u0 "
           f"{b['replay_vs_live']:.1e}", flush=True)
-    print(f"{'solver (* the issue best)':>32} {'median_us':>9} {'p99_us':>8} {'ours/x':>6} {'qp_it':>5} "
+    print(f"{'solver (* target variant)':>32} {'median_us':>9} {'p99_us':>8} {'ours/x':>6} {'qp_it':>5} "
           f"{'C_us':>6} {'ours/C':>6} {'lin_us':>6} {'qp_us':>6} {'ok':>5} {'du0_ours':>8} {'du0_ref':>8} "
           f"{'du0_tight':>9}")
-    best = variant_label(*ISSUE_BEST[b["key"]])
+    best = variant_label(*TARGET_VARIANT[b["key"]])
     for r in rows:
         label = r["solver"] + (" *" if r["solver"] == best else "")
         print(f"{label:>32} {r['median_us']:9.1f} {r['p99_us']:8.1f} {r['ours_over']:6.2f} {r['qp_iter']:5.0f} "

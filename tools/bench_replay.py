@@ -1,4 +1,4 @@
-"""Replay throughput and memory on a long bus log (issue 12's benchmark; never a pass/fail test).
+"""Replay throughput and memory on a long bus log (a benchmark; never a pass/fail test).
 
     python tools/make_long_log.py --minutes 60 --out runs/long_drive_log    # once: ~5.9 M frames
     python tools/bench_replay.py runs/long_drive_log/bus.log [--controller pre_nmpc] [--check]
@@ -22,6 +22,7 @@ import can
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hil_runtime.config.scenario import load_scenario  # noqa: E402
+from hil_runtime.plan import resolve  # noqa: E402
 from hil_runtime.replay import format_report, replay, scenario_of_log  # noqa: E402
 
 
@@ -47,7 +48,7 @@ def main() -> None:
     parse_s = time.perf_counter() - t0
 
     samples = []
-    report, _ = replay(a.log, sc, ctrl, a.out,
+    report, _ = replay(a.log, resolve(sc, ctrl), a.out,
                        progress=lambda k: samples.append((k, rss_mib())) if k % 30000 == 0 else None)
     loop_s = report.wall_s - report.build_s
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

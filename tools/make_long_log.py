@@ -7,8 +7,7 @@ simulator and runtime over a virtual bus, as `hil demo` does, for as long as ask
 Writes DIR/bus.log (candump text, ~5.9 million frames per hour of long_drive with its 500 frames/s
 of other ECUs' traffic; ``--bus-log bus.blf``: Vector BLF, or any python-can suffix) with summary.json
 and traces beside it, so `hil replay DIR/bus.log --check`
-finds the scenario and controller. Takes as long as the closed loop needs (about 1/2 to 1/3 of the
-simulated time on the 2-core machines).
+finds the scenario and controller. Takes as long as the closed loop needs (printed at the end).
 """
 from __future__ import annotations
 
@@ -21,6 +20,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hil_runtime.config.scenario import load_scenario  # noqa: E402
+from hil_runtime.plan import RunOptions, resolve  # noqa: E402
 from hil_runtime.session import run_lockstep  # noqa: E402
 
 
@@ -34,7 +34,7 @@ def main() -> None:
     a = ap.parse_args()
     sc = replace(load_scenario(a.scenario), duration_s=60.0 * a.minutes)
     t0 = time.perf_counter()
-    res = run_lockstep(sc, a.controller, a.out, bus_log_name=a.bus_log,
+    res = run_lockstep(resolve(sc, a.controller), a.out, RunOptions(bus_log_name=a.bus_log),
                        progress=lambda k, n: print(f"\r  tick {k}/{n}", end="", file=sys.stderr, flush=True)
                        if k % 30000 == 0 else None)
     s = res.summary

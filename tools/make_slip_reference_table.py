@@ -4,9 +4,9 @@
 For each road friction mu (used as the Magic Formula mu_scale) and load F_z, the slip
 kappa* = (omega R - V)/V at the peak of the pure longitudinal force is found with
 hil_runtime.models.tyre.peak_longitudinal_slip, converted to the paper's slip ratio
-sigma* = s/(omega R) = kappa*/(1 + kappa*) and multiplied by the margin (0.5: closed loop
-with the relaxation-length plant, 100 ms delay: 0.8 put the operating point on the flat top
-of the curve, where a few Nm of model error run the wheel past the peak).
+sigma* = s/(omega R) = kappa*/(1 + kappa*) and multiplied by the margin (default 0.5: keeps the
+operating point off the flat top of the curve, where a few Nm of model error run the wheel past the
+peak; why this value: docs/code-notes.md).
 
     python tools/make_slip_reference_table.py configs/vehicles/tell_ev.yaml [--margin 0.5]
 """

@@ -14,18 +14,20 @@ import tempfile
 import time
 from pathlib import Path
 
+from ..plan import RunOptions, resolve
+
 
 def bench_loop(repeats: int = 3) -> None:
     from ..config.scenario import load_scenario
     from ..session import run_lockstep
     sc = load_scenario("mu_step")
     print(f"lockstep real-time factor, scenario {sc.name} ({sc.duration_s:.1f} s simulated), {repeats} runs each")
-    for controller, target in (("passive", 20.0), ("pre_nmpc", 8.0)):     # issue 14's targets
+    for controller, target in (("passive", 20.0), ("pre_nmpc", 8.0)):     # required real-time factor
         rtf = []
         with tempfile.TemporaryDirectory() as d:
-            run_lockstep(sc, controller, Path(d) / "warmup")        # compile / cache outside the timing
+            run_lockstep(resolve(sc, controller), Path(d) / "warmup")        # compile / cache outside the timing
             for i in range(repeats):
-                r = run_lockstep(sc, controller, Path(d) / str(i))
+                r = run_lockstep(resolve(sc, controller), Path(d) / str(i))
                 rtf.append(r.summary["real_time_factor"])
             split = tick_split(run_lockstep, sc, controller, Path(d) / "split")
         print(f"  {controller:<9} median {statistics.median(rtf):5.1f}x  (runs: {', '.join(f'{x:.1f}' for x in rtf)})"
@@ -41,7 +43,7 @@ def tick_split(run_lockstep, sc, controller: str, out: Path) -> dict:
     control, safety, transmit = encode + send, status, record) and the rest of the tick (the simulated
     ECU: driver, plant, sensors, V2X gateway, its encode/send/receive, and the bus log)."""
     stamps = []
-    res = run_lockstep(sc, controller, out, keep_node=True,
+    res = run_lockstep(resolve(sc, controller), out, keep_node=True,
                        between_ticks=lambda k, node: stamps.append(time.perf_counter()))
     stats = res.node.scheduler.stats
     if any(t.count > stats.window for t in stats.tasks.values()):
@@ -90,16 +92,16 @@ def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
     own = {m: [] for m in modes[1:]}          # the control thread's XCP work per tick (sample + hand over)
     load = 0.0
     with tempfile.TemporaryDirectory() as d:
-        run_lockstep(sc, controller, Path(d) / "warmup")
+        run_lockstep(resolve(sc, controller), Path(d) / "warmup")
         for i in range(repeats):
             for mode in modes:                      # interleaved: machine load hits every mode alike
                 def hook(k, node, mode=mode):
                     if k == 0 and mode.startswith("daq"):
                         _start_daq(node.live.server.slave, DAQ_VALUES)
 
-                kw = {} if mode == "off" else {"xcp": XcpConfig(enabled=True)}
-                r = run_lockstep(sc, controller, Path(d) / f"{mode}{i}", keep_node=True, between_ticks=hook,
-                                 pace_s=sc.tick_s, **kw)
+                options = RunOptions(pace_s=sc.tick_s, xcp=None if mode == "off" else XcpConfig(enabled=True))
+                r = run_lockstep(resolve(sc, controller), Path(d) / f"{mode}{i}", options, keep_node=True,
+                                 between_ticks=hook)
                 ticks[mode].extend(list(r.node.tick_exec)[1:])
                 if mode != "off":
                     own[mode].extend(r.node.live.cost_s[1:])
@@ -131,10 +133,11 @@ def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 2) ->
     sc = load_scenario("mu_step")
     res = {"off": [], "save": []}
     with tempfile.TemporaryDirectory() as d:
-        run_lockstep(sc, controller, Path(d) / "warmup")
+        run_lockstep(resolve(sc, controller), Path(d) / "warmup")
         for i in range(repeats):
             for mode in ("off", "save"):   # interleaved so machine load hits both alike
-                r = run_lockstep(sc, controller, Path(d) / f"{mode}{i}", rerun=mode, keep_node=True, pace_s=0.01)
+                r = run_lockstep(resolve(sc, controller), Path(d) / f"{mode}{i}", RunOptions(rerun=mode, pace_s=0.01),
+                                 keep_node=True)
                 res[mode].extend(r.node.tick_exec)
     print(f"runtime tick cost, lockstep paced at 100 Hz, {controller} on mu_step, {repeats} interleaved runs each "
           "(us per tick, includes the recorder's calls on the control thread):")

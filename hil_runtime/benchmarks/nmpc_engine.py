@@ -3,17 +3,18 @@
 Four OCPs: traction (pre_nmpc, H_P = 250 ms) N = 10 and 50, dt_nmpc (H_P = 3.4 s) N = 17 and 34,
 each in its benchmark closed loop against its own model (``traction_nmpc``, ``braking_nmpc``).
 1. ``step()`` per control step with the configured condensing (auto): median and p99 of the
-   controller's step and of the solver's part of it (``shift`` + ``step``, what issue 18 drove
-   acados with, so its targets are judged on that), the one C call per tick (model, checks, QP,
-   step) and the controller's Python around the solver (the rest).
+   controller's step and of the solver's part of it (``shift`` + ``step``: the part the targets
+   are judged on), the one C call per tick (model, checks, QP, step) and the controller's Python
+   around the solver (the rest).
 2. The loop's QPs recorded and solved again by each QP form and each HPIPM/BLASFEO build,
    interleaved QP by QP (the same work at the same moment of a shared machine): uncondensed with
-   x0 as a zero-width box (the engine before x0 elimination), uncondensed with x0 eliminated,
+   x0 as a zero-width box (no x0 elimination), uncondensed with x0 eliminated,
    partial condensing to N/2 stages, full condensing, and the last three with the slack inputs as
    HPIPM soft constraints (``nmpc.slacks``); each with the casadi wheel's build and with
    acados' AVX2 build (``nmpc.blas_builds``, where this CPU runs it); median / p99 per QP, median
    iterations, ratio of medians to the first form of the casadi build.
-The targets are the acados figures of issue 18 (same OCPs, measured on the issue's machine).
+The targets (``TARGETS_US``) are acados' times per control step on the same OCPs, taken on another
+host (where they come from: docs/code-notes.md; acados on this host: tools/bench_acados.py).
 """
 from __future__ import annotations
 
@@ -25,8 +26,9 @@ from ..nmpc import blas_builds, hpipm_direct
 from ..nmpc.rti import STAGE_OUTPUTS
 from . import braking_nmpc, traction_nmpc
 
+# target per OCP [us]: acados' time per control step on the same OCP, taken on another host (docs/code-notes.md)
 TARGETS_US = {("traction", 10): 220, ("traction", 50): 360, ("dt_nmpc", 17): 1500, ("dt_nmpc", 34): 2800}
-P99_OVER_MEDIAN_MAX = 2.5
+P99_OVER_MEDIAN_MAX = 2.5          # a target is met only with p99 <= this x median (no long tail)
 FORMS = (("none, x0 as box", "none", 0, False, False), ("none", "none", 0, True, False),
          ("partial N/2", "partial", 0, True, False), ("full", "full", 0, True, False),
          ("none, soft", "none", 0, True, True), ("partial N/2, soft", "partial", 0, True, True),
@@ -36,8 +38,8 @@ FORMS = (("none, x0 as box", "none", 0, False, False), ("none", "none", 0, True,
 def _timed_tick(solver, out: list, solver_out: list):
     """Wrap the solver's one C call per tick so that its wall time [us] is appended to ``out``, and
     the solver's own part of a control step (``shift`` + ``step``: bounds and parameters written by
-    the controller, the warm start shifted, the tick, the step copied out; what issue 18 drove acados
-    with) so that it is appended to ``solver_out``."""
+    the controller, the warm start shifted, the tick, the step copied out; what the targets are
+    judged on) so that it is appended to ``solver_out``."""
     tick, shift, step = solver._direct.tick, solver.shift, solver.step
     pending = [0.0]
 
@@ -124,10 +126,12 @@ def main(rounds: int = 2, record: int = 300) -> None:
     print(f"HPIPM and BLASFEO in use: {blas_builds.selected().describe()} ($HIL_BLASFEO: "
           f"{', '.join(blas_builds.CHOICES)}; docs/perf_nmpc.md)")
     print("per control step, configured condensing. 'solver': the solver's part of the step (shift + step:")
-    print("what issue 18 drove acados with, so the target, acados on the issue's machine, is judged on it;")
-    print("'met' also needs its p99 <= 2.5 x median); 'C tick': model + QP in one C call; 'controller': the")
-    print("controller's Python around the solver (preview, loads, delay predictor, records). acados itself on")
-    print("this host, same OCPs and recorded inputs: tools/bench_acados.py (docs/perf_acados.md)")
+    print("bounds and parameters written, warm start shifted, the tick, the step copied out), judged against")
+    print(f"'target' [us] (acados on the same OCP, another host); 'met' also needs its p99 <= "
+          f"{P99_OVER_MEDIAN_MAX:g} x median);")
+    print("'C tick': model + QP in one C call; 'controller': the controller's Python around the solver (preview,")
+    print("loads, delay predictor, records). acados itself on this host, same OCPs and recorded inputs:")
+    print("tools/bench_acados.py (docs/perf_acados.md)")
     print(f"{'OCP':>14} {'condensing':>20} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
           f"{'target':>6}          {'C tick':>7} {'controller':>10}")
     qp_rows = []

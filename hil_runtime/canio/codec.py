@@ -57,9 +57,6 @@ class Codec:
                                        spec.message.is_extended_frame, _fast_limits(limits), spec.message.is_fd)
         return e
 
-    def check_values(self, spec: MessageSpec, values: dict) -> None:
-        _check(spec.name, self._payload_limits(spec), values, self.protocol.path)
-
     def encode_payload(self, name: str, values: dict, counter: int | None = None) -> bytes:
         """The data bytes of message ``name``; counter and CRC filled in by its protection."""
         return self._payload(self._entry(name), values, counter)

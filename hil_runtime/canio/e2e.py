@@ -5,7 +5,7 @@ The CRC is cantools' (``cantools.autosar.end_to_end.compute_profile2_crc``): CRC
 speed matters: that CRC is affine over GF(2) for a fixed length, i.e.
 ``crc(p) = crc(0) ^ T1[p1] ^ ... ^ T7[p7]``. ``Profile2Crc`` builds the seven 256-entry
 tables at start-up by calling cantools' own function (no hand-written polynomial or table)
-and then needs seven lookups per frame. ``tests/test_e2e.py`` proves it equals cantools on
+and then needs seven lookups per frame. ``tests/test_codec.py`` proves it equals cantools on
 every byte position and on random payloads.
 """
 from __future__ import annotations
@@ -51,16 +51,3 @@ class Profile2Crc:
     def __call__(self, p) -> int:
         return (self.base ^ self._t1[p[1]] ^ self._t2[p[2]] ^ self._t3[p[3]] ^ self._t4[p[4]]
                 ^ self._t5[p[5]] ^ self._t6[p[6]] ^ self._t7[p[7]])
-
-
-_CRCS: dict[int, Profile2Crc] = {}     # per data ID; the tables are cantools' CRC, tabulated once
-
-
-def protect(payload: bytearray, data_id: int, counter: int) -> bytearray:
-    """Write the alive counter (low nibble of byte 1) and then the CRC (byte 0), in place."""
-    payload[1] = (payload[1] & 0xF0) | (counter & 0x0F)
-    crc = _CRCS.get(data_id)
-    if crc is None:
-        crc = _CRCS[data_id] = Profile2Crc(data_id)
-    payload[0] = crc(payload)
-    return payload

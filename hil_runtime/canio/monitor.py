@@ -27,7 +27,6 @@ from .protocol import MessageSpec, Protocol
 
 # E2E check results of one frame (AUTOSAR E2E_P02CheckStatusType, without INITIAL)
 E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, E2E_WRONG_SEQUENCE, E2E_ERROR = range(5)
-E2E_STATUS_NAMES = ("OK", "OK_SOME_LOST", "REPEATED", "WRONG_SEQUENCE", "ERROR")
 
 # E2E state machine states (AUTOSAR E2E_SMStateType)
 SM_NODATA, SM_INIT, SM_VALID, SM_INVALID = range(4)

@@ -5,8 +5,8 @@ openpilot community keeps for these algorithms: each is a function ``(frame ID, 
 checksum`` over the whole frame, that knows which bytes it skips. A map names one by the kind
 opendbc gives it (``OEM_KINDS``); ``function()`` returns opendbc's own function, and
 ``opendbc_signal()`` describes the DBC's checksum signal the way those functions read it (start bit,
-size, byte order). opendbc is imported on first use only (about 0.3 s), so maps without an OEM kind
-never need it. ``kind: python`` takes a user's function with the same signature instead.
+size, byte order). opendbc is imported on first use only, so maps without an OEM kind never need it
+(nor pay for its import). ``kind: python`` takes a user's function with the same signature instead.
 """
 from __future__ import annotations
 

@@ -161,9 +161,6 @@ class Protocol:
         except KeyError:
             raise KeyError(f"{self.path}: no message named {name!r}") from None
 
-    def sent_by(self, node: str) -> tuple[MessageSpec, ...]:
-        return tuple(m for m in self.messages if node in m.senders)
-
 
 def _merge_specs(parts: Sequence[Protocol]) -> list[MessageSpec]:
     """The messages of all parts, an ID defined alike twice kept once; ValueError on a clash."""

@@ -53,10 +53,6 @@ class ResilientBus:
 
     # -- state ---------------------------------------------------------------------------
     @property
-    def is_down(self) -> bool:
-        return self.bus is None
-
-    @property
     def channel_info(self) -> str:
         return getattr(self.bus, "channel_info", "") if self.bus is not None else "down"
 

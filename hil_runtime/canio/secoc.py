@@ -86,7 +86,7 @@ def throwaway_key() -> bytes:
 
 def cmac_authenticator(key: bytes):
     """cantools' authenticator callback: (message, authenticated data, freshness) -> AES-CMAC (16 bytes)."""
-    base = CMAC(algorithms.AES(key))          # keyed once; each MAC starts from a copy (1.5 vs 4.4 us)
+    base = CMAC(algorithms.AES(key))          # keyed once; each MAC starts from a copy (cheaper than keying each MAC)
 
     def authenticate(_dbmsg, auth_data, _freshness) -> bytes:
         c = base.copy()
@@ -98,7 +98,7 @@ def cmac_authenticator(key: bytes):
 def _authenticated(message, authenticate):
     """data, full freshness -> the frame with freshness and MAC, as ``cantools.autosar.secoc.apply_authenticator``
     lays it out. Byte-aligned layouts (all of this project's) are packed with bytes operations: cantools
-    compiles a bitstruct format per call (~30 us, twice per frame); other layouts go through cantools."""
+    compiles a bitstruct format per call (twice per frame); other layouts go through cantools."""
     p = message.autosar.secoc
     n_fv, n_mac, P = p.freshness_tx_bit_length, p.auth_tx_bit_length, p.payload_length
     if n_fv % 8 or n_mac % 8 or p.freshness_bit_length % 8:
@@ -137,7 +137,6 @@ class SecOCSender:
     message: object                   # cantools message with SecOC properties (``attach_properties``)
     key: bytes
     freshness: int = 0
-    _auth: object = field(init=False, repr=False)
 
     def __post_init__(self):
         self._seal = _authenticated(self.message, cmac_authenticator(self.key))
@@ -157,7 +156,6 @@ class SecOCReceiver:
     key: bytes
     last: int = 0                     # the last accepted full freshness value (0: none yet)
     counts: SecOCCounts = field(default_factory=SecOCCounts)
-    _auth: object = field(init=False, repr=False)
 
     def __post_init__(self):
         self._seal = _authenticated(self.message, cmac_authenticator(self.key))

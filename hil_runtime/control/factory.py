@@ -9,7 +9,7 @@ from ..config.vehicle import VehicleParams
 from ..paths import resolve_config
 from ..preview.friction import FrictionMap
 from .passive import PassiveController
-from .registry import CONTROLLER_KINDS, REGISTRY, config_class
+from .registry import CONTROLLER_KINDS, REGISTRY, config_class, controller_class
 
 __all__ = ["CONTROLLER_KINDS", "check_controller", "controller_layers", "resolve_controller_config", "make_controller"]
 
@@ -61,22 +61,13 @@ def resolve_controller_config(name: str, **kwargs) -> Resolved:
     return resolve_layers(cls, layers)
 
 
-def make_controller(name: str, vehicle: VehicleParams, friction: FrictionMap, *, period_s: float,
-                    delay_s: float, overrides: dict | None = None, path=None, source: str = "<scenario>",
-                    cli_overrides: dict | None = None, cli_source: str = "controller_overrides argument"):
-    """``passive``, ``nmpc``, ``pre_nmpc`` or ``dt_nmpc``.
-
-    ``delay_s`` is the powertrain pure delay the pre-emptive controller compensates (eq. 11).
-    ``overrides`` (the scenario's, set in ``source``) then ``cli_overrides``: keys of the controller
-    file, e.g. ``{"horizon_steps": 50, "step_s": 0.005}``.
-    """
+def make_controller(name: str, cfg, vehicle: VehicleParams, friction: FrictionMap, *, period_s: float, path=None):
+    """``passive``, ``nmpc``, ``pre_nmpc`` or ``dt_nmpc`` with its resolved config ``cfg``
+    (``resolve_controller_config(...).config``; None for passive), built (the NMPCs compile here)."""
     if name not in REGISTRY:
-        raise ConfigError(source, "controller", f"unknown controller {name!r}{did_you_mean(name, REGISTRY)}")
+        raise ValueError(f"unknown controller {name!r}{did_you_mean(name, REGISTRY)}")
     if name == "passive":
         return PassiveController(brake_bar_per_pedal_pct=vehicle.brakes.max_pressure_bar / 100.0)
-    from .registry import controller_class
-    cfg = resolve_controller_config(name, vehicle=vehicle, delay_s=delay_s, overrides=overrides, source=source,
-                                    cli_overrides=cli_overrides, cli_source=cli_source).config
     cls = controller_class(name)
     if name == "dt_nmpc":
         return cls(cfg, vehicle, friction, path, period_s)

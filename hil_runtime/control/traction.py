@@ -151,7 +151,6 @@ class TractionNMPC:
         self._tmax = vehicle.motor.max_torque_Nm
         self._x0 = np.zeros(5)
         self._ub = np.array([self._tmax, 1.0, 1.0])
-        self._lb = np.zeros(3)
         self._S = np.zeros(N + 1)
         self._mu_grid = np.asarray(self.table.mu, float)
         self._preview_accel = cfg.preview_kinematics == "constant_acceleration"

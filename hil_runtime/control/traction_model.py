@@ -100,8 +100,8 @@ def traction_ocp(veh: VehicleParams, table: SlipReferenceTable, N: int, Ts: floa
     return OCP(model=model, N=N, Ts=Ts, residual=residual,
                weights=np.array(weights),
                # slack and h upper bounds: finite for hpipm (1e8 "infinity" hurts it) but loose, so the
-               # QP stays feasible when a cold-start linearisation extrapolates the slip ratio far (the
-               # bounds 1 / 3 made the second tick's QP infeasible starting at full torque on the mu edge)
+               # QP stays feasible when a cold-start linearisation extrapolates the slip ratio far
+               # (see docs/code-notes.md)
                lbu=np.array([0.0, 0.0, 0.0]), ubu=np.array([tmax, 10.0, 10.0]),
                h=h, lh=np.zeros(2), uh=np.full(2, 30.0),
                x_scale=np.array([tmax, 1.0, 1.0, 10.0, 10.0]),

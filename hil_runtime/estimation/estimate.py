@@ -3,8 +3,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-WHEELS = ("FL", "FR", "RL", "RR")
-
 
 @dataclass
 class Estimate:

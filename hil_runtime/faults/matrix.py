@@ -25,8 +25,6 @@ from ..config.loader import ConfigError, from_dict, load_yaml
 from ..paths import resolve_config
 from ..safety.gate import MODE_ACTIVE, MODE_INIT, MODE_NAMES, MODE_RANK
 
-_WINDOW_KEYS = ("start_s", "end_s")
-
 
 @dataclass(frozen=True)
 class FaultRow:

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
@@ -505,28 +505,35 @@ def _normalise(data: dict, source: str) -> dict:
 
 def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m: float | None = None,
             gear_ratio: float | None = None) -> Interface:
-    messages, seen, warnings = [], {}, [*getattr(protocol, "warnings", ())]
-    vehicle = (wheel_radius_m, gear_ratio)             # what unit conversions may need of the vehicle
-
-    def warner(key):
-        return lambda sub, text: warnings.append(f"{source}: {key}.{sub}: {text}")
-
+    ctx = _MapContext(protocol, source, (wheel_radius_m, gear_ratio), warnings=[*protocol.warnings])
+    messages = []
     for role, side in (("input", "inputs"), ("output", "outputs")):
+        names = spec.invalid_names if role == "input" else ()       # "no value" names: inputs only
         for name, mm in getattr(spec, side).items():
-            key = f"{side}.{name}"
-            messages.append(_message(name, mm, role, key, INPUTS if role == "input" else OUTPUTS,
-                                     protocol, source, vehicle, seen, warner(key),
-                                     spec.invalid_names if role == "input" else ()))
+            messages.append(_message(name, mm, role, f"{side}.{name}", INPUTS if role == "input" else OUTPUTS,
+                                     replace(ctx, invalid_names=names)))
     lockstep = spec.lockstep or default_lockstep(protocol)
     if lockstep is not None:
         for role in ("tick", "ack"):
             sm = getattr(lockstep, role)
-            messages.append(_message(sm.message, sm, role, f"lockstep.{role}", LOCKSTEP[role], protocol, source,
-                                     vehicle, seen))
+            messages.append(_message(sm.message, sm, role, f"lockstep.{role}", LOCKSTEP[role],
+                                     replace(ctx, invalid_names=())))
     _check_xcp(spec.xcp, protocol, source)
-    for w in warnings:
+    for w in ctx.warnings:
         log.warning("%s", w)
-    return Interface(source, protocol, messages, spec, warnings)
+    return Interface(source, protocol, messages, spec, ctx.warnings)
+
+
+@dataclass(frozen=True)
+class _MapContext:
+    """What resolving one message needs beyond its own map: the DBCs, the map file, the vehicle's wheel radius
+    and gear ratio, what is mapped already, the warnings so far and the "no value" names."""
+    protocol: Protocol
+    source: str
+    vehicle: tuple                                     # (wheel radius [m] or None, gear ratio or None)
+    seen: dict = field(default_factory=dict)           # shared by all messages: a message or logical mapped once
+    warnings: list = field(default_factory=list)       # shared
+    invalid_names: tuple = INVALID_NAMES
 
 
 def _check_xcp(xcp: XcpConfig, protocol: Protocol, source: str) -> None:
@@ -544,12 +551,15 @@ def _check_xcp(xcp: XcpConfig, protocol: Protocol, source: str) -> None:
         raise ConfigError(source, "xcp.response_id", "must differ from xcp.request_id")
 
 
-def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str, Quantity], protocol: Protocol,
-             source: str, vehicle: tuple, seen: dict, warn=None, invalid_names=INVALID_NAMES) -> MessageBinding:
-    def bad(sub: str, text: str):
-        return ConfigError(source, f"{key}.{sub}" if sub else key, text)
+def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str, Quantity],
+             ctx: _MapContext) -> MessageBinding:
+    protocol, seen = ctx.protocol, ctx.seen
 
-    warn = warn or (lambda sub, text: None)
+    def bad(sub: str, text: str):
+        return ConfigError(ctx.source, f"{key}.{sub}" if sub else key, text)
+
+    def warn(sub: str, text: str):
+        ctx.warnings.append(f"{ctx.source}: {key}.{sub}: {text}")
 
     if name not in protocol.by_name:
         raise bad("", f"no message {name!r} in {protocol.path}{did_you_mean(name, protocol.by_name)}")
@@ -592,9 +602,9 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
             if extra in used and not (claim == "a validity flag" == used[extra]):   # one flag may serve several
                 raise bad(f"{where}.{sub}", f"{name}.{extra} is already used by {used[extra]}")
             used[extra] = claim
-        bindings.append(_binding(name, logical, sm, signals[sm.signal], catalogue[logical], vehicle, protocol,
+        bindings.append(_binding(name, logical, sm, signals[sm.signal], catalogue[logical], ctx,
                                  lambda sub, t, w=where: bad(f"{w}.{sub}", t),
-                                 lambda sub, t, w=where: warn(f"{w}.{sub}", t), invalid_names))
+                                 lambda sub, t, w=where: warn(f"{w}.{sub}", t)))
     for sig, value in mm.constants.items():
         if sig not in signals:
             raise bad(f"constants.{sig}", f"no signal {sig!r} in message {name}{did_you_mean(sig, signals)}")
@@ -628,16 +638,15 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
                           key)
 
 
-def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, vehicle: tuple, protocol: Protocol, bad,
-             warn, invalid_names) -> Binding:
+def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, ctx: _MapContext, bad, warn) -> Binding:
     """One logical signal on one DBC signal: the unit checked against the DBC's, its factor, sign, shaft,
     table or switch, validity flag and the raw values that mean "no value"."""
-    dbc = protocol.by_name[message].source or protocol.path
+    dbc = ctx.protocol.by_name[message].source or ctx.protocol.path
     dbc_unit = normalise(s.unit)
     unit = dbc_unit if sm.unit is None else normalise(sm.unit)
     if sm.unit is not None and dbc_unit and unit != dbc_unit:
         warn("unit", f"the map's unit {sm.unit!r} overrides {s.unit!r}, which {dbc} gives {message}.{sm.signal}")
-    radius, ratio = vehicle
+    radius, ratio = ctx.vehicle
     sign = sm.sign if isinstance(sm.sign, int) else 1
     if sm.scale is not None or sm.table is not None or sm.switch is not None:
         scale = (sm.scale if sm.scale is not None else 1.0) * sign      # the map states the conversion itself
@@ -672,7 +681,7 @@ def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, vehicle:
                    sign_negative=float(sign_signal.negative) if sign_signal else 1.0,
                    valid_signal=sm.valid.signal if sm.valid else None,
                    valid_values=tuple(float(v) for v in sm.valid.values) if sm.valid else (),
-                   invalid_values=_invalid_values(s, sm.invalid, invalid_names))
+                   invalid_values=_invalid_values(s, sm.invalid, ctx.invalid_names))
 
 
 def _invalid_values(s, given, names) -> tuple:

@@ -1,7 +1,10 @@
-"""Generic NMPC engine: multiple shooting, Gauss-Newton real-time iteration, casadi conic QP.
+"""Generic NMPC engine: multiple shooting, Gauss-Newton real-time iteration, HPIPM or casadi conic QP.
 
-Modules: ``ocp`` (Model, OCP, SolverOptions dataclasses; ``discretize``), ``rti`` (RTISolver,
-build_qp_function), ``hpipm_direct`` (HPIPM on the stage blocks); compiled code comes from
+Modules: ``ocp`` (Model, OCP, SolverOptions dataclasses; ``discretize``), ``rti`` (RTISolver),
+``rti_build`` (its build: dimensions, scaling, the compiled model function, the buffers),
+``qp_functions`` (the casadi functions of the QP), the QP paths ``conic_path`` (casadi's conic) and
+``direct_path`` (HPIPM on the stage blocks through ``hpipm_direct``), ``qp_common`` (what they
+share), ``slacks`` (slack inputs as soft constraints); compiled code comes from
 ``hil_runtime.codegen`` (the project's one compile cache).
 
 Defining a new OCP (e.g. DT-NMPC braking)::
@@ -28,12 +31,12 @@ Defining a new OCP (e.g. DT-NMPC braking)::
     status = solver.step(x0)         # SOLVER_OK / SOLVER_FAILED / SOLVER_FALLBACK (hil_runtime.nmpc)
     u0 = solver.U[:, 0]; X_pred = solver.X
 
-Notes: use finite bounds where possible (hpipm replaces inf by 1e8, which hurt its
-convergence on the traction OCP); stiff models need an RK4 step below the stability limit
-(|h lambda| < 2.78) or the "ros2"/"irk_euler" integrators; ``solver.inject_failure(n)`` is
-the test hook for the failure path (``SolverOptions.fallback_after`` sets when it falls back);
-named rows from the model's / OCP's names: ``solver.param("mu")``, ``solver.h_bounds(name)``,
-``solver.ix[name]``; ``solver.backend`` says "codegen" or "casadi".
+Notes: use finite bounds where possible (hpipm replaces inf by 1e8); stiff models need an RK4
+step below the stability limit (|h lambda| < 2.78) or the "ros2"/"irk_euler" integrators;
+``solver.inject_failure(n)`` is the test hook for the failure path
+(``SolverOptions.fallback_after`` sets when it falls back); named rows from the model's / OCP's
+names: ``solver.param("mu")``, ``solver.h_bounds(name)``, ``solver.ix[name]``;
+``solver.backend`` says "codegen" or "casadi".
 """
 
 # solver status codes (the DBC value table RUNTIME_STATUS.SolverStatus; control.base re-exports them);

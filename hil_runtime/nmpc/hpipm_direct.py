@@ -99,14 +99,12 @@ def _load(path: Path):
 
 def default_cond_stages(N: int) -> int:
     """Stages of the partially condensed QP for horizon N: blocks of two shooting intervals, the
-    fastest measured on the traction (N = 10, 50) and dt_nmpc (N = 17, 34) QPs with the casadi
-    wheel's BLASFEO (docs/perf_nmpc.md)."""
+    fastest form on the benchmark OCPs (docs/perf_nmpc.md)."""
     return max(1, N // 2)
 
 
 # largest dense QP (horizon x QP inputs) for which full condensing beats partial, per BLASFEO target
-# (any other target: "vectorised"); on the four benchmark OCPs (docs/perf_nmpc.md) full condensing
-# was the fastest up to 50 variables with the AVX2 build, up to 17 with the generic one
+# (any other target: "vectorised"; measured: docs/perf_nmpc.md, "Notes moved from the code")
 FULL_CONDENSING_MAX_VARS = {"GENERIC": 20, "vectorised": 50}
 
 

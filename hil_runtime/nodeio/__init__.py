@@ -4,6 +4,7 @@ run files that are always written)."""
 from .exits import EXIT_CODES, RunEnd, Terminated, exit_code, handle_signals, run_loop
 from .io import node_io, open_resilient
 from .lockstep import READY_TICK
+from .options import NodeWiring, ProcessOptions, RunOptions
 
 __all__ = ["EXIT_CODES", "RunEnd", "Terminated", "exit_code", "handle_signals", "run_loop", "node_io", "open_resilient",
-           "READY_TICK"]
+           "READY_TICK", "NodeWiring", "ProcessOptions", "RunOptions"]

@@ -32,7 +32,6 @@ class FrictionMap:
         self.a_priori = bool(segments)             # a map given before the run (else the nominal mu + V2X)
         self._starts = np.array([s for s, _ in segs], dtype=float)
         self._mus = np.array([m for _, m in segs], dtype=float)
-        self._first_mu = float(self._mus[0])
         self._starts_list, self._mus_list = self._starts.tolist(), self._mus.tolist()   # for mu_at1
         self._patches: dict[int, FrictionPatch] = {}
         self._received: dict[int, float] = {}      # patch id -> time it was last received [s]

@@ -1,7 +1,7 @@
 """Lean Arrow column builders for ``rr.send_columns`` (rerun-sdk 0.46).
 
 The archetype ``.columns()`` helpers of the SDK are correct but slow in Python
-(about 250 us per scalar entity and batch on the 2-core dev machine).  These
+(per scalar entity and batch; see docs/code-notes.md).  These
 builders make the same Arrow arrays directly; the
 component descriptors and Arrow types are taken from the SDK once, so the
 wire format is whatever the installed SDK produces (checked in tests by

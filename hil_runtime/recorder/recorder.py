@@ -1,7 +1,7 @@
 """Non-blocking Rerun recorder for the control loop.
 
-The caller's thread only appends a small tuple to a bounded deque (about
-1-3 us); a background thread drains it every ``poll_s``, groups samples by
+The caller's thread only appends a small tuple to a bounded deque; a
+background thread drains it every ``poll_s``, groups samples by
 entity into columns and sends them with ``RecordingStream.send_columns`` every
 ``flush_period_s`` of sim time (or every ``flush_rows`` rows, or every
 ``flush_wall_s`` of wall time when sim time stalls).  When the deque is full

@@ -9,13 +9,14 @@ import contextlib
 import json
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from ..canio.bus import BusConfig, describe_bus, open_bus
 from ..canio.secoc import KEY_ENV, KEY_FILE_ENV, key_from_environment
-from ..config.scenario import Scenario
-from ..interface import Interface
-from ..nodeio import READY_TICK, RunEnd, exit_code, node_io, run_loop
+from ..nodeio import READY_TICK, ProcessOptions, RunEnd, exit_code, node_io, run_loop
+from ..nodeio import NodeWiring, RunOptions
+from ..plan import RunPlan
 from ..timing import RealtimeClock
 from ..timing.rt_setup import realtime_process
 from ..xcp import XcpConfig
@@ -76,48 +77,58 @@ def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, 
                 return
 
 
-def main_run(sc: Scenario, controller: str, bus_cfg: BusConfig | None, ns, *, realtime: bool, out_dir: Path,
-             duration_s: float | None = None, recorder=None, bus_log_name: str = "bus.log", wait_s: float = 60.0,
-             rt_priority: int | None = None, rt_cpus=None, rt_no_gc: bool = False,
-             iface: Interface | None = None, xcp: XcpConfig | None = None, cal_file=None) -> dict:
-    """Run the runtime node; returns the summary (``exit_reason``, ``exit_code`` inside)."""
-    duration = duration_s or sc.duration_s
-    n_ticks = int(round(duration / sc.tick_s))
+def main_run(plan: RunPlan, bus_cfg: BusConfig | None, ns, out_dir: Path, options: RunOptions = RunOptions(),
+             process: ProcessOptions = ProcessOptions(), recorder=None) -> dict:
+    """Run the runtime node of ``plan`` on the bus; returns the summary (``exit_reason``, ``exit_code`` inside)."""
+    sc, iface, realtime = plan.scenario, plan.interface, process.realtime
     end = RunEnd()
     sched = rt_report = None
-    with node_io(bus_cfg, ns, out_dir / bus_log_name, recorder, dbc=iface.protocol.paths[0] if iface else None) \
+    options = replace(options, secoc_key=options.secoc_key or key_from_environment())   # both processes: one key
+    with node_io(bus_cfg, ns, out_dir / options.bus_log_name, recorder, dbc=iface.protocol.paths[0]) \
             as (bus, buslog), contextlib.ExitStack() as stack:
-        clock = RealtimeClock(tick_s=sc.tick_s) if realtime else None
+        xcp = options.xcp
         xcp_bus = xcp_bus_for(bus_cfg, ns, xcp) if xcp is not None and xcp.enabled else None
         stack.callback(lambda: xcp_bus is not None and xcp_bus.shutdown())
-        node = build_runtime(sc, controller, bus=bus, iface=iface, lockstep=not realtime, buslog=buslog,
-                             recorder=recorder, clock=clock, xcp=xcp, xcp_bus=xcp_bus, cal_file=cal_file,
-                             secoc_key=key_from_environment())     # two processes: the key both were given
-        if node.v2x_keyless and node.v2x_expected:
-            print(f"hil run: warning: no V2X key (${KEY_ENV} or ${KEY_FILE_ENV}): every friction patch on the bus "
-                  f"will be refused and {controller} runs on the nominal mu 1.0 (no friction preview); "
-                  "`hil key new FILE` writes a key for both processes", flush=True)
-        server = node.live.server
-        if server is not None:
-            stack.callback(server.close)
-            print(f"hil run: XCP on CAN, request 0x{xcp.request_id:X}, response 0x{xcp.response_id:X} "
-                  f"(`hil a2l --controller {controller}` writes the A2L)", flush=True)
-        bus_name = describe_bus(bus)
-        print(f"hil run: {sc.name} with {controller} on {bus_name} "
-              f"({'real time' if realtime else 'lockstep'}), {duration:.1f} s", flush=True)
+        node = build_runtime(plan, NodeWiring(bus=bus, buslog=buslog, recorder=recorder, xcp_bus=xcp_bus,
+                                              clock=RealtimeClock(tick_s=sc.tick_s) if realtime else None,
+                                              lockstep=not realtime), options)
+        announce_start(node, plan, bus, process)
+        if node.live.server is not None:
+            stack.callback(node.live.server.close)
         with run_loop(end):
             if realtime:
-                sched = node.scheduler
-                end.on_stop = sched.stop             # SIGTERM: stop after the current tick
-                rt = realtime_process(rt_priority, rt_cpus, rt_no_gc) if (rt_priority or rt_cpus or rt_no_gc) \
-                    else contextlib.nullcontext(None)
-                with rt as rt_report:
-                    if rt_report is not None:
-                        print(f"real-time set-up: {rt_report.as_dict()}", flush=True)
-                    sched.run(duration_s=duration)
+                sched, rt_report = node.scheduler, run_realtime(node, sc.duration_s, end, process)
             else:
-                run_lockstep_process(node, n_ticks, wait_s=wait_s, bus_name=bus_name, end=end)
+                run_lockstep_process(node, plan.n_ticks, wait_s=process.wait_s, bus_name=describe_bus(bus), end=end)
     return write_run_files(node, out_dir, end, sched, rt_report)
+
+
+def announce_start(node: RuntimeNode, plan: RunPlan, bus, process: ProcessOptions) -> None:
+    """The start lines of `hil run`: a missing V2X key, the XCP IDs, what runs on which bus."""
+    controller = plan.controller
+    if node.v2x_keyless and node.v2x_expected:
+        print(f"hil run: warning: no V2X key (${KEY_ENV} or ${KEY_FILE_ENV}): every friction patch on the bus "
+              f"will be refused and {controller} runs on the nominal mu 1.0 (no friction preview); "
+              "`hil key new FILE` writes a key for both processes", flush=True)
+    xcp = node.live.server.cfg if node.live.server is not None else None
+    if xcp is not None:
+        print(f"hil run: XCP on CAN, request 0x{xcp.request_id:X}, response 0x{xcp.response_id:X} "
+              f"(`hil a2l --controller {controller}` writes the A2L)", flush=True)
+    print(f"hil run: {plan.scenario.name} with {controller} on {describe_bus(bus)} "
+          f"({'real time' if process.realtime else 'lockstep'}), {plan.scenario.duration_s:.1f} s", flush=True)
+
+
+def run_realtime(node: RuntimeNode, duration_s: float, end: RunEnd, process: ProcessOptions):
+    """The runtime's scheduler on the wall clock for ``duration_s``; returns the real-time set-up's report."""
+    sched = node.scheduler
+    end.on_stop = sched.stop             # SIGTERM: stop after the current tick
+    rt = realtime_process(process.rt_priority, process.rt_cpus, process.rt_no_gc) \
+        if (process.rt_priority or process.rt_cpus or process.rt_no_gc) else contextlib.nullcontext(None)
+    with rt as rt_report:
+        if rt_report is not None:
+            print(f"real-time set-up: {rt_report.as_dict()}", flush=True)
+        sched.run(duration_s=duration_s)
+    return rt_report
 
 
 def xcp_bus_for(bus_cfg: BusConfig | None, ns, xcp: XcpConfig):

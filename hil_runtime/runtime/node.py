@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 
 import can
 
-from ..canio.buslog import BusLog
 from ..canio.codec import EncodeError
 from ..canio.monitor import E2EWindow, ReceiveMonitor
 from ..canio.secoc import KEY_ENV, KEY_FILE_ENV
@@ -34,6 +33,7 @@ from ..estimation.estimator import Estimator
 from ..interface import Interface
 from ..interface.catalogue import MONITORED
 from ..interface.inputs import Inputs
+from ..nodeio import NodeWiring
 from ..preview.friction import FrictionMap, FrictionPatch
 from ..safety.gate import FAULTS, MODE_INIT, MODE_NAMES, MODE_RANK, Health, SafetyConfig, SafetyGate
 from ..timing import LockstepClock, Scheduler
@@ -82,19 +82,45 @@ class TickCounters:
     events: list = field(default_factory=list)         # (t_s, level, text), the first 1000
 
 
+@dataclass
+class Pipeline:
+    """The runtime's stages between receive and transmit: estimator, controller (wrapped by its faults), safety
+    gate, and the friction map the V2X patches update; ``gear_ratio`` converts motor and wheel speeds."""
+    estimator: Estimator
+    controller: Controller
+    gate: SafetyGate
+    friction: FrictionMap | None = None
+    gear_ratio: float = 1.0
+
+
 class RuntimeNode:
-    def __init__(self, iface: Interface, bus: can.BusABC | None, estimator: Estimator, controller: Controller,
-                 gate: SafetyGate, friction: FrictionMap | None = None, config: RuntimeConfig | None = None,
-                 buslog: BusLog | None = None, recorder=None, gear_ratio: float = 1.0, clock=None,
-                 secoc_key: bytes | None = None):
+    def __init__(self, iface: Interface, pipeline: Pipeline, config: RuntimeConfig | None = None,
+                 wiring: NodeWiring | None = None, secoc_key: bytes | None = None):
+        wiring = wiring or NodeWiring()
         self.iface = iface
         self.protocol = protocol = iface.protocol
-        self.bus = bus
+        self.bus = wiring.bus
         self.codec = iface.codec(secoc_key)
         self.config = cfg = config or RuntimeConfig()
         self.monitor = ReceiveMonitor(protocol, iface.rx_rules("runtime"), timeout_factor=cfg.timeout_factor,
                                       window=cfg.e2e, windows=cfg.e2e_messages, secoc_key=secoc_key)
         self.inputs = Inputs(iface, self.monitor)
+        self.estimator, self.controller, self.gate = pipeline.estimator, pipeline.controller, pipeline.gate
+        self.friction, self.gear_ratio = pipeline.friction, pipeline.gear_ratio
+        self.buslog, self.recorder = wiring.buslog, wiring.recorder
+        self._index_interface(iface, cfg, secoc_key)
+        self.trace = Trace()
+        self.counters = TickCounters()
+        self.status_period_ticks = max(1, round(BUSLOG_FLUSH_S / cfg.tick_s))
+        self._reset_tick_state()
+        self.health = Health()
+        self.live = None                          # LiveCalibration (attach_calibration)
+        # lockstep: a LockstepClock driven by SIM_TICK frames; real time: a RealtimeClock
+        self.scheduler = self._make_scheduler(wiring.clock)
+
+    def _index_interface(self, iface: Interface, cfg: RuntimeConfig, secoc_key: bytes | None) -> None:
+        """What the hot path looks up once: required and watched messages, the output frames and their
+        periods, the lockstep pair, the V2X message."""
         # logical inputs -> the messages whose health counts (an unmapped input is simply absent)
         self._required = tuple(dict.fromkeys(iface.inputs[n].message for n in cfg.required_inputs
                                              if n in iface.inputs))
@@ -103,22 +129,12 @@ class RuntimeNode:
         self._fallback_flags = tuple(n for n in ("motor_fallback", "brake_fallback") if n in iface.inputs)
         self._v2x = iface.message_of("v2x_patch_id")
         # the map comes only over V2X (no a-priori map): a run where none arrives says so and why
-        self.v2x_expected = self._v2x is not None and friction is not None and not friction.a_priori
+        self.v2x_expected = self._v2x is not None and self.friction is not None and not self.friction.a_priori
         self.v2x_keyless = self._v2x is not None and secoc_key is None and \
             iface.messages[self._v2x].protection.kind == "secoc"
         self._v2x_said = False
         # per message: its counter and CRC signals (not payload, e.g. for the recorder)
         self.protection_signals = {n: m.protection.own_signals for n, m in iface.messages.items()}
-        self.estimator = estimator
-        self.controller = controller
-        self.gate = gate
-        self.friction = friction
-        self.buslog = buslog
-        self.recorder = recorder
-        self.gear_ratio = gear_ratio
-        self.trace = Trace()
-        self.counters = TickCounters()
-        self.status_period_ticks = max(1, round(BUSLOG_FLUSH_S / cfg.tick_s))
         # output messages: (name, period in ticks, the logical outputs they carry)
         self._tx = [(m.name, max(1, round(m.cycle_s / cfg.tick_s)), tuple(b.logical for b in m.bindings))
                     for m in iface.messages.values() if m.role == "output"]
@@ -132,8 +148,11 @@ class RuntimeNode:
             if iface.tick else None
         self._sim_tick_id = iface.tick.frame_id if iface.tick else None
         self._tick_length = iface.tick.spec.length if iface.tick else None
-        self._pending: list[can.Message] = []
         self._own_ids = {m.frame_id for m in iface.sent_by_runtime()}
+
+    def _reset_tick_state(self) -> None:
+        """The state carried from tick to tick: the last tick, outputs, mode and errors, the timing figures."""
+        self._pending: list[can.Message] = []
         self._last_tick: int | None = None
         self._frames_this_tick = 0
         self._last_out = ControlOutput(0.0, 0.0, SOLVER_NOT_RUN)
@@ -153,13 +172,9 @@ class RuntimeNode:
         self.tick_exec: deque[float] = deque(maxlen=100_000)   # wall time per tick [s], bounded
         self.last_tx: dict[str, dict] = {}        # message -> values last sent (for the recorder)
         self.last_slack_s = float("nan")          # real time: the scheduler's slack of the last tick
-        self.health = Health()
         self._est, self._driver = Estimate(), DriverDemand()
         self._tick_frame = None
         self._w0 = 0.0
-        self.live = None                          # LiveCalibration (attach_calibration)
-        # lockstep: a LockstepClock driven by SIM_TICK frames; real time: a RealtimeClock
-        self.scheduler = self._make_scheduler(clock)
 
     def attach_calibration(self, live, ignore_ids=()) -> None:
         """Live calibration (``runtime.calibration.LiveCalibration``); ``ignore_ids``: frames not

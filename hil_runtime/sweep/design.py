@@ -31,8 +31,6 @@ from ..config.scenario import Scenario
 from ..paths import resolve_config
 from .keys import check_path, parse_path, section_schemas, set_path
 
-DESIGNS = ("grid", "cases", "random", "lhs")
-
 
 @dataclass(frozen=True)
 class SweepFile:
@@ -329,4 +327,4 @@ def build_scenario(case: Case) -> Scenario:
     return sc
 
 
-__all__ = ["SweepFile", "Sweep", "Case", "load_sweep", "build_scenario", "case_id", "DESIGNS"]
+__all__ = ["SweepFile", "Sweep", "Case", "load_sweep", "build_scenario", "case_id"]

@@ -83,11 +83,9 @@ def run_case(case: Case, run_dir: str | None = None) -> dict:
     row = case_row(case)
     out = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix=f"hil_sweep_{case.id}_"))
     try:
-        from ..control.factory import check_controller
+        from ..plan import resolve
         from ..session import run_lockstep
-        sc = build_scenario(case)
-        check_controller(case.controller, sc.kind, sc.controller_overrides, source=sc.source)
-        res = run_lockstep(sc, case.controller, out, rerun="off")
+        res = run_lockstep(resolve(build_scenario(case), case.controller), out)
         row.update(summary_row(res.summary))
     except Exception as exc:  # noqa: BLE001 - a failed run is a row
         row.update(status="failed", error=_one_line(exc))

@@ -30,10 +30,6 @@ class RingBuffer:
         self._buf = np.zeros(int(capacity))
         self.total = 0                       # samples pushed, all-time
 
-    @property
-    def capacity(self) -> int:
-        return self._buf.size
-
     def __len__(self) -> int:
         return min(self.total, self._buf.size)
 

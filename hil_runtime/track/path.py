@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_left
 from dataclasses import dataclass
-from typing import Literal, NamedTuple, Optional, Sequence
+from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -323,5 +323,4 @@ class Path:
                                 self.y_m + off * np.cos(self.heading_rad)))
 
 
-SegmentType = Literal["straight", "arc", "clothoid"]
 __all__ = ["Path", "Segment", "Pose", "Projection", "wrap_angle", "DEFAULT_STEP_M"]
