@@ -28,6 +28,7 @@ import can
 import numpy as np
 
 from hil_runtime.canio.monitor import E2EWindow, ReceiveMonitor
+from hil_runtime.canio.resilient import bus_stats
 from hil_runtime.nodeio import READY_TICK, NodeWiring
 from hil_runtime.nodeio.trace import Trace
 from hil_runtime.preview.friction import FrictionMap
@@ -367,7 +368,7 @@ class SimEcu:
     def summary(self) -> dict:
         c = self.counters
         return {"ticks": c.ticks, "frames_tx": c.frames_tx, "tx_errors": c.tx_errors, "missed_ticks": c.missed_ticks,
-                "bus_failures": getattr(self.bus, "failures", 0), "lost_acks": list(c.lost_acks),
+                "bus_failures": bus_stats(self.bus).failures, "lost_acks": list(c.lost_acks),
                 "late_acks": list(c.late_acks), "fallback_entries": dict(c.fallback_entries),
                 "fallback_ticks": dict(c.fallback_ticks), "rx": self.monitor.totals(), "sensor_dropouts": c.dropouts,
                 "v2x_gateway": self.gateway.summary() if self.gateway is not None else None,

@@ -14,7 +14,7 @@ from pya2l import import_a2l, model
 from pya2l.api.validate import Validator
 
 from hil_runtime.cli import main
-from hil_runtime.commands_xcp import write_a2l
+from hil_runtime.cli.xcp import write_a2l
 from hil_runtime.runtime.calibration import calibration_groups
 from hil_runtime.xcp import XcpConfig
 from hil_runtime.xcp.a2l import a2l_text, string

@@ -10,9 +10,9 @@ from hil_runtime.benchmarks import bench_codec
 from hil_runtime.canio.bus import BusConfig
 from hil_runtime.nodeio import ProcessOptions
 from hil_runtime.plan import resolve
-from hil_runtime.report import print_summary
+from hil_runtime.analysis.report import print_summary
 from hil_runtime.runtime.app import main_run
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 from sim_ecu.app import main_sim
 from sim_ecu.plant.bench import bench as plant_bench
 

@@ -19,7 +19,7 @@ from hil_runtime.control.braking_model import braking_model, regen_capacity_Nm
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
 from hil_runtime.nmpc.ocp import SolverOptions, discretize
 from hil_runtime.preview.friction import FrictionMap
-from hil_runtime.session import run_lockstep_many
+from hil_runtime.harness.lockstep import run_lockstep_many
 from hil_runtime.track.trackfile import load_track
 
 ROOT = Path(__file__).resolve().parents[1]

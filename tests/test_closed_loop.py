@@ -13,7 +13,7 @@ from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.plan import NodeWiring, RunOptions, resolve
 from hil_runtime.scenario_parts import scenario_vehicle
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -97,7 +97,7 @@ def test_registry_matches_dbc_and_consumers():
     table = db.get_message_by_name("RUNTIME_STATUS").get_signal_by_name("ControllerId").choices
     assert check_dbc_ids(table) == ""
     assert "registry" in check_dbc_ids({0: "passive"})
-    from hil_runtime.commands import CONTROLLER_CHOICES
+    from hil_runtime.cli.common import CONTROLLER_CHOICES
     from hil_runtime.control.registry import NEEDED_INPUTS
     from hil_runtime.runtime.node import CONTROLLER_IDS as NODE_IDS
     assert CONTROLLERS == CONTROLLER_CHOICES == tuple(REGISTRY)

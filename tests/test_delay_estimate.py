@@ -12,7 +12,7 @@ from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.estimation.delay import DelayEstimateConfig, DelayEstimator
 from hil_runtime.plan import resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 TS = 0.01
 

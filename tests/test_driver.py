@@ -10,6 +10,7 @@ import pytest
 from hil_runtime.track.courses import straight, u_turn
 from hil_runtime.track.judge import judge
 from hil_runtime.config.driver import DriverConfig, SpeedProfile
+from hil_runtime.scenario_parts import driver_defaults
 from sim_ecu.driver import Driver, DriverObservation
 
 REPO = FsPath(__file__).resolve().parents[1]
@@ -127,7 +128,7 @@ def test_u_turn_with_real_plant_low_speed():
     from sim_ecu.plant import VehiclePlant
     veh = load_vehicle(REPO / "configs/vehicles/zebra_twizy.yaml")
     tr = u_turn()
-    cfg = DriverConfig.from_vehicle(veh, speed_profile=SpeedProfile.constant(8.0), preview_time_s=0.2)
+    cfg = driver_defaults(veh, speed_profile=SpeedProfile.constant(8.0), preview_time_s=0.2)
     plant = VehiclePlant(veh, speed0_mps=8.0)           # mu = 1
     d = Driver(cfg, tr.path)
     dt = 0.01
@@ -135,7 +136,7 @@ def test_u_turn_with_real_plant_low_speed():
     for i in range(1300):
         tru = plant.truth
         cmd = d.step(i * dt, dt, DriverObservation(tru.x_m, tru.y_m, tru.yaw_rad, tru.speed_mps, tru.yaw_rate_rad_s))
-        # pedal 100 % = max_pressure_bar (the mapping DriverConfig.from_vehicle assumes)
+        # pedal 100 % = max_pressure_bar (the mapping scenario_parts.driver_defaults assumes)
         plant.advance(dt, cmd.motor_torque_Nm, cmd.brake_pedal_pct / 100.0 * veh.brakes.max_pressure_bar,
                       cmd.road_wheel_angle_rad)
         xs.append(tru.x_m); ys.append(tru.y_m); yaws.append(tru.yaw_rad); es.append(cmd.lateral_error_m)

@@ -20,7 +20,7 @@ from hil_runtime.canio.codec import Codec
 from hil_runtime.interface import load_interface
 from hil_runtime.canio.resilient import ResilientBus
 from hil_runtime.config.scenario import load_scenario
-from hil_runtime.faults.matrix import bad_frames_sent, run_fault_set
+from hil_runtime.studies.fault_matrix import bad_frames_sent, run_fault_set
 from hil_runtime.nodeio import RunEnd, exit_code, run_loop
 from hil_runtime.plan import NodeWiring, resolve
 from hil_runtime.runtime.build import build_runtime
@@ -213,7 +213,7 @@ def test_runs_at_a_time_do_not_change_the_table(tmp_path):
 
 def test_fault_set_errors_name_the_file_and_key(tmp_path):
     from hil_runtime.config.loader import ConfigError
-    from hil_runtime.faults.matrix import load_fault_set
+    from hil_runtime.studies.fault_matrix import load_fault_set
     bad = tmp_path / "bad.yaml"
     bad.write_text("scenario: mu_step\ncontroller: pre_nmpc\nrows: [{name: a, faults: []}]\nquick: [b]\n")
     with pytest.raises(ConfigError, match=r"bad.yaml.*quick\[0\].*no row named 'b'"):

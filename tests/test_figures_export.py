@@ -11,11 +11,11 @@ import pytest
 from hil_runtime.canio.buslog import BusLog
 from hil_runtime.cli import main
 from hil_runtime.config.scenario import load_scenario
-from hil_runtime.export import unit_of
-from hil_runtime.figures import load_run, merge_identical, merge_labels
+from hil_runtime.analysis.export import unit_of
+from hil_runtime.analysis.figures import load_run, merge_identical, merge_labels
 from hil_runtime.runtime.trace import load_trace
 from hil_runtime.plan import RunOptions, resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from cantools.autosar.end_to_end import check_profile5_crc
 
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.interface import load_interface
-from hil_runtime.session import run_lockstep_many
+from hil_runtime.harness.lockstep import run_lockstep_many
 
 pytestmark = pytest.mark.slow
 MAPS = (None, "example_vehicle")

@@ -24,7 +24,7 @@ from hil_runtime.interface.logcheck import (check_log, counter_finding, cycle_ch
                                             median_periods)
 from hil_runtime.paths import dbc_dir, resolve_config
 from hil_runtime.plan import resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 pytest.importorskip("opendbc")
 TESLA = "tesla_model3"

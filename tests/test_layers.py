@@ -26,18 +26,16 @@ LAYERS = {
     3: ("hil_runtime.estimation", "hil_runtime.preview", "hil_runtime.nmpc", "hil_runtime.track",
         "hil_runtime.faults", "hil_runtime.scenario_parts"),
     4: ("hil_runtime.control", "hil_runtime.safety", "hil_runtime.faults.controller", "hil_runtime.plan"),
-    5: ("hil_runtime.runtime", "sim_ecu"),
-    6: ("hil_runtime.recorder", "hil_runtime.faults.matrix", "hil_runtime.benchmarks", "hil_runtime.session",
-        "hil_runtime.compare", "hil_runtime.figures", "hil_runtime.export",
-        "hil_runtime.cli", "hil_runtime.commands", "hil_runtime.commands_plot", "hil_runtime.report",
-        "hil_runtime.replay", "hil_runtime.commands_replay",
-        "hil_runtime.metrics", "hil_runtime.metrics_braking", "hil_runtime.sweep", "hil_runtime.commands_sweep",
-        "hil_runtime.commands_xcp"),
+    5: ("hil_runtime.runtime", "sim_ecu"),                      # the two CAN nodes, side by side
+    6: ("hil_runtime.recorder", "hil_runtime.analysis"),        # what a run records and what its traces say
+    7: ("hil_runtime.harness",),                                # lockstep in one process, replay of a log
+    8: ("hil_runtime.studies", "hil_runtime.benchmarks"),       # many runs: compare, fault matrix, sweep; timing
+    9: ("hil_runtime.cli",),                                    # the command line, one module per sub-command
 }
 SIDE_BY_SIDE = {"hil_runtime.runtime", "sim_ecu"}               # layer 5: neither imports the other
 NOT_FOR_SIM_ECU = {"hil_runtime.control", "hil_runtime.safety"}  # the vehicle knows no controller
-COMPOSITION = {"hil_runtime.session", "hil_runtime.commands"}   # may import sim_ecu (hil demo, hil sim)
-FREE_WITHIN = {5, 6}                    # layer 5: side by side (below); layer 6: apps compose each other
+COMPOSITION = {"hil_runtime.harness", "hil_runtime.cli"}        # may import sim_ecu (hil demo, hil sim)
+FREE_WITHIN = {5}                       # layer 5: side by side (below); every other layer is ordered
 LAYER_OF = {unit: n for n, units in LAYERS.items() for unit in units}
 RANK = {unit: i for units in LAYERS.values() for i, unit in enumerate(units)}
 
@@ -179,6 +177,17 @@ def test_the_checker_sees_function_level_and_relative_imports(tmp_path):
     finally:
         ROOT = saved
     assert found == [(2, "hil_runtime.runtime.node")]
-    assert unit_of("hil_runtime.faults.matrix") == "hil_runtime.faults.matrix"
+    assert unit_of("hil_runtime.studies.fault_matrix") == "hil_runtime.studies"
     assert unit_of("hil_runtime.faults.inject") == "hil_runtime.faults"
     assert find_cycle({("a", "b"): [], ("b", "a"): []}) == ["a", "b", "a"]
+
+
+def test_no_private_name_is_imported_across_modules():
+    """``from x import _name`` between two modules is a private helper leaking: make it public or keep it home."""
+    bad = []
+    for path in [p for src in SOURCES for p in sorted((ROOT / src).rglob("*.py"))]:
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.ImportFrom):
+                bad += [f"{path.relative_to(ROOT)}:{node.lineno} imports {a.name}" for a in node.names
+                        if a.name.startswith("_") and not a.name.startswith("__")]
+    assert not bad, "\n".join(bad)

@@ -10,7 +10,7 @@ from hil_runtime.config.scenario import load_scenario
 from hil_runtime.plan import NodeWiring, resolve
 from hil_runtime.runtime.build import build_runtime
 from hil_runtime.scenario_parts import controller_delay_s, runtime_vehicle, scenario_vehicle
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 MISMATCH = {"mass": 1.15, "tyre_peak": 0.9, "tyre_stiffness": 0.8}
 NOCG = {"codegen": False}      # a mismatched vehicle is a new OCP: compiling it costs minutes, casadi's VM does not

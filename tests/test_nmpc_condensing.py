@@ -15,7 +15,7 @@ from hil_runtime.config.scenario import load_scenario, with_conditions
 from hil_runtime.nmpc import hpipm_direct
 from hil_runtime.nmpc.rti import STAGE_OUTPUTS
 from hil_runtime.plan import resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 pytestmark = pytest.mark.skipif(not (compiler_available() and hpipm_direct.available()),
                                 reason="no C compiler or no HPIPM in the casadi package")

@@ -13,7 +13,7 @@ from hil_runtime.config.scenario import load_scenario
 from hil_runtime.interface import vehicle_interface
 from hil_runtime.plan import resolve
 from hil_runtime.scenario_parts import scenario_vehicle
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 opendbc_can = pytest.importorskip("opendbc.can", reason="the opendbc extra is not installed (Python 3.11-3.12)")
 TESLA = "tesla_model3_party"

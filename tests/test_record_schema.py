@@ -6,7 +6,7 @@ import pytest
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.runtime.record import COLUMNS
 from hil_runtime.plan import resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 
 @pytest.mark.parametrize("origin", [(51.2426, -0.5895), (-33.8568, 151.2153)])

@@ -12,8 +12,8 @@ from hil_runtime.canio.secoc import RUN_KEY_FILE
 from hil_runtime.cli import main
 from hil_runtime.interface import load_interface
 from hil_runtime.plan import resolve
-from hil_runtime.replay import replay, runtime_frame_ids
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.replay import replay, runtime_frame_ids
+from hil_runtime.harness.lockstep import run_lockstep
 
 SIM_TICK_ID = 0x001
 

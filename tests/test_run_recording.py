@@ -7,7 +7,7 @@ from rerun.chunk import RrdReader
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.plan import RunOptions, resolve
 from hil_runtime.recorder.blueprint import make_blueprint, view_queries
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 from test_recorder import read_rrd
 
 

@@ -17,7 +17,7 @@ from hil_runtime.canio.secoc import SecOCKeyError, SecOCReceiver, parse_key, run
 from hil_runtime.config.scenario import FrictionConfig, V2XPatchEvent, load_scenario
 from hil_runtime.interface import load_interface
 from hil_runtime.plan import NodeWiring, RunOptions, resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 IFACE = load_interface()
 NAME = "V2X_FRICTION_PATCH"

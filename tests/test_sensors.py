@@ -14,7 +14,7 @@ from hil_runtime.interface import load_interface
 from hil_runtime.models.geo import latlon_to_local
 from hil_runtime.plan import NodeWiring, resolve
 from hil_runtime.scenario_parts import sensor_config
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 from sim_ecu.build import build_sim
 from sim_ecu.plant.vehicle_plant import PlantTruth
 from hil_runtime.config.sensors import REALISTIC, GpsConfig, SensorConfig, SensorGroups, SensorNoise

@@ -15,10 +15,10 @@ import yaml
 from hil_runtime import cli
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.paths import configs_dir
-from hil_runtime.sweep.design import build_scenario, case_id, load_sweep
-from hil_runtime.sweep.plots import label, plot_table
-from hil_runtime.sweep.runner import _design_error, run_case, run_sweep
-from hil_runtime.sweep.table import TIMING_COLUMNS, read_csv, read_parquet, same, write_csv
+from hil_runtime.studies.sweep.design import build_scenario, case_id, load_sweep
+from hil_runtime.studies.sweep.plots import label, plot_table
+from hil_runtime.studies.sweep.runner import _design_error, run_case, run_sweep
+from hil_runtime.studies.sweep.table import TIMING_COLUMNS, read_csv, read_parquet, same, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = yaml.safe_load((configs_dir() / "sweeps" / "tiny.yaml").read_text())

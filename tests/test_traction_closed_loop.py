@@ -5,7 +5,7 @@ import pytest
 
 from hil_runtime.config.scenario import FrictionConfig, V2XPatchEvent, load_scenario
 from hil_runtime.plan import resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 
 def _run(tmp_path, ctrl, delay_s=0.1, overrides=None, **sc_kw):

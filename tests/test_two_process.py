@@ -11,7 +11,7 @@ from hil_runtime.config.scenario import load_scenario
 from hil_runtime.runtime.trace import load_trace
 from hil_runtime.safety.gate import FAULTS, MODE_NAMES
 from hil_runtime.plan import RunOptions, resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 
 pytestmark = pytest.mark.netns
 BUS = "-i udp_multicast -c 239.74.163.2"

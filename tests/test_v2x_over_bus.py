@@ -12,7 +12,7 @@ from hil_runtime.config.scenario import FrictionConfig, load_scenario
 from hil_runtime.plan import NodeWiring, RunOptions, resolve
 from hil_runtime.preview.friction import FrictionMap, FrictionPatch, eroded_pieces
 from hil_runtime.runtime.build import runtime_friction_map
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 from sim_ecu.build import build_sim
 from hil_runtime.config.v2x import V2XGatewayConfig
 from sim_ecu.v2x_gateway import V2XGateway

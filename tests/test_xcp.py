@@ -16,7 +16,7 @@ from pyxcp.types import XcpResponseError
 
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.plan import RunOptions, resolve
-from hil_runtime.session import run_lockstep
+from hil_runtime.harness.lockstep import run_lockstep
 from hil_runtime.xcp import XcpConfig
 from hil_runtime.xcp.image import CAL_BASE, MEAS_BASE, MemoryImage, calibration_entries, measurement_entries
 from hil_runtime.xcp.slave import XcpSlave

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hil_runtime.config.scenario import load_scenario  # noqa: E402
 from hil_runtime.plan import resolve  # noqa: E402
-from hil_runtime.replay import format_report, replay, scenario_of_log  # noqa: E402
+from hil_runtime.harness.replay import format_report, replay, scenario_of_log  # noqa: E402
 
 
 def rss_mib() -> float:

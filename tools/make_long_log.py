@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hil_runtime.config.scenario import load_scenario  # noqa: E402
 from hil_runtime.plan import RunOptions, resolve  # noqa: E402
-from hil_runtime.session import run_lockstep  # noqa: E402
+from hil_runtime.harness.lockstep import run_lockstep  # noqa: E402
 
 
 def main() -> None:

@@ -9,17 +9,28 @@
 """
 from __future__ import annotations
 
+import os
+import random
 import statistics
+import struct
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
+from ..canio.monitor import ReceiveMonitor
+from ..canio.secoc import throwaway_key
+from ..config.scenario import load_scenario
+from ..harness.lockstep import run_lockstep
+from ..interface import load_interface
 from ..plan import RunOptions, resolve
+from ..xcp import XcpConfig
+from ..xcp.image import measurement_entries
+from ..xcp.slave import CMD, SELECT, START
 
 
 def bench_loop(repeats: int = 3) -> None:
-    from ..config.scenario import load_scenario
-    from ..session import run_lockstep
     sc = load_scenario("mu_step")
     print(f"lockstep real-time factor, scenario {sc.name} ({sc.duration_s:.1f} s simulated), {repeats} runs each")
     for controller, target in (("passive", 20.0), ("pre_nmpc", 8.0)):     # required real-time factor
@@ -59,10 +70,6 @@ DAQ_VALUES = 20      # measurements a DAQ list carries in the XCP cost benchmark
 
 def _start_daq(slave, n_values: int) -> None:
     """Dynamic DAQ through the slave's own protocol: one ODT per measurement, event 0, prescaler 1."""
-    import struct
-
-    from ..xcp.image import measurement_entries
-    from ..xcp.slave import CMD, SELECT, START
     meas = measurement_entries()[:n_values]
     cmds = [[CMD["CONNECT"], 0], [CMD["FREE_DAQ"]], [CMD["ALLOC_DAQ"], 0, 1, 0], [CMD["ALLOC_ODT"], 0, 0, 0, len(meas)]]
     cmds += [[CMD["ALLOC_ODT_ENTRY"], 0, 0, 0, i, 1] for i in range(len(meas))]
@@ -81,11 +88,6 @@ def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
     """Runtime tick cost with the XCP slave off, idle (served, no master) and sending a DAQ list of
     ``DAQ_VALUES`` measurements every tick, in the closed loop paced at 100 Hz as in real time (the DAQ
     thread sends between ticks); interleaved runs, medians and p99 of the node's per-tick time."""
-    import numpy as np
-
-    from ..config.scenario import load_scenario
-    from ..session import run_lockstep
-    from ..xcp import XcpConfig
     sc = load_scenario("mu_step")
     modes = ("off", "idle", f"daq{DAQ_VALUES}")
     ticks = {m: [] for m in modes}
@@ -126,10 +128,6 @@ def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
 
 def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 2) -> None:
     """Runtime tick cost in the real closed loop paced at 100 Hz, everything recorded vs --rerun off."""
-    import numpy as np
-
-    from ..config.scenario import load_scenario
-    from ..session import run_lockstep
     sc = load_scenario("mu_step")
     res = {"off": [], "save": []}
     with tempfile.TemporaryDirectory() as d:
@@ -154,8 +152,6 @@ def bench_recorder_closed_loop(controller: str = "passive", repeats: int = 2) ->
 
 def make_frames(iface, n: int, seed: int = 1):
     """A realistic stream: the runtime's cyclic input frames in cycle order with varying values."""
-    import random
-
     rng = random.Random(seed)
     codec = iface.codec()
     msgs = [m for m in iface.messages.values() if m.role == "input" and m.cycle_s]
@@ -170,8 +166,6 @@ def make_frames(iface, n: int, seed: int = 1):
 
 def bench_codec(frames: int = 20000, repeats: int = 7) -> None:
     """Checked receive path (length, E2E CRC, counter, decode, range) vs raw cantools decode, frames/s."""
-    from ..canio.monitor import ReceiveMonitor
-    from ..interface import load_interface
     iface = load_interface()
     protocol = iface.protocol
     stream = make_frames(iface, frames)
@@ -198,11 +192,6 @@ def bench_codec(frames: int = 20000, repeats: int = 7) -> None:
 def bench_secoc(frames: int = 5000, repeats: int = 5) -> None:
     """SecOC receive check (AES-CMAC over data ID, payload and freshness; freshness rebuilt) per V2X
     frame, through the monitor, vs the same monitor path of an E2E profile-2 frame (CRC only)."""
-    import numpy as np
-
-    from ..canio.monitor import ReceiveMonitor
-    from ..canio.secoc import throwaway_key
-    from ..interface import load_interface
     iface = load_interface()
     key = throwaway_key()
     codec = iface.codec(key)
@@ -233,7 +222,6 @@ HORIZON = 20
 
 def _recorder_block(rec, seconds: float, t_start: float) -> dict:
     """Paced 100 Hz loop: a fixed numpy workload, then 60 scalars + 3 series + 1 pose recorded per tick."""
-    import numpy as np
     n = int(round(seconds / TICK_S))
     names = [f"runtime/rx/MSG{i // 6}/Signal{i}" for i in range(N_SCALARS)]
     x_h = np.linspace(0.0, 0.5, HORIZON)    # horizon time [s]
@@ -265,11 +253,7 @@ def _recorder_block(rec, seconds: float, t_start: float) -> dict:
 def bench_recorder_synthetic(block_s: float = 5.0, blocks: int = 2, out: str | None = None,
                              flush_period_s: float | None = None) -> None:
     """Caller-side recorder cost in a paced 100 Hz loop, blocks alternating --rerun off / save."""
-    import os
-
-    import numpy as np
-
-    from ..recorder import RerunSink, make_recorder
+    from ..recorder import RerunSink, make_recorder   # deferred: rerun-sdk loads only for this benchmark
     out = out or os.path.join(tempfile.mkdtemp(prefix="bench_rec_"), "bench.rrd")
     off = make_recorder("off", "bench")
     kw = {} if flush_period_s is None else {"flush_period_s": flush_period_s}
@@ -305,7 +289,7 @@ def run_bench(what: str, args) -> int:
     if what == "loop":
         bench_loop()
     elif what == "nmpc":
-        from .nmpc_engine import main as nmpc_main
+        from .nmpc_engine import main as nmpc_main   # deferred: control.traction/braking (~50 ms)
         nmpc_main()
     elif what == "codec":
         bench_codec()

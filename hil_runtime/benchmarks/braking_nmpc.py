@@ -20,6 +20,7 @@ from ..control.base import ControlInput
 from ..control.braking import make_braking_controller
 from ..estimation.estimate import DriverDemand, Estimate
 from ..nmpc.ocp import SolverOptions, discretize
+from ..paths import resolve_config
 from ..preview.friction import FrictionMap
 from ..track.trackfile import load_track
 
@@ -32,7 +33,6 @@ def closed_loop(N: int = 17, codegen: bool = True, steps: int = 600, dt: float =
     """The dt_nmpc against its own model on the U-turn for ``steps`` calls after ``warmup``; returns
     (controller, step() wall times [s], solver statuses). ``after_step(ctrl)`` runs after each timed
     step past the warm-up (e.g. to record the QP); ``on_controller(ctrl)`` once before the loop."""
-    from ..paths import resolve_config
     veh = load_vehicle(resolve_config(vehicle, "vehicles"))
     track = load_track(resolve_config("u_turn", "tracks"), vehicle_width_m=veh.chassis.width_m)
     ctrl = make_braking_controller(veh, FrictionMap([(0.0, 1.0)]), track.path, period_s=dt,

@@ -22,6 +22,7 @@ from ..control.traction_model import traction_model
 from ..estimation.estimate import DriverDemand, Estimate
 from ..models.loads import static_wheel_loads_N
 from ..nmpc.ocp import SolverOptions, discretize
+from ..paths import resolve_config
 from ..preview.friction import FrictionMap
 
 VALID = {"speed_mps": True, "distance_m": True, "wheel_speed_rad_s": True, "motor_torque_Nm": True}
@@ -100,7 +101,6 @@ def make_controller(N: int, codegen: bool = True, preview: bool = True, vehicle:
                     qp_interface: str = "auto", **overrides) -> TractionNMPC:
     """The traction NMPC with horizon N (H_P = 250 ms at the configured integration steps) and a
     mu drop 1.0 -> 0.3 at 10 m in its map."""
-    from ..paths import resolve_config
     veh = load_vehicle(resolve_config(Path(vehicle).stem, "vehicles"))
     cfg = load_traction_config(resolve_config("pre_nmpc" if preview else "nmpc", "controllers"))
     fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import socket
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -153,7 +154,6 @@ def describe_bus(bus: can.BusABC) -> str:
 
 def set_socketcan_rcvbuf(bus: can.BusABC, size_bytes: int = 4 * 1024 * 1024) -> bool:
     """Raise a socketcan socket's receive buffer (SO_RCVBUFFORCE, 33 on Linux) so bursts are not dropped."""
-    import socket
     sock = getattr(bus, "socket", None)
     if sock is None:
         return False

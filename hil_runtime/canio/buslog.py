@@ -27,6 +27,8 @@ from pathlib import Path
 import can
 from can.io.logger import MESSAGE_WRITERS
 
+from .protocol import default_dbc_path
+
 
 class _MF4Writer(can.MF4Writer):
     """python-can's MF4Writer with the run's clock as channel time (it stamps the header with
@@ -57,7 +59,6 @@ def _open_writer(path: Path, dbc: str | Path | None = None):
         raise ValueError(f"bus log {path}: {fmt} cannot be gzipped; use {fmt} or a text format with .gz")
     try:
         if fmt == ".mf4":
-            from .protocol import default_dbc_path
             try:
                 dbc = str(dbc or default_dbc_path())
             except FileNotFoundError:

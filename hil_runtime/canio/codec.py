@@ -16,6 +16,7 @@ import can
 
 from .protection import NONE, Protection
 from .protocol import MessageSpec, Protocol
+from .secoc import KEY_ENV, KEY_FILE_ENV, SecOCSender, attach_properties
 
 
 class EncodeError(ValueError):
@@ -83,7 +84,6 @@ class Codec:
     def _secoc_sender(self, spec: MessageSpec, prot: Protection):
         sender = self._secoc.get(spec.name)
         if sender is None:
-            from .secoc import KEY_ENV, KEY_FILE_ENV, SecOCSender, attach_properties
             if self.secoc_key is None:
                 raise EncodeError(f"{spec.name}: a SecOC message needs a key; set ${KEY_ENV} (32 hex digits) or "
                                   f"${KEY_FILE_ENV} for both nodes")

@@ -24,6 +24,7 @@ import can
 from .e2e import COUNTER_MODULO
 from .protection import NONE, Protection
 from .protocol import MessageSpec, Protocol
+from .secoc import SecOCReceiver, attach_properties
 
 # E2E check results of one frame (AUTOSAR E2E_P02CheckStatusType, without INITIAL)
 E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, E2E_WRONG_SEQUENCE, E2E_ERROR = range(5)
@@ -123,7 +124,6 @@ class RxFrame:
 def _secoc_check(spec: MessageSpec, prot, key: bytes | None, h: MessageHealth):
     """data -> bool for a SecOC message: MAC and freshness verified (``secoc.SecOCReceiver``); a
     refused frame counts in ``h.auth_errors`` or ``h.stale_frames``. Without a key nothing verifies."""
-    from .secoc import SecOCReceiver, attach_properties
     if key is None:
         def check(_data) -> bool:
             h.auth_errors += 1

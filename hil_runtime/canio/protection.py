@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
-from cantools.autosar.end_to_end import compute_profile5_crc
+from cantools.autosar.end_to_end import compute_profile2_crc, compute_profile5_crc
 
 from .e2e import Profile2Crc
 
@@ -153,7 +153,6 @@ class Protection:
             crc = Profile2Crc(self.data_id) if self.frame_bytes == 8 else None
             if crc is not None:
                 return lambda d: crc(d) == d[0]
-            from cantools.autosar.end_to_end import compute_profile2_crc
             return lambda d: compute_profile2_crc(bytes(d), self.data_id) == d[0]
         if self.kind == "e2e_profile5":
             return lambda d: compute_profile5_crc(bytes(d), self.data_id) == (d[0] | (d[1] << 8))
@@ -185,5 +184,4 @@ def _p2(data_id: int) -> Profile2Crc:
 
 
 def _p2_slow(data, data_id: int) -> int:
-    from cantools.autosar.end_to_end import compute_profile2_crc
     return compute_profile2_crc(bytes(data), data_id)

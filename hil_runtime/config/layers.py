@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from .loader import ConfigError, _join, check_overrides
+from .loader import ConfigError, join_key, check_overrides
 
 DEFAULT = "dataclass default"
 
@@ -19,7 +19,7 @@ class Layer:
     note: str = ""         # shown instead of "<source>: <key path>" (values derived from other files)
 
     def where(self, key: str) -> str:
-        return self.note or f"{self.source}: {_join(self.path, key)}"
+        return self.note or f"{self.source}: {join_key(self.path, key)}"
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ def resolve_layers(cls: type, layers: list[Layer]) -> Resolved:
     for f in fields:
         if f.name not in values and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             first = layers[0] if layers else Layer("<config>")
-            raise ConfigError(first.source, _join(first.path, f.name), f"missing required key ({cls.__name__})")
+            raise ConfigError(first.source, join_key(first.path, f.name), f"missing required key ({cls.__name__})")
     cfg = cls(**values)
     check = getattr(cfg, "validate", None)
     problem = check() if callable(check) else None
@@ -53,7 +53,7 @@ def resolve_layers(cls: type, layers: list[Layer]) -> Resolved:
         layer = setter.get(key)
         if layer is None:
             raise ConfigError(DEFAULT, f"{cls.__name__}.{key}", message)
-        raise ConfigError(layer.source, _join(layer.path, key), message)
+        raise ConfigError(layer.source, join_key(layer.path, key), message)
     sources = {f.name: setter[f.name].where(f.name) if f.name in setter else DEFAULT for f in fields}
     return Resolved(cfg, sources)
 

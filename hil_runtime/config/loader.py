@@ -60,7 +60,7 @@ def load_yaml(path: str | Path) -> dict:
     return data
 
 
-def _join(path: str, key: Any) -> str:
+def join_key(path: str, key: Any) -> str:
     if isinstance(key, int):
         return f"{path}[{key}]"
     return f"{path}.{key}" if path else str(key)
@@ -113,15 +113,15 @@ def _convert(tp: Any, value: Any, source: str, path: str) -> Any:
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(args) != len(value):
                 raise ConfigError(source, path, f"expected a list of {len(args)} items, got {len(value)}")
-            return tuple(_convert(a, v, source, _join(path, i)) for i, (a, v) in enumerate(zip(args, value)))
+            return tuple(_convert(a, v, source, join_key(path, i)) for i, (a, v) in enumerate(zip(args, value)))
         item = args[0] if args else Any
-        items = [_convert(item, v, source, _join(path, i)) for i, v in enumerate(value)]
+        items = [_convert(item, v, source, join_key(path, i)) for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(source, path, f"expected a mapping, got {value!r}")
         kt, vt = get_args(tp) or (Any, Any)
-        return {_convert(kt, k, source, path): _convert(vt, v, source, _join(path, k)) for k, v in value.items()}
+        return {_convert(kt, k, source, path): _convert(vt, v, source, join_key(path, k)) for k, v in value.items()}
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(source, path, f"expected a number, got {value!r}")
@@ -153,11 +153,11 @@ def from_dict(cls: type, data: Any, *, source: str = "<config>", path: str = "")
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields), key=str)
     if unknown:
-        raise ConfigError(source, _join(path, unknown[0]), f"unknown key{did_you_mean(unknown[0], fields)}; "
+        raise ConfigError(source, join_key(path, unknown[0]), f"unknown key{did_you_mean(unknown[0], fields)}; "
                           f"expected one of: {', '.join(sorted(fields))}")
     kwargs = {}
     for name, field in fields.items():
-        key_path = _join(path, name)
+        key_path = join_key(path, name)
         if name not in data:
             if field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
                 raise ConfigError(source, key_path, f"missing required key (expected {_type_name(hints[name])})")
@@ -169,7 +169,7 @@ def from_dict(cls: type, data: Any, *, source: str = "<config>", path: str = "")
         problem = check()
         if problem:
             key, message = problem if isinstance(problem, tuple) else ("", problem)
-            raise ConfigError(source, _join(path, key) if key else path, message)
+            raise ConfigError(source, join_key(path, key) if key else path, message)
     return obj
 
 
@@ -188,9 +188,9 @@ def check_overrides(cls: type, overrides: dict, *, source: str, path: str) -> di
     out = {}
     for key, value in overrides.items():
         if key not in fields:
-            raise ConfigError(source, _join(path, key), f"unknown key for {cls.__name__}{did_you_mean(key, fields)}; "
-                              f"expected one of: {', '.join(sorted(fields))}")
-        out[key] = _convert(hints[key], value, source, _join(path, key))
+            raise ConfigError(source, join_key(path, key), f"unknown key for {cls.__name__}"
+                              f"{did_you_mean(key, fields)}; expected one of: {', '.join(sorted(fields))}")
+        out[key] = _convert(hints[key], value, source, join_key(path, key))
     return out
 
 

@@ -26,6 +26,7 @@ from ..config.vehicle import VehicleParams
 from ..models.constants import G_MPS2
 from ..nmpc.ocp import SolverOptions
 from ..nmpc.rti import RTISolver
+from ..paths import resolve_config
 from ..preview.friction import FrictionMap
 from ..preview.speed_limit import speed_limit_mps
 from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, ControlInput, ControlOutput
@@ -349,7 +350,6 @@ def make_braking_controller(vehicle: VehicleParams, friction: FrictionMap, path=
                             overrides: dict | None = None, config_path: str | Path | None = None) -> BrakingNMPC:
     """Load configs/controllers/dt_nmpc.yaml (+ overrides, keys of BrakingNMPCConfig) and build."""
     if config_path is None:
-        from ..paths import resolve_config
         config_path = resolve_config("dt_nmpc", "controllers")
     cfg = load_braking_config(config_path, **(overrides or {}))
     return BrakingNMPC(cfg, vehicle, friction, path, period_s)

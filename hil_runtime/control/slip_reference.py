@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from ..config.loader import ConfigError, load_dataclass
+from ..paths import configs_dir
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,6 @@ def load_slip_reference(path: str | Path) -> SlipReferenceTable:
     """Load a table; a path under ``configs/`` resolves in a checkout or an installed package."""
     p = Path(path)
     if not p.exists() and "configs" in p.parts:
-        from ..paths import configs_dir
         rel = p.parts[len(p.parts) - p.parts[::-1].index("configs"):]   # the part after the last "configs"
         if configs_dir().joinpath(*rel).exists():
             p = configs_dir().joinpath(*rel)

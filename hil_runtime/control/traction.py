@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional
 
+import casadi as ca
 import numpy as np
 
 from ..config.tunable import tunable
@@ -192,7 +193,6 @@ class TractionNMPC:
         with the OCP's integrator at (at most) the step size of each of its variants. One period
         is an SX function; the nd periods are a loop (mapaccum), so the code does not grow with nd.
         ``switchable``: an 8th row per period, 1 = the period runs, 0 = it is skipped (x unchanged)."""
-        import casadi as ca
         cfg = self.cfg
         model = self.ocp.model
         rows = 8 if switchable else 7

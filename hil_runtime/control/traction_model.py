@@ -37,7 +37,7 @@ from .slip_reference import SlipReferenceTable
 
 
 def _config_default(key: str):
-    from .traction import TractionNMPCConfig   # the one place of the defaults (imports this module)
+    from .traction import TractionNMPCConfig   # here, not at the top: control.traction imports this module
     return TractionNMPCConfig.__dataclass_fields__[key].default
 
 

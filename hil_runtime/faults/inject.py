@@ -52,6 +52,7 @@ import numpy as np
 
 from ..canio.e2e import COUNTER_MODULO
 from ..canio.protocol import MessageSpec
+from ..canio.resilient import BusWrapper, bus_stats
 from ..config.loader import ConfigError, from_dict
 from ..interface import Interface, load_interface
 
@@ -386,20 +387,23 @@ def interface_down(channel: str, duration_s: float, ip_cmd=("ip",), report=None)
     return up
 
 
-class FaultyBus:
-    """A python-can bus (duck-typed) of the simulated ECU with the sim-side faults applied.
+class FaultyBus(BusWrapper):
+    """The simulated ECU's python-can bus with the sim-side faults applied (a ``canio.resilient.BusWrapper``).
 
     ``send(msg)`` returns the frames put on the bus now (python-can callers ignore it; a bus log
     can write exactly those); ``on_tick(t_s)`` returns the frames it sent. Errors of the wrapped
     bus on the sim's own frames propagate; on frames the wrapper sends itself (delayed, foreign,
     error frames) they are counted in ``stats[i]["tx_errors"]`` and kept in ``last_error``.
-    ``bus`` is the wrapped bus (may be reassigned, e.g. after a reopen). Other attributes pass through."""
+    ``bus`` is the wrapped bus (a ResilientBus in ``hil sim``: it reopens the interface itself);
+    ``failures`` and ``reopens`` are the wrapped bus's (``canio.resilient.bus_stats``). Filters
+    (``set_filters``) act before request_drop, as an acceptance filter would: a filtered-out frame
+    draws no random number, wherever the filter sits. Whoever opened the wrapped bus closes it;
+    ``shutdown()`` waits for a running interface_down, then shuts the wrapped bus down (once)."""
 
     def __init__(self, bus, iface: Interface, faults, *, ip_cmd=("ip",)):
         self.iface = iface
         protocol = iface.protocol
-        self.bus = bus
-        self.protocol = protocol
+        self._by_id = protocol.by_id
         self.ip_cmd = tuple(ip_cmd)
         faults = sim_side(faults)
         self.faults = faults
@@ -431,13 +435,12 @@ class FaultyBus:
         self._queued: dict[int, int] = {}
         self._seq = 0
         self._threads: list[threading.Thread] = []
+        super().__init__(bus)
 
     @staticmethod
     def _channel(f: FaultSpec, bus) -> str:
         inner = bus
-        for _ in range(4):        # unwrap duck-typed wrappers (e.g. canio.resilient.ResilientBus.bus)
-            if type(inner).__module__.startswith("can.interfaces.") or getattr(inner, "bus", None) is None:
-                break
+        while isinstance(inner, BusWrapper) and inner.bus is not None:   # e.g. a ResilientBus: its bus
             inner = inner.bus
         module = type(inner).__module__
         if module.startswith("can.interfaces.") and not module.startswith("can.interfaces.socketcan"):
@@ -451,23 +454,24 @@ class FaultyBus:
         return channel
 
     # ------------------------------------------------------------------ python-can interface
-    def __getattr__(self, name):
-        bus = self.__dict__.get("bus")
-        if bus is None:
-            raise AttributeError(name)
-        return getattr(bus, name)
+    @property
+    def failures(self) -> int:
+        """The wrapped bus's failures (a ResilientBus's; 0 for a plain python-can bus)."""
+        return bus_stats(self.bus).failures
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.shutdown()
+    @property
+    def reopens(self) -> int:
+        return bus_stats(self.bus).reopens
 
     def shutdown(self) -> None:
-        """Wait for a running interface_down (so the interface is up again), then shut the bus down."""
+        """Wait for a running interface_down (so the interface is up again), then shut the bus down (once)."""
         for th in self._threads:
             th.join()
-        self.bus.shutdown()
+        super().shutdown()
+
+    def __del__(self) -> None:
+        """No "not properly shut down" warning: the wrapped bus belongs to whoever opened it (``nodeio.node_io``,
+        the lockstep harness), who shuts it down; a bus left open warns by itself."""
 
     def send(self, msg: can.Message, timeout: float | None = None) -> list[can.Message]:
         states = self._tx.get(msg.arbitration_id)
@@ -490,15 +494,16 @@ class FaultyBus:
             self.bus.send(m, timeout)
         return group
 
-    def recv(self, timeout: float | None = None) -> can.Message | None:
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """The next frame the filters accept and request_drop keeps (python-can's ``recv`` calls this)."""
         if not self._rx:
-            return self.bus.recv(timeout)
+            return super()._recv_internal(timeout)       # python-can's software filter in recv, if any
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
-            m = self.bus.recv(remaining)
-            if m is None or self.keep_received(m):
-                return m
+            m = self._recv_wrapped(remaining)             # None from the wrapped bus: recv returns None
+            if (self._filters_below or self._matches_filters(m)) and self.keep_received(m):
+                return m, True
 
     def keep_received(self, msg: can.Message) -> bool:
         """request_drop on one frame from the runtime (time: the last on_tick); False = dropped."""
@@ -588,7 +593,7 @@ class FaultyBus:
     def _apply(self, msg: can.Message, states: list[State]) -> tuple[list[can.Message], float]:
         """The frames (original first, then copies) this send puts out, and their delay [s]."""
         t = float(msg.timestamp)
-        spec = self.protocol.by_id[msg.arbitration_id]
+        spec = self._by_id[msg.arbitration_id]
         aid = spec.frame_id
         data = bytes(msg.data)
         mb = self.iface.messages[spec.name]

@@ -26,8 +26,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+import yaml
 
 from ..canio.protection import Protection
+from ..canio.protocol import Protocol
+from ..canio.secoc import (KEY_ENV, KEY_FILE_ENV, RUN_KEY_FILE, SecOCReceiver, attach_properties, key_from_environment,
+                           run_key_beside)
+from ..config.loader import ConfigError, load_yaml
+from ..paths import dbc_dir
+from .resolve import LOCKSTEP_DBC, dbc_paths
 
 CYCLE_TOLERANCE = 0.2            # a median period more than 20 % off the map's cycle time is a finding
 CYCLE_ROUND_S = 0.001            # --write-cycles: periods rounded to 1 ms
@@ -279,7 +286,6 @@ def _secoc_mac(m, key: bytes | None):
     """data -> SecOC check result for a SecOC message with a key, else None."""
     if m.protection.kind != "secoc" or key is None:
         return None
-    from ..canio.secoc import SecOCReceiver, attach_properties
     attach_properties(m.spec.message, m.protection.data_id, m.protection.secoc_layout)
     return SecOCReceiver(m.spec.message, key).check
 
@@ -477,7 +483,6 @@ def _frames(reader, p: Path) -> Iterator[can.Message]:
 def log_key(iface, log: str | Path) -> tuple[bytes | None, str | None]:
     """(SecOC key, where it came from) for a map with SecOC messages: the run folder's ``v2x_key.hex`` beside the
     log, else ``$HIL_V2X_KEY`` / ``$HIL_V2X_KEY_FILE``; (None, None) without SecOC messages or a key."""
-    from ..canio.secoc import KEY_ENV, KEY_FILE_ENV, RUN_KEY_FILE, key_from_environment, run_key_beside
     if not any(m.protection.kind == "secoc" for m in iface.messages.values()):
         return None, None
     key = run_key_beside(log)
@@ -491,10 +496,6 @@ def log_key(iface, log: str | Path) -> tuple[bytes | None, str | None]:
 
 def map_protocol(raw: dict, map_path: Path, dbc: str | Path | None):
     """The Protocol of a raw map's DBC files (``--dbc`` replaces the first), as ``load_interface`` finds them."""
-    from ..canio.protocol import Protocol
-    from ..config.loader import ConfigError
-    from ..paths import dbc_dir
-    from .resolve import LOCKSTEP_DBC, dbc_paths
     paths = dbc_paths(dbc, raw.get("dbc"), map_path, str(map_path))
     if raw.get("lockstep") is None:
         paths.append(dbc_dir() / LOCKSTEP_DBC)
@@ -507,9 +508,6 @@ def map_protocol(raw: dict, map_path: Path, dbc: str | Path | None):
 def write_cycles(map_path: Path, dbc: str | Path | None, log: str | Path, out: Path) -> list[str]:
     """Write ``out``: the map at ``map_path`` (yaml.safe_dump of its YAML: comments are lost) with ``cycle_s`` from
     the log for every cyclic message that has none in the DBC or the map; returns what it wrote, one line each."""
-    import yaml
-
-    from ..config.loader import ConfigError, load_yaml
     raw = load_yaml(map_path)
     new, filled, unmeasured = fill_cycles(raw, map_protocol(raw, map_path, dbc), median_periods(iter_log(log)))
     if unmeasured:

@@ -27,6 +27,7 @@ SNA, INVALID, INIT, ERROR, NOT_AVAILABLE) makes that frame invalid, as does a bo
 """
 from __future__ import annotations
 
+import importlib.util
 import logging
 import math
 from dataclasses import dataclass, field, replace
@@ -468,7 +469,6 @@ def _dbc_path(name: str, map_path: Path, source: str, key: str) -> Path:
 
 def opendbc_dbc(name: str, source: str = "", key: str = "dbc") -> Path:
     """A DBC file shipped in the opendbc package (``opendbc:tesla_model3_party.dbc``)."""
-    import importlib.util
     spec = importlib.util.find_spec("opendbc")
     if spec is None or not spec.submodule_search_locations:
         raise ConfigError(source, key, f"opendbc:{name} needs the opendbc package: pip install 'hil_runtime[opendbc]'")

@@ -10,8 +10,8 @@ share), ``slacks`` (slack inputs as soft constraints); compiled code comes from
 Defining a new OCP (e.g. DT-NMPC braking)::
 
     import casadi as ca, numpy as np
-    from hil_runtime.nmpc.ocp import Model, OCP, SolverOptions
-    from hil_runtime.nmpc.rti import RTISolver
+    from .ocp import Model, OCP, SolverOptions
+    from .rti import RTISolver
 
     x = ca.SX.sym("x", 8); u = ca.SX.sym("u", 3); p = ca.SX.sym("p", 4)   # p: per-stage preview
     model = Model(x=x, u=u, p=p, f=xdot_expr, name="dt_nmpc")           # xdot = f(x, u, p)

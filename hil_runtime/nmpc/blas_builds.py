@@ -51,7 +51,7 @@ class BlasBuild:
 
 def casadi_build() -> BlasBuild | None:
     """The casadi wheel's HPIPM and BLASFEO, or None if this casadi ships no headers/libraries."""
-    import casadi
+    import casadi   # deferred: casadi loads only to look for its HPIPM/BLASFEO
     d = Path(casadi.__file__).parent
     if not ((d / "include" / "hpipm_d_ocp_qp_ipm.h").exists() and (d / "libhpipm.so").exists()
             and (d / "libblasfeo.so").exists()):

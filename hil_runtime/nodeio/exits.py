@@ -4,6 +4,7 @@ the run files are still written, and the exit code says why (0 done, 1 fatal err
 from __future__ import annotations
 
 import contextlib
+import logging
 import signal
 import threading
 from dataclasses import dataclass, field
@@ -73,7 +74,6 @@ def handle_signals(end: RunEnd):
 @contextlib.contextmanager
 def run_loop(end: RunEnd):
     """Turns the ways a run loop can stop into ``end`` instead of an exception."""
-    import logging
     try:
         with handle_signals(end):
             yield end

@@ -6,8 +6,8 @@
     rec.close()
 """
 
-from hil_runtime.recorder.blueprint import BLUEPRINT_KINDS, make_blueprint
-from hil_runtime.recorder.recorder import (
+from .blueprint import BLUEPRINT_KINDS, make_blueprint
+from .recorder import (
     NullRecorder,
     Recorder,
     RecorderStats,
@@ -15,8 +15,8 @@ from hil_runtime.recorder.recorder import (
     mu_color,
     new_recording_id,
 )
-from hil_runtime.recorder.sinks import RerunSink, rerun_binary, web_viewer_url
-from hil_runtime.recorder.view import has_display, optimize_file, view_command, view_file
+from .sinks import RerunSink, rerun_binary, web_viewer_url
+from .view import has_display, optimize_file, view_command, view_file
 
 __all__ = [
     "BLUEPRINT_KINDS", "NullRecorder", "Recorder", "RecorderStats", "RerunSink", "has_display",

@@ -32,7 +32,7 @@ from collections.abc import Mapping, Sequence
 
 import rerun.blueprint as rrb
 
-from hil_runtime.recorder.horizon import HorizonPlot, horizon_plots, view_bounds
+from .horizon import HorizonPlot, horizon_plots, view_bounds
 
 BLUEPRINT_KINDS = ("traction", "braking")
 TIMELINE = "sim_time"

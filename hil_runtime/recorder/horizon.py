@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import rerun as rr
 
 PRED_ROOT = "runtime/nmpc/pred"
 
@@ -139,8 +140,6 @@ def curves_of(kind: str, pred: dict, t_s: float, info: dict, driver_Nm: float) -
 def draw_axes(rec, plot: HorizonPlot, horizon_s: float) -> None:
     """Log the static frame of ``plot`` for a horizon of ``horizon_s`` [s]: transform, grid,
     tick labels, legend (through ``rec.plot_static``)."""
-    import rerun as rr
-
     lo, hi = plot.y_range
     W, H = plot.size
     T = horizon_s if horizon_s > 0 else 1.0

@@ -36,14 +36,16 @@ import uuid
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from hil_runtime.recorder import columns as colb
-from hil_runtime.recorder.blueprint import make_blueprint
-from hil_runtime.recorder.sinks import OpenedSink, RerunSink, attach_sink
+from . import columns as colb
+from .blueprint import make_blueprint
+from .sinks import OpenedSink, RerunSink, attach_sink
+from .view import optimize_file
 
 _SCALARS, _SERIES, _TEXT, _STATE, _POSE, _GPS, _STRIP = range(7)
 _RING = 1 << 16  # caller-side timings kept for the p99
@@ -330,7 +332,6 @@ class Recorder:
             self._stream.disconnect()  # writes the .rrd footer, shuts down a served gRPC server
             self._opened.stop()
         if self._optimize and self.file_path is not None and self.file_path.exists():
-            from hil_runtime.recorder.view import optimize_file
             try:
                 optimize_file(self.file_path)
             except Exception as exc:  # keep the unoptimised file: still complete and readable
@@ -339,7 +340,6 @@ class Recorder:
     @property
     def file_path(self):
         """The .rrd file this recorder writes (save, or serve with a path), else None."""
-        from pathlib import Path
         return Path(self.sink.path) if self.sink.kind in ("save", "serve") and self.sink.path else None
 
     def __enter__(self) -> Recorder:

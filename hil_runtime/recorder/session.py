@@ -9,9 +9,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import rerun as rr
 
 from ..config.scenario import GPS_ORIGIN_DEG
 from ..models.geo import local_to_latlon
+from ..preview.friction import FrictionMap
 from . import RerunSink, make_recorder, new_recording_id
 from .blueprint import make_blueprint
 from .horizon import curves_of, draw_axes, horizon_plots
@@ -164,7 +166,6 @@ class RuntimeView:
             self.rec.strip(t, "world/nmpc/path", np.column_stack([x, y, np.full(len(S), 0.3)]), wall_time_ns=wall)
 
     def _draw_axes(self, horizon_s: float) -> None:
-        import rerun as rr
         self._axes_drawn = True
         for plot in self._plots.values():
             draw_axes(self.rec, plot, horizon_s)
@@ -227,7 +228,6 @@ def draw_track(rec, track, friction_segments) -> None:
     rec.geometry_static("world/track/path", strips=[centre], color=(80, 160, 80), width_m=0.04)
     if track.cones_xy.size:
         rec.geometry_static("world/cones", points=track.cones_xy, color=(255, 140, 0), radius_m=0.15)
-    from ..preview.friction import FrictionMap
     ss = np.arange(0.0, path.length_m, 0.5)
     x, y, _ = path.pose_at(ss)
     rec.geometry_static("world/friction", strips=[np.column_stack([x, y])],

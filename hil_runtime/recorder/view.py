@@ -6,7 +6,7 @@ import shlex
 import subprocess
 from pathlib import Path
 
-from hil_runtime.recorder.sinks import has_display, rerun_binary
+from .sinks import has_display, rerun_binary
 
 
 def view_command(path: str | Path, *, web: bool = False, web_port: int = 9090) -> list[str]:

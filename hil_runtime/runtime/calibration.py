@@ -17,13 +17,13 @@ import yaml
 from ..canio.protocol import BITRATE_BPS
 from ..config.loader import ConfigError
 from ..config.tunable import tunable_fields
+from ..control.registry import config_class
 from ..safety.backup import BackupConfig
 from ..xcp.image import MemoryImage
 
 
 def calibration_groups(controller: str) -> dict[str, type]:
     """Group name -> config class of the tunable objects of ``controller`` (the image layout)."""
-    from ..control.registry import config_class
     groups: dict[str, type] = {}
     cls = config_class(controller)
     if cls is not None and tunable_fields(cls):

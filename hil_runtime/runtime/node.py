@@ -25,6 +25,7 @@ import can
 
 from ..canio.codec import EncodeError
 from ..canio.monitor import E2EWindow, ReceiveMonitor
+from ..canio.resilient import bus_stats
 from ..canio.secoc import KEY_ENV, KEY_FILE_ENV
 from ..control.base import SOLVER_NOT_RUN, ControlInput, Controller, ControlOutput
 from ..control.registry import CONTROLLER_IDS  # the status ControllerId of each controller
@@ -290,10 +291,10 @@ class RuntimeNode:
             self.overrun_count = stats.overruns
             self.overrun_streak = stats.consecutive_overruns
             self.last_slack_s = stats.slack_us.last * 1e-6 if stats.slack_us.count else float("nan")
-        bus_failures = getattr(self.bus, "failures", 0)
-        if bus_failures != self._bus_errors_seen:
-            self._bus_errors_seen = bus_failures
-            self._bus_error(t, f"bus: {getattr(self.bus, 'last_error', '')}")
+        bus = bus_stats(self.bus)
+        if bus.failures != self._bus_errors_seen:
+            self._bus_errors_seen = bus.failures
+            self._bus_error(t, f"bus: {bus.last_error}")
         if self.monitor.error_frames != self._error_frames_seen:
             self._error_frames_seen = self.monitor.error_frames
             self._bus_error(t, None)
@@ -488,7 +489,7 @@ class RuntimeNode:
                 "duplicate_ticks": c.duplicate_ticks, "mode_changes": list(c.mode_changes),
                 "ticks_in_mode": dict(self.gate.ticks_in), "deepest_mode": MODE_NAMES[self.gate.deepest],
                 "fault_ticks": dict(self.gate.fault_counts), "overruns": self.overrun_count,
-                "bus_failures": getattr(self.bus, "failures", 0), "bus_reopens": getattr(self.bus, "reopens", 0),
+                "bus_failures": (bus := bus_stats(self.bus)).failures, "bus_reopens": bus.reopens,
                 "events": list(c.events),
                 "v2x": {"patches_rx": c.v2x_patches, "expired": c.v2x_expired,
                         "known": len(self.friction.patches) if self.friction is not None else 0,

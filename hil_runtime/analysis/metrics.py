@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .safety.gate import MODE_ACTIVE
+from ..safety.gate import MODE_ACTIVE
 
 
 def _first(mask: np.ndarray) -> int | None:

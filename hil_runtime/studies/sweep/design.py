@@ -26,9 +26,12 @@ import json
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
-from ..config.loader import ConfigError, from_dict, load_yaml
-from ..config.scenario import Scenario
-from ..paths import resolve_config
+import numpy as np
+
+from ...config.loader import ConfigError, from_dict, load_yaml
+from ...config.scenario import Scenario
+from ...control.factory import check_controller
+from ...paths import resolve_config
 from .keys import check_path, parse_path, section_schemas, set_path
 
 
@@ -178,7 +181,6 @@ def _points(spec: SweepFile, axes: dict, leaves: dict, source: str) -> list[dict
     if spec.design == "grid":
         grid = {k: _axis_values(axes[k], leaves[k], source=source, key=f"axes.{k}") for k in names}
         return [dict(zip(names, combo)) for combo in itertools.product(*(grid[k] for k in names))]
-    import numpy as np
     rng = np.random.default_rng(spec.seed)
     n = spec.count
     for k in names:
@@ -302,7 +304,6 @@ def _check_unique(cases, spec: SweepFile, per_point: int, source: str) -> None:
 
 
 def _controllers(spec: SweepFile, base_data: dict, source: str) -> list[str]:
-    from ..control.factory import check_controller
     names = spec.controller if isinstance(spec.controller, list) else [spec.controller or
                                                                         base_data.get("controller", "passive")]
     kind = base_data.get("kind", "traction")

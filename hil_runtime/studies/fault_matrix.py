@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -183,7 +182,7 @@ def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs
     """Every row of the set as a lockstep run, ``jobs`` at a time (worker processes; each run is
     bit-reproducible, so the table does not depend on ``jobs``); the rows' metrics in set order."""
     from ..config.scenario import load_scenario
-    from ..session import run_lockstep_many
+    from ..harness.lockstep import run_lockstep_many
     fs = load_fault_set(set_file)
     overrides = {"duration_s": fs.duration_s} if fs.duration_s else {}
     sc = load_scenario(fs.scenario, **overrides)
@@ -226,22 +225,3 @@ def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs
 
 def _slug(name: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in name.lower()).strip("_")[:40]
-
-
-def register(sub) -> None:
-    p = sub.add_parser("faults", help="run a fault-injection matrix on a scenario and print the table")
-    p.add_argument("set_file", nargs="?", default="mu_step_pre_nmpc",
-                   help="a fault set in configs/faults (default: mu_step_pre_nmpc; also u_turn_dt_nmpc)")
-    p.add_argument("--quick", action="store_true", help="only the set's quick rows")
-    p.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1,
-                   help="runs at a time, one worker process each (default: the number of CPUs)")
-    p.add_argument("--out", help="output folder (default: runs/<timestamp>_faults_<set>)")
-    p.set_defaults(func=_cmd)
-
-
-def _cmd(args) -> int:
-    from ..paths import new_run_dir
-    out = Path(args.out) if args.out else new_run_dir(f"faults_{Path(args.set_file).stem}")
-    out.mkdir(parents=True, exist_ok=True)
-    rows = run_fault_set(args.set_file, out, quick=args.quick, jobs=args.jobs)
-    return 1 if any(r["crash"] or r["bad_frames_sent"] for r in rows) else 0

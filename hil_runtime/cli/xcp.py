@@ -7,16 +7,19 @@ import struct
 import time
 from pathlib import Path
 
-from .canio.bus import add_bus_arguments, bus_call
-from .control.registry import CONTROLLER_NAMES
-from .xcp import XcpConfig
+from ..canio.bus import add_bus_arguments, bus_call
+from ..config.vehicle import load_vehicle
+from ..control.registry import CONTROLLER_NAMES
+from ..interface import vehicle_interface
+from ..paths import resolve_config, runs_root
+from ..runtime.calibration import calibration_groups
+from ..xcp import XcpConfig
+from ..xcp.a2l import a2l_text
+from ..xcp.image import calibration_entries, measurement_entries
 
 
 def write_a2l(controller: str, path: str | Path, xcp: XcpConfig = XcpConfig()) -> tuple[Path, int, int]:
     """Write the A2L of ``controller``'s memory image to ``path``; (path, CHARACTERISTICs, MEASUREMENTs)."""
-    from .runtime.calibration import calibration_groups
-    from .xcp.a2l import a2l_text
-    from .xcp.image import calibration_entries, measurement_entries
     cal, meas = calibration_entries(calibration_groups(controller)), measurement_entries()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -26,9 +29,6 @@ def write_a2l(controller: str, path: str | Path, xcp: XcpConfig = XcpConfig()) -
 
 def xcp_ids(args) -> XcpConfig:
     """The XCP CAN IDs of the interface map the arguments name (default: the project's map)."""
-    from .config.vehicle import load_vehicle
-    from .interface import vehicle_interface
-    from .paths import resolve_config
     vehicle = load_vehicle(resolve_config("tell_ev", "vehicles"))     # IDs do not depend on the vehicle
     return vehicle_interface(args.map, args.dbc_file, vehicle).xcp
 
@@ -40,24 +40,13 @@ def _map_args(p) -> None:
 
 def cmd_a2l(args) -> int:
     xcp = xcp_ids(args)
-    from .paths import runs_root
     path, n_cal, n_meas = write_a2l(args.controller, args.out or runs_root() / f"{args.controller}.a2l", xcp)
     print(path)
     print(f"{n_cal} CHARACTERISTICs, {n_meas} MEASUREMENTs, CAN 0x{xcp.request_id:X}/0x{xcp.response_id:X}")
     return 0
 
 
-def _a2l(sub):
-    p = sub.add_parser("a2l", help="the A2L file of the XCP-on-CAN slave (calibration values, measurements)")
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="dt_nmpc", help="the controller's image")
-    p.add_argument("--out", type=Path, default=None, help="A2L file to write (default: runs/CONTROLLER.a2l)")
-    _map_args(p)
-    p.set_defaults(func=cmd_a2l)
-
-
 def _entries(controller: str) -> dict:
-    from .runtime.calibration import calibration_groups
-    from .xcp.image import calibration_entries, measurement_entries
     return {e.name: e for e in [*calibration_entries(calibration_groups(controller)), *measurement_entries()]}
 
 
@@ -79,7 +68,7 @@ def _read(m, e) -> float:
 
 def _master(args, xcp: XcpConfig):
     """A pyXCP master on the bus the arguments name (python-can's -i/-c/-b), connected."""
-    from pyxcp.config import create_application_from_config
+    from pyxcp.config import create_application_from_config   # deferred: pyxcp
     from pyxcp.master import Master
     space, base = bus_call(None, args)
     can_cfg = {**base, **vars(space)}
@@ -99,7 +88,7 @@ def _master(args, xcp: XcpConfig):
 
 
 def cmd_cal(args) -> int:
-    from pyxcp.types import XcpResponseError, XcpTimeoutError
+    from pyxcp.types import XcpResponseError, XcpTimeoutError   # deferred: pyxcp
     entries = _entries(args.controller)
     names = args.names if args.action != "list" else []
     unknown = [n for n in (names[:1] if args.action == "set" else names) if n not in entries]
@@ -157,7 +146,13 @@ def cmd_cal(args) -> int:
     return 0
 
 
-def _cal(sub):
+def register(sub):
+    p = sub.add_parser("a2l", help="the A2L file of the XCP-on-CAN slave (calibration values, measurements)")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="dt_nmpc", help="the controller's image")
+    p.add_argument("--out", type=Path, default=None, help="A2L file to write (default: runs/CONTROLLER.a2l)")
+    _map_args(p)
+    p.set_defaults(func=cmd_a2l)
+
     p = sub.add_parser("cal", help="XCP master: list, get, set or watch the runtime's values (`hil run --xcp`)")
     p.add_argument("action", choices=("list", "get", "set", "watch"))
     p.add_argument("names", nargs="*", metavar="NAME", help="value names (`list`); for set: NAME VALUE")
@@ -167,6 +162,3 @@ def _cal(sub):
     _map_args(p)
     add_bus_arguments(p)
     p.set_defaults(func=cmd_cal)
-
-
-REGISTER = [_a2l, _cal]

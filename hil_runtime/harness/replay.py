@@ -21,12 +21,12 @@ from pathlib import Path
 import can
 from cantools.database.errors import DecodeError
 
-from .canio.buslog import BusLog
-from .canio.secoc import key_from_environment, run_key_beside
-from .interface import Interface
-from .nodeio.trace import Trace
-from .plan import NodeWiring, RunOptions, RunPlan
-from .runtime.build import build_runtime
+from ..canio.buslog import BusLog
+from ..canio.secoc import key_from_environment, run_key_beside
+from ..interface import Interface
+from ..nodeio.trace import Trace
+from ..plan import NodeWiring, RunOptions, RunPlan
+from ..runtime.build import build_runtime
 
 
 

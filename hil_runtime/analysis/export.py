@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .runtime.trace import load_trace
+from ..runtime.trace import load_trace
 
 TRACES = (("runtime", "runtime_trace.npz"), ("truth", "truth_trace.npz"))
 
@@ -68,7 +68,7 @@ def export_csv(run_dir, out_dir=None) -> list[Path]:
 def export_mf4(run_dir, out_dir=None, name: str = "traces.mf4") -> Path:
     """Write both traces into one MDF4 file (see the module doc); needs asammdf."""
     try:
-        from asammdf import MDF, Signal
+        from asammdf import MDF, Signal   # deferred: asammdf loads only for an MF4 export
     except ImportError as exc:
         raise ValueError("hil export --mf4 needs the asammdf package (pip install asammdf)") from exc
     run_dir = Path(run_dir)

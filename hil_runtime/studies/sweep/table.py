@@ -108,8 +108,8 @@ def read_csv(path) -> list[dict]:
 def write_parquet(path: Path, rows: list[dict], axes: list[str], meta: dict | None = None) -> Path:
     """The table as Parquet: numeric columns float64 (int64 where every value is an integer), the rest text;
     ``meta`` goes into the schema metadata (key ``hil_sweep``)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    import pyarrow as pa           # deferred: pyarrow loads only for the Parquet table
+    import pyarrow.parquet as pq   # deferred: pyarrow
     rows = sort_rows(rows)
     cols = columns(rows, axes)
     arrays = {}
@@ -130,7 +130,7 @@ def write_parquet(path: Path, rows: list[dict], axes: list[str], meta: dict | No
 
 
 def read_parquet(path) -> list[dict]:
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq   # deferred: pyarrow loads only for the Parquet table
     rows = pq.read_table(path).to_pylist()
     return [{k: (NAN if v is None and k not in TEXT_COLUMNS else ("" if v is None else v)) for k, v in r.items()}
             for r in rows]
@@ -151,7 +151,7 @@ def table_meta(path) -> dict:
     if side.is_file():
         return json.loads(side.read_text())
     if p.suffix == ".parquet":
-        import pyarrow.parquet as pq
+        import pyarrow.parquet as pq   # deferred: pyarrow loads only for the Parquet table
         md = pq.read_schema(p).metadata or {}
         if b"hil_sweep" in md:
             return json.loads(md[b"hil_sweep"])

@@ -12,19 +12,21 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from .canio.buslog import BusLog
-from .canio.virtual import LockstepVirtualBus, accept_only
-from .canio.secoc import key_from_environment, throwaway_key, write_run_key
-from .config.scenario import Scenario
-from .metrics import traction_metrics
-from .metrics_braking import braking_metrics
-from .nodeio import RunEnd, exit_code, run_loop
-from .plan import NodeWiring, RunOptions, RunPlan, resolve
-from .runtime.build import build_runtime
+from ..canio.buslog import BusLog
+from ..canio.virtual import LockstepVirtualBus, accept_only
+from ..canio.secoc import key_from_environment, throwaway_key, write_run_key
+from ..config.scenario import Scenario
+from ..analysis.metrics import traction_metrics
+from ..analysis.metrics_braking import braking_metrics
+from ..nodeio import RunEnd, exit_code, run_loop
+from ..plan import NodeWiring, RunOptions, RunPlan, resolve
+from ..runtime.build import build_runtime
 
 _channels = itertools.count()
 
@@ -53,7 +55,7 @@ def run_lockstep(plan: RunPlan, out_dir: Path, options: RunOptions = RunOptions(
     period, as a real-time run would be: the results are the same, only the timing figures change).
     ``between_ticks(k, node)``: called after tick k with the runtime node (e.g. an XCP master acting while
     the run waits); ``keep_node``: the result keeps the RuntimeNode."""
-    from sim_ecu.build import build_sim  # composition point: the runtime never imports sim_ecu
+    from sim_ecu.build import build_sim  # deferred: sim_ecu, at its composition point (the runtime never imports it)
     sc = plan.scenario
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -144,7 +146,7 @@ def open_recorders(plan: RunPlan, out_dir: Path, rerun: str):
     """(runtime recorder, simulator recorder, .rrd path) of a one-process run; Nones when ``rerun`` is off."""
     if rerun == "off":
         return None, None, None
-    from .recorder.session import make_recorders     # deferred: rerun-sdk loads only for a recorded run
+    from ..recorder.session import make_recorders     # deferred: rerun-sdk loads only for a recorded run
     return make_recorders(rerun, out_dir, plan.scenario, plan.plant_vehicle, plan.track, plan.controller,
                           gps_origin_deg=plan.scenario.gps_origin_deg)
 
@@ -172,8 +174,6 @@ def run_lockstep_many(runs: list[tuple], jobs: int = 1, done=None) -> list[tuple
             if done:
                 done(i, *out[i])
         return out
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
     with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(_run_timed, *a): i for i, a in enumerate(args)}
         for fut in as_completed(futures):

@@ -1,34 +1,37 @@
 """`hil sweep FILE` (a parameter sweep of lockstep runs on Dask) and `hil sweep plot TABLE`."""
 from __future__ import annotations
 
+import logging
+import tempfile
 from pathlib import Path
+
+from ..studies.sweep.design import load_sweep
+from ..studies.sweep.plots import plot_table
+from ..studies.sweep.runner import run_sweep
+from ..studies.sweep.table import CSV_NAME
+from .common import UsageError, out_dir, removes_empty_run_dir
 
 RUN_ONLY = (("workers", "--workers"), ("scheduler", "--scheduler"), ("out", "--out"), ("keep_runs", "--keep-runs"),
             ("quick", "--quick"), ("compare_workers", "--compare-workers"))
 
 
 def cmd_sweep(args) -> int:
-    from .commands import removes_empty_run_dir     # a run folder left empty by an error is removed
     if args.file == "plot":
         return _plot(args)
-    return removes_empty_run_dir(_sweep)(args)
+    return _sweep(args)
 
 
+@removes_empty_run_dir     # a run folder left empty by an error is removed
 def _sweep(args) -> int:
-    import logging
-
-    from .commands import UsageError, _out_dir
-    from .sweep.design import load_sweep
-    from .sweep.runner import run_sweep
     if args.table is not None:
         raise UsageError(f"hil sweep {args.file} {args.table}", "one sweep file (`hil sweep plot TABLE` plots a table)")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}", "expected at least 1 worker process")
     if not getattr(args, "verbose", 0):     # the scheduler's start/stop chatter: -v shows it
-        import distributed  # noqa: F401  (its import sets its loggers' levels: set ours after it)
+        import distributed  # noqa: F401  (deferred: dask; its import sets its loggers' levels: set ours after it)
         logging.getLogger("distributed").setLevel(logging.WARNING)
     sweep = load_sweep(args.file, quick=args.quick)
-    out = _out_dir(args, f"sweep_{sweep.name}")
+    out = out_dir(args, f"sweep_{sweep.name}")
     res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, keep_runs=args.keep_runs,
                     plot_x=args.x, plot_y=args.y)
     if args.compare_workers:
@@ -38,9 +41,6 @@ def _sweep(args) -> int:
 
 def _compare_workers(sweep, res, workers: int) -> None:
     """The same cases again on ``workers`` local workers (a throw-away folder): the throughput ratio."""
-    import tempfile
-
-    from .sweep.runner import run_sweep
     if not res.ran:
         print("throughput: nothing ran in this call (all resumed): nothing to compare")
         return
@@ -51,9 +51,6 @@ def _compare_workers(sweep, res, workers: int) -> None:
 
 
 def _plot(args) -> int:
-    from .commands import UsageError
-    from .sweep.plots import plot_table
-    from .sweep.table import CSV_NAME
     if args.table is None:
         raise UsageError("hil sweep plot", "give the TABLE: a sweep folder's table.csv or table.parquet")
     for dest, flag in RUN_ONLY:
@@ -67,7 +64,7 @@ def _plot(args) -> int:
     return 0
 
 
-def _sweep_parser(sub):
+def register(sub):
     p = sub.add_parser("sweep", help="a parameter sweep of lockstep runs on Dask (configs/sweeps/*.yaml); "
                                      "`hil sweep plot TABLE` plots its table",
                        description="hil sweep FILE: every case of a sweep file, one lockstep run each, on a local "
@@ -92,6 +89,3 @@ def _sweep_parser(sub):
     p.add_argument("--y", default=None, metavar="METRIC",
                    help="the metric to plot (default: peak_front_slip_after_drop or max_abs_beta_deg)")
     p.set_defaults(func=cmd_sweep)
-
-
-REGISTER = [_sweep_parser]

@@ -16,8 +16,9 @@ import re
 import types
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
-from ..config.loader import ConfigError, did_you_mean
-from ..config.scenario import Scenario
+from ...config.loader import ConfigError, did_you_mean
+from ...config.scenario import Scenario
+from ...control.registry import config_class
 
 _TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]|(\.)")
 
@@ -82,8 +83,7 @@ def _field_default(cls, name):
 
 def section_schemas(controllers) -> dict[str, list[type]]:
     """Dataclasses behind the scenario's mapping sections (layers the sweep may import)."""
-    from ..control.registry import config_class
-    from ..safety.gate import SafetyConfig
+    from ...safety.gate import SafetyConfig   # deferred: safety.gate pulls the CAN codec and cantools (~80 ms)
     ctrl = [c for c in dict.fromkeys(config_class(n) for n in controllers) if c is not None]
     return {"safety": [SafetyConfig], "controller_overrides": ctrl}
 

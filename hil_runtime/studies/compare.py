@@ -4,7 +4,7 @@ the braking set (``kind: braking``: U-turn and ISO 3888-2 runs, paper Fig. 5, Fi
 A set file (``configs/scenarios/mu_step_delay_sweep.yaml``) names a base scenario and the runs:
 controllers x delays_ms x horizons, in ``full`` and a ``quick`` subset. Each run is one
 ``run_lockstep``; one line per finished run, then the table; the table and the PNG plots
-(``hil_runtime.figures``, shared with `hil plot`) go to ``out``, and their paths are printed.
+(``hil_runtime.analysis.figures``, shared with `hil plot`) go to ``out``, and their paths are printed.
 """
 from __future__ import annotations
 
@@ -12,10 +12,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from .config.loader import from_dict, load_yaml
-from .config.scenario import CONDITIONS, with_conditions
-from .paths import resolve_config
-from .plan import resolve
+from ..config.loader import from_dict, load_yaml
+from ..config.scenario import CONDITIONS, load_scenario, with_conditions
+from ..harness.lockstep import run_lockstep
+from ..paths import resolve_config
+from ..plan import resolve
+from ..scenario_parts import scenario_vehicle
 
 
 @dataclass(frozen=True)
@@ -56,16 +58,13 @@ def load_compare_set(path) -> CompareSet:
 
 def run_one(cs: CompareSet, controller: str, delay_ms: float, hz: Horizon, out: Path):
     """One closed-loop run; returns (row dict, RunResult)."""
-    from .config.scenario import load_scenario
-    from .session import run_lockstep
     kw = {"powertrain_delay_s": delay_ms / 1000.0}
     if cs.duration_s:
         kw["duration_s"] = cs.duration_s
     sc = with_conditions(load_scenario(cs.scenario, **kw), cs.conditions)
     ov = None
     if controller != "passive":
-        from .control.traction import horizon_overrides, load_traction_config
-        from .paths import resolve_config
+        from ..control.traction import horizon_overrides, load_traction_config  # deferred: the traction NMPC (~50 ms)
         ov = horizon_overrides(load_traction_config(resolve_config(controller, "controllers")), hz.N, hz.step_s)
     tag = f"{controller}_d{int(round(delay_ms))}_N{hz.N}"
     r = run_lockstep(resolve(sc, controller, cli_overrides=ov), out / tag)
@@ -105,8 +104,7 @@ def run_compare(set_file, out: Path, quick: bool = False) -> list[dict]:
     """Run the set (or its quick subset), one line per finished run, print the table, save
     table.txt and fig3_N*.png / fig4_N*.png in out and print where they are.
     A set file with ``kind: braking`` goes to ``run_braking_compare`` (``quick`` is ignored)."""
-    from .figures import Run, run_label
-    from .scenario_parts import scenario_vehicle
+    from ..analysis.figures import Run, run_label   # deferred: analysis.figures (plotting)
     p = resolve_config(set_file, "scenarios") if not Path(set_file).exists() else Path(set_file)
     if load_yaml(p).get("kind") == "braking":
         return run_braking_compare(p, out)
@@ -134,7 +132,7 @@ def run_compare(set_file, out: Path, quick: bool = False) -> list[dict]:
 
 def _plots(rows, runs, rs, fig3_delay_ms, out: Path, radius_m: float) -> list[Path]:
     """fig3_N<N>.png (Fig. 3 at ``fig3_delay_ms``) and fig4_N<N>.png (delay sweep) per horizon."""
-    from .figures import delay_figure, traction_figure
+    from ..analysis.figures import delay_figure, traction_figure   # deferred: analysis.figures (plotting)
     paths = []
     for hz in rs.horizons:
         key = lambda c, d, hz=hz: (c, d, hz.N if c != "passive" else rs.horizons[0].N)
@@ -236,10 +234,8 @@ def run_braking_compare(set_file, out: Path) -> list[dict]:
     scenario, save table.txt and per scenario fig5_<scenario>.png (ISO: Y, V, beta over X against
     the cones), fig6_<scenario>.png (top view; V vs V_max (16), motor torque and brake pressure
     over s) and fig7_<scenario>.png (beta, alpha_R over s), and print where they are."""
-    from .config.scenario import load_scenario
-    from .control.braking import load_braking_config
-    from .figures import Run, braking_figures, run_label
-    from .session import run_lockstep
+    from ..control.braking import load_braking_config   # deferred: the braking NMPC (~50 ms)
+    from ..analysis.figures import Run, braking_figures, run_label   # deferred: analysis.figures (plotting)
     bs = load_braking_set(set_file)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

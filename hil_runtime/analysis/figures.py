@@ -23,6 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..paths import resolve_config
+from ..preview.friction import FrictionMap
+
 DPI = 100
 STYLE = {"font.size": 11, "axes.titlesize": 12, "axes.labelsize": 11, "legend.fontsize": 10,
          "xtick.labelsize": 10, "ytick.labelsize": 10, "figure.titlesize": 13, "lines.linewidth": 1.6,
@@ -67,8 +70,8 @@ def run_label(controller: str, runtime: dict) -> str:
 def load_run(run_dir) -> Run:
     """A saved run folder (runtime_trace.npz, truth_trace.npz, summary.json) as a Run; a missing
     file or an unknown scenario is an error naming it."""
-    from .config.scenario import load_scenario
-    from .export import load_run_traces
+    from ..config.scenario import load_scenario   # deferred: python-can (+asammdf, ~0.5 s) only to read a run
+    from .export import load_run_traces           # deferred: python-can, as above
     run_dir = Path(run_dir)
     tr = load_run_traces(run_dir)
     sp = run_dir / "summary.json"
@@ -147,10 +150,10 @@ def merge_identical(runs: list[Run], keys: tuple[str, ...]) -> list[Run]:
 
 
 def _mpl():
-    import matplotlib
-    import matplotlib.patches  # noqa: F401  (legend patches)
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
+    import matplotlib                 # deferred: matplotlib loads only when a figure is drawn
+    import matplotlib.patches  # noqa: F401  (legend patches; deferred: matplotlib)
+    from matplotlib.figure import Figure  # deferred: matplotlib
+    from matplotlib.lines import Line2D   # deferred: matplotlib
     return matplotlib, Figure, Line2D
 
 
@@ -478,10 +481,8 @@ def angles_figure(runs: list[Run], title: str, path: Path) -> Path:
 def braking_figures(scn: str, runs: list[Run], out: Path, controller_overrides: dict | None = None) -> list[Path]:
     """Fig. 5 (ISO tracks only), Fig. 6 and Fig. 7 of one braking scenario's runs into ``out``:
     fig5_<scn>.png, fig6_<scn>.png, fig7_<scn>.png."""
-    from .control.braking import load_braking_config, speed_limit_mps
-    from .paths import resolve_config
-    from .preview.friction import FrictionMap
-    from .scenario_parts import scenario_track, scenario_vehicle
+    from ..control.braking import load_braking_config, speed_limit_mps  # deferred: casadi (the braking NMPC)
+    from ..scenario_parts import scenario_track, scenario_vehicle   # deferred: casadi (via the controllers)
     sc0 = runs[0].scenario
     veh = scenario_vehicle(sc0)
     track = scenario_track(sc0, veh)
@@ -507,7 +508,7 @@ def braking_figures(scn: str, runs: list[Run], out: Path, controller_overrides: 
 def plot_runs(run_dirs, out=None) -> list[Path]:
     """The figures of saved runs, overlaid per scenario: traction -> fig3_<scenario>.png,
     braking -> fig5/6/7_<scenario>.png, into ``out`` (default: the first run folder)."""
-    from .scenario_parts import scenario_vehicle
+    from ..scenario_parts import scenario_vehicle   # deferred: casadi (via the controllers)
     runs = [load_run(d) for d in run_dirs]
     seen: dict[tuple, int] = {}
     for r in runs:

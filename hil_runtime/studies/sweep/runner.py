@@ -12,6 +12,8 @@ that only the simulator's own config can tell.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
+import json
 import logging
 import os
 import shutil
@@ -22,7 +24,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config.loader import ConfigError
+from ...config.loader import ConfigError
 from .design import Case, Sweep, build_scenario
 from .table import CSV_NAME, META_NAME, PARQUET_NAME, cell, flatten, read_csv, sort_rows, write_csv, write_parquet
 
@@ -83,8 +85,8 @@ def run_case(case: Case, run_dir: str | None = None) -> dict:
     row = case_row(case)
     out = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix=f"hil_sweep_{case.id}_"))
     try:
-        from ..plan import resolve
-        from ..session import run_lockstep
+        from ...plan import resolve                       # deferred: casadi (the controllers) loads only in a run
+        from ...harness.lockstep import run_lockstep      # deferred: casadi, as above
         res = run_lockstep(resolve(build_scenario(case), case.controller), out)
         row.update(summary_row(res.summary))
     except Exception as exc:  # noqa: BLE001 - a failed run is a row
@@ -102,7 +104,7 @@ def run_case(case: Case, run_dir: str | None = None) -> dict:
 def open_client(workers: int | None, scheduler: str | None, n_cases: int, log=None):
     """(client, worker slots): the scheduler at ``scheduler`` (or $DASK_SCHEDULER_ADDRESS), else a
     LocalCluster on 127.0.0.1 of ``workers`` processes (default: the CPU count), one thread each."""
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster   # deferred: dask/distributed loads only to run a sweep
     log = log or _print
     address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
     if address:
@@ -122,7 +124,6 @@ def open_client(workers: int | None, scheduler: str | None, n_cases: int, log=No
 
 def _dashboard(client, local: bool = False) -> str:
     """The dashboard's link; locally without bokeh its pages are missing (say so)."""
-    import importlib.util
     try:
         if not client.scheduler_info(n_workers=0).get("services", {}).get("dashboard"):
             return "dashboard: off"
@@ -170,7 +171,6 @@ def _values_text(case: Case) -> str:
 
 
 def write_meta(out: Path, sweep: Sweep) -> Path:
-    import json
     meta = {"name": sweep.name, "file": sweep.source, "description": sweep.spec.description,
             "scenario": sweep.scenario_name, "controllers": sweep.controllers, "axes": sweep.axes,
             "linked": sweep.linked, "design": sweep.spec.design, "repeats": sweep.spec.repeats,
@@ -207,7 +207,7 @@ def run_sweep(sweep: Sweep, out, *, workers: int | None = None, scheduler: str |
     res = SweepResult(out, table, len(todo), len(sweep.cases) - len(todo),
                       sum(r.get("status") != "ok" for r in table), elapsed, slots, files)
     if plots:
-        from .plots import sweep_plots
+        from .plots import sweep_plots   # deferred: sweep.plots -> analysis.figures (plotting)
         try:
             files["plots"] = sweep_plots(table, pq_meta, out, x=plot_x, y=plot_y)
         except Exception as exc:  # noqa: BLE001 - the table is written; a plot must not lose the summary
@@ -226,7 +226,7 @@ def run_sweep(sweep: Sweep, out, *, workers: int | None = None, scheduler: str |
 def _run_todo(sweep, todo, rows, out, workers, scheduler, keep_runs, log) -> tuple[int, float]:
     """Submit ``todo`` and collect rows into ``rows`` (id -> row) as they arrive; returns (worker slots,
     first submit to last result [s])."""
-    from distributed import as_completed
+    from distributed import as_completed   # deferred: dask/distributed
     csv_path = out / CSV_NAME
     with open_client(workers, scheduler, len(todo), log) as (client, slots):
         t0 = time.perf_counter()

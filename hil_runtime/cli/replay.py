@@ -4,19 +4,18 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..config.scenario import load_scenario
+from ..control.show import parse_sets
+from ..nodeio import RunEnd
+from .common import UsageError, add_map_arguments, out_dir, removes_empty_run_dir, rerun_spec
 
+
+@removes_empty_run_dir     # a run folder left empty by an error is removed
 def cmd_replay(args) -> int:
-    from .commands import removes_empty_run_dir     # a run folder left empty by an error is removed
-    return removes_empty_run_dir(_replay)(args)
-
-
-def _replay(args) -> int:
-    from .commands import UsageError, _out_dir, _rerun_spec
-    from .config.scenario import load_scenario
-    from .control.show import parse_sets
-    from .plan import resolve
-    from .replay import format_report, map_of_log, replay, scenario_of_log, solver_note, solver_of_log
-    from .runtime.app import write_run_files
+    # deferred: casadi (the plan, the replayed runtime and its NMPC builds)
+    from ..harness.replay import format_report, map_of_log, replay, scenario_of_log, solver_note, solver_of_log
+    from ..plan import resolve
+    from ..runtime.app import write_run_files
     log = Path(args.log)
     if not log.exists():
         raise UsageError(f"hil replay {args.log}", "no such bus log")
@@ -31,11 +30,11 @@ def _replay(args) -> int:
     if not args.interface_map and not args.dbc:      # the map the recorded run spoke, if its summary says
         args.interface_map, args.dbc = map_of_log(log)
     plan = resolve(sc, controller, interface=args.interface_map, dbc=args.dbc, cli_overrides=overrides or None)
-    out = _out_dir(args, f"replay_{sc.name}_{controller}")
+    out = out_dir(args, f"replay_{sc.name}_{controller}")
     recorder = None
-    spec = _rerun_spec(args, "off")
+    spec = rerun_spec(args, "off")
     if spec != "off":
-        from .recorder.session import make_recorders
+        from ..recorder.session import make_recorders   # deferred: rerun-sdk
         recorder, _, rrd = make_recorders(spec, out, sc, plan.plant_vehicle, plan.track, controller,
                                           role="runtime", gps_origin_deg=sc.gps_origin_deg)
         if rrd:
@@ -47,7 +46,6 @@ def _replay(args) -> int:
     finally:
         if recorder is not None:
             recorder.close()
-    from .nodeio import RunEnd
     write_run_files(node, out, RunEnd())
     (out / "replay.json").write_text(json.dumps(report.to_dict(), indent=2, default=str))
     print(format_report(report, args.check))
@@ -62,7 +60,7 @@ def _replay(args) -> int:
     return 0
 
 
-def _register(sub):
+def register(sub):
     p = sub.add_parser("replay", help="a recorded bus log (.log .asc .blf .trc .mf4 ...) through the runtime; "
                                       "--check compares with the runtime's frames in the log")
     p.add_argument("log", metavar="LOG", help="bus log of any python-can format (hil demo/run write bus.log)")
@@ -76,9 +74,5 @@ def _register(sub):
     p.add_argument("--duration-s", type=float, default=None, help="replay only the first seconds")
     p.add_argument("--rerun", default="off", help="off (default) | save | serve | spawn | connect URL | save PATH")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<time>_replay_...)")
-    from .commands import add_map_arguments
     add_map_arguments(p)
     p.set_defaults(func=cmd_replay)
-
-
-REGISTER = [_register]

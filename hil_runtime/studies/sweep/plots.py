@@ -11,8 +11,10 @@ import math
 import re
 from pathlib import Path
 
-from ..config.loader import did_you_mean
-from ..figures import CONTROLLER_COLOURS, DPI, STYLE
+import numpy as np
+
+from ...config.loader import did_you_mean
+from ...analysis.figures import CONTROLLER_COLOURS, DPI, STYLE
 from .table import HEAD, TAIL, read_table, table_meta
 
 UNITS = (("_mps2", "m/s²"), ("_mps", "m/s"), ("_kph", "km/h"), ("_rad_s", "rad/s"), ("_deg_s", "deg/s"),
@@ -86,8 +88,8 @@ def _controllers(rows) -> list[str]:
 
 def line_plot(rows, xk: str, yk: str, path: Path, title: str, others=()) -> Path:
     """Mean of ``yk`` per value of ``xk``, one line per controller, min-max band."""
-    import matplotlib
-    from matplotlib.figure import Figure
+    import matplotlib                     # deferred: matplotlib loads only when a plot is drawn
+    from matplotlib.figure import Figure  # deferred: matplotlib
     xs = _order(r.get(xk) for r in rows)
     numeric_x = all(_num(v) is not None for v in xs)
     pos = {v: (float(v) if numeric_x else i) for i, v in enumerate(xs)}
@@ -121,9 +123,8 @@ def line_plot(rows, xk: str, yk: str, path: Path, title: str, others=()) -> Path
 
 def heatmap(rows, xk: str, yk2: str, metric: str, path: Path, title: str) -> Path:
     """Mean of ``metric`` over (``xk``, ``yk2``), one panel per controller, one colour scale."""
-    import matplotlib
-    import numpy as np
-    from matplotlib.figure import Figure
+    import matplotlib                     # deferred: matplotlib loads only when a plot is drawn
+    from matplotlib.figure import Figure  # deferred: matplotlib
     xs, ys, ctrls = _order(r.get(xk) for r in rows), _order(r.get(yk2) for r in rows), _controllers(rows)
     grids = {}
     for c in ctrls:

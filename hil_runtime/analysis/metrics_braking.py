@@ -12,8 +12,10 @@ import math
 
 import numpy as np
 
-from .safety.gate import MODE_ACTIVE
-from .track.judge import judge
+from ..paths import resolve_config
+from ..preview.friction import FrictionMap
+from ..safety.gate import MODE_ACTIVE
+from ..track.judge import judge
 
 
 def course_range(track) -> tuple[float, float]:
@@ -28,9 +30,7 @@ def course_range(track) -> tuple[float, float]:
 
 def _dt_nmpc_speed_limit(track, s, sc):
     """(dt_nmpc config, V_max(V_veh_max) along s); a bad dt_nmpc config or override raises (it names the file)."""
-    from .control.braking import load_braking_config, speed_limit_mps
-    from .paths import resolve_config
-    from .preview.friction import FrictionMap
+    from ..control.braking import load_braking_config, speed_limit_mps  # deferred: the braking NMPC (~110 ms)
     over = {k: v for k, v in (sc.controller_overrides or {}).items()
             if k in ("safety_factor", "V_veh_max_mps", "curvature_floor_1pm")}
     cfg = load_braking_config(resolve_config("dt_nmpc", "controllers"), **over)
