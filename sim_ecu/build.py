@@ -13,7 +13,7 @@ from hil_runtime.scenario_parts import SimPlan
 
 from .driver import Driver
 from .node import SimEcu, SimParts, WheelFriction, constant_mu
-from .plant.vehicle_plant import VehiclePlant
+from .plant.vehicle_plant import PlantStart, VehiclePlant
 from .sensors import Sensors
 from .v2x_gateway import V2XGateway
 
@@ -31,8 +31,9 @@ def build_sim(plan: SimPlan, wiring: NodeWiring, options: RunOptions = RunOption
     x0, y0, yaw0 = path.pose_at(sc.start_s_m)
     segments = list(sc.friction.segments)
     friction = WheelFriction(FrictionMap(segments), path, constant_mu=constant_mu(segments))
-    plant = VehiclePlant(vehicle, speed0_mps=sc.initial_speed_mps, x0_m=float(x0), y0_m=float(y0),
-                         yaw0_rad=float(yaw0), friction=friction, pure_delay_s=plan.powertrain_delay_s)
+    plant = VehiclePlant(vehicle, start=PlantStart(speed_mps=sc.initial_speed_mps, x_m=float(x0), y_m=float(y0),
+                                                   yaw_rad=float(yaw0)),
+                         friction=friction, pure_delay_s=plan.powertrain_delay_s)
     return SimEcu(plan, SimParts(Driver(plan.driver, path), plant, sensors, gateway),
                   replace(wiring, bus=bus), options.secoc_key)
 

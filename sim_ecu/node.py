@@ -29,6 +29,7 @@ import numpy as np
 
 from hil_runtime.canio.monitor import E2EWindow, ReceiveMonitor
 from hil_runtime.canio.resilient import bus_stats
+from hil_runtime.faults.inject import FaultyBus
 from hil_runtime.nodeio import READY_TICK, NodeWiring
 from hil_runtime.nodeio.trace import Trace
 from hil_runtime.preview.friction import FrictionMap
@@ -169,7 +170,7 @@ class SimEcu:
         self._cmd = None
         self._applied = (0.0, 0.0, 0.0)      # (torque Nm, brake bar, road-wheel angle rad) of the last tick
         self._last_k: int | None = None
-        self._on_tick = getattr(bus, "on_tick", None)    # a fault-injecting bus wants the tick time
+        self._on_tick = bus.on_tick if isinstance(bus, FaultyBus) else None  # the fault bus wants the tick time
         self.ack_timeout_s = scenario.lockstep_ack_timeout_s
 
     # ------------------------------------------------------------------ one tick
@@ -237,7 +238,7 @@ class SimEcu:
         """Collect the runtime's requests for tick k (lockstep: until RUNTIME_ACK(k)), apply, integrate."""
         t = k * self.tick_s
         if frames is not None:
-            keep = getattr(self.bus, "keep_received", None)
+            keep = self.bus.keep_received if isinstance(self.bus, FaultyBus) else None
             for m in frames:
                 if keep is None or keep(m):
                     self._receive(m, t, k)
@@ -372,5 +373,5 @@ class SimEcu:
                 "late_acks": list(c.late_acks), "fallback_entries": dict(c.fallback_entries),
                 "fallback_ticks": dict(c.fallback_ticks), "rx": self.monitor.totals(), "sensor_dropouts": c.dropouts,
                 "v2x_gateway": self.gateway.summary() if self.gateway is not None else None,
-                "faults": self.bus.summary() if hasattr(self.bus, "keep_received") else {}}
+                "faults": self.bus.summary() if isinstance(self.bus, FaultyBus) else {}}
 

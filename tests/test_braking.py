@@ -228,12 +228,13 @@ def test_prediction_model_matches_the_plant_open_loop_in_a_lane_change():
     6 deg sine period over 1.6 s, like an ISO 3888-2 lane change) and the plant's actual motor torque,
     TELL car coasting from 15 m/s. With the load transfer a_x ~ tau/(m R) only ("kinematic"), the model
     misses the cornering drag's front load and under-predicts alpha_R by 0.3 deg (8 %); "forces" includes it."""
-    from sim_ecu.plant.vehicle_plant import VehiclePlant
+    from sim_ecu.plant.vehicle_plant import PlantStart, VehiclePlant
 
     def steer(t):
         return math.radians(6.0) * math.sin(2 * math.pi * (t - 0.5) / 1.6) if 0.5 <= t < 2.1 else 0.0
 
-    plant, b, rows = VehiclePlant(TELL, speed0_mps=15.0, compile=False), TELL.chassis.cog_to_rear_axle_m, []
+    plant = VehiclePlant(TELL, start=PlantStart(speed_mps=15.0), compile=False)
+    b, rows = TELL.chassis.cog_to_rear_axle_m, []
     for k in range(300):
         tr = plant.truth
         rows.append((tr.speed_mps, tr.sideslip_rad, tr.yaw_rate_rad_s,

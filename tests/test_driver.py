@@ -125,11 +125,11 @@ def test_steering_outputs_ratio_and_clip():
 @pytest.mark.slow
 def test_u_turn_with_real_plant_low_speed():
     from hil_runtime.config.vehicle import load_vehicle
-    from sim_ecu.plant import VehiclePlant
+    from sim_ecu.plant.vehicle_plant import PlantStart, VehiclePlant
     veh = load_vehicle(REPO / "configs/vehicles/zebra_twizy.yaml")
     tr = u_turn()
     cfg = driver_defaults(veh, speed_profile=SpeedProfile.constant(8.0), preview_time_s=0.2)
-    plant = VehiclePlant(veh, speed0_mps=8.0)           # mu = 1
+    plant = VehiclePlant(veh, start=PlantStart(speed_mps=8.0))           # mu = 1
     d = Driver(cfg, tr.path)
     dt = 0.01
     xs, ys, yaws, es, vs = [], [], [], [], []

@@ -13,7 +13,6 @@ from hil_runtime.benchmarks import braking_nmpc, traction_nmpc
 from hil_runtime.codegen import compiler_available
 from hil_runtime.config.scenario import load_scenario, with_conditions
 from hil_runtime.nmpc import hpipm_direct
-from hil_runtime.nmpc.rti import STAGE_OUTPUTS
 from hil_runtime.plan import resolve
 from hil_runtime.harness.lockstep import run_lockstep
 
@@ -228,11 +227,12 @@ def test_a_broken_avx2_build_falls_back_to_the_casadi_wheels(traction_solver, tm
     d = s.ocp.defaults()
     idxbx = [i for i in range(s.nx) if np.isfinite(d["lbx"][i]) or np.isfinite(d["ubx"][i])]
     with caplog.at_level("WARNING", logger="hil_runtime.nmpc.hpipm_direct"):
-        qp = hpipm_direct.HpipmOcpQp(s.N, s.nx, s.nu, s.nh, idxbx, directory=str(tmp_path))
+        qp = hpipm_direct.HpipmOcpQp(hpipm_direct.QpLayout(s.N, s.nx, s.nu, s.nh, tuple(idxbx)),
+                                     directory=str(tmp_path))
     assert qp.build.name == "casadi"
     assert "HPIPM binding against acados (BLASFEO X64_INTEL_HASWELL" in caplog.text
     assert "failed, using casadi" in caplog.text
     blocks = s.stage_blocks(copy=True)
     dw = np.zeros(s.nw)
-    qp.bind(*[blocks[k] for k in STAGE_OUTPUTS], dw)
+    qp.bind(blocks, dw)
     assert qp.solve() == 0 and np.abs(dw).max() > 1e-3

@@ -9,7 +9,7 @@ import pytest
 
 from hil_runtime.config.vehicle import load_vehicle
 from hil_runtime.track.path import Segment
-from sim_ecu.plant import VehiclePlant
+from sim_ecu.plant.vehicle_plant import PlantStart, VehiclePlant
 
 ROOT = Path(__file__).resolve().parents[1]
 G = 9.81
@@ -38,7 +38,7 @@ def run(plant, seconds, torque=0.0, brake=0.0, steer=0.0, tick=0.01):
 def test_coast_down_matches_resistance_model(name, request):
     p = request.getfixturevalue(name)
     v0, T = 25.0 if name == "twizy" else 30.0, 15.0
-    plant = VehiclePlant(p, speed0_mps=v0, pure_delay_s=0.0)
+    plant = VehiclePlant(p, start=PlantStart(speed_mps=v0), pure_delay_s=0.0)
     run(plant, T)
     v_sim = plant.truth.vx_mps
     # reference: m_eff dv/dt = -(f_R m g + 0.5 rho cd A v^2), m_eff incl. wheels, carrier and motor
@@ -68,7 +68,7 @@ def _circle_fit(x, y):
 @pytest.mark.parametrize("name,v_ref,steer", [("tell", 15.0, 0.04), ("twizy", 10.0, 0.08)])
 def test_steady_state_circle(name, v_ref, steer, request):
     p = request.getfixturevalue(name)
-    plant = VehiclePlant(p, speed0_mps=v_ref, pure_delay_s=0.0)
+    plant = VehiclePlant(p, start=PlantStart(speed_mps=v_ref), pure_delay_s=0.0)
     i_g, R = p.driveline.gear_ratio, p.wheel.radius_m
     xs, ys, tr = [], [], None
     integ = 0.0
@@ -96,7 +96,7 @@ def test_steady_state_circle(name, v_ref, steer, request):
 def test_open_differential_split_mu(tell):
     p = tell
     split = lambda xy: np.where(xy[:, 1] > 0.0, 0.1, 1.0)  # left wheels on mu 0.1
-    plant = VehiclePlant(p, speed0_mps=1.4, pure_delay_s=0.0, friction=split)
+    plant = VehiclePlant(p, start=PlantStart(speed_mps=1.4), pure_delay_s=0.0, friction=split)
     hist = run(plant, 1.5, torque=p.motor.max_torque_Nm)
     late = hist[50:]
     tl = np.array([h.halfshaft_torque_Nm[0] for h in late])
@@ -146,7 +146,7 @@ def test_pure_delay_exact_across_10ms_ticks(tell):
 
 def test_full_throttle_launch_low_mu(tell):
     p = tell
-    plant = VehiclePlant(p, speed0_mps=5 / 3.6, pure_delay_s=0.0, friction=lambda xy: np.full(4, 0.3))
+    plant = VehiclePlant(p, start=PlantStart(speed_mps=5 / 3.6), pure_delay_s=0.0, friction=lambda xy: np.full(4, 0.3))
     hist = run(plant, 3.0, torque=p.motor.max_torque_Nm)
     R = p.wheel.radius_m
     w_front = np.array([h.wheel_speed_rad_s[:2] for h in hist])
@@ -186,7 +186,7 @@ def test_standstill_is_stable(tell, twizy):
 
 def test_braking_100bar_about_1g_and_stops_without_reversing(tell, twizy):
     for p in (tell, twizy):
-        plant = VehiclePlant(p, speed0_mps=20.0)
+        plant = VehiclePlant(p, start=PlantStart(speed_mps=20.0))
         hist = run(plant, 6.0, brake=100.0)
         v = np.array([h.vx_mps for h in hist])
         i0, i1 = 30, np.argmax(v < 5.0)  # after the brake lag, until 5 m/s
@@ -202,7 +202,7 @@ def test_braking_100bar_about_1g_and_stops_without_reversing(tell, twizy):
 
 
 def test_150kmh_stable_and_smooth(tell):
-    plant = VehiclePlant(tell, speed0_mps=150 / 3.6)
+    plant = VehiclePlant(tell, start=PlantStart(speed_mps=150 / 3.6))
     hist = run(plant, 2.0)
     hist += run(plant, 3.0, steer=0.01)
     vx = np.array([h.vx_mps for h in hist])
@@ -217,7 +217,7 @@ def test_150kmh_stable_and_smooth(tell):
 
 def test_deterministic_and_compiled_equals_vm(tell):
     def go(compile):
-        pl = VehiclePlant(tell, speed0_mps=3.0, compile=compile,
+        pl = VehiclePlant(tell, start=PlantStart(speed_mps=3.0), compile=compile,
                           friction=lambda xy: np.where(xy[:, 0] > 5.0, 0.3, 1.0))
         run(pl, 1.0, torque=200.0, steer=0.05)
         run(pl, 0.5, brake=60.0, steer=0.05)

@@ -21,6 +21,8 @@ from rerun.chunk import RrdReader
 from hil_runtime.recorder import (
     NullRecorder,
     Recorder,
+    RecorderNaming,
+    RecorderTuning,
     RerunSink,
     make_blueprint,
     make_recorder,
@@ -109,8 +111,8 @@ def synthetic_run(rec, n_ticks: int, *, root: str = "runtime") -> dict:
 def test_save_roundtrip_values_and_paths(tmp_path):
     path = tmp_path / "run.rrd"
     n = 300  # 3 s at 100 Hz
-    rec = make_recorder(RerunSink("save", path=str(path)), "rid-save-1", blueprint="traction",
-                        recording_name="roundtrip")
+    rec = make_recorder(RerunSink("save", path=str(path)), "rid-save-1", RecorderNaming(recording_name="roundtrip"),
+                        blueprint="traction")
     assert isinstance(rec, Recorder)
     sent = synthetic_run(rec, n)
     rec.close()
@@ -183,7 +185,8 @@ def test_save_roundtrip_values_and_paths(tmp_path):
 def test_queue_full_drops_and_never_blocks(tmp_path):
     path = tmp_path / "drops.rrd"
     # The background thread sleeps 60 s between polls: with a blocking queue this would hang.
-    rec = Recorder(RerunSink("save", path=str(path)), "rid-drop", queue_size=8, poll_s=60.0, blueprint=None)
+    rec = Recorder(RerunSink("save", path=str(path)), "rid-drop", tuning=RecorderTuning(queue_size=8, poll_s=60.0),
+                   blueprint=None)
     n = 2000
     for k in range(n):
         rec.scalars(k * DT_S, {"runtime/a": float(k)})

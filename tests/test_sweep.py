@@ -17,7 +17,7 @@ from hil_runtime.config.loader import ConfigError
 from hil_runtime.paths import configs_dir
 from hil_runtime.studies.sweep.design import build_scenario, case_id, load_sweep
 from hil_runtime.studies.sweep.plots import label, plot_table
-from hil_runtime.studies.sweep.runner import _design_error, run_case, run_sweep
+from hil_runtime.studies.sweep.runner import SweepRun, _design_error, run_case, run_sweep
 from hil_runtime.studies.sweep.table import TIMING_COLUMNS, read_csv, read_parquet, same, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -180,7 +180,7 @@ def tiny_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def one_worker(tiny_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("w1") / "sweep"
-    res = run_sweep(load_sweep(tiny_file), out, workers=1, log=lambda s: None)
+    res = run_sweep(load_sweep(tiny_file), out, SweepRun(workers=1), log=lambda s: None)
     return res, out
 
 
@@ -228,14 +228,14 @@ def test_resume_runs_only_the_missing_and_failed_cases(one_worker, tiny_file, tm
     rows = read_csv(out / "table.csv")
     deleted = [rows[0]["case_id"], rows[3]["case_id"]]
     write_csv(out / "table.csv", [r for r in rows if r["case_id"] not in deleted], list(TINY["axes"]))
-    res = run_sweep(load_sweep(tiny_file), out, workers=1, plots=False)
+    res = run_sweep(load_sweep(tiny_file), out, SweepRun(workers=1, plots=False))
     text = capsys.readouterr().out
     assert "resume: 2 cases already ok in table.csv (skipped), 4 to run (2 failed before)" in text
     assert res.ran == 4 and res.skipped == 2                       # the 2 deleted + the 2 failed
     _assert_same_table(read_csv(out1 / "table.csv"), read_csv(out / "table.csv"))
     other = load_sweep(_sweep_file(tmp_path, axes={"powertrain_delay_s": [0.1]}))
     with pytest.raises(ValueError, match="rows are no case of"):
-        run_sweep(other, out, workers=1)
+        run_sweep(other, out, SweepRun(workers=1))
 
 
 def _wait_for(path: Path, proc, timeout_s=60.0):
@@ -273,7 +273,7 @@ def test_scheduler_and_worker_as_subprocesses(tmp_path, monkeypatch, capsys):
         assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
         write_csv(out / "table.csv", rows[1:], list(TINY["axes"]))
         monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", address)
-        res = run_sweep(load_sweep("tiny"), out, plots=False)
+        res = run_sweep(load_sweep("tiny"), out, SweepRun(plots=False))
         assert res.ran == 1 and res.skipped == 3 and res.workers == 1
         _assert_same_table(rows, read_csv(out / "table.csv"))
     finally:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from hil_runtime.config.loader import ConfigError
-from hil_runtime.track.courses import iso3888_2, iso3888_2_gates, straight, u_turn
-from hil_runtime.track.judge import car_corners, cones_hit_mask, judge
+from hil_runtime.track.courses import Iso3888Line, iso3888_2, iso3888_2_gates, straight, u_turn
+from hil_runtime.track.judge import CarBody, car_corners, cones_hit_mask, judge
 from hil_runtime.track.path import Path, Segment
 from hil_runtime.track.trackfile import load_track
 
@@ -104,7 +104,7 @@ def test_iso_gate_geometry_matches_reference():
 
 @pytest.fixture(scope="module")
 def iso():
-    return iso3888_2(W_ISO, vehicle_length_m=L_CAR)
+    return iso3888_2(W_ISO, line=Iso3888Line(vehicle_length_m=L_CAR))
 
 
 def test_iso_cones_and_path_layout(iso):
@@ -121,7 +121,7 @@ def test_iso_cones_and_path_layout(iso):
 
 @pytest.mark.parametrize("line", ["min_curvature", "lane_centres"])
 def test_iso_reference_path_clears_all_cones(line):
-    tr = iso3888_2(W_ISO, vehicle_length_m=L_CAR, reference_line=line)
+    tr = iso3888_2(W_ISO, line=Iso3888Line(vehicle_length_m=L_CAR, reference_line=line))
     p = tr.path
     r = judge(tr, p.x_m, p.y_m, p.heading_rad, L_CAR, W_ISO)
     assert r.cones_hit == 0 and not r.left_lane
@@ -132,7 +132,7 @@ def test_iso_reference_path_clears_all_cones(line):
 def test_iso_peak_curvature_weight_lowers_the_peak_and_still_clears_the_cones(iso):
     """The L-infinity term spreads the turning: a lower peak |K| (a higher V_max of (16)) for a
     little more integral of K^2, the body still clear of every cone."""
-    tr = iso3888_2(W_ISO, vehicle_length_m=L_CAR, peak_curvature_weight=10.0)
+    tr = iso3888_2(W_ISO, line=Iso3888Line(vehicle_length_m=L_CAR, peak_curvature_weight=10.0))
     k0, k1 = np.abs(iso.path.curvature_1pm), np.abs(tr.path.curvature_1pm)
     assert k1.max() < 0.85 * k0.max()
     assert np.sum(k1**2) > np.sum(k0**2)                      # the integral term gave way, not free
@@ -159,12 +159,12 @@ def test_judge_counts_each_cone_once_and_uses_radius():
     cones = np.array([[0.0, 0.0], [0.0, 1.1], [10.0, 0.0]])
     # car centred on the first cone for 100 samples; second cone 1.1 m left: width 2 -> gap 0.1
     x, y, yaw = np.zeros(100), np.zeros(100), np.zeros(100)
-    m = cones_hit_mask(cones, x, y, yaw, 4.0, 2.0, cone_radius_m=0.09)
+    m = cones_hit_mask(cones, x, y, yaw, CarBody(4.0, 2.0), cone_radius_m=0.09)
     assert m.any(axis=0).tolist() == [True, False, False]
-    m = cones_hit_mask(cones, x, y, yaw, 4.0, 2.0, cone_radius_m=0.11)
+    m = cones_hit_mask(cones, x, y, yaw, CarBody(4.0, 2.0), cone_radius_m=0.11)
     assert m.any(axis=0).tolist() == [True, True, False]
     # rotated 90 deg: the car is 4 m across y now and reaches the second cone
-    m = cones_hit_mask(cones, x, y, yaw + math.pi / 2, 4.0, 2.0, cone_radius_m=0.01)
+    m = cones_hit_mask(cones, x, y, yaw + math.pi / 2, CarBody(4.0, 2.0), cone_radius_m=0.01)
     assert m.any(axis=0).tolist() == [True, True, False]
     c = car_corners(0.0, 0.0, 0.0, 4.0, 2.0, ref_to_front_m=3.0)[0]
     np.testing.assert_allclose(c, [[3, 1], [3, -1], [-1, -1], [-1, 1]])

@@ -253,11 +253,11 @@ def _recorder_block(rec, seconds: float, t_start: float) -> dict:
 def bench_recorder_synthetic(block_s: float = 5.0, blocks: int = 2, out: str | None = None,
                              flush_period_s: float | None = None) -> None:
     """Caller-side recorder cost in a paced 100 Hz loop, blocks alternating --rerun off / save."""
-    from ..recorder import RerunSink, make_recorder   # deferred: rerun-sdk loads only for this benchmark
+    from ..recorder import RecorderTuning, RerunSink, make_recorder   # deferred: rerun-sdk loads only for this
     out = out or os.path.join(tempfile.mkdtemp(prefix="bench_rec_"), "bench.rrd")
     off = make_recorder("off", "bench")
-    kw = {} if flush_period_s is None else {"flush_period_s": flush_period_s}
-    save = make_recorder(RerunSink("save", path=out), "bench", blueprint="traction", **kw)
+    tuning = RecorderTuning() if flush_period_s is None else RecorderTuning(flush_period_s=flush_period_s)
+    save = make_recorder(RerunSink("save", path=out), "bench", blueprint="traction", tuning=tuning)
     res = {"off": [], "save": []}
     t0, cpu0 = 0.0, save.stats.background_cpu_s
     for _ in range(blocks):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import gc
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,11 +29,22 @@ VALID = dict.fromkeys(("speed_mps", "distance_m", "wheel_speed_rad_s", "sideslip
                        "road_wheel_angle_rad"), True)
 
 
-def closed_loop(N: int = 17, codegen: bool = True, steps: int = 600, dt: float = 0.01, vehicle: str = "zebra_twizy",
-                warmup: int = 20, overrides: dict | None = None, after_step=None, on_controller=None):
+@dataclass(frozen=True)
+class BenchSetup:
+    """The bench loop's controller and car: codegen on/off, call period ``dt`` [s], vehicle config name,
+    controller overrides (on top of horizon_steps, step_s, codegen)."""
+    codegen: bool = True
+    dt: float = 0.01
+    vehicle: str = "zebra_twizy"
+    overrides: dict | None = None
+
+
+def closed_loop(N: int = 17, steps: int = 600, warmup: int = 20, setup: BenchSetup = BenchSetup(),
+                after_step=None, on_controller=None):
     """The dt_nmpc against its own model on the U-turn for ``steps`` calls after ``warmup``; returns
     (controller, step() wall times [s], solver statuses). ``after_step(ctrl)`` runs after each timed
     step past the warm-up (e.g. to record the QP); ``on_controller(ctrl)`` once before the loop."""
+    codegen, dt, vehicle, overrides = setup.codegen, setup.dt, setup.vehicle, setup.overrides
     veh = load_vehicle(resolve_config(vehicle, "vehicles"))
     track = load_track(resolve_config("u_turn", "tracks"), vehicle_width_m=veh.chassis.width_m)
     ctrl = make_braking_controller(veh, FrictionMap([(0.0, 1.0)]), track.path, period_s=dt,
@@ -76,7 +88,7 @@ def closed_loop(N: int = 17, codegen: bool = True, steps: int = 600, dt: float =
 def bench_dt_nmpc(N: int = 17, codegen: bool = True, steps: int = 600, dt: float = 0.01,
                   vehicle: str = "zebra_twizy", warmup: int = 20, overrides: dict | None = None) -> dict:
     """Median / p99 of BrakingNMPC.step() wall time [us] over ``steps`` closed-loop calls."""
-    ctrl, times, status = closed_loop(N, codegen, steps, dt, vehicle, warmup, overrides)
+    ctrl, times, status = closed_loop(N, steps, warmup, BenchSetup(codegen, dt, vehicle, overrides))
     us = times * 1e6
     sol = ctrl.solver
     return {"N": N, "codegen": sol.backend == "codegen", "median_us": float(np.median(us)),

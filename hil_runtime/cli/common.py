@@ -207,11 +207,12 @@ def recorder_for(args, plan, out, role):
     spec = rerun_spec(args, "off")
     if spec == "off":
         return None
-    from ..recorder.session import make_recorders   # deferred: rerun-sdk
+    from ..recorder.session import RecordingOptions, make_recorders   # deferred: rerun-sdk
     sc = plan.scenario
-    rt, truth, rrd = make_recorders(spec, out, sc, plan.plant_vehicle, plan.track, plan.controller, role=role,
-                                    recording_id=args.recording_id, realtime=args.realtime,
-                                    gps_origin_deg=sc.gps_origin_deg)
+    opts = RecordingOptions(role=role, recording_id=args.recording_id, realtime=args.realtime,
+                            gps_origin_deg=sc.gps_origin_deg)
+    rt, truth, rrd = make_recorders(spec, out, sc, plan.plant_vehicle, plan.track, plan.controller,
+                                    interface=plan.interface, options=opts)
     if rrd:
         print(f"recording to {rrd}")
     return rt if role == "runtime" else truth

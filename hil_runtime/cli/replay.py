@@ -34,9 +34,10 @@ def cmd_replay(args) -> int:
     recorder = None
     spec = rerun_spec(args, "off")
     if spec != "off":
-        from ..recorder.session import make_recorders   # deferred: rerun-sdk
+        from ..recorder.session import RecordingOptions, make_recorders   # deferred: rerun-sdk
         recorder, _, rrd = make_recorders(spec, out, sc, plan.plant_vehicle, plan.track, controller,
-                                          role="runtime", gps_origin_deg=sc.gps_origin_deg)
+                                          interface=plan.interface,
+                                          options=RecordingOptions(role="runtime", gps_origin_deg=sc.gps_origin_deg))
         if rrd:
             print(f"recording to {rrd}")
     print(f"hil replay: {log} through {controller} on scenario {sc.name}"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..studies.sweep.design import load_sweep
 from ..studies.sweep.plots import plot_table
-from ..studies.sweep.runner import run_sweep
+from ..studies.sweep.runner import SweepRun, run_sweep
 from ..studies.sweep.table import CSV_NAME
 from .common import UsageError, out_dir, removes_empty_run_dir
 
@@ -32,8 +32,8 @@ def _sweep(args) -> int:
         logging.getLogger("distributed").setLevel(logging.WARNING)
     sweep = load_sweep(args.file, quick=args.quick)
     out = out_dir(args, f"sweep_{sweep.name}")
-    res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, keep_runs=args.keep_runs,
-                    plot_x=args.x, plot_y=args.y)
+    res = run_sweep(sweep, out, SweepRun(workers=args.workers, scheduler=args.scheduler, keep_runs=args.keep_runs,
+                                         plot_x=args.x, plot_y=args.y))
     if args.compare_workers:
         _compare_workers(sweep, res, args.compare_workers)
     return 0 if res.failed == 0 else 1
@@ -45,7 +45,7 @@ def _compare_workers(sweep, res, workers: int) -> None:
         print("throughput: nothing ran in this call (all resumed): nothing to compare")
         return
     with tempfile.TemporaryDirectory(prefix="hil_sweep_compare_") as tmp:
-        other = run_sweep(sweep, tmp, workers=workers, plots=False, log=lambda text: None)
+        other = run_sweep(sweep, tmp, SweepRun(workers=workers, plots=False), log=lambda text: None)
     print(f"throughput: {res.runs_per_min:.1f} runs/min on {res.workers} worker(s), {other.runs_per_min:.1f} runs/min "
           f"on {other.workers}: ratio {res.runs_per_min / other.runs_per_min:.2f} ({res.ran} and {other.ran} runs)")
 

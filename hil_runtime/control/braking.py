@@ -137,12 +137,7 @@ class BrakingNMPC:
         N, Ts = cfg.horizon_steps, cfg.step_s
         self._driver_model = (cfg.driver_kp_lateral_rad_per_m, cfg.driver_kp_heading, cfg.driver_schedule_speed_mps,
                               cfg.driver_sideslip_feedforward) if cfg.steering == "tracking" else None
-        self.ocp = braking_ocp(vehicle, N, Ts, weight_slack_V=cfg.weight_slack_V,
-                               weight_slack_alpha=cfg.weight_slack_alpha, weight_torque=cfg.weight_torque,
-                               torque_scale_Nm=cfg.torque_scale_Nm, tau_min_Nm=self.tau_min,
-                               tyre_model=cfg.tyre_model, tyre_v0_mps=cfg.tyre_speed_floor_mps,
-                               saturate_slip=cfg.saturate_slip, load_transfer=cfg.load_transfer,
-                               driver_model=self._driver_model)
+        self.ocp = braking_ocp(vehicle, cfg, self.tau_min, self._driver_model)
         self.opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, qp_solver=cfg.qp_solver,
                                   qp_fallback=cfg.qp_fallback, hessian_reg=cfg.hessian_reg, codegen=cfg.codegen,
                                   qp_condensing=cfg.qp_condensing, qp_cond_stages=cfg.qp_cond_stages,
@@ -230,36 +225,66 @@ class BrakingNMPC:
         p_driver = max(pedal, 0.0) * self.veh.brakes.max_pressure_bar / 100.0
         if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not (math.isfinite(tau_m_d) and math.isfinite(pedal)):
             self._cold = True
-            return ControlOutput(motor_torque_Nm=tau_m_d if math.isfinite(tau_m_d) else 0.0,
-                                 brake_pressure_bar=p_driver if math.isfinite(p_driver) else 0.0,
-                                 solver_status=SOLVER_NOT_RUN, solve_time_s=time.perf_counter() - t0,
-                                 info={"invalid_input": 1.0})
+            return _invalid_input_output(tau_m_d, p_driver, t0)
         V, S = float(est.speed_mps), float(est.distance_m)
         tau_d = self.driver_wheel_torque_Nm(tau_m_d, pedal)
-        ub = max(tau_d, self.tau_min)
-        x0, ix, ip = self._x0, self._ix, self._ip
+        x0 = self._initial_state(est, S, V)
+        S_fut, K, mu, vmax = self._preview(S, V)
+        tmin = self._torque_floor(float(mu[0]))
+        ub = max(tau_d, tmin)
+        self._set_parameters(est, S_fut, K, mu, V, tau_d)
+        self._set_bounds(ub, tmin, mu, vmax)
+        self._warm_start(x0, ub, tmin)
+        status = self._solve(x0, t0)
+        tau_cmd = self._command(status, tau_d, tmin, ub)
+        if tau_cmd >= tau_d - self.cfg.passthrough_margin_Nm:
+            motor, brake = tau_m_d, p_driver
+        else:
+            motor, brake = self.split(tau_cmd, V)
+        pred = self._prediction(inp.t_s, S_fut, K, mu, vmax)
+        info = self._info(tau_d, tau_cmd, vmax, pred)
+        return ControlOutput(motor_torque_Nm=float(motor), brake_pressure_bar=float(brake), solver_status=status,
+                             solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)
+
+    def _initial_state(self, est, S: float, V: float) -> np.ndarray:
+        """x0 from the estimate (sideslip and yaw rate 0 when not valid)."""
+        x0, ix = self._x0, self._ix
         x0[ix["S"]], x0[ix["V"]] = S, V
         x0[ix["beta"]] = est.sideslip_rad if est.is_valid("sideslip_rad") else 0.0
         x0[ix["psi_dot"]] = est.yaw_rate_rad_s if est.is_valid("yaw_rate_rad_s") else 0.0
         x0[self._iw] = est.wheel_speed_rad_s
         if self._driver_model is not None:   # on the line, moving along it (lateral offset not measured)
             x0[ix["e_lat"]], x0[ix["e_psi"]] = 0.0, -x0[ix["beta"]]
-        S_fut, K, mu, vmax = self._preview(S, V)
-        sol = self.solver
+        return x0
+
+    def _torque_floor(self, mu0: float) -> float:
+        """tau_min of this tick [Nm]: the configured floor, raised to -share mu m g R with tau_min_grip_share."""
         tmin = self.tau_min
         if self.cfg.tau_min_grip_share is not None:
             c = self.veh.chassis
-            tmin = max(tmin, -self.cfg.tau_min_grip_share * float(mu[0]) * c.mass_kg * G_MPS2 * self.veh.wheel.radius_m)
-        ub = max(tau_d, tmin)
-        P = sol.P
+            tmin = max(tmin, -self.cfg.tau_min_grip_share * mu0 * c.mass_kg * G_MPS2 * self.veh.wheel.radius_m)
+        return tmin
+
+    def _set_parameters(self, est, S_fut, K, mu, V: float, tau_d: float) -> None:
+        """The per-stage parameters p of the OCP."""
+        P, ip = self.solver.P, self._ip
         P[ip["K_ref"]], P[ip["mu"]] = K, mu
-        if self.path is not None and (self.cfg.steering_preview_s > 0 or self.cfg.curvature_sampling == "interval"
+        self._set_steer_curvature(P, S_fut, V, K)
+        P[ip["delta_meas"]] = est.road_wheel_angle_rad if est.is_valid("road_wheel_angle_rad") else 0.0
+        P[ip["w_path"]] = 0.0 if self.cfg.steering == "measured" else 1.0
+        P[ip["tau_wh_driver"]] = tau_d
+        P[ip["regen_max"]] = regen_capacity_Nm(self.veh, V) if self.cfg.use_regen else 0.0
+
+    def _set_steer_curvature(self, P, S_fut, V: float, K) -> None:
+        """K_ref of the steering (and K_car of the driver model) along the predicted positions."""
+        ip, sol, cfg = self._ip, self.solver, self.cfg
+        if self.path is not None and (cfg.steering_preview_s > 0 or cfg.curvature_sampling == "interval"
                                       or self._driver_model is not None):
             # steer curvature along the predicted positions (the last plan's, S_fut (10) when cold),
             # a preview time ahead as the driver model looks; K_car at the car for the heading error
             Sn, Vn = (sol.state("S"), sol.state("V")) if not self._cold else (S_fut, np.full(self.N + 1, V))
-            tp = self.cfg.steering_preview_s
-            if self.cfg.curvature_sampling == "interval":
+            tp = cfg.steering_preview_s
+            if cfg.curvature_sampling == "interval":
                 S1 = np.append(Sn[1:], Sn[-1] + Vn[-1] * self.Ts)
                 V1 = np.append(Vn[1:], Vn[-1])
                 P[ip["K_ref"]] = self._stage_curvature(Sn + Vn * tp, S1 + V1 * tp, "mean")
@@ -271,10 +296,9 @@ class BrakingNMPC:
                     P[ip["K_car"]] = self.path.curvature_at(Sn)
         elif self._driver_model is not None:
             P[ip["K_car"]] = K
-        P[ip["delta_meas"]] = est.road_wheel_angle_rad if est.is_valid("road_wheel_angle_rad") else 0.0
-        P[ip["w_path"]] = 0.0 if self.cfg.steering == "measured" else 1.0
-        P[ip["tau_wh_driver"]] = tau_d
-        P[ip["regen_max"]] = regen_capacity_Nm(self.veh, V) if self.cfg.use_regen else 0.0
+
+    def _set_bounds(self, ub: float, tmin: float, mu, vmax) -> None:
+        """Wheel-torque bounds per stage and the soft speed limit V_max,fut,n."""
         tau_ub = self._tau_ub
         tau_ub[:] = ub
         if self.cfg.tau_max_grip_share is not None:
@@ -285,6 +309,10 @@ class BrakingNMPC:
             tau_ub[1:] = np.maximum(np.minimum(ub, cap), tmin)
         self._tau_lb[:] = tmin
         self._vmax_ub[:] = vmax[:self.N]
+
+    def _warm_start(self, x0, ub: float, tmin: float) -> None:
+        """Cold: roll out from the last commanded torque; warm: shift the plan and clip it to the bounds."""
+        sol = self.solver
         if self._cold:
             # cold (re)start from the last commanded torque, not the driver's (a driver winding up
             # against the braking would put the first linearisation far beyond the grip limit)
@@ -297,12 +325,16 @@ class BrakingNMPC:
         else:
             sol.shift(self.period_s)
             tau_plan = sol.input("tau_wh")
-            over = float(np.max(tau_plan - tau_ub))
-            np.clip(tau_plan, tmin, tau_ub, out=tau_plan)
+            over = float(np.max(tau_plan - self._tau_ub))
+            np.clip(tau_plan, tmin, self._tau_ub, out=tau_plan)
             if over > self.cfg.reroll_threshold_Nm:
                 # the driver's demand dropped below the planned torque: re-simulate the states with
                 # the clipped inputs, so the RTI does not start from large shooting gaps
                 sol.rollout(x0)
+
+    def _solve(self, x0, t0: float) -> int:
+        """One RTI step; a failed one keeps the last valid plan (or FALLBACK, which makes the next tick cold)."""
+        sol = self.solver
         try:
             status = sol.step(x0)
         except RuntimeError:        # casadi's QP interface raises on NaN bounds (diverged linearisation)
@@ -320,30 +352,45 @@ class BrakingNMPC:
                 status = SOLVER_FALLBACK
             if not finite:
                 self._cold = True
+        return status
+
+    def _command(self, status: int, tau_d: float, tmin: float, ub: float) -> float:
+        """Commanded wheel torque [Nm]: the plan's first input clipped, the driver's on FALLBACK."""
         if status == SOLVER_FALLBACK:
             self._cold = True
-            tau_cmd = tau_d
             self._tau_last = None
-        else:
-            tau_cmd = float(min(max(sol.input("tau_wh")[0], tmin), ub))
-            self._tau_last = tau_cmd
-        if tau_cmd >= tau_d - self.cfg.passthrough_margin_Nm:
-            motor, brake = tau_m_d, p_driver
-        else:
-            motor, brake = self.split(tau_cmd, V)
+            return tau_d
+        tau_cmd = float(min(max(self.solver.input("tau_wh")[0], tmin), ub))
+        self._tau_last = tau_cmd
+        return tau_cmd
+
+    def _prediction(self, t_s: float, S_fut, K, mu, vmax) -> dict:
+        """The horizon view of ControlOutput.prediction."""
+        sol = self.solver
         X, st, u = sol.X, sol.state, sol.input
-        pred = {"t_s": inp.t_s + self.t_fut, "S_m": st("S").copy(), "S_fut_m": S_fut, "V_mps": st("V").copy(),
+        return {"t_s": t_s + self.t_fut, "S_m": st("S").copy(), "S_fut_m": S_fut, "V_mps": st("V").copy(),
                 "V_max_mps": vmax, "curvature_1pm": K, "mu_preview": mu,
                 "alpha_R_rad": np.array(self._alpha(X)).ravel(), "beta_rad": st("beta").copy(),
                 "tau_wh_Nm": u("tau_wh").copy(), "eps_V": u("eps_V").copy(), "eps_alphaR": u("eps_alphaR").copy()}
+
+    def _info(self, tau_d: float, tau_cmd: float, vmax, pred: dict) -> dict:
+        """ControlOutput.info: the solver's and this tick's numbers."""
+        sol = self.solver
         info = dict(sol.last_info)
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
         info.update(codegen=1.0 if sol.backend == "codegen" else 0.0, tau_wh_driver_Nm=tau_d, tau_wh_Nm=tau_cmd,
                     V_max_now_mps=float(vmax[0]), V_max_min_mps=float(vmax.min()),
                     alpha_R_max_rad=self.alpha_R_max, eps_V_max=float(pred["eps_V"].max()),
                     eps_alphaR_max=float(pred["eps_alphaR"].max()))
-        return ControlOutput(motor_torque_Nm=float(motor), brake_pressure_bar=float(brake), solver_status=status,
-                             solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)
+        return info
+
+
+def _invalid_input_output(tau_m_d: float, p_driver: float, t0: float) -> ControlOutput:
+    """The driver's request as is (0 where not finite), solver not run."""
+    return ControlOutput(motor_torque_Nm=tau_m_d if math.isfinite(tau_m_d) else 0.0,
+                         brake_pressure_bar=p_driver if math.isfinite(p_driver) else 0.0,
+                         solver_status=SOLVER_NOT_RUN, solve_time_s=time.perf_counter() - t0,
+                         info={"invalid_input": 1.0})
 
 
 def make_braking_controller(vehicle: VehicleParams, friction: FrictionMap, path=None, *, period_s: float = 0.01,

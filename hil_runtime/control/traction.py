@@ -122,27 +122,9 @@ class TractionNMPC:
         tpath = Path(cfg.slip_reference_table)
         self.table = load_slip_reference(tpath)   # resolves "configs/..." in a checkout or an installed package
         N, Ts = cfg.horizon_steps, cfg.step_s
-        self.ocp = traction_ocp(vehicle, self.table, N, Ts, cfg.weight_slack, cfg.weight_torque,
-                                cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps, cfg.weight_torque_rate)
-        opts = SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, newton_iters=cfg.newton_iters,
-                             substep_variants=tuple(cfg.substep_variants),
-                             qp_solver=cfg.qp_solver,
-                             qp_options={"hpipm": {"iter_max": cfg.qp_iter_max, "mu0": cfg.qp_mu0,
-                                                   "res_m_max": cfg.qp_tol_comp}} if cfg.qp_solver == "hpipm" else {},
-                             qp_fallback=cfg.qp_fallback, qp_interface=cfg.qp_interface,
-                             qp_condensing=cfg.qp_condensing, qp_cond_stages=cfg.qp_cond_stages,
-                             qp_soft_slacks=cfg.qp_soft_slacks,
-                             hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
-        self.solver = RTISolver(self.ocp, opts)
-        sol = self.solver
-        ix, ip = sol.ix, sol.ip
-        self._i_tau, self._i_s, self._i_w = ix["tau_m"], [ix["s_FL"], ix["s_FR"]], [ix["omega_FL"], ix["omega_FR"]]
-        self._ip = ip
-        self._tau_plan = sol.input("tau_m_mod")          # views into the solver's buffers
-        self._tau_ub = sol.input_bounds("tau_m_mod")[1]
-        # rows of the delay predictor's [u; p] per control period
-        self._up_u = sol.iu["tau_m_mod"]
-        self._up_p = [sol.nu + ip[n] for n in ("mu", "Fz_FL", "Fz_FR", "tau_m_driver")]
+        self.ocp = traction_ocp(vehicle, self.table, cfg)
+        self.solver = RTISolver(self.ocp, _solver_options(cfg))
+        self._init_indices()
         self.N, self.Ts = N, Ts
         self._init_step_schedule()
         self._n_hold = max(1, min(N, int(round(self.period_s / Ts))))   # shooting intervals per control period
@@ -156,6 +138,25 @@ class TractionNMPC:
         self._mu_grid = np.asarray(self.table.mu, float)
         self._preview_accel = cfg.preview_kinematics == "constant_acceleration"
         self._accel_now = 0.0
+        self._init_delay_compensation()
+        self.predictions = True         # fill ControlOutput.prediction (the recorder's horizon view)
+        self.reset()
+
+    def _init_indices(self) -> None:
+        """Rows of the states, parameters and inputs the controller reads and writes (views into the solver)."""
+        sol = self.solver
+        ix, ip = sol.ix, sol.ip
+        self._i_tau, self._i_s, self._i_w = ix["tau_m"], [ix["s_FL"], ix["s_FR"]], [ix["omega_FL"], ix["omega_FR"]]
+        self._ip = ip
+        self._tau_plan = sol.input("tau_m_mod")          # views into the solver's buffers
+        self._tau_ub = sol.input_bounds("tau_m_mod")[1]
+        # rows of the delay predictor's [u; p] per control period
+        self._up_u = sol.iu["tau_m_mod"]
+        self._up_p = [sol.nu + ip[n] for n in ("mu", "Fz_FL", "Fz_FR", "tau_m_driver")]
+
+    def _init_delay_compensation(self) -> None:
+        """dt_delay, its online estimate and the predictor over the periods in the powertrain's pipe."""
+        cfg = self.cfg
         # delay compensation of the initial state (pairs with eq. 11): with dx_delay = V dt_delay the
         # OCP's node 0 is t + dt_delay, so x_in is the measured state propagated over dt_delay with
         # the internal model and the requests already sent (they are in the powertrain's pipe).
@@ -164,7 +165,7 @@ class TractionNMPC:
         # up to delay_estimate_max_s, the periods beyond the estimate switched off (identity)
         self._delay_est = None
         if cfg.preview and cfg.delay_estimate:
-            self._delay_est = DelayEstimator(self.period_s, vehicle.motor.time_constant_s, cfg.delay_compensation_s,
+            self._delay_est = DelayEstimator(self.period_s, self.veh.motor.time_constant_s, cfg.delay_compensation_s,
                                              DelayEstimateConfig(max_delay_s=cfg.delay_estimate_max_s))
         predict = cfg.preview and cfg.delay_predictor
         nd = int(round(self._dt_delay / self.period_s)) if predict else 0
@@ -173,20 +174,22 @@ class TractionNMPC:
         self._nd = nd
         self._n_on = -1                 # periods of the predictor switched on (delay estimate), -1: not set yet
         if nd > 0:
-            pred = self._predictor_function(nd, switchable=self._delay_est is not None)
-            self._UP = np.zeros((8 if self._delay_est is not None else 7, nd), order="F")
-            self._pred_x0 = np.zeros(5)
-            self._pred_out = np.zeros(5)
-            self._pred_buf, self._pred_eval = pred.buffer()
-            self._pred_buf.set_arg(0, memoryview(self._pred_x0))
-            self._pred_buf.set_arg(1, memoryview(self._UP.reshape(-1, order="F")))
-            self._pred_buf.set_arg(2, memoryview(self.solver.variant))   # the OCP's integrator variant
-            self._pred_buf.set_res(0, memoryview(self._pred_out))
-            self._pred = pred
-            self._pred_t = (np.arange(nd) + 0.5) * self.period_s
+            self._init_predictor(nd)
         self._req_hist = np.zeros(max(nd, 1))
-        self.predictions = True         # fill ControlOutput.prediction (the recorder's horizon view)
-        self.reset()
+
+    def _init_predictor(self, nd: int) -> None:
+        """The compiled delay predictor over nd periods and its argument / result buffers."""
+        pred = self._predictor_function(nd, switchable=self._delay_est is not None)
+        self._UP = np.zeros((8 if self._delay_est is not None else 7, nd), order="F")
+        self._pred_x0 = np.zeros(5)
+        self._pred_out = np.zeros(5)
+        self._pred_buf, self._pred_eval = pred.buffer()
+        self._pred_buf.set_arg(0, memoryview(self._pred_x0))
+        self._pred_buf.set_arg(1, memoryview(self._UP.reshape(-1, order="F")))
+        self._pred_buf.set_arg(2, memoryview(self.solver.variant))   # the OCP's integrator variant
+        self._pred_buf.set_res(0, memoryview(self._pred_out))
+        self._pred = pred
+        self._pred_t = (np.arange(nd) + 0.5) * self.period_s
 
     def _predictor_function(self, nd: int, switchable: bool = False):
         """(x, [u; p] per control period (7, nd), variant) -> x after nd periods: the internal model
@@ -339,14 +342,39 @@ class TractionNMPC:
                                  solver_status=SOLVER_FALLBACK, solve_time_s=time.perf_counter() - t0,
                                  info={"invalid_input": 1.0})
         V, S = float(est.speed_mps), float(est.distance_m)
+        x0 = self._initial_state(est, V)
+        dt_delay = self._delay_now(inp)
+        Sfut, mu = self._preview_mu(est, S, V, dt_delay)
+        fzl, fzr = self._loads(est, tau_d, float(mu[0]))
+        sol = self.solver
+        if self._sched is not None:
+            sol.set_variant(self._pick_variant(V, max(fzl, fzr)))
+        if self._nd > 0:
+            if self._hist_unknown:     # first tick: assume the pipe holds the measured motor torque
+                self._req_hist[:] = x0[self._i_tau]
+                self._hist_unknown = False
+            x0 = self._predict_delay(x0, S + self.cfg.map_offset_m, V, fzl, fzr, tau_d)
+        ub = self._set_parameters(mu, fzl, fzr, tau_d)
+        self._warm_start(x0, ub)
+        status = sol.step(x0)
+        tau_out = self._command(status, tau_d, ub)
+        self._remember(tau_out)
+        pred = self._prediction(inp.t_s, Sfut, S, V, mu, fzl) if self.predictions else {}
+        return ControlOutput(motor_torque_Nm=tau_out, brake_pressure_bar=0.0, solver_status=status,
+                             solve_time_s=time.perf_counter() - t0, prediction=pred, info=self._info(V, dt_delay))
+
+    def _initial_state(self, est, V: float) -> np.ndarray:
+        """x0 = [tau_m, s_FL, s_FR, omega_FL, omega_FR] from the estimate (s = omega R - V)."""
         w = est.wheel_speed_rad_s
         R = self._R
         x0 = self._x0
         x0[self._i_tau] = est.motor_torque_Nm
         x0[self._i_w] = w[0], w[1]
         x0[self._i_s] = w[0] * R - V, w[1] * R - V
-        dt_delay = self._delay_now(inp)
-        # preview (9)-(11)
+        return x0
+
+    def _preview_mu(self, est, S: float, V: float, dt_delay: float):
+        """(S_fut (10)-(11) [m] (the preview buffer), mu_fut per node) of this tick (preview (9)-(11))."""
         Sfut = self._S
         if self.cfg.preview:
             a = self._accel(est)
@@ -359,16 +387,11 @@ class TractionNMPC:
         else:
             Sfut[:] = S + self.cfg.map_offset_m
             mu = np.full(self.N + 1, float(self.friction.mu_at(Sfut[0])[0]))
-        fzl, fzr = self._loads(est, tau_d, float(mu[0]))
-        sol = self.solver
-        if self._sched is not None:
-            sol.set_variant(self._pick_variant(V, max(fzl, fzr)))
-        if self._nd > 0:
-            if self._hist_unknown:     # first tick: assume the pipe holds the measured motor torque
-                self._req_hist[:] = x0[self._i_tau]
-                self._hist_unknown = False
-            x0 = self._predict_delay(x0, S + self.cfg.map_offset_m, V, fzl, fzr, tau_d)
-        P, ip = sol.P, self._ip
+        return Sfut, mu
+
+    def _set_parameters(self, mu, fzl: float, fzr: float, tau_d: float) -> float:
+        """The per-stage parameters and the motor-torque upper bound (returned) [Nm]."""
+        P, ip = self.solver.P, self._ip
         P[ip["mu"]] = mu
         P[ip["Fz_FL"]] = fzl
         P[ip["Fz_FR"]] = fzr
@@ -376,33 +399,43 @@ class TractionNMPC:
         ub = min(max(tau_d, 0.0), self._tmax)
         self._ub[0] = ub
         self._tau_ub[:] = ub
+        return ub
+
+    def _warm_start(self, x0, ub: float) -> None:
+        """Cold: the trajectory from x0 at the bound; warm: the shifted plan clipped to it."""
+        sol = self.solver
         if self._cold:
             sol.init_trajectory(x0, np.array([ub, 0.0, 0.0]))
             self._cold = False
         else:
             sol.shift(self.period_s)
             np.minimum(self._tau_plan, ub, out=self._tau_plan)
-        status = sol.step(x0)
+
+    def _command(self, status: int, tau_d: float, ub: float) -> float:
+        """Motor torque request [Nm]: the plan over the control period, clipped; the driver's on FALLBACK."""
         if status == SOLVER_FALLBACK:
             self._cold = True
-            tau_out = tau_d
-        else:
-            # the plan averaged over the control period it will be held for (ZOH): with T_s shorter
-            # than the period (N = 50: 5 ms vs 10 ms) the first input alone is not what the plant gets
-            plan = self._tau_plan
-            u0 = float(plan[:self._n_hold].mean()) if self._n_hold > 1 else float(plan[0])
-            tau_out = min(max(u0, 0.0), ub) if tau_d > 0 else tau_d
-        self._remember(tau_out)
-        X, u = sol.X, sol.input
-        pred = {}
-        if self.predictions:
-            sig = smoothed_slip(X[self._i_s], X[self._i_w], R, self.cfg.slip_smoothing_m2ps2)
-            if not self.cfg.preview:
-                Sfut = S + V * self.t_fut
-            pred = {"t_s": inp.t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
-                    "sigma_ref": np.interp(mu, self._mu_grid, self.table.row_at(fzl)),
-                    "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[self._i_tau].copy(),
-                    "eps_FL": u("eps_FL").copy(), "eps_FR": u("eps_FR").copy()}
+            return tau_d
+        # the plan averaged over the control period it will be held for (ZOH): with T_s shorter
+        # than the period (N = 50: 5 ms vs 10 ms) the first input alone is not what the plant gets
+        plan = self._tau_plan
+        u0 = float(plan[:self._n_hold].mean()) if self._n_hold > 1 else float(plan[0])
+        return min(max(u0, 0.0), ub) if tau_d > 0 else tau_d
+
+    def _prediction(self, t_s: float, Sfut, S: float, V: float, mu, fzl: float) -> dict:
+        """The horizon view of ControlOutput.prediction."""
+        X, u = self.solver.X, self.solver.input
+        sig = smoothed_slip(X[self._i_s], X[self._i_w], self._R, self.cfg.slip_smoothing_m2ps2)
+        if not self.cfg.preview:
+            Sfut = S + V * self.t_fut
+        return {"t_s": t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
+                "sigma_ref": np.interp(mu, self._mu_grid, self.table.row_at(fzl)),
+                "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[self._i_tau].copy(),
+                "eps_FL": u("eps_FL").copy(), "eps_FR": u("eps_FR").copy()}
+
+    def _info(self, V: float, dt_delay: float) -> dict:
+        """ControlOutput.info: the solver's and the delay compensation's numbers."""
+        sol = self.solver
         info = dict(sol.last_info)
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
         info["dx_delay_m"] = V * dt_delay
@@ -410,8 +443,20 @@ class TractionNMPC:
             info["delay_estimate_s"] = dt_delay
             info["delay_identified"] = float(self._delay_est.identified)
         info["codegen"] = 1.0 if sol.backend == "codegen" else 0.0
-        return ControlOutput(motor_torque_Nm=tau_out, brake_pressure_bar=0.0, solver_status=status,
-                             solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)
+        return info
+
+
+def _solver_options(cfg: TractionNMPCConfig) -> SolverOptions:
+    """The RTI solver's options of ``cfg`` (hpipm: its iteration limit, barrier start and tolerance)."""
+    return SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, newton_iters=cfg.newton_iters,
+                         substep_variants=tuple(cfg.substep_variants),
+                         qp_solver=cfg.qp_solver,
+                         qp_options={"hpipm": {"iter_max": cfg.qp_iter_max, "mu0": cfg.qp_mu0,
+                                               "res_m_max": cfg.qp_tol_comp}} if cfg.qp_solver == "hpipm" else {},
+                         qp_fallback=cfg.qp_fallback, qp_interface=cfg.qp_interface,
+                         qp_condensing=cfg.qp_condensing, qp_cond_stages=cfg.qp_cond_stages,
+                         qp_soft_slacks=cfg.qp_soft_slacks,
+                         hessian_reg=cfg.hessian_reg, codegen=cfg.codegen)
 
 
 def horizon_overrides(cfg: TractionNMPCConfig, N: int, step_s: float) -> dict:

@@ -25,6 +25,8 @@ What the model contains (and leaves out, relative to the sim_ecu plant):
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
 
@@ -34,6 +36,9 @@ from ..models.loads import axle_loads_N
 from ..models.tyre import pure_longitudinal_force
 from ..nmpc.ocp import OCP, Model
 from .slip_reference import SlipReferenceTable
+
+if TYPE_CHECKING:
+    from .traction import TractionNMPCConfig
 
 
 def _config_default(key: str):
@@ -80,14 +85,13 @@ def traction_model(veh: VehicleParams, slip_eps_m2ps2: float | None = None, tyre
     return model, sigma
 
 
-def traction_ocp(veh: VehicleParams, table: SlipReferenceTable, N: int, Ts: float,
-                 weight_slack: float, weight_torque: float,
-                 slip_eps_m2ps2: float | None = None, tyre_v0_mps: float | None = None,
-                 weight_torque_rate: float = 0.0) -> OCP:
-    """The OCP (4)-(7): cost (5), 0 <= tau_mod <= tau_driver (bounds set per tick),
-    e_j + eps_j >= 0, eps_j >= 0; optionally (addition) a motor-torque rate term
+def traction_ocp(veh: VehicleParams, table: SlipReferenceTable, cfg: TractionNMPCConfig) -> OCP:
+    """The OCP (4)-(7) with horizon, weights and model options of ``cfg``: cost (5),
+    0 <= tau_mod <= tau_driver (bounds set per tick), e_j + eps_j >= 0, eps_j >= 0; optionally
+    (addition, weight_torque_rate > 0) a motor-torque rate term
     W_rate ((tau_mod - tau_m) / tmax)^2 = W_rate (T_pt dtau_m/dt / tmax)^2 on every stage."""
-    model, sigma = traction_model(veh, slip_eps_m2ps2, tyre_v0_mps)
+    weight_slack, weight_torque, weight_torque_rate = cfg.weight_slack, cfg.weight_torque, cfg.weight_torque_rate
+    model, sigma = traction_model(veh, cfg.slip_smoothing_m2ps2, cfg.tyre_speed_floor_mps)
     x, u, p = model.x, model.u, model.p
     tmax = veh.motor.max_torque_Nm
     sref = ca.vertcat(table.casadi_expr(p[0], p[1]), table.casadi_expr(p[0], p[2]))
@@ -97,7 +101,7 @@ def traction_ocp(veh: VehicleParams, table: SlipReferenceTable, N: int, Ts: floa
     if weight_torque_rate > 0:   # addition to (5): (tau_mod - tau_m) / tmax = T_pt (dtau_m/dt) / tmax
         residual = ca.vertcat(residual, (u[0] - x[0]) / tmax)
         weights.append(weight_torque_rate)
-    return OCP(model=model, N=N, Ts=Ts, residual=residual,
+    return OCP(model=model, N=cfg.horizon_steps, Ts=cfg.step_s, residual=residual,
                weights=np.array(weights),
                # slack and h upper bounds: finite for hpipm (1e8 "infinity" hurts it) but loose, so the
                # QP stays feasible when a cold-start linearisation extrapolates the slip ratio far

@@ -93,11 +93,19 @@ def run_lockstep(plan: RunPlan, out_dir: Path, options: RunOptions = RunOptions(
             if r is not None and not serving:
                 r.close()
     wall = time.perf_counter() - wall0 - build_s
+    rt, truth, summary = write_run(plan, out_dir, files, (runtime, sim, end), (wall, build_s))
+    return RunResult(sc, plan.controller, out_dir, rt, truth, summary, files, wall, runtime if keep_node else None,
+                     recorder_rt if serving else None)
+
+
+def write_run(plan: RunPlan, out_dir: Path, files: dict, nodes: tuple, times: tuple) -> tuple[dict, dict, dict]:
+    """Both traces and ``summary.json`` of a one-process run (``nodes``: runtime, simulator, RunEnd; ``times``:
+    loop and build wall time [s]); adds their paths to ``files``; returns (runtime, truth, summary)."""
+    (runtime, sim, end), (wall, build_s), sc = nodes, times, plan.scenario
     rt, truth = runtime.trace.arrays(), sim.trace.arrays()
-    runtime.trace.save(out_dir / "runtime_trace.npz")
-    sim.trace.save(out_dir / "truth_trace.npz")
-    files["runtime_trace"] = out_dir / "runtime_trace.npz"
-    files["truth_trace"] = out_dir / "truth_trace.npz"
+    for name, node, file in (("runtime_trace", runtime, "runtime_trace.npz"), ("truth_trace", sim, "truth_trace.npz")):
+        node.trace.save(out_dir / file)
+        files[name] = out_dir / file
     sim_time = sim.counters.ticks * sc.tick_s
     summary = {"scenario": sc.name, "kind": sc.kind, "controller": plan.controller, "sim_time_s": sim_time,
                "wall_time_s": wall, "build_time_s": build_s,
@@ -106,8 +114,7 @@ def run_lockstep(plan: RunPlan, out_dir: Path, options: RunOptions = RunOptions(
                "runtime": runtime.summary(), "sim": sim.summary(), **run_metrics(plan, rt, truth)}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
     files["summary"] = out_dir / "summary.json"
-    return RunResult(sc, plan.controller, out_dir, rt, truth, summary, files, wall, runtime if keep_node else None,
-                     recorder_rt if serving else None)
+    return rt, truth, summary
 
 
 def run_metrics(plan: RunPlan, rt: dict, truth: dict) -> dict:
@@ -146,9 +153,10 @@ def open_recorders(plan: RunPlan, out_dir: Path, rerun: str):
     """(runtime recorder, simulator recorder, .rrd path) of a one-process run; Nones when ``rerun`` is off."""
     if rerun == "off":
         return None, None, None
-    from ..recorder.session import make_recorders     # deferred: rerun-sdk loads only for a recorded run
+    from ..recorder.session import RecordingOptions, make_recorders     # deferred: rerun-sdk loads only if recorded
+    opts = RecordingOptions(gps_origin_deg=plan.scenario.gps_origin_deg)
     return make_recorders(rerun, out_dir, plan.scenario, plan.plant_vehicle, plan.track, plan.controller,
-                          gps_origin_deg=plan.scenario.gps_origin_deg)
+                          interface=plan.interface, options=opts)
 
 
 def _run_timed(sc: Scenario, controller: str, out_dir: Path, kwargs: dict) -> tuple[RunResult, float]:

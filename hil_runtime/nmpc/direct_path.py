@@ -25,7 +25,7 @@ class HpipmStages:
         self.dw = np.zeros(build.nw)
         opts = build.opts
         self.qp = self.new_qp(build.condensing, opts.qp_cond_stages, opts.qp_eliminate_x0, soft=build.soft_slacks)
-        self.qp.bind(*[self.blocks[k] for k in STAGE_OUTPUTS], self.dw)
+        self.qp.bind(self.blocks, self.dw)
 
     def new_qp(self, condensing: str, cond_stages: int, eliminate_x0: bool, options: dict | None = None,
                build=None, soft=None) -> hpipm_direct.HpipmOcpQp:
@@ -38,10 +38,11 @@ class HpipmStages:
         hp = {**QP_DEFAULTS["hpipm"]["hpipm"], **b.opts.qp_options.get("hpipm", {})} if options is None \
             else dict(options)
         mode = hp.pop("mode", "speed_abs")
-        return hpipm_direct.HpipmOcpQp(b.N, b.nx, b.nu, b.nh, idxbx, mode=mode, options=hp,
-                                       compiler=b.opts.compiler, directory=b.opts.cache_dir,
-                                       condensing=condensing, cond_stages=cond_stages, eliminate_x0=eliminate_x0,
-                                       build=build, soft=soft)
+        return hpipm_direct.HpipmOcpQp(hpipm_direct.QpLayout(b.N, b.nx, b.nu, b.nh, tuple(idxbx)), mode=mode,
+                                       options=hp, compiler=b.opts.compiler, directory=b.opts.cache_dir,
+                                       form=hpipm_direct.QpForm(condensing=condensing, cond_stages=cond_stages,
+                                                                eliminate_x0=eliminate_x0, soft=soft),
+                                       build=build)
 
     def stage_blocks(self, copy: bool = False) -> dict:
         """{STAGE_OUTPUTS name: array} of the last step's QP (views into the buffers unless ``copy``)."""
@@ -54,7 +55,7 @@ class HpipmStages:
                          slacks.find_soft_slacks(self.build.ocp) if soft else None)
         blocks = self.stage_blocks(copy=True)
         dw = np.zeros(self.build.nw)
-        qp.bind(*[blocks[k] for k in STAGE_OUTPUTS], dw)
+        qp.bind(blocks, dw)
         return qp, blocks, dw
 
     def nan_in_linearisation(self) -> bool:
@@ -117,8 +118,9 @@ class DirectTickPath:
         self.opts = build.opts
         self._x_scale = np.ascontiguousarray(build.x_scale, float)
         self._u_scale = np.ascontiguousarray(build.u_scale, float)
-        st.qp.bind_model(build.library, build.function.name(), buffers.inputs, st.outs, buffers.X, buffers.U,
-                         self._x_scale, self._u_scale, build.opts.qp_feas_tol)
+        st.qp.bind_model(build.library, build.function.name(),
+                         hpipm_direct.TickBuffers(buffers.inputs, st.outs, buffers.X, buffers.U,
+                                                  self._x_scale, self._u_scale), build.opts.qp_feas_tol)
         self.injected_failures = 0
 
     def run(self) -> TickResult:

@@ -14,12 +14,15 @@ import hashlib
 import logging
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
 from ..codegen import CFLAGS, build_once, cache_dir, compiler_available
 from . import blas_builds, slacks
+from .qp_functions import STAGE_OUTPUTS
 
 log = logging.getLogger("hil_runtime.nmpc.hpipm_direct")
 SOURCE = Path(__file__).with_name("hpipm_ocp_qp.c")
@@ -128,9 +131,42 @@ def _check(arrays, what: str) -> None:
             raise ValueError(f"HpipmOcpQp.{what}: arrays must be contiguous float64 (column-major)")
 
 
+@dataclass(frozen=True)
+class QpLayout:
+    """Dimensions of the OCP QP: N stages, nx states, nu inputs, ng general constraints per stage, and the
+    indices of the states bounded at stages 1..N."""
+    N: int
+    nx: int
+    nu: int
+    ng: int
+    idxbx: tuple = ()
+
+
+@dataclass(frozen=True)
+class QpForm:
+    """How the QP goes to HPIPM: ``condensing``, ``cond_stages``, ``eliminate_x0``, ``soft`` (see HpipmOcpQp)."""
+    condensing: str = "none"
+    cond_stages: int = 0
+    eliminate_x0: bool = True
+    soft: slacks.SoftSlacks | None = None
+
+
+@dataclass(frozen=True)
+class TickBuffers:
+    """The arrays ``bind_model`` binds: the model function's inputs and outputs (the arrays given to
+    ``bind``, in STAGE_OUTPUTS order), the trajectories X, U and their scales."""
+    inputs: list
+    outputs: list
+    X: np.ndarray
+    U: np.ndarray
+    x_scale: np.ndarray
+    u_scale: np.ndarray
+
+
 class HpipmOcpQp:
     """One HPIPM OCP QP of fixed dimensions bound to fixed numpy buffers.
 
+    ``layout``: the dimensions (``QpLayout``); ``form``: the ``QpForm`` (condensing, x0, soft slacks).
     ``bind`` registers the stage arrays (float64, contiguous, column-major as casadi writes
     them) and the output ``dw``; ``solve()`` then runs one IPM on their current contents and
     returns HPIPM's status (0 success, 1 max iterations, 2 min step, 3 NaN); ``info`` then holds
@@ -144,10 +180,11 @@ class HpipmOcpQp:
     HPIPM soft constraints; None: every input is a QP input).
     ``build``: the HPIPM/BLASFEO to link (default ``blas_builds.selected()``)."""
 
-    def __init__(self, N: int, nx: int, nu: int, ng: int, idxbx=(), mode: str = "speed_abs",
-                 options: dict | None = None, compiler: str = "gcc", directory: str | None = None,
-                 condensing: str = "none", cond_stages: int = 0, eliminate_x0: bool = True,
-                 build: blas_builds.BlasBuild | None = None, soft: slacks.SoftSlacks | None = None):
+    def __init__(self, layout: QpLayout, mode: str = "speed_abs", options: dict | None = None,
+                 compiler: str = "gcc", directory: str | None = None, form: QpForm = QpForm(),
+                 build: blas_builds.BlasBuild | None = None):
+        N, nx, nu, ng, idxbx = layout.N, layout.nx, layout.nu, layout.ng, layout.idxbx
+        condensing, cond_stages, eliminate_x0, soft = form.condensing, form.cond_stages, form.eliminate_x0, form.soft
         if mode not in MODES:
             raise ValueError(f"hpipm mode {mode!r}: expected one of {', '.join(MODES)}")
         if condensing not in CONDENSING:
@@ -198,16 +235,18 @@ class HpipmOcpQp:
         self._solve = self._lib.hil_qp_solve
         self._tick = None
 
-    def bind(self, Hs, HN, gs, gN, Gs, gaps, Cs, lcs, ucs, lbs, ubs, lbN, ubN, dw) -> None:
-        arrs = (Hs, HN, gs, gN, Gs, gaps, Cs, lcs, ucs, lbs, ubs, lbN, ubN, dw, self.info)
+    def bind(self, blocks: Mapping[str, np.ndarray], dw: np.ndarray) -> None:
+        """The stage blocks ({STAGE_OUTPUTS name: array}) and the output step ``dw``."""
+        arrs = (*[blocks[k] for k in STAGE_OUTPUTS], dw, self.info)
         _check(arrs, "bind")
         self._keep = arrs   # the C side holds raw pointers: keep the arrays alive
         self._lib.hil_qp_bind(self._h, *[a.ctypes.data_as(_P) for a in arrs])
 
-    def bind_model(self, library: Path, name: str, inputs, outputs, X, U, x_scale, u_scale,
-                   feas_tol: float) -> None:
+    def bind_model(self, library: Path, name: str, buffers: TickBuffers, feas_tol: float) -> None:
         """The compiled casadi function ``name`` in ``library`` (its outputs must be the arrays
         given to ``bind``, in STAGE_OUTPUTS order), its input arrays, the trajectories and scales."""
+        b = buffers
+        inputs, outputs, X, U, x_scale, u_scale = b.inputs, b.outputs, b.X, b.U, b.x_scale, b.u_scale
         lib = ctypes.CDLL(str(library))
         int_size = getattr(lib, f"{name}_casadi_int_size", None)
         if int_size is not None and int_size() != ctypes.sizeof(ctypes.c_longlong):
@@ -247,7 +286,8 @@ class HpipmOcpQp:
 
 TICK_OK, TICK_QP_FAILED, TICK_MODEL_NAN, TICK_MODEL_ERROR = 0, 1, 2, 3
 
-__all__ = ["HpipmOcpQp", "available", "blasfeo_build", "build_library", "auto_condensing", "default_cond_stages",
+__all__ = ["HpipmOcpQp", "QpForm", "QpLayout", "TickBuffers",
+           "available", "blasfeo_build", "build_library", "auto_condensing", "default_cond_stages",
            "FULL_CONDENSING_MAX_VARS",
            "CONDENSING",
            "INFO_FIELDS", "MODES", "TICK_OK", "TICK_QP_FAILED", "TICK_MODEL_NAN", "TICK_MODEL_ERROR"]

@@ -10,7 +10,9 @@ from .blueprint import BLUEPRINT_KINDS, make_blueprint
 from .recorder import (
     NullRecorder,
     Recorder,
+    RecorderNaming,
     RecorderStats,
+    RecorderTuning,
     make_recorder,
     mu_color,
     new_recording_id,
@@ -19,7 +21,7 @@ from .sinks import RerunSink, rerun_binary, web_viewer_url
 from .view import has_display, optimize_file, view_command, view_file
 
 __all__ = [
-    "BLUEPRINT_KINDS", "NullRecorder", "Recorder", "RecorderStats", "RerunSink", "has_display",
-    "make_blueprint", "make_recorder", "mu_color", "new_recording_id", "optimize_file", "rerun_binary",
+    "BLUEPRINT_KINDS", "NullRecorder", "Recorder", "RecorderNaming", "RecorderStats", "RecorderTuning", "RerunSink",
+    "has_display", "make_blueprint", "make_recorder", "mu_color", "new_recording_id", "optimize_file", "rerun_binary",
     "view_command", "view_file", "web_viewer_url",
 ]

@@ -8,13 +8,13 @@ entity into columns and sends them with ``RecordingStream.send_columns`` every
 the VIEW sample is dropped and counted (``stats.samples_dropped``); the caller
 never blocks.
 
-Timelines: ``timeline`` (default "sim_time", a duration in s) on every sample, and
+Timelines (RecorderNaming): ``timeline`` (default "sim_time", a duration in s) on every sample, and
 ``wall_timeline`` (default None; e.g. "wall_time" for real-time runs: a timestamp, the
 caller's ``wall_time_ns`` or ``time.time_ns()`` at the call).
 
 Saved files (sink "save", or "serve" with a path) are optimised on close with
 ``rerun rrd optimize`` (large chunks: the live recorder writes one small chunk per entity
-and flush), unless ``optimize=False``.
+and flush), unless ``RecorderTuning(optimize=False)``.
 
 One recording from several recorders: every Recorder/process that uses the
 same ``application_id`` and ``recording_id`` writes into the same Rerun
@@ -101,52 +101,78 @@ def mu_color(mu: np.ndarray) -> np.ndarray:
     return (low + s * (high - low)).astype(np.uint8)
 
 
+@dataclass(frozen=True)
+class RecorderTuning:
+    """The recorder's knobs, every default here.
+
+    queue_size: max queued calls before dropping; flush_period_s / flush_rows / flush_wall_s: send a
+    batch every that much sim time [s], that many rows, or that much wall time [s] (sim time stalled);
+    poll_s: how often the background thread drains the queue [s]; trail_period_s / trail_window_s:
+    the car's trail is re-sent every trail_period_s [s] and covers the last trail_window_s [s];
+    optimize: run ``rerun rrd optimize`` on a saved file when closing.
+    """
+
+    queue_size: int = 4096
+    flush_period_s: float = 0.2
+    flush_rows: int = 2000
+    flush_wall_s: float = 0.3
+    poll_s: float = 0.01
+    trail_period_s: float = 0.5
+    trail_window_s: float = 30.0
+    optimize: bool = True
+
+
+@dataclass(frozen=True)
+class RecorderNaming:
+    """How a recording is named: application_id (shared by all recorders of one run), the sim-time
+    timeline, the wall-clock timeline (None: none), the world root entity (logged static with ISO 8855
+    view coordinates, x fwd, y left, z up; None: none) and the recording's display name (None: none)."""
+
+    application_id: str = "hil_runtime"
+    timeline: str = "sim_time"
+    wall_timeline: str | None = None
+    world_root: str | None = "world"
+    recording_name: str | None = None
+
+
 class Recorder:
     """Rerun recorder used from the control loop once per tick (see module doc).
 
-    sink: where to send (RerunSink; use make_recorder for "off").  recording_id /
-    application_id: shared by all recorders of one run.  blueprint: a kind
+    sink: where to send (RerunSink; use make_recorder for "off").  recording_id and
+    naming.application_id: shared by all recorders of one run.  blueprint: a kind
     ("traction" | "braking"), an rrb.Blueprint, or None (send none, e.g. for the
-    sim's truth recorder).  queue_size: max queued calls before dropping.
-    world_root: entity logged static with ISO 8855 view coordinates (x fwd, y left, z up).
+    sim's truth recorder).  naming: ids, timelines and names (RecorderNaming); tuning: queue,
+    flush and trail knobs (RecorderTuning).
     """
 
     def __init__(
         self,
         sink: RerunSink,
         recording_id: str,
-        application_id: str = "hil_runtime",
-        timeline: str = "sim_time",
+        naming: RecorderNaming | None = None,
         *,
         blueprint: str | rrb.Blueprint | None = "traction",
-        wall_timeline: str | None = None,
-        queue_size: int = 4096,
-        flush_period_s: float = 0.2,
-        flush_rows: int = 2000,
-        flush_wall_s: float = 0.3,
-        poll_s: float = 0.01,
-        trail_period_s: float = 0.5,
-        trail_window_s: float = 30.0,
-        world_root: str | None = "world",
-        recording_name: str | None = None,
-        optimize: bool = True,
+        tuning: RecorderTuning | None = None,
         announce=print,
     ) -> None:
         if sink.kind == "off":
             raise ValueError("Recorder with sink 'off': use make_recorder(), which returns a NullRecorder")
+        naming = naming or RecorderNaming()
+        tuning = tuning or RecorderTuning()
+        self.naming, self.tuning = naming, tuning
         self.sink = sink
         self.recording_id = str(recording_id)
-        self.application_id = application_id
-        self.timeline = timeline
-        self.wall_timeline = wall_timeline
-        self._cap = int(queue_size)
-        self._flush_period_s = float(flush_period_s)
-        self._flush_rows = int(flush_rows)
-        self._flush_wall_s = float(flush_wall_s)
-        self._poll_s = float(poll_s)
-        self._trail_period_s = float(trail_period_s)
-        self._trail_window_s = float(trail_window_s)
-        self._optimize = bool(optimize)
+        self.application_id = application_id = naming.application_id
+        self.timeline = naming.timeline
+        self.wall_timeline = naming.wall_timeline
+        self._cap = int(tuning.queue_size)
+        self._flush_period_s = float(tuning.flush_period_s)
+        self._flush_rows = int(tuning.flush_rows)
+        self._flush_wall_s = float(tuning.flush_wall_s)
+        self._poll_s = float(tuning.poll_s)
+        self._trail_period_s = float(tuning.trail_period_s)
+        self._trail_window_s = float(tuning.trail_window_s)
+        self._optimize = bool(tuning.optimize)
         self._announce = announce
         self._bodies: set[str] = set()
 
@@ -185,10 +211,10 @@ class Recorder:
         self._opened: OpenedSink = attach_sink(self._stream, sink, blueprint, announce=announce)
         self.grpc_url = self._opened.grpc_url
         self.web_url = self._opened.web_url
-        if recording_name:
-            self._stream.send_recording_name(recording_name)
-        if world_root:
-            self._stream.log(world_root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        if naming.recording_name:
+            self._stream.send_recording_name(naming.recording_name)
+        if naming.world_root:
+            self._stream.log(naming.world_root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
         self._thread = threading.Thread(target=self._run, name=f"rerun-recorder-{self.recording_id[:8]}", daemon=True)
         self._thread.start()
@@ -612,15 +638,17 @@ class NullRecorder:
         return RecorderStats()
 
 
-def make_recorder(sink: RerunSink | str, recording_id: str | None = None, application_id: str = "hil_runtime",
+def make_recorder(sink: RerunSink | str, recording_id: str | None = None, naming: RecorderNaming | None = None,
                   **kwargs) -> Recorder | NullRecorder:
     """Recorder for ``sink`` (a RerunSink or its text form, see RerunSink.parse); NullRecorder for "off".
 
-    recording_id: None -> new_recording_id().  kwargs go to Recorder.
+    recording_id: None -> new_recording_id().  naming: RecorderNaming (None: the defaults).
+    kwargs (blueprint, tuning, announce) go to Recorder.
     """
     if isinstance(sink, str):
         sink = RerunSink.parse(sink)
     rid = recording_id or new_recording_id()
+    naming = naming or RecorderNaming()
     if sink.kind == "off":
-        return NullRecorder(rid, application_id)
-    return Recorder(sink, rid, application_id, **kwargs)
+        return NullRecorder(rid, naming.application_id)
+    return Recorder(sink, rid, naming, **kwargs)

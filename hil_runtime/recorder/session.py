@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +14,8 @@ import rerun as rr
 from ..config.scenario import GPS_ORIGIN_DEG
 from ..models.geo import local_to_latlon
 from ..preview.friction import FrictionMap
-from . import RerunSink, make_recorder, new_recording_id
+from ..runtime.record import RecorderStatic, RecorderTick
+from . import RecorderNaming, RerunSink, make_recorder, new_recording_id
 from .blueprint import make_blueprint
 from .horizon import curves_of, draw_axes, horizon_plots
 
@@ -29,20 +30,22 @@ def alpha_R_rad(speed_mps: float, beta_rad: float, yaw_rate_rad_s: float, b_m: f
 
 
 class RuntimeView:
-    """Adapter the RuntimeNode calls: ``runtime_tick``, ``text``, ``state``.
+    """Adapter the RuntimeNode calls: ``runtime_tick`` (with a ``RecorderTick``), ``text``, ``state``.
 
-    kind: "traction" | "braking" (which prediction plots); vehicle: for alpha_R (b) and the plot
-    scales; track: maps the predicted positions S_n onto the top view (braking).
+    static: what it needs of the interface (``RecorderStatic``; None: nothing, no status messages);
+    kind: "traction" | "braking" (which prediction plots); vehicle: for the wheel radius, alpha_R (b) and
+    the plot scales; track: maps the predicted positions S_n onto the top view (braking).
     The overview signals go out every tick; the diagnostic tabs (rx, tx, monitor, faults, solver
     info) every ``diag_every`` ticks, flags and counters also on any change; the predictions every
     ``pred_every`` ticks (the file stays small enough for a web viewer to load quickly)."""
 
     DISCRETE = ("runtime/monitor/", "runtime/est/valid/", "runtime/faults/")   # + the status messages (per run)
 
-    def __init__(self, rec, radius_m: float, wall_time: bool = False, *, kind: str = "traction",
-                 vehicle=None, track=None, diag_every: int = 5, pred_every: int = 2):
+    def __init__(self, rec, static: RecorderStatic | None = None, *, wall_time: bool = False,
+                 kind: str = "traction", vehicle=None, track=None, diag_every: int = 5, pred_every: int = 2):
         self.rec = rec
-        self.radius_m = radius_m
+        self.static = static = static or RecorderStatic()
+        self.radius_m = vehicle.wheel.radius_m if vehicle is not None else 1.0
         self.wall_time = wall_time      # real-time runs: samples also carry the wall clock
         self.kind = kind
         self.b_m = vehicle.chassis.cog_to_rear_axle_m if vehicle is not None else 1.0
@@ -54,7 +57,8 @@ class RuntimeView:
         self.diag_every, self.pred_every = max(1, int(diag_every)), max(1, int(pred_every))
         self._k = 0
         self._last_diag: dict[str, float] = {}
-        self._discrete: tuple[str, ...] | None = None
+        # the status messages' flags are discrete too
+        self._discrete = self.DISCRETE + tuple(f"runtime/tx/{n}/" for n in static.status_messages)
 
     def text(self, t_s, path, message, level="INFO"):
         self.rec.text(t_s, "runtime/log", message, level=level)
@@ -62,10 +66,11 @@ class RuntimeView:
     def state(self, t_s, path, state):
         self.rec.state(t_s, "runtime/mode", state)
 
-    def runtime_tick(self, node, t, est, driver, out, res, row) -> None:
-        """Log tick ``t`` [s]: the estimates and requests from ``row`` (the trace's record,
-        ``runtime.record.COLUMNS``), monitor and controller diagnostics from the node."""
+    def runtime_tick(self, tick: RecorderTick) -> None:
+        """Log one tick: the estimates and requests from ``tick.row`` (the trace's record,
+        ``runtime.record.COLUMNS``), timing, monitor and controller diagnostics from the rest of ``tick``."""
         R = self.radius_m
+        t, row = tick.t_s, tick.row
         wall = time.time_ns() if self.wall_time else None
         v = {f"runtime/est/slip/{w}": row[f"slip_ratio_{w}"] for w in WHEELS}
         v["runtime/est/speed/V_mps"] = row["speed_mps"]
@@ -83,66 +88,62 @@ class RuntimeView:
                   "runtime/act/torque_actual_Nm": row["motor_torque_actual_Nm"],
                   "runtime/act/brake_request_bar": row["brake_request_bar"],
                   "runtime/act/brake_actual_bar": row["brake_pressure_actual_bar"],
-                  "runtime/timing/solver_ms": 1e3 * node.solver_time_s,      # wall clock: not in the trace
+                  "runtime/timing/solver_ms": 1e3 * tick.solver_time_s,      # wall clock: not in the trace
                   "runtime/nmpc/solver_status": row["solver_status"]})
-        if math.isfinite(node.last_slack_s):
-            v["runtime/timing/slack_ms"] = 1e3 * node.last_slack_s
-        if node.friction is not None:     # what the runtime's map says under its front axle (V2X / a priori)
-            v["runtime/v2x/mu_front"] = node.friction.mu_at1(row["distance_m"] + self.a_m)
-        d = self._diagnostics(node, est, out, res)
+        if math.isfinite(tick.slack_s):
+            v["runtime/timing/slack_ms"] = 1e3 * tick.slack_s
+        if tick.friction is not None:     # what the runtime's map says under its front axle (V2X / a priori)
+            v["runtime/v2x/mu_front"] = tick.friction.mu_at1(row["distance_m"] + self.a_m)
+        d = self._diagnostics(tick)
         k, self._k = self._k, self._k + 1
         if k % self.diag_every == 0:
             v.update(d)
             self._last_diag = d
         else:
             last = self._last_diag
-            if self._discrete is None:      # the status messages' flags are discrete too
-                status = [m.name for m in node.iface.messages.values()
-                          if m.role == "output" and any(b.logical == "mode" for b in m.bindings)]
-                self._discrete = self.DISCRETE + tuple(f"runtime/tx/{n}/" for n in status)
             changed = {key: val for key, val in d.items() if key.startswith(self._discrete) and last.get(key) != val}
             v.update(changed)
             last.update(changed)
-        p = out.prediction
+        p = tick.prediction
         if p and "t_s" in p:
-            self._prediction(t, p, out.info, driver, v, wall, curves=k % self.pred_every == 0)
+            self._prediction(t, p, tick.info, tick.driver_torque_Nm, v, wall, curves=k % self.pred_every == 0)
         self.rec.scalars(t, v, wall_time_ns=wall)
-        if node.tick_exec and self._t_prev is not None:   # the previous tick's execution time
-            self.rec.scalars(self._t_prev, {"runtime/timing/tick_exec_ms": 1e3 * node.tick_exec[-1]},
+        if tick.prev_tick_exec_s is not None and self._t_prev is not None:   # the previous tick's execution time
+            self.rec.scalars(self._t_prev, {"runtime/timing/tick_exec_ms": 1e3 * tick.prev_tick_exec_s},
                              wall_time_ns=wall)
         self._t_prev = t
 
-    @staticmethod
-    def _diagnostics(node, est, out, res) -> dict[str, float]:
-        v = {"runtime/monitor/mode": float(res.mode), "runtime/monitor/overruns": float(node.overrun_count),
-             "runtime/monitor/all_valid": float(node.monitor.all_valid),
-             "runtime/monitor/rejected": float(node.monitor.rejected),
-             "runtime/v2x/patches_known": float(len(node.friction.patches)) if node.friction is not None else 0.0}
-        for name, h in node.monitor.health.items():
+    def _diagnostics(self, tick: RecorderTick) -> dict[str, float]:
+        fr = tick.friction
+        v = {"runtime/monitor/mode": float(tick.row["mode"]), "runtime/monitor/overruns": float(tick.overruns),
+             "runtime/monitor/all_valid": float(tick.monitor_all_valid),
+             "runtime/monitor/rejected": float(tick.monitor_rejected),
+             "runtime/v2x/patches_known": float(len(fr.patches)) if fr is not None else 0.0}
+        for name, h in tick.health.items():
             v[f"runtime/monitor/valid/{name}"] = float(h.valid)
-        for name, count in node.monitor.totals().items():
+        for name, count in tick.monitor_totals.items():
             v[f"runtime/monitor/count/{name}"] = float(count)
-        for name, ok in est.valid.items():
+        for name, ok in tick.est_valid.items():
             v[f"runtime/est/valid/{name}"] = float(ok)
-        ack = node.iface.ack.name if node.iface.ack else None
-        for msg, values in node.last_tx.items():
+        ack = self.static.ack
+        for msg, values in tick.last_tx.items():
             if msg != ack:
                 for sig, val in values.items():
                     v[f"runtime/tx/{msg}/{sig}"] = float(val)
-        for f, on in res.faults.items():
+        for f, on in tick.faults.items():
             v[f"runtime/faults/{f}"] = float(on)
-        for key, val in out.info.items():
+        for key, val in tick.info.items():
             if isinstance(val, (int, float)) and math.isfinite(val):
                 v[f"runtime/nmpc/info/{key}"] = float(val)
-        own = node.protection_signals
-        for h in node.monitor.health.values():
+        own = self.static.protection_signals
+        for h in tick.health.values():
             skip = own.get(h.name, ())
             for sig, val in h.values.items():
                 if sig not in skip:
                     v[f"runtime/rx/{h.name}/{sig}"] = float(val)
         return v
 
-    def _prediction(self, t, p, info, driver, v, wall, curves: bool = True) -> None:
+    def _prediction(self, t, p, info, driver_torque_Nm, v, wall, curves: bool = True) -> None:
         """Constraints now (scalars into ``v``), the curves over the horizon, the predicted path."""
         if "sigma_ref" in p:
             v["runtime/nmpc/sigma_ref"] = float(np.asarray(p["sigma_ref"]).ravel()[0])
@@ -154,7 +155,7 @@ class RuntimeView:
             v["runtime/nmpc/limits/alpha_R_min_deg"] = -amax * DEG
         if not curves:
             return
-        curves = curves_of(self.kind, p, t, info, driver.motor_torque_Nm)
+        curves = curves_of(self.kind, p, t, info, driver_torque_Nm)
         if not self._axes_drawn:
             self._draw_axes(float(np.asarray(p["t_s"]).ravel()[-1] - t))
         for key, cs in curves.items():
@@ -234,19 +235,30 @@ def draw_track(rec, track, friction_segments) -> None:
                         mu=FrictionMap(list(friction_segments)).mu_at(ss), width_m=1.0)
 
 
+@dataclass(frozen=True)
+class RecordingOptions:
+    """How ``make_recorders`` records a run (see there): role, recording id, real time, GPS origin."""
+    role: str = "both"
+    recording_id: str | None = None
+    realtime: bool = False
+    gps_origin_deg: tuple[float, float] | None = None
+
+
 def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: str, *,
-                   role: str = "both", recording_id: str | None = None, realtime: bool = False,
-                   gps_origin_deg: tuple[float, float] | None = None):
+                   interface=None, options: RecordingOptions | None = None):
     """(runtime adapter, truth adapter, .rrd path or None) for the sink spec ``rerun``.
 
-    ``role``: "both" (one process: one recorder shared), "runtime" (``hil run``) or "truth"
-    (``hil sim``); two processes join one recording by passing the same ``recording_id``
-    (and the sim connecting to the runtime's served URL, or saving its own file to merge with
-    ``rerun rrd merge``).  "save" and "serve" (unless "serve ... nosave") write
+    ``interface``: the runtime's interface (what its view shows of it, ``RecorderStatic``; for the roles
+    with a runtime). ``options`` (``RecordingOptions``): ``role``: "both" (one process: one recorder
+    shared), "runtime" (``hil run``) or "truth" (``hil sim``); two processes join one recording by
+    passing the same ``recording_id`` (and the sim connecting to the runtime's served URL, or saving
+    its own file to merge with ``rerun rrd merge``).  "save" and "serve" (unless "serve ... nosave") write
     ``out_dir/recording.rrd`` (``truth.rrd`` for role "truth"), optimised when the recorder closes.
     Samples carry ``sim_time``; real-time runs also ``wall_time``. ``gps_origin_deg``: (lat, lon) of the
     local frame the truth's map positions are drawn in (the simulated GPS's; the caller knows it).
     """
+    opt = options or RecordingOptions()
+    role, realtime = opt.role, opt.realtime
     spec = rerun.strip()
     default_path = Path(out_dir) / ("recording.rrd" if role != "truth" else "truth.rrd")
     if spec == "save":
@@ -254,24 +266,25 @@ def make_recorders(rerun: str, out_dir: Path, sc, vehicle, track, controller: st
     sink = RerunSink.parse(spec)
     if sink.kind == "serve" and not sink.path and not sink.no_save:
         sink = replace(sink, path=str(default_path))
-    rid = recording_id or new_recording_id()
+    rid = opt.recording_id or new_recording_id()
     kind = sc.kind if sc.kind in ("traction", "braking") else "traction"
     blueprint = None
     if role != "truth":
         blueprint = make_blueprint(kind, controller=controller, realtime=realtime, vehicle=vehicle,
                                    course_eye=_course_eye(track))
-    rec = make_recorder(sink, recording_id=rid, blueprint=blueprint, recording_name=f"{sc.name} {controller}",
-                        wall_timeline="wall_time" if realtime else None)
+    naming = RecorderNaming(recording_name=f"{sc.name} {controller}", wall_timeline="wall_time" if realtime else None)
+    rec = make_recorder(sink, recording_id=rid, naming=naming, blueprint=blueprint)
     rt = truth = None
     if role in ("both", "truth"):
         draw_track(rec, track, list(sc.friction.segments))
-        lat0, lon0 = gps_origin_deg or GPS_ORIGIN_DEG
+        lat0, lon0 = opt.gps_origin_deg or GPS_ORIGIN_DEG
         ch = vehicle.chassis
         truth = TruthView(_Shared(rec) if role == "both" else rec, vehicle.wheel.radius_m,
                           ch.length_m, ch.width_m, lat0, lon0)
     if role in ("both", "runtime"):
         style_series(rec)
-        rt = RuntimeView(rec, vehicle.wheel.radius_m, wall_time=realtime, kind=kind, vehicle=vehicle, track=track)
+        static = RecorderStatic.of(interface) if interface is not None else None
+        rt = RuntimeView(rec, static, wall_time=realtime, kind=kind, vehicle=vehicle, track=track)
     return rt, truth, getattr(rec, "file_path", None)
 
 

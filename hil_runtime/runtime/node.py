@@ -38,7 +38,7 @@ from ..nodeio import NodeWiring
 from ..preview.friction import FrictionMap, FrictionPatch
 from ..safety.gate import FAULTS, MODE_INIT, MODE_NAMES, MODE_RANK, Health, SafetyConfig, SafetyGate
 from ..timing import LockstepClock, Scheduler
-from .record import tick_record
+from .record import RecorderTick, tick_record
 from .trace import Trace
 
 log = logging.getLogger("hil_runtime.runtime")
@@ -470,8 +470,13 @@ class RuntimeNode:
         mu_here = self.friction.mu_at1(est.distance_m) if self.friction else float("nan")
         row = tick_record(k, t, est, driver, out, res, self.health.inputs_fresh, mu_here)
         self.trace.append(row)
-        if self.recorder:
-            self.recorder.runtime_tick(self, t, est, driver, out or self._empty_out, res, row)
+        if self.recorder:   # what the recorder shows: values and read-only references, nothing of the node
+            out = out or self._empty_out
+            mon, te = self.monitor, self.tick_exec
+            self.recorder.runtime_tick(RecorderTick(
+                t, row, est.valid, res.faults, out.info, out.prediction, driver.motor_torque_Nm,
+                self.solver_time_s, self.last_slack_s, te[-1] if te else None, self.overrun_count,
+                mon.all_valid, mon.rejected, mon.totals(), mon.health, self.last_tx, self.friction))
 
     _empty_out = ControlOutput(float("nan"), float("nan"), SOLVER_NOT_RUN)
 

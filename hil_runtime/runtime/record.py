@@ -8,6 +8,8 @@ run is bit-reproducible.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 from ..control.base import SOLVER_NOT_RUN, ControlOutput
 from ..estimation.estimate import DriverDemand, Estimate
@@ -78,4 +80,53 @@ def tick_record(k: int, t: float, est: Estimate, driver: DriverDemand, out: Cont
     return row
 
 
-__all__ = ["COLUMNS", "WHEELS", "tick_record"]
+@dataclass(frozen=True)
+class RecorderStatic:
+    """What the recorder needs of the interface, once: the status messages (outputs carrying ``mode``,
+    their flags are discrete), each message's own protection signals (counter, CRC: not shown as rx
+    payload) and the lockstep ack message (not shown as tx)."""
+    status_messages: tuple[str, ...] = ()
+    protection_signals: Mapping[str, tuple[str, ...]] = field(default_factory=dict)  # message -> counter/CRC
+    ack: str | None = None
+
+    @classmethod
+    def of(cls, iface) -> RecorderStatic:
+        return cls(status_messages=tuple(m.name for m in iface.messages.values()
+                                         if m.role == "output" and any(b.logical == "mode" for b in m.bindings)),
+                   protection_signals={n: m.protection.own_signals for n, m in iface.messages.items()},
+                   ack=iface.ack.name if iface.ack else None)
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderTick:
+    """What the recorder shows of one tick: the trace ``row`` (``COLUMNS``), the
+    wall-clock figures the trace leaves out, and read-only references to this tick's objects (not copied:
+    the recorder reads them during the call and keeps nothing).
+
+    est_valid: estimator input name -> valid; faults: gate fault -> active; info / prediction: the
+    controller's diagnostics and predicted horizon (``ControlOutput``); driver_torque_Nm: for the
+    horizon curves; solver_time_s / slack_s: wall clock of this tick (slack NaN: not real time);
+    prev_tick_exec_s: execution time of the previous tick (None: none yet); overruns: count so far;
+    monitor_*: the receive monitor's figures (health: message -> MessageHealth, referenced);
+    last_tx: message -> values last sent (referenced); friction: the runtime's friction map (None: none),
+    referenced for the lookup under the front axle."""
+    t_s: float
+    row: Mapping[str, float]
+    est_valid: Mapping[str, bool]
+    faults: Mapping[str, bool]
+    info: Mapping
+    prediction: Mapping | None
+    driver_torque_Nm: float
+    solver_time_s: float
+    slack_s: float
+    prev_tick_exec_s: float | None
+    overruns: int
+    monitor_all_valid: bool
+    monitor_rejected: int
+    monitor_totals: Mapping[str, int]
+    health: Mapping
+    last_tx: Mapping[str, Mapping]
+    friction: object = None
+
+
+__all__ = ["COLUMNS", "WHEELS", "RecorderStatic", "RecorderTick", "tick_record"]

@@ -17,7 +17,7 @@ from typing import Literal, Sequence
 import numpy as np
 
 from .path import DEFAULT_STEP_M, Path, Segment
-from .refpath import min_curvature_line
+from .refpath import CarBody, LineWeights, min_curvature_line
 
 ExitLaneRule = Literal["max", "fixed", "min"]
 ReferenceLine = Literal["min_curvature", "lane_centres"]
@@ -96,17 +96,36 @@ def iso3888_2_gates(vehicle_width_m: float, exit_lane_rule: ExitLaneRule = "max"
     return g1, g3, g5
 
 
-def iso3888_2(vehicle_width_m: float, approach_length_m: float = 80.0, exit_length_m: float = 40.0,
-              exit_lane_rule: ExitLaneRule = "max", cone_spacing_m: float = 3.0,
-              reference_line: ReferenceLine = "min_curvature", vehicle_length_m: float = 4.0,
-              ref_to_front_m: float | None = None, body_margin_m: float = 0.05,
-              wide_gate_margin_m: float = 0.15, peak_curvature_weight: float = 0.0,
-              transition_margin_m: tuple[float, float] = (1.5, 1.0), cone_radius_m: float = 0.1,
-              step_m: float = DEFAULT_STEP_M, name: str = "iso3888_2") -> Track:
-    """ISO 3888-2 course; the path starts at X = -approach_length_m (s = 0 there).
+@dataclass(frozen=True)
+class Iso3888Geometry:
+    """The ISO 3888-2 course around the gates: straight lengths before X = 0 and after X = 61 m, the
+    section 5 width rule (``iso3888_2_gates``), the max spacing and the radius of the cones."""
+    approach_length_m: float = 80.0
+    exit_length_m: float = 40.0
+    exit_lane_rule: ExitLaneRule = "max"
+    cone_spacing_m: float = 3.0
+    cone_radius_m: float = 0.1
+
+
+@dataclass(frozen=True)
+class Iso3888Line:
+    """How ``iso3888_2`` lays its reference path through the gates (see there)."""
+    reference_line: ReferenceLine = "min_curvature"
+    vehicle_length_m: float = 4.0
+    ref_to_front_m: float | None = None
+    body_margin_m: float = 0.05
+    wide_gate_margin_m: float = 0.15
+    peak_curvature_weight: float = 0.0
+    transition_margin_m: tuple[float, float] = (1.5, 1.0)
+
+
+def iso3888_2(vehicle_width_m: float, geometry: Iso3888Geometry = Iso3888Geometry(),
+              line: Iso3888Line = Iso3888Line(), *, step_m: float = DEFAULT_STEP_M,
+              name: str = "iso3888_2") -> Track:
+    """ISO 3888-2 course; the path starts at X = -geometry.approach_length_m (s = 0 there).
 
     Sections (x, m): 1 [0, 12], 2 [12, 25.5], 3 [25.5, 36.5], 4 [36.5, 49], 5 [49, 61].
-    Reference path (``reference_line``):
+    Reference path (``line.reference_line``; the names below are fields of ``geometry`` and ``line``):
     * 'min_curvature' (default): the line minimising the integral of y''^2 + y'''^2 such that the
       body of a car (vehicle_length_m x vehicle_width_m, reference point ref_to_front_m behind the
       front, default mid-length) clears every cone (radius cone_radius_m) by body_margin_m;
@@ -119,9 +138,11 @@ def iso3888_2(vehicle_width_m: float, approach_length_m: float = 80.0, exit_leng
       transitions from (gate end + margin[0]) to (next gate start - margin[1]).
     Markers: 'course_start' (X = 0), 'section{1..5}_start', 'course_end' (X = 61).
     """
-    g1, g3, g5 = iso3888_2_gates(vehicle_width_m, exit_lane_rule)
-    x0, x_end = -float(approach_length_m), 61.0 + float(exit_length_m)
-    if reference_line == "min_curvature":
+    cone_spacing_m, cone_radius_m = geometry.cone_spacing_m, geometry.cone_radius_m
+    body_margin_m, wide_gate_margin_m = line.body_margin_m, line.wide_gate_margin_m
+    g1, g3, g5 = iso3888_2_gates(vehicle_width_m, geometry.exit_lane_rule)
+    x0, x_end = -float(geometry.approach_length_m), 61.0 + float(geometry.exit_length_m)
+    if line.reference_line == "min_curvature":
         dxg = 0.25
         xg = np.arange(-10.0, 71.0 + 1e-9, dxg)
         lo = np.full(xg.shape, np.nan)
@@ -130,10 +151,9 @@ def iso3888_2(vehicle_width_m: float, approach_length_m: float = 80.0, exit_leng
             sel = (xg >= g.x_start_m - cone_radius_m - 1e-9) & (xg <= g.x_end_m + cone_radius_m + 1e-9)
             extra = 0.0 if g is g1 else max(wide_gate_margin_m - body_margin_m, 0.0)
             lo[sel], hi[sel] = g.y_right_m + cone_radius_m + extra, g.y_left_m - cone_radius_m - extra
-        yg = min_curvature_line(xg, lo, hi, length_m=vehicle_length_m, width_m=vehicle_width_m,
-                                ref_to_front_m=ref_to_front_m, margin_m=body_margin_m,
-                                y_start_m=g1.centre_m, fixed_until_x_m=-5.0,
-                                peak_weight=peak_curvature_weight)
+        yg = min_curvature_line(xg, lo, hi, CarBody(line.vehicle_length_m, vehicle_width_m, line.ref_to_front_m),
+                                margin_m=body_margin_m, y_start_m=g1.centre_m, fixed_until_x_m=-5.0,
+                                weights=LineWeights(peak_weight=line.peak_curvature_weight))
         xa = np.arange(x0, xg[0] - 1e-9, dxg)
         xe = np.arange(xg[-1] + dxg, x_end + 1e-9, dxg)
         x = np.concatenate((xa, xg, xe))
@@ -141,7 +161,7 @@ def iso3888_2(vehicle_width_m: float, approach_length_m: float = 80.0, exit_leng
         dy = np.gradient(y, x)
         ddy = np.gradient(dy, x)
     else:
-        m0, m1 = transition_margin_m
+        m0, m1 = line.transition_margin_m
         x = np.arange(x0, x_end + 1e-9, min(step_m, 0.1) / 5.0)
         y, dy, ddy = np.full_like(x, g1.centre_m), np.zeros_like(x), np.zeros_like(x)
         for ga, gb in ((g1, g3), (g3, g5)):
@@ -208,4 +228,5 @@ def straight(length_m: float = 200.0, lane_width_m: float = 3.5, step_m: float =
                          segment_names=("straight",))
 
 
-__all__ = ["Gate", "Track", "iso3888_2", "iso3888_2_gates", "segment_track", "u_turn", "straight"]
+__all__ = ["Gate", "Iso3888Geometry", "Iso3888Line", "Track", "iso3888_2", "iso3888_2_gates", "segment_track",
+           "u_turn", "straight"]

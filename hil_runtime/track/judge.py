@@ -13,6 +13,7 @@ from typing import Optional
 import numpy as np
 
 from .courses import Track
+from .refpath import CarBody
 
 
 @dataclass(frozen=True)
@@ -40,15 +41,14 @@ def car_corners(x, y, yaw, length_m: float, width_m: float, ref_to_front_m: Opti
     return np.stack((x[:, None] + c * lx - s * ly, y[:, None] + s * lx + c * ly), axis=-1)
 
 
-def cones_hit_mask(cones_xy, x, y, yaw, length_m: float, width_m: float,
-                   ref_to_front_m: Optional[float] = None, cone_radius_m: float = 0.1,
+def cones_hit_mask(cones_xy, x, y, yaw, body: CarBody, cone_radius_m: float = 0.1,
                    chunk: int = 2048) -> np.ndarray:
-    """Boolean (T, M): cone m overlaps the car rectangle at sample t (exact disc-rectangle test)."""
+    """Boolean (T, M): cone m overlaps the car rectangle ``body`` at sample t (exact disc-rectangle test)."""
     cones = np.asarray(cones_xy, dtype=float).reshape(-1, 2)
     x, y, yaw = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (x, y, yaw))
-    f = 0.5 * length_m if ref_to_front_m is None else ref_to_front_m
-    r = length_m - f
-    h = 0.5 * width_m
+    f = body.front_m
+    r = body.length_m - f
+    h = 0.5 * body.width_m
     out = np.zeros((x.size, cones.shape[0]), dtype=bool)
     if cones.shape[0] == 0:
         return out
@@ -83,7 +83,7 @@ def judge(track: Track, x, y, yaw, length_m: float, width_m: float,
           ref_to_front_m: Optional[float] = None, cone_radius_m: float = 0.1) -> JudgeResult:
     """Judge the trajectory (arrays over time: x [m], y [m], yaw [rad]) of a car on ``track``."""
     x, y, yaw = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (x, y, yaw))
-    hits = cones_hit_mask(track.cones_xy, x, y, yaw, length_m, width_m, ref_to_front_m, cone_radius_m)
+    hits = cones_hit_mask(track.cones_xy, x, y, yaw, CarBody(length_m, width_m, ref_to_front_m), cone_radius_m)
     hit_idx = tuple(int(i) for i in np.flatnonzero(hits.any(axis=0)))
     rows = np.flatnonzero(hits.any(axis=1))
     s_path, lat = track.path.project_many(x, y)
@@ -106,4 +106,4 @@ def judge(track: Track, x, y, yaw, length_m: float, width_m: float,
     )
 
 
-__all__ = ["JudgeResult", "judge", "car_corners", "cones_hit_mask", "lane_outside_m"]
+__all__ = ["CarBody", "JudgeResult", "judge", "car_corners", "cones_hit_mask", "lane_outside_m"]

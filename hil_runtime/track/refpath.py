@@ -9,25 +9,48 @@ the reference point is at y + l y' (+-width/2); ``margin_m`` covers the small-an
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 
 
-def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, *, length_m: float,
-                       width_m: float, ref_to_front_m: float | None = None, margin_m: float = 0.15,
-                       y_start_m: float = 0.0, fixed_until_x_m: float | None = None,
-                       jerk_weight: float = 1.0, peak_weight: float = 0.0) -> np.ndarray:
-    """y on grid ``x_m`` (uniform). Bounds y_lo/y_hi on the body at each grid x (NaN: none).
+@dataclass(frozen=True)
+class CarBody:
+    """The car as a rectangle length x width around its reference point, ``ref_to_front_m`` behind
+    the front bumper (None: mid-length)."""
+    length_m: float
+    width_m: float
+    ref_to_front_m: float | None = None
+
+    @property
+    def front_m(self) -> float:
+        """Reference point to the front bumper [m]."""
+        return 0.5 * self.length_m if self.ref_to_front_m is None else self.ref_to_front_m
+
+
+@dataclass(frozen=True)
+class LineWeights:
+    """Cost weights of ``min_curvature_line``: of sum (y''')^2 (relative to sum (y'')^2), of max |y''|."""
+    jerk_weight: float = 1.0
+    peak_weight: float = 0.0
+
+
+def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, body: CarBody, *,
+                       margin_m: float = 0.15, y_start_m: float = 0.0, fixed_until_x_m: float | None = None,
+                       weights: LineWeights = LineWeights()) -> np.ndarray:
+    """y on grid ``x_m`` (uniform). Bounds y_lo/y_hi on the ``body`` at each grid x (NaN: none).
     y = y_start (straight) for x <= fixed_until_x_m; the last 3 points are equal (straight exit).
-    ``peak_weight`` > 0 adds peak_weight * max|y''| [per 1/m] to the cost (an epigraph variable):
+    ``weights.peak_weight`` > 0 adds peak_weight * max|y''| [per 1/m] to the cost (an epigraph variable):
     the line spreads its turning over the available length instead of concentrating it, which lowers
     the peak curvature that sets the speed limit V_max = sqrt(mu g / K)."""
     x = np.asarray(x_m, dtype=float)
     n = x.size
     dx = float(x[1] - x[0])
-    f = 0.5 * length_m if ref_to_front_m is None else ref_to_front_m
-    r = length_m - f
-    h = 0.5 * width_m
+    jerk_weight, peak_weight = weights.jerk_weight, weights.peak_weight
+    f = body.front_m
+    r = body.length_m - f
+    h = 0.5 * body.width_m
     # difference operators
     d2 = np.zeros((n - 2, n))
     for i in range(n - 2):
@@ -88,4 +111,4 @@ def min_curvature_line(x_m: np.ndarray, y_lo_m: np.ndarray, y_hi_m: np.ndarray, 
     return np.asarray(sol["x"]).ravel()[:n]
 
 
-__all__ = ["min_curvature_line"]
+__all__ = ["CarBody", "LineWeights", "min_curvature_line"]

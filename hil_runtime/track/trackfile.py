@@ -20,7 +20,7 @@ from pathlib import Path as FsPath
 from typing import Literal, Optional
 
 from ..config.loader import ConfigError, load_dataclass
-from .courses import Track, iso3888_2, segment_track
+from .courses import Iso3888Geometry, Iso3888Line, Track, iso3888_2, segment_track
 from .path import Segment
 
 
@@ -138,12 +138,12 @@ def build_track(spec: TrackFile, vehicle_width_m: float | None = None, source: s
         raise ConfigError(source, "iso3888_2.vehicle_width_m",
                           "no vehicle width: set it here or pass the vehicle's chassis.width_m")
     length = p.vehicle_length_m if p.vehicle_length_m is not None else (vehicle_length_m or 4.0)
-    return iso3888_2(w, approach_length_m=p.approach_length_m, exit_length_m=p.exit_length_m,
-                     exit_lane_rule=p.exit_lane_rule, cone_spacing_m=p.cone_spacing_m,
-                     reference_line=p.reference_line, vehicle_length_m=length,
-                     body_margin_m=p.body_margin_m, peak_curvature_weight=p.peak_curvature_weight,
-                     wide_gate_margin_m=p.wide_gate_margin_m,
-                     transition_margin_m=tuple(p.transition_margin_m),
+    return iso3888_2(w, Iso3888Geometry(approach_length_m=p.approach_length_m, exit_length_m=p.exit_length_m,
+                                        exit_lane_rule=p.exit_lane_rule, cone_spacing_m=p.cone_spacing_m),
+                     Iso3888Line(reference_line=p.reference_line, vehicle_length_m=length,
+                                 body_margin_m=p.body_margin_m, peak_curvature_weight=p.peak_curvature_weight,
+                                 wide_gate_margin_m=p.wide_gate_margin_m,
+                                 transition_margin_m=tuple(p.transition_margin_m)),
                      step_m=spec.step_m, name=spec.name)
 
 

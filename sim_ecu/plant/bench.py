@@ -13,13 +13,14 @@ import numpy as np
 
 from hil_runtime.config.vehicle import load_vehicle
 
-from .vehicle_plant import VehiclePlant
+from .vehicle_plant import PlantStart, VehiclePlant
 
 
 def bench(path: str = "configs/vehicles/tell_ev.yaml", seconds: float = 10.0, compile: bool = True) -> dict:
     p = load_vehicle(path)
     t0 = time.perf_counter()
-    plant = VehiclePlant(p, speed0_mps=15.0, compile=compile, friction=lambda xy: np.where(xy[:, 0] > 60.0, 0.3, 1.0))
+    plant = VehiclePlant(p, start=PlantStart(speed_mps=15.0), compile=compile,
+                         friction=lambda xy: np.where(xy[:, 0] > 60.0, 0.3, 1.0))
     build_s = time.perf_counter() - t0
     adv, tru = [], []
     t_start, c_start = time.perf_counter(), time.process_time()

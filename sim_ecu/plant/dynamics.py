@@ -126,11 +126,30 @@ def motor_envelope(p: VehicleParams, omega_m, ramp_fraction: float):
     return lower, upper
 
 
-def _parts(p: VehicleParams, x, u, sgn, frz, num: Numerics):
-    """(RHS, outputs, non-brake wheel torques). ``sgn``: wheel-speed signs frozen for the brake
-    torque (4); ``frz``: 1 for a wheel held at standstill by its brake (its speed derivative is 0)."""
-    c, wh, ty, mo, dl, br, ae = p.chassis, p.wheel, p.tyre, p.motor, p.driveline, p.brakes, p.aero
-    m, L, h, R = c.mass_kg, c.wheelbase_m, c.cog_height_m, wh.radius_m
+@dataclass(frozen=True)
+class _Inputs:
+    """The state and input entries ``_parts`` uses (SX), unpacked once."""
+    psi: object
+    vx: object
+    vy: object
+    r: object
+    om: list
+    kap: list
+    tal: list
+    tau_lag: object
+    om_c: object
+    phl: object
+    phr: object
+    pb: object
+    axf: object
+    ayf: object
+    tau_req: object
+    p_req: object
+    delta: object
+    mu: list
+
+
+def _unpack(x, u) -> _Inputs:
     psi, vx, vy, r = x[IPSI], x[IVX], x[IVY], x[IR]
     om = [x[IW + i] for i in range(4)]
     kap = [x[IK + i] for i in range(4)]
@@ -138,23 +157,47 @@ def _parts(p: VehicleParams, x, u, sgn, frz, num: Numerics):
     tau_lag, om_c, phl, phr, pb, axf, ayf = (x[i] for i in (ITAU, IWC, IPHL, IPHR, IP, IAXF, IAYF))
     tau_req, p_req, delta = u[0], u[1], u[2]
     mu = [u[3 + i] for i in range(4)]
+    return _Inputs(psi, vx, vy, r, om, kap, tal, tau_lag, om_c, phl, phr, pb, axf, ayf, tau_req, p_req, delta, mu)
 
-    # quasi-static loads
-    fzf = m * G_MPS2 * c.cog_to_rear_axle_m / L - m * axf * h / L
-    fzr = m * G_MPS2 * c.cog_to_front_axle_m / L + m * axf * h / L
-    dff = m * ayf * h * c.roll_stiffness_front_share / c.track_front_m
-    dfr = m * ayf * h * (1.0 - c.roll_stiffness_front_share) / c.track_rear_m
-    fz = [ca.fmax(v, num.min_wheel_load_N) for v in (fzf / 2 - dff, fzf / 2 + dff, fzr / 2 - dfr, fzr / 2 + dfr)]
 
-    # wheel-centre velocities in the wheel frames
+def _wheel_loads(p: VehicleParams, s: _Inputs, num: Numerics) -> list:
+    """Quasi-static wheel loads [N] from the filtered accelerations, floored at ``min_wheel_load_N``."""
+    c = p.chassis
+    m, L, h = c.mass_kg, c.wheelbase_m, c.cog_height_m
+    fzf = m * G_MPS2 * c.cog_to_rear_axle_m / L - m * s.axf * h / L
+    fzr = m * G_MPS2 * c.cog_to_front_axle_m / L + m * s.axf * h / L
+    dff = m * s.ayf * h * c.roll_stiffness_front_share / c.track_front_m
+    dfr = m * s.ayf * h * (1.0 - c.roll_stiffness_front_share) / c.track_rear_m
+    return [ca.fmax(v, num.min_wheel_load_N) for v in (fzf / 2 - dff, fzf / 2 + dff, fzr / 2 - dfr, fzr / 2 + dfr)]
+
+
+@dataclass
+class _Tyres:
+    """Per-wheel tyre quantities (lists of 4): forces in the body (fxb, fyb) and wheel (fxw, fyw) frames,
+    the slips fed to the Magic Formula, the relaxed-slip derivatives; ``speed2`` = vx^2 + vy^2."""
+    fxb: list
+    fyb: list
+    fxw: list
+    fyw: list
+    kin: list
+    ain: list
+    dkap: list
+    dtal: list
+    speed2: object
+
+
+def _tyre_forces(p: VehicleParams, s: _Inputs, fz: list, num: Numerics) -> _Tyres:
+    """Wheel-centre velocities in the wheel frames, transient slips and the MF combined forces."""
+    ty, R = p.tyre, p.wheel.radius_m
+    vx, vy, r = s.vx, s.vy, s.r
     pos = wheel_positions(p)
-    cd, sd = ca.cos(delta), ca.sin(delta)
+    cd, sd = ca.cos(s.delta), ca.sin(s.delta)
     tau_dx, tau_dy = _tyre_damping_times(p)
     sigma = ty.relaxation_length_m
     speed2 = vx * vx + vy * vy
     wx = num.long_damping_fade_speed_mps ** 2 / (num.long_damping_fade_speed_mps ** 2 + speed2)
     wy = num.lat_damping_fade_speed_mps ** 2 / (num.lat_damping_fade_speed_mps ** 2 + speed2)
-    fxb, fyb, fxw, fyw, kin, ain, dkap, dtal = [], [], [], [], [], [], [], []
+    t = _Tyres([], [], [], [], [], [], [], [], speed2)
     for i in range(4):
         xi, yi = pos[i]
         vxi, vyi = vx - r * yi, vy + r * xi
@@ -163,49 +206,81 @@ def _parts(p: VehicleParams, x, u, sgn, frz, num: Numerics):
         else:
             vxw, vyw = vxi, vyi
         vdec = ca.fabs(vxw) + num.v_decay_mps
-        dk = (om[i] * R - vxw - vdec * kap[i]) / sigma
-        da = (-vyw - vdec * tal[i]) / sigma
-        k_in = kap[i] + tau_dx * wx * dk
-        a_in = ca.atan(tal[i] + tau_dy * wy * da)
-        fx, fy = combined_forces(ty, k_in, a_in, fz[i], mu[i])
+        dk = (s.om[i] * R - vxw - vdec * s.kap[i]) / sigma
+        da = (-vyw - vdec * s.tal[i]) / sigma
+        k_in = s.kap[i] + tau_dx * wx * dk
+        a_in = ca.atan(s.tal[i] + tau_dy * wy * da)
+        fx, fy = combined_forces(ty, k_in, a_in, fz[i], s.mu[i])
         if i < 2:
-            fxb.append(cd * fx - sd * fy)
-            fyb.append(sd * fx + cd * fy)
+            t.fxb.append(cd * fx - sd * fy)
+            t.fyb.append(sd * fx + cd * fy)
         else:
-            fxb.append(fx)
-            fyb.append(fy)
-        fxw.append(fx)
-        fyw.append(fy)
-        kin.append(k_in)
-        ain.append(a_in)
-        dkap.append(dk)
-        dtal.append(da)
+            t.fxb.append(fx)
+            t.fyb.append(fy)
+        t.fxw.append(fx)
+        t.fyw.append(fy)
+        t.kin.append(k_in)
+        t.ain.append(a_in)
+        t.dkap.append(dk)
+        t.dtal.append(da)
+    return t
 
-    # motor, open differential, compliant half-shafts (massless side gears)
-    om_m = dl.gear_ratio * om_c
+
+@dataclass(frozen=True)
+class _Powertrain:
+    """Motor torques (commanded and actual, clipped to the envelope), the lag's derivative, the driven
+    wheels (iL, iR), side-gear speeds, half-shaft torques and the carrier's acceleration."""
+    tau_cmd: object
+    tau_act: object
+    dtau: object
+    iL: int
+    iR: int
+    om_sL: object
+    om_sR: object
+    t_hsL: object
+    t_hsR: object
+    dom_c: object
+
+
+def _powertrain(p: VehicleParams, s: _Inputs, num: Numerics) -> _Powertrain:
+    """Motor, open differential, compliant half-shafts (massless side gears)."""
+    mo, dl, om = p.motor, p.driveline, s.om
+    om_m = dl.gear_ratio * s.om_c
     lo, hi = motor_envelope(p, om_m, num.motor_speed_ramp_fraction)
-    tau_cmd = ca.fmin(ca.fmax(tau_req, lo), hi)
-    tau_act = ca.fmin(ca.fmax(tau_lag, lo), hi)
-    dtau = (tau_cmd - tau_lag) / mo.time_constant_s
+    tau_cmd = ca.fmin(ca.fmax(s.tau_req, lo), hi)
+    tau_act = ca.fmin(ca.fmax(s.tau_lag, lo), hi)
+    dtau = (tau_cmd - s.tau_lag) / mo.time_constant_s
     iL, iR = (0, 1) if dl.driven_axle == "front" else (2, 3)
     k_hs, c_hs = dl.halfshaft_stiffness_Nm_per_rad, dl.halfshaft_damping_Nms_per_rad
-    d_s = (k_hs * (phr - phl) + c_hs * (om[iL] - om[iR])) / c_hs
-    om_sL, om_sR = om_c + d_s / 2, om_c - d_s / 2
-    t_hsL = k_hs * phl + c_hs * (om_sL - om[iL])
-    t_hsR = k_hs * phr + c_hs * (om_sR - om[iR])
+    d_s = (k_hs * (s.phr - s.phl) + c_hs * (om[iL] - om[iR])) / c_hs
+    om_sL, om_sR = s.om_c + d_s / 2, s.om_c - d_s / 2
+    t_hsL = k_hs * s.phl + c_hs * (om_sL - om[iL])
+    t_hsR = k_hs * s.phr + c_hs * (om_sR - om[iR])
     dom_c = (dl.gear_ratio * tau_act - t_hsL - t_hsR) / carrier_inertia(p)
+    return _Powertrain(tau_cmd, tau_act, dtau, iL, iR, om_sL, om_sR, t_hsL, t_hsR, dom_c)
 
-    # wheels
+
+def _wheel_dynamics(p: VehicleParams, s: _Inputs, fz: list, fxw: list, pt: _Powertrain, brake: tuple,
+                    num: Numerics):
+    """(wheel speed derivatives, non-brake wheel torques); ``brake`` = (sgn, frz) as in ``_parts``."""
+    wh, br, R = p.wheel, p.brakes, p.wheel.radius_m
+    sgn, frz = brake
     tpb = (br.front_torque_per_bar_Nm, br.front_torque_per_bar_Nm, br.rear_torque_per_bar_Nm, br.rear_torque_per_bar_Nm)
     dom, t_other = [], []
     for i in range(4):
-        t_drive = t_hsL if i == iL else (t_hsR if i == iR else 0.0)
-        t_roll = R * wh.rolling_resistance_coeff * fz[i] * ca.tanh(om[i] * R / num.v_roll_mps)
-        t_brk = tpb[i] * ca.fmax(pb, 0.0) * sgn[i]
+        t_drive = pt.t_hsL if i == pt.iL else (pt.t_hsR if i == pt.iR else 0.0)
+        t_roll = R * wh.rolling_resistance_coeff * fz[i] * ca.tanh(s.om[i] * R / num.v_roll_mps)
+        t_brk = tpb[i] * ca.fmax(s.pb, 0.0) * sgn[i]
         t_other.append(t_drive - R * fxw[i] - t_roll)
         dom.append((1.0 - frz[i]) * (t_other[i] - t_brk) / wh.inertia_kgm2)
+    return dom, t_other
 
-    # body
+
+def _body_rhs(p: VehicleParams, s: _Inputs, t: _Tyres, pt: _Powertrain, dom: list, num: Numerics):
+    """(RHS dx, ax, ay): the body's equations of motion and the rest of the state derivative."""
+    c, br, ae = p.chassis, p.brakes, p.aero
+    m, vx, vy, r, psi = c.mass_kg, s.vx, s.vy, s.r, s.psi
+    fxb, fyb, pos = t.fxb, t.fyb, wheel_positions(p)
     f_aero = 0.5 * ae.air_density_kg_per_m3 * ae.drag_coefficient * ae.frontal_area_m2 * vx * ca.fabs(vx)
     sfx = fxb[0] + fxb[1] + fxb[2] + fxb[3] - f_aero
     sfy = fyb[0] + fyb[1] + fyb[2] + fyb[3]
@@ -218,17 +293,29 @@ def _parts(p: VehicleParams, x, u, sgn, frz, num: Numerics):
         ax + r * vy,
         ay - r * vx,
         mz / c.yaw_inertia_kgm2,
-        *dom, *dkap, *dtal,
-        dtau,
-        dom_c,
-        om_sL - om[iL],
-        om_sR - om[iR],
-        (ca.fmin(ca.fmax(p_req, 0.0), br.max_pressure_bar) - pb) / br.time_constant_s,
-        (ax - axf) / num.load_transfer_time_constant_s,
-        (ay - ayf) / num.load_transfer_time_constant_s,
-        ca.sqrt(speed2),
+        *dom, *t.dkap, *t.dtal,
+        pt.dtau,
+        pt.dom_c,
+        pt.om_sL - s.om[pt.iL],
+        pt.om_sR - s.om[pt.iR],
+        (ca.fmin(ca.fmax(s.p_req, 0.0), br.max_pressure_bar) - s.pb) / br.time_constant_s,
+        (ax - s.axf) / num.load_transfer_time_constant_s,
+        (ay - s.ayf) / num.load_transfer_time_constant_s,
+        ca.sqrt(t.speed2),
     )
-    out = ca.vertcat(*fz, ax, ay, *fxw, *fyw, *kin, *ain, tau_act, t_hsL, t_hsR, tau_cmd)
+    return dx, ax, ay
+
+
+def _parts(p: VehicleParams, x, u, sgn, frz, num: Numerics):
+    """(RHS, outputs, non-brake wheel torques). ``sgn``: wheel-speed signs frozen for the brake
+    torque (4); ``frz``: 1 for a wheel held at standstill by its brake (its speed derivative is 0)."""
+    s = _unpack(x, u)
+    fz = _wheel_loads(p, s, num)
+    t = _tyre_forces(p, s, fz, num)
+    pt = _powertrain(p, s, num)
+    dom, t_other = _wheel_dynamics(p, s, fz, t.fxw, pt, (sgn, frz), num)
+    dx, ax, ay = _body_rhs(p, s, t, pt, dom, num)
+    out = ca.vertcat(*fz, ax, ay, *t.fxw, *t.fyw, *t.kin, *t.ain, pt.tau_act, pt.t_hsL, pt.t_hsR, pt.tau_cmd)
     return dx, out, ca.vertcat(*t_other)
 
 

@@ -2,14 +2,14 @@
 
 Usage::
 
-    plant = VehiclePlant(load_vehicle("configs/vehicles/tell_ev.yaml"), speed0_mps=1.4,
+    plant = VehiclePlant(load_vehicle("configs/vehicles/tell_ev.yaml"), start=PlantStart(speed_mps=1.4),
                          friction=lambda wheel_xy: np.full(4, 0.3))
     plant.advance(0.01, motor_torque_request_Nm=280.0, brake_pressure_request_bar=0.0,
                   road_wheel_angle_rad=0.0)
     t = plant.truth          # PlantTruth, ground truth at plant.t_s
 
 Interface
-* ``VehiclePlant(params, *, dt_s=0.001, speed0_mps=0.0, x0_m=0.0, y0_m=0.0, yaw0_rad=0.0,
+* ``VehiclePlant(params, *, dt_s=0.001, start=PlantStart(speed_mps=0.0, x_m=0.0, y_m=0.0, yaw_rad=0.0),
   friction=None, pure_delay_s=None, chunk_steps=10, compile=None)``. ``friction(wheel_xy (4, 2) [m]) -> (4,)``
   road mu per wheel (global wheel-centre positions, FL, FR, RL, RR); None = mu 1 everywhere.
   It is sampled at the start of every chunk of ``chunk_steps`` plant steps (10 ms by default) and
@@ -100,9 +100,17 @@ class _Buffered:
         self._eval()
 
 
+@dataclass(frozen=True)
+class PlantStart:
+    """The initial state of a ``VehiclePlant``: speed (body x, every wheel rolling at it) and pose."""
+    speed_mps: float = 0.0
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_rad: float = 0.0
+
+
 class VehiclePlant:
-    def __init__(self, params: VehicleParams, *, dt_s: float = 0.001, speed0_mps: float = 0.0,
-                 x0_m: float = 0.0, y0_m: float = 0.0, yaw0_rad: float = 0.0,
+    def __init__(self, params: VehicleParams, *, dt_s: float = 0.001, start: PlantStart = PlantStart(),
                  friction: Callable[[np.ndarray], np.ndarray] | None = None,
                  pure_delay_s: float | None = None, chunk_steps: int = 10, compile: bool | None = None,
                  numerics: dyn.Numerics = dyn.Numerics()):
@@ -130,7 +138,8 @@ class VehiclePlant:
         self._wheel_xy: np.ndarray | None = None     # wheel_xy() of the current state (cleared on a step)
         self._R = params.wheel.radius_m
         x = np.zeros(dyn.NX)
-        x[dyn.IX], x[dyn.IY], x[dyn.IPSI], x[dyn.IVX] = x0_m, y0_m, yaw0_rad, speed0_mps
+        speed0_mps = start.speed_mps
+        x[dyn.IX], x[dyn.IY], x[dyn.IPSI], x[dyn.IVX] = start.x_m, start.y_m, start.yaw_rad, speed0_mps
         x[dyn.IW:dyn.IW + 4] = speed0_mps / self._R
         x[dyn.IWC] = speed0_mps / self._R
         self._x = x

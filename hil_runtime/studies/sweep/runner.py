@@ -29,6 +29,19 @@ from .design import Case, Sweep, build_scenario
 from .table import CSV_NAME, META_NAME, PARQUET_NAME, cell, flatten, read_csv, sort_rows, write_csv, write_parquet
 
 
+@dataclass(frozen=True)
+class SweepRun:
+    """How ``run_sweep`` runs: ``workers`` local processes (None: the default) or the dask ``scheduler``
+    at that address, keep each run's folder (``keep_runs``), and the plots (``plots``; axes ``plot_x``,
+    ``plot_y``: None = the sweep's own)."""
+    workers: int | None = None
+    scheduler: str | None = None
+    keep_runs: bool = False
+    plots: bool = True
+    plot_x: list[str] | None = None
+    plot_y: str | None = None
+
+
 @dataclass
 class SweepResult:
     """What ``run_sweep`` did: the table's rows (sorted by case index) and the counts of this call."""
@@ -182,10 +195,9 @@ def write_meta(out: Path, sweep: Sweep) -> Path:
     return out / META_NAME
 
 
-def run_sweep(sweep: Sweep, out, *, workers: int | None = None, scheduler: str | None = None,
-              keep_runs: bool = False, plots: bool = True, plot_x: list[str] | None = None,
-              plot_y: str | None = None, log=None) -> SweepResult:
-    """Run every case of ``sweep`` not yet ok in ``out``'s table; returns the whole table."""
+def run_sweep(sweep: Sweep, out, run: SweepRun = SweepRun(), *, log=None) -> SweepResult:
+    """Run every case of ``sweep`` not yet ok in ``out``'s table (``run``: workers, scheduler, plots);
+    returns the whole table."""
     log = log or _print
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -198,7 +210,7 @@ def run_sweep(sweep: Sweep, out, *, workers: int | None = None, scheduler: str |
             + (f" ({n_failed_before} failed before)" if n_failed_before else ""))
     meta = write_meta(out, sweep)
     csv_path = write_csv(out / CSV_NAME, list(rows.values()), sweep.columns)
-    slots, elapsed = _run_todo(sweep, todo, rows, out, workers, scheduler, keep_runs, log) if todo else (0, 0.0)
+    slots, elapsed = _run_todo(sweep, todo, rows, out, run, log) if todo else (0, 0.0)
     table = sort_rows(list(rows.values()))
     write_csv(csv_path, table, sweep.columns)
     pq_meta = {"name": sweep.name, "axes": sweep.axes, "linked": sweep.linked, "controllers": sweep.controllers}
@@ -206,10 +218,10 @@ def run_sweep(sweep: Sweep, out, *, workers: int | None = None, scheduler: str |
              "meta": meta}
     res = SweepResult(out, table, len(todo), len(sweep.cases) - len(todo),
                       sum(r.get("status") != "ok" for r in table), elapsed, slots, files)
-    if plots:
+    if run.plots:
         from .plots import sweep_plots   # deferred: sweep.plots -> analysis.figures (plotting)
         try:
-            files["plots"] = sweep_plots(table, pq_meta, out, x=plot_x, y=plot_y)
+            files["plots"] = sweep_plots(table, pq_meta, out, x=run.plot_x, y=run.plot_y)
         except Exception as exc:  # noqa: BLE001 - the table is written; a plot must not lose the summary
             log(f"plots: none ({_one_line(exc)})")
             files["plots"] = []
@@ -223,14 +235,14 @@ def run_sweep(sweep: Sweep, out, *, workers: int | None = None, scheduler: str |
     return res
 
 
-def _run_todo(sweep, todo, rows, out, workers, scheduler, keep_runs, log) -> tuple[int, float]:
+def _run_todo(sweep, todo, rows, out, run: SweepRun, log) -> tuple[int, float]:
     """Submit ``todo`` and collect rows into ``rows`` (id -> row) as they arrive; returns (worker slots,
     first submit to last result [s])."""
     from distributed import as_completed   # deferred: dask/distributed
     csv_path = out / CSV_NAME
-    with open_client(workers, scheduler, len(todo), log) as (client, slots):
+    with open_client(run.workers, run.scheduler, len(todo), log) as (client, slots):
         t0 = time.perf_counter()
-        run_dir = (lambda c: str(out / "runs" / f"{c.id}_{c.controller}")) if keep_runs else (lambda c: None)
+        run_dir = (lambda c: str(out / "runs" / f"{c.id}_{c.controller}")) if run.keep_runs else (lambda c: None)
         token = uuid.uuid4().hex[:8]             # this call's tasks: another sweep on the scheduler has its own
         futures = {client.submit(run_case, c, run_dir(c), key=f"hil_sweep-{c.id}-{token}"): c for c in todo}
         n_done = n_failed = 0
@@ -262,4 +274,4 @@ def _run_todo(sweep, todo, rows, out, workers, scheduler, keep_runs, log) -> tup
     return slots, elapsed
 
 
-__all__ = ["run_sweep", "run_case", "open_client", "SweepResult", "summary_row"]
+__all__ = ["SweepRun", "run_sweep", "run_case", "open_client", "SweepResult", "summary_row"]
