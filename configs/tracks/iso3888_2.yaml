@@ -16,4 +16,4 @@ iso3888_2:
   body_margin_m: 0.05            # extra body-to-cone clearance in the QP [m]
   wide_gate_margin_m: 0.15       # clearance in sections 3 and 5 (wider lanes) [m]: room for the driver's tracking lag
   peak_curvature_weight: 0.0     # > 0: the QP also minimises this x max|K| (10: peak K 0.045 -> 0.035 1/m,
-                                 # V_max of (16) 14.7 -> 16.7 m/s; the TELL stand-in then leaves the course, see README)
+                                 # V_max of (16) 14.7 -> 16.7 m/s; the TELL stand-in then leaves the course, see docs/results.md)

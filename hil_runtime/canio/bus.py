@@ -20,7 +20,7 @@ import can
 import can.cli
 
 # a private IPv4 group for udp_multicast; only ever used inside a network namespace or on
-# loopback routes the user made (see README)
+# loopback routes the user made (see docs/buses.md)
 UDP_MULTICAST_GROUP_V4 = "239.74.163.2"
 
 # the namespace attributes can.cli.create_bus_from_namespace reads (python-can 4.6)
@@ -131,7 +131,7 @@ def describe_failure(kw: dict, exc: BaseException) -> str:
         hint = f"interface {iface} does not take that argument (--bus-kwargs or the run file's bus section)"
     elif iface == "socketcan" and isinstance(exc, OSError) and exc.errno == errno.EAFNOSUPPORT:
         hint = ("this kernel has no SocketCAN; use `hil demo` (virtual bus), or udp_multicast inside a "
-                "network namespace (README)")
+                "network namespace (docs/buses.md)")
     elif iface == "socketcan":
         c = ch or "vcan0"
         hint = f"no CAN device {c}? a virtual one: {VCAN_SETUP.format(ch=c)}"
