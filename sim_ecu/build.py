@@ -42,16 +42,16 @@ def v2x_gateway(plan: SimPlan, secoc_key: bytes | None) -> V2XGateway | None:
     """The V2X gateway of the plan's ``v2x:`` section (None when ``enabled: false``, or when its patches are
     SecOC-authenticated and there is no key: then it says so)."""
     sc, iface = plan.scenario, plan.interface
-    gateway = V2XGateway(plan.v2x, list(sc.friction.segments), sc.tick_s) if plan.v2x.enabled else None
     v2x = iface.message_of("v2x_patch_id")
-    if secoc_key is None and v2x and iface.messages[v2x].protection.kind == "secoc" and (sc.v2x_patches or gateway):
+    if secoc_key is None and v2x and iface.messages[v2x].protection.kind == "secoc" and \
+            (sc.v2x_patches or plan.v2x.enabled):
         if sc.v2x_patches:
             raise ConfigError(sc.source, "v2x_patches", f"{v2x} is SecOC-authenticated and no key is set: "
                               f"set ${KEY_ENV} (32 hex digits) or ${KEY_FILE_ENV}, the same for hil sim and hil run")
         log.warning("%s is SecOC-authenticated and no key is set ($%s or $%s, the same for hil sim and hil run): "
                     "the V2X gateway is off, the runtime gets no friction map", v2x, KEY_ENV, KEY_FILE_ENV)
         return None
-    return gateway
+    return V2XGateway(plan.v2x, list(sc.friction.segments), sc.tick_s) if plan.v2x.enabled else None
 
 
 __all__ = ["build_sim", "v2x_gateway"]

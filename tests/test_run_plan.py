@@ -33,8 +33,8 @@ BAD = [
      "not a message the runtime receives"),
     ("model_mismatch", {"model_mismatch": {"mas": 1.1}}, "model_mismatch.mas", "did you mean 'mass'"),
     ("model_mismatch", {"model_mismatch": {"mass": 9.0}}, "model_mismatch.mass", "from 0.2 to 5"),
-    ("faults", {"faults": [{"type": "drop_frames", "message": "NO_SUCH_FRAME", "start_s": 1.0}]}, "faults[0]",
-     ""),
+    ("faults", {"faults": [{"type": "drop", "message": "NO_SUCH_FRAME", "start_s": 1.0, "rate": 0.5}]},
+     "faults[0].message", "no message 'NO_SUCH_FRAME'"),
     ("controller_overrides", {"controller_overrides": {"horizon_step": 20}}, "controller_overrides.horizon_step",
      "unknown key"),
 ]

@@ -119,7 +119,8 @@ class Protection:
         if self.checksum is not None:
             return self.checksum(self.frame_id, self.checksum_sig, bytearray(data)) & self.checksum_bits.mask
         if self.kind == "e2e_profile2":
-            return self._p2_for(data)(data) if self.frame_bytes == 8 else _p2_slow(data, self._p2_data_id(data))
+            data_id = self._p2_data_id(data)
+            return _p2(data_id)(data) if self.frame_bytes == 8 else _p2_slow(data, data_id)
         if self.kind == "e2e_profile5":
             return compute_profile5_crc(bytes(data), self.data_id)
         raise ValueError(f"protection {self.kind} has no checksum")
@@ -134,26 +135,21 @@ class Protection:
         ids = self.data_id_list
         return self.data_id if not ids or len(ids) == 1 else ids[self.counter_bits.read(data) % len(ids)]
 
-    def _p2_for(self, data) -> "Profile2Crc":
-        return _p2(self._p2_data_id(data))
-
     def crc_checker(self):
         """A function data -> bool (CRC matches); None without a CRC."""
         if self.checksum is not None:
             fn, sig, fid, read, mask = self.checksum, self.checksum_sig, self.frame_id, \
                 self.checksum_bits.reader(), self.checksum_bits.mask
             return lambda d: (fn(fid, sig, bytearray(d)) & mask) == read(d)
-        if self.kind == "e2e_profile2" and self.data_id_list and len(self.data_id_list) > 1:
-            crcs, counter, n = [Profile2Crc(i) for i in self.data_id_list], self.counter_bits.reader(), \
-                len(self.data_id_list)
-            if self.frame_bytes == 8:
-                return lambda d: crcs[counter(d) % n](d) == d[0]
-            return lambda d: _p2_slow(d, self.data_id_list[counter(d) % n]) == d[0]
         if self.kind == "e2e_profile2":
-            crc = Profile2Crc(self.data_id) if self.frame_bytes == 8 else None
-            if crc is not None:
+            if self.frame_bytes != 8:
+                return lambda d: _p2_slow(d, self._p2_data_id(d)) == d[0]
+            crcs = [_p2(i) for i in (self.data_id_list or (self.data_id,))]
+            if len(crcs) == 1:                                  # one data ID for every counter value
+                crc = crcs[0]
                 return lambda d: crc(d) == d[0]
-            return lambda d: compute_profile2_crc(bytes(d), self.data_id) == d[0]
+            counter, n = self.counter_bits.reader(), len(crcs)
+            return lambda d: crcs[counter(d) % n](d) == d[0]
         if self.kind == "e2e_profile5":
             return lambda d: compute_profile5_crc(bytes(d), self.data_id) == (d[0] | (d[1] << 8))
         return None

@@ -217,15 +217,14 @@ class Binding:
             return (_interp(y, ys, xs) if ys[0] < ys[-1] else _interp(y, ys[::-1], xs[::-1])) - self.offset
         if self.switch is not None:
             on = value / self.scale * self.switch.value > 0.0          # the same sign as the "on" value
-            return self.switch.raw if on else (0.0 if self.switch.raw != 0 else 1.0)
+            return self.switch.raw if on else _other_flag(self.switch.raw)
         return value / self.scale - self.offset
 
     def encode_into(self, out: dict, value: float) -> None:
         """``out[signal]`` (and the sign signal) for a runtime ``value``."""
         out[self.signal] = self.to_dbc(value)
         if self.sign_signal is not None:
-            positive = 0.0 if self.sign_negative != 0 else 1.0
-            out[self.sign_signal] = self.sign_negative if value < 0 else positive
+            out[self.sign_signal] = self.sign_negative if value < 0 else _other_flag(self.sign_negative)
 
     def runtime_range(self) -> tuple[float, float]:
         """The DBC range in the runtime's unit (lo <= hi)."""
@@ -239,6 +238,11 @@ class Binding:
             self.to_runtime(self.hi if self.hi is not None else math.inf)
         lo, hi = min(a, b), max(a, b)
         return (min(lo, -hi), max(hi, -lo)) if self.sign_signal is not None else (lo, hi)
+
+
+def _other_flag(value: float) -> float:
+    """The other state of a two-state signal: 0 for any non-zero value, 1 for 0."""
+    return 0.0 if value != 0 else 1.0
 
 
 def _interp(x: float, xs, ys) -> float:

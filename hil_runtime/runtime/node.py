@@ -380,9 +380,11 @@ class RuntimeNode:
     def _task_status(self, k: int, t: float) -> None:
         if self.buslog:
             self.buslog.flush()
-        if not self._v2x_said and t >= self.config.v2x_missing_after_s and self.v2x_missing() is not None:
-            self._v2x_said = True
-            self._event(t, "WARN", self.v2x_missing())
+        if not self._v2x_said and t >= self.config.v2x_missing_after_s:
+            self._v2x_said = True                # asked once: a map that arrives later needs no event
+            missing = self.v2x_missing()
+            if missing is not None:
+                self._event(t, "WARN", missing)
 
     def v2x_missing(self) -> str | None:
         """Why no V2X friction map arrived and what the controller does without one; None if one did
