@@ -6,6 +6,8 @@ name: tell_ev
 description: "TELL EV stand-in: Leaf-like 80 kW front motor, C-segment chassis (CommonRoad vehicle 1), Pacejka 2006 205/60R15 tyres"
 max_speed_mps: {value: 41.6, source: "V_veh,max [DERIVED]: motor max speed 10390 rpm / 7.9377 * 0.304 m = 41.7 m/s (~150 km/h, vm.md 3.2 gives ~156 km/h with r0 0.316)"}
 
+drivetrain: {value: fwd, source: "TRA paper: front centralized powertrain (vm.md 0) [READ]"}   # fwd | rwd | awd: one motor per driven axle
+
 chassis:
   mass_kg: {value: 1600.0, source: "vm.md 3.2 suggestion: Leaf-mass chassis ~1600 kg with driver (Leaf 1521 kg + 75 kg driver) [DERIVED]"}
   yaw_inertia_kgm2: {value: 2008.0, source: "[DERIVED] CommonRoad vehicle 1 I_z 1538.9 kg m^2 scaled by mass 1600/1225.9 (same geometry)"}

@@ -5,6 +5,8 @@ name: zebra_twizy
 description: "ZEBRA = Renault Twizy 80, rear 13 kW motor, 9.23:1 single-speed, open differential"
 max_speed_mps: {value: 22.22, source: "V_veh,max = Twizy 80 top speed 80 km/h, alvolante.it / automotion.lu (vm.md 3.1) [READ]"}
 
+drivetrain: {value: rwd, source: "TRA paper: rear central motor (vm.md 0) [READ]"}   # fwd | rwd | awd: one motor per driven axle
+
 chassis:
   mass_kg: {value: 549.0, source: "[DERIVED] kerb 474 kg (automovilonline.com.mx, vm.md 3.1 [READ]) + 75 kg driver"}
   yaw_inertia_kgm2: {value: 350.0, source: "assumption: vm.md 3.1 suggests 300-400 kg m^2 (box estimates 276.5 and 430.2 in model files)"}

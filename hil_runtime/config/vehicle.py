@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Optional
 
 from .loader import load_dataclass
 
@@ -125,19 +125,72 @@ class Steering:
     max_road_wheel_angle_deg: float
 
 
+Drivetrain = Literal["fwd", "rwd", "awd"]
+AXLE_WHEELS = {"front": (0, 1), "rear": (2, 3)}     # wheel indices (FL, FR, RL, RR order) per axle
+
+
+@dataclass(frozen=True)
+class AxleDrive:
+    """One driven axle: its motor, gear and open differential, and its wheels' indices."""
+    axle: Literal["front", "rear"]
+    motor: Motor
+    driveline: Driveline
+
+    @property
+    def wheels(self) -> tuple[int, int]:
+        return AXLE_WHEELS[self.axle]
+
+
 @dataclass(frozen=True)
 class VehicleParams:
     name: str
     chassis: Chassis
     wheel: Wheel
     tyre: Tyre
-    motor: Motor
-    driveline: Driveline
+    motor: Motor                     # the front motor (fwd, awd) or the only, rear motor (rwd)
+    driveline: Driveline             # that motor's gear and open differential (driven_axle says which axle)
     brakes: Brakes
     aero: Aero
     steering: Steering
     description: str = ""
     max_speed_mps: float = field(default=40.0)  # V_veh,max
+    drivetrain: Optional[Drivetrain] = None     # fwd | rwd | awd; omitted: from driveline.driven_axle
+    rear_motor: Optional[Motor] = None          # awd: the rear axle's motor
+    rear_driveline: Optional[Driveline] = None  # awd: its gear and open differential (driven_axle: rear)
+
+    def __post_init__(self):
+        if self.drivetrain is None:     # older files: one motor, its axle in the driveline
+            object.__setattr__(self, "drivetrain", "fwd" if self.driveline.driven_axle == "front" else "rwd")
+
+    def validate(self):
+        axle = self.driveline.driven_axle
+        if self.drivetrain == "rwd" and axle != "rear":
+            return ("driveline.driven_axle", "expected rear for drivetrain rwd (motor/driveline are the rear drive)")
+        if self.drivetrain in ("fwd", "awd") and axle != "front":
+            return ("driveline.driven_axle", f"expected front for drivetrain {self.drivetrain} "
+                                             "(motor/driveline are the front drive)")
+        if self.drivetrain == "awd":
+            if self.rear_motor is None or self.rear_driveline is None:
+                return ("rear_motor" if self.rear_motor is None else "rear_driveline",
+                        "required for drivetrain awd (the rear axle's motor and its gear/differential)")
+            if self.rear_driveline.driven_axle != "rear":
+                return ("rear_driveline.driven_axle", "expected rear")
+        elif self.rear_motor is not None or self.rear_driveline is not None:
+            return ("rear_motor" if self.rear_motor is not None else "rear_driveline",
+                    f"only for drivetrain awd (this vehicle is {self.drivetrain})")
+
+    @property
+    def drives(self) -> tuple[AxleDrive, ...]:
+        """The driven axles, front first: one for fwd and rwd, two for awd."""
+        first = AxleDrive(self.driveline.driven_axle, self.motor, self.driveline)
+        if self.drivetrain != "awd":
+            return (first,)
+        return (first, AxleDrive("rear", self.rear_motor, self.rear_driveline))
+
+    @property
+    def driven_wheels(self) -> tuple[int, ...]:
+        """Indices (FL, FR, RL, RR order) of the driven wheels."""
+        return tuple(i for d in self.drives for i in d.wheels)
 
 
 def load_vehicle(path: str | Path) -> VehicleParams:
