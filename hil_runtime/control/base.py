@@ -17,12 +17,14 @@ class ControlInput:
     estimate: Estimate
     driver: DriverDemand
     last_request_Nm: float | None = None  # motor torque request actually sent last tick (after the safety gate)
+    last_request_rear_Nm: float | None = None  # awd: the rear motor's, the same way
 
 
 @dataclass
 class ControlOutput:
-    motor_torque_Nm: float                # request to the motor (after modification)
+    motor_torque_Nm: float                # request to the motor (after modification); awd: the front motor
     brake_pressure_bar: float = 0.0       # request to the friction brakes
+    motor_torque_rear_Nm: float = 0.0     # awd: request to the rear motor (0 for one motor)
     solver_status: int = SOLVER_NOT_RUN
     solve_time_s: float = 0.0
     # for the recorder: predicted trajectories over the horizon, slacks, preview, ...

@@ -36,7 +36,7 @@ from ..estimation.delay import DelayEstimateConfig, DelayEstimator
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
-from .traction_model import front_loads_N, smoothed_slip, stiffest_rate_table, traction_ocp
+from .traction_model import WHEEL_NAMES, smoothed_slip, stiffest_rate_table, traction_ocp, wheel_loads_N
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,8 @@ class TractionNMPCConfig:
     delay_predictor: bool = True               # preview on: x_in = internal model run over dt_delay
     delay_estimate: bool = True                # preview on: dt_delay estimated online from request vs motor torque
     delay_estimate_max_s: float = 0.3          # largest delay the estimate considers [s]
+    weight_split: float = 0.01                 # awd: per ((tau_k,mod - tau_k,driver) / max torque_k)^2 per motor:
+    #                                            the vehicle's own split where the slip constraints leave it free
 
     def validate(self):
         if self.horizon_steps < 2:
@@ -108,8 +110,38 @@ def load_traction_config(path: str | Path) -> TractionNMPCConfig:
     return resolve_layers(TractionNMPCConfig, [Layer(str(path), load_yaml(path))]).config
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """Rows of the OCP the controller reads and writes, per motor and per driven wheel, from the
+    model's names (one driven axle: the paper's names; awd: ``traction_model._two_axle_model``)."""
+    wheels: tuple[int, ...]          # driven wheels (0..3, FL FR RL RR)
+    x_tau: tuple[int, ...]           # per motor: its torque state
+    x_s: tuple[int, ...]             # per driven wheel: slip speed state
+    x_w: tuple[int, ...]             # per driven wheel: wheel speed state
+    u_tau: tuple[str, ...]           # per motor: its request input
+    p_mu: tuple[str, ...]            # friction parameters (one per axle of the OCP)
+    mu_offset_m: tuple[float, ...]   # where each mu is looked up, relative to S [m]
+    p_fz: tuple[str, ...]            # per driven wheel: load parameter
+    p_tau_d: tuple[str, ...]         # per motor: the driver's demand parameter
+    eps: tuple[str, ...]             # per driven wheel: slack input
+
+
+def _layout(vehicle: VehicleParams, sol: RTISolver) -> _Layout:
+    ix, drives = sol.ix, vehicle.drives
+    wheels = vehicle.driven_wheels
+    names = [WHEEL_NAMES[i] for i in wheels]
+    if len(drives) == 1:
+        tau, u_tau, p_mu, off, tau_d = ("tau_m",), ("tau_m_mod",), ("mu",), (0.0,), ("tau_m_driver",)
+    else:   # the rear axle's friction where the rear wheels are: a wheelbase behind the front's
+        tau, u_tau, p_mu = ("tau_F", "tau_R"), ("tau_F_mod", "tau_R_mod"), ("mu_F", "mu_R")
+        off, tau_d = (0.0, -vehicle.chassis.wheelbase_m), ("tau_F_driver", "tau_R_driver")
+    return _Layout(wheels, tuple(ix[n] for n in tau), tuple(ix[f"s_{n}"] for n in names),
+                   tuple(ix[f"omega_{n}"] for n in names), u_tau, p_mu, off,
+                   tuple(f"Fz_{n}" for n in names), tau_d, tuple(f"eps_{n}" for n in names))
+
+
 class TractionNMPC:
-    """Controller protocol implementation for `pre_nmpc` / `nmpc`."""
+    """Controller protocol implementation for `pre_nmpc` / `nmpc`, on the vehicle's driven axle(s)."""
 
     def __init__(self, cfg: TractionNMPCConfig, vehicle: VehicleParams, friction: FrictionMap,
                  period_s: float = 0.01, **overrides):
@@ -131,9 +163,11 @@ class TractionNMPC:
 
         self.t_fut = np.arange(N + 1) * Ts
         self._R = vehicle.wheel.radius_m
-        self._tmax = vehicle.motor.max_torque_Nm
-        self._x0 = np.zeros(5)
-        self._ub = np.array([self._tmax, 1.0, 1.0])
+        self._tmax = [d.motor.max_torque_Nm for d in vehicle.drives]
+        self._ig = [d.driveline.gear_ratio for d in vehicle.drives]
+        self._x0 = np.zeros(self.solver.nx)
+        self._ub = np.zeros(self.solver.nu)
+        self._ub[len(self._tmax):] = 1.0
         self._S = np.zeros(N + 1)
         self._mu_grid = np.asarray(self.table.mu, float)
         self._preview_accel = cfg.preview_kinematics == "constant_acceleration"
@@ -145,44 +179,49 @@ class TractionNMPC:
     def _init_indices(self) -> None:
         """Rows of the states, parameters and inputs the controller reads and writes (views into the solver)."""
         sol = self.solver
-        ix, ip = sol.ix, sol.ip
-        self._i_tau, self._i_s, self._i_w = ix["tau_m"], [ix["s_FL"], ix["s_FR"]], [ix["omega_FL"], ix["omega_FR"]]
-        self._ip = ip
-        self._tau_plan = sol.input("tau_m_mod")          # views into the solver's buffers
-        self._tau_ub = sol.input_bounds("tau_m_mod")[1]
+        self._lay = lay = _layout(self.veh, sol)
+        self._ip = sol.ip
+        self._tau_plan = [sol.input(n) for n in lay.u_tau]          # views into the solver's buffers
+        self._tau_ub = [sol.input_bounds(n)[1] for n in lay.u_tau]
         # rows of the delay predictor's [u; p] per control period
-        self._up_u = sol.iu["tau_m_mod"]
-        self._up_p = [sol.nu + ip[n] for n in ("mu", "Fz_FL", "Fz_FR", "tau_m_driver")]
+        self._up_u = [sol.iu[n] for n in lay.u_tau]
+        ip = self._ip
+        self._up_mu = [sol.nu + ip[n] for n in lay.p_mu]
+        self._up_fz = [sol.nu + ip[n] for n in lay.p_fz]
+        self._up_tau_d = [sol.nu + ip[n] for n in lay.p_tau_d]
 
     def _init_delay_compensation(self) -> None:
-        """dt_delay, its online estimate and the predictor over the periods in the powertrain's pipe."""
+        """dt_delay, its online estimate (one per motor) and the predictor over the periods in the pipe."""
         cfg = self.cfg
         # delay compensation of the initial state (pairs with eq. 11): with dx_delay = V dt_delay the
         # OCP's node 0 is t + dt_delay, so x_in is the measured state propagated over dt_delay with
         # the internal model and the requests already sent (they are in the powertrain's pipe).
         self._dt_delay = cfg.delay_compensation_s + cfg.delay_margin_s if cfg.preview else 0.0
-        # online estimate of dt_delay (the configured value is its prior): the predictor then runs over
-        # up to delay_estimate_max_s, the periods beyond the estimate switched off (identity)
+        # online estimate of dt_delay per motor (the configured value is its prior): the predictor then runs
+        # over up to delay_estimate_max_s, the periods beyond the (largest) estimate switched off (identity)
         self._delay_est = None
         if cfg.preview and cfg.delay_estimate:
-            self._delay_est = DelayEstimator(self.period_s, self.veh.motor.time_constant_s, cfg.delay_compensation_s,
-                                             DelayEstimateConfig(max_delay_s=cfg.delay_estimate_max_s))
+            self._delay_est = [DelayEstimator(self.period_s, d.motor.time_constant_s, cfg.delay_compensation_s,
+                                              DelayEstimateConfig(max_delay_s=cfg.delay_estimate_max_s))
+                               for d in self.veh.drives]
         predict = cfg.preview and cfg.delay_predictor
         nd = int(round(self._dt_delay / self.period_s)) if predict else 0
         if predict and self._delay_est is not None:
-            nd = max(nd, self._delay_est.n + int(round(cfg.delay_margin_s / self.period_s)))
+            nd = max(nd, self._delay_est[0].n + int(round(cfg.delay_margin_s / self.period_s)))
         self._nd = nd
         self._n_on = -1                 # periods of the predictor switched on (delay estimate), -1: not set yet
         if nd > 0:
             self._init_predictor(nd)
-        self._req_hist = np.zeros(max(nd, 1))
+        self._req_hist = np.zeros((len(self.veh.drives), max(nd, 1)))   # per motor, oldest first
 
     def _init_predictor(self, nd: int) -> None:
         """The compiled delay predictor over nd periods and its argument / result buffers."""
+        sol = self.solver
+        rows = sol.nu + sol.np + (1 if self._delay_est is not None else 0)
         pred = self._predictor_function(nd, switchable=self._delay_est is not None)
-        self._UP = np.zeros((8 if self._delay_est is not None else 7, nd), order="F")
-        self._pred_x0 = np.zeros(5)
-        self._pred_out = np.zeros(5)
+        self._UP = np.zeros((rows, nd), order="F")
+        self._pred_x0 = np.zeros(sol.nx)
+        self._pred_out = np.zeros(sol.nx)
         self._pred_buf, self._pred_eval = pred.buffer()
         self._pred_buf.set_arg(0, memoryview(self._pred_x0))
         self._pred_buf.set_arg(1, memoryview(self._UP.reshape(-1, order="F")))
@@ -192,29 +231,31 @@ class TractionNMPC:
         self._pred_t = (np.arange(nd) + 0.5) * self.period_s
 
     def _predictor_function(self, nd: int, switchable: bool = False):
-        """(x, [u; p] per control period (7, nd), variant) -> x after nd periods: the internal model
-        with the OCP's integrator at (at most) the step size of each of its variants. One period
+        """(x, [u; p] per control period (nu + np, nd), variant) -> x after nd periods: the internal
+        model with the OCP's integrator at (at most) the step size of each of its variants. One period
         is an SX function; the nd periods are a loop (mapaccum), so the code does not grow with nd.
-        ``switchable``: an 8th row per period, 1 = the period runs, 0 = it is skipped (x unchanged)."""
+        ``switchable``: one more row per period, 1 = the period runs, 0 = it is skipped (x unchanged)."""
         cfg = self.cfg
         model = self.ocp.model
-        rows = 8 if switchable else 7
-        xs, up = ca.SX.sym("x", 5), ca.SX.sym("up", rows)
-        X, UP, iv = ca.MX.sym("x", 5), ca.MX.sym("UP", rows, nd), ca.MX.sym("variant")
+        nx, nu, npar = model.nx, model.nu, model.p.numel()
+        rows = nu + npar + (1 if switchable else 0)
+        name = "traction" if model.name == "traction" else model.name   # the FWD names as before
+        xs, up = ca.SX.sym("x", nx), ca.SX.sym("up", rows)
+        X, UP, iv = ca.MX.sym("x", nx), ca.MX.sym("UP", rows, nd), ca.MX.sym("variant")
         branches = []
         for n in [cfg.substeps, *cfg.substep_variants]:
             per_period = max(1, int(np.ceil(n * self.period_s / cfg.step_s - 1e-9)))
             phi = discretize(model, self.period_s, SolverOptions(integrator=cfg.integrator, substeps=per_period))
-            one = ca.Function(f"pred_period_{per_period}", [xs, up], [phi(xs, up[:3], up[3:7])])
+            one = ca.Function(f"pred_period_{per_period}", [xs, up], [phi(xs, up[:nu], up[nu:nu + npar])])
             if switchable:      # a switch, not if_else: a period that is off costs nothing
                 skip = ca.Function(f"pred_skip_{per_period}", [xs, up], [xs])
                 sel = ca.Function.conditional(f"pred_sel_{per_period}", [skip], one)
-                xm, um = ca.MX.sym("x", 5), ca.MX.sym("up", rows)
-                one = ca.Function(f"pred_period_sw_{per_period}", [xm, um], [sel(um[7], xm, um)])
+                xm, um = ca.MX.sym("x", nx), ca.MX.sym("up", rows)
+                one = ca.Function(f"pred_period_sw_{per_period}", [xm, um], [sel(um[nu + npar], xm, um)])
             branches.append(ca.Function(f"pred_{per_period}", [X, UP], [one.mapaccum("acc", nd)(X, UP)[:, -1]]))
         sw = ca.Function.conditional("pred_sw", branches, branches[0]) if len(branches) > 1 else None
         out = branches[0](X, UP) if sw is None else sw(iv, X, UP)
-        fun = ca.Function("traction_pred_sw" if switchable else "traction_pred", [X, UP, iv], [out])
+        fun = ca.Function(f"{name}_pred_sw" if switchable else f"{name}_pred", [X, UP, iv], [out])
         compiled = self._compiled(fun)
         # pure casadi: a switch stays MX (expand would evaluate every branch); one branch: SX
         return compiled if compiled is not fun or sw is not None else fun.expand()
@@ -229,7 +270,8 @@ class TractionNMPC:
         self._sched = None
         if len(counts) < 2 or cfg.integrator != "rk4":
             return
-        static = front_loads_N(self.veh, 0.0)[0]
+        static0 = wheel_loads_N(self.veh, 0.0)
+        static = max(static0[i] for i in self.veh.driven_wheels)
         self._sched_V = np.array([0.0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 15, 20, 25, 30, 40, 60])
         self._sched_fz = static * np.linspace(0.3, 1.7, 29)      # 5 % of the static load apart
         model = self.ocp.model
@@ -247,9 +289,9 @@ class TractionNMPC:
         self._sched = (order, vmin, [float(f) for f in self._sched_fz])
 
     def _pick_variant(self, V: float, fz: float) -> int:
-        """Variant index for speed V [m/s] and front load fz [N]: the table row at the next load
-        above fz (conservative; front_loads_N keeps the traction controller's loads within the
-        table's 0.3-1.7 x static), at 0.9 V (speed margin)."""
+        """Variant index for speed V [m/s] and the largest driven-wheel load fz [N]: the table row at
+        the next load above fz (conservative; wheel_loads_N keeps the traction controller's loads
+        within the table's 0.3-1.7 x static), at 0.9 V (speed margin)."""
         order, vmin, fzs = self._sched
         j = min(bisect.bisect_left(fzs, fz), len(fzs) - 1)
         Vq = 0.9 * V
@@ -267,42 +309,50 @@ class TractionNMPC:
         self._hist_unknown = True      # requests in the powertrain's pipe: not known before the first tick
 
     def _delay_now(self, inp: ControlInput) -> float:
-        """dt_delay of this tick [s]: the online estimate (updated with the request sent last period and
-        the motor torque measured now) or the configured value; with the estimate the predictor's
-        periods beyond it are switched off."""
-        de = self._delay_est
-        if de is None:
+        """dt_delay of this tick [s]: the online estimate per motor (updated with the request sent last
+        period and the motor torque measured now; the largest counts) or the configured value; with the
+        estimate the predictor's periods beyond it are switched off."""
+        if self._delay_est is None:
             return self._dt_delay
         est = inp.estimate
-        if inp.last_request_Nm is not None and est.is_valid("motor_torque_Nm"):
-            de.update(float(inp.last_request_Nm), float(est.motor_torque_Nm))
-        dt = de.delay_s + self.cfg.delay_margin_s     # the margin as on the configured value (transport)
+        last = (inp.last_request_Nm, inp.last_request_rear_Nm)
+        meas = (("motor_torque_Nm", est.motor_torque_Nm), ("motor_torque_rear_Nm", est.motor_torque_rear_Nm))
+        for k, de in enumerate(self._delay_est):
+            if last[k] is not None and est.is_valid(meas[k][0]):
+                de.update(float(last[k]), float(meas[k][1]))
+        dt = max(de.delay_s for de in self._delay_est) + self.cfg.delay_margin_s   # the margin as configured
         if self._nd > 0:
             n_on = min(self._nd, int(round(dt / self.period_s)))
             if n_on != self._n_on:                     # the estimate moved: which periods run, and when
                 self._n_on = n_on
                 j = np.arange(self._nd) - (self._nd - n_on)     # index among the periods that run
-                self._UP[7] = j >= 0
+                self._UP[-1] = j >= 0
                 self._pred_t = np.where(j >= 0, (j + 0.5) * self.period_s, 0.0)
         return dt
 
-    def _predict_delay(self, x0, S_front, V, fzl, fzr, tau_d):
+    def _predict_delay(self, x0, S_front, V, fz, tau_d):
         """x after dt_delay from x0 under the requests of the last dt_delay (oldest first)."""
         UP = self._UP
-        i_mu, i_fzl, i_fzr, i_tau_d = self._up_p
-        UP[self._up_u] = self._req_hist
+        lay = self._lay
+        for k, row in enumerate(self._up_u):
+            UP[row] = self._req_hist[k]
         a = self._accel_now
         t = self._pred_t
-        UP[i_mu] = self.friction.mu_at_min(S_front + t * (V + 0.5 * a * t) if a else S_front + V * t,
-                                           self.cfg.localisation_margin_m)
-        UP[i_fzl], UP[i_fzr], UP[i_tau_d] = fzl, fzr, tau_d
+        S_t = S_front + t * (V + 0.5 * a * t) if a else S_front + V * t
+        for row, off in zip(self._up_mu, lay.mu_offset_m):
+            UP[row] = self.friction.mu_at_min(S_t + off if off else S_t, self.cfg.localisation_margin_m)
+        for row, f in zip(self._up_fz, fz):
+            UP[row] = f
+        for row, td in zip(self._up_tau_d, tau_d):
+            UP[row] = td
         self._pred_x0[:] = x0
         self._pred_eval()
         xp = self._pred_out
         if not np.isfinite(xp).all():
             return x0
         xp = xp.copy()
-        xp[self._i_tau] = min(max(xp[self._i_tau], 0.0), self._tmax)
+        for k, i in enumerate(lay.x_tau):
+            xp[i] = min(max(xp[i], 0.0), self._tmax[k])
         return xp
 
     def _accel(self, est) -> float:
@@ -313,69 +363,95 @@ class TractionNMPC:
         self._accel_now = a
         return a
 
-    def _remember(self, tau):
+    def _remember(self, taus):
         if self._nd > 0:
             h = self._req_hist
-            h[:-1] = h[1:]
-            h[-1] = tau
+            h[:, :-1] = h[:, 1:]
+            h[:, -1] = taus
 
     def _loads(self, est, tau_d, mu0):
+        """Loads of the driven wheels [N] from the measured a_x (or the motors' torque)."""
         if self.cfg.use_measured_ax and est.is_valid("ax_mps2"):
             ax = est.ax_mps2
         else:
             v = self.veh
-            # a measured acceleration not valid yet (a slower IMU frame at start-up): the motor's actual torque,
+            # a measured acceleration not valid yet (a slower IMU frame at start-up): the motors' actual torque,
             # not the driver's demand, which the powertrain's delay has not delivered yet
-            tau = est.motor_torque_Nm if self.cfg.use_measured_ax and est.is_valid("motor_torque_Nm") else tau_d
-            ax = min(max(tau, 0.0) * v.driveline.gear_ratio / v.wheel.radius_m / v.chassis.mass_kg, mu0 * G_MPS2)
-        return front_loads_N(self.veh, ax)
+            taus = self._measured_torques(est) if self.cfg.use_measured_ax and est.is_valid("motor_torque_Nm") \
+                else tau_d
+            wheel_torque = sum(max(t, 0.0) * ig for t, ig in zip(taus, self._ig))
+            ax = min(wheel_torque / v.wheel.radius_m / v.chassis.mass_kg, mu0 * G_MPS2)
+        fz = wheel_loads_N(self.veh, ax)
+        return [fz[i] for i in self._lay.wheels]
+
+    def _measured_torques(self, est) -> list:
+        """The motors' actual torques [Nm] (front or only motor first)."""
+        return [est.motor_torque_Nm, est.motor_torque_rear_Nm][:len(self._tmax)]
+
+    def _driver_torques(self, driver) -> list:
+        """The driver's demand per motor [Nm] (the vehicle's own split for awd)."""
+        return [float(driver.motor_torque_Nm), float(driver.motor_torque_rear_Nm)][:len(self._tmax)]
+
+    def _output(self, taus, status, t0, **kw) -> ControlOutput:
+        rear = float(taus[1]) if len(taus) > 1 else 0.0
+        return ControlOutput(motor_torque_Nm=float(taus[0]), motor_torque_rear_Nm=rear, solver_status=status,
+                             solve_time_s=time.perf_counter() - t0, **kw)
 
     def step(self, inp: ControlInput) -> ControlOutput:
         t0 = time.perf_counter()
-        est, tau_d = inp.estimate, float(inp.driver.motor_torque_Nm)
+        est = inp.estimate
+        tau_d = self._driver_torques(inp.driver)
         if self._nd > 0 and inp.last_request_Nm is not None and not self._hist_unknown:
-            self._req_hist[-1] = inp.last_request_Nm   # what the gate really sent (BACKUP, ramps) is in the pipe
-        if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not np.isfinite(tau_d):
+            # what the gate really sent (BACKUP, ramps) is in the pipe
+            self._req_hist[0, -1] = inp.last_request_Nm
+            if len(tau_d) > 1 and inp.last_request_rear_Nm is not None:
+                self._req_hist[1, -1] = inp.last_request_rear_Nm
+        finite = all(np.isfinite(t) for t in tau_d)
+        if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not finite:
             self._cold = True
-            self._remember(tau_d if np.isfinite(tau_d) else 0.0)
-            return ControlOutput(motor_torque_Nm=tau_d if np.isfinite(tau_d) else 0.0,
-                                 solver_status=SOLVER_FALLBACK, solve_time_s=time.perf_counter() - t0,
-                                 info={"invalid_input": 1.0})
+            held = [t if np.isfinite(t) else 0.0 for t in tau_d]
+            self._remember(held)
+            return self._output(held, SOLVER_FALLBACK, t0, info={"invalid_input": 1.0})
         V, S = float(est.speed_mps), float(est.distance_m)
         x0 = self._initial_state(est, V)
         dt_delay = self._delay_now(inp)
-        Sfut, mu = self._preview_mu(est, S, V, dt_delay)
-        fzl, fzr = self._loads(est, tau_d, float(mu[0]))
+        Sfut, mus = self._preview_mu(est, S, V, dt_delay)
+        fz = self._loads(est, tau_d, float(mus[0][0]))
         sol = self.solver
         if self._sched is not None:
-            sol.set_variant(self._pick_variant(V, max(fzl, fzr)))
+            sol.set_variant(self._pick_variant(V, max(fz)))
         if self._nd > 0:
             if self._hist_unknown:     # first tick: assume the pipe holds the measured motor torque
-                self._req_hist[:] = x0[self._i_tau]
+                for k, i in enumerate(self._lay.x_tau):
+                    self._req_hist[k, :] = x0[i]
                 self._hist_unknown = False
-            x0 = self._predict_delay(x0, S + self.cfg.map_offset_m, V, fzl, fzr, tau_d)
-        ub = self._set_parameters(mu, fzl, fzr, tau_d)
+            x0 = self._predict_delay(x0, S + self.cfg.map_offset_m, V, fz, tau_d)
+        ub = self._set_parameters(mus, fz, tau_d)
         self._warm_start(x0, ub)
         status = sol.step(x0)
-        tau_out = self._command(status, tau_d, ub)
-        self._remember(tau_out)
-        pred = self._prediction(inp.t_s, Sfut, S, V, mu, fzl) if self.predictions else {}
-        return ControlOutput(motor_torque_Nm=tau_out, brake_pressure_bar=0.0, solver_status=status,
-                             solve_time_s=time.perf_counter() - t0, prediction=pred, info=self._info(V, dt_delay))
+        taus = self._command(status, tau_d, ub)
+        self._remember(taus)
+        pred = self._prediction(inp.t_s, Sfut, S, V, mus[0], fz[0]) if self.predictions else {}
+        return self._output(taus, status, t0, brake_pressure_bar=0.0, prediction=pred,
+                            info=self._info(V, dt_delay))
 
     def _initial_state(self, est, V: float) -> np.ndarray:
-        """x0 = [tau_m, s_FL, s_FR, omega_FL, omega_FR] from the estimate (s = omega R - V)."""
+        """x0 = [tau per motor, s per driven wheel, omega per driven wheel] from the estimate (s = omega R - V)."""
         w = est.wheel_speed_rad_s
         R = self._R
         x0 = self._x0
-        x0[self._i_tau] = est.motor_torque_Nm
-        x0[self._i_w] = w[0], w[1]
-        x0[self._i_s] = w[0] * R - V, w[1] * R - V
+        lay = self._lay
+        for i, t in zip(lay.x_tau, self._measured_torques(est)):
+            x0[i] = t
+        x0[list(lay.x_w)] = [w[j] for j in lay.wheels]
+        x0[list(lay.x_s)] = [w[j] * R - V for j in lay.wheels]
         return x0
 
     def _preview_mu(self, est, S: float, V: float, dt_delay: float):
-        """(S_fut (10)-(11) [m] (the preview buffer), mu_fut per node) of this tick (preview (9)-(11))."""
+        """(S_fut (10)-(11) [m] (the preview buffer), [mu_fut per node] per friction parameter) of this
+        tick (preview (9)-(11)); a second parameter (awd's rear axle) a wheelbase behind."""
         Sfut = self._S
+        lay = self._lay
         if self.cfg.preview:
             a = self._accel(est)
             tt = self.t_fut + dt_delay
@@ -383,55 +459,77 @@ class TractionNMPC:
             if a:
                 Sfut += 0.5 * a * tt * tt
             Sfut += S + self.cfg.map_offset_m
-            mu = self.friction.mu_at_min(Sfut, self.cfg.localisation_margin_m)
+            mus = [self.friction.mu_at_min(Sfut + off if off else Sfut, self.cfg.localisation_margin_m)
+                   for off in lay.mu_offset_m]
         else:
             Sfut[:] = S + self.cfg.map_offset_m
-            mu = np.full(self.N + 1, float(self.friction.mu_at(Sfut[0])[0]))
-        return Sfut, mu
+            mus = [np.full(self.N + 1, float(self.friction.mu_at(Sfut[0] + off)[0])) for off in lay.mu_offset_m]
+        return Sfut, mus
 
-    def _set_parameters(self, mu, fzl: float, fzr: float, tau_d: float) -> float:
-        """The per-stage parameters and the motor-torque upper bound (returned) [Nm]."""
-        P, ip = self.solver.P, self._ip
-        P[ip["mu"]] = mu
-        P[ip["Fz_FL"]] = fzl
-        P[ip["Fz_FR"]] = fzr
-        P[ip["tau_m_driver"]] = tau_d
-        ub = min(max(tau_d, 0.0), self._tmax)
-        self._ub[0] = ub
-        self._tau_ub[:] = ub
-        return ub
+    def _set_parameters(self, mus, fz, tau_d) -> list:
+        """The per-stage parameters and the motor-torque upper bounds (returned, per motor) [Nm]:
+        one motor: the driver's demand; two: each motor's limit within the driver's total."""
+        P, ip, lay = self.solver.P, self._ip, self._lay
+        for n, mu in zip(lay.p_mu, mus):
+            P[ip[n]] = mu
+        for n, f in zip(lay.p_fz, fz):
+            P[ip[n]] = f
+        for n, td in zip(lay.p_tau_d, tau_d):
+            P[ip[n]] = td
+        if len(tau_d) == 1:
+            ubs = [min(max(tau_d[0], 0.0), self._tmax[0])]
+        else:
+            total = sum(max(t, 0.0) * ig for t, ig in zip(tau_d, self._ig))
+            ubs = [min(total / ig, tmax) for ig, tmax in zip(self._ig, self._tmax)]
+        for k, ub in enumerate(ubs):
+            self._ub[k] = ub
+            self._tau_ub[k][:] = ub
+        return ubs
 
-    def _warm_start(self, x0, ub: float) -> None:
+    def _warm_start(self, x0, ub) -> None:
         """Cold: the trajectory from x0 at the bound; warm: the shifted plan clipped to it."""
         sol = self.solver
         if self._cold:
-            sol.init_trajectory(x0, np.array([ub, 0.0, 0.0]))
+            u_init = np.zeros(sol.nu)
+            u_init[:len(ub)] = ub
+            sol.init_trajectory(x0, u_init)
             self._cold = False
         else:
             sol.shift(self.period_s)
-            np.minimum(self._tau_plan, ub, out=self._tau_plan)
+            for plan, b in zip(self._tau_plan, ub):
+                np.minimum(plan, b, out=plan)
 
-    def _command(self, status: int, tau_d: float, ub: float) -> float:
-        """Motor torque request [Nm]: the plan over the control period, clipped; the driver's on FALLBACK."""
+    def _command(self, status: int, tau_d, ub) -> list:
+        """Motor torque requests [Nm]: the plan over the control period, clipped; the driver's on FALLBACK
+        or when the driver does not drive (regeneration passes through)."""
         if status == SOLVER_FALLBACK:
             self._cold = True
-            return tau_d
+            return list(tau_d)
         # the plan averaged over the control period it will be held for (ZOH): with T_s shorter
         # than the period (N = 50: 5 ms vs 10 ms) the first input alone is not what the plant gets
-        plan = self._tau_plan
-        u0 = float(plan[:self._n_hold].mean()) if self._n_hold > 1 else float(plan[0])
-        return min(max(u0, 0.0), ub) if tau_d > 0 else tau_d
+        drives = sum(t * ig for t, ig in zip(tau_d, self._ig)) > 0 if len(tau_d) > 1 else tau_d[0] > 0
+        out = []
+        for k, plan in enumerate(self._tau_plan):
+            u0 = float(plan[:self._n_hold].mean()) if self._n_hold > 1 else float(plan[0])
+            out.append(min(max(u0, 0.0), ub[k]) if drives else tau_d[k])
+        return out
 
-    def _prediction(self, t_s: float, Sfut, S: float, V: float, mu, fzl: float) -> dict:
-        """The horizon view of ControlOutput.prediction."""
-        X, u = self.solver.X, self.solver.input
-        sig = smoothed_slip(X[self._i_s], X[self._i_w], self._R, self.cfg.slip_smoothing_m2ps2)
+    def _prediction(self, t_s: float, Sfut, S: float, V: float, mu, fz0: float) -> dict:
+        """The horizon view of ControlOutput.prediction (keys per driven wheel; tau_m_Nm: the first motor)."""
+        X, u, lay = self.solver.X, self.solver.input, self._lay
+        sig = smoothed_slip(X[list(lay.x_s)], X[list(lay.x_w)], self._R, self.cfg.slip_smoothing_m2ps2)
         if not self.cfg.preview:
             Sfut = S + V * self.t_fut
-        return {"t_s": t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
-                "sigma_ref": np.interp(mu, self._mu_grid, self.table.row_at(fzl)),
-                "slip_ratio_FL": sig[0], "slip_ratio_FR": sig[1], "tau_m_Nm": X[self._i_tau].copy(),
-                "eps_FL": u("eps_FL").copy(), "eps_FR": u("eps_FR").copy()}
+        out = {"t_s": t_s + self.t_fut, "S_m": Sfut.copy(), "mu_preview": np.array(mu, float),
+               "sigma_ref": np.interp(mu, self._mu_grid, self.table.row_at(fz0))}
+        for k, j in enumerate(lay.wheels):
+            out[f"slip_ratio_{WHEEL_NAMES[j]}"] = sig[k]
+        out["tau_m_Nm"] = X[lay.x_tau[0]].copy()
+        if len(lay.x_tau) > 1:
+            out["tau_m_rear_Nm"] = X[lay.x_tau[1]].copy()
+        for n in lay.eps:
+            out[n] = u(n).copy()
+        return out
 
     def _info(self, V: float, dt_delay: float) -> dict:
         """ControlOutput.info: the solver's and the delay compensation's numbers."""
@@ -441,7 +539,7 @@ class TractionNMPC:
         info["dx_delay_m"] = V * dt_delay
         if self._delay_est is not None:
             info["delay_estimate_s"] = dt_delay
-            info["delay_identified"] = float(self._delay_est.identified)
+            info["delay_identified"] = float(all(de.identified for de in self._delay_est))
         info["codegen"] = 1.0 if sol.backend == "codegen" else 0.0
         return info
 

@@ -17,8 +17,10 @@ class Estimate:
     ax_mps2: float = 0.0
     ay_mps2: float = 0.0
     road_wheel_angle_rad: float = 0.0    # from the steering-wheel angle / steering ratio
-    motor_torque_Nm: float = 0.0         # actual, from MOTOR_STATUS
+    motor_torque_Nm: float = 0.0         # actual, from MOTOR_STATUS (awd: the front motor)
     motor_speed_rpm: float = 0.0
+    motor_torque_rear_Nm: float = 0.0    # awd: the rear motor's actual torque (MOTOR_STATUS_REAR)
+    motor_speed_rear_rpm: float = 0.0
     brake_pressure_bar: float = 0.0      # actual master-cylinder pressure
     x_m: float = 0.0                     # position in the local track frame (from GPS), if known
     y_m: float = 0.0
@@ -31,7 +33,8 @@ class Estimate:
 @dataclass
 class DriverDemand:
     """The driver's request (from DRIVER_DEMAND)."""
-    motor_torque_Nm: float = 0.0         # tau_m,driver (motor side)
+    motor_torque_Nm: float = 0.0         # tau_m,driver (motor side); awd: the front motor's share
+    motor_torque_rear_Nm: float = 0.0    # awd: the rear motor's share of the driver's demand (the car's split)
     brake_pedal_pct: float = 0.0
     steering_wheel_angle_deg: float = 0.0
     valid: bool = False
