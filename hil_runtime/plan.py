@@ -23,7 +23,7 @@ from .control.factory import check_controller, resolve_controller_config
 from .control.registry import CONTROLLER_IDS, NEEDED_INPUTS   # the inputs each controller cannot run without
 from .faults.inject import FaultSpec, parse_faults, runtime_side, sim_side
 from .interface import Interface, vehicle_interface
-from .interface.catalogue import MONITORED
+from .interface.catalogue import MONITORED, REAR_INPUTS
 from .nodeio import READY_TICK, NodeWiring, RunOptions
 from .safety.gate import MODE_NAMES, SafetyConfig
 from .scenario_parts import (SimPlan, controller_delay_s, runtime_vehicle, scenario_track, scenario_vehicle,
@@ -88,7 +88,15 @@ def checked_interface(iface: Interface, vehicle: VehicleParams, controller: str)
     output value fits its DBC signal."""
     iface.check_needs(NEEDED_INPUTS.get(controller, MONITORED), f"controller {controller}")
     m = vehicle.motor
+    rear = {}
+    if vehicle.rear_motor is not None:       # awd: the rear motor's status, demand and request are needed too
+        iface.check_needs(REAR_INPUTS, f"drivetrain awd of vehicle {vehicle.name}")
+        if "torque_request_rear" not in iface.outputs:
+            raise ConfigError(iface.source, "outputs", f"drivetrain awd of vehicle {vehicle.name} needs the output "
+                              "torque_request_rear (the rear motor's torque request) mapped to a DBC signal")
+        rear = {"torque_request_rear": (vehicle.rear_motor.min_torque_Nm, vehicle.rear_motor.max_torque_Nm)}
     iface.check_output_ranges({
+        **rear,
         "torque_request": (m.min_torque_Nm, m.max_torque_Nm), "brake_request": (0.0, vehicle.brakes.max_pressure_bar),
         "mode": (0, max(MODE_NAMES)), "ack_status": (0, max(MODE_NAMES)), "solver_status": (0, SOLVER_FALLBACK),
         "controller_id": (0, CONTROLLER_IDS.get(controller, 15)), "tick_index": (0, READY_TICK)})

@@ -15,5 +15,6 @@ class PassiveController:
 
     def step(self, inp: ControlInput) -> ControlOutput:
         return ControlOutput(motor_torque_Nm=inp.driver.motor_torque_Nm,
+                             motor_torque_rear_Nm=inp.driver.motor_torque_rear_Nm,
                              brake_pressure_bar=inp.driver.brake_pedal_pct * self.brake_bar_per_pedal_pct,
                              solver_status=SOLVER_NOT_RUN)

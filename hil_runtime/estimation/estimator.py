@@ -40,7 +40,9 @@ class Estimator:
         self.config = config or EstimatorConfig()
         self.path = path                      # optional hil_runtime.track Path with project(x, y, s_hint)
         self.radius_m = vehicle.wheel.radius_m
-        self.undriven = (2, 3) if vehicle.driveline.driven_axle == "front" else (0, 1)
+        # wheels that roll free give the speed without the optical sensor; awd has none: then the
+        # slowest wheel (the least slipping under drive) stands in, a lower bound while accelerating
+        self.undriven = tuple(i for i in range(4) if i not in vehicle.driven_wheels)
         self.distance_m = initial_distance_m
         self._last_gps_lat = None
         self._gps_locked = False
@@ -69,13 +71,14 @@ class Estimator:
 
         opt = health("optical_vx")
         acc = health("accel_x")
-        undriven, undriven_ok = (wr, wr_ok) if self.undriven == (2, 3) else (wf, wf_ok)
+        undriven, undriven_ok = (wr, wr_ok) if self.undriven == (2, 3) else \
+            (wf, wf_ok) if self.undriven == (0, 1) else (wf, wf_ok and wr_ok)
         if cfg.use_optical_speed and opt.valid:
             e.speed_mps = val("optical_vx") + self._extrapolation(opt, acc, t_s, val("accel_x"))
             valid["speed_mps"] = True
         elif undriven_ok:
-            e.speed_mps = (0.5 * (w[self.undriven[0]] + w[self.undriven[1]]) * R
-                           + self._extrapolation(undriven, acc, t_s, val("accel_x")))
+            wheel_v = 0.5 * (w[self.undriven[0]] + w[self.undriven[1]]) * R if self.undriven else min(w) * R
+            e.speed_mps = wheel_v + self._extrapolation(undriven, acc, t_s, val("accel_x"))
             valid["speed_mps"] = True
         else:
             e.speed_mps = self.est.speed_mps   # hold the last value, flagged invalid
@@ -105,11 +108,18 @@ class Estimator:
         e.motor_speed_rpm = val("motor_speed")
         e.brake_pressure_bar = val("brake_pressure")
         valid["motor_torque_Nm"] = health("motor_torque").valid
+        if len(self.vehicle.drives) > 1:
+            e.motor_torque_rear_Nm = val("motor_torque_rear")
+            e.motor_speed_rear_rpm = val("motor_speed_rear")
+            valid["motor_torque_rear_Nm"] = health("motor_torque_rear").valid
         valid["brake_pressure_bar"] = health("brake_pressure").valid
 
         dd = health("driver_torque")
         driver = DriverDemand(motor_torque_Nm=val("driver_torque"), brake_pedal_pct=val("brake_pedal"),
                               steering_wheel_angle_deg=val("steering_wheel_angle"), valid=dd.valid)
+        if len(self.vehicle.drives) > 1:
+            driver.motor_torque_rear_Nm = val("driver_torque_rear")
+            driver.valid = dd.valid and health("driver_torque_rear").valid
         e.road_wheel_angle_rad = driver.steering_wheel_angle_deg * DEG / self.vehicle.steering.ratio
         valid["road_wheel_angle_rad"] = health("steering_wheel_angle").valid
         e.valid = valid

@@ -56,12 +56,14 @@ class FaultyController:
         if "solver_exception" in active:
             raise RuntimeError("injected solver exception")
         if "nan_plan" in active:
-            return dataclasses.replace(out, motor_torque_Nm=math.nan, brake_pressure_bar=math.nan, info=info)
+            return dataclasses.replace(out, motor_torque_Nm=math.nan, brake_pressure_bar=math.nan,
+                                       motor_torque_rear_Nm=math.nan, info=info)
         if "solver_failure" in active:
             brake = out.brake_pressure_bar
             if self.max_brake_pressure_bar is not None:
                 brake = max(float(inp.driver.brake_pedal_pct), 0.0) * self.max_brake_pressure_bar / 100.0
             return dataclasses.replace(out, motor_torque_Nm=float(inp.driver.motor_torque_Nm), brake_pressure_bar=brake,
+                                       motor_torque_rear_Nm=float(inp.driver.motor_torque_rear_Nm),
                                        solver_status=SOLVER_FALLBACK, info=info)
         return dataclasses.replace(out, info=info)
 

@@ -83,3 +83,6 @@ LOCKSTEP: dict[str, dict[str, Quantity]] = {
 # inputs the estimator uses for the health of the control path (stale ones make DEGRADED)
 MONITORED = ("wheel_speed_fl", "wheel_speed_fr", "wheel_speed_rl", "wheel_speed_rr", "accel_x", "yaw_rate",
              "optical_vx", "driver_torque", "motor_torque", "brake_pressure")
+
+# what an awd vehicle's runtime needs besides a controller's inputs: the rear motor's status and demand
+REAR_INPUTS = ("motor_torque_rear", "driver_torque_rear")

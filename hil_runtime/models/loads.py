@@ -28,13 +28,16 @@ def axle_loads_N(veh: VehicleParams, ax_mps2: float = 0.0) -> tuple[float, float
     return front, weight - front
 
 
-def driven_axle_load_N(veh: VehicleParams, ax_mps2: float = 0.0) -> float:
-    """Vertical load on the driven axle [N]."""
+def driven_axle_load_N(veh: VehicleParams, ax_mps2: float = 0.0, axle: str | None = None) -> float:
+    """Vertical load on the driven axle [N] (``axle``: "front" or "rear"; None: the first driven axle)."""
     front, rear = axle_loads_N(veh, ax_mps2)
-    return front if veh.driveline.driven_axle == "front" else rear
+    return front if (axle or veh.driveline.driven_axle) == "front" else rear
 
 
-def grip_limited_motor_torque_Nm(veh: VehicleParams, mu: float, ax_mps2: float = 0.0) -> float:
+def grip_limited_motor_torque_Nm(veh: VehicleParams, mu: float, ax_mps2: float = 0.0, drive=None) -> float:
     """Motor torque [Nm] whose drive force equals mu x the driven axle's load (open differential,
-    equal side loads): what the tyres can transmit at friction ``mu``."""
-    return mu * driven_axle_load_N(veh, ax_mps2) * veh.wheel.radius_m / veh.driveline.gear_ratio
+    equal side loads): what the tyres can transmit at friction ``mu``. ``drive``: an AxleDrive of
+    ``veh.drives`` (None: the first, the only one for fwd and rwd)."""
+    if drive is None:
+        return mu * driven_axle_load_N(veh, ax_mps2) * veh.wheel.radius_m / veh.driveline.gear_ratio
+    return mu * driven_axle_load_N(veh, ax_mps2, drive.axle) * veh.wheel.radius_m / drive.driveline.gear_ratio

@@ -8,7 +8,7 @@ from ..control.registry import NEEDED_INPUTS  # logical inputs each controller c
 from ..estimation.estimator import Estimator
 from ..faults.controller import FaultyController
 from ..interface import Interface
-from ..interface.catalogue import MONITORED
+from ..interface.catalogue import MONITORED, REAR_INPUTS
 from ..nodeio import NodeWiring, RunOptions
 from ..plan import RunPlan
 from ..preview.friction import FrictionMap
@@ -42,10 +42,10 @@ def build_runtime(plan: RunPlan, wiring: NodeWiring, options: RunOptions = RunOp
                                 if controller == "dt_nmpc" else None)
     backup = make_backup(plan, ctrl, friction)
     gate = SafetyGate(plan.safety, actuator_limits(vehicle), tick_s=sc.tick_s, limp_torque_Nm=limp_torque(plan),
+                      limp_torque_rear_Nm=limp_torque(plan, 1),
                       backup=backup, passthrough_controller=(controller == "passive"))
     est = Estimator(vehicle, path=plan.track.path, initial_distance_m=sc.start_s_m, gps_origin_deg=sc.gps_origin_deg)
-    cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=wiring.lockstep, required_inputs=NEEDED_INPUTS.get(controller,
-                        MONITORED), e2e=plan.safety.e2e, e2e_messages=plan.e2e_windows,
+    cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=wiring.lockstep, required_inputs=required_inputs(controller, vehicle), e2e=plan.safety.e2e, e2e_messages=plan.e2e_windows,
                         v2x_patch_expiry_s=plan.safety.v2x_patch_expiry_s)
     node = RuntimeNode(plan.interface, Pipeline(est, ctrl, gate, friction, vehicle.driveline.gear_ratio), cfg,
                        wiring, options.secoc_key)
@@ -57,19 +57,30 @@ def build_runtime(plan: RunPlan, wiring: NodeWiring, options: RunOptions = RunOp
     return node
 
 
+def required_inputs(controller: str, vehicle: VehicleParams) -> tuple[str, ...]:
+    """The inputs without which ``controller`` cannot run on ``vehicle`` (awd: the rear motor's too)."""
+    needed = tuple(NEEDED_INPUTS.get(controller, MONITORED))
+    return needed + REAR_INPUTS if vehicle.rear_motor is not None else needed
+
+
 def actuator_limits(vehicle: VehicleParams) -> ActuatorLimits:
-    m = vehicle.motor
+    m, r = vehicle.motor, vehicle.rear_motor
     return ActuatorLimits(min_motor_torque_Nm=m.min_torque_Nm, max_motor_torque_Nm=m.max_torque_Nm,
                           max_brake_pressure_bar=vehicle.brakes.max_pressure_bar,
-                          brake_bar_per_pedal_pct=vehicle.brakes.max_pressure_bar / 100.0)
+                          brake_bar_per_pedal_pct=vehicle.brakes.max_pressure_bar / 100.0,
+                          rear_motor_torque_Nm=(r.min_torque_Nm, r.max_torque_Nm) if r is not None else None)
 
 
-def limp_torque(plan: RunPlan) -> float:
-    """LIMP's torque cap [Nm]: the safety section's, else the grip-limited torque at its limp mu."""
+def limp_torque(plan: RunPlan, k: int = 0) -> float:
+    """LIMP's torque cap [Nm] of motor ``k`` (0: front or only; 1: awd's rear): the safety section's,
+    else the grip-limited torque of that axle at its limp mu."""
     s = plan.safety
     if s.limp_max_motor_torque_Nm is not None:
         return s.limp_max_motor_torque_Nm
-    return limp_torque_Nm(plan.runtime_vehicle, s.limp_mu, s.limp_grip_margin)
+    drives = plan.runtime_vehicle.drives
+    if k >= len(drives):
+        return 0.0
+    return limp_torque_Nm(plan.runtime_vehicle, s.limp_mu, s.limp_grip_margin, drives[k] if k else None)
 
 
 def make_backup(plan: RunPlan, ctrl, friction: FrictionMap):

@@ -44,6 +44,9 @@ from .trace import Trace
 log = logging.getLogger("hil_runtime.runtime")
 
 BUSLOG_FLUSH_S = 0.1          # the bus log is flushed this often (what a killed process can lose)
+# outputs only a second (rear) motor's request uses
+REAR_OUTPUTS = frozenset(("torque_request_rear", "torque_request_rear_active"))
+
 # the pipeline's task order within one tick (DESIGN §3.2)
 RUNTIME_TASK_ORDER = ("receive", "estimate", "control", "safety", "transmit", "status", "record")
 # tasks whose failure leaves the controller without a trustworthy input or output this tick
@@ -137,8 +140,11 @@ class RuntimeNode:
         # per message: its counter and CRC signals (not payload, e.g. for the recorder)
         self.protection_signals = {n: m.protection.own_signals for n, m in iface.messages.items()}
         # output messages: (name, period in ticks, the logical outputs they carry)
+        # (a one-motor vehicle does not send a message that carries only the rear motor's request)
+        self._rear = self.gate.limits.rear_motor_torque_Nm is not None
         self._tx = [(m.name, max(1, round(m.cycle_s / cfg.tick_s)), tuple(b.logical for b in m.bindings))
-                    for m in iface.messages.values() if m.role == "output"]
+                    for m in iface.messages.values() if m.role == "output"
+                    and (self._rear or not set(b.logical for b in m.bindings) <= REAR_OUTPUTS)]
         self._sat = {n: iface.limits(n) for n in ("solver_time", "overrun_count", "controller_id")
                      if n in iface.outputs}
         if cfg.lockstep and iface.tick is None:
@@ -336,9 +342,11 @@ class RuntimeNode:
             self.controller.reset()             # cold start after an exception in the control path
         self._controller_error = None
         try:
-            sent = self._last_gate.motor_torque_Nm if self._last_gate is not None else None
+            last = self._last_gate
+            sent = last.motor_torque_Nm if last is not None else None
+            sent_rear = last.motor_torque_rear_Nm if last is not None and self._rear else None
             out = self.controller.step(ControlInput(t_s=t, estimate=self._est, driver=self._driver,
-                                                    last_request_Nm=sent))
+                                                    last_request_Nm=sent, last_request_rear_Nm=sent_rear))
         except Exception as exc:  # noqa: BLE001 - the controller must not take the loop down
             out = None
             self._controller_error = f"{type(exc).__name__}: {exc}"
@@ -416,6 +424,8 @@ class RuntimeNode:
                   "controller_id": CONTROLLER_IDS.get(self.controller.name, 15),
                   "overrun_count": min(self.overrun_count, sat.get("overrun_count", (0, 4095))[1])}
         values.update({f"fault_{f}": int(res.faults[f]) for f in FAULTS})
+        if self._rear:
+            values.update(torque_request_rear=res.motor_torque_rear_Nm, torque_request_rear_active=int(res.modified))
         return values
 
     def send_ack(self, k: int, t: float) -> bool:
@@ -470,7 +480,7 @@ class RuntimeNode:
 
     def _record(self, k, t, est, driver, out: ControlOutput | None, res) -> None:
         mu_here = self.friction.mu_at1(est.distance_m) if self.friction else float("nan")
-        row = tick_record(k, t, est, driver, out, res, self.health.inputs_fresh, mu_here)
+        row = tick_record(k, t, est, driver, out, res, self.health.inputs_fresh, mu_here, rear=self._rear)
         self.trace.append(row)
         if self.recorder:   # what the recorder shows: values and read-only references, nothing of the node
             out = out or self._empty_out

@@ -47,6 +47,13 @@ COLUMNS: dict[str, str] = {
     "fault_bits": "active faults, bit i = safety.gate.FAULTS[i] [-]",
     "mu_here": "friction the runtime's map gives at S (NaN: no map) [-]",
 }
+# an awd vehicle's rear motor: after COLUMNS (one-motor traces do not have them)
+REAR_COLUMNS: dict[str, str] = {
+    "motor_torque_rear_actual_Nm": "rear motor's actual torque (MOTOR_STATUS_REAR) [Nm]",
+    "driver_torque_rear_Nm": "driver's demand to the rear motor (the vehicle's split) [Nm]",
+    "controller_torque_rear_Nm": "the controller's rear-motor torque before the safety gate (NaN: none) [Nm]",
+    "torque_request_rear_Nm": "rear motor torque request sent [Nm]",
+}
 
 
 def _finite_or_nan(x: float) -> float:
@@ -54,9 +61,9 @@ def _finite_or_nan(x: float) -> float:
 
 
 def tick_record(k: int, t: float, est: Estimate, driver: DriverDemand, out: ControlOutput | None, res,
-                inputs_fresh: bool, mu_here: float) -> dict[str, float]:
-    """The row of tick ``k``: the ``COLUMNS`` in their order, then ``info_<key>`` of ``out``.
-    ``res`` is the safety gate's result of the tick."""
+                inputs_fresh: bool, mu_here: float, rear: bool = False) -> dict[str, float]:
+    """The row of tick ``k``: the ``COLUMNS`` in their order, ``REAR_COLUMNS`` when ``rear`` (awd), then
+    ``info_<key>`` of ``out``. ``res`` is the safety gate's result of the tick."""
     row = {"tick": k, "t_s": t, "speed_mps": est.speed_mps, "distance_m": est.distance_m,
            "x_m": est.x_m, "y_m": est.y_m}
     for i, w in enumerate(WHEELS):
@@ -74,6 +81,10 @@ def tick_record(k: int, t: float, est: Estimate, driver: DriverDemand, out: Cont
                inputs_valid=all(est.valid.values()), inputs_fresh=inputs_fresh,
                fault_bits=sum(1 << i for i, f in enumerate(FAULTS) if res.faults[f]),
                mu_here=mu_here)
+    if rear:
+        row.update(motor_torque_rear_actual_Nm=est.motor_torque_rear_Nm, driver_torque_rear_Nm=driver.motor_torque_rear_Nm,
+                   controller_torque_rear_Nm=_finite_or_nan(out.motor_torque_rear_Nm) if out is not None else NAN,
+                   torque_request_rear_Nm=res.motor_torque_rear_Nm)
     if out is not None:
         for key, value in out.info.items():
             row[f"info_{key}"] = value

@@ -58,32 +58,48 @@ class TractionBackup:
                  preview: bool = True):
         self.cfg, self.veh, self.friction = cfg, vehicle, friction
         # the same information as the controller it stands in for: the reactive nmpc has no preview
-        self.lookahead_s = delay_s + 2.0 * vehicle.motor.time_constant_s + cfg.preview_margin_s if preview else 0.0
-        self.offset_m = vehicle.chassis.cog_to_front_axle_m if vehicle.driveline.driven_axle == "front" \
-            else -vehicle.chassis.cog_to_rear_axle_m
-        self.driven = (0, 1) if vehicle.driveline.driven_axle == "front" else (2, 3)
+        self.lookahead_s = delay_s + 2.0 * max(d.motor.time_constant_s for d in vehicle.drives) \
+            + cfg.preview_margin_s if preview else 0.0
+        c = vehicle.chassis
+        # per driven axle (front or only motor first): where its contact patches are relative to S [m]
+        self.offsets_m = tuple(c.cog_to_front_axle_m if d.axle == "front" else -c.cog_to_rear_axle_m
+                               for d in vehicle.drives)
+        self.offset_m = self.offsets_m[0]
+        self.driven = vehicle.drives[0].wheels
         self._t = np.linspace(0.0, 1.0, 9)
 
-    def torque_cap_Nm(self, est: Estimate) -> float:
-        """Motor torque the driven tyres transmit on the lowest mu met within the look-ahead [Nm]."""
+    def torque_cap_Nm(self, est: Estimate, k: int = 0) -> float:
+        """Torque [Nm] motor ``k`` (0: front or only) can put through its axle's tyres on the lowest mu
+        they meet within the look-ahead."""
         V = max(est.speed_mps, 0.0)
         a = max(est.ax_mps2, 0.0) if est.is_valid("ax_mps2") else 0.0
         t = self._t * self.lookahead_s
-        s = est.distance_m + self.offset_m + V * t + 0.5 * a * t * t
+        s = est.distance_m + self.offsets_m[k] + V * t + 0.5 * a * t * t
         mu = float(np.min(self.friction.mu_at(s)))
-        return self.cfg.grip_margin * grip_limited_motor_torque_Nm(self.veh, mu, a)
+        drive = None if k == 0 else self.veh.drives[k]
+        return self.cfg.grip_margin * grip_limited_motor_torque_Nm(self.veh, mu, a, drive)
 
     def request(self, est: Estimate, driver: DriverDemand) -> tuple[float, float]:
-        """(motor torque [Nm], brake pressure [bar])."""
-        tau_d = driver.motor_torque_Nm if driver.valid else 0.0
-        tau = min(max(tau_d, 0.0), self.torque_cap_Nm(est))
-        if est.is_valid("slip_ratio"):
-            slip = max(est.slip_ratio[i] for i in self.driven)
-            if slip > self.cfg.slip_limit:
-                tau *= max(0.0, 1.0 - self.cfg.slip_gain * (slip - self.cfg.slip_limit))
-        if tau_d < 0.0:
-            tau = tau_d                     # the driver's regenerative request: never more dangerous
-        return tau, _driver_brake_bar(self.veh, driver)
+        """(motor torque [Nm] of the front or only motor, brake pressure [bar])."""
+        torques, brake = self.request_all(est, driver)
+        return torques[0], brake
+
+    def request_all(self, est: Estimate, driver: DriverDemand) -> tuple[tuple[float, ...], float]:
+        """(torque per motor [Nm], front or only first; brake pressure [bar]): each axle capped on its own
+        grip and slip, never more than the driver asks of that motor."""
+        demands = (driver.motor_torque_Nm, driver.motor_torque_rear_Nm)
+        out = []
+        for k, d in enumerate(self.veh.drives):
+            tau_d = demands[k] if driver.valid else 0.0
+            tau = min(max(tau_d, 0.0), self.torque_cap_Nm(est, k))
+            if est.is_valid("slip_ratio"):
+                slip = max(est.slip_ratio[i] for i in d.wheels)
+                if slip > self.cfg.slip_limit:
+                    tau *= max(0.0, 1.0 - self.cfg.slip_gain * (slip - self.cfg.slip_limit))
+            if tau_d < 0.0:
+                tau = tau_d                     # the driver's regenerative request: never more dangerous
+            out.append(tau)
+        return tuple(out), _driver_brake_bar(self.veh, driver)
 
 
 class BrakingBackup:
@@ -108,25 +124,34 @@ class BrakingBackup:
         return float(np.min(np.sqrt(vmax * vmax + 2.0 * a_b * d)))
 
     def request(self, est: Estimate, driver: DriverDemand) -> tuple[float, float]:
-        """(motor torque [Nm], brake pressure [bar])."""
+        """(motor torque [Nm] of the front or only motor, brake pressure [bar])."""
+        torques, brake = self.request_all(est, driver)
+        return torques[0], brake
+
+    def request_all(self, est: Estimate, driver: DriverDemand) -> tuple[tuple[float, ...], float]:
+        """(torque per motor [Nm], brake pressure [bar]): well below the allowed speed the driver's
+        request; near it no traction torque (regeneration passes); above it the brakes close the gap."""
         cfg, veh = self.cfg, self.veh
         V = est.speed_mps
         excess = V - self.allowed_speed_mps(est.distance_m, V)
-        tau_d = driver.motor_torque_Nm if driver.valid else 0.0
+        demands = (driver.motor_torque_Nm, driver.motor_torque_rear_Nm)[:len(veh.drives)]
+        taus = tuple(t if driver.valid else 0.0 for t in demands)
         p_d = _driver_brake_bar(veh, driver)
         if excess <= -cfg.speed_band_mps:
-            return tau_d, p_d
+            return taus, p_d
+        coast = tuple(min(t, 0.0) for t in taus)
         if excess <= 0.0:
-            return min(tau_d, 0.0), p_d
+            return coast, p_d
         mu0 = float(self.friction.mu_at(est.distance_m)[0])
         decel = min(cfg.brake_decel_share * mu0 * G_MPS2 + cfg.speed_gain_per_s * excess, 0.8 * mu0 * G_MPS2)
         p = decel * veh.chassis.mass_kg * veh.wheel.radius_m / self._nm_per_bar
-        return min(tau_d, 0.0), min(max(p, p_d), veh.brakes.max_pressure_bar)
+        return coast, min(max(p, p_d), veh.brakes.max_pressure_bar)
 
 
-def limp_torque_Nm(vehicle: VehicleParams, mu: float, margin: float) -> float:
-    """A torque the driven tyres transmit on friction ``mu`` at standstill load, times ``margin`` [Nm]."""
-    return margin * grip_limited_motor_torque_Nm(vehicle, mu, 0.0)
+def limp_torque_Nm(vehicle: VehicleParams, mu: float, margin: float, drive=None) -> float:
+    """A torque the driven tyres transmit on friction ``mu`` at standstill load, times ``margin`` [Nm]
+    (``drive``: an AxleDrive of ``vehicle.drives``; None: the first)."""
+    return margin * grip_limited_motor_torque_Nm(vehicle, mu, 0.0, drive)
 
 
 __all__ = ["BackupConfig", "TractionBackup", "BrakingBackup", "limp_torque_Nm"]

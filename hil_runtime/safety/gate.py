@@ -75,6 +75,7 @@ class ActuatorLimits:
     max_motor_torque_Nm: float
     max_brake_pressure_bar: float
     brake_bar_per_pedal_pct: float            # driver brake pedal -> pressure
+    rear_motor_torque_Nm: tuple[float, float] | None = None   # awd: the rear motor's (min, max) [Nm]
 
 
 @dataclass
@@ -101,6 +102,7 @@ class GateResult:
     faults: dict                          # fault name -> bool (this tick)
     modified: bool                        # the request differs from the driver's
     reason: str = ""                      # why this tier (for the event log)
+    motor_torque_rear_Nm: float = 0.0     # awd: the rear motor's request (0 with one motor)
 
 
 def _clip(x: float, lo: float, hi: float, fallback: float) -> float:
@@ -114,16 +116,20 @@ class SafetyGate:
     instead of BACKUP); ``passthrough_controller``: the controller is ``passive`` (no tiers)."""
 
     def __init__(self, config: SafetyConfig, limits: ActuatorLimits, *, tick_s: float, limp_torque_Nm: float,
-                 backup=None, passthrough_controller: bool = False):
+                 backup=None, passthrough_controller: bool = False, limp_torque_rear_Nm: float = 0.0):
         self.config, self.limits = config, limits
         self.backup = backup
         self.passthrough = passthrough_controller
         self.limp_torque_Nm = min(limp_torque_Nm, limits.max_motor_torque_Nm)
+        rear = limits.rear_motor_torque_Nm
+        self.limp_torque_rear_Nm = min(limp_torque_rear_Nm, rear[1]) if rear is not None else 0.0
         self._step_Nm = config.torque_rate_Nm_per_s * tick_s
         self.mode = MODE_INIT
         self._better = 0                      # consecutive cycles qualifying for a better tier
         self._last_torque: float | None = None
         self._blending = False
+        self._last_rear: float | None = None
+        self._blending_rear = False
         self.fallback_entries = 0             # entries into BACKUP or LIMP
         self.fault_counts = {f: 0 for f in FAULTS}
         self.ticks_in = {name: 0 for name in MODE_NAMES.values()}
@@ -144,6 +150,10 @@ class SafetyGate:
             finite = math.isfinite(out.motor_torque_Nm) and math.isfinite(out.brake_pressure_bar)
             in_range = finite and (c.min_motor_torque_Nm - 1e-6 <= out.motor_torque_Nm <= c.max_motor_torque_Nm + 1e-6
                                    and -1e-6 <= out.brake_pressure_bar <= c.max_brake_pressure_bar + 1e-6)
+            rear = c.rear_motor_torque_Nm
+            if rear is not None:
+                in_range = in_range and math.isfinite(out.motor_torque_rear_Nm) \
+                    and rear[0] - 1e-6 <= out.motor_torque_rear_Nm <= rear[1] + 1e-6
             f[FAULT_BAD_VALUE] = not in_range
             f[FAULT_SOLVER] = out.solver_status in (SOLVER_FAILED, SOLVER_FALLBACK)
             plan_ok = in_range and out.solver_status != SOLVER_FALLBACK
@@ -196,26 +206,46 @@ class SafetyGate:
 
         driver_brake = driver.brake_pedal_pct * c.brake_bar_per_pedal_pct if driver.valid else 0.0
         mode = self.mode
+        rear = 0.0
         if mode in (MODE_ACTIVE, MODE_PASSTHROUGH, MODE_DEGRADED) and out is not None:
-            torque, brake = out.motor_torque_Nm, out.brake_pressure_bar
+            torque, brake, rear = out.motor_torque_Nm, out.brake_pressure_bar, out.motor_torque_rear_Nm
         elif mode == MODE_BACKUP:
-            torque, brake = self.backup.request(est, driver)
-        else:   # LIMP / INIT: the driver's request, limited to a torque that is safe on ice
+            torques, brake = self.backup.request_all(est, driver)
+            torque, rear = torques[0], (torques[1] if len(torques) > 1 else 0.0)
+        else:   # LIMP / INIT: the driver's request, limited to a torque that is safe on ice (per motor)
             torque = min(driver.motor_torque_Nm if driver.valid else 0.0, self.limp_torque_Nm)
+            rear = min(driver.motor_torque_rear_Nm if driver.valid else 0.0, self.limp_torque_rear_Nm)
             brake = driver_brake
         torque = _clip(torque, c.min_motor_torque_Nm, c.max_motor_torque_Nm, 0.0)
         brake = _clip(brake, 0.0, c.max_brake_pressure_bar, 0.0)
         torque = self._rate_limit(torque, mode)
         modified = abs(torque - driver.motor_torque_Nm) > 0.05 or abs(brake - driver_brake) > 0.05
-        return GateResult(torque, brake, mode, faults, modified, reason if MODE_RANK[mode] else "")
+        if c.rear_motor_torque_Nm is None:
+            rear = 0.0
+        else:
+            rear = self._rate_limit_rear(_clip(rear, *c.rear_motor_torque_Nm, 0.0), mode)
+            modified = modified or abs(rear - driver.motor_torque_rear_Nm) > 0.05
+        return GateResult(torque, brake, mode, faults, modified, reason if MODE_RANK[mode] else "", rear)
 
     def _rate_limit(self, torque: float, mode: int) -> float:
         """Bumpless: in BACKUP and LIMP, and after them until the request has caught up."""
-        limited = mode in (MODE_BACKUP, MODE_LIMP)
-        last = self._last_torque
-        if last is not None and (limited or self._blending):
-            capped = min(max(torque, last - self._step_Nm), last + self._step_Nm)
-            self._blending = limited or capped != torque
-            torque = capped
-        self._last_torque = torque
+        torque, self._last_torque, self._blending = _bumpless(torque, mode, self._last_torque, self._blending,
+                                                              self._step_Nm)
         return torque
+
+    def _rate_limit_rear(self, torque: float, mode: int) -> float:
+        """The rear motor's request (awd), limited the same way."""
+        torque, self._last_rear, self._blending_rear = _bumpless(torque, mode, self._last_rear, self._blending_rear,
+                                                                 self._step_Nm)
+        return torque
+
+
+def _bumpless(torque: float, mode: int, last: float | None, blending: bool, step_Nm: float):
+    """(torque, new last, new blending): the request moves at most ``step_Nm`` per tick in BACKUP and
+    LIMP, and after them until it has caught up."""
+    limited = mode in (MODE_BACKUP, MODE_LIMP)
+    if last is not None and (limited or blending):
+        capped = min(max(torque, last - step_Nm), last + step_Nm)
+        blending = limited or capped != torque
+        torque = capped
+    return torque, torque, blending
