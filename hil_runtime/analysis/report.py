@@ -2,12 +2,23 @@
 from __future__ import annotations
 
 
-def _fmt_metrics(m: dict) -> str:
+def _driven_slip(m: dict, drivetrain: str) -> str:
+    """The driven wheels' peak slip after the drop, named by axle (awd: the worst, then both)."""
+    if drivetrain == "awd":
+        return (f"peak driven-wheel slip {m['peak_driven_slip_after_drop']:.3f} (front "
+                f"{m['peak_front_slip_after_drop']:.3f}, rear {m['peak_rear_slip_after_drop']:.3f})")
+    axle = "rear" if drivetrain == "rwd" else "front"
+    return f"peak {axle} slip {m.get('peak_driven_slip_after_drop', m['peak_front_slip_after_drop']):.3f}"
+
+
+def _fmt_metrics(m: dict, drivetrain: str = "fwd") -> str:
     if "peak_front_slip_after_drop" in m:
-        return (f"peak front slip {m['peak_front_slip_after_drop']:.3f} after the mu drop "
+        wheels = {"awd": "driven wheels", "rwd": "rear wheels"}.get(drivetrain, "front wheels")
+        tangential = m.get("peak_driven_wheel_tangential_mps", m.get("peak_front_wheel_tangential_mps", float("nan")))
+        return (f"{_driven_slip(m, drivetrain)} after the mu drop "
                 f"(t = {m['t_low_mu_s']:.2f} s), time > 0.1: {m['time_above_threshold_s']:.2f} s, "
                 f"speed {3.6 * m['final_speed_mps']:.1f} km/h at the end, "
-                f"front wheels up to {3.6 * m['peak_front_wheel_tangential_mps']:.1f} km/h, "
+                f"{wheels} up to {3.6 * tangential:.1f} km/h, "
                 f"distance in {m.get('distance_window_s', 3.0):.3g} s {m['distance_3s_m']:.1f} m")
     if "entry_speed_kph" in m:
         onset = m.get("intervention_onset_s_m", float("nan"))
@@ -26,11 +37,12 @@ def _fmt_metrics(m: dict) -> str:
 def print_summary(res, baseline=None) -> None:
     s = res.summary
     rt, sim = s["runtime"], s["sim"]
-    print(f"\n{res.controller}: {_fmt_metrics(s['metrics']) if 'metrics' in s else s.get('metrics_error', '')}")
+    dt = s.get("vehicle", {}).get("drivetrain", "fwd")
+    print(f"\n{res.controller}: {_fmt_metrics(s['metrics'], dt) if 'metrics' in s else s.get('metrics_error', '')}")
     if baseline is not None:
-        print(f"passive : {_fmt_metrics(baseline.summary['metrics'])}")
-        a = s["metrics"].get("peak_front_slip_after_drop")
-        b = baseline.summary["metrics"].get("peak_front_slip_after_drop")
+        print(f"passive : {_fmt_metrics(baseline.summary['metrics'], dt)}")
+        a = s["metrics"].get("peak_driven_slip_after_drop")
+        b = baseline.summary["metrics"].get("peak_driven_slip_after_drop")
         if a is not None and b is not None and a == a and b == b:
             print(f"-> {res.controller} peak slip is {b / max(a, 1e-9):.1f}x lower than passive")
     print(f"ticks {rt['ticks']} ({s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s wall, "

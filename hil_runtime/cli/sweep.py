@@ -87,5 +87,5 @@ def register(sub):
     p.add_argument("--x", action="append", default=None, metavar="KEY",
                    help="plot over this swept key (twice: a heatmap over both; default: the sweep's keys)")
     p.add_argument("--y", default=None, metavar="METRIC",
-                   help="the metric to plot (default: peak_front_slip_after_drop or max_abs_beta_deg)")
+                   help="the metric to plot (default: peak_driven_slip_after_drop or max_abs_beta_deg)")
     p.set_defaults(func=cmd_sweep)

@@ -48,8 +48,11 @@ def controller_layers(name: str, *, vehicle: VehicleParams | None = None, delay_
                                 note="the powertrain delay (scenario powertrain_delay_s, else vehicle "
                                      "motor.pure_delay_s); 0 without preview"))
         if vehicle is not None:
-            layers.append(Layer(path, {"map_offset_m": vehicle.chassis.cog_to_front_axle_m},
-                                note="vehicle chassis.cog_to_front_axle_m (front contact patch)"))
+            c = vehicle.chassis
+            front = vehicle.drives[0].axle == "front"     # the (first) driven axle's contact patch
+            layers.append(Layer(path, {"map_offset_m": c.cog_to_front_axle_m if front else -c.cog_to_rear_axle_m},
+                                note="vehicle chassis.cog_to_front_axle_m (front contact patch)" if front else
+                                "minus vehicle chassis.cog_to_rear_axle_m (rear contact patch)"))
     layers.append(Layer(source, overrides or {}, "controller_overrides"))
     layers.append(Layer(cli_source, cli_overrides or {}))
     return cls, layers

@@ -107,7 +107,9 @@ def write_run(plan: RunPlan, out_dir: Path, files: dict, nodes: tuple, times: tu
         node.trace.save(out_dir / file)
         files[name] = out_dir / file
     sim_time = sim.counters.ticks * sc.tick_s
-    summary = {"scenario": sc.name, "kind": sc.kind, "controller": plan.controller, "sim_time_s": sim_time,
+    summary = {"scenario": sc.name, "kind": sc.kind, "controller": plan.controller,
+               "vehicle": {"name": plan.plant_vehicle.name, "drivetrain": plan.plant_vehicle.drivetrain},
+               "sim_time_s": sim_time,
                "wall_time_s": wall, "build_time_s": build_s,
                "real_time_factor": sim_time / wall if wall > 0 else float("inf"),
                "exit_reason": str(end), "exit_code": exit_code(end),
@@ -122,7 +124,9 @@ def run_metrics(plan: RunPlan, rt: dict, truth: dict) -> dict:
     sc = plan.scenario
     try:
         if sc.kind == "traction":
-            return {"metrics": traction_metrics(truth, rt, radius_m=plan.plant_vehicle.wheel.radius_m)}
+            veh = plan.plant_vehicle
+            return {"metrics": traction_metrics(truth, rt, radius_m=veh.wheel.radius_m,
+                                                driven_axles=tuple(d.axle for d in veh.drives))}
         return {"metrics": braking_metrics(truth, rt, plan.track, plan.plant_vehicle, sc)}
     except Exception as exc:  # noqa: BLE001 - a cut-short run still writes its summary
         return {"metrics_error": f"{type(exc).__name__}: {exc}"}

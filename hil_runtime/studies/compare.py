@@ -70,7 +70,7 @@ def run_one(cs: CompareSet, controller: str, delay_ms: float, hz: Horizon, out: 
     r = run_lockstep(resolve(sc, controller, cli_overrides=ov), out / tag)
     m = r.summary["metrics"]
     row = {"controller": controller, "delay_ms": delay_ms, "N": hz.N if ov else 0,
-           "peak_slip_after_drop": m["peak_front_slip_after_drop"],
+           "peak_slip_after_drop": m["peak_driven_slip_after_drop"],
            "time_above_0p1_s": m["time_above_threshold_s"], "mean_torque_Nm": m["mean_motor_torque_Nm"],
            "distance_3s_m": m["distance_3s_m"], "t_low_mu_s": m["t_low_mu_s"],
            "t_torque_cut_s": m.get("t_torque_cut_s", float("nan")),

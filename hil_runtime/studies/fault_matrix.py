@@ -141,7 +141,7 @@ def row_metrics(res, row_faults: list[dict], kind: str, clean_requests=None, ifa
            "ticks_in_mode": rts["ticks_in_mode"]}
     m = s.get("metrics", {})
     if kind == "traction":
-        out["peak_slip"] = m.get("peak_front_slip_after_drop", float("nan"))
+        out["peak_slip"] = m.get("peak_driven_slip_after_drop", float("nan"))
     else:
         out["left_lane"] = m.get("left_lane")
         out["max_V_minus_Vmax_mps"] = m.get("max_V_minus_Vmax_course_mps", float("nan"))

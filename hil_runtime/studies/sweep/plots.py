@@ -20,7 +20,7 @@ from .table import HEAD, TAIL, read_table, table_meta
 UNITS = (("_mps2", "m/s²"), ("_mps", "m/s"), ("_kph", "km/h"), ("_rad_s", "rad/s"), ("_deg_s", "deg/s"),
          ("_Nm", "N m"), ("_bar", "bar"), ("_deg", "deg"), ("_rad", "rad"), ("_pct", "%"), ("_ms", "ms"),
          ("_Hz", "Hz"), ("_s", "s"), ("_m", "m"))
-PREFERRED_Y = ("peak_front_slip_after_drop", "max_abs_beta_deg", "peak_front_slip", "max_lateral_deviation_m")
+PREFERRED_Y = ("peak_driven_slip_after_drop", "max_abs_beta_deg", "peak_front_slip", "max_lateral_deviation_m")
 
 
 def label(key: str) -> str:
