@@ -29,49 +29,83 @@ VALID = {"speed_mps": True, "distance_m": True, "wheel_speed_rad_s": True, "moto
 
 
 class ModelPlant:
-    """The prediction model used as a plant: x = [tau_m, s_FL, s_FR, w_FL, w_FR], S."""
+    """The prediction model used as a plant: its state (per motor a torque, per driven wheel a slip
+    speed and a wheel speed; ``traction_model``), S, and a pure-delay FIFO per motor."""
 
     def __init__(self, veh, friction: FrictionMap, dt: float, delay_s: float, v0_mps: float = 3.0):
         self.veh, self.friction, self.dt = veh, friction, dt
         m, _ = traction_model(veh)
+        self.model = m
         self.phi = discretize(m, dt, SolverOptions(integrator="rk4", substeps=max(8, int(dt / 5e-4))))
         R = veh.wheel.radius_m
-        self.x = np.array([0.0, 0.0, 0.0, v0_mps / R, v0_mps / R])
-        self.S = 0.0
-        self.fifo = deque([0.0] * max(0, int(round(delay_s / dt))))
         self.R = R
+        self.x = np.array([v0_mps / R if n.startswith("omega") else 0.0 for n in m.x_names])
+        self.S = 0.0
+        self.n_motors = len(veh.drives)
+        self.fifos = [deque([0.0] * max(0, int(round(delay_s / dt)))) for _ in range(self.n_motors)]
+        names = list(m.x_names)
+        self._w = [names.index(n) for n in names if n.startswith("omega")]
+        self._s = [names.index(n) for n in names if n.startswith("s_")]
+        self._wheels = [("FL", "FR", "RL", "RR").index(names[i][6:]) for i in self._w]
+        self._tau = list(range(self.n_motors))
+        static = static_wheel_loads_N(veh)
+        self._p = [(n, static[0] if n[3] == "F" else static[1]) if n.startswith("Fz") else (n, None)
+                   for n in m.p_names]
 
     @property
     def V(self) -> float:
         x = self.x
-        return 0.5 * ((x[3] * self.R - x[1]) + (x[4] * self.R - x[2]))
+        return float(np.mean([x[w] * self.R - x[s] for w, s in zip(self._w, self._s)]))
 
     def estimate(self, t: float) -> Estimate:
         x = self.x
-        return Estimate(t_s=t, speed_mps=self.V, distance_m=self.S, wheel_speed_rad_s=(x[3], x[4], 0.0, 0.0),
-                        motor_torque_Nm=x[0], valid=dict(VALID))
+        w = [self.V / self.R] * 4                # undriven wheels roll free
+        for i, j in zip(self._w, self._wheels):
+            w[j] = x[i]
+        rear = x[self._tau[1]] if self.n_motors > 1 else 0.0
+        return Estimate(t_s=t, speed_mps=self.V, distance_m=self.S, wheel_speed_rad_s=tuple(w),
+                        motor_torque_Nm=x[self._tau[0]], motor_torque_rear_Nm=rear,
+                        valid=dict(VALID, motor_torque_rear_Nm=True))
 
-    def advance(self, tau_req: float):
-        self.fifo.append(tau_req)
-        tau = self.fifo.popleft()
-        mu = float(self.friction.mu_at(self.S)[0])
-        fz = static_wheel_loads_N(self.veh)[0]
+    def max_slip(self) -> float:
+        """Largest slip ratio s / (omega R) of the modelled wheels [-]."""
+        x = self.x
+        return max(x[s] / max(x[w] * self.R, 1e-3) for w, s in zip(self._w, self._s))
+
+    def advance(self, taus):
+        delayed = []
+        for fifo, tau in zip(self.fifos, taus):
+            fifo.append(tau)
+            delayed.append(fifo.popleft())
+        wheelbase = self.veh.chassis.wheelbase_m
+        p = []
+        for n, fz in self._p:
+            if fz is not None:
+                p.append(fz)
+            elif n.startswith("mu"):
+                p.append(float(self.friction.mu_at(self.S - (wheelbase if n == "mu_R" else 0.0))[0]))
+            else:       # the driver's demand parameters: what the motors get
+                p.append(delayed[0 if n in ("tau_m_driver", "tau_F_driver") else 1])
+        u = np.zeros(self.model.nu)
+        u[:self.n_motors] = delayed
         V0 = self.V
-        self.x = np.array(self.phi(self.x, [tau, 0, 0], [mu, fz, fz, tau])).ravel()
+        self.x = np.array(self.phi(self.x, u, p)).ravel()
         self.S += 0.5 * (V0 + self.V) * self.dt
 
 
 def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s: float = 0.1,
                 period_s: float = 0.01, v0_mps: float = 3.0, tau_driver: float | None = None, after_step=None):
     """Run ctrl against ModelPlant; returns (times_us array, log dict of arrays). ``after_step(ctrl)``
-    runs after each timed step (e.g. to record the QP)."""
+    runs after each timed step (e.g. to record the QP). ``tau_driver``: the (front or only) motor's
+    demand [Nm] (default its maximum; awd's rear motor: its maximum)."""
     fmap = ctrl.friction
     plant = ModelPlant(ctrl.veh, fmap, period_s, delay_s, v0_mps)
     tau_d = ctrl.veh.motor.max_torque_Nm if tau_driver is None else tau_driver
-    drv = DriverDemand(motor_torque_Nm=tau_d, valid=True)
+    rear = ctrl.veh.rear_motor
+    drv = DriverDemand(motor_torque_Nm=tau_d, motor_torque_rear_Nm=rear.max_torque_Nm if rear else 0.0, valid=True)
     ctrl.reset()
     times = np.zeros(steps)
-    log = {k: np.zeros(steps) for k in ("t", "S", "V", "tau_req", "sigma_FL", "status")}
+    log = {k: np.zeros(steps) for k in ("t", "S", "V", "tau_req", "sigma_max", "status")}
     gc_was = gc.isenabled()
     gc.disable()
     try:
@@ -83,11 +117,10 @@ def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s
             times[k] = (time.perf_counter() - t0) * 1e6
             if after_step is not None:
                 after_step(ctrl)
-            x = plant.x
             log["t"][k], log["S"][k], log["V"][k] = t, plant.S, plant.V
             log["tau_req"][k], log["status"][k] = out.motor_torque_Nm, out.solver_status
-            log["sigma_FL"][k] = x[1] / max(x[3] * plant.R, 1e-3)
-            plant.advance(out.motor_torque_Nm)
+            log["sigma_max"][k] = plant.max_slip()
+            plant.advance((out.motor_torque_Nm, out.motor_torque_rear_Nm))
             if plant.S > drop_at_m + 30.0:   # restart the approach so the run stays realistic
                 plant = ModelPlant(ctrl.veh, fmap, period_s, delay_s, v0_mps)
                 ctrl.reset()
@@ -119,7 +152,7 @@ def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = Tru
             "median_us": float(np.median(times)), "p99_us": float(np.percentile(times, 99)),
             "max_us": float(times.max()), "mean_us": float(times.mean()),
             "n_not_ok": int(np.sum(log["status"] != 0)),
-            "max_slip_FL": float(np.max(log["sigma_FL"])),
+            "max_slip": float(np.max(log["sigma_max"])),
             "by_speed": {band: float(np.median(times[sel])) if np.any(sel) else float("nan")
                          for band, sel in _speed_bands(log["V"]).items()}}
 
@@ -140,7 +173,7 @@ def main() -> None:
             r = bench_traction(N, cg, qp_interface=qp)
             rows[N, cg, qp] = r
             print(f"{N:>4} {str(cg):>8} {r['qp']:>7} {r['median_us']:>10.1f} {r['p99_us']:>9.1f} {r['max_us']:>9.1f} "
-                  f"{r['n_not_ok']:>7d} {r['max_slip_FL']:>9.3f}", flush=True)
+                  f"{r['n_not_ok']:>7d} {r['max_slip']:>9.3f}", flush=True)
     for N in (10, 50):
         d, c = rows[N, True, "direct"], rows[N, True, "conic"]
         print(f"N = {N}: direct / conic  median {d['median_us'] / c['median_us']:.2f}  "

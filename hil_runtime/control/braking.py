@@ -24,6 +24,7 @@ from ..config.layers import Layer, resolve_layers
 from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
 from ..models.constants import G_MPS2
+from ..models.loads import drive_shares
 from ..nmpc.ocp import SolverOptions
 from ..nmpc.rti import RTISolver
 from ..paths import resolve_config
@@ -129,11 +130,14 @@ class BrakingNMPC:
         b = vehicle.brakes
         self._nm_per_bar = 2.0 * (b.front_torque_per_bar_Nm + b.rear_torque_per_bar_Nm)
         self._ig = vehicle.driveline.gear_ratio
+        # awd: the drive torque per axle by the vehicle's capacity shares; gear ratio per motor
+        self._shares = drive_shares(vehicle)
+        self._igs = tuple(d.driveline.gear_ratio for d in vehicle.drives)
         self.tau_min = cfg.tau_min_Nm if cfg.tau_min_Nm is not None else \
             -(max_friction_brake_torque_Nm(vehicle) + (regen_capacity_Nm(vehicle, 1.0) if cfg.use_regen else 0.0))
         self.v_veh_max = cfg.V_veh_max_mps or vehicle.max_speed_mps
         fzf, fzr = static_loads_N(vehicle)
-        self._fz_driven_N = 2.0 * (fzf if vehicle.driveline.driven_axle == "front" else fzr)
+        self._fz_driven_N = sum(2.0 * (fzf if d.axle == "front" else fzr) for d in vehicle.drives)
         N, Ts = cfg.horizon_steps, cfg.step_s
         self._driver_model = (cfg.driver_kp_lateral_rad_per_m, cfg.driver_kp_heading, cfg.driver_schedule_speed_mps,
                               cfg.driver_sideslip_feedforward) if cfg.steering == "tracking" else None
@@ -176,17 +180,30 @@ class BrakingNMPC:
         self._tau_last = None          # last commanded wheel torque while active [Nm]
 
     # ---- helpers --------------------------------------------------------------------------
-    def driver_wheel_torque_Nm(self, motor_torque_Nm: float, brake_pedal_pct: float) -> float:
-        """tau_wh,driver [Nm]: motor torque * i_g - pedal brake torque summed over the wheels."""
+    def driver_wheel_torque_Nm(self, motor_torque_Nm: float, brake_pedal_pct: float,
+                               motor_torque_rear_Nm: float = 0.0) -> float:
+        """tau_wh,driver [Nm]: motor torque * i_g (awd: of both motors) - pedal brake torque summed over the wheels."""
         p = max(brake_pedal_pct, 0.0) * self.veh.brakes.max_pressure_bar / 100.0
-        return motor_torque_Nm * self._ig - p * self._nm_per_bar
+        drive = motor_torque_Nm * self._ig
+        if len(self._igs) > 1:
+            drive += motor_torque_rear_Nm * self._igs[1]
+        return drive - p * self._nm_per_bar
 
     def split(self, tau_wh: float, speed_mps: float) -> tuple[float, float]:
-        """(motor torque [Nm], brake pressure [bar]) for a total wheel torque [Nm]."""
+        """(motor torque [Nm] of the front or only motor, brake pressure [bar]) for a total wheel torque [Nm]."""
+        motors, brake = self.split_all(tau_wh, speed_mps)
+        return motors[0], brake
+
+    def split_all(self, tau_wh: float, speed_mps: float) -> tuple[tuple[float, ...], float]:
+        """(torque per motor [Nm], brake pressure [bar]) for a total wheel torque [Nm]; awd: the drive
+        (or regenerative) torque shared by the axles' capacities."""
         if tau_wh >= 0.0:
-            return tau_wh / self._ig, 0.0
+            return tuple(sh * tau_wh / ig for sh, ig in zip(self._shares, self._igs)) if len(self._igs) > 1 \
+                else (tau_wh / self._ig,), 0.0
         regen = max(tau_wh, -regen_capacity_Nm(self.veh, speed_mps)) if self.cfg.use_regen else 0.0
-        return regen / self._ig, min(-(tau_wh - regen) / self._nm_per_bar, self.veh.brakes.max_pressure_bar)
+        motors = tuple(sh * regen / ig for sh, ig in zip(self._shares, self._igs)) if len(self._igs) > 1 \
+            else (regen / self._ig,)
+        return motors, min(-(tau_wh - regen) / self._nm_per_bar, self.veh.brakes.max_pressure_bar)
 
     _SUB = np.linspace(0.0, 1.0, 17)     # sample points per stage for curvature_sampling "interval"
 
@@ -225,9 +242,10 @@ class BrakingNMPC:
         p_driver = max(pedal, 0.0) * self.veh.brakes.max_pressure_bar / 100.0
         if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not (math.isfinite(tau_m_d) and math.isfinite(pedal)):
             self._cold = True
-            return _invalid_input_output(tau_m_d, p_driver, t0)
+            return _invalid_input_output(tau_m_d, p_driver, t0, float(drv.motor_torque_rear_Nm))
         V, S = float(est.speed_mps), float(est.distance_m)
-        tau_d = self.driver_wheel_torque_Nm(tau_m_d, pedal)
+        tau_m_d_rear = float(drv.motor_torque_rear_Nm)
+        tau_d = self.driver_wheel_torque_Nm(tau_m_d, pedal, tau_m_d_rear)
         x0 = self._initial_state(est, S, V)
         S_fut, K, mu, vmax = self._preview(S, V)
         tmin = self._torque_floor(float(mu[0]))
@@ -238,12 +256,14 @@ class BrakingNMPC:
         status = self._solve(x0, t0)
         tau_cmd = self._command(status, tau_d, tmin, ub)
         if tau_cmd >= tau_d - self.cfg.passthrough_margin_Nm:
-            motor, brake = tau_m_d, p_driver
+            motors, brake = (tau_m_d, tau_m_d_rear), p_driver
         else:
-            motor, brake = self.split(tau_cmd, V)
+            motors, brake = self.split_all(tau_cmd, V)
+        motor, rear = motors[0], (motors[1] if len(self._igs) > 1 else 0.0)
         pred = self._prediction(inp.t_s, S_fut, K, mu, vmax)
         info = self._info(tau_d, tau_cmd, vmax, pred)
-        return ControlOutput(motor_torque_Nm=float(motor), brake_pressure_bar=float(brake), solver_status=status,
+        return ControlOutput(motor_torque_Nm=float(motor), brake_pressure_bar=float(brake),
+                             motor_torque_rear_Nm=float(rear), solver_status=status,
                              solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)
 
     def _initial_state(self, est, S: float, V: float) -> np.ndarray:
@@ -385,9 +405,10 @@ class BrakingNMPC:
         return info
 
 
-def _invalid_input_output(tau_m_d: float, p_driver: float, t0: float) -> ControlOutput:
+def _invalid_input_output(tau_m_d: float, p_driver: float, t0: float, tau_m_d_rear: float = 0.0) -> ControlOutput:
     """The driver's request as is (0 where not finite), solver not run."""
     return ControlOutput(motor_torque_Nm=tau_m_d if math.isfinite(tau_m_d) else 0.0,
+                         motor_torque_rear_Nm=tau_m_d_rear if math.isfinite(tau_m_d_rear) else 0.0,
                          brake_pressure_bar=p_driver if math.isfinite(p_driver) else 0.0,
                          solver_status=SOLVER_NOT_RUN, solve_time_s=time.perf_counter() - t0,
                          info={"invalid_input": 1.0})

@@ -63,7 +63,7 @@ from ..models.tyre import combined_forces, longitudinal_coefficients, pure_later
 from ..models.tyre import peak_slips
 from ..models.constants import G_MPS2
 from ..models.handling import rear_sideslip_gradient, understeer_gradient
-from ..models.loads import mean_static_wheel_load_N
+from ..models.loads import drive_shares, mean_static_wheel_load_N
 from ..models.loads import static_wheel_loads_N as static_loads_N   # one front and one rear wheel [N]
 from ..nmpc.ocp import OCP, Model
 
@@ -109,7 +109,6 @@ class _DT:
     R: float
     Jw: float
     fR: float
-    Jc: float
     kus: float
     k_pk: float
     a_pk: float
@@ -117,7 +116,7 @@ class _DT:
     fzr0: float
     c_drag: float          # 1/2 rho c_d A [kg/m]
     phi_f: float           # front share of the friction brake torque
-    front_driven: bool
+    drives: tuple          # per driven axle: ((left, right) wheel indices, share of the drive torque, J_c [kg m^2])
 
     @classmethod
     def of(cls, veh: VehicleParams) -> "_DT":
@@ -128,10 +127,12 @@ class _DT:
         return cls(m=c.mass_kg, Iz=c.yaw_inertia_kgm2, a=a, b=b, h=c.cog_height_m, L=a + b,
                    tF=c.track_front_m, tR=c.track_rear_m, chi=c.roll_stiffness_front_share,
                    R=wh.radius_m, Jw=wh.inertia_kgm2, fR=wh.rolling_resistance_coeff,
-                   Jc=veh.motor.inertia_kgm2 * dl.gear_ratio ** 2 + dl.differential_inertia_kgm2,
                    kus=understeer_gradient(veh), k_pk=k_pk, a_pk=a_pk, fzf0=fzf0, fzr0=fzr0,
                    c_drag=0.5 * ae.air_density_kg_per_m3 * ae.drag_coefficient * ae.frontal_area_m2,
-                   phi_f=brake_front_share(veh), front_driven=dl.driven_axle == "front")
+                   phi_f=brake_front_share(veh),
+                   drives=tuple((d.wheels, share, d.motor.inertia_kgm2 * d.driveline.gear_ratio ** 2
+                                 + d.driveline.differential_inertia_kgm2)
+                                for d, share in zip(veh.drives, drive_shares(veh))))
 
 
 def _steer_angle(veh: VehicleParams, k: _DT, x, p, driver_model: tuple | None):
@@ -154,8 +155,9 @@ def _torque_split(k: _DT, tau, regen_max):
     phi_f = k.phi_f
     T = [0.5 * phi_f * t_fric] * 2 + [0.5 * (1 - phi_f) * t_fric] * 2
     Tb = list(T)
-    for j in ((0, 1) if k.front_driven else (2, 3)):
-        T[j] = T[j] + 0.5 * t_drive
+    for wheels, share, _ in k.drives:     # one axle: share 1 (the whole drive torque)
+        for j in wheels:
+            T[j] = T[j] + 0.5 * t_drive if share == 1.0 else T[j] + (0.5 * share) * t_drive
     return T, Tb
 
 
@@ -260,11 +262,11 @@ def _wheel_rates(veh: VehicleParams, k: _DT, V, Vdot, rest, slip_lag_floor_s: fl
     jx = [slip_lag_floor_s * R * R * c_ / vreg for c_ in (cxf, cxf, cxr, cxr)]
     roll = Vdot / R
     wdot = [roll + (rest[j] - Jw * roll) / (Jw + jx[j]) for j in range(4)]
-    i, n = (0, 1) if k.front_driven else (2, 3)
-    jm = 2 * Jw + k.Jc                                # mean-speed mode of the driven axle (open diff)
-    ssum = roll + (rest[i] + rest[n] - jm * roll) / (jm + jx[i] + jx[n])
-    sdif = (rest[i] - rest[n]) / (2 * Jw + jx[i] + jx[n])
-    wdot[i], wdot[n] = ssum + sdif, ssum - sdif
+    for (i, n), _, Jc in k.drives:
+        jm = 2 * Jw + Jc                              # mean-speed mode of a driven axle (open diff)
+        ssum = roll + (rest[i] + rest[n] - jm * roll) / (jm + jx[i] + jx[n])
+        sdif = (rest[i] - rest[n]) / (2 * Jw + jx[i] + jx[n])
+        wdot[i], wdot[n] = ssum + sdif, ssum - sdif
     return wdot
 
 
@@ -348,10 +350,14 @@ def alpha_R_function(veh: VehicleParams, tyre_model: str = "combined", tyre_v0_m
 
 
 def regen_capacity_Nm(veh: VehicleParams, speed_mps: float) -> float:
-    """Regenerative wheel torque available [Nm, >= 0] at vehicle speed: i_g min(|T_min|, P_max/w_m)."""
-    ig = veh.driveline.gear_ratio
-    w_m = max(abs(speed_mps), 0.1) / veh.wheel.radius_m * ig
-    return ig * min(abs(veh.motor.min_torque_Nm), veh.motor.max_power_W / w_m)
+    """Regenerative wheel torque available [Nm, >= 0] at vehicle speed: i_g min(|T_min|, P_max/w_m),
+    summed over the motors."""
+    total = 0.0
+    for d in veh.drives:
+        ig = d.driveline.gear_ratio
+        w_m = max(abs(speed_mps), 0.1) / veh.wheel.radius_m * ig
+        total += ig * min(abs(d.motor.min_torque_Nm), d.motor.max_power_W / w_m)
+    return total
 
 
 def max_friction_brake_torque_Nm(veh: VehicleParams, pressure_bar: float | None = None) -> float:

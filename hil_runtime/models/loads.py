@@ -41,3 +41,13 @@ def grip_limited_motor_torque_Nm(veh: VehicleParams, mu: float, ax_mps2: float =
     if drive is None:
         return mu * driven_axle_load_N(veh, ax_mps2) * veh.wheel.radius_m / veh.driveline.gear_ratio
     return mu * driven_axle_load_N(veh, ax_mps2, drive.axle) * veh.wheel.radius_m / drive.driveline.gear_ratio
+
+
+def drive_shares(veh: VehicleParams) -> tuple[float, ...]:
+    """Share of a total drive wheel torque per driven axle (``veh.drives`` order) [-]: 1 for one
+    motor; awd: each axle's capacity (gear ratio x motor max torque) over the sum."""
+    caps = [d.driveline.gear_ratio * d.motor.max_torque_Nm for d in veh.drives]
+    if len(caps) == 1:
+        return (1.0,)
+    total = sum(caps)
+    return tuple(c / total for c in caps)
