@@ -35,6 +35,10 @@ inputs:                         # frames the runtime receives; timeouts: Timeout
   MOTOR_STATUS:
     protection: {kind: e2e_profile2, counter: Counter, crc: CRC}
     signals: {motor_fallback: FallbackActive, motor_torque: MotorTorqueActual, motor_speed: MotorSpeed}
+  MOTOR_STATUS_REAR:            # awd only (a vehicle with one motor leaves the _rear bindings out: not sent)
+    protection: {kind: e2e_profile2, counter: Counter, crc: CRC}
+    signals: {motor_fallback_rear: FallbackActive, motor_torque_rear: MotorTorqueActual, motor_speed_rear: MotorSpeed,
+              driver_torque_rear: DriverTorqueRear}
   BRAKE_STATUS:
     protection: {kind: e2e_profile2, counter: Counter, crc: CRC}
     signals: {brake_fallback: FallbackActive, brake_pressure: MasterCylinderPressure}
@@ -46,6 +50,9 @@ outputs:                        # frames the runtime sends, at GenMsgCycleTime
   MOTOR_TORQUE_REQUEST:
     protection: {kind: e2e_profile2, counter: Counter, crc: CRC}
     signals: {torque_request_active: TorqueRequestActive, torque_request: TorqueRequest}
+  MOTOR_TORQUE_REQUEST_REAR:    # awd only: the rear motor's request (MOTOR_TORQUE_REQUEST is the front one's)
+    protection: {kind: e2e_profile2, counter: Counter, crc: CRC}
+    signals: {torque_request_rear_active: TorqueRequestActive, torque_request_rear: TorqueRequest}
   BRAKE_PRESSURE_REQUEST:
     protection: {kind: e2e_profile2, counter: Counter, crc: CRC}
     signals: {brake_request_active: PressureRequestActive, brake_request: PressureRequest}

@@ -157,6 +157,8 @@ class VehicleParams:
     drivetrain: Optional[Drivetrain] = None     # fwd | rwd | awd; omitted: from driveline.driven_axle
     rear_motor: Optional[Motor] = None          # awd: the rear axle's motor
     rear_driveline: Optional[Driveline] = None  # awd: its gear and open differential (driven_axle: rear)
+    rear_torque_share: Optional[float] = None   # awd: the rear motor's share [0, 1] of the driver's wheel torque
+    #                                             (the pedal map's split); omitted: the motors' capacity share
 
     def __post_init__(self):
         if self.drivetrain is None:     # older files: one motor, its axle in the driveline
@@ -175,9 +177,12 @@ class VehicleParams:
                         "required for drivetrain awd (the rear axle's motor and its gear/differential)")
             if self.rear_driveline.driven_axle != "rear":
                 return ("rear_driveline.driven_axle", "expected rear")
-        elif self.rear_motor is not None or self.rear_driveline is not None:
-            return ("rear_motor" if self.rear_motor is not None else "rear_driveline",
-                    f"only for drivetrain awd (this vehicle is {self.drivetrain})")
+            if self.rear_torque_share is not None and not 0.0 <= self.rear_torque_share <= 1.0:
+                return ("rear_torque_share", f"expected a share in [0, 1], got {self.rear_torque_share}")
+        elif self.rear_motor is not None or self.rear_driveline is not None or self.rear_torque_share is not None:
+            key = "rear_motor" if self.rear_motor is not None else \
+                "rear_driveline" if self.rear_driveline is not None else "rear_torque_share"
+            return (key, f"only for drivetrain awd (this vehicle is {self.drivetrain})")
 
     @property
     def drives(self) -> tuple[AxleDrive, ...]:
@@ -186,6 +191,18 @@ class VehicleParams:
         if self.drivetrain != "awd":
             return (first,)
         return (first, AxleDrive("rear", self.rear_motor, self.rear_driveline))
+
+    @property
+    def rear_share(self) -> float:
+        """The rear axle's share [0, 1] of the driver's wheel torque: 0 fwd, 1 rwd; awd ``rear_torque_share``,
+        else the rear motor's share of the two motors' peak wheel torques (max torque x gear ratio)."""
+        if self.drivetrain != "awd":
+            return 0.0 if self.drivetrain == "fwd" else 1.0
+        if self.rear_torque_share is not None:
+            return self.rear_torque_share
+        front = self.motor.max_torque_Nm * self.driveline.gear_ratio
+        rear = self.rear_motor.max_torque_Nm * self.rear_driveline.gear_ratio
+        return rear / (front + rear)
 
     @property
     def driven_wheels(self) -> tuple[int, ...]:

@@ -5,6 +5,10 @@
 ``range`` is what the runtime puts into an output, checked against the DBC range at start-up:
 a fixed (lo, hi); "given" (the composing code passes it: actuator limits, mode and status codes);
 "saturate" (clipped to the signal's range).
+Drivetrains: ``motor_*``, ``driver_torque`` and ``torque_request*`` are the only motor's (fwd, rwd) or the front
+motor's (awd); the ``_rear`` entries (``rear_drive``) are a dual-motor awd vehicle's rear motor. A map may bind
+them or not; for a vehicle that is not awd ``vehicle_interface`` leaves their bindings out (nothing is sent),
+their shaft conversions (``at:``) use the rear driveline's gear ratio.
 """
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ class Quantity:
     meaning: str
     range: tuple | str | None = None   # outputs: (lo, hi), "given" or "saturate"; inputs: None
     shaft: str | None = None     # "motor" or "wheel": where a speed or torque is taken (a map's ``at:``)
+    rear_drive: bool = False     # awd's rear motor: bound only for awd vehicles, converted with its gear ratio
 
 
 _WHEEL = "angular wheel speed, positive forward"
@@ -53,6 +58,13 @@ INPUTS: dict[str, Quantity] = {
     "brake_pressure": Quantity("bar", "master-cylinder pressure"),
     "motor_fallback": Quantity("", "1 = the motor follows the driver, not the runtime"),
     "brake_fallback": Quantity("", "1 = the brakes follow the driver, not the runtime"),
+    "motor_torque_rear": Quantity("Nm", "awd: actual torque of the rear motor (its shaft)", shaft="motor",
+                                  rear_drive=True),
+    "motor_speed_rear": Quantity("rpm", "awd: rear motor speed", shaft="motor", rear_drive=True),
+    "driver_torque_rear": Quantity("Nm", "awd: driver's torque demand to the rear motor (its shaft; the vehicle's "
+                                   "pedal map and front/rear split)", shaft="motor", rear_drive=True),
+    "motor_fallback_rear": Quantity("", "awd: 1 = the rear motor follows the driver, not the runtime",
+                                    rear_drive=True),
     "v2x_patch_id": Quantity("", "V2X friction patch id (a known id replaces the patch)"),
     "v2x_start": Quantity("m", "patch start along the path"),
     "v2x_length": Quantity("m", "patch length (0 removes the patch)"),
@@ -62,6 +74,10 @@ INPUTS: dict[str, Quantity] = {
 OUTPUTS: dict[str, Quantity] = {
     "torque_request": Quantity("Nm", "motor torque request (motor shaft)", "given", shaft="motor"),
     "torque_request_active": Quantity("", "1 = the controller modified the driver's request", (0, 1)),
+    "torque_request_rear": Quantity("Nm", "awd: rear motor torque request (its shaft)", "given", shaft="motor",
+                                    rear_drive=True),
+    "torque_request_rear_active": Quantity("", "awd: 1 = the controller modified the driver's rear request", (0, 1),
+                                           rear_drive=True),
     "brake_request": Quantity("bar", "master-cylinder pressure request", "given"),
     "brake_request_active": Quantity("", "1 = a pressure is requested", (0, 1)),
     "mode": Quantity("", "safety tier (the values of safety.gate MODE_NAMES)", "given"),
@@ -79,6 +95,8 @@ LOCKSTEP: dict[str, dict[str, Quantity]] = {
             "ack_status": Quantity("", "runtime mode after the tick", "given"),
             "frames_received": Quantity("", "frames accepted during the tick", "saturate")},
 }
+
+REAR_DRIVE = tuple(n for t in (INPUTS, OUTPUTS) for n, q in t.items() if q.rear_drive)   # awd's rear motor
 
 # inputs the estimator uses for the health of the control path (stale ones make DEGRADED)
 MONITORED = ("wheel_speed_fl", "wheel_speed_fr", "wheel_speed_rl", "wheel_speed_rr", "accel_x", "yaw_rate",

@@ -21,6 +21,9 @@ a name or a list: a car's production DBC, unmodified, plus add-ons for what the 
 Every check names the map file and the key: unknown messages and signals (with the closest DBC
 names), units that do not convert, signals mapped twice, protections whose CRC is not where the
 profile puts it, output ranges the DBC cannot carry, inputs a controller needs but the map lacks.
+Drivetrains: the catalogue's ``rear_drive`` entries (awd's rear motor) are optional; resolved for a vehicle that is
+not awd (``drivetrain`` fwd or rwd) their bindings are left out, and a message that carries nothing else with
+them (nothing is sent or expected); ``at:`` on them converts with the rear driveline's gear ratio.
 Real signal conventions: a raw value whose VAL_ name says there is no value (``invalid_names``:
 SNA, INVALID, INIT, ERROR, NOT_AVAILABLE) makes that frame invalid, as does a bound validity flag
 (``valid:``) that is not set; ``switch:`` reads a two-state signal (a brake light switch).
@@ -286,8 +289,9 @@ class Interface:
     """A resolved map: bindings by logical name and by message, rules for both nodes' monitors."""
 
     def __init__(self, source: str, protocol: Protocol, messages: list[MessageBinding], spec: InterfaceMap,
-                 warnings=()):
+                 warnings=(), rear_left_out: bool = False):
         self.source = source
+        self.rear_left_out = rear_left_out  # the rear-motor bindings were left out (a vehicle that is not awd)
         self.protocol = protocol
         self.spec = spec
         self.messages = {m.name: m for m in messages}
@@ -404,33 +408,39 @@ class Interface:
                             f"[{table[b.logical].unit or '-'}]")
             for sig, v in m.constants.items():
                 rows.append(f"         {'(constant)':<24}    {sig:<22} = {v:g}")
-        unmapped = [n for n in INPUTS if n not in self.inputs]
+        unmapped = [n for n in INPUTS if n not in self.inputs and not (self.rear_left_out and INPUTS[n].rear_drive)]
         sync = f"tick {self.tick.name}, ack {self.ack.name}" if self.tick else "not mapped (real time only)"
         rows += ["", f"inputs not mapped: {', '.join(unmapped) or 'none'}", f"lockstep: {sync}"]
+        if self.rear_left_out:
+            rows.append("rear-motor (awd) bindings: left out, the vehicle has one motor")
         rows += [f"warning: {w}" for w in self.warnings]
         return "\n".join(rows)
 
 
 # ---------------------------------------------------------------------------- loading
 def vehicle_interface(map_path: str | Path | None, dbc: str | Path | None, vehicle) -> Interface:
-    """``load_interface`` with a vehicle's wheel radius and gear ratio (road speeds, other shafts)."""
+    """``load_interface`` with a vehicle's wheel radius, gear ratios (road speeds, other shafts) and drivetrain
+    (not awd: the rear-motor bindings left out)."""
+    rear = vehicle.rear_driveline.gear_ratio if vehicle.drivetrain == "awd" else None
     return load_interface(map_path, dbc, wheel_radius_m=vehicle.wheel.radius_m,
-                          gear_ratio=vehicle.driveline.gear_ratio)
+                          gear_ratio=vehicle.driveline.gear_ratio, rear_gear_ratio=rear, drivetrain=vehicle.drivetrain)
 
 
 def load_interface(map_path: str | Path | None = None, dbc: str | Path | None = None,
-                   wheel_radius_m: float | None = None, gear_ratio: float | None = None) -> Interface:
+                   wheel_radius_m: float | None = None, gear_ratio: float | None = None,
+                   rear_gear_ratio: float | None = None, drivetrain: str | None = None) -> Interface:
     """Read and resolve an interface map (a path, or a name under configs/interfaces/) against ``dbc``
     (default: the map's ``dbc:`` key, relative to the map file or under dbc/). Resolved once per
-    (map, DBC, radius, gear ratio): an Interface is read-only, each node makes its own codec and monitor."""
+    (map, DBC, radius, gear ratios, drivetrain): an Interface is read-only, each node makes its own codec and
+    monitor. ``drivetrain`` fwd or rwd leaves the rear-motor bindings out; None (no vehicle) keeps the map whole."""
     path = resolve_config(map_path or DEFAULT_INTERFACE, "interfaces")
     dbc_key = str(Path(dbc).resolve()) if dbc else None
-    return _load(str(path), dbc_key, wheel_radius_m, gear_ratio, path.stat().st_mtime_ns)
+    return _load(str(path), dbc_key, wheel_radius_m, gear_ratio, rear_gear_ratio, drivetrain, path.stat().st_mtime_ns)
 
 
 @lru_cache(maxsize=16)
 def _load(path_s: str, dbc: str | None, wheel_radius_m: float | None, gear_ratio: float | None,
-          _mtime: int) -> Interface:
+          rear_gear_ratio: float | None, drivetrain: str | None, _mtime: int) -> Interface:
     path = Path(path_s)
     source = path_s
     data = load_yaml(path)
@@ -444,7 +454,7 @@ def _load(path_s: str, dbc: str | None, wheel_radius_m: float | None, gear_ratio
         hint = " (map the lockstep pair onto other IDs with a lockstep: section)" \
             if spec.lockstep is None and LOCKSTEP_DBC in str(exc) else ""
         raise ConfigError(source, "dbc", f"{exc}{hint}") from None
-    return resolve(spec, protocol, source, wheel_radius_m, gear_ratio)
+    return resolve(spec, protocol, source, wheel_radius_m, gear_ratio, rear_gear_ratio, drivetrain)
 
 
 def dbc_paths(cli: str | Path | None, in_map, map_path: Path, source: str) -> list[Path]:
@@ -508,14 +518,18 @@ def _normalise(data: dict, source: str) -> dict:
 
 
 def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m: float | None = None,
-            gear_ratio: float | None = None) -> Interface:
-    ctx = _MapContext(protocol, source, (wheel_radius_m, gear_ratio), warnings=[*protocol.warnings])
+            gear_ratio: float | None = None, rear_gear_ratio: float | None = None,
+            drivetrain: str | None = None) -> Interface:
+    ctx = _MapContext(protocol, source, (wheel_radius_m, gear_ratio, rear_gear_ratio), warnings=[*protocol.warnings],
+                      drop_rear=drivetrain in ("fwd", "rwd"))
     messages = []
     for role, side in (("input", "inputs"), ("output", "outputs")):
         names = spec.invalid_names if role == "input" else ()       # "no value" names: inputs only
         for name, mm in getattr(spec, side).items():
-            messages.append(_message(name, mm, role, f"{side}.{name}", INPUTS if role == "input" else OUTPUTS,
-                                     replace(ctx, invalid_names=names)))
+            m = _message(name, mm, role, f"{side}.{name}", INPUTS if role == "input" else OUTPUTS,
+                         replace(ctx, invalid_names=names))
+            if m is not None:
+                messages.append(m)
     lockstep = spec.lockstep or default_lockstep(protocol)
     if lockstep is not None:
         for role in ("tick", "ack"):
@@ -525,19 +539,21 @@ def resolve(spec: InterfaceMap, protocol: Protocol, source: str, wheel_radius_m:
     _check_xcp(spec.xcp, protocol, source)
     for w in ctx.warnings:
         log.warning("%s", w)
-    return Interface(source, protocol, messages, spec, ctx.warnings)
+    return Interface(source, protocol, messages, spec, ctx.warnings, rear_left_out=ctx.drop_rear)
 
 
 @dataclass(frozen=True)
 class _MapContext:
     """What resolving one message needs beyond its own map: the DBCs, the map file, the vehicle's wheel radius
-    and gear ratio, what is mapped already, the warnings so far and the "no value" names."""
+    and gear ratios, what is mapped already, the warnings so far, the "no value" names and whether the rear-motor
+    bindings are left out (a vehicle that is not awd)."""
     protocol: Protocol
     source: str
-    vehicle: tuple                                     # (wheel radius [m] or None, gear ratio or None)
+    vehicle: tuple                                     # (wheel radius [m], gear ratio, awd's rear gear ratio) or Nones
     seen: dict = field(default_factory=dict)           # shared by all messages: a message or logical mapped once
     warnings: list = field(default_factory=list)       # shared
     invalid_names: tuple = INVALID_NAMES
+    drop_rear: bool = False
 
 
 def _check_xcp(xcp: XcpConfig, protocol: Protocol, source: str) -> None:
@@ -556,7 +572,8 @@ def _check_xcp(xcp: XcpConfig, protocol: Protocol, source: str) -> None:
 
 
 def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str, Quantity],
-             ctx: _MapContext) -> MessageBinding:
+             ctx: _MapContext) -> MessageBinding | None:
+    """The resolved message; None when it carries only rear-motor bindings and ``ctx`` leaves those out."""
     protocol, seen = ctx.protocol, ctx.seen
 
     def bad(sub: str, text: str):
@@ -575,7 +592,7 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
     cantools_signals = {s.name: s for s in spec.message.signals}
     protection = _protection(mm.protection, spec, cantools_signals, lambda sub, t: bad(f"protection.{sub}", t))
     used = {s: "protection" for s in protection.own_signals}
-    bindings = []
+    bindings, dropped = [], []
     for logical, sm in mm.signals.items():
         where = f"signals.{logical}"
         if logical not in catalogue:
@@ -606,9 +623,16 @@ def _message(name: str, mm: MessageMap, role: str, key: str, catalogue: dict[str
             if extra in used and not (claim == "a validity flag" == used[extra]):   # one flag may serve several
                 raise bad(f"{where}.{sub}", f"{name}.{extra} is already used by {used[extra]}")
             used[extra] = claim
+        if ctx.drop_rear and catalogue[logical].rear_drive:
+            dropped.append(sm.signal)       # checked above, left out: its signal gets a neutral value
+            continue
         bindings.append(_binding(name, logical, sm, signals[sm.signal], catalogue[logical], ctx,
                                  lambda sub, t, w=where: bad(f"{w}.{sub}", t),
                                  lambda sub, t, w=where: warn(f"{w}.{sub}", t)))
+    if dropped and not bindings:
+        return None
+    for sig in dropped:
+        del used[sig]
     for sig, value in mm.constants.items():
         if sig not in signals:
             raise bad(f"constants.{sig}", f"no signal {sig!r} in message {name}{did_you_mean(sig, signals)}")
@@ -650,7 +674,9 @@ def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, ctx: _Ma
     unit = dbc_unit if sm.unit is None else normalise(sm.unit)
     if sm.unit is not None and dbc_unit and unit != dbc_unit:
         warn("unit", f"the map's unit {sm.unit!r} overrides {s.unit!r}, which {dbc} gives {message}.{sm.signal}")
-    radius, ratio = ctx.vehicle
+    radius, ratio, rear_ratio = ctx.vehicle
+    if q.rear_drive:
+        ratio = rear_ratio                  # awd's rear motor: its own gear
     sign = sm.sign if isinstance(sm.sign, int) else 1
     if sm.scale is not None or sm.table is not None or sm.switch is not None:
         scale = (sm.scale if sm.scale is not None else 1.0) * sign      # the map states the conversion itself
@@ -666,7 +692,8 @@ def _binding(message: str, logical: str, sm: SignalMap, s, q: Quantity, ctx: _Ma
         if q.shaft is None:
             raise bad("at", f"{logical} is not a speed or torque of a shaft; leave at: out")
         if not ratio:
-            raise bad("at", "converting between motor and wheel needs the vehicle's gear ratio")
+            raise bad("at", "converting between motor and wheel needs the vehicle's "
+                      f"{'rear driveline' if q.rear_drive else 'gear'} ratio")
         # speeds: motor = i_g x wheel; torques: motor = wheel / i_g (no losses)
         per = ratio if dimension_of(q.unit) == "angular_speed" else 1.0 / ratio
         scale *= per if q.shaft == "motor" else 1.0 / per

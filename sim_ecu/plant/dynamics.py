@@ -16,6 +16,10 @@ State x (NX = 26), SI units, wheel order FL, FR, RL, RR, ISO 8855 axes:
     25    s [m]                         path length travelled
 Input u (NU = 7), held over one step:
     0 tau_req [Nm] (already delayed), 1 p_req [bar], 2 delta [rad] (both front wheels), 3-6 mu[4]
+That is the layout of a vehicle with one driven axle (fwd: 18-21 the front drive, rwd: the rear). A dual-motor
+awd vehicle (``VehicleParams.drives``: front, then rear) appends its rear drive (NX_AWD = 30, NU_AWD = 8):
+    26 tau_lag_rear [Nm], 27 omega_c_rear [rad/s], 28-29 phi_RL, phi_RR [rad];  u[7] tau_req_rear [Nm] (delayed)
+(``nx(p)``, ``nu(p)``, ``output_names(p)``; 18-21 and u[0] are then the front drive's).
 
 Model (see reference/vehicle-models.md, section 2):
 * Body: m (vx' - r vy) = sum Fx_body - F_aero, m (vy' + r vx) = sum Fy_body, Iz r' = sum Mz.
@@ -27,8 +31,8 @@ Model (see reference/vehicle-models.md, section 2):
   which is finite at standstill. The slip fed to the Magic Formula is kappa' + tau_d w(v) kappa''
   (a contact-patch damping term with tau_d = 1/omega_n of the wheel/tyre mode, faded out with
   speed) so the low-speed tyre/wheel oscillation has damping ratio ~0.5; it is zero in steady state.
-* Powertrain: envelope |tau| <= min(T_max, P_max/omega_m), drive torque ramps to 0 over the last
-  2 % below max_speed_rpm; tau_lag' = (clip(tau_req) - tau_lag)/T_m; actual = clip(tau_lag).
+* Powertrain, per driven axle: envelope |tau| <= min(T_max, P_max/omega_m), drive torque ramps to 0 over
+  the last 2 % below max_speed_rpm; tau_lag' = (clip(tau_req) - tau_lag)/T_m; actual = clip(tau_lag).
   Single-speed gear i_g, open differential with J_c = J_m i_g^2 + J_diff at the carrier, compliant
   half-shafts with massless side gears (equal side torques), vehicle-models.md 2.4.
 * Brakes: p' = (clip(p_req, 0, p_max) - p)/T_b, torque per bar per wheel front/rear, opposing
@@ -52,7 +56,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from hil_runtime.config.vehicle import VehicleParams
+from hil_runtime.config.vehicle import AxleDrive, Motor, VehicleParams
 from hil_runtime.models.constants import G_MPS2
 from hil_runtime.models.loads import mean_static_wheel_load_N
 from hil_runtime.models.tyre import combined_forces, peak_slips
@@ -64,6 +68,12 @@ IW = 6      # 4 wheel speeds
 IK = 10     # 4 relaxed kappa
 IA = 14     # 4 relaxed tan(alpha)
 ITAU, IWC, IPHL, IPHR, IP, IAXF, IAYF, IS = range(18, 26)
+NX_AWD, NU_AWD = 30, 8                   # awd: the rear drive's states appended, its request u[7]
+ITAU_R, IWC_R, IPHL_R, IPHR_R = range(26, 30)
+IU_TAU_R = 7
+# per drive (front first): its state indices (tau_lag, omega_c, phi_L, phi_R) and its request's input index
+DRIVE_STATES = ((ITAU, IWC, IPHL, IPHR), (ITAU_R, IWC_R, IPHL_R, IPHR_R))
+DRIVE_INPUT = (0, IU_TAU_R)
 
 # names of the rows of the output function (see output_function)
 OUTPUT_NAMES = (
@@ -74,6 +84,22 @@ OUTPUT_NAMES = (
     + [f"alpha_in_{w}" for w in ("FL", "FR", "RL", "RR")]
     + ["tau_motor", "T_hs_L", "T_hs_R", "tau_cmd"]
 )
+OUTPUT_NAMES_REAR = ("tau_motor_rear", "T_hs_RL", "T_hs_RR", "tau_cmd_rear")   # awd: appended
+
+
+def nx(p: VehicleParams) -> int:
+    """Length of the state vector of ``p``'s plant: NX, or NX_AWD for two driven axles."""
+    return NX_AWD if len(p.drives) == 2 else NX
+
+
+def nu(p: VehicleParams) -> int:
+    """Length of the input vector: NU, or NU_AWD (the rear motor's request) for two driven axles."""
+    return NU_AWD if len(p.drives) == 2 else NU
+
+
+def output_names(p: VehicleParams) -> tuple:
+    """The rows of ``output_function(p)``: OUTPUT_NAMES, plus OUTPUT_NAMES_REAR for two driven axles."""
+    return tuple(OUTPUT_NAMES) + (OUTPUT_NAMES_REAR if len(p.drives) == 2 else ())
 
 
 @dataclass(frozen=True)
@@ -96,9 +122,10 @@ def wheel_positions(p: VehicleParams):
     return ((a, tf), (a, -tf), (-b, tr), (-b, -tr))
 
 
-def carrier_inertia(p: VehicleParams) -> float:
-    """J_c = J_m i_g^2 + J_diff [kg m^2] at the differential carrier."""
-    return p.motor.inertia_kgm2 * p.driveline.gear_ratio ** 2 + p.driveline.differential_inertia_kgm2
+def carrier_inertia(p: VehicleParams, drive: AxleDrive | None = None) -> float:
+    """J_c = J_m i_g^2 + J_diff [kg m^2] at the differential carrier of ``drive`` (default: the first)."""
+    m, dl = (p.motor, p.driveline) if drive is None else (drive.motor, drive.driveline)
+    return m.inertia_kgm2 * dl.gear_ratio ** 2 + dl.differential_inertia_kgm2
 
 
 def _tyre_damping_times(p: VehicleParams):
@@ -114,9 +141,8 @@ def _tyre_damping_times(p: VehicleParams):
     return 1.0 / wn_x, 1.0 / wn_y
 
 
-def motor_envelope(p: VehicleParams, omega_m, ramp_fraction: float):
-    """(lower, upper) torque limits [Nm] at motor speed ``omega_m`` [rad/s] (floats or SX)."""
-    m = p.motor
+def motor_envelope(m: Motor, omega_m, ramp_fraction: float):
+    """(lower, upper) torque limits [Nm] of motor ``m`` at its speed ``omega_m`` [rad/s] (floats or SX)."""
     w_max = m.max_speed_rpm * math.pi / 30.0
     w_abs = ca.fabs(omega_m)
     p_lim = m.max_power_W / ca.fmax(w_abs, 1e-3)
@@ -136,28 +162,25 @@ class _Inputs:
     om: list
     kap: list
     tal: list
-    tau_lag: object
-    om_c: object
-    phl: object
-    phr: object
+    drives: list                 # per driven axle: (tau_lag, omega_c, phi_L, phi_R, tau_req)
     pb: object
     axf: object
     ayf: object
-    tau_req: object
     p_req: object
     delta: object
     mu: list
 
 
-def _unpack(x, u) -> _Inputs:
+def _unpack(p: VehicleParams, x, u) -> _Inputs:
     psi, vx, vy, r = x[IPSI], x[IVX], x[IVY], x[IR]
     om = [x[IW + i] for i in range(4)]
     kap = [x[IK + i] for i in range(4)]
     tal = [x[IA + i] for i in range(4)]
-    tau_lag, om_c, phl, phr, pb, axf, ayf = (x[i] for i in (ITAU, IWC, IPHL, IPHR, IP, IAXF, IAYF))
-    tau_req, p_req, delta = u[0], u[1], u[2]
+    drives = [(*(x[i] for i in DRIVE_STATES[j]), u[DRIVE_INPUT[j]]) for j in range(len(p.drives))]
+    pb, axf, ayf = (x[i] for i in (IP, IAXF, IAYF))
+    p_req, delta = u[1], u[2]
     mu = [u[3 + i] for i in range(4)]
-    return _Inputs(psi, vx, vy, r, om, kap, tal, tau_lag, om_c, phl, phr, pb, axf, ayf, tau_req, p_req, delta, mu)
+    return _Inputs(psi, vx, vy, r, om, kap, tal, drives, pb, axf, ayf, p_req, delta, mu)
 
 
 def _wheel_loads(p: VehicleParams, s: _Inputs, num: Numerics) -> list:
@@ -242,25 +265,31 @@ class _Powertrain:
     dom_c: object
 
 
-def _powertrain(p: VehicleParams, s: _Inputs, num: Numerics) -> _Powertrain:
-    """Motor, open differential, compliant half-shafts (massless side gears)."""
-    mo, dl, om = p.motor, p.driveline, s.om
-    om_m = dl.gear_ratio * s.om_c
-    lo, hi = motor_envelope(p, om_m, num.motor_speed_ramp_fraction)
-    tau_cmd = ca.fmin(ca.fmax(s.tau_req, lo), hi)
-    tau_act = ca.fmin(ca.fmax(s.tau_lag, lo), hi)
-    dtau = (tau_cmd - s.tau_lag) / mo.time_constant_s
-    iL, iR = (0, 1) if dl.driven_axle == "front" else (2, 3)
+def _powertrain(p: VehicleParams, s: _Inputs, num: Numerics) -> list[_Powertrain]:
+    """Per driven axle (front first): motor, open differential, compliant half-shafts (massless side gears)."""
+    return [_axle_powertrain(p, d, s.drives[j], s.om, num) for j, d in enumerate(p.drives)]
+
+
+def _axle_powertrain(p: VehicleParams, drive: AxleDrive, xs: tuple, om: list, num: Numerics) -> _Powertrain:
+    """One axle's drive; ``xs`` = (tau_lag, omega_c, phi_L, phi_R, tau_req) of it."""
+    tau_lag, om_c, phl, phr, tau_req = xs
+    mo, dl = drive.motor, drive.driveline
+    om_m = dl.gear_ratio * om_c
+    lo, hi = motor_envelope(mo, om_m, num.motor_speed_ramp_fraction)
+    tau_cmd = ca.fmin(ca.fmax(tau_req, lo), hi)
+    tau_act = ca.fmin(ca.fmax(tau_lag, lo), hi)
+    dtau = (tau_cmd - tau_lag) / mo.time_constant_s
+    iL, iR = drive.wheels
     k_hs, c_hs = dl.halfshaft_stiffness_Nm_per_rad, dl.halfshaft_damping_Nms_per_rad
-    d_s = (k_hs * (s.phr - s.phl) + c_hs * (om[iL] - om[iR])) / c_hs
-    om_sL, om_sR = s.om_c + d_s / 2, s.om_c - d_s / 2
-    t_hsL = k_hs * s.phl + c_hs * (om_sL - om[iL])
-    t_hsR = k_hs * s.phr + c_hs * (om_sR - om[iR])
-    dom_c = (dl.gear_ratio * tau_act - t_hsL - t_hsR) / carrier_inertia(p)
+    d_s = (k_hs * (phr - phl) + c_hs * (om[iL] - om[iR])) / c_hs
+    om_sL, om_sR = om_c + d_s / 2, om_c - d_s / 2
+    t_hsL = k_hs * phl + c_hs * (om_sL - om[iL])
+    t_hsR = k_hs * phr + c_hs * (om_sR - om[iR])
+    dom_c = (dl.gear_ratio * tau_act - t_hsL - t_hsR) / carrier_inertia(p, drive)
     return _Powertrain(tau_cmd, tau_act, dtau, iL, iR, om_sL, om_sR, t_hsL, t_hsR, dom_c)
 
 
-def _wheel_dynamics(p: VehicleParams, s: _Inputs, fz: list, fxw: list, pt: _Powertrain, brake: tuple,
+def _wheel_dynamics(p: VehicleParams, s: _Inputs, fz: list, fxw: list, pts: list, brake: tuple,
                     num: Numerics):
     """(wheel speed derivatives, non-brake wheel torques); ``brake`` = (sgn, frz) as in ``_parts``."""
     wh, br, R = p.wheel, p.brakes, p.wheel.radius_m
@@ -268,7 +297,8 @@ def _wheel_dynamics(p: VehicleParams, s: _Inputs, fz: list, fxw: list, pt: _Powe
     tpb = (br.front_torque_per_bar_Nm, br.front_torque_per_bar_Nm, br.rear_torque_per_bar_Nm, br.rear_torque_per_bar_Nm)
     dom, t_other = [], []
     for i in range(4):
-        t_drive = pt.t_hsL if i == pt.iL else (pt.t_hsR if i == pt.iR else 0.0)
+        pt = next((q for q in pts if i in (q.iL, q.iR)), None)
+        t_drive = 0.0 if pt is None else pt.t_hsL if i == pt.iL else pt.t_hsR
         t_roll = R * wh.rolling_resistance_coeff * fz[i] * ca.tanh(s.om[i] * R / num.v_roll_mps)
         t_brk = tpb[i] * ca.fmax(s.pb, 0.0) * sgn[i]
         t_other.append(t_drive - R * fxw[i] - t_roll)
@@ -276,7 +306,7 @@ def _wheel_dynamics(p: VehicleParams, s: _Inputs, fz: list, fxw: list, pt: _Powe
     return dom, t_other
 
 
-def _body_rhs(p: VehicleParams, s: _Inputs, t: _Tyres, pt: _Powertrain, dom: list, num: Numerics):
+def _body_rhs(p: VehicleParams, s: _Inputs, t: _Tyres, pts: list, dom: list, num: Numerics):
     """(RHS dx, ax, ay): the body's equations of motion and the rest of the state derivative."""
     c, br, ae = p.chassis, p.brakes, p.aero
     m, vx, vy, r, psi = c.mass_kg, s.vx, s.vy, s.r, s.psi
@@ -286,6 +316,7 @@ def _body_rhs(p: VehicleParams, s: _Inputs, t: _Tyres, pt: _Powertrain, dom: lis
     sfy = fyb[0] + fyb[1] + fyb[2] + fyb[3]
     mz = sum(pos[i][0] * fyb[i] - pos[i][1] * fxb[i] for i in range(4))
     ax, ay = sfx / m, sfy / m
+    rear = [e for q in pts[1:] for e in _drive_rhs(q, s.om)]   # awd: the rear drive's, appended
     dx = ca.vertcat(
         vx * ca.cos(psi) - vy * ca.sin(psi),
         vx * ca.sin(psi) + vy * ca.cos(psi),
@@ -294,28 +325,32 @@ def _body_rhs(p: VehicleParams, s: _Inputs, t: _Tyres, pt: _Powertrain, dom: lis
         ay - r * vx,
         mz / c.yaw_inertia_kgm2,
         *dom, *t.dkap, *t.dtal,
-        pt.dtau,
-        pt.dom_c,
-        pt.om_sL - s.om[pt.iL],
-        pt.om_sR - s.om[pt.iR],
+        *_drive_rhs(pts[0], s.om),
         (ca.fmin(ca.fmax(s.p_req, 0.0), br.max_pressure_bar) - s.pb) / br.time_constant_s,
         (ax - s.axf) / num.load_transfer_time_constant_s,
         (ay - s.ayf) / num.load_transfer_time_constant_s,
         ca.sqrt(t.speed2),
+        *rear,
     )
     return dx, ax, ay
+
+
+def _drive_rhs(pt: _Powertrain, om: list) -> list:
+    """One drive's state derivatives: motor lag, carrier speed, the two half-shaft twists."""
+    return [pt.dtau, pt.dom_c, pt.om_sL - om[pt.iL], pt.om_sR - om[pt.iR]]
 
 
 def _parts(p: VehicleParams, x, u, sgn, frz, num: Numerics):
     """(RHS, outputs, non-brake wheel torques). ``sgn``: wheel-speed signs frozen for the brake
     torque (4); ``frz``: 1 for a wheel held at standstill by its brake (its speed derivative is 0)."""
-    s = _unpack(x, u)
+    s = _unpack(p, x, u)
     fz = _wheel_loads(p, s, num)
     t = _tyre_forces(p, s, fz, num)
-    pt = _powertrain(p, s, num)
-    dom, t_other = _wheel_dynamics(p, s, fz, t.fxw, pt, (sgn, frz), num)
-    dx, ax, ay = _body_rhs(p, s, t, pt, dom, num)
-    out = ca.vertcat(*fz, ax, ay, *t.fxw, *t.fyw, *t.kin, *t.ain, pt.tau_act, pt.t_hsL, pt.t_hsR, pt.tau_cmd)
+    pts = _powertrain(p, s, num)
+    dom, t_other = _wheel_dynamics(p, s, fz, t.fxw, pts, (sgn, frz), num)
+    dx, ax, ay = _body_rhs(p, s, t, pts, dom, num)
+    drives = [e for pt in pts for e in (pt.tau_act, pt.t_hsL, pt.t_hsR, pt.tau_cmd)]
+    out = ca.vertcat(*fz, ax, ay, *t.fxw, *t.fyw, *t.kin, *t.ain, *drives)
     return dx, out, ca.vertcat(*t_other)
 
 
@@ -337,8 +372,8 @@ def _steady_slips(p: VehicleParams, x, delta, num: Numerics):
 def step_function(p: VehicleParams, dt_s: float, num: Numerics = Numerics()) -> ca.Function:
     """casadi Function (x[NX], u[NU]) -> x_next: one RK4 step of ``dt_s`` plus brake clamp and
     the sliding limit of the relaxed slips (see module docstring)."""
-    x = ca.SX.sym("x", NX)
-    u = ca.SX.sym("u", NU)
+    x = ca.SX.sym("x", nx(p))
+    u = ca.SX.sym("u", nu(p))
     sg = ca.SX.sym("sgn", 4)
     fr = ca.SX.sym("frz", 4)
     dx, _, t_o = _parts(p, x, u, sg, fr, num)
@@ -379,8 +414,8 @@ def step_function(p: VehicleParams, dt_s: float, num: Numerics = Numerics()) -> 
 
 
 def output_function(p: VehicleParams, num: Numerics = Numerics()) -> ca.Function:
-    """casadi Function (x, u) -> outputs (rows named in OUTPUT_NAMES)."""
-    x = ca.SX.sym("x", NX)
-    u = ca.SX.sym("u", NU)
+    """casadi Function (x, u) -> outputs (rows named in ``output_names(p)``)."""
+    x = ca.SX.sym("x", nx(p))
+    u = ca.SX.sym("u", nu(p))
     sgn = ca.sign(x[IW:IW + 4])
     return ca.Function("plant_out", [x, u], [_parts(p, x, u, sgn, ca.DM.zeros(4), num)[1]], ["x", "u"], ["y"])

@@ -16,13 +16,17 @@ Interface
   held over the chunk. ``pure_delay_s`` overrides ``params.motor.pure_delay_s``. ``compile``:
   True/None (auto) builds the step and output functions as C with gcc (cached on disk, see
   :mod:`.compile`; ~2x faster), False or no gcc uses the casadi SX virtual machine (same results).
-* ``advance(duration_s, motor_torque_request_Nm, brake_pressure_request_bar, road_wheel_angle_rad)``
-  holds the requests over ``duration_s`` (a multiple of ``dt_s``). The torque request goes through
-  a FIFO of ``round(pure_delay_s / dt_s)`` plant steps: the request issued for step k is applied
-  (as the lag's input) in step k + n_delay, exactly.
+  A dual-motor awd vehicle has a motor per axle, each with its own delay (``pure_delay_s`` sets both).
+* ``advance(duration_s, motor_torque_request_Nm, brake_pressure_request_bar, road_wheel_angle_rad,
+  rear_motor_torque_request_Nm=0.0)`` holds the requests over ``duration_s`` (a multiple of ``dt_s``).
+  ``motor_torque_request_Nm`` is the front motor's for fwd and awd, the rear one's for rwd;
+  ``rear_motor_torque_request_Nm`` is awd's rear motor's (must be 0 otherwise). Each torque request goes
+  through a FIFO of ``round(pure_delay_s / dt_s)`` plant steps of its motor: the request issued for
+  step k is applied (as the lag's input) in step k + n_delay, exactly.
 * ``truth`` -> :class:`PlantTruth` (computed lazily, cached until the next advance).
-* ``applied_torque_request_Nm``: the delayed request the lag saw in the last step;
-  ``delay_steps``; ``state`` (copy of the state vector, layout in :mod:`.dynamics`).
+* ``applied_torque_request_Nm`` (``applied_rear_torque_request_Nm``): the delayed request the (rear) motor's
+  lag saw in the last step; ``delay_steps`` (the first motor's), ``drive_delay_steps`` (per motor);
+  ``state`` (copy of the state vector, layout in :mod:`.dynamics`).
 Deterministic: the same calls give bit-identical states (casadi SX virtual machine, fixed step).
 """
 from __future__ import annotations
@@ -67,14 +71,19 @@ class PlantTruth:
     motor_speed_rpm: float
     motor_torque_request_applied_Nm: float  # the delayed request the motor lag saw last step
     brake_pressure_bar: float      # actual
-    halfshaft_torque_Nm: tuple     # (L, R) of the driven axle
+    halfshaft_torque_Nm: tuple     # (L, R) of the driven axle (awd: the front axle)
     wheel_xy_m: np.ndarray         # (4, 2) global wheel-centre positions
+    # awd only (0 otherwise): the rear motor, at its shaft, and the rear half-shafts
+    motor_torque_rear_Nm: float = 0.0
+    motor_speed_rear_rpm: float = 0.0
+    motor_torque_request_applied_rear_Nm: float = 0.0
+    halfshaft_torque_rear_Nm: tuple = (0.0, 0.0)
 
 
 SLIP_RATIO_EPS_M2PS2 = 0.01
 WHEELS = ("FL", "FR", "RL", "RR")
-# rows of the output function that make a PlantTruth (indices into dyn.OUTPUT_NAMES)
-_OUT = {name: i for i, name in enumerate(dyn.OUTPUT_NAMES)}
+# rows of the output function that make a PlantTruth (indices into dyn.output_names(p); awd appends its rows)
+_OUT = {name: i for i, name in enumerate(dyn.OUTPUT_NAMES + list(dyn.OUTPUT_NAMES_REAR))}
 _ROWS = {q: tuple(_OUT[f"{q}_{w}"] for w in WHEELS) for q in ("kappa_in", "alpha_in", "fz", "fx", "fy")}
 
 
@@ -83,12 +92,12 @@ class _Buffered:
     (casadi's buffer API): no numpy <-> DM conversion per call, the same arithmetic as ``f(x, U)``.
     ``u`` is the (n, NU) C-ordered view of U (column-major in casadi: row j is step j's input)."""
 
-    def __init__(self, f: ca.Function, n: int):
+    def __init__(self, f: ca.Function, n: int, nx: int, nu: int, ny: int):
         if not all(f.sparsity_in(i).is_dense() for i in range(2)) or \
                 not all(f.sparsity_out(i).is_dense() for i in range(2)):
             raise ValueError(f"{f.name()}: buffered evaluation needs dense inputs and outputs")
-        self.x, self.u = np.empty(dyn.NX), np.empty((n, dyn.NU))
-        self.x_next, self.y = np.empty(dyn.NX), np.empty(len(dyn.OUTPUT_NAMES))
+        self.x, self.u = np.empty(nx), np.empty((n, nu))
+        self.x_next, self.y = np.empty(nx), np.empty(ny)
         self._buf, self._eval = f.buffer()
         for i, a in enumerate((self.x, self.u)):
             self._buf.set_arg(i, memoryview(a))
@@ -119,12 +128,19 @@ class VehiclePlant:
         self.params = params
         self.dt_s = float(dt_s)
         self._friction = friction
-        delay = params.motor.pure_delay_s if pure_delay_s is None else float(pure_delay_s)
-        n_d = round(delay / self.dt_s)
-        if abs(n_d * self.dt_s - delay) > 1e-9:
-            raise ValueError(f"pure delay {delay} s is not a multiple of dt_s {self.dt_s} s")
-        self.delay_steps = int(n_d)
+        self._nx, self._nu = dyn.nx(params), dyn.nu(params)
+        self._awd = len(params.drives) == 2
+        steps = []
+        for d in params.drives:
+            delay = d.motor.pure_delay_s if pure_delay_s is None else float(pure_delay_s)
+            n_d = round(delay / self.dt_s)
+            if abs(n_d * self.dt_s - delay) > 1e-9:
+                raise ValueError(f"pure delay {delay} s is not a multiple of dt_s {self.dt_s} s")
+            steps.append(int(n_d))
+        self.drive_delay_steps = tuple(steps)
+        self.delay_steps = steps[0]
         self._fifo = np.zeros(self.delay_steps)
+        self._fifo_rear = np.zeros(steps[1]) if self._awd else None
         self._chunk = int(chunk_steps)
         step = dyn.step_function(params, self.dt_s, numerics)
         out = dyn.output_function(params, numerics)
@@ -137,14 +153,16 @@ class VehiclePlant:
         self._pos_l = self._pos.tolist()
         self._wheel_xy: np.ndarray | None = None     # wheel_xy() of the current state (cleared on a step)
         self._R = params.wheel.radius_m
-        x = np.zeros(dyn.NX)
+        x = np.zeros(self._nx)
         speed0_mps = start.speed_mps
         x[dyn.IX], x[dyn.IY], x[dyn.IPSI], x[dyn.IVX] = start.x_m, start.y_m, start.yaw_rad, speed0_mps
         x[dyn.IW:dyn.IW + 4] = speed0_mps / self._R
         x[dyn.IWC] = speed0_mps / self._R
+        if self._awd:
+            x[dyn.IWC_R] = speed0_mps / self._R
         self._x = x
         self._k = 0
-        self._last_u = np.zeros(dyn.NU)
+        self._last_u = np.zeros(self._nu)
         self._last_u[3:7] = self._mu_now()
         self._y = np.asarray(self._out(x, self._last_u)).reshape(-1)
         self._truth: PlantTruth | None = None
@@ -154,7 +172,7 @@ class VehiclePlant:
         """(x0, U[NU x n]) -> (x_n, outputs at x_n): n plant steps in one call."""
         f = self._funcs.get(n)
         if f is None:
-            x0, us = ca.MX.sym("x0", dyn.NX), ca.MX.sym("U", dyn.NU, n)
+            x0, us = ca.MX.sym("x0", self._nx), ca.MX.sym("U", self._nu, n)
             xs = self._step.mapaccum(f"plant_acc{n}", n)(x0, us) if n > 1 else self._step(x0, us)
             xn = xs[:, -1]
             f = ca.Function(f"plant_{n}", [x0, us], [xn, self._out(xn, us[:, -1])])
@@ -165,7 +183,7 @@ class VehiclePlant:
         """``_fn(n)`` on its own in-place buffers, built on first use."""
         b = self._buffers.get(n)
         if b is None:
-            b = self._buffers[n] = _Buffered(self._fn(n), n)
+            b = self._buffers[n] = _Buffered(self._fn(n), n, self._nx, self._nu, self._y.size)
         return b
 
     def wheel_xy(self) -> np.ndarray:
@@ -201,15 +219,25 @@ class VehiclePlant:
     def applied_torque_request_Nm(self) -> float:
         return float(self._last_u[0])
 
+    @property
+    def applied_rear_torque_request_Nm(self) -> float:
+        """awd: the delayed request the rear motor's lag saw in the last step (0 otherwise)."""
+        return float(self._last_u[dyn.IU_TAU_R]) if self._awd else 0.0
+
     def advance(self, duration_s: float, motor_torque_request_Nm: float,
-                brake_pressure_request_bar: float, road_wheel_angle_rad: float) -> None:
-        """Advance by ``duration_s`` (a multiple of dt_s), holding the three requests."""
+                brake_pressure_request_bar: float, road_wheel_angle_rad: float,
+                rear_motor_torque_request_Nm: float = 0.0) -> None:
+        """Advance by ``duration_s`` (a multiple of dt_s), holding the requests (awd: four)."""
         n = round(duration_s / self.dt_s)
         if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s} s is not a non-negative multiple of dt_s {self.dt_s} s")
         req = (float(motor_torque_request_Nm), float(brake_pressure_request_bar), float(road_wheel_angle_rad))
-        if not (math.isfinite(req[0]) and math.isfinite(req[1]) and math.isfinite(req[2])):
-            raise ValueError(f"non-finite request {req}")
+        rear = float(rear_motor_torque_request_Nm)
+        if not (math.isfinite(req[0]) and math.isfinite(req[1]) and math.isfinite(req[2]) and math.isfinite(rear)):
+            raise ValueError(f"non-finite request {req + (rear,)}")
+        if rear != 0.0 and not self._awd:
+            raise ValueError(f"a rear motor torque request ({rear} Nm) for {self.params.name}, "
+                             f"which is {self.params.drivetrain} (one motor)")
         done = 0
         while done < n:
             m = min(self._chunk, n - done)
@@ -221,6 +249,9 @@ class VehiclePlant:
             u[:, 1] = req[1]
             u[:, 2] = req[2]
             u[:, 3:7] = self._mu_now()
+            if self._awd:
+                seq = np.concatenate((self._fifo_rear, np.full(m, rear)))
+                u[:, dyn.IU_TAU_R], self._fifo_rear = seq[:m], seq[m:]
             b.x[:] = self._x
             b()
             self._x = b.x_next.copy()
@@ -272,4 +303,13 @@ class VehiclePlant:
             brake_pressure_bar=max(x[dyn.IP], 0.0),
             halfshaft_torque_Nm=(o[_OUT["T_hs_L"]], o[_OUT["T_hs_R"]]),
             wheel_xy_m=self.wheel_xy(),
+            **(self._rear_truth(x, o, last_u) if self._awd else {}),
         )
+
+    def _rear_truth(self, x: list, o: list, last_u: list) -> dict:
+        """awd: the rear motor's and rear half-shafts' PlantTruth fields."""
+        ratio = self.params.rear_driveline.gear_ratio
+        return dict(motor_torque_rear_Nm=o[_OUT["tau_motor_rear"]],
+                    motor_speed_rear_rpm=x[dyn.IWC_R] * ratio * 30.0 / math.pi,
+                    motor_torque_request_applied_rear_Nm=last_u[dyn.IU_TAU_R],
+                    halfshaft_torque_rear_Nm=(o[_OUT["T_hs_RL"]], o[_OUT["T_hs_RR"]]))
