@@ -65,7 +65,8 @@ def driver_config(sc: Scenario, vehicle: VehicleParams) -> DriverConfig:
 
 def driver_defaults(vehicle: VehicleParams, **overrides) -> DriverConfig:
     """The driver's vehicle-dependent fields from the vehicle, incl. the understeer gradient K_us of the
-    feed-forward (linear MF cornering stiffness, static loads); ``overrides`` on top."""
+    feed-forward (linear MF cornering stiffness, static loads) and, for awd, the pedal's split of the wheel
+    torque between the motors (``VehicleParams.rear_share``); ``overrides`` on top."""
     ch, st, wh = vehicle.chassis, vehicle.steering, vehicle.wheel
     br, mo, dl = vehicle.brakes, vehicle.motor, vehicle.driveline
     brake_torque_Nm = 2.0 * (br.front_torque_per_bar_Nm + br.rear_torque_per_bar_Nm) * br.max_pressure_bar
@@ -77,6 +78,11 @@ def driver_defaults(vehicle: VehicleParams, **overrides) -> DriverConfig:
                 torque_per_mps2_Nm=ch.mass_kg * wh.radius_m / dl.gear_ratio,
                 max_motor_torque_Nm=mo.max_torque_Nm,
                 full_pedal_decel_mps2=brake_force_N / ch.mass_kg)
+    if vehicle.drivetrain == "awd":     # the pedal's wheel torque split by the vehicle's rear share
+        share = vehicle.rear_share
+        base.update(torque_per_mps2_Nm=ch.mass_kg * wh.radius_m * (1.0 - share) / dl.gear_ratio,
+                    rear_torque_per_mps2_Nm=ch.mass_kg * wh.radius_m * share / vehicle.rear_driveline.gear_ratio,
+                    max_rear_motor_torque_Nm=vehicle.rear_motor.max_torque_Nm)
     base.update(overrides)
     return DriverConfig(**base)
 

@@ -17,6 +17,9 @@
                      and when not saturated); a >= 0: motor torque
                      a * torque_per_mps2_Nm (<= max), a < 0: brake pedal -a / full_pedal_decel * 100 %.
     'full_throttle'  0 torque before ``throttle_start_s``, max_motor_torque_Nm from then on.
+    A dual-motor (awd) car's pedal gives each motor its share: the rear one rear_torque_per_mps2_Nm per m/s^2
+    (<= max_rear_motor_torque_Nm), full throttle both maxima (``driver_defaults`` splits the wheel torque
+    by the vehicle's rear share); with one motor the rear demand is 0.
     'hold_then_zero' speed PI until the car's x >= ``release_x_m`` (ISO 3888-2: X = 0), then zero
                      torque and no brake, for good.
 The driver sees the plant's true pose and speed (it is part of the simulator). ``driver_step`` is
@@ -56,7 +59,7 @@ class DriverState:
 class DriverCommand:
     road_wheel_angle_rad: float
     steering_wheel_angle_deg: float
-    motor_torque_Nm: float                       # driver's motor torque demand (>= 0)
+    motor_torque_Nm: float                       # driver's motor torque demand (>= 0; awd: the front motor's)
     brake_pedal_pct: float                       # 0..100
     # diagnostics
     s_m: float = 0.0
@@ -64,6 +67,7 @@ class DriverCommand:
     heading_error_rad: float = 0.0
     speed_ref_mps: float = 0.0
     accel_demand_mps2: float = 0.0
+    motor_torque_rear_Nm: float = 0.0            # awd: the driver's rear motor torque demand (>= 0)
 
 
 def _clip(v: float, lo: float, hi: float) -> float:
@@ -103,8 +107,10 @@ def driver_step(cfg: DriverConfig, path: Path, state: DriverState, t_s: float, d
     released = state.released or (cfg.mode == "hold_then_zero" and obs.x_m >= cfg.release_x_m)
     i_spd = state.speed_integral_m
     a_dem = 0.0
+    rear = 0.0
     if cfg.mode == "full_throttle":
         torque = cfg.max_motor_torque_Nm if t_s >= cfg.throttle_start_s else 0.0
+        rear = cfg.max_rear_motor_torque_Nm if t_s >= cfg.throttle_start_s else 0.0
         pedal = 0.0
     elif released:
         torque, pedal = 0.0, 0.0
@@ -113,10 +119,12 @@ def driver_step(cfg: DriverConfig, path: Path, state: DriverState, t_s: float, d
         i_try = _clip(i_spd + err * dt_s, -cfg.speed_integral_limit_m, cfg.speed_integral_limit_m)
         a_dem = cfg.kp_speed_mps2_per_mps * err + cfg.ki_speed_mps2_per_m * i_try
         torque = a_dem * cfg.torque_per_mps2_Nm if a_dem > 0 else 0.0
+        rear = a_dem * cfg.rear_torque_per_mps2_Nm if a_dem > 0 else 0.0
         pedal = (-a_dem - cfg.brake_deadband_mps2) / cfg.full_pedal_decel_mps2 * 100.0 \
             if a_dem < -cfg.brake_deadband_mps2 else 0.0
-        sat = torque > cfg.max_motor_torque_Nm or pedal > 100.0
+        sat = torque > cfg.max_motor_torque_Nm or pedal > 100.0 or rear > cfg.max_rear_motor_torque_Nm
         torque = min(torque, cfg.max_motor_torque_Nm)
+        rear = min(rear, cfg.max_rear_motor_torque_Nm)
         pedal = min(pedal, 100.0)
         if abs(err) < cfg.speed_integral_band_mps and not (sat and abs(i_try) > abs(i_spd)):
             i_spd = i_try                             # conditional integration (anti-windup)
@@ -125,7 +133,8 @@ def driver_step(cfg: DriverConfig, path: Path, state: DriverState, t_s: float, d
         road_wheel_angle_rad=delta,
         steering_wheel_angle_deg=math.degrees(delta * cfg.steering_ratio),
         motor_torque_Nm=float(torque), brake_pedal_pct=float(pedal),
-        s_m=s, lateral_error_m=e, heading_error_rad=epsi, speed_ref_mps=v_ref, accel_demand_mps2=a_dem)
+        s_m=s, lateral_error_m=e, heading_error_rad=epsi, speed_ref_mps=v_ref, accel_demand_mps2=a_dem,
+        motor_torque_rear_Nm=float(rear))
     return cmd, DriverState(s, i_lat, i_spd, delta, released)
 
 

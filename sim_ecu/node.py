@@ -8,7 +8,8 @@ Each base tick k (t_k = k * tick):
    reported with its tick index); real time: it takes whatever requests have arrived;
 4. the motor follows the torque request and the brakes the pressure request; when a request
    frame is missing or invalid longer than its timeout the ECU follows the driver's
-   demand instead (as a vehicle gateway would), says so and counts it;
+   demand instead (as a vehicle gateway would), says so and counts it; a dual-motor (awd) car's
+   rear motor does the same with ``torque_request_rear`` and the driver's rear demand (key "torque_rear");
 5. the plant integrates to t_{k+1}. In real time a tick the scheduler skipped (overrun) is still
    integrated, with the requests held, before the next one: simulated time equals wall time.
 It also plays the V2X gateway (``v2x_gateway``: the road's map as patches, with rate, latency,
@@ -167,8 +168,12 @@ class SimEcu:
         self._own_ids = {m.frame_id for m in iface.sent_by_vehicle()}
         self._patches = sorted(scenario.v2x_patches, key=lambda p: p.t_s)
         self._fallback = {"torque": False, "brake": False}
+        self.awd = self.vehicle.drivetrain == "awd"
+        if self.awd:                         # the rear motor's own request, fallback and counters
+            self._fallback["torque_rear"] = False
+            self.counters.fallback_entries["torque_rear"] = self.counters.fallback_ticks["torque_rear"] = 0
         self._cmd = None
-        self._applied = (0.0, 0.0, 0.0)      # (torque Nm, brake bar, road-wheel angle rad) of the last tick
+        self._applied = (0.0, 0.0, 0.0)      # (torque Nm, brake bar, road-wheel angle rad[, awd: rear torque Nm])
         self._last_k: int | None = None
         self._on_tick = bus.on_tick if isinstance(bus, FaultyBus) else None  # the fault bus wants the tick time
         self.ack_timeout_s = scenario.lockstep_ack_timeout_s
@@ -226,6 +231,10 @@ class SimEcu:
             "brake_pressure": lambda truth, cmd: truth.brake_pressure_bar,
             "motor_fallback": lambda truth, cmd: int(self._fallback["torque"]),
             "brake_fallback": lambda truth, cmd: int(self._fallback["brake"]),
+            "driver_torque_rear": lambda truth, cmd: cmd.motor_torque_rear_Nm,
+            "motor_torque_rear": lambda truth, cmd: truth.motor_torque_rear_Nm,
+            "motor_speed_rear": lambda truth, cmd: truth.motor_speed_rear_rpm,
+            "motor_fallback_rear": lambda truth, cmd: int(self._fallback.get("torque_rear", False)),
         }
         if name in readers:
             return readers[name]
@@ -252,9 +261,12 @@ class SimEcu:
         torque = self._choose("torque", "torque_request", cmd.motor_torque_Nm, t)
         driver_brake = cmd.brake_pedal_pct * self.vehicle.brakes.max_pressure_bar / 100.0
         brake = self._choose("brake", "brake_request", driver_brake, t)
-        self._record(k, t, cmd, torque, brake)
         self._applied = (torque, brake, cmd.road_wheel_angle_rad)
-        self.plant.advance(self.tick_s, torque, brake, cmd.road_wheel_angle_rad)
+        if self.awd:
+            rear = self._choose("torque_rear", "torque_request_rear", cmd.motor_torque_rear_Nm, t)
+            self._applied += (rear,)
+        self._record(k, t, cmd, self._applied)
+        self.plant.advance(self.tick_s, *self._applied)
         self.counters.ticks += 1
 
     def finish(self, n_ticks: int) -> None:
@@ -345,8 +357,9 @@ class SimEcu:
         if self.buslog:
             self.buslog.write(msg, t, rx)
 
-    def _record(self, k, t, cmd, torque, brake) -> None:
+    def _record(self, k, t, cmd, applied: tuple) -> None:
         tr = self.plant.truth
+        torque, brake = applied[0], applied[1]
         row = {"tick": k, "t_s": t, "x_m": tr.x_m, "y_m": tr.y_m, "yaw_rad": tr.yaw_rad, "vx_mps": tr.vx_mps,
                "vy_mps": tr.vy_mps, "speed_mps": tr.speed_mps, "sideslip_rad": tr.sideslip_rad,
                "yaw_rate_rad_s": tr.yaw_rate_rad_s, "ax_mps2": tr.ax_mps2, "ay_mps2": tr.ay_mps2,
@@ -362,6 +375,10 @@ class SimEcu:
                    driver_brake_pedal_pct=cmd.brake_pedal_pct, road_wheel_angle_rad=cmd.road_wheel_angle_rad,
                    path_s_m=cmd.s_m, lateral_error_m=cmd.lateral_error_m, speed_ref_mps=cmd.speed_ref_mps,
                    fallback_torque=self._fallback["torque"], fallback_brake=self._fallback["brake"])
+        if self.awd:                       # the rear motor (awd only: the one-motor traces stay as they are)
+            row.update(motor_torque_rear_Nm=tr.motor_torque_rear_Nm, motor_speed_rear_rpm=tr.motor_speed_rear_rpm,
+                       torque_applied_request_rear_Nm=applied[3], driver_torque_rear_Nm=cmd.motor_torque_rear_Nm,
+                       fallback_torque_rear=self._fallback["torque_rear"])
         self.trace.append(row)
         if self.recorder:
             self.recorder.truth_tick(t, row)

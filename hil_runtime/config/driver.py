@@ -61,8 +61,10 @@ class DriverConfig:
     ki_speed_mps2_per_m: float = 0.3             # [1/s^2]
     speed_integral_limit_m: float = 5.0          # |int (V_ref - V) dt| <= this [m]
     speed_integral_band_mps: float = 1.0         # integrate only while |V_ref - V| < this
-    torque_per_mps2_Nm: float = 50.0             # motor torque per m/s^2 (~ m R / gear)
-    max_motor_torque_Nm: float = 100.0
+    torque_per_mps2_Nm: float = 50.0             # motor torque per m/s^2 (~ m R / gear; awd: x the front share)
+    max_motor_torque_Nm: float = 100.0          # fwd, rwd: the motor's; awd: the front motor's
+    rear_torque_per_mps2_Nm: float = 0.0         # awd: the rear motor's torque per m/s^2 (0: no rear motor)
+    max_rear_motor_torque_Nm: float = 0.0        # awd: the rear motor's maximum
     full_pedal_decel_mps2: float = 8.0           # deceleration at 100 % pedal (for scaling)
     brake_deadband_mps2: float = 0.2             # no brake for demands above -this (coast instead)
     throttle_start_s: float = 0.0                # full_throttle
