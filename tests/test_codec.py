@@ -108,9 +108,11 @@ def test_wheel_speed_resolution_resolves_slip_of_0_005_at_10_kmh():
     assert res * 0.32 < 0.005 * (10 / 3.6) / 2   # at least two steps per 0.005 of slip
 
 
-def test_bus_load_under_35_percent_and_report_lists_everything():
+def test_bus_load_under_40_percent_and_report_lists_everything():
     lines, total = bus_load(PROTOCOL, 500_000)
-    assert 0.2 < total < 0.35
+    assert 0.2 < total < 0.40       # incl. the two awd-only rear-motor frames (10 ms each: 5.4 %; one motor: 30.8 %)
+    rear_motor = ("MOTOR_STATUS_REAR", "MOTOR_TORQUE_REQUEST_REAR")
+    assert sum(line.bits_per_s for line in lines if line.name not in rear_motor) / 500_000 < 0.35
     # 8-byte standard frame, worst-case stuffing: 135 bits; the 16-byte CAN FD V2X patch: 227 bits
     assert {line.bits for line in lines if line.name != "V2X_FRICTION_PATCH"} == {135}
     assert {line.bits for line in lines if line.name == "V2X_FRICTION_PATCH"} == {227}
