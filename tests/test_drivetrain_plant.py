@@ -12,13 +12,17 @@ import cantools
 import numpy as np
 import pytest
 
+from hil_runtime.config.driver import SpeedProfile
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.config.vehicle import load_vehicle
 from hil_runtime.harness.lockstep import run_lockstep
 from hil_runtime.interface import load_interface, vehicle_interface
 from hil_runtime.plan import NodeWiring, RunOptions, resolve
+from hil_runtime.scenario_parts import driver_defaults
+from hil_runtime.track.courses import straight
 from sim_ecu.build import build_sim
+from sim_ecu.driver import DriverObservation, DriverState, driver_step
 from sim_ecu.plant import dynamics as dyn
 from sim_ecu.plant.vehicle_plant import PlantStart, VehiclePlant
 
@@ -191,3 +195,16 @@ def test_fwd_bus_log_bit_identical_mu_step_passive(tmp_path):
 @pytest.mark.parametrize("name, ctrl", [("mu_step", "pre_nmpc"), ("u_turn", "dt_nmpc")])
 def test_one_motor_bus_logs_bit_identical(tmp_path, name, ctrl):
     assert _bus_log_hash(tmp_path, name, ctrl) == REFERENCE_BUS_LOGS[name, ctrl]
+
+
+def test_the_awd_pedal_splits_the_wheel_torque_by_the_rear_share(awd):
+    for v in (awd, dataclasses.replace(awd, rear_torque_share=0.3)):
+        cfg = driver_defaults(v, speed_profile=SpeedProfile.constant(10.0))
+        cmd, _ = driver_step(cfg, straight(100.0).path, DriverState(), 0.0, 0.01, DriverObservation(0.0, 0.0, 0.0, 9.0))
+        front_wheel, rear_wheel = cmd.motor_torque_Nm * v.driveline.gear_ratio, \
+            cmd.motor_torque_rear_Nm * v.rear_driveline.gear_ratio
+        assert cmd.accel_demand_mps2 > 0.5
+        assert front_wheel + rear_wheel == pytest.approx(v.chassis.mass_kg * v.wheel.radius_m * cmd.accel_demand_mps2)
+        assert rear_wheel / (front_wheel + rear_wheel) == pytest.approx(v.rear_share)
+    one = driver_defaults(load_vehicle(ROOT / "configs/vehicles/tesla_model3_rwd.yaml"))
+    assert (one.max_motor_torque_Nm, one.max_rear_motor_torque_Nm, one.rear_torque_per_mps2_Nm) == (400.0, 0.0, 0.0)
