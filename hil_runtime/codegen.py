@@ -28,6 +28,11 @@ from . import paths
 
 log = logging.getLogger("hil_runtime.codegen")
 CFLAGS = ("-O3", "-fPIC", "-shared")     # the one flag set (no fast-math: IEEE results)
+# a source above this size is compiled with -O1 instead of -O3: gcc -O3's time grows steeply with the size
+# of casadi's straight-line code (the awd traction OCP: 10 MB of C), -O1 takes minutes less for the same
+# IEEE arithmetic (neither contracts to FMA on the default x86-64 target); docs/code-notes.md
+LARGE_SOURCE_BYTES = 4 * 1024 * 1024
+LARGE_SOURCE_OPT = "-O1"
 
 
 def cache_dir(override: str | None = None) -> Path:
@@ -82,6 +87,8 @@ def compile_library(fun: ca.Function, *, compiler: str = "gcc", cflags=CFLAGS,
         cg.add(fun)
         cg.generate(tmp + os.sep)
         src = Path(tmp, f"{name}.c").read_text()
+    if len(src) > LARGE_SOURCE_BYTES and "-O3" in cflags:
+        cflags = tuple(LARGE_SOURCE_OPT if f == "-O3" else f for f in cflags)
     digest = hashlib.sha256((src + compiler + " ".join(cflags)).encode()).hexdigest()[:24]
     out_dir = cache_dir(directory)
     out_dir.mkdir(parents=True, exist_ok=True)

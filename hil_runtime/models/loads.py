@@ -45,9 +45,7 @@ def grip_limited_motor_torque_Nm(veh: VehicleParams, mu: float, ax_mps2: float =
 
 def drive_shares(veh: VehicleParams) -> tuple[float, ...]:
     """Share of a total drive wheel torque per driven axle (``veh.drives`` order) [-]: 1 for one
-    motor; awd: each axle's capacity (gear ratio x motor max torque) over the sum."""
-    caps = [d.driveline.gear_ratio * d.motor.max_torque_Nm for d in veh.drives]
-    if len(caps) == 1:
+    motor; awd: front 1 - rear_share, rear ``VehicleParams.rear_share`` (the vehicle's own split)."""
+    if len(veh.drives) == 1:
         return (1.0,)
-    total = sum(caps)
-    return tuple(c / total for c in caps)
+    return (1.0 - veh.rear_share, veh.rear_share)

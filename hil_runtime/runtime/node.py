@@ -130,7 +130,8 @@ class RuntimeNode:
                                              if n in iface.inputs))
         self._watched = tuple(dict.fromkeys(iface.inputs[n].message for n in cfg.monitored_inputs
                                             if n in iface.inputs))
-        self._fallback_flags = tuple(n for n in ("motor_fallback", "brake_fallback") if n in iface.inputs)
+        self._fallback_flags = tuple(n for n in ("motor_fallback", "brake_fallback", "motor_fallback_rear")
+                                     if n in iface.inputs)
         self._v2x = iface.message_of("v2x_patch_id")
         # the map comes only over V2X (no a-priori map): a run where none arrives says so and why
         self.v2x_expected = self._v2x is not None and self.friction is not None and not self.friction.a_priori
