@@ -111,13 +111,41 @@ def _timing_title(realtime: bool) -> str:
     return "solver, tick, slack [ms]" if realtime else "solver + tick time [ms]"
 
 
-def _traction(c: Mapping[str, list[str]], plots, realtime: bool, passive: bool) -> list:
+def driven_wheel_names(vehicle) -> tuple[str, ...]:
+    """The driven wheels' names (FL FR, RL RR or all four); no vehicle: the front pair."""
+    wheels = vehicle.driven_wheels if vehicle is not None else (0, 1)
+    return tuple(("FL", "FR", "RL", "RR")[i] for i in wheels)
+
+
+def _driven_contents(wheels: tuple[str, ...], rear_motor: bool) -> dict[str, list[str]]:
+    """The traction views' contents for the driven wheels (and an awd car's rear motor)."""
+    rear = any(w[0] == "R" for w in wheels)
+    front = any(w[0] == "F" for w in wheels)
+    out = {"slip": [f"+ {p}/slip/{w}" for p in (_E, _T) for w in wheels],
+           "speeds": [f"+ {_E}/speed/V_mps", *[f"+ {_E}/speed/wheel_{w}_mps" for w in wheels], f"+ {_T}/speed/V_mps"],
+           "friction": ([f"+ /runtime/v2x/mu_front"] if front else []) + (["+ /runtime/v2x/mu_rear"] if rear else [])
+           + [f"+ {_T}/mu/{w}" for w in wheels]}
+    if rear_motor:
+        out["torque"] = TRACTION_CONTENTS["torque"] + ["+ /runtime/act/torque_driver_rear_Nm",
+                                                       "+ /runtime/act/torque_request_rear_Nm",
+                                                       "+ /runtime/act/torque_actual_rear_Nm"]
+    return out
+
+
+def _axle_words(wheels: tuple[str, ...]) -> str:
+    return "driven-wheel" if len(wheels) == 4 else ("rear" if wheels[0][0] == "R" else "front")
+
+
+def _traction(c: Mapping[str, list[str]], plots, realtime: bool, passive: bool,
+              wheels: tuple[str, ...] = ("FL", "FR")) -> list:
     slip_range = (-0.05, 1.0) if passive else (-0.05, 0.3)
+    axle = _axle_words(wheels)
+    where = "both axles" if len(wheels) == 4 else f"the {axle} axle"
     left = rrb.Vertical(
-        _ts("front slip ratio FL/FR: estimate vs truth [-]", c["slip"], slip_range, "RightTop"),
-        _ts("front wheel tangential speed vs vehicle speed [m/s]", c["speeds"]),
+        _ts(f"{axle} slip ratio {'/'.join(wheels)}: estimate vs truth [-]", c["slip"], slip_range, "RightTop"),
+        _ts(f"{axle} wheel tangential speed vs vehicle speed [m/s]", c["speeds"]),
         _ts("motor torque: driver / request / actual [Nm]", c["torque"], legend="RightTop"),
-        _ts("mu at the front axle: V2X map vs road [-]", c["friction"], (0.0, 1.2), "RightTop"),
+        _ts(f"mu at {where}: V2X map vs road [-]", c["friction"], (0.0, 1.2), "RightTop"),
     )
     right = [_plot(p) for p in plots] + [_events(c, _timing_title(realtime))]
     overview = rrb.Horizontal(left, rrb.Vertical(*right, row_shares=[3] * len(plots) + [6]),
@@ -162,6 +190,9 @@ def make_blueprint(kind: str, contents: Mapping[str, Sequence[str]] | None = Non
     nmpc = controller != "passive"
     base = {k: list(v) for k, v in _COMMON_CONTENTS.items()}
     base.update({k: list(v) for k, v in (TRACTION_CONTENTS if kind == "traction" else BRAKING_CONTENTS).items()})
+    wheels = driven_wheel_names(vehicle)
+    if kind == "traction" and wheels != ("FL", "FR"):      # a rear-driven or awd car: its driven wheels
+        base.update(_driven_contents(wheels, len(wheels) == 4))
     if nmpc:
         for key, extra in _NMPC_EXTRA[kind].items():
             base[key] += extra
@@ -173,7 +204,7 @@ def make_blueprint(kind: str, contents: Mapping[str, Sequence[str]] | None = Non
         base[key] = list(filters)
     plots = horizon_plots(kind, vehicle) if nmpc else ()
     if kind == "traction":
-        tabs = _traction(base, plots, realtime, not nmpc)
+        tabs = _traction(base, plots, realtime, not nmpc, wheels)
     else:
         tabs = _braking(base, plots, realtime, course_eye or ([0.0, 0.0, 120.0], [60.0, 0.0, 0.0]))
     return rrb.Blueprint(rrb.Tabs(*tabs, *_common_tabs(base)),

@@ -18,6 +18,9 @@ import rerun as rr
 PRED_ROOT = "runtime/nmpc/pred"
 
 BLUE, ORANGE, GREY, GREEN = (40, 110, 230), (240, 140, 20), (120, 120, 120), (40, 160, 70)
+TEAL, MAGENTA = (20, 150, 120), (200, 60, 140)
+WHEELS = ("FL", "FR", "RL", "RR")
+WHEEL_COLOURS = {2: (BLUE, ORANGE), 4: (BLUE, ORANGE, TEAL, MAGENTA)}   # by the number of driven wheels
 LIGHT_RED = (240, 120, 120)
 
 
@@ -56,9 +59,11 @@ class HorizonPlot:
 def _plots(kind: str, vehicle=None) -> tuple[HorizonPlot, ...]:
     if kind == "traction":
         tmax = vehicle.motor.max_torque_Nm if vehicle is not None else 400.0
+        wheels = tuple(WHEELS[i] for i in (vehicle.driven_wheels if vehicle is not None else (0, 1)))
+        axle = "driven-wheel" if len(wheels) == 4 else ("rear" if wheels[0][0] == "R" else "front")
         return (
-            HorizonPlot("slip", "predicted front slip vs reference sigma_ref [-]",
-                        (Curve("FL", "FL", BLUE), Curve("FR", "FR", ORANGE),
+            HorizonPlot("slip", f"predicted {axle} slip vs reference sigma_ref [-]",
+                        (*[Curve(w, w, c) for w, c in zip(wheels, WHEEL_COLOURS[len(wheels)])],
                          _limit("sigma_ref", "sigma_ref")), (-0.05, 0.3), 0.1),
             HorizonPlot("torque", "predicted motor torque vs driver [Nm]",
                         (Curve("tau_m", "predicted", BLUE), Curve("driver", "driver", GREY, 1.5)),
@@ -116,7 +121,7 @@ def curves_of(kind: str, pred: dict, t_s: float, info: dict, driver_Nm: float) -
 
     out: dict[str, dict[str, np.ndarray]] = {}
     if kind == "traction":
-        out["slip"] = {k: xy(pred[p]) for k, p in (("FL", "slip_ratio_FL"), ("FR", "slip_ratio_FR"),
+        out["slip"] = {k: xy(pred[p]) for k, p in (*[(w, f"slip_ratio_{w}") for w in WHEELS],
                                                    ("sigma_ref", "sigma_ref")) if p in pred}
         if "tau_m_Nm" in pred:
             out["torque"] = {"tau_m": xy(pred["tau_m_Nm"]), "driver": flat(driver_Nm)}

@@ -50,6 +50,7 @@ class RuntimeView:
         self.kind = kind
         self.b_m = vehicle.chassis.cog_to_rear_axle_m if vehicle is not None else 1.0
         self.a_m = vehicle.chassis.cog_to_front_axle_m if vehicle is not None else 1.0
+        self.rear_driven = vehicle is not None and "rear" in (d.axle for d in vehicle.drives)
         self.path = getattr(track, "path", None)
         self._plots = {p.key: p for p in horizon_plots(kind, vehicle)}
         self._axes_drawn = False
@@ -94,6 +95,12 @@ class RuntimeView:
             v["runtime/timing/slack_ms"] = 1e3 * tick.slack_s
         if tick.friction is not None:     # what the runtime's map says under its front axle (V2X / a priori)
             v["runtime/v2x/mu_front"] = tick.friction.mu_at1(row["distance_m"] + self.a_m)
+            if self.rear_driven:          # ... and under its rear axle (a rear-driven car)
+                v["runtime/v2x/mu_rear"] = tick.friction.mu_at1(row["distance_m"] - self.b_m)
+        if "torque_request_rear_Nm" in row:   # awd: the rear motor
+            v.update({"runtime/act/torque_driver_rear_Nm": row["driver_torque_rear_Nm"],
+                      "runtime/act/torque_request_rear_Nm": row["torque_request_rear_Nm"],
+                      "runtime/act/torque_actual_rear_Nm": row["motor_torque_rear_actual_Nm"]})
         d = self._diagnostics(tick)
         k, self._k = self._k, self._k + 1
         if k % self.diag_every == 0:
@@ -314,6 +321,16 @@ SERIES_STYLES = [
     ("runtime/timing/slack_ms", "slack", _REQ, 1.0),
     ("runtime/v2x/mu_front", "V2X map at the front axle (runtime)", _EST_A, 2.0),
     ("truth/mu/FL", "road FL (truth)", _TRUTH_A, 1.0), ("truth/mu/FR", "road FR (truth)", _TRUTH_B, 1.0),
+    # the rear wheels and the rear motor (rear-driven and awd cars)
+    ("runtime/est/slip/RL", "RL estimate", (20, 150, 120), 2.0), ("runtime/est/slip/RR", "RR estimate", (200, 60, 140), 2.0),
+    ("truth/slip/RL", "RL truth", (120, 210, 180), 1.0), ("truth/slip/RR", "RR truth", (235, 150, 200), 1.0),
+    ("runtime/est/speed/wheel_RL_mps", "wheel RL", (20, 150, 120), 1.5),
+    ("runtime/est/speed/wheel_RR_mps", "wheel RR", (200, 60, 140), 1.5),
+    ("runtime/v2x/mu_rear", "V2X map at the rear axle (runtime)", (20, 150, 120), 2.0),
+    ("truth/mu/RL", "road RL (truth)", (120, 210, 180), 1.0), ("truth/mu/RR", "road RR (truth)", (235, 150, 200), 1.0),
+    ("runtime/act/torque_driver_rear_Nm", "driver rear", (170, 170, 170), 1.5),
+    ("runtime/act/torque_request_rear_Nm", "request rear", (120, 200, 60), 2.0),
+    ("runtime/act/torque_actual_rear_Nm", "actual rear (measured)", (20, 150, 120), 2.0),
 ]
 
 
