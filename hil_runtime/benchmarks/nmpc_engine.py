@@ -1,6 +1,7 @@
 """`hil bench nmpc`: the NMPC engine per control step, and its QP alone in each QP form.
 
-Four OCPs: traction (pre_nmpc, H_P = 250 ms) N = 10 and 50, dt_nmpc (H_P = 3.4 s) N = 17 and 34,
+Four OCPs: traction (pre_nmpc, H_P = 250 ms) N = 10 and 50, dt_nmpc (H_P = 3.4 s) N = 17 and 34, and the
+traction OCP of a dual-motor awd car (N = 10: two torque inputs, ten states) beside them,
 each in its benchmark closed loop against its own model (``traction_nmpc``, ``braking_nmpc``).
 1. ``step()`` per control step with the configured condensing (auto): median and p99 of the
    controller's step and of the solver's part of it (``shift`` + ``step``: the part the targets
@@ -28,6 +29,9 @@ from . import braking_nmpc, traction_nmpc
 
 # target per OCP [us]: acados' time per control step on the same OCP, taken on another host (docs/code-notes.md)
 TARGETS_US = {("traction", 10): 220, ("traction", 50): 360, ("dt_nmpc", 17): 1500, ("dt_nmpc", 34): 2800}
+# the same loop on the dual-motor awd car (two torque inputs, four wheels: 10 states); no acados target
+AWD_VEHICLE = "tesla_model3_awd"
+OCPS = (*TARGETS_US, ("traction_awd", 10))
 P99_OVER_MEDIAN_MAX = 2.5          # a target is met only with p99 <= this x median (no long tail)
 FORMS = (("none, x0 as box", "none", 0, False, False), ("none", "none", 0, True, False),
          ("partial N/2", "partial", 0, True, False), ("full", "full", 0, True, False),
@@ -72,8 +76,8 @@ def _loop(kind: str, N: int, record: int):
         if len(recorded) < record:
             recorded.append(ctrl.solver.stage_blocks(copy=True))
 
-    if kind == "traction":
-        ctrl = traction_nmpc.make_controller(N)
+    if kind in ("traction", "traction_awd"):
+        ctrl = traction_nmpc.make_controller(N, vehicle=AWD_VEHICLE if kind == "traction_awd" else "tell_ev")
         traction_nmpc.closed_loop(ctrl, 50)                          # warm-up
         _timed_tick(ctrl.solver, ticks, solver_times)
         times, _ = traction_nmpc.closed_loop(ctrl, 1500, after_step=keep)
@@ -135,7 +139,7 @@ def main(rounds: int = 2, record: int = 300) -> None:
     print(f"{'OCP':>14} {'condensing':>20} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
           f"{'target':>6}          {'C tick':>7} {'controller':>10}")
     qp_rows = []
-    for kind, N in TARGETS_US:
+    for kind, N in OCPS:
         ctrl, t, ticks, solver_t, recorded = _loop(kind, N, record)
         sol = ctrl.solver
         stages = sol.opts.qp_cond_stages or hpipm_direct.default_cond_stages(N)
@@ -143,10 +147,11 @@ def main(rounds: int = 2, record: int = 300) -> None:
             (", soft" if sol.soft_slacks else "")
         med, p99 = float(np.median(t)), float(np.percentile(t, 99))
         smed, sp99 = float(np.median(solver_t)), float(np.percentile(solver_t, 99))
-        tgt = TARGETS_US[kind, N]
-        met = smed <= tgt and sp99 <= P99_OVER_MEDIAN_MAX * smed
+        tgt = TARGETS_US.get((kind, N))
+        met = tgt is not None and smed <= tgt and sp99 <= P99_OVER_MEDIAN_MAX * smed
+        verdict = ("met" if met else "not met") if tgt is not None else "-"
         print(f"{kind + ' N=' + str(N):>14} {mode:>20} {med:6.0f}/{p99:<6.0f} {smed:7.0f}/{sp99:<7.0f} "
-              f"{sp99 / smed:7.2f} {tgt:6d}  {'met' if met else 'not met':>7} {np.median(ticks):7.0f} "
+              f"{sp99 / smed:7.2f} {tgt if tgt is not None else '-':>6}  {verdict:>7} {np.median(ticks):7.0f} "
               f"{med - smed:10.0f}", flush=True)
         qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds, builds)))
     print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds); "
