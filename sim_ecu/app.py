@@ -10,10 +10,12 @@ import logging
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Callable
 
 from hil_runtime.canio.bus import BusConfig, describe_bus
 from hil_runtime.canio.secoc import key_from_environment
-from hil_runtime.nodeio import READY_TICK, NodeWiring, ProcessOptions, RunEnd, RunOptions, exit_code, node_io, run_loop
+from hil_runtime.nodeio import (READY_TICK, NodeWiring, ProcessOptions, RunEnd, RunOptions, drain, exit_code, node_io,
+                                receive_filters, run_loop)
 from hil_runtime.scenario_parts import SimPlan
 from hil_runtime.timing import RealtimeClock, Scheduler
 
@@ -27,22 +29,26 @@ class RuntimeMissing(TimeoutError):
     """No runtime answered the lockstep handshake."""
 
 
-def wait_for_runtime(sim: SimEcu, timeout_s: float, end: RunEnd | None = None) -> bool:
-    """Lockstep handshake: wait for the runtime's ready acknowledgement (not logged)."""
+def wait_for_runtime(sim: SimEcu, timeout_s: float, end: RunEnd | None = None,
+                     clock: Callable[[], float] = time.monotonic) -> float | None:
+    """Lockstep handshake: wait at most ``timeout_s`` for the runtime's ready acknowledgement (not logged),
+    then drop the other ready frames still in flight for at most ``DRAIN_MAX_S`` (``nodeio.drain``); returns
+    the seconds from the ready frame to the end of the drain, None if no runtime answered. The bus is
+    filtered to the runtime's frames (``receive_filters``); anything else that arrives is skipped."""
     ack = sim.iface.ack
     index = next(b for b in ack.bindings if b.logical == "tick_index")
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    deadline = clock() + timeout_s
+    while (left := deadline - clock()) > 0:
         if end is not None:
             end.check()
-        m = sim.bus.recv(0.1)
-        if m is not None and m.arbitration_id == ack.frame_id and \
+        m = sim.bus.recv(min(0.1, left))
+        if m is not None and m.arbitration_id == ack.frame_id and not m.is_error_frame and \
+                len(m.data) == ack.spec.length and \
                 round(index.to_runtime(sim.codec.decode(m)[1][index.signal])) == READY_TICK:
-            # drain the other ready frames so they are not taken for acknowledgements
-            while (m := sim.bus.recv(0.05)) is not None:
-                pass
-            return True
-    return False
+            ready = clock()
+            drain(sim.bus, clock=clock)     # so they are not taken for acknowledgements
+            return clock() - ready
+    return None
 
 
 def main_sim(plan: SimPlan, bus_cfg: BusConfig | None, ns, out_dir: Path, options: RunOptions = RunOptions(),
@@ -53,7 +59,9 @@ def main_sim(plan: SimPlan, bus_cfg: BusConfig | None, ns, out_dir: Path, option
     sched = None
     options = replace(options, secoc_key=options.secoc_key or key_from_environment())   # both processes: one key
     dbc = plan.interface.protocol.paths[0]
-    with node_io(bus_cfg, ns, out_dir / ("sim_" + options.bus_log_name), recorder, dbc=dbc) as (bus, buslog):
+    filters = receive_filters(plan.interface.sent_by_runtime())      # the runtime's requests and acknowledgements
+    with node_io(bus_cfg, ns, out_dir / ("sim_" + options.bus_log_name), recorder, dbc=dbc,
+                 can_filters=filters) as (bus, buslog):
         sim = build_sim(plan, NodeWiring(bus=bus, buslog=buslog, recorder=recorder, lockstep=not realtime), options)
         bus_name = describe_bus(bus)
         print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), "
@@ -80,9 +88,11 @@ def run_sim_lockstep(sim: SimEcu, plan: SimPlan, end: RunEnd, bus_name: str, wai
     """Tick by tick with the runtime's acknowledgements, after its ready frame."""
     print(f"waiting for the runtime on {bus_name} (start `hil run` with the same scenario and bus); "
           f"giving up after {wait_s:.0f} s", flush=True)
-    if not wait_for_runtime(sim, wait_s, end):
+    handshake_s = wait_for_runtime(sim, wait_s, end)
+    if handshake_s is None:
         raise RuntimeMissing(f"no runtime answered on {bus_name} within {wait_s:.0f} s "
                              "(start `hil run` on the same bus, or raise --wait-s)")
+    sim.handshake_s = handshake_s
     for k in range(plan.n_ticks):
         end.check()
         sim.begin_tick(k)
@@ -96,6 +106,8 @@ def write_sim_files(sim: SimEcu, out_dir: Path, end: RunEnd, sched=None) -> dict
     summary["exit_reason"] = str(end)
     summary["exit_code"] = exit_code(end)
     summary["sim_time_s"] = sim.plant.t_s
+    if getattr(sim, "handshake_s", None) is not None:      # lockstep: the runtime's ready frame to tick 0 [s]
+        summary["handshake_s"] = sim.handshake_s
     if sched is not None:
         summary["timing"] = sched.stats.summary()
         print(sched.stats.format())

@@ -40,6 +40,7 @@ from .plant.vehicle_plant import VehiclePlant
 from .sensors import GROUP_OF, SENSOR_INPUTS, Sensors
 
 log = logging.getLogger("sim_ecu")
+RT_DRAIN_MAX_FRAMES = 1000     # real time: frames read per tick at most (as the runtime's drain)
 V2X_INPUTS = ("v2x_patch_id", "v2x_start", "v2x_length", "v2x_mu")
 # truth trace columns per wheel (FL, FR, RL, RR), in the order _record writes them
 _WHEEL_COLUMNS = tuple((f"wheel_speed_{w}_rad_s", f"slip_ratio_{w}", f"slip_angle_{w}_rad", f"mu_{w}",
@@ -245,7 +246,9 @@ class SimEcu:
         elif self.lockstep:
             self._await_ack(k, t)
         else:
-            while (m := self.bus.recv(0.0)) is not None:
+            for _ in range(RT_DRAIN_MAX_FRAMES):          # bounded: a busy bus cannot hold the tick here
+                if (m := self.bus.recv(0.0)) is None:
+                    break
                 self._receive(m, t, k)
         self.monitor.update(t)
         cmd = self._cmd
@@ -284,12 +287,12 @@ class SimEcu:
             if m is None:
                 continue
             if m.arbitration_id == ack_id:
-                self._log(m, t, rx=True)
                 acked = int(round(index.to_runtime(self.codec.decode(m)[1][index.signal])))
+                if acked == READY_TICK:   # the runtime's start-up "ready" frame, still in flight: not logged
+                    continue
+                self._log(m, t, rx=True)
                 if acked == k:
                     return
-                if acked == READY_TICK:   # the runtime's start-up "ready" frame, still in flight
-                    continue
                 self.counters.late_acks.append((k, acked))
                 log.error("lockstep: late RUNTIME_ACK for tick %d while waiting for tick %d", acked, k)
                 continue

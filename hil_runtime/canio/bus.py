@@ -14,7 +14,7 @@ import argparse
 import errno
 import socket
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Iterable
 
 import can
 import can.cli
@@ -141,6 +141,18 @@ def describe_failure(kw: dict, exc: BaseException) -> str:
         hint = f"check the {iface} interface's arguments in python-can's documentation"
     cause = "" if not iface else f"{type(exc).__name__}: {text}; "
     return f"cannot open CAN bus ({shown}): {cause}{hint}"
+
+
+STANDARD_MASK, EXTENDED_MASK = 0x7FF, 0x1FFFFFFF
+
+
+def accept_filters(frames: Iterable[tuple[int, bool]]) -> list[dict]:
+    """python-can acceptance filters (``can_filters`` / ``set_filters``) that pass exactly these
+    (arbitration ID, extended) frames: one exact-match filter per ID, sorted, duplicates once. SocketCAN
+    puts them in the kernel (``CAN_RAW_FILTER``), interfaces with acceptance filters in the hardware,
+    the rest filter in python-can's ``recv`` before anything is decoded."""
+    return [{"can_id": i, "can_mask": EXTENDED_MASK if ext else STANDARD_MASK, "extended": ext}
+            for i, ext in sorted(set((int(i), bool(e)) for i, e in frames))]
 
 
 def describe_bus(bus: can.BusABC) -> str:

@@ -52,7 +52,8 @@ class BusWrapper(can.BusABC):
     ``recv`` is python-can's (``_recv_internal`` reads the wrapped bus) and returns None as soon as the
     wrapped bus's ``recv`` does: a wrapper adds no waiting of its own. Filters: when the wrapped bus filters
     itself (:func:`filters_in_driver`) ``set_filters`` is passed down and its frames come back filtered;
-    otherwise python-can's software filter applies here. ``shutdown`` shuts the wrapped bus down, once.
+    otherwise python-can's software filter applies here, to data frames only: error frames always pass (as
+    SocketCAN's ``CAN_RAW_FILTER`` lets them through; the receive monitor counts them). ``shutdown`` shuts the wrapped bus down, once.
     ``channel_info``, ``channel``, ``state``, ``protocol``, ``fileno`` and ``flush_tx_buffer`` are the
     wrapped bus's."""
 
@@ -123,7 +124,8 @@ class BusWrapper(can.BusABC):
         return msg
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self._recv_wrapped(timeout), self._filters_below
+        msg = self._recv_wrapped(timeout)
+        return msg, self._filters_below or msg.is_error_frame     # error frames pass, as SocketCAN's filter lets them
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.bus.send(msg, timeout)

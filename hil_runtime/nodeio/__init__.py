@@ -2,9 +2,9 @@
 interface, the lockstep handshake constants, and the rules for ending a run (signals, exit codes,
 run files that are always written)."""
 from .exits import EXIT_CODES, RunEnd, Terminated, exit_code, handle_signals, run_loop
-from .io import node_io, open_resilient
-from .lockstep import READY_TICK
+from .io import node_io, open_resilient, receive_filters
+from .lockstep import DRAIN_MAX_S, READY_TICK, drain
 from .options import NodeWiring, ProcessOptions, RunOptions
 
 __all__ = ["EXIT_CODES", "RunEnd", "Terminated", "exit_code", "handle_signals", "run_loop", "node_io", "open_resilient",
-           "READY_TICK", "NodeWiring", "ProcessOptions", "RunOptions"]
+           "receive_filters", "DRAIN_MAX_S", "READY_TICK", "drain", "NodeWiring", "ProcessOptions", "RunOptions"]

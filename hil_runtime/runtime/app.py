@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..canio.bus import BusConfig, describe_bus, open_bus
 from ..canio.secoc import KEY_ENV, KEY_FILE_ENV, key_from_environment
-from ..nodeio import READY_TICK, ProcessOptions, RunEnd, exit_code, node_io, run_loop
+from ..nodeio import READY_TICK, ProcessOptions, RunEnd, exit_code, node_io, receive_filters, run_loop
 from ..nodeio import NodeWiring, RunOptions
 from ..plan import RunPlan
 from ..timing import RealtimeClock
@@ -44,9 +44,10 @@ def announce_ready(node: RuntimeNode) -> None:
 def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, idle_timeout_s: float = 10.0,
                          bus_name: str = "the bus", end: RunEnd | None = None) -> None:
     """Serve tick frames until tick n_ticks - 1 ran; PeerTimeout if no tick frame 0 came within
-    ``wait_s`` or the simulator went quiet for ``idle_timeout_s``; stops where ``end`` asks to."""
+    ``wait_s`` or no tick frame for ``idle_timeout_s`` after it (however busy the bus: both are checked
+    on every pass, each ``recv`` waits at most 0.05 s); stops where ``end`` asks to."""
     last_ready = 0.0
-    t0 = last_frame = last_say = time.monotonic()
+    t0 = last_tick = last_say = time.monotonic()
     started = False
     print(f"waiting for tick 0 ({node.iface.tick.name}) from the simulator on {bus_name} (start `hil sim` with "
           f"the same scenario and bus); giving up after {wait_s:.0f} s", flush=True)
@@ -64,15 +65,14 @@ def run_lockstep_process(node: RuntimeNode, n_ticks: int, wait_s: float = 60.0, 
             if now - last_say > 10.0:
                 print(f"  still waiting for the simulator ({now - t0:.0f} s)", flush=True)
                 last_say = now
+        elif now - last_tick > idle_timeout_s:     # no tick frame: other frames on a busy bus do not count
+            raise PeerTimeout(f"the simulator went quiet for {idle_timeout_s:.0f} s after tick {node._last_tick}")
         msg = node.bus.recv(0.05)
         if msg is None:
-            if started and time.monotonic() - last_frame > idle_timeout_s:
-                raise PeerTimeout(f"the simulator went quiet for {idle_timeout_s:.0f} s after tick {node._last_tick}")
             continue
-        last_frame = time.monotonic()
         k = node.handle(msg)
         if k is not None:
-            started = True
+            started, last_tick = True, time.monotonic()
             if k >= n_ticks - 1:
                 return
 
@@ -84,8 +84,9 @@ def main_run(plan: RunPlan, bus_cfg: BusConfig | None, ns, out_dir: Path, option
     end = RunEnd()
     sched = rt_report = None
     options = replace(options, secoc_key=options.secoc_key or key_from_environment())   # both processes: one key
-    with node_io(bus_cfg, ns, out_dir / options.bus_log_name, recorder, dbc=iface.protocol.paths[0]) \
-            as (bus, buslog), contextlib.ExitStack() as stack:
+    filters = receive_filters(iface.sent_by_vehicle())   # sensor, V2X and tick frames (XCP: a bus of its own)
+    with node_io(bus_cfg, ns, out_dir / options.bus_log_name, recorder, dbc=iface.protocol.paths[0],
+                 can_filters=filters) as (bus, buslog), contextlib.ExitStack() as stack:
         xcp = options.xcp
         xcp_bus = xcp_bus_for(bus_cfg, ns, xcp) if xcp is not None and xcp.enabled else None
         stack.callback(lambda: xcp_bus is not None and xcp_bus.shutdown())
