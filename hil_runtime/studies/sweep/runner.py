@@ -11,11 +11,7 @@ that only the simulator's own config can tell.
 """
 from __future__ import annotations
 
-import contextlib
-import importlib.util
 import json
-import logging
-import os
 import shutil
 import tempfile
 import time
@@ -25,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...config.loader import ConfigError
+from .cluster import ClusterWait, WorkerWatch, open_client
 from .design import Case, Sweep, build_scenario
 from .table import CSV_NAME, META_NAME, PARQUET_NAME, cell, flatten, read_csv, sort_rows, write_csv, write_parquet
 
@@ -32,14 +29,15 @@ from .table import CSV_NAME, META_NAME, PARQUET_NAME, cell, flatten, read_csv, s
 @dataclass(frozen=True)
 class SweepRun:
     """How ``run_sweep`` runs: ``workers`` local processes (None: the default) or the dask ``scheduler``
-    at that address, keep each run's folder (``keep_runs``), and the plots (``plots``; axes ``plot_x``,
-    ``plot_y``: None = the sweep's own)."""
+    at that address, keep each run's folder (``keep_runs``), the plots (``plots``; axes ``plot_x``,
+    ``plot_y``: None = the sweep's own), and how long it waits on the cluster (``wait``)."""
     workers: int | None = None
     scheduler: str | None = None
     keep_runs: bool = False
     plots: bool = True
     plot_x: list[str] | None = None
     plot_y: str | None = None
+    wait: ClusterWait = ClusterWait()
 
 
 @dataclass
@@ -53,6 +51,7 @@ class SweepResult:
     elapsed_s: float                                # first submit to last result [s]
     workers: int
     files: dict = field(default_factory=dict)
+    lost_workers: int = 0                           # workers that died during this call
 
     @property
     def runs_per_min(self) -> float:
@@ -110,41 +109,17 @@ def run_case(case: Case, run_dir: str | None = None) -> dict:
         if not run_dir:
             shutil.rmtree(out, ignore_errors=True)
     row["wall_s"] = time.perf_counter() - t0
+    row["_worker"] = _worker_name()
     return row
 
 
-@contextlib.contextmanager
-def open_client(workers: int | None, scheduler: str | None, n_cases: int, log=None):
-    """(client, worker slots): the scheduler at ``scheduler`` (or $DASK_SCHEDULER_ADDRESS), else a
-    LocalCluster on 127.0.0.1 of ``workers`` processes (default: the CPU count), one thread each."""
-    from distributed import Client, LocalCluster   # deferred: dask/distributed loads only to run a sweep
-    log = log or _print
-    address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
-    if address:
-        with Client(address, timeout="30s") as client:
-            client.wait_for_workers(1, timeout=60)
-            slots = sum(client.nthreads().values())
-            log(f"cluster: scheduler {address}, {slots} worker thread(s); {_dashboard(client)}")
-            yield client, slots
-        return
-    w = max(1, min(int(workers or os.cpu_count() or 1), max(n_cases, 1)))
-    with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:8787", silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
-        log(f"cluster: {w} local worker process(es) on 127.0.0.1; {_dashboard(client, local=True)}")
-        yield client, w
-
-
-def _dashboard(client, local: bool = False) -> str:
-    """The dashboard's link; locally without bokeh its pages are missing (say so)."""
+def _worker_name() -> str | None:
+    """The name of the Dask worker running this task (``dask worker --name``, else its address); None outside one."""
     try:
-        if not client.scheduler_info(n_workers=0).get("services", {}).get("dashboard"):
-            return "dashboard: off"
-        link = client.dashboard_link
-    except Exception:  # noqa: BLE001 - only the link
-        return "dashboard: off"
-    return f"dashboard: {link}" + (" (its pages need bokeh: pip install bokeh)"
-                                   if local and importlib.util.find_spec("bokeh") is None else "")
+        from distributed import get_worker      # deferred: dask/distributed, as in the runner
+        return str(get_worker().name)
+    except (ImportError, ValueError):
+        return None
 
 
 def _previous(out: Path, sweep: Sweep) -> tuple[dict[str, dict], int]:
@@ -197,10 +172,10 @@ def write_meta(out: Path, sweep: Sweep) -> Path:
 
 def run_sweep(sweep: Sweep, out, run: SweepRun = SweepRun(), *, log=None) -> SweepResult:
     """Run every case of ``sweep`` not yet ok in ``out``'s table (``run``: workers, scheduler, plots);
-    returns the whole table."""
+    returns the whole table. Nothing is written before the cluster answered: a scheduler that cannot be
+    reached (``cluster.SchedulerUnreachable``) leaves no sweep folder behind."""
     log = log or _print
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     rows, n_failed_before = _previous(out, sweep)
     todo = [c for c in sweep.cases if c.id not in rows]
     log(f"hil sweep: {sweep.name}, {len(sweep.cases)} cases ({sweep.spec.design}: "
@@ -208,16 +183,20 @@ def run_sweep(sweep: Sweep, out, run: SweepRun = SweepRun(), *, log=None) -> Swe
     if rows or n_failed_before:
         log(f"resume: {len(rows)} cases already ok in {CSV_NAME} (skipped), {len(todo)} to run"
             + (f" ({n_failed_before} failed before)" if n_failed_before else ""))
-    meta = write_meta(out, sweep)
-    csv_path = write_csv(out / CSV_NAME, list(rows.values()), sweep.columns)
-    slots, elapsed = _run_todo(sweep, todo, rows, out, run, log) if todo else (0, 0.0)
+    slots, elapsed, lost = 0, 0.0, 0
+    if todo:
+        with open_client(run.workers, run.scheduler, len(todo), log, run.wait) as (client, slots):
+            meta, csv_path = _start_folder(out, sweep, rows)
+            elapsed, lost = _run_todo(client, sweep, todo, rows, out, run, log)
+    else:
+        meta, csv_path = _start_folder(out, sweep, rows)
     table = sort_rows(list(rows.values()))
     write_csv(csv_path, table, sweep.columns)
     pq_meta = {"name": sweep.name, "axes": sweep.axes, "linked": sweep.linked, "controllers": sweep.controllers}
     files = {"csv": csv_path, "parquet": write_parquet(out / PARQUET_NAME, table, sweep.columns, meta=pq_meta),
              "meta": meta}
     res = SweepResult(out, table, len(todo), len(sweep.cases) - len(todo),
-                      sum(r.get("status") != "ok" for r in table), elapsed, slots, files)
+                      sum(r.get("status") != "ok" for r in table), elapsed, slots, files, lost)
     if run.plots:
         from .plots import sweep_plots   # deferred: sweep.plots -> analysis.figures (plotting)
         try:
@@ -228,50 +207,73 @@ def run_sweep(sweep: Sweep, out, run: SweepRun = SweepRun(), *, log=None) -> Swe
     rate = f", {res.runs_per_min:.1f} runs/min on {slots} worker(s)" if todo else ""
     n_ok = sum(rows[c.id].get("status") == "ok" for c in todo)
     log(f"done: {res.ran} runs ({n_ok} ok), {res.skipped} skipped, {res.failed} failed in the table; "
-        f"{elapsed:.1f} s{rate}")
+        f"{elapsed:.1f} s{rate}" + (f"; {lost} worker(s) lost on the way" if lost else ""))
     log(f"table: {csv_path}, {files['parquet']}")
     if files.get("plots"):
         log("plots: " + ", ".join(str(p) for p in files["plots"]))
     return res
 
 
-def _run_todo(sweep, todo, rows, out, run: SweepRun, log) -> tuple[int, float]:
-    """Submit ``todo`` and collect rows into ``rows`` (id -> row) as they arrive; returns (worker slots,
-    first submit to last result [s])."""
+def _start_folder(out: Path, sweep: Sweep, rows: dict) -> tuple[Path, Path]:
+    """The sweep folder with its sweep.json, sweep.yaml and the table so far; (meta, table.csv)."""
+    out.mkdir(parents=True, exist_ok=True)
+    return write_meta(out, sweep), write_csv(out / CSV_NAME, list(rows.values()), sweep.columns)
+
+
+def _run_todo(client, sweep, todo, rows, out, run: SweepRun, log) -> tuple[float, int]:
+    """Submit ``todo`` and collect rows into ``rows`` (id -> row) as they arrive; each future is released once
+    its row is in table.csv (a worker that dies later holds nothing of this sweep's to recompute). Lost
+    workers and no worker at all are said (``cluster.WorkerWatch``). Returns (first submit to last result
+    [s], workers lost)."""
     from distributed import as_completed   # deferred: dask/distributed
     csv_path = out / CSV_NAME
-    with open_client(run.workers, run.scheduler, len(todo), log) as (client, slots):
-        t0 = time.perf_counter()
-        run_dir = (lambda c: str(out / "runs" / f"{c.id}_{c.controller}")) if run.keep_runs else (lambda c: None)
-        token = uuid.uuid4().hex[:8]             # this call's tasks: another sweep on the scheduler has its own
-        futures = {client.submit(run_case, c, run_dir(c), key=f"hil_sweep-{c.id}-{token}"): c for c in todo}
-        n_done = n_failed = 0
-        try:
-            for fut in as_completed(futures):
-                c = futures[fut]
-                try:
-                    row = fut.result()
-                except Exception as exc:  # noqa: BLE001 - e.g. the worker died: the case fails, the sweep goes on
-                    row = {**case_row(c), "status": "failed", "error": _one_line(exc), "wall_s": float("nan")}
-                config = row.pop("_config", None)
-                rows[c.id] = row
-                n_done += 1
-                n_failed += row["status"] != "ok"
-                write_csv(csv_path, list(rows.values()), sweep.columns)
-                dt = time.perf_counter() - t0
-                eta = _fmt_eta(dt / n_done * (len(todo) - n_done))
-                log(f"[{n_done}/{len(todo)}] failed {n_failed}, ETA {eta} | {row['status']:6s} {c.id} {c.controller} "
-                    f"{_values_text(c)} ({row['wall_s']:.1f} s)" + (f": {row['error']}" if row["error"] else ""))
-                err = _design_error(config, sweep) if config else None
-                if err is not None:
-                    client.cancel(list(futures))
-                    raise err
-        except KeyboardInterrupt:
-            client.cancel(list(futures))
-            log(f"interrupted: {len(rows)} rows in {csv_path}; run again with --out {out} to go on")
-            raise
-        elapsed = time.perf_counter() - t0
-    return slots, elapsed
+    t0 = time.perf_counter()
+    run_dir = (lambda c: str(out / "runs" / f"{c.id}_{c.controller}")) if run.keep_runs else (lambda c: None)
+    token = uuid.uuid4().hex[:8]             # this call's tasks: another sweep on the scheduler has its own
+    futures = {client.submit(run_case, c, run_dir(c), key=f"hil_sweep-{c.id}-{token}"): c for c in todo}
+    watch = WorkerWatch(client, {f.key: f"{c.id} {c.controller}" for f, c in futures.items()}, run.wait)
+    done = as_completed(futures)
+    n_done = n_failed = 0
+    try:
+        while not done.is_empty():
+            for line in watch.check(len(futures)):
+                log(line)
+            if not done.has_ready():
+                time.sleep(0.05)
+                continue
+            fut = next(done)
+            c = futures.pop(fut)
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. the worker died: the case fails, the sweep goes on
+                row = {**case_row(c), "status": "failed", "error": _one_line(exc), "wall_s": float("nan")}
+            fut.release()                    # the row is here: the cluster may forget the result
+            config, worker = row.pop("_config", None), row.pop("_worker", None)
+            rows[c.id] = row
+            n_done += 1
+            n_failed += row["status"] != "ok"
+            write_csv(csv_path, list(rows.values()), sweep.columns)
+            dt = time.perf_counter() - t0
+            eta = _fmt_eta(dt / n_done * (len(todo) - n_done))
+            log(f"[{n_done}/{len(todo)}] failed {n_failed}, ETA {eta} | {row['status']:6s} {c.id} {c.controller} "
+                f"{_values_text(c)} ({row['wall_s']:.1f} s" + (f", worker {worker})" if worker else ")")
+                + (f": {row['error']}" if row["error"] else ""))
+            err = _design_error(config, sweep) if config else None
+            if err is not None:
+                client.cancel(list(futures))
+                raise err
+    except KeyboardInterrupt:
+        client.cancel(list(futures))
+        log(f"interrupted: {len(rows)} rows in {csv_path}; run again with --out {out} to go on")
+        raise
+    except BaseException:
+        client.cancel(list(futures))
+        raise
+    finally:
+        for line in watch.check(len(futures), poll_s=float("inf")):    # a loss reported just before the end
+            log(line)
+        watch.close()
+    return time.perf_counter() - t0, len(watch.lost)
 
 
-__all__ = ["SweepRun", "run_sweep", "run_case", "open_client", "SweepResult", "summary_row"]
+__all__ = ["SweepRun", "run_sweep", "run_case", "open_client", "SweepResult", "summary_row", "ClusterWait"]
