@@ -89,6 +89,21 @@ def test_filters_pass_error_frames_and_survive_a_reopen_and_a_faulty_bus_on_top(
         fb.shutdown()
 
 
+def test_a_non_blocking_drain_reads_past_the_frames_the_filter_drops():
+    """recv(0) on a software-filtered bus (the runtime's real-time drain): 30 foreign frames around each of
+    the map's come out as the map's frames alone, all in one pass (python-can's recv(0) would stop at the
+    first foreign frame)."""
+    ch = f"busy-drain0-{next(_chan)}"
+    with open_resilient(BusConfig(interface="virtual", channel=ch), None, receive_filters(IFACE.sent_by_vehicle())) \
+            as rb, can.Bus(interface="virtual", channel=ch) as peer:
+        ours = [m.frame_id for m in IFACE.sent_by_vehicle()]
+        for i in ours:
+            for n in range(30):
+                peer.send(frame(*FOREIGN[n % len(FOREIGN)]))
+            peer.send(frame(i))
+        assert [m.arbitration_id for m in iter(lambda: rb.recv(0.0), None)] == ours
+
+
 def test_drain_is_bounded_in_time_by_design_on_a_bus_that_never_goes_quiet():
     """A bus with frames of the node's own IDs always waiting (the filter cannot drop those): the drain stops
     after ``max_s`` of its clock, not when the bus falls silent. Injected clock: 10 ms per reading."""

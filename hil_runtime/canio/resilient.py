@@ -25,6 +25,7 @@ from can.bus import BusState, CanProtocol
 
 log = logging.getLogger("hil_runtime.canio")
 
+SKIP_MAX = 10_000          # frames a filtered recv skips at most in one call (then: no frame)
 _FATAL_ERRNOS = {errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF, errno.ENETUNREACH}
 
 
@@ -42,6 +43,20 @@ def filters_in_driver(bus) -> bool:
     return isinstance(bus, can.BusABC) and type(bus)._apply_filters is not can.BusABC._apply_filters
 
 
+def _exact_ids(filters) -> frozenset | None:
+    """{(ID, extended)} when every filter matches exactly one ID of a stated kind (``canio.bus.accept_filters``):
+    a set lookup instead of python-can's loop over the filters; None otherwise."""
+    if not filters:
+        return None
+    ids = set()
+    for f in filters:
+        ext = f.get("extended")
+        if ext is None or f["can_mask"] != (0x1FFFFFFF if ext else 0x7FF):
+            return None
+        ids.add((f["can_id"], bool(ext)))
+    return frozenset(ids)
+
+
 class _NoFrame(Exception):
     """Inside BusWrapper.recv: the wrapped bus gave no frame (timeout, or it failed): recv returns None now."""
 
@@ -52,8 +67,10 @@ class BusWrapper(can.BusABC):
     ``recv`` is python-can's (``_recv_internal`` reads the wrapped bus) and returns None as soon as the
     wrapped bus's ``recv`` does: a wrapper adds no waiting of its own. Filters: when the wrapped bus filters
     itself (:func:`filters_in_driver`) ``set_filters`` is passed down and its frames come back filtered;
-    otherwise python-can's software filter applies here, to data frames only: error frames always pass (as
-    SocketCAN's ``CAN_RAW_FILTER`` lets them through; the receive monitor counts them). ``shutdown`` shuts the wrapped bus down, once.
+    otherwise they are applied here, in software before anything is decoded, to data frames only: error frames
+    always pass (as SocketCAN's ``CAN_RAW_FILTER`` lets them through; the receive monitor counts them), and
+    ``recv(0)`` skips the frames filtered out while more are waiting (python-can's own loop would return None
+    at the first one: a non-blocking drain would stop there). ``shutdown`` shuts the wrapped bus down, once.
     ``channel_info``, ``channel``, ``state``, ``protocol``, ``fileno`` and ``flush_tx_buffer`` are the
     wrapped bus's."""
 
@@ -101,6 +118,7 @@ class BusWrapper(can.BusABC):
 
     # -- filters ---------------------------------------------------------------------------
     def _apply_filters(self, filters) -> None:
+        self._exact = _exact_ids(filters)
         bus = self.bus
         if not filters_in_driver(bus):
             self._filters_below = False        # python-can's software filter in recv
@@ -124,8 +142,21 @@ class BusWrapper(can.BusABC):
         return msg
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        msg = self._recv_wrapped(timeout)
-        return msg, self._filters_below or msg.is_error_frame     # error frames pass, as SocketCAN's filter lets them
+        """The next frame the filters pass. Filtered here (not in python-can's ``recv``, whose ``recv(0)`` gives
+        up at the first frame it filters out): frames that do not pass are skipped for as long as more are
+        waiting (``recv(0)`` drains past them), at most ``SKIP_MAX`` per call; error frames always pass."""
+        if self._filters_below or self._filters is None:
+            return self._recv_wrapped(timeout), True
+        deadline = None if timeout is None else time.monotonic() + timeout
+        remaining, exact = timeout, self.__dict__.get("_exact")
+        for _ in range(SKIP_MAX):
+            msg = self._recv_wrapped(remaining)
+            if msg.is_error_frame or ((msg.arbitration_id, msg.is_extended_id) in exact if exact is not None
+                                      else self._matches_filters(msg)):
+                return msg, True
+            if deadline is not None:
+                remaining = max(0.0, deadline - time.monotonic())
+        raise _NoFrame
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.bus.send(msg, timeout)

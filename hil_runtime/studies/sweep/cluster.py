@@ -41,7 +41,7 @@ def open_client(workers: int | None, scheduler: str | None, n_cases: int, log: C
     """(client, worker slots): the scheduler at ``scheduler`` (or $DASK_SCHEDULER_ADDRESS), else a
     LocalCluster on 127.0.0.1 of ``workers`` processes (default: the CPU count), one thread each.
     A scheduler that cannot be reached within ``wait.connect_s`` raises :class:`SchedulerUnreachable`;
-    one without workers is not waited for here (``WorkerWatch`` says so while the sweep waits)."""
+    its first worker is waited for ``wait.no_worker_s`` here, then ``WorkerWatch`` says there is none."""
     from distributed import Client, LocalCluster   # deferred: dask/distributed loads only to run a sweep
     address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
     if address:
@@ -54,6 +54,8 @@ def open_client(workers: int | None, scheduler: str | None, n_cases: int, log: C
                 "(`dask scheduler`) and give its address, or drop --scheduler/$DASK_SCHEDULER_ADDRESS for a "
                 "local cluster") from None
         with client:
+            with contextlib.suppress(TimeoutError):      # none yet: said by WorkerWatch while the sweep waits
+                client.wait_for_workers(1, timeout=wait.no_worker_s)
             slots = sum(client.nthreads().values())
             log(f"cluster: scheduler {address}, {slots} worker thread(s); {_dashboard(client)}")
             yield client, slots
