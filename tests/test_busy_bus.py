@@ -79,7 +79,7 @@ def test_filters_pass_error_frames_and_survive_a_reopen_and_a_faulty_bus_on_top(
                 peer.send(frame(i, ext))
             peer.send(can.Message(arbitration_id=0x8, is_error_frame=True, is_extended_id=False, data=bytes(8)))
             peer.send(frame(0x80, data=bytes(8)))
-            got = [(m.arbitration_id, m.is_error_frame) for m in iter(lambda: bus.recv(0.05), None)]
+            got = [(m.arbitration_id, m.is_error_frame) for m in iter(lambda b=bus: b.recv(0.05), None)]
             assert got == [(0x8, True), (0x80, False)]
             if bus is fb:                     # the interface fails: the next recv fails, the one after reopens
                 rb.bus.shutdown()
