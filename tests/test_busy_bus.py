@@ -14,11 +14,13 @@ from hil_runtime.canio.bus import BusConfig, accept_filters
 from hil_runtime.canio.resilient import ResilientBus
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.faults.inject import FaultyBus
-from hil_runtime.interface import load_interface
+from hil_runtime.config.vehicle import load_vehicle
+from hil_runtime.interface import load_interface, vehicle_interface
 from hil_runtime.nodeio import DRAIN_MAX_S, ProcessOptions, RunOptions, drain, open_resilient, receive_filters
 from hil_runtime.plan import resolve
 from hil_runtime.runtime.app import main_run
 
+ROOT = Path(__file__).resolve().parents[1]
 IFACE = load_interface()
 KEY = bytes(range(16))
 FOREIGN = [(0x600 + i, False) for i in range(8)] + [(0x100, True), (0x18DAF100, True)]   # 0x100 extended: not ours
@@ -57,7 +59,10 @@ def test_receive_filters_are_the_frames_each_node_decodes():
     rt = receive_filters(IFACE.sent_by_vehicle())
     sim = receive_filters(IFACE.sent_by_runtime())
     assert {f["can_id"] for f in rt} == {m.frame_id for m in IFACE.messages.values() if m.role in ("input", "tick")}
-    assert {f["can_id"] for f in sim} == {0x80, 0x81, 0x300, 0x2}
+    # the map loaded whole (no vehicle) keeps the awd rear motor's request 0x82; a one-motor car's leaves it out
+    assert {f["can_id"] for f in sim} == {0x80, 0x81, 0x82, 0x300, 0x2}
+    fwd = vehicle_interface(None, None, load_vehicle(ROOT / "configs/vehicles/tell_ev.yaml"))
+    assert {f["can_id"] for f in receive_filters(fwd.sent_by_runtime())} == {0x80, 0x81, 0x300, 0x2}
     assert all(f["can_mask"] == 0x7FF and f["extended"] is False for f in rt + sim)
     assert accept_filters([(0x18DAF100, True), (0x5, False), (0x5, False)]) == [
         {"can_id": 0x5, "can_mask": 0x7FF, "extended": False},
