@@ -10,6 +10,7 @@ base:                                  # the paper's setting (as `hil compare mu
   duration_s: 3.0                      # [s] per run
   perfect_sensors: true                # no sensor errors beyond mu_step's own noise
   friction.known_to_runtime: true      # the map programmed a priori
+  friction.current_mu_truth: true      # nmpc: the road's true current mu at the driven wheels
   controller_overrides.localisation_margin_m: 0.0   # the paper's preview: mu at S_fut itself
 axes:
   powertrain_delay_s: {range: [0.0, 0.2], step: 0.025}     # [s]

@@ -24,6 +24,8 @@ class FrictionConfig:
     known_to_runtime: bool = False   # programmed a priori: the runtime starts with this map (default: it knows
     #                                  only what the V2X gateway sends, see the scenario's v2x: section)
     runtime_segments: list[tuple[float, float]] | None = None   # the a-priori map when it differs (a stale map)
+    current_mu_truth: bool = False   # paper conditions: the runtime's current mu at the driven wheels is the road's
+    #                                  truth there (the paper's idealised reactive baseline), not its on-board estimate
 
     def validate(self):
         starts = [s for s, _ in self.segments]
@@ -98,7 +100,8 @@ CONDITIONS = ("realistic", "paper")
 
 def with_conditions(sc: Scenario, conditions: str) -> Scenario:
     """``sc`` as it is ("realistic": its sensors, map over V2X) or in the paper's idealised setting ("paper"):
-    perfect sensors, the road's map programmed a priori, no localisation margin in the traction preview."""
+    perfect sensors, the road's map programmed a priori, no localisation margin in the traction preview and
+    the road's true current friction at the driven wheels for the reactive controller (``current_mu_truth``)."""
     if conditions == "realistic":
         return sc
     if conditions != "paper":
@@ -106,8 +109,8 @@ def with_conditions(sc: Scenario, conditions: str) -> Scenario:
     ov = dict(sc.controller_overrides)
     if sc.kind == "traction":
         ov["localisation_margin_m"] = 0.0
-    return replace(sc, perfect_sensors=True, friction=replace(sc.friction, known_to_runtime=True),
-                   controller_overrides=ov)
+    return replace(sc, perfect_sensors=True, controller_overrides=ov,
+                   friction=replace(sc.friction, known_to_runtime=True, current_mu_truth=sc.kind == "traction"))
 
 
 def load_scenario(path_or_name: str | Path, **overrides) -> Scenario:

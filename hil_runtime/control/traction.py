@@ -3,7 +3,12 @@
 One implementation (paper section 3.1); ``TractionNMPCConfig.preview`` switches:
 - preview on:  mu_fut = mu_map(S_fut + dx_delay), S_fut = S + V t_fut (10), dx_delay = V dt_delay (11),
   mu_map eroded by ``localisation_margin_m`` (the lowest mu within +- the margin: GPS error);
-- preview off: mu_fut = mu_map(S) on every node, dx_delay = 0.
+- preview off (the paper's reactive benchmark): mu_fut = the current friction at the driven wheels on
+  every node, dx_delay = 0: ``Estimate.mu_current``, the on-board estimate (estimation.friction), or
+  in paper conditions the road's truth there; never the V2X map;
+- preview on, ``map_check`` (item 3 of issue 34): where the on-board estimate is below the map at
+  the driven wheels by more than ``map_check_tolerance_mu`` (a map that says dry on ice), every
+  node's mu is capped at the estimate.
 Two additions, both config switches: (a) the delay predictor: the measured state is propagated
 over dt_delay with the internal model and the requests already in the powertrain's pipe, so
 node 0 of the OCP is t + dt_delay, where (11) already puts the friction map; (b)
@@ -81,6 +86,8 @@ class TractionNMPCConfig:
     delay_predictor: bool = True               # preview on: x_in = internal model run over dt_delay
     delay_estimate: bool = True                # preview on: dt_delay estimated online from request vs motor torque
     delay_estimate_max_s: float = 0.3          # largest delay the estimate considers [s]
+    map_check: bool = True                     # preview on: cap mu at the on-board estimate where the map is higher
+    map_check_tolerance_mu: float = 0.2        # ... by more than this [-] (the estimate's error on dry, docs/friction-estimate.md)
 
     def validate(self):
         if self.horizon_steps < 2:
@@ -138,6 +145,10 @@ class TractionNMPC:
         self._mu_grid = np.asarray(self.table.mu, float)
         self._preview_accel = cfg.preview_kinematics == "constant_acceleration"
         self._accel_now = 0.0
+        self._mu_cap = None             # map_check: the on-board estimate capping this tick's mu (None: not)
+        ch = vehicle.chassis            # the driven axle's offset from the CoG along the path [m]
+        self._axle_offset_m = ch.cog_to_front_axle_m if vehicle.driveline.driven_axle == "front" \
+            else -ch.cog_to_rear_axle_m
         self._init_delay_compensation()
         self.predictions = True         # fill ControlOutput.prediction (the recorder's horizon view)
         self.reset()
@@ -295,6 +306,8 @@ class TractionNMPC:
         t = self._pred_t
         UP[i_mu] = self.friction.mu_at_min(S_front + t * (V + 0.5 * a * t) if a else S_front + V * t,
                                            self.cfg.localisation_margin_m)
+        if self._mu_cap is not None:               # the wheels contradict the map (map_check)
+            np.minimum(UP[i_mu], self._mu_cap, out=UP[i_mu])
         UP[i_fzl], UP[i_fzr], UP[i_tau_d] = fzl, fzr, tau_d
         self._pred_x0[:] = x0
         self._pred_eval()
@@ -384,10 +397,29 @@ class TractionNMPC:
                 Sfut += 0.5 * a * tt * tt
             Sfut += S + self.cfg.map_offset_m
             mu = self.friction.mu_at_min(Sfut, self.cfg.localisation_margin_m)
+            if self.cfg.map_check:
+                mu = self._map_checked(mu, est, S)
         else:
             Sfut[:] = S + self.cfg.map_offset_m
-            mu = np.full(self.N + 1, float(self.friction.mu_at(Sfut[0])[0]))
+            mu = np.full(self.N + 1, self._current_mu(est))
         return Sfut, mu
+
+    @staticmethod
+    def _current_mu(est) -> float:
+        """The current friction at the driven wheels [-] (the reactive controller's only friction information):
+        the estimation layer's ``mu_current`` (on-board estimate; the road's truth in paper conditions)."""
+        return float(est.mu_current)
+
+    def _map_checked(self, mu, est, S: float):
+        """mu capped at the on-board estimate when the map under the driven wheels is higher than it by more
+        than the tolerance (the wheels contradict the map); mu unchanged otherwise. Sets ``_mu_cap``."""
+        self._mu_cap = None
+        if not est.mu_onboard_identified:
+            return mu
+        if self.friction.mu_at1(S + self._axle_offset_m) - est.mu_onboard <= self.cfg.map_check_tolerance_mu:
+            return mu
+        self._mu_cap = float(est.mu_onboard)
+        return np.minimum(mu, self._mu_cap)
 
     def _set_parameters(self, mu, fzl: float, fzr: float, tau_d: float) -> float:
         """The per-stage parameters and the motor-torque upper bound (returned) [Nm]."""
@@ -439,6 +471,8 @@ class TractionNMPC:
         info = dict(sol.last_info)
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
         info["dx_delay_m"] = V * dt_delay
+        if self.cfg.preview and self.cfg.map_check:
+            info["map_check_active"] = float(self._mu_cap is not None)
         if self._delay_est is not None:
             info["delay_estimate_s"] = dt_delay
             info["delay_identified"] = float(self._delay_est.identified)

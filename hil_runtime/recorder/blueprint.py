@@ -17,6 +17,7 @@ Entity naming convention (what the runtime and the sim log):
   runtime/nmpc/pred/<plot>/...      predicted curves over the horizon (see horizon.py)
   runtime/timing/{solver_ms,tick_exec_ms,slack_ms}  (slack: real time only)
   runtime/v2x/{mu_front,patches_known}  the runtime's map at its front axle [-], V2X patches it holds
+  runtime/est/{mu_onboard,mu_current}   on-board friction estimate; the mu the controllers use [-]
   runtime/mode                      controller / safety mode        (state)
   runtime/log, truth/log            fault and safety events         (text)
   truth/...                         the sim's ground truth, same sub-names as runtime/est
@@ -47,7 +48,8 @@ TRACTION_CONTENTS: dict[str, list[str]] = {
     "torque": ["+ /runtime/act/torque_driver_Nm", "+ /runtime/act/torque_request_Nm",
                "+ /runtime/act/torque_actual_Nm", f"+ {_T}/act/torque_actual_Nm"],
     "timing": list(_TIMING),
-    "friction": ["+ /runtime/v2x/mu_front", f"+ {_T}/mu/FL", f"+ {_T}/mu/FR"],
+    "friction": ["+ /runtime/v2x/mu_front", f"+ {_E}/mu_onboard", f"+ {_E}/mu_current", f"+ {_T}/mu/FL",
+                 f"+ {_T}/mu/FR"],
 }
 
 BRAKING_CONTENTS: dict[str, list[str]] = {
@@ -60,7 +62,8 @@ BRAKING_CONTENTS: dict[str, list[str]] = {
     "brake": ["+ /runtime/act/brake_request_bar", "+ /runtime/act/brake_actual_bar", f"+ {_T}/act/brake_pressure_bar"],
     "timing": list(_TIMING),
     "map": ["+ /gps/**"],
-    "friction": ["+ /runtime/v2x/mu_front", f"+ {_T}/mu/FL", f"+ {_T}/mu/FR"],
+    "friction": ["+ /runtime/v2x/mu_front", f"+ {_E}/mu_onboard", f"+ {_E}/mu_current", f"+ {_T}/mu/FL",
+                 f"+ {_T}/mu/FR"],
 }
 
 _NMPC_EXTRA: dict[str, dict[str, list[str]]] = {
@@ -117,7 +120,7 @@ def _traction(c: Mapping[str, list[str]], plots, realtime: bool, passive: bool) 
         _ts("front slip ratio FL/FR: estimate vs truth [-]", c["slip"], slip_range, "RightTop"),
         _ts("front wheel tangential speed vs vehicle speed [m/s]", c["speeds"]),
         _ts("motor torque: driver / request / actual [Nm]", c["torque"], legend="RightTop"),
-        _ts("mu at the front axle: V2X map vs road [-]", c["friction"], (0.0, 1.2), "RightTop"),
+        _ts("mu at the front axle: V2X map, on-board estimate vs road [-]", c["friction"], (0.0, 1.2), "RightTop"),
     )
     right = [_plot(p) for p in plots] + [_events(c, _timing_title(realtime))]
     overview = rrb.Horizontal(left, rrb.Vertical(*right, row_shares=[3] * len(plots) + [6]),
@@ -139,7 +142,7 @@ def _braking(c: Mapping[str, list[str]], plots, realtime: bool, course_eye) -> l
         _ts("sideslip beta and road-wheel steering angle [deg]", c["beta"]),
         _ts("motor torque: driver / request / actual [Nm]", c["torque"]),
         _ts("brake pressure: request / actual [bar]", c["brake"]),
-        _ts("mu at the front axle: V2X map vs road [-]", c["friction"], (0.0, 1.2)),
+        _ts("mu at the front axle: V2X map, on-board estimate vs road [-]", c["friction"], (0.0, 1.2)),
     )
     overview = rrb.Horizontal(left, middle, _events(c, _timing_title(realtime)), column_shares=[5, 3, 2],
                               name="braking")

@@ -92,6 +92,8 @@ class RuntimeView:
                   "runtime/nmpc/solver_status": row["solver_status"]})
         if math.isfinite(tick.slack_s):
             v["runtime/timing/slack_ms"] = 1e3 * tick.slack_s
+        v["runtime/est/mu_onboard"] = row["mu_onboard"]       # the on-board estimate (estimation.friction)
+        v["runtime/est/mu_current"] = row["mu_current"]       # what the controllers use (the truth in paper conditions)
         if tick.friction is not None:     # what the runtime's map says under its front axle (V2X / a priori)
             v["runtime/v2x/mu_front"] = tick.friction.mu_at1(row["distance_m"] + self.a_m)
         d = self._diagnostics(tick)
@@ -313,6 +315,8 @@ SERIES_STYLES = [
     ("runtime/timing/solver_ms", "solver", _EST_A, 1.5), ("runtime/timing/tick_exec_ms", "tick execution", _EST_B, 1.0),
     ("runtime/timing/slack_ms", "slack", _REQ, 1.0),
     ("runtime/v2x/mu_front", "V2X map at the front axle (runtime)", _EST_A, 2.0),
+    ("runtime/est/mu_onboard", "on-board estimate, driven wheels (runtime)", _EST_B, 2.0),
+    ("runtime/est/mu_current", "current mu the controller uses (runtime)", _REQ, 1.5),
     ("truth/mu/FL", "road FL (truth)", _TRUTH_A, 1.0), ("truth/mu/FR", "road FR (truth)", _TRUTH_B, 1.0),
 ]
 

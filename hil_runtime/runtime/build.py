@@ -31,6 +31,13 @@ def runtime_friction_map(sc: Scenario) -> FrictionMap:
     return FrictionMap(list(f.runtime_segments or f.segments))
 
 
+def paper_friction_truth(sc: Scenario):
+    """The road's own mu(s) (its segments, never a stale ``runtime_segments``) when the scenario runs in paper
+    conditions (``friction.current_mu_truth``: the paper's idealised reactive baseline), else None (the
+    runtime then knows the current friction only from its on-board estimate)."""
+    return FrictionMap(list(sc.friction.segments)).mu_at if sc.friction.current_mu_truth else None
+
+
 def build_runtime(plan: RunPlan, wiring: NodeWiring, options: RunOptions = RunOptions()) -> RuntimeNode:
     """The runtime node of ``plan``, attached to ``wiring``'s bus, bus log, recorder and clock."""
     sc, vehicle, controller = plan.scenario, plan.runtime_vehicle, plan.controller
@@ -43,7 +50,8 @@ def build_runtime(plan: RunPlan, wiring: NodeWiring, options: RunOptions = RunOp
     backup = make_backup(plan, ctrl, friction)
     gate = SafetyGate(plan.safety, actuator_limits(vehicle), tick_s=sc.tick_s, limp_torque_Nm=limp_torque(plan),
                       backup=backup, passthrough_controller=(controller == "passive"))
-    est = Estimator(vehicle, path=plan.track.path, initial_distance_m=sc.start_s_m, gps_origin_deg=sc.gps_origin_deg)
+    est = Estimator(vehicle, path=plan.track.path, initial_distance_m=sc.start_s_m, gps_origin_deg=sc.gps_origin_deg,
+                    friction_truth=paper_friction_truth(sc))
     cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=wiring.lockstep, required_inputs=NEEDED_INPUTS.get(controller,
                         MONITORED), e2e=plan.safety.e2e, e2e_messages=plan.e2e_windows,
                         v2x_patch_expiry_s=plan.safety.v2x_patch_expiry_s)

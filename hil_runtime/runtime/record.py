@@ -46,6 +46,9 @@ COLUMNS: dict[str, str] = {
     "inputs_fresh": "every monitored input fresh [0/1]",
     "fault_bits": "active faults, bit i = safety.gate.FAULTS[i] [-]",
     "mu_here": "friction the runtime's map gives at S (NaN: no map) [-]",
+    "mu_onboard": "on-board friction estimate, lowest over the driven wheels (estimation.friction) [-]",
+    "mu_onboard_identified": "the on-board friction estimate has left its prior [0/1]",
+    "mu_current": "current friction the controllers use: mu_onboard, or the road's truth in paper conditions [-]",
 }
 
 
@@ -73,7 +76,8 @@ def tick_record(k: int, t: float, est: Estimate, driver: DriverDemand, out: Cont
                mode=res.mode, solver_status=out.solver_status if out is not None else SOLVER_NOT_RUN,
                inputs_valid=all(est.valid.values()), inputs_fresh=inputs_fresh,
                fault_bits=sum(1 << i for i, f in enumerate(FAULTS) if res.faults[f]),
-               mu_here=mu_here)
+               mu_here=mu_here, mu_onboard=est.mu_onboard, mu_onboard_identified=est.mu_onboard_identified,
+               mu_current=est.mu_current)
     if out is not None:
         for key, value in out.info.items():
             row[f"info_{key}"] = value

@@ -5,7 +5,8 @@ No optimiser, still looking ahead (DESIGN 3.3, BACKUP tier):
   the front contact patch meets until the torque sent now acts (powertrain delay plus the motor's
   lag plus a margin), times ``grip_margin``; combined with a reactive slip limiter on the measured
   driven-wheel slip while the wheel speeds are valid. Standing in for the reactive ``nmpc`` it uses
-  mu where the contact patch is now (no preview: the information that controller has);
+  the current friction at the driven wheels, ``Estimate.mu_current`` (no preview, no map: the
+  information that controller has);
 - braking: a V_max tracker on the curvature preview: the highest speed from which braking at a
   share of the available grip still reaches V_max (16) at every point ahead; above it the motor
   torque goes to zero and the friction brakes close the gap.
@@ -56,7 +57,7 @@ class TractionBackup:
 
     def __init__(self, cfg: BackupConfig, vehicle: VehicleParams, friction: FrictionMap, delay_s: float,
                  preview: bool = True):
-        self.cfg, self.veh, self.friction = cfg, vehicle, friction
+        self.cfg, self.veh, self.friction, self.preview = cfg, vehicle, friction, preview
         # the same information as the controller it stands in for: the reactive nmpc has no preview
         self.lookahead_s = delay_s + 2.0 * vehicle.motor.time_constant_s + cfg.preview_margin_s if preview else 0.0
         self.offset_m = vehicle.chassis.cog_to_front_axle_m if vehicle.driveline.driven_axle == "front" \
@@ -70,7 +71,8 @@ class TractionBackup:
         a = max(est.ax_mps2, 0.0) if est.is_valid("ax_mps2") else 0.0
         t = self._t * self.lookahead_s
         s = est.distance_m + self.offset_m + V * t + 0.5 * a * t * t
-        mu = float(np.min(self.friction.mu_at(s)))
+        # standing in for the reactive nmpc: its current friction (the estimation layer's), never the map
+        mu = float(np.min(self.friction.mu_at(s))) if self.preview else float(est.mu_current)
         return self.cfg.grip_margin * grip_limited_motor_torque_Nm(self.veh, mu, a)
 
     def request(self, est: Estimate, driver: DriverDemand) -> tuple[float, float]:
