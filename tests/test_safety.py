@@ -117,8 +117,11 @@ def test_traction_backup_caps_at_the_grip_of_the_patch_ahead_not_the_driver():
     spinning = b.request(est(speed=5.0, s=9.0, slip=0.12), DRIVER)[0]
     assert spinning < near                                   # the reactive slip limiter acts on top
     reactive = TractionBackup(BackupConfig(), TELL, fmap, delay_s=0.1, preview=False)   # for nmpc: no preview
-    assert reactive.request(est(speed=5.0, s=9.0), DRIVER)[0] == pytest.approx(far)
-    assert reactive.request(est(speed=5.0, s=10.0), DRIVER)[0] == pytest.approx(near)
+    # the reactive one's friction is the estimation layer's current mu (issue 34), never the map
+    assert reactive.request(est(speed=5.0, s=10.0), DRIVER)[0] == pytest.approx(far)      # map 0.3, wheels 1.0
+    on_ice = est(speed=5.0, s=0.0)
+    on_ice.mu_current = 0.3
+    assert reactive.request(on_ice, DRIVER)[0] == pytest.approx(near)                   # map 1.0, wheels 0.3
 
 
 def test_braking_backup_tracks_v_max_of_the_curve_ahead():
