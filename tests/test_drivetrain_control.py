@@ -117,14 +117,16 @@ def test_backup_caps_each_axle_on_its_own_grip():
     S = 10.0                               # CoG; the ice starts between the axles
     fmap = FrictionMap([(0.0, 1.0), (S + 0.5, 0.1)])
     cfg = BackupConfig()
-    backup = TractionBackup(cfg, veh, fmap, delay_s=0.0, preview=False)
+    backup = TractionBackup(cfg, veh, fmap, delay_s=0.0, preview=True)   # the map (pre_nmpc's stand-in)
     est = Estimate(speed_mps=5.0, distance_m=S, ax_mps2=0.0, valid={"speed_mps": True, "distance_m": True})
     drv = DriverDemand(motor_torque_Nm=220.0, motor_torque_rear_Nm=400.0, valid=True)
     (front, rear), brake = backup.request_all(est, drv)
     fz_front, fz_rear = axle_loads_N(veh, 0.0)
     R = veh.wheel.radius_m
-    # hand-derived: front axle at S + a (on ice, mu 0.1), rear axle at S - b (tarmac, mu 1.0)
-    assert S + c.cog_to_front_axle_m > S + 0.5 and S - c.cog_to_rear_axle_m < S + 0.5
+    # hand-derived: front axle at S + a (on ice, mu 0.1), rear axle at S - b (tarmac, mu 1.0), also at the end
+    # of the look-ahead (V t)
+    assert S + c.cog_to_front_axle_m > S + 0.5
+    assert S - c.cog_to_rear_axle_m + est.speed_mps * backup.lookahead_s < S + 0.5
     assert front == pytest.approx(cfg.grip_margin * 0.1 * fz_front * R / veh.driveline.gear_ratio, rel=1e-9)
     assert rear == pytest.approx(min(400.0, cfg.grip_margin * 1.0 * fz_rear * R / veh.rear_driveline.gear_ratio),
                                  rel=1e-9)

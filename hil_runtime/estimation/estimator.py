@@ -1,7 +1,8 @@
 """Estimator: decoded sensor frames -> vehicle state (V, S, slip, yaw rate, sideslip, ...).
 
 - speed V: the optical sensor's longitudinal velocity when valid, else the mean of the
-  undriven wheels' tangential speeds (rear wheels on a front-driven car and vice versa); while
+  undriven wheels' tangential speeds (rear wheels on a front-driven car and vice versa; awd: the
+  slowest wheel's); while
   its frames are briefly missing (held within the E2E window) extrapolated with the measured a_x;
 - distance S: integration of V over the base tick (deterministic); where a path and GPS are
   available, the first fix sets S to the GPS position projected onto the path, and every later
@@ -9,7 +10,13 @@
 - slip ratios sigma = (omega R - V) / (omega R), with the smoothed denominator
   (omega R)^2 + e0 so it stays finite at standstill;
 - yaw rate, accelerations from the IMU; sideslip from the optical sensor; road-wheel angle
-  from the steering-wheel angle and the steering ratio.
+  from the steering-wheel angle and the steering ratio;
+- friction under the driven wheels (``estimation.friction``, docs/friction-estimate.md): each driven
+  wheel's drive torque from the measured motor torque and speed through the gear and the open
+  differential (side torque (i_g tau_m - J_c dw_c/dt) / 2, J_c the carrier inertia) less the brake
+  torque, its load from the filtered a_x; ``mu_current`` is that estimate, or, only when the plan
+  gives a ``friction_truth`` (paper conditions, the idealised baseline), the road's mu at the
+  driven axle's along-path position S + a (front) or S - b (rear).
 Each quantity has a validity flag derived from the receive monitor. Inputs are the interface
 map's logical signals in runtime units (``interface.inputs.Inputs``); an input the map does not
 bind is never valid.
@@ -18,11 +25,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+from typing import Callable
+
 from ..config.scenario import GPS_ORIGIN_DEG
 from ..config.vehicle import VehicleParams
 from ..interface.inputs import Inputs
 from ..models.geo import DEG, latlon_to_local
+from ..models.loads import axle_loads_N
 from .estimate import DriverDemand, Estimate
+from .friction import FrictionEstimateConfig, FrictionEstimator
+
+RPM = 2.0 * math.pi / 60.0   # rad/s per rpm
 
 
 @dataclass(frozen=True)
@@ -30,11 +44,15 @@ class EstimatorConfig:
     slip_denominator_e0_m2ps2: float = 0.01   # e0 in sigma = s omega R / ((omega R)^2 + e0)
     gps_distance_gain: float = 0.2            # share of the GPS distance error corrected per fix
     use_optical_speed: bool = True
+    friction: FrictionEstimateConfig = FrictionEstimateConfig()
 
 
 class Estimator:
     def __init__(self, vehicle: VehicleParams, config: EstimatorConfig | None = None, path=None,
-                 initial_distance_m: float = 0.0, gps_origin_deg: tuple[float, float] = GPS_ORIGIN_DEG):
+                 initial_distance_m: float = 0.0, gps_origin_deg: tuple[float, float] = GPS_ORIGIN_DEG,
+                 friction_truth: Callable | None = None):
+        """``friction_truth``: paper conditions only, s [m] (array) -> the road's mu there (the idealised
+        baseline: ``mu_current`` is then the truth at the driven wheels, not the on-board estimate)."""
         self.vehicle = vehicle
         self.gps_origin_deg = gps_origin_deg      # (lat, lon) [deg]: the scenario's local frame
         self.config = config or EstimatorConfig()
@@ -43,6 +61,19 @@ class Estimator:
         # wheels that roll free give the speed without the optical sensor; awd has none: then the
         # slowest wheel (the least slipping under drive) stands in, a lower bound while accelerating
         self.undriven = tuple(i for i in range(4) if i not in vehicle.driven_wheels)
+        self.driven = vehicle.driven_wheels
+        ch = vehicle.chassis
+        # per driven axle: its contact patches' offset from the CoG along the path [m]
+        self.driven_axle_offsets_m = tuple(ch.cog_to_front_axle_m if d.axle == "front" else -ch.cog_to_rear_axle_m
+                                           for d in vehicle.drives)
+        self.friction_truth = friction_truth
+        self.friction = FrictionEstimator(vehicle.tyre, vehicle.wheel.radius_m, vehicle.wheel.inertia_kgm2,
+                                          vehicle.wheel.rolling_resistance_coeff, self.driven, self.config.friction)
+        self._carrier_inertia_kgm2 = tuple(d.motor.inertia_kgm2 * d.driveline.gear_ratio ** 2
+                                           + d.driveline.differential_inertia_kgm2 for d in vehicle.drives)
+        # per motor: (carrier speed [rad/s], motor torque [Nm]) of the last tick
+        self._carrier_prev = [None] * len(vehicle.drives)
+        self._ax_filtered = None             # a_x through the load-transfer filter [m/s^2]
         self.distance_m = initial_distance_m
         self._last_gps_lat = None
         self._gps_locked = False
@@ -53,6 +84,9 @@ class Estimator:
         self._last_gps_lat = None
         self._gps_locked = False
         self.est = Estimate()
+        self.friction.reset()
+        self._carrier_prev = [None] * len(self.vehicle.drives)
+        self._ax_filtered = None
 
     def update(self, t_s: float, dt_s: float, inp: Inputs) -> tuple[Estimate, DriverDemand]:
         cfg = self.config
@@ -108,23 +142,77 @@ class Estimator:
         e.motor_speed_rpm = val("motor_speed")
         e.brake_pressure_bar = val("brake_pressure")
         valid["motor_torque_Nm"] = health("motor_torque").valid
-        if len(self.vehicle.drives) > 1:
+        valid["brake_pressure_bar"] = health("brake_pressure").valid
+        rear_motor = len(self.vehicle.drives) > 1
+        if rear_motor:
             e.motor_torque_rear_Nm = val("motor_torque_rear")
             e.motor_speed_rear_rpm = val("motor_speed_rear")
             valid["motor_torque_rear_Nm"] = health("motor_torque_rear").valid
-        valid["brake_pressure_bar"] = health("brake_pressure").valid
 
         dd = health("driver_torque")
         driver = DriverDemand(motor_torque_Nm=val("driver_torque"), brake_pedal_pct=val("brake_pedal"),
                               steering_wheel_angle_deg=val("steering_wheel_angle"), valid=dd.valid)
-        if len(self.vehicle.drives) > 1:
+        if rear_motor:
             driver.motor_torque_rear_Nm = val("driver_torque_rear")
             driver.valid = dd.valid and health("driver_torque_rear").valid
         e.road_wheel_angle_rad = driver.steering_wheel_angle_deg * DEG / self.vehicle.steering.ratio
         valid["road_wheel_angle_rad"] = health("steering_wheel_angle").valid
         e.valid = valid
+        speeds_ok = (health("motor_speed").valid,) + ((health("motor_speed_rear").valid,) if rear_motor else ())
+        self._friction(e, dt_s, speeds_ok)
         self.est = e
         return e, driver
+
+    def _friction(self, e: Estimate, dt_s: float, motor_speeds_ok: tuple[bool, ...]) -> None:
+        """mu_onboard (the on-board estimate) and mu_current (what the controllers use) of this tick."""
+        fe = self.friction
+        ok = e.is_valid("speed_mps", "wheel_speed_rad_s", "motor_torque_Nm") and \
+            (len(motor_speeds_ok) == 1 or e.is_valid("motor_torque_rear_Nm"))
+        if ok:
+            fe.update(dt_s, e.speed_mps, e.wheel_speed_rad_s, self._drive_torques_Nm(e, dt_s, motor_speeds_ok),
+                      self._loads_N(e, dt_s))
+        else:
+            self._carrier_prev = [None] * len(self.vehicle.drives)
+        e.mu_onboard, e.mu_onboard_identified = fe.mu_min_wheel, fe.identified
+        e.mu_current = e.mu_onboard
+        if self.friction_truth is not None:      # paper conditions: the road's truth at the driven axle(s)
+            e.mu_current = float(min(min(self.friction_truth(e.distance_m + off))
+                                     for off in self.driven_axle_offsets_m))
+
+    def _drive_torques_Nm(self, e: Estimate, dt_s: float, motor_speeds_ok: tuple[bool, ...]) -> list[float]:
+        """Torque at each driven wheel over the last tick [Nm] (``driven`` order): per axle the side-shaft torque
+        of its open differential, (i_g tau_m - J_c dw_c/dt) / 2 with tau_m the tick's mean and dw_c/dt its
+        difference (carrier speed from the motor speed, else the axle's wheels' mean), less the brake torque
+        opposing the wheel's rotation."""
+        veh = self.vehicle
+        w = e.wheel_speed_rad_s
+        out = []
+        taus = (e.motor_torque_Nm, e.motor_torque_rear_Nm)
+        speeds = (e.motor_speed_rpm, e.motor_speed_rear_rpm)
+        brake_ok = e.is_valid("brake_pressure_bar")
+        for k, d in enumerate(veh.drives):
+            ig = d.driveline.gear_ratio
+            i, j = d.wheels
+            wc = speeds[k] * RPM / ig if motor_speeds_ok[k] else 0.5 * (w[i] + w[j])
+            prev, self._carrier_prev[k] = self._carrier_prev[k], (wc, taus[k])
+            dwc = (wc - prev[0]) / dt_s if prev is not None and dt_s > 0 else 0.0
+            tau = 0.5 * (taus[k] + prev[1]) if prev is not None else taus[k]   # over the tick
+            side = 0.5 * (ig * tau - self._carrier_inertia_kgm2[k] * dwc)
+            per_bar = veh.brakes.front_torque_per_bar_Nm if d.axle == "front" else veh.brakes.rear_torque_per_bar_Nm
+            brake = max(e.brake_pressure_bar, 0.0) * per_bar if brake_ok else 0.0
+            out += [side - math.copysign(brake, w[n]) if w[n] != 0.0 else side for n in d.wheels]
+        return out
+
+    def _loads_N(self, e: Estimate, dt_s: float) -> list[float]:
+        """Each driven wheel's load [N]: half its axle's quasi-static load at the filtered measured a_x."""
+        ax = e.ax_mps2 if e.is_valid("ax_mps2") else 0.0
+        if self._ax_filtered is None:
+            self._ax_filtered = ax
+        else:
+            tau = self.config.friction.load_filter_s
+            self._ax_filtered += (1.0 - math.exp(-dt_s / tau)) * (ax - self._ax_filtered) if tau > 0 else ax - self._ax_filtered
+        front, rear = axle_loads_N(self.vehicle, self._ax_filtered)
+        return [0.5 * (front if d.axle == "front" else rear) for d in self.vehicle.drives for _ in d.wheels]
 
     @staticmethod
     def _extrapolation(src, acc, t_s: float, ax_mps2: float) -> float:

@@ -210,8 +210,10 @@ class SafetyGate:
         if mode in (MODE_ACTIVE, MODE_PASSTHROUGH, MODE_DEGRADED) and out is not None:
             torque, brake, rear = out.motor_torque_Nm, out.brake_pressure_bar, out.motor_torque_rear_Nm
         elif mode == MODE_BACKUP:
-            torques, brake = self.backup.request_all(est, driver)
-            torque, rear = torques[0], (torques[1] if len(torques) > 1 else 0.0)
+            if c.rear_motor_torque_Nm is None:       # one motor
+                torque, brake = self.backup.request(est, driver)
+            else:
+                (torque, rear), brake = self.backup.request_all(est, driver)
         else:   # LIMP / INIT: the driver's request, limited to a torque that is safe on ice (per motor)
             torque = min(driver.motor_torque_Nm if driver.valid else 0.0, self.limp_torque_Nm)
             rear = min(driver.motor_torque_rear_Nm if driver.valid else 0.0, self.limp_torque_rear_Nm)
