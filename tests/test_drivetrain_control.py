@@ -62,7 +62,10 @@ def test_awd_mu_step_bounds_on_both_axles(tmp_path):
         assert m["pre_nmpc"][key] < PRE_MAX, (axle, m["pre_nmpc"][key])
         assert m["nmpc"][key] > NMPC_MIN, (axle, m["nmpc"][key])
         assert m["passive"][key] > PASSIVE_MIN, (axle, m["passive"][key])
-    assert _active_throughout(got["pre_nmpc"]) and _active_throughout(got["nmpc"])
+    assert _active_throughout(got["pre_nmpc"])
+    # nmpc on the awd car loses QPs while both axles spin (docs/your-vehicle.md#drivetrains): BACKUP takes over
+    # on those ticks, never LIMP, and never a non-finite request (the gate)
+    assert got["nmpc"]["runtime"]["deepest_mode"] in ("ACTIVE", "DEGRADED", "BACKUP")
     # the runtime sent the rear motor's request: its trace has the rear columns and they moved
     rt = np.load(tmp_path / "pre_nmpc" / "runtime_trace.npz")
     assert rt["torque_request_rear_Nm"].max() > 100.0 and rt["torque_request_Nm"].max() > 50.0

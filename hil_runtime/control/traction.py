@@ -478,14 +478,17 @@ class TractionNMPC:
                 mus = self._map_checked(mus, est, S)
         else:   # the reactive controller: the current friction at the driven wheels only, never the map
             Sfut[:] = S + self.cfg.map_offset_m
-            mus = [np.full(self.N + 1, self._current_mu(est)) for _ in lay.mu_offset_m]
+            mus = [np.full(self.N + 1, mu) for mu in self._current_mu(est, len(lay.mu_offset_m))]
         return Sfut, mus
 
     @staticmethod
-    def _current_mu(est) -> float:
+    def _current_mu(est, n: int) -> list:
         """The current friction at the driven wheels [-] (the reactive controller's only friction information):
-        the estimation layer's ``mu_current`` (on-board estimate; the road's truth in paper conditions)."""
-        return float(est.mu_current)
+        the estimation layer's ``mu_current`` (on-board estimate; the road's truth in paper conditions); for the
+        two-axle OCP (n = 2) each axle's own (``mu_current_axles``)."""
+        if n > 1 and len(est.mu_current_axles) == n:
+            return [float(m) for m in est.mu_current_axles]
+        return [float(est.mu_current)] * n
 
     def _map_checked(self, mus, est, S: float):
         """Each mu capped at the on-board estimate when the map under the (first) driven axle is higher than it

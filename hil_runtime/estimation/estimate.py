@@ -28,6 +28,7 @@ class Estimate:
     mu_onboard_identified: bool = False  # the tyres have been excited enough to move it from its prior
     mu_current: float = 1.0              # current friction at the driven wheels the controllers use: mu_onboard,
     #                                      or in paper conditions the road's true mu there (the idealised baseline)
+    mu_current_axles: tuple = ()         # the same per driven axle (vehicle.drives order; awd: front, rear)
     valid: dict = field(default_factory=dict)  # name -> bool, e.g. valid["speed_mps"]
 
     def is_valid(self, *names: str) -> bool:

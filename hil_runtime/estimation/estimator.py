@@ -174,10 +174,12 @@ class Estimator:
         else:
             self._carrier_prev = [None] * len(self.vehicle.drives)
         e.mu_onboard, e.mu_onboard_identified = fe.mu_min_wheel, fe.identified
-        e.mu_current = e.mu_onboard
+        # per driven axle: the lower of its two wheels (fe.mu is in driven-wheel order, two per axle)
+        axles = tuple(min(fe.mu[2 * k:2 * k + 2]) for k in range(len(self.driven_axle_offsets_m)))
         if self.friction_truth is not None:      # paper conditions: the road's truth at the driven axle(s)
-            e.mu_current = float(min(min(self.friction_truth(e.distance_m + off))
-                                     for off in self.driven_axle_offsets_m))
+            axles = tuple(float(min(self.friction_truth(e.distance_m + off))) for off in self.driven_axle_offsets_m)
+        e.mu_current_axles = axles
+        e.mu_current = e.mu_onboard if self.friction_truth is None else min(axles)
 
     def _drive_torques_Nm(self, e: Estimate, dt_s: float, motor_speeds_ok: tuple[bool, ...]) -> list[float]:
         """Torque at each driven wheel over the last tick [Nm] (``driven`` order): per axle the side-shaft torque
