@@ -1,5 +1,6 @@
 """Live calibration and measurement over XCP on CAN: pyXCP (unmodified, from PyPI) as the master
-over a python-can virtual bus, against the slave inside a running lockstep runtime."""
+over a python-can virtual bus, against the slave inside a running lockstep runtime. The slave is
+protected (seed & key); the masters unlock with pyXCP's own hook (``seed_n_key_function``)."""
 from __future__ import annotations
 
 import itertools
@@ -19,21 +20,27 @@ from hil_runtime.plan import RunOptions, resolve
 from hil_runtime.harness.lockstep import run_lockstep
 from hil_runtime.xcp import XcpConfig
 from hil_runtime.xcp.image import CAL_BASE, MEAS_BASE, MemoryImage, calibration_entries, measurement_entries
+from hil_runtime.xcp.protection import hmac_key
 from hil_runtime.xcp.slave import XcpSlave
 from hil_runtime.control.braking import BrakingNMPCConfig
 from hil_runtime.runtime.calibration import calibration_groups
 from hil_runtime.safety.backup import BackupConfig
 
 XCP = XcpConfig(enabled=True)
+KEY = bytes(range(100, 116))               # the XCP secret of these runs (RunOptions.xcp_key)
 _channels = itertools.count()
 K = 80                                     # the tick after which the master writes
 
 
-def master(channel: str, policy=None) -> Master:
+def master(channel: str, policy=None, key: bytes | None = KEY) -> Master:
+    """A plain pyXCP master; with ``key``, pyXCP's seed-and-key hook computes the UNLOCK keys."""
+    general = {"disable_error_handling": True}
+    if key is not None:
+        general["seed_n_key_function"] = hmac_key(key)
     app = create_application_from_config(
         {"Transport": {"CAN": {"interface": "virtual", "channel": channel, "can_id_master": XCP.request_id,
                                "can_id_slave": XCP.response_id}},
-         "General": {"disable_error_handling": True}}, log_level=logging.WARNING)
+         "General": general}, log_level=logging.WARNING)
     return Master("can", config=app, policy=policy)
 
 
@@ -82,6 +89,7 @@ def calibrated_by_xcp(u_turn, tmp_path_factory):
         with master(channel) as x:
             x.connect()
             x.getCommModeInfo()
+            x.cond_unlock()                            # CAL/PAG and DAQ: GET_SEED, UNLOCK
             seen["id"] = x.identifier(1)
             x.setMta(a)
             seen["before"] = struct.unpack("<d", x.fetch(8))[0]
@@ -99,7 +107,8 @@ def calibrated_by_xcp(u_turn, tmp_path_factory):
             x.disconnect()
 
     run = run_lockstep(resolve(u_turn, "dt_nmpc", cli_overrides={"alpha_R_max_deg": 9.0}),
-                       tmp_path_factory.mktemp("xcp"), RunOptions(xcp=XCP, channel=channel), between_ticks=act)
+                       tmp_path_factory.mktemp("xcp"), RunOptions(xcp=XCP, xcp_key=KEY, channel=channel),
+                       between_ticks=act)
     return run, seen
 
 
@@ -159,6 +168,7 @@ def test_daq_delivers_the_estimated_speed_every_control_tick_for_2_s(tmp_path):
             x.__enter__()
             x.connect()
             x.getCommModeInfo()
+            x.cond_unlock("daq")
             x.freeDaq()
             x.allocDaq(1)
             x.allocOdt(0, 2)
@@ -180,7 +190,7 @@ def test_daq_delivers_the_estimated_speed_every_control_tick_for_2_s(tmp_path):
             x.disconnect()
             x.__exit__(None, None, None)
 
-    run = run_lockstep(resolve(sc, "passive"), tmp_path / "daq", RunOptions(xcp=XCP, channel=channel),
+    run = run_lockstep(resolve(sc, "passive"), tmp_path / "daq", RunOptions(xcp=XCP, xcp_key=KEY, channel=channel),
                        between_ticks=act)
     ticks = [struct.unpack("<f", d[1:5])[0] for d in collector.dtos if d[0] == 0]
     speeds = [struct.unpack("<f", d[1:5])[0] for d in collector.dtos if d[0] == 1]
@@ -190,7 +200,11 @@ def test_daq_delivers_the_estimated_speed_every_control_tick_for_2_s(tmp_path):
     assert len(speeds) == n
     est = run.runtime["speed_mps"]
     assert np.array_equal(np.float32(speeds), est[1:n + 1].astype(np.float32))
-    assert run.summary["runtime"]["calibration"]["xcp"]["dto_frames"] == 2 * n
+    x = run.summary["runtime"]["calibration"]["xcp"]
+    assert x["dto_frames"] == 2 * n
+    # peak: 2 DTOs of 5 bytes (105 bit worst case) per 10 ms tick = 21 kbit/s = 4.2 % of 500 kbit/s
+    assert x["dto_bus_load_peak"] == pytest.approx(2 * 105 / 0.01 / 500_000)
+    assert x["dto_bus_load_mean"] < x["dto_bus_load_peak"]         # the tick that started DAQ sent none
 
 
 def image():
@@ -198,7 +212,7 @@ def image():
 
 
 def test_slave_error_packets():
-    s = XcpSlave(image())
+    s = XcpSlave(image(), XcpConfig(protected=False))
     assert s.request(bytes([0xF5, 4])) is None                      # not connected: silent
     assert s.request(bytes([0xFF, 0]))[0] == 0xFF
     assert s.request(bytes([0xC8])) == bytes([0xFE, 0x20])          # unknown command: ERR_CMD_UNKNOWN
@@ -211,15 +225,17 @@ def test_slave_error_packets():
     for cmd in ([0xD5, 0, 1, 0], [0xD4, 0, 0, 0, 1], [0xD3, 0, 0, 0, 0, 2], [0xE2, 0, 0, 0, 0, 0]):
         assert s.request(bytes(cmd)) == bytes([0xFF])
     assert s.request(bytes([0xE1, 0xFF, 4, 0]) + struct.pack("<I", MEAS_BASE)) == bytes([0xFF])
-    assert s.request(bytes([0xE1, 0xFF, 4, 0]) + struct.pack("<I", MEAS_BASE + 4)) == bytes([0xFE, 0x2B])
+    assert s.request(bytes([0xE1, 0xFF, 4, 0]) + struct.pack("<I", MEAS_BASE + 4)) == bytes([0xFE, 0x2A])
 
 
-def test_a_partial_write_is_staged_only_when_the_value_is_complete():
+def test_a_write_stages_whole_values_only():
     im = image()
     a = next(e.address for e in im.cal if e.name == "alpha_R_max_deg")
     raw = struct.pack("<d", 4.5)
-    assert im.write(a, raw[:6]) == [] and im.take_staged() == {}
-    assert im.write(a + 6, raw[6:]) == ["alpha_R_max_deg"]
+    with pytest.raises(ValueError, match="not whole calibration values"):
+        im.write(a, raw[:6])
+    assert im.take_staged() == {} and im.value("alpha_R_max_deg") == 6.0
+    assert im.write(a, raw) == ["alpha_R_max_deg"]
     assert im.take_staged() == {"alpha_R_max_deg": 4.5}
     with pytest.raises(ValueError, match=r"alpha_R_max_deg = 45 deg: outside \[0.5, 29.5\] deg"):
         im.stage("alpha_R_max_deg", 45.0)
@@ -228,9 +244,14 @@ def test_a_partial_write_is_staged_only_when_the_value_is_complete():
         im.stage("no_such", 1.0)
 
 
-def test_hil_cal_sets_and_gets_over_the_bus_and_refuses_out_of_range(u_turn, tmp_path, capsys):
-    """`hil cal` (pyXCP underneath) against a running dt_nmpc: set, get, watch, a refused set."""
+def test_hil_cal_sets_and_gets_over_the_bus_and_refuses_out_of_range(u_turn, tmp_path, capsys, monkeypatch):
+    """`hil cal` (pyXCP underneath, unlocking with the key of $HIL_XCP_KEY_FILE) against a running
+    dt_nmpc: set, get, watch, a refused set."""
     from hil_runtime.cli import main
+    from hil_runtime.xcp.protection import key_from_environment
+    assert main(["key", "new", str(tmp_path / "xcp.key")]) == 0           # the `hil key new` format
+    monkeypatch.setenv("HIL_XCP_KEY_FILE", str(tmp_path / "xcp.key"))
+    key = key_from_environment()
     channel = f"xcp-cli-{next(_channels)}"
     codes = {}
     bus = ["-i", "virtual", "-c", channel, "--controller", "dt_nmpc"]
@@ -244,7 +265,8 @@ def test_hil_cal_sets_and_gets_over_the_bus_and_refuses_out_of_range(u_turn, tmp
             codes["watch"] = main(["cal", "watch", "tick_index", "--count", "2", "--period-s", "0", *bus])
 
     sc = load_scenario("u_turn", duration_s=0.4)
-    run = run_lockstep(resolve(sc, "dt_nmpc"), tmp_path / "r", RunOptions(xcp=XCP, channel=channel), between_ticks=act)
+    run = run_lockstep(resolve(sc, "dt_nmpc"), tmp_path / "r", RunOptions(xcp=XCP, xcp_key=key, channel=channel),
+                       between_ticks=act)
     cap = capsys.readouterr()
     out = cap.out
     assert codes == {"set": 0, "bad": 1, "get": 0, "watch": 0}, cap.out + cap.err

@@ -182,7 +182,10 @@ def add_cal_args(p, xcp: bool = False) -> None:
                    help="write the calibration values the run ended with (loads with --cal)")
     if xcp:
         p.add_argument("--xcp", action="store_true",
-                       help="serve XCP on CAN for live calibration and DAQ (CAN IDs: the map's xcp: section)")
+                       help="serve XCP on CAN for live calibration and DAQ (CAN IDs: the map's xcp: section); "
+                            "writes and DAQ need the seed & key of $HIL_XCP_KEY_FILE")
+        p.add_argument("--xcp-unprotected", action="store_true",
+                       help="with --xcp: no seed & key (anyone on the bus may write values and start DAQ)")
 
 
 def save_cal(args, controller: str, runtime_summary: dict) -> None:

@@ -6,6 +6,7 @@ from dataclasses import replace
 
 from ..canio.bus import add_bus_arguments
 from ..nodeio import ProcessOptions
+from ..xcp.protection import required_key
 from .common import (add_cal_args, add_scenario_args, bus_config, out_dir, recorder_for, removes_empty_run_dir,
                      run_plan, save_cal)
 
@@ -16,8 +17,9 @@ def cmd_run(args) -> int:
     from ..runtime.app import main_run
     plan, _ = run_plan(args)
     out = out_dir(args, f"run_{plan.scenario.name}_{plan.controller}")
-    options = RunOptions(bus_log_name=args.bus_log, cal_file=args.cal,
-                         xcp=replace(plan.interface.xcp, enabled=True) if args.xcp else None)
+    protected = args.xcp and not args.xcp_unprotected
+    options = RunOptions(bus_log_name=args.bus_log, cal_file=args.cal, xcp_key=required_key(None) if protected else None,
+                         xcp=replace(plan.interface.xcp, enabled=True, protected=protected) if args.xcp else None)
     process = ProcessOptions(realtime=args.realtime, wait_s=args.wait_s, rt_priority=args.rt_priority,
                              rt_cpus=tuple(args.rt_cpus) if args.rt_cpus else None, rt_no_gc=args.rt_no_gc)
     summary = main_run(plan, bus_config(args), args, out, options, process, recorder_for(args, plan, out, "runtime"))

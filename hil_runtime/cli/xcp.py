@@ -1,5 +1,6 @@
 """`hil a2l`: the ASAM A2L file of the runtime's XCP-on-CAN slave for one controller; `hil cal`: a small
-XCP master (pyXCP) that lists, reads, writes and watches the runtime's values by name."""
+XCP master (pyXCP) that lists, reads, writes and watches the runtime's values by name; it unlocks
+CAL/PAG with pyXCP's own seed-and-key hook (``seed_n_key_function``) and the key of $HIL_XCP_KEY_FILE."""
 from __future__ import annotations
 
 import logging
@@ -16,6 +17,7 @@ from ..runtime.calibration import calibration_groups
 from ..xcp import XcpConfig
 from ..xcp.a2l import a2l_text
 from ..xcp.image import calibration_entries, measurement_entries
+from ..xcp.protection import KEY_FILE_ENV, hmac_key, key_from_environment
 
 
 def write_a2l(controller: str, path: str | Path, xcp: XcpConfig = XcpConfig()) -> tuple[Path, int, int]:
@@ -78,7 +80,11 @@ def _master(args, xcp: XcpConfig):
                  "can_id_master": xcp.request_id, "can_id_slave": xcp.response_id}
     if can_cfg.get("bitrate"):
         transport["bitrate"] = int(can_cfg["bitrate"])
-    app = create_application_from_config({"Transport": {"CAN": transport}, "General": {"disable_error_handling": True}},
+    general = {"disable_error_handling": True}
+    secret = key_from_environment()
+    if secret is not None:
+        general["seed_n_key_function"] = hmac_key(secret)     # pyXCP's hook: (resource, seed) -> key
+    app = create_application_from_config({"Transport": {"CAN": transport}, "General": general},
                                          log_level=logging.ERROR)
     m = Master("can", config=app)
     m.__enter__()
@@ -123,6 +129,10 @@ def cmd_cal(args) -> int:
             if e.size != 8:
                 print(f"hil cal: {e.name} is a measurement (read-only)")
                 return 2
+            if not _unlocked(m, "calpag"):
+                print(f"hil cal: the slave's calibration is locked (seed & key) and no key is set: "
+                      f"${KEY_FILE_ENV} names the runtime's key file")
+                return 1
             try:
                 m.push(e.address, 0, struct.pack("<d", float(names[1])))
             except XcpResponseError as exc:
@@ -141,9 +151,29 @@ def cmd_cal(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        m.disconnect()
-        m.__exit__(None, None, None)
+        _disconnect(m)
     return 0
+
+
+def _unlocked(m, resource: str) -> bool:
+    """Unlock ``resource`` ("calpag", "daq") if the slave has it locked; False: locked and no key."""
+    m.getStatus()                                   # pyXCP's cached protection status: the slave's now
+    if not m.getCurrentProtectionStatus()[resource]:
+        return True
+    if m.seed_n_key_function is None:
+        return False
+    m.cond_unlock(resource)
+    return True
+
+
+def _disconnect(m) -> None:
+    """DISCONNECT; refused (ERR_ACCESS_LOCKED) while another master's DAQ runs: then just leave."""
+    from pyxcp.types import XcpResponseError   # deferred: pyxcp
+    try:
+        m.disconnect()
+    except XcpResponseError:
+        pass
+    m.__exit__(None, None, None)
 
 
 def register(sub):

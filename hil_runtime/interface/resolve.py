@@ -544,6 +544,8 @@ def _check_xcp(xcp: XcpConfig, protocol: Protocol, source: str) -> None:
     """The XCP IDs are 11-bit, differ, and are no message of the DBC."""
     if xcp.enabled:
         raise ConfigError(source, "xcp.enabled", "not a map key: XCP is served with `hil run --xcp`")
+    if not xcp.protected:
+        raise ConfigError(source, "xcp.protected", "not a map key: `hil run --xcp-unprotected` turns seed & key off")
     for key in ("request_id", "response_id"):
         i = getattr(xcp, key)
         if not 0 <= i <= 0x7FF:

@@ -15,6 +15,7 @@ class RunOptions:
     rerun: str = "off"                            # recorder sink spec (recorder.sinks.RerunSink.parse)
     bus_log_name: str = "bus.log"
     xcp: XcpConfig | None = None                  # serve XCP from the runtime (enabled=True)
+    xcp_key: bytes | None = field(default=None, repr=False)   # XCP seed & key secret (default: $HIL_XCP_KEY_FILE)
     cal_file: str | Path | None = None            # calibration file applied at the first tick
     cal_schedule: dict | None = None              # {tick: {name: value}} staged at those ticks
     secoc_key: bytes | None = None                # the V2X key (default: $HIL_V2X_KEY, else one per run)

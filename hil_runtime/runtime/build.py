@@ -53,7 +53,7 @@ def build_runtime(plan: RunPlan, wiring: NodeWiring, options: RunOptions = RunOp
     if wiring.recorder is None and hasattr(inner, "predictions"):
         inner.predictions = False      # only the recorder draws the horizon
     attach_calibration(node, inner, backup, plan.interface, xcp=options.xcp, xcp_bus=wiring.xcp_bus,
-                       cal_file=options.cal_file, schedule=options.cal_schedule)
+                       cal_file=options.cal_file, schedule=options.cal_schedule, xcp_key=options.xcp_key)
     return node
 
 
@@ -85,10 +85,11 @@ def make_backup(plan: RunPlan, ctrl, friction: FrictionMap):
 
 
 def attach_calibration(node: RuntimeNode, controller, backup, iface: Interface, *, xcp: XcpConfig | None = None,
-                       xcp_bus=None, cal_file=None, schedule=None) -> None:
+                       xcp_bus=None, cal_file=None, schedule=None, xcp_key: bytes | None = None) -> None:
     """Live calibration of ``node``: its controller's and backup's tunable values, a calibration file
     staged for the first tick, scheduled values (tick -> {name: value}) and, with ``xcp`` enabled,
-    the XCP slave served on ``xcp_bus`` (a bus of its own on the runtime's channel)."""
+    the XCP slave served on ``xcp_bus`` (a bus of its own on the runtime's channel), unlocked with
+    ``xcp_key`` (default: $HIL_XCP_KEY / $HIL_XCP_KEY_FILE) when protected."""
     cal = Calibration({"controller": controller, "backup": backup}, ident=f"hil_runtime {node.controller.name}")
     if cal_file:
         cal.stage_file(cal_file)
@@ -96,7 +97,8 @@ def attach_calibration(node: RuntimeNode, controller, backup, iface: Interface, 
     if xcp is not None and xcp.enabled:
         if xcp_bus is None:
             raise ValueError("XCP enabled without a bus for it")
-        server = XcpServer(XcpSlave(cal.image), xcp_bus, xcp)
+        tick_s = node.config.tick_s
+        server = XcpServer(XcpSlave(cal.image, xcp, key=xcp_key, event_rate_hz=1.0 / tick_s), xcp_bus, xcp, tick_s)
         ignore = (xcp.request_id, xcp.response_id)
     live = LiveCalibration(cal, server, schedule, tick_s=node.config.tick_s)
     if server is not None:

@@ -110,7 +110,13 @@ class LiveCalibration:
         staged = self.cal.image.take_staged()
         if not staged:
             return
-        for name, old, new in self.cal.apply(staged):
+        try:
+            applied = self.cal.apply(staged)
+        except (TypeError, ValueError) as exc:       # a config object refused the set: nothing of it applies
+            applied = []
+            event(t, "WARN", f"calibration refused by the controller: {exc}")
+        self.cal.image.sync(self.cal.values())         # the page holds what the controller runs with
+        for name, old, new in applied:
             self.changes.append((t, name, old, new))
             e = self.cal.image.by_name[name]
             event(t, "INFO", f"calibration: {name} {old:g} -> {new:g} {e.tunable.unit}")
@@ -122,7 +128,7 @@ class LiveCalibration:
         self._last = (k, est, driver, out, gate)
         if self.server.slave.connected:      # no master: nothing packed (``refresh`` does it at CONNECT)
             self.cal.image.measure(measurements(k, est, driver, out, gate))
-            self.server.event(0)
+        self.server.event(0)                 # every tick: the DTO load window counts ticks
         if len(self.cost_s) < 1_000_000:
             self.cost_s.append(time.perf_counter() - w)
 
@@ -136,10 +142,14 @@ class LiveCalibration:
         d = {"values": self.cal.values(), "changes": [list(c) for c in self.changes]}
         if self.server is not None:
             span = (self._t - self._t0 + self.tick_s) if self._t is not None else 0.0
-            d["xcp"] = {"commands": self.server.commands, "dto_frames": self.server.dto_frames,
-                        "refused_writes": self.server.slave.refused, "send_errors": self.server.send_errors,
-                        # share of a BITRATE_BPS bus the DAQ frames took over the run (worst-case stuffing)
-                        "dto_bus_load": self.server.dto_bits / span / BITRATE_BPS if span > 0 else 0.0}
+            srv = self.server
+            d["xcp"] = {"commands": srv.commands, "dto_frames": srv.dto_frames, "dto_overruns": srv.dto_overruns,
+                        "refused_writes": srv.slave.refused, "locked_refusals": srv.slave.locked_refusals,
+                        "failed_unlocks": srv.slave.access.failed_unlocks, "send_errors": srv.send_errors,
+                        # share of a BITRATE_BPS bus the DAQ frames took (worst-case stuffing): the largest
+                        # over any second of ticks, and over the whole run
+                        "dto_bus_load_peak": srv.peak_bus_load(),
+                        "dto_bus_load_mean": srv.dto_bits / span / BITRATE_BPS if span > 0 else 0.0}
         return d
 
 

@@ -12,10 +12,10 @@ import re
 from .. import __version__
 from . import XcpConfig
 from .image import CAL_BASE, EVENTS, ID_BASE, MEAS_BASE, CalEntry, MeasEntry
-from .slave import CHECKSUM_CRC32, CMD, MAX_BS, MAX_CTO, MAX_DTO
+from .protection import ALGORITHM_NAME
+from .slave import CHECKSUM_CRC32, CMD, MAX_BS, MAX_CTO, MAX_DAQ, MAX_DTO, max_odts
 
 MANDATORY_CMDS = ("CONNECT", "DISCONNECT", "GET_STATUS", "SYNCH")
-MAX_DAQ = 16                    # dynamic DAQ lists ALLOC_DAQ grants (slave.py)
 TIMEOUTS_MS = (1000,) * 7       # T1..T7 [ms]
 EVENT_CYCLE_MS = 10             # the runtime's tick (GET_DAQ_EVENT_INFO: 10 x 1 ms)
 MEAS_LIMIT = 1e9                # MEASUREMENT lower/upper limit (float32 values, NaN where not known)
@@ -37,6 +37,7 @@ _A2ML = """\
             "BLOCK" taggedstruct { "SLAVE"; "MASTER" struct { uchar; uchar; }; };   /* MAX_BS, MIN_ST */
             "INTERLEAVED" uchar;
           };
+          "SEED_AND_KEY_EXTERNAL_FUNCTION" char[256];         /* the seed & key algorithm */
         };
       };
       struct Segment {
@@ -148,11 +149,17 @@ def _if_data_xcp(xcp: XcpConfig, bitrate_bps: int) -> list[str]:
             " BYTE_ORDER_MSB_LAST ADDRESS_GRANULARITY_BYTE",
             *(f"        OPTIONAL_CMD {c}" for c in optional),
             f"        COMMUNICATION_MODE_SUPPORTED BLOCK MASTER {MAX_BS} 0",          # master block mode, MIN_ST 0
+            *([f"        SEED_AND_KEY_EXTERNAL_FUNCTION {string(ALGORITHM_NAME)}",
+               "        /* CAL/PAG and DAQ locked at CONNECT: GET_SEED/UNLOCK, key = HMAC-SHA256(secret, resource"
+               " byte + seed)[:16]; the secret is not in this file */"] if xcp.protected else []),
             "      /end PROTOCOL_LAYER",
             "      /begin DAQ",
             f"        DYNAMIC {MAX_DAQ} {len(EVENTS)} 0 OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_FREE"
             f" IDENTIFICATION_FIELD_TYPE_ABSOLUTE GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE {MAX_DTO - 1}"
             " NO_OVERLOAD_INDICATION",
+            f"        /* DTO budget {xcp.dto_budget_frames_per_s:g} frames/s: at most "
+            f"{max_odts(xcp.dto_budget_frames_per_s, 1000 / EVENT_CYCLE_MS)} ODTs in all (ALLOC_ODT beyond: "
+            "ERR_MEMORY_OVERFLOW) */",
             *events,
             "      /end DAQ",
             "      /begin XCP_ON_CAN",
@@ -189,7 +196,7 @@ def a2l_text(controller: str, calibration: list[CalEntry], measurements: list[Me
                 "        /begin IF_DATA XCP",
                 "          /begin SEGMENT 0 1 0 0 0",
                 f"            /begin CHECKSUM {checksum} /end CHECKSUM",
-                "            /begin PAGE 0 ECU_ACCESS_DONT_CARE XCP_READ_ACCESS_DONT_CARE XCP_WRITE_ACCESS_DONT_CARE"
+                "            /begin PAGE 0 ECU_ACCESS_DONT_CARE XCP_READ_ACCESS_DONT_CARE XCP_WRITE_ACCESS_WITH_ECU_ONLY"
                 " /end PAGE",
                 "          /end SEGMENT",
                 "        /end IF_DATA",

@@ -2,10 +2,12 @@
 
 Addresses are fixed by the order of the entries, so the A2L written for a controller matches the
 image the runtime builds for it. Calibration values are float64 (exactly what the config holds);
-measurements are float32 (what DAQ carries, 4 bytes each). Writes go to a working page and become
-*staged* values once every byte of a value is written and the value is inside its range; the node
-takes the staged values at its next tick boundary (``take_staged``). All methods are thread-safe:
-the XCP server thread reads and writes while the control thread measures and applies.
+measurements are float32 (what DAQ carries, 4 bytes each). A write is atomic: it must start at a
+value and cover whole values, each inside its range; then all its values go into the page and are
+*staged* together, else nothing changes. The node applies the staged values at its next tick
+boundary (``take_staged``) and writes what it applied back (``sync``), so the page always holds the
+values the controller runs with from that boundary on. All methods are thread-safe: the XCP server
+thread reads and writes while the control thread measures and applies.
 """
 from __future__ import annotations
 
@@ -47,6 +49,18 @@ MEASUREMENTS: dict[str, tuple[str, str]] = {
 
 class CalibrationError(ValueError):
     """A calibration value cannot be taken: names the value and why."""
+
+
+class NotWritable(CalibrationError):
+    """A write outside the calibration segment (measurements, identification, no memory)."""
+
+
+class NotWholeValues(CalibrationError):
+    """A write that does not start at a calibration value or does not cover whole values."""
+
+
+class OutOfLimits(CalibrationError):
+    """A complete value outside its range (or not finite)."""
 
 
 @dataclass(frozen=True)
@@ -98,8 +112,6 @@ class MemoryImage:
         self._page = bytearray(8 * len(self.cal))          # the working page (what uploads read)
         for e in self.cal:
             struct.pack_into("<d", self._page, e.address - CAL_BASE, float(getattr(groups[e.group], e.field)))
-        self._written = [0] * len(self.cal)                 # per value: bit mask of bytes written
-        self._committed = bytearray(self._page)             # last accepted values (a refused write reverts)
         self._meas = bytearray(4 * len(self.meas))
         self._meas_fmt = struct.Struct(f"<{len(self.meas)}f")
         self._staged: dict[str, float] = {}
@@ -129,31 +141,35 @@ class MemoryImage:
             return bytes(self._segments()[base][off:off + n])
 
     def write(self, address: int, data: bytes) -> list[str]:
-        """Write into the calibration page; returns the names of values now complete and staged.
-        Raises CalibrationError (the value reverted) for a complete value outside its range."""
+        """Write whole calibration values at once; returns their names, now staged. Raises (nothing
+        changed) NotWritable outside the calibration segment, NotWholeValues for a partial or
+        misaligned write, OutOfLimits when any value is outside its range."""
         n = len(data)
+        if not (CAL_BASE <= address and address + n <= CAL_BASE + 8 * len(self.cal)) or n == 0:
+            raise NotWritable(f"0x{address:08X}+{n}: not in the calibration segment")
+        off = address - CAL_BASE
+        if off % 8 or n % 8:
+            first = self.cal[off // 8]
+            raise NotWholeValues(f"0x{address:08X}+{n}: not whole calibration values (8 bytes each; "
+                                 f"{first.name} is at 0x{first.address:08X})")
+        entries = self.cal[off // 8:(off + n) // 8]
+        values = struct.unpack(f"<{len(entries)}d", data)
+        for e, v in zip(entries, values):
+            problem = _out_of_range(e, v)
+            if problem:
+                raise OutOfLimits(problem)
         with self.lock:
-            if not (CAL_BASE <= address and address + n <= CAL_BASE + len(self._page)):
-                raise CalibrationError(f"0x{address:08X}+{n}: not in the calibration segment")
-            off = address - CAL_BASE
             self._page[off:off + n] = data
-            done = []
-            for i in range(off // 8, (off + n - 1) // 8 + 1):
-                lo, hi = max(off, 8 * i), min(off + n, 8 * i + 8)
-                self._written[i] |= ((1 << (hi - lo)) - 1) << (lo - 8 * i)
-                if self._written[i] != 0xFF:
-                    continue
-                self._written[i] = 0
-                e = self.cal[i]
-                value = struct.unpack_from("<d", self._page, 8 * i)[0]
-                problem = _out_of_range(e, value)
-                if problem:
-                    self._page[8 * i:8 * i + 8] = self._committed[8 * i:8 * i + 8]
-                    raise CalibrationError(problem)
-                self._committed[8 * i:8 * i + 8] = self._page[8 * i:8 * i + 8]
-                self._staged[e.name] = value
-                done.append(e.name)
-            return done
+            for e, v in zip(entries, values):
+                self._staged[e.name] = v
+        return [e.name for e in entries]
+
+    def sync(self, values: dict[str, float]) -> None:
+        """The values the node applied (name -> value) into the page, except those staged again since."""
+        with self.lock:
+            for e in self.cal:
+                if e.name in values and e.name not in self._staged:
+                    struct.pack_into("<d", self._page, e.address - CAL_BASE, float(values[e.name]))
 
     # -- by name (cal files, tests, the node) ---------------------------------------------
     def stage(self, name: str, value: float) -> None:
@@ -191,5 +207,6 @@ def _out_of_range(e: CalEntry, value: float) -> str | None:
     return None
 
 
-__all__ = ["MemoryImage", "CalEntry", "MeasEntry", "CalibrationError", "MEASUREMENTS", "CAL_BASE", "MEAS_BASE",
+__all__ = ["MemoryImage", "CalEntry", "MeasEntry", "CalibrationError", "NotWritable", "NotWholeValues", "OutOfLimits",
+           "MEASUREMENTS", "CAL_BASE", "MEAS_BASE",
            "ID_BASE", "EVENTS", "calibration_entries", "measurement_entries"]

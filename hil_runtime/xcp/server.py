@@ -3,29 +3,43 @@
 The server owns a python-can bus of its own on the runtime's channel (a second socket on the same
 interface), so commands are answered while the tick runs, between ticks and while a lockstep run
 waits: the tick itself only pays for its DAQ packets (``event``) and the staged values it applies.
+The DAQ thread keeps the bus load of the DTOs per second of ticks (``dto_bus_load_peak``: the
+largest over any ``LOAD_WINDOW_S`` of ticks); occurrences the DAQ thread has not sent after
+``MAX_PENDING_S`` are dropped and counted (``dto_overruns``), never queued without bound.
 """
 from __future__ import annotations
 
+import collections
 import logging
 import queue
 import threading
 
 import can
 
-from ..canio.protocol import frame_bits_worst_case
+from ..canio.protocol import BITRATE_BPS, frame_bits_worst_case
 from . import XcpConfig
 from .slave import XcpSlave
 
 log = logging.getLogger("hil_runtime.xcp")
+LOAD_WINDOW_S = 1.0          # the peak DTO bus load is the largest over any window this long of ticks [s]
+MAX_PENDING_S = 10.0         # occurrences waiting for the DAQ thread beyond this much tick time are dropped [s]
 
 
 class XcpServer:
-    def __init__(self, slave: XcpSlave, bus: can.BusABC, cfg: XcpConfig):
-        self.slave, self.bus, self.cfg = slave, bus, cfg
+    """``tick_s``: the period of event 0 [s] (the load window counts ticks)."""
+
+    def __init__(self, slave: XcpSlave, bus: can.BusABC, cfg: XcpConfig, tick_s: float = 0.01):
+        self.slave, self.bus, self.cfg, self.tick_s = slave, bus, cfg, tick_s
         self.commands = 0
         self.dto_frames = 0
         self.dto_bits = 0                 # worst-case stuffed bits of the DTO frames sent
+        self.dto_overruns = 0             # event occurrences dropped: the DAQ thread was behind
         self.send_errors = 0
+        self._window = collections.deque()        # (tick, bits) of the last LOAD_WINDOW_S of ticks
+        self._window_bits = 0
+        self._peak_bits = 0                       # most DTO bits in one window
+        self._ticks = 0                           # event 0 occurrences (ticks) seen
+        self._max_pending = max(1, round(MAX_PENDING_S / tick_s))
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="hil-xcp", daemon=True)
         self._dto = queue.SimpleQueue()          # (event, image snapshot) per occurrence, for the DAQ thread
@@ -81,19 +95,42 @@ class XcpServer:
     def event(self, channel: int = 0) -> bool:
         """Event ``channel`` occurred: the image is sampled now (one snapshot) and handed to the DAQ
         thread, which builds and sends the DTOs in order; the tick pays for the snapshot only.
-        Returns whether a DAQ list sampled it."""
-        mem = self.slave.sample(channel)
-        if mem is not None:
-            self._dto.put((channel, mem))
-        return mem is not None
+        Returns whether a DAQ list sampled it (False too when the DAQ thread is behind: dropped)."""
+        tick = self._ticks
+        self._ticks += 1
+        mem = self.slave.sample(channel) if self.slave.connected else None
+        if mem is None:
+            return False
+        if self._dto.qsize() >= self._max_pending:
+            self.dto_overruns += 1
+            return False
+        self._dto.put((tick, channel, mem))
+        return True
 
     def _send_daq(self) -> None:
         while (item := self._dto.get()) is not None:
-            packets = self.slave.daq_packets(*item)
+            tick, channel, mem = item
+            packets = self.slave.daq_packets(channel, mem)
             for p in packets:
                 self._send(p)
+            bits = sum(frame_bits_worst_case(len(p), False) for p in packets)
             self.dto_frames += len(packets)
-            self.dto_bits += sum(frame_bits_worst_case(len(p), False) for p in packets)
+            self.dto_bits += bits
+            self._count_load(tick, bits)
+
+    def _count_load(self, tick: int, bits: int) -> None:
+        w = self._window
+        w.append((tick, bits))
+        self._window_bits += bits
+        span = max(1, round(LOAD_WINDOW_S / self.tick_s))
+        while w and w[0][0] <= tick - span:
+            self._window_bits -= w.popleft()[1]
+        self._peak_bits = max(self._peak_bits, self._window_bits)
+
+    def peak_bus_load(self) -> float:
+        """The largest share of a BITRATE_BPS bus the DTOs took in any LOAD_WINDOW_S of ticks (worst-case
+        stuffing); a run shorter than the window counts as one window."""
+        return self._peak_bits / (max(1, round(LOAD_WINDOW_S / self.tick_s)) * self.tick_s) / BITRATE_BPS
 
 
 __all__ = ["XcpServer"]

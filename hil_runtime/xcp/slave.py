@@ -1,37 +1,66 @@
 """The XCP slave's protocol layer (ASAM MCD-1 XCP 1.x): one command packet in, one response out.
 
 Pure bytes in and out, no I/O: ``XcpServer`` carries the packets over CAN. The slave answers the
-commands a calibration tool needs (connect, status, memory upload/download through the MTA,
-checksum) and dynamic DAQ with one event channel, "control tick"; every other command gets the
+commands a calibration tool needs (connect, status, seed & key, memory upload/download through the
+MTA, checksum) and dynamic DAQ with one event channel, "control tick"; every other command gets the
 error packet ERR_CMD_UNKNOWN. Byte order Intel, address granularity BYTE, MAX_CTO = MAX_DTO = 8
 (classic CAN), DTO identification field: absolute ODT number.
+
+Protection (``XcpConfig.protected``): CAL/PAG (downloads) and DAQ (every DAQ command that changes the
+configuration or starts/stops a list) are locked at every CONNECT and answer ERR_ACCESS_LOCKED until
+UNLOCK (``protection``). CAN carries no sender identity, so one session is shared by whoever sends on
+the request ID: a CONNECT while connected is answered (a master must be able to reconnect) but locks
+every resource again, so another node takes over only with the key; DISCONNECT, which stops DAQ, is
+refused (ERR_ACCESS_LOCKED) while DAQ runs and the DAQ resource is locked; a wrong key locks
+everything again without disconnecting (the spec's disconnect would stop a running DAQ).
 """
 from __future__ import annotations
 
+import math
 import struct
 import threading
 import zlib
 from dataclasses import dataclass, field
 
-from .image import CAL_BASE, EVENTS, ID_BASE, CalibrationError, MemoryImage
+from . import XcpConfig
+from .image import EVENTS, ID_BASE, CalibrationError, MemoryImage, NotWholeValues, NotWritable
+from .protection import RES_CALPAG, RES_DAQ, KeyAlgorithm, ResourceLock, hmac_key, required_key
 
 PID_RES, PID_ERR = 0xFF, 0xFE
-ERR_CMD_SYNCH, ERR_CMD_UNKNOWN, ERR_CMD_SYNTAX = 0x00, 0x20, 0x21
-ERR_OUT_OF_RANGE, ERR_WRITE_PROTECTED, ERR_ACCESS_DENIED = 0x22, 0x23, 0x24
-ERR_DAQ_ACTIVE, ERR_DAQ_CONFIG, ERR_MEMORY_OVERFLOW, ERR_SEQUENCE = 0x2A, 0x2B, 0x2C, 0x29
+ERR = {"ERR_CMD_SYNCH": 0x00, "ERR_DAQ_ACTIVE": 0x11, "ERR_CMD_UNKNOWN": 0x20, "ERR_CMD_SYNTAX": 0x21,
+       "ERR_OUT_OF_RANGE": 0x22, "ERR_WRITE_PROTECTED": 0x23, "ERR_ACCESS_DENIED": 0x24, "ERR_ACCESS_LOCKED": 0x25,
+       "ERR_SEQUENCE": 0x29, "ERR_DAQ_CONFIG": 0x2A, "ERR_MEMORY_OVERFLOW": 0x30,
+       "ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE": 0x33}
+ERR_CMD_SYNCH, ERR_CMD_UNKNOWN, ERR_CMD_SYNTAX = ERR["ERR_CMD_SYNCH"], ERR["ERR_CMD_UNKNOWN"], ERR["ERR_CMD_SYNTAX"]
+ERR_OUT_OF_RANGE, ERR_WRITE_PROTECTED, ERR_ACCESS_DENIED = (ERR["ERR_OUT_OF_RANGE"], ERR["ERR_WRITE_PROTECTED"],
+                                                            ERR["ERR_ACCESS_DENIED"])
+ERR_ACCESS_LOCKED, ERR_SEQUENCE, ERR_DAQ_ACTIVE = ERR["ERR_ACCESS_LOCKED"], ERR["ERR_SEQUENCE"], ERR["ERR_DAQ_ACTIVE"]
+ERR_DAQ_CONFIG, ERR_MEMORY_OVERFLOW = ERR["ERR_DAQ_CONFIG"], ERR["ERR_MEMORY_OVERFLOW"]
+ERR_TEMP_NOT_ACCESSIBLE = ERR["ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE"]
 
 CMD = {"CONNECT": 0xFF, "DISCONNECT": 0xFE, "GET_STATUS": 0xFD, "SYNCH": 0xFC, "GET_COMM_MODE_INFO": 0xFB,
-       "GET_ID": 0xFA, "SET_MTA": 0xF6, "UPLOAD": 0xF5, "SHORT_UPLOAD": 0xF4, "BUILD_CHECKSUM": 0xF3,
-       "DOWNLOAD": 0xF0, "DOWNLOAD_NEXT": 0xEF, "SHORT_DOWNLOAD": 0xED, "SET_DAQ_PTR": 0xE2, "WRITE_DAQ": 0xE1,
-       "SET_DAQ_LIST_MODE": 0xE0,
+       "GET_ID": 0xFA, "GET_SEED": 0xF8, "UNLOCK": 0xF7, "SET_MTA": 0xF6, "UPLOAD": 0xF5, "SHORT_UPLOAD": 0xF4,
+       "BUILD_CHECKSUM": 0xF3, "DOWNLOAD": 0xF0, "DOWNLOAD_NEXT": 0xEF, "SHORT_DOWNLOAD": 0xED, "SET_DAQ_PTR": 0xE2,
+       "WRITE_DAQ": 0xE1, "SET_DAQ_LIST_MODE": 0xE0,
        "START_STOP_DAQ_LIST": 0xDE, "START_STOP_SYNCH": 0xDD, "GET_DAQ_PROCESSOR_INFO": 0xDA,
        "GET_DAQ_RESOLUTION_INFO": 0xD9, "GET_DAQ_EVENT_INFO": 0xD7, "FREE_DAQ": 0xD6, "ALLOC_DAQ": 0xD5,
        "ALLOC_ODT": 0xD4, "ALLOC_ODT_ENTRY": 0xD3}
+# the resource each protected command needs (the rest are open: connect, status, seed & key, uploads, info)
+NEEDS = {**{CMD[c]: RES_CALPAG for c in ("DOWNLOAD", "DOWNLOAD_NEXT", "SHORT_DOWNLOAD")},
+         **{CMD[c]: RES_DAQ for c in ("SET_DAQ_PTR", "WRITE_DAQ", "SET_DAQ_LIST_MODE", "START_STOP_DAQ_LIST",
+                                      "START_STOP_SYNCH", "FREE_DAQ", "ALLOC_DAQ", "ALLOC_ODT", "ALLOC_ODT_ENTRY")}}
 MAX_CTO = MAX_DTO = 8
 MAX_BS = 8                        # master block mode: DOWNLOAD + DOWNLOAD_NEXT packets per block
 CHECKSUM_CRC32 = 0x09
 STOP, START, SELECT = 0, 1, 2       # START_STOP_DAQ_LIST / START_STOP_SYNCH actions
 MAX_ODT_ENTRIES = 7               # per ODT (one byte each at least: MAX_DTO - 1 payload bytes)
+MAX_DAQ = 16                      # dynamic DAQ lists ALLOC_DAQ grants
+
+
+def max_odts(budget_frames_per_s: float, event_rate_hz: float) -> int:
+    """The most ODTs (one DTO frame each per event) that keep the DAQ within ``budget_frames_per_s``
+    when every list samples the one event at ``event_rate_hz`` with prescaler 1; at most 0xFC PIDs."""
+    return max(0, min(0xFC, math.floor(budget_frames_per_s / event_rate_hz + 1e-9)))
 
 
 @dataclass
@@ -48,17 +77,27 @@ class DaqList:
 
 class XcpSlave:
     """Protocol state of one slave over ``image``; ``request`` and ``daq_packets`` may run on
-    different threads (one lock)."""
+    different threads (one lock). ``cfg``: protection, DTO budget and the write speed limit;
+    ``key``: the secret of the default algorithm (default: the environment's; needed when protected);
+    ``algorithm``: another ``(resource, seed) -> key``; ``event_rate_hz``: event 0's rate (1 / tick)."""
 
-    def __init__(self, image: MemoryImage, on_connect=None):
-        self.image = image
+    def __init__(self, image: MemoryImage, cfg: XcpConfig = XcpConfig(), *, key: bytes | None = None,
+                 algorithm: KeyAlgorithm | None = None, event_rate_hz: float = 100.0, on_connect=None):
+        self.image, self.cfg = image, cfg
         self.on_connect = on_connect            # called at CONNECT (e.g. to refresh the measurements)
+        if cfg.protected and algorithm is None:
+            algorithm = hmac_key(required_key(key))
+        self.access = ResourceLock(algorithm if cfg.protected else None)
+        self.max_odts = max_odts(cfg.dto_budget_frames_per_s, event_rate_hz)
+        self.event_rate_hz = event_rate_hz
         self.connected = False
         self.mta = 0
         self.daq: list[DaqList] = []
         self.ptr: tuple[int, int, int] | None = None
-        self.refused = 0                      # calibration writes refused (range)
-        self._block_left = 0                  # master block mode: bytes still expected
+        self.refused = 0                      # calibration writes refused (range, partial, locked, state)
+        self.locked_refusals = 0              # commands refused with ERR_ACCESS_LOCKED
+        self._block: tuple[int, int, bytearray] | None = None   # master block: (address, length, bytes so far)
+        self._discard = 0                     # bytes of a refused block still to come (not answered)
         self._lock = threading.Lock()
         self._handlers = {code: getattr(self, "_" + name.lower()) for name, code in CMD.items()}
 
@@ -74,27 +113,53 @@ class XcpSlave:
             handler = self._handlers.get(code)
             if handler is None:
                 return _err(ERR_CMD_UNKNOWN)
+            if code == CMD["DOWNLOAD_NEXT"] and self._discard and len(cmd) > 1 and cmd[1] == self._discard:
+                self._discard = max(0, self._discard - (MAX_CTO - 2))
+                return None                    # the rest of a block already answered with an error
+            self._discard = 0
+            if self._block is not None and code not in (CMD["DOWNLOAD"], CMD["DOWNLOAD_NEXT"]):
+                self._block = None             # another command: the open block is dropped, nothing written
+            if code in NEEDS and self.access.is_locked(NEEDS[code]):
+                self.locked_refusals += 1
+                if NEEDS[code] == RES_CALPAG:
+                    self.refused += 1
+                    self._abort_block(cmd)
+                return _err(ERR_ACCESS_LOCKED)
             try:
                 return handler(cmd)
             except (struct.error, IndexError):
+                self._block = None
                 return _err(ERR_CMD_SYNTAX)
+
+    def _abort_block(self, cmd: bytes) -> None:
+        """A download refused before its block ended: its remaining DOWNLOAD_NEXT packets get no answer
+        (the master reads the one error this packet got)."""
+        self._block = None
+        n = cmd[1] if len(cmd) > 1 else 0
+        self._discard = n - (MAX_CTO - 2) if n > MAX_CTO - 2 else 0
 
     def _connect(self, c):
         if self.on_connect is not None:
             self.on_connect()
         self.connected = True
-        resource = 0x01 | 0x04                 # CAL/PAG, DAQ
+        self.access.lock_all()                 # every CONNECT: the resources need the key again
+        self._block = None
+        resource = RES_CALPAG | RES_DAQ
         comm_basic = 0x80                      # OPTIONAL (GET_COMM_MODE_INFO); Intel, BYTE granularity
         return struct.pack("<BBBBHBB", PID_RES, resource, comm_basic, MAX_CTO, MAX_DTO, 1, 1)
 
     def _disconnect(self, c):
+        if self.access.is_locked(RES_DAQ) and any(d.running for d in self.daq):
+            self.locked_refusals += 1
+            return _err(ERR_ACCESS_LOCKED)     # it would stop a DAQ the key's holder started
         self.connected = False
         self._stop_all()
+        self.access.lock_all()
         return bytes([PID_RES])
 
     def _get_status(self, c):
         daq_running = any(d.running for d in self.daq)
-        return struct.pack("<BBBBH", PID_RES, 0x40 if daq_running else 0x00, 0, 0, 0)
+        return struct.pack("<BBBBH", PID_RES, 0x40 if daq_running else 0x00, self.access.locked, 0, 0)
 
     def _synch(self, c):
         return _err(ERR_CMD_SYNCH)
@@ -106,6 +171,19 @@ class XcpSlave:
     def _get_id(self, c):
         self.mta = ID_BASE
         return struct.pack("<BBHI", PID_RES, 0, 0, len(self.image.ident))
+
+    def _get_seed(self, c):
+        got = self.access.get_seed(c[1], c[2])
+        if isinstance(got, str):
+            return _err(ERR[got])
+        remaining, part = got
+        return bytes([PID_RES, remaining]) + part
+
+    def _unlock(self, c):
+        got = self.access.unlock(c[1], bytes(c[2:]))
+        if isinstance(got, str):
+            return _err(ERR[got])
+        return bytes([PID_RES, got])
 
     def _set_mta(self, c):
         self.mta = struct.unpack_from("<I", c, 4)[0]
@@ -139,42 +217,62 @@ class XcpSlave:
         self.mta += size
         return struct.pack("<BBHI", PID_RES, CHECKSUM_CRC32, 0, zlib.crc32(block))
 
-    def _write(self, address: int, data: bytes):
+    def write_refusal(self, address: int, data: bytes) -> int | None:
+        """The error code a calibration write of ``data`` at ``address`` gets, or None once it is
+        written (whole values, all in range, in a state that allows writes) and staged."""
+        limit = self.cfg.write_max_speed_mps
+        if limit is not None and not abs(self.image.value("est_speed_mps")) <= limit:
+            return ERR_TEMP_NOT_ACCESSIBLE             # not in this state (speed above the limit, or unknown)
         try:
             self.image.write(address, data)
+        except NotWritable:
+            return ERR_WRITE_PROTECTED
+        except NotWholeValues:
+            return ERR_ACCESS_DENIED
         except CalibrationError:
+            return ERR_OUT_OF_RANGE
+        return None
+
+    def _write(self, address: int, data: bytes):
+        code = self.write_refusal(address, data)
+        if code is not None:
             self.refused += 1
-            where = self.image.locate(address, len(data))
-            return _err(ERR_OUT_OF_RANGE if where is not None and where[0] == CAL_BASE else ERR_WRITE_PROTECTED)
+            return _err(code)
+        self.mta = address + len(data)
         return bytes([PID_RES])
 
     def _download(self, c):
         """DOWNLOAD: n bytes at the MTA; n beyond one packet starts a master block (DOWNLOAD_NEXT
-        carries the rest; only the block's last packet, or an error, is answered)."""
+        carries the rest). The bytes are collected and written at once when the last one arrives:
+        only the block's last packet, or a sequence error, is answered. A DOWNLOAD whose length is
+        exactly what an open block still expects continues it: pyXCP 0.29's ``push`` sends the last
+        packet of a 7-11 byte block (one float64: 6 + 2 bytes) as DOWNLOAD instead of DOWNLOAD_NEXT."""
         n = c[1]
-        if n > MAX_BS * (MAX_CTO - 2):
+        if self._block is not None and n == self._block[1] - len(self._block[2]):
+            return self._download_part(c)
+        if n > MAX_BS * (MAX_CTO - 2) or n == 0:
+            self._block = None
             return _err(ERR_OUT_OF_RANGE)
-        self._block_left = n
+        self._block = (self.mta, n, bytearray())
         return self._download_part(c)
 
     def _download_next(self, c):
-        if self._block_left == 0 or c[1] != self._block_left:
-            self._block_left = 0
+        if self._block is None or c[1] != self._block[1] - len(self._block[2]):
+            self._abort_block(c)
             return _err(ERR_SEQUENCE)
         return self._download_part(c)
 
     def _download_part(self, c):
-        k = min(self._block_left, MAX_CTO - 2)
+        address, n, got = self._block
+        k = min(n - len(got), MAX_CTO - 2)
         if len(c) < 2 + k:
-            self._block_left = 0
+            self._block = None
             return _err(ERR_CMD_SYNTAX)
-        resp = self._write(self.mta, bytes(c[2:2 + k]))
-        if resp[0] != PID_RES:
-            self._block_left = 0
-            return resp
-        self.mta += k
-        self._block_left -= k
-        return resp if self._block_left == 0 else None
+        got += c[2:2 + k]
+        if len(got) < n:
+            return None
+        self._block = None
+        return self._write(address, bytes(got))
 
     def _short_download(self, c):
         n = c[1]
@@ -208,7 +306,7 @@ class XcpSlave:
         if any(d.running for d in self.daq):
             return _err(ERR_DAQ_ACTIVE)
         n = struct.unpack_from("<H", c, 2)[0]
-        if self.daq or n > 16:
+        if self.daq or n > MAX_DAQ:
             return _err(ERR_SEQUENCE if self.daq else ERR_MEMORY_OVERFLOW)
         self.daq = [DaqList() for _ in range(n)]
         return bytes([PID_RES])
@@ -217,7 +315,7 @@ class XcpSlave:
         daq, n = struct.unpack_from("<HB", c, 2)
         if daq >= len(self.daq) or self.daq[daq].odts:
             return _err(ERR_OUT_OF_RANGE if daq >= len(self.daq) else ERR_SEQUENCE)
-        if sum(len(d.odts) for d in self.daq) + n > 0xFC:      # PIDs 0..0xFB are DTOs
+        if sum(len(d.odts) for d in self.daq) + n > self.max_odts:   # the DTO budget (and PIDs 0..0xFB)
             return _err(ERR_MEMORY_OVERFLOW)
         self.daq[daq].odts = [[] for _ in range(n)]
         self._number_pids()
@@ -347,5 +445,5 @@ def _err(code: int) -> bytes:
     return bytes([PID_ERR, code])
 
 
-__all__ = ["XcpSlave", "CMD", "EVENTS", "MAX_CTO", "MAX_DTO", "ERR_OUT_OF_RANGE", "ERR_CMD_UNKNOWN",
-           "ERR_ACCESS_DENIED", "ERR_WRITE_PROTECTED"]
+__all__ = ["XcpSlave", "CMD", "ERR", "EVENTS", "MAX_CTO", "MAX_DTO", "MAX_DAQ", "NEEDS", "ERR_OUT_OF_RANGE",
+           "ERR_CMD_UNKNOWN", "ERR_ACCESS_DENIED", "ERR_ACCESS_LOCKED", "ERR_WRITE_PROTECTED", "max_odts"]
