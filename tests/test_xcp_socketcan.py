@@ -2,6 +2,7 @@
 process, `hil run --xcp` with dt_nmpc and `hil sim` as two more processes on vcan0."""
 import json
 import logging
+import os
 import struct
 import subprocess
 import sys
@@ -26,18 +27,22 @@ def test_pyxcp_calibrates_a_running_dt_nmpc_over_vcan0(tmp_path):
     from hil_runtime.runtime.calibration import calibration_groups
     from hil_runtime.xcp import XcpConfig
     from hil_runtime.xcp.image import calibration_entries
+    from hil_runtime.xcp.protection import hmac_key
     xcp = XcpConfig()
+    key = bytes(range(16))
+    env = {**os.environ, "HIL_XCP_KEY": key.hex()}
     a = next(e.address for e in calibration_entries(calibration_groups("dt_nmpc")) if e.name == "alpha_R_max_deg")
     hil = [sys.executable, "-m", "hil_runtime.cli"]
     bus = ["-i", "socketcan", "-c", "vcan0"]
     common = ["u_turn", *bus, "--duration-s", "2.0"]
     rt = subprocess.Popen(hil + ["run", *common, "--controller", "dt_nmpc", "--xcp", "--out", str(tmp_path / "rt"),
                                  "--save-cal", str(tmp_path / "end.cal.yaml")],
-                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     app = create_application_from_config(
         {"Transport": {"CAN": {"interface": "socketcan", "channel": "vcan0", "can_id_master": xcp.request_id,
                                "can_id_slave": xcp.response_id}},
-         "General": {"disable_error_handling": True}}, log_level=logging.WARNING)
+         "General": {"disable_error_handling": True, "seed_n_key_function": hmac_key(key)}},
+        log_level=logging.WARNING)
     seen = {}
     with Master("can", config=app) as x:
         deadline = time.monotonic() + 120
@@ -48,6 +53,7 @@ def test_pyxcp_calibrates_a_running_dt_nmpc_over_vcan0(tmp_path):
             except XcpTimeoutError:
                 assert time.monotonic() < deadline and rt.poll() is None, "no XCP slave on vcan0"
         x.getCommModeInfo()
+        x.cond_unlock()                           # seed & key: pyXCP's own hook
         x.setMta(a)
         seen["before"] = struct.unpack("<d", x.fetch(8))[0]
         x.push(a, 0, struct.pack("<d", 3.0))
@@ -67,4 +73,4 @@ def test_pyxcp_calibrates_a_running_dt_nmpc_over_vcan0(tmp_path):
     assert cal["xcp"]["refused_writes"] == 1 and cal["values"]["alpha_R_max_deg"] == 3.0
     assert "alpha_R_max_deg: 3.0" in (tmp_path / "end.cal.yaml").read_text()
     assert "XCP on CAN, request 0x7F0, response 0x7F1" in rt_out
-    assert "XCP: " in rt_out and "1 writes refused; calibration changes 1" in rt_out
+    assert "XCP: " in rt_out and "1 writes refused, 0 commands locked; calibration changes 1" in rt_out

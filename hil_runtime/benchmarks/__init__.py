@@ -101,14 +101,15 @@ def bench_xcp_cost(controller: str = "pre_nmpc", repeats: int = 3) -> None:
                     if k == 0 and mode.startswith("daq"):
                         _start_daq(node.live.server.slave, DAQ_VALUES)
 
-                options = RunOptions(pace_s=sc.tick_s, xcp=None if mode == "off" else XcpConfig(enabled=True))
+                xcp = XcpConfig(enabled=True, protected=False, dto_budget_frames_per_s=DAQ_VALUES / sc.tick_s)
+                options = RunOptions(pace_s=sc.tick_s, xcp=None if mode == "off" else xcp)
                 r = run_lockstep(resolve(sc, controller), Path(d) / f"{mode}{i}", options, keep_node=True,
                                  between_ticks=hook)
                 ticks[mode].extend(list(r.node.tick_exec)[1:])
                 if mode != "off":
                     own[mode].extend(r.node.live.cost_s[1:])
                 if mode.startswith("daq"):
-                    load = r.summary["runtime"]["calibration"]["xcp"]["dto_bus_load"]
+                    load = r.summary["runtime"]["calibration"]["xcp"]["dto_bus_load_peak"]
     print(f"XCP cost per runtime tick, {controller} on mu_step paced at 100 Hz, {repeats} interleaved runs each (us):")
     med = {}
     for mode in modes:

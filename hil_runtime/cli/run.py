@@ -15,10 +15,11 @@ from .common import (add_cal_args, add_scenario_args, bus_config, out_dir, recor
 def cmd_run(args) -> int:
     from ..plan import RunOptions   # deferred: casadi (the NMPC builds and vehicle models)
     from ..runtime.app import main_run
+    protected = args.xcp and not args.xcp_unprotected
+    xcp_key = required_key(None) if protected else None      # before anything is built: a one-line error
     plan, _ = run_plan(args)
     out = out_dir(args, f"run_{plan.scenario.name}_{plan.controller}")
-    protected = args.xcp and not args.xcp_unprotected
-    options = RunOptions(bus_log_name=args.bus_log, cal_file=args.cal, xcp_key=required_key(None) if protected else None,
+    options = RunOptions(bus_log_name=args.bus_log, cal_file=args.cal, xcp_key=xcp_key,
                          xcp=replace(plan.interface.xcp, enabled=True, protected=protected) if args.xcp else None)
     process = ProcessOptions(realtime=args.realtime, wait_s=args.wait_s, rt_priority=args.rt_priority,
                              rt_cpus=tuple(args.rt_cpus) if args.rt_cpus else None, rt_no_gc=args.rt_no_gc)

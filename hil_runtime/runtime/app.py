@@ -161,8 +161,9 @@ def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, r
         print(f"V2X: {summary['v2x']['missing']}")
     x = summary.get("calibration", {}).get("xcp")
     if x is not None:
-        print(f"XCP: {x['commands']} commands, {x['dto_frames']} DAQ frames ({100 * x['dto_bus_load']:.1f} % of a "
-              f"500 kbit/s bus), {x['refused_writes']} writes refused; calibration changes "
+        print(f"XCP: {x['commands']} commands, {x['dto_frames']} DAQ frames (peak {100 * x['dto_bus_load_peak']:.1f} % "
+              f"of a 500 kbit/s bus in a second), {x['refused_writes']} writes refused, {x['locked_refusals']} "
+              f"commands locked; calibration changes "
               f"{len(summary['calibration']['changes'])}")
     (out_dir / "run_summary.json").write_text(json.dumps(summary, indent=2, default=str))
     print(f"run ended: {end}; files: {out_dir}")

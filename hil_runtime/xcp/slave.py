@@ -113,7 +113,8 @@ class XcpSlave:
             handler = self._handlers.get(code)
             if handler is None:
                 return _err(ERR_CMD_UNKNOWN)
-            if code == CMD["DOWNLOAD_NEXT"] and self._discard and len(cmd) > 1 and cmd[1] == self._discard:
+            if code in (CMD["DOWNLOAD"], CMD["DOWNLOAD_NEXT"]) and self._discard and len(cmd) > 1 \
+                    and cmd[1] == self._discard:
                 self._discard = max(0, self._discard - (MAX_CTO - 2))
                 return None                    # the rest of a block already answered with an error
             self._discard = 0
