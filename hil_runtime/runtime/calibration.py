@@ -42,7 +42,8 @@ class Calibration:
         self.image = MemoryImage({g: t.cfg for g, t in self.targets.items()}, ident=ident)
 
     def apply(self, staged: dict[str, float]) -> list[tuple[str, float, float]]:
-        """Set the staged values (image names -> value); returns (name, old, new) per change."""
+        """Set the staged values (image names -> value) all together; returns (name, old, new) per change.
+        A config object or ``retuned`` hook that refuses (TypeError/ValueError): none of them is set."""
         by_group: dict[str, dict] = {}
         changes = []
         for name, value in staged.items():
@@ -50,12 +51,22 @@ class Calibration:
             old = getattr(self.targets[e.group].cfg, e.field)
             by_group.setdefault(e.group, {})[e.field] = value
             changes.append((name, float(old), float(value)))
-        for group, values in by_group.items():
-            target = self.targets[group]
-            target.cfg = dataclasses.replace(target.cfg, **values)
-            hook = getattr(target, "retuned", None)
-            if hook is not None:
-                hook(values)
+        new = {g: dataclasses.replace(self.targets[g].cfg, **values) for g, values in by_group.items()}
+        old = {g: self.targets[g].cfg for g in by_group}
+        for g, cfg in new.items():
+            self.targets[g].cfg = cfg
+        try:
+            for g, values in by_group.items():
+                hook = getattr(self.targets[g], "retuned", None)
+                if hook is not None:
+                    hook(values)
+        except (TypeError, ValueError):          # all or nothing: the old objects (and derived state) back
+            for g, cfg in old.items():
+                self.targets[g].cfg = cfg
+                hook = getattr(self.targets[g], "retuned", None)
+                if hook is not None:
+                    hook({f: getattr(cfg, f) for f in by_group[g]})
+            raise
         return changes
 
     def values(self) -> dict[str, float]:
