@@ -323,6 +323,7 @@ def test_a_bad_calibration_file_is_refused_naming_file_and_key(tmp_path, text, m
     ("{request_id: 0x900, response_id: 0x7F1}", "xcp.request_id", "expected an 11-bit CAN ID"),
     ("{request_id: 0x7F1, response_id: 0x7F1}", "xcp.response_id", "must differ from xcp.request_id"),
     ("{enabled: true}", "xcp.enabled", "not a map key"),
+    ("{protected: false}", "xcp.protected", "not a map key: `hil run --xcp-unprotected`"),
 ])
 def test_the_maps_xcp_ids_are_checked_against_its_dbc(tmp_path, section, key, message):
     from hil_runtime.config.loader import ConfigError
