@@ -97,6 +97,8 @@ def test_the_a2l_loads_cleanly_and_matches_the_image(controller, tmp_path, capfd
     assert xcp["PROTOCOL_LAYER"][8:12] == [8, 8, "BYTE_ORDER_MSB_LAST", "ADDRESS_GRANULARITY_BYTE"]
     assert {"BUILD_CHECKSUM", "ALLOC_DAQ"} <= set(xcp["PROTOCOL_LAYER"][12]["OPTIONAL_CMD"])
     assert xcp["PROTOCOL_LAYER"][12]["COMMUNICATION_MODE_SUPPORTED"] == {"BLOCK": {"MASTER": [MAX_BS, 0]}}
+    assert {"GET_SEED", "UNLOCK"} <= set(xcp["PROTOCOL_LAYER"][12]["OPTIONAL_CMD"])      # seed & key
+    assert "hil_xcp_hmac_sha256" in str(xcp["PROTOCOL_LAYER"][12]["SEED_AND_KEY_EXTERNAL_FUNCTION"])
     daq = xcp["DAQ"]
     assert (daq[0], daq[6], daq[8]) == ("DYNAMIC", "IDENTIFICATION_FIELD_TYPE_ABSOLUTE", 7)
     assert daq[10]["EVENT"] == [[EVENTS[0], "tick", 0, "DAQ", 1, 10, 6, 0]]   # channel 0, cycle 10 x 1 ms

@@ -113,7 +113,7 @@ def one_run(mode: str, args, tmp: Path, i: int) -> dict:
          "General": {"disable_error_handling": True, "seed_n_key_function": hmac_key(KEY)}},
         log_level=logging.ERROR)
     result = {"mode": mode}
-    with Master("can", config=app) as x:
+    with Master("can", config=app) as x:     # leaves after starting DAQ (its own DTO decoding is not the runtime's)
         deadline = time.monotonic() + 300
         while True:
             try:
@@ -124,9 +124,9 @@ def one_run(mode: str, args, tmp: Path, i: int) -> dict:
                     raise RuntimeError("no XCP slave: " + (rt.stdout.read() if rt.poll() is not None else ""))
         if mode == "daq":
             result.update(start_daq(x, max_odts(xcp.dto_budget_frames_per_s, 100.0)))
-        sim = subprocess.run(hil + ["sim", *common, *rt_flags, "--out", str(out / "sim")], cwd=ROOT, env=env,
-                             capture_output=True, text=True, timeout=900)
-        rt_out = rt.communicate(timeout=300)[0]
+    sim = subprocess.run(hil + ["sim", *common, *rt_flags, "--out", str(out / "sim")], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=900)
+    rt_out = rt.communicate(timeout=300)[0]
     listener.close()
     if sim.returncode != 0 or rt.returncode != 0:
         raise RuntimeError(rt_out[-2000:] + sim.stdout[-2000:] + sim.stderr[-2000:])
