@@ -3,8 +3,11 @@
 plain pyXCP master without it, against the protected slave of a running pre_nmpc."""
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import logging
+import os
 import struct
 
 import can
@@ -63,6 +66,15 @@ class RawNode:
 
     def close(self) -> None:
         self.bus.shutdown()
+
+
+@contextlib.contextmanager
+def _no_key_in_environment():
+    saved = {k: os.environ.pop(k) for k in ("HIL_XCP_KEY", "HIL_XCP_KEY_FILE") if k in os.environ}
+    try:
+        yield
+    finally:
+        os.environ.update(saved)
 
 
 def address(name: str, controller: str) -> int:
@@ -132,6 +144,14 @@ def three_nodes(tmp_path_factory):
                 with pytest.raises(XcpResponseError) as e3:
                     x.disconnect()
                 seen["pyxcp_no_key"] = [str(e1.value), str(e2.value), str(e3.value)]
+        elif k == 30:                                           # `hil cal` without a key: reads, cannot write
+            from hil_runtime.cli import main
+            bus = ["-i", "virtual", "-c", channel, "--controller", "pre_nmpc"]
+            out = io.StringIO()
+            with contextlib.redirect_stdout(out), _no_key_in_environment():
+                seen["cal_codes"] = (main(["cal", "set", "map_offset_m", "-20", *bus]),
+                                     main(["cal", "get", "map_offset_m", *bus]))
+            seen["cal_out"] = out.getvalue()
         elif k == 40:
             x = seen["a2"] = pyxcp_master(channel, KEY)
             x.__enter__()
@@ -185,6 +205,10 @@ def test_a_node_without_the_key_cannot_write_stop_daq_or_disconnect(three_nodes)
         "GET_STATUS": "RES",
     }
     assert seen["pyxcp_no_key"] == ["ERR_ACCESS_LOCKED"] * 3
+    assert seen["cal_codes"] == (1, 0), seen["cal_out"]
+    assert "hil cal: the slave's calibration is locked (seed & key) and no key is set: $HIL_XCP_KEY_FILE" \
+        in seen["cal_out"]
+    assert "map_offset_m = 0.884 m" in seen["cal_out"]                # reads stay open
     cal = run.summary["runtime"]["calibration"]
     # only the key holder's write was taken (at the tick after 40); -20 never reached the controller
     assert cal["changes"] == [[pytest.approx(41 * run.scenario.tick_s), "map_offset_m", 0.884, 0.5]]

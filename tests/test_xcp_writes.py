@@ -115,7 +115,8 @@ def test_no_bytes_carry_over_from_a_refused_write():
     node.tick()
     assert node.controller.cfg.map_offset_m == -2.0 and node.controller.cfg.localisation_margin_m == 3.0
     assert node.backup.cfg.grip_margin == 0.8
-    assert [list(c[1:]) for c in node.live.changes] == [["map_offset_m", 0.0, -2.0], ["localisation_margin_m", 2.0, 3.0]]
+    assert [list(c[1:]) for c in node.live.changes] == [["map_offset_m", 0.0, -2.0],
+                                                        ["localisation_margin_m", 2.0, 3.0]]
     assert {c[0] for c in node.live.changes} == {0.01}
     assert_page_is_what_runs(node)
 
@@ -151,8 +152,8 @@ def test_writes_only_below_the_configured_speed():
     node = Node(XcpConfig(protected=False, write_max_speed_mps=1.0))
     speed = node.cal.image.by_name["est_speed_mps"]
     values = [0.0] * len(node.cal.image.meas)
-    for v, answer in ((5.0, "ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE"), (math.nan, "ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE"),
-                      (-0.5, "RES")):
+    busy = "ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE"
+    for v, answer in ((5.0, busy), (math.nan, busy), (-0.5, "RES")):
         values[node.cal.image.meas.index(speed)] = v
         node.cal.image.measure(values)
         assert node.download(MAP, struct.pack("<d", 1.0)) == answer, v

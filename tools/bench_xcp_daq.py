@@ -4,9 +4,11 @@ master in this process that unlocks with the key, asks for the issue's flood (AL
 and then runs the largest DAQ the budget allows (one float32 per ODT, every tick).
 
     PYTHONPATH=$PWD .venv/bin/python tools/bench_xcp_daq.py [--repeats 3] [--duration-s 6] [--realtime]
+        [--controller pre_nmpc]
 
 Lockstep (default): ticks/s from the RUNTIME_ACK frames' timestamps (middle 80 % of the run); real time:
-the runtime's ticks and overruns. Runs are interleaved (off, daq, off, daq, ...): machine load hits both.
+the runtime's ticks per second of its run and its overruns (the DAQ starts once the master has
+connected). Runs are interleaved (off, daq, off, daq, ...): machine load hits both.
 """
 from __future__ import annotations
 
@@ -77,7 +79,7 @@ def start_daq(x, n_odts_max: int) -> dict:
         out["alloc_252"] = str(exc)
     meas = measurement_entries()[:n_odts_max]
     x.allocOdt(0, len(meas))
-    for i, e in enumerate(meas):
+    for i in range(len(meas)):
         x.allocOdtEntry(0, i, 1)
     for i, e in enumerate(meas):
         x.setDaqPtr(0, i, 0)
@@ -107,6 +109,8 @@ def one_run(mode: str, args, tmp: Path, i: int) -> dict:
     rt = subprocess.Popen(hil + ["run", *common, "--controller", args.controller, "--xcp", *rt_flags, "--out",
                                  str(out / "rt")], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                           stderr=subprocess.STDOUT, text=True)
+    sim = subprocess.Popen(hil + ["sim", *common, *rt_flags, "--out", str(out / "sim")], cwd=ROOT, env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     app = create_application_from_config(
         {"Transport": {"CAN": {"interface": "udp_multicast", "channel": GROUP, "fd": True,
                                "can_id_master": xcp.request_id, "can_id_slave": xcp.response_id}},
@@ -121,15 +125,15 @@ def one_run(mode: str, args, tmp: Path, i: int) -> dict:
                 break
             except XcpTimeoutError:
                 if time.monotonic() > deadline or rt.poll() is not None:
-                    raise RuntimeError("no XCP slave: " + (rt.stdout.read() if rt.poll() is not None else ""))
+                    raise RuntimeError("no XCP slave: " + (rt.stdout.read() if rt.poll() is not None else "")) \
+                        from None
         if mode == "daq":
             result.update(start_daq(x, max_odts(xcp.dto_budget_frames_per_s, 100.0)))
-    sim = subprocess.run(hil + ["sim", *common, *rt_flags, "--out", str(out / "sim")], cwd=ROOT, env=env,
-                         capture_output=True, text=True, timeout=900)
+    sim_out = sim.communicate(timeout=900)[0]
     rt_out = rt.communicate(timeout=300)[0]
     listener.close()
     if sim.returncode != 0 or rt.returncode != 0:
-        raise RuntimeError(rt_out[-2000:] + sim.stdout[-2000:] + sim.stderr[-2000:])
+        raise RuntimeError(rt_out[-2000:] + sim_out[-2000:])
     s = json.loads((out / "rt" / "run_summary.json").read_text())
     x = s["calibration"]["xcp"]
     result.update(ticks=s["ticks"], overruns=s["overruns"], dto_frames=x["dto_frames"], dto_rx=listener.dtos,

@@ -196,8 +196,8 @@ def a2l_text(controller: str, calibration: list[CalEntry], measurements: list[Me
                 "        /begin IF_DATA XCP",
                 "          /begin SEGMENT 0 1 0 0 0",
                 f"            /begin CHECKSUM {checksum} /end CHECKSUM",
-                "            /begin PAGE 0 ECU_ACCESS_DONT_CARE XCP_READ_ACCESS_DONT_CARE XCP_WRITE_ACCESS_WITH_ECU_ONLY"
-                " /end PAGE",
+                "            /begin PAGE 0 ECU_ACCESS_DONT_CARE XCP_READ_ACCESS_DONT_CARE"
+                " XCP_WRITE_ACCESS_WITH_ECU_ONLY /end PAGE",
                 "          /end SEGMENT",
                 "        /end IF_DATA",
                 "      /end MEMORY_SEGMENT"]
