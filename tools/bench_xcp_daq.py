@@ -137,7 +137,10 @@ def one_run(mode: str, args, tmp: Path, i: int) -> dict:
     s = json.loads((out / "rt" / "run_summary.json").read_text())
     x = s["calibration"]["xcp"]
     result.update(ticks=s["ticks"], overruns=s["overruns"], dto_frames=x["dto_frames"], dto_rx=listener.dtos,
-                  dto_bus_load_peak=x["dto_bus_load_peak"], deepest_mode=s["deepest_mode"])
+                  dto_bus_load_peak=x["dto_bus_load_peak"], deepest_mode=s["deepest_mode"],
+                  # the DAQ thread's CPU per DTO-carrying tick, as a share of a 10 ms tick
+                  daq_cpu_share_of_tick=x["dto_thread_cpu_s"] / max(1, x["dto_frames"] / max(1, result.get("odts", 1)))
+                  / 0.01)
     acks = listener.acks
     if len(acks) > 10:
         a = acks[len(acks) // 10: len(acks) - len(acks) // 10]
@@ -167,8 +170,12 @@ def main(argv=None) -> int:
                 print(json.dumps(r), flush=True)
                 rows.append(r)
     med = {m: float(np.median([r["ticks_per_s"] for r in rows if r["mode"] == m])) for m in ("off", "daq")}
+    pairs = [d["ticks_per_s"] / o["ticks_per_s"] for o, d in zip(rows[0::2], rows[1::2])]
+    cpu = float(np.median([r["daq_cpu_share_of_tick"] for r in rows if r["mode"] == "daq"]))
     print(f"ticks/s median: off {med['off']:.1f}, DAQ at the budget {med['daq']:.1f} "
-          f"({100 * med['daq'] / med['off']:.1f} % of off)")
+          f"({100 * med['daq'] / med['off']:.1f} % of off); per pair daq/off: "
+          + ", ".join(f"{p:.2f}" for p in pairs)
+          + f"; the DAQ thread's CPU per tick: {100 * cpu:.2f} % of a 10 ms tick (median)")
     return 0
 
 

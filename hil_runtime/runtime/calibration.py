@@ -157,6 +157,7 @@ class LiveCalibration:
             d["xcp"] = {"commands": srv.commands, "dto_frames": srv.dto_frames, "dto_overruns": srv.dto_overruns,
                         "refused_writes": srv.slave.refused, "locked_refusals": srv.slave.locked_refusals,
                         "failed_unlocks": srv.slave.access.failed_unlocks, "send_errors": srv.send_errors,
+                        "dto_thread_cpu_s": srv.dto_cpu_s,
                         # share of a BITRATE_BPS bus the DAQ frames took (worst-case stuffing): the largest
                         # over any second of ticks, and over the whole run
                         "dto_bus_load_peak": srv.peak_bus_load(),

@@ -13,6 +13,7 @@ import collections
 import logging
 import queue
 import threading
+import time
 
 import can
 
@@ -34,6 +35,7 @@ class XcpServer:
         self.dto_frames = 0
         self.dto_bits = 0                 # worst-case stuffed bits of the DTO frames sent
         self.dto_overruns = 0             # event occurrences dropped: the DAQ thread was behind
+        self.dto_cpu_s = 0.0              # the DAQ thread's CPU time building and sending DTOs [s]
         self.send_errors = 0
         self._window = collections.deque()        # (tick, bits) of the last LOAD_WINDOW_S of ticks
         self._window_bits = 0
@@ -109,10 +111,12 @@ class XcpServer:
 
     def _send_daq(self) -> None:
         while (item := self._dto.get()) is not None:
+            c0 = time.thread_time()
             tick, channel, mem = item
             packets = self.slave.daq_packets(channel, mem)
             for p in packets:
                 self._send(p)
+            self.dto_cpu_s += time.thread_time() - c0
             bits = sum(frame_bits_worst_case(len(p), False) for p in packets)
             self.dto_frames += len(packets)
             self.dto_bits += bits
