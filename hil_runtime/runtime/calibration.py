@@ -102,7 +102,8 @@ def write_cal_file(path: str | Path, values: dict[str, float], entries) -> Path:
 class LiveCalibration:
     """What the node does for calibration and measurement at its tick boundaries: stage the
     scheduled values of tick k, apply everything staged (``at_tick``); after transmitting, write
-    the measurements and send the DAQ of event "control tick" (``after_transmit``, XCP only)."""
+    the measurements and sample the DAQ of event "control tick" (``after_transmit``, XCP only), sent
+    once the tick's tasks are done (``end_of_tick``)."""
 
     def __init__(self, cal: Calibration, server=None, schedule: dict[int, dict[str, float]] | None = None,
                  tick_s: float = 0.01):
@@ -112,6 +113,7 @@ class LiveCalibration:
         self._t0 = self._t = None                                     # first and last tick [s]
         self._last = None                     # the last tick's (k, estimate, driver, output, gate result)
         self.cost_s: list[float] = []         # XCP: the control thread's time per tick in after_transmit [s]
+        self._sampled = None                  # this tick's DAQ sample, dispatched at the end of the tick
 
     def at_tick(self, k: int, t: float, event) -> None:
         self._t0 = t if self._t0 is None else self._t0
@@ -139,9 +141,15 @@ class LiveCalibration:
         self._last = (k, est, driver, out, gate)
         if self.server.slave.connected:      # no master: nothing packed (``refresh`` does it at CONNECT)
             self.cal.image.measure(measurements(k, est, driver, out, gate))
-        self.server.event(0)                 # every tick: the DTO load window counts ticks
+        self._sampled = self.server.sample_event(0)   # every tick: the DTO load window counts ticks
         if len(self.cost_s) < 1_000_000:
             self.cost_s.append(time.perf_counter() - w)
+
+    def end_of_tick(self) -> None:
+        """The tick's tasks are done: its DAQ sample goes to the DAQ thread (XCP only)."""
+        if self._sampled is not None:
+            self.server.dispatch(self._sampled)
+            self._sampled = None
 
     def refresh(self) -> None:
         """The last tick's measurements into the image (a master connects: its first reads are current)."""

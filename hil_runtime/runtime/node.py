@@ -402,6 +402,8 @@ class RuntimeNode:
         self._last_tick = k
         self._record(k, t, self._est, self._driver, self._last_out, self._last_gate)
         self.tick_exec.append(time.perf_counter() - self._w0)
+        if self.live is not None:
+            self.live.end_of_tick()      # the DAQ thread sends while this thread waits for the next tick
 
     def _outputs(self, out: ControlOutput | None, res) -> dict:
         """The logical outputs of this tick (runtime units); counts saturate at their signal's maximum."""

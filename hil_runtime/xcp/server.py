@@ -95,18 +95,28 @@ class XcpServer:
                 self._send(resp)
 
     def event(self, channel: int = 0) -> bool:
-        """Event ``channel`` occurred: the image is sampled now (one snapshot) and handed to the DAQ
-        thread, which builds and sends the DTOs in order; the tick pays for the snapshot only.
-        Returns whether a DAQ list sampled it (False too when the DAQ thread is behind: dropped)."""
+        """Event ``channel`` occurred: sampled and handed to the DAQ thread at once (``sample_event`` +
+        ``dispatch``). Returns whether a DAQ list sampled it and it was handed over."""
+        return self.dispatch(self.sample_event(channel))
+
+    def sample_event(self, channel: int = 0):
+        """Event ``channel`` occurred: the image is sampled now (one snapshot), None when no DAQ list
+        samples it. ``dispatch`` hands it to the DAQ thread, which builds and sends the DTOs in order;
+        the tick pays for the snapshot only. The node dispatches at the end of its tick, so the DAQ
+        thread sends while the control thread waits for the next tick (not against its tasks)."""
         tick = self._ticks
         self._ticks += 1
         mem = self.slave.sample(channel) if self.slave.connected else None
-        if mem is None:
+        return None if mem is None else (tick, channel, mem)
+
+    def dispatch(self, item) -> bool:
+        """Hand a ``sample_event`` to the DAQ thread; dropped and counted when it is too far behind."""
+        if item is None:
             return False
         if self._dto.qsize() >= self._max_pending:
             self.dto_overruns += 1
             return False
-        self._dto.put((tick, channel, mem))
+        self._dto.put(item)
         return True
 
     def _send_daq(self) -> None:
