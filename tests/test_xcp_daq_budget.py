@@ -78,9 +78,11 @@ def test_the_summary_load_is_the_peak_second(tmp_path):
     assert ask(s, CMD["ALLOC_DAQ"], 0, 1, 0) == "RES"
     assert ask(s, CMD["ALLOC_ODT"], 0, 0, 0, 10) == "RES"
     configure(s, 10)
+    now = [0.0]
     with can.Bus(interface="virtual", channel="xcp-budget-load") as bus:
-        srv = XcpServer(s, bus, XcpConfig(), tick_s=0.01).start()
+        srv = XcpServer(s, bus, XcpConfig(), tick_s=0.01, clock=lambda: now[0]).start()
         for k in range(300):
+            now[0] = k * 0.01                                 # real time: one tick per 10 ms
             if k == 100:
                 assert ask(s, CMD["START_STOP_SYNCH"], START) == "RES"
             if k == 200:
@@ -95,3 +97,27 @@ def test_the_summary_load_is_the_peak_second(tmp_path):
     assert frame_bits_worst_case(5) == 105 and peak == pytest.approx(0.21)
     assert srv.peak_bus_load() == pytest.approx(peak)
     assert srv.dto_bits / 3.0 / BITRATE_BPS == pytest.approx(peak / 3)
+
+
+@pytest.mark.parametrize("wall_s_per_tick, sent_ticks", [(0.01, 300), (0.0025, 174), (0.0, 100)])
+def test_a_run_faster_than_real_time_is_held_to_the_budget_in_wall_clock_time(wall_s_per_tick, sent_ticks):
+    """10 ODTs (the budget's 1000 frames/s at 100 Hz) for 300 ticks: in real time every tick is sent; a
+    lockstep run 4x faster than real time (2.5 ms per tick, 0.7475 s) gets the bucket's 1000 frames and
+    1000 frames per wall second: floor((1000 + 747.5) / 10) = 174 ticks; all at one instant: the bucket."""
+    s = slave()
+    assert ask(s, CMD["ALLOC_DAQ"], 0, 1, 0) == "RES"
+    assert ask(s, CMD["ALLOC_ODT"], 0, 0, 0, 10) == "RES"
+    configure(s, 10)
+    assert ask(s, CMD["START_STOP_SYNCH"], START) == "RES"
+    now = [0.0]
+    with can.Bus(interface="virtual", channel=f"xcp-budget-wall-{wall_s_per_tick}") as bus:
+        srv = XcpServer(s, bus, XcpConfig(), tick_s=0.01, clock=lambda: now[0]).start()
+        for k in range(300):
+            now[0] = k * wall_s_per_tick
+            srv.event(0)
+            deadline = time.monotonic() + 10.0              # the DAQ thread takes each tick before the next
+            while srv.dto_frames + 10 * srv.dto_overruns < 10 * (k + 1) and time.monotonic() < deadline:
+                time.sleep(0.001)
+        srv.close()
+    assert srv.dto_frames == 10 * sent_ticks and srv.dto_overruns == 300 - sent_ticks
+    assert srv.dto_frames <= 1000 + 1000 * 299 * wall_s_per_tick          # never above the budget

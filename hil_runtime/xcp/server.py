@@ -4,8 +4,11 @@ The server owns a python-can bus of its own on the runtime's channel (a second s
 interface), so commands are answered while the tick runs, between ticks and while a lockstep run
 waits: the tick itself only pays for its DAQ packets (``event``) and the staged values it applies.
 The DAQ thread keeps the bus load of the DTOs per second of ticks (``dto_bus_load_peak``: the
-largest over any ``LOAD_WINDOW_S`` of ticks); occurrences the DAQ thread has not sent after
-``MAX_PENDING_S`` are dropped and counted (``dto_overruns``), never queued without bound.
+largest over any ``LOAD_WINDOW_S`` of ticks). It also holds the DTOs to the budget in wall-clock
+time (a token bucket of ``dto_budget_frames_per_s``, ``LOAD_WINDOW_S`` deep): in real time the
+ALLOC_ODT bound already keeps them within it; a lockstep run faster than real time would otherwise
+send ticks/s x ODTs frames/s, so occurrences beyond the bucket are dropped whole and counted
+(``dto_overruns``), as are occurrences still waiting after ``MAX_PENDING_S`` of ticks.
 """
 from __future__ import annotations
 
@@ -27,10 +30,12 @@ MAX_PENDING_S = 10.0         # occurrences waiting for the DAQ thread beyond thi
 
 
 class XcpServer:
-    """``tick_s``: the period of event 0 [s] (the load window counts ticks)."""
+    """``tick_s``: the period of event 0 [s] (the load window counts ticks); ``clock``: the wall
+    clock of the DTO token bucket [s] (injectable)."""
 
-    def __init__(self, slave: XcpSlave, bus: can.BusABC, cfg: XcpConfig, tick_s: float = 0.01):
-        self.slave, self.bus, self.cfg, self.tick_s = slave, bus, cfg, tick_s
+    def __init__(self, slave: XcpSlave, bus: can.BusABC, cfg: XcpConfig, tick_s: float = 0.01,
+                 clock=time.monotonic):
+        self.slave, self.bus, self.cfg, self.tick_s, self.clock = slave, bus, cfg, tick_s, clock
         self.commands = 0
         self.dto_frames = 0
         self.dto_bits = 0                 # worst-case stuffed bits of the DTO frames sent
@@ -42,6 +47,8 @@ class XcpServer:
         self._peak_bits = 0                       # most DTO bits in one window
         self._ticks = 0                           # event 0 occurrences (ticks) seen
         self._max_pending = max(1, round(MAX_PENDING_S / tick_s))
+        self._bucket_depth = cfg.dto_budget_frames_per_s * LOAD_WINDOW_S   # DTO frames
+        self._tokens, self._refilled = self._bucket_depth, None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="hil-xcp", daemon=True)
         self._dto = queue.SimpleQueue()          # (event, image snapshot) per occurrence, for the DAQ thread
@@ -124,6 +131,9 @@ class XcpServer:
             c0 = time.thread_time()
             tick, channel, mem = item
             packets = self.slave.daq_packets(channel, mem)
+            if not self._take_tokens(len(packets)):
+                self.dto_overruns += 1
+                packets = []
             for p in packets:
                 self._send(p)
             self.dto_cpu_s += time.thread_time() - c0
@@ -131,6 +141,20 @@ class XcpServer:
             self.dto_frames += len(packets)
             self.dto_bits += bits
             self._count_load(tick, bits)
+
+    def _take_tokens(self, n: int) -> bool:
+        """Whether ``n`` DTO frames fit the wall-clock budget now (then they are taken from the bucket)."""
+        if n == 0:
+            return True
+        now = self.clock()
+        if self._refilled is not None:
+            rate = self.cfg.dto_budget_frames_per_s
+            self._tokens = min(self._bucket_depth, self._tokens + (now - self._refilled) * rate)
+        self._refilled = now
+        if n > self._tokens:
+            return False
+        self._tokens -= n
+        return True
 
     def _count_load(self, tick: int, bits: int) -> None:
         w = self._window
