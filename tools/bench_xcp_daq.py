@@ -137,6 +137,7 @@ def one_run(mode: str, args, tmp: Path, i: int) -> dict:
     s = json.loads((out / "rt" / "run_summary.json").read_text())
     x = s["calibration"]["xcp"]
     result.update(ticks=s["ticks"], overruns=s["overruns"], dto_frames=x["dto_frames"], dto_rx=listener.dtos,
+                  dto_overruns=x["dto_overruns"],
                   dto_bus_load_peak=x["dto_bus_load_peak"], deepest_mode=s["deepest_mode"],
                   # the DAQ thread's CPU per DTO-carrying tick, as a share of a 10 ms tick
                   daq_cpu_share_of_tick=x["dto_thread_cpu_s"] / max(1, x["dto_frames"] / max(1, result.get("odts", 1)))
