@@ -42,7 +42,8 @@ class Calibration:
         self.image = MemoryImage({g: t.cfg for g, t in self.targets.items()}, ident=ident)
 
     def apply(self, staged: dict[str, float]) -> list[tuple[str, float, float]]:
-        """Set the staged values (image names -> value); returns (name, old, new) per change."""
+        """Set the staged values (image names -> value) all together; returns (name, old, new) per change.
+        A config object or ``retuned`` hook that refuses (TypeError/ValueError): none of them is set."""
         by_group: dict[str, dict] = {}
         changes = []
         for name, value in staged.items():
@@ -50,12 +51,22 @@ class Calibration:
             old = getattr(self.targets[e.group].cfg, e.field)
             by_group.setdefault(e.group, {})[e.field] = value
             changes.append((name, float(old), float(value)))
-        for group, values in by_group.items():
-            target = self.targets[group]
-            target.cfg = dataclasses.replace(target.cfg, **values)
-            hook = getattr(target, "retuned", None)
-            if hook is not None:
-                hook(values)
+        new = {g: dataclasses.replace(self.targets[g].cfg, **values) for g, values in by_group.items()}
+        old = {g: self.targets[g].cfg for g in by_group}
+        for g, cfg in new.items():
+            self.targets[g].cfg = cfg
+        try:
+            for g, values in by_group.items():
+                hook = getattr(self.targets[g], "retuned", None)
+                if hook is not None:
+                    hook(values)
+        except (TypeError, ValueError):          # all or nothing: the old objects (and derived state) back
+            for g, cfg in old.items():
+                self.targets[g].cfg = cfg
+                hook = getattr(self.targets[g], "retuned", None)
+                if hook is not None:
+                    hook({f: getattr(cfg, f) for f in by_group[g]})
+            raise
         return changes
 
     def values(self) -> dict[str, float]:
@@ -91,7 +102,8 @@ def write_cal_file(path: str | Path, values: dict[str, float], entries) -> Path:
 class LiveCalibration:
     """What the node does for calibration and measurement at its tick boundaries: stage the
     scheduled values of tick k, apply everything staged (``at_tick``); after transmitting, write
-    the measurements and send the DAQ of event "control tick" (``after_transmit``, XCP only)."""
+    the measurements and sample the DAQ of event "control tick" (``after_transmit``, XCP only), sent
+    once the tick's tasks are done (``end_of_tick``)."""
 
     def __init__(self, cal: Calibration, server=None, schedule: dict[int, dict[str, float]] | None = None,
                  tick_s: float = 0.01):
@@ -101,6 +113,7 @@ class LiveCalibration:
         self._t0 = self._t = None                                     # first and last tick [s]
         self._last = None                     # the last tick's (k, estimate, driver, output, gate result)
         self.cost_s: list[float] = []         # XCP: the control thread's time per tick in after_transmit [s]
+        self._sampled = None                  # this tick's DAQ sample, dispatched at the end of the tick
 
     def at_tick(self, k: int, t: float, event) -> None:
         self._t0 = t if self._t0 is None else self._t0
@@ -110,7 +123,13 @@ class LiveCalibration:
         staged = self.cal.image.take_staged()
         if not staged:
             return
-        for name, old, new in self.cal.apply(staged):
+        try:
+            applied = self.cal.apply(staged)
+        except (TypeError, ValueError) as exc:       # a config object refused the set: nothing of it applies
+            applied = []
+            event(t, "WARN", f"calibration refused by the controller: {exc}")
+        self.cal.image.sync(self.cal.values())         # the page holds what the controller runs with
+        for name, old, new in applied:
             self.changes.append((t, name, old, new))
             e = self.cal.image.by_name[name]
             event(t, "INFO", f"calibration: {name} {old:g} -> {new:g} {e.tunable.unit}")
@@ -122,9 +141,15 @@ class LiveCalibration:
         self._last = (k, est, driver, out, gate)
         if self.server.slave.connected:      # no master: nothing packed (``refresh`` does it at CONNECT)
             self.cal.image.measure(measurements(k, est, driver, out, gate))
-            self.server.event(0)
+        self._sampled = self.server.sample_event(0)   # every tick: the DTO load window counts ticks
         if len(self.cost_s) < 1_000_000:
             self.cost_s.append(time.perf_counter() - w)
+
+    def end_of_tick(self) -> None:
+        """The tick's tasks are done: its DAQ sample goes to the DAQ thread (XCP only)."""
+        if self._sampled is not None:
+            self.server.dispatch(self._sampled)
+            self._sampled = None
 
     def refresh(self) -> None:
         """The last tick's measurements into the image (a master connects: its first reads are current)."""
@@ -136,10 +161,15 @@ class LiveCalibration:
         d = {"values": self.cal.values(), "changes": [list(c) for c in self.changes]}
         if self.server is not None:
             span = (self._t - self._t0 + self.tick_s) if self._t is not None else 0.0
-            d["xcp"] = {"commands": self.server.commands, "dto_frames": self.server.dto_frames,
-                        "refused_writes": self.server.slave.refused, "send_errors": self.server.send_errors,
-                        # share of a BITRATE_BPS bus the DAQ frames took over the run (worst-case stuffing)
-                        "dto_bus_load": self.server.dto_bits / span / BITRATE_BPS if span > 0 else 0.0}
+            srv = self.server
+            d["xcp"] = {"commands": srv.commands, "dto_frames": srv.dto_frames, "dto_overruns": srv.dto_overruns,
+                        "refused_writes": srv.slave.refused, "locked_refusals": srv.slave.locked_refusals,
+                        "failed_unlocks": srv.slave.access.failed_unlocks, "send_errors": srv.send_errors,
+                        "dto_thread_cpu_s": srv.dto_cpu_s,
+                        # share of a BITRATE_BPS bus the DAQ frames took (worst-case stuffing): the largest
+                        # over any second of ticks, and over the whole run
+                        "dto_bus_load_peak": srv.peak_bus_load(),
+                        "dto_bus_load_mean": srv.dto_bits / span / BITRATE_BPS if span > 0 else 0.0}
         return d
 
 
