@@ -31,7 +31,7 @@ PRE_MAX, NMPC_MIN, PASSIVE_MIN = 0.05, 0.3, 0.6      # the FWD car's bounds (REA
 
 def _run(scenario, controller: str, out: Path) -> dict:
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    return run_lockstep(resolve(sc, controller), out, RunOptions())[2]
+    return run_lockstep(resolve(sc, controller), out, RunOptions()).summary
 
 
 def _active_throughout(s: dict) -> bool:
