@@ -146,7 +146,7 @@ def _traction(c: Mapping[str, list[str]], plots, realtime: bool, passive: bool,
     where = "both axles" if len(wheels) == 4 else f"the {axle} axle"
     left = rrb.Vertical(
         _ts(f"{axle} slip ratio {'/'.join(wheels)}: estimate vs truth [-]", c["slip"], slip_range, "RightTop"),
-        _ts(f"{axle} wheel tangential speed vs vehicle speed [m/s]", c["speeds"]),
+        _ts(f"{'driven' if len(wheels) == 4 else axle} wheel tangential speed vs vehicle speed [m/s]", c["speeds"]),
         _ts("motor torque: driver / request / actual [Nm]", c["torque"], legend="RightTop"),
         _ts(f"mu at {where}: V2X map, on-board estimate vs road [-]", c["friction"], (0.0, 1.2), "RightTop"),
     )
