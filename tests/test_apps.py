@@ -2,6 +2,7 @@
 functions on one virtual bus, the demo's summary printout, and the codec and plant benchmarks on tiny work
 (the NMPC benchmarks build their own solver variants, minutes of compiling on a cold cache: `hil bench nmpc`)."""
 import json
+import math
 import threading
 
 import numpy as np
@@ -51,8 +52,10 @@ def test_codec_and_plant_benchmarks_run_on_tiny_work(capsys):
     bench_codec(frames=500, repeats=1)
     out = capsys.readouterr().out
     assert "frames per repeat: 500" in out and "ratio ours / raw:" in out
-    r = plant_bench(seconds=0.2)
-    assert r["advance_10ms_median_ms"] > 0 and r["advance_10ms_p99_ms"] >= r["advance_10ms_median_ms"]
+    r = plant_bench(seconds=0.2)                    # runs and reports (its figures are timing: `hil bench`, not here)
+    assert r["vehicle"] == "tell_ev" and r["compiled"] is True
+    assert set(r) >= {"advance_10ms_median_ms", "advance_10ms_p99_ms", "truth_median_ms", "wall_ms_per_sim_s"}
+    assert all(math.isfinite(v) for k, v in r.items() if k.endswith(("_ms", "_s")))
 
 
 

@@ -1,8 +1,9 @@
 """DT-NMPC `dt_nmpc` (pre-emptive braking): prediction model, actuation split, closed loop on the
 U-turn (Twizy) and ISO 3888-2 (TELL EV) with the simulated vehicle ECU in lockstep.
 
-The closed-loop runs use the pure-casadi backend (codegen off) so a cold compiler cache does not
-cost minutes; the maths is identical to the generated code.
+The closed loops run the shipped path, what `hil demo` runs: generated C code (the compile cache),
+the direct HPIPM binding, the default condensing (full) and soft slacks; each asserts that it did.
+The controller tests without a loop use the pure-casadi backend (codegen off; the same maths).
 """
 import math
 from pathlib import Path
@@ -26,6 +27,14 @@ ROOT = Path(__file__).resolve().parents[1]
 TWIZY = load_vehicle(ROOT / "configs/vehicles/zebra_twizy.yaml")
 TELL = load_vehicle(ROOT / "configs/vehicles/tell_ev.yaml")
 NOCG = {"codegen": False}
+SHIPPED = {"model_functions": "codegen", "qp_interface": "direct", "condensing": "full", "soft_slacks": 2}
+V_OVER_VMAX_MAX_MPS = 0.05   # V at or below V_max (16) in the course: measured -0.02 to -0.03 m/s; the +0.2 m/s
+#                              overshoot at the U-turn's exit (fixed, docs/results.md) must fail
+
+
+def assert_shipped_path(res):
+    solver = res.summary["runtime"]["solver"]
+    assert {k: solver[k] for k in SHIPPED} == SHIPPED, solver
 
 
 def test_prediction_model_ros2_matches_fine_rk4_while_braking_in_a_curve():
@@ -95,7 +104,7 @@ def test_speed_limit_driver_torque_and_actuation_split():
 def u_turn_runs(tmp_path_factory):
     sc = load_scenario("u_turn")
     out = tmp_path_factory.mktemp("u_turn")
-    runs = [(sc, "passive", out / "passive"), (sc, "dt_nmpc", out / "dt_nmpc", {"cli_overrides": NOCG})]
+    runs = [(sc, "passive", out / "passive"), (sc, "dt_nmpc", out / "dt_nmpc")]
     (passive, _), (dt, _) = run_lockstep_many(runs, jobs=2)
     return {"sc": sc, "passive": passive, "dt_nmpc": dt}
 
@@ -103,7 +112,8 @@ def u_turn_runs(tmp_path_factory):
 @pytest.mark.slow
 def test_u_turn_passive_is_too_fast_and_leaves_the_lane(u_turn_runs):
     m = u_turn_runs["passive"].summary["metrics"]
-    assert m["entry_speed_mps"] == pytest.approx(12.2, abs=0.6)          # accelerated from 20 km/h
+    v_max_arc = math.sqrt(0.8 * 9.81 / 0.1)                              # V_max (16) in the 10 m arc: 8.86 m/s
+    assert m["entry_speed_mps"] > 1.3 * v_max_arc                         # the driver's 12.1 m/s: far too fast
     assert m["max_speed_course_kph"] > 38.0
     assert m["left_lane"] and m["max_lateral_deviation_m"] > 3.0
     assert math.isnan(m["intervention_onset_s_m"])
@@ -115,7 +125,9 @@ def test_u_turn_dt_nmpc_pre_empts_the_curve_and_stays_in_lane(u_turn_runs):
     m, rt = r.summary["metrics"], r.runtime
     arc0, arc1 = m["course_start_s_m"], m["course_end_s_m"]            # 28.5, 59.9 m
     assert m["intervention_onset_s_m"] < arc0 - 10.0                    # well before the curve (paper ~14 m)
-    assert m["max_V_minus_Vmax_course_mps"] <= 0.5                     # V within 0.5 m/s of V_max (16) or below
+    assert_shipped_path(r)
+    assert m["max_V_minus_Vmax_course_mps"] <= V_OVER_VMAX_MAX_MPS
+    assert m["entry_speed_mps"] <= m["min_Vmax_course_mps"] + V_OVER_VMAX_MAX_MPS   # 8.81 at V_max 8.86 m/s
     assert m["max_speed_course_kph"] < 33.0
     assert not m["left_lane"] and m["max_lateral_deviation_m"] < 0.5
     assert arc1 - 0.5 < m["intervention_release_s_m"] < arc1 + 5.0      # released at the curve's end (paper ~60 m)
@@ -130,7 +142,7 @@ def iso_runs(tmp_path_factory):
     sc = load_scenario("iso3888_2")
     out = tmp_path_factory.mktemp("iso")
     alphas = (3.0, 6.0, 9.0)
-    runs = run_lockstep_many([(sc, "dt_nmpc", out / f"a{a:g}", {"cli_overrides": {**NOCG, "alpha_R_max_deg": a}})
+    runs = run_lockstep_many([(sc, "dt_nmpc", out / f"a{a:g}", {"cli_overrides": {"alpha_R_max_deg": a}})
                               for a in alphas], jobs=3)      # at a time, in worker processes
     return {a: res for a, (res, _) in zip(alphas, runs)}
 
@@ -142,11 +154,8 @@ def test_iso3888_2_dt_nmpc_brakes_before_the_course_and_completes_it(iso_runs):
     assert m["intervention_onset_s_m"] < m["course_start_s_m"] - 20.0   # braking starts on the approach
     assert m["entry_speed_kph"] < 70.0                                   # from 85 km/h
     assert m["final_s_m"] > m["course_end_s_m"]
-    assert m["max_V_minus_Vmax_course_mps"] <= 0.5
+    assert m["max_V_minus_Vmax_course_mps"] <= V_OVER_VMAX_MAX_MPS
     assert m["max_abs_beta_deg"] < 4.0 and m["max_abs_alpha_R_deg"] < 6.0 + 0.5
-    st = r.runtime["solver_status"][5:]
-    # F_s = 1: a few isolated failed QPs on the approach (the last plan is held), never a fallback
-    assert np.all(st != SOLVER_FALLBACK) and np.sum(st != 0) <= 25
 
 
 @pytest.mark.slow
@@ -156,9 +165,13 @@ def test_iso3888_2_dt_nmpc_hits_no_cone_and_stays_in_the_lanes(iso_runs, alpha_d
     clears section 1 by 0.05 m and sections 3 / 5 by 0.15 m; the scenario's driver (gains 2.4 / 3.6,
     sideslip feed-forward on the heading error) keeps the tracking error below 0.1 m at the ~14.7 m/s
     the speed limit allows (0.14-0.16 m with 0.8 / 2.4 and no sideslip feed-forward)."""
-    m = iso_runs[alpha_deg].summary["metrics"]
+    r = iso_runs[alpha_deg]
+    m = r.summary["metrics"]
     assert m["cones_hit"] == 0 and not m["left_lane"]
     assert m["max_lateral_deviation_m"] < 0.11
+    assert_shipped_path(r)
+    st = r.runtime["solver_status"][5:]       # no QP fails (docs/results.md: 8-17 per run before the grip cap)
+    assert np.count_nonzero(st != 0) == 0 and np.all(r.runtime["mode"][5:] == 1)
 
 
 @pytest.mark.slow
@@ -219,7 +232,7 @@ def test_iso3888_2_full_grip_speed_limit_keeps_the_plan(iso_runs):
     r = iso_runs[3.0]
     assert load_scenario("iso3888_2").controller_overrides["safety_factor"] == 1.0
     m, st = r.summary["metrics"], r.runtime["solver_status"][5:]
-    assert np.all(st != SOLVER_FALLBACK) and np.sum(st != 0) <= 10
+    assert np.all(st != SOLVER_FALLBACK) and np.count_nonzero(st != 0) == 0
     assert m["entry_speed_kph"] < 65.0 and m["max_abs_beta_deg"] < 5.0
 
 

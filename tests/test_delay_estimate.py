@@ -38,10 +38,10 @@ def test_estimate_is_the_true_delay_once_the_motor_answers(delay_ticks):
     first_change = int(np.argmax(np.abs(np.diff(req)) > 0)) + 1   # tick of the first new request
     right = np.isclose(est, delay_ticks * TS)
     at = int(np.argmax(right)) + 1                                   # tick of the first right estimate
-    assert est[0] == pytest.approx(0.1)                              # the prior before the motor answers
-    assert right.all() if delay_ticks == 10 else not right[0]
+    answers = first_change + delay_ticks                             # tick of the motor's first response
+    assert est[0] == pytest.approx(0.1) and not right[0]             # the prior (none of the delays) before it
     assert np.all(right[at - 1:])                                    # and it stays
-    assert (at - first_change) * TS < 1.0                            # within 1 s of the first torque change
+    assert answers <= at <= answers + round(0.1 / TS)                # within 0.1 s of the first response (1 tick)
     assert de.identified
 
 
@@ -64,7 +64,8 @@ def test_config_is_checked(tmp_path):
 @pytest.mark.parametrize("plant_delay_s", [0.05, 0.15])
 def test_pre_nmpc_told_100ms_keeps_slip_low_with_the_estimate(plant_delay_s, tmp_path):
     """Controller configured for 100 ms, plant at 50 / 150 ms, the defaults (map over V2X, realistic sensors):
-    with the estimate the peak slip after the mu drop stays < 0.05, and the estimate converges within 1 s.
+    with the estimate the peak slip after the mu drop stays < 0.05, and the estimate is right within 0.1 s of the
+    motor's first response to a changed request (measured: on that tick).
     Without it (and without the localisation margin, which also covers a late preview) > 0.1 at 150 ms."""
     sc = load_scenario("mu_step", powertrain_delay_s=plant_delay_s, controller_delay_s=0.1)
     off = {"delay_estimate": False, "localisation_margin_m": 0.0}
@@ -77,6 +78,9 @@ def test_pre_nmpc_told_100ms_keeps_slip_low_with_the_estimate(plant_delay_s, tmp
         assert peak[False] > 0.1                                  # the mismatch alone spins the wheels
     est, t = rt["info_delay_estimate_s"], rt["t_s"]
     ok = np.isclose(est, plant_delay_s + 0.01)                      # + delay_margin_s (transport), as configured
-    first_change = t[int(np.argmax(np.abs(np.diff(rt["torque_request_Nm"])) > 1.0))]
+    changed = int(np.argmax(np.abs(np.diff(rt["torque_request_Nm"])) > 1.0))
+    actual = rt["motor_torque_actual_Nm"]                           # MOTOR_STATUS, as the runtime reads it
+    answered = t[changed + int(np.argmax(np.abs(actual[changed:] - actual[changed]) > 1.0))]
     assert ok[-1] and np.all(ok[np.argmax(ok):])                   # converged and stays
-    assert t[np.argmax(ok)] - first_change < 1.0
+    assert answered > t[changed] + plant_delay_s - 1e-9             # (the response cannot come before the delay)
+    assert 0.0 <= t[np.argmax(ok)] - answered <= 0.1

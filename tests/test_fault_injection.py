@@ -4,6 +4,7 @@ import itertools
 import math
 import os
 import stat
+import sys
 import time
 
 import can
@@ -351,12 +352,17 @@ def test_interface_down_starts_once_from_on_tick_and_shutdown_waits_for_it(tmp_p
     assert [t for t, _ in fb.events] == [0.05, 0.05] and "was down for 0.1 s" in fb.events[1][1]
 
 
-def test_interface_down_brings_the_interface_back_up(tmp_path):
+def test_interface_down_brings_the_interface_back_up(tmp_path, monkeypatch):
     cmd, logf = fake_ip(tmp_path)
-    problems = []
-    t0 = time.monotonic()
+    problems, slept, real_sleep = [], [], time.sleep
+
+    def sleep(s):                 # an injected clock for inject.py's wait: what it asked for, and when
+        if sys._getframe(1).f_globals["__name__"] != "hil_runtime.faults.inject":
+            return real_sleep(s)  # subprocess's own polling
+        slept.append((s, logf.read_text().splitlines()))
+    monkeypatch.setattr("hil_runtime.faults.inject.time.sleep", sleep)
     assert interface_down("vcan0", 0.05, cmd, problems.append) is True
-    assert time.monotonic() - t0 >= 0.05
+    assert slept == [(0.05, ["-d link show dev vcan0", "link set vcan0 down"])]
     assert logf.read_text().splitlines() == ["-d link show dev vcan0", "link set vcan0 down", "link set vcan0 up"]
     assert problems == []
 
@@ -420,9 +426,13 @@ def test_faulty_controller_solver_failure_nan_and_exception():
     assert ctl.stats[2]["affected"] == 2
 
 
-def test_faulty_controller_overrun_waits_and_returns_the_inner_plan():
+def test_faulty_controller_overrun_waits_and_returns_the_inner_plan(monkeypatch):
+    """The busy wait runs on an injected perf_counter (1 ms per read): it waits its 20 ms, no more."""
+    reads = itertools.count(100_000)                                     # ms
+    monkeypatch.setattr("hil_runtime.faults.controller.time.perf_counter", lambda: next(reads) / 1000)
     ctl = FaultyController(FakeController(), parse({"type": "overrun", "extra_s": 0.02, "start_s": 1.0}))
-    t0 = time.perf_counter()
+    out = ctl.step(inp(0.5))                                             # before the window: no wait
+    assert next(reads) == 100_000 and out.motor_torque_Nm == 50.0
     out = ctl.step(inp(1.0))
-    assert time.perf_counter() - t0 >= 0.02                              # a busy wait cannot be shorter
+    assert next(reads) == 100_001 + 20 + 1          # t_end read at 100.001 s, 20 reads of 1 ms to 100.021 s
     assert out.motor_torque_Nm == 50.0 and out.solver_status == SOLVER_OK

@@ -20,11 +20,11 @@ from hil_runtime.canio.codec import Codec
 from hil_runtime.interface import load_interface
 from hil_runtime.canio.resilient import ResilientBus
 from hil_runtime.config.scenario import load_scenario
-from hil_runtime.studies.fault_matrix import bad_frames_sent, run_fault_set
+from hil_runtime.studies.fault_matrix import bad_frames_sent, load_fault_set, run_fault_set, unexpected
 from hil_runtime.nodeio import RunEnd, exit_code, run_loop
 from hil_runtime.plan import NodeWiring, resolve
 from hil_runtime.runtime.build import build_runtime
-from hil_runtime.safety.gate import FAULTS, MODE_NAMES
+from hil_runtime.safety.gate import FAULTS, MODE_NAMES, SafetyConfig
 from sim_ecu.build import build_sim
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -162,36 +162,48 @@ def test_sigint_ends_the_demo_with_its_files_written_and_exit_130(tmp_path):
     assert any(e.startswith("/runtime/") for e in entities) and "Traceback" not in err
 
 
+# the requirements the matrices check besides each row's stated expectation (configs/faults/*.yaml `expect:`)
+PEAK_SLIP_MAX = 0.05        # pre_nmpc's must-show: peak slip after the mu drop < 0.05, under every tolerable fault
+V_OVER_VMAX_MAX_MPS = 0.05  # dt_nmpc: V at or below V_max (16) in the curve (measured -0.02; fixed before: +0.2)
+STEP_MAX_NM = SafetyConfig.torque_rate_Nm_per_s * 0.01   # bumpless: 20 Nm per 10 ms tick into and out of BACKUP / LIMP
+
+
+def check_rows(rows, fs):
+    """Every row as its set file states (detection, deepest tier, first flag, ticks to ACTIVE), and the
+    rules for all: no crash, nothing bad on the bus; returns the deepest tiers seen."""
+    stated = {r.name: r.expect for r in load_fault_set(fs).rows}
+    assert [r["name"] for r in rows] == list(stated) and all(stated.values())
+    for r in rows:
+        assert unexpected(r, stated[r["name"]]) == [] and r["unexpected"] == [], (r["name"], r["unexpected"])
+        assert not r["crash"] and r["bad_frames_sent"] == 0, r
+    return {r["deepest_tier"] for r in rows}
+
+
 @pytest.mark.slow
 def test_fault_matrix_traction_mu_step_pre_nmpc(tmp_path):
-    rows = {r["name"]: r for r in run_fault_set("mu_step_pre_nmpc", tmp_path, progress=lambda *a: None, jobs=2)}
+    rows = run_fault_set("mu_step_pre_nmpc", tmp_path, progress=lambda *a: None, jobs=2)
+    assert check_rows(rows, "mu_step_pre_nmpc") >= {"ACTIVE", "DEGRADED", "BACKUP"}
     assert (tmp_path / "faults.md").exists() and (tmp_path / "faults.csv").exists()
-    assert rows["passive (no fault)"]["peak_slip"] > 0.6
-    clean = rows["clean"]
-    assert clean["peak_slip"] < 0.05 and clean["deepest_tier"] == "ACTIVE"
-    assert rows["foreign traffic 1000 frames/s (whole run)"]["requests_equal_clean"] is True
-    tolerated = [f"drop 10 % seed {i}" for i in range(1, 6)] + ["one duplicated frame", "counter skip by 2"]
-    for name in tolerated:
-        r = rows[name]
-        assert r["peak_slip"] < 0.05, (name, r)
-        assert r["deepest_tier"] in ("ACTIVE", "DEGRADED"), (name, r)
-    degraded = ["drop 50 %", "silence 0.5 s", "CRC burst 100 ms", "DLC burst 100 ms", "out-of-range burst 100 ms",
-                "solver failure 200 ms", "solver exception 200 ms", "NaN plan 200 ms"]
-    for name in degraded:
-        r = rows[name]
-        assert r["peak_slip"] < 0.15, (name, r)
-        assert r["ticks_to_active"] is not None and r["ticks_to_active"] <= 5, (name, r)
-        assert r["max_step_at_change_Nm"] <= 2000.0 * 0.01 + 1e-6 or r["deepest_tier"] == "DEGRADED", (name, r)
-    for name, r in rows.items():
-        assert not r["crash"] and r["bad_frames_sent"] == 0, (name, r)
+    assert "| as expected |" in (tmp_path / "faults.md").read_text()
+    by = {r["name"]: r for r in rows}
+    assert by["passive (no fault)"]["peak_slip"] > 0.6
+    assert by["foreign traffic 1000 frames/s (whole run)"]["requests_equal_clean"] is True
+    for r in rows:
+        if r["controller"] == "pre_nmpc":
+            assert r["peak_slip"] < PEAK_SLIP_MAX, (r["name"], r["peak_slip"])
+        if r["deepest_tier"] == "BACKUP":     # rate-limited into, in and out of BACKUP
+            assert r["max_step_at_change_Nm"] <= STEP_MAX_NM + 1e-6, (r["name"], r["max_step_at_change_Nm"])
 
 
 @pytest.mark.slow
-def test_fault_matrix_braking_u_turn_dt_nmpc_stays_in_the_lane(tmp_path):
+def test_fault_matrix_braking_u_turn_dt_nmpc_stays_in_the_lane_through_every_tier(tmp_path):
     rows = run_fault_set("u_turn_dt_nmpc", tmp_path, progress=lambda *a: None, jobs=2)
+    assert check_rows(rows, "u_turn_dt_nmpc") == {"ACTIVE", "BACKUP", "LIMP"}
+    limp = next(r for r in rows if r["name"] == "all sensors silent 0.3 s (LIMP)")
+    assert limp["deepest_tier"] == "LIMP" and limp["ticks_in_mode"]["LIMP"] > 0
     for r in rows:
         assert r["left_lane"] is False, r
-        assert not r["crash"] and r["bad_frames_sent"] == 0, r
+        assert r["max_V_minus_Vmax_mps"] <= V_OVER_VMAX_MAX_MPS, (r["name"], r["max_V_minus_Vmax_mps"])
 
 
 @pytest.mark.slow

@@ -6,6 +6,8 @@ again by each QP form. Closed loops: the README's numbers with the default (part
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -144,6 +146,10 @@ def test_closed_loops_keep_the_readme_numbers_with_condensing_and_soft_slacks(tm
             assert solver["condensing"] == ("full" if cond == "auto" else "none")
             assert solver["soft_slacks"] == (2 if cond == "auto" else 0)
             assert solver["blasfeo_target"] == hpipm_direct.blasfeo_build()
+    # the figures docs/results.md prints (delay table: 0.025; U-turn table, paper conditions: 31.8 km/h), to
+    # their printed digits: a change to the solver path must re-measure those tables. The requirements they
+    # stand for: peak slip < 0.05 (the must-show) and an entry at or below V_max (16) of the arc (31.9 km/h)
+    assert res["pre_nmpc", "auto"] < 0.05 and res["dt_nmpc", "auto"] <= 3.6 * math.sqrt(0.8 * 9.81 / 0.1)
     assert res["pre_nmpc", "auto"] == pytest.approx(0.025, abs=0.002)
     assert res["pre_nmpc", "auto"] == pytest.approx(res["pre_nmpc", "none"], abs=0.002)
     assert res["dt_nmpc", "auto"] == pytest.approx(31.8, abs=0.1)

@@ -1,6 +1,7 @@
 """Safety gate: tiers (ACTIVE, DEGRADED, BACKUP, LIMP), recovery, bumpless transitions, and the
 backup laws; bad input in the closed loop through the real bus path."""
 import math
+from dataclasses import replace
 
 import can
 import numpy as np
@@ -10,12 +11,12 @@ from hil_runtime.config.scenario import load_scenario
 from hil_runtime.config.vehicle import load_vehicle
 from hil_runtime.control.base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK, ControlOutput
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
-from hil_runtime.models.loads import grip_limited_motor_torque_Nm
 from hil_runtime.paths import resolve_config
 from hil_runtime.plan import NodeWiring, RunOptions, resolve
+from hil_runtime.harness.lockstep import run_lockstep
 from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.runtime.build import build_runtime
-from hil_runtime.safety.backup import BackupConfig, BrakingBackup, TractionBackup
+from hil_runtime.safety.backup import BackupConfig, BrakingBackup, TractionBackup, limp_torque_Nm
 from hil_runtime.safety.gate import (FAULT_BAD_VALUE, FAULT_CONTROLLER, FAULT_RX_E2E, FAULT_RX_TIMEOUT, MODE_ACTIVE,
                                      MODE_BACKUP, MODE_DEGRADED, MODE_LIMP, MODE_NAMES, ActuatorLimits, Health,
                                      SafetyConfig, SafetyGate)
@@ -23,6 +24,23 @@ from hil_runtime.track.trackfile import load_track
 from sim_ecu.build import build_sim
 
 TELL = load_vehicle(resolve_config("tell_ev", "vehicles"))
+
+# Hand-derived figures for the TELL EV (FWD; configs/vehicles/tell_ev.yaml: m 1600 kg, a 0.884 m, b 1.509 m,
+# R 0.304 m, i_g 7.9377), not computed with the code under test: the static front-axle load
+# F_z,f = m g b / (a + b) = 1600 x 9.81 x 1.509 / 2.393 = 9897.7 N; a motor torque that the front tyres
+# transmit at friction mu is mu F_z,f R / i_g = mu x 379.1 Nm.
+TELL_FILE = {"mass_kg": 1600.0, "a_m": 0.884, "b_m": 1.509, "R_m": 0.304, "i_g": 7.9377}
+FZ_FRONT_N = 1600.0 * 9.81 * 1.509 / (0.884 + 1.509)            # 9897.7 N
+GRIP_NM_PER_MU = FZ_FRONT_N * 0.304 / 7.9377                     # 379.1 Nm per unit mu
+LIMP_TELL_NM = 0.8 * 0.1 * GRIP_NM_PER_MU                        # LIMP: x 0.8 at mu 0.1 (ice) = 30.33 Nm
+BACKUP_CAP_MU03_NM = 0.8 * 0.3 * GRIP_NM_PER_MU                  # BACKUP's cap on mu 0.3 at a_x = 0: 90.98 Nm
+
+
+def test_the_hand_derived_figures_use_the_vehicle_file_s_values():
+    c, w, d = TELL.chassis, TELL.wheel, TELL.driveline
+    assert (c.mass_kg, c.cog_to_front_axle_m, c.cog_to_rear_axle_m, w.radius_m, d.gear_ratio) == \
+        tuple(TELL_FILE.values()) and d.driven_axle == "front"
+    assert LIMP_TELL_NM == pytest.approx(30.33, abs=0.01) and BACKUP_CAP_MU03_NM == pytest.approx(90.98, abs=0.01)
 LIMITS = ActuatorLimits(min_motor_torque_Nm=-100, max_motor_torque_Nm=280, max_brake_pressure_bar=150,
                         brake_bar_per_pedal_pct=1.5)
 DRIVER = DriverDemand(motor_torque_Nm=250.0, brake_pedal_pct=0.0, valid=True)
@@ -36,7 +54,9 @@ class CapBackup:
 
 
 def gate(**kw):
-    return SafetyGate(SafetyConfig(**kw), LIMITS, tick_s=0.01, limp_torque_Nm=30.0, backup=CapBackup())
+    cfg = SafetyConfig(**kw)
+    return SafetyGate(cfg, LIMITS, tick_s=0.01, limp_torque_Nm=limp_torque_Nm(TELL, cfg.limp_mu, cfg.limp_grip_margin),
+                      backup=CapBackup())
 
 
 def est(speed=10.0, s=0.0, slip=0.0):
@@ -86,7 +106,7 @@ def test_limp_limits_the_driver_to_a_real_safe_torque_and_rate():
     torques = [g.apply(None, est(), DRIVER, blind).motor_torque_Nm for _ in range(20)]
     steps = np.abs(np.diff([200.0] + torques))
     assert steps.max() <= 2000.0 * 0.01 + 1e-9                 # 20 Nm per 10 ms tick
-    assert torques[-1] == pytest.approx(30.0)                  # the limp torque, not the driver's 250 Nm
+    assert torques[-1] == pytest.approx(LIMP_TELL_NM, rel=1e-3)   # the limp torque, not the driver's 250 Nm
 
 
 def test_recovery_takes_the_configured_clean_cycles_and_is_bumpless():
@@ -111,8 +131,8 @@ def test_traction_backup_caps_at_the_grip_of_the_patch_ahead_not_the_driver():
     b = TractionBackup(BackupConfig(), TELL, fmap, delay_s=0.1)
     far = b.request(est(speed=5.0, s=0.0), DRIVER)[0]
     near = b.request(est(speed=5.0, s=9.0), DRIVER)[0]        # the front axle meets mu 0.3 within the delay
-    assert far == pytest.approx(min(250.0, 0.8 * grip_limited_motor_torque_Nm(TELL, 1.0)))
-    assert near == pytest.approx(0.8 * grip_limited_motor_torque_Nm(TELL, 0.3))
+    assert 0.8 * 1.0 * GRIP_NM_PER_MU > 250.0 and far == pytest.approx(250.0)   # mu 1: the driver's 250 Nm passes
+    assert near == pytest.approx(BACKUP_CAP_MU03_NM, rel=1e-3)
     assert near < 0.4 * 250.0
     spinning = b.request(est(speed=5.0, s=9.0, slip=0.12), DRIVER)[0]
     assert spinning < near                                   # the reactive slip limiter acts on top
@@ -186,8 +206,6 @@ def test_dropout_degrades_to_backup_never_the_drivers_torque_and_recovers(virtua
 
 
 def test_per_message_e2e_windows_are_checked_with_the_file_and_key():
-    from dataclasses import replace
-
     from hil_runtime.config.loader import ConfigError
     sc = load_scenario("mu_step", duration_s=0.1)
     node = build_runtime(resolve(replace(sc, safety={"e2e_messages": {"WHEEL_SPEEDS_FRONT": {"window_size": 6}}}),
@@ -198,3 +216,51 @@ def test_per_message_e2e_windows_are_checked_with_the_file_and_key():
                               "passive"), NodeWiring())
     with pytest.raises(ConfigError, match=r"safety.e2e_messages.GPS_NOPE: not a message the runtime receives"):
         build_runtime(resolve(replace(sc, safety={"e2e_messages": {"GPS_NOPE": {}}}), "passive"), NodeWiring())
+
+
+SPEED_SOURCES = ("OPTICAL_SENSOR", "WHEEL_SPEEDS_FRONT", "WHEEL_SPEEDS_REAR")
+
+
+def run_to_the_end_with(tmp_path, faults):
+    """mu_step with pre_nmpc (full throttle onto mu 0.3 from ~0.97 s), the faults from 1.2 s to the end."""
+    sc = replace(load_scenario("mu_step", duration_s=1.8),
+                 faults=[{**f, "start_s": 1.2, "end_s": None} for f in faults])
+    return run_lockstep(resolve(sc, "pre_nmpc"), tmp_path).runtime
+
+
+def test_requests_lost_to_the_end_end_in_degraded_with_the_controllers_request(tmp_path):
+    tr = run_to_the_end_with(tmp_path, [{"type": "request_drop", "message": "MOTOR_TORQUE_REQUEST", "rate": 1.0}])
+    mode = tr["mode"].astype(int)
+    late = tr["t_s"] >= 1.4
+    assert set(mode[late]) == {MODE_DEGRADED} and MODE_NAMES[mode[-1]] == "DEGRADED"
+    assert np.array_equal(tr["torque_request_Nm"][late], tr["controller_torque_Nm"][late])   # the controller's
+
+
+def test_front_wheel_speeds_lost_to_the_end_end_in_backup_at_the_hand_derived_cap(tmp_path):
+    """Speed and position still known (optical sensor, rear wheels): BACKUP to the end, the grip-limited cap
+    on mu 0.3 with the front axle's load less the transfer of the measured a_x (h 0.558 m, L 2.393 m)."""
+    tr = run_to_the_end_with(tmp_path, [{"type": "silence", "message": "WHEEL_SPEEDS_FRONT"}])
+    mode = tr["mode"].astype(int)
+    late = tr["t_s"] >= 1.5
+    assert set(mode[late]) == {MODE_BACKUP} and MODE_NAMES[mode[-1]] == "BACKUP"
+    ax = np.maximum(tr["ax_mps2"][late], 0.0)
+    cap = 0.8 * 0.3 * (FZ_FRONT_N - 1600.0 * ax * 0.558 / 2.393) * 0.304 / 7.9377
+    assert np.all(tr["driver_torque_Nm"][late] > 250.0)                      # the driver asks for far more
+    assert tr["torque_request_Nm"][late] == pytest.approx(cap, rel=1e-3)
+    assert np.all(tr["torque_request_Nm"][late] <= BACKUP_CAP_MU03_NM + 1e-6)
+
+
+def test_every_speed_source_lost_to_the_end_ends_in_limp_at_the_hand_derived_torque(tmp_path):
+    tr = run_to_the_end_with(tmp_path, [{"type": "silence", "message": m} for m in SPEED_SOURCES])
+    mode = tr["mode"].astype(int)
+    late = tr["t_s"] >= 1.5
+    assert set(mode[late]) == {MODE_LIMP} and MODE_NAMES[mode[-1]] == "LIMP"
+    assert np.all(tr["driver_torque_Nm"][late] > 250.0)
+    assert tr["torque_request_Nm"][late] == pytest.approx(LIMP_TELL_NM, rel=1e-3)    # 30.33 Nm, not 250
+    limp = mode == MODE_LIMP
+    assert np.all(tr["torque_request_Nm"][limp] <= max(LIMP_TELL_NM, tr["torque_request_Nm"][np.argmax(limp) - 1]))
+
+
+def test_the_runtime_s_limp_torque_is_the_hand_derived_one():
+    node = build_runtime(resolve(load_scenario("mu_step", duration_s=0.1), "pre_nmpc"), NodeWiring())
+    assert node.gate.limp_torque_Nm == pytest.approx(LIMP_TELL_NM, rel=1e-3)

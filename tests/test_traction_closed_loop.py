@@ -30,16 +30,18 @@ def test_pre_nmpc_keeps_slip_below_005_and_cuts_before_low_mu(must_show):
 @pytest.mark.slow
 def test_passive_and_nmpc_spin(must_show):
     assert must_show["passive"]["peak_front_slip_after_drop"] > 0.6
-    assert must_show["nmpc"]["peak_front_slip_after_drop"] >= 4 * must_show["pre_nmpc"]["peak_front_slip_after_drop"]
+    # the reactive nmpc cannot see the drop coming: measured 0.72 against pre_nmpc's 0.032 (22.6x) at 100 ms
+    assert must_show["nmpc"]["peak_front_slip_after_drop"] >= 20 * must_show["pre_nmpc"]["peak_front_slip_after_drop"]
 
 
 @pytest.mark.slow
 def test_delay_sweep_trend(tmp_path):
-    """N = 10, delays 0 / 100 / 200 ms: pre_nmpc flat (< 0.02 apart), nmpc grows with the delay."""
+    """N = 10, delays 0 / 100 / 200 ms: pre_nmpc flat (measured 0.0316-0.0318: < 0.002 apart), nmpc grows with
+    the delay (measured 0.45 / 0.72 / 0.79)."""
     pk = {c: [_run(tmp_path, c, d).summary["metrics"]["peak_front_slip_after_drop"] for d in (0.0, 0.1, 0.2)]
           for c in ("nmpc", "pre_nmpc")}
-    assert pk["nmpc"][0] < pk["nmpc"][1] < pk["nmpc"][2]
-    assert max(pk["pre_nmpc"]) - min(pk["pre_nmpc"]) < 0.02
+    assert pk["nmpc"][0] + 0.1 < pk["nmpc"][1] < pk["nmpc"][2]
+    assert max(pk["pre_nmpc"]) - min(pk["pre_nmpc"]) < 0.002
     assert max(pk["pre_nmpc"]) < 0.05
 
 

@@ -9,7 +9,7 @@ from netns import netns_available, run_in_netns
 
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.runtime.trace import load_trace
-from hil_runtime.safety.gate import FAULTS, MODE_NAMES
+from hil_runtime.safety.gate import FAULTS, MODE_NAMES, SafetyConfig
 from hil_runtime.plan import RunOptions, resolve
 from hil_runtime.harness.lockstep import run_lockstep
 
@@ -50,21 +50,23 @@ def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
 
 
 @pytest.mark.slow
-def test_realtime_two_processes_run_30_s_and_report_timing(tmp_path):
-    script = (f"{hil(f'run mu_step --controller passive --realtime {BUS} --duration-s 30 --out {tmp_path}/rt')} "
+def test_realtime_two_processes_run_and_report_timing(tmp_path):
+    """10 s in real time. Only what holds under any load of the host is asserted: every tick of the schedule
+    ran or was skipped once on both sides, the plant kept wall time, nothing that arrived was bad, the timing
+    table was printed (its figures are the host's: `hil bench loop`, not a pass/fail bound)."""
+    script = (f"{hil(f'run mu_step --controller passive --realtime {BUS} --duration-s 10 --out {tmp_path}/rt')} "
               f"> {tmp_path}/rt.txt 2>&1 & "
-              f"{hil(f'sim mu_step --realtime {BUS} --duration-s 30 --out {tmp_path}/sim')} "
+              f"{hil(f'sim mu_step --realtime {BUS} --duration-s 10 --out {tmp_path}/sim')} "
               f"> {tmp_path}/sim.txt 2>&1; wait")
     r = run_in_netns(script, timeout_s=120)
     out = (tmp_path / "rt.txt").read_text()
     assert r.returncode == 0, out + (tmp_path / "sim.txt").read_text()
     summary = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
-    assert summary["ticks"] > 2500                       # ~3000 ticks of 10 ms, minus skipped ones
     sim = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
-    # the simulator sends fewer when it misses ticks on a busy machine
-    assert summary["frames_rx"] > 10000
-    assert summary["frames_rx"] >= 0.95 * sim["frames_tx"]   # ... but what it sent arrived and was good
     timing = summary["timing"]
+    assert timing["ticks"] + timing["skipped_ticks"] == 1000 and summary["ticks"] == timing["ticks"]
+    assert sim["ticks"] + sim["missed_ticks"] == 1000 and sim["sim_time_s"] == pytest.approx(10.0)
+    assert 0 < summary["frames_rx"] <= sim["frames_tx"] and summary["frames_rejected"] == 0
     assert np.isfinite(timing["slack_median_us"]) and np.isfinite(timing["slack_p99_us"])
     assert "slack" in out and "overruns" in out          # the printed timing table
     assert "message validity" in out and "WHEEL_SPEEDS_FRONT" in out
@@ -75,7 +77,8 @@ def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path)
     """An artificial overrun burst in the runtime (35 ms per 10 ms tick for 3 s of its clock, while the
     simulated car drives onto mu 0.3): the overrun streak alone makes DEGRADED (deeper tiers only where the
     busy simulator's frames really went missing), never the driver's torque; the simulated car integrates
-    the time that passed, missed ticks included."""
+    the time that passed, missed ticks included. The exact streak rule on an injected clock:
+    tests/test_degraded_causes.py; here only what holds under any load."""
     scenario = tmp_path / "mu_step_overrun.yaml"
     scenario.write_text((Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "mu_step.yaml").read_text()
                         + "faults:\n  - {type: overrun, start_s: 6.0, end_s: 9.0, extra_s: 0.025}\n")
@@ -92,18 +95,22 @@ def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path)
     assert r.returncode == 0, out
     rs = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     ss = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
-    assert rs["overruns"] >= 5 and rs["fault_ticks"]["overrun"] > 0, rs
     tr = load_trace(tmp_path / "rt" / "runtime_trace.npz")
     burst = (tr["t_s"] >= 6.0) & (tr["t_s"] < 9.0)
+    # each tick that ran in the burst waited 25 ms of a 10 ms tick: an overrun, however loaded the host
+    assert rs["overruns"] >= np.count_nonzero(burst) >= 3 and rs["fault_ticks"]["overrun"] > 0, rs
     bits = tr["fault_bits"].astype(int)
     mode = [MODE_NAMES[int(m)] for m in tr["mode"]]
     only_overrun = bits == OVERRUN_BIT
     # a tick whose only fault is the overrun streak (and whose two ticks before had no other fault:
     # not still recovering from e.g. frames the busy simulator did not send) is DEGRADED, never worse
     settled = [k for k in np.flatnonzero(burst & only_overrun) if k >= 2 and not np.any(bits[k - 2:k] & ~OVERRUN_BIT)]
-    assert settled and {mode[k] for k in settled} == {"DEGRADED"}, [(tr["t_s"][k], mode[k]) for k in settled]
-    low = burst & (tr["mu_here"] < 0.5)          # the car on mu 0.3 (when it got there depends on its start)
-    assert low.sum() > 50
+    # (how many such ticks there are depends on the host's load: none on a host loaded 17-fold here)
+    assert {mode[k] for k in settled} <= {"DEGRADED"}, [(tr["t_s"][k], mode[k]) for k in settled]
+    streaked = np.flatnonzero(burst)[SafetyConfig.overrun_streak_limit:]   # from the burst's 3rd overrun in a row on
+    assert "ACTIVE" not in {mode[k] for k in streaked}                    # never full function
+    low = burst & (tr["mu_here"] < 0.5)          # the car on mu 0.3 (if it got there yet: when the car's process
+    #                                              started depends on the host's load)
     assert np.all(tr["torque_request_Nm"][low] < 0.8 * tr["driver_torque_Nm"][low])   # still cutting, not the driver's
     assert ss["sim_time_s"] == pytest.approx(10.0)             # plant time = the wall time that passed
     assert ss["ticks"] + ss["missed_ticks"] == 1000

@@ -5,8 +5,10 @@ and the rows (each a ``faults:`` list). Every row runs over the real bus path (t
 frames through the fault-injecting bus, the runtime's receive monitor and safety gate) and gives:
 fault | detected | first flag (ticks after the fault start) | deepest tier | ticks to ACTIVE after
 the fault | peak slip (traction) or lane / V - V_max (braking) | max request step at a tier change
-| bad frames sent (decoded from the bus log: non-finite or outside the DBC range) | crash.
-The table goes to the terminal and, as Markdown and CSV, into the run folder.
+| bad frames sent (decoded from the bus log: non-finite or outside the DBC range) | crash | as expected.
+A row states what it must give (``expect:``: detected, deepest tier, first flag, ticks to ACTIVE);
+"as expected" compares the run with it (``unexpected``: what differs). The table goes to the terminal
+and, as Markdown and CSV, into the run folder.
 """
 from __future__ import annotations
 
@@ -26,10 +28,34 @@ from ..safety.gate import MODE_ACTIVE, MODE_INIT, MODE_NAMES, MODE_RANK
 
 
 @dataclass(frozen=True)
+class RowExpectation:
+    """What a row must give, as the table's columns name it (every key stated; null: none)."""
+    detected: bool
+    tier: str                             # deepest tier: ACTIVE, PASSTHROUGH, DEGRADED, BACKUP or LIMP
+    first_flag_ticks: int | None          # ticks from the fault start to the first fault bit or tier change
+    ticks_to_active: int | None           # ticks after the fault window until ACTIVE again
+
+    def validate(self):
+        if self.tier not in MODE_NAMES.values() or self.tier == "INIT":
+            return ("tier", f"expected one of {', '.join(n for n in MODE_NAMES.values() if n != 'INIT')}, "
+                            f"got {self.tier!r}")
+
+
+@dataclass(frozen=True)
 class FaultRow:
     name: str
     faults: list[dict[str, Any]] = field(default_factory=list)
     controller: str | None = None        # default: the set's controller
+    expect: RowExpectation | None = None  # None: nothing stated (the column says "–")
+
+
+def unexpected(metrics: dict, expect: RowExpectation | None) -> list[str]:
+    """What a row's metrics give that its expectation does not (empty: as expected)."""
+    if expect is None:
+        return []
+    got = {"detected": metrics["detected"], "tier": metrics["deepest_tier"],
+           "first_flag_ticks": metrics["first_flag_ticks"], "ticks_to_active": metrics["ticks_to_active"]}
+    return [f"{k} {got[k]!r}, expected {v!r}" for k, v in vars(expect).items() if got[k] != v]
 
 
 @dataclass(frozen=True)
@@ -164,11 +190,12 @@ def _fmt(v) -> str:
 def format_table(rows: list[dict], kind: str, markdown: bool = False) -> str:
     cols = ["fault", "detected", "first flag (ticks)", "deepest tier", "ticks to ACTIVE after"]
     cols += ["peak slip"] if kind == "traction" else ["left lane", "V - V_max [m/s]"]
-    cols += ["max step at tier change [Nm]", "requests = clean", "bad frames sent", "crash"]
+    cols += ["max step at tier change [Nm]", "requests = clean", "bad frames sent", "crash", "as expected"]
     keys = ["name", "detected", "first_flag_ticks", "deepest_tier", "ticks_to_active"]
     keys += ["peak_slip"] if kind == "traction" else ["left_lane", "max_V_minus_Vmax_mps"]
     keys += ["max_step_at_change_Nm", "requests_equal_clean", "bad_frames_sent", "crash"]
-    table = [[_fmt(r.get(k)) for k in keys] for r in rows]
+    table = [[_fmt(r.get(k)) for k in keys] + [_fmt(None if r.get("unexpected") is None else not r["unexpected"])]
+             for r in rows]
     if markdown:
         lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         return "\n".join(lines + ["| " + " | ".join(t) + " |" for t in table])
@@ -207,15 +234,17 @@ def run_fault_set(set_file, out: Path, quick: bool = False, progress=print, jobs
         if i == clean_i:
             metrics["requests_equal_clean"] = True
         metrics.update(name=row.name, controller=controller, wall_s=wall_s,
-                       faults=faults, injected=res.summary["sim"].get("faults", {}))
+                       faults=faults, injected=res.summary["sim"].get("faults", {}),
+                       unexpected=unexpected(metrics, row.expect) if row.expect is not None else None)
         results.append(metrics)
-        progress(f"  {row.name}: deepest {metrics['deepest_tier']}, {key} {_fmt(metrics.get(key))}")
+        differs = f"; NOT AS EXPECTED: {'; '.join(metrics['unexpected'])}" if metrics["unexpected"] else ""
+        progress(f"  {row.name}: deepest {metrics['deepest_tier']}, {key} {_fmt(metrics.get(key))}{differs}")
     text = format_table(results, sc.kind)
     progress("\n" + text)
     (out / "faults.md").write_text(f"# {fs.description or sc.name}: {fs.controller}\n\n"
                                    + format_table(results, sc.kind, markdown=True) + "\n")
     with open(out / "faults.csv", "w", newline="") as fh:
-        keys = [k for k in results[0] if k not in ("faults", "injected", "ticks_in_mode")]
+        keys = [k for k in results[0] if k not in ("faults", "injected", "ticks_in_mode", "unexpected")]
         wr = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
         wr.writeheader()
         wr.writerows(results)
