@@ -1,9 +1,9 @@
 """Every cause of DEGRADED through the real bus path, one test each: the mode it gives (DEGRADED, not
 ACTIVE and not deeper), its fault bit, and the recovery to ACTIVE after ``recovery_cycles`` (2) clean
 cycles. The vehicle's FallbackActive (the simulated ECU loses our requests), a lockstep gap (a SIM_TICK
-lost on the bus), an overrun streak (real-time scheduler on an injected clock) and a bus error (the
-interface closed under the runtime: test_fault_tolerance.py); an input held within its window and one
-failed solve are rows of the fault matrices and test_safety.py."""
+lost on the bus), an overrun streak (real-time scheduler on an injected clock); a bus error (the interface
+closed under the runtime) is test_fault_tolerance.py's, with its mode and recovery; an input held within
+its window and one failed solve are rows of the fault matrices and of test_safety.py."""
 from dataclasses import replace
 
 import numpy as np

@@ -24,6 +24,7 @@ from hil_runtime.studies.fault_matrix import bad_frames_sent, load_fault_set, ru
 from hil_runtime.nodeio import RunEnd, exit_code, run_loop
 from hil_runtime.plan import NodeWiring, resolve
 from hil_runtime.runtime.build import build_runtime
+from hil_runtime.runtime.node import RuntimeConfig
 from hil_runtime.safety.gate import FAULTS, MODE_NAMES, SafetyConfig
 from sim_ecu.build import build_sim
 
@@ -85,9 +86,16 @@ def test_a_bus_that_fails_and_returns_is_a_bus_fault_not_a_crash(tmp_path, locks
     s = rt.summary()
     tr = rt.trace.arrays()
     assert s["tx_errors"] >= 1 and rb.reopens >= 1 and s["bus_failures"] >= 1
-    bits = tr["fault_bits"].astype(int)
-    assert np.any(bits[35:60] & BUS_BIT)
-    assert bits[-1] & BUS_BIT == 0 and MODE_NAMES[int(tr["mode"][-1])] == "ACTIVE"
+    bits, mode = tr["fault_bits"].astype(int), [MODE_NAMES[int(m)] for m in tr["mode"]]
+    flagged = np.flatnonzero(bits & BUS_BIT)
+    hold = round(RuntimeConfig.bus_error_hold_s / sc.tick_s)        # the bit stays this long after the error
+    assert flagged.tolist() == list(range(41, 41 + hold + 1)) and np.all(bits[flagged] == BUS_BIT)
+    assert {mode[k] for k in flagged} == {"DEGRADED"}                # its mode: the controller still runs
+    back = int(flagged[-1]) + 1                                      # ACTIVE after the recovery cycles
+    recovery = SafetyConfig.recovery_cycles
+    assert mode[back:back + recovery - 1] == ["DEGRADED"] * (recovery - 1)
+    assert set(mode[back + recovery - 1:]) == {"ACTIVE"}
+    assert s["deepest_mode"] == "DEGRADED" and set(mode[5:41]) == {"ACTIVE"}
     logged_tx = sum(1 for m in can.LogReader(str(tmp_path / "bus.log")) if not m.is_rx)
     assert logged_tx == s["frames_tx"]                # a frame that failed is not in the log as sent
     assert bad_frames_sent(tmp_path / "bus.log", load_interface()) == 0
