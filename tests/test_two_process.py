@@ -51,21 +51,25 @@ def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
 
 @pytest.mark.slow
 def test_realtime_two_processes_run_and_report_timing(tmp_path):
-    """10 s in real time. Only what holds under any load of the host is asserted: every tick of the schedule
-    ran or was skipped once on both sides, the plant kept wall time, nothing that arrived was bad, the timing
-    table was printed (its figures are the host's: `hil bench loop`, not a pass/fail bound)."""
-    script = (f"{hil(f'run mu_step --controller passive --realtime {BUS} --duration-s 10 --out {tmp_path}/rt')} "
-              f"> {tmp_path}/rt.txt 2>&1 & "
-              f"{hil(f'sim mu_step --realtime {BUS} --duration-s 10 --out {tmp_path}/sim')} "
-              f"> {tmp_path}/sim.txt 2>&1; wait")
-    r = run_in_netns(script, timeout_s=120)
+    """The runtime 10 s in real time, the simulated car started first (real time has no start handshake:
+    on a slow host, e.g. the vcan VM, a process can take longer to start than the other's run) and stopped
+    with SIGTERM once the runtime is done. Only what holds under any load is asserted: every tick of the
+    runtime's schedule ran or was skipped once, the plant kept the time of its ticks, the runtime got the
+    car's frames and none was bad, the timing table was printed (its figures are the host's: `hil bench`)."""
+    script = (f"{hil(f'sim mu_step --realtime {BUS} --duration-s 120 --out {tmp_path}/sim')} "
+              f"> {tmp_path}/sim.txt 2>&1 & sim=$!; "
+              f"until grep -q 'hil sim:' {tmp_path}/sim.txt; do sleep 0.1; done; "
+              f"{hil(f'run mu_step --controller passive --realtime {BUS} --duration-s 10 --out {tmp_path}/rt')} "
+              f"> {tmp_path}/rt.txt 2>&1; kill -TERM $sim; wait")
+    r = run_in_netns(script, timeout_s=300)
     out = (tmp_path / "rt.txt").read_text()
     assert r.returncode == 0, out + (tmp_path / "sim.txt").read_text()
     summary = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     sim = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
     timing = summary["timing"]
+    assert summary["exit_reason"] == "completed" and sim["exit_reason"] == "terminated: SIGTERM"
     assert timing["ticks"] + timing["skipped_ticks"] == 1000 and summary["ticks"] == timing["ticks"]
-    assert sim["ticks"] + sim["missed_ticks"] == 1000 and sim["sim_time_s"] == pytest.approx(10.0)
+    assert sim["sim_time_s"] == pytest.approx(0.01 * (sim["ticks"] + sim["missed_ticks"]))
     assert 0 < summary["frames_rx"] <= sim["frames_tx"] and summary["frames_rejected"] == 0
     assert np.isfinite(timing["slack_median_us"]) and np.isfinite(timing["slack_p99_us"])
     assert "slack" in out and "overruns" in out          # the printed timing table
