@@ -67,6 +67,28 @@ def drain(bus, timeout=0.0):
     return got
 
 
+class FakeTime:
+    """Injected for resilient.py's ``time``: monotonic() reads the fake clock, sleep(s) records and advances it."""
+
+    def __init__(self):
+        self.t, self.slept = 1000.0, []
+
+    def monotonic(self) -> float:
+        return self.t
+
+    def sleep(self, s: float) -> None:
+        self.slept.append(s)
+        self.t += s
+
+
+@pytest.fixture
+def fake_time(monkeypatch):
+    from hil_runtime.canio import resilient
+    clock = FakeTime()
+    monkeypatch.setattr(resilient, "time", clock)
+    return clock
+
+
 def wait_reopened(rb, limit_s=2.0):
     deadline = time.monotonic() + limit_s
     while rb.bus is None and time.monotonic() < deadline:
@@ -100,24 +122,23 @@ def test_resilient_bus_is_a_python_can_bus_that_delegates():
     assert len(opener.opened) == 1
 
 
-def test_resilient_bus_counts_failures_is_down_then_reopens_with_back_off():
+def test_resilient_bus_counts_failures_is_down_then_reopens_with_back_off(fake_time):
     opener = Opener()
     rb = ResilientBus(opener, retry_s=0.05, max_retry_s=0.2)
     try:
         opener.opened[0].shutdown()           # the interface is gone under it
         opener.fail = True
-        t0 = time.monotonic()
         assert rb.recv(1.0) is None           # a receive failure: None at once, the bus is closed
-        assert time.monotonic() - t0 < 0.5
+        assert fake_time.slept == []
         assert rb.bus is None and rb.failures == 1 and rb.last_error.startswith("receive: ")
         assert rb.state is BusState.ERROR and rb.channel_info == "down" and rb.channel is not None
         with pytest.raises(can.CanOperationError, match="bus down"):
             rb.send(frame(0x1))               # down: send raises, without trying before the next retry
-        t0 = time.monotonic()
-        assert rb.recv(1.0) is None           # down: waits until the next reopen attempt, at most the timeout
-        assert time.monotonic() - t0 < 0.5
+        assert rb.recv(1.0) is None           # down: waits until the next reopen attempt (retry_s), not the timeout
+        assert fake_time.slept == [pytest.approx(0.05)]
         assert rb.recv(1.0) is None           # that attempt fails: counted, back-off doubles
         assert rb.failures == 2 and rb.last_error.startswith("reopen: ") and rb.reopens == 0
+        assert fake_time.slept == [pytest.approx(0.05), pytest.approx(0.1)]
         opener.fail = False
         wait_reopened(rb)
         assert rb.bus is opener.opened[-1] and len(opener.opened) == 2 and rb.reopens == 1
@@ -212,7 +233,7 @@ def test_faulty_bus_over_a_resilient_bus_is_a_python_can_bus_with_its_stats():
     fb.shutdown()                             # once: nothing happens the second time
 
 
-def test_faulty_bus_recv_returns_none_when_the_wrapped_bus_does():
+def test_faulty_bus_recv_returns_none_when_the_wrapped_bus_does(fake_time):
     """No waiting of its own: a down ResilientBus returns None before the timeout, so does the FaultyBus."""
     opener = Opener()
     rb = ResilientBus(opener, retry_s=0.05)
@@ -220,9 +241,8 @@ def test_faulty_bus_recv_returns_none_when_the_wrapped_bus_does():
     try:
         opener.opened[0].shutdown()
         opener.fail = True
-        t0 = time.monotonic()
         assert fb.recv(2.0) is None and fb.recv(2.0) is None
-        assert time.monotonic() - t0 < 1.0
+        assert fake_time.slept == [pytest.approx(0.05)]          # only the ResilientBus's wait for its retry
     finally:
         fb.shutdown()
 
