@@ -36,7 +36,7 @@ def hil(args, cwd):
 def workdir(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli")
     dbc = (ROOT / "dbc" / "hil_vehicle.dbc").read_bytes()
-    (d / "truncated.dbc").write_bytes(dbc[: len(dbc) // 2])
+    (d / "truncated.dbc").write_bytes(dbc[: dbc.index(b"BA_DEF_ ")])     # cut before its attribute definitions
     (d / "bad_override.yaml").write_text(
         "name: bad_override\nvehicle: tell_ev\nduration_s: 1.0\ncontroller: pre_nmpc\n"
         "controller_overrides: {horizon_steps: ten}\n")

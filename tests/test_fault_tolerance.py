@@ -188,9 +188,12 @@ def check_rows(rows, fs):
 
 
 @pytest.mark.slow
-def test_fault_matrix_traction_mu_step_pre_nmpc(tmp_path):
-    rows = run_fault_set("mu_step_pre_nmpc", tmp_path, progress=lambda *a: None, jobs=2)
-    assert check_rows(rows, "mu_step_pre_nmpc") >= {"ACTIVE", "DEGRADED", "BACKUP"}
+@pytest.mark.parametrize("fault_set", ["mu_step_pre_nmpc", "mu_step_rwd_pre_nmpc"])
+def test_fault_matrix_traction_mu_step_pre_nmpc(tmp_path, fault_set):
+    """The front-driven TELL EV, and the rear-driven Model 3 with the faults on its driven wheels' frame:
+    every row within the same bounds (the rwd set states the fwd set's expectations)."""
+    rows = run_fault_set(fault_set, tmp_path, progress=lambda *a: None, jobs=2)
+    assert check_rows(rows, fault_set) >= {"ACTIVE", "DEGRADED", "BACKUP"}
     assert (tmp_path / "faults.md").exists() and (tmp_path / "faults.csv").exists()
     assert "| as expected |" in (tmp_path / "faults.md").read_text()
     by = {r["name"]: r for r in rows}
