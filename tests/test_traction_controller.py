@@ -28,14 +28,20 @@ def make(name, **kw):
     cfg = load_traction_config(ROOT / f"configs/controllers/{name}.yaml")
     kw.setdefault("codegen", False)
     kw.setdefault("localisation_margin_m", 0.0)
-    return TractionNMPC(cfg, VEH, FrictionMap([(0.0, 1.0), (10.0, 0.3)]), 0.01,
+    return TractionNMPC(cfg, VEH, ROAD, 0.01,
                         delay_compensation_s=0.1, **kw)
 
 
+ROAD = FrictionMap([(0.0, 1.0), (10.0, 0.3)])   # the road (and the controllers' map): mu drops at S = 10 m
+
+
 def estimate(t, S, V=3.0, kappa=0.02, tau=TAU_DRIVER):
+    """The estimate at S [m]; its current friction (what the reactive nmpc uses) is the road's there, as an
+    ideal on-board estimate would give it."""
     w = V * (1 + kappa) / R
+    mu = ROAD.mu_at1(S)
     return Estimate(t_s=t, speed_mps=V, distance_m=S, wheel_speed_rad_s=(w, w, V / R, V / R),
-                    motor_torque_Nm=tau, valid=dict(VALID))
+                    motor_torque_Nm=tau, mu_current=mu, mu_current_axles=(mu,), valid=dict(VALID))
 
 
 def approach(ctrl, S_end=10.5, V=3.0, dt=0.01, delay=0.1):
