@@ -1,11 +1,11 @@
 """`hil sim`: the simulated vehicle ECU as its own process on any python-can bus.
 
-Every exit writes the run (``truth_trace.npz``, ``sim_summary.json`` with ``exit_reason``, the
-bus log): Ctrl-C, SIGTERM, a fatal error, no runtime answering.
+Every exit writes the run (``truth_trace.arrows``, ``sim_summary.json`` with ``exit_reason``, the
+bus log): Ctrl-C, SIGTERM, a fatal error, no runtime answering. The trace streams as the run goes and
+the summary is replaced every second (``exit_reason: running``): a SIGKILL loses at most a second.
 """
 from __future__ import annotations
 
-import json
 import logging
 import time
 from dataclasses import replace
@@ -14,6 +14,7 @@ from pathlib import Path
 from hil_runtime.canio.bus import BusConfig, describe_bus
 from hil_runtime.canio.secoc import key_from_environment
 from hil_runtime.nodeio import READY_TICK, NodeWiring, ProcessOptions, RunEnd, RunOptions, exit_code, node_io, run_loop
+from hil_runtime.nodeio.summary import LiveSummary, write_json_atomic
 from hil_runtime.scenario_parts import SimPlan
 from hil_runtime.timing import RealtimeClock, Scheduler
 
@@ -56,19 +57,25 @@ def main_sim(plan: SimPlan, bus_cfg: BusConfig | None, ns, out_dir: Path, option
     with node_io(bus_cfg, ns, out_dir / ("sim_" + options.bus_log_name), recorder, dbc=dbc) as (bus, buslog):
         sim = build_sim(plan, NodeWiring(bus=bus, buslog=buslog, recorder=recorder, lockstep=not realtime), options)
         bus_name = describe_bus(bus)
+        box: dict = {}                       # the real-time scheduler, once it exists (for the live summary)
+        live = LiveSummary(out_dir / "sim_summary.json", lambda: sim_summary(sim, end, box.get("sched")), default=str)
+        sim.trace.stream_to(out_dir / "truth_trace.arrows", on_flush=live.write)
         print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), "
               f"{sc.duration_s:.1f} s", flush=True)
         with run_loop(end):
             if realtime:
-                sched = run_sim_realtime(sim, plan, end)
+                sched = run_sim_realtime(sim, plan, end, box)
             else:
                 run_sim_lockstep(sim, plan, end, bus_name, process.wait_s)
     return write_sim_files(sim, out_dir, end, sched)
 
 
-def run_sim_realtime(sim: SimEcu, plan: SimPlan, end: RunEnd) -> Scheduler:
-    """The simulator on the wall clock for the scenario's duration; returns its scheduler (timing figures)."""
+def run_sim_realtime(sim: SimEcu, plan: SimPlan, end: RunEnd, box: dict | None = None) -> Scheduler:
+    """The simulator on the wall clock for the scenario's duration; returns its scheduler (timing figures;
+    also put in ``box["sched"]`` at once, for the live summary)."""
     sched = Scheduler(RealtimeClock(tick_s=plan.scenario.tick_s))
+    if box is not None:
+        box["sched"] = sched
     sched.add_task("sim", lambda k, t: (sim.begin_tick(k), sim.end_tick(k)))
     end.on_stop = sched.stop             # SIGTERM: stop after the current tick
     sched.run(duration_s=plan.scenario.duration_s)
@@ -89,17 +96,24 @@ def run_sim_lockstep(sim: SimEcu, plan: SimPlan, end: RunEnd, bus_name: str, wai
         sim.end_tick(k)
 
 
-def write_sim_files(sim: SimEcu, out_dir: Path, end: RunEnd, sched=None) -> dict:
-    """Truth trace and sim_summary.json of a simulator process, whatever ended it."""
-    sim.trace.save(out_dir / "truth_trace.npz")
+def sim_summary(sim: SimEcu, end: RunEnd, sched=None) -> dict:
+    """The summary of a simulator process: the node's, how it ended, simulated time, timing."""
     summary = sim.summary()
     summary["exit_reason"] = str(end)
     summary["exit_code"] = exit_code(end)
     summary["sim_time_s"] = sim.plant.t_s
     if sched is not None:
         summary["timing"] = sched.stats.summary()
+    return summary
+
+
+def write_sim_files(sim: SimEcu, out_dir: Path, end: RunEnd, sched=None) -> dict:
+    """Truth trace and sim_summary.json of a simulator process, whatever ended it."""
+    sim.trace.save(out_dir / "truth_trace.arrows")
+    summary = sim_summary(sim, end, sched)
+    if sched is not None:
         print(sched.stats.format())
-    (out_dir / "sim_summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    write_json_atomic(out_dir / "sim_summary.json", summary, default=str)
     if summary["lost_acks"]:
         print(f"lost acknowledgements at ticks {summary['lost_acks'][:20]}")
     print(f"sim: {summary['ticks']} ticks ({summary['missed_ticks']} missed, integrated), simulated "

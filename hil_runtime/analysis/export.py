@@ -1,6 +1,6 @@
 """`hil export RUN_DIR --csv|--mf4`: a run folder's traces as CSV files or one ASAM MDF4 file.
 
-- CSV: ``runtime_trace.csv`` and ``truth_trace.csv``, one column per trace key in the ``.npz``
+- CSV: ``runtime_trace.csv`` and ``truth_trace.csv``, one column per trace key in the trace's
   order (the key carries the unit: ``speed_mps``, ``brake_pressure_bar``, ``t_s``), one row per
   tick, values with 17 significant digits (they read back bit-identical), ``nan`` where missing.
 - MF4: ``traces.mf4`` (MDF 4.10) with two channel groups, ``runtime`` and ``truth``; each trace key
@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.trace import load_trace
+from ..runtime.trace import find_trace, load_trace
 
-TRACES = (("runtime", "runtime_trace.npz"), ("truth", "truth_trace.npz"))
+# the streamed traces (runs before them: the same names as .npz, read as well)
+TRACES = (("runtime", "runtime_trace.arrows"), ("truth", "truth_trace.arrows"))
 
 # key suffix -> unit, longest first wins (speed_mps2 before speed_mps)
 _UNITS = (("_rad_s", "rad/s"), ("_mps2", "m/s^2"), ("_mps", "m/s"), ("_kph", "km/h"), ("_rpm", "1/min"),
@@ -41,10 +42,11 @@ def load_run_traces(run_dir) -> dict[str, dict[str, np.ndarray]]:
         raise FileNotFoundError(f"{run_dir}: not a run folder")
     out = {}
     for group, name in TRACES:
-        p = run_dir / name
-        if not p.exists():
-            raise FileNotFoundError(f"{p}: missing (a run folder holds runtime_trace.npz, truth_trace.npz, "
-                                    "summary.json)")
+        try:
+            p = find_trace(run_dir / name)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{run_dir / name}: missing (a run folder holds runtime_trace.arrows, "
+                                    "truth_trace.arrows, summary.json)") from None
         out[group] = load_trace(p)
     return out
 
@@ -58,7 +60,7 @@ def export_csv(run_dir, out_dir=None) -> list[Path]:
     for group, name in TRACES:
         tr = traces[group]
         keys = list(tr)
-        p = out_dir / name.replace(".npz", ".csv")
+        p = out_dir / (Path(name).stem + ".csv")
         data = np.column_stack([tr[k] for k in keys]) if keys else np.empty((0, 0))
         np.savetxt(p, data, fmt="%.17g", delimiter=",", header=",".join(keys), comments="")
         paths.append(p)
@@ -85,7 +87,7 @@ def export_mf4(run_dir, out_dir=None, name: str = "traces.mf4") -> Path:
     for group, _ in TRACES:
         tr = traces[group]
         if "t_s" not in tr:
-            raise ValueError(f"{run_dir / (group + '_trace.npz')}: no t_s column (the time base)")
+            raise ValueError(f"{run_dir / (group + '_trace.arrows')}: no t_s column (the time base)")
         t = np.asarray(tr["t_s"], dtype=np.float64)
         sigs = [Signal(samples=np.asarray(v, dtype=np.float64), timestamps=t, name=f"{group}.{k}", unit=unit_of(k),
                        comment=f"{group} trace key {k}", master_metadata=("t_s", 1))   # 1: time master

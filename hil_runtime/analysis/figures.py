@@ -68,7 +68,7 @@ def run_label(controller: str, runtime: dict) -> str:
 
 
 def load_run(run_dir) -> Run:
-    """A saved run folder (runtime_trace.npz, truth_trace.npz, summary.json) as a Run; a missing
+    """A saved run folder (runtime_trace.arrows, truth_trace.arrows, summary.json) as a Run; a missing
     file or an unknown scenario is an error naming it."""
     from ..config.scenario import load_scenario   # deferred: python-can (+asammdf, ~0.5 s) only to read a run
     from .export import load_run_traces           # deferred: python-can, as above
@@ -76,7 +76,7 @@ def load_run(run_dir) -> Run:
     tr = load_run_traces(run_dir)
     sp = run_dir / "summary.json"
     if not sp.exists():
-        raise FileNotFoundError(f"{sp}: missing (a run folder holds runtime_trace.npz, truth_trace.npz, summary.json)")
+        raise FileNotFoundError(f"{sp}: missing (a run folder holds runtime_trace.arrows, truth_trace.arrows, summary.json)")
     summary = json.loads(sp.read_text())
     name = summary.get("scenario")
     try:

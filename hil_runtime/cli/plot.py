@@ -33,7 +33,7 @@ def cmd_export(args) -> int:
 def register(sub):
     p = sub.add_parser("plot", help="paper-style figures (Fig. 3 traction; Fig. 5/6/7 braking) of saved run folders")
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
-                   help="run folders (runtime_trace.npz, truth_trace.npz, summary.json); several overlay")
+                   help="run folders (runtime_trace.arrows, truth_trace.arrows, summary.json); several overlay")
     p.add_argument("--out", type=Path, default=None, help="folder for the PNGs (default: the first RUN_DIR)")
     p.set_defaults(func=cmd_plot)
 

@@ -3,15 +3,15 @@
 This is what ``hil demo`` and ``hil compare`` use (the only place besides ``hil sim`` where the
 runtime and the simulator are composed). Every run writes into its run folder:
 ``bus.log`` (candump format: ``python -m can.player`` and ``cantools decode`` read it),
-``runtime_trace.npz``, ``truth_trace.npz``, ``summary.json`` and, unless off, ``recording.rrd``.
-Ctrl-C, SIGTERM or an error inside the loop end the run, not the files: they are written for
-the ticks that ran, with ``exit_reason`` in the summary.
+``runtime_trace.arrows``, ``truth_trace.arrows`` (streamed as the run goes), ``summary.json`` (replaced
+every second while it runs, ``exit_reason: running``; the metrics at the end) and, unless off,
+``recording.rrd``. Ctrl-C, SIGTERM or an error inside the loop end the run, not the files: they are
+written for the ticks that ran, with ``exit_reason`` in the summary.
 """
 from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -25,6 +25,7 @@ from ..config.scenario import Scenario
 from ..analysis.metrics import traction_metrics
 from ..analysis.metrics_braking import braking_metrics
 from ..nodeio import RunEnd, exit_code, run_loop
+from ..nodeio.summary import LiveSummary, write_json_atomic
 from ..plan import NodeWiring, RunOptions, RunPlan, resolve
 from ..runtime.build import build_runtime
 
@@ -82,6 +83,7 @@ def run_lockstep(plan: RunPlan, out_dir: Path, options: RunOptions = RunOptions(
                                                      xcp_bus=xcp_bus), options)
             sim = build_sim(plan.sim, NodeWiring(bus=sim_bus, recorder=recorder_sim), options)
             build_s = time.perf_counter() - wall0        # compiling is not part of the loop's speed
+            stream_traces(plan, out_dir, runtime, sim, end)
             step_lockstep(plan, runtime, sim, rt_bus, end, options.pace_s, between_ticks, progress)
     finally:
         server = getattr(getattr(runtime, "live", None), "server", None) if "runtime" in locals() else None
@@ -102,19 +104,33 @@ def write_run(plan: RunPlan, out_dir: Path, files: dict, nodes: tuple, times: tu
     """Both traces and ``summary.json`` of a one-process run (``nodes``: runtime, simulator, RunEnd; ``times``:
     loop and build wall time [s]); adds their paths to ``files``; returns (runtime, truth, summary)."""
     (runtime, sim, end), (wall, build_s), sc = nodes, times, plan.scenario
+    for name, node, file in (("runtime_trace", runtime, "runtime_trace.arrows"),
+                             ("truth_trace", sim, "truth_trace.arrows")):
+        files[name] = node.trace.save(out_dir / file)
     rt, truth = runtime.trace.arrays(), sim.trace.arrays()
-    for name, node, file in (("runtime_trace", runtime, "runtime_trace.npz"), ("truth_trace", sim, "truth_trace.npz")):
-        node.trace.save(out_dir / file)
-        files[name] = out_dir / file
-    sim_time = sim.counters.ticks * sc.tick_s
-    summary = {"scenario": sc.name, "kind": sc.kind, "controller": plan.controller, "sim_time_s": sim_time,
-               "wall_time_s": wall, "build_time_s": build_s,
-               "real_time_factor": sim_time / wall if wall > 0 else float("inf"),
-               "exit_reason": str(end), "exit_code": exit_code(end),
+    summary = {**run_head(plan, sim, wall, build_s), "exit_reason": str(end), "exit_code": exit_code(end),
                "runtime": runtime.summary(), "sim": sim.summary(), **run_metrics(plan, rt, truth)}
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
-    files["summary"] = out_dir / "summary.json"
+    files["summary"] = write_json_atomic(out_dir / "summary.json", summary, default=_jsonable)
     return rt, truth, summary
+
+
+def run_head(plan: RunPlan, sim, wall_s: float, build_s: float) -> dict:
+    """The first keys of a one-process run's summary: what ran, for how long [s], how fast."""
+    sc = plan.scenario
+    sim_time = sim.counters.ticks * sc.tick_s
+    return {"scenario": sc.name, "kind": sc.kind, "controller": plan.controller, "sim_time_s": sim_time,
+            "wall_time_s": wall_s, "build_time_s": build_s,
+            "real_time_factor": sim_time / wall_s if wall_s > 0 else float("inf")}
+
+
+def stream_traces(plan: RunPlan, out_dir: Path, runtime, sim, end: RunEnd) -> None:
+    """Both traces stream into the run folder; ``summary.json`` (no metrics yet) follows the runtime's."""
+    wall0 = time.perf_counter()
+    live = LiveSummary(out_dir / "summary.json", lambda: {**run_head(plan, sim, time.perf_counter() - wall0, 0.0),
+                                                          "runtime": runtime.summary(), "sim": sim.summary()},
+                       default=_jsonable)
+    runtime.trace.stream_to(out_dir / "runtime_trace.arrows", on_flush=live.write)
+    sim.trace.stream_to(out_dir / "truth_trace.arrows")
 
 
 def run_metrics(plan: RunPlan, rt: dict, truth: dict) -> dict:

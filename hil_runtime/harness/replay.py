@@ -24,7 +24,6 @@ from cantools.database.errors import DecodeError
 from ..canio.buslog import BusLog
 from ..canio.secoc import key_from_environment, run_key_beside
 from ..interface import Interface
-from ..nodeio.trace import Trace
 from ..plan import NodeWiring, RunOptions, RunPlan
 from ..runtime.build import build_runtime
 
@@ -197,7 +196,7 @@ def replay(log: str | Path, plan: RunPlan, out_dir: Path, *, recorder=None, dura
             node = build_runtime(plan, NodeWiring(bus=node_bus, buslog=buslog, recorder=recorder),
                                  RunOptions(secoc_key=key_from_environment() or run_key_beside(log)))
             report.build_s = time.perf_counter() - t_wall
-            node.trace = Trace(spill_dir=out_dir / ".trace_chunks")   # a long log: rows go to disk
+            node.trace.stream_to(out_dir / "runtime_trace.arrows")   # a long log: rows go to disk as they come
             max_ticks = round(duration_s / plan.scenario.tick_s) if duration_s else None
             _Feeder(plan, node, node_bus.sent, cmp, report, max_ticks, progress).run(can.LogReader(str(log)))
         finally:

@@ -1,32 +1,133 @@
-"""Per-tick traces: named float columns, appended once per tick, saved as ``.npz``.
+"""Per-tick traces: named float columns, appended once per tick, streamed to an Arrow IPC stream file.
 
 Values are floats (bools and ints are stored as floats too). A column that appears later or is
-missing in some rows is NaN there. Columns are ``array('d')``: 8 bytes per value, so an hour at
-100 Hz with 60 columns is ~170 MB, not the GBs of per-row dicts. With ``spill_dir`` the rows go
-to disk every ``chunk_rows`` (one ``.npz`` per chunk) and memory stays bounded however long the run
-(a replay of a long log); ``save`` then writes the ``.npz`` one column at a time. Traces are what
-the determinism tests compare bit for bit.
+missing in some rows is NaN there; the column set is whatever the rows carry (nothing here names a
+column). In memory (``Trace()``) the columns are ``array('d')``, 8 bytes per value. Streamed
+(``Trace(path)`` or ``stream_to(path)``) only the rows since the last flush are held: a record batch
+goes to the file every ``TraceStreaming.flush_rows`` rows or ``flush_s`` of wall time, whichever
+comes first, so memory is bounded however long the run and a killed process leaves every flushed
+row readable (``load_trace`` reads up to the last complete batch, also while the file is written).
+Each flushed batch is also fsync'ed, off the loop, by a background thread (power loss).
+
+The file is an Arrow IPC *stream* (``.arrows``): one schema message, then one record batch per flush,
+no footer; pyarrow (``pyarrow.ipc.open_stream``), polars (``read_ipc_stream``), pandas via pyarrow and
+DuckDB read it. When a row brings a column the file's schema lacks, the stream ends and the rows go on
+in ``<stem>.1.arrows`` (schema: the old columns + the new ones), then ``<stem>.2.arrows``...;
+``load_trace`` joins the parts. Traces are what the determinism tests compare bit for bit (the arrays;
+the file's batch boundaries depend on wall time).
 """
 from __future__ import annotations
 
-import shutil
+import os
+import threading
+import time
 import zipfile
 from array import array
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.ipc as ipc
 
 NAN = float("nan")
+SUFFIX = ".arrows"                      # Arrow IPC stream format (the registered extension)
+
+
+@dataclass(frozen=True)
+class TraceStreaming:
+    """When a streamed trace writes: every ``flush_rows`` rows or ``flush_s`` [s] of wall time since
+    the last flush, whichever first; ``fsync``: also sync each flush to the disk (background thread)."""
+    flush_rows: int = 100
+    flush_s: float = 1.0
+    fsync: bool = True
+
+
+class _Syncer:
+    """fsync of one file descriptor, requested from the loop, done by a daemon thread (no GIL held)."""
+
+    def __init__(self, fd: int):
+        self.fd, self._req, self._stop = fd, threading.Event(), False
+        self._thread = threading.Thread(target=self._run, name="trace-fsync", daemon=True)
+        self._thread.start()
+
+    def request(self) -> None:
+        self._req.set()
+
+    def _run(self) -> None:
+        while True:
+            self._req.wait()
+            self._req.clear()
+            if self._stop:
+                return
+            try:
+                os.fsync(self.fd)
+            except OSError:
+                return
+
+    def close(self) -> None:
+        self._stop = True
+        self._req.set()
+        self._thread.join(5.0)
+
+
+class _StreamFile:
+    """One part: an IPC stream writer on a file, its schema fixed at the first batch."""
+
+    def __init__(self, path: Path, names: list[str], fsync: bool):
+        self.path, self.names = path, list(names)
+        self.schema = pa.schema([(n, pa.float64()) for n in self.names])
+        self._file = pa.OSFile(str(path), "wb")
+        self._writer = ipc.new_stream(self._file, self.schema)
+        self._syncer = _Syncer(self._file.fileno()) if fsync else None
+
+    def write(self, cols: dict[str, array], n: int) -> None:
+        arrays = [pa.array(np.frombuffer(cols[name], dtype=float)) if name in cols and len(cols[name])
+                  else pa.nulls(n, pa.float64()).fill_null(NAN) for name in self.names]
+        self._writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self.schema))
+        self._file.flush()
+        if self._syncer is not None:
+            self._syncer.request()
+
+    def close(self) -> None:
+        self._writer.close()
+        self._file.close()
+        if self._syncer is not None:
+            self._syncer.close()
 
 
 class Trace:
-    def __init__(self, spill_dir: str | Path | None = None, chunk_rows: int = 20_000):
+    """Rows of floats by name; in memory, or streamed to ``path`` (see the module doc).
+
+    ``on_flush()``: called after each flush of a streamed trace (e.g. to write the summary); ``clock``:
+    the wall clock of the flush period [s] (injected in tests)."""
+
+    def __init__(self, path: str | Path | None = None, streaming: TraceStreaming = TraceStreaming(),
+                 on_flush: Callable[[], None] | None = None, clock: Callable[[], float] = time.monotonic):
         self._cols: dict[str, array] = {}
         self._n = 0                      # rows in memory
-        self._spilled = 0                # rows on disk
-        self._chunks: list[Path] = []
-        self.spill_dir = Path(spill_dir) if spill_dir is not None else None
-        self.chunk_rows = chunk_rows
+        self._flushed = 0                # rows in the file(s)
+        self._part: _StreamFile | None = None      # the part being written
+        self._n_parts = 0
+        self._closed = False
+        self.path: Path | None = None
+        self.streaming, self.on_flush, self._clock = streaming, on_flush, clock
+        self._last_flush = clock()
+        if path is not None:
+            self.stream_to(path)
+
+    def stream_to(self, path: str | Path, on_flush: Callable[[], None] | None = None) -> Path:
+        """From now on, stream to ``path`` (suffix ``.arrows`` added if missing); rows so far go first."""
+        p = trace_path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        for old in trace_parts(p):          # a previous run in the same folder
+            old.unlink()
+        self.path = p
+        if on_flush is not None:
+            self.on_flush = on_flush
+        self._last_flush = self._clock()
+        return p
 
     def append(self, row: dict) -> None:
         n = self._n
@@ -41,57 +142,150 @@ class Trace:
                 if len(col) == n:
                     col.append(NAN)
         self._n = n + 1
-        if self.spill_dir is not None and self._n >= self.chunk_rows:
-            self._spill()
+        if self.path is not None and (self._n >= self.streaming.flush_rows
+                                      or self._clock() - self._last_flush >= self.streaming.flush_s):
+            self.flush()
 
-    def _spill(self) -> None:
-        self.spill_dir.mkdir(parents=True, exist_ok=True)
-        p = self.spill_dir / f"chunk_{len(self._chunks):05d}.npz"
-        np.savez(p, **{name: np.frombuffer(col, dtype=float) for name, col in self._cols.items()})
-        self._chunks.append(p)
-        self._spilled += self._n
-        self._cols = {name: array("d") for name in self._cols}
+    def flush(self) -> None:
+        """Write the rows held to the file (a streamed trace; no-op in memory or with no rows; rows after
+        ``close`` stay in memory)."""
+        self._last_flush = self._clock()
+        if self.path is None or not self._n or self._closed:
+            return
+        part = self._part
+        if part is None or any(name not in part.schema.names for name in self._cols):
+            names = list(part.names) if part is not None else []
+            names += [name for name in self._cols if name not in names]
+            if part is not None:
+                part.close()
+            part = self._part = _StreamFile(part_path(self.path, self._n_parts), names, self.streaming.fsync)
+            self._n_parts += 1
+        part.write(self._cols, self._n)
+        self._flushed += self._n
+        for col in self._cols.values():
+            del col[:]
         self._n = 0
+        if self.on_flush is not None:
+            self.on_flush()
+
+    def close(self) -> Path | None:
+        """Flush and end the stream (the file stays readable either way); returns its path."""
+        if self._closed:
+            return self.path
+        self.flush()
+        if self.path is not None and not self._n_parts:        # no rows at all: a valid empty stream
+            self._part, self._n_parts = _StreamFile(self.path, list(self._cols), fsync=False), 1
+        if self._part is not None:
+            self._part.close()
+        self._part, self._closed = None, self.path is not None
+        return self.path
 
     def __len__(self) -> int:
-        return self._spilled + self._n
+        return self._flushed + self._n
 
     @property
     def names(self) -> list[str]:
-        return list(self._cols)
+        names = list(self._part.names) if self._part is not None else []
+        return names + [name for name in self._cols if name not in names]
 
     def column(self, name: str) -> np.ndarray:
-        """One column over every row (spilled chunks first; NaN where a chunk lacks it)."""
-        parts = []
-        for p in self._chunks:
-            with np.load(p) as f:
-                parts.append(f[name] if name in f.files else np.full(_rows(f), NAN))
-        col = self._cols.get(name)
-        parts.append(np.frombuffer(col, dtype=float).copy() if col is not None else np.full(self._n, NAN))
-        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+        """One column over every row (flushed rows first; NaN where a row lacks it)."""
+        return self.arrays()[name]
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {name: self.column(name) for name in self._cols}
+        """Every column over every row, flushed ones read back from the file."""
+        head = load_trace(self.path) if self.path is not None and self._flushed else {}
+        n_head = self._flushed
+        out = {}
+        for name in self.names:
+            old = head.get(name, np.full(n_head, NAN))
+            col = self._cols.get(name)
+            new = np.frombuffer(col, dtype=float).copy() if col is not None and len(col) else np.full(self._n, NAN)
+            out[name] = np.concatenate((old, new)) if n_head else new
+        return out
 
     def save(self, path: str | Path) -> Path:
-        """``.npz`` of every column (``np.load`` reads it); spilled chunks are merged and removed."""
+        """The trace at ``path``: a streamed trace is closed (its own path returned); one in memory is
+        written as ``.npz`` (``np.load`` reads it) when the suffix says so, else as an ``.arrows`` stream."""
+        if self.path is not None:
+            return self.close()
         p = Path(path)
-        if p.suffix != ".npz":
-            p = p.with_name(p.name + ".npz")
-        with zipfile.ZipFile(p, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
-            for name in self._cols:
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
-                    np.lib.format.write_array(fh, self.column(name), allow_pickle=False)
-        if self._chunks:
-            shutil.rmtree(self.spill_dir, ignore_errors=True)
-            self._chunks = []
+        if p.suffix == ".npz":
+            with zipfile.ZipFile(p, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+                for name in self._cols:
+                    with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                        np.lib.format.write_array(fh, self.column(name), allow_pickle=False)
+            return p
+        p = trace_path(p)
+        part = _StreamFile(p, list(self._cols), fsync=False)
+        if self._n:
+            part.write(self._cols, self._n)
+        part.close()
         return p
 
 
-def _rows(npz) -> int:
-    return len(npz[npz.files[0]]) if npz.files else 0
+def trace_path(path: str | Path) -> Path:
+    """``path`` with the stream suffix (``x`` and ``x.npz`` -> ``x.arrows``)."""
+    p = Path(path)
+    return p if p.suffix == SUFFIX else p.with_suffix(SUFFIX) if p.suffix == ".npz" else p.with_name(p.name + SUFFIX)
+
+
+def part_path(path: Path, i: int) -> Path:
+    """Part ``i`` of the streamed trace ``path`` (0: ``path`` itself, then ``<stem>.<i>.arrows``)."""
+    return path if i == 0 else path.with_name(f"{path.stem}.{i}{SUFFIX}")
+
+
+def trace_parts(path: Path) -> list[Path]:
+    """The part files of the streamed trace ``path`` that exist, in order."""
+    parts = []
+    while (p := part_path(path, len(parts))).exists():
+        parts.append(p)
+    return parts
+
+
+def find_trace(path: str | Path) -> Path:
+    """The trace file ``path`` names: itself if it exists, else the same name as ``.arrows`` or ``.npz``
+    (a run folder's ``runtime_trace.npz`` of older runs, ``runtime_trace.arrows`` now)."""
+    p = Path(path)
+    if p.exists():
+        return p
+    for cand in (trace_path(p), p.with_suffix(".npz")):
+        if cand.exists():
+            return cand
+    raise FileNotFoundError(f"{p}: no such trace (nor {trace_path(p).name})")
+
+
+def read_stream(path: Path) -> tuple[list[str], list[pa.RecordBatch]]:
+    """(column names, complete record batches) of one IPC stream file, also one still being written or
+    cut short by a kill (the batches up to the last complete one)."""
+    batches: list[pa.RecordBatch] = []
+    with pa.memory_map(str(path)) as f:
+        try:
+            reader = ipc.open_stream(f)
+        except (pa.ArrowInvalid, OSError):            # killed before its schema was out
+            return [], []
+        try:
+            for batch in reader:
+                batches.append(batch)
+        except (pa.ArrowInvalid, OSError):            # a batch half written
+            pass
+        return list(reader.schema.names), batches
 
 
 def load_trace(path: str | Path) -> dict[str, np.ndarray]:
-    with np.load(path) as f:
-        return {k: f[k] for k in f.files}
+    """{column: float64 array} of a trace file: a streamed ``.arrows`` trace (all its parts; NaN where a
+    part lacks a column) or an ``.npz``. Reads what was flushed of a trace still being written."""
+    p = find_trace(path)
+    if p.suffix == ".npz":
+        with np.load(p) as f:
+            return {k: f[k] for k in f.files}
+    names: list[str] = []
+    pieces: list[tuple[int, dict]] = []
+    for part in trace_parts(p):
+        cols, batches = read_stream(part)
+        names += [c for c in cols if c not in names]
+        rows = sum(b.num_rows for b in batches)
+        pieces.append((rows, {c: np.concatenate([b.column(c).to_numpy() for b in batches]) if batches
+                              else np.empty(0) for c in cols}))
+    return {c: np.concatenate([d.get(c, np.full(rows, NAN)) for rows, d in pieces]) if pieces else np.empty(0)
+            for c in names}

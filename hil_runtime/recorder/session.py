@@ -192,7 +192,7 @@ class TruthView:
         self.rec.text(t_s, "truth/log", message, level=level)
 
     def truth_tick(self, t, row) -> None:
-        """Log tick ``t`` [s] of the simulator from its trace row (the columns of truth_trace.npz)."""
+        """Log tick ``t`` [s] of the simulator from its trace row (the columns of truth_trace.arrows)."""
         R = self.radius_m
         v = {f"truth/slip/{w}": row[f"slip_ratio_{w}"] for w in WHEELS}
         v["truth/speed/V_mps"] = row["speed_mps"]

@@ -1,12 +1,13 @@
 """`hil run`: the runtime as its own process on any python-can bus, lockstep or real time.
 
 Every exit writes the run: SIGINT, SIGTERM, a fatal error or the simulator never answering still
-leave the bus log, the traces, ``run_summary.json`` (with ``exit_reason``) and the recording.
+leave the bus log, the traces, ``run_summary.json`` (with ``exit_reason``) and the recording. While it
+runs, the trace streams to ``runtime_trace.arrows`` and the summary is replaced every second
+(``exit_reason: running``), so a SIGKILL or a power cut leaves them as they were a second before.
 """
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import time
 from dataclasses import replace
@@ -16,6 +17,7 @@ from ..canio.bus import BusConfig, describe_bus, open_bus
 from ..canio.secoc import KEY_ENV, KEY_FILE_ENV, key_from_environment
 from ..nodeio import READY_TICK, ProcessOptions, RunEnd, exit_code, node_io, run_loop
 from ..nodeio import NodeWiring, RunOptions
+from ..nodeio.summary import LiveSummary, write_json_atomic
 from ..plan import RunPlan
 from ..timing import RealtimeClock
 from ..timing.rt_setup import realtime_process
@@ -92,6 +94,7 @@ def main_run(plan: RunPlan, bus_cfg: BusConfig | None, ns, out_dir: Path, option
         node = build_runtime(plan, NodeWiring(bus=bus, buslog=buslog, recorder=recorder, xcp_bus=xcp_bus,
                                               clock=RealtimeClock(tick_s=sc.tick_s) if realtime else None,
                                               lockstep=not realtime), options)
+        stream_run_files(node, out_dir, end, node.scheduler if realtime else None)
         announce_start(node, plan, bus, process)
         if node.live.server is not None:
             stack.callback(node.live.server.close)
@@ -139,17 +142,31 @@ def xcp_bus_for(bus_cfg: BusConfig | None, ns, xcp: XcpConfig):
     return bus
 
 
-def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, rt_report=None) -> dict:
-    """Traces and run_summary.json of a runtime process, whatever ended it."""
-    node.trace.save(out_dir / "runtime_trace.npz")
+def stream_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None) -> None:
+    """From now on the trace streams to ``runtime_trace.arrows`` and ``run_summary.json`` follows it
+    (replaced at most once a second, after a trace flush)."""
+    live = LiveSummary(out_dir / "run_summary.json", lambda: run_summary(node, end, sched), default=str)
+    node.trace.stream_to(out_dir / "runtime_trace.arrows", on_flush=live.write)
+
+
+def run_summary(node: RuntimeNode, end: RunEnd, sched=None, rt_report=None) -> dict:
+    """The summary of a runtime process: the node's, how it ended, its timing and real-time set-up."""
     summary = node.summary()
     summary["exit_reason"] = str(end)
     summary["exit_code"] = exit_code(end)
     if sched is not None:
         summary["timing"] = sched.stats.summary()
-        print(sched.stats.format())
     if rt_report is not None:
         summary["realtime_setup"] = rt_report.as_dict()
+    return summary
+
+
+def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, rt_report=None) -> dict:
+    """Traces and run_summary.json of a runtime process, whatever ended it."""
+    node.trace.save(out_dir / "runtime_trace.arrows")
+    summary = run_summary(node, end, sched, rt_report)
+    if sched is not None:
+        print(sched.stats.format())
     print("message validity (times each went invalid):")
     for name, n in summary["invalid_transitions"].items():
         print(f"  {name:<24} {n}")
@@ -164,9 +181,9 @@ def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, r
         print(f"XCP: {x['commands']} commands, {x['dto_frames']} DAQ frames ({100 * x['dto_bus_load']:.1f} % of a "
               f"500 kbit/s bus), {x['refused_writes']} writes refused; calibration changes "
               f"{len(summary['calibration']['changes'])}")
-    (out_dir / "run_summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    write_json_atomic(out_dir / "run_summary.json", summary, default=str)
     print(f"run ended: {end}; files: {out_dir}")
     return summary
 
 
-__all__ = ["main_run", "run_lockstep_process", "write_run_files", "READY_TICK", "node_io", "PeerTimeout"]
+__all__ = ["main_run", "run_lockstep_process", "run_summary", "stream_run_files", "write_run_files", "READY_TICK", "node_io", "PeerTimeout"]

@@ -1,4 +1,4 @@
-"""The runtime's per-tick record: one row per tick, the one schema that ``runtime_trace.npz`` stores and
+"""The runtime's per-tick record: one row per tick, the one schema that ``runtime_trace.arrows`` stores and
 the recorder shows (it reads these columns, never the estimator or the gate directly).
 
 ``COLUMNS``: name -> what it is, with its unit. Controller diagnostics follow as ``info_<key>``

@@ -1,5 +1,10 @@
 """Best-effort real-time process settings: SCHED_FIFO, CPU affinity, gc.disable.
 
+``disable_gc``: one full collection, then ``gc.freeze()`` (everything built so far moves to the
+permanent generation: never scanned again) and ``gc.disable()``. The loop itself allocates no
+reference cycles per tick (``tests/test_streamed_trace.py`` counts them), so nothing piles up
+without the collector; ``restore_realtime`` unfreezes and re-enables it.
+
 Everything is optional and reported, never assumed: the report says what is actually in
 effect after the call (read back from the OS) and why anything was not applied. Nothing
 raises if not permitted. Call from the thread that runs the loop (Linux applies the
@@ -19,6 +24,7 @@ class RealtimeReport:
     fifo_priority: int | None = None          # SCHED_FIFO priority in effect (None: not applied)
     cpus: tuple[int, ...] | None = None       # CPU affinity in effect after the call (None: unchanged)
     gc_disabled: bool = False                 # automatic garbage collection switched off by us
+    gc_frozen: int = 0                        # objects moved to the permanent generation (gc.freeze)
     notes: list[str] = field(default_factory=list)   # why a request was not (fully) applied
     # previous state, for restore_realtime()
     _prev_sched: tuple[int, int] | None = None
@@ -26,7 +32,7 @@ class RealtimeReport:
 
     def as_dict(self) -> dict:
         return {"fifo_priority": self.fifo_priority, "cpus": self.cpus,
-                "gc_disabled": self.gc_disabled, "notes": list(self.notes)}
+                "gc_disabled": self.gc_disabled, "gc_frozen": self.gc_frozen, "notes": list(self.notes)}
 
 
 def apply_realtime(priority: int | None = None, cpus: Iterable[int] | None = None,
@@ -62,8 +68,11 @@ def apply_realtime(priority: int | None = None, cpus: Iterable[int] | None = Non
                 rep.notes.append(f"CPU affinity is {sorted(got)}, requested {sorted(want)}")
     if disable_gc:
         if gc.isenabled():
+            gc.collect()
+            gc.freeze()
             gc.disable()
             rep.gc_disabled = True
+            rep.gc_frozen = gc.get_freeze_count()
         else:
             rep.notes.append("gc was already disabled by someone else")
     return rep
@@ -84,6 +93,7 @@ def restore_realtime(rep: RealtimeReport) -> None:
             pass
         rep._prev_cpus = None
     if rep.gc_disabled:
+        gc.unfreeze()
         gc.enable()
         rep.gc_disabled = False
 
