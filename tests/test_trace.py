@@ -1,7 +1,7 @@
-"""Per-tick traces: columns appear late, spilled chunks on disk give the same .npz as an in-memory trace."""
+"""Per-tick traces: columns appear late, a streamed trace reads back what an in-memory one holds."""
 import numpy as np
 
-from hil_runtime.nodeio.trace import Trace, load_trace
+from hil_runtime.nodeio.trace import Trace, TraceStreaming, load_trace
 
 
 def _rows(n):
@@ -12,17 +12,16 @@ def _rows(n):
         yield row
 
 
-def test_a_spilled_trace_saves_what_an_in_memory_one_saves(tmp_path):
-    mem, disk = Trace(), Trace(spill_dir=tmp_path / "chunks", chunk_rows=5)
+def test_a_streamed_trace_saves_what_an_in_memory_one_saves(tmp_path):
+    mem, disk = Trace(), Trace(tmp_path / "disk", TraceStreaming(flush_rows=5, fsync=False))
     for row in _rows(23):
         mem.append(row)
         disk.append(row)
-    assert len(disk) == 23 and len(list((tmp_path / "chunks").glob("chunk_*.npz"))) == 4
-    assert disk._n == 3                       # only the rows since the last chunk are held
+    assert len(disk) == 23 and disk._n == 3        # only the rows since the last flush are held
     a = load_trace(mem.save(tmp_path / "mem.npz"))
-    b = load_trace(disk.save(tmp_path / "disk.npz"))
-    assert set(a) == set(b) == {"tick", "x", "late"}
+    b = load_trace(disk.save(tmp_path / "disk.arrows"))
+    assert list(a) == list(b) == ["tick", "x", "late"]
     for k in a:
-        assert np.array_equal(a[k], b[k], equal_nan=True), k
+        assert a[k].tobytes() == b[k].tobytes(), k
     assert np.isnan(b["late"][:7]).all() and b["late"][7] == -7
-    assert not (tmp_path / "chunks").exists()  # merged and removed
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["disk.1.arrows", "disk.arrows", "mem.npz"]

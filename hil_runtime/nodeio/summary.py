@@ -29,7 +29,7 @@ class LiveSummary:
     """``write()`` (e.g. a trace's ``on_flush``) puts ``build()`` at ``path`` if ``period_s`` [s] passed
     since the last write; ``clock``: the wall clock [s] (injected in tests)."""
 
-    def __init__(self, path: str | Path, build: Callable[[], dict], period_s: float = 1.0,
+    def __init__(self, path: str | Path, build: Callable[[], dict], period_s: float = 0.5,
                  clock: Callable[[], float] = time.monotonic, default: Callable = None):
         self.path, self.build, self.period_s, self._clock = Path(path), build, float(period_s), clock
         self.default = default
@@ -44,6 +44,7 @@ class LiveSummary:
         summary = self.build()
         summary["exit_reason"] = RUNNING
         summary["exit_code"] = None
+        summary["written_unix_s"] = time.time()      # when (a reader tells how fresh it is)
         write_json_atomic(self.path, summary, self.default, indent=None)
         self.writes += 1
 

@@ -40,7 +40,7 @@ class TraceStreaming:
     """When a streamed trace writes: every ``flush_rows`` rows or ``flush_s`` [s] of wall time since
     the last flush, whichever first; ``fsync``: also sync each flush to the disk (background thread)."""
     flush_rows: int = 100
-    flush_s: float = 1.0
+    flush_s: float = 0.5
     fsync: bool = True
 
 

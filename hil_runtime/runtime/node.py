@@ -170,7 +170,7 @@ class RuntimeNode:
         self.overrun_streak = 0
         self.lockstep_fault = False
         self.solver_time_s = 0.0
-        self.tick_exec: deque[float] = deque(maxlen=100_000)   # wall time per tick [s], bounded
+        self.tick_exec: deque[float] = deque(maxlen=1_000)   # wall time per tick [s], the last 1000
         self.last_tx: dict[str, dict] = {}        # message -> values last sent (for the recorder)
         self.last_slack_s = float("nan")          # real time: the scheduler's slack of the last tick
         self._est, self._driver = Estimate(), DriverDemand()
