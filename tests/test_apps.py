@@ -12,6 +12,7 @@ from hil_runtime.nodeio import ProcessOptions
 from hil_runtime.plan import resolve
 from hil_runtime.analysis.report import print_summary
 from hil_runtime.runtime.app import main_run
+from hil_runtime.runtime.trace import load_trace
 from hil_runtime.harness.lockstep import run_lockstep
 from sim_ecu.app import main_sim
 from sim_ecu.plant.bench import bench as plant_bench
@@ -33,8 +34,8 @@ def test_run_and_sim_apps_close_the_loop_over_one_bus(tmp_path, scenario):
     assert rt_summary["ticks"] == 50 and rt_summary["frames_rejected"] == 0
     assert sim_summary["exit_code"] == 0 and sim_summary["ticks"] == 50 and sim_summary["lost_acks"] == []
     assert json.loads((tmp_path / "rt" / "run_summary.json").read_text())["ticks"] == 50
-    rt = np.load(tmp_path / "rt" / "runtime_trace.npz")
-    tr = np.load(tmp_path / "sim" / "truth_trace.npz")
+    rt = load_trace(tmp_path / "rt" / "runtime_trace.arrows")
+    tr = load_trace(tmp_path / "sim" / "truth_trace.arrows")
     assert len(rt["tick"]) == 50 and len(tr["tick"]) == 50
     # passive: the request is the driver's demand, tick for tick
     assert np.array_equal(rt["torque_request_Nm"], rt["driver_torque_Nm"])

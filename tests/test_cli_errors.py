@@ -233,7 +233,7 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     code = section.split("```python\n", 1)[1].split("```", 1)[0]
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README.md", "exec"), {})
-    assert (tmp_path / "runs" / "api_example" / "runtime_trace.npz").exists()
+    assert (tmp_path / "runs" / "api_example" / "runtime_trace.arrows").exists()
 
 
 def test_compile_progress_prints_elapsed_time_while_the_body_runs():

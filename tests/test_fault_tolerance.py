@@ -113,7 +113,7 @@ def test_run_without_a_simulator_says_what_it_waits_for_and_gives_up(tmp_path):
     assert r.returncode == 1, r.stdout + r.stderr
     summary = json.loads((tmp_path / "run_summary.json").read_text())
     assert "no SIM_TICK from a simulator" in summary["exit_reason"] and summary["ticks"] == 0
-    assert (tmp_path / "bus.log").exists() and (tmp_path / "runtime_trace.npz").exists()
+    assert (tmp_path / "bus.log").exists() and (tmp_path / "runtime_trace.arrows").exists()
     assert "Traceback" not in r.stderr
 
 

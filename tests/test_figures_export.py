@@ -73,7 +73,7 @@ def test_export_csv_columns_and_values_equal_the_traces(runs, tmp_path):
     a, _ = runs
     assert main(["export", str(a.out_dir), "--csv", "--out", str(tmp_path)]) == 0
     for name in ("runtime_trace", "truth_trace"):
-        tr = load_trace(a.out_dir / f"{name}.npz")
+        tr = load_trace(a.out_dir / f"{name}.arrows")
         with open(tmp_path / f"{name}.csv") as f:
             rows = list(csv.reader(f))
         assert rows[0] == list(tr)
@@ -90,7 +90,7 @@ def test_export_mf4_reads_back_with_asammdf(runs, tmp_path):
     mdf = MDF(tmp_path / "traces.mf4")
     try:
         for group in ("runtime", "truth"):
-            tr = load_trace(a.out_dir / f"{group}_trace.npz")
+            tr = load_trace(a.out_dir / f"{group}_trace.arrows")
             for k, v in tr.items():
                 if k == "t_s":
                     continue
@@ -102,7 +102,7 @@ def test_export_mf4_reads_back_with_asammdf(runs, tmp_path):
         masters = {mdf.groups[i].channels[mdf.masters_db[i]].name for i in range(len(mdf.groups))}
         assert masters == {"t_s"}                          # the time base is named as the README says
         t = mdf.get("t_s", group=0)
-        assert np.array_equal(t.samples, load_trace(a.out_dir / "runtime_trace.npz")["t_s"])
+        assert np.array_equal(t.samples, load_trace(a.out_dir / "runtime_trace.arrows")["t_s"])
     finally:
         mdf.close()
 

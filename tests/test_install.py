@@ -35,7 +35,7 @@ def test_hil_help_and_dbc_report_from_any_folder(tmp_path):
 def test_hil_demo_runs_from_outside_the_checkout(tmp_path):
     r = _hil(["demo", "--duration-s", "1.5", "--out", str(tmp_path / "run")], tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
-    for name in ("bus.log", "recording.rrd", "runtime_trace.npz", "truth_trace.npz", "summary.json"):
+    for name in ("bus.log", "recording.rrd", "runtime_trace.arrows", "truth_trace.arrows", "summary.json"):
         assert (tmp_path / "run" / name).exists(), name
     assert "peak front slip" in r.stdout and "open the recording: rerun" in r.stdout
 

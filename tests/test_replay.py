@@ -96,7 +96,7 @@ def test_hil_replay_check_exit_codes(demo_run, tmp_path, capsys):
     assert main(["replay", log, "--check", "--set", "delay_margin_s=0.05", "--out", str(tmp_path / "changed")]) == 1
     out = capsys.readouterr().out
     assert "check: DIFFERENT: first at tick " in out and "MOTOR_TORQUE_REQUEST.TorqueRequest recorded" in out
-    assert (tmp_path / "changed" / "replay.json").exists() and (tmp_path / "changed" / "runtime_trace.npz").exists()
+    assert (tmp_path / "changed" / "replay.json").exists() and (tmp_path / "changed" / "runtime_trace.arrows").exists()
 
 
 @pytest.mark.slow

@@ -41,14 +41,14 @@ def test_vcan0_down_for_half_a_second_degrades_and_both_processes_recover(tmp_pa
     assert ss["tx_errors"] > 0 and ss["bus_failures"] > 0, ss
     assert [v["type"] for v in ss["faults"]["faults"].values()] == ["interface_down"]
     assert "down for 0.5 s" in ss["faults"]["events"][0]["text"], ss["faults"]
-    tr = load_trace(tmp_path / "rt" / "runtime_trace.npz")
+    tr = load_trace(tmp_path / "rt" / "runtime_trace.arrows")
     valid = tr["inputs_valid"] == 1
     bus_fault = (tr["fault_bits"].astype(int) & BUS_BIT) != 0
     t_fault = tr["t_s"][bus_fault]
     assert valid[tr["t_s"] < t_fault.min()][-20:].all()       # heard the car before the interface went down
     assert valid[tr["t_s"] > t_fault.max() + 0.5].all()       # and again after it came back (GPS: 2 x 100 ms)
-    truth = load_trace(tmp_path / "sim" / "truth_trace.npz")
+    truth = load_trace(tmp_path / "sim" / "truth_trace.arrows")
     assert not truth["fallback_torque"][truth["t_s"] > 3.0].any()       # the car follows the runtime again
     assert ss["ticks"] == 400 and rs["ticks"] >= 390
-    for f in ("rt/bus.log", "rt/runtime_trace.npz", "sim/sim_bus.log", "sim/truth_trace.npz"):
+    for f in ("rt/bus.log", "rt/runtime_trace.arrows", "sim/sim_bus.log", "sim/truth_trace.arrows"):
         assert (tmp_path / f).stat().st_size > 0, f

@@ -82,9 +82,10 @@ def test_a_killed_writer_leaves_every_row_flushed_before_the_kill(tmp_path):
         import sys
         sys.path.insert(0, {str(ROOT)!r})
         from pathlib import Path
+        from hil_runtime.nodeio.summary import write_json_atomic
         from hil_runtime.nodeio.trace import Trace, TraceStreaming
         tr = Trace(Path({str(tmp_path)!r}) / "k.arrows", TraceStreaming(flush_rows=50))
-        tr.on_flush = lambda: Path({str(tmp_path)!r}, "flushed").write_text(str(len(tr)))
+        tr.on_flush = lambda: write_json_atomic(Path({str(tmp_path)!r}, "flushed"), {{"rows": len(tr)}})
         k = 0
         while True:
             tr.append({{"k": k, "y": 2.0 * k}})
@@ -93,11 +94,11 @@ def test_a_killed_writer_leaves_every_row_flushed_before_the_kill(tmp_path):
     p = subprocess.Popen([sys.executable, "-c", script])
     flushed = tmp_path / "flushed"
     deadline = time.monotonic() + 60
-    while (not flushed.exists() or int(flushed.read_text() or 0) < 5000) and time.monotonic() < deadline:
+    while (not flushed.exists() or json.loads(flushed.read_text())["rows"] < 5000) and time.monotonic() < deadline:
         time.sleep(0.05)
     os.kill(p.pid, signal.SIGKILL)
     p.wait()
-    last = int(flushed.read_text())
+    last = json.loads(flushed.read_text())["rows"]          # written after each flush (atomically)
     got = load_trace(tmp_path / "k.arrows")
     assert len(got["k"]) >= last and len(got["k"]) % 50 == 0
     assert np.array_equal(got["k"], np.arange(len(got["k"]))) and np.array_equal(got["y"], 2.0 * got["k"])

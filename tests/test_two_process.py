@@ -41,8 +41,8 @@ def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
     one = run_lockstep(resolve(load_scenario("mu_step", duration_s=2.0), "passive"), tmp_path / "one",
                        RunOptions(secoc_key=bytes.fromhex(KEY)))
     assert (tmp_path / "one" / "bus.log").read_bytes() == (tmp_path / "rt" / "bus.log").read_bytes()
-    for mine, other in ((one.runtime, load_trace(tmp_path / "rt" / "runtime_trace.npz")),
-                        (one.truth, load_trace(tmp_path / "sim" / "truth_trace.npz"))):
+    for mine, other in ((one.runtime, load_trace(tmp_path / "rt" / "runtime_trace.arrows")),
+                        (one.truth, load_trace(tmp_path / "sim" / "truth_trace.arrows"))):
         assert mine.keys() == other.keys()
         for k in mine:
             assert np.array_equal(mine[k], other[k], equal_nan=True), k
@@ -93,7 +93,7 @@ def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path)
     rs = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     ss = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
     assert rs["overruns"] >= 5 and rs["fault_ticks"]["overrun"] > 0, rs
-    tr = load_trace(tmp_path / "rt" / "runtime_trace.npz")
+    tr = load_trace(tmp_path / "rt" / "runtime_trace.arrows")
     burst = (tr["t_s"] >= 6.0) & (tr["t_s"] < 9.0)
     bits = tr["fault_bits"].astype(int)
     mode = [MODE_NAMES[int(m)] for m in tr["mode"]]

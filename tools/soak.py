@@ -146,8 +146,10 @@ def make_report(a, out: Path, rows: list[dict], rt_rc, sim_rc) -> dict:
     return {
         "command": vars(a) | {"out": str(out)}, "exit_codes": {"runtime": rt_rc, "sim": sim_rc},
         "runtime": {"ticks": rtt.get("ticks"), "overruns": rtt.get("overruns"),
-                    "skipped_ticks": rtt.get("skipped_ticks"), "max_overrun_streak": rtt.get("max_consecutive_overruns"),
-                    "lateness_p99_us_final_window": rtt.get("lateness_p99_us"), "lateness_max_us": rtt.get("lateness_max_us"),
+                    "skipped_ticks": rtt.get("skipped_ticks"),
+                    "max_overrun_streak": rtt.get("max_consecutive_overruns"),
+                    "lateness_p99_us_final_window": rtt.get("lateness_p99_us"),
+                    "lateness_max_us": rtt.get("lateness_max_us"),
                     "tasks_final_window": rtt.get("tasks"), "worst_windowed_p99_us": {
                         "lateness": col_max("rt_lateness_p99_us"), "control": col_max("rt_control_p99_us"),
                         "record": col_max("rt_record_p99_us")},

@@ -76,7 +76,8 @@ def load_run(run_dir) -> Run:
     tr = load_run_traces(run_dir)
     sp = run_dir / "summary.json"
     if not sp.exists():
-        raise FileNotFoundError(f"{sp}: missing (a run folder holds runtime_trace.arrows, truth_trace.arrows, summary.json)")
+        raise FileNotFoundError(f"{sp}: missing (a run folder holds runtime_trace.arrows, truth_trace.arrows, "
+                                "summary.json)")
     summary = json.loads(sp.read_text())
     name = summary.get("scenario")
     try:

@@ -103,7 +103,7 @@ def run_lockstep(plan: RunPlan, out_dir: Path, options: RunOptions = RunOptions(
 def write_run(plan: RunPlan, out_dir: Path, files: dict, nodes: tuple, times: tuple) -> tuple[dict, dict, dict]:
     """Both traces and ``summary.json`` of a one-process run (``nodes``: runtime, simulator, RunEnd; ``times``:
     loop and build wall time [s]); adds their paths to ``files``; returns (runtime, truth, summary)."""
-    (runtime, sim, end), (wall, build_s), sc = nodes, times, plan.scenario
+    (runtime, sim, end), (wall, build_s) = nodes, times
     for name, node, file in (("runtime_trace", runtime, "runtime_trace.arrows"),
                              ("truth_trace", sim, "truth_trace.arrows")):
         files[name] = node.trace.save(out_dir / file)

@@ -67,16 +67,16 @@ class _Syncer:
                 return
 
     def close(self) -> None:
+        """Stop after the fsync under way, if any (not waited for: the loop never blocks on the disk)."""
         self._stop = True
         self._req.set()
-        self._thread.join(5.0)
 
 
 class _StreamFile:
     """One part: an IPC stream writer on a file, its schema fixed at the first batch."""
 
     def __init__(self, path: Path, names: list[str], fsync: bool):
-        self.path, self.names = path, list(names)
+        self.path, self.names, self.name_set = path, list(names), frozenset(names)
         self.schema = pa.schema([(n, pa.float64()) for n in self.names])
         self._file = pa.OSFile(str(path), "wb")
         self._writer = ipc.new_stream(self._file, self.schema)
@@ -153,7 +153,7 @@ class Trace:
         if self.path is None or not self._n or self._closed:
             return
         part = self._part
-        if part is None or any(name not in part.schema.names for name in self._cols):
+        if part is None or not part.name_set.issuperset(self._cols):
             names = list(part.names) if part is not None else []
             names += [name for name in self._cols if name not in names]
             if part is not None:

@@ -186,4 +186,5 @@ def write_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None, r
     return summary
 
 
-__all__ = ["main_run", "run_lockstep_process", "run_summary", "stream_run_files", "write_run_files", "READY_TICK", "node_io", "PeerTimeout"]
+__all__ = ["main_run", "run_lockstep_process", "run_summary", "stream_run_files", "write_run_files", "READY_TICK",
+           "node_io", "PeerTimeout"]
