@@ -58,7 +58,8 @@ def main_sim(plan: SimPlan, bus_cfg: BusConfig | None, ns, out_dir: Path, option
         sim = build_sim(plan, NodeWiring(bus=bus, buslog=buslog, recorder=recorder, lockstep=not realtime), options)
         bus_name = describe_bus(bus)
         box: dict = {}                       # the real-time scheduler, once it exists (for the live summary)
-        live = LiveSummary(out_dir / "sim_summary.json", lambda: sim_summary(sim, end, box.get("sched")), default=str)
+        live = LiveSummary(out_dir / "sim_summary.json", lambda: sim_summary(sim, end, box.get("sched")), default=str,
+                           io=sim.trace.submit)
         sim.trace.stream_to(out_dir / "truth_trace.arrows", on_flush=live.write)
         print(f"hil sim: {sc.name} on {bus_name} ({'real time' if realtime else 'lockstep'}), "
               f"{sc.duration_s:.1f} s", flush=True)

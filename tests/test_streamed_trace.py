@@ -44,6 +44,7 @@ def test_a_streamed_trace_flushes_every_flush_rows_or_flush_s_and_reads_back_whi
     for k in range(250):                        # 100 rows well within a second: a flush by rows
         tr.append(row(k))
     assert flushes == [100, 200] and tr._n == 50
+    tr.wait_written()                           # the writer thread has them on disk
     assert len(load_trace(tmp_path / "tr.arrows")["t_s"]) == 200      # the file, as it is being written
     for k in range(250, 290):                   # 0.4 s, 40 rows: no flush ...
         clock.t += 0.01
@@ -52,6 +53,7 @@ def test_a_streamed_trace_flushes_every_flush_rows_or_flush_s_and_reads_back_whi
     clock.t += 0.6                              # ... until a second passed since the last one
     tr.append(row(290))
     assert flushes == [100, 200, 291] and tr._n == 0
+    tr.wait_written()
     part = load_trace(tmp_path / "tr.arrows")
     mem = Trace()
     for k in range(291):
@@ -65,6 +67,7 @@ def test_a_cut_short_file_reads_up_to_its_last_complete_batch_and_a_late_column_
     for k in range(35):
         tr.append({**row(k), **({"late_Nm": -k} if k >= 30 else {})})
     tr.flush()
+    tr.wait_written()
     whole = load_trace(tmp_path / "tr.arrows")
     assert len(whole["t_s"]) == 35 and np.isnan(whole["late_Nm"][:30]).all() and whole["late_Nm"][34] == -34
     assert (tmp_path / "tr.1.arrows").exists()          # rows 30..34 brought late_Nm: a second part
@@ -85,7 +88,7 @@ def test_a_killed_writer_leaves_every_row_flushed_before_the_kill(tmp_path):
         from hil_runtime.nodeio.summary import write_json_atomic
         from hil_runtime.nodeio.trace import Trace, TraceStreaming
         tr = Trace(Path({str(tmp_path)!r}) / "k.arrows", TraceStreaming(flush_rows=50))
-        tr.on_flush = lambda: write_json_atomic(Path({str(tmp_path)!r}, "flushed"), {{"rows": len(tr)}})
+        tr.on_flush = lambda: tr.submit(write_json_atomic, Path({str(tmp_path)!r}, "flushed"), {{"rows": len(tr)}})
         k = 0
         while True:
             tr.append({{"k": k, "y": 2.0 * k}})

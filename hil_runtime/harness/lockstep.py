@@ -128,7 +128,7 @@ def stream_traces(plan: RunPlan, out_dir: Path, runtime, sim, end: RunEnd) -> No
     wall0 = time.perf_counter()
     live = LiveSummary(out_dir / "summary.json", lambda: {**run_head(plan, sim, time.perf_counter() - wall0, 0.0),
                                                           "runtime": runtime.summary(), "sim": sim.summary()},
-                       default=_jsonable)
+                       default=_jsonable, io=runtime.trace.submit)
     runtime.trace.stream_to(out_dir / "runtime_trace.arrows", on_flush=live.write)
     sim.trace.stream_to(out_dir / "truth_trace.arrows")
 

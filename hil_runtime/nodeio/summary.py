@@ -18,21 +18,28 @@ def write_json_atomic(path: str | Path, data: dict, default: Callable = None, in
     """``data`` as JSON at ``path``, replacing the old file in one step; ``default``: json's fallback for
     other types (None: a float if it converts, else its text). ``indent=None``: one line, by json's C
     encoder (the indenting one is pure Python and leaves reference cycles: not in a loop without gc)."""
+    return write_text_atomic(path, json.dumps(data, indent=indent, default=default or _jsonable))
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """``text`` at ``path``, replacing the old file in one step (temporary file + ``os.replace``)."""
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=indent, default=default or _jsonable))
+    tmp.write_text(text)
     os.replace(tmp, p)
     return p
 
 
 class LiveSummary:
     """``write()`` (e.g. a trace's ``on_flush``) puts ``build()`` at ``path`` if ``period_s`` [s] passed
-    since the last write; ``clock``: the wall clock [s] (injected in tests)."""
+    since the last write. The summary is built and encoded by the caller; the file is written by
+    ``io(fn, *args)`` (a trace's ``submit``: after its rows, off the loop; default: at once). ``clock``:
+    the wall clock [s] (injected in tests)."""
 
     def __init__(self, path: str | Path, build: Callable[[], dict], period_s: float = 0.5,
-                 clock: Callable[[], float] = time.monotonic, default: Callable = None):
+                 clock: Callable[[], float] = time.monotonic, default: Callable = None, io: Callable = None):
         self.path, self.build, self.period_s, self._clock = Path(path), build, float(period_s), clock
-        self.default = default
+        self.default, self.io = default, io or (lambda fn, *args: fn(*args))
         self._last = -float("inf")
         self.writes = 0
 
@@ -45,7 +52,7 @@ class LiveSummary:
         summary["exit_reason"] = RUNNING
         summary["exit_code"] = None
         summary["written_unix_s"] = time.time()      # when (a reader tells how fresh it is)
-        write_json_atomic(self.path, summary, self.default, indent=None)
+        self.io(write_text_atomic, self.path, json.dumps(summary, default=self.default or _jsonable))
         self.writes += 1
 
 
@@ -56,4 +63,4 @@ def _jsonable(x):
         return str(x)
 
 
-__all__ = ["LiveSummary", "RUNNING", "write_json_atomic"]
+__all__ = ["LiveSummary", "RUNNING", "write_json_atomic", "write_text_atomic"]

@@ -7,7 +7,8 @@ column). In memory (``Trace()``) the columns are ``array('d')``, 8 bytes per val
 goes to the file every ``TraceStreaming.flush_rows`` rows or ``flush_s`` of wall time, whichever
 comes first, so memory is bounded however long the run and a killed process leaves every flushed
 row readable (``load_trace`` reads up to the last complete batch, also while the file is written).
-Each flushed batch is also fsync'ed, off the loop, by a background thread (power loss).
+The loop only builds each batch; a background thread writes, flushes and fsyncs it (power loss), so
+a slow disk never holds up a tick.
 
 The file is an Arrow IPC *stream* (``.arrows``): one schema message, then one record batch per flush,
 no footer; pyarrow (``pyarrow.ipc.open_stream``), polars (``read_ipc_stream``), pandas via pyarrow and
@@ -19,10 +20,10 @@ the file's batch boundaries depend on wall time).
 from __future__ import annotations
 
 import os
-import threading
 import time
 import zipfile
 from array import array
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -44,63 +45,46 @@ class TraceStreaming:
     fsync: bool = True
 
 
-class _Syncer:
-    """fsync of one file descriptor, requested from the loop, done by a daemon thread (no GIL held)."""
-
-    def __init__(self, fd: int):
-        self.fd, self._req, self._stop = fd, threading.Event(), False
-        self._thread = threading.Thread(target=self._run, name="trace-fsync", daemon=True)
-        self._thread.start()
-
-    def request(self) -> None:
-        self._req.set()
-
-    def _run(self) -> None:
-        while True:
-            self._req.wait()
-            self._req.clear()
-            if self._stop:
-                return
-            try:
-                os.fsync(self.fd)
-            except OSError:
-                return
-
-    def close(self) -> None:
-        """Stop after the fsync under way, if any (not waited for: the loop never blocks on the disk)."""
-        self._stop = True
-        self._req.set()
-
-
 class _StreamFile:
-    """One part: an IPC stream writer on a file, its schema fixed at the first batch."""
+    """One part: an IPC stream writer on a file, its schema fixed when it opens. The batches are built
+    by the caller; opening, writing, flushing, fsync and closing run in order on ``io``, a one-thread
+    executor, so the loop never waits for the disk (a write to a page under writeback can block)."""
 
-    def __init__(self, path: Path, names: list[str], fsync: bool):
+    def __init__(self, path: Path, names: list[str], fsync: bool, io: ThreadPoolExecutor):
         self.path, self.names, self.name_set = path, list(names), frozenset(names)
         self.schema = pa.schema([(n, pa.float64()) for n in self.names])
-        self._file = pa.OSFile(str(path), "wb")
+        self._fsync, self._io = fsync, io
+        self._file = self._writer = None
+        io.submit(self._open)
+
+    def _open(self) -> None:
+        self._file = pa.OSFile(str(self.path), "wb")
         self._writer = ipc.new_stream(self._file, self.schema)
-        self._syncer = _Syncer(self._file.fileno()) if fsync else None
 
     def write(self, cols: dict[str, array], n: int) -> None:
-        arrays = [pa.array(np.frombuffer(cols[name], dtype=float)) if name in cols and len(cols[name])
+        """Queue rows ``n`` of ``cols`` (copied now: the caller reuses its buffers)."""
+        arrays = [pa.array(np.array(cols[name], dtype=float)) if name in cols and len(cols[name])
                   else pa.nulls(n, pa.float64()).fill_null(NAN) for name in self.names]
-        self._writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self.schema))
+        self._io.submit(self._write, pa.RecordBatch.from_arrays(arrays, schema=self.schema))
+
+    def _write(self, batch: pa.RecordBatch) -> None:
+        self._writer.write_batch(batch)
         self._file.flush()
-        if self._syncer is not None:
-            self._syncer.request()
+        if self._fsync:
+            os.fsync(self._file.fileno())
 
     def close(self) -> None:
+        self._io.submit(self._close)
+
+    def _close(self) -> None:
         self._writer.close()
         self._file.close()
-        if self._syncer is not None:
-            self._syncer.close()
 
 
 class Trace:
     """Rows of floats by name; in memory, or streamed to ``path`` (see the module doc).
 
-    ``on_flush()``: called after each flush of a streamed trace (e.g. to write the summary); ``clock``:
+    ``on_flush()``: called in the loop after each flush is queued (its file work: ``submit``); ``clock``:
     the wall clock of the flush period [s] (injected in tests)."""
 
     def __init__(self, path: str | Path | None = None, streaming: TraceStreaming = TraceStreaming(),
@@ -111,6 +95,7 @@ class Trace:
         self._part: _StreamFile | None = None      # the part being written
         self._n_parts = 0
         self._closed = False
+        self._io: ThreadPoolExecutor | None = None   # the file's writes, off the loop
         self.path: Path | None = None
         self.streaming, self.on_flush, self._clock = streaming, on_flush, clock
         self._last_flush = clock()
@@ -124,6 +109,8 @@ class Trace:
         for old in trace_parts(p):          # a previous run in the same folder
             old.unlink()
         self.path = p
+        if self._io is None:
+            self._io = ThreadPoolExecutor(1, thread_name_prefix="trace-io")
         if on_flush is not None:
             self.on_flush = on_flush
         self._last_flush = self._clock()
@@ -158,7 +145,8 @@ class Trace:
             names += [name for name in self._cols if name not in names]
             if part is not None:
                 part.close()
-            part = self._part = _StreamFile(part_path(self.path, self._n_parts), names, self.streaming.fsync)
+            part = self._part = _StreamFile(part_path(self.path, self._n_parts), names, self.streaming.fsync,
+                                            self._io)
             self._n_parts += 1
         part.write(self._cols, self._n)
         self._flushed += self._n
@@ -174,11 +162,27 @@ class Trace:
             return self.path
         self.flush()
         if self.path is not None and not self._n_parts:        # no rows at all: a valid empty stream
-            self._part, self._n_parts = _StreamFile(self.path, list(self._cols), fsync=False), 1
+            self._part, self._n_parts = _StreamFile(self.path, list(self._cols), False, self._io), 1
         if self._part is not None:
             self._part.close()
+        if self._io is not None:
+            self._io.shutdown(wait=True)                       # every write done
+            self._io = None
         self._part, self._closed = None, self.path is not None
         return self.path
+
+    def submit(self, fn: Callable, *args) -> None:
+        """Run ``fn(*args)`` after every write queued so far (on the writer thread; at once if none), e.g.
+        the summary that counts the rows just flushed."""
+        if self._io is not None:
+            self._io.submit(fn, *args)
+        else:
+            fn(*args)
+
+    def wait_written(self) -> None:
+        """Wait until every queued write reached the file."""
+        if self._io is not None:
+            self._io.submit(lambda: None).result()
 
     def __len__(self) -> int:
         return self._flushed + self._n
@@ -194,6 +198,7 @@ class Trace:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every column over every row, flushed ones read back from the file."""
+        self.wait_written()
         head = load_trace(self.path) if self.path is not None and self._flushed else {}
         n_head = self._flushed
         out = {}
@@ -217,10 +222,11 @@ class Trace:
                         np.lib.format.write_array(fh, self.column(name), allow_pickle=False)
             return p
         p = trace_path(p)
-        part = _StreamFile(p, list(self._cols), fsync=False)
-        if self._n:
-            part.write(self._cols, self._n)
-        part.close()
+        with ThreadPoolExecutor(1) as io:
+            part = _StreamFile(p, list(self._cols), False, io)
+            if self._n:
+                part.write(self._cols, self._n)
+            part.close()
         return p
 
 

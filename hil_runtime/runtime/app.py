@@ -145,7 +145,8 @@ def xcp_bus_for(bus_cfg: BusConfig | None, ns, xcp: XcpConfig):
 def stream_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None) -> None:
     """From now on the trace streams to ``runtime_trace.arrows`` and ``run_summary.json`` follows it
     (replaced at most once a second, after a trace flush)."""
-    live = LiveSummary(out_dir / "run_summary.json", lambda: run_summary(node, end, sched), default=str)
+    live = LiveSummary(out_dir / "run_summary.json", lambda: run_summary(node, end, sched), default=str,
+                       io=node.trace.submit)
     node.trace.stream_to(out_dir / "runtime_trace.arrows", on_flush=live.write)
 
 

@@ -79,7 +79,8 @@ class TickCounters:
     solver_failures: int = 0
     v2x_patches: int = 0                                # authentic V2X patch frames received
     v2x_expired: int = 0                                # patches forgotten (not refreshed in time)
-    mode_changes: list = field(default_factory=list)   # (t_s, mode name, reason)
+    mode_changes: list = field(default_factory=list)   # (t_s, mode name, reason), the first 1000
+    mode_changes_total: int = 0                         # all of them
     events: list = field(default_factory=list)         # (t_s, level, text), the first 1000
 
 
@@ -359,7 +360,9 @@ class RuntimeNode:
         if res.mode != self._mode:
             first = self._mode is None
             self._mode = res.mode
-            self.counters.mode_changes.append((t, MODE_NAMES[res.mode], res.reason))
+            self.counters.mode_changes_total += 1
+            if len(self.counters.mode_changes) < 1000:       # bounded: a flapping input over hours
+                self.counters.mode_changes.append((t, MODE_NAMES[res.mode], res.reason))
             msg = f"mode {MODE_NAMES[res.mode]}" + (f" ({res.reason})" if res.reason else "")
             level = "INFO" if first or MODE_RANK[res.mode] == 0 or res.mode == MODE_INIT else "WARN"
             self._event(t, level, msg)
@@ -494,6 +497,7 @@ class RuntimeNode:
                 "rx": t, "solver_failures": c.solver_failures,
                 "fallback_entries": self.gate.fallback_entries, "lockstep_gaps": c.lockstep_gaps,
                 "duplicate_ticks": c.duplicate_ticks, "mode_changes": list(c.mode_changes),
+                "mode_changes_total": c.mode_changes_total,
                 "ticks_in_mode": dict(self.gate.ticks_in), "deepest_mode": MODE_NAMES[self.gate.deepest],
                 "fault_ticks": dict(self.gate.fault_counts), "overruns": self.overrun_count,
                 "bus_failures": (bus := bus_stats(self.bus)).failures, "bus_reopens": bus.reopens,
