@@ -21,6 +21,7 @@ from hil_runtime.estimation.estimate import DriverDemand, Estimate
 from hil_runtime.harness.lockstep import run_lockstep
 from hil_runtime.models.constants import G_MPS2
 from hil_runtime.models.loads import axle_loads_N
+from hil_runtime.nodeio.trace import load_trace
 from hil_runtime.plan import RunOptions, resolve
 from hil_runtime.preview.friction import FrictionMap
 from hil_runtime.safety.backup import BackupConfig, TractionBackup
@@ -67,7 +68,7 @@ def test_awd_mu_step_bounds_on_both_axles(tmp_path):
     # on those ticks, never LIMP, and never a non-finite request (the gate)
     assert got["nmpc"]["runtime"]["deepest_mode"] in ("ACTIVE", "DEGRADED", "BACKUP")
     # the runtime sent the rear motor's request: its trace has the rear columns and they moved
-    rt = np.load(tmp_path / "pre_nmpc" / "runtime_trace.npz")
+    rt = load_trace(tmp_path / "pre_nmpc" / "runtime_trace.arrows")
     assert rt["torque_request_rear_Nm"].max() > 100.0 and rt["torque_request_Nm"].max() > 50.0
 
 

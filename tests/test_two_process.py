@@ -41,8 +41,8 @@ def test_two_process_lockstep_is_bit_identical_to_one_process(tmp_path):
     one = run_lockstep(resolve(load_scenario("mu_step", duration_s=2.0), "passive"), tmp_path / "one",
                        RunOptions(secoc_key=bytes.fromhex(KEY)))
     assert (tmp_path / "one" / "bus.log").read_bytes() == (tmp_path / "rt" / "bus.log").read_bytes()
-    for mine, other in ((one.runtime, load_trace(tmp_path / "rt" / "runtime_trace.npz")),
-                        (one.truth, load_trace(tmp_path / "sim" / "truth_trace.npz"))):
+    for mine, other in ((one.runtime, load_trace(tmp_path / "rt" / "runtime_trace.arrows")),
+                        (one.truth, load_trace(tmp_path / "sim" / "truth_trace.arrows"))):
         assert mine.keys() == other.keys()
         for k in mine:
             assert np.array_equal(mine[k], other[k], equal_nan=True), k
@@ -99,7 +99,7 @@ def test_realtime_overrun_burst_degrades_and_the_plant_keeps_wall_time(tmp_path)
     assert r.returncode == 0, out
     rs = json.loads((tmp_path / "rt" / "run_summary.json").read_text())
     ss = json.loads((tmp_path / "sim" / "sim_summary.json").read_text())
-    tr = load_trace(tmp_path / "rt" / "runtime_trace.npz")
+    tr = load_trace(tmp_path / "rt" / "runtime_trace.arrows")
     burst = (tr["t_s"] >= 6.0) & (tr["t_s"] < 9.0)
     # each tick that ran in the burst waited 25 ms of a 10 ms tick: an overrun, however loaded the host
     assert rs["overruns"] >= np.count_nonzero(burst) >= 3 and rs["fault_ticks"]["overrun"] > 0, rs
