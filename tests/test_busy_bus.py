@@ -19,6 +19,7 @@ from hil_runtime.interface import load_interface, vehicle_interface
 from hil_runtime.nodeio import DRAIN_MAX_S, ProcessOptions, RunOptions, drain, open_resilient, receive_filters
 from hil_runtime.plan import resolve
 from hil_runtime.runtime.app import main_run
+from vcan import vcan_reason
 
 ROOT = Path(__file__).resolve().parents[1]
 IFACE = load_interface()
@@ -172,22 +173,11 @@ def test_hil_sim_and_hil_run_start_and_finish_on_a_bus_with_1000_foreign_frames_
         assert ids and not ids & set(FOREIGN), log
 
 
-def _vcan_reason():
-    try:
-        socket_mod = __import__("socket")
-        socket_mod.socket(socket_mod.AF_CAN, socket_mod.SOCK_RAW, socket_mod.CAN_RAW).close()
-    except (AttributeError, OSError) as exc:
-        return f"no SocketCAN in this kernel ({exc}); CI runs these tests in the vcan VM"
-    if not Path("/sys/class/net/vcan0").exists():
-        return "no vcan0 interface"
-    return None
-
-
 @pytest.mark.socketcan
 def test_the_kernel_filter_drops_the_foreign_frames_on_vcan0():
     """The runtime's bus as `hil run` opens it on vcan0: the filters are in the kernel (CAN_RAW_FILTER, python-can
     does not look at the frames again), 1000 foreign frames and 20 of the map go by, only the map's arrive."""
-    reason = _vcan_reason()
+    reason = vcan_reason()
     if reason:
         pytest.skip(reason)
     cfg = BusConfig(interface="socketcan", channel="vcan0")

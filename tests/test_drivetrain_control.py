@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -100,7 +99,8 @@ def test_awd_out_accelerates_its_rear_motor_alone_on_high_mu(tmp_path):
 def test_awd_needs_the_rear_motor_in_the_interface_map():
     """An awd car on a map that binds one motor only (the example vehicle's) is refused at resolve, by name."""
     with pytest.raises(ConfigError, match="drivetrain awd of vehicle tesla_model3_awd"):
-        resolve(load_scenario("mu_step_awd"), "pre_nmpc", interface=str(ROOT / "configs/interfaces/example_vehicle.yaml"))
+        resolve(load_scenario("mu_step_awd"), "pre_nmpc",
+                interface=str(ROOT / "configs/interfaces/example_vehicle.yaml"))
 
 
 def test_awd_vehicle_without_rear_drive_is_a_one_line_error(tmp_path):

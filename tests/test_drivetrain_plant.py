@@ -169,7 +169,8 @@ def test_awd_sim_sends_motor_status_rear_and_follows_the_rear_request():
         peer.shutdown()
     tr = sim.trace.arrays()
     assert len(status) == 60                                      # one MOTOR_STATUS_REAR per 10 ms tick
-    for name, col, q in (("MotorTorqueActual", "motor_torque_rear_Nm", 0.05), ("MotorSpeed", "motor_speed_rear_rpm", 0.5),
+    for name, col, q in (("MotorTorqueActual", "motor_torque_rear_Nm", 0.05),
+                         ("MotorSpeed", "motor_speed_rear_rpm", 0.5),
                          ("DriverTorqueRear", "driver_torque_rear_Nm", 0.05)):
         assert np.max(np.abs(np.array([s[name] for s in status]) - tr[col])) <= q + 1e-9, name
     assert tr["driver_torque_rear_Nm"][5] == 400.0 and tr["driver_torque_Nm"][5] == 220.0

@@ -3,10 +3,8 @@ over it are ``can.BusABC`` subclasses that delegate explicitly (recv with filter
 channel_info, channel, state, protocol, fileno), and ``bus_stats`` reads failures of any bus."""
 import itertools
 import logging
-import socket
 import subprocess
 import time
-from pathlib import Path
 
 import can
 import pytest
@@ -17,6 +15,7 @@ from hil_runtime.canio.resilient import BusStats, BusWrapper, ResilientBus, bus_
 from hil_runtime.config.loader import ConfigError
 from hil_runtime.faults.inject import FaultyBus, parse_faults
 from hil_runtime.interface import load_interface
+from vcan import vcan_reason
 
 IFACE = load_interface()
 _chan = itertools.count()
@@ -294,20 +293,10 @@ def test_bus_stats_of_a_plain_bus_or_none_are_zeros():
 
 
 # ------------------------------------------------------------------------------- SocketCAN
-def _vcan_reason():
-    try:
-        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
-    except (AttributeError, OSError) as exc:
-        return f"no SocketCAN in this kernel ({exc}); CI runs these tests in the vcan VM"
-    if not Path("/sys/class/net/vcan0").exists():
-        return "no vcan0 interface"
-    return None
-
-
 @pytest.mark.socketcan
 def test_resilient_bus_puts_filters_in_the_kernel_on_every_socketcan_socket():
     """The filters reach CAN_RAW_FILTER of the first socket and of the one reopened after `ip link set vcan0 down`."""
-    reason = _vcan_reason()
+    reason = vcan_reason()
     if reason:
         pytest.skip(reason)
     opened = []

@@ -2,7 +2,6 @@
 network namespace, and SocketCAN on vcan0: identical counts on every transport."""
 import json
 import os
-import socket
 import sys
 import threading
 import warnings
@@ -12,6 +11,7 @@ import can
 import can_stream
 import pytest
 from netns import netns_available, run_in_netns
+from vcan import vcan_reason
 
 HERE = Path(__file__).parent
 
@@ -40,16 +40,6 @@ def test_udp_multicast_between_two_processes_in_a_private_netns(tmp_path):
     r = run_in_netns(script, env=dict(os.environ, OUT=str(out), READY=str(ready)))
     assert r.returncode == 0, r.stderr
     can_stream.check(json.loads(out.read_text()))
-
-
-def vcan_reason() -> str | None:
-    try:
-        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
-    except (AttributeError, OSError) as exc:
-        return f"no SocketCAN in this kernel ({exc}); CI runs these tests in the vcan VM"
-    if not Path("/sys/class/net/vcan0").exists():
-        return "no vcan0 interface (modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0)"
-    return None
 
 
 @pytest.mark.socketcan

@@ -19,7 +19,8 @@ def cmd_faults(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("faults", help="run a fault-injection matrix on a scenario and print the table")
     p.add_argument("set_file", nargs="?", default="mu_step_pre_nmpc",
-                   help="a fault set in configs/faults (default: mu_step_pre_nmpc; also mu_step_rwd_pre_nmpc, u_turn_dt_nmpc)")
+                   help="a fault set in configs/faults (default: mu_step_pre_nmpc; also mu_step_rwd_pre_nmpc, "
+                        "u_turn_dt_nmpc)")
     p.add_argument("--quick", action="store_true", help="only the set's quick rows")
     p.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1,
                    help="runs at a time, one worker process each (default: the number of CPUs)")

@@ -120,7 +120,7 @@ class _DT:
 
     @classmethod
     def of(cls, veh: VehicleParams) -> "_DT":
-        c, wh, dl, ae = veh.chassis, veh.wheel, veh.driveline, veh.aero
+        c, wh, ae = veh.chassis, veh.wheel, veh.aero
         a, b = c.cog_to_front_axle_m, c.cog_to_rear_axle_m
         k_pk, a_pk = peak_slips(veh.tyre, mean_static_wheel_load_N(veh))   # mean static load, mu = 1
         fzf0, fzr0 = static_loads_N(veh)

@@ -89,8 +89,8 @@ class TractionNMPCConfig:
     weight_split: float = 0.01                 # awd: per ((tau_k,mod - tau_k,driver) / max torque_k)^2 per motor:
     #                                            the vehicle's own split where the slip constraints leave it free
     map_check: bool = False                    # preview on: cap mu at the on-board estimate where the map is higher
-    #                                            (off by default: docs/friction-estimate.md, after a wheel-speed silence)
-    map_check_tolerance_mu: float = 0.2        # ... by more than this [-] (the estimate's error on dry, docs/friction-estimate.md)
+    #                                            (off by default: docs/friction-estimate.md)
+    map_check_tolerance_mu: float = 0.2        # ... by more than this [-] (the estimate's error on dry)
 
     def validate(self):
         if self.horizon_steps < 2:

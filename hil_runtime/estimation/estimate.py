@@ -24,7 +24,7 @@ class Estimate:
     brake_pressure_bar: float = 0.0      # actual master-cylinder pressure
     x_m: float = 0.0                     # position in the local track frame (from GPS), if known
     y_m: float = 0.0
-    mu_onboard: float = 1.0              # on-board friction estimate, lowest over the driven wheels (estimation.friction)
+    mu_onboard: float = 1.0              # on-board friction estimate, lowest driven wheel (estimation.friction)
     mu_onboard_identified: bool = False  # the tyres have been excited enough to move it from its prior
     mu_current: float = 1.0              # current friction at the driven wheels the controllers use: mu_onboard,
     #                                      or in paper conditions the road's true mu there (the idealised baseline)

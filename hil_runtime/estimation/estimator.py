@@ -212,7 +212,8 @@ class Estimator:
             self._ax_filtered = ax
         else:
             tau = self.config.friction.load_filter_s
-            self._ax_filtered += (1.0 - math.exp(-dt_s / tau)) * (ax - self._ax_filtered) if tau > 0 else ax - self._ax_filtered
+            gain = 1.0 - math.exp(-dt_s / tau) if tau > 0 else 1.0
+            self._ax_filtered += gain * (ax - self._ax_filtered)
         front, rear = axle_loads_N(self.vehicle, self._ax_filtered)
         return [0.5 * (front if d.axle == "front" else rear) for d in self.vehicle.drives for _ in d.wheels]
 

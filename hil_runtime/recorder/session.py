@@ -326,7 +326,8 @@ SERIES_STYLES = [
     ("runtime/est/mu_current", "current mu the controller uses (runtime)", _REQ, 1.5),
     ("truth/mu/FL", "road FL (truth)", _TRUTH_A, 1.0), ("truth/mu/FR", "road FR (truth)", _TRUTH_B, 1.0),
     # the rear wheels and the rear motor (rear-driven and awd cars)
-    ("runtime/est/slip/RL", "RL estimate", (20, 150, 120), 2.0), ("runtime/est/slip/RR", "RR estimate", (200, 60, 140), 2.0),
+    ("runtime/est/slip/RL", "RL estimate", (20, 150, 120), 2.0),
+    ("runtime/est/slip/RR", "RR estimate", (200, 60, 140), 2.0),
     ("truth/slip/RL", "RL truth", (120, 210, 180), 1.0), ("truth/slip/RR", "RR truth", (235, 150, 200), 1.0),
     ("runtime/est/speed/wheel_RL_mps", "wheel RL", (20, 150, 120), 1.5),
     ("runtime/est/speed/wheel_RR_mps", "wheel RR", (200, 60, 140), 1.5),

@@ -53,7 +53,8 @@ def build_runtime(plan: RunPlan, wiring: NodeWiring, options: RunOptions = RunOp
                       backup=backup, passthrough_controller=(controller == "passive"))
     est = Estimator(vehicle, path=plan.track.path, initial_distance_m=sc.start_s_m, gps_origin_deg=sc.gps_origin_deg,
                     friction_truth=paper_friction_truth(sc))
-    cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=wiring.lockstep, required_inputs=required_inputs(controller, vehicle),
+    cfg = RuntimeConfig(tick_s=sc.tick_s, lockstep=wiring.lockstep,
+                        required_inputs=required_inputs(controller, vehicle),
                         e2e=plan.safety.e2e, e2e_messages=plan.e2e_windows,
                         v2x_patch_expiry_s=plan.safety.v2x_patch_expiry_s)
     node = RuntimeNode(plan.interface, Pipeline(est, ctrl, gate, friction, vehicle.driveline.gear_ratio), cfg,

@@ -86,7 +86,8 @@ def tick_record(k: int, t: float, est: Estimate, driver: DriverDemand, out: Cont
                mu_here=mu_here, mu_onboard=est.mu_onboard, mu_onboard_identified=est.mu_onboard_identified,
                mu_current=est.mu_current)
     if rear:
-        row.update(motor_torque_rear_actual_Nm=est.motor_torque_rear_Nm, driver_torque_rear_Nm=driver.motor_torque_rear_Nm,
+        row.update(motor_torque_rear_actual_Nm=est.motor_torque_rear_Nm,
+                   driver_torque_rear_Nm=driver.motor_torque_rear_Nm,
                    controller_torque_rear_Nm=_finite_or_nan(out.motor_torque_rear_Nm) if out is not None else NAN,
                    torque_request_rear_Nm=res.motor_torque_rear_Nm)
     if out is not None:
