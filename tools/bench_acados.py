@@ -1,7 +1,8 @@
 """Same-host baseline: the project's NMPC OCPs rebuilt in acados, both replayed on the same recorded inputs.
 
 What it measures: microseconds per control step, driven from Python, of the project's RTI solver
-(``RTISolver.step``) and of acados (SQP_RTI + HPIPM) on the same OCP, for the four benchmark OCPs of
+(``RTISolver.step``, one C call per tick) and of acados (SQP_RTI + HPIPM, one C call per tick through
+its ``custom_update`` mechanism) on the same scaled OCP, for the four benchmark OCPs of
 ``hil bench nmpc`` (traction N = 10, 50; dt_nmpc N = 17, 34), so that "ours / acados" ratios come
 from one run on one machine (the absolute acados targets of ``hil bench nmpc`` come from another host).
 
@@ -11,29 +12,30 @@ How:
    the solver inputs as the controller left them are copied (x0, P, LBU/UBU, LBX/UBX, LH/UH, the
    integrator variant, and the warm start X, U after the shift), then the step runs and its first
    input U[:, 0] is kept.
-2. Build. For each OCP an ``AcadosOcp`` from the controller's own ``ctrl.solver.ocp`` and
-   ``ctrl.solver.opts``: discrete dynamics ``disc_dyn_expr = discretize(model, Ts, opts)(x, u, p)``
-   (one acados solver per integrator substep variant the recorded ticks use; each tick goes to the
-   solver of its variant), NONLINEAR_LS cost with y = the OCP's residual, W = diag(weights),
-   yref = 0 (Gauss-Newton), input bounds, h as ``con_h_expr``, x0 as ``constraints.x0``,
-   SQP_RTI, HPIPM in SPEED_ABS with the controller's iter_max / mu0 / complementarity tolerance,
-   no globalization, QP warm start off (as ours). Forms: "slack" = the project's formulation as
-   is (slacks are inputs with a residual row); "soft" = the pure slack inputs dropped and their
-   rows made acados soft constraints (idxsh, Zl = Zu = the slack weight, zl = zu = 0). Each with
-   partial condensing (to the given number of stages) or full condensing.
+2. Build. For each OCP an ``AcadosOcp`` of the controller's OCP in the variables ours solves its QP
+   in (``scaled_ocp``: x = x_scale x~, u = u_scale u~, h~ = h / h_scale, bounds likewise: the same
+   Gauss-Newton QP, so the same tolerance means the same thing), ``ctrl.solver.opts``' integrator:
+   discrete dynamics ``disc_dyn_expr = discretize(scaled model, Ts, opts)`` (one acados solver per
+   integrator substep variant; each tick goes to the solver of its variant), NONLINEAR_LS cost with
+   y = the OCP's residual, W = diag(weights), yref = 0 (Gauss-Newton), ``levenberg_marquardt`` =
+   ours' ``hessian_reg``, input bounds, h as ``con_h_expr``, x0 as ``constraints.x0``, SQP_RTI,
+   HPIPM in SPEED_ABS with the controller's iter_max / mu0 / complementarity tolerance, no
+   globalization, QP warm start off (as ours). Forms: "slack" = the project's formulation as is
+   (slacks are inputs with a residual row); "soft" = the pure slack inputs dropped and their rows
+   made acados soft constraints (idxsh, Zl = Zu = the slack weight, zl = zu = 0). Each with partial
+   condensing (to the given number of stages; = N: none) or full condensing (``VARIANTS``).
+   The per-tick interface is acados' ``custom_update`` (``CUSTOM_UPDATE_C``, compiled into the
+   solver library): one C call sets x0, the warm start, p and the bounds of every stage from one
+   vector, solves and writes u_0 and the status back.
 3. Replay, interleaved tick by tick in one process: per recorded tick, ours (write the recorded
-   inputs into the RTISolver's buffers, ``step(x0)``, read U[0, 0]) and every acados variant (set
-   x0, p on every stage, bounds, h bounds, the warm start x/u on every stage; ``solve()``; get
-   u[0]) are each timed as one "set + solve + get" from Python with ``time.perf_counter``; the order
-   of the solvers rotates from tick to tick. ``--rounds`` repeats the whole sequence.
-Reported per OCP and solver (pooled over rounds and ticks): median_us / p99_us of that "set + solve
-+ get"; ours/x = median ours / median of that solver; qp_it = median QP iterations; acados' own
-timers of solve() (median, in C, without the Python setters): C_us, ours/C = median ours / C_us,
-lin_us (linearisation: model functions), qp_us (condensing + HPIPM); ok = share of ticks solved;
-u0 agreement on the first input (traction: motor torque request, dt_nmpc: wheel torque, Nm):
-du0_ours = max |u0 - u0 ours| at the configured tolerances (the agreement measure), du0_ref = max
-|u0 - reference| with the reference = ours solved to complementarity 1e-12, du0_tight = the same with
-this solver's QP also solved to 1e-12 (the check that both solve the same OCP; untimed pass).
+   inputs into the RTISolver's buffers, ``step(x0)``, read U[0, 0]), "ours split" (the same tick
+   with the compiled model function and the HPIPM QP called separately, each timed: ours' split)
+   and every acados variant (``custom_update(data)`` with the tick's vector, prepared untimed) are
+   each timed from Python with ``time.perf_counter``; the order of the solvers rotates from tick to
+   tick. ``--rounds`` repeats the whole sequence.
+Reported per OCP and solver: the columns of ``summarise``; ``--json FILE`` writes per OCP
+ours_median_us, acados_median_us (its fastest variant), ratio (with its min-max over rounds) and
+the split (lin_us: model functions, qp_us: condensing + QP, rest_us) of both, and every row.
 
     taskset -c 1 env PYTHONPATH=. .venv/bin/python tools/bench_acados.py --rounds 3 --ticks 2000
     taskset -c 1 env PYTHONPATH=. .venv/bin/python tools/bench_acados.py --ocp traction10 --ticks 300 --rounds 2
@@ -81,11 +83,14 @@ PROJECT_HPIPM = {"mode": "speed_abs", "iter_max": 50}      # rti._QP_DEFAULTS["h
 # OCP key -> (controller, N); acados variants: (form, condensing, stages of the condensed QP)
 OCPS = {"traction10": ("traction", 10), "traction50": ("traction", 50),
         "dt17": ("dt_nmpc", 17), "dt34": ("dt_nmpc", 34)}
+# every variant an earlier comparison found best: the targets' (TARGET_VARIANT), the fastest of the
+# unscaled comparison (dt_nmpc soft + full condensing), dt_nmpc N = 17 without condensing (cond_N = N), and
+# at traction N = 50 also the QP form ours has (soft, full condensing)
 VARIANTS = {
-    "traction10": [("slack", "partial", 5), ("slack", "full", 1), ("soft", "partial", 5), ("soft", "full", 1)],
-    "traction50": [("slack", "partial", 25), ("soft", "partial", 25), ("soft", "partial", 10), ("soft", "full", 1)],
-    "dt17": [("slack", "partial", 8), ("slack", "full", 1), ("soft", "partial", 8), ("soft", "full", 1)],
-    "dt34": [("slack", "partial", 17), ("slack", "full", 1), ("soft", "partial", 17), ("soft", "full", 1)],
+    "traction10": [("soft", "full", 1)],
+    "traction50": [("soft", "partial", 10), ("soft", "full", 1)],
+    "dt17": [("slack", "partial", 8), ("slack", "partial", 17), ("soft", "full", 1)],
+    "dt34": [("soft", "partial", 17), ("soft", "full", 1)],
 }
 # the acados variant per OCP the targets of `hil bench nmpc` (nmpc_engine.TARGETS_US) were taken with
 TARGET_VARIANT = {"traction10": ("soft", "full", 1), "traction50": ("soft", "partial", 10),
@@ -186,7 +191,27 @@ def record(kind: str, N: int, ticks: int):
     return ctrl, recs
 
 
-# ---- 2. the OCP in acados --------------------------------------------------------------------------------
+# ---- 2. the OCP in acados ---------------------------------------------------------------------------------
+def scaled_ocp(ocp):
+    """The OCP in the variables our QP is solved in: x = x_scale x~, u = u_scale u~, h~ = h / h_scale
+    (bounds likewise), residual and weights unchanged, unit scales: the same Gauss-Newton QP as
+    ``qp_functions`` builds (dynamics x~' = f(x_scale x~, u_scale u~, p) / x_scale: RK4 and the
+    Rosenbrock methods are invariant under this linear change of variables)."""
+    from hil_runtime.nmpc.ocp import Model
+    m, d = ocp.model, ocp.defaults()
+    sx, su, sh = d["x_scale"], d["u_scale"], d["h_scale"]
+    xt, ut = ca.SX.sym("xs", m.nx), ca.SX.sym("us", m.nu)
+    x_of, u_of = ca.DM(sx) * xt, ca.DM(su) * ut
+    sub = lambda e: ca.substitute(ca.substitute(e, m.x, x_of), m.u, u_of)
+    model = Model(xt, ut, m.p, sub(m.f) / ca.DM(sx), name=m.name + "_scaled")
+    res_e = None if ocp.residual_e is None else ca.substitute(ocp.residual_e, m.x, x_of)
+    h = None if ocp.h is None else sub(ocp.h) / ca.DM(sh)
+    return replace(ocp, model=model, residual=sub(ocp.residual), residual_e=res_e, h=h,
+                   lbu=d["lbu"] / su, ubu=d["ubu"] / su, lbx=d["lbx"] / sx, ubx=d["ubx"] / sx,
+                   lh=None if h is None else d["lh"] / sh, uh=None if h is None else d["uh"] / sh,
+                   x_scale=None, u_scale=None, h_scale=None)
+
+
 @dataclass
 class Form:
     """The OCP as acados gets it. ``u`` the inputs acados optimises (``keep`` of the project's),
@@ -270,9 +295,11 @@ def hpipm_options(solver) -> dict:
             "tol_comp": float(hp.get("res_m_max", hp.get("tol_comp", HPIPM_SPEED_ABS["tol_comp"])))}
 
 
-def acados_ocp(at, solver, form: Form, substeps: int, condensing: str, cond_N: int, name: str, code_dir: Path):
-    """The AcadosOcp of the project's OCP ``solver.ocp`` with integrator variant ``substeps``."""
-    ocp, opts = solver.ocp, solver.opts
+def acados_ocp(at, solver, ocp, form: Form, substeps: int, condensing: str, cond_N: int, name: str,
+               code_dir: Path):
+    """The AcadosOcp of ``ocp`` (the scaled copy of ``solver.ocp``) with integrator variant ``substeps``,
+    the solver options of ``solver``; per tick driven by one custom_update call (``CUSTOM_UPDATE_C``)."""
+    opts = solver.opts
     m, d = ocp.model, ocp.defaults()
     N = ocp.N
     if np.isfinite(d["lbx"]).any() or np.isfinite(d["ubx"]).any():
@@ -317,10 +344,83 @@ def acados_ocp(at, solver, form: Form, substeps: int, condensing: str, cond_N: i
     o.qp_solver_iter_max = hp["iter_max"]
     o.qp_solver_tol_comp = hp["tol_comp"]
     o.qp_solver_warm_start = 0
+    o.levenberg_marquardt = float(opts.hessian_reg)   # ours: hessian_reg on the scaled Hessian diagonal
+    o.custom_update_filename = CUSTOM_UPDATE_FILE
+    o.custom_update_header_filename = CUSTOM_UPDATE_HEADER
+    o.custom_update_copy = False                      # written by acados_solver, with the dimensions
     o.tf = float(N)          # time step 1: acados scales each stage cost by its time step (discrete map: no other use)
     o.print_level = 0
     a.code_export_directory = str(code_dir)
     return a, hp
+
+
+CUSTOM_UPDATE_FILE, CUSTOM_UPDATE_HEADER = "hil_custom_update.c", "hil_custom_update.h"
+# acados' mechanism for one batched C call per tick (solver_options.custom_update_filename, called by
+# AcadosOcpSolverCython.custom_update(data)): here it sets the whole tick and solves it
+CUSTOM_UPDATE_C = r"""
+/* one tick in one call. data: [x0 | for n < N: x u p lbu ubu lh uh | x_N p_N | out: u_0, status] */
+#include "acados_solver_@NAME@.h"
+#include "acados_c/ocp_nlp_interface.h"
+#include "hil_custom_update.h"
+#define NX @NX@
+#define NU @NU@
+#define NP @NP@
+#define NH @NH@
+#define NN @N@
+int custom_update_init_function(@NAME@_solver_capsule *capsule) { (void)capsule; return 0; }
+int custom_update_terminate_function(@NAME@_solver_capsule *capsule) { (void)capsule; return 0; }
+int custom_update_function(@NAME@_solver_capsule *capsule, double *data, int data_len)
+{
+    ocp_nlp_config *config = capsule->nlp_config;
+    ocp_nlp_dims *dims = capsule->nlp_dims;
+    ocp_nlp_in *in = capsule->nlp_in;
+    ocp_nlp_out *out = capsule->nlp_out;
+    double *d = data, *res = data + data_len - (NU + 1);
+    if (data_len != NX + NN * (NX + 3 * NU + NP + 2 * NH) + NX + NP + NU + 1) { res[NU] = -100; return -100; }
+    ocp_nlp_constraints_model_set(config, dims, in, 0, "lbx", d);
+    ocp_nlp_constraints_model_set(config, dims, in, 0, "ubx", d);
+    d += NX;
+    for (int n = 0; n < NN; n++) {
+        ocp_nlp_out_set(config, dims, out, n, "x", d); d += NX;
+        ocp_nlp_out_set(config, dims, out, n, "u", d); d += NU;
+        if (NP) @NAME@_acados_update_params(capsule, n, d, NP);
+        d += NP;
+        ocp_nlp_constraints_model_set(config, dims, in, n, "lbu", d); d += NU;
+        ocp_nlp_constraints_model_set(config, dims, in, n, "ubu", d); d += NU;
+        if (NH) {
+            ocp_nlp_constraints_model_set(config, dims, in, n, "lh", d); d += NH;
+            ocp_nlp_constraints_model_set(config, dims, in, n, "uh", d); d += NH;
+        }
+    }
+    ocp_nlp_out_set(config, dims, out, NN, "x", d); d += NX;
+    if (NP) @NAME@_acados_update_params(capsule, NN, d, NP);
+    int status = @NAME@_acados_solve(capsule);
+    ocp_nlp_out_get(config, dims, out, 0, "u", res);
+    res[NU] = status;
+    return status;
+}
+"""
+CUSTOM_UPDATE_H = r"""
+#include "acados_solver_@NAME@.h"
+int custom_update_init_function(@NAME@_solver_capsule *capsule);
+int custom_update_function(@NAME@_solver_capsule *capsule, double *data, int data_len);
+int custom_update_terminate_function(@NAME@_solver_capsule *capsule);
+"""
+
+
+def write_custom_update(a, form: Form, code_dir: Path) -> bool:
+    """The custom update source and header of solver ``a`` into its code directory; True if they changed."""
+    changed = False
+    sub = {"@NAME@": a.model.name, "@NX@": str(a.model.x.numel()), "@NU@": str(form.u.numel()),
+           "@NP@": str(a.model.p.numel()), "@NH@": str(form.h.numel()), "@N@": str(a.dims.N)}
+    for fname, text in ((CUSTOM_UPDATE_FILE, CUSTOM_UPDATE_C), (CUSTOM_UPDATE_HEADER, CUSTOM_UPDATE_H)):
+        for k, v in sub.items():
+            text = text.replace(k, v)
+        path = code_dir / fname
+        if not path.exists() or path.read_text() != text:
+            path.write_text(text)
+            changed = True
+    return changed
 
 
 def _digest(a, form: Form) -> str:
@@ -330,7 +430,7 @@ def _digest(a, form: Form) -> str:
              json.dumps({"N": a.dims.N, "W": a.cost.W.tolist(), "lbu": c.lbu.tolist(), "ubu": c.ubu.tolist(),
                          "lh": c.lh.tolist(), "uh": c.uh.tolist(), "soft": form.soft_weight.tolist(),
                          "qp": [o.qp_solver, o.qp_solver_cond_N, o.hpipm_mode, o.qp_solver_iter_max,
-                                o.qp_solver_tol_comp], "pkg": ACADOS_PACKAGE}, sort_keys=True)]
+                                o.qp_solver_tol_comp, o.levenberg_marquardt], "pkg": ACADOS_PACKAGE}, sort_keys=True)]
     if m.cost_y_expr_e is not None:
         parts.append(m.cost_y_expr_e.serialize())
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
@@ -372,10 +472,14 @@ def acados_solver(at, a, form: Form, interface: str, hp: dict):
         with open(log, "w") as f:
             with contextlib.redirect_stdout(f):
                 at.AcadosOcpSolver.generate(a, json_file=str(json_file))
+            write_custom_update(a, form, code_dir)
             f.flush()
             _make(code_dir, "ocp_shared_lib", f)
         stamp.write_text(key)
         built = True
+    elif write_custom_update(a, form, code_dir):      # the custom update alone changed: recompiled and relinked
+        with open(log, "a") as f:
+            _make(code_dir, "ocp_shared_lib", f)
     if interface == "cython" and not pyx.exists():
         with open(log, "a") as f, _cython_on_path():
             _make(code_dir, "ocp_cython", f)
@@ -434,54 +538,83 @@ class Ours:
         return (np.nan, np.nan, np.nan)
 
 
-class Acados:
-    """One acados variant: a solver per integrator variant; per tick x0, p, bounds, h bounds and the
-    warm start set on every stage, one SQP-RTI, u[0] read."""
+class OursSplit(Ours):
+    """Ours, the tick's parts timed separately (the split of ours' time): the same compiled model
+    function (linearisation) and the same HPIPM QP, each called from Python (``DirectQpPath``, the
+    solver's buffers); the step is not applied (every tick restarts from the recording)."""
+    label = "ours split"
 
-    def __init__(self, label: str, solvers: dict, form: Form, N: int):
+    def __init__(self, solver):
+        from hil_runtime.nmpc.direct_path import DirectQpPath
+        super().__init__(solver)
+        self.path = DirectQpPath(solver.build, solver.buffers)
+        self.parts = (np.nan, np.nan)
+
+    def tick(self, r) -> tuple[float, int]:
+        s, path = self.s, self.path
+        for k in REC_FIELDS:
+            getattr(s, k)[...] = r[k]
+        s.variant[0] = r["variant"]
+        s.buffers.x0[...] = r["x0"]
+        t0 = time.perf_counter()
+        path.eval()
+        t1 = time.perf_counter()
+        status = path.hpipm.qp.solve()
+        t2 = time.perf_counter()
+        self.parts = ((t1 - t0) * 1e6, (t2 - t1) * 1e6)
+        return float(s.U[0, 0] + s.build.u_scale[0] * path.hpipm.dw[s.build.nx]), status
+
+    def qp_iter(self) -> float:
+        return float(self.path.hpipm.qp.info[1])
+
+    def c_time_us(self) -> tuple:
+        return (np.nan, *self.parts)
+
+
+class Acados:
+    """One acados variant on the scaled OCP: a solver per integrator variant; per tick one C call,
+    ``custom_update(data)`` (``CUSTOM_UPDATE_C``: x0, the warm start, p and the bounds of every stage
+    set, one SQP-RTI, u_0 and the status written back), u_0 read from the data vector."""
+
+    def __init__(self, label: str, solvers: dict, form: Form, N: int, scales: dict):
         self.label, self.solvers, self.form, self.N = label, solvers, form, N
         self.keep = np.asarray(form.keep)
         self.lh_row, self.uh_row = np.asarray(form.lh_row), np.asarray(form.uh_row)
+        self.sx, self.su, self.sh = scales["x_scale"], scales["u_scale"], scales["h_scale"]
+        self.nu = len(form.keep)
         self.last = None
 
     def prepare(self, recs) -> list:
-        """Per tick the recorded arrays in acados' layout, stage-major (each stage's vector a contiguous
-        row, taken as is by the setters), the soft form's row selections made here, untimed."""
-        keep, lr, ur = self.keep, self.lh_row, self.uh_row
-        rows = lambda a: np.ascontiguousarray(a.T)
-        return [{"variant": r["variant"], "x0": r["x0"], "X": rows(r["X"]), "U": rows(r["U"][keep]),
-                 "P": rows(r["P"]), "LBU": rows(r["LBU"][keep]), "UBU": rows(r["UBU"][keep]),
-                 "LH": rows(r["LH"][lr]), "UH": rows(r["UH"][ur])} for r in recs]
+        """Per tick the recorded arrays scaled and laid out as ``CUSTOM_UPDATE_C`` reads them, untimed."""
+        keep, lr, ur, N = self.keep, self.lh_row, self.uh_row, self.N
+        sx, su = self.sx[:, None], self.su[keep][:, None]
+        out = []
+        for r in recs:
+            X, U = r["X"] / sx, r["U"][keep] / su
+            stages = np.vstack([X[:, :N], U, r["P"][:, :N], r["LBU"][keep] / su, r["UBU"][keep] / su,
+                                r["LH"][lr] / self.sh[lr][:, None], r["UH"][ur] / self.sh[ur][:, None]])
+            data = np.concatenate([r["x0"] / self.sx, stages.T.ravel(), X[:, N], r["P"][:, N],
+                                   np.zeros(self.nu + 1)])
+            out.append((r["variant"], np.ascontiguousarray(data)))
+        return out
 
     def tick(self, r) -> tuple[float, int]:
-        s = self.solvers[r["variant"]]
-        N = self.N
-        x0 = r["x0"]
-        s.set(0, "lbx", x0)
-        s.set(0, "ubx", x0)
-        X, U, P, LBU, UBU, LH, UH = r["X"], r["U"], r["P"], r["LBU"], r["UBU"], r["LH"], r["UH"]
-        for n in range(N):
-            s.set(n, "x", X[n])
-            s.set(n, "u", U[n])
-            s.set(n, "p", P[n])
-            s.constraints_set(n, "lbu", LBU[n])
-            s.constraints_set(n, "ubu", UBU[n])
-            s.constraints_set(n, "lh", LH[n])
-            s.constraints_set(n, "uh", UH[n])
-        s.set(N, "x", X[N])
-        s.set(N, "p", P[N])
-        status = s.solve()
-        u0 = float(s.get(0, "u")[0])
+        variant, data = r
+        s = self.solvers[variant]
+        s.custom_update(data)         # (acados' generated wrapper drops the return value: status in data)
         self.last = s
-        return u0, status
+        status = int(data[-1])
+        if status == -100:
+            raise RuntimeError(f"{self.label}: custom_update refused the data (length)")
+        return float(data[-self.nu - 1]) * self.su[self.keep[0]], status
 
     def qp_iter(self) -> float:
         it = np.atleast_1d(self.last.get_stats("qp_iter"))
         return float(it[-1]) if it.size else np.nan
 
     def c_time_us(self) -> tuple:
-        """acados' own times of the last solve() [us]: total (in C, without the Python setters),
-        linearisation (model functions), QP (condensing + HPIPM)."""
+        """acados' own times of the last solve() [us]: total (in C), linearisation (model functions),
+        QP (condensing + HPIPM)."""
         s = self.last
         return tuple(float(np.ravel(s.get_stats(k))[0]) * 1e6 for k in ("time_tot", "time_lin", "time_qp"))
 
@@ -544,27 +677,33 @@ def variant_label(form: str, condensing: str, cond_N: int) -> str:
     return f"acados {form}, " + ("full cond." if condensing == "full" else f"partial to {cond_N}")
 
 
-def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=None) -> dict:
+def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=None, build_only=False) -> dict:
+    if interface != "cython":
+        raise ValueError("custom_update is driven through acados' Cython interface")
     kind, N = OCPS[key]
     t0 = time.perf_counter()
-    ctrl, recs = record(kind, N, ticks)
+    ctrl, recs = record(kind, N, ticks if not build_only else 30)
     sol = ctrl.solver
     t_rec = time.perf_counter() - t0
     counts = substep_counts(sol.opts)
-    used = sorted({r["variant"] for r in recs})
-    forms = {"slack": slack_form(sol.ocp), "soft": soft_form(sol.ocp)}
-    runners, t_build = [Ours(sol)], 0.0
+    used = sorted({r["variant"] for r in recs}) if not build_only else list(range(len(counts)))
+    socp = scaled_ocp(sol.ocp)
+    forms = {"slack": slack_form(socp), "soft": soft_form(socp)}
+    scales = sol.ocp.defaults()
+    runners, t_build = [Ours(sol), OursSplit(sol)], 0.0
     root = cache_dir() / "acados-baseline" / "solvers"
     hp = None
     for form_name, cond, cond_N in variants or VARIANTS[key]:
         form = forms[form_name]
         solvers = {}
         for v in used:
-            name = f"hil_{key}_{form_name}_{cond}{cond_N}_s{counts[v]}"
-            a, hp = acados_ocp(at, sol, form, counts[v], cond, cond_N, name, root / name)
+            name = f"hil_{key}_{form_name}_{cond}{cond_N}_s{counts[v]}_scaled"
+            a, hp = acados_ocp(at, sol, socp, form, counts[v], cond, cond_N, name, root / name)
             solvers[v], dt = acados_solver(at, a, form, interface, hp)
             t_build += dt
-        runners.append(Acados(variant_label(form_name, cond, cond_N), solvers, form, N))
+        runners.append(Acados(variant_label(form_name, cond, cond_N), solvers, form, N, scales))
+    if build_only:
+        return {"key": key, "seconds": {"record": t_rec, "build": t_build}}
     t1 = time.perf_counter()
     res = replay(runners, recs, rounds)
     t_replay = time.perf_counter() - t1
@@ -582,29 +721,52 @@ def _max_abs(a, b, ok) -> float:
     return float(d.max()) if d.size else float("nan")
 
 
+U0_TOL = {"traction": 0.04, "dt_nmpc": 0.5}   # the same-solution check: |u0 acados - u0 ours| [Nm] on every tick
+
+
 def summarise(b: dict) -> list[dict]:
-    """Per solver: median / p99 [us], ours / its median, median QP iterations, median acados C time,
-    share of ticks solved, and u0 agreement: max |u0 - ours u0| at the configured tolerances (both
-    solved), max |u0 - reference| (reference: ours at TIGHT_TOL), max |u0 tight - reference|."""
-    res, T, tight = b["res"], b["ticks"], b["tight"]
+    """Per solver: median / p99 [us] of the whole tick from Python, ours / its median (pooled, and
+    min-max of the per-round ratio), median QP iterations, the split: lin_us (model functions) and
+    qp_us (condensing + QP) medians, rest_us = median - lin - qp (ours: from the separately timed
+    "ours split" pass; acados: its own timers), C_us (acados: its solve() in C); ok = share of ticks
+    solved; same solution: du0_ours = max |u0 - ours u0| at the configured tolerances (both solved),
+    n_over = ticks beyond U0_TOL, it_diff = median |QP iterations - ours| per tick; du0_tight =
+    max |u0 - ours| with both QPs solved to TIGHT_TOL (untimed pass)."""
+    res, T, tight, R = b["res"], b["ticks"], b["tight"], b["rounds"]
     ours = res["ours"]
+    split = res["ours split"]["c"]
     m_ours = float(np.median(ours["t"]))
     ok_ours = ours["status"][:T] == 0
     ref, ok_ref = tight["ours"]
+    tol = U0_TOL[b["kind"]]
     rows = []
     for label, d in res.items():
+        if label == "ours split":
+            continue
         u0, ok = d["u0"][:T], d["status"][:T] == 0
         med = float(np.median(d["t"]))
+        per_round = [float(np.median(ours["t"][k * T:(k + 1) * T]) / np.median(d["t"][k * T:(k + 1) * T]))
+                     for k in range(R)]
+        c = split if label == "ours" else d["c"]
+        lin, qp = float(np.median(c[:, 1])), float(np.median(c[:, 2]))
         t_u, t_ok = tight.get(label, (ref, ok_ref))
+        both = ok & ok_ours
+        du = np.abs(u0 - ours["u0"][:T])
         rows.append({"solver": label, "median_us": med, "p99_us": float(np.percentile(d["t"], 99)),
-                     "ours_over": m_ours / med, "qp_iter": float(np.nanmedian(d["iters"])),
-                     **{k: float(np.median(d["c"][:, i])) if np.isfinite(d["c"][:, i]).any() else float("nan")
-                        for i, k in enumerate(("c_us", "lin_us", "qp_us"))},
-                     "ours_over_c": m_ours / float(np.median(d["c"][:, 0])) if np.isfinite(d["c"][:, 0]).any()
-                     else float("nan"),
-                     "ok": float(np.mean(ok)), "du0_ours": _max_abs(u0, ours["u0"][:T], ok & ok_ours),
-                     "du0_ref": _max_abs(u0, ref, ok & ok_ref), "du0_tight": _max_abs(t_u, ref, t_ok & ok_ref)})
+                     "ours_over": m_ours / med, "ours_over_rounds": [min(per_round), max(per_round)],
+                     "qp_iter": float(np.nanmedian(d["iters"])),
+                     "it_diff": float(np.median(np.abs(d["iters"][:T] - ours["iters"][:T]))),
+                     "lin_us": lin, "qp_us": qp, "rest_us": med - lin - qp,
+                     "c_us": float(np.median(d["c"][:, 0])) if label != "ours" else float("nan"),
+                     "ok": float(np.mean(ok)), "du0_ours": float(du[both].max()) if both.any() else float("nan"),
+                     "n_over": int(np.sum(du[both] > tol)) + int(np.sum(~both)), "u0_tol": tol,
+                     "du0_tight": _max_abs(t_u, ref, t_ok & ok_ref)})
     return rows
+
+
+def best_row(b: dict, rows: list[dict]) -> dict:
+    """acados' fastest variant on this OCP (lowest median)."""
+    return min((r for r in rows if r["solver"] != "ours"), key=lambda r: r["median_us"])
 
 
 def print_table(b: dict, rows: list[dict]) -> None:
@@ -613,16 +775,18 @@ def print_table(b: dict, rows: list[dict]) -> None:
     print(f"\n{b['kind']} N={b['N']}: {b['ticks']} recorded ticks x {b['rounds']} rounds; ours: {cond} condensing, "
           f"{d.get('soft_slacks', 0)} slacks as soft constraints, HPIPM {d.get('hpipm', '?')}; HPIPM options "
           f"{b['hpipm']}; ticks per integrator substeps {b['variants_used']}; ours replayed vs live u0 "
-          f"{b['replay_vs_live']:.1e}", flush=True)
-    print(f"{'solver (* target variant)':>32} {'median_us':>9} {'p99_us':>8} {'ours/x':>6} {'qp_it':>5} "
-          f"{'C_us':>6} {'ours/C':>6} {'lin_us':>6} {'qp_us':>6} {'ok':>5} {'du0_ours':>8} {'du0_ref':>8} "
-          f"{'du0_tight':>9}")
-    best = variant_label(*TARGET_VARIANT[b["key"]])
+          f"{b['replay_vs_live']:.1e}; u0 tolerance {U0_TOL[b['kind']]} Nm", flush=True)
+    print(f"{'solver (* target variant)':>32} {'median_us':>9} {'p99_us':>8} {'ours/x':>6} {'rounds':>9} "
+          f"{'lin_us':>6} {'qp_us':>6} {'rest_us':>7} {'C_us':>6} {'qp_it':>5} {'it_diff':>7} {'ok':>4} "
+          f"{'du0_ours':>8} {'n_over':>6} {'du0_tight':>9}")
+    target = variant_label(*TARGET_VARIANT[b["key"]])
     for r in rows:
-        label = r["solver"] + (" *" if r["solver"] == best else "")
-        print(f"{label:>32} {r['median_us']:9.1f} {r['p99_us']:8.1f} {r['ours_over']:6.2f} {r['qp_iter']:5.0f} "
-              f"{r['c_us']:6.0f} {r['ours_over_c']:6.2f} {r['lin_us']:6.0f} {r['qp_us']:6.0f} {r['ok']:5.2f} "
-              f"{r['du0_ours']:8.1e} {r['du0_ref']:8.1e} {r['du0_tight']:9.1e}", flush=True)
+        label = r["solver"] + (" *" if r["solver"] == target else "")
+        lo, hi = r["ours_over_rounds"]
+        print(f"{label:>32} {r['median_us']:9.1f} {r['p99_us']:8.1f} {r['ours_over']:6.2f} {lo:4.2f}-{hi:4.2f} "
+              f"{r['lin_us']:6.0f} {r['qp_us']:6.0f} {r['rest_us']:7.0f} {r['c_us']:6.0f} {r['qp_iter']:5.0f} "
+              f"{r['it_diff']:7.1f} {r['ok']:4.2f} {r['du0_ours']:8.1e} {r['n_over']:6d} {r['du0_tight']:9.1e}",
+              flush=True)
 
 
 def main(argv=None) -> None:
@@ -630,9 +794,11 @@ def main(argv=None) -> None:
     ap.add_argument("--rounds", type=int, default=3, help="replays of the recorded sequence (default 3)")
     ap.add_argument("--ticks", type=int, default=2000, help="recorded control steps per OCP (default 2000)")
     ap.add_argument("--ocp", nargs="+", choices=list(OCPS), default=list(OCPS))
-    ap.add_argument("--interface", choices=("cython", "ctypes"), default="cython",
-                    help="acados' Python interface (default cython, its fast one)")
-    ap.add_argument("--json", help="also write the summary rows to this file")
+    ap.add_argument("--interface", choices=("cython",), default="cython",
+                    help="acados' Python interface (custom_update: its Cython one)")
+    ap.add_argument("--json", help="write per OCP ours_median_us, acados_median_us (its best variant), "
+                    "ratio and the split of both (plus every row) to this file")
+    ap.add_argument("--build-only", action="store_true", help="generate and compile the acados solvers, no replay")
     args = ap.parse_args(argv)
     at = import_acados()
     print(f"acados: {ACADOS_PACKAGE} ({args.interface} interface), casadi {ca.__version__} "
@@ -640,12 +806,22 @@ def main(argv=None) -> None:
     out = []
     t0 = time.perf_counter()
     for key in args.ocp:
-        b = bench_ocp(at, key, args.ticks, args.rounds, args.interface)
+        b = bench_ocp(at, key, args.ticks, args.rounds, args.interface, build_only=args.build_only)
+        if args.build_only:
+            print(f"{key}: built in {b['seconds']['build']:.0f} s", flush=True)
+            continue
         rows = summarise(b)
         print_table(b, rows)
         s = b["seconds"]
         print(f"  (record {s['record']:.0f} s, build {s['build']:.0f} s, replay {s['replay']:.0f} s)")
-        out.append({k: v for k, v in b.items() if k not in ("res", "tight")} | {"rows": rows})
+        best, ours = best_row(b, rows), rows[0]
+        split = lambda r: {k: r[k] for k in ("lin_us", "qp_us", "rest_us")}
+        out.append({"ocp": key, "ours_median_us": ours["median_us"], "acados_median_us": best["median_us"],
+                    "acados_variant": best["solver"], "ratio": ours["median_us"] / best["median_us"],
+                    "ratio_rounds": best["ours_over_rounds"], "ours_split": split(ours),
+                    "acados_split": split(best), "same_solution": {"u0_tol": best["u0_tol"],
+                    "du0_max": best["du0_ours"], "ticks_over": best["n_over"]}}
+                   | {k: v for k, v in b.items() if k not in ("res", "tight")} | {"rows": rows})
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1, default=str))
