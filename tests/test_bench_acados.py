@@ -1,0 +1,48 @@
+"""tools/bench_acados.py gives acados the QP ours solves: its scaled OCP (``scaled_ocp``) linearises to
+the same scaled stage blocks as the original OCP under ours' scaling (no acados needed: casadi only)."""
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from hil_runtime.benchmarks import traction_nmpc
+from hil_runtime.nmpc.qp_functions import STAGE_OUTPUTS, build_stage_function
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_acados", ROOT / "tools" / "bench_acados.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod                       # its dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_scaled_ocp_has_ours_qp():
+    bench = _bench()
+    ctrl = traction_nmpc.make_controller(10, codegen=False)
+    traction_nmpc.closed_loop(ctrl, 30)                 # a warm start away from the defaults
+    s = ctrl.solver
+    ocp, opts = s.ocp, s.opts
+    d = ocp.defaults()
+    sx, su, sh = d["x_scale"][:, None], d["u_scale"][:, None], d["h_scale"][:, None]
+    assert not (np.allclose(sx, 1) and np.allclose(su, 1))      # the check would be empty
+    socp = bench.scaled_ocp(ocp)
+    sd = socp.defaults()
+    assert np.all(sd["x_scale"] == 1) and np.all(sd["u_scale"] == 1) and np.all(sd["h_scale"] == 1)
+    X, U, P = s.X.copy(), s.U.copy(), s.P.copy()
+    U[:, 3] = np.clip(U[:, 3] * 0.9 + 1.0, s.LBU[:, 3], s.UBU[:, 3])   # an input off the warm start
+    x0 = X[:, 0] + 0.01 * d["x_scale"]
+    f_orig, f_scaled = build_stage_function(ocp, opts), build_stage_function(socp, opts)
+    for variant in range(len(opts.substep_variants) + 1):
+        orig = f_orig(X, U, P, x0, s.LBU, s.UBU, s.LBX, s.UBX, s.LH, s.UH, variant)
+        scaled = f_scaled(X / sx, U / su, P, x0 / sx[:, 0], s.LBU / su, s.UBU / su,
+                          s.LBX / sx, s.UBX / sx, s.LH / sh, s.UH / sh, variant)
+        for name, a, b in zip(STAGE_OUTPUTS, orig, scaled):
+            a, b = np.array(a), np.array(b)
+            fin = np.isfinite(a)
+            assert np.array_equal(fin, np.isfinite(b)), name
+            scale = max(1.0, float(np.abs(a[fin]).max())) if fin.any() else 1.0
+            assert np.allclose(a[fin], b[fin], rtol=1e-9, atol=1e-9 * scale), (name, variant)
