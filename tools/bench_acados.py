@@ -296,7 +296,7 @@ def hpipm_options(solver) -> dict:
 
 
 def acados_ocp(at, solver, ocp, form: Form, substeps: int, condensing: str, cond_N: int, name: str,
-               code_dir: Path):
+               code_dir: Path, cflags: str = "-O2"):
     """The AcadosOcp of ``ocp`` (the scaled copy of ``solver.ocp``) with integrator variant ``substeps``,
     the solver options of ``solver``; per tick driven by one custom_update call (``CUSTOM_UPDATE_C``)."""
     opts = solver.opts
@@ -348,6 +348,7 @@ def acados_ocp(at, solver, ocp, form: Form, substeps: int, condensing: str, cond
     o.custom_update_filename = CUSTOM_UPDATE_FILE
     o.custom_update_header_filename = CUSTOM_UPDATE_HEADER
     o.custom_update_copy = False                      # written by acados_solver, with the dimensions
+    o.ext_fun_compile_flags = cflags                  # acados' default -O2 (ours: -O3)
     o.tf = float(N)          # time step 1: acados scales each stage cost by its time step (discrete map: no other use)
     o.print_level = 0
     a.code_export_directory = str(code_dir)
@@ -431,6 +432,8 @@ def _digest(a, form: Form) -> str:
                          "lh": c.lh.tolist(), "uh": c.uh.tolist(), "soft": form.soft_weight.tolist(),
                          "qp": [o.qp_solver, o.qp_solver_cond_N, o.hpipm_mode, o.qp_solver_iter_max,
                                 o.qp_solver_tol_comp, o.levenberg_marquardt], "pkg": ACADOS_PACKAGE}, sort_keys=True)]
+    if o.ext_fun_compile_flags != "-O2":              # (the digests of default builds stay as they were)
+        parts.append(o.ext_fun_compile_flags)
     if m.cost_y_expr_e is not None:
         parts.append(m.cost_y_expr_e.serialize())
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
@@ -677,7 +680,8 @@ def variant_label(form: str, condensing: str, cond_N: int) -> str:
     return f"acados {form}, " + ("full cond." if condensing == "full" else f"partial to {cond_N}")
 
 
-def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=None, build_only=False) -> dict:
+def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=None, build_only=False,
+              cflags: str = "-O2") -> dict:
     if interface != "cython":
         raise ValueError("custom_update is driven through acados' Cython interface")
     kind, N = OCPS[key]
@@ -697,8 +701,9 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
         form = forms[form_name]
         solvers = {}
         for v in used:
-            name = f"hil_{key}_{form_name}_{cond}{cond_N}_s{counts[v]}_scaled"
-            a, hp = acados_ocp(at, sol, socp, form, counts[v], cond, cond_N, name, root / name)
+            name = f"hil_{key}_{form_name}_{cond}{cond_N}_s{counts[v]}_scaled" + \
+                ("" if cflags == "-O2" else "_" + "".join(c for c in cflags if c.isalnum()))
+            a, hp = acados_ocp(at, sol, socp, form, counts[v], cond, cond_N, name, root / name, cflags)
             solvers[v], dt = acados_solver(at, a, form, interface, hp)
             t_build += dt
         runners.append(Acados(variant_label(form_name, cond, cond_N), solvers, form, N, scales))
@@ -727,8 +732,9 @@ U0_TOL = {"traction": 0.04, "dt_nmpc": 0.5}   # the same-solution check: |u0 aca
 def summarise(b: dict) -> list[dict]:
     """Per solver: median / p99 [us] of the whole tick from Python, ours / its median (pooled, and
     min-max of the per-round ratio), median QP iterations, the split: lin_us (model functions) and
-    qp_us (condensing + QP) medians, rest_us = median - lin - qp (ours: from the separately timed
-    "ours split" pass; acados: its own timers), C_us (acados: its solve() in C); ok = share of ticks
+    qp_us (condensing + QP) medians, rest_us = median over ticks of (tick - lin - qp) (ours: lin and
+    qp from the separately timed "ours split" pass of the same tick; acados: its own timers of the
+    same call), C_us (acados: its solve() in C); ok = share of ticks
     solved; same solution: du0_ours = max |u0 - ours u0| at the configured tolerances (both solved),
     n_over = ticks beyond U0_TOL, it_diff = median |QP iterations - ours| per tick; du0_tight =
     max |u0 - ours| with both QPs solved to TIGHT_TOL (untimed pass)."""
@@ -747,8 +753,9 @@ def summarise(b: dict) -> list[dict]:
         med = float(np.median(d["t"]))
         per_round = [float(np.median(ours["t"][k * T:(k + 1) * T]) / np.median(d["t"][k * T:(k + 1) * T]))
                      for k in range(R)]
-        c = split if label == "ours" else d["c"]
+        c = split if label == "ours" else d["c"]     # ours: the split pass of the same tick and round
         lin, qp = float(np.median(c[:, 1])), float(np.median(c[:, 2]))
+        rest = float(np.median(d["t"] - c[:, 1] - c[:, 2]))
         t_u, t_ok = tight.get(label, (ref, ok_ref))
         both = ok & ok_ours
         du = np.abs(u0 - ours["u0"][:T])
@@ -756,7 +763,7 @@ def summarise(b: dict) -> list[dict]:
                      "ours_over": m_ours / med, "ours_over_rounds": [min(per_round), max(per_round)],
                      "qp_iter": float(np.nanmedian(d["iters"])),
                      "it_diff": float(np.median(np.abs(d["iters"][:T] - ours["iters"][:T]))),
-                     "lin_us": lin, "qp_us": qp, "rest_us": med - lin - qp,
+                     "lin_us": lin, "qp_us": qp, "rest_us": rest,
                      "c_us": float(np.median(d["c"][:, 0])) if label != "ours" else float("nan"),
                      "ok": float(np.mean(ok)), "du0_ours": float(du[both].max()) if both.any() else float("nan"),
                      "n_over": int(np.sum(du[both] > tol)) + int(np.sum(~both)), "u0_tol": tol,
@@ -799,6 +806,8 @@ def main(argv=None) -> None:
     ap.add_argument("--json", help="write per OCP ours_median_us, acados_median_us (its best variant), "
                     "ratio and the split of both (plus every row) to this file")
     ap.add_argument("--build-only", action="store_true", help="generate and compile the acados solvers, no replay")
+    ap.add_argument("--acados-cflags", default="-O2", help="acados' ext_fun_compile_flags (default -O2, its own; "
+                    "ours compiles with -O3)")
     args = ap.parse_args(argv)
     at = import_acados()
     print(f"acados: {ACADOS_PACKAGE} ({args.interface} interface), casadi {ca.__version__} "
@@ -806,7 +815,8 @@ def main(argv=None) -> None:
     out = []
     t0 = time.perf_counter()
     for key in args.ocp:
-        b = bench_ocp(at, key, args.ticks, args.rounds, args.interface, build_only=args.build_only)
+        b = bench_ocp(at, key, args.ticks, args.rounds, args.interface, build_only=args.build_only,
+                      cflags=args.acados_cflags)
         if args.build_only:
             print(f"{key}: built in {b['seconds']['build']:.0f} s", flush=True)
             continue
