@@ -626,10 +626,16 @@ class Acados:
             s.options_set("qp_tol_comp", tol)
 
 
-def replay(runners, recs, rounds: int):
-    """Interleaved tick by tick, the order of the runners rotated each tick; per runner: times [us],
-    u0, statuses, QP iterations (all rounds)."""
+FLUSH_KB = 4096     # written (untimed) before every timed tick: L1/L2 (2 x 1 MiB here) hold no solver's code or data
+
+
+def replay(runners, recs, rounds: int, flush_kb: int = FLUSH_KB):
+    """Interleaved tick by tick, the order of the runners rotated each tick, ``flush_kb`` of memory
+    written before each timed tick (so that no solver finds the previous one's code or data in the
+    per-core caches: the model function of "ours split" is ours' own, and would otherwise be warm for
+    whichever follows it); per runner: times [us], u0, statuses, QP iterations (all rounds)."""
     data = [r.prepare(recs) for r in runners]
+    flush = np.zeros(flush_kb * 128)
     out = {r.label: {"t": [], "u0": [], "status": [], "iters": [], "c": []} for r in runners}
     n = len(runners)
     gc_was = gc.isenabled()
@@ -640,6 +646,7 @@ def replay(runners, recs, rounds: int):
                 for i in range(n):
                     j = (k + rnd + i) % n
                     run, tick = runners[j], data[j][k]
+                    flush += 1.0
                     t0 = time.perf_counter()
                     u0, status = run.tick(tick)
                     dt = time.perf_counter() - t0
@@ -681,7 +688,7 @@ def variant_label(form: str, condensing: str, cond_N: int) -> str:
 
 
 def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=None, build_only=False,
-              cflags: str = "-O2") -> dict:
+              cflags: str = "-O2", flush_kb: int = FLUSH_KB) -> dict:
     if interface != "cython":
         raise ValueError("custom_update is driven through acados' Cython interface")
     kind, N = OCPS[key]
@@ -710,7 +717,7 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
     if build_only:
         return {"key": key, "seconds": {"record": t_rec, "build": t_build}}
     t1 = time.perf_counter()
-    res = replay(runners, recs, rounds)
+    res = replay(runners, recs, rounds, flush_kb)
     t_replay = time.perf_counter() - t1
     tight = agreement(sol, runners, recs, hp)
     live = np.array([r["u0_live"][0] for r in recs])
@@ -805,6 +812,8 @@ def main(argv=None) -> None:
                     help="acados' Python interface (custom_update: its Cython one)")
     ap.add_argument("--json", help="write per OCP ours_median_us, acados_median_us (its best variant), "
                     "ratio and the split of both (plus every row) to this file")
+    ap.add_argument("--flush-kb", type=int, default=FLUSH_KB, help=f"memory written before every timed tick "
+                    f"(default {FLUSH_KB}; 0: none)")
     ap.add_argument("--build-only", action="store_true", help="generate and compile the acados solvers, no replay")
     ap.add_argument("--acados-cflags", default="-O2", help="acados' ext_fun_compile_flags (default -O2, its own; "
                     "ours compiles with -O3)")
@@ -816,7 +825,7 @@ def main(argv=None) -> None:
     t0 = time.perf_counter()
     for key in args.ocp:
         b = bench_ocp(at, key, args.ticks, args.rounds, args.interface, build_only=args.build_only,
-                      cflags=args.acados_cflags)
+                      cflags=args.acados_cflags, flush_kb=args.flush_kb)
         if args.build_only:
             print(f"{key}: built in {b['seconds']['build']:.0f} s", flush=True)
             continue
