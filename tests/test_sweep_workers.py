@@ -110,7 +110,10 @@ def test_a_worker_killed_mid_sweep_loses_no_finished_run(cluster, tmp_path):
     again = re.search(r"lost: (\d) run\(s\) it had taken go again elsewhere \((.+)\);", lost[0])
     assert again and int(again[1]) >= 1, lost[0]          # running, and one more queued on it (saturation)
     assert {t.split()[0] for t in again[2].split(", ")} <= {r["case_id"] for r in rows}
-    assert sum("worker w1)" in t for t in lines) == 1 and sum("worker w2)" in t for t in lines) == 7
+    # each of the 8 runs finished once (none recomputed); w1 finished at least the one before its kill (how
+    # many more it got in before the kill depends on the host's load)
+    by_w1, by_w2 = (sum(f"worker {w})" in t for t in lines) for w in ("w1", "w2"))
+    assert by_w1 >= 1 and by_w1 + by_w2 == 8, text
     assert "1 worker(s) lost on the way" in text
     scheduler_log = cluster.log.read_text()
     assert "Remove worker" in scheduler_log or "remove worker" in scheduler_log.lower()

@@ -7,11 +7,11 @@ import dataclasses
 import math
 
 import can
-import numpy as np
 import pytest
 
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.interface import vehicle_interface
+from hil_runtime.nodeio.trace import load_trace
 from hil_runtime.plan import resolve
 from hil_runtime.scenario_parts import scenario_vehicle
 from hil_runtime.harness.lockstep import run_lockstep
@@ -133,7 +133,7 @@ def test_a_negative_yaw_rate_and_steering_angle_set_the_vz_bits_end_to_end(tmp_p
     sc = dataclasses.replace(load_scenario("iso3888_2"), duration_s=6.0)
     run = run_lockstep(resolve(sc, "passive", interface="vw_mqb"), tmp_path / "iso")
     assert run.summary["runtime"]["frames_rejected"] == 0
-    truth, rt = np.load(run.files["truth_trace"]), np.load(run.files["runtime_trace"])
+    truth, rt = load_trace(run.files["truth_trace"]), load_trace(run.files["runtime_trace"])
     iface = _vw("iso3888_2")
     ratio = scenario_vehicle(sc).steering.ratio
     ids = {iface.messages[n].frame_id: n for n in ("ESP_02", "LWI_01")}
