@@ -106,18 +106,24 @@ def test_a_worker_killed_mid_sweep_loses_no_finished_run(cluster, tmp_path):
     assert res.lost_workers == 1
     lost = [t for t in lines if t.startswith("worker ") and " lost: " in t]
     assert len(lost) == 1, text
-    assert lost[0].startswith("worker w1 (tcp://127.0.0.1:") and "no finished run is lost" in lost[0], lost[0]
+    assert lost[0].startswith("worker w1 (tcp://127.0.0.1:"), lost[0]
+    # a result w1 finished in the moment before its kill, not yet fetched by the client, lives only on w1: it
+    # is recomputed, and said so (a race no client can close without shared storage); the rest is never lost
+    held = re.search(r"; (\d+) finished result\(s\) only it held are recomputed", lost[0])
+    assert "no finished run is lost" in lost[0] or (held and int(held[1]) <= 1), lost[0]
     again = re.search(r"lost: (\d) run\(s\) it had taken go again elsewhere \((.+)\);", lost[0])
     assert again and int(again[1]) >= 1, lost[0]          # running, and one more queued on it (saturation)
     assert {t.split()[0] for t in again[2].split(", ")} <= {r["case_id"] for r in rows}
-    # each of the 8 runs finished once (none recomputed); w1 finished at least the one before its kill (how
-    # many more it got in before the kill depends on the host's load)
+    # each of the 8 runs reached the table once; w1 delivered at least the one before its kill (how many more
+    # it got in before the kill depends on the host's load)
     by_w1, by_w2 = (sum(f"worker {w})" in t for t in lines) for w in ("w1", "w2"))
     assert by_w1 >= 1 and by_w1 + by_w2 == 8, text
     assert "1 worker(s) lost on the way" in text
     scheduler_log = cluster.log.read_text()
     assert "Remove worker" in scheduler_log or "remove worker" in scheduler_log.lower()
-    assert "lose already computed" not in scheduler_log, scheduler_log
+    # the scheduler recomputes only what the sweep said it would (the race above), never a row in the table
+    if not held:
+        assert "lose already computed" not in scheduler_log, scheduler_log
 
 
 def test_no_worker_is_said_plainly_and_the_sweep_can_give_up(cluster, tmp_path):
