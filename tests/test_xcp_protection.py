@@ -217,7 +217,9 @@ def test_a_node_without_the_key_cannot_write_stop_daq_or_disconnect(three_nodes)
 
 def test_the_key_holders_daq_runs_on_through_the_other_nodes(three_nodes):
     run, seen, dtos, last = three_nodes
-    assert dtos == [float(k) for k in range(1, last + 1)]     # one DTO per tick, none lost, none stopped
+    # one DTO per tick, none lost or repeated on the way; the last tick's may race the key holder's STOP (the DAQ
+    # thread sends it after the tick; a clean-clone CI run under load missed it once)
+    assert dtos == [float(k) for k in range(1, len(dtos) + 1)] and len(dtos) >= last - 1, (len(dtos), last)
     assert seen["a2_before_unlock"] == "ERR_ACCESS_LOCKED"   # a reconnecting master takes over with the key
     assert seen["a2_read"] == 0.5
 
