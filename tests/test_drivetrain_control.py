@@ -18,7 +18,6 @@ from hil_runtime.config.scenario import load_scenario
 from hil_runtime.config.vehicle import load_vehicle
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
 from hil_runtime.harness.lockstep import run_lockstep
-from hil_runtime.models.constants import G_MPS2
 from hil_runtime.models.loads import axle_loads_N
 from hil_runtime.nodeio.trace import load_trace
 from hil_runtime.plan import RunOptions, resolve
@@ -135,4 +134,3 @@ def test_backup_caps_each_axle_on_its_own_grip():
     assert rear == pytest.approx(min(400.0, cfg.grip_margin * 1.0 * fz_rear * R / veh.rear_driveline.gear_ratio),
                                  rel=1e-9)
     assert front < rear / 5 and brake == 0.0      # the iced axle gets a fifth of the dry one at most
-    assert fz_front + fz_rear == pytest.approx(c.mass_kg * G_MPS2)

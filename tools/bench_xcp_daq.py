@@ -1,6 +1,6 @@
 """The runtime's tick rate with and without a DAQ at the slave's DTO budget: `hil run --xcp` and `hil sim`
 as two processes over udp_multicast inside a private network namespace (root: ``unshare -n``), a pyXCP
-master in this process that unlocks with the key, asks for the issue's flood (ALLOC_ODT 252: refused)
+master in this process that unlocks with the key, asks for a DAQ flood (ALLOC_ODT 252: refused)
 and then runs the largest DAQ the budget allows (one float32 per ODT, every tick).
 
     PYTHONPATH=$PWD .venv/bin/python tools/bench_xcp_daq.py [--repeats 3] [--duration-s 6] [--realtime]
@@ -64,7 +64,7 @@ class Listener(threading.Thread):
 
 
 def start_daq(x, n_odts_max: int) -> dict:
-    """Unlock, ask for 252 ODTs (the issue's flood), then the budget's largest DAQ."""
+    """Unlock, ask for 252 ODTs (a flood: 25,200 DTOs/s on a 10 ms event), then the budget's largest DAQ."""
     from pyxcp.types import XcpResponseError
     from hil_runtime.xcp.image import measurement_entries
     x.getCommModeInfo()

@@ -6,7 +6,7 @@ One implementation (paper section 3.1); ``TractionNMPCConfig.preview`` switches:
 - preview off (the paper's reactive benchmark): mu_fut = the current friction at the driven wheels on
   every node, dx_delay = 0: ``Estimate.mu_current``, the on-board estimate (estimation.friction), or
   in paper conditions the road's truth there; never the V2X map;
-- preview on, ``map_check`` (item 3 of issue 34): where the on-board estimate is below the map at
+- preview on, ``map_check`` (off by default): where the on-board estimate is below the map at
   the driven wheels by more than ``map_check_tolerance_mu`` (a map that says dry on ice), every
   node's mu is capped at the estimate.
 Two additions, both config switches: (a) the delay predictor: the measured state is propagated
@@ -174,8 +174,6 @@ class TractionNMPC:
         self._tmax = [d.motor.max_torque_Nm for d in vehicle.drives]
         self._ig = [d.driveline.gear_ratio for d in vehicle.drives]
         self._x0 = np.zeros(self.solver.nx)
-        self._ub = np.zeros(self.solver.nu)
-        self._ub[len(self._tmax):] = 1.0
         self._S = np.zeros(N + 1)
         self._mu_grid = np.asarray(self.table.mu, float)
         self._preview_accel = cfg.preview_kinematics == "constant_acceleration"
@@ -517,9 +515,8 @@ class TractionNMPC:
         else:
             total = sum(max(t, 0.0) * ig for t, ig in zip(tau_d, self._ig))
             ubs = [min(total / ig, tmax) for ig, tmax in zip(self._ig, self._tmax)]
-        for k, ub in enumerate(ubs):
-            self._ub[k] = ub
-            self._tau_ub[k][:] = ub
+        for bound, ub in zip(self._tau_ub, ubs):
+            bound[:] = ub
         return ubs
 
     def _warm_start(self, x0, ub) -> None:

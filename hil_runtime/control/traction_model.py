@@ -224,20 +224,14 @@ def stiffest_rate_table(model, veh: VehicleParams, speeds_mps, fz_N: float) -> n
     return np.array(out)
 
 
-def front_loads_N(veh: VehicleParams, ax_mps2: float) -> tuple[float, float]:
-    """Quasi-static front wheel loads [N]: static share + longitudinal transfer (clipped)."""
-    static = 0.5 * axle_loads_N(veh, 0.0)[0]
-    fz = min(max(0.5 * axle_loads_N(veh, ax_mps2)[0], 0.3 * static), 1.7 * static)
-    return fz, fz
-
-
 def wheel_loads_N(veh: VehicleParams, ax_mps2: float) -> tuple[float, float, float, float]:
     """Quasi-static loads of the four wheels [N] (FL, FR, RL, RR): static share + longitudinal
     transfer, each axle clipped to 0.3-1.7 x its static load (the step schedule's table range)."""
+    statics, loads = axle_loads_N(veh, 0.0), axle_loads_N(veh, ax_mps2)
     out = []
-    for k in (0, 1):
-        static = 0.5 * axle_loads_N(veh, 0.0)[k]
-        fz = min(max(0.5 * axle_loads_N(veh, ax_mps2)[k], 0.3 * static), 1.7 * static)
+    for static_axle, load in zip(statics, loads):
+        static = 0.5 * static_axle
+        fz = min(max(0.5 * load, 0.3 * static), 1.7 * static)
         out += [fz, fz]
     return tuple(out)
 
@@ -248,5 +242,5 @@ def smoothed_slip(s, w, R, e0):
     return s * wr / (wr * wr + e0)
 
 
-__all__ = ["traction_model", "traction_ocp", "front_loads_N", "wheel_loads_N", "smoothed_slip", "stiffest_rate_table",
+__all__ = ["traction_model", "traction_ocp", "wheel_loads_N", "smoothed_slip", "stiffest_rate_table",
            "total_wheel_torque_max_Nm", "WHEEL_NAMES"]

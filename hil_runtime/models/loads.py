@@ -38,8 +38,7 @@ def grip_limited_motor_torque_Nm(veh: VehicleParams, mu: float, ax_mps2: float =
     """Motor torque [Nm] whose drive force equals mu x the driven axle's load (open differential,
     equal side loads): what the tyres can transmit at friction ``mu``. ``drive``: an AxleDrive of
     ``veh.drives`` (None: the first, the only one for fwd and rwd)."""
-    if drive is None:
-        return mu * driven_axle_load_N(veh, ax_mps2) * veh.wheel.radius_m / veh.driveline.gear_ratio
+    drive = drive or veh.drives[0]
     return mu * driven_axle_load_N(veh, ax_mps2, drive.axle) * veh.wheel.radius_m / drive.driveline.gear_ratio
 
 

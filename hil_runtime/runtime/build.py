@@ -90,7 +90,7 @@ def limp_torque(plan: RunPlan, k: int = 0) -> float:
     drives = plan.runtime_vehicle.drives
     if k >= len(drives):
         return 0.0
-    return limp_torque_Nm(plan.runtime_vehicle, s.limp_mu, s.limp_grip_margin, drives[k] if k else None)
+    return limp_torque_Nm(plan.runtime_vehicle, s.limp_mu, s.limp_grip_margin, drives[k])
 
 
 def make_backup(plan: RunPlan, ctrl, friction: FrictionMap):

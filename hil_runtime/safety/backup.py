@@ -65,8 +65,6 @@ class TractionBackup:
         # per driven axle (front or only motor first): where its contact patches are relative to S [m]
         self.offsets_m = tuple(c.cog_to_front_axle_m if d.axle == "front" else -c.cog_to_rear_axle_m
                                for d in vehicle.drives)
-        self.offset_m = self.offsets_m[0]
-        self.driven = vehicle.drives[0].wheels
         self._t = np.linspace(0.0, 1.0, 9)
 
     def torque_cap_Nm(self, est: Estimate, k: int = 0) -> float:
@@ -78,8 +76,7 @@ class TractionBackup:
         s = est.distance_m + self.offsets_m[k] + V * t + 0.5 * a * t * t
         # standing in for the reactive nmpc: its current friction (the estimation layer's), never the map
         mu = float(np.min(self.friction.mu_at(s))) if self.preview else float(est.mu_current)
-        drive = None if k == 0 else self.veh.drives[k]
-        return self.cfg.grip_margin * grip_limited_motor_torque_Nm(self.veh, mu, a, drive)
+        return self.cfg.grip_margin * grip_limited_motor_torque_Nm(self.veh, mu, a, self.veh.drives[k])
 
     def request(self, est: Estimate, driver: DriverDemand) -> tuple[float, float]:
         """(motor torque [Nm] of the front or only motor, brake pressure [bar])."""
