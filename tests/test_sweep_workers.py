@@ -1,6 +1,6 @@
 """`hil sweep` against a real `dask scheduler` and `dask worker` processes (127.0.0.1 only): a worker killed
-mid-sweep (its finished runs are not recomputed: the scheduler's log says so; the loss and the reruns are
-reported; the table is complete), no worker at all (said plainly), a scheduler that cannot be reached
+mid-sweep (its finished runs are not recomputed: the scheduler's log says so, and a row it held unfetched
+comes from the copy the scheduler keeps; the loss and the reruns are reported; the table is complete), no worker at all (said plainly), a scheduler that cannot be reached
 (nothing written)."""
 import json
 import os
@@ -107,23 +107,54 @@ def test_a_worker_killed_mid_sweep_loses_no_finished_run(cluster, tmp_path):
     lost = [t for t in lines if t.startswith("worker ") and " lost: " in t]
     assert len(lost) == 1, text
     assert lost[0].startswith("worker w1 (tcp://127.0.0.1:"), lost[0]
-    # a result w1 finished in the moment before its kill, not yet fetched by the client, lives only on w1: it
-    # is recomputed, and said so (a race no client can close without shared storage); the rest is never lost
-    held = re.search(r"; (\d+) finished result\(s\) only it held are recomputed", lost[0])
-    assert "no finished run is lost" in lost[0] or (held and int(held[1]) <= 1), lost[0]
+    # a result w1 finished in the moment before its kill, not yet fetched by the client, is lost with w1; its
+    # task goes again but returns the row w1 published to the scheduler: said, and not run again
+    held = re.search(r"; (\d+) finished result\(s\) only it held come from the scheduler's copy, not run again",
+                     lost[0])
+    assert "no finished run is lost" in lost[0] or held, lost[0]
+    copies = [t for t in lines if "the scheduler's copy: not run again)" in t]
+    assert len(copies) == (int(held[1]) if held else 0), text
     again = re.search(r"lost: (\d) run\(s\) it had taken go again elsewhere \((.+)\);", lost[0])
     assert again and int(again[1]) >= 1, lost[0]          # running, and one more queued on it (saturation)
     assert {t.split()[0] for t in again[2].split(", ")} <= {r["case_id"] for r in rows}
-    # each of the 8 runs reached the table once; w1 delivered at least the one before its kill (how many more
-    # it got in before the kill depends on the host's load)
-    by_w1, by_w2 = (sum(f"worker {w})" in t for t in lines) for w in ("w1", "w2"))
+    # each of the 8 runs reached the table once and was simulated once (a copy names the worker that ran it);
+    # w1 delivered at least the one before its kill (how many more it got in depends on the host's load)
+    progress = [t for t in lines if re.match(r"\[\d+/8\]", t)]
+    assert len(progress) == 8 and len({t.split(" | ")[1].split()[1] for t in progress}) == 8, text
+    by_w1, by_w2 = (sum(f"worker {w})" in t or f"worker {w}, the scheduler's copy" in t for t in progress)
+                    for w in ("w1", "w2"))
     assert by_w1 >= 1 and by_w1 + by_w2 == 8, text
     assert "1 worker(s) lost on the way" in text
     scheduler_log = cluster.log.read_text()
     assert "Remove worker" in scheduler_log or "remove worker" in scheduler_log.lower()
-    # the scheduler recomputes only what the sweep said it would (the race above), never a row in the table
+    # the scheduler re-runs a task key only in the race above (and that task returns the copy)
     if not held:
         assert "lose already computed" not in scheduler_log, scheduler_log
+
+
+@pytest.mark.slow
+def test_a_task_whose_row_the_scheduler_kept_returns_it_without_running(cluster, tmp_path):
+    """The mechanism behind "not run again", on a real scheduler and worker: a finished task publishes its row
+    under the sweep's topic before it returns; a task of the same key that finds a row there returns that copy
+    (here one planted under the key: a row no simulation produces) instead of running the case."""
+    from distributed import Client
+
+    from hil_runtime.studies.sweep.runner import run_case
+    cluster.worker("w1")
+    case = load_sweep(_sweep_file(tmp_path, 1)).cases[0]
+    with Client(cluster.address, timeout="30s") as client:
+        client.wait_for_workers(1, timeout=60)
+        row = client.submit(run_case, case, None, "hil_sweep-t1", key="k-ran").result(timeout=120)
+        assert row["status"] == "ok" and row["_worker"] == "w1" and "_copy" not in row, row
+        published = [m for _, m in client.get_events("hil_sweep-t1")]      # the scheduler adds the sender
+        assert [(m["key"], m["worker"] in client.nthreads()) for m in published] == [("k-ran", True)]
+        assert json.dumps(published[0]["row"]) == json.dumps(row)           # NaN cells: compared as text
+        planted = {**row, "wall_s": 1234.5, "status": "ok"}
+        client.log_event("hil_sweep-t1", {"key": "k-kept", "row": planted})
+        time.sleep(0.5)
+        kept = client.submit(run_case, case, None, "hil_sweep-t1", key="k-kept").result(timeout=120)
+        assert json.dumps(kept) == json.dumps({**planted, "_copy": True})
+        assert [m["key"] for _, m in client.get_events("hil_sweep-t1")] == ["k-ran", "k-kept"]   # nothing new
 
 
 def test_no_worker_is_said_plainly_and_the_sweep_can_give_up(cluster, tmp_path):

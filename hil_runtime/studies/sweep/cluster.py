@@ -3,7 +3,7 @@ sweep says about its workers while it runs: a lost worker and the runs that go a
 
 A worker's loss comes from the scheduler's own ``remove-worker`` event (``Client.subscribe_topic("all")``):
 it names the tasks the worker was running (rerun elsewhere) and the finished results only it held
-(recomputed; none for a sweep that releases each future once its row is written).
+(their tasks go again, but return the row the scheduler kept: ``runner.run_case``).
 """
 from __future__ import annotations
 
@@ -155,7 +155,8 @@ class WorkerWatch:
         self.lost.append(msg)
         again = f"{len(rerun)} run(s) it had taken go again elsewhere ({', '.join(rerun)})" if rerun else \
             "it had none of this sweep's runs"
-        lost = f"; {len(recomputed)} finished result(s) only it held are recomputed ({', '.join(recomputed)})" \
+        lost = f"; {len(recomputed)} finished result(s) only it held come from the scheduler's copy, not run " \
+            f"again ({', '.join(recomputed)})" \
             if recomputed else "; no finished run is lost (their rows are in table.csv)"
         addr = msg.get("worker", "?")
         name = self._names.get(addr, addr)

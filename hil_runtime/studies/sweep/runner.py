@@ -90,9 +90,22 @@ def case_row(case: Case) -> dict:
             **{k: cell(v) for k, v in case.values.items()}}
 
 
-def run_case(case: Case, run_dir: str | None = None) -> dict:
+def run_case(case: Case, run_dir: str | None = None, topic: str | None = None) -> dict:
     """The Dask task: build the case's scenario, run it in lockstep (no recording) into ``run_dir``
-    (None: a temporary folder, removed afterwards) and return its row. Never raises."""
+    (None: a temporary folder, removed afterwards) and return its row. Never raises.
+
+    With ``topic`` (on a cluster) the row is also published to the scheduler under that event topic before the
+    task returns, and a task that finds its own row there returns that copy instead of running again: a
+    result its worker finished but died holding (not yet fetched by the client) is not recomputed."""
+    kept = _scheduler_copy(topic)
+    if kept is not None:
+        return {**kept, "_copy": True}
+    row = _run(case, run_dir)
+    _publish(topic, row)
+    return row
+
+
+def _run(case: Case, run_dir: str | None) -> dict:
     t0 = time.perf_counter()
     row = case_row(case)
     out = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix=f"hil_sweep_{case.id}_"))
@@ -111,6 +124,34 @@ def run_case(case: Case, run_dir: str | None = None) -> dict:
     row["wall_s"] = time.perf_counter() - t0
     row["_worker"] = _worker_name()
     return row
+
+
+def _scheduler_copy(topic: str | None) -> dict | None:
+    """This task's row as published to the scheduler by an earlier execution of the same key; None if none."""
+    if topic is None:
+        return None
+    try:
+        from distributed import get_client, get_worker     # deferred: dask/distributed, as in the runner
+        key = get_worker().get_current_task()
+        events = get_client().get_events(topic)
+    except (ImportError, ValueError):
+        return None
+    return next((msg["row"] for _, msg in reversed(events) if isinstance(msg, dict) and msg.get("key") == key),
+                None)
+
+
+def _publish(topic: str | None, row: dict) -> None:
+    """Send the row to the scheduler (``Worker.log_event``) ahead of the task's result, on the same stream."""
+    if topic is None:
+        return
+    try:
+        from distributed import get_worker                  # deferred: dask/distributed
+        worker = get_worker()
+    except (ImportError, ValueError):
+        return
+    if "_config" in row:                                    # (path, message): plain text for msgpack
+        row = {**row, "_config": [str(v) for v in row["_config"]]}
+    worker.log_event(topic, {"key": worker.get_current_task(), "row": row})
 
 
 def _worker_name() -> str | None:
@@ -230,7 +271,8 @@ def _run_todo(client, sweep, todo, rows, out, run: SweepRun, log) -> tuple[float
     t0 = time.perf_counter()
     run_dir = (lambda c: str(out / "runs" / f"{c.id}_{c.controller}")) if run.keep_runs else (lambda c: None)
     token = uuid.uuid4().hex[:8]             # this call's tasks: another sweep on the scheduler has its own
-    futures = {client.submit(run_case, c, run_dir(c), key=f"hil_sweep-{c.id}-{token}"): c for c in todo}
+    topic = f"hil_sweep-{token}"             # each finished row is also kept by the scheduler (``run_case``)
+    futures = {client.submit(run_case, c, run_dir(c), topic, key=f"hil_sweep-{c.id}-{token}"): c for c in todo}
     watch = WorkerWatch(client, {f.key: f"{c.id} {c.controller}" for f, c in futures.items()}, run.wait)
     done = as_completed(futures)
     n_done = n_failed = 0
@@ -248,7 +290,7 @@ def _run_todo(client, sweep, todo, rows, out, run: SweepRun, log) -> tuple[float
             except Exception as exc:  # noqa: BLE001 - e.g. the worker died: the case fails, the sweep goes on
                 row = {**case_row(c), "status": "failed", "error": _one_line(exc), "wall_s": float("nan")}
             fut.release()                    # the row is here: the cluster may forget the result
-            config, worker = row.pop("_config", None), row.pop("_worker", None)
+            config, worker, copy = row.pop("_config", None), row.pop("_worker", None), row.pop("_copy", False)
             rows[c.id] = row
             n_done += 1
             n_failed += row["status"] != "ok"
@@ -256,7 +298,8 @@ def _run_todo(client, sweep, todo, rows, out, run: SweepRun, log) -> tuple[float
             dt = time.perf_counter() - t0
             eta = _fmt_eta(dt / n_done * (len(todo) - n_done))
             log(f"[{n_done}/{len(todo)}] failed {n_failed}, ETA {eta} | {row['status']:6s} {c.id} {c.controller} "
-                f"{_values_text(c)} ({row['wall_s']:.1f} s" + (f", worker {worker})" if worker else ")")
+                f"{_values_text(c)} ({row['wall_s']:.1f} s" + (f", worker {worker}" if worker else "")
+                + (", the scheduler's copy: not run again)" if copy else ")")
                 + (f": {row['error']}" if row["error"] else ""))
             err = _design_error(config, sweep) if config else None
             if err is not None:
