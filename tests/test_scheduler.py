@@ -195,6 +195,28 @@ def test_overrun_warning_rate_limited(caplog):
     assert counts[0] == 1 and all(c >= 10 for c in counts[1:])  # suppressed ones are counted
 
 
+def test_an_overrun_names_its_longest_task(caplog):
+    """On the injected clock: tick 3's "slow" task takes 15 ms of a 10 ms tick, tick 6's "other" 12 ms. The
+    warning names the longest tasks with their times; the summary counts which task was the longest per
+    overrun tick and keeps the worst overrun's task times."""
+    caplog.set_level(logging.WARNING, logger="hil_runtime.timing")
+    ft, clock = fake_rt()
+    s = Scheduler(clock)
+    s.add_task("quick", lambda k, t: ft.sleep(0.001))
+    s.add_task("slow", lambda k, t: ft.sleep(0.015 if k == 3 else 0.0))
+    s.add_task("other", lambda k, t: ft.sleep(0.012 if k == 6 else 0.0))
+    s.run(max_ticks=8, catch_sigint=False)
+    d = s.stats.summary()
+    assert d["overruns"] == 2
+    assert d["overrun_longest_task"] == {"slow": 1, "other": 1}
+    worst = d["worst_overrun"]
+    assert worst["tick"] == 3 and worst["slack_us"] == pytest.approx(-6000.0, abs=50.0)
+    assert list(worst["tasks_us"]) == ["slow", "quick", "other"]
+    assert worst["tasks_us"]["slow"] == pytest.approx(15000.0, abs=50.0)
+    msgs = [r.getMessage() for r in caplog.records if r.name == "hil_runtime.timing"]
+    assert "longest tasks: slow 15.00 ms, quick 1.00 ms, other 0.00 ms" in msgs[0], msgs
+
+
 def test_realtime_default_clock_runs_or_skips_every_index_once():
     """The default clock (time.monotonic_ns, time.sleep) on this host: every index of the schedule runs or is
     skipped exactly once, in order, under any load. No timing is asserted (the overrun cases above run on the

@@ -27,7 +27,8 @@ NETNS_SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 
 CHANNEL = "239.74.163.77"
 KEY = "00112233445566778899aabbccddeeff"
 FIELDS = ("elapsed_s", "rt_rss_MB", "sim_rss_MB", "rt_ticks", "rt_overruns", "sim_ticks", "sim_overruns",
-          "rt_lateness_p99_us", "rt_control_p99_us", "rt_record_p99_us", "sim_p99_us", "load_1min")
+          "rt_lateness_p99_us", "rt_receive_p99_us", "rt_control_p99_us", "rt_record_p99_us", "sim_p99_us",
+          "load_1min")
 
 
 def parse_args(argv=None):
@@ -83,7 +84,8 @@ def sample(t0: float, rt, sim, out: Path) -> dict:
     return {"elapsed_s": round(time.monotonic() - t0, 1), "rt_rss_MB": round(rss_MB(rt.pid), 1),
             "sim_rss_MB": round(rss_MB(sim.pid), 1), "rt_ticks": rtt.get("ticks"), "rt_overruns": rtt.get("overruns"),
             "sim_ticks": st.get("ticks"), "sim_overruns": st.get("overruns"),
-            "rt_lateness_p99_us": rtt.get("lateness_p99_us"), "rt_control_p99_us": task(rtt, "control"),
+            "rt_lateness_p99_us": rtt.get("lateness_p99_us"), "rt_receive_p99_us": task(rtt, "receive"),
+            "rt_control_p99_us": task(rtt, "control"),
             "rt_record_p99_us": task(rtt, "record"), "sim_p99_us": task(st, "sim"),
             "load_1min": round(os.getloadavg()[0], 2)}
 
@@ -151,7 +153,8 @@ def make_report(a, out: Path, rows: list[dict], rt_rc, sim_rc) -> dict:
                     "lateness_p99_us_final_window": rtt.get("lateness_p99_us"),
                     "lateness_max_us": rtt.get("lateness_max_us"),
                     "tasks_final_window": rtt.get("tasks"), "worst_windowed_p99_us": {
-                        "lateness": col_max("rt_lateness_p99_us"), "control": col_max("rt_control_p99_us"),
+                        "lateness": col_max("rt_lateness_p99_us"), "receive": col_max("rt_receive_p99_us"),
+                        "control": col_max("rt_control_p99_us"),
                         "record": col_max("rt_record_p99_us")},
                     "realtime_setup": r.get("realtime_setup"), "frames_rx": r.get("frames_rx"),
                     "frames_rejected": r.get("frames_rejected"), "deepest_mode": r.get("deepest_mode"),

@@ -141,12 +141,12 @@ class Scheduler:
                 skipped = end.skipped
                 if end_tick is not None and end.next_tick > end_tick:
                     skipped = max(0, end_tick - k - 1)
+                if end.overrun:
+                    self._warn_overrun(k, end, done_ns)          # before record_tick: the tick's task times
                 stats.record_tick(k, None if end.slack_ns is None else end.slack_ns / 1e3,
                                   None if late_ns is None else late_ns / 1e3, skipped)
                 self.last_tick = k
                 executed += 1
-                if end.overrun:
-                    self._warn_overrun(k, end, done_ns)
                 if self._sigint:
                     raise KeyboardInterrupt
                 k = end.next_tick
@@ -188,10 +188,11 @@ class Scheduler:
         self._skipped_since_warn += end.skipped
         if self._last_warn_ns is not None and done_ns - self._last_warn_ns < self.warn_interval_ns:
             return
+        longest = ", ".join(f"{n} {us / 1e3:.2f} ms" for n, us in self.stats.tick_tasks()[:3])
         log.warning("overrun at tick %d: finished %.3f ms after the next tick's release, "
                     "missed %d tick(s), next tick %d (%d overrun(s), %d skipped tick(s) since "
-                    "the last warning)", tick, -end.slack_ns / 1e6, end.skipped, end.next_tick,
-                    self._overruns_since_warn, self._skipped_since_warn)
+                    "the last warning); longest tasks: %s", tick, -end.slack_ns / 1e6, end.skipped, end.next_tick,
+                    self._overruns_since_warn, self._skipped_since_warn, longest or "none")
         self._last_warn_ns = done_ns
         self._overruns_since_warn = 0
         self._skipped_since_warn = 0

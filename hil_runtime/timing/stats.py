@@ -122,6 +122,9 @@ class SchedulerStats:
         self.lateness_us = SampleStats(self.window)
         self.jitter = Histogram(jitter_edges_us)
         self.tasks: dict[str, SampleStats] = {}
+        self.overrun_longest_task: dict[str, int] = {}    # task name -> overrun ticks it was the longest task of
+        self.worst_overrun: dict | None = None            # the overrun tick with the least slack, its task times
+        self._this_tick: list[tuple[str, float]] = []     # (task, exec us) of the tick being run
 
     def add_task(self, name: str) -> None:
         self.tasks.setdefault(name, SampleStats(self.window))
@@ -131,6 +134,7 @@ class SchedulerStats:
         if s is None:
             s = self.tasks[name] = SampleStats(self.window)
         s.push(exec_us)
+        self._this_tick.append((name, exec_us))
 
     def record_tick(self, tick: int, slack_us: float | None = None,
                     lateness_us: float | None = None, skipped: int = 0) -> None:
@@ -148,8 +152,25 @@ class SchedulerStats:
                 self.consecutive_overruns += 1
                 self.max_consecutive_overruns = max(self.max_consecutive_overruns,
                                                     self.consecutive_overruns)
+                self._note_overrun(tick, slack_us, lateness_us)
             else:
                 self.consecutive_overruns = 0
+        self._this_tick = []
+
+    def tick_tasks(self) -> list[tuple[str, float]]:
+        """(task, exec us) of the tick being run, longest first (until its record_tick)."""
+        return sorted(self._this_tick, key=lambda t: -t[1])
+
+    def _note_overrun(self, tick: int, slack_us: float, lateness_us: float | None) -> None:
+        """Which task was the longest in this overrun tick (counted), and the worst overrun's task times: where
+        a tick's 10 ms went, without a profiler."""
+        longest = self.tick_tasks()
+        if longest:
+            name = longest[0][0]
+            self.overrun_longest_task[name] = self.overrun_longest_task.get(name, 0) + 1
+        if self.worst_overrun is None or slack_us < self.worst_overrun["slack_us"]:
+            self.worst_overrun = {"tick": tick, "slack_us": slack_us, "wake_up_late_us": lateness_us,
+                                  "tasks_us": {n: round(us, 1) for n, us in longest}}
 
     def summary(self) -> dict:
         """Flat dict of figures (us). Percentiles over the last `window` ticks; NaN if no samples.
@@ -177,6 +198,8 @@ class SchedulerStats:
             "tasks": {name: {"runs": t.count, "median_us": t.median(),
                              "p99_us": t.percentile(99.0), "max_us": t.max_or_nan()}
                       for name, t in self.tasks.items()},
+            "overrun_longest_task": dict(self.overrun_longest_task),
+            "worst_overrun": self.worst_overrun,
         }
 
     def format(self) -> str:
