@@ -84,6 +84,14 @@ def test_patches_expire_and_the_eroded_map_sees_a_drop_within_the_margin():
     for x in np.linspace(-5.0, 30.0, 701) + 0.0123:            # brute force: the min over a sampled window
         got = mus[max(np.searchsorted(starts, x, side="right") - 1, 0)]
         assert got == base.mu_at(np.linspace(x - 1.0, x + 1.0, 401)).min(), x
+    # a road of many short pieces (windows spanning several of them): the same brute force
+    rng = np.random.default_rng(3)
+    road = FrictionMap([(float(a), float(m)) for a, m in zip(np.cumsum(rng.uniform(0.2, 3.0, 60)),
+                                                             rng.uniform(0.1, 1.2, 60))])
+    starts, mus = eroded_pieces(*road.pieces(), 2.5)
+    for x in np.linspace(-5.0, 120.0, 1500) + 0.0071:
+        got = mus[max(np.searchsorted(starts, x, side="right") - 1, 0)]
+        assert got == road.mu_at(np.linspace(x - 2.5, x + 2.5, 2001)).min(), x
 
 
 @pytest.mark.slow

@@ -114,13 +114,16 @@ class FrictionMap:
 
 
 def eroded_pieces(starts: np.ndarray, mus: np.ndarray, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Piecewise-constant map (starts, mu) -> the map of min mu over [s - margin, s + margin] (same form)."""
+    """Piecewise-constant map (starts, mu) -> the map of min mu over [s - margin, s + margin] (same form).
+
+    Vectorised (one ``minimum.reduceat`` over every window): it runs in the loop whenever a V2X patch changes
+    the map, and a long road has thousands of pieces."""
     edges = np.unique(np.concatenate([starts - margin_m, starts + margin_m]))
-    out = np.empty(len(edges))
-    for j, a in enumerate(edges):
-        b = edges[j + 1] if j + 1 < len(edges) else a + 2.0 * margin_m
-        c = 0.5 * (a + b)                              # the window of any s in [a, b) meets the same pieces
-        lo = max(np.searchsorted(starts, c - margin_m, side="right") - 1, 0)
-        hi = max(np.searchsorted(starts, c + margin_m, side="right") - 1, 0)
-        out[j] = mus[lo:hi + 1].min()
-    return edges, out
+    ends = np.append(edges[1:], edges[-1] + 2.0 * margin_m)
+    c = 0.5 * (edges + ends)                           # the window of any s in [a, b) meets the same pieces
+    lo = np.maximum(np.searchsorted(starts, c - margin_m, side="right") - 1, 0)
+    hi = np.maximum(np.searchsorted(starts, c + margin_m, side="right") - 1, 0)
+    bounds = np.empty(2 * len(edges), dtype=np.intp)   # [lo_0, hi_0 + 1, lo_1, hi_1 + 1, ...]
+    bounds[0::2], bounds[1::2] = lo, hi + 1
+    padded = np.append(np.asarray(mus, float), np.inf)  # hi + 1 may be one past the last piece
+    return edges, np.minimum.reduceat(padded, bounds)[0::2]
