@@ -90,6 +90,12 @@ class SampleStats:
     def percentile(self, q: float) -> float:
         return percentile(self.ring.values(), q)
 
+    def percentiles(self, qs: tuple[float, ...]) -> list[float]:
+        """Several percentiles (0..100) from one copy and one numpy call (the live summary builds these in the
+        loop: one call each cost ~40-140 us); NaN if empty."""
+        a = self.ring.values()
+        return [float(v) for v in np.percentile(a, qs)] if a.size else [math.nan] * len(qs)
+
     def median(self) -> float:
         return self.percentile(50.0)
 
@@ -179,6 +185,9 @@ class SchedulerStats:
         slack (the 1st percentile of the signed slack). lateness_p99_us is the usual 99th.
         """
         s, w = self.slack_us, self.lateness_us
+        slack_median, slack_p1 = s.percentiles((50.0, 1.0))
+        late_median, late_p99 = w.percentiles((50.0, 99.0))
+        tasks = {name: (t, *t.percentiles((50.0, 99.0))) for name, t in self.tasks.items()}
         return {
             "ticks": self.ticks,
             "overruns": self.overruns,
@@ -187,17 +196,16 @@ class SchedulerStats:
             "max_consecutive_overruns": self.max_consecutive_overruns,
             "last_tick": self.last_tick,
             "window": self.window,
-            "slack_median_us": s.median(),
-            "slack_p99_us": s.percentile(1.0),
+            "slack_median_us": slack_median,
+            "slack_p99_us": slack_p1,
             "slack_min_us": s.min_or_nan(),
-            "lateness_median_us": w.median(),
-            "lateness_p99_us": w.percentile(99.0),
+            "lateness_median_us": late_median,
+            "lateness_p99_us": late_p99,
             "lateness_max_us": w.max_or_nan(),
             "jitter_hist": {"edges_us": list(self.jitter.edges), "counts": list(self.jitter.counts),
                             "underflow": self.jitter.underflow},
-            "tasks": {name: {"runs": t.count, "median_us": t.median(),
-                             "p99_us": t.percentile(99.0), "max_us": t.max_or_nan()}
-                      for name, t in self.tasks.items()},
+            "tasks": {name: {"runs": t.count, "median_us": med, "p99_us": p99, "max_us": t.max_or_nan()}
+                      for name, (t, med, p99) in tasks.items()},
             "overrun_longest_task": dict(self.overrun_longest_task),
             "worst_overrun": self.worst_overrun,
         }
