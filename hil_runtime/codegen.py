@@ -153,14 +153,21 @@ def build_once(lib: Path, name: str, build: Callable[[Path], None]) -> Path:
 def compiled_or_interpreted(fun: ca.Function, compiler: str = "gcc") -> ca.Function:
     """``fun`` compiled, or ``fun`` itself (casadi's virtual machine, same results, slower) when
     there is no compiler or compiling fails; a failure is logged once with its reason."""
+    return compiled_with_library(fun, compiler)[0]
+
+
+def compiled_with_library(fun: ca.Function, compiler: str = "gcc") -> tuple[ca.Function, Path | None]:
+    """(``compiled_or_interpreted(fun)``, the shared library it was loaded from; None when interpreted): the
+    library for C code that calls the function directly (casadi's calling convention, symbol ``fun.name()``)."""
     if not compiler_available(compiler):
-        return fun
+        return fun, None
     try:
-        return compile_function(fun, compiler=compiler)
+        lib = compile_library(fun, compiler=compiler)
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         log.warning("compiling %s failed, running it in casadi's virtual machine: %s", fun.name(), exc)
-        return fun
+        return fun, None
+    return ca.external(fun.name(), str(lib)), lib
 
 
 __all__ = ["CFLAGS", "build_once", "cache_dir", "compiler_available", "compile_function", "compile_library",
-           "compile_progress", "compiled_or_interpreted", "key_lock"]
+           "compile_progress", "compiled_or_interpreted", "compiled_with_library", "key_lock"]

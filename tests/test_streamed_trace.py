@@ -118,7 +118,10 @@ def test_a_streamed_trace_holds_at_most_flush_rows_however_long(tmp_path):
         tr.append({**cols, "k": k})
     grown = tracemalloc.get_traced_memory()[0] - before
     tracemalloc.stop()
-    assert grown < 100_000 and pa.total_allocated_bytes() - arrow_before < 100_000, grown
+    # bounded, not growing with the run: the rows take 6.6 MB; what stays is the writer thread's backlog of a
+    # few 33 KB batches (how many depends on the host's load: 117 KB seen on a quiet one), a twentieth of that
+    bound = 6.6e6 / 20
+    assert grown < bound and pa.total_allocated_bytes() - arrow_before < bound, grown
     assert len(tr) == 22000 and tr._n <= 100
 
 

@@ -165,3 +165,35 @@ def test_codegen_and_pure_casadi_give_the_same_solution():
     assert np.all(rc[:, 2] == SOLVER_OK)
     assert np.max(np.abs(rc[:, 1] - rb[:, 1])) < 0.5                # Nm, of ~150 Nm requests
     assert np.max(np.abs(c.solver.X - b.solver.X)) < 1e-3 * np.max(np.abs(b.solver.X))
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler: no compiled tick")
+def test_the_delay_predictor_runs_in_the_solver_tick_bit_for_bit():
+    """With compiled model functions and the direct HPIPM binding the delay predictor runs inside the solver's
+    one C call per tick: after every warm tick the solver's x0 is, bit for bit, what the compiled predictor
+    gives from Python on the same inputs with the motor torque clipped to [0, max]; a prediction that is not
+    finite leaves the measured state (the Python path's rule)."""
+    c = make("pre_nmpc", codegen=True)
+    assert c._nd > 0 and c._pred_in_tick
+    sol, lay = c.solver, c._lay
+    fifo = deque([TAU_DRIVER] * 10)
+    drv = DriverDemand(motor_torque_Nm=TAU_DRIVER, valid=True)
+    checked = 0
+    for k in range(120):
+        t, S = 0.01 * k, 6.0 + 0.03 * k
+        out = c.step(ControlInput(t_s=t, estimate=estimate(t, S, tau=fifo[0]), driver=drv))
+        fifo.append(out.motor_torque_Nm)
+        fifo.popleft()
+        if k == 0:
+            continue                   # the cold start predicts from Python (it needs x0 before the tick)
+        ref = np.array(c._pred(c._pred_x0, c._UP, sol.variant)).ravel()
+        for j, i in enumerate(lay.x_tau):
+            ref[i] = min(max(ref[i], 0.0), c._tmax[j])
+        assert np.array_equal(sol.x0, ref), k
+        assert not np.array_equal(sol.x0, c._pred_x0)      # the prediction moved it: not the measured state
+        checked += 1
+    assert checked == 119
+    c._UP[c._up_fz[0], :] = np.nan                         # a prediction that cannot be finite
+    x_meas = c._pred_x0.copy()
+    sol.step(x_meas + 1.0)
+    assert np.array_equal(sol.x0, x_meas)

@@ -78,6 +78,7 @@ def _loop(kind: str, N: int, record: int):
 
     if kind in ("traction", "traction_awd"):
         ctrl = traction_nmpc.make_controller(N, vehicle=AWD_VEHICLE if kind == "traction_awd" else "tell_ev")
+        ctrl.predictions = False        # as the runtime runs it without a recorder (``runtime.build``): no horizon view
         traction_nmpc.closed_loop(ctrl, 50)                          # warm-up
         _timed_tick(ctrl.solver, ticks, solver_times)
         times, _ = traction_nmpc.closed_loop(ctrl, 1500, after_step=keep)
@@ -92,6 +93,18 @@ def _loop(kind: str, N: int, record: int):
                                                                                       solver_times))
         times = times * 1e6
     return ctrl, np.asarray(times), np.asarray(ticks), np.asarray(solver_times), recorded
+
+
+def _view_cost_us(ctrl, steps: int = 600) -> float:
+    """What the traction controller's horizon view (``ControlOutput.prediction``, built only when a recorder
+    draws it) adds to a step [us]: the same closed loop (deterministic from ``reset``) run without and with
+    it, the median over steps of the paired difference."""
+    runs = []
+    for on in (False, True):
+        ctrl.predictions = on
+        runs.append(traction_nmpc.closed_loop(ctrl, steps)[0])
+    ctrl.predictions = False
+    return float(np.median(runs[1] - runs[0]))
 
 
 def _builds() -> list:
@@ -134,10 +147,11 @@ def main(rounds: int = 2, record: int = 300) -> None:
     print(f"'target' [us] (acados on the same OCP, another host); 'met' also needs its p99 <= "
           f"{P99_OVER_MEDIAN_MAX:g} x median);")
     print("'C tick': model + QP in one C call; 'controller': the controller's Python around the solver (preview,")
-    print("loads, delay predictor, records). acados itself on this host, same OCPs and recorded inputs:")
-    print("tools/bench_acados.py (docs/perf_acados.md)")
+    print("loads, delay predictor, records) and its share of the step; traction as the runtime runs it without a")
+    print("recorder, '+view': what the horizon view adds when a recorder draws it (dt_nmpc builds it always).")
+    print("acados itself on this host, same OCPs and recorded inputs: tools/bench_acados.py (docs/perf_acados.md)")
     print(f"{'OCP':>14} {'condensing':>20} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
-          f"{'target':>6}          {'C tick':>7} {'controller':>10}")
+          f"{'target':>6}          {'C tick':>7} {'controller':>10} {'share':>6} {'+view':>6}")
     qp_rows = []
     for kind, N in OCPS:
         ctrl, t, ticks, solver_t, recorded = _loop(kind, N, record)
@@ -150,9 +164,10 @@ def main(rounds: int = 2, record: int = 300) -> None:
         tgt = TARGETS_US.get((kind, N))
         met = tgt is not None and smed <= tgt and sp99 <= P99_OVER_MEDIAN_MAX * smed
         verdict = ("met" if met else "not met") if tgt is not None else "-"
+        view = f"{_view_cost_us(ctrl):6.0f}" if kind.startswith("traction") else f"{'-':>6}"
         print(f"{kind + ' N=' + str(N):>14} {mode:>20} {med:6.0f}/{p99:<6.0f} {smed:7.0f}/{sp99:<7.0f} "
               f"{sp99 / smed:7.2f} {tgt if tgt is not None else '-':>6}  {verdict:>7} {np.median(ticks):7.0f} "
-              f"{med - smed:10.0f}", flush=True)
+              f"{med - smed:10.0f} {(med - smed) / med:6.0%} {view}", flush=True)
         qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds, builds)))
     print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds); "
           f"'vs first': median over that of {FORMS[0][0]!r} with the casadi build:")

@@ -33,7 +33,7 @@ from ..config.tunable import tunable
 from ..config.layers import Layer, resolve_layers
 from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
-from ..codegen import compiled_or_interpreted
+from ..codegen import compiled_with_library
 from ..nmpc.ocp import SolverOptions, discretize
 from ..nmpc.rti import RTISolver
 from ..models.constants import G_MPS2
@@ -228,20 +228,30 @@ class TractionNMPC:
         """The compiled delay predictor over nd periods and its argument / result buffers."""
         sol = self.solver
         rows = sol.nu + sol.np + (1 if self._delay_est is not None else 0)
-        pred = self._predictor_function(nd, switchable=self._delay_est is not None)
+        pred, library = self._predictor_function(nd, switchable=self._delay_est is not None)
         self._UP = np.zeros((rows, nd), order="F")
         self._pred_x0 = np.zeros(sol.nx)
         self._pred_out = np.zeros(sol.nx)
+        up_flat = self._UP.reshape(-1, order="F")         # a view: the same memory
         self._pred_buf, self._pred_eval = pred.buffer()
         self._pred_buf.set_arg(0, memoryview(self._pred_x0))
-        self._pred_buf.set_arg(1, memoryview(self._UP.reshape(-1, order="F")))
+        self._pred_buf.set_arg(1, memoryview(up_flat))
         self._pred_buf.set_arg(2, memoryview(self.solver.variant))   # the OCP's integrator variant
         self._pred_buf.set_res(0, memoryview(self._pred_out))
         self._pred = pred
         self._pred_t = (np.arange(nd) + 0.5) * self.period_s
+        # the prediction in the solver's one C call per tick where it has one (the motor torques clipped to
+        # [0, max] there, as in _predict_delay); else (and on a cold start, which needs x0 first) from here
+        self._pred_lo, self._pred_hi = np.full(sol.nx, -np.inf), np.full(sol.nx, np.inf)
+        for k, i in enumerate(self._lay.x_tau):
+            self._pred_lo[i], self._pred_hi[i] = 0.0, self._tmax[k]
+        self._pred_in_tick = library is not None and sol.bind_predictor(
+            library, pred.name(), [self._pred_x0, up_flat, sol.variant], self._pred_out, self._pred_x0,
+            self._pred_lo, self._pred_hi)
 
     def _predictor_function(self, nd: int, switchable: bool = False):
-        """(x, [u; p] per control period (nu + np, nd), variant) -> x after nd periods: the internal
+        """(function, its compiled library or None) of the predictor: (x, [u; p] per control period
+        (nu + np, nd), variant) -> x after nd periods: the internal
         model with the OCP's integrator at (at most) the step size of each of its variants. One period
         is an SX function; the nd periods are a loop (mapaccum), so the code does not grow with nd.
         ``switchable``: one more row per period, 1 = the period runs, 0 = it is skipped (x unchanged)."""
@@ -266,9 +276,9 @@ class TractionNMPC:
         sw = ca.Function.conditional("pred_sw", branches, branches[0]) if len(branches) > 1 else None
         out = branches[0](X, UP) if sw is None else sw(iv, X, UP)
         fun = ca.Function(f"{name}_pred_sw" if switchable else f"{name}_pred", [X, UP, iv], [out])
-        compiled = self._compiled(fun)
+        compiled, library = compiled_with_library(fun) if self.cfg.codegen else (fun, None)
         # pure casadi: a switch stays MX (expand would evaluate every branch); one branch: SX
-        return compiled if compiled is not fun or sw is not None else fun.expand()
+        return (compiled if compiled is not fun or sw is not None else fun.expand()), library
 
     def _init_step_schedule(self):
         """Integrator variant by speed and load: the slip modes' stiffest rate lambda_max falls
@@ -310,10 +320,6 @@ class TractionNMPC:
                 return i
         return 0
 
-    def _compiled(self, fun):
-        """fun compiled through the project's compile cache when codegen is on (else fun)."""
-        return compiled_or_interpreted(fun) if self.cfg.codegen else fun
-
     def reset(self) -> None:
         self._cold = True
         self._hist_unknown = True      # requests in the powertrain's pipe: not known before the first tick
@@ -341,7 +347,8 @@ class TractionNMPC:
         return dt
 
     def _predict_delay(self, x0, S_front, V, fz, tau_d):
-        """x after dt_delay from x0 under the requests of the last dt_delay (oldest first)."""
+        """x after dt_delay from x0 under the requests of the last dt_delay (oldest first); where the solver's
+        tick predicts (``_pred_in_tick``, not on a cold start) only the predictor's inputs are set here."""
         UP = self._UP
         lay = self._lay
         for k, row in enumerate(self._up_u):
@@ -358,6 +365,8 @@ class TractionNMPC:
         for row, td in zip(self._up_tau_d, tau_d):
             UP[row] = td
         self._pred_x0[:] = x0
+        if self._pred_in_tick and not self._cold:
+            return x0                  # the solver's tick predicts from _pred_x0 and _UP (the measured x0 here)
         self._pred_eval()
         xp = self._pred_out
         if not np.isfinite(xp).all():

@@ -139,6 +139,10 @@ class DirectTickPath:
         if key:
             self.hpipm.qp.shift(key)
 
+    def bind_pre(self, library, name: str, inputs: list, x_pred, x0, x_meas, x_lo, x_hi) -> None:
+        """A compiled state predictor run first in the tick (``HpipmOcpQp.bind_pre``)."""
+        self.hpipm.qp.bind_pre(library, name, inputs, x_pred, x0, x_meas, x_lo, x_hi)
+
     def describe(self) -> dict:
         return self.hpipm.describe()
 

@@ -89,6 +89,9 @@ def _load(path: Path):
     lib.hil_qp_bind_model.restype = ctypes.c_int
     lib.hil_qp_bind_model.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, _PP,
                                       ctypes.c_int, _PP, _P, _P, _P, _P, ctypes.c_double]
+    lib.hil_qp_bind_pre.restype = ctypes.c_int
+    lib.hil_qp_bind_pre.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, _PP,
+                                    _P, _P, _P, _P, _P]
     lib.hil_qp_solve.restype = ctypes.c_int
     lib.hil_qp_solve.argtypes = [ctypes.c_void_p]
     lib.hil_qp_shift.restype = None
@@ -232,6 +235,7 @@ class HpipmOcpQp:
         self.info = np.zeros(len(INFO_FIELDS))
         self._keep = ()
         self._keep_model = ()
+        self._keep_pre = ()
         self._solve = self._lib.hil_qp_solve
         self._tick = None
 
@@ -266,6 +270,26 @@ class HpipmOcpQp:
             raise MemoryError("hil_qp_bind_model: allocation failed")
         self._tick = self._lib.hil_qp_tick
         self._shift = self._lib.hil_qp_shift
+
+    def bind_pre(self, library: Path, name: str, inputs: list, x_pred: np.ndarray, x0: np.ndarray,
+                 x_meas: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray) -> None:
+        """A compiled casadi function ``name`` in ``library`` run first in every ``tick()``: a state predictor
+        of ``inputs`` into ``x_pred`` (nx); the tick then sets ``x0`` (the model function's initial-state input)
+        to ``x_pred`` clipped to [x_lo, x_hi], or to ``x_meas`` where the prediction is not finite."""
+        lib = ctypes.CDLL(str(library))
+        fun = ctypes.cast(getattr(lib, name), ctypes.c_void_p)
+        work = getattr(lib, f"{name}_work", None)
+        work_p = ctypes.cast(work, ctypes.c_void_p) if work is not None else None
+        vecs = (x_pred, x0, x_meas, x_lo, x_hi)
+        _check((*inputs, *vecs), "bind_pre")
+        if any(v.size != self.nx for v in vecs):
+            raise ValueError(f"HpipmOcpQp.bind_pre: x_pred, x0, x_meas, x_lo, x_hi must have nx = {self.nx} rows")
+        ins = _pointers(inputs)
+        self._keep_pre = (lib, tuple(inputs), vecs, ins)
+        rc = self._lib.hil_qp_bind_pre(self._h, fun, work_p, len(inputs), ctypes.cast(ins, _PP),
+                                       *[v.ctypes.data_as(_P) for v in vecs])
+        if rc != 0:
+            raise MemoryError("hil_qp_bind_pre: allocation failed")
 
     def solve(self) -> int:
         return self._solve(self._h)

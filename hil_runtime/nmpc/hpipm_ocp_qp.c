@@ -96,6 +96,14 @@ typedef struct {
     double *X, *U;
     const double *sx, *su;
     double feas_tol;
+    /* the state predictor run first in the tick (hil_qp_bind_pre): x0 <- clipped prediction, or the measured
+     * state when the prediction is not finite */
+    cs_fun pre;
+    const double **p_arg;
+    double **p_res, *p_w;
+    cs_int *p_iw;
+    double *x0;
+    const double *x_pred, *x_meas, *x_lo, *x_hi;
 } hil_qp;
 
 static void *take(hil_qp *s, size_t n) {
@@ -449,6 +457,28 @@ int hil_qp_bind_model(hil_qp *s, cs_fun fun, cs_work work, int n_in, const doubl
     return 0;
 }
 
+/* Register a compiled casadi function run at the start of each tick (a state predictor: the controller's
+ * delay compensation): its n_in inputs and its one output x_pred (nx); the tick then sets the model's initial
+ * state x0 (nx, one of the model function's inputs) to x_pred clipped to [x_lo, x_hi] (as Python's
+ * min(max(v, lo), hi); -inf/inf: not clipped) when every x_pred is finite, else to x_meas. Returns 0, or -1
+ * if out of memory. */
+int hil_qp_bind_pre(hil_qp *s, cs_fun fun, cs_work work, int n_in, const double **ins, double *x_pred,
+                    double *x0, const double *x_meas, const double *x_lo, const double *x_hi) {
+    cs_int sz_arg = n_in, sz_res = 1, sz_iw = 0, sz_w = 0;
+    if (work && work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return -1;
+    if (sz_arg < n_in) sz_arg = n_in;
+    if (sz_res < 1) sz_res = 1;
+    s->p_arg = take(s, sz_arg * sizeof(double *));
+    s->p_res = take(s, sz_res * sizeof(double *));
+    s->p_iw = take(s, (sz_iw + 1) * sizeof(cs_int));
+    s->p_w = take(s, (sz_w + 1) * sizeof(double));
+    if (!s->p_w) return -1;
+    for (int i = 0; i < n_in; ++i) s->p_arg[i] = ins[i];
+    s->p_res[0] = x_pred;
+    s->pre = fun; s->x_pred = x_pred; s->x0 = x0; s->x_meas = x_meas; s->x_lo = x_lo; s->x_hi = x_hi;
+    return 0;
+}
+
 /* Move the warm start forward by key = dt / T_s shooting intervals (key >= 0), in place: node i of X
  * becomes X linearly interpolated at time i + key (clipped to node N), U piecewise constant (the
  * interval holding i + key, the last one held); rti.RTISolver.shift documents the same map. Forward
@@ -477,13 +507,31 @@ static int all_finite(const double *a, int n) {
     return t == 0.0;
 }
 
-/* One RTI: evaluate the model (linearisations, gaps, bounds), solve, apply the step to X and U.
+/* One RTI: the state predictor where one is bound (hil_qp_bind_pre), evaluate the model (linearisations,
+ * gaps, bounds), solve, apply the step to X and U.
  * Returns 0 step applied; 1 the QP failed (status, violation or non-finite step; X, U kept);
- * 2 the linearisation is not finite (no QP run); 3 the model function reported an error.
+ * 2 the linearisation is not finite (no QP run); 3 the model function (or the predictor) reported an error.
  * ``inject``: a test hook, NaN in stage 0's input gradient (used with or without x0 elimination)
  * after the model check. */
+/* The predictor of hil_qp_bind_pre into x0; 0, or 3 if it reported an error. */
+static int predict_x0(hil_qp *s) {
+    int nx = s->nx;
+    if (s->pre(s->p_arg, s->p_res, s->p_iw, s->p_w, 0)) return 3;
+    if (!all_finite(s->x_pred, nx)) {
+        for (int i = 0; i < nx; ++i) s->x0[i] = s->x_meas[i];
+        return 0;
+    }
+    for (int i = 0; i < nx; ++i) {
+        double v = s->x_pred[i];
+        double m = s->x_lo[i] > v ? s->x_lo[i] : v;       /* Python's max(v, lo), then min(m, hi) */
+        s->x0[i] = s->x_hi[i] < m ? s->x_hi[i] : m;
+    }
+    return 0;
+}
+
 int hil_qp_tick(hil_qp *s, int inject) {
     int N = s->N, nx = s->nx, nu = s->nu, nz = nx + nu;
+    if (s->pre && predict_x0(s)) { s->info[1] = 0; s->info[2] = NAN; return 3; }
     if (s->fun(s->f_arg, s->f_res, s->f_iw, s->f_w, 0)) { s->info[1] = 0; s->info[2] = NAN; return 3; }
     if (!all_finite(s->gaps, nx * N) || !all_finite(s->gs, nz * N) || !all_finite(s->Gs, nx * nz * N)) {
         s->info[1] = 0; s->info[2] = NAN;

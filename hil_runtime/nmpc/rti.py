@@ -150,6 +150,16 @@ class RTISolver:
         """Whether a tick is one C call (direct interface with the compiled model)."""
         return self._path.fused
 
+    def bind_predictor(self, library, name: str, inputs: list, x_pred, x_meas, x_lo, x_hi) -> bool:
+        """Run the compiled state predictor ``name`` of ``library`` (casadi's calling convention) first in every
+        fused tick: x0 = its output ``x_pred`` clipped to [x_lo, x_hi] (``x_meas`` where not finite), in place
+        of the x0 given to ``step``. Returns False (nothing bound) where the tick is not one C call: the caller
+        then predicts x0 itself."""
+        if not self._fused:
+            return False
+        self._path.bind_pre(library, name, inputs, x_pred, self.buffers.x0, x_meas, x_lo, x_hi)
+        return True
+
     # ---- per tick ---------------------------------------------------------------------------
     def set_bounds(self, lbu=None, ubu=None, lbx=None, ubx=None, lh=None, uh=None):
         """Set bounds; each a vector (all stages) or an array with one column per stage."""
@@ -202,7 +212,8 @@ class RTISolver:
         self.buffers.variant[0] = index
 
     def step(self, x0) -> int:
-        """One RTI: linearise at (X, U), solve one QP, update. Returns a SOLVER_* code."""
+        """One RTI: linearise at (X, U), solve one QP, update. Returns a SOLVER_* code. With a bound predictor
+        (``bind_predictor``) the tick replaces ``x0`` by its prediction."""
         t0 = time.perf_counter()
         self.buffers.x0[:] = x0
         r = self._path.run()

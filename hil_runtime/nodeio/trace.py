@@ -45,6 +45,15 @@ class TraceStreaming:
     fsync: bool = True
 
 
+def _warm_ipc() -> None:
+    """One record batch through pyarrow's IPC stream writer, in memory: its first use initialises pyarrow's
+    IPC code and holds the GIL for ~10 ms, which on the writer thread at the first flush stalled the real-time
+    loop's wake-up (the one overrun of a 10-minute soak); done here, before the loop."""
+    schema = pa.schema([("x", pa.float64())])
+    with ipc.new_stream(pa.BufferOutputStream(), schema) as w:
+        w.write_batch(pa.RecordBatch.from_arrays([pa.array(np.zeros(2))], schema=schema))
+
+
 class _StreamFile:
     """One part: an IPC stream writer on a file, its schema fixed when it opens. The batches are built
     by the caller; opening, writing, flushing, fsync and closing run in order on ``io``, a one-thread
@@ -110,6 +119,7 @@ class Trace:
             old.unlink()
         self.path = p
         if self._io is None:
+            _warm_ipc()
             self._io = ThreadPoolExecutor(1, thread_name_prefix="trace-io")
         if on_flush is not None:
             self.on_flush = on_flush

@@ -143,17 +143,21 @@ def xcp_bus_for(bus_cfg: BusConfig | None, ns, xcp: XcpConfig):
     return bus
 
 
+LIVE_LIST_MAX = 50      # mode changes and events in the live run_summary.json (all of them, up to 1000, at the exit)
+
+
 def stream_run_files(node: RuntimeNode, out_dir: Path, end: RunEnd, sched=None) -> None:
     """From now on the trace streams to ``runtime_trace.arrows`` and ``run_summary.json`` follows it
     (replaced at most once a second, after a trace flush)."""
-    live = LiveSummary(out_dir / "run_summary.json", lambda: run_summary(node, end, sched), default=str,
-                       io=node.trace.submit)
+    live = LiveSummary(out_dir / "run_summary.json", lambda: run_summary(node, end, sched, list_max=LIVE_LIST_MAX),
+                       default=str, io=node.trace.submit)
     node.trace.stream_to(out_dir / "runtime_trace.arrows", on_flush=live.write)
 
 
-def run_summary(node: RuntimeNode, end: RunEnd, sched=None, rt_report=None) -> dict:
-    """The summary of a runtime process: the node's, how it ended, its timing and real-time set-up."""
-    summary = node.summary()
+def run_summary(node: RuntimeNode, end: RunEnd, sched=None, rt_report=None, list_max: int | None = None) -> dict:
+    """The summary of a runtime process: the node's, how it ended, its timing and real-time set-up
+    (``list_max``: the live summary's cap on the mode-change and event lists)."""
+    summary = node.summary(list_max)
     summary["exit_reason"] = str(end)
     summary["exit_code"] = exit_code(end)
     if sched is not None:

@@ -85,6 +85,7 @@ class TickCounters:
     mode_changes: list = field(default_factory=list)   # (t_s, mode name, reason), the first 1000
     mode_changes_total: int = 0                         # all of them
     events: list = field(default_factory=list)         # (t_s, level, text), the first 1000
+    events_total: int = 0                               # all of them
 
 
 @dataclass
@@ -475,6 +476,7 @@ class RuntimeNode:
             self._event(t, "INFO", f"(the event before repeated {n} more times)")
         self._last_event = text
         (log.info if level == "INFO" else log.warning)("t=%.2f s: %s", t, text)
+        self.counters.events_total += 1
         if len(self.counters.events) < 1000:
             self.counters.events.append((round(t, 6), level, text))
         if self.recorder:
@@ -499,7 +501,9 @@ class RuntimeNode:
     _empty_out = ControlOutput(float("nan"), float("nan"), SOLVER_NOT_RUN)
 
     # ---------------------------------------------------------------- summary
-    def summary(self) -> dict:
+    def summary(self, list_max: int | None = None) -> dict:
+        """The node's counters and lists; ``list_max``: keep only the first that many mode changes and events
+        (the live summary, built in the loop twice a second: the full lists, up to 1000 each, at the exit)."""
         t = self.monitor.totals()
         c = self.counters
         paths = self.protocol.paths
@@ -509,12 +513,12 @@ class RuntimeNode:
                 "encode_errors": c.encode_errors, "task_errors": c.task_errors,
                 "rx": t, "solver_failures": c.solver_failures,
                 "fallback_entries": self.gate.fallback_entries, "lockstep_gaps": c.lockstep_gaps,
-                "duplicate_ticks": c.duplicate_ticks, "mode_changes": list(c.mode_changes),
+                "duplicate_ticks": c.duplicate_ticks, "mode_changes": list(c.mode_changes[:list_max]),
                 "mode_changes_total": c.mode_changes_total,
                 "ticks_in_mode": dict(self.gate.ticks_in), "deepest_mode": MODE_NAMES[self.gate.deepest],
                 "fault_ticks": dict(self.gate.fault_counts), "overruns": self.overrun_count,
                 "bus_failures": (bus := bus_stats(self.bus)).failures, "bus_reopens": bus.reopens,
-                "events": list(c.events),
+                "events": list(c.events[:list_max]), "events_total": c.events_total,
                 "v2x": {"patches_rx": c.v2x_patches, "expired": c.v2x_expired,
                         "known": len(self.friction.patches) if self.friction is not None else 0,
                         **({"missing": missing} if (missing := self.v2x_missing()) else {})},
