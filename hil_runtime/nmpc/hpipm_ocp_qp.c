@@ -55,6 +55,14 @@ typedef int (*cs_work)(cs_int *sz_arg, cs_int *sz_res, cs_int *sz_iw, cs_int *sz
 
 #define MAX_ALLOCS 96
 
+/* One compiled casadi function with its argument, result and work arrays. */
+typedef struct {
+    cs_fun fun;
+    const double **arg;
+    double **res, *w;
+    cs_int *iw;
+} cs_call;
+
 typedef struct {
     int N, nx, nu, ng, nbx_mid, cond, N2, elim;
     int nu_q, ns_u, nsg;                    /* QP inputs, trailing slack inputs, soft rows per stage */
@@ -89,19 +97,13 @@ typedef struct {
     const double *Hs, *HN, *gs, *gN, *Gs, *gaps, *Cs, *lcs, *ucs, *lbs, *ubs, *lbN, *ubN;
     double *dw, *info;
     /* the fused tick (hil_qp_bind_model): model function, its work arrays, the trajectories */
-    cs_fun fun;
-    const double **f_arg;
-    double **f_res, *f_w;
-    cs_int *f_iw;
+    cs_call model;
     double *X, *U;
     const double *sx, *su;
     double feas_tol;
     /* the state predictor run first in the tick (hil_qp_bind_pre): x0 <- clipped prediction, or the measured
      * state when the prediction is not finite */
-    cs_fun pre;
-    const double **p_arg;
-    double **p_res, *p_w;
-    cs_int *p_iw;
+    cs_call pre;
     double *x0;
     const double *x_pred, *x_meas, *x_lo, *x_hi;
 } hil_qp;
@@ -439,21 +441,31 @@ int hil_qp_solve(hil_qp *s) {
 /* Register the compiled model function (casadi codegen: fun + its _work sizes), its n_in input
  * and n_out output pointers, the trajectories X (nx, N+1) and U (nu, N) the step is applied to,
  * their scales and the accepted violation. Returns 0, or -1 if out of memory. */
-int hil_qp_bind_model(hil_qp *s, cs_fun fun, cs_work work, int n_in, const double **ins, int n_out,
-                      double **outs, double *X, double *U, const double *sx, const double *su,
-                      double feas_tol) {
+/* c: fun with its work arrays (sizes from casadi's _work function), its n_in inputs and n_out outputs. */
+static int bind_call(hil_qp *s, cs_call *c, cs_fun fun, cs_work work, int n_in, const double **ins, int n_out,
+                     double **outs) {
     cs_int sz_arg = n_in, sz_res = n_out, sz_iw = 0, sz_w = 0;
     if (work && work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return -1;
     if (sz_arg < n_in) sz_arg = n_in;
     if (sz_res < n_out) sz_res = n_out;
-    s->f_arg = take(s, sz_arg * sizeof(double *));
-    s->f_res = take(s, sz_res * sizeof(double *));
-    s->f_iw = take(s, (sz_iw + 1) * sizeof(cs_int));
-    s->f_w = take(s, (sz_w + 1) * sizeof(double));
-    if (!s->f_w) return -1;
-    for (int i = 0; i < n_in; ++i) s->f_arg[i] = ins[i];
-    for (int i = 0; i < n_out; ++i) s->f_res[i] = outs[i];
-    s->fun = fun; s->X = X; s->U = U; s->sx = sx; s->su = su; s->feas_tol = feas_tol;
+    c->arg = take(s, sz_arg * sizeof(double *));
+    c->res = take(s, sz_res * sizeof(double *));
+    c->iw = take(s, (sz_iw + 1) * sizeof(cs_int));
+    c->w = take(s, (sz_w + 1) * sizeof(double));
+    if (!c->w) return -1;
+    for (int i = 0; i < n_in; ++i) c->arg[i] = ins[i];
+    for (int i = 0; i < n_out; ++i) c->res[i] = outs[i];
+    c->fun = fun;
+    return 0;
+}
+
+static int call(const cs_call *c) { return c->fun(c->arg, c->res, c->iw, c->w, 0); }
+
+int hil_qp_bind_model(hil_qp *s, cs_fun fun, cs_work work, int n_in, const double **ins, int n_out,
+                      double **outs, double *X, double *U, const double *sx, const double *su,
+                      double feas_tol) {
+    if (bind_call(s, &s->model, fun, work, n_in, ins, n_out, outs)) return -1;
+    s->X = X; s->U = U; s->sx = sx; s->su = su; s->feas_tol = feas_tol;
     return 0;
 }
 
@@ -464,18 +476,8 @@ int hil_qp_bind_model(hil_qp *s, cs_fun fun, cs_work work, int n_in, const doubl
  * if out of memory. */
 int hil_qp_bind_pre(hil_qp *s, cs_fun fun, cs_work work, int n_in, const double **ins, double *x_pred,
                     double *x0, const double *x_meas, const double *x_lo, const double *x_hi) {
-    cs_int sz_arg = n_in, sz_res = 1, sz_iw = 0, sz_w = 0;
-    if (work && work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return -1;
-    if (sz_arg < n_in) sz_arg = n_in;
-    if (sz_res < 1) sz_res = 1;
-    s->p_arg = take(s, sz_arg * sizeof(double *));
-    s->p_res = take(s, sz_res * sizeof(double *));
-    s->p_iw = take(s, (sz_iw + 1) * sizeof(cs_int));
-    s->p_w = take(s, (sz_w + 1) * sizeof(double));
-    if (!s->p_w) return -1;
-    for (int i = 0; i < n_in; ++i) s->p_arg[i] = ins[i];
-    s->p_res[0] = x_pred;
-    s->pre = fun; s->x_pred = x_pred; s->x0 = x0; s->x_meas = x_meas; s->x_lo = x_lo; s->x_hi = x_hi;
+    if (bind_call(s, &s->pre, fun, work, n_in, ins, 1, &x_pred)) return -1;
+    s->x_pred = x_pred; s->x0 = x0; s->x_meas = x_meas; s->x_lo = x_lo; s->x_hi = x_hi;
     return 0;
 }
 
@@ -516,7 +518,7 @@ static int all_finite(const double *a, int n) {
 /* The predictor of hil_qp_bind_pre into x0; 0, or 3 if it reported an error. */
 static int predict_x0(hil_qp *s) {
     int nx = s->nx;
-    if (s->pre(s->p_arg, s->p_res, s->p_iw, s->p_w, 0)) return 3;
+    if (call(&s->pre)) return 3;
     if (!all_finite(s->x_pred, nx)) {
         for (int i = 0; i < nx; ++i) s->x0[i] = s->x_meas[i];
         return 0;
@@ -531,8 +533,7 @@ static int predict_x0(hil_qp *s) {
 
 int hil_qp_tick(hil_qp *s, int inject) {
     int N = s->N, nx = s->nx, nu = s->nu, nz = nx + nu;
-    if (s->pre && predict_x0(s)) { s->info[1] = 0; s->info[2] = NAN; return 3; }
-    if (s->fun(s->f_arg, s->f_res, s->f_iw, s->f_w, 0)) { s->info[1] = 0; s->info[2] = NAN; return 3; }
+    if ((s->pre.fun && predict_x0(s)) || call(&s->model)) { s->info[1] = 0; s->info[2] = NAN; return 3; }
     if (!all_finite(s->gaps, nx * N) || !all_finite(s->gs, nz * N) || !all_finite(s->Gs, nx * nz * N)) {
         s->info[1] = 0; s->info[2] = NAN;
         return 2;
