@@ -1,7 +1,7 @@
 """`hil sweep` against a real `dask scheduler` and `dask worker` processes (127.0.0.1 only): a worker killed
 mid-sweep (its finished runs are not recomputed: the scheduler's log says so, and a row it held unfetched
-comes from the copy the scheduler keeps; the loss and the reruns are reported; the table is complete), no worker at all (said plainly), a scheduler that cannot be reached
-(nothing written)."""
+comes from the copy the scheduler keeps; the loss and the reruns are reported; the table is complete), no
+worker at all (said plainly), a scheduler that cannot be reached (nothing written)."""
 import json
 import os
 import re
