@@ -114,9 +114,12 @@ def test_a_worker_killed_mid_sweep_loses_no_finished_run(cluster, tmp_path):
     assert "no finished run is lost" in lost[0] or held, lost[0]
     copies = [t for t in lines if "the scheduler's copy: not run again)" in t]
     assert len(copies) == (int(held[1]) if held else 0), text
+    # w1 was running a case (and maybe had one more queued on it: saturation), or, killed in the moment between
+    # two, held the one it had just finished (the copy above; a clean-clone CI run under load hit that)
     again = re.search(r"lost: (\d) run\(s\) it had taken go again elsewhere \((.+)\);", lost[0])
-    assert again and int(again[1]) >= 1, lost[0]          # running, and one more queued on it (saturation)
-    assert {t.split()[0] for t in again[2].split(", ")} <= {r["case_id"] for r in rows}
+    assert (again and int(again[1]) >= 1) or (held and "it had none of this sweep's runs" in lost[0]), lost[0]
+    if again:
+        assert {t.split()[0] for t in again[2].split(", ")} <= {r["case_id"] for r in rows}
     # each of the 8 runs reached the table once and was simulated once (a copy names the worker that ran it);
     # w1 delivered at least the one before its kill (how many more it got in depends on the host's load)
     progress = [t for t in lines if re.match(r"\[\d+/8\]", t)]
