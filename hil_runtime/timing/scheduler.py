@@ -135,18 +135,18 @@ class Scheduler:
                 if max_ticks is not None and executed >= max_ticks:
                     break
                 late_ns = clock.wait(k)
-                self._execute(k)
+                ran = self._execute(k)
                 done_ns = clock.now_ns()
                 end = clock.finish(k, done_ns)
                 skipped = end.skipped
                 if end_tick is not None and end.next_tick > end_tick:
                     skipped = max(0, end_tick - k - 1)
-                if end.overrun:
-                    self._warn_overrun(k, end, done_ns)          # before record_tick: the tick's task times
                 stats.record_tick(k, None if end.slack_ns is None else end.slack_ns / 1e3,
-                                  None if late_ns is None else late_ns / 1e3, skipped)
+                                  None if late_ns is None else late_ns / 1e3, skipped, ran)
                 self.last_tick = k
                 executed += 1
+                if end.overrun:
+                    self._warn_overrun(k, end, done_ns, ran)
                 if self._sigint:
                     raise KeyboardInterrupt
                 k = end.next_tick
@@ -183,12 +183,12 @@ class Scheduler:
         self._sigint = True
         self._stop = True
 
-    def _warn_overrun(self, tick: int, end: TickEnd, done_ns: int) -> None:
+    def _warn_overrun(self, tick: int, end: TickEnd, done_ns: int, ran: tuple[str, ...]) -> None:
         self._overruns_since_warn += 1
         self._skipped_since_warn += end.skipped
         if self._last_warn_ns is not None and done_ns - self._last_warn_ns < self.warn_interval_ns:
             return
-        longest = ", ".join(f"{n} {us / 1e3:.2f} ms" for n, us in self.stats.tick_tasks()[:3])
+        longest = ", ".join(f"{n} {us / 1e3:.2f} ms" for n, us in self.stats.tick_tasks(ran)[:3])
         log.warning("overrun at tick %d: finished %.3f ms after the next tick's release, "
                     "missed %d tick(s), next tick %d (%d overrun(s), %d skipped tick(s) since "
                     "the last warning); longest tasks: %s", tick, -end.slack_ns / 1e6, end.skipped, end.next_tick,

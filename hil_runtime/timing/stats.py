@@ -130,7 +130,6 @@ class SchedulerStats:
         self.tasks: dict[str, SampleStats] = {}
         self.overrun_longest_task: dict[str, int] = {}    # task name -> overrun ticks it was the longest task of
         self.worst_overrun: dict | None = None            # the overrun tick with the least slack, its task times
-        self._this_tick: list[tuple[str, float]] = []     # (task, exec us) of the tick being run
 
     def add_task(self, name: str) -> None:
         self.tasks.setdefault(name, SampleStats(self.window))
@@ -140,11 +139,11 @@ class SchedulerStats:
         if s is None:
             s = self.tasks[name] = SampleStats(self.window)
         s.push(exec_us)
-        self._this_tick.append((name, exec_us))
 
     def record_tick(self, tick: int, slack_us: float | None = None,
-                    lateness_us: float | None = None, skipped: int = 0) -> None:
-        """One executed tick. slack/lateness are None where the clock has no deadlines."""
+                    lateness_us: float | None = None, skipped: int = 0, ran: tuple[str, ...] = ()) -> None:
+        """One executed tick. slack/lateness are None where the clock has no deadlines; ``ran``: the tasks it
+        ran (their times are in an overrun's report)."""
         self.ticks += 1
         self.last_tick = tick
         self.skipped_ticks += skipped
@@ -158,19 +157,18 @@ class SchedulerStats:
                 self.consecutive_overruns += 1
                 self.max_consecutive_overruns = max(self.max_consecutive_overruns,
                                                     self.consecutive_overruns)
-                self._note_overrun(tick, slack_us, lateness_us)
+                self._note_overrun(tick, slack_us, lateness_us, ran)
             else:
                 self.consecutive_overruns = 0
-        self._this_tick = []
 
-    def tick_tasks(self) -> list[tuple[str, float]]:
-        """(task, exec us) of the tick being run, longest first (until its record_tick)."""
-        return sorted(self._this_tick, key=lambda t: -t[1])
+    def tick_tasks(self, ran: tuple[str, ...]) -> list[tuple[str, float]]:
+        """(task, exec us) of the tick that just ran the tasks ``ran`` (each one's last sample), longest first."""
+        return sorted(((n, self.tasks[n].last) for n in ran), key=lambda t: -t[1])
 
-    def _note_overrun(self, tick: int, slack_us: float, lateness_us: float | None) -> None:
+    def _note_overrun(self, tick: int, slack_us: float, lateness_us: float | None, ran: tuple[str, ...]) -> None:
         """Which task was the longest in this overrun tick (counted), and the worst overrun's task times: where
         a tick's 10 ms went, without a profiler."""
-        longest = self.tick_tasks()
+        longest = self.tick_tasks(ran)
         if longest:
             name = longest[0][0]
             self.overrun_longest_task[name] = self.overrun_longest_task.get(name, 0) + 1
