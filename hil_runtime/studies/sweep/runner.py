@@ -97,11 +97,15 @@ def run_case(case: Case, run_dir: str | None = None, topic: str | None = None) -
     With ``topic`` (on a cluster) the row is also published to the scheduler under that event topic before the
     task returns, and a task that finds its own row there returns that copy instead of running again: a
     result its worker finished but died holding (not yet fetched by the client) is not recomputed."""
-    kept = _scheduler_copy(topic)
+    worker = _current_worker()
+    shared = worker is not None and topic is not None
+    kept = _scheduler_copy(worker, topic) if shared else None
     if kept is not None:
         return {**kept, "_copy": True}
     row = _run(case, run_dir)
-    _publish(topic, row)
+    row["_worker"] = str(worker.name) if worker is not None else None   # `dask worker --name`, else its address
+    if shared:
+        _publish(worker, topic, row)
     return row
 
 
@@ -122,45 +126,31 @@ def _run(case: Case, run_dir: str | None) -> dict:
         if not run_dir:
             shutil.rmtree(out, ignore_errors=True)
     row["wall_s"] = time.perf_counter() - t0
-    row["_worker"] = _worker_name()
     return row
 
 
-def _scheduler_copy(topic: str | None) -> dict | None:
+def _current_worker():
+    """The Dask worker running this task; None outside one (or without dask/distributed)."""
+    try:
+        from distributed import get_worker      # deferred: dask/distributed, as in the runner
+        return get_worker()
+    except (ImportError, ValueError):
+        return None
+
+
+def _scheduler_copy(worker, topic: str) -> dict | None:
     """This task's row as published to the scheduler by an earlier execution of the same key; None if none."""
-    if topic is None:
-        return None
-    try:
-        from distributed import get_client, get_worker     # deferred: dask/distributed, as in the runner
-        key = get_worker().get_current_task()
-        events = get_client().get_events(topic)
-    except (ImportError, ValueError):
-        return None
-    return next((msg["row"] for _, msg in reversed(events) if isinstance(msg, dict) and msg.get("key") == key),
-                None)
+    from distributed import get_client          # deferred: dask/distributed (there is a worker: it imports)
+    key = worker.get_current_task()
+    return next((msg["row"] for _, msg in reversed(get_client().get_events(topic))
+                 if isinstance(msg, dict) and msg.get("key") == key), None)
 
 
-def _publish(topic: str | None, row: dict) -> None:
+def _publish(worker, topic: str, row: dict) -> None:
     """Send the row to the scheduler (``Worker.log_event``) ahead of the task's result, on the same stream."""
-    if topic is None:
-        return
-    try:
-        from distributed import get_worker                  # deferred: dask/distributed
-        worker = get_worker()
-    except (ImportError, ValueError):
-        return
     if "_config" in row:                                    # (path, message): plain text for msgpack
         row = {**row, "_config": [str(v) for v in row["_config"]]}
     worker.log_event(topic, {"key": worker.get_current_task(), "row": row})
-
-
-def _worker_name() -> str | None:
-    """The name of the Dask worker running this task (``dask worker --name``, else its address); None outside one."""
-    try:
-        from distributed import get_worker      # deferred: dask/distributed, as in the runner
-        return str(get_worker().name)
-    except (ImportError, ValueError):
-        return None
 
 
 def _previous(out: Path, sweep: Sweep) -> tuple[dict[str, dict], int]:
