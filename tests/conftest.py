@@ -17,6 +17,19 @@ from hil_runtime.config.scenario import load_scenario
 _channels = itertools.count()
 
 
+@functools.lru_cache(maxsize=None)
+def _netns_reason() -> str | None:
+    from netns import netns_available       # tests/netns.py: creates a namespace once to see that it works
+    return netns_available()
+
+
+@pytest.fixture(autouse=True)
+def _skip_netns_without_a_namespace(request):
+    """A test marked ``netns`` is skipped, with the reason, where no private network namespace can be made."""
+    if request.node.get_closest_marker("netns") is not None and (reason := _netns_reason()):
+        pytest.skip(reason)
+
+
 @pytest.fixture(scope="session")
 def protocol() -> Protocol:
     """The repository's DBC, parsed once per test session."""

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pytest
-from netns import netns_available, run_in_netns
+from netns import run_in_netns
 from rerun.chunk import RrdReader
 
 from hil_runtime.runtime.trace import load_trace
@@ -28,13 +28,6 @@ KEY = "00112233445566778899aabbccddeeff"
 TICK_S = 0.01
 FILES = {"rt": ("run_summary.json", "runtime_trace.arrows", "recording.rrd"),
          "sim": ("sim_summary.json", "truth_trace.arrows", "truth.rrd")}
-
-
-@pytest.fixture(autouse=True)
-def _need_netns():
-    reason = netns_available()
-    if reason:
-        pytest.skip(reason)
 
 
 def read_json(p: Path) -> dict:

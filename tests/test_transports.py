@@ -10,7 +10,7 @@ from pathlib import Path
 import can
 import can_stream
 import pytest
-from netns import netns_available, run_in_netns
+from netns import run_in_netns
 from vcan import vcan_reason
 
 HERE = Path(__file__).parent
@@ -29,9 +29,6 @@ def test_virtual_bus_two_nodes():
 @pytest.mark.slow
 @pytest.mark.netns
 def test_udp_multicast_between_two_processes_in_a_private_netns(tmp_path):
-    reason = netns_available()
-    if reason:
-        pytest.skip(reason)
     py = sys.executable
     stream = f"{py} {HERE / 'can_stream.py'}"
     script = (f"{stream} receive udp_multicast 239.74.163.2 \"$READY\" > \"$OUT\" & "

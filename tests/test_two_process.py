@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from netns import netns_available, run_in_netns
+from netns import run_in_netns
 
 from hil_runtime.config.scenario import load_scenario
 from hil_runtime.runtime.trace import load_trace
@@ -17,13 +17,6 @@ pytestmark = pytest.mark.netns
 BUS = "-i udp_multicast -c 239.74.163.2"
 KEY = "00112233445566778899aabbccddeeff"      # the V2X SecOC key of both processes (so the map gets through)
 OVERRUN_BIT = 1 << FAULTS.index("overrun")
-
-
-@pytest.fixture(autouse=True)
-def _need_netns():
-    reason = netns_available()
-    if reason:
-        pytest.skip(reason)
 
 
 def hil(args: str) -> str:
