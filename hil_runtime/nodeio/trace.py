@@ -47,8 +47,8 @@ class TraceStreaming:
 
 def _warm_ipc() -> None:
     """One record batch through pyarrow's IPC stream writer, in memory: its first use initialises pyarrow's
-    IPC code and holds the GIL for ~10 ms, which on the writer thread at the first flush stalled the real-time
-    loop's wake-up (the one overrun of a 10-minute soak); done here, before the loop."""
+    IPC code under the GIL (3 ms here), which on the writer thread at the first flush can delay the real-time
+    loop's wake-up (docs/long-runs.md); done here, before the loop."""
     schema = pa.schema([("x", pa.float64())])
     with ipc.new_stream(pa.BufferOutputStream(), schema) as w:
         w.write_batch(pa.RecordBatch.from_arrays([pa.array(np.zeros(2))], schema=schema))
