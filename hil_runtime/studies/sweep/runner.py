@@ -141,9 +141,12 @@ def _current_worker():
 def _scheduler_copy(worker, topic: str) -> dict | None:
     """This task's row as published to the scheduler by an earlier execution of the same key; None if none."""
     from distributed import get_client          # deferred: dask/distributed (there is a worker: it imports)
-    key = worker.get_current_task()
-    return next((msg["row"] for _, msg in reversed(get_client().get_events(topic))
-                 if isinstance(msg, dict) and msg.get("key") == key), None)
+    try:
+        key, events = worker.get_current_task(), get_client().get_events(topic)
+    except ValueError:                          # no client for this task: nothing to look up, the case runs
+        return None
+    return next((msg["row"] for _, msg in reversed(events) if isinstance(msg, dict) and msg.get("key") == key),
+                None)
 
 
 def _publish(worker, topic: str, row: dict) -> None:
