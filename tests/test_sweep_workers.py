@@ -112,8 +112,11 @@ def test_a_worker_killed_mid_sweep_loses_no_finished_run(cluster, tmp_path):
     held = re.search(r"; (\d+) finished result\(s\) only it held come from the scheduler's copy, not run again",
                      lost[0])
     assert "no finished run is lost" in lost[0] or held, lost[0]
-    copies = [t for t in lines if "the scheduler's copy: not run again)" in t]
-    assert len(copies) == (int(held[1]) if held else 0), text
+    # every row taken from the copy is one the loss line names: held (finished, not fetched), or listed as running
+    # when w1 had in fact finished and published it (its result message lost with it); at least the held ones
+    copies = [t.split(" | ")[1].split()[1] for t in lines if "the scheduler's copy: not run again)" in t]
+    named = re.findall(r"([0-9a-f]{12}) passive", lost[0])
+    assert set(copies) <= set(named) and len(copies) >= (int(held[1]) if held else 0), text
     # w1 was running a case (and maybe had one more queued on it: saturation), or, killed in the moment between
     # two, held the one it had just finished (the copy above; a clean-clone CI run under load hit that)
     again = re.search(r"lost: (\d) run\(s\) it had taken go again elsewhere \((.+)\);", lost[0])
