@@ -187,10 +187,12 @@ def _radau_step(model: Model, h: float, opts: SolverOptions) -> ca.Function:
 
 
 def discretize_with_jacobian(model: Model, Ts: float, opts: SolverOptions) -> ca.Function:
-    """(x, u, p) -> (x_next, d x_next / d[x; u]) of one shooting interval.
+    """(x, u, p) -> (x_next, d x_next / d[x; u]) of one shooting interval, exact.
 
-    radau*: chained step sensitivities (implicit function theorem); other integrators:
-    casadi AD of ``discretize``."""
+    radau*: chained step sensitivities (implicit function theorem); ros2: the step's sensitivities
+    propagated through the substeps (``_ros2_sensitivities``, a third of the operations of AD through
+    the unrolled steps and their matrix inverse); rk4, irk_euler: casadi AD of ``discretize`` in
+    forward or reverse mode, whichever takes fewer operations (reverse for these models: nx rows against nx + nu columns)."""
     x, u, p = model.x, model.u, model.p
     nx = model.nx
     if opts.integrator in ("radau3", "radau5"):
@@ -200,9 +202,42 @@ def discretize_with_jacobian(model: Model, Ts: float, opts: SolverOptions) -> ca
             xk, Js = step(xk, u, p)
             Jk = Js[:, :nx] @ Jk + ca.horzcat(ca.DM.zeros(nx, nx), Js[:, nx:])
         return ca.Function("phi_jac", [x, u, p], [xk, Jk], ["x", "u", "p"], ["x_next", "J"])
+    if opts.integrator == "ros2":
+        phi, J = _ros2_sensitivities(model, Ts / opts.substeps, opts.substeps)
+        return ca.Function("phi_jac", [x, u, p], [phi, J], ["x", "u", "p"], ["x_next", "J"])
     phi = discretize(model, Ts, opts)(x, u, p)
-    return ca.Function("phi_jac", [x, u, p], [phi, ca.jacobian(phi, ca.vertcat(x, u))],
-                       ["x", "u", "p"], ["x_next", "J"])
+    z = ca.vertcat(x, u)
+    J = min((ca.jacobian(phi, z, {"allow_reverse": False}), ca.jacobian(phi, z, {"allow_forward": False})),
+            key=lambda e: ca.Function("n", [x, u, p], [e]).n_instructions())
+    return ca.Function("phi_jac", [x, u, p], [phi, J], ["x", "u", "p"], ["x_next", "J"])
+
+
+def _ros2_sensitivities(model: Model, h: float, substeps: int):
+    """x after ``substeps`` ros2 steps of h [s] and its exact Jacobian d x / d[x0; u].
+
+    One step: M = I - g h J(x), k1 = M^-1 f(x), k2 = M^-1 (f(x + h k1) - 2 k1), x+ = x + 3/2 h k1 +
+    1/2 h k2. Differentiating M k = r gives dk = M^-1 (dr - dM k) with dM k = -g h d(J v)/dz |v=k: the
+    directional second derivative d(J v)/dz of a Jacobian-vector product instead of AD through M^-1."""
+    x, u, p = model.x, model.u, model.p
+    nx, nu = model.nx, model.nu
+    g = 1.0 + 1.0 / np.sqrt(2.0)
+    z = ca.vertcat(x, u)
+    v = ca.SX.sym("v", nx)
+    f_jac = ca.Function("f_jac", [x, u, p], [model.f, ca.jacobian(model.f, x), ca.jacobian(model.f, u)])
+    hess_v = ca.Function("hess_v", [x, u, p, v], [ca.jacobian(ca.jtimes(model.f, x, v), z)])
+    du = ca.horzcat(ca.DM.zeros(nu, nx), ca.DM.eye(nu))        # d u / d[x0; u]
+    xk, S = x, ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, nu))    # S = d xk / d[x0; u]
+    for _ in range(substeps):
+        f1, A1, B1 = f_jac(xk, u, p)
+        Minv = ca.inv(ca.SX.eye(nx) - g * h * A1)
+        dz = ca.vertcat(S, du)
+        k1 = Minv @ f1
+        dk1 = Minv @ (A1 @ S + B1 @ du + g * h * hess_v(xk, u, p, k1) @ dz)
+        f2, A2, B2 = f_jac(xk + h * k1, u, p)
+        k2 = Minv @ (f2 - 2.0 * k1)
+        dk2 = Minv @ (A2 @ (S + h * dk1) + B2 @ du - 2.0 * dk1 + g * h * hess_v(xk, u, p, k2) @ dz)
+        xk, S = xk + 1.5 * h * k1 + 0.5 * h * k2, S + 1.5 * h * dk1 + 0.5 * h * dk2
+    return xk, S
 
 
 def discretize(model: Model, Ts: float, opts: SolverOptions) -> ca.Function:

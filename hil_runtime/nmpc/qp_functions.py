@@ -60,7 +60,8 @@ def _stage_functions(ocp: OCP, opts: SolverOptions, sx, su, sh) -> list[ca.Funct
         G = ca.diag(ca.DM(1.0 / sx)) @ Jphi @ Sz
         gap = (phi - xn) / sx
         stages.append(ca.Function(f"stage_{n_sub}", [x, u, p, xn, lbz, ubz, lh, uh],
-                                  [Hk, gk, ca.densify(G), gap, ca.densify(Ck), lck, uck, lbk, ubk]))
+                                  [Hk, gk, ca.densify(G), gap, ca.densify(Ck), lck, uck, lbk, ubk],
+                                  {"cse": True}))   # shared subexpressions once (same values, fewer operations)
     return stages
 
 
