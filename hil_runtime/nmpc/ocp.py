@@ -192,7 +192,8 @@ def discretize_with_jacobian(model: Model, Ts: float, opts: SolverOptions) -> ca
     radau*: chained step sensitivities (implicit function theorem); ros2: the step's sensitivities
     propagated through the substeps (``_ros2_sensitivities``, a third of the operations of AD through
     the unrolled steps and their matrix inverse); rk4, irk_euler: casadi AD of ``discretize`` in
-    forward or reverse mode, whichever takes fewer operations (reverse for these models: nx rows against nx + nu columns)."""
+    forward or reverse mode, whichever takes fewer operations (reverse for these models: nx rows
+    against nx + nu columns)."""
     x, u, p = model.x, model.u, model.p
     nx = model.nx
     if opts.integrator in ("radau3", "radau5"):
