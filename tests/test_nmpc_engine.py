@@ -152,6 +152,32 @@ def test_radau_sensitivities_match_ad_and_fine_rk4(integrator):
     assert np.allclose(np.array(fine([-1.0, 2.0], -0.4, 0.1)), np.array(ref([-1.0, 2.0], -0.4, 0.1)), atol=1e-4)
 
 
+@pytest.mark.parametrize("integrator,substeps", [("ros2", 2), ("rk4", 5)])
+def test_propagated_sensitivities_equal_ad_of_the_same_map(integrator, substeps):
+    """ros2: the Jacobian propagated through the substeps (d(J v)/dz terms, no AD through the
+    matrix inverse) and rk4: AD in the mode with fewer operations, both == forward AD of the
+    unrolled map, on the dt_nmpc prediction model (8 states, tyre forces, stiff wheel speeds)."""
+    from hil_runtime.config.vehicle import load_vehicle
+    from hil_runtime.control.braking_model import braking_model
+    from hil_runtime.paths import resolve_config
+    model, _ = braking_model(load_vehicle(resolve_config("tell_ev", "vehicles")))
+    x, u, p = model.x, model.u, model.p
+    opts = SolverOptions(integrator=integrator, substeps=substeps)
+    F = discretize_with_jacobian(model, 0.2, opts)
+    phi = discretize(model, 0.2, opts)(x, u, p)
+    J_ad = ca.Function("jad", [x, u, p], [ca.jacobian(phi, ca.vertcat(x, u), {"allow_reverse": False})])
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        xv = np.array([0.0, 20.0, 0.01, 0.05] + [66.0] * 4) + rng.normal(size=8) * [0, 2, 0.02, 0.05, 3, 3, 3, 3]
+        uv = np.array([rng.uniform(-900.0, 100.0), 0.1, 0.01])
+        pv = np.array([0.002, rng.uniform(0.3, 1.0), 0.02, 0.0, -300.0, 200.0])
+        xn, J = (np.array(a) for a in F(xv, uv, pv))
+        Jref = np.array(J_ad(xv, uv, pv))
+        assert np.array_equal(xn, np.array(ca.Function("phi", [x, u, p], [phi])(xv, uv, pv)))
+        assert np.max(np.abs(J - Jref)) <= 1e-9 * max(1.0, np.max(np.abs(Jref)))
+        assert np.max(np.abs(Jref)) > 0.5                      # a Jacobian with something in it
+
+
 def pendulum_ocp_finite():
     """The pendulum OCP with a finite (inactive) lower speed bound: the direct HPIPM binding
     needs finite input and path-constraint bounds."""
