@@ -46,3 +46,37 @@ def test_scaled_ocp_has_ours_qp():
             assert np.array_equal(fin, np.isfinite(b)), name
             scale = max(1.0, float(np.abs(a[fin]).max())) if fin.any() else 1.0
             assert np.allclose(a[fin], b[fin], rtol=1e-9, atol=1e-9 * scale), (name, variant)
+
+
+def test_ours_phi_jac_is_acados_own_function_of_the_same_map():
+    """The function bench_acados compiles in place of acados' ``<name>_dyn_disc_phi_fun_jac``: the same
+    phi as the disc_dyn_expr acados gets, and its Jacobian laid out as acados' own ([d/du, d/dx]^T of
+    phi, u the inputs acados keeps), equal to AD of that expression; on both controllers' OCPs."""
+    import casadi as ca
+
+    from hil_runtime.benchmarks import braking_nmpc
+    from hil_runtime.nmpc.ocp import discretize
+    bench = _bench()
+    traction = traction_nmpc.make_controller(10, codegen=False)
+    traction_nmpc.closed_loop(traction, 30)             # warm starts away from the defaults
+    braking, _, _ = braking_nmpc.closed_loop(17, steps=5, warmup=0)
+    solvers = [traction.solver, braking.solver]
+    rng = np.random.default_rng(5)
+    for s in solvers:
+        socp = bench.scaled_ocp(s.ocp)
+        m = socp.model
+        for form in (bench.soft_form(socp), bench.slack_form(socp)):
+            n_sub = s.opts.substeps
+            f = bench.ours_phi_jac(socp, form, n_sub, s.opts, "hil_test")
+            assert f.name() == "hil_test_dyn_disc_phi_fun_jac"
+            phi = discretize(m, socp.Ts, s.opts)(m.x, form.u_full, m.p)       # acados' disc_dyn_expr
+            ref = ca.Function("ref", [m.x, form.u, m.p], [phi, ca.jacobian(phi, ca.vertcat(form.u, m.x)).T])
+            nu = form.u.numel()
+            for _ in range(3):
+                x = np.array(s.X[:, 0] / s.ocp.defaults()["x_scale"]) * (1 + 0.05 * rng.normal(size=m.nx))
+                u = rng.uniform(0.1, 0.9, nu)
+                p = np.array(s.P[:, 0])
+                got, want = [np.array(a) for a in f(x, u, p)], [np.array(a) for a in ref(x, u, p)]
+                assert got[1].shape == (nu + m.nx, m.nx) and np.abs(want[1]).max() > 0.5
+                assert np.array_equal(got[0], want[0])
+                assert np.max(np.abs(got[1] - want[1])) <= 1e-9 * max(1.0, np.abs(want[1]).max())

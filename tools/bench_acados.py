@@ -68,7 +68,7 @@ import casadi as ca        # the venv's casadi, first: the acados wheel's vendor
 import numpy as np
 
 from hil_runtime.codegen import cache_dir
-from hil_runtime.nmpc.ocp import discretize
+from hil_runtime.nmpc.ocp import discretize, discretize_with_jacobian
 from hil_runtime.nmpc.rti import substep_counts
 from hil_runtime.nmpc.slacks import find_soft_slacks
 
@@ -85,12 +85,17 @@ OCPS = {"traction10": ("traction", 10), "traction50": ("traction", 50),
         "dt17": ("dt_nmpc", 17), "dt34": ("dt_nmpc", 34)}
 # every variant an earlier comparison found best: the targets' (TARGET_VARIANT), the fastest of the
 # unscaled comparison (dt_nmpc soft + full condensing), dt_nmpc N = 17 without condensing (cond_N = N), and
-# at traction N = 50 also the QP form ours has (soft, full condensing)
+# at traction N = 50 also the QP form ours has (soft, full condensing); the 4th field is acados' model
+# function: "ad" = its own casadi AD of disc_dyn_expr (its recommended interface), "ours" = the same
+# phi and Jacobian function ours' stage function uses (``discretize_with_jacobian``), put in its place
 VARIANTS = {
-    "traction10": [("soft", "full", 1)],
-    "traction50": [("soft", "partial", 10), ("soft", "full", 1)],
-    "dt17": [("slack", "partial", 8), ("slack", "partial", 17), ("soft", "full", 1)],
-    "dt34": [("soft", "partial", 17), ("soft", "full", 1)],
+    "traction10": [("soft", "full", 1, "ad"), ("soft", "full", 1, "ours")],
+    "traction50": [("soft", "partial", 10, "ad"), ("soft", "full", 1, "ad"), ("soft", "partial", 10, "ours"),
+                   ("soft", "full", 1, "ours")],
+    "dt17": [("slack", "partial", 8, "ad"), ("slack", "partial", 17, "ad"), ("soft", "full", 1, "ad"),
+             ("slack", "partial", 17, "ours"), ("soft", "full", 1, "ours")],
+    "dt34": [("soft", "partial", 17, "ad"), ("soft", "full", 1, "ad"), ("soft", "partial", 17, "ours"),
+             ("soft", "full", 1, "ours")],
 }
 # the acados variant per OCP the targets of `hil bench nmpc` (nmpc_engine.TARGETS_US) were taken with
 TARGET_VARIANT = {"traction10": ("soft", "full", 1), "traction50": ("soft", "partial", 10),
@@ -159,9 +164,11 @@ def _recording(solver, out: list, keep) -> None:
         if not keep():
             return step(x0)
         r = {k: np.array(getattr(solver, k), order="F", copy=True) for k in REC_FIELDS}
-        r["x0"] = np.array(x0, float, copy=True)
         r["variant"] = int(solver.variant[0])
         status = step(x0)
+        # the x0 the tick solved from: the controller's, or where a state predictor runs first in the
+        # fused tick (traction's delay predictor, RTISolver.bind_predictor) the one it predicted
+        r["x0"] = np.array(solver.buffers.x0, float, copy=True)
         r["u0_live"] = solver.U[:, 0].copy()
         r["status_live"] = int(status)
         out.append(r)
@@ -189,6 +196,13 @@ def record(kind: str, N: int, ticks: int):
                                               on_controller=lambda c: _recording(c.solver, recs, keep))
     del ctrl.solver.step                                              # the method again
     return ctrl, recs
+
+
+def replay_solver(ctrl):
+    """The solver ours is replayed with: the controller's OCP and options, no state predictor bound
+    (the recorded x0 is already the predicted one), a solver of its own (its compiled code is cached)."""
+    from hil_runtime.nmpc.rti import RTISolver
+    return RTISolver(ctrl.solver.ocp, ctrl.solver.opts)
 
 
 # ---- 2. the OCP in acados ---------------------------------------------------------------------------------
@@ -355,6 +369,32 @@ def acados_ocp(at, solver, ocp, form: Form, substeps: int, condensing: str, cond
     return a, hp
 
 
+def ours_phi_jac(ocp, form: Form, substeps: int, opts, name: str) -> ca.Function:
+    """acados' discrete-dynamics function ``<name>_dyn_disc_phi_fun_jac`` (x, u, p) -> (phi, [d phi/du,
+    d phi/dx]^T) built from ours' ``discretize_with_jacobian`` on the scaled model: the same phi as
+    disc_dyn_expr, the Jacobian as ours computes it (ros2: propagated sensitivities; rk4: AD in the mode
+    with fewer operations), compiled by acados' Makefile in place of its own AD of disc_dyn_expr."""
+    m = ocp.model
+    phi, J = discretize_with_jacobian(m, ocp.Ts, replace(opts, substeps=substeps))(m.x, form.u_full, m.p)
+    J_u = J[:, m.nx:] @ ca.jacobian(form.u_full, form.u)
+    return ca.Function(f"{name}_dyn_disc_phi_fun_jac", [m.x, form.u, m.p], [phi, ca.horzcat(J_u, J[:, :m.nx]).T],
+                       {"cse": True})
+
+
+def write_phi_jac(phi_jac: ca.Function, a, code_dir: Path) -> None:
+    """``phi_jac``'s C source over the one acados generated (same name, same calling convention)."""
+    model_dir = code_dir / f"{a.model.name}_model"
+    target = model_dir / f"{phi_jac.name()}.c"
+    if not target.exists():
+        raise RuntimeError(f"{target}: acados did not generate it (its file layout changed?)")
+    cwd = os.getcwd()
+    try:
+        os.chdir(model_dir)
+        phi_jac.generate(phi_jac.name(), {"mex": False, "casadi_int": "int", "casadi_real": "double"})
+    finally:
+        os.chdir(cwd)
+
+
 CUSTOM_UPDATE_FILE, CUSTOM_UPDATE_HEADER = "hil_custom_update.c", "hil_custom_update.h"
 # acados' mechanism for one batched C call per tick (solver_options.custom_update_filename, called by
 # AcadosOcpSolverCython.custom_update(data)): here it sets the whole tick and solves it
@@ -424,7 +464,7 @@ def write_custom_update(a, form: Form, code_dir: Path) -> bool:
     return changed
 
 
-def _digest(a, form: Form) -> str:
+def _digest(a, form: Form, phi_jac: ca.Function | None = None) -> str:
     """What the generated solver depends on: expressions (serialised), dimensions, options."""
     m, c, o = a.model, a.constraints, a.solver_options
     parts = [m.name, *(e.serialize() for e in (m.x, m.u, m.p, m.disc_dyn_expr, m.cost_y_expr, m.con_h_expr)),
@@ -436,6 +476,8 @@ def _digest(a, form: Form) -> str:
         parts.append(o.ext_fun_compile_flags)
     if m.cost_y_expr_e is not None:
         parts.append(m.cost_y_expr_e.serialize())
+    if phi_jac is not None:
+        parts.append(phi_jac.serialize())
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
 
 
@@ -457,14 +499,15 @@ def _cython_on_path():
                 os.environ[k] = v
 
 
-def acados_solver(at, a, form: Form, interface: str, hp: dict):
+def acados_solver(at, a, form: Form, interface: str, hp: dict, phi_jac: ca.Function | None = None):
     """The compiled solver of AcadosOcp ``a`` (generated and built into its code_export_directory
-    unless a build of the same digest is there); ``interface``: "cython" or "ctypes"."""
+    unless a build of the same digest is there); ``interface``: "cython" or "ctypes"; ``phi_jac``:
+    a discrete-dynamics function compiled in place of acados' own (``ours_phi_jac``)."""
     code_dir = Path(a.code_export_directory)
     json_file = code_dir / "acados_ocp.json"
     lib = code_dir / f"libacados_ocp_solver_{a.model.name}.so"
     pyx = code_dir / "acados_ocp_solver_pyx.so"
-    key = _digest(a, form)
+    key = _digest(a, form, phi_jac)
     stamp = code_dir / "digest.txt"
     t0 = time.perf_counter()
     log = code_dir.parent / f"{code_dir.name}.build.log"
@@ -475,6 +518,8 @@ def acados_solver(at, a, form: Form, interface: str, hp: dict):
         with open(log, "w") as f:
             with contextlib.redirect_stdout(f):
                 at.AcadosOcpSolver.generate(a, json_file=str(json_file))
+            if phi_jac is not None:
+                write_phi_jac(phi_jac, a, code_dir)
             write_custom_update(a, form, code_dir)
             f.flush()
             _make(code_dir, "ocp_shared_lib", f)
@@ -683,18 +728,39 @@ def agreement(sol, runners, recs, hp: dict) -> dict:
 
 
 # ---- 4. per OCP: record, build, replay, summarise ------------------------------------------------------------
-def variant_label(form: str, condensing: str, cond_N: int) -> str:
-    return f"acados {form}, " + ("full cond." if condensing == "full" else f"partial to {cond_N}")
+def variant_label(form: str, condensing: str, cond_N: int, model_fun: str = "ad") -> str:
+    return f"acados {form}, " + ("full cond." if condensing == "full" else f"partial to {cond_N}") + \
+        (", ours' phi_jac" if model_fun == "ours" else "")
+
+
+def paired_replay(runners, recs, rounds: int, flush_kb: int = FLUSH_KB) -> dict:
+    """Each acados variant replayed with ours and ours split only (``replay`` of the three), so that no
+    third solver's code and data pass through the shared caches between ours' tick and the variant's
+    (the AD variants' model functions are MBs of code: in one rotation with all of them every solver ran
+    up to 2x slower than in a pair). Per variant its pair's ours times (``ours_t``); ours' and ours
+    split's entries pooled over the pairs (same order, so ``t`` and ``c`` stay aligned)."""
+    ours, split, variants = runners[0], runners[1], runners[2:]
+    out, pooled = {}, None
+    for run in variants:
+        r = replay([ours, split, run], recs, rounds, flush_kb)
+        out[run.label] = r[run.label] | {"ours_t": r["ours"]["t"]}
+        if pooled is None:
+            pooled = {"ours": dict(r["ours"]), "ours split": dict(r["ours split"])}
+        else:
+            for lab in ("ours", "ours split"):
+                pooled[lab]["t"] = np.concatenate([pooled[lab]["t"], r[lab]["t"]])
+                pooled[lab]["c"] = np.concatenate([pooled[lab]["c"], r[lab]["c"]])
+    return pooled | out
 
 
 def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=None, build_only=False,
-              cflags: str = "-O2", flush_kb: int = FLUSH_KB) -> dict:
+              cflags: str = "-O2", flush_kb: int = FLUSH_KB, together: bool = False) -> dict:
     if interface != "cython":
         raise ValueError("custom_update is driven through acados' Cython interface")
     kind, N = OCPS[key]
     t0 = time.perf_counter()
     ctrl, recs = record(kind, N, ticks if not build_only else 30)
-    sol = ctrl.solver
+    sol = replay_solver(ctrl)
     t_rec = time.perf_counter() - t0
     counts = substep_counts(sol.opts)
     used = sorted({r["variant"] for r in recs}) if not build_only else list(range(len(counts)))
@@ -704,25 +770,28 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
     runners, t_build = [Ours(sol), OursSplit(sol)], 0.0
     root = cache_dir() / "acados-baseline" / "solvers"
     hp = None
-    for form_name, cond, cond_N in variants or VARIANTS[key]:
+    for form_name, cond, cond_N, model_fun in variants or VARIANTS[key]:
         form = forms[form_name]
         solvers = {}
         for v in used:
             name = f"hil_{key}_{form_name}_{cond}{cond_N}_s{counts[v]}_scaled" + \
+                ("_oursjac" if model_fun == "ours" else "") + \
                 ("" if cflags == "-O2" else "_" + "".join(c for c in cflags if c.isalnum()))
             a, hp = acados_ocp(at, sol, socp, form, counts[v], cond, cond_N, name, root / name, cflags)
-            solvers[v], dt = acados_solver(at, a, form, interface, hp)
+            phi_jac = ours_phi_jac(socp, form, counts[v], sol.opts, name) if model_fun == "ours" else None
+            solvers[v], dt = acados_solver(at, a, form, interface, hp, phi_jac)
             t_build += dt
-        runners.append(Acados(variant_label(form_name, cond, cond_N), solvers, form, N, scales))
+        runners.append(Acados(variant_label(form_name, cond, cond_N, model_fun), solvers, form, N, scales))
     if build_only:
         return {"key": key, "seconds": {"record": t_rec, "build": t_build}}
     t1 = time.perf_counter()
-    res = replay(runners, recs, rounds, flush_kb)
+    res = replay(runners, recs, rounds, flush_kb) if together else paired_replay(runners, recs, rounds, flush_kb)
     t_replay = time.perf_counter() - t1
     tight = agreement(sol, runners, recs, hp)
     live = np.array([r["u0_live"][0] for r in recs])
     ours_u0 = res["ours"]["u0"][:len(recs)]
     return {"key": key, "kind": kind, "N": N, "ticks": len(recs), "rounds": rounds, "describe": sol.describe(),
+            "replay": "together" if together else "pairs",
             "hpipm": hp, "variants_used": {counts[v]: sum(r["variant"] == v for r in recs) for v in used},
             "replay_vs_live": float(np.max(np.abs(ours_u0 - live))), "res": res, "tight": tight,
             "seconds": {"record": t_rec, "build": t_build, "replay": t_replay}}
@@ -748,7 +817,6 @@ def summarise(b: dict) -> list[dict]:
     res, T, tight, R = b["res"], b["ticks"], b["tight"], b["rounds"]
     ours = res["ours"]
     split = res["ours split"]["c"]
-    m_ours = float(np.median(ours["t"]))
     ok_ours = ours["status"][:T] == 0
     ref, ok_ref = tight["ours"]
     tol = U0_TOL[b["kind"]]
@@ -758,7 +826,8 @@ def summarise(b: dict) -> list[dict]:
             continue
         u0, ok = d["u0"][:T], d["status"][:T] == 0
         med = float(np.median(d["t"]))
-        per_round = [float(np.median(ours["t"][k * T:(k + 1) * T]) / np.median(d["t"][k * T:(k + 1) * T]))
+        ours_t = d.get("ours_t", ours["t"])        # paired replay: ours' times in this variant's pair
+        per_round = [float(np.median(ours_t[k * T:(k + 1) * T]) / np.median(d["t"][k * T:(k + 1) * T]))
                      for k in range(R)]
         c = split if label == "ours" else d["c"]     # ours: the split pass of the same tick and round
         lin, qp = float(np.median(c[:, 1])), float(np.median(c[:, 2]))
@@ -767,7 +836,9 @@ def summarise(b: dict) -> list[dict]:
         both = ok & ok_ours
         du = np.abs(u0 - ours["u0"][:T])
         rows.append({"solver": label, "median_us": med, "p99_us": float(np.percentile(d["t"], 99)),
-                     "ours_over": m_ours / med, "ours_over_rounds": [min(per_round), max(per_round)],
+                     "ours_median_us": float(np.median(ours_t)),
+                     "ours_over": float(np.median(ours_t)) / med,
+                     "ours_over_rounds": [min(per_round), max(per_round)],
                      "qp_iter": float(np.nanmedian(d["iters"])),
                      "it_diff": float(np.median(np.abs(d["iters"][:T] - ours["iters"][:T]))),
                      "lin_us": lin, "qp_us": qp, "rest_us": rest,
@@ -779,8 +850,9 @@ def summarise(b: dict) -> list[dict]:
 
 
 def best_row(b: dict, rows: list[dict]) -> dict:
-    """acados' fastest variant on this OCP (lowest median)."""
-    return min((r for r in rows if r["solver"] != "ours"), key=lambda r: r["median_us"])
+    """acados' best variant on this OCP: the one ours fares worst against (highest ours / variant, each
+    ratio from its own pair of the replay; with ``--together``: the lowest median)."""
+    return max((r for r in rows if r["solver"] != "ours"), key=lambda r: r["ours_over"])
 
 
 def print_table(b: dict, rows: list[dict]) -> None:
@@ -793,7 +865,7 @@ def print_table(b: dict, rows: list[dict]) -> None:
     print(f"{'solver (* target variant)':>32} {'median_us':>9} {'p99_us':>8} {'ours/x':>6} {'rounds':>9} "
           f"{'lin_us':>6} {'qp_us':>6} {'rest_us':>7} {'C_us':>6} {'qp_it':>5} {'it_diff':>7} {'ok':>4} "
           f"{'du0_ours':>8} {'n_over':>6} {'du0_tight':>9}")
-    target = variant_label(*TARGET_VARIANT[b["key"]])
+    target = variant_label(*TARGET_VARIANT[b["key"]], "ad")
     for r in rows:
         label = r["solver"] + (" *" if r["solver"] == target else "")
         lo, hi = r["ours_over_rounds"]
@@ -817,6 +889,8 @@ def main(argv=None) -> None:
     ap.add_argument("--build-only", action="store_true", help="generate and compile the acados solvers, no replay")
     ap.add_argument("--acados-cflags", default="-O2", help="acados' ext_fun_compile_flags (default -O2, its own; "
                     "ours compiles with -O3)")
+    ap.add_argument("--together", action="store_true", help="all solvers in one rotation (default: each acados "
+                    "variant in a pair with ours, see paired_replay)")
     args = ap.parse_args(argv)
     at = import_acados()
     print(f"acados: {ACADOS_PACKAGE} ({args.interface} interface), casadi {ca.__version__} "
@@ -825,7 +899,7 @@ def main(argv=None) -> None:
     t0 = time.perf_counter()
     for key in args.ocp:
         b = bench_ocp(at, key, args.ticks, args.rounds, args.interface, build_only=args.build_only,
-                      cflags=args.acados_cflags, flush_kb=args.flush_kb)
+                      cflags=args.acados_cflags, flush_kb=args.flush_kb, together=args.together)
         if args.build_only:
             print(f"{key}: built in {b['seconds']['build']:.0f} s", flush=True)
             continue
@@ -835,8 +909,8 @@ def main(argv=None) -> None:
         print(f"  (record {s['record']:.0f} s, build {s['build']:.0f} s, replay {s['replay']:.0f} s)")
         best, ours = best_row(b, rows), rows[0]
         split = lambda r: {k: r[k] for k in ("lin_us", "qp_us", "rest_us")}
-        out.append({"ocp": key, "ours_median_us": ours["median_us"], "acados_median_us": best["median_us"],
-                    "acados_variant": best["solver"], "ratio": ours["median_us"] / best["median_us"],
+        out.append({"ocp": key, "ours_median_us": best["ours_median_us"], "acados_median_us": best["median_us"],
+                    "acados_variant": best["solver"], "ratio": best["ours_over"],
                     "ratio_rounds": best["ours_over_rounds"], "ours_split": split(ours),
                     "acados_split": split(best), "same_solution": {"u0_tol": best["u0_tol"],
                     "du0_max": best["du0_ours"], "ticks_over": best["n_over"]}}
