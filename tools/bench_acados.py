@@ -889,6 +889,8 @@ def main(argv=None) -> None:
     ap.add_argument("--build-only", action="store_true", help="generate and compile the acados solvers, no replay")
     ap.add_argument("--acados-cflags", default="-O2", help="acados' ext_fun_compile_flags (default -O2, its own; "
                     "ours compiles with -O3)")
+    ap.add_argument("--model-fun", choices=("ad", "ours", "both"), default="both",
+                    help="acados' model function in the variants run: its own AD, ours' phi_jac, or both (default)")
     ap.add_argument("--together", action="store_true", help="all solvers in one rotation (default: each acados "
                     "variant in a pair with ours, see paired_replay)")
     args = ap.parse_args(argv)
@@ -898,8 +900,10 @@ def main(argv=None) -> None:
     out = []
     t0 = time.perf_counter()
     for key in args.ocp:
-        b = bench_ocp(at, key, args.ticks, args.rounds, args.interface, build_only=args.build_only,
-                      cflags=args.acados_cflags, flush_kb=args.flush_kb, together=args.together)
+        variants = [v for v in VARIANTS[key] if args.model_fun in ("both", v[3])]
+        b = bench_ocp(at, key, args.ticks, args.rounds, args.interface, variants=variants,
+                      build_only=args.build_only, cflags=args.acados_cflags, flush_kb=args.flush_kb,
+                      together=args.together)
         if args.build_only:
             print(f"{key}: built in {b['seconds']['build']:.0f} s", flush=True)
             continue

@@ -185,6 +185,9 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
             d_part_cond_qp_compute_dim(&s->dim, s->block_size, &s->dim2);
             d_part_cond_qp_arg_create(N2_, &s->pc_arg, take(s, d_part_cond_qp_arg_memsize(N2_)));
             d_part_cond_qp_arg_set_default(&s->pc_arg);
+            /* RTI with a Gauss-Newton Hessian reads the primal step only: no multipliers expanded */
+            d_part_cond_qp_arg_set_comp_dual_sol_eq(0, &s->pc_arg);
+            d_part_cond_qp_arg_set_comp_dual_sol_ineq(0, &s->pc_arg);
             d_part_cond_qp_ws_create(&s->dim, s->block_size, &s->dim2, &s->pc_arg, &s->pc_ws,
                                      take(s, d_part_cond_qp_ws_memsize(&s->dim, s->block_size, &s->dim2, &s->pc_arg)));
             d_ocp_qp_create(&s->dim2, &s->qp2, take(s, d_ocp_qp_memsize(&s->dim2)));
@@ -200,6 +203,8 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
         d_cond_qp_compute_dim(&s->dim, &s->ddim);
         d_cond_qp_arg_create(&s->c_arg, take(s, d_cond_qp_arg_memsize()));
         d_cond_qp_arg_set_default(&s->c_arg);
+        d_cond_qp_arg_set_comp_dual_sol_eq(0, &s->c_arg);     /* primal step only, as above */
+        d_cond_qp_arg_set_comp_dual_sol_ineq(0, &s->c_arg);
         d_cond_qp_ws_create(&s->dim, &s->c_arg, &s->c_ws, take(s, d_cond_qp_ws_memsize(&s->dim, &s->c_arg)));
         d_dense_qp_create(&s->ddim, &s->dqp, take(s, d_dense_qp_memsize(&s->ddim)));
         d_dense_qp_sol_create(&s->ddim, &s->dsol, take(s, d_dense_qp_sol_memsize(&s->ddim)));
