@@ -23,11 +23,14 @@ How:
    globalization, QP warm start off (as ours). Forms: "slack" = the project's formulation as is
    (slacks are inputs with a residual row); "soft" = the pure slack inputs dropped and their rows
    made acados soft constraints (idxsh, Zl = Zu = the slack weight, zl = zu = 0). Each with partial
-   condensing (to the given number of stages; = N: none) or full condensing (``VARIANTS``).
+   condensing (to the given number of stages; = N: none) or full condensing (``VARIANTS``), each
+   with acados' own casadi AD of disc_dyn_expr or with ours' model function (``ours_phi_jac``: the
+   same map, the Jacobian as ours' stage function computes it) compiled in place of acados' own.
    The per-tick interface is acados' ``custom_update`` (``CUSTOM_UPDATE_C``, compiled into the
    solver library): one C call sets x0, the warm start, p and the bounds of every stage from one
    vector, solves and writes u_0 and the status back.
-3. Replay, interleaved tick by tick in one process: per recorded tick, ours (write the recorded
+3. Replay, interleaved tick by tick in one process, each acados variant in a pair with ours
+   (``paired_replay``; ``--together``: all in one rotation): per recorded tick, ours (write the recorded
    inputs into the RTISolver's buffers, ``step(x0)``, read U[0, 0]), "ours split" (the same tick
    with the compiled model function and the HPIPM QP called separately, each timed: ours' split)
    and every acados variant (``custom_update(data)`` with the tick's vector, prepared untimed) are
