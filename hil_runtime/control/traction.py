@@ -21,6 +21,7 @@ The motor request is the first input of the RTI solution, clipped to [0, tau_m_d
 from __future__ import annotations
 
 import bisect
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -37,6 +38,7 @@ from ..codegen import compiled_with_library
 from ..nmpc.ocp import SolverOptions, discretize
 from ..nmpc.rti import RTISolver
 from ..models.constants import G_MPS2
+from ..models.loads import axle_loads_N
 from ..estimation.delay import DelayEstimateConfig, DelayEstimator
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
@@ -174,15 +176,19 @@ class TractionNMPC:
         self._tmax = [d.motor.max_torque_Nm for d in vehicle.drives]
         self._ig = [d.driveline.gear_ratio for d in vehicle.drives]
         self._x0 = np.zeros(self.solver.nx)
-        self._S = np.zeros(N + 1)
         self._mu_grid = np.asarray(self.table.mu, float)
         self._preview_accel = cfg.preview_kinematics == "constant_acceleration"
-        self._accel_now = 0.0
         self._mu_cap = None             # map_check: the on-board estimate capping this tick's mu (None: not)
         ch = vehicle.chassis            # the (first) driven axle's offset from the CoG along the path [m]
         self._axle_offset_m = ch.cog_to_front_axle_m if vehicle.drives[0].axle == "front" \
             else -ch.cog_to_rear_axle_m
         self._init_delay_compensation()
+        self._init_preview_buffers()
+        self._wheel_loads = _DrivenWheelLoads(vehicle, self._lay.wheels)
+        self._codegen_info = 1.0 if self.solver.backend == "codegen" else 0.0   # ControlOutput.info["codegen"]
+        # the driver's demand the parameters and bounds hold (None: none yet), its bounds as a list and a column
+        self._demand, self._ubs, self._ub_col = None, [], None
+        self._drives = False
         self.predictions = True         # fill ControlOutput.prediction (the recorder's horizon view)
         self.reset()
 
@@ -192,6 +198,7 @@ class TractionNMPC:
         self._lay = lay = _layout(self.veh, sol)
         self._ip = sol.ip
         self._tau_plan = [sol.input(n) for n in lay.u_tau]          # views into the solver's buffers
+        self._U_tau = _row_block(sol.U, [sol.iu[n] for n in lay.u_tau])   # the same rows as one view
         self._tau_ub = [sol.input_bounds(n)[1] for n in lay.u_tau]
         # rows of the delay predictor's [u; p] per control period
         self._up_u = [sol.iu[n] for n in lay.u_tau]
@@ -199,6 +206,12 @@ class TractionNMPC:
         self._up_mu = [sol.nu + ip[n] for n in lay.p_mu]
         self._up_fz = [sol.nu + ip[n] for n in lay.p_fz]
         self._up_tau_d = [sol.nu + ip[n] for n in lay.p_tau_d]
+        P = sol.P                                                    # rows of P (views) the controller writes
+        self._P_mu, self._P_tau_d = [P[ip[n]] for n in lay.p_mu], [P[ip[n]] for n in lay.p_tau_d]
+        self._P_mu_block = _row_block(P, [ip[n] for n in lay.p_mu])
+        self._P_fz = _load_rows(P, [ip[n] for n in lay.p_fz], lay.wheels)
+        self._wheel_rows = tuple(zip(lay.x_w, lay.x_s, lay.wheels))   # (omega row, s row, wheel) per driven wheel
+        self._variant = sol.variant                                  # the integrator variant buffer (1 element)
 
     def _init_delay_compensation(self) -> None:
         """dt_delay, its online estimate (one per motor) and the predictor over the periods in the pipe."""
@@ -223,6 +236,8 @@ class TractionNMPC:
         if nd > 0:
             self._init_predictor(nd)
         self._req_hist = np.zeros((len(self.veh.drives), max(nd, 1)))   # per motor, oldest first
+        self._req_rows = list(self._req_hist)                            # its rows (views)
+        self._req_older, self._req_newer = self._req_hist[:, :-1], self._req_hist[:, 1:]   # views: the shift
 
     def _init_predictor(self, nd: int) -> None:
         """The compiled delay predictor over nd periods and its argument / result buffers."""
@@ -240,6 +255,9 @@ class TractionNMPC:
         self._pred_buf.set_res(0, memoryview(self._pred_out))
         self._pred = pred
         self._pred_t = (np.arange(nd) + 0.5) * self.period_s
+        self._UP_u, self._UP_mu = _row_block(self._UP, self._up_u), _row_block(self._UP, self._up_mu)   # views
+        self._UP_tau_d = [self._UP[r] for r in self._up_tau_d]
+        self._UP_fz = _load_rows(self._UP, self._up_fz, self._lay.wheels)
         # the prediction in the solver's one C call per tick where it has one (the motor torques clipped to
         # [0, max] there, as in _predict_delay); else (and on a cold start, which needs x0 first) from here
         self._pred_lo, self._pred_hi = np.full(sol.nx, -np.inf), np.full(sol.nx, np.inf)
@@ -307,15 +325,16 @@ class TractionNMPC:
             vmin.append([float(Vf[np.argmax(h[i] * lam <= cfg.rk4_h_lambda_max)])
                          if np.any(h[i] * lam <= cfg.rk4_h_lambda_max) else np.inf for i in order])
         self._sched = (order, vmin, [float(f) for f in self._sched_fz])
+        self._sched_rows = [list(zip(order, row)) for row in vmin]   # per load row: (variant, from speed) in order
 
     def _pick_variant(self, V: float, fz: float) -> int:
         """Variant index for speed V [m/s] and the largest driven-wheel load fz [N]: the table row at
         the next load above fz (conservative; wheel_loads_N keeps the traction controller's loads
         within the table's 0.3-1.7 x static), at 0.9 V (speed margin)."""
-        order, vmin, fzs = self._sched
+        fzs = self._sched[2]
         j = min(bisect.bisect_left(fzs, fz), len(fzs) - 1)
         Vq = 0.9 * V
-        for i, v in zip(order, vmin[j]):
+        for i, v in self._sched_rows[j]:
             if Vq >= v:
                 return i
         return 0
@@ -324,47 +343,62 @@ class TractionNMPC:
         self._cold = True
         self._hist_unknown = True      # requests in the powertrain's pipe: not known before the first tick
 
+    def _init_preview_buffers(self) -> None:
+        """The distances [m] the friction map is read at per tick and their mu [-]: one row per friction
+        parameter, the N + 1 preview nodes then (with the delay predictor) its nd periods; their times [s]."""
+        n, n_pred = self.N + 1, max(self._nd, 0)
+        self._Q = np.zeros((len(self._lay.p_mu), n + n_pred))
+        self._MU = np.zeros_like(self._Q)
+        self._MU_nodes, self._MU_periods = self._MU[:, :n], self._MU[:, n:]   # (preview nodes, predictor periods)
+        # row 0 is the first friction parameter's, looked up at S_fut itself (``_layout``: offset 0)
+        if self._lay.mu_offset_m[0] != 0.0:
+            raise ValueError("the first friction parameter is expected at offset 0")
+        self._S, self._St = self._Q[0, :n], self._Q[0, n:]
+        self._T = np.zeros(n + n_pred)           # [t_fut + dt_delay, the predictor's period midpoints] [s]
+        self._tt = self._T[:n]
+        self._tt_dt = None                       # the dt_delay _tt holds (None: not set)
+        if n_pred:                               # _pred_t becomes a view: _delay_now writes it in place
+            self._T[n:] = self._pred_t
+            self._pred_t = self._T[n:]
+        self._Vtt = np.zeros(n)                  # V tt [m]
+        self._Q_offsets = list(zip(self._Q[1:], self._lay.mu_offset_m[1:]))   # (row, its offset [m]) after row 0
+        if self._nd > 0:                         # the measured state is the predictor's argument
+            self._x0 = self._pred_x0
+
     def _delay_now(self, inp: ControlInput) -> float:
         """dt_delay of this tick [s]: the online estimate per motor (updated with the request sent last
         period and the motor torque measured now; the largest counts) or the configured value; with the
         estimate the predictor's periods beyond it are switched off."""
-        if self._delay_est is None:
+        ests = self._delay_est
+        if ests is None:
             return self._dt_delay
         est = inp.estimate
-        last = (inp.last_request_Nm, inp.last_request_rear_Nm)
-        meas = (("motor_torque_Nm", est.motor_torque_Nm), ("motor_torque_rear_Nm", est.motor_torque_rear_Nm))
-        for k, de in enumerate(self._delay_est):
-            if last[k] is not None and est.is_valid(meas[k][0]):
-                de.update(float(last[k]), float(meas[k][1]))
-        dt = max(de.delay_s for de in self._delay_est) + self.cfg.delay_margin_s   # the margin as configured
+        if inp.last_request_Nm is not None and est.valid.get("motor_torque_Nm"):
+            ests[0].update(float(inp.last_request_Nm), float(est.motor_torque_Nm))
+        if len(ests) > 1 and inp.last_request_rear_Nm is not None and est.valid.get("motor_torque_rear_Nm"):
+            ests[1].update(float(inp.last_request_rear_Nm), float(est.motor_torque_rear_Nm))
+        dt = ests[0].delay_s
+        for de in ests[1:]:
+            dt = max(dt, de.delay_s)
+        dt += self.cfg.delay_margin_s                  # the margin as configured
         if self._nd > 0:
             n_on = min(self._nd, int(round(dt / self.period_s)))
             if n_on != self._n_on:                     # the estimate moved: which periods run, and when
                 self._n_on = n_on
                 j = np.arange(self._nd) - (self._nd - n_on)     # index among the periods that run
                 self._UP[-1] = j >= 0
-                self._pred_t = np.where(j >= 0, (j + 0.5) * self.period_s, 0.0)
+                self._pred_t[:] = np.where(j >= 0, (j + 0.5) * self.period_s, 0.0)
         return dt
 
-    def _predict_delay(self, x0, S_front, V, fz, tau_d):
+    def _predict_delay(self, x0, fz):
         """x after dt_delay from x0 under the requests of the last dt_delay (oldest first); where the solver's
-        tick predicts (``_pred_in_tick``, not on a cold start) only the predictor's inputs are set here."""
-        UP = self._UP
-        lay = self._lay
-        for k, row in enumerate(self._up_u):
-            UP[row] = self._req_hist[k]
-        a = self._accel_now
-        t = self._pred_t
-        S_t = S_front + t * (V + 0.5 * a * t) if a else S_front + V * t
-        for row, off in zip(self._up_mu, lay.mu_offset_m):
-            UP[row] = self.friction.mu_at_min(S_t + off if off else S_t, self.cfg.localisation_margin_m)
-            if self._mu_cap is not None:           # the wheels contradict the map (map_check)
-                np.minimum(UP[row], self._mu_cap, out=UP[row])
-        for row, f in zip(self._up_fz, fz):
-            UP[row] = f
-        for row, td in zip(self._up_tau_d, tau_d):
-            UP[row] = td
-        self._pred_x0[:] = x0
+        tick predicts (``_pred_in_tick``, not on a cold start) only the predictor's inputs are set here (its
+        friction rows: ``_preview_mu``, the demand's: ``_demand_bounds``)."""
+        self._UP_u[...] = self._req_hist
+        for rows, k in self._UP_fz:
+            rows.fill(fz[k])
+        if x0 is not self._pred_x0:   # (it is: _x0 is the predictor's argument)
+            self._pred_x0[:] = x0
         if self._pred_in_tick and not self._cold:
             return x0                  # the solver's tick predicts from _pred_x0 and _UP (the measured x0 here)
         self._pred_eval()
@@ -372,51 +406,65 @@ class TractionNMPC:
         if not np.isfinite(xp).all():
             return x0
         xp = xp.copy()
-        for k, i in enumerate(lay.x_tau):
+        for k, i in enumerate(self._lay.x_tau):
             xp[i] = min(max(xp[i], 0.0), self._tmax[k])
         return xp
 
-    def _accel(self, est) -> float:
-        """Acceleration used to extrapolate S over the preview (0: the paper's constant speed, eq. 10)."""
+    def _accel(self, ax_ok: bool, est) -> float:
+        """Acceleration used to extrapolate S over the preview (0: the paper's constant speed, eq. 10) [m/s^2];
+        ``ax_ok``: the measured a_x is valid."""
         a = 0.0
-        if self._preview_accel and est.is_valid("ax_mps2"):
+        if self._preview_accel and ax_ok:
             a = max(0.0, float(est.ax_mps2))
-        self._accel_now = a
         return a
 
     def _remember(self, taus):
+        """Append this tick's requests [Nm] to the history of the powertrain's pipe (oldest first)."""
         if self._nd > 0:
-            h = self._req_hist
-            h[:, :-1] = h[:, 1:]
-            h[:, -1] = taus
+            self._req_older[...] = self._req_newer
+            for row, t in zip(self._req_rows, taus):
+                row[-1] = t
 
-    def _loads(self, est, tau_d, mu0):
-        """Loads of the driven wheels [N] from the measured a_x (or the motors' torque)."""
-        if self.cfg.use_measured_ax and est.is_valid("ax_mps2"):
-            ax = est.ax_mps2
+    def _loads(self, est, ax_ok: bool, tau_d, mus) -> list:
+        """Loads of the driven wheels [N] from the measured a_x (or the motors' torque, capped at the friction
+        of node 0)."""
+        if self.cfg.use_measured_ax and ax_ok:
+            ax = float(est.ax_mps2)
         else:
             v = self.veh
             # a measured acceleration not valid yet (a slower IMU frame at start-up): the motors' actual torque,
             # not the driver's demand, which the powertrain's delay has not delivered yet
-            taus = self._measured_torques(est) if self.cfg.use_measured_ax and est.is_valid("motor_torque_Nm") \
+            taus = self._measured_torques(est) if self.cfg.use_measured_ax and est.valid.get("motor_torque_Nm") \
                 else tau_d
-            wheel_torque = sum(max(t, 0.0) * ig for t, ig in zip(taus, self._ig))
-            ax = min(wheel_torque / v.wheel.radius_m / v.chassis.mass_kg, mu0 * G_MPS2)
-        fz = wheel_loads_N(self.veh, ax)
-        return [fz[i] for i in self._lay.wheels]
+            ax = min(self._wheel_torque(taus) / v.wheel.radius_m / v.chassis.mass_kg, float(mus[0][0]) * G_MPS2)
+        return self._wheel_loads(ax)
+
+    def _wheel_torque(self, taus, positive: bool = True) -> float:
+        """The total wheel torque [Nm] of the motor torques ``taus`` [Nm] (``positive``: each clipped at 0), summed
+        as ``sum`` does (from int 0)."""
+        total = 0
+        for t, ig in zip(taus, self._ig):
+            total += (max(t, 0.0) if positive else t) * ig
+        return total
 
     def _measured_torques(self, est) -> list:
-        """The motors' actual torques [Nm] (front or only motor first)."""
-        return [est.motor_torque_Nm, est.motor_torque_rear_Nm][:len(self._tmax)]
+        """The motors' actual torques [Nm] (front or only motor first) as floats."""
+        if len(self._tmax) == 1:
+            return [float(est.motor_torque_Nm)]
+        return [float(est.motor_torque_Nm), float(est.motor_torque_rear_Nm)]
 
     def _driver_torques(self, driver) -> list:
         """The driver's demand per motor [Nm] (the vehicle's own split for awd)."""
-        return [float(driver.motor_torque_Nm), float(driver.motor_torque_rear_Nm)][:len(self._tmax)]
+        if len(self._tmax) == 1:
+            return [float(driver.motor_torque_Nm)]
+        return [float(driver.motor_torque_Nm), float(driver.motor_torque_rear_Nm)]
 
-    def _output(self, taus, status, t0, **kw) -> ControlOutput:
+    def _output(self, taus, status, t0, info: dict, prediction: Optional[dict] = None) -> ControlOutput:
+        """The motor requests ``taus`` [Nm] with the solver status, the step's time since ``t0`` [s] and the records."""
         rear = float(taus[1]) if len(taus) > 1 else 0.0
-        return ControlOutput(motor_torque_Nm=float(taus[0]), motor_torque_rear_Nm=rear, solver_status=status,
-                             solve_time_s=time.perf_counter() - t0, **kw)
+        return ControlOutput(motor_torque_Nm=float(taus[0]), brake_pressure_bar=0.0, motor_torque_rear_Nm=rear,
+                             solver_status=status, solve_time_s=time.perf_counter() - t0,
+                             prediction={} if prediction is None else prediction, info=info)
 
     def step(self, inp: ControlInput) -> ControlOutput:
         t0 = time.perf_counter()
@@ -427,67 +475,93 @@ class TractionNMPC:
             self._req_hist[0, -1] = inp.last_request_Nm
             if len(tau_d) > 1 and inp.last_request_rear_Nm is not None:
                 self._req_hist[1, -1] = inp.last_request_rear_Nm
-        finite = all(np.isfinite(t) for t in tau_d)
-        if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not finite:
+        finite = all(map(math.isfinite, tau_d))
+        valid = est.valid                 # (Estimate.is_valid, without its generator)
+        if not (valid.get("speed_mps") and valid.get("wheel_speed_rad_s")) or not finite:
             self._cold = True
-            held = [t if np.isfinite(t) else 0.0 for t in tau_d]
+            held = [t if math.isfinite(t) else 0.0 for t in tau_d]
             self._remember(held)
-            return self._output(held, SOLVER_FALLBACK, t0, info={"invalid_input": 1.0})
+            return self._output(held, SOLVER_FALLBACK, t0, {"invalid_input": 1.0})
         V, S = float(est.speed_mps), float(est.distance_m)
+        ax_ok = bool(valid.get("ax_mps2"))
         x0 = self._initial_state(est, V)
         dt_delay = self._delay_now(inp)
-        Sfut, mus = self._preview_mu(est, S, V, dt_delay)
-        fz = self._loads(est, tau_d, float(mus[0][0]))
+        Sfut, mus = self._preview_mu(est, ax_ok, S, V, dt_delay)
+        fz = self._loads(est, ax_ok, tau_d, mus)
         sol = self.solver
-        if self._sched is not None:
-            sol.set_variant(self._pick_variant(V, max(fz)))
+        if self._sched is not None:       # the schedule's index is a valid variant (one per substep count)
+            self._variant[0] = self._pick_variant(V, max(fz))
+        ub = self._demand_bounds(tau_d)
         if self._nd > 0:
             if self._hist_unknown:     # first tick: assume the pipe holds the measured motor torque
                 for k, i in enumerate(self._lay.x_tau):
                     self._req_hist[k, :] = x0[i]
                 self._hist_unknown = False
-            x0 = self._predict_delay(x0, S + self.cfg.map_offset_m, V, fz, tau_d)
-        ub = self._set_parameters(mus, fz, tau_d)
+            x0 = self._predict_delay(x0, fz)
+        self._set_loads(fz)
         self._warm_start(x0, ub)
         status = sol.step(x0)
         taus = self._command(status, tau_d, ub)
         self._remember(taus)
-        pred = self._prediction(inp.t_s, Sfut, S, V, mus[0], fz[0]) if self.predictions else {}
-        return self._output(taus, status, t0, brake_pressure_bar=0.0, prediction=pred,
-                            info=self._info(V, dt_delay))
+        pred = self._prediction(inp.t_s, Sfut, S, V, mus[0], fz[0]) if self.predictions else None
+        return self._output(taus, status, t0, self._info(V, dt_delay), pred)
 
     def _initial_state(self, est, V: float) -> np.ndarray:
         """x0 = [tau per motor, s per driven wheel, omega per driven wheel] from the estimate (s = omega R - V)."""
         w = est.wheel_speed_rad_s
         R = self._R
         x0 = self._x0
-        lay = self._lay
-        for i, t in zip(lay.x_tau, self._measured_torques(est)):
+        for i, t in zip(self._lay.x_tau, self._measured_torques(est)):
             x0[i] = t
-        x0[list(lay.x_w)] = [w[j] for j in lay.wheels]
-        x0[list(lay.x_s)] = [w[j] * R - V for j in lay.wheels]
+        for i_w, i_s, j in self._wheel_rows:
+            wj = float(w[j])
+            x0[i_w] = wj
+            x0[i_s] = wj * R - V
         return x0
 
-    def _preview_mu(self, est, S: float, V: float, dt_delay: float):
-        """(S_fut (10)-(11) [m] (the preview buffer), [mu_fut per node] per friction parameter) of this
-        tick (preview (9)-(11)); a second parameter (awd's rear axle) a wheelbase behind."""
+    def _preview_mu(self, est, ax_ok: bool, S: float, V: float, dt_delay: float):
+        """(S_fut (10)-(11) [m] (the preview buffer), [mu_fut per node] per friction parameter (the rows of P,
+        written)) of this tick (preview (9)-(11)); a second parameter (awd's rear axle) a wheelbase behind.
+        With the delay predictor its friction rows too (``_preview_positions``)."""
         Sfut = self._S
-        lay = self._lay
+        mus = self._P_mu
         if self.cfg.preview:
-            a = self._accel(est)
-            tt = self.t_fut + dt_delay
-            np.multiply(tt, V, out=Sfut)
-            if a:
-                Sfut += 0.5 * a * tt * tt
-            Sfut += S + self.cfg.map_offset_m
-            mus = [self.friction.mu_at_min(Sfut + off if off else Sfut, self.cfg.localisation_margin_m)
-                   for off in lay.mu_offset_m]
+            self._preview_positions(S, V, self._accel(ax_ok, est), dt_delay)
+            MU = self.friction.mu_at_min_into(self._Q, self.cfg.localisation_margin_m, out=self._MU)
             if self.cfg.map_check:
-                mus = self._map_checked(mus, est, S)
+                cap = self._map_cap(est, S)
+                if cap is not None:            # the wheels contradict the map
+                    np.minimum(MU, cap, out=MU)
+            self._P_mu_block[...] = self._MU_nodes
+            if self._nd > 0:
+                self._UP_mu[...] = self._MU_periods
         else:   # the reactive controller: the current friction at the driven wheels only, never the map
             Sfut[:] = S + self.cfg.map_offset_m
-            mus = [np.full(self.N + 1, mu) for mu in self._current_mu(est, len(lay.mu_offset_m))]
+            for row, mu in zip(mus, self._current_mu(est, len(mus))):
+                row.fill(mu)
         return Sfut, mus
+
+    def _preview_positions(self, S: float, V: float, a: float, dt_delay: float) -> None:
+        """The distances [m] of this tick's friction lookups into ``_Q``: S_fut of the preview nodes (10)-(11),
+        S + V tt + 1/2 a tt^2 at tt = t_fut + dt_delay, and (delay predictor) S + t (V + 1/2 a t) at the middle t
+        of each period in the pipe; per further friction parameter its offset. Both in one buffer, so each
+        operation is one numpy call over both (with the operations, and so the numbers, of the two formulas)."""
+        if dt_delay != self._tt_dt:
+            np.add(self.t_fut, dt_delay, out=self._tt)
+            self._tt_dt = dt_delay
+        T = self._T
+        W = self._Q[0]
+        if a:
+            np.multiply(T, 0.5 * a, out=W)         # 1/2 a tt | 1/2 a t
+            self._St += V                          # 1/2 a t + V
+            W *= T                                 # 1/2 a tt^2 | t (V + 1/2 a t)
+            np.multiply(self._tt, V, out=self._Vtt)
+            self._S += self._Vtt                   # V tt + 1/2 a tt^2
+        else:
+            np.multiply(T, V, out=W)
+        W += S + self.cfg.map_offset_m
+        for row, off in self._Q_offsets:
+            np.add(W, off, out=row)
 
     @staticmethod
     def _current_mu(est, n: int) -> list:
@@ -498,34 +572,44 @@ class TractionNMPC:
             return [float(m) for m in est.mu_current_axles]
         return [float(est.mu_current)] * n
 
-    def _map_checked(self, mus, est, S: float):
-        """Each mu capped at the on-board estimate when the map under the (first) driven axle is higher than it
-        by more than the tolerance (the wheels contradict the map); unchanged otherwise. Sets ``_mu_cap``."""
+    def _map_cap(self, est, S: float) -> Optional[float]:
+        """The on-board estimate [-] when the map under the (first) driven axle is higher than it by more than
+        the tolerance (the wheels contradict the map: every mu is capped at it), else None. Sets ``_mu_cap``."""
         self._mu_cap = None
         if not est.mu_onboard_identified:
-            return mus
+            return None
         if self.friction.mu_at1(S + self._axle_offset_m) - est.mu_onboard <= self.cfg.map_check_tolerance_mu:
-            return mus
+            return None
         self._mu_cap = float(est.mu_onboard)
-        return [np.minimum(mu, self._mu_cap) for mu in mus]
+        return self._mu_cap
 
-    def _set_parameters(self, mus, fz, tau_d) -> list:
-        """The per-stage parameters and the motor-torque upper bounds (returned, per motor) [Nm]:
-        one motor: the driver's demand; two: each motor's limit within the driver's total."""
-        P, ip, lay = self.solver.P, self._ip, self._lay
-        for n, mu in zip(lay.p_mu, mus):
-            P[ip[n]] = mu
-        for n, f in zip(lay.p_fz, fz):
-            P[ip[n]] = f
-        for n, td in zip(lay.p_tau_d, tau_d):
-            P[ip[n]] = td
+    def _set_loads(self, fz) -> None:
+        """The per-stage load parameters [N] (the friction rows: ``_preview_mu``)."""
+        for rows, k in self._P_fz:
+            rows.fill(fz[k])
+
+    def _demand_bounds(self, tau_d) -> list:
+        """The motor-torque upper bounds (per motor) [Nm]: one motor: the driver's demand; two: each motor's limit
+        within the driver's total. They, the demand's parameter rows (of P and of the delay predictor) and
+        ``_drives`` (the driver drives: else his torque passes through) are set where the demand changed (and
+        always for a zero: 0.0 == -0.0)."""
+        key = tuple(tau_d)
+        if key == self._demand and 0.0 not in key:
+            return self._ubs
+        for row, td in zip(self._P_tau_d, tau_d):
+            row.fill(td)
+        if self._nd > 0:
+            for row, td in zip(self._UP_tau_d, tau_d):
+                row.fill(td)
         if len(tau_d) == 1:
             ubs = [min(max(tau_d[0], 0.0), self._tmax[0])]
         else:
-            total = sum(max(t, 0.0) * ig for t, ig in zip(tau_d, self._ig))
+            total = self._wheel_torque(tau_d)
             ubs = [min(total / ig, tmax) for ig, tmax in zip(self._ig, self._tmax)]
         for bound, ub in zip(self._tau_ub, ubs):
-            bound[:] = ub
+            bound.fill(ub)
+        self._demand, self._ubs, self._ub_col = key, ubs, np.array(ubs, float)[:, None]
+        self._drives = self._wheel_torque(tau_d, positive=False) > 0 if len(tau_d) > 1 else tau_d[0] > 0
         return ubs
 
     def _warm_start(self, x0, ub) -> None:
@@ -538,8 +622,7 @@ class TractionNMPC:
             self._cold = False
         else:
             sol.shift(self.period_s)
-            for plan, b in zip(self._tau_plan, ub):
-                np.minimum(plan, b, out=plan)
+            np.minimum(self._U_tau, self._ub_col, out=self._U_tau)
 
     def _command(self, status: int, tau_d, ub) -> list:
         """Motor torque requests [Nm]: the plan over the control period, clipped; the driver's on FALLBACK
@@ -547,13 +630,14 @@ class TractionNMPC:
         if status == SOLVER_FALLBACK:
             self._cold = True
             return list(tau_d)
+        if not self._drives:
+            return list(tau_d)
         # the plan averaged over the control period it will be held for (ZOH): with T_s shorter
         # than the period (N = 50: 5 ms vs 10 ms) the first input alone is not what the plant gets
-        drives = sum(t * ig for t, ig in zip(tau_d, self._ig)) > 0 if len(tau_d) > 1 else tau_d[0] > 0
+        n = self._n_hold
         out = []
-        for k, plan in enumerate(self._tau_plan):
-            u0 = float(plan[:self._n_hold].mean()) if self._n_hold > 1 else float(plan[0])
-            out.append(min(max(u0, 0.0), ub[k]) if drives else tau_d[k])
+        for plan, b in zip(self._tau_plan, ub):
+            out.append(min(max(float(plan[0]) if n == 1 else _mean_head(plan, n), 0.0), b))
         return out
 
     def _prediction(self, t_s: float, Sfut, S: float, V: float, mu, fz0: float) -> dict:
@@ -575,17 +659,75 @@ class TractionNMPC:
 
     def _info(self, V: float, dt_delay: float) -> dict:
         """ControlOutput.info: the solver's and the delay compensation's numbers."""
-        sol = self.solver
-        info = dict(sol.last_info)
+        info = self.solver.last_info.copy()
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
         info["dx_delay_m"] = V * dt_delay
         if self.cfg.preview and self.cfg.map_check:
             info["map_check_active"] = float(self._mu_cap is not None)
         if self._delay_est is not None:
             info["delay_estimate_s"] = dt_delay
-            info["delay_identified"] = float(all(de.identified for de in self._delay_est))
-        info["codegen"] = 1.0 if sol.backend == "codegen" else 0.0
+            identified = True
+            for de in self._delay_est:
+                identified = identified and de.identified
+            info["delay_identified"] = float(identified)
+        info["codegen"] = self._codegen_info
         return info
+
+
+class _DrivenWheelLoads:
+    """``traction_model.wheel_loads_N`` of the driven wheels with the vehicle's constants taken once: plain float
+    math per tick (the same operations, so the same numbers)."""
+
+    def __init__(self, veh: VehicleParams, wheels: tuple[int, ...]):
+        c = veh.chassis
+        self._m, self._h, self._L = c.mass_kg, c.cog_height_m, c.wheelbase_m
+        self._weight = c.mass_kg * G_MPS2                                   # [N]
+        self._front_static = self._weight * c.cog_to_rear_axle_m / c.wheelbase_m   # front axle at a_x = 0 [N]
+        statics = [0.5 * a for a in axle_loads_N(veh, 0.0)]                  # one wheel per axle [N]
+        self._axles = [(i // 2, 0.3 * statics[i // 2], 1.7 * statics[i // 2]) for i in wheels]   # (axle, lo, hi)
+
+    def __call__(self, ax_mps2: float) -> list:
+        """Loads [N] of the driven wheels at longitudinal acceleration ``ax_mps2`` [m/s^2]."""
+        transfer = self._m * ax_mps2 * self._h / self._L
+        front = min(max(self._front_static - transfer, 0.0), self._weight)
+        axles = (front, self._weight - front)
+        out = []
+        for a, lo, hi in self._axles:
+            out.append(min(max(0.5 * axles[a], lo), hi))
+        return out
+
+
+def _row_block(A: np.ndarray, rows) -> np.ndarray:
+    """A's rows ``rows`` as one writable view (consecutive: the traction models name them in that order)."""
+    r0, n = rows[0], len(rows)
+    if list(rows) != list(range(r0, r0 + n)):
+        raise ValueError(f"rows {list(rows)} are not consecutive")
+    return A[r0:r0 + n]
+
+
+def _load_rows(A: np.ndarray, rows: list, wheels) -> list:
+    """[(view of A's rows of consecutive driven wheels on one axle, the index of its first wheel in ``wheels``)]:
+    the wheels of an axle carry the same load (``_DrivenWheelLoads``), so one fill writes the group."""
+    groups = []                                  # [first row, end row, axle, first wheel's index]
+    for k, (r, w) in enumerate(zip(rows, wheels)):
+        if groups and groups[-1][1] == r and groups[-1][2] == w // 2:
+            groups[-1][1] = r + 1
+        else:
+            groups.append([r, r + 1, w // 2, k])
+    return [(A[a:b], k) for a, b, _, k in groups]
+
+
+def _mean_head(row: np.ndarray, n: int) -> float:
+    """The mean of ``row[:n]`` [its unit] as a float: n = 1 the element, else bit-equal to numpy's ``mean`` (below
+    8 elements numpy sums left to right from 0.0; from 8 on its pairwise sum is used)."""
+    if n == 1:
+        return float(row[0])
+    if n >= 8:
+        return float(row[:n].mean())
+    s = 0.0
+    for i in range(n):
+        s += float(row[i])
+    return s / n
 
 
 def _solver_options(cfg: TractionNMPCConfig) -> SolverOptions:

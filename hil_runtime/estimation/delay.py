@@ -50,6 +50,9 @@ class DelayEstimator:
         self._hist = np.zeros(self.n + 1)            # requests, newest last
         self._x = np.zeros(self.n + 1)               # model outputs per candidate [Nm]
         self._J = np.zeros(self.n + 1)               # forgotten squared errors [Nm^2]
+        self._e = np.zeros(self.n + 1)               # this update's errors [Nm], then their squares [Nm^2]
+        # views: the shift of the history, and the history newest first (candidate d: the request d periods back)
+        self._older, self._newer, self._newest_first = self._hist[:-1], self._hist[1:], self._hist[::-1]
         self._started = False
         self._best = int(round(prior_s / period_s))
         self.identified = False
@@ -71,16 +74,18 @@ class DelayEstimator:
             self._hist[:] = measured_Nm
             self._x[:] = measured_Nm
             self._started = True
-        h = self._hist
-        h[:-1] = h[1:]
-        h[-1] = request_Nm
-        x = self._x
-        x += self._a * (h[::-1] - x)                 # candidate d sees the request of d periods earlier
-        e = measured_Nm - x
+        self._older[...] = self._newer
+        self._hist[-1] = request_Nm
+        x, e = self._x, self._e
+        np.subtract(self._newest_first, x, out=e)    # candidate d sees the request of d periods earlier
+        e *= self._a
+        x += e
+        np.subtract(measured_Nm, x, out=e)
         J = self._J
         J *= self._forget
-        J += e * e
-        best = int(np.argmin(J))
+        e *= e
+        J += e
+        best = int(J.argmin())
         if not self.identified:
             # identified once the best candidate is unique: until the motor answers a change, every
             # delay longer than the time since the change fits equally well (zero error, a tie)
