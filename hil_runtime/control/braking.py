@@ -23,9 +23,11 @@ from ..config.tunable import tunable
 from ..config.layers import Layer, resolve_layers
 from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
+from ..codegen import compiled_or_interpreted
 from ..models.constants import G_MPS2
 from ..models.loads import drive_shares
 from ..nmpc.ocp import SolverOptions
+from ..nmpc.qp_common import bind_function_buffer
 from ..nmpc.rti import RTISolver
 from ..paths import resolve_config
 from ..preview.friction import FrictionMap
@@ -150,14 +152,30 @@ class BrakingNMPC:
         self.solver = RTISolver(self.ocp, self.opts)
         sol = self.solver
         self._ix, self._ip = sol.ix, sol.ip
-        self._iw = [sol.ix[n] for n in _WHEELS]
+        # x0 rows of the measured states, the scalar parameter rows (one assignment each per tick)
+        self._ix_meas = _index_or_slice([sol.ix[n] for n in ("S", "V", "beta", "psi_dot", *_WHEELS)])
+        self._ip_scalars = _index_or_slice([sol.ip[n] for n in ("delta_meas", "w_path", "tau_wh_driver", "regen_max")])
+        self._p_scalars = np.zeros((4, 1))
+        self._codegen_info = 1.0 if sol.backend == "codegen" else 0.0
         self._tau_lb, self._tau_ub = sol.input_bounds("tau_wh")
         self._vmax_ub = sol.h_bounds("V_soft")[1]
-        self._alpha = alpha_R_function(vehicle, cfg.tyre_model, cfg.tyre_speed_floor_mps,
-                                       self._driver_model).map(N + 1)
+        # rows of the plan (views of the solver's fixed buffers: X, U are written in place)
+        self._plan_S, self._plan_V, self._plan_beta = (sol.state(n) for n in ("S", "V", "beta"))
+        self._plan_tau, self._plan_eps_V, self._plan_eps_aR = (sol.input(n) for n in ("tau_wh", "eps_V", "eps_alphaR"))
+        self._tau_over = np.zeros(N)          # planned tau_wh over its new upper bound [Nm] (warm start)
+        # alpha_R over the horizon [rad]: casadi's map (compiled with codegen: the same IEEE results) evaluated
+        # from X into a fixed buffer (no argument conversion)
+        alpha = alpha_R_function(vehicle, cfg.tyre_model, cfg.tyre_speed_floor_mps, self._driver_model).map(N + 1)
+        self._alpha = compiled_or_interpreted(alpha, self.opts.compiler) if cfg.codegen else alpha
+        self._alpha_out = np.zeros(N + 1)
+        if not sol.X.flags.f_contiguous:      # the buffer has to read X itself, not a copy of it
+            raise RuntimeError("BrakingNMPC: the solver's X buffer is not Fortran-ordered")
+        self._alpha_buf, self._alpha_eval = bind_function_buffer(self._alpha, [sol.X], [self._alpha_out])
         self.N, self.Ts = N, Ts
         self.t_fut = np.arange(N + 1) * Ts
         self._x0 = np.zeros(self.ocp.model.nx)
+        # curvature_sampling "interval": the stretches of K of (16) | the steering's K_ref | the driver's K_car
+        self._stretches = _StretchSampler(N + 1, 3 if self._driver_model is not None else 2, self._SUB)
         self.set_alpha_R_max(math.radians(cfg.alpha_R_max_deg))
         self.reset()
 
@@ -194,45 +212,87 @@ class BrakingNMPC:
         motors, brake = self.split_all(tau_wh, speed_mps)
         return motors[0], brake
 
+    def _regen_capacity(self, speed_mps: float) -> float:
+        """The regenerative wheel torque available [Nm] (0 without use_regen)."""
+        return regen_capacity_Nm(self.veh, speed_mps) if self.cfg.use_regen else 0.0
+
     def split_all(self, tau_wh: float, speed_mps: float) -> tuple[tuple[float, ...], float]:
         """(torque per motor [Nm], brake pressure [bar]) for a total wheel torque [Nm]; awd: the drive
         (or regenerative) torque shared by the axles' capacities."""
+        return self._split_with_capacity(tau_wh, self._regen_capacity(speed_mps))
+
+    def _split_with_capacity(self, tau_wh: float, regen_cap: float) -> tuple[tuple[float, ...], float]:
+        """``split_all`` with the regen capacity [Nm] of the speed given (``_regen_capacity``)."""
         if tau_wh >= 0.0:
             return tuple(sh * tau_wh / ig for sh, ig in zip(self._shares, self._igs)) if len(self._igs) > 1 \
                 else (tau_wh / self._ig,), 0.0
-        regen = max(tau_wh, -regen_capacity_Nm(self.veh, speed_mps)) if self.cfg.use_regen else 0.0
+        regen = max(tau_wh, -regen_cap) if self.cfg.use_regen else 0.0
         motors = tuple(sh * regen / ig for sh, ig in zip(self._shares, self._igs)) if len(self._igs) > 1 \
             else (regen / self._ig,)
         return motors, min(-(tau_wh - regen) / self._nm_per_bar, self.veh.brakes.max_pressure_bar)
 
     _SUB = np.linspace(0.0, 1.0, 17)     # sample points per stage for curvature_sampling "interval"
 
-    def _stage_curvature(self, s0, s1, how: str) -> np.ndarray:
-        """Curvature per stage from s0[n] to s1[n] [1/m]: "max" signed K of largest |K|, "mean"."""
-        s = s0[:, None] + (s1 - s0)[:, None] * self._SUB[None, :]
-        k = np.asarray(self.path.curvature_at(s.ravel()), float).reshape(s.shape)
-        if how == "mean":
-            return k.mean(axis=1)
-        return k[np.arange(len(s0)), np.argmax(np.abs(k), axis=1)]
+    def _steer_plan(self, S_fut, V: float):
+        """(S_n [m], V_n [m/s]) the steering curvature is taken along: the last plan's, S_fut (10) when cold."""
+        if self._cold:
+            return S_fut, np.full(self.N + 1, V)
+        return self._plan_S, self._plan_V
 
-    def _preview(self, S: float, V: float):
-        S_fut = S + V * self.t_fut
+    def _interval_curvatures(self, S_fut, V: float):
+        """(K, K_ref, K_car or None) per node [1/m], curvature_sampling "interval", in one path lookup.
+
+        K of (16)/(17): the signed K of largest |K| over [S_fut - V T_s, S_fut + V T_s] (braking into a
+        curve the car is faster than V_n before node n+1, accelerating out of it faster than V_n after
+        node n-1; V_n <= V_max over both keeps V(s) <= V_max(s) in between). K_ref of the steering: the
+        mean over each stage of the plan a preview time ahead; K_car (driver model): the mean at the car."""
+        st, Ts, tp = self._stretches, self.Ts, self.cfg.steering_preview_s
+        a = V * Ts
+        s0, ds = st.block(0)                       # block 0: [S_fut - V T_s, S_fut + V T_s] around node n
+        np.subtract(S_fut, a, out=s0)
+        np.add(S_fut, a, out=ds)
+        ds -= s0
+        Sn, Vn = self._steer_plan(S_fut, V)
+        end = Sn[-1] + Vn[-1] * Ts                 # one stage past the plan's last node [m]
+        s0 = st.block(1)[0]                        # block 1: stage n, tp ahead: S_n + V_n tp to S_n+1 + V_n+1 tp
+        np.multiply(Vn, tp, out=s0)
+        s0 += Sn
+        st.stages_from_starts(1, (end + Vn[-1] * tp) - s0[-1])
+        if self._driver_model is not None:         # block 2: stage n at the car, S_n to S_n+1
+            st.block(2)[0][:] = Sn
+            st.stages_from_starts(2, end - Sn[-1])
+        st.sample(self.path)
+        means = st.means(1)
+        return st.signed_max_abs(0), means[:st.n], (means[st.n:] if self._driver_model is not None else None)
+
+    def _curvatures(self, S_fut, V: float):
+        """(K of (16)/(17), K_ref of the steering, K_car of the driver model or None) per node [1/m]."""
+        driver = self._driver_model is not None
         if self.path is None:
             K = np.zeros(self.N + 1)
-        elif self.cfg.curvature_sampling == "interval":
-            # the stretches on both sides of node n: braking into a curve the car is faster than
-            # V_n before node n+1 (forward stretch), accelerating out of it faster than V_n after
-            # node n-1 (backward stretch); V_n <= V_max over both keeps V(s) <= V_max(s) in between
-            K = self._stage_curvature(S_fut - V * self.Ts, S_fut + V * self.Ts, "max")
-        else:
-            K = self.path.curvature_at(S_fut)
+            return K, K, (K if driver else None)
+        if self.cfg.curvature_sampling == "interval":
+            return self._interval_curvatures(S_fut, V)
+        K = np.asarray(self.path.curvature_at(S_fut), float)
+        if not (self.cfg.steering_preview_s > 0 or driver):
+            return K, K, None
+        # steer curvature along the predicted positions, a preview time ahead as the driver model looks;
+        # K_car at the car for the heading error
+        Sn, Vn = self._steer_plan(S_fut, V)
+        K_ref = self.path.curvature_at(Sn + Vn * self.cfg.steering_preview_s)
+        return K, K_ref, (self.path.curvature_at(Sn) if driver else None)
+
+    def _preview(self, S: float, V: float):
+        """S_fut (10) [m], K (17) [1/m], mu [-], V_max,n (16) [m/s] per node, the steering's (K_ref, K_car) [1/m]."""
+        S_fut = S + V * self.t_fut
+        K, K_ref, K_car = self._curvatures(S_fut, V)
         if self.cfg.mu_source == "map":
             mu = self.friction.mu_at(S_fut)
         else:
             m0 = self.cfg.mu_constant if self.cfg.mu_constant is not None else float(self.friction.mu_at(S)[0])
             mu = np.full(self.N + 1, m0)
         vmax = speed_limit_mps(K, mu, self.cfg.safety_factor, self.v_veh_max, self.cfg.curvature_floor_1pm)
-        return S_fut, np.asarray(K, float), np.asarray(mu, float), vmax
+        return S_fut, K, np.asarray(mu, float), vmax, (K_ref, K_car)
 
     # ---- the tick -------------------------------------------------------------------------
     def step(self, inp: ControlInput) -> ControlOutput:
@@ -240,17 +300,21 @@ class BrakingNMPC:
         est, drv = inp.estimate, inp.driver
         tau_m_d, pedal = float(drv.motor_torque_Nm), float(drv.brake_pedal_pct)
         p_driver = max(pedal, 0.0) * self.veh.brakes.max_pressure_bar / 100.0
-        if not est.is_valid("speed_mps", "wheel_speed_rad_s") or not (math.isfinite(tau_m_d) and math.isfinite(pedal)):
+        valid = est.valid.get          # Estimate.is_valid of one name, without its generator (~1 us a name)
+        measured = valid("speed_mps", False) and valid("wheel_speed_rad_s", False)
+        if not measured or not (math.isfinite(tau_m_d) and math.isfinite(pedal)):
             self._cold = True
             return _invalid_input_output(tau_m_d, p_driver, t0, float(drv.motor_torque_rear_Nm))
         V, S = float(est.speed_mps), float(est.distance_m)
         tau_m_d_rear = float(drv.motor_torque_rear_Nm)
         tau_d = self.driver_wheel_torque_Nm(tau_m_d, pedal, tau_m_d_rear)
-        x0 = self._initial_state(est, S, V)
-        S_fut, K, mu, vmax = self._preview(S, V)
+        x0 = self._initial_state(est, S, V, valid)
+        S_fut, K, mu, vmax, steer = self._preview(S, V)
         tmin = self._torque_floor(float(mu[0]))
         ub = max(tau_d, tmin)
-        self._set_parameters(est, S_fut, K, mu, V, tau_d)
+        regen_cap = self._regen_capacity(V)
+        delta_meas = est.road_wheel_angle_rad if valid("road_wheel_angle_rad", False) else 0.0
+        self._set_parameters(mu, tau_d, regen_cap, delta_meas, steer)
         self._set_bounds(ub, tmin, mu, vmax)
         self._warm_start(x0, ub, tmin)
         status = self._solve(x0, t0)
@@ -258,7 +322,7 @@ class BrakingNMPC:
         if tau_cmd >= tau_d - self.cfg.passthrough_margin_Nm:
             motors, brake = (tau_m_d, tau_m_d_rear), p_driver
         else:
-            motors, brake = self.split_all(tau_cmd, V)
+            motors, brake = self._split_with_capacity(tau_cmd, regen_cap)
         motor, rear = motors[0], (motors[1] if len(self._igs) > 1 else 0.0)
         pred = self._prediction(inp.t_s, S_fut, K, mu, vmax)
         info = self._info(tau_d, tau_cmd, vmax, pred)
@@ -266,13 +330,12 @@ class BrakingNMPC:
                              motor_torque_rear_Nm=float(rear), solver_status=status,
                              solve_time_s=time.perf_counter() - t0, prediction=pred, info=info)
 
-    def _initial_state(self, est, S: float, V: float) -> np.ndarray:
-        """x0 from the estimate (sideslip and yaw rate 0 when not valid)."""
+    def _initial_state(self, est, S: float, V: float, valid) -> np.ndarray:
+        """x0 from the estimate (sideslip and yaw rate 0 when not ``valid(name, False)``)."""
         x0, ix = self._x0, self._ix
-        x0[ix["S"]], x0[ix["V"]] = S, V
-        x0[ix["beta"]] = est.sideslip_rad if est.is_valid("sideslip_rad") else 0.0
-        x0[ix["psi_dot"]] = est.yaw_rate_rad_s if est.is_valid("yaw_rate_rad_s") else 0.0
-        x0[self._iw] = est.wheel_speed_rad_s
+        beta = est.sideslip_rad if valid("sideslip_rad", False) else 0.0
+        r = est.yaw_rate_rad_s if valid("yaw_rate_rad_s", False) else 0.0
+        x0[self._ix_meas] = (S, V, beta, r, *est.wheel_speed_rad_s)
         if self._driver_model is not None:   # on the line, moving along it (lateral offset not measured)
             x0[ix["e_lat"]], x0[ix["e_psi"]] = 0.0, -x0[ix["beta"]]
         return x0
@@ -285,49 +348,31 @@ class BrakingNMPC:
             tmin = max(tmin, -self.cfg.tau_min_grip_share * mu0 * c.mass_kg * G_MPS2 * self.veh.wheel.radius_m)
         return tmin
 
-    def _set_parameters(self, est, S_fut, K, mu, V: float, tau_d: float) -> None:
-        """The per-stage parameters p of the OCP."""
+    def _set_parameters(self, mu, tau_d: float, regen_cap: float, delta_meas: float, steer) -> None:
+        """The per-stage parameters p of the OCP; ``steer``: (K_ref, K_car or None) of ``_curvatures`` [1/m]."""
         P, ip = self.solver.P, self._ip
-        P[ip["K_ref"]], P[ip["mu"]] = K, mu
-        self._set_steer_curvature(P, S_fut, V, K)
-        P[ip["delta_meas"]] = est.road_wheel_angle_rad if est.is_valid("road_wheel_angle_rad") else 0.0
-        P[ip["w_path"]] = 0.0 if self.cfg.steering == "measured" else 1.0
-        P[ip["tau_wh_driver"]] = tau_d
-        P[ip["regen_max"]] = regen_capacity_Nm(self.veh, V) if self.cfg.use_regen else 0.0
-
-    def _set_steer_curvature(self, P, S_fut, V: float, K) -> None:
-        """K_ref of the steering (and K_car of the driver model) along the predicted positions."""
-        ip, sol, cfg = self._ip, self.solver, self.cfg
-        if self.path is not None and (cfg.steering_preview_s > 0 or cfg.curvature_sampling == "interval"
-                                      or self._driver_model is not None):
-            # steer curvature along the predicted positions (the last plan's, S_fut (10) when cold),
-            # a preview time ahead as the driver model looks; K_car at the car for the heading error
-            Sn, Vn = (sol.state("S"), sol.state("V")) if not self._cold else (S_fut, np.full(self.N + 1, V))
-            tp = cfg.steering_preview_s
-            if cfg.curvature_sampling == "interval":
-                S1 = np.append(Sn[1:], Sn[-1] + Vn[-1] * self.Ts)
-                V1 = np.append(Vn[1:], Vn[-1])
-                P[ip["K_ref"]] = self._stage_curvature(Sn + Vn * tp, S1 + V1 * tp, "mean")
-                if self._driver_model is not None:
-                    P[ip["K_car"]] = self._stage_curvature(Sn, S1, "mean")
-            else:
-                P[ip["K_ref"]] = self.path.curvature_at(Sn + Vn * tp)
-                if self._driver_model is not None:
-                    P[ip["K_car"]] = self.path.curvature_at(Sn)
-        elif self._driver_model is not None:
-            P[ip["K_car"]] = K
+        K_ref, K_car = steer
+        P[ip["K_ref"]], P[ip["mu"]] = K_ref, mu
+        if K_car is not None:
+            P[ip["K_car"]] = K_car
+        col = self._p_scalars       # delta_meas, w_path, tau_wh_driver, regen_max: constant over the horizon
+        col[0, 0] = delta_meas
+        col[1, 0] = 0.0 if self.cfg.steering == "measured" else 1.0
+        col[2, 0] = tau_d
+        col[3, 0] = regen_cap
+        P[self._ip_scalars] = col
 
     def _set_bounds(self, ub: float, tmin: float, mu, vmax) -> None:
         """Wheel-torque bounds per stage and the soft speed limit V_max,fut,n."""
         tau_ub = self._tau_ub
-        tau_ub[:] = ub
+        tau_ub.fill(ub)
         if self.cfg.tau_max_grip_share is not None:
             # no planned traction torque beyond what the driven axle transmits (stages n >= 1; stage 0
             # keeps the driver's demand): a wound-up driver demand spins the predicted driven wheels,
             # whose flat (saturated) force lets them diverge and the RTI linearisation with them
             cap = self.cfg.tau_max_grip_share * mu[1:self.N] * self._fz_driven_N * self.veh.wheel.radius_m
             tau_ub[1:] = np.maximum(np.minimum(ub, cap), tmin)
-        self._tau_lb[:] = tmin
+        self._tau_lb.fill(tmin)
         self._vmax_ub[:] = vmax[:self.N]
 
     def _warm_start(self, x0, ub: float, tmin: float) -> None:
@@ -344,9 +389,10 @@ class BrakingNMPC:
             self._cold = False
         else:
             sol.shift(self.period_s)
-            tau_plan = sol.input("tau_wh")
-            over = float(np.max(tau_plan - self._tau_ub))
-            np.clip(tau_plan, tmin, self._tau_ub, out=tau_plan)
+            tau_plan = self._plan_tau
+            over = np.subtract(tau_plan, self._tau_ub, out=self._tau_over)
+            over = float(over[over.argmax()])      # the max (NaN if any), without ufunc.reduce's set-up
+            tau_plan.clip(tmin, self._tau_ub, out=tau_plan)
             if over > self.cfg.reroll_threshold_Nm:
                 # the driver's demand dropped below the planned torque: re-simulate the states with
                 # the clipped inputs, so the RTI does not start from large shooting gaps
@@ -361,17 +407,18 @@ class BrakingNMPC:
             status = sol.record_failure()
             sol.last_info = {"qp_violation": float("nan"), "qp_solver": "exception", "qp_ok": 0.0,
                              "solve_time_s": time.perf_counter() - t0}
+        if status == SOLVER_OK:
+            return status
+        # SOLVER_FAILED (up to failure_hold_ticks in a row, SolverOptions.fallback_after): keep the last
+        # valid (shifted) plan, re-simulated from the measured state so the next RTI starts without gaps
         finite = bool(np.all(np.isfinite(sol.X)) and np.all(np.isfinite(sol.U)))
-        if status != SOLVER_OK:
-            # SOLVER_FAILED (up to failure_hold_ticks in a row, SolverOptions.fallback_after): keep the last
-            # valid (shifted) plan, re-simulated from the measured state so the next RTI starts without gaps
-            if finite and status == SOLVER_FAILED:
-                sol.rollout(x0)
-                finite = bool(np.all(np.isfinite(sol.X)))
-            else:
-                status = SOLVER_FALLBACK
-            if not finite:
-                self._cold = True
+        if finite and status == SOLVER_FAILED:
+            sol.rollout(x0)
+            finite = bool(np.all(np.isfinite(sol.X)))
+        else:
+            status = SOLVER_FALLBACK
+        if not finite:
+            self._cold = True
         return status
 
     def _command(self, status: int, tau_d: float, tmin: float, ub: float) -> float:
@@ -380,29 +427,81 @@ class BrakingNMPC:
             self._cold = True
             self._tau_last = None
             return tau_d
-        tau_cmd = float(min(max(self.solver.input("tau_wh")[0], tmin), ub))
+        tau_cmd = min(max(float(self._plan_tau[0]), tmin), ub)
         self._tau_last = tau_cmd
         return tau_cmd
 
     def _prediction(self, t_s: float, S_fut, K, mu, vmax) -> dict:
-        """The horizon view of ControlOutput.prediction."""
-        sol = self.solver
-        X, st, u = sol.X, sol.state, sol.input
-        return {"t_s": t_s + self.t_fut, "S_m": st("S").copy(), "S_fut_m": S_fut, "V_mps": st("V").copy(),
+        """The horizon view of ControlOutput.prediction (copies: the plan's buffers change next tick)."""
+        self._alpha_eval()          # alpha_R of X into self._alpha_out
+        return {"t_s": t_s + self.t_fut, "S_m": self._plan_S.copy(), "S_fut_m": S_fut, "V_mps": self._plan_V.copy(),
                 "V_max_mps": vmax, "curvature_1pm": K, "mu_preview": mu,
-                "alpha_R_rad": np.array(self._alpha(X)).ravel(), "beta_rad": st("beta").copy(),
-                "tau_wh_Nm": u("tau_wh").copy(), "eps_V": u("eps_V").copy(), "eps_alphaR": u("eps_alphaR").copy()}
+                "alpha_R_rad": self._alpha_out.copy(), "beta_rad": self._plan_beta.copy(),
+                "tau_wh_Nm": self._plan_tau.copy(), "eps_V": self._plan_eps_V.copy(),
+                "eps_alphaR": self._plan_eps_aR.copy()}
 
     def _info(self, tau_d: float, tau_cmd: float, vmax, pred: dict) -> dict:
         """ControlOutput.info: the solver's and this tick's numbers."""
-        sol = self.solver
-        info = dict(sol.last_info)
-        info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
-        info.update(codegen=1.0 if sol.backend == "codegen" else 0.0, tau_wh_driver_Nm=tau_d, tau_wh_Nm=tau_cmd,
-                    V_max_now_mps=float(vmax[0]), V_max_min_mps=float(vmax.min()),
-                    alpha_R_max_rad=self.alpha_R_max, eps_V_max=float(pred["eps_V"].max()),
-                    eps_alphaR_max=float(pred["eps_alphaR"].max()))
-        return info
+        last = self.solver.last_info
+        return {**last, "qp_solver": 0.0 if last.get("qp_solver") == self.cfg.qp_solver else 1.0,
+                "codegen": self._codegen_info, "tau_wh_driver_Nm": tau_d, "tau_wh_Nm": tau_cmd,
+                "V_max_now_mps": float(vmax[0]), "V_max_min_mps": float(vmax.min()),
+                "alpha_R_max_rad": self.alpha_R_max, "eps_V_max": float(pred["eps_V"].max()),
+                "eps_alphaR_max": float(pred["eps_alphaR"].max())}
+
+
+class _StretchSampler:
+    """The path curvature at ``len(sub)`` points s0 + ds sub of each of ``blocks`` x ``n`` stretches
+    [s0, s0 + ds] [m], all in one lookup; fixed buffers and views, made once (the tick allocates little)."""
+
+    def __init__(self, n: int, blocks: int, sub: np.ndarray):
+        self.n, self.sub, m = n, sub, sub.size
+        self.s0, self.ds = np.zeros(blocks * n), np.zeros(blocks * n)
+        self._s0_col, self._ds_col = self.s0[:, None], self.ds[:, None]
+        self._points = np.zeros((blocks * n, m))
+        self._flat = self._points.reshape(-1)       # a view
+        self._blocks = [(self.s0[i * n:(i + 1) * n], self.ds[i * n:(i + 1) * n]) for i in range(blocks)]
+        self._abs = np.zeros((n, m))
+        self._row_start = np.arange(n) * m           # flat index of each stretch's first point
+        self.k = np.zeros((blocks * n, m))           # the last lookup [1/m]
+
+    def block(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """(s0, ds) of block i (writable views) [m]."""
+        return self._blocks[i]
+
+    def stages_from_starts(self, i: int, last_ds: float) -> None:
+        """ds of block i for stretches that end where the next begins: s0[j+1] - s0[j]; ``last_ds`` [m] for the last."""
+        s0, ds = self._blocks[i]
+        np.subtract(s0[1:], s0[:-1], out=ds[:-1])
+        ds[-1] = last_ds
+
+    def sample(self, path) -> None:
+        """Look the curvature up at every point of every stretch (into ``self.k``)."""
+        np.multiply(self._ds_col, self.sub, out=self._points)
+        self._points += self._s0_col
+        self.k = np.asarray(path.curvature_at(self._flat), float).reshape(self._points.shape)
+
+    def signed_max_abs(self, i: int) -> np.ndarray:
+        """Per stretch of block i the signed curvature of largest |K| (the first such point) [1/m]."""
+        n = self.n
+        k = self.k[i * n:(i + 1) * n]
+        np.abs(k, out=self._abs)
+        j = self._abs.argmax(axis=1)
+        j += self._row_start
+        return k.reshape(-1).take(j)
+
+    def means(self, i: int) -> np.ndarray:
+        """Per stretch of blocks i, i + 1, ... the mean curvature over its points [1/m] (as ndarray.mean)."""
+        m = np.add.reduce(self.k[i * self.n:], axis=1)
+        m /= self.sub.size
+        return m
+
+
+def _index_or_slice(idx: list[int]):
+    """``idx`` as a slice where the indices are consecutive (cheaper to index with), else the list."""
+    if idx == list(range(idx[0], idx[0] + len(idx))):
+        return slice(idx[0], idx[0] + len(idx))
+    return idx
 
 
 def _invalid_input_output(tau_m_d: float, p_driver: float, t0: float, tau_m_d_rear: float = 0.0) -> ControlOutput:
