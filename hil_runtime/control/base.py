@@ -39,3 +39,11 @@ class Controller(Protocol):
     def step(self, inp: ControlInput) -> ControlOutput: ...
 
     def reset(self) -> None: ...
+
+
+def rows_slice(idx: list[int]) -> slice | list[int]:
+    """Row indices ``idx`` as a slice where they are consecutive (indexing with it gives a view, and is cheaper),
+    else the list itself."""
+    if idx == list(range(idx[0], idx[0] + len(idx))):
+        return slice(idx[0], idx[0] + len(idx))
+    return idx

@@ -32,7 +32,7 @@ from ..nmpc.rti import RTISolver
 from ..paths import resolve_config
 from ..preview.friction import FrictionMap
 from ..preview.speed_limit import speed_limit_mps
-from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, ControlInput, ControlOutput
+from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, ControlInput, ControlOutput, rows_slice
 from .braking_model import (alpha_R_function, braking_ocp, max_friction_brake_torque_Nm,
                             regen_capacity_Nm, static_loads_N)
 
@@ -153,8 +153,8 @@ class BrakingNMPC:
         sol = self.solver
         self._ix, self._ip = sol.ix, sol.ip
         # x0 rows of the measured states, the scalar parameter rows (one assignment each per tick)
-        self._ix_meas = _index_or_slice([sol.ix[n] for n in ("S", "V", "beta", "psi_dot", *_WHEELS)])
-        self._ip_scalars = _index_or_slice([sol.ip[n] for n in ("delta_meas", "w_path", "tau_wh_driver", "regen_max")])
+        self._ix_meas = rows_slice([sol.ix[n] for n in ("S", "V", "beta", "psi_dot", *_WHEELS)])
+        self._ip_scalars = rows_slice([sol.ip[n] for n in ("delta_meas", "w_path", "tau_wh_driver", "regen_max")])
         self._p_scalars = np.zeros((4, 1))
         self._codegen_info = 1.0 if sol.backend == "codegen" else 0.0
         self._tau_lb, self._tau_ub = sol.input_bounds("tau_wh")
@@ -495,13 +495,6 @@ class _StretchSampler:
         m = np.add.reduce(self.k[i * self.n:], axis=1)
         m /= self.sub.size
         return m
-
-
-def _index_or_slice(idx: list[int]):
-    """``idx`` as a slice where the indices are consecutive (cheaper to index with), else the list."""
-    if idx == list(range(idx[0], idx[0] + len(idx))):
-        return slice(idx[0], idx[0] + len(idx))
-    return idx
 
 
 def _invalid_input_output(tau_m_d: float, p_driver: float, t0: float, tau_m_d_rear: float = 0.0) -> ControlOutput:

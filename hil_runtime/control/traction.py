@@ -38,12 +38,11 @@ from ..codegen import compiled_with_library
 from ..nmpc.ocp import SolverOptions, discretize
 from ..nmpc.rti import RTISolver
 from ..models.constants import G_MPS2
-from ..models.loads import axle_loads_N
 from ..estimation.delay import DelayEstimateConfig, DelayEstimator
 from ..preview.friction import FrictionMap
-from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
+from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput, rows_slice
 from .slip_reference import load_slip_reference
-from .traction_model import WHEEL_NAMES, smoothed_slip, stiffest_rate_table, traction_ocp, wheel_loads_N
+from .traction_model import WHEEL_NAMES, WheelLoads, smoothed_slip, stiffest_rate_table, traction_ocp, wheel_loads_N
 
 
 @dataclass(frozen=True)
@@ -184,7 +183,7 @@ class TractionNMPC:
             else -ch.cog_to_rear_axle_m
         self._init_delay_compensation()
         self._init_preview_buffers()
-        self._wheel_loads = _DrivenWheelLoads(vehicle, self._lay.wheels)
+        self._wheel_loads = WheelLoads(vehicle, self._lay.wheels)
         self._codegen_info = 1.0 if self.solver.backend == "codegen" else 0.0   # ControlOutput.info["codegen"]
         # the driver's demand the parameters and bounds hold (None: none yet), its bounds as a list and a column
         self._demand, self._ubs, self._ub_col = None, [], None
@@ -637,7 +636,7 @@ class TractionNMPC:
         n = self._n_hold
         out = []
         for plan, b in zip(self._tau_plan, ub):
-            out.append(min(max(float(plan[0]) if n == 1 else _mean_head(plan, n), 0.0), b))
+            out.append(min(max(float(plan[0]) if n == 1 else float(plan[:n].mean()), 0.0), b))
         return out
 
     def _prediction(self, t_s: float, Sfut, S: float, V: float, mu, fz0: float) -> dict:
@@ -674,40 +673,17 @@ class TractionNMPC:
         return info
 
 
-class _DrivenWheelLoads:
-    """``traction_model.wheel_loads_N`` of the driven wheels with the vehicle's constants taken once: plain float
-    math per tick (the same operations, so the same numbers)."""
-
-    def __init__(self, veh: VehicleParams, wheels: tuple[int, ...]):
-        c = veh.chassis
-        self._m, self._h, self._L = c.mass_kg, c.cog_height_m, c.wheelbase_m
-        self._weight = c.mass_kg * G_MPS2                                   # [N]
-        self._front_static = self._weight * c.cog_to_rear_axle_m / c.wheelbase_m   # front axle at a_x = 0 [N]
-        statics = [0.5 * a for a in axle_loads_N(veh, 0.0)]                  # one wheel per axle [N]
-        self._axles = [(i // 2, 0.3 * statics[i // 2], 1.7 * statics[i // 2]) for i in wheels]   # (axle, lo, hi)
-
-    def __call__(self, ax_mps2: float) -> list:
-        """Loads [N] of the driven wheels at longitudinal acceleration ``ax_mps2`` [m/s^2]."""
-        transfer = self._m * ax_mps2 * self._h / self._L
-        front = min(max(self._front_static - transfer, 0.0), self._weight)
-        axles = (front, self._weight - front)
-        out = []
-        for a, lo, hi in self._axles:
-            out.append(min(max(0.5 * axles[a], lo), hi))
-        return out
-
-
 def _row_block(A: np.ndarray, rows) -> np.ndarray:
     """A's rows ``rows`` as one writable view (consecutive: the traction models name them in that order)."""
-    r0, n = rows[0], len(rows)
-    if list(rows) != list(range(r0, r0 + n)):
+    block = rows_slice(list(rows))
+    if not isinstance(block, slice):
         raise ValueError(f"rows {list(rows)} are not consecutive")
-    return A[r0:r0 + n]
+    return A[block]
 
 
 def _load_rows(A: np.ndarray, rows: list, wheels) -> list:
     """[(view of A's rows of consecutive driven wheels on one axle, the index of its first wheel in ``wheels``)]:
-    the wheels of an axle carry the same load (``_DrivenWheelLoads``), so one fill writes the group."""
+    the wheels of an axle carry the same load (``WheelLoads``), so one fill writes the group."""
     groups = []                                  # [first row, end row, axle, first wheel's index]
     for k, (r, w) in enumerate(zip(rows, wheels)):
         if groups and groups[-1][1] == r and groups[-1][2] == w // 2:
@@ -715,19 +691,6 @@ def _load_rows(A: np.ndarray, rows: list, wheels) -> list:
         else:
             groups.append([r, r + 1, w // 2, k])
     return [(A[a:b], k) for a, b, _, k in groups]
-
-
-def _mean_head(row: np.ndarray, n: int) -> float:
-    """The mean of ``row[:n]`` [its unit] as a float: n = 1 the element, else bit-equal to numpy's ``mean`` (below
-    8 elements numpy sums left to right from 0.0; from 8 on its pairwise sum is used)."""
-    if n == 1:
-        return float(row[0])
-    if n >= 8:
-        return float(row[:n].mean())
-    s = 0.0
-    for i in range(n):
-        s += float(row[i])
-    return s / n
 
 
 def _solver_options(cfg: TractionNMPCConfig) -> SolverOptions:

@@ -224,16 +224,25 @@ def stiffest_rate_table(model, veh: VehicleParams, speeds_mps, fz_N: float) -> n
     return np.array(out)
 
 
+class WheelLoads:
+    """Quasi-static loads [N] of the wheels ``wheels`` (0-3: FL, FR, RL, RR) at a longitudinal acceleration:
+    static share + transfer (``axle_loads_N``), each axle clipped to 0.3-1.7 x its static load (the step
+    schedule's table range); the static clip bounds taken once, for the control tick."""
+
+    def __init__(self, veh: VehicleParams, wheels=(0, 1, 2, 3)):
+        self._veh = veh
+        statics = [0.5 * a for a in axle_loads_N(veh, 0.0)]                  # one wheel per axle [N]
+        self._wheels = [(i // 2, 0.3 * statics[i // 2], 1.7 * statics[i // 2]) for i in wheels]   # (axle, lo, hi)
+
+    def __call__(self, ax_mps2: float) -> list:
+        """Loads [N] of the wheels at longitudinal acceleration ``ax_mps2`` [m/s^2]."""
+        axles = axle_loads_N(self._veh, ax_mps2)
+        return [min(max(0.5 * axles[a], lo), hi) for a, lo, hi in self._wheels]
+
+
 def wheel_loads_N(veh: VehicleParams, ax_mps2: float) -> tuple[float, float, float, float]:
-    """Quasi-static loads of the four wheels [N] (FL, FR, RL, RR): static share + longitudinal
-    transfer, each axle clipped to 0.3-1.7 x its static load (the step schedule's table range)."""
-    statics, loads = axle_loads_N(veh, 0.0), axle_loads_N(veh, ax_mps2)
-    out = []
-    for static_axle, load in zip(statics, loads):
-        static = 0.5 * static_axle
-        fz = min(max(0.5 * load, 0.3 * static), 1.7 * static)
-        out += [fz, fz]
-    return tuple(out)
+    """``WheelLoads`` of the four wheels [N] (FL, FR, RL, RR)."""
+    return tuple(WheelLoads(veh)(ax_mps2))
 
 
 def smoothed_slip(s, w, R, e0):
@@ -242,5 +251,5 @@ def smoothed_slip(s, w, R, e0):
     return s * wr / (wr * wr + e0)
 
 
-__all__ = ["traction_model", "traction_ocp", "wheel_loads_N", "smoothed_slip", "stiffest_rate_table",
+__all__ = ["traction_model", "traction_ocp", "WheelLoads", "wheel_loads_N", "smoothed_slip", "stiffest_rate_table",
            "total_wheel_torque_max_Nm", "WHEEL_NAMES"]
