@@ -66,8 +66,7 @@ def test_ours_phi_jac_is_acados_own_function_of_the_same_map():
         socp = bench.scaled_ocp(s.ocp)
         m = socp.model
         for form in (bench.soft_form(socp), bench.slack_form(socp)):
-            n_sub = s.opts.substeps
-            f = bench.ours_phi_jac(socp, form, n_sub, s.opts, "hil_test")
+            f = bench.ours_phi_jac(socp, form, s.opts, "hil_test")
             assert f.name() == "hil_test_dyn_disc_phi_fun_jac"
             phi = discretize(m, socp.Ts, s.opts)(m.x, form.u_full, m.p)       # acados' disc_dyn_expr
             ref = ca.Function("ref", [m.x, form.u, m.p], [phi, ca.jacobian(phi, ca.vertcat(form.u, m.x)).T])

@@ -269,6 +269,34 @@ def test_integrator_variant_equals_a_solver_built_with_that_many_substeps():
         multi.set_variant(2)
 
 
+def test_a_variant_of_another_integrator_and_the_retry_of_a_failed_tick():
+    """substep_variants may name another integrator ((integrator, n): the same as a solver built with it); a
+    tick whose QP fails runs again with ``retry_variant`` in the same step, X and U kept from before it, and
+    only the retry's result counts (here the first run's QP gradient is NaN)."""
+    ocp, x0 = pendulum_ocp(), np.array([0.3, 0.0])
+    multi = RTISolver(ocp, SolverOptions(integrator="rk4", substeps=8, substep_variants=(("ros2", 2),),
+                                         codegen=False))
+    single = RTISolver(ocp, SolverOptions(integrator="ros2", substeps=2, codegen=False))
+    ref = RTISolver(ocp, SolverOptions(integrator="rk4", substeps=8, codegen=False))
+    for s in (multi, single, ref):
+        s.P[:] = 1.2
+        s.init_trajectory(x0, [0.0])
+    multi.set_variant(1)
+    for _ in range(2):
+        assert multi.step(x0) == SOLVER_OK and single.step(x0) == SOLVER_OK and ref.step(x0) == SOLVER_OK
+    assert np.max(np.abs(multi.X - single.X)) < 1e-12
+    ref.X[:], ref.U[:] = multi.X, multi.U
+    multi.inject_failure(1)
+    assert multi.step(x0, retry_variant=0) == SOLVER_OK and multi.fail_count == 0
+    assert int(multi.variant[0]) == 0
+    ref.step(x0)
+    assert np.max(np.abs(multi.X - ref.X)) < 1e-12 and np.max(np.abs(multi.U - ref.U)) < 1e-12
+    multi.inject_failure(2)                                   # the retry fails too: one failure counted
+    assert multi.step(x0, retry_variant=1) == SOLVER_FAILED and multi.fail_count == 1
+    with pytest.raises(ValueError, match=r"substep_variants: \('euler', 2\) is not a count"):
+        RTISolver(ocp, SolverOptions(substep_variants=(("euler", 2),), codegen=False))
+
+
 def test_nan_from_the_model_is_caught_before_the_qp():
     """A diverged prediction (here: NaN parameter) fails the tick without calling any QP solver
     (casadi's hpipm would print the whole QP), and the previous solution stays."""

@@ -94,7 +94,8 @@ def test_shipped_sweep_files_load():
     assert fig4.axes == ["powertrain_delay_s", "controller_overrides.horizon_steps"]
     n50 = next(c for c in fig4.cases if c.values["controller_overrides.horizon_steps"] == 50)
     assert n50.data["controller_overrides"] == {"horizon_steps": 50, "step_s": 0.005, "substeps": 5,
-                                                "substep_variants": [3, 2, 1], "localisation_margin_m": 0.0}
+                                                "substep_variants": [3, 2, 1], "implicit_substeps": 1,
+                                                "localisation_margin_m": 0.0}
     assert n50.data["perfect_sensors"] is True and n50.data["friction"]["known_to_runtime"] is True   # the paper's
     loc = load_sweep("localisation_error")
     assert sorted({c.values["sensors.bias.gps_position_m"] for c in loc.cases}) == [float(v) for v in range(-5, 6)]

@@ -72,7 +72,7 @@ import numpy as np
 
 from hil_runtime.codegen import cache_dir
 from hil_runtime.nmpc.ocp import discretize, discretize_with_jacobian
-from hil_runtime.nmpc.rti import substep_counts
+from hil_runtime.nmpc.ocp import variant_name, variant_options
 from hil_runtime.nmpc.slacks import find_soft_slacks
 
 ACADOS_PACKAGE = "comma-deps-acados==0.2.2.post92"
@@ -312,9 +312,10 @@ def hpipm_options(solver) -> dict:
             "tol_comp": float(hp.get("res_m_max", hp.get("tol_comp", HPIPM_SPEED_ABS["tol_comp"])))}
 
 
-def acados_ocp(at, solver, ocp, form: Form, substeps: int, condensing: str, cond_N: int, name: str,
+def acados_ocp(at, solver, ocp, form: Form, variant, condensing: str, cond_N: int, name: str,
                code_dir: Path, cflags: str = "-O2"):
-    """The AcadosOcp of ``ocp`` (the scaled copy of ``solver.ocp``) with integrator variant ``substeps``,
+    """The AcadosOcp of ``ocp`` (the scaled copy of ``solver.ocp``) with the integrator of ``variant`` (one of
+    ``variant_options(solver.opts)``),
     the solver options of ``solver``; per tick driven by one custom_update call (``CUSTOM_UPDATE_C``)."""
     opts = solver.opts
     m, d = ocp.model, ocp.defaults()
@@ -324,7 +325,7 @@ def acados_ocp(at, solver, ocp, form: Form, substeps: int, condensing: str, cond
     model = at.AcadosModel()
     model.name = name
     model.x, model.u, model.p = m.x, form.u, m.p
-    phi = discretize(m, ocp.Ts, replace(opts, substeps=substeps))
+    phi = discretize(m, ocp.Ts, variant)
     model.disc_dyn_expr = phi(m.x, form.u_full, m.p)
     model.cost_y_expr = form.residual
     model.con_h_expr = form.h
@@ -372,13 +373,14 @@ def acados_ocp(at, solver, ocp, form: Form, substeps: int, condensing: str, cond
     return a, hp
 
 
-def ours_phi_jac(ocp, form: Form, substeps: int, opts, name: str) -> ca.Function:
+def ours_phi_jac(ocp, form: Form, variant, name: str) -> ca.Function:
     """acados' discrete-dynamics function ``<name>_dyn_disc_phi_fun_jac`` (x, u, p) -> (phi, [d phi/du,
     d phi/dx]^T) built from ours' ``discretize_with_jacobian`` on the scaled model: the same phi as
-    disc_dyn_expr, the Jacobian as ours computes it (ros2: propagated sensitivities; rk4: AD in the mode
-    with fewer operations), compiled by acados' Makefile in place of its own AD of disc_dyn_expr."""
+    disc_dyn_expr, the Jacobian as ours computes it for the integrator of ``variant`` (ros2: propagated
+    sensitivities; rk4: AD in the mode with fewer operations), compiled by acados' Makefile in place of its own
+    AD of disc_dyn_expr."""
     m = ocp.model
-    phi, J = discretize_with_jacobian(m, ocp.Ts, replace(opts, substeps=substeps))(m.x, form.u_full, m.p)
+    phi, J = discretize_with_jacobian(m, ocp.Ts, variant)(m.x, form.u_full, m.p)
     J_u = J[:, m.nx:] @ ca.jacobian(form.u_full, form.u)
     return ca.Function(f"{name}_dyn_disc_phi_fun_jac", [m.x, form.u, m.p], [phi, ca.horzcat(J_u, J[:, :m.nx]).T],
                        {"cse": True})
@@ -765,7 +767,8 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
     ctrl, recs = record(kind, N, ticks if not build_only else 30)
     sol = replay_solver(ctrl)
     t_rec = time.perf_counter() - t0
-    counts = substep_counts(sol.opts)
+    counts = variant_options(sol.opts)
+    tags = [f"s{v.substeps}" if v.integrator == sol.opts.integrator else variant_name(v) for v in counts]
     used = sorted({r["variant"] for r in recs}) if not build_only else list(range(len(counts)))
     socp = scaled_ocp(sol.ocp)
     forms = {"slack": slack_form(socp), "soft": soft_form(socp)}
@@ -777,11 +780,11 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
         form = forms[form_name]
         solvers = {}
         for v in used:
-            name = f"hil_{key}_{form_name}_{cond}{cond_N}_s{counts[v]}_scaled" + \
+            name = f"hil_{key}_{form_name}_{cond}{cond_N}_{tags[v]}_scaled" + \
                 ("_oursjac" if model_fun == "ours" else "") + \
                 ("" if cflags == "-O2" else "_" + "".join(c for c in cflags if c.isalnum()))
             a, hp = acados_ocp(at, sol, socp, form, counts[v], cond, cond_N, name, root / name, cflags)
-            phi_jac = ours_phi_jac(socp, form, counts[v], sol.opts, name) if model_fun == "ours" else None
+            phi_jac = ours_phi_jac(socp, form, counts[v], name) if model_fun == "ours" else None
             solvers[v], dt = acados_solver(at, a, form, interface, hp, phi_jac)
             t_build += dt
         runners.append(Acados(variant_label(form_name, cond, cond_N, model_fun), solvers, form, N, scales))
@@ -795,7 +798,7 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
     ours_u0 = res["ours"]["u0"][:len(recs)]
     return {"key": key, "kind": kind, "N": N, "ticks": len(recs), "rounds": rounds, "describe": sol.describe(),
             "replay": "together" if together else "pairs",
-            "hpipm": hp, "variants_used": {counts[v]: sum(r["variant"] == v for r in recs) for v in used},
+            "hpipm": hp, "variants_used": {variant_name(counts[v]): sum(r["variant"] == v for r in recs) for v in used},
             "replay_vs_live": float(np.max(np.abs(ours_u0 - live))), "res": res, "tight": tight,
             "seconds": {"record": t_rec, "build": t_build, "replay": t_replay}}
 

@@ -20,6 +20,7 @@ axes:
       controller_overrides.step_s: [0.025, 0.005]          # [s] shooting interval: H_P = N step_s = 0.25 s
       controller_overrides.substeps: [25, 5]               # RK4 steps per interval: 1 ms either way
       controller_overrides.substep_variants: [[16, 11, 8, 6], [3, 2, 1]]
+      controller_overrides.implicit_substeps: [4, 1]       # the ros2 variant: 6.25 ms, 5 ms
 design: grid
 repeats: 1
 quick:

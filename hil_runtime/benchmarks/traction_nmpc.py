@@ -138,7 +138,7 @@ def make_controller(N: int, codegen: bool = True, preview: bool = True, vehicle:
     cfg = load_traction_config(resolve_config("pre_nmpc" if preview else "nmpc", "controllers"))
     fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
     ov = horizon_overrides(cfg, N, 0.25 / N)
-    return TractionNMPC(cfg, veh, fmap, 0.01, codegen=codegen, qp_interface=qp_interface, **ov, **overrides)
+    return TractionNMPC(cfg, veh, fmap, 0.01, codegen=codegen, qp_interface=qp_interface, **{**ov, **overrides})
 
 
 def bench_traction(N: int, codegen: bool, steps: int = 2000, preview: bool = True,

@@ -35,9 +35,10 @@ from ..config.layers import Layer, resolve_layers
 from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
 from ..codegen import compiled_with_library
-from ..nmpc.ocp import SolverOptions, discretize
+from ..nmpc.ocp import SolverOptions, discretize, variant_options
 from ..nmpc.rti import RTISolver
 from ..models.constants import G_MPS2
+from ..models.tyre import peak_longitudinal_slip
 from ..estimation.delay import DelayEstimateConfig, DelayEstimator
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput, rows_slice
@@ -70,6 +71,12 @@ class TractionNMPCConfig:
     substeps: int = 25                         # per shooting interval (the finest, always safe): RK4 step 1 ms
     substep_variants: tuple[int, ...] = (16, 11, 8, 6)   # coarser counts, picked per tick by speed and load
     rk4_h_lambda_max: float = 2.5              # variant allowed where h |lambda_max(V, F_z)| <= this (RK4 limit 2.78)
+    # rk4: one more variant, ros2 (L-stable) with this many substeps, taken where it is cheaper than the RK4
+    # variant the speed allows (a ros2 substep costs about two RK4 substeps) and every driven wheel's tyre slip
+    # is within implicit_slip_share of the tyre's peak slip (beyond the peak the slip mode is unstable and
+    # ros2's I - g h J can become singular); 0: none
+    implicit_substeps: int = 4
+    implicit_slip_share: float = 0.5           # [-] of the peak slip (models.tyre.peak_longitudinal_slip)
     newton_iters: int = 3                      # radau*: unrolled Newton iterations per step
     qp_solver: str = "hpipm"
     qp_iter_max: int = 50                      # hpipm interior-point iteration limit per tick
@@ -104,6 +111,10 @@ class TractionNMPCConfig:
             return ("integrator", "expected rk4, ros2, irk_euler, radau3 or radau5")
         if self.substeps < 1:
             return ("substeps", "expected >= 1")
+        if self.implicit_substeps < 0:
+            return ("implicit_substeps", "expected >= 0 (0: no ros2 variant)")
+        if not 0.0 < self.implicit_slip_share <= 1.0:
+            return ("implicit_slip_share", "expected 0 to 1")
         if self.qp_condensing not in ("auto", "none", "partial", "full"):
             return ("qp_condensing", "expected auto, none, partial or full")
         if self.qp_cond_stages < 0 or self.qp_cond_stages > self.horizon_steps:
@@ -169,6 +180,7 @@ class TractionNMPC:
         self.N, self.Ts = N, Ts
         self._init_step_schedule()
         self._n_hold = max(1, min(N, int(round(self.period_s / Ts))))   # shooting intervals per control period
+        self._calm_needed = int(np.ceil(N * Ts / self.period_s))        # ticks: a horizon's plan made anew
 
         self.t_fut = np.arange(N + 1) * Ts
         self._R = vehicle.wheel.radius_m
@@ -210,6 +222,7 @@ class TractionNMPC:
         self._P_mu_block = _row_block(P, [ip[n] for n in lay.p_mu])
         self._P_fz = _load_rows(P, [ip[n] for n in lay.p_fz], lay.wheels)
         self._wheel_rows = tuple(zip(lay.x_w, lay.x_s, lay.wheels))   # (omega row, s row, wheel) per driven wheel
+        self._x_s_rows, self._x_w_rows = list(lay.x_s), list(lay.x_w)
         self._variant = sol.variant                                  # the integrator variant buffer (1 element)
 
     def _init_delay_compensation(self) -> None:
@@ -280,16 +293,17 @@ class TractionNMPC:
         xs, up = ca.SX.sym("x", nx), ca.SX.sym("up", rows)
         X, UP, iv = ca.MX.sym("x", nx), ca.MX.sym("UP", rows, nd), ca.MX.sym("variant")
         branches = []
-        for n in [cfg.substeps, *cfg.substep_variants]:
-            per_period = max(1, int(np.ceil(n * self.period_s / cfg.step_s - 1e-9)))
-            phi = discretize(model, self.period_s, SolverOptions(integrator=cfg.integrator, substeps=per_period))
-            one = ca.Function(f"pred_period_{per_period}", [xs, up], [phi(xs, up[:nu], up[nu:nu + npar])])
+        for vopts in variant_options(self.solver.opts):
+            per_period = max(1, int(np.ceil(vopts.substeps * self.period_s / cfg.step_s - 1e-9)))
+            phi = discretize(model, self.period_s, SolverOptions(integrator=vopts.integrator, substeps=per_period))
+            tag = str(per_period) if vopts.integrator == cfg.integrator else f"{vopts.integrator}x{per_period}"
+            one = ca.Function(f"pred_period_{tag}", [xs, up], [phi(xs, up[:nu], up[nu:nu + npar])])
             if switchable:      # a switch, not if_else: a period that is off costs nothing
-                skip = ca.Function(f"pred_skip_{per_period}", [xs, up], [xs])
-                sel = ca.Function.conditional(f"pred_sel_{per_period}", [skip], one)
+                skip = ca.Function(f"pred_skip_{tag}", [xs, up], [xs])
+                sel = ca.Function.conditional(f"pred_sel_{tag}", [skip], one)
                 xm, um = ca.MX.sym("x", nx), ca.MX.sym("up", rows)
-                one = ca.Function(f"pred_period_sw_{per_period}", [xm, um], [sel(um[nu + npar], xm, um)])
-            branches.append(ca.Function(f"pred_{per_period}", [X, UP], [one.mapaccum("acc", nd)(X, UP)[:, -1]]))
+                one = ca.Function(f"pred_period_sw_{tag}", [xm, um], [sel(um[nu + npar], xm, um)])
+            branches.append(ca.Function(f"pred_{tag}", [X, UP], [one.mapaccum("acc", nd)(X, UP)[:, -1]]))
         sw = ca.Function.conditional("pred_sw", branches, branches[0]) if len(branches) > 1 else None
         out = branches[0](X, UP) if sw is None else sw(iv, X, UP)
         fun = ca.Function(f"{name}_pred_sw" if switchable else f"{name}_pred", [X, UP, iv], [out])
@@ -301,12 +315,19 @@ class TractionNMPC:
         """Integrator variant by speed and load: the slip modes' stiffest rate lambda_max falls
         like 1/V, so above walking speed far fewer RK4 substeps stay stable. Table of
         lambda_max over (V, F_z) from the model Jacobian; per tick the variant with the fewest
-        substeps whose h lambda_max(0.9 V, F_z) <= rk4_h_lambda_max (else the finest)."""
+        substeps whose h lambda_max(0.9 V, F_z) <= rk4_h_lambda_max (else the finest); the ros2 variant
+        (``implicit_substeps``) instead where it is cheaper and the slip allows it (``_implicit_allowed``)."""
         cfg = self.cfg
         counts = [cfg.substeps, *cfg.substep_variants]
         self._sched = None
+        self._implicit = None           # (its variant index, the RK4 variants it replaces, the slip bound [-])
         if len(counts) < 2 or cfg.integrator != "rk4":
             return
+        if cfg.implicit_substeps > 0:
+            fz_static = wheel_loads_N(self.veh, 0.0)[self.veh.driven_wheels[0]]
+            kappa_max = cfg.implicit_slip_share * peak_longitudinal_slip(self.veh.tyre, fz_static, 1.0)
+            dearer = {i for i, n in enumerate(counts) if n >= 2 * cfg.implicit_substeps}
+            self._implicit = (len(counts), dearer, kappa_max, cfg.tyre_speed_floor_mps ** 2)
         static0 = wheel_loads_N(self.veh, 0.0)
         static = max(static0[i] for i in self.veh.driven_wheels)
         self._sched_V = np.array([0.0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 15, 20, 25, 30, 40, 60])
@@ -333,13 +354,53 @@ class TractionNMPC:
         fzs = self._sched[2]
         j = min(bisect.bisect_left(fzs, fz), len(fzs) - 1)
         Vq = 0.9 * V
-        for i, v in self._sched_rows[j]:
-            if Vq >= v:
-                return i
-        return 0
+        i = next((k for k, v in self._sched_rows[j] if Vq >= v), 0)
+        self._retry_variant = None
+        imp = self._implicit
+        if imp is not None and i in imp[1] and self._implicit_allowed(V, imp[2], imp[3]):
+            self._retry_variant = i
+            return imp[0]
+        return i
+
+    def _implicit_allowed(self, V: float, kappa_max: float, v0_sq: float) -> bool:
+        """The ros2 variant may run: not a cold start, the last tick solved, every driven wheel's measured tyre
+        slip |s| / sqrt(V^2 + v0^2) (the model's) within ``kappa_max`` [-], and the plan it linearises along
+        calm: since a reset, every node of the plan within the bound (checked once); after a spin or a failed
+        solve, a horizon's worth of ticks in a row within it (the plan made anew). A tick it fails runs again
+        with the RK4 variant (``RTISolver.step``'s ``retry_variant``)."""
+        if self._cold or self._last_status != SOLVER_OK:
+            self._upset()
+            return False
+        bound = kappa_max * math.sqrt(V * V + v0_sq)
+        x0 = self._x0
+        for _, i_s, _ in self._wheel_rows:
+            if abs(x0[i_s]) > bound:
+                self._upset()
+                return False
+        self._calm_ticks += 1
+        if self._upset_since_reset:
+            return self._calm_ticks > self._calm_needed
+        if not self._plan_calm:
+            X = self.solver.X
+            s, w = X[self._x_s_rows], X[self._x_w_rows]
+            V_n = np.mean(w * self._R - s, axis=0)
+            self._plan_calm = bool(np.all(np.abs(s) <= kappa_max * np.sqrt(V_n * V_n + v0_sq)))
+        return self._plan_calm
+
+    def _upset(self) -> None:
+        """A spin, a failed solve or a cold start: the ros2 variant waits for a calm plan (``_implicit_allowed``)."""
+        self._calm_ticks = 0
+        self._plan_calm = False
+        if not self._cold:
+            self._upset_since_reset = True
 
     def reset(self) -> None:
         self._cold = True
+        self._last_status = None        # the solver's status of the last tick (None: none since the reset)
+        self._retry_variant = None      # the RK4 variant a failed tick of the ros2 variant runs again with
+        self._plan_calm = False         # the plan's slip has been within the ros2 variant's bound since it was checked
+        self._calm_ticks = 0            # ticks in a row with the slip within that bound
+        self._upset_since_reset = False  # a spin or a failed solve since the reset
         self._hist_unknown = True      # requests in the powertrain's pipe: not known before the first tick
 
     def _init_preview_buffers(self) -> None:
@@ -499,7 +560,7 @@ class TractionNMPC:
             x0 = self._predict_delay(x0, fz)
         self._set_loads(fz)
         self._warm_start(x0, ub)
-        status = sol.step(x0)
+        status = self._last_status = sol.step(x0, retry_variant=self._retry_variant)
         taus = self._command(status, tau_d, ub)
         self._remember(taus)
         pred = self._prediction(inp.t_s, Sfut, S, V, mus[0], fz[0]) if self.predictions else None
@@ -695,8 +756,11 @@ def _load_rows(A: np.ndarray, rows: list, wheels) -> list:
 
 def _solver_options(cfg: TractionNMPCConfig) -> SolverOptions:
     """The RTI solver's options of ``cfg`` (hpipm: its iteration limit, barrier start and tolerance)."""
+    variants = tuple(cfg.substep_variants)
+    if cfg.integrator == "rk4" and cfg.implicit_substeps > 0 and variants:
+        variants += (("ros2", cfg.implicit_substeps),)
     return SolverOptions(integrator=cfg.integrator, substeps=cfg.substeps, newton_iters=cfg.newton_iters,
-                         substep_variants=tuple(cfg.substep_variants),
+                         substep_variants=variants,
                          qp_solver=cfg.qp_solver,
                          qp_options={"hpipm": {"iter_max": cfg.qp_iter_max, "mu0": cfg.qp_mu0,
                                                "res_m_max": cfg.qp_tol_comp}} if cfg.qp_solver == "hpipm" else {},
@@ -713,7 +777,9 @@ def horizon_overrides(cfg: TractionNMPCConfig, N: int, step_s: float) -> dict:
     substeps = max(1, int(round(cfg.substeps * scale)))
     variants = tuple(sorted({max(1, int(round(n * scale))) for n in cfg.substep_variants} - {substeps},
                             reverse=True))
-    return {"horizon_steps": N, "step_s": step_s, "substeps": substeps, "substep_variants": variants}
+    implicit = max(1, int(round(cfg.implicit_substeps * scale))) if cfg.implicit_substeps > 0 else 0
+    return {"horizon_steps": N, "step_s": step_s, "substeps": substeps, "substep_variants": variants,
+            "implicit_substeps": implicit}
 
 
 __all__ = ["TractionNMPCConfig", "TractionNMPC", "load_traction_config", "horizon_overrides",

@@ -5,7 +5,7 @@ expressions are used for every function of (x, u, p).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal, Optional, Sequence
 
 import casadi as ca
@@ -104,7 +104,9 @@ class SolverOptions:
     wheel slip at low speed; or "radau3" / "radau5" (Radau IIA collocation with 2 / 3 stages,
     order 3 / 5, L-stable: ``substeps`` steps per interval, each solving the stage equations
     with ``newton_iters`` exact Newton iterations unrolled in the function, sensitivities by
-    the implicit function theorem, see ``discretize_with_jacobian``).
+    the implicit function theorem, see ``discretize_with_jacobian``). substep_variants: further
+    integrators compiled beside it and picked per tick (``variant_options``): a count n (the same
+    integrator, n substeps) or a pair (integrator, n).
     qp_solver: casadi conic plugin; "hpipm" gets the OCP structure options. qp_fallback:
     solver tried in the same tick when the first fails (None: none). qp_interface: "direct"
     calls HPIPM on the stage blocks with memory created once (needs codegen and gcc; see
@@ -117,7 +119,7 @@ class SolverOptions:
     """
     integrator: Literal["rk4", "irk_euler", "ros2", "radau3", "radau5"] = "ros2"
     substeps: int = 2
-    substep_variants: tuple = ()          # coarser substep counts selectable per tick (RTISolver.set_variant)
+    substep_variants: tuple = ()          # more variants per tick (RTISolver.set_variant): n or (integrator, n)
     newton_iters: int = 3                 # radau*: Newton iterations, unrolled (fixed count)
     qp_solver: str = "hpipm"
     qp_options: dict = field(default_factory=dict)
@@ -134,6 +136,27 @@ class SolverOptions:
     cache_dir: Optional[str] = None       # default $HIL_CACHE_DIR or ~/.cache/hil_runtime/codegen
     compiler: str = "gcc"
     cflags: tuple = ("-O3", "-fPIC", "-shared")
+
+
+INTEGRATORS = ("rk4", "irk_euler", "ros2", "radau3", "radau5")
+
+
+def variant_options(opts: SolverOptions) -> list[SolverOptions]:
+    """The options of each integrator variant, index 0 = (``integrator``, ``substeps``), index i =
+    ``substep_variants[i-1]``: a count n (the same integrator, n substeps) or a pair (integrator, n)."""
+    out = [replace(opts, substep_variants=())]
+    for v in opts.substep_variants:
+        integrator, n = (opts.integrator, v) if isinstance(v, (int, np.integer)) else tuple(v)
+        if integrator not in INTEGRATORS or int(n) < 1:
+            raise ValueError(f"substep_variants: {v!r} is not a count >= 1 or a pair (integrator, count), "
+                             f"integrator one of {', '.join(INTEGRATORS)}")
+        out.append(replace(opts, integrator=integrator, substeps=int(n), substep_variants=()))
+    return out
+
+
+def variant_name(opts: SolverOptions) -> str:
+    """``rk4x25``: the integrator and its substeps per shooting interval (names of compiled functions)."""
+    return f"{opts.integrator}x{opts.substeps}"
 
 
 def _radau_tableau(name: str):
@@ -274,4 +297,5 @@ def discretize(model: Model, Ts: float, opts: SolverOptions) -> ca.Function:
     return ca.Function("phi", [x, u, p], [xs[:, -1]], ["x", "u", "p"], ["x_next"])
 
 
-__all__ = ["Model", "OCP", "SolverOptions", "discretize", "discretize_with_jacobian"]
+__all__ = ["Model", "OCP", "SolverOptions", "INTEGRATORS", "discretize", "discretize_with_jacobian", "variant_name",
+           "variant_options"]

@@ -9,25 +9,13 @@ h(x_n, u_n, p_n); x_0 enters as the bound dx_0 = x0 - X_0.
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
 import casadi as ca
 import numpy as np
 
-from .ocp import OCP, SolverOptions, discretize_with_jacobian
+from .ocp import OCP, SolverOptions, discretize_with_jacobian, variant_name, variant_options
 
 STAGE_OUTPUTS = ("Hs", "HN", "gs", "gN", "Gs", "gaps", "Cs", "lcs", "ucs", "lbs", "ubs", "lbN", "ubN")
 QP_INPUTS = ("X", "U", "P", "x0", "LBU", "UBU", "LBX", "UBX", "LH", "UH", "variant")
-
-
-def substep_counts(opts: SolverOptions) -> list[int]:
-    """Integrator substeps per shooting interval of each variant: [substeps, *substep_variants]."""
-    out = [int(opts.substeps)]
-    for n in opts.substep_variants:
-        if int(n) < 1:
-            raise ValueError(f"substep_variants: {n} is not >= 1")
-        out.append(int(n))
-    return out
 
 
 def _stage_functions(ocp: OCP, opts: SolverOptions, sx, su, sh) -> list[ca.Function]:
@@ -55,11 +43,11 @@ def _stage_functions(ocp: OCP, opts: SolverOptions, sx, su, sh) -> list[ca.Funct
     zsc = np.concatenate([sx, su])
     lbk, ubk = (lbz - z) / zsc, (ubz - z) / zsc
     stages = []
-    for n_sub in substep_counts(opts):
-        phi, Jphi = discretize_with_jacobian(m, ocp.Ts, replace(opts, substeps=n_sub))(x, u, p)
+    for vopts in variant_options(opts):
+        phi, Jphi = discretize_with_jacobian(m, ocp.Ts, vopts)(x, u, p)
         G = ca.diag(ca.DM(1.0 / sx)) @ Jphi @ Sz
         gap = (phi - xn) / sx
-        stages.append(ca.Function(f"stage_{n_sub}", [x, u, p, xn, lbz, ubz, lh, uh],
+        stages.append(ca.Function(f"stage_{variant_name(vopts)}", [x, u, p, xn, lbz, ubz, lh, uh],
                                   [Hk, gk, ca.densify(G), gap, ca.densify(Ck), lck, uck, lbk, ubk],
                                   {"cse": True}))   # shared subexpressions once (same values, fewer operations)
     return stages
@@ -82,7 +70,7 @@ def _terminal_function(ocp: OCP, opts: SolverOptions, sx) -> ca.Function:
 
 def build_stage_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
     """The fused function (``QP_INPUTS`` -> ``STAGE_OUTPUTS``): every stage's scaled QP blocks in one
-    call, ``variant`` (0 = ``opts.substeps``, i = ``opts.substep_variants[i-1]``) picking the integrator."""
+    call, ``variant`` (an index into ``ocp.variant_options(opts)``) picking the integrator."""
     m = ocp.model
     nx, nu, npar, nh, N = m.nx, m.nu, m.np_, ocp.nh, ocp.N
     d = ocp.defaults()
@@ -145,4 +133,4 @@ def build_qp_function(ocp: OCP, opts: SolverOptions) -> ca.Function:
                        list(QP_INPUTS), ["H", "g", "A", "lba", "uba", "lbw", "ubw"])
 
 
-__all__ = ["QP_INPUTS", "STAGE_OUTPUTS", "build_qp_function", "build_stage_function", "substep_counts"]
+__all__ = ["QP_INPUTS", "STAGE_OUTPUTS", "build_qp_function", "build_stage_function"]

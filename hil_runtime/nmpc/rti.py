@@ -22,9 +22,9 @@ import numpy as np
 from . import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_OK
 from .conic_path import ConicQpPath
 from .direct_path import DirectQpPath, DirectTickPath
-from .ocp import OCP, SolverOptions, discretize
+from .ocp import OCP, SolverOptions, discretize, variant_options
 from .qp_common import QpPath
-from .qp_functions import QP_INPUTS, STAGE_OUTPUTS, build_qp_function, build_stage_function, substep_counts
+from .qp_functions import QP_INPUTS, STAGE_OUTPUTS, build_qp_function, build_stage_function
 from .rti_build import HorizonBuffers, RTIBuild
 
 
@@ -206,17 +206,23 @@ class RTISolver:
         return self.buffers.variant
 
     def set_variant(self, index: int) -> None:
-        """Integrator variant of the next steps: 0 = ``substeps``, i = ``substep_variants[i-1]``."""
+        """Integrator variant of the next steps: an index into ``ocp.variant_options(opts)`` (0 = ``integrator`` with
+        ``substeps``, i = ``substep_variants[i-1]``)."""
         if not 0 <= index < self.build.n_variants:
             raise ValueError(f"integrator variant {index}: expected 0..{self.build.n_variants - 1}")
         self.buffers.variant[0] = index
 
-    def step(self, x0) -> int:
+    def step(self, x0, retry_variant: int | None = None) -> int:
         """One RTI: linearise at (X, U), solve one QP, update. Returns a SOLVER_* code. With a bound predictor
-        (``bind_predictor``) the tick replaces ``x0`` by its prediction."""
+        (``bind_predictor``) the tick replaces ``x0`` by its prediction. ``retry_variant``: where the QP fails,
+        the tick runs again with that integrator variant (X, U are kept on a failure), and only its result counts."""
         t0 = time.perf_counter()
         self.buffers.x0[:] = x0
         r = self._path.run()
+        if not r.ok and retry_variant is not None and retry_variant != self.buffers.variant[0]:
+            self.set_variant(retry_variant)
+            self.buffers.x0[:] = x0
+            r = self._path.run()
         if r.ok:
             self.reset_failures()
             status = SOLVER_OK
@@ -258,4 +264,4 @@ class RTISolver:
 
 
 __all__ = ["QP_INPUTS", "RTISolver", "STAGE_OUTPUTS", "build_qp_function", "build_stage_function", "make_path",
-           "substep_counts"]
+           "variant_options"]

@@ -10,8 +10,8 @@ import numpy as np
 
 from . import blas_builds, hpipm_direct, slacks
 from ..codegen import compile_library, compiler_available
-from .ocp import OCP, SolverOptions
-from .qp_functions import build_qp_function, build_stage_function, substep_counts
+from .ocp import OCP, SolverOptions, variant_options
+from .qp_functions import build_qp_function, build_stage_function
 
 log = logging.getLogger("hil_runtime.nmpc")
 
@@ -83,7 +83,7 @@ class RTIBuild:
         self.defaults = ocp.defaults()
         self.x_scale, self.u_scale = self.defaults["x_scale"], self.defaults["u_scale"]
         self.interface = pick_interface(opts, self.defaults)
-        self.n_variants = len(substep_counts(opts))
+        self.n_variants = len(variant_options(opts))
         self.function, self.backend, self.library = model_function(ocp, opts, self.interface, self.n_variants)
         self.soft_slacks = None     # slacks.SoftSlacks the direct QP takes as soft constraints
         self.condensing = "none"
