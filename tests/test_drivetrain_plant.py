@@ -28,8 +28,9 @@ from sim_ecu.plant.vehicle_plant import PlantStart, VehiclePlant
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = bytes(range(16))
-# sha256(bus.log)[:16] of the one-motor reference runs before drivetrains (main 40b0eeb)
-REFERENCE_BUS_LOGS = {("mu_step", "passive"): "f4209204dbacbbad", ("mu_step", "pre_nmpc"): "5d146df54b781591",
+# sha256(bus.log)[:16] of the one-motor reference runs before drivetrains (main 40b0eeb); mu_step pre_nmpc since
+# the traction NMPC's ros2 variant (issue 31; the RK4-only run, implicit_substeps: 0, still gives 5d146df54b781591)
+REFERENCE_BUS_LOGS = {("mu_step", "passive"): "f4209204dbacbbad", ("mu_step", "pre_nmpc"): "854d304888e358a6",
                       ("u_turn", "dt_nmpc"): "09fb6a1d2cd1142a"}
 
 
@@ -183,8 +184,8 @@ def test_awd_sim_sends_motor_status_rear_and_follows_the_rear_request():
     assert sim.summary()["fallback_entries"] == {"torque": 1, "brake": 1, "torque_rear": 1}
 
 
-def _bus_log_hash(tmp_path, name, ctrl):
-    run_lockstep(resolve(load_scenario(name), ctrl), tmp_path, RunOptions(secoc_key=KEY))
+def _bus_log_hash(tmp_path, name, ctrl, overrides=None):
+    run_lockstep(resolve(load_scenario(name), ctrl, cli_overrides=overrides), tmp_path, RunOptions(secoc_key=KEY))
     return hashlib.sha256((tmp_path / "bus.log").read_bytes()).hexdigest()[:16]
 
 
@@ -196,6 +197,12 @@ def test_fwd_bus_log_bit_identical_mu_step_passive(tmp_path):
 @pytest.mark.parametrize("name, ctrl", [("mu_step", "pre_nmpc"), ("u_turn", "dt_nmpc")])
 def test_one_motor_bus_logs_bit_identical(tmp_path, name, ctrl):
     assert _bus_log_hash(tmp_path, name, ctrl) == REFERENCE_BUS_LOGS[name, ctrl]
+
+
+@pytest.mark.slow
+def test_the_rk4_only_traction_nmpc_keeps_its_bus_log(tmp_path):
+    """Without the ros2 variant the traction NMPC is the RK4 schedule as before it, bit for bit."""
+    assert _bus_log_hash(tmp_path, "mu_step", "pre_nmpc", {"implicit_substeps": 0}) == "5d146df54b781591"
 
 
 def test_the_awd_pedal_splits_the_wheel_torque_by_the_rear_share(awd):

@@ -29,7 +29,7 @@ EXACT = {"mode": "robust", "iter_max": 300, "tol_stat": 1e-14, "tol_eq": 1e-14, 
 @pytest.fixture(scope="module")
 def traction_solver():
     ctrl = traction_nmpc.make_controller(10)
-    traction_nmpc.closed_loop(ctrl, 138)          # past the mu drop: a slip constraint relaxed by its slack
+    traction_nmpc.closed_loop(ctrl, 139)          # at the mu drop: a slip constraint relaxed by its slack
     return ctrl.solver
 
 

@@ -74,7 +74,7 @@ class TractionNMPCConfig:
     # rk4: one more variant, ros2 (L-stable) with this many substeps, taken where it is cheaper than the RK4
     # variant the speed allows (a ros2 substep costs about two RK4 substeps) and every driven wheel's tyre slip
     # is within implicit_slip_share of the tyre's peak slip (beyond the peak the slip mode is unstable and
-    # ros2's I - g h J can become singular); 0: none
+    # ros2's I - g h J can become singular), at speeds from tyre_speed_floor_mps (not the launch); 0: none
     implicit_substeps: int = 4
     implicit_slip_share: float = 0.5           # [-] of the peak slip (models.tyre.peak_longitudinal_slip)
     newton_iters: int = 3                      # radau*: unrolled Newton iterations per step
@@ -363,13 +363,15 @@ class TractionNMPC:
         return i
 
     def _implicit_allowed(self, V: float, kappa_max: float, v0_sq: float) -> bool:
-        """The ros2 variant may run: not a cold start, the last tick solved, every driven wheel's measured tyre
-        slip |s| / sqrt(V^2 + v0^2) (the model's) within ``kappa_max`` [-], and the plan it linearises along
+        """The ros2 variant may run: not a cold start nor the launch (V [m/s] below the tyre model's speed floor
+        v0, where its slip regularisation dominates), the last tick solved, every driven wheel's measured tyre slip |s| / sqrt(V^2 + v0^2) (the model's) within ``kappa_max`` [-], and the plan it linearises along
         calm: since a reset, every node of the plan within the bound (checked once); after a spin or a failed
         solve, a horizon's worth of ticks in a row within it (the plan made anew). A tick it fails runs again
         with the RK4 variant (``RTISolver.step``'s ``retry_variant``)."""
         if self._cold or self._last_status != SOLVER_OK:
             self._upset()
+            return False
+        if V < self.cfg.tyre_speed_floor_mps:
             return False
         bound = kappa_max * math.sqrt(V * V + v0_sq)
         x0 = self._x0
