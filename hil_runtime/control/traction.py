@@ -364,7 +364,8 @@ class TractionNMPC:
 
     def _implicit_allowed(self, V: float, kappa_max: float, v0_sq: float) -> bool:
         """The ros2 variant may run: not a cold start nor the launch (V [m/s] below the tyre model's speed floor
-        v0, where its slip regularisation dominates), the last tick solved, every driven wheel's measured tyre slip |s| / sqrt(V^2 + v0^2) (the model's) within ``kappa_max`` [-], and the plan it linearises along
+        v0, where its slip regularisation dominates), the last tick solved, every driven wheel's measured tyre
+        slip |s| / sqrt(V^2 + v0^2) (the model's) within ``kappa_max`` [-], and the plan it linearises along
         calm: since a reset, every node of the plan within the bound (checked once); after a spin or a failed
         solve, a horizon's worth of ticks in a row within it (the plan made anew). A tick it fails runs again
         with the RK4 variant (``RTISolver.step``'s ``retry_variant``)."""
