@@ -163,12 +163,12 @@ def _recording(solver, out: list, keep) -> None:
     controller wrote (``REC_FIELDS``, x0, variant), run the step, keep its U[:, 0] and status."""
     step = solver.step
 
-    def recorded(x0):
+    def recorded(x0, retry_variant=None):
         if not keep():
-            return step(x0)
+            return step(x0, retry_variant=retry_variant)
         r = {k: np.array(getattr(solver, k), order="F", copy=True) for k in REC_FIELDS}
-        r["variant"] = int(solver.variant[0])
-        status = step(x0)
+        status = step(x0, retry_variant=retry_variant)
+        r["variant"] = int(solver.variant[0])       # after the step: the variant whose result counts (a retry's)
         # the x0 the tick solved from: the controller's, or where a state predictor runs first in the
         # fused tick (traction's delay predictor, RTISolver.bind_predictor) the one it predicted
         r["x0"] = np.array(solver.buffers.x0, float, copy=True)
@@ -855,10 +855,22 @@ def summarise(b: dict) -> list[dict]:
     return rows
 
 
-def best_row(b: dict, rows: list[dict]) -> dict:
+def best_row(b: dict, rows: list[dict], model_fun: str | None = None) -> dict | None:
     """acados' best variant on this OCP: the one ours fares worst against (highest ours / variant, each
-    ratio from its own pair of the replay; with ``--together``: the lowest median)."""
-    return max((r for r in rows if r["solver"] != "ours"), key=lambda r: r["ours_over"])
+    ratio from its own pair of the replay; with ``--together``: the lowest median); ``model_fun`` "ad" or
+    "ours": among the variants with acados' own AD or with ours' phi_jac only (None: when none ran)."""
+    cands = [r for r in rows if r["solver"].startswith("acados")
+             and (model_fun is None or r["solver"].endswith("ours' phi_jac") == (model_fun == "ours"))]
+    return max(cands, key=lambda r: r["ours_over"]) if cands else None
+
+
+def _summary(best: dict, ours: dict) -> dict:
+    """The JSON fields of one comparison: ours and acados' variant ``best``, their ratio and split."""
+    split = lambda r: {k: r[k] for k in ("lin_us", "qp_us", "rest_us")}
+    return {"ours_median_us": best["ours_median_us"], "acados_median_us": best["median_us"],
+            "acados_variant": best["solver"], "ratio": best["ours_over"], "ratio_rounds": best["ours_over_rounds"],
+            "ours_split": split(ours), "acados_split": split(best),
+            "same_solution": {"u0_tol": best["u0_tol"], "du0_max": best["du0_ours"], "ticks_over": best["n_over"]}}
 
 
 def print_table(b: dict, rows: list[dict]) -> None:
@@ -889,7 +901,8 @@ def main(argv=None) -> None:
     ap.add_argument("--interface", choices=("cython",), default="cython",
                     help="acados' Python interface (custom_update: its Cython one)")
     ap.add_argument("--json", help="write per OCP ours_median_us, acados_median_us (its best variant), "
-                    "ratio and the split of both (plus every row) to this file")
+                    "ratio and the split of both, the same under by_model_function for acados' own AD ('ad') "
+                    "and ours' phi_jac ('ours') apart, plus every row, to this file")
     ap.add_argument("--flush-kb", type=int, default=FLUSH_KB, help=f"memory written before every timed tick "
                     f"(default {FLUSH_KB}; 0: none)")
     ap.add_argument("--build-only", action="store_true", help="generate and compile the acados solvers, no replay")
@@ -917,13 +930,12 @@ def main(argv=None) -> None:
         print_table(b, rows)
         s = b["seconds"]
         print(f"  (record {s['record']:.0f} s, build {s['build']:.0f} s, replay {s['replay']:.0f} s)")
-        best, ours = best_row(b, rows), rows[0]
-        split = lambda r: {k: r[k] for k in ("lin_us", "qp_us", "rest_us")}
-        out.append({"ocp": key, "ours_median_us": best["ours_median_us"], "acados_median_us": best["median_us"],
-                    "acados_variant": best["solver"], "ratio": best["ours_over"],
-                    "ratio_rounds": best["ours_over_rounds"], "ours_split": split(ours),
-                    "acados_split": split(best), "same_solution": {"u0_tol": best["u0_tol"],
-                    "du0_max": best["du0_ours"], "ticks_over": best["n_over"]}}
+        ours = rows[0]
+        by_fun = {f: _summary(r, ours) for f in ("ad", "ours") if (r := best_row(b, rows, f)) is not None}
+        for f, sm in by_fun.items():
+            print(f"  ours / acados' best with {'its own AD' if f == 'ad' else 'ours phi_jac'}: {sm['ratio']:.2f} "
+                  f"({sm['acados_variant']}, rounds {sm['ratio_rounds'][0]:.2f}-{sm['ratio_rounds'][1]:.2f})")
+        out.append({"ocp": key} | _summary(best_row(b, rows), ours) | {"by_model_function": by_fun}
                    | {k: v for k, v in b.items() if k not in ("res", "tight")} | {"rows": rows})
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
     if args.json:
