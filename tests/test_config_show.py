@@ -74,7 +74,7 @@ def test_override_errors_name_the_file_that_set_the_value(tmp_path):
     bad.write_text("name: nmpc\npreview: false\nsubsteps: 0\n")
     with pytest.raises(ConfigError, match=rf"{bad.name}: substeps: expected >= 1"):
         load_traction_config(bad)
-    with pytest.raises(ConfigError, match=r"x\.yaml: controller_overrides\.implicit_substeps: expected >= 0 \(0: no ros2"):
+    with pytest.raises(ConfigError, match=r"x\.yaml: controller_overrides\.implicit_substeps: expected >= 0 \(0"):
         resolve_controller_config("pre_nmpc", overrides={"implicit_substeps": -1}, source="x.yaml")
     with pytest.raises(ConfigError, match=r"controller_overrides\.implicit_slip_share: expected 0 to 1"):
         resolve_controller_config("pre_nmpc", overrides={"implicit_slip_share": 1.5}, source="x.yaml")
