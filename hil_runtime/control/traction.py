@@ -320,7 +320,8 @@ class TractionNMPC:
         cfg = self.cfg
         counts = [cfg.substeps, *cfg.substep_variants]
         self._sched = None
-        self._implicit = None           # (its variant index, the RK4 variants it replaces, the slip bound [-])
+        # the ros2 variant: (its index, the RK4 variants it replaces, the slip bound [-], v0^2 [m^2/s^2]); None: none
+        self._implicit = None
         if len(counts) < 2 or cfg.integrator != "rk4":
             return
         if cfg.implicit_substeps > 0:
