@@ -358,7 +358,8 @@ class TractionNMPC:
         i = next((k for k, v in self._sched_rows[j] if Vq >= v), 0)
         self._retry_variant = None
         imp = self._implicit
-        if imp is not None and i in imp[1] and self._implicit_allowed(V, imp[2], imp[3]):
+        # the calm-plan bookkeeping every tick (a spin at speed counts too), the variant only where it replaces RK4
+        if imp is not None and self._implicit_allowed(V, imp[2], imp[3]) and i in imp[1]:
             self._retry_variant = i
             return imp[0]
         return i
