@@ -27,13 +27,12 @@ def main() -> None:
     args = ap.parse_args()
     ctrl = traction_nmpc.make_controller(10)
     sol, m, cfg = ctrl.solver, ctrl.ocp.model, ctrl.cfg
-    samples = []
+    samples, ticks = [], [0]
 
     def keep(c):
-        if len(samples) * args.every <= c_tick[0]:
+        if ticks[0] % args.every == 0:
             samples.append((sol.X.copy(), sol.U.copy(), sol.P.copy(), int(sol.variant[0])))
-        c_tick[0] += 1
-    c_tick = [0]
+        ticks[0] += 1
     traction_nmpc.closed_loop(ctrl, args.ticks, after_step=keep)
     ref = discretize(m, ctrl.Ts, SolverOptions(integrator="rk4", substeps=1000))
     variants = {variant_name(v): discretize(m, ctrl.Ts, v) for v in variant_options(sol.opts)}

@@ -458,12 +458,11 @@ class TractionNMPC:
     def _predict_delay(self, x0, fz):
         """x after dt_delay from x0 under the requests of the last dt_delay (oldest first); where the solver's
         tick predicts (``_pred_in_tick``, not on a cold start) only the predictor's inputs are set here (its
-        friction rows: ``_preview_mu``, the demand's: ``_demand_bounds``)."""
+        friction rows: ``_preview_mu``, the demand's: ``_demand_bounds``); ``x0`` is the predictor's argument
+        ``_pred_x0`` itself (``_initial_state`` writes it)."""
         self._UP_u[...] = self._req_hist
         for rows, k in self._UP_fz:
             rows.fill(fz[k])
-        if x0 is not self._pred_x0:   # (it is: _x0 is the predictor's argument)
-            self._pred_x0[:] = x0
         if self._pred_in_tick and not self._cold:
             return x0                  # the solver's tick predicts from _pred_x0 and _UP (the measured x0 here)
         self._pred_eval()

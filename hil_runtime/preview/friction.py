@@ -35,7 +35,7 @@ class FrictionMap:
         self._starts_list, self._mus_list = self._starts.tolist(), self._mus.tolist()   # for mu_at1
         self._patches: dict[int, FrictionPatch] = {}
         self._received: dict[int, float] = {}      # patch id -> time it was last received [s]
-        self._eroded: tuple | None = None          # (version, margin, starts, mus, padded mus) of mu_at_min
+        self._eroded: tuple | None = None          # (version, margin, starts, padded mus) of mu_at_min
         self.version = 0  # bumps on every change, so users can tell the map moved
 
     def apply_patch(self, patch: FrictionPatch, t_s: float | None = None) -> bool:
@@ -104,10 +104,8 @@ class FrictionMap:
         """The lowest mu [-] within [s - margin, s + margin] of each distance ``s_m`` [m] (margin 0: ``mu_at``)."""
         if margin_m <= 0.0:
             return self.mu_at(s_m)
-        edges, mus = self.eroded(margin_m)
-        idx = np.searchsorted(edges, np.atleast_1d(np.asarray(s_m, dtype=float)), side="right") - 1
-        np.maximum(idx, 0, out=idx)
-        return mus[idx]
+        s = np.atleast_1d(np.asarray(s_m, dtype=float))
+        return self.mu_at_min_into(s, margin_m, np.empty_like(s))
 
     def mu_at_min_into(self, s_m: np.ndarray, margin_m: float, out: np.ndarray) -> np.ndarray:
         """``mu_at_min`` of the distances ``s_m`` [m] (a float array of any shape) written into ``out`` (the same
@@ -115,18 +113,18 @@ class FrictionMap:
         if margin_m <= 0.0:
             out[...] = self.mu_at(s_m.ravel()).reshape(s_m.shape)
             return out
-        edges, _ = self.eroded(margin_m)
-        # the eroded mu with its first repeated in front: entry i is piece i - 1 (piece 0 before the first edge),
-        # so the searchsorted index needs no shift; every index is in range ("clip": no checked, buffered take)
-        return self._eroded[4].take(edges.searchsorted(s_m, side="right"), out=out, mode="clip")
+        edges, padded = self._eroded_table(margin_m)
+        # every index is in range ("clip": no checked, buffered take)
+        return padded.take(edges.searchsorted(s_m, side="right"), out=out, mode="clip")
 
-    def eroded(self, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """The map eroded by ``margin_m`` > 0 [m] as piecewise-constant (starts [m], mu [-]), cached until the
-        map or the margin changes (``eroded_pieces``)."""
+    def _eroded_table(self, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """The map eroded by ``margin_m`` > 0 [m] (``eroded_pieces``) as (starts [m], mu [-] with its first entry
+        repeated in front: entry i is piece i - 1, piece 0 before the first start, so a searchsorted index needs
+        no shift), cached until the map or the margin changes."""
         e = self._eroded
         if e is None or e[0] != self.version or e[1] != margin_m:
             edges, mus = eroded_pieces(*self.pieces(), margin_m)
-            e = self._eroded = (self.version, margin_m, edges, mus, np.concatenate([mus[:1], mus]))
+            e = self._eroded = (self.version, margin_m, edges, np.concatenate([mus[:1], mus]))
         return e[2], e[3]
 
 
