@@ -33,6 +33,9 @@ CFLAGS = ("-O3", "-fPIC", "-shared")     # the one flag set (no fast-math: IEEE 
 # IEEE arithmetic (neither contracts to FMA on the default x86-64 target); docs/code-notes.md
 LARGE_SOURCE_BYTES = 4 * 1024 * 1024
 LARGE_SOURCE_OPT = "-O1"
+# casadi's MX code of vector operations (the controllers' compiled previews): gcc -O3's loop transformations
+# take a minute on it (the dt_nmpc preview at N = 34: 68 s, -O2 0.7 s) for the same speed
+VECTOR_CODE_CFLAGS = ("-O2", "-fPIC", "-shared")
 
 
 def cache_dir(override: str | None = None) -> Path:
@@ -156,18 +159,18 @@ def compiled_or_interpreted(fun: ca.Function, compiler: str = "gcc") -> ca.Funct
     return compiled_with_library(fun, compiler)[0]
 
 
-def compiled_with_library(fun: ca.Function, compiler: str = "gcc") -> tuple[ca.Function, Path | None]:
+def compiled_with_library(fun: ca.Function, compiler: str = "gcc", cflags=CFLAGS) -> tuple[ca.Function, Path | None]:
     """(``compiled_or_interpreted(fun)``, the shared library it was loaded from; None when interpreted): the
     library for C code that calls the function directly (casadi's calling convention, symbol ``fun.name()``)."""
     if not compiler_available(compiler):
         return fun, None
     try:
-        lib = compile_library(fun, compiler=compiler)
+        lib = compile_library(fun, compiler=compiler, cflags=cflags)
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         log.warning("compiling %s failed, running it in casadi's virtual machine: %s", fun.name(), exc)
         return fun, None
     return ca.external(fun.name(), str(lib)), lib
 
 
-__all__ = ["CFLAGS", "build_once", "cache_dir", "compiler_available", "compile_function", "compile_library",
-           "compile_progress", "compiled_or_interpreted", "compiled_with_library", "key_lock"]
+__all__ = ["CFLAGS", "VECTOR_CODE_CFLAGS", "build_once", "cache_dir", "compiler_available", "compile_function",
+           "compile_library", "compile_progress", "compiled_or_interpreted", "compiled_with_library", "key_lock"]

@@ -193,7 +193,8 @@ def test_the_delay_predictor_runs_in_the_solver_tick_bit_for_bit():
         assert not np.array_equal(sol.x0, c._pred_x0)      # the prediction moved it: not the measured state
         checked += 1
     assert checked == 119
-    c._UP[c._up_fz[0], :] = np.nan                         # a prediction that cannot be finite
+    c._req_hist[0, :] = np.nan      # requests in the pipe (the tick copies them into the predictor's inputs): a
+                                    # prediction that cannot be finite
     x_meas = c._pred_x0.copy()
     sol.step(x_meas + 1.0)
     assert np.array_equal(sol.x0, x_meas)

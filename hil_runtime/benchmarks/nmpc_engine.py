@@ -6,7 +6,8 @@ each in its benchmark closed loop against its own model (``traction_nmpc``, ``br
 1. ``step()`` per control step with the configured condensing (auto): median and p99 of the
    controller's step and of the solver's part of it (``shift`` + ``step``: the part the targets
    are judged on), the one C call per tick (model, checks, QP, step) and the controller's Python
-   around the solver (the rest).
+   around the solver (the rest: per step, step minus solver, its median), traction with what the runtime
+   gives it (the measured acceleration, the requests sent: its delay estimator runs).
 2. The loop's QPs recorded and solved again by each QP form and each HPIPM/BLASFEO build,
    interleaved QP by QP (the same work at the same moment of a shared machine): uncondensed with
    x0 as a zero-width box (no x0 elimination), uncondensed with x0 eliminated,
@@ -79,9 +80,9 @@ def _loop(kind: str, N: int, record: int):
     if kind in ("traction", "traction_awd"):
         ctrl = traction_nmpc.make_controller(N, vehicle=AWD_VEHICLE if kind == "traction_awd" else "tell_ev")
         ctrl.predictions = False        # as the runtime runs it without a recorder (``runtime.build``): no horizon view
-        traction_nmpc.closed_loop(ctrl, 50)                          # warm-up
+        traction_nmpc.closed_loop(ctrl, 50, runtime_inputs=True)     # warm-up
         _timed_tick(ctrl.solver, ticks, solver_times)
-        times, _ = traction_nmpc.closed_loop(ctrl, 1500, after_step=keep)
+        times, _ = traction_nmpc.closed_loop(ctrl, 1500, after_step=keep, runtime_inputs=True)
     else:
         def keep_timed(ctrl):
             if not recorded:
@@ -146,9 +147,10 @@ def main(rounds: int = 2, record: int = 300) -> None:
     print("bounds and parameters written, warm start shifted, the tick, the step copied out), judged against")
     print(f"'target' [us] (acados on the same OCP, another host); 'met' also needs its p99 <= "
           f"{P99_OVER_MEDIAN_MAX:g} x median);")
-    print("'C tick': model + QP in one C call; 'controller': the controller's Python around the solver (preview,")
-    print("loads, delay predictor, records) and its share of the step; traction as the runtime runs it without a")
-    print("recorder, '+view': what the horizon view adds when a recorder draws it (dt_nmpc builds it always).")
+    print("'C tick': the stage inputs (compiled preview), model + QP in one C call; 'controller': the controller's")
+    print("Python around the solver (median over steps of step - solver) and its share of the step median; traction")
+    print("as the runtime runs it (measured a_x, the requests sent) without a recorder, '+view': what the horizon")
+    print("view adds when a recorder draws it (dt_nmpc builds it always).")
     print("acados itself on this host, same OCPs and recorded inputs: tools/bench_acados.py (docs/perf_acados.md)")
     print(f"{'OCP':>14} {'condensing':>20} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
           f"{'target':>6}          {'C tick':>7} {'controller':>10} {'share':>6} {'+view':>6}")
@@ -161,13 +163,15 @@ def main(rounds: int = 2, record: int = 300) -> None:
             (", soft" if sol.soft_slacks else "")
         med, p99 = float(np.median(t)), float(np.percentile(t, 99))
         smed, sp99 = float(np.median(solver_t)), float(np.percentile(solver_t, 99))
+        # the controller's part: per step (one solver step each), else the difference of the medians
+        cmed = float(np.median(t - solver_t)) if t.size == solver_t.size else med - smed
         tgt = TARGETS_US.get((kind, N))
         met = tgt is not None and smed <= tgt and sp99 <= P99_OVER_MEDIAN_MAX * smed
         verdict = ("met" if met else "not met") if tgt is not None else "-"
         view = f"{_view_cost_us(ctrl):6.0f}" if kind.startswith("traction") else f"{'-':>6}"
         print(f"{kind + ' N=' + str(N):>14} {mode:>20} {med:6.0f}/{p99:<6.0f} {smed:7.0f}/{sp99:<7.0f} "
               f"{sp99 / smed:7.2f} {tgt if tgt is not None else '-':>6}  {verdict:>7} {np.median(ticks):7.0f} "
-              f"{med - smed:10.0f} {(med - smed) / med:6.0%} {view}", flush=True)
+              f"{cmed:10.0f} {cmed / med:6.0%} {view}", flush=True)
         qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds, builds)))
     print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds); "
           f"'vs first': median over that of {FORMS[0][0]!r} with the casadi build:")

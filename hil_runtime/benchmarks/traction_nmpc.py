@@ -51,21 +51,23 @@ class ModelPlant:
         static = static_wheel_loads_N(veh)
         self._p = [(n, static[0] if n[3] == "F" else static[1]) if n.startswith("Fz") else (n, None)
                    for n in m.p_names]
+        self.ax = 0.0                   # the last period's mean acceleration [m/s^2] (what an IMU measures)
 
     @property
     def V(self) -> float:
         x = self.x
         return float(np.mean([x[w] * self.R - x[s] for w, s in zip(self._w, self._s)]))
 
-    def estimate(self, t: float) -> Estimate:
+    def estimate(self, t: float, imu: bool = False) -> Estimate:
+        """The estimate at ``t`` [s]; ``imu``: with the measured acceleration (``ax``), as the runtime has it."""
         x = self.x
         w = [self.V / self.R] * 4                # undriven wheels roll free
         for i, j in zip(self._w, self._wheels):
             w[j] = x[i]
         rear = x[self._tau[1]] if self.n_motors > 1 else 0.0
         return Estimate(t_s=t, speed_mps=self.V, distance_m=self.S, wheel_speed_rad_s=tuple(w),
-                        motor_torque_Nm=x[self._tau[0]], motor_torque_rear_Nm=rear,
-                        valid=dict(VALID, motor_torque_rear_Nm=True))
+                        motor_torque_Nm=x[self._tau[0]], motor_torque_rear_Nm=rear, ax_mps2=self.ax if imu else 0.0,
+                        valid=dict(VALID, motor_torque_rear_Nm=True, ax_mps2=imu))
 
     def max_slip(self) -> float:
         """Largest slip ratio s / (omega R) of the modelled wheels [-]."""
@@ -91,13 +93,17 @@ class ModelPlant:
         V0 = self.V
         self.x = np.array(self.phi(self.x, u, p)).ravel()
         self.S += 0.5 * (V0 + self.V) * self.dt
+        self.ax = (self.V - V0) / self.dt
 
 
 def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s: float = 0.1,
-                period_s: float = 0.01, v0_mps: float = 3.0, tau_driver: float | None = None, after_step=None):
+                period_s: float = 0.01, v0_mps: float = 3.0, tau_driver: float | None = None, after_step=None,
+                runtime_inputs: bool = False):
     """Run ctrl against ModelPlant; returns (times_us array, log dict of arrays). ``after_step(ctrl)``
     runs after each timed step (e.g. to record the QP). ``tau_driver``: the (front or only) motor's
-    demand [Nm] (default its maximum; awd's rear motor: its maximum)."""
+    demand [Nm] (default its maximum; awd's rear motor: its maximum). ``runtime_inputs``: the controller gets
+    what the runtime gives it besides the estimate: the measured acceleration and the requests sent last tick
+    (so its delay estimator runs); without, neither (the loop the recorded-QP comparisons were made on)."""
     fmap = ctrl.friction
     plant = ModelPlant(ctrl.veh, fmap, period_s, delay_s, v0_mps)
     tau_d = ctrl.veh.motor.max_torque_Nm if tau_driver is None else tau_driver
@@ -109,9 +115,11 @@ def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s
     gc_was = gc.isenabled()
     gc.disable()
     try:
+        sent = (None, None)
         for k in range(steps):
             t = k * period_s
-            inp = ControlInput(t_s=t, estimate=plant.estimate(t), driver=drv)
+            inp = ControlInput(t_s=t, estimate=plant.estimate(t, imu=runtime_inputs), driver=drv,
+                               last_request_Nm=sent[0], last_request_rear_Nm=sent[1])
             t0 = time.perf_counter()
             out = ctrl.step(inp)
             times[k] = (time.perf_counter() - t0) * 1e6
@@ -121,9 +129,12 @@ def closed_loop(ctrl: TractionNMPC, steps: int, drop_at_m: float = 10.0, delay_s
             log["tau_req"][k], log["status"][k] = out.motor_torque_Nm, out.solver_status
             log["sigma_max"][k] = plant.max_slip()
             plant.advance((out.motor_torque_Nm, out.motor_torque_rear_Nm))
+            if runtime_inputs:
+                sent = (out.motor_torque_Nm, out.motor_torque_rear_Nm)
             if plant.S > drop_at_m + 30.0:   # restart the approach so the run stays realistic
                 plant = ModelPlant(ctrl.veh, fmap, period_s, delay_s, v0_mps)
                 ctrl.reset()
+                sent = (None, None)
     finally:
         if gc_was:
             gc.enable()

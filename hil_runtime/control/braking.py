@@ -29,9 +29,11 @@ from ..models.loads import drive_shares
 from ..nmpc.ocp import SolverOptions
 from ..nmpc.qp_common import bind_function_buffer
 from ..nmpc.rti import RTISolver
+from ..nmpc.stage_inputs import Copy, StageInputs
 from ..paths import resolve_config
 from ..preview.friction import FrictionMap
 from ..preview.speed_limit import speed_limit_mps
+from .braking_preview import curvature_preview_function, path_table
 from .base import SOLVER_FAILED, SOLVER_FALLBACK, SOLVER_NOT_RUN, SOLVER_OK, ControlInput, ControlOutput, rows_slice
 from .braking_model import (alpha_R_function, braking_ocp, max_friction_brake_torque_Nm,
                             regen_capacity_Nm, static_loads_N)
@@ -174,10 +176,35 @@ class BrakingNMPC:
         self.N, self.Ts = N, Ts
         self.t_fut = np.arange(N + 1) * Ts
         self._x0 = np.zeros(self.ocp.model.nx)
-        # curvature_sampling "interval": the stretches of K of (16) | the steering's K_ref | the driver's K_car
-        self._stretches = _StretchSampler(N + 1, 3 if self._driver_model is not None else 2, self._SUB)
+        self._init_stage_inputs()
         self.set_alpha_R_max(math.radians(cfg.alpha_R_max_deg))
         self.reset()
+
+    def _init_stage_inputs(self) -> None:
+        """The preview's buffers and, with curvature_sampling "interval" on a path, the compiled curvature preview
+        and speed limit (``braking_preview``) run in the solver's tick (``nmpc.stage_inputs``), its K_ref (K_car)
+        into P and V_max into the soft speed bound; mu into P there too."""
+        sol, n = self.solver, self.N + 1
+        self._S_fut, self._mu = np.zeros(n), np.zeros(n)      # S_fut (10) [m], mu [-] per node
+        self._plan_in = np.zeros((2, n))      # the plan the steering's curvature is taken along: S_n [m], V_n [m/s]
+        self._q = np.zeros(2)                 # V [m/s], F_s [-]
+        self._K, self._K_ref, self._K_car, self._vmax = (np.zeros(n) for _ in range(4))
+        driver = self._driver_model is not None
+        copies = [Copy(self._mu, sol.P[self._ip["mu"]])]
+        fun, ins, outs = None, [], []
+        self._compiled_preview = self.path is not None and self.cfg.curvature_sampling == "interval"
+        if self._compiled_preview:
+            self._path_table = path_table(self.path.s_m, self.path.curvature_1pm)
+            fun = curvature_preview_function(n, self.path.s_m.size, self.Ts, self.cfg.steering_preview_s, driver,
+                                             self.v_veh_max, self.cfg.curvature_floor_1pm)
+            ins = [self._S_fut, self._plan_in.reshape(-1), self._q, self._mu, self._path_table]
+            outs = [self._K, self._K_ref, self._K_car, self._vmax]
+            copies.append(Copy(self._K_ref, sol.P[self._ip["K_ref"]]))
+            if driver:
+                copies.append(Copy(self._K_car, sol.P[self._ip["K_car"]]))
+            copies.append(Copy(self._vmax[:self.N], self._vmax_ub))
+        self._inputs = StageInputs(fun, ins, outs, copies, codegen=self.cfg.codegen, compiler=self.opts.compiler)
+        self._inputs_in_tick = sol.bind_stage_inputs(self._inputs)
 
     # ---- runtime parameters ---------------------------------------------------------------
     def set_alpha_R_max(self, alpha_rad: float) -> None:
@@ -231,39 +258,11 @@ class BrakingNMPC:
             else (regen / self._ig,)
         return motors, min(-(tau_wh - regen) / self._nm_per_bar, self.veh.brakes.max_pressure_bar)
 
-    _SUB = np.linspace(0.0, 1.0, 17)     # sample points per stage for curvature_sampling "interval"
-
     def _steer_plan(self, S_fut, V: float):
         """(S_n [m], V_n [m/s]) the steering curvature is taken along: the last plan's, S_fut (10) when cold."""
         if self._cold:
             return S_fut, np.full(self.N + 1, V)
         return self._plan_S, self._plan_V
-
-    def _interval_curvatures(self, S_fut, V: float):
-        """(K, K_ref, K_car or None) per node [1/m], curvature_sampling "interval", in one path lookup.
-
-        K of (16)/(17): the signed K of largest |K| over [S_fut - V T_s, S_fut + V T_s] (braking into a
-        curve the car is faster than V_n before node n+1, accelerating out of it faster than V_n after
-        node n-1; V_n <= V_max over both keeps V(s) <= V_max(s) in between). K_ref of the steering: the
-        mean over each stage of the plan a preview time ahead; K_car (driver model): the mean at the car."""
-        st, Ts, tp = self._stretches, self.Ts, self.cfg.steering_preview_s
-        a = V * Ts
-        s0, ds = st.block(0)                       # block 0: [S_fut - V T_s, S_fut + V T_s] around node n
-        np.subtract(S_fut, a, out=s0)
-        np.add(S_fut, a, out=ds)
-        ds -= s0
-        Sn, Vn = self._steer_plan(S_fut, V)
-        end = Sn[-1] + Vn[-1] * Ts                 # one stage past the plan's last node [m]
-        s0 = st.block(1)[0]                        # block 1: stage n, tp ahead: S_n + V_n tp to S_n+1 + V_n+1 tp
-        np.multiply(Vn, tp, out=s0)
-        s0 += Sn
-        st.stages_from_starts(1, (end + Vn[-1] * tp) - s0[-1])
-        if self._driver_model is not None:         # block 2: stage n at the car, S_n to S_n+1
-            st.block(2)[0][:] = Sn
-            st.stages_from_starts(2, end - Sn[-1])
-        st.sample(self.path)
-        means = st.means(1)
-        return st.signed_max_abs(0), means[:st.n], (means[st.n:] if self._driver_model is not None else None)
 
     def _curvatures(self, S_fut, V: float):
         """(K of (16)/(17), K_ref of the steering, K_car of the driver model or None) per node [1/m]."""
@@ -271,8 +270,6 @@ class BrakingNMPC:
         if self.path is None:
             K = np.zeros(self.N + 1)
             return K, K, (K if driver else None)
-        if self.cfg.curvature_sampling == "interval":
-            return self._interval_curvatures(S_fut, V)
         K = np.asarray(self.path.curvature_at(S_fut), float)
         if not (self.cfg.steering_preview_s > 0 or driver):
             return K, K, None
@@ -283,16 +280,25 @@ class BrakingNMPC:
         return K, K_ref, (self.path.curvature_at(Sn) if driver else None)
 
     def _preview(self, S: float, V: float):
-        """S_fut (10) [m], K (17) [1/m], mu [-], V_max,n (16) [m/s] per node, the steering's (K_ref, K_car) [1/m]."""
-        S_fut = S + V * self.t_fut
-        K, K_ref, K_car = self._curvatures(S_fut, V)
+        """S_fut (10) [m], K (17) [1/m], mu [-], V_max,n (16) [m/s] per node, the steering's (K_ref, K_car) [1/m]
+        (buffers). With the compiled preview K, V_max and the steering's curvatures are the tick's (its inputs
+        are set here; None for the steering's), else computed here."""
+        S_fut = self._S_fut
+        np.multiply(self.t_fut, V, out=S_fut)
+        S_fut += S
+        mu = self._mu
         if self.cfg.mu_source == "map":
-            mu = self.friction.mu_at(S_fut)
+            self.friction.mu_at_min_into(S_fut, 0.0, out=mu)
         else:
-            m0 = self.cfg.mu_constant if self.cfg.mu_constant is not None else float(self.friction.mu_at(S)[0])
-            mu = np.full(self.N + 1, m0)
+            mu.fill(self.cfg.mu_constant if self.cfg.mu_constant is not None else self.friction.mu_at1(S))
+        if self._compiled_preview:
+            Sn, Vn = self._steer_plan(S_fut, V)
+            self._plan_in[0], self._plan_in[1] = Sn, Vn
+            self._q[0], self._q[1] = V, self.cfg.safety_factor
+            return S_fut, self._K, mu, self._vmax, None
+        K, K_ref, K_car = self._curvatures(S_fut, V)
         vmax = speed_limit_mps(K, mu, self.cfg.safety_factor, self.v_veh_max, self.cfg.curvature_floor_1pm)
-        return S_fut, K, np.asarray(mu, float), vmax, (K_ref, K_car)
+        return S_fut, K, mu, vmax, (K_ref, K_car)
 
     # ---- the tick -------------------------------------------------------------------------
     def step(self, inp: ControlInput) -> ControlOutput:
@@ -314,7 +320,7 @@ class BrakingNMPC:
         ub = max(tau_d, tmin)
         regen_cap = self._regen_capacity(V)
         delta_meas = est.road_wheel_angle_rad if valid("road_wheel_angle_rad", False) else 0.0
-        self._set_parameters(mu, tau_d, regen_cap, delta_meas, steer)
+        self._set_parameters(tau_d, regen_cap, delta_meas, steer)
         self._set_bounds(ub, tmin, mu, vmax)
         self._warm_start(x0, ub, tmin)
         status = self._solve(x0, t0)
@@ -348,13 +354,15 @@ class BrakingNMPC:
             tmin = max(tmin, -self.cfg.tau_min_grip_share * mu0 * c.mass_kg * G_MPS2 * self.veh.wheel.radius_m)
         return tmin
 
-    def _set_parameters(self, mu, tau_d: float, regen_cap: float, delta_meas: float, steer) -> None:
-        """The per-stage parameters p of the OCP; ``steer``: (K_ref, K_car or None) of ``_curvatures`` [1/m]."""
+    def _set_parameters(self, tau_d: float, regen_cap: float, delta_meas: float, steer) -> None:
+        """The per-stage parameters p of the OCP (mu and the compiled preview's: the stage inputs); ``steer``:
+        (K_ref, K_car or None) of ``_curvatures`` [1/m], None: the compiled preview's."""
         P, ip = self.solver.P, self._ip
-        K_ref, K_car = steer
-        P[ip["K_ref"]], P[ip["mu"]] = K_ref, mu
-        if K_car is not None:
-            P[ip["K_car"]] = K_car
+        if steer is not None:
+            K_ref, K_car = steer
+            P[ip["K_ref"]] = K_ref
+            if K_car is not None:
+                P[ip["K_car"]] = K_car
         col = self._p_scalars       # delta_meas, w_path, tau_wh_driver, regen_max: constant over the horizon
         col[0, 0] = delta_meas
         col[1, 0] = 0.0 if self.cfg.steering == "measured" else 1.0
@@ -373,7 +381,8 @@ class BrakingNMPC:
             cap = self.cfg.tau_max_grip_share * mu[1:self.N] * self._fz_driven_N * self.veh.wheel.radius_m
             tau_ub[1:] = np.maximum(np.minimum(ub, cap), tmin)
         self._tau_lb.fill(tmin)
-        self._vmax_ub[:] = vmax[:self.N]
+        if not self._compiled_preview:
+            self._vmax_ub[:] = vmax[:self.N]
 
     def _warm_start(self, x0, ub: float, tmin: float) -> None:
         """Cold: roll out from the last commanded torque; warm: shift the plan and clip it to the bounds."""
@@ -384,6 +393,7 @@ class BrakingNMPC:
             u_start = ub if self._tau_last is None else min(ub, max(self._tau_last, tmin))
             u0 = np.zeros(sol.nu)
             u0[sol.iu["tau_wh"]] = u_start
+            self._inputs.run()              # the rollout's parameters: this tick's
             sol.rollout(x0, u0)
             sol.reset_failures()
             self._cold = False
@@ -396,11 +406,14 @@ class BrakingNMPC:
             if over > self.cfg.reroll_threshold_Nm:
                 # the driver's demand dropped below the planned torque: re-simulate the states with
                 # the clipped inputs, so the RTI does not start from large shooting gaps
+                self._inputs.run()
                 sol.rollout(x0)
 
     def _solve(self, x0, t0: float) -> int:
         """One RTI step; a failed one keeps the last valid plan (or FALLBACK, which makes the next tick cold)."""
         sol = self.solver
+        if not self._inputs_in_tick:
+            self._inputs.run()
         try:
             status = sol.step(x0)
         except RuntimeError:        # casadi's QP interface raises on NaN bounds (diverged linearisation)
@@ -434,8 +447,9 @@ class BrakingNMPC:
     def _prediction(self, t_s: float, S_fut, K, mu, vmax) -> dict:
         """The horizon view of ControlOutput.prediction (copies: the plan's buffers change next tick)."""
         self._alpha_eval()          # alpha_R of X into self._alpha_out
-        return {"t_s": t_s + self.t_fut, "S_m": self._plan_S.copy(), "S_fut_m": S_fut, "V_mps": self._plan_V.copy(),
-                "V_max_mps": vmax, "curvature_1pm": K, "mu_preview": mu,
+        return {"t_s": t_s + self.t_fut, "S_m": self._plan_S.copy(), "S_fut_m": S_fut.copy(),
+                "V_mps": self._plan_V.copy(), "V_max_mps": vmax.copy(), "curvature_1pm": K.copy(),
+                "mu_preview": mu.copy(),
                 "alpha_R_rad": self._alpha_out.copy(), "beta_rad": self._plan_beta.copy(),
                 "tau_wh_Nm": self._plan_tau.copy(), "eps_V": self._plan_eps_V.copy(),
                 "eps_alphaR": self._plan_eps_aR.copy()}
@@ -448,53 +462,6 @@ class BrakingNMPC:
                 "V_max_now_mps": float(vmax[0]), "V_max_min_mps": float(vmax.min()),
                 "alpha_R_max_rad": self.alpha_R_max, "eps_V_max": float(pred["eps_V"].max()),
                 "eps_alphaR_max": float(pred["eps_alphaR"].max())}
-
-
-class _StretchSampler:
-    """The path curvature at ``len(sub)`` points s0 + ds sub of each of ``blocks`` x ``n`` stretches
-    [s0, s0 + ds] [m], all in one lookup; fixed buffers and views, made once (the tick allocates little)."""
-
-    def __init__(self, n: int, blocks: int, sub: np.ndarray):
-        self.n, self.sub, m = n, sub, sub.size
-        self.s0, self.ds = np.zeros(blocks * n), np.zeros(blocks * n)
-        self._s0_col, self._ds_col = self.s0[:, None], self.ds[:, None]
-        self._points = np.zeros((blocks * n, m))
-        self._flat = self._points.reshape(-1)       # a view
-        self._blocks = [(self.s0[i * n:(i + 1) * n], self.ds[i * n:(i + 1) * n]) for i in range(blocks)]
-        self._abs = np.zeros((n, m))
-        self._row_start = np.arange(n) * m           # flat index of each stretch's first point
-        self.k = np.zeros((blocks * n, m))           # the last lookup [1/m]
-
-    def block(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """(s0, ds) of block i (writable views) [m]."""
-        return self._blocks[i]
-
-    def stages_from_starts(self, i: int, last_ds: float) -> None:
-        """ds of block i for stretches that end where the next begins: s0[j+1] - s0[j]; ``last_ds`` [m] for the last."""
-        s0, ds = self._blocks[i]
-        np.subtract(s0[1:], s0[:-1], out=ds[:-1])
-        ds[-1] = last_ds
-
-    def sample(self, path) -> None:
-        """Look the curvature up at every point of every stretch (into ``self.k``)."""
-        np.multiply(self._ds_col, self.sub, out=self._points)
-        self._points += self._s0_col
-        self.k = np.asarray(path.curvature_at(self._flat), float).reshape(self._points.shape)
-
-    def signed_max_abs(self, i: int) -> np.ndarray:
-        """Per stretch of block i the signed curvature of largest |K| (the first such point) [1/m]."""
-        n = self.n
-        k = self.k[i * n:(i + 1) * n]
-        np.abs(k, out=self._abs)
-        j = self._abs.argmax(axis=1)
-        j += self._row_start
-        return k.reshape(-1).take(j)
-
-    def means(self, i: int) -> np.ndarray:
-        """Per stretch of blocks i, i + 1, ... the mean curvature over its points [1/m] (as ndarray.mean)."""
-        m = np.add.reduce(self.k[i * self.n:], axis=1)
-        m /= self.sub.size
-        return m
 
 
 def _invalid_input_output(tau_m_d: float, p_driver: float, t0: float, tau_m_d_rear: float = 0.0) -> ControlOutput:

@@ -21,6 +21,7 @@ The motor request is the first input of the RTI solution, clipped to [0, tau_m_d
 from __future__ import annotations
 
 import bisect
+import logging
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -37,13 +38,17 @@ from ..config.vehicle import VehicleParams
 from ..codegen import compiled_with_library
 from ..nmpc.ocp import SolverOptions, discretize, variant_options
 from ..nmpc.rti import RTISolver
+from ..nmpc.stage_inputs import Copy, StageInputs
 from ..models.constants import G_MPS2
 from ..models.tyre import peak_longitudinal_slip
 from ..estimation.delay import DelayEstimateConfig, DelayEstimator
 from ..preview.friction import FrictionMap
-from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput, rows_slice
+from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
+from .traction_preview import TABLE_CAPACITY, fill_table, preview_function
 from .traction_model import WHEEL_NAMES, WheelLoads, smoothed_slip, stiffest_rate_table, traction_ocp, wheel_loads_N
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -196,9 +201,10 @@ class TractionNMPC:
         self._init_delay_compensation()
         self._init_preview_buffers()
         self._wheel_loads = WheelLoads(vehicle, self._lay.wheels)
+        self._init_stage_inputs()
         self._codegen_info = 1.0 if self.solver.backend == "codegen" else 0.0   # ControlOutput.info["codegen"]
-        # the driver's demand the parameters and bounds hold (None: none yet), its bounds as a list and a column
-        self._demand, self._ubs, self._ub_col = None, [], None
+        # the driver's demand the parameters and bounds hold (None: none yet), its bounds
+        self._demand, self._ubs = None, []
         self._drives = False
         self.predictions = True         # fill ControlOutput.prediction (the recorder's horizon view)
         self.reset()
@@ -209,7 +215,6 @@ class TractionNMPC:
         self._lay = lay = _layout(self.veh, sol)
         self._ip = sol.ip
         self._tau_plan = [sol.input(n) for n in lay.u_tau]          # views into the solver's buffers
-        self._U_tau = _row_block(sol.U, [sol.iu[n] for n in lay.u_tau])   # the same rows as one view
         self._tau_ub = [sol.input_bounds(n)[1] for n in lay.u_tau]
         # rows of the delay predictor's [u; p] per control period
         self._up_u = [sol.iu[n] for n in lay.u_tau]
@@ -219,8 +224,6 @@ class TractionNMPC:
         self._up_tau_d = [sol.nu + ip[n] for n in lay.p_tau_d]
         P = sol.P                                                    # rows of P (views) the controller writes
         self._P_mu, self._P_tau_d = [P[ip[n]] for n in lay.p_mu], [P[ip[n]] for n in lay.p_tau_d]
-        self._P_mu_block = _row_block(P, [ip[n] for n in lay.p_mu])
-        self._P_fz = _load_rows(P, [ip[n] for n in lay.p_fz], lay.wheels)
         self._wheel_rows = tuple(zip(lay.x_w, lay.x_s, lay.wheels))   # (omega row, s row, wheel) per driven wheel
         self._x_s_rows, self._x_w_rows = list(lay.x_s), list(lay.x_w)
         self._variant = sol.variant                                  # the integrator variant buffer (1 element)
@@ -237,7 +240,7 @@ class TractionNMPC:
         self._delay_est = None
         if cfg.preview and cfg.delay_estimate:
             self._delay_est = [DelayEstimator(self.period_s, d.motor.time_constant_s, cfg.delay_compensation_s,
-                                              DelayEstimateConfig(max_delay_s=cfg.delay_estimate_max_s))
+                                              DelayEstimateConfig(max_delay_s=cfg.delay_estimate_max_s), cfg.codegen)
                                for d in self.veh.drives]
         predict = cfg.preview and cfg.delay_predictor
         nd = int(round(self._dt_delay / self.period_s)) if predict else 0
@@ -245,6 +248,7 @@ class TractionNMPC:
             nd = max(nd, self._delay_est[0].n + int(round(cfg.delay_margin_s / self.period_s)))
         self._nd = nd
         self._n_on = -1                 # periods of the predictor switched on (delay estimate), -1: not set yet
+        self._dt_switched = None        # the dt_delay [s] _n_on was set for (None: none yet)
         if nd > 0:
             self._init_predictor(nd)
         self._req_hist = np.zeros((len(self.veh.drives), max(nd, 1)))   # per motor, oldest first
@@ -267,9 +271,7 @@ class TractionNMPC:
         self._pred_buf.set_res(0, memoryview(self._pred_out))
         self._pred = pred
         self._pred_t = (np.arange(nd) + 0.5) * self.period_s
-        self._UP_u, self._UP_mu = _row_block(self._UP, self._up_u), _row_block(self._UP, self._up_mu)   # views
         self._UP_tau_d = [self._UP[r] for r in self._up_tau_d]
-        self._UP_fz = _load_rows(self._UP, self._up_fz, self._lay.wheels)
         # the prediction in the solver's one C call per tick where it has one (the motor torques clipped to
         # [0, max] there, as in _predict_delay); else (and on a cold start, which needs x0 first) from here
         self._pred_lo, self._pred_hi = np.full(sol.nx, -np.inf), np.full(sol.nx, np.inf)
@@ -346,16 +348,23 @@ class TractionNMPC:
             vmin.append([float(Vf[np.argmax(h[i] * lam <= cfg.rk4_h_lambda_max)])
                          if np.any(h[i] * lam <= cfg.rk4_h_lambda_max) else np.inf for i in order])
         self._sched = (order, vmin, [float(f) for f in self._sched_fz])
+        self._sched_fzs = self._sched[2]
         self._sched_rows = [list(zip(order, row)) for row in vmin]   # per load row: (variant, from speed) in order
 
     def _pick_variant(self, V: float, fz: float) -> int:
         """Variant index for speed V [m/s] and the largest driven-wheel load fz [N]: the table row at
         the next load above fz (conservative; wheel_loads_N keeps the traction controller's loads
         within the table's 0.3-1.7 x static), at 0.9 V (speed margin)."""
-        fzs = self._sched[2]
-        j = min(bisect.bisect_left(fzs, fz), len(fzs) - 1)
+        fzs = self._sched_fzs
+        j = bisect.bisect_left(fzs, fz)
+        if j >= len(fzs):
+            j = len(fzs) - 1
         Vq = 0.9 * V
-        i = next((k for k, v in self._sched_rows[j] if Vq >= v), 0)
+        i = 0
+        for k, v in self._sched_rows[j]:
+            if Vq >= v:
+                i = k
+                break
         self._retry_variant = None
         imp = self._implicit
         # the calm-plan bookkeeping every tick (a spin at speed counts too), the variant only where it replaces RK4
@@ -378,7 +387,7 @@ class TractionNMPC:
             return False
         bound = kappa_max * math.sqrt(V * V + v0_sq)
         x0 = self._x0
-        for _, i_s, _ in self._wheel_rows:
+        for i_s in self._x_s_rows:
             if abs(x0[i_s]) > bound:
                 self._upset()
                 return False
@@ -409,26 +418,58 @@ class TractionNMPC:
         self._hist_unknown = True      # requests in the powertrain's pipe: not known before the first tick
 
     def _init_preview_buffers(self) -> None:
-        """The distances [m] the friction map is read at per tick and their mu [-]: one row per friction
-        parameter, the N + 1 preview nodes then (with the delay predictor) its nd periods; their times [s]."""
+        """The buffers of the compiled preview (``traction_preview``): the lookup times [s] (the N + 1 preview
+        nodes, then with the delay predictor its nd periods), [S + map offset, V, a], the friction table, the
+        cap; its results, the lookup distances [m] and their mu [-], one row per friction parameter."""
         n, n_pred = self.N + 1, max(self._nd, 0)
-        self._Q = np.zeros((len(self._lay.p_mu), n + n_pred))
-        self._MU = np.zeros_like(self._Q)
-        self._MU_nodes, self._MU_periods = self._MU[:, :n], self._MU[:, n:]   # (preview nodes, predictor periods)
-        # row 0 is the first friction parameter's, looked up at S_fut itself (``_layout``: offset 0)
-        if self._lay.mu_offset_m[0] != 0.0:
+        k = len(self._lay.p_mu)
+        if self._lay.mu_offset_m[0] != 0.0:          # row 0 is looked up at S_fut itself
             raise ValueError("the first friction parameter is expected at offset 0")
-        self._S, self._St = self._Q[0, :n], self._Q[0, n:]
         self._T = np.zeros(n + n_pred)           # [t_fut + dt_delay, the predictor's period midpoints] [s]
         self._tt = self._T[:n]
         self._tt_dt = None                       # the dt_delay _tt holds (None: not set)
         if n_pred:                               # _pred_t becomes a view: _delay_now writes it in place
             self._T[n:] = self._pred_t
             self._pred_t = self._T[n:]
-        self._Vtt = np.zeros(n)                  # V tt [m]
-        self._Q_offsets = list(zip(self._Q[1:], self._lay.mu_offset_m[1:]))   # (row, its offset [m]) after row 0
+        self._q = np.zeros(3)                    # S + map offset [m], V [m/s], a [m/s^2]
+        self._table = (np.zeros(TABLE_CAPACITY + 2), np.zeros(TABLE_CAPACITY + 2))   # edges [m], mu [-]
+        self._table_key = None                   # (map version, margin) the table holds
+        self._cap = np.full(1, np.inf)           # map_check: every mu capped at this [-] (inf: not)
+        self._Q = np.zeros((k, n + n_pred))      # row j: the function's column j (column-major (n + n_pred, k))
+        self._MU = np.zeros((k, n + n_pred))
+        self._S = self._Q[0, :n]                 # S_fut [m] of the nodes
+        self._mu_now = np.zeros(k)               # preview off: the current friction per parameter [-]
         if self._nd > 0:                         # the measured state is the predictor's argument
             self._x0 = self._pred_x0
+
+    def _init_stage_inputs(self) -> None:
+        """The per-tick arithmetic run in the solver's tick (``nmpc.stage_inputs``): the compiled preview, then
+        its mu into P's friction rows (nodes) and the predictor's (periods), the loads into P's and the
+        predictor's load rows, the requests in the pipe into the predictor's input rows, and the shifted plan's
+        motor torques clipped at this tick's bounds."""
+        sol, lay, nd, n = self.solver, self._lay, self._nd, self.N + 1
+        P, ip = sol.P, self._ip
+        self._fz = np.zeros(len(lay.p_fz))       # per driven wheel [N]
+        self._ub = np.zeros(len(lay.u_tau))      # per motor [Nm]
+        copies = []
+        for j, name in enumerate(lay.p_mu):
+            copies.append(Copy(self._MU[j, :n] if self.cfg.preview else self._mu_now[j:j + 1], P[ip[name]]))
+            if nd > 0:
+                copies.append(Copy(self._MU[j, n:], self._UP[self._up_mu[j]]))
+        for k, name in enumerate(lay.p_fz):
+            copies.append(Copy(self._fz[k:k + 1], P[ip[name]]))
+            if nd > 0:
+                copies.append(Copy(self._fz[k:k + 1], self._UP[self._up_fz[k]]))
+        if nd > 0:
+            copies += [Copy(self._req_hist[m], self._UP[r]) for m, r in enumerate(self._up_u)]
+        copies += [Copy(self._ub[m:m + 1], sol.U[sol.iu[name]], "min") for m, name in enumerate(lay.u_tau)]
+        fun, ins, outs = None, [], []
+        if self.cfg.preview:
+            fun = preview_function(n, max(nd, 0), lay.mu_offset_m)
+            ins = [self._T, self._q, *self._table, self._cap]
+            outs = [self._Q.reshape(-1), self._MU.reshape(-1)]
+        self._inputs = StageInputs(fun, ins, outs, copies, codegen=self.cfg.codegen)
+        self._inputs_in_tick = sol.bind_stage_inputs(self._inputs)
 
     def _delay_now(self, inp: ControlInput) -> float:
         """dt_delay of this tick [s]: the online estimate per motor (updated with the request sent last
@@ -446,7 +487,8 @@ class TractionNMPC:
         for de in ests[1:]:
             dt = max(dt, de.delay_s)
         dt += self.cfg.delay_margin_s                  # the margin as configured
-        if self._nd > 0:
+        if self._nd > 0 and dt != self._dt_switched:
+            self._dt_switched = dt
             n_on = min(self._nd, int(round(dt / self.period_s)))
             if n_on != self._n_on:                     # the estimate moved: which periods run, and when
                 self._n_on = n_on
@@ -455,14 +497,11 @@ class TractionNMPC:
                 self._pred_t[:] = np.where(j >= 0, (j + 0.5) * self.period_s, 0.0)
         return dt
 
-    def _predict_delay(self, x0, fz):
-        """x after dt_delay from x0 under the requests of the last dt_delay (oldest first); where the solver's
-        tick predicts (``_pred_in_tick``, not on a cold start) only the predictor's inputs are set here (its
-        friction rows: ``_preview_mu``, the demand's: ``_demand_bounds``); ``x0`` is the predictor's argument
-        ``_pred_x0`` itself (``_initial_state`` writes it)."""
-        self._UP_u[...] = self._req_hist
-        for rows, k in self._UP_fz:
-            rows.fill(fz[k])
+    def _predict_delay(self, x0):
+        """x after dt_delay from x0 under the requests of the last dt_delay (oldest first); its inputs are the
+        stage inputs' (friction, loads, requests) and ``_demand_bounds``' (the demand); where the solver's tick
+        predicts (``_pred_in_tick``, not on a cold start) nothing is done here. ``x0`` is the predictor's
+        argument ``_pred_x0`` itself (``_initial_state`` writes it)."""
         if self._pred_in_tick and not self._cold:
             return x0                  # the solver's tick predicts from _pred_x0 and _UP (the measured x0 here)
         self._pred_eval()
@@ -489,9 +528,9 @@ class TractionNMPC:
             for row, t in zip(self._req_rows, taus):
                 row[-1] = t
 
-    def _loads(self, est, ax_ok: bool, tau_d, mus) -> list:
+    def _loads(self, est, ax_ok: bool, tau_d) -> list:
         """Loads of the driven wheels [N] from the measured a_x (or the motors' torque, capped at the friction
-        of node 0)."""
+        of node 0), also into the stage inputs' buffer."""
         if self.cfg.use_measured_ax and ax_ok:
             ax = float(est.ax_mps2)
         else:
@@ -500,8 +539,18 @@ class TractionNMPC:
             # not the driver's demand, which the powertrain's delay has not delivered yet
             taus = self._measured_torques(est) if self.cfg.use_measured_ax and est.valid.get("motor_torque_Nm") \
                 else tau_d
-            ax = min(self._wheel_torque(taus) / v.wheel.radius_m / v.chassis.mass_kg, float(mus[0][0]) * G_MPS2)
-        return self._wheel_loads(ax)
+            ax = min(self._wheel_torque(taus) / v.wheel.radius_m / v.chassis.mass_kg, self._mu_node0() * G_MPS2)
+        fz = self._wheel_loads(ax)
+        self._fz[:] = fz
+        return fz
+
+    def _mu_node0(self) -> float:
+        """The friction of the first preview node [-] before the tick: the compiled preview run here (its
+        function only: the copies belong after the warm start's shift); preview off: the current friction."""
+        if not self.cfg.preview:
+            return float(self._mu_now[0])
+        self._inputs.evaluate()
+        return float(self._MU[0, 0])
 
     def _wheel_torque(self, taus, positive: bool = True) -> float:
         """The total wheel torque [Nm] of the motor torques ``taus`` [Nm] (``positive``: each clipped at 0), summed
@@ -550,24 +599,32 @@ class TractionNMPC:
         ax_ok = bool(valid.get("ax_mps2"))
         x0 = self._initial_state(est, V)
         dt_delay = self._delay_now(inp)
-        Sfut, mus = self._preview_mu(est, ax_ok, S, V, dt_delay)
-        fz = self._loads(est, ax_ok, tau_d, mus)
+        self._preview_inputs(est, ax_ok, S, V, dt_delay)
+        fz = self._loads(est, ax_ok, tau_d)
         sol = self.solver
         if self._sched is not None:       # the schedule's index is a valid variant (one per substep count)
             self._variant[0] = self._pick_variant(V, max(fz))
         ub = self._demand_bounds(tau_d)
+        cold = self._cold
+        if not cold:                      # warm: the plan moved by a period (its torques clipped: stage inputs)
+            sol.shift(self.period_s)
+        if self._nd > 0 and self._hist_unknown:   # first tick: assume the pipe holds the measured motor torque
+            for k, i in enumerate(self._lay.x_tau):
+                self._req_hist[k, :] = x0[i]
+            self._hist_unknown = False
+        if cold or not self._inputs_in_tick:      # needed here (cold: the predictor) or not run by the tick
+            self._inputs.run()
         if self._nd > 0:
-            if self._hist_unknown:     # first tick: assume the pipe holds the measured motor torque
-                for k, i in enumerate(self._lay.x_tau):
-                    self._req_hist[k, :] = x0[i]
-                self._hist_unknown = False
-            x0 = self._predict_delay(x0, fz)
-        self._set_loads(fz)
-        self._warm_start(x0, ub)
+            x0 = self._predict_delay(x0)
+        if cold:                          # the trajectory from x0 at the bound
+            u_init = np.zeros(sol.nu)
+            u_init[:len(ub)] = ub
+            sol.init_trajectory(x0, u_init)
+            self._cold = False
         status = self._last_status = sol.step(x0, retry_variant=self._retry_variant)
         taus = self._command(status, tau_d, ub)
         self._remember(taus)
-        pred = self._prediction(inp.t_s, Sfut, S, V, mus[0], fz[0]) if self.predictions else None
+        pred = self._prediction(inp.t_s, self._S, S, V, self._P_mu[0], fz[0]) if self.predictions else None
         return self._output(taus, status, t0, self._info(V, dt_delay), pred)
 
     def _initial_state(self, est, V: float) -> np.ndarray:
@@ -583,49 +640,29 @@ class TractionNMPC:
             x0[i_s] = wj * R - V
         return x0
 
-    def _preview_mu(self, est, ax_ok: bool, S: float, V: float, dt_delay: float):
-        """(S_fut (10)-(11) [m] (the preview buffer), [mu_fut per node] per friction parameter (the rows of P,
-        written)) of this tick (preview (9)-(11)); a second parameter (awd's rear axle) a wheelbase behind.
-        With the delay predictor its friction rows too (``_preview_positions``)."""
-        Sfut = self._S
-        mus = self._P_mu
-        if self.cfg.preview:
-            self._preview_positions(S, V, self._accel(ax_ok, est), dt_delay)
-            MU = self.friction.mu_at_min_into(self._Q, self.cfg.localisation_margin_m, out=self._MU)
-            if self.cfg.map_check:
-                cap = self._map_cap(est, S)
-                if cap is not None:            # the wheels contradict the map
-                    np.minimum(MU, cap, out=MU)
-            self._P_mu_block[...] = self._MU_nodes
-            if self._nd > 0:
-                self._UP_mu[...] = self._MU_periods
-        else:   # the reactive controller: the current friction at the driven wheels only, never the map
-            Sfut[:] = S + self.cfg.map_offset_m
-            for row, mu in zip(mus, self._current_mu(est, len(mus))):
-                row.fill(mu)
-        return Sfut, mus
-
-    def _preview_positions(self, S: float, V: float, a: float, dt_delay: float) -> None:
-        """The distances [m] of this tick's friction lookups into ``_Q``: S_fut of the preview nodes (10)-(11),
-        S + V tt + 1/2 a tt^2 at tt = t_fut + dt_delay, and (delay predictor) S + t (V + 1/2 a t) at the middle t
-        of each period in the pipe; per further friction parameter its offset. Both in one buffer, so each
-        operation is one numpy call over both (with the operations, and so the numbers, of the two formulas)."""
+    def _preview_inputs(self, est, ax_ok: bool, S: float, V: float, dt_delay: float) -> None:
+        """This tick's inputs of the compiled preview (9)-(11) (``traction_preview``: the lookups at the nodes'
+        S_fut and, with the delay predictor, at the periods in the pipe): the times (on a new dt_delay),
+        [S + map offset, V, a], the friction table (on a new map or margin) and the map_check cap. Preview off
+        (the reactive controller): the current friction at the driven wheels on every node, never the map."""
+        if not self.cfg.preview:
+            self._mu_now[:] = self._current_mu(est, self._mu_now.size)
+            return
         if dt_delay != self._tt_dt:
             np.add(self.t_fut, dt_delay, out=self._tt)
             self._tt_dt = dt_delay
-        T = self._T
-        W = self._Q[0]
-        if a:
-            np.multiply(T, 0.5 * a, out=W)         # 1/2 a tt | 1/2 a t
-            self._St += V                          # 1/2 a t + V
-            W *= T                                 # 1/2 a tt^2 | t (V + 1/2 a t)
-            np.multiply(self._tt, V, out=self._Vtt)
-            self._S += self._Vtt                   # V tt + 1/2 a tt^2
-        else:
-            np.multiply(T, V, out=W)
-        W += S + self.cfg.map_offset_m
-        for row, off in self._Q_offsets:
-            np.add(W, off, out=row)
+        q = self._q
+        q[0], q[1], q[2] = S + self.cfg.map_offset_m, V, self._accel(ax_ok, est)
+        margin = self.cfg.localisation_margin_m
+        key = (self.friction.version, margin)
+        if key != self._table_key:
+            if fill_table(*self._table, *self.friction.lookup_table(margin)):
+                log.warning("friction map of more than %d edges: coarsened (each merged piece at the lower mu)",
+                            TABLE_CAPACITY)
+            self._table_key = key
+        if self.cfg.map_check:
+            cap = self._map_cap(est, S)
+            self._cap[0] = np.inf if cap is None else cap
 
     @staticmethod
     def _current_mu(est, n: int) -> list:
@@ -647,11 +684,6 @@ class TractionNMPC:
         self._mu_cap = float(est.mu_onboard)
         return self._mu_cap
 
-    def _set_loads(self, fz) -> None:
-        """The per-stage load parameters [N] (the friction rows: ``_preview_mu``)."""
-        for rows, k in self._P_fz:
-            rows.fill(fz[k])
-
     def _demand_bounds(self, tau_d) -> list:
         """The motor-torque upper bounds (per motor) [Nm]: one motor: the driver's demand; two: each motor's limit
         within the driver's total. They, the demand's parameter rows (of P and of the delay predictor) and
@@ -672,21 +704,10 @@ class TractionNMPC:
             ubs = [min(total / ig, tmax) for ig, tmax in zip(self._ig, self._tmax)]
         for bound, ub in zip(self._tau_ub, ubs):
             bound.fill(ub)
-        self._demand, self._ubs, self._ub_col = key, ubs, np.array(ubs, float)[:, None]
+        self._ub[:] = ubs                 # the stage inputs clip the shifted plan at it
+        self._demand, self._ubs = key, ubs
         self._drives = self._wheel_torque(tau_d, positive=False) > 0 if len(tau_d) > 1 else tau_d[0] > 0
         return ubs
-
-    def _warm_start(self, x0, ub) -> None:
-        """Cold: the trajectory from x0 at the bound; warm: the shifted plan clipped to it."""
-        sol = self.solver
-        if self._cold:
-            u_init = np.zeros(sol.nu)
-            u_init[:len(ub)] = ub
-            sol.init_trajectory(x0, u_init)
-            self._cold = False
-        else:
-            sol.shift(self.period_s)
-            np.minimum(self._U_tau, self._ub_col, out=self._U_tau)
 
     def _command(self, status: int, tau_d, ub) -> list:
         """Motor torque requests [Nm]: the plan over the control period, clipped; the driver's on FALLBACK
@@ -736,26 +757,6 @@ class TractionNMPC:
             info["delay_identified"] = float(identified)
         info["codegen"] = self._codegen_info
         return info
-
-
-def _row_block(A: np.ndarray, rows) -> np.ndarray:
-    """A's rows ``rows`` as one writable view (consecutive: the traction models name them in that order)."""
-    block = rows_slice(list(rows))
-    if not isinstance(block, slice):
-        raise ValueError(f"rows {list(rows)} are not consecutive")
-    return A[block]
-
-
-def _load_rows(A: np.ndarray, rows: list, wheels) -> list:
-    """[(view of A's rows of consecutive driven wheels on one axle, the index of its first wheel in ``wheels``)]:
-    the wheels of an axle carry the same load (``WheelLoads``), so one fill writes the group."""
-    groups = []                                  # [first row, end row, axle, first wheel's index]
-    for k, (r, w) in enumerate(zip(rows, wheels)):
-        if groups and groups[-1][1] == r and groups[-1][2] == w // 2:
-            groups[-1][1] = r + 1
-        else:
-            groups.append([r, r + 1, w // 2, k])
-    return [(A[a:b], k) for a, b, _, k in groups]
 
 
 def _solver_options(cfg: TractionNMPCConfig) -> SolverOptions:

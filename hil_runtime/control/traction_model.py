@@ -35,7 +35,7 @@ import numpy as np
 
 from ..config.vehicle import VehicleParams
 from ..models.constants import G_MPS2
-from ..models.loads import axle_loads_N
+from ..models.loads import AxleLoads
 from ..models.tyre import pure_longitudinal_force
 from ..nmpc.ocp import OCP, Model
 from .slip_reference import SlipReferenceTable
@@ -226,17 +226,17 @@ def stiffest_rate_table(model, veh: VehicleParams, speeds_mps, fz_N: float) -> n
 
 class WheelLoads:
     """Quasi-static loads [N] of the wheels ``wheels`` (0-3: FL, FR, RL, RR) at a longitudinal acceleration:
-    static share + transfer (``axle_loads_N``), each axle clipped to 0.3-1.7 x its static load (the step
+    static share + transfer (``AxleLoads``), each axle clipped to 0.3-1.7 x its static load (the step
     schedule's table range); the static clip bounds taken once, for the control tick."""
 
     def __init__(self, veh: VehicleParams, wheels=(0, 1, 2, 3)):
-        self._veh = veh
-        statics = [0.5 * a for a in axle_loads_N(veh, 0.0)]                  # one wheel per axle [N]
+        self._axles = AxleLoads(veh)
+        statics = [0.5 * a for a in self._axles(0.0)]                       # one wheel per axle [N]
         self._wheels = [(i // 2, 0.3 * statics[i // 2], 1.7 * statics[i // 2]) for i in wheels]   # (axle, lo, hi)
 
     def __call__(self, ax_mps2: float) -> list:
         """Loads [N] of the wheels at longitudinal acceleration ``ax_mps2`` [m/s^2]."""
-        axles = axle_loads_N(self._veh, ax_mps2)
+        axles = self._axles(ax_mps2)
         return [min(max(0.5 * axles[a], lo), hi) for a, lo, hi in self._wheels]
 
 

@@ -14,7 +14,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
+
+from ..codegen import compiled_or_interpreted
 
 
 @dataclass(frozen=True)
@@ -42,17 +45,31 @@ class DelayEstimator:
     period; the prior until ``identified``)."""
 
     def __init__(self, period_s: float, time_constant_s: float, prior_s: float,
-                 cfg: DelayEstimateConfig = DelayEstimateConfig()):
+                 cfg: DelayEstimateConfig = DelayEstimateConfig(), codegen: bool = True):
         self.period_s, self.prior_s, self.cfg = period_s, prior_s, cfg
         self.n = int(round(cfg.max_delay_s / period_s))
         self._a = 1.0 - math.exp(-period_s / max(time_constant_s, 1e-6))
         self._forget = math.exp(-period_s / cfg.forget_s)
-        self._hist = np.zeros(self.n + 1)            # requests, newest last
-        self._x = np.zeros(self.n + 1)               # model outputs per candidate [Nm]
-        self._J = np.zeros(self.n + 1)               # forgotten squared errors [Nm^2]
-        self._e = np.zeros(self.n + 1)               # this update's errors [Nm], then their squares [Nm^2]
-        # views: the shift of the history, and the history newest first (candidate d: the request d periods back)
-        self._older, self._newer, self._newest_first = self._hist[:-1], self._hist[1:], self._hist[::-1]
+        # the state [requests (newest last), model outputs per candidate [Nm], forgotten squared errors [Nm^2]]
+        # in two buffers the compiled update (``_update_function``) writes in turn: one read, the other written
+        n1 = self.n + 1
+        self._states = (np.zeros(3 * n1), np.zeros(3 * n1))
+        self._rm = np.zeros(2)                       # [request, measured] [Nm] of the update
+        self._out = np.zeros(2)                      # [best candidate, the second-smallest error [Nm^2]]
+        fun = _update_function(self.n, self._a, self._forget)
+        fun = compiled_or_interpreted(fun) if codegen else fun
+        self._evals, self._keep = [], []             # the two updates (state 0 -> 1, 1 -> 0), their buffers
+        for src, dst in ((0, 1), (1, 0)):
+            buf, ev = fun.buffer()
+            for i, arr in enumerate((self._states[src], self._rm)):
+                buf.set_arg(i, memoryview(arr))
+            for i, arr in enumerate((self._states[dst], self._out)):
+                buf.set_res(i, memoryview(arr))
+            self._evals.append(ev)
+            self._keep.append(buf)
+        self._parts = [(st[:n1], st[n1:2 * n1], st[2 * n1:]) for st in self._states]   # views per buffer
+        self._cur = 0
+        self._hist, self._x, self._J = self._parts[0]
         self._started = False
         self._best = int(round(prior_s / period_s))
         self.identified = False
@@ -74,27 +91,49 @@ class DelayEstimator:
             self._hist[:] = measured_Nm
             self._x[:] = measured_Nm
             self._started = True
-        self._older[...] = self._newer
-        self._hist[-1] = request_Nm
-        x, e = self._x, self._e
-        np.subtract(self._newest_first, x, out=e)    # candidate d sees the request of d periods earlier
-        e *= self._a
-        x += e
-        np.subtract(measured_Nm, x, out=e)
-        J = self._J
-        J *= self._forget
-        e *= e
-        J += e
-        best = int(J.argmin())
+        rm = self._rm
+        rm[0] = request_Nm
+        rm[1] = measured_Nm
+        self._evals[self._cur]()                     # the bank of models one period on, into the other buffer
+        self._cur = cur = 1 - self._cur
+        self._hist, self._x, J = self._parts[cur]
+        self._J = J
+        best = int(self._out[0])
         if not self.identified:
             # identified once the best candidate is unique: until the motor answers a change, every
             # delay longer than the time since the change fits equally well (zero error, a tie)
-            second = np.partition(J, 1)[1]
+            second = self._out[1]
             if second - J[best] >= self.cfg.min_spread_Nm2:
                 self.identified, self._best = True, best
         elif J[best] < self.cfg.switch_ratio * J[self._best]:
             self._best = best
         return self.delay_s
+
+
+def _update_function(n: int, a: float, forget: float) -> ca.Function:
+    """One period of the bank of n + 1 models: ([requests (newest last), outputs x, errors J] (3 (n + 1)),
+    [request, measured] [Nm]) -> (the same state one period on, [argmin J (the first), the second-smallest J]):
+    the history shifted by the request; candidate d's x += a (request of d periods earlier - x); J = forget J +
+    (measured - x)^2; in numpy's order of operations (the numbers of the numpy version before it)."""
+    n1 = n + 1
+    st, rm = ca.SX.sym("state", 3 * n1), ca.SX.sym("rm", 2)
+    hist = ca.vertcat(st[1:n1], rm[0])
+    x, J = st[n1:2 * n1], st[2 * n1:]
+    x = x + (hist[::-1] - x) * a
+    e = rm[1] - x
+    J = J * forget + e * e
+    low = J[0]
+    for i in range(1, n1):
+        low = ca.fmin(low, J[i])
+    best = ca.SX(n)
+    for i in range(n, -1, -1):                     # the first index at the minimum (numpy's argmin)
+        best = ca.if_else(J[i] == low, i, best)
+    rest = [ca.if_else(best == i, ca.inf, J[i]) for i in range(n1)]   # J without (one) minimum
+    second = rest[0]
+    for r in rest[1:]:
+        second = ca.fmin(second, r)
+    return ca.Function(f"delay_bank_{n}", [st, rm], [ca.vertcat(hist, x, J), ca.vertcat(best, second)],
+                       ["state", "rm"], ["state_next", "best_second"])
 
 
 __all__ = ["DelayEstimateConfig", "DelayEstimator"]

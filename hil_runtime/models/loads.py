@@ -17,15 +17,26 @@ def mean_static_wheel_load_N(veh: VehicleParams) -> float:
     return veh.chassis.mass_kg * G_MPS2 / 4.0
 
 
+class AxleLoads:
+    """(front axle, rear axle) vertical load [N] of one vehicle as a function of the longitudinal acceleration
+    [m/s^2]: static share minus transfer, each within [0, m g] (a wheel cannot pull the road); the vehicle's
+    constants taken once (the control tick calls it)."""
+
+    def __init__(self, veh: VehicleParams):
+        c = veh.chassis
+        self._m, self._h, self._L = c.mass_kg, c.cog_height_m, c.wheelbase_m
+        self._weight = weight = c.mass_kg * G_MPS2
+        self._front_static = weight * c.cog_to_rear_axle_m / c.wheelbase_m
+
+    def __call__(self, ax_mps2: float = 0.0) -> tuple[float, float]:
+        transfer = self._m * ax_mps2 * self._h / self._L
+        front = min(max(self._front_static - transfer, 0.0), self._weight)
+        return front, self._weight - front
+
+
 def axle_loads_N(veh: VehicleParams, ax_mps2: float = 0.0) -> tuple[float, float]:
-    """(front axle, rear axle) vertical load [N] at longitudinal acceleration ``ax_mps2``;
-    each stays within [0, m g] (a wheel cannot pull the road)."""
-    c = veh.chassis
-    L = c.wheelbase_m
-    weight = c.mass_kg * G_MPS2
-    transfer = c.mass_kg * ax_mps2 * c.cog_height_m / L
-    front = min(max(weight * c.cog_to_rear_axle_m / L - transfer, 0.0), weight)
-    return front, weight - front
+    """(front axle, rear axle) vertical load [N] at longitudinal acceleration ``ax_mps2`` (``AxleLoads``)."""
+    return AxleLoads(veh)(ax_mps2)
 
 
 def driven_axle_load_N(veh: VehicleParams, ax_mps2: float = 0.0, axle: str | None = None) -> float:

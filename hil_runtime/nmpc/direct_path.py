@@ -143,6 +143,10 @@ class DirectTickPath:
         """A compiled state predictor run first in the tick (``HpipmOcpQp.bind_pre``)."""
         self.hpipm.qp.bind_pre(library, name, inputs, x_pred, x0, x_meas, x_lo, x_hi)
 
+    def bind_inputs(self, library, name: str, inputs: list, outputs: list, copies: list) -> None:
+        """Stage inputs run first in the tick (``HpipmOcpQp.bind_inputs``)."""
+        self.hpipm.qp.bind_inputs(library, name, inputs, outputs, copies)
+
     def describe(self) -> dict:
         return self.hpipm.describe()
 

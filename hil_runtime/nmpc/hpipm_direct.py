@@ -75,6 +75,7 @@ def build_library(compiler: str = "gcc", cflags=CFLAGS, directory: str | None = 
 
 _P = ctypes.POINTER(ctypes.c_double)
 _PP = ctypes.POINTER(_P)
+_PI = ctypes.POINTER(ctypes.c_int)
 
 
 def _load(path: Path):
@@ -92,6 +93,9 @@ def _load(path: Path):
     lib.hil_qp_bind_pre.restype = ctypes.c_int
     lib.hil_qp_bind_pre.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, _PP,
                                     _P, _P, _P, _P, _P]
+    lib.hil_qp_bind_inputs.restype = ctypes.c_int
+    lib.hil_qp_bind_inputs.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, _PP,
+                                       ctypes.c_int, _PP, ctypes.c_int, _PP, _PI, _PP, _PI, _PI, _PI]
     lib.hil_qp_solve.restype = ctypes.c_int
     lib.hil_qp_solve.argtypes = [ctypes.c_void_p]
     lib.hil_qp_shift.restype = None
@@ -236,6 +240,7 @@ class HpipmOcpQp:
         self._keep = ()
         self._keep_model = ()
         self._keep_pre = ()
+        self._keep_inputs = ()
         self._solve = self._lib.hil_qp_solve
         self._tick = None
 
@@ -290,6 +295,30 @@ class HpipmOcpQp:
                                        *[v.ctypes.data_as(_P) for v in vecs])
         if rc != 0:
             raise MemoryError("hil_qp_bind_pre: allocation failed")
+
+    def bind_inputs(self, library: Path | None, name: str, inputs: list, outputs: list, copies: list) -> None:
+        """The stage inputs run first in every ``tick()`` (``nmpc.stage_inputs``): the compiled casadi function
+        ``name`` of ``library`` (None: none) from ``inputs`` into ``outputs``, then ``copies`` (``Copy``)."""
+        if library is not None:
+            lib = ctypes.CDLL(str(library))
+            fun = ctypes.cast(getattr(lib, name), ctypes.c_void_p)
+            work = getattr(lib, f"{name}_work", None)
+            work_p = ctypes.cast(work, ctypes.c_void_p) if work is not None else None
+        else:
+            lib, fun, work_p = None, None, None
+        _check((*inputs, *outputs), "bind_inputs")
+        ins, outs = _pointers(inputs), _pointers(outputs)
+        args = [c.c_args() for c in copies]
+        n = max(1, len(args))
+        src = (_P * n)(*[ctypes.cast(a[0], _P) for a in args])
+        dst = (_P * n)(*[ctypes.cast(a[2], _P) for a in args])
+        sstride, dstride, count, op = [(ctypes.c_int * n)(*[a[i] for a in args]) for i in (1, 3, 4, 5)]
+        self._keep_inputs = (lib, tuple(inputs), tuple(outputs), ins, outs, tuple(copies))
+        rc = self._lib.hil_qp_bind_inputs(self._h, fun, work_p, len(inputs), ctypes.cast(ins, _PP), len(outputs),
+                                          ctypes.cast(outs, _PP), len(args), ctypes.cast(src, _PP), sstride,
+                                          ctypes.cast(dst, _PP), dstride, count, op)
+        if rc != 0:
+            raise MemoryError("hil_qp_bind_inputs: allocation failed")
 
     def solve(self) -> int:
         return self._solve(self._h)

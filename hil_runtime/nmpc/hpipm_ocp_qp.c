@@ -53,7 +53,7 @@ typedef long long cs_int;   /* casadi_int of the generated code (checked from Py
 typedef int (*cs_fun)(const double **arg, double **res, cs_int *iw, double *w, int mem);
 typedef int (*cs_work)(cs_int *sz_arg, cs_int *sz_res, cs_int *sz_iw, cs_int *sz_w);
 
-#define MAX_ALLOCS 96
+#define MAX_ALLOCS 128
 
 /* One compiled casadi function with its argument, result and work arrays. */
 typedef struct {
@@ -106,6 +106,13 @@ typedef struct {
     cs_call pre;
     double *x0;
     const double *x_pred, *x_meas, *x_lo, *x_hi;
+    /* the stage inputs run before all else in the tick (hil_qp_bind_inputs): a compiled function that writes
+     * the OCP's per-stage parameters and bounds from a few numbers, then strided copies of its results */
+    cs_call inputs;
+    int n_copy;
+    const double **cp_src;
+    double **cp_dst;
+    int *cp_sstride, *cp_dstride, *cp_n, *cp_op;
 } hil_qp;
 
 static void *take(hil_qp *s, size_t n) {
@@ -486,6 +493,48 @@ int hil_qp_bind_pre(hil_qp *s, cs_fun fun, cs_work work, int n_in, const double 
     return 0;
 }
 
+/* Register the stage inputs run first in each tick: a compiled casadi function (fun, or NULL for none) of
+ * n_in inputs into n_out outputs, then n_copy strided copies, copy i: count[i] elements from src[i] (stride
+ * sstride[i], 0 broadcasts one value) to dst[i] (stride dstride[i]), op[i] 0: dst = src, 1: dst = min(dst, src)
+ * (NaN in either gives NaN, as numpy.minimum). Strides in doubles. Returns 0, or -1 if out of memory. */
+int hil_qp_bind_inputs(hil_qp *s, cs_fun fun, cs_work work, int n_in, const double **ins, int n_out, double **outs,
+                       int n_copy, const double **src, const int *sstride, double **dst, const int *dstride,
+                       const int *count, const int *op) {
+    if (fun && bind_call(s, &s->inputs, fun, work, n_in, ins, n_out, outs)) return -1;
+    s->cp_src = take(s, (n_copy + 1) * sizeof(double *));
+    s->cp_dst = take(s, (n_copy + 1) * sizeof(double *));
+    s->cp_sstride = take(s, (n_copy + 1) * sizeof(int));
+    s->cp_dstride = take(s, (n_copy + 1) * sizeof(int));
+    s->cp_n = take(s, (n_copy + 1) * sizeof(int));
+    s->cp_op = take(s, (n_copy + 1) * sizeof(int));
+    if (!s->cp_op) return -1;
+    for (int i = 0; i < n_copy; ++i) {
+        s->cp_src[i] = src[i]; s->cp_dst[i] = dst[i]; s->cp_sstride[i] = sstride[i];
+        s->cp_dstride[i] = dstride[i]; s->cp_n[i] = count[i]; s->cp_op[i] = op[i];
+    }
+    s->n_copy = n_copy;
+    return 0;
+}
+
+/* The stage inputs of hil_qp_bind_inputs; 0, or 3 if the function reported an error. */
+static int stage_inputs(hil_qp *s) {
+    if (s->inputs.fun && call(&s->inputs)) return 3;
+    for (int i = 0; i < s->n_copy; ++i) {
+        const double *a = s->cp_src[i];
+        double *d = s->cp_dst[i];
+        int sa = s->cp_sstride[i], sd = s->cp_dstride[i], n = s->cp_n[i];
+        if (s->cp_op[i] == 0) {
+            for (int k = 0; k < n; ++k) d[k * sd] = a[k * sa];
+        } else {
+            for (int k = 0; k < n; ++k) {
+                double v = a[k * sa], *t = d + k * sd;
+                if (v < *t || v != v) *t = v;
+            }
+        }
+    }
+    return 0;
+}
+
 /* Move the warm start forward by key = dt / T_s shooting intervals (key >= 0), in place: node i of X
  * becomes X linearly interpolated at time i + key (clipped to node N), U piecewise constant (the
  * interval holding i + key, the last one held); rti.RTISolver.shift documents the same map. Forward
@@ -514,7 +563,8 @@ static int all_finite(const double *a, int n) {
     return t == 0.0;
 }
 
-/* One RTI: the state predictor where one is bound (hil_qp_bind_pre), evaluate the model (linearisations,
+/* One RTI: the stage inputs where bound (hil_qp_bind_inputs), the state predictor where one is bound
+ * (hil_qp_bind_pre), evaluate the model (linearisations,
  * gaps, bounds), solve, apply the step to X and U.
  * Returns 0 step applied; 1 the QP failed (status, violation or non-finite step; X, U kept);
  * 2 the linearisation is not finite (no QP run); 3 the model function (or the predictor) reported an error.
@@ -538,6 +588,7 @@ static int predict_x0(hil_qp *s) {
 
 int hil_qp_tick(hil_qp *s, int inject) {
     int N = s->N, nx = s->nx, nu = s->nu, nz = nx + nu;
+    if ((s->n_copy || s->inputs.fun) && stage_inputs(s)) { s->info[1] = 0; s->info[2] = NAN; return 3; }
     if ((s->pre.fun && predict_x0(s)) || call(&s->model)) { s->info[1] = 0; s->info[2] = NAN; return 3; }
     if (!all_finite(s->gaps, nx * N) || !all_finite(s->gs, nz * N) || !all_finite(s->Gs, nx * nz * N)) {
         s->info[1] = 0; s->info[2] = NAN;

@@ -160,6 +160,17 @@ class RTISolver:
         self._path.bind_pre(library, name, inputs, x_pred, self.buffers.x0, x_meas, x_lo, x_hi)
         return True
 
+    def bind_stage_inputs(self, inputs) -> bool:
+        """Run ``inputs`` (a ``stage_inputs.StageInputs``: the controller's per-tick arithmetic into P and the
+        bounds) first in every fused tick, before the predictor and the model. Returns False (nothing bound)
+        where the tick is not one C call or the function is not compiled: the caller then runs ``inputs.run()``
+        itself before ``step``."""
+        if not self._fused or (inputs.function is not None and inputs.library is None):
+            return False
+        name = inputs.function.name() if inputs.function is not None else ""
+        self._path.bind_inputs(inputs.library, name, inputs.inputs, inputs.outputs, inputs.copies)
+        return True
+
     # ---- per tick ---------------------------------------------------------------------------
     def set_bounds(self, lbu=None, ubu=None, lbx=None, ubx=None, lh=None, uh=None):
         """Set bounds; each a vector (all stages) or an array with one column per stage."""

@@ -36,6 +36,7 @@ class FrictionMap:
         self._patches: dict[int, FrictionPatch] = {}
         self._received: dict[int, float] = {}      # patch id -> time it was last received [s]
         self._eroded: tuple | None = None          # (version, margin, starts, padded mus) of mu_at_min
+        self._plain: tuple | None = None           # (version, starts, padded mus) of lookup_table(0)
         self.version = 0  # bumps on every change, so users can tell the map moved
 
     def apply_patch(self, patch: FrictionPatch, t_s: float | None = None) -> bool:
@@ -109,13 +110,24 @@ class FrictionMap:
 
     def mu_at_min_into(self, s_m: np.ndarray, margin_m: float, out: np.ndarray) -> np.ndarray:
         """``mu_at_min`` of the distances ``s_m`` [m] (a float array of any shape) written into ``out`` (the same
-        shape) [-] and returned: one searchsorted over every distance and one take (the per-tick lookup)."""
-        if margin_m <= 0.0:
-            out[...] = self.mu_at(s_m.ravel()).reshape(s_m.shape)
-            return out
-        edges, padded = self._eroded_table(margin_m)
+        shape) [-] and returned: one searchsorted over every distance and one take (the per-tick lookup; margin
+        <= 0: ``mu_at``'s values from its table)."""
+        edges, padded = self.lookup_table(margin_m)
         # every index is in range ("clip": no checked, buffered take)
         return padded.take(edges.searchsorted(s_m, side="right"), out=out, mode="clip")
+
+    def lookup_table(self, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """(edges [m], mu [-], one longer): ``mu_at_min(s, margin_m)`` = mu[number of edges <= s] for every s, the
+        whole lookup as a table (for compiled code); margin <= 0: the map itself (``pieces``). Cached with the
+        map's version and the margin; do not write into it."""
+        if margin_m > 0.0:
+            return self._eroded_table(margin_m)
+        e = self._plain
+        if e is None or e[0] != self.version:
+            starts, mus = self.pieces()
+            # before the first edge no patch applies: the base map's first mu (as mu_at)
+            e = self._plain = (self.version, starts, np.concatenate([self._mus[:1], mus]))
+        return e[1], e[2]
 
     def _eroded_table(self, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
         """The map eroded by ``margin_m`` > 0 [m] (``eroded_pieces``) as (starts [m], mu [-] with its first entry
