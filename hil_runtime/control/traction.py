@@ -226,6 +226,7 @@ class TractionNMPC:
         self._P_mu, self._P_tau_d = [P[ip[n]] for n in lay.p_mu], [P[ip[n]] for n in lay.p_tau_d]
         self._wheel_rows = tuple(zip(lay.x_w, lay.x_s, lay.wheels))   # (omega row, s row, wheel) per driven wheel
         self._x_s_rows, self._x_w_rows = list(lay.x_s), list(lay.x_w)
+        self._slips = [0.0] * len(lay.x_s)                            # this tick's measured slip speeds [m/s]
         self._variant = sol.variant                                  # the integrator variant buffer (1 element)
 
     def _init_delay_compensation(self) -> None:
@@ -386,9 +387,8 @@ class TractionNMPC:
         if V < self.cfg.tyre_speed_floor_mps:
             return False
         bound = kappa_max * math.sqrt(V * V + v0_sq)
-        x0 = self._x0
-        for i_s in self._x_s_rows:
-            if abs(x0[i_s]) > bound:
+        for s in self._slips:
+            if abs(s) > bound:
                 self._upset()
                 return False
         self._calm_ticks += 1
@@ -525,8 +525,11 @@ class TractionNMPC:
         """Append this tick's requests [Nm] to the history of the powertrain's pipe (oldest first)."""
         if self._nd > 0:
             self._req_older[...] = self._req_newer
-            for row, t in zip(self._req_rows, taus):
-                row[-1] = t
+            if len(taus) == 1:
+                self._req_rows[0][-1] = taus[0]
+            else:
+                for row, t in zip(self._req_rows, taus):
+                    row[-1] = t
 
     def _loads(self, est, ax_ok: bool, tau_d) -> list:
         """Loads of the driven wheels [N] from the measured a_x (or the motors' torque, capped at the friction
@@ -634,10 +637,11 @@ class TractionNMPC:
         x0 = self._x0
         for i, t in zip(self._lay.x_tau, self._measured_torques(est)):
             x0[i] = t
-        for i_w, i_s, j in self._wheel_rows:
+        slips = self._slips
+        for k, (i_w, i_s, j) in enumerate(self._wheel_rows):
             wj = float(w[j])
             x0[i_w] = wj
-            x0[i_s] = wj * R - V
+            x0[i_s] = slips[k] = wj * R - V
         return x0
 
     def _preview_inputs(self, est, ax_ok: bool, S: float, V: float, dt_delay: float) -> None:
@@ -744,9 +748,9 @@ class TractionNMPC:
 
     def _info(self, V: float, dt_delay: float) -> dict:
         """ControlOutput.info: the solver's and the delay compensation's numbers."""
-        info = self.solver.last_info.copy()
-        info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
-        info["dx_delay_m"] = V * dt_delay
+        last = self.solver.last_info
+        info = {**last, "qp_solver": 0.0 if last.get("qp_solver") == self.cfg.qp_solver else 1.0,
+                "dx_delay_m": V * dt_delay}
         if self.cfg.preview and self.cfg.map_check:
             info["map_check_active"] = float(self._mu_cap is not None)
         if self._delay_est is not None:
