@@ -166,6 +166,8 @@ def _recording(solver, out: list, keep) -> None:
     def recorded(x0, retry_variant=None):
         if not keep():
             return step(x0, retry_variant=retry_variant)
+        if solver.stage_inputs is not None:      # what the tick writes first (the controller's preview rows)
+            solver.stage_inputs.run()            # written now, so that the recording holds this tick's
         r = {k: np.array(getattr(solver, k), order="F", copy=True) for k in REC_FIELDS}
         status = step(x0, retry_variant=retry_variant)
         r["variant"] = int(solver.variant[0])       # after the step: the variant whose result counts (a retry's)

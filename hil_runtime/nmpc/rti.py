@@ -66,6 +66,7 @@ class RTISolver:
         self.last_info = {}
         self._fail_count = 0
         self._phi = None                # discretised model for rollouts (built on first use)
+        self.stage_inputs = None        # the StageInputs each tick runs first (bind_stage_inputs), None: none
         # named rows of X / U / P and of the h bounds, from the model's and the OCP's names
         m, b = ocp.model, self.build
         self.ix, self.iu, self.ip = (_index(names, n, what) for names, n, what in
@@ -169,6 +170,7 @@ class RTISolver:
             return False
         name = inputs.function.name() if inputs.function is not None else ""
         self._path.bind_inputs(inputs.library, name, inputs.inputs, inputs.outputs, inputs.copies)
+        self.stage_inputs = inputs
         return True
 
     # ---- per tick ---------------------------------------------------------------------------
