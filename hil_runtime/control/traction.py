@@ -227,6 +227,7 @@ class TractionNMPC:
         self._wheel_rows = tuple(zip(lay.x_w, lay.x_s, lay.wheels))   # (omega row, s row, wheel) per driven wheel
         self._x_s_rows, self._x_w_rows = list(lay.x_s), list(lay.x_w)
         self._slips = [0.0] * len(lay.x_s)                            # this tick's measured slip speeds [m/s]
+        self._plan_rows = [(sol.X[i_w], sol.X[i_s]) for i_w, i_s in zip(lay.x_w, lay.x_s)]   # (omega, s) rows of X
         self._variant = sol.variant                                  # the integrator variant buffer (1 element)
 
     def _init_delay_compensation(self) -> None:
@@ -395,11 +396,28 @@ class TractionNMPC:
         if self._upset_since_reset:
             return self._calm_ticks > self._calm_needed
         if not self._plan_calm:
-            X = self.solver.X
-            s, w = X[self._x_s_rows], X[self._x_w_rows]
-            V_n = np.mean(w * self._R - s, axis=0)
-            self._plan_calm = bool(np.all(np.abs(s) <= kappa_max * np.sqrt(V_n * V_n + v0_sq)))
+            self._plan_calm = self._plan_within(kappa_max, v0_sq)
         return self._plan_calm
+
+    def _plan_within(self, kappa_max: float, v0_sq: float) -> bool:
+        """Every node of the plan has each driven wheel's slip |s| within kappa_max sqrt(V_n^2 + v0^2), V_n the
+        mean of the wheels' omega R - s (np.mean's operations: summed in order, then divided), over Python
+        floats (it runs on the first warm tick after a cold start, where numpy calls on a cold cache took
+        30-75 µs)."""
+        R = self._R
+        rows = [(w.tolist(), sl.tolist()) for w, sl in self._plan_rows]
+        n = len(rows)
+        for node in range(len(rows[0][0])):
+            V_n = 0.0
+            for k, (w, sl) in enumerate(rows):
+                v = w[node] * R - sl[node]
+                V_n = v if k == 0 else V_n + v
+            V_n /= n
+            bound = kappa_max * math.sqrt(V_n * V_n + v0_sq)
+            for _, sl in rows:
+                if not abs(sl[node]) <= bound:
+                    return False
+        return True
 
     def _upset(self) -> None:
         """A spin, a failed solve or a cold start: the ros2 variant waits for a calm plan (``_implicit_allowed``)."""
