@@ -225,7 +225,6 @@ class TractionNMPC:
         P = sol.P                                                    # rows of P (views) the controller writes
         self._P_mu, self._P_tau_d = [P[ip[n]] for n in lay.p_mu], [P[ip[n]] for n in lay.p_tau_d]
         self._wheel_rows = tuple(zip(lay.x_w, lay.x_s, lay.wheels))   # (omega row, s row, wheel) per driven wheel
-        self._x_s_rows, self._x_w_rows = list(lay.x_s), list(lay.x_w)
         self._slips = [0.0] * len(lay.x_s)                            # this tick's measured slip speeds [m/s]
         self._plan_rows = [(sol.X[i_w], sol.X[i_s]) for i_w, i_s in zip(lay.x_w, lay.x_s)]   # (omega, s) rows of X
         self._variant = sol.variant                                  # the integrator variant buffer (1 element)

@@ -42,7 +42,8 @@ class DelayEstimator:
 
     ``update(request_Nm, measured_Nm)``: ``request_Nm`` is the request sent in the previous period,
     ``measured_Nm`` the motor torque measured now. Returns the delay estimate [s] (a multiple of the
-    period; the prior until ``identified``)."""
+    period; the prior until ``identified``). The bank's update is one compiled function (``codegen``; casadi's
+    virtual machine without a compiler or with ``codegen`` off: the same numbers)."""
 
     def __init__(self, period_s: float, time_constant_s: float, prior_s: float,
                  cfg: DelayEstimateConfig = DelayEstimateConfig(), codegen: bool = True):
