@@ -79,3 +79,25 @@ def test_ours_phi_jac_is_acados_own_function_of_the_same_map():
                 assert got[1].shape == (nu + m.nx, m.nx) and np.abs(want[1]).max() > 0.5
                 assert np.array_equal(got[0], want[0])
                 assert np.max(np.abs(got[1] - want[1])) <= 1e-9 * max(1.0, np.abs(want[1]).max())
+
+
+def test_acados_best_variant_is_one_that_reaches_ours_solution():
+    """The best variant is the one ours fares worst against among those whose first input is within the stated
+    tolerance of ours' on every tick (a faster one that stops elsewhere is reported, not taken); a tick either
+    solver failed counts as over."""
+    bench = _bench()
+    ours = {"u0": np.array([1.0, 2.0, 3.0]), "status": np.array([0, 0, 0])}
+    elsewhere = {"u0": np.array([1.0, 2.1, 3.0]), "status": np.array([0, 0, 0])}
+    failed = {"u0": np.array([1.0, 2.0, 3.0]), "status": np.array([0, 1, 0])}
+    assert bench._ticks_over(elsewhere, ours, 3, 0.04) == 1 and bench._ticks_over(failed, ours, 3, 0.04) == 1
+    assert bench._ticks_over(ours, ours, 3, 0.04) == 0
+    rows = [{"solver": "ours", "ours_over": 1.0, "n_over": 0},
+            {"solver": "acados soft, partial to 10", "ours_over": 0.83, "n_over": 259},
+            {"solver": "acados soft, partial to 10, tol_comp 1e-08", "ours_over": 0.79, "n_over": 2},
+            {"solver": "acados soft, full cond.", "ours_over": 0.71, "n_over": 0},
+            {"solver": "acados soft, full cond., ours' phi_jac", "ours_over": 0.77, "n_over": 0},
+            {"solver": "acados soft, partial to 10, ours' phi_jac, tol_comp 1e-08", "ours_over": 0.9, "n_over": 1}]
+    assert bench.best_row({}, rows, "ad")["solver"] == "acados soft, full cond."
+    assert bench.best_row({}, rows, "ours")["solver"] == "acados soft, full cond., ours' phi_jac"
+    assert bench.best_row({}, rows)["ours_over"] == 0.77
+    assert bench.best_row({}, rows[:3]) is None

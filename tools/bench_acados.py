@@ -35,10 +35,13 @@ How:
    with the compiled model function and the HPIPM QP called separately, each timed: ours' split)
    and every acados variant (``custom_update(data)`` with the tick's vector, prepared untimed) are
    each timed from Python with ``time.perf_counter``; the order of the solvers rotates from tick to
-   tick. ``--rounds`` repeats the whole sequence.
+   tick. ``--rounds`` repeats the whole sequence. A variant whose first input is beyond ``U0_TOL`` of
+   ours' on some tick at the project's QP tolerance is timed again at tighter ones (``retimed``: the
+   peer at tolerances that reach the same solution), each try a row of its own.
 Reported per OCP and solver: the columns of ``summarise``; ``--json FILE`` writes per OCP
-ours_median_us, acados_median_us (its fastest variant), ratio (with its min-max over rounds) and
-the split (lin_us: model functions, qp_us: condensing + QP, rest_us) of both, and every row.
+ours_median_us, acados_median_us (its best variant: of those within ``U0_TOL`` of ours on every tick,
+the one ours fares worst against), ratio (with its min-max over rounds) and the split (lin_us: model
+functions, qp_us: condensing + QP, rest_us) of both, and every row.
 
     taskset -c 1 env PYTHONPATH=. .venv/bin/python tools/bench_acados.py --rounds 3 --ticks 2000
     taskset -c 1 env PYTHONPATH=. .venv/bin/python tools/bench_acados.py --ocp traction10 --ticks 300 --rounds 2
@@ -631,8 +634,9 @@ class Acados:
     ``custom_update(data)`` (``CUSTOM_UPDATE_C``: x0, the warm start, p and the bounds of every stage
     set, one SQP-RTI, u_0 and the status written back), u_0 read from the data vector."""
 
-    def __init__(self, label: str, solvers: dict, form: Form, N: int, scales: dict):
+    def __init__(self, label: str, solvers: dict, form: Form, N: int, scales: dict, tol: float | None = None):
         self.label, self.solvers, self.form, self.N = label, solvers, form, N
+        self.tol = tol                  # its QP's tol_comp where not the project's (``retimed``), else None
         self.keep = np.asarray(form.keep)
         self.lh_row, self.uh_row = np.asarray(form.lh_row), np.asarray(form.uh_row)
         self.sx, self.su, self.sh = scales["x_scale"], scales["u_scale"], scales["h_scale"]
@@ -749,7 +753,11 @@ def paired_replay(runners, recs, rounds: int, flush_kb: int = FLUSH_KB) -> dict:
     ours, split, variants = runners[0], runners[1], runners[2:]
     out, pooled = {}, None
     for run in variants:
+        if run.tol is not None:
+            run.set_tol(run.tol)
         r = replay([ours, split, run], recs, rounds, flush_kb)
+        if run.tol is not None:
+            run.set_tol(run.base_tol)
         out[run.label] = r[run.label] | {"ours_t": r["ours"]["t"]}
         if pooled is None:
             pooled = {"ours": dict(r["ours"]), "ours split": dict(r["ours split"])}
@@ -794,8 +802,10 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
         return {"key": key, "seconds": {"record": t_rec, "build": t_build}}
     t1 = time.perf_counter()
     res = replay(runners, recs, rounds, flush_kb) if together else paired_replay(runners, recs, rounds, flush_kb)
-    t_replay = time.perf_counter() - t1
     tight = agreement(sol, runners, recs, hp)
+    if not together:
+        retimed(runners, recs, rounds, flush_kb, res, tight, hp["tol_comp"], U0_TOL[kind])
+    t_replay = time.perf_counter() - t1
     live = np.array([r["u0_live"][0] for r in recs])
     ours_u0 = res["ours"]["u0"][:len(recs)]
     return {"key": key, "kind": kind, "N": N, "ticks": len(recs), "rounds": rounds, "describe": sol.describe(),
@@ -803,6 +813,34 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
             "hpipm": hp, "variants_used": {variant_name(counts[v]): sum(r["variant"] == v for r in recs) for v in used},
             "replay_vs_live": float(np.max(np.abs(ours_u0 - live))), "res": res, "tight": tight,
             "seconds": {"record": t_rec, "build": t_build, "replay": t_replay}}
+
+
+def _ticks_over(d: dict, ours: dict, T: int, tol: float) -> int:
+    """Ticks where a solver's u0 is more than ``tol`` [Nm] from ours' or either did not solve."""
+    ok = (d["status"][:T] == 0) & (ours["status"][:T] == 0)
+    return int(np.sum(np.abs(d["u0"][:T] - ours["u0"][:T])[ok] > tol)) + int(np.sum(~ok))
+
+
+RETIME_TOLS = (1e-8, 1e-9, 1e-10)   # tol_comp tried, in turn, on a variant that stops elsewhere at the project's
+
+
+def retimed(runners, recs, rounds: int, flush_kb: int, res: dict, tight: dict, base_tol: float, u0_tol: float) -> None:
+    """The peer at tolerances that reach the same solution: each acados variant whose u0 is beyond ``u0_tol``
+    of ours' on some tick at the project's tol_comp is timed again (its own pair with ours) at the tighter
+    ``RETIME_TOLS`` in turn until it is within on every tick; each try a row of its own (``res``)."""
+    T = len(recs)
+    for run in [r for r in runners if isinstance(r, Acados)]:
+        if _ticks_over(res[run.label], res["ours"], T, u0_tol) == 0:
+            continue
+        for tol in RETIME_TOLS:
+            tighter = Acados(f"{run.label}, tol_comp {tol:g}", run.solvers, run.form, run.N,
+                             {"x_scale": run.sx, "u_scale": run.su, "h_scale": run.sh}, tol)
+            tighter.base_tol = base_tol
+            r = paired_replay([runners[0], runners[1], tighter], recs, rounds, flush_kb)
+            res[tighter.label] = r[tighter.label]
+            tight[tighter.label] = tight[run.label]
+            if _ticks_over(res[tighter.label], res["ours"], T, u0_tol) == 0:
+                break
 
 
 def _max_abs(a, b, ok) -> float:
@@ -858,11 +896,13 @@ def summarise(b: dict) -> list[dict]:
 
 
 def best_row(b: dict, rows: list[dict], model_fun: str | None = None) -> dict | None:
-    """acados' best variant on this OCP: the one ours fares worst against (highest ours / variant, each
-    ratio from its own pair of the replay; with ``--together``: the lowest median); ``model_fun`` "ad" or
-    "ours": among the variants with acados' own AD or with ours' phi_jac only (None: when none ran)."""
-    cands = [r for r in rows if r["solver"].startswith("acados")
-             and (model_fun is None or r["solver"].endswith("ours' phi_jac") == (model_fun == "ours"))]
+    """acados' best variant on this OCP: among those that reach ours' solution (u0 within the stated tolerance
+    on every tick as timed: ``n_over`` 0, at the project's QP tolerance or a tighter one, ``retimed``), the one
+    ours fares worst against (highest ours / variant, each ratio from its own pair of the replay; with
+    ``--together``: the lowest median); ``model_fun`` "ad" or "ours": among the variants with acados' own AD
+    or with ours' phi_jac only (None: when none ran)."""
+    cands = [r for r in rows if r["solver"].startswith("acados") and r["n_over"] == 0
+             and (model_fun is None or ("ours' phi_jac" in r["solver"]) == (model_fun == "ours"))]
     return max(cands, key=lambda r: r["ours_over"]) if cands else None
 
 
@@ -937,7 +977,11 @@ def main(argv=None) -> None:
         for f, sm in by_fun.items():
             print(f"  ours / acados' best with {'its own AD' if f == 'ad' else 'ours phi_jac'}: {sm['ratio']:.2f} "
                   f"({sm['acados_variant']}, rounds {sm['ratio_rounds'][0]:.2f}-{sm['ratio_rounds'][1]:.2f})")
-        out.append({"ocp": key} | _summary(best_row(b, rows), ours) | {"by_model_function": by_fun}
+        best = best_row(b, rows)
+        if best is None:
+            print("  no acados variant reached ours' solution on every tick, at any tolerance tried")
+        out.append({"ocp": key} | (_summary(best, ours) if best is not None else {"ratio": None})
+                   | {"by_model_function": by_fun}
                    | {k: v for k, v in b.items() if k not in ("res", "tight")} | {"rows": rows})
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
     if args.json:
