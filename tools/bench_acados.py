@@ -634,9 +634,11 @@ class Acados:
     ``custom_update(data)`` (``CUSTOM_UPDATE_C``: x0, the warm start, p and the bounds of every stage
     set, one SQP-RTI, u_0 and the status written back), u_0 read from the data vector."""
 
-    def __init__(self, label: str, solvers: dict, form: Form, N: int, scales: dict, tol: float | None = None):
+    def __init__(self, label: str, solvers: dict, form: Form, N: int, scales: dict, tol: float | None = None,
+                 base_tol: float | None = None):
         self.label, self.solvers, self.form, self.N = label, solvers, form, N
-        self.tol = tol                  # its QP's tol_comp where not the project's (``retimed``), else None
+        # its QP's tol_comp where not the project's ``base_tol`` (``retimed``), else None
+        self.tol, self.base_tol = tol, base_tol
         self.keep = np.asarray(form.keep)
         self.lh_row, self.uh_row = np.asarray(form.lh_row), np.asarray(form.uh_row)
         self.sx, self.su, self.sh = scales["x_scale"], scales["u_scale"], scales["h_scale"]
@@ -834,8 +836,7 @@ def retimed(runners, recs, rounds: int, flush_kb: int, res: dict, tight: dict, b
             continue
         for tol in RETIME_TOLS:
             tighter = Acados(f"{run.label}, tol_comp {tol:g}", run.solvers, run.form, run.N,
-                             {"x_scale": run.sx, "u_scale": run.su, "h_scale": run.sh}, tol)
-            tighter.base_tol = base_tol
+                             {"x_scale": run.sx, "u_scale": run.su, "h_scale": run.sh}, tol, base_tol)
             r = paired_replay([runners[0], runners[1], tighter], recs, rounds, flush_kb)
             res[tighter.label] = r[tighter.label]
             tight[tighter.label] = tight[run.label]

@@ -401,8 +401,8 @@ class TractionNMPC:
     def _plan_within(self, kappa_max: float, v0_sq: float) -> bool:
         """Every node of the plan has each driven wheel's slip |s| within kappa_max sqrt(V_n^2 + v0^2), V_n the
         mean of the wheels' omega R - s (np.mean's operations: summed in order, then divided), over Python
-        floats (it runs on the first warm tick after a cold start, where numpy calls on a cold cache took
-        30-75 µs)."""
+        floats (it runs on the first warm tick after a cold start, where it took 27-30 µs on numpy buffers and the
+        variant choice around np.mean 70-80 µs, on a cold cache)."""
         R = self._R
         rows = [(w.tolist(), sl.tolist()) for w, sl in self._plan_rows]
         n = len(rows)

@@ -69,8 +69,7 @@ class DelayEstimator:
             self._evals.append(ev)
             self._keep.append(buf)
         self._parts = [(st[:n1], st[n1:2 * n1], st[2 * n1:]) for st in self._states]   # views per buffer
-        self._cur = 0
-        self._hist, self._x, self._J = self._parts[0]
+        self._cur = 0                                # the buffer that holds the state
         self._started = False
         self._best = int(round(prior_s / period_s))
         self.identified = False
@@ -79,6 +78,11 @@ class DelayEstimator:
     def delay_s(self) -> float:
         """The estimate [s]: the best candidate once identified, else the prior."""
         return self._best * self.period_s if self.identified else self.prior_s
+
+    @property
+    def _J(self) -> np.ndarray:
+        """The forgotten squared errors per candidate [Nm^2] (a view of the current state)."""
+        return self._parts[self._cur][2]
 
     def reset(self) -> None:
         self._started = False
@@ -89,16 +93,16 @@ class DelayEstimator:
         if not (math.isfinite(request_Nm) and math.isfinite(measured_Nm)):
             return self.delay_s                      # a gap in the data: keep the estimate
         if not self._started:                        # the models start where the motor is
-            self._hist[:] = measured_Nm
-            self._x[:] = measured_Nm
+            hist, x, _ = self._parts[self._cur]
+            hist[:] = measured_Nm
+            x[:] = measured_Nm
             self._started = True
         rm = self._rm
         rm[0] = request_Nm
         rm[1] = measured_Nm
         self._evals[self._cur]()                     # the bank of models one period on, into the other buffer
         self._cur = cur = 1 - self._cur
-        self._hist, self._x, J = self._parts[cur]
-        self._J = J
+        J = self._parts[cur][2]
         best = int(self._out[0])
         if not self.identified:
             # identified once the best candidate is unique: until the motor answers a change, every

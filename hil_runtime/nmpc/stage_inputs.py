@@ -84,8 +84,7 @@ class StageInputs:
 
     def run(self) -> None:
         """The function and the copies from Python (where the tick does not run them, or before it)."""
-        if self._eval is not None:
-            self._eval()
+        self.evaluate()
         for c in self.copies:
             c.apply()
 
