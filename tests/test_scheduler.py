@@ -341,3 +341,18 @@ def test_realtime_settings_are_reported_not_assumed():
     restore_realtime(bad)
     assert bad.fifo_priority is None and len(bad.notes) == 2
     assert bad.cpus == tuple(sorted(cpus0))
+
+
+def test_host_noise_counts_the_gaps_of_a_busy_loop_and_the_share_of_steps_they_hit():
+    """The busy-loop measure returns its gaps' rate and lengths (whatever this host does: consistent figures),
+    and the hit share is the Poisson probability of at least one interruption in a step."""
+    import math
+    from hil_runtime.timing.host_noise import GAP_MIN_NS, HostNoise, measure
+    noise = measure(0.05)
+    assert noise.rate_per_s >= 0.0
+    if noise.rate_per_s > 0:
+        assert GAP_MIN_NS / 1e3 <= noise.median_us <= noise.p90_us <= noise.max_us
+    h = HostNoise(rate_per_s=400.0, median_us=20.0, p90_us=40.0, max_us=90.0)
+    assert h.hit_share(2500.0) == pytest.approx(1.0 - math.exp(-1.0))
+    assert h.hit_share(0.0) == 0.0
+    assert "400 interruptions/s of median 20 µs" in h.describe()

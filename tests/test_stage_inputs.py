@@ -184,3 +184,74 @@ def test_a_bad_copy_is_refused_by_name():
     x = ca.MX.sym("x", 3)
     with pytest.raises(ValueError, match="f input i0 needs a contiguous float64 buffer of 3 elements"):
         StageInputs(ca.Function("f", [x], [2 * x]), [np.zeros(2)], [np.zeros(3)], [])
+
+
+def _schedule_choice(schedule, V: float, fz: float, implicit_ok: bool) -> tuple[int, int]:
+    """(variant, RK4 variant) of the traction step schedule as a plain lookup: the row at the next load above fz
+    (bisect), its first variant stable from 0.9 V on; ros2 where allowed and it replaces that one."""
+    import bisect
+    fzs, rows, dearer, implicit = schedule
+    j = min(bisect.bisect_left(fzs, fz), len(fzs) - 1)
+    rk4 = next((k for k, v in rows[j] if 0.9 * V >= v), 0)
+    return (implicit if implicit_ok and rk4 in dearer else rk4), rk4
+
+
+def test_the_traction_ticks_loads_and_variant_are_pythons():
+    """The compiled tick function's loads (``WheelLoads`` at the measured a_x, or at start-up the motors' or the
+    driver's torque over R m capped at node 0's friction) and integrator variant (the step schedule's lookup)
+    against the same in Python, bit for bit, over random speeds, accelerations, torques and validity flags."""
+    from hil_runtime.control.traction_inputs import FEED
+    from hil_runtime.control.traction_model import WheelLoads
+    cfg = load_traction_config(ROOT / "configs/controllers/pre_nmpc.yaml")
+    c = TractionNMPC(cfg, VEH, FrictionMap([(0.0, 1.0), (10.0, 0.3)]), 0.01, codegen=True)
+    loads = WheelLoads(VEH, c._lay.wheels)
+    R, m, ig = VEH.wheel.radius_m, VEH.chassis.mass_kg, c._ig[0]
+    rng = np.random.default_rng(5)
+    seen = set()
+    for _ in range(400):
+        V, ax = float(rng.uniform(0.0, 40.0)), float(rng.normal(0.0, 4.0))
+        ax_ok, motor_ok, implicit_ok = (bool(b) for b in rng.integers(0, 2, 3))
+        tau_meas, tau_d = float(rng.uniform(-50, 400)), float(rng.uniform(-50, 400))
+        c._x0[c._lay.x_tau[0]] = tau_meas
+        c._feed[:len(FEED) + 1] = [float(rng.uniform(0, 60)), V, ax if ax_ok else 0.0, ax_ok, motor_ok,
+                                   implicit_ok, tau_d]
+        c._inputs.evaluate()
+        mu0 = float(c._MU[0, 0])
+        torque = tau_meas if motor_ok else tau_d
+        ax_used = ax if ax_ok else min(max(torque, 0.0) * ig / R / m, mu0 * 9.81)
+        fz = loads(ax_used)
+        assert np.array_equal(c._fz, fz)
+        want = _schedule_choice(c._tick_schedule, V, max(fz), implicit_ok)
+        assert tuple(c._variant_out) == want
+        seen.add(want)
+    assert len({v for v, _ in seen}) >= 4 and any(v != r for v, r in seen)   # several variants, ros2 among them
+
+
+def test_a_retried_ros2_tick_runs_the_rk4_variant_and_updates_the_delay_estimate_once():
+    """A tick whose QP fails with the ros2 variant runs again with the RK4 one (the stage inputs run twice in that
+    step): the variant is the RK4 one, the step solves, and the delay estimator's state is that of a twin
+    controller on the same inputs whose tick did not fail (updated once)."""
+    from hil_runtime.benchmarks.traction_nmpc import ModelPlant
+    cfg = load_traction_config(ROOT / "configs/controllers/pre_nmpc.yaml")
+    fmap = FrictionMap([(0.0, 1.0), (10.0, 0.3)])
+    a, b = (TractionNMPC(cfg, VEH, fmap, 0.01, codegen=True) for _ in range(2))
+    assert b._inputs_in_tick
+    plant = ModelPlant(VEH, fmap, 0.01, 0.1, 6.0)
+    drv = DriverDemand(motor_torque_Nm=VEH.motor.max_torque_Nm, valid=True)
+    implicit = a._tick_schedule[3]
+    sent, retried = None, 0
+    for k in range(200):
+        inp = ControlInput(t_s=0.01 * k, estimate=plant.estimate(0.01 * k, imu=True), driver=drv,
+                           last_request_Nm=sent)
+        inject = int(b.solver.variant[0]) == implicit and retried < 3 and k % 7 == 0   # ros2 last tick
+        if inject:
+            b.solver.inject_failure(1)
+        out_a, out_b = a.step(inp), b.step(inp)
+        if inject and b._variant_out[0] == implicit:          # this tick's choice was ros2: it ran again
+            assert out_b.solver_status == 0 and b.solver.variant[0] == b._variant_out[1] != implicit
+            retried += 1
+        assert np.array_equal(a._delay_est[0].next, b._delay_est[0].next)
+        assert out_a.info["delay_estimate_s"] == out_b.info["delay_estimate_s"]
+        plant.advance((out_a.motor_torque_Nm, 0.0))
+        sent = out_a.motor_torque_Nm
+    assert retried == 3 and a._delay_est[0].identified

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..nmpc import blas_builds, hpipm_direct
 from ..nmpc.rti import STAGE_OUTPUTS
+from ..timing import host_noise
 from . import braking_nmpc, traction_nmpc
 
 # target per OCP [us]: acados' time per control step on the same OCP, taken on another host (docs/code-notes.md)
@@ -152,8 +153,12 @@ def main(rounds: int = 2, record: int = 300) -> None:
     print("as the runtime runs it (measured a_x, the requests sent) without a recorder, '+view': what the horizon")
     print("view adds when a recorder draws it (dt_nmpc builds it always).")
     print("acados itself on this host, same OCPs and recorded inputs: tools/bench_acados.py (docs/perf_acados.md)")
+    noise = host_noise.measure(1.0)
+    print(f"host (this thread's CPU, a busy loop of clock reads for 1 s): {noise.describe()}; 'hit': the share of")
+    print("steps of the median's length one lands in (where it is over 1 %, the p99 holds such steps)")
     print(f"{'OCP':>14} {'condensing':>20} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
-          f"{'target':>6}          {'C tick':>7} {'controller':>10} {'share':>6} {'+view':>6}")
+          f"{'target':>6}          {'C tick':>7} {'controller':>10} {'share':>6} {'+view':>6} {'step p99/med':>12} "
+          f"{'hit':>5}")
     qp_rows = []
     for kind, N in OCPS:
         ctrl, t, ticks, solver_t, recorded = _loop(kind, N, record)
@@ -171,7 +176,7 @@ def main(rounds: int = 2, record: int = 300) -> None:
         view = f"{_view_cost_us(ctrl):6.0f}" if kind.startswith("traction") else f"{'-':>6}"
         print(f"{kind + ' N=' + str(N):>14} {mode:>20} {med:6.0f}/{p99:<6.0f} {smed:7.0f}/{sp99:<7.0f} "
               f"{sp99 / smed:7.2f} {tgt if tgt is not None else '-':>6}  {verdict:>7} {np.median(ticks):7.0f} "
-              f"{cmed:10.0f} {cmed / med:6.0%} {view}", flush=True)
+              f"{cmed:10.0f} {cmed / med:6.0%} {view} {p99 / med:12.2f} {noise.hit_share(med):5.1%}", flush=True)
         qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds, builds)))
     print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds); "
           f"'vs first': median over that of {FORMS[0][0]!r} with the casadi build:")

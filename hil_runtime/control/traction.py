@@ -20,7 +20,6 @@ The motor request is the first input of the RTI solution, clipped to [0, tau_m_d
 """
 from __future__ import annotations
 
-import bisect
 import logging
 import math
 import time
@@ -39,13 +38,13 @@ from ..codegen import compiled_with_library
 from ..nmpc.ocp import SolverOptions, discretize, variant_options
 from ..nmpc.rti import RTISolver
 from ..nmpc.stage_inputs import Copy, StageInputs
-from ..models.constants import G_MPS2
 from ..models.tyre import peak_longitudinal_slip
 from ..estimation.delay import DelayEstimateConfig, DelayEstimator
 from ..preview.friction import FrictionMap
 from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
-from .traction_preview import TABLE_CAPACITY, fill_table, preview_function
+from .traction_inputs import TickSpec, feed_size, tick_function
+from .traction_preview import TABLE_CAPACITY, fill_table
 from .traction_model import WHEEL_NAMES, WheelLoads, smoothed_slip, stiffest_rate_table, traction_ocp, wheel_loads_N
 
 log = logging.getLogger(__name__)
@@ -228,6 +227,7 @@ class TractionNMPC:
         self._slips = [0.0] * len(lay.x_s)                            # this tick's measured slip speeds [m/s]
         self._plan_rows = [(sol.X[i_w], sol.X[i_s]) for i_w, i_s in zip(lay.x_w, lay.x_s)]   # (omega, s) rows of X
         self._variant = sol.variant                                  # the integrator variant buffer (1 element)
+        self._n_variants = float(sol.n_variants)                     # one above the last variant index
 
     def _init_delay_compensation(self) -> None:
         """dt_delay, its online estimate (one per motor) and the predictor over the periods in the pipe."""
@@ -248,8 +248,6 @@ class TractionNMPC:
         if predict and self._delay_est is not None:
             nd = max(nd, self._delay_est[0].n + int(round(cfg.delay_margin_s / self.period_s)))
         self._nd = nd
-        self._n_on = -1                 # periods of the predictor switched on (delay estimate), -1: not set yet
-        self._dt_switched = None        # the dt_delay [s] _n_on was set for (None: none yet)
         if nd > 0:
             self._init_predictor(nd)
         self._req_hist = np.zeros((len(self.veh.drives), max(nd, 1)))   # per motor, oldest first
@@ -322,7 +320,7 @@ class TractionNMPC:
         (``implicit_substeps``) instead where it is cheaper and the slip allows it (``_implicit_allowed``)."""
         cfg = self.cfg
         counts = [cfg.substeps, *cfg.substep_variants]
-        self._sched = None
+        self._sched = self._tick_schedule = None
         # the ros2 variant: (its index, the RK4 variants it replaces, the slip bound [-], v0^2 [m^2/s^2]); None: none
         self._implicit = None
         if len(counts) < 2 or cfg.integrator != "rk4":
@@ -349,30 +347,10 @@ class TractionNMPC:
             vmin.append([float(Vf[np.argmax(h[i] * lam <= cfg.rk4_h_lambda_max)])
                          if np.any(h[i] * lam <= cfg.rk4_h_lambda_max) else np.inf for i in order])
         self._sched = (order, vmin, [float(f) for f in self._sched_fz])
-        self._sched_fzs = self._sched[2]
-        self._sched_rows = [list(zip(order, row)) for row in vmin]   # per load row: (variant, from speed) in order
-
-    def _pick_variant(self, V: float, fz: float) -> int:
-        """Variant index for speed V [m/s] and the largest driven-wheel load fz [N]: the table row at
-        the next load above fz (conservative; wheel_loads_N keeps the traction controller's loads
-        within the table's 0.3-1.7 x static), at 0.9 V (speed margin)."""
-        fzs = self._sched_fzs
-        j = bisect.bisect_left(fzs, fz)
-        if j >= len(fzs):
-            j = len(fzs) - 1
-        Vq = 0.9 * V
-        i = 0
-        for k, v in self._sched_rows[j]:
-            if Vq >= v:
-                i = k
-                break
-        self._retry_variant = None
+        # the tick function's table: per load row the (variant, from speed) in order; the ros2 variant's part
+        rows = [list(zip(order, row)) for row in vmin]
         imp = self._implicit
-        # the calm-plan bookkeeping every tick (a spin at speed counts too), the variant only where it replaces RK4
-        if imp is not None and self._implicit_allowed(V, imp[2], imp[3]) and i in imp[1]:
-            self._retry_variant = i
-            return imp[0]
-        return i
+        self._tick_schedule = (self._sched[2], rows, sorted(imp[1]) if imp else [], imp[0] if imp else None)
 
     def _implicit_allowed(self, V: float, kappa_max: float, v0_sq: float) -> bool:
         """The ros2 variant may run: not a cold start nor the launch (V [m/s] below the tyre model's speed floor
@@ -428,7 +406,6 @@ class TractionNMPC:
     def reset(self) -> None:
         self._cold = True
         self._last_status = None        # the solver's status of the last tick (None: none since the reset)
-        self._retry_variant = None      # the RK4 variant a failed tick of the ros2 variant runs again with
         self._plan_calm = False         # the plan's slip has been within the ros2 variant's bound since it was checked
         self._calm_ticks = 0            # ticks in a row with the slip within that bound
         self._upset_since_reset = False  # a spin or a failed solve since the reset
@@ -442,13 +419,8 @@ class TractionNMPC:
         k = len(self._lay.p_mu)
         if self._lay.mu_offset_m[0] != 0.0:          # row 0 is looked up at S_fut itself
             raise ValueError("the first friction parameter is expected at offset 0")
-        self._T = np.zeros(n + n_pred)           # [t_fut + dt_delay, the predictor's period midpoints] [s]
-        self._tt = self._T[:n]
-        self._tt_dt = None                       # the dt_delay _tt holds (None: not set)
-        if n_pred:                               # _pred_t becomes a view: _delay_now writes it in place
-            self._T[n:] = self._pred_t
-            self._pred_t = self._T[n:]
-        self._q = np.zeros(3)                    # S + map offset [m], V [m/s], a [m/s^2]
+        # the lookup times [s] without the delay estimate (fixed): t_fut + dt_delay, the predictor's midpoints
+        self._T = np.concatenate([self.t_fut + self._dt_delay, self._pred_t if n_pred else []])
         self._table = (np.zeros(TABLE_CAPACITY + 2), np.zeros(TABLE_CAPACITY + 2))   # edges [m], mu [-]
         self._table_key = None                   # (map version, margin) the table holds
         self._cap = np.full(1, np.inf)           # map_check: every mu capped at this [-] (inf: not)
@@ -460,59 +432,55 @@ class TractionNMPC:
             self._x0 = self._pred_x0
 
     def _init_stage_inputs(self) -> None:
-        """The per-tick arithmetic run in the solver's tick (``nmpc.stage_inputs``): the compiled preview, then
-        its mu into P's friction rows (nodes) and the predictor's (periods), the loads into P's and the
-        predictor's load rows, the requests in the pipe into the predictor's input rows, and the shifted plan's
-        motor torques clipped at this tick's bounds."""
-        sol, lay, nd, n = self.solver, self._lay, self._nd, self.N + 1
+        """The per-tick arithmetic run in the solver's tick (``nmpc.stage_inputs``): the compiled tick function
+        (``traction_inputs``: delay estimate, preview, loads, integrator variant), then its mu into P's friction
+        rows (nodes) and the predictor's (periods), the loads into P's and the predictor's load rows, the
+        predictor's switched periods, the requests in the pipe into its input rows, the variant, and the shifted
+        plan's motor torques clipped at this tick's bounds."""
+        sol, lay, nd, n, cfg = self.solver, self._lay, self._nd, self.N + 1, self.cfg
         P, ip = sol.P, self._ip
-        self._fz = np.zeros(len(lay.p_fz))       # per driven wheel [N]
-        self._ub = np.zeros(len(lay.u_tau))      # per motor [Nm]
+        ests = tuple(self._delay_est or ())
+        spec = TickSpec(nx=sol.nx, x_tau=tuple(lay.x_tau), t_fut_s=tuple(float(t) for t in self.t_fut),
+                        period_s=self.period_s, n_periods=max(nd, 0), offsets_m=tuple(lay.mu_offset_m),
+                        preview=cfg.preview, preview_accel=self._preview_accel, margin_s=cfg.delay_margin_s,
+                        estimators=ests, loads=WheelLoads(self.veh, lay.wheels), use_measured_ax=cfg.use_measured_ax,
+                        gear_ratios=tuple(self._ig), radius_m=self._R, mass_kg=self.veh.chassis.mass_kg,
+                        schedule=self._tick_schedule)
+        fun, in_names, out_names = tick_function(spec)
+        self._feed = np.zeros(feed_size(spec))      # FEED, the demand per motor, per estimator [request, ok]
+        self._fz = np.zeros(len(lay.p_fz))           # per driven wheel [N]
+        self._ub = np.zeros(len(lay.u_tau))          # per motor [Nm]
+        self._variant_out = np.zeros(2)              # [variant, the RK4 variant a failed ros2 tick runs again with]
+        self._delay_out = np.array([self._dt_delay, 0.0])   # [dt_delay [s], every estimator identified]
+        self._switch = np.zeros(max(nd, 0))          # the predictor's periods that run (1)
+        buffers = {"x": self._x0, "feed": self._feed, "T": self._T, "edges": self._table[0],
+                   "mu_table": self._table[1], "cap": self._cap, "mu_now": self._mu_now,
+                   "positions": self._Q.reshape(-1), "mu": self._MU.reshape(-1), "fz": self._fz,
+                   "variant": self._variant_out, "delay": self._delay_out, "switch": self._switch}
+        for k, de in enumerate(ests):
+            buffers[f"delay_state_{k}"], buffers[f"delay_state_next_{k}"] = de.state, de.next
         copies = []
         for j, name in enumerate(lay.p_mu):
-            copies.append(Copy(self._MU[j, :n] if self.cfg.preview else self._mu_now[j:j + 1], P[ip[name]]))
+            copies.append(Copy(self._MU[j, :n] if cfg.preview else self._mu_now[j:j + 1], P[ip[name]]))
             if nd > 0:
-                copies.append(Copy(self._MU[j, n:], self._UP[self._up_mu[j]]))
+                copies.append(Copy(self._MU[j, n:], self._UP[self._up_mu[j]]))   # (a predictor: a preview)
         for k, name in enumerate(lay.p_fz):
             copies.append(Copy(self._fz[k:k + 1], P[ip[name]]))
             if nd > 0:
                 copies.append(Copy(self._fz[k:k + 1], self._UP[self._up_fz[k]]))
         if nd > 0:
             copies += [Copy(self._req_hist[m], self._UP[r]) for m, r in enumerate(self._up_u)]
+            if ests:
+                copies.append(Copy(self._switch, self._UP[-1]))
+        if spec.schedule is not None:
+            # "min": step() sets the variant above every index first, so this writes the choice; a retried tick
+            # (RTISolver.step's retry_variant, set before the tick runs again) keeps the retry's variant
+            copies.append(Copy(self._variant_out[0:1], sol.variant, "min"))
         copies += [Copy(self._ub[m:m + 1], sol.U[sol.iu[name]], "min") for m, name in enumerate(lay.u_tau)]
-        fun, ins, outs = None, [], []
-        if self.cfg.preview:
-            fun = preview_function(n, max(nd, 0), lay.mu_offset_m)
-            ins = [self._T, self._q, *self._table, self._cap]
-            outs = [self._Q.reshape(-1), self._MU.reshape(-1)]
-        self._inputs = StageInputs(fun, ins, outs, copies, codegen=self.cfg.codegen)
+        self._inputs = StageInputs(fun, [buffers[k] for k in in_names], [buffers[k] for k in out_names], copies,
+                                   codegen=cfg.codegen)
         self._inputs_in_tick = sol.bind_stage_inputs(self._inputs)
-
-    def _delay_now(self, inp: ControlInput) -> float:
-        """dt_delay of this tick [s]: the online estimate per motor (updated with the request sent last
-        period and the motor torque measured now; the largest counts) or the configured value; with the
-        estimate the predictor's periods beyond it are switched off."""
-        ests = self._delay_est
-        if ests is None:
-            return self._dt_delay
-        est = inp.estimate
-        if inp.last_request_Nm is not None and est.valid.get("motor_torque_Nm"):
-            ests[0].update(float(inp.last_request_Nm), float(est.motor_torque_Nm))
-        if len(ests) > 1 and inp.last_request_rear_Nm is not None and est.valid.get("motor_torque_rear_Nm"):
-            ests[1].update(float(inp.last_request_rear_Nm), float(est.motor_torque_rear_Nm))
-        dt = ests[0].delay_s
-        for de in ests[1:]:
-            dt = max(dt, de.delay_s)
-        dt += self.cfg.delay_margin_s                  # the margin as configured
-        if self._nd > 0 and dt != self._dt_switched:
-            self._dt_switched = dt
-            n_on = min(self._nd, int(round(dt / self.period_s)))
-            if n_on != self._n_on:                     # the estimate moved: which periods run, and when
-                self._n_on = n_on
-                j = np.arange(self._nd) - (self._nd - n_on)     # index among the periods that run
-                self._UP[-1] = j >= 0
-                self._pred_t[:] = np.where(j >= 0, (j + 0.5) * self.period_s, 0.0)
-        return dt
+        self._retry_variant = self._variant_out[1:2] if spec.schedule is not None else None
 
     def _predict_delay(self, x0):
         """x after dt_delay from x0 under the requests of the last dt_delay (oldest first); its inputs are the
@@ -530,14 +498,6 @@ class TractionNMPC:
             xp[i] = min(max(xp[i], 0.0), self._tmax[k])
         return xp
 
-    def _accel(self, ax_ok: bool, est) -> float:
-        """Acceleration used to extrapolate S over the preview (0: the paper's constant speed, eq. 10) [m/s^2];
-        ``ax_ok``: the measured a_x is valid."""
-        a = 0.0
-        if self._preview_accel and ax_ok:
-            a = max(0.0, float(est.ax_mps2))
-        return a
-
     def _remember(self, taus):
         """Append this tick's requests [Nm] to the history of the powertrain's pipe (oldest first)."""
         if self._nd > 0:
@@ -547,30 +507,6 @@ class TractionNMPC:
             else:
                 for row, t in zip(self._req_rows, taus):
                     row[-1] = t
-
-    def _loads(self, est, ax_ok: bool, tau_d) -> list:
-        """Loads of the driven wheels [N] from the measured a_x (or the motors' torque, capped at the friction
-        of node 0), also into the stage inputs' buffer."""
-        if self.cfg.use_measured_ax and ax_ok:
-            ax = float(est.ax_mps2)
-        else:
-            v = self.veh
-            # a measured acceleration not valid yet (a slower IMU frame at start-up): the motors' actual torque,
-            # not the driver's demand, which the powertrain's delay has not delivered yet
-            taus = self._measured_torques(est) if self.cfg.use_measured_ax and est.valid.get("motor_torque_Nm") \
-                else tau_d
-            ax = min(self._wheel_torque(taus) / v.wheel.radius_m / v.chassis.mass_kg, self._mu_node0() * G_MPS2)
-        fz = self._wheel_loads(ax)
-        self._fz[:] = fz
-        return fz
-
-    def _mu_node0(self) -> float:
-        """The friction of the first preview node [-] before the tick: the compiled preview run here (its
-        function only: the copies belong after the warm start's shift); preview off: the current friction."""
-        if not self.cfg.preview:
-            return float(self._mu_now[0])
-        self._inputs.evaluate()
-        return float(self._MU[0, 0])
 
     def _wheel_torque(self, taus, positive: bool = True) -> float:
         """The total wheel torque [Nm] of the motor torques ``taus`` [Nm] (``positive``: each clipped at 0), summed
@@ -616,14 +552,9 @@ class TractionNMPC:
             self._remember(held)
             return self._output(held, SOLVER_FALLBACK, t0, {"invalid_input": 1.0})
         V, S = float(est.speed_mps), float(est.distance_m)
-        ax_ok = bool(valid.get("ax_mps2"))
         x0 = self._initial_state(est, V)
-        dt_delay = self._delay_now(inp)
-        self._preview_inputs(est, ax_ok, S, V, dt_delay)
-        fz = self._loads(est, ax_ok, tau_d)
+        self._tick_inputs(inp, est, valid, S, V, tau_d)
         sol = self.solver
-        if self._sched is not None:       # the schedule's index is a valid variant (one per substep count)
-            self._variant[0] = self._pick_variant(V, max(fz))
         ub = self._demand_bounds(tau_d)
         cold = self._cold
         if not cold:                      # warm: the plan moved by a period (its torques clipped: stage inputs)
@@ -632,6 +563,8 @@ class TractionNMPC:
             for k, i in enumerate(self._lay.x_tau):
                 self._req_hist[k, :] = x0[i]
             self._hist_unknown = False
+        if self._tick_schedule is not None:       # above every variant: the tick's "min" copy writes its choice
+            self._variant[0] = self._n_variants
         if cold or not self._inputs_in_tick:      # needed here (cold: the predictor) or not run by the tick
             self._inputs.run()
         if self._nd > 0:
@@ -644,8 +577,8 @@ class TractionNMPC:
         status = self._last_status = sol.step(x0, retry_variant=self._retry_variant)
         taus = self._command(status, tau_d, ub)
         self._remember(taus)
-        pred = self._prediction(inp.t_s, self._S, S, V, self._P_mu[0], fz[0]) if self.predictions else None
-        return self._output(taus, status, t0, self._info(V, dt_delay), pred)
+        pred = self._prediction(inp.t_s, self._S, S, V, self._P_mu[0], self._fz[0]) if self.predictions else None
+        return self._output(taus, status, t0, self._info(V), pred)
 
     def _initial_state(self, est, V: float) -> np.ndarray:
         """x0 = [tau per motor, s per driven wheel, omega per driven wheel] from the estimate (s = omega R - V)."""
@@ -661,19 +594,28 @@ class TractionNMPC:
             x0[i_s] = slips[k] = wj * R - V
         return x0
 
-    def _preview_inputs(self, est, ax_ok: bool, S: float, V: float, dt_delay: float) -> None:
-        """This tick's inputs of the compiled preview (9)-(11) (``traction_preview``: the lookups at the nodes'
-        S_fut and, with the delay predictor, at the periods in the pipe): the times (on a new dt_delay),
-        [S + map offset, V, a], the friction table (on a new map or margin) and the map_check cap. Preview off
-        (the reactive controller): the current friction at the driven wheels on every node, never the map."""
+    def _tick_inputs(self, inp: ControlInput, est, valid: dict, S: float, V: float, tau_d: list) -> None:
+        """This tick's numbers for the compiled tick function (``traction_inputs.FEED``, the demand per motor, per
+        delay estimator the request sent last period and whether it and the motor's torque are there, each
+        estimator's state moved on), the friction table (on a new map or margin) and the map_check cap; preview
+        off (the reactive controller): the current friction at the driven wheels on every node, never the map."""
+        ax_ok = bool(valid.get("ax_mps2"))
+        imp = self._implicit
+        implicit_ok = imp is not None and self._implicit_allowed(V, imp[2], imp[3])
+        feed = [S + self.cfg.map_offset_m, V, float(est.ax_mps2) if ax_ok else 0.0, ax_ok,
+                bool(valid.get("motor_torque_Nm")), implicit_ok, *tau_d]
+        if self._delay_est is not None:
+            for de, req, key in zip(self._delay_est, (inp.last_request_Nm, inp.last_request_rear_Nm),
+                                    ("motor_torque_Nm", "motor_torque_rear_Nm")):
+                de.commit()
+                if req is not None and valid.get(key):
+                    feed += (req, 1.0)
+                else:
+                    feed += (0.0, 0.0)
+        self._feed[:] = feed
         if not self.cfg.preview:
             self._mu_now[:] = self._current_mu(est, self._mu_now.size)
             return
-        if dt_delay != self._tt_dt:
-            np.add(self.t_fut, dt_delay, out=self._tt)
-            self._tt_dt = dt_delay
-        q = self._q
-        q[0], q[1], q[2] = S + self.cfg.map_offset_m, V, self._accel(ax_ok, est)
         margin = self.cfg.localisation_margin_m
         key = (self.friction.version, margin)
         if key != self._table_key:
@@ -763,19 +705,17 @@ class TractionNMPC:
             out[n] = u(n).copy()
         return out
 
-    def _info(self, V: float, dt_delay: float) -> dict:
+    def _info(self, V: float) -> dict:
         """ControlOutput.info: the solver's and the delay compensation's numbers."""
-        last = self.solver.last_info
-        info = {**last, "qp_solver": 0.0 if last.get("qp_solver") == self.cfg.qp_solver else 1.0,
-                "dx_delay_m": V * dt_delay}
+        info = self.solver.last_info           # a new dict per solver step: completed here
+        dt_delay = float(self._delay_out[0])
+        info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
+        info["dx_delay_m"] = V * dt_delay
         if self.cfg.preview and self.cfg.map_check:
             info["map_check_active"] = float(self._mu_cap is not None)
         if self._delay_est is not None:
             info["delay_estimate_s"] = dt_delay
-            identified = True
-            for de in self._delay_est:
-                identified = identified and de.identified
-            info["delay_identified"] = float(identified)
+            info["delay_identified"] = float(self._delay_out[1])
         info["codegen"] = self._codegen_info
         return info
 

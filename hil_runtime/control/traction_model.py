@@ -234,10 +234,11 @@ class WheelLoads:
         statics = [0.5 * a for a in self._axles(0.0)]                       # one wheel per axle [N]
         self._wheels = [(i // 2, 0.3 * statics[i // 2], 1.7 * statics[i // 2]) for i in wheels]   # (axle, lo, hi)
 
-    def __call__(self, ax_mps2: float) -> list:
-        """Loads [N] of the wheels at longitudinal acceleration ``ax_mps2`` [m/s^2]."""
-        axles = self._axles(ax_mps2)
-        return [min(max(0.5 * axles[a], lo), hi) for a, lo, hi in self._wheels]
+    def __call__(self, ax_mps2: float, lower=max, upper=min) -> list:
+        """Loads [N] of the wheels at longitudinal acceleration ``ax_mps2`` [m/s^2] (``lower`` / ``upper``: as
+        ``AxleLoads``)."""
+        axles = self._axles(ax_mps2, lower, upper)
+        return [upper(lower(0.5 * axles[a], lo), hi) for a, lo, hi in self._wheels]
 
 
 def wheel_loads_N(veh: VehicleParams, ax_mps2: float) -> tuple[float, float, float, float]:

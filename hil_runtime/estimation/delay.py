@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ..codegen import compiled_or_interpreted
+from ..nmpc.qp_common import bind_function_buffer
 
 
 @dataclass(frozen=True)
@@ -42,103 +43,109 @@ class DelayEstimator:
 
     ``update(request_Nm, measured_Nm)``: ``request_Nm`` is the request sent in the previous period,
     ``measured_Nm`` the motor torque measured now. Returns the delay estimate [s] (a multiple of the
-    period; the prior until ``identified``). The bank's update is one compiled function (``codegen``; casadi's
-    virtual machine without a compiler or with ``codegen`` off: the same numbers)."""
+    period; the prior until ``identified``). The whole update (the bank and the choice of candidate) is one
+    casadi function (``function``: (state, [request, measured, ok]) -> (next state, delay)), compiled where
+    ``codegen`` and a compiler are there (else casadi's virtual machine: the same numbers); the traction
+    controller calls the same function inside its compiled tick, on ``state`` and ``next``."""
 
     def __init__(self, period_s: float, time_constant_s: float, prior_s: float,
                  cfg: DelayEstimateConfig = DelayEstimateConfig(), codegen: bool = True):
         self.period_s, self.prior_s, self.cfg = period_s, prior_s, cfg
         self.n = int(round(cfg.max_delay_s / period_s))
-        self._a = 1.0 - math.exp(-period_s / max(time_constant_s, 1e-6))
-        self._forget = math.exp(-period_s / cfg.forget_s)
-        # the state [requests (newest last), model outputs per candidate [Nm], forgotten squared errors [Nm^2]]
-        # in two buffers the compiled update (``_update_function``) writes in turn: one read, the other written
-        n1 = self.n + 1
-        self._states = (np.zeros(3 * n1), np.zeros(3 * n1))
-        self._rm = np.zeros(2)                       # [request, measured] [Nm] of the update
-        self._out = np.zeros(2)                      # [best candidate, the second-smallest error [Nm^2]]
-        fun = _update_function(self.n, self._a, self._forget)
-        fun = compiled_or_interpreted(fun) if codegen else fun
-        self._evals, self._keep = [], []             # the two updates (state 0 -> 1, 1 -> 0), their buffers
-        for src, dst in ((0, 1), (1, 0)):
-            buf, ev = fun.buffer()
-            for i, arr in enumerate((self._states[src], self._rm)):
-                buf.set_arg(i, memoryview(arr))
-            for i, arr in enumerate((self._states[dst], self._out)):
-                buf.set_res(i, memoryview(arr))
-            self._evals.append(ev)
-            self._keep.append(buf)
-        self._parts = [(st[:n1], st[n1:2 * n1], st[2 * n1:]) for st in self._states]   # views per buffer
-        self._cur = 0                                # the buffer that holds the state
-        self._started = False
-        self._best = int(round(prior_s / period_s))
-        self.identified = False
+        a = 1.0 - math.exp(-period_s / max(time_constant_s, 1e-6))
+        self.function = estimator_function(self.n, a, math.exp(-period_s / cfg.forget_s), period_s, prior_s, cfg)
+        # the state (``state_layout``): the update reads ``state`` and writes ``next``; ``commit`` moves it on
+        self.state, self.next = np.zeros(self.function.nnz_in(0)), np.zeros(self.function.nnz_in(0))
+        self._lay = state_layout(self.n)
+        self.next[self._lay["kept"]] = int(round(prior_s / period_s))
+        self.rm = np.zeros(3)                        # [request [Nm], measured [Nm], ok (1: update)]
+        self._delay = np.zeros(1)
+        fun = compiled_or_interpreted(self.function) if codegen else self.function
+        self._buf, self._eval = bind_function_buffer(fun, [self.state, self.rm], [self.next, self._delay])
+
+    @property
+    def identified(self) -> bool:
+        """The best candidate is unique (the motor has answered a change of the request)."""
+        return bool(self.next[self._lay["identified"]])
 
     @property
     def delay_s(self) -> float:
         """The estimate [s]: the best candidate once identified, else the prior."""
-        return self._best * self.period_s if self.identified else self.prior_s
+        return float(self.next[self._lay["kept"]] * self.period_s) if self.identified else self.prior_s
 
     @property
     def _J(self) -> np.ndarray:
-        """The forgotten squared errors per candidate [Nm^2] (a view of the current state)."""
-        return self._parts[self._cur][2]
+        """The forgotten squared errors per candidate [Nm^2] (a view of the latest state)."""
+        return self.next[self._lay["J"]]
+
+    def commit(self) -> None:
+        """The latest state becomes the one the next update reads (a tick that runs the update twice, e.g. a
+        retried solve, reads the same state both times)."""
+        np.copyto(self.state, self.next)
 
     def reset(self) -> None:
-        self._started = False
-        self._J[:] = 0.0
-        self.identified = False
+        lay = self._lay
+        self.next[lay["J"]] = 0.0
+        self.next[lay["started"]] = self.next[lay["identified"]] = 0.0
 
     def update(self, request_Nm: float, measured_Nm: float) -> float:
-        if not (math.isfinite(request_Nm) and math.isfinite(measured_Nm)):
-            return self.delay_s                      # a gap in the data: keep the estimate
-        if not self._started:                        # the models start where the motor is
-            hist, x, _ = self._parts[self._cur]
-            hist[:] = measured_Nm
-            x[:] = measured_Nm
-            self._started = True
-        rm = self._rm
-        rm[0] = request_Nm
-        rm[1] = measured_Nm
-        self._evals[self._cur]()                     # the bank of models one period on, into the other buffer
-        self._cur = cur = 1 - self._cur
-        J = self._parts[cur][2]
-        best = int(self._out[0])
-        if not self.identified:
-            # identified once the best candidate is unique: until the motor answers a change, every
-            # delay longer than the time since the change fits equally well (zero error, a tie)
-            second = self._out[1]
-            if second - J[best] >= self.cfg.min_spread_Nm2:
-                self.identified, self._best = True, best
-        elif J[best] < self.cfg.switch_ratio * J[self._best]:
-            self._best = best
-        return self.delay_s
+        self.commit()
+        rm = self.rm
+        rm[0], rm[1], rm[2] = request_Nm, measured_Nm, 1.0
+        self._eval()
+        return float(self._delay[0])
 
 
-def _update_function(n: int, a: float, forget: float) -> ca.Function:
-    """One period of the bank of n + 1 models: ([requests (newest last), outputs x, errors J] (3 (n + 1)),
-    [request, measured] [Nm]) -> (the same state one period on, [argmin J (the first), the second-smallest J]):
-    the history shifted by the request; candidate d's x += a (request of d periods earlier - x); J = forget J +
-    (measured - x)^2; in numpy's order of operations (the numbers of the numpy version before it)."""
+def state_layout(n: int) -> dict:
+    """Where the estimator's state keeps what, for n + 1 candidates: the requests (newest last) [Nm], each
+    candidate's model output x [Nm] and forgotten squared error J [Nm^2] (slices), and the flags started,
+    identified and the kept candidate's index (positions)."""
     n1 = n + 1
-    st, rm = ca.SX.sym("state", 3 * n1), ca.SX.sym("rm", 2)
-    hist = ca.vertcat(st[1:n1], rm[0])
-    x, J = st[n1:2 * n1], st[2 * n1:]
+    return {"hist": slice(0, n1), "x": slice(n1, 2 * n1), "J": slice(2 * n1, 3 * n1), "started": 3 * n1,
+            "identified": 3 * n1 + 1, "kept": 3 * n1 + 2}
+
+
+def estimator_function(n: int, a: float, forget: float, period_s: float, prior_s: float,
+                       cfg: DelayEstimateConfig) -> ca.Function:
+    """One period of the estimator with n + 1 candidates: (state (``state_layout``), [request, measured [Nm],
+    ok]) -> (the state one period on, the delay estimate [s]). With ok (and both torques finite): the models
+    start where the motor is (first update), the history shifts by the request, candidate d's x += a (request
+    of d periods earlier - x), J = forget J + (measured - x)^2; the best candidate (the first minimum of J) is
+    identified once the second-smallest J exceeds it by ``min_spread_Nm2``, afterwards taken where its J is
+    below ``switch_ratio`` x the kept one's. Without: the state as it was (a gap in the data)."""
+    lay = state_layout(n)
+    n1 = n + 1
+    st, rm = ca.SX.sym("state", 3 * n1 + 3), ca.SX.sym("rm", 3)
+    req, meas = rm[0], rm[1]
+    go = ca.logic_and(rm[2] != 0, ca.logic_and(ca.fabs(req) < ca.inf, ca.fabs(meas) < ca.inf))   # both finite
+    started, identified, kept = st[lay["started"]], st[lay["identified"]], st[lay["kept"]]
+    start = ca.repmat(meas, n1, 1)
+    hist = ca.if_else(started, st[lay["hist"]], start)
+    x = ca.if_else(started, st[lay["x"]], start)
+    hist = ca.vertcat(hist[1:], req)
     x = x + (hist[::-1] - x) * a
-    e = rm[1] - x
-    J = J * forget + e * e
+    e = meas - x
+    J = st[lay["J"]] * forget + e * e
     low = J[0]
     for i in range(1, n1):
         low = ca.fmin(low, J[i])
     best = ca.SX(n)
     for i in range(n, -1, -1):                     # the first index at the minimum (numpy's argmin)
         best = ca.if_else(J[i] == low, i, best)
-    rest = [ca.if_else(best == i, ca.inf, J[i]) for i in range(n1)]   # J without (one) minimum
+    rest = [ca.if_else(best == i, ca.inf, J[i]) for i in range(n1)]   # J without (one) minimum: the second
     second = rest[0]
     for r in rest[1:]:
         second = ca.fmin(second, r)
-    return ca.Function(f"delay_bank_{n}", [st, rm], [ca.vertcat(hist, x, J), ca.vertcat(best, second)],
-                       ["state", "rm"], ["state_next", "best_second"])
+    J_kept = J[0]
+    for i in range(1, n1):
+        J_kept = ca.if_else(kept == i, J[i], J_kept)
+    unique = second - low >= cfg.min_spread_Nm2    # J[best] is the minimum itself
+    kept_new = ca.if_else(identified, ca.if_else(low < cfg.switch_ratio * J_kept, best, kept),
+                          ca.if_else(unique, best, kept))
+    identified_new = ca.logic_or(identified, unique)
+    nxt = ca.if_else(go, ca.vertcat(hist, x, J, 1.0, identified_new, kept_new), st)
+    delay = ca.if_else(nxt[lay["identified"]], nxt[lay["kept"]] * period_s, prior_s)
+    return ca.Function(f"delay_estimator_{n}", [st, rm], [nxt, delay], ["state", "rm"], ["state_next", "delay_s"])
 
 
-__all__ = ["DelayEstimateConfig", "DelayEstimator"]
+__all__ = ["DelayEstimateConfig", "DelayEstimator", "estimator_function", "state_layout"]

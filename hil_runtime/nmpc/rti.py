@@ -225,13 +225,16 @@ class RTISolver:
             raise ValueError(f"integrator variant {index}: expected 0..{self.build.n_variants - 1}")
         self.buffers.variant[0] = index
 
-    def step(self, x0, retry_variant: int | None = None) -> int:
+    def step(self, x0, retry_variant=None) -> int:
         """One RTI: linearise at (X, U), solve one QP, update. Returns a SOLVER_* code. With a bound predictor
-        (``bind_predictor``) the tick replaces ``x0`` by its prediction. ``retry_variant``: where the QP fails,
-        the tick runs again with that integrator variant (X, U are kept on a failure), and only its result counts."""
+        (``bind_predictor``) the tick replaces ``x0`` by its prediction. ``retry_variant`` (an index, or a
+        1-element array read after the tick, which the stage inputs may write): where the QP fails, the tick
+        runs again with that integrator variant (X, U are kept on a failure), and only its result counts."""
         t0 = time.perf_counter()
         self.buffers.x0[:] = x0
         r = self._path.run()
+        if not r.ok and retry_variant is not None and not isinstance(retry_variant, int):
+            retry_variant = int(retry_variant[0])
         if not r.ok and retry_variant is not None and retry_variant != self.buffers.variant[0]:
             self.set_variant(retry_variant)
             self.buffers.x0[:] = x0
