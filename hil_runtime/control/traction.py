@@ -199,7 +199,6 @@ class TractionNMPC:
             else -ch.cog_to_rear_axle_m
         self._init_delay_compensation()
         self._init_preview_buffers()
-        self._wheel_loads = WheelLoads(vehicle, self._lay.wheels)
         self._init_stage_inputs()
         self._codegen_info = 1.0 if self.solver.backend == "codegen" else 0.0   # ControlOutput.info["codegen"]
         # the driver's demand the parameters and bounds hold (None: none yet), its bounds

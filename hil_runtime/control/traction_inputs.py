@@ -61,6 +61,7 @@ class TickSpec:
 
 
 def feed_size(spec: TickSpec) -> int:
+    """Numbers in the feed: ``FEED``, the demand per motor, two per delay estimator."""
     return len(FEED) + len(spec.x_tau) + 2 * len(spec.estimators)
 
 
