@@ -172,5 +172,16 @@ def compiled_with_library(fun: ca.Function, compiler: str = "gcc", cflags=CFLAGS
     return ca.external(fun.name(), str(lib)), lib
 
 
-__all__ = ["CFLAGS", "VECTOR_CODE_CFLAGS", "build_once", "cache_dir", "compiler_available", "compile_function",
-           "compile_library", "compile_progress", "compiled_or_interpreted", "compiled_with_library", "key_lock"]
+def bind_function_buffer(fun: ca.Function, inputs, outputs):
+    """(buffer, eval) of ``fun`` reading ``inputs`` and writing ``outputs`` (numpy arrays, in place)."""
+    buf, ev = fun.buffer()
+    for i, a in enumerate(inputs):
+        buf.set_arg(i, memoryview(a.reshape(-1, order="F") if a.size else a))
+    for i, a in enumerate(outputs):
+        buf.set_res(i, memoryview(a.reshape(-1, order="F") if a.size else a))
+    return buf, ev
+
+
+__all__ = ["CFLAGS", "VECTOR_CODE_CFLAGS", "bind_function_buffer", "build_once", "cache_dir", "compiler_available",
+           "compile_function", "compile_library", "compile_progress", "compiled_or_interpreted",
+           "compiled_with_library", "key_lock"]

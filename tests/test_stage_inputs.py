@@ -17,7 +17,7 @@ from hil_runtime.control.traction import TractionNMPC, load_traction_config
 from hil_runtime.control.traction_preview import fill_table, preview_function
 from hil_runtime.estimation.delay import DelayEstimator
 from hil_runtime.estimation.estimate import DriverDemand, Estimate
-from hil_runtime.nmpc.qp_common import bind_function_buffer
+from hil_runtime.codegen import bind_function_buffer
 from hil_runtime.nmpc.stage_inputs import Copy, StageInputs
 from hil_runtime.preview.friction import FrictionMap, FrictionPatch
 from hil_runtime.preview.speed_limit import speed_limit_mps

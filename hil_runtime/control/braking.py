@@ -27,7 +27,7 @@ from ..codegen import compiled_or_interpreted
 from ..models.constants import G_MPS2
 from ..models.loads import drive_shares
 from ..nmpc.ocp import SolverOptions
-from ..nmpc.qp_common import bind_function_buffer
+from ..codegen import bind_function_buffer
 from ..nmpc.rti import RTISolver
 from ..nmpc.stage_inputs import Copy, StageInputs
 from ..paths import resolve_config

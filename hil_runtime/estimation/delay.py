@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiled_or_interpreted
-from ..nmpc.qp_common import bind_function_buffer
+from ..codegen import bind_function_buffer, compiled_or_interpreted
 
 
 @dataclass(frozen=True)

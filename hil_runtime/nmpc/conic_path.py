@@ -8,7 +8,8 @@ import math
 import casadi as ca
 import numpy as np
 
-from .qp_common import MatrixShift, ScaledStep, TickResult, bind_function_buffer
+from ..codegen import bind_function_buffer
+from .qp_common import MatrixShift, ScaledStep, TickResult
 from .rti_build import QP_DEFAULTS, HorizonBuffers, RTIBuild
 
 

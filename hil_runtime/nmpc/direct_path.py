@@ -8,7 +8,8 @@ import math
 import numpy as np
 
 from . import hpipm_direct, slacks
-from .qp_common import MatrixShift, ScaledStep, TickResult, bind_function_buffer
+from ..codegen import bind_function_buffer
+from .qp_common import MatrixShift, ScaledStep, TickResult
 from .qp_functions import STAGE_OUTPUTS
 from .rti_build import QP_DEFAULTS, HorizonBuffers, RTIBuild
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from typing import NamedTuple, Protocol
 
-import casadi as ca
 import numpy as np
 
 from .rti_build import HorizonBuffers, RTIBuild
@@ -34,16 +33,6 @@ class QpPath(Protocol):
 
     def describe(self) -> dict:
         """What this path adds to ``RTISolver.describe``."""
-
-
-def bind_function_buffer(fun: ca.Function, inputs, outputs):
-    """(buffer, eval) of ``fun`` reading ``inputs`` and writing ``outputs`` (numpy arrays, in place)."""
-    buf, ev = fun.buffer()
-    for i, a in enumerate(inputs):
-        buf.set_arg(i, memoryview(a.reshape(-1, order="F") if a.size else a))
-    for i, a in enumerate(outputs):
-        buf.set_res(i, memoryview(a.reshape(-1, order="F") if a.size else a))
-    return buf, ev
 
 
 class ScaledStep:
@@ -97,4 +86,4 @@ class MatrixShift:
         return Mx, Mu, key == 0
 
 
-__all__ = ["MatrixShift", "QpPath", "ScaledStep", "TickResult", "bind_function_buffer"]
+__all__ = ["MatrixShift", "QpPath", "ScaledStep", "TickResult"]

@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..codegen import VECTOR_CODE_CFLAGS, compiled_with_library
-from .qp_common import bind_function_buffer
+from ..codegen import VECTOR_CODE_CFLAGS, bind_function_buffer, compiled_with_library
 
 COPY_OPS = ("copy", "min")       # dst = src | dst = min(dst, src) (NaN in either: NaN, as numpy.minimum)
 
