@@ -123,8 +123,14 @@ def key_lock(path: Path, name: str, stream=None):
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            fh.seek(0)
-            holder = fh.read().strip() or "another process"
+            holder = ""
+            for _ in range(40):       # the holder writes its pid just after taking the lock: give it 0.2 s
+                fh.seek(0)
+                holder = fh.read().strip()
+                if holder:
+                    break
+                time.sleep(0.005)
+            holder = holder or "another process"
             print(f"hil_runtime: waiting for {holder}, which is compiling {name}", file=stream or sys.stderr,
                   flush=True)
             fcntl.flock(fh, fcntl.LOCK_EX)
