@@ -59,8 +59,8 @@ class DelayEstimator:
         self.next[self._lay["kept"]] = int(round(prior_s / period_s))
         self.rm = np.zeros(3)                        # [request [Nm], measured [Nm], ok (1: update)]
         self._delay = np.zeros(1)
-        fun = compiled_or_interpreted(self.function) if codegen else self.function
-        self._buf, self._eval = bind_function_buffer(fun, [self.state, self.rm], [self.next, self._delay])
+        self._codegen = codegen
+        self._eval = None                            # built at the first update (the traction tick has its own)
 
     @property
     def identified(self) -> bool:
@@ -91,6 +91,9 @@ class DelayEstimator:
         self.commit()
         rm = self.rm
         rm[0], rm[1], rm[2] = request_Nm, measured_Nm, 1.0
+        if self._eval is None:
+            fun = compiled_or_interpreted(self.function) if self._codegen else self.function
+            self._buf, self._eval = bind_function_buffer(fun, [self.state, self.rm], [self.next, self._delay])
         self._eval()
         return float(self._delay[0])
 
