@@ -75,8 +75,7 @@ def tick_function(spec: TickSpec) -> tuple[ca.Function, list, list]:
     n_nodes, nd, m = len(spec.t_fut_s), spec.n_periods, len(spec.x_tau)
     x, feed = ca.MX.sym("x", spec.nx), ca.MX.sym("feed", feed_size(spec))
     ins, outs = [("x", x), ("feed", feed)], []
-    s_map, V, ax, ax_ok, motor_ok, implicit_ok = (feed[i] for i in range(len(FEED)))
-    tau_d = [feed[len(FEED) + k] for k in range(m)]
+    s_map, V, ax, ax_ok = (feed[i] for i in range(4))          # FEED's first four
     est_outs = []
     dt = None
     if spec.estimators:
@@ -96,13 +95,19 @@ def tick_function(spec: TickSpec) -> tuple[ca.Function, list, list]:
         mu_now = ca.MX.sym("mu_now", len(spec.offsets_m))
         ins.append(("mu_now", mu_now))
         mu0 = mu_now[0]
-    fz = _loads(spec, x, ax, ax_ok, motor_ok, tau_d, mu0)
-    outs.append(("fz", ca.vertcat(*fz)))
+    # the loads and the variant as SX functions inside the MX one: the same operations, and in casadi's virtual
+    # machine (no compiler) a few SX instructions instead of ~200 MX nodes
+    nf = len(FEED)
+    fz = _sx_call("traction_loads", lambda xs, f, m0: ca.vertcat(*_loads(
+        spec, xs, f[2], f[3], f[4], [f[nf + k] for k in range(m)], m0)), x, feed, mu0)
+    outs.append(("fz", fz))
     if spec.schedule is not None:
-        fz_max = fz[0]
-        for f in fz[1:]:
-            fz_max = ca.fmax(fz_max, f)
-        outs.append(("variant", _variant(spec.schedule, 0.9 * V, fz_max, implicit_ok)))
+        def variant(fzs, f):
+            fz_max = fzs[0]
+            for i in range(1, fzs.numel()):
+                fz_max = ca.fmax(fz_max, fzs[i])
+            return _variant(spec.schedule, 0.9 * f[1], fz_max, f[5])
+        outs.append(("variant", _sx_call("traction_variant", variant, fz, feed)))
     if spec.estimators:
         ins += est_ins
         outs += est_outs
@@ -146,6 +151,12 @@ def _delay(spec: TickSpec, x, feed):
     return dt, T, est_ins, est_outs, switch
 
 
+def _sx_call(name: str, build, *args):
+    """``build`` on SX symbols shaped like the MX ``args``, as one SX function called on them."""
+    syms = [ca.SX.sym(f"{name}_{i}", a.size1(), a.size2()) for i, a in enumerate(args)]
+    return ca.Function(name, syms, [build(*syms)])(*args)
+
+
 def _round_half_even(v):
     """Python's round() of v >= 0 (ties to even): floor, plus one above a half or at a half with an odd floor
     (v - floor(v) is exact)."""
@@ -179,7 +190,7 @@ def _variant(schedule, Vq, fz, implicit_ok):
     fzs, rows, dearer, implicit = schedule
     per_row = []
     for row in rows:
-        i = ca.MX(0.0)
+        i = ca.SX(0.0)
         for k, v in reversed(row):
             i = ca.if_else(Vq >= v, float(k), i)
         per_row.append(i)
