@@ -24,14 +24,14 @@ class AxleLoads:
 
     def __init__(self, veh: VehicleParams):
         c = veh.chassis
-        self._transfer = c.mass_kg * c.cog_height_m / c.wheelbase_m    # load moved per m/s^2 [N s^2/m]
+        self._transfer = c.mass_kg * c.cog_height_m / c.wheelbase_m    # load moved per m/s^2 [kg = N s^2/m]
         self._weight = weight = c.mass_kg * G_MPS2
         self._front_static = weight * c.cog_to_rear_axle_m / c.wheelbase_m
 
     def __call__(self, ax_mps2: float = 0.0, lower=max, upper=min) -> tuple[float, float]:
         """``lower`` / ``upper``: max / min of two numbers (casadi's fmax / fmin for a symbolic ``ax_mps2``: the
         compiled control tick computes the same formula)."""
-        transfer = ax_mps2 * self._transfer      # one product: the compiled tick's are not regrouped
+        transfer = ax_mps2 * self._transfer      # one product (casadi would regroup a chain: c1 (c2 x) = (c1 c2) x)
         front = upper(lower(self._front_static - transfer, 0.0), self._weight)
         return front, self._weight - front
 
