@@ -202,6 +202,7 @@ def test_the_traction_ticks_loads_and_variant_are_pythons():
     against the same in Python, bit for bit, over random speeds, accelerations, torques and validity flags."""
     from hil_runtime.control.traction_inputs import FEED
     from hil_runtime.control.traction_model import WheelLoads
+    from hil_runtime.models.constants import G_MPS2
     cfg = load_traction_config(ROOT / "configs/controllers/pre_nmpc.yaml")
     c = TractionNMPC(cfg, VEH, FrictionMap([(0.0, 1.0), (10.0, 0.3)]), 0.01, codegen=True)
     loads = WheelLoads(VEH, c._lay.wheels)
@@ -218,7 +219,7 @@ def test_the_traction_ticks_loads_and_variant_are_pythons():
         c._inputs.evaluate()
         mu0 = float(c._MU[0, 0])
         torque = tau_meas if motor_ok else tau_d
-        ax_used = ax if ax_ok else min(max(torque, 0.0) * ig / R / m, mu0 * 9.81)
+        ax_used = ax if ax_ok else min(max(torque, 0.0) * ig / R / m, mu0 * G_MPS2)
         fz = loads(ax_used)
         assert np.array_equal(c._fz, fz)
         want = _schedule_choice(c._tick_schedule, V, max(fz), implicit_ok)

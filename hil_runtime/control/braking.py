@@ -23,11 +23,10 @@ from ..config.tunable import tunable
 from ..config.layers import Layer, resolve_layers
 from ..config.loader import load_yaml
 from ..config.vehicle import VehicleParams
-from ..codegen import compiled_or_interpreted
+from ..codegen import bind_function_buffer, compiled_or_interpreted
 from ..models.constants import G_MPS2
 from ..models.loads import drive_shares
 from ..nmpc.ocp import SolverOptions
-from ..codegen import bind_function_buffer
 from ..nmpc.rti import RTISolver
 from ..nmpc.stage_inputs import Copy, StageInputs
 from ..paths import resolve_config

@@ -45,7 +45,8 @@ from .base import SOLVER_FALLBACK, SOLVER_OK, ControlInput, ControlOutput
 from .slip_reference import load_slip_reference
 from .traction_inputs import TickSpec, feed_size, tick_function
 from .traction_preview import TABLE_CAPACITY, fill_table
-from .traction_model import WHEEL_NAMES, WheelLoads, smoothed_slip, stiffest_rate_table, traction_ocp, wheel_loads_N
+from .traction_model import (WHEEL_NAMES, WheelLoads, smoothed_slip, stiffest_rate_table, traction_ocp, wheel_loads_N,
+                             wheel_torque_Nm)
 
 log = logging.getLogger(__name__)
 
@@ -319,7 +320,7 @@ class TractionNMPC:
         (``implicit_substeps``) instead where it is cheaper and the slip allows it (``_implicit_allowed``)."""
         cfg = self.cfg
         counts = [cfg.substeps, *cfg.substep_variants]
-        self._sched = self._tick_schedule = None
+        self._tick_schedule = None
         # the ros2 variant: (its index, the RK4 variants it replaces, the slip bound [-], v0^2 [m^2/s^2]); None: none
         self._implicit = None
         if len(counts) < 2 or cfg.integrator != "rk4":
@@ -345,11 +346,12 @@ class TractionNMPC:
             lam = np.interp(Vf, self._sched_V, row)
             vmin.append([float(Vf[np.argmax(h[i] * lam <= cfg.rk4_h_lambda_max)])
                          if np.any(h[i] * lam <= cfg.rk4_h_lambda_max) else np.inf for i in order])
-        self._sched = (order, vmin, [float(f) for f in self._sched_fz])
-        # the tick function's table: per load row the (variant, from speed) in order; the ros2 variant's part
+        # the tick function's table: the rows' loads, per load row the (variant, from speed) in order, the ros2
+        # variant's part
         rows = [list(zip(order, row)) for row in vmin]
         imp = self._implicit
-        self._tick_schedule = (self._sched[2], rows, sorted(imp[1]) if imp else [], imp[0] if imp else None)
+        self._tick_schedule = ([float(f) for f in self._sched_fz], rows, sorted(imp[1]) if imp else [],
+                               imp[0] if imp else None)
 
     def _implicit_allowed(self, V: float, kappa_max: float, v0_sq: float) -> bool:
         """The ros2 variant may run: not a cold start nor the launch (V [m/s] below the tyre model's speed floor
@@ -501,19 +503,12 @@ class TractionNMPC:
         """Append this tick's requests [Nm] to the history of the powertrain's pipe (oldest first)."""
         if self._nd > 0:
             self._req_older[...] = self._req_newer
-            if len(taus) == 1:
-                self._req_rows[0][-1] = taus[0]
-            else:
-                for row, t in zip(self._req_rows, taus):
-                    row[-1] = t
+            for row, t in zip(self._req_rows, taus):
+                row[-1] = t
 
     def _wheel_torque(self, taus, positive: bool = True) -> float:
-        """The total wheel torque [Nm] of the motor torques ``taus`` [Nm] (``positive``: each clipped at 0), summed
-        as ``sum`` does (from int 0)."""
-        total = 0
-        for t, ig in zip(taus, self._ig):
-            total += (max(t, 0.0) if positive else t) * ig
-        return total
+        """The total wheel torque [Nm] of the motor torques ``taus`` [Nm] (``positive``: each clipped at 0)."""
+        return wheel_torque_Nm(taus, self._ig, max if positive else None)
 
     def _measured_torques(self, est) -> list:
         """The motors' actual torques [Nm] (front or only motor first) as floats."""
@@ -706,7 +701,7 @@ class TractionNMPC:
 
     def _info(self, V: float) -> dict:
         """ControlOutput.info: the solver's and the delay compensation's numbers."""
-        info = self.solver.last_info           # a new dict per solver step: completed here
+        info = self.solver.last_info.copy()
         dt_delay = float(self._delay_out[0])
         info["qp_solver"] = 0.0 if info.get("qp_solver") == self.cfg.qp_solver else 1.0
         info["dx_delay_m"] = V * dt_delay

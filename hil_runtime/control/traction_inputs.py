@@ -24,7 +24,7 @@ import numpy as np
 
 from ..estimation.delay import state_layout
 from ..models.constants import G_MPS2
-from .traction_model import WheelLoads
+from .traction_model import WheelLoads, wheel_torque_Nm
 from .traction_preview import TABLE_CAPACITY, preview_function
 
 # the controller's per-tick numbers, in this order; then the driver's demand per motor [Nm], then per delay
@@ -173,10 +173,7 @@ def _loads(spec: TickSpec, x, ax, ax_ok, motor_ok, tau_d, mu0) -> list:
     taus = tau_d
     if spec.use_measured_ax:
         taus = [ca.if_else(motor_ok, x[i], t) for i, t in zip(spec.x_tau, tau_d)]
-    total = None
-    for t, ig in zip(taus, spec.gear_ratios):
-        w = ca.fmax(t, 0.0) * ig
-        total = w if total is None else total + w
+    total = wheel_torque_Nm(taus, spec.gear_ratios, ca.fmax)
     ax_used = ca.fmin(total / spec.radius_m / spec.mass_kg, mu0 * G_MPS2)
     if spec.use_measured_ax:
         ax_used = ca.if_else(ax_ok, ax, ax_used)

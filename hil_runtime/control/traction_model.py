@@ -246,6 +246,15 @@ def wheel_loads_N(veh: VehicleParams, ax_mps2: float) -> tuple[float, float, flo
     return tuple(WheelLoads(veh)(ax_mps2))
 
 
+def wheel_torque_Nm(taus, gear_ratios, lower=max):
+    """The total wheel torque [Nm] of the motor torques ``taus`` [Nm] through ``gear_ratios``, each clipped at 0 by
+    ``lower`` (max; casadi's fmax for symbols; None: not clipped), summed from 0 as ``sum`` does."""
+    total = 0
+    for t, ig in zip(taus, gear_ratios):
+        total += (t if lower is None else lower(t, 0.0)) * ig
+    return total
+
+
 def smoothed_slip(s, w, R, e0):
     """sigma = s w R / ((w R)^2 + e0) on numpy arrays."""
     wr = w * R
@@ -253,4 +262,4 @@ def smoothed_slip(s, w, R, e0):
 
 
 __all__ = ["traction_model", "traction_ocp", "WheelLoads", "wheel_loads_N", "smoothed_slip", "stiffest_rate_table",
-           "total_wheel_torque_max_Nm", "WHEEL_NAMES"]
+           "total_wheel_torque_max_Nm", "wheel_torque_Nm", "WHEEL_NAMES"]

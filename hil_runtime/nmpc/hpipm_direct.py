@@ -78,6 +78,15 @@ _PP = ctypes.POINTER(_P)
 _PI = ctypes.POINTER(ctypes.c_int)
 
 
+def _casadi_function(library: Path, name: str):
+    """(the loaded library, the address of the casadi function ``name`` in it, that of its work-size function or
+    None)."""
+    lib = ctypes.CDLL(str(library))
+    fun = ctypes.cast(getattr(lib, name), ctypes.c_void_p)
+    work = getattr(lib, f"{name}_work", None)
+    return lib, fun, (ctypes.cast(work, ctypes.c_void_p) if work is not None else None)
+
+
 def _load(path: Path):
     lib = ctypes.CDLL(str(path))
     lib.hil_qp_create.restype = ctypes.c_void_p
@@ -256,13 +265,10 @@ class HpipmOcpQp:
         given to ``bind``, in STAGE_OUTPUTS order), its input arrays, the trajectories and scales."""
         b = buffers
         inputs, outputs, X, U, x_scale, u_scale = b.inputs, b.outputs, b.X, b.U, b.x_scale, b.u_scale
-        lib = ctypes.CDLL(str(library))
+        lib, fun, work_p = _casadi_function(library, name)
         int_size = getattr(lib, f"{name}_casadi_int_size", None)
         if int_size is not None and int_size() != ctypes.sizeof(ctypes.c_longlong):
             raise RuntimeError(f"{library}: casadi_int is {int_size()} bytes, the binding expects 8")
-        fun = ctypes.cast(getattr(lib, name), ctypes.c_void_p)
-        work = getattr(lib, f"{name}_work", None)
-        work_p = ctypes.cast(work, ctypes.c_void_p) if work is not None else None
         arrs = (*inputs, *outputs, X, U, x_scale, u_scale)
         _check(arrs, "bind_model")
         ins, outs = _pointers(inputs), _pointers(outputs)
@@ -281,10 +287,7 @@ class HpipmOcpQp:
         """A compiled casadi function ``name`` in ``library`` run first in every ``tick()``: a state predictor
         of ``inputs`` into ``x_pred`` (nx); the tick then sets ``x0`` (the model function's initial-state input)
         to ``x_pred`` clipped to [x_lo, x_hi], or to ``x_meas`` where the prediction is not finite."""
-        lib = ctypes.CDLL(str(library))
-        fun = ctypes.cast(getattr(lib, name), ctypes.c_void_p)
-        work = getattr(lib, f"{name}_work", None)
-        work_p = ctypes.cast(work, ctypes.c_void_p) if work is not None else None
+        lib, fun, work_p = _casadi_function(library, name)
         vecs = (x_pred, x0, x_meas, x_lo, x_hi)
         _check((*inputs, *vecs), "bind_pre")
         if any(v.size != self.nx for v in vecs):
@@ -299,13 +302,7 @@ class HpipmOcpQp:
     def bind_inputs(self, library: Path | None, name: str, inputs: list, outputs: list, copies: list) -> None:
         """The stage inputs run first in every ``tick()`` (``nmpc.stage_inputs``): the compiled casadi function
         ``name`` of ``library`` (None: none) from ``inputs`` into ``outputs``, then ``copies`` (``Copy``)."""
-        if library is not None:
-            lib = ctypes.CDLL(str(library))
-            fun = ctypes.cast(getattr(lib, name), ctypes.c_void_p)
-            work = getattr(lib, f"{name}_work", None)
-            work_p = ctypes.cast(work, ctypes.c_void_p) if work is not None else None
-        else:
-            lib, fun, work_p = None, None, None
+        lib, fun, work_p = _casadi_function(library, name) if library is not None else (None, None, None)
         _check((*inputs, *outputs), "bind_inputs")
         ins, outs = _pointers(inputs), _pointers(outputs)
         args = [c.c_args() for c in copies]
