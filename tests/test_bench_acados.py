@@ -83,7 +83,8 @@ def test_ours_phi_jac_is_acados_own_function_of_the_same_map():
 
 def test_acados_best_variant_is_one_that_reaches_ours_solution():
     """The best variant is the one ours fares worst against among those whose first input is within the stated
-    tolerance of ours' on every tick (a faster one that stops elsewhere is reported, not taken); a tick either
+    tolerance of ours' on every tick (a faster one that stops elsewhere is reported, not taken), among acados' own
+    model functions (its AD of ours' map, its ERK/IRK) unless asked for ours' phi_jac in its place; a tick either
     solver failed counts as over."""
     bench = _bench()
     ours = {"u0": np.array([1.0, 2.0, 3.0]), "status": np.array([0, 0, 0])}
@@ -95,9 +96,28 @@ def test_acados_best_variant_is_one_that_reaches_ours_solution():
             {"solver": "acados soft, partial to 10", "ours_over": 0.83, "n_over": 259},
             {"solver": "acados soft, partial to 10, tol_comp 1e-08", "ours_over": 0.79, "n_over": 2},
             {"solver": "acados soft, full cond.", "ours_over": 0.71, "n_over": 0},
+            {"solver": "acados soft, full cond., ERK/IRK", "ours_over": 0.95, "n_over": 44},
             {"solver": "acados soft, full cond., ours' phi_jac", "ours_over": 0.77, "n_over": 0},
             {"solver": "acados soft, partial to 10, ours' phi_jac, tol_comp 1e-08", "ours_over": 0.9, "n_over": 1}]
-    assert bench.best_row({}, rows, "ad")["solver"] == "acados soft, full cond."
-    assert bench.best_row({}, rows, "ours")["solver"] == "acados soft, full cond., ours' phi_jac"
-    assert bench.best_row({}, rows)["ours_over"] == 0.77
+    assert [bench.model_fun_of(r["solver"]) for r in rows[1:]] == ["ad", "ad", "ad", "native", "ours", "ours"]
+    assert bench.best_row({}, rows, ("ad",))["solver"] == "acados soft, full cond."
+    assert bench.best_row({}, rows, ("ours",))["solver"] == "acados soft, full cond., ours' phi_jac"
+    assert bench.best_row({}, rows, ("native",)) is None
+    assert bench.best_row({}, rows)["ours_over"] == 0.71          # acados' own: its AD and its ERK/IRK
+    native_same = {"solver": "acados soft, full cond., ERK/IRK, tol_comp 1e-08", "ours_over": 0.74, "n_over": 0}
+    assert bench.best_row({}, rows + [native_same]) is native_same
     assert bench.best_row({}, rows[:3]) is None
+
+
+def test_acados_native_integrator_of_each_of_ours():
+    """acados' own integrator in place of each of ours': rk4 -> its 4-stage ERK, the implicit ones -> its IRK
+    (radau: Radau IIA with ours' stage count), each with ours' steps per shooting interval."""
+    from hil_runtime.nmpc.ocp import SolverOptions
+    bench = _bench()
+    assert bench.native_integrator(SolverOptions(integrator="rk4", substeps=25)) == {
+        "integrator_type": "ERK", "sim_method_num_stages": 4, "sim_method_num_steps": 25}
+    ros2 = bench.native_integrator(SolverOptions(integrator="ros2", substeps=4))
+    assert ros2 == {"integrator_type": "IRK", "sim_method_num_steps": 4, **bench.NATIVE_IRK}
+    radau = bench.native_integrator(SolverOptions(integrator="radau5", substeps=2))
+    assert radau["collocation_type"] == "GAUSS_RADAU_IIA" and radau["sim_method_num_stages"] == 3
+    assert radau["sim_method_num_steps"] == 2

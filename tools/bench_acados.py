@@ -24,8 +24,10 @@ How:
    (slacks are inputs with a residual row); "soft" = the pure slack inputs dropped and their rows
    made acados soft constraints (idxsh, Zl = Zu = the slack weight, zl = zu = 0). Each with partial
    condensing (to the given number of stages; = N: none) or full condensing (``VARIANTS``), each
-   with acados' own casadi AD of disc_dyn_expr or with ours' model function (``ours_phi_jac``: the
-   same map, the Jacobian as ours' stage function computes it) compiled in place of acados' own.
+   with acados' own casadi AD of disc_dyn_expr, with acados' own integrator of the continuous model in
+   its place (``native_integrator``: ERK / IRK with its sensitivities; another discretisation than ours'),
+   or with ours' model function (``ours_phi_jac``: the same map, the Jacobian as ours' stage function
+   computes it) compiled in place of acados' own.
    The per-tick interface is acados' ``custom_update`` (``CUSTOM_UPDATE_C``, compiled into the
    solver library): one C call sets x0, the warm start, p and the bounds of every stage from one
    vector, solves and writes u_0 and the status back.
@@ -39,9 +41,9 @@ How:
    ours' on some tick at the project's QP tolerance is timed again at tighter ones (``retimed``: the
    peer at tolerances that reach the same solution), each try a row of its own.
 Reported per OCP and solver: the columns of ``summarise``; ``--json FILE`` writes per OCP
-ours_median_us, acados_median_us (its best variant: of those within ``U0_TOL`` of ours on every tick,
-the one ours fares worst against), ratio (with its min-max over rounds) and the split (lin_us: model
-functions, qp_us: condensing + QP, rest_us) of both, and every row.
+ours_median_us, acados_median_us (its best variant with its own model functions: of those within
+``U0_TOL`` of ours on every tick, the one ours fares worst against), ratio (with its min-max over
+rounds) and the split (lin_us: model functions, qp_us: condensing + QP, rest_us) of both, and every row.
 
     taskset -c 1 env PYTHONPATH=. .venv/bin/python tools/bench_acados.py --rounds 3 --ticks 2000
     taskset -c 1 env PYTHONPATH=. .venv/bin/python tools/bench_acados.py --ocp traction10 --ticks 300 --rounds 2
@@ -92,16 +94,17 @@ OCPS = {"traction10": ("traction", 10), "traction50": ("traction", 50),
 # every variant an earlier comparison found best: the targets' (TARGET_VARIANT), the fastest of the
 # unscaled comparison (dt_nmpc soft + full condensing), dt_nmpc N = 17 without condensing (cond_N = N), and
 # at traction N = 50 also the QP form ours has (soft, full condensing); the 4th field is acados' model
-# function: "ad" = its own casadi AD of disc_dyn_expr (its recommended interface), "ours" = the same
-# phi and Jacobian function ours' stage function uses (``discretize_with_jacobian``), put in its place
+# function: "ad" = its casadi AD of disc_dyn_expr (ours' discrete map), "native" = its own integrators of the
+# continuous model (ERK / IRK with their sensitivities: ``native_integrator``), "ours" = the same phi and
+# Jacobian function ours' stage function uses (``discretize_with_jacobian``), put in its place
 VARIANTS = {
-    "traction10": [("soft", "full", 1, "ad"), ("soft", "full", 1, "ours")],
-    "traction50": [("soft", "partial", 10, "ad"), ("soft", "full", 1, "ad"), ("soft", "partial", 10, "ours"),
-                   ("soft", "full", 1, "ours")],
+    "traction10": [("soft", "full", 1, "ad"), ("soft", "full", 1, "native"), ("soft", "full", 1, "ours")],
+    "traction50": [("soft", "partial", 10, "ad"), ("soft", "full", 1, "ad"), ("soft", "full", 1, "native"),
+                   ("soft", "partial", 10, "ours"), ("soft", "full", 1, "ours")],
     "dt17": [("slack", "partial", 8, "ad"), ("slack", "partial", 17, "ad"), ("soft", "full", 1, "ad"),
-             ("slack", "partial", 17, "ours"), ("soft", "full", 1, "ours")],
-    "dt34": [("soft", "partial", 17, "ad"), ("soft", "full", 1, "ad"), ("soft", "partial", 17, "ours"),
-             ("soft", "full", 1, "ours")],
+             ("soft", "full", 1, "native"), ("slack", "partial", 17, "ours"), ("soft", "full", 1, "ours")],
+    "dt34": [("soft", "partial", 17, "ad"), ("soft", "full", 1, "ad"), ("soft", "full", 1, "native"),
+             ("soft", "partial", 17, "ours"), ("soft", "full", 1, "ours")],
 }
 # the acados variant per OCP the targets of `hil bench nmpc` (nmpc_engine.TARGETS_US) were taken with
 TARGET_VARIANT = {"traction10": ("soft", "full", 1), "traction50": ("soft", "partial", 10),
@@ -317,11 +320,31 @@ def hpipm_options(solver) -> dict:
             "tol_comp": float(hp.get("res_m_max", hp.get("tol_comp", HPIPM_SPEED_ABS["tol_comp"])))}
 
 
+# acados' IRK in place of ours' implicit integrators: one Gauss-Legendre stage (implicit midpoint: A-stable,
+# 2nd order like ros2), one Newton iteration per step from its previous solution (the RTI way; its default is 3)
+NATIVE_IRK = {"collocation_type": "GAUSS_LEGENDRE", "sim_method_num_stages": 1, "sim_method_newton_iter": 1}
+
+
+def native_integrator(variant) -> dict:
+    """acados' own integrator in place of ours' ``variant`` (an entry of ``variant_options``): rk4 -> its ERK with
+    4 stages (the same classic RK4), the same steps; the implicit ones (ros2, irk_euler, radau3/5) -> its IRK
+    (``NATIVE_IRK``; radau: Radau IIA with ours' stage count), the same steps. {solver option: value}."""
+    if variant.integrator == "rk4":
+        return {"integrator_type": "ERK", "sim_method_num_stages": 4, "sim_method_num_steps": variant.substeps}
+    irk = dict(NATIVE_IRK)
+    if variant.integrator.startswith("radau"):
+        irk |= {"collocation_type": "GAUSS_RADAU_IIA",
+                "sim_method_num_stages": {"radau3": 2, "radau5": 3}[variant.integrator]}
+    return {"integrator_type": "IRK", "sim_method_num_steps": variant.substeps, **irk}
+
+
 def acados_ocp(at, solver, ocp, form: Form, variant, condensing: str, cond_N: int, name: str,
-               code_dir: Path, cflags: str = "-O2"):
+               code_dir: Path, cflags: str = "-O2", model_fun: str = "ad"):
     """The AcadosOcp of ``ocp`` (the scaled copy of ``solver.ocp``) with the integrator of ``variant`` (one of
-    ``variant_options(solver.opts)``),
-    the solver options of ``solver``; per tick driven by one custom_update call (``CUSTOM_UPDATE_C``)."""
+    ``variant_options(solver.opts)``), the solver options of ``solver``; per tick driven by one custom_update call
+    (``CUSTOM_UPDATE_C``). ``model_fun`` "ad" or "ours": ours' discrete map as acados' DISCRETE dynamics (its
+    Jacobian by acados' casadi AD, or replaced by ours' later); "native": acados' own integrator of the
+    continuous model (``native_integrator``; the model sped up by T_s over a unit time step: the same map)."""
     opts = solver.opts
     m, d = ocp.model, ocp.defaults()
     N = ocp.N
@@ -330,8 +353,15 @@ def acados_ocp(at, solver, ocp, form: Form, variant, condensing: str, cond_N: in
     model = at.AcadosModel()
     model.name = name
     model.x, model.u, model.p = m.x, form.u, m.p
-    phi = discretize(m, ocp.Ts, variant)
-    model.disc_dyn_expr = phi(m.x, form.u_full, m.p)
+    native = native_integrator(variant) if model_fun == "native" else None
+    if native is None:
+        phi = discretize(m, ocp.Ts, variant)
+        model.disc_dyn_expr = phi(m.x, form.u_full, m.p)
+    else:
+        f = ocp.Ts * ca.substitute(m.f, m.u, form.u_full)     # d x / d(t / T_s): one shooting interval per unit
+        model.f_expl_expr = f
+        model.xdot = ca.SX.sym("xdot", m.nx)
+        model.f_impl_expr = model.xdot - f
     model.cost_y_expr = form.residual
     model.con_h_expr = form.h
     a = at.AcadosOcp()
@@ -359,6 +389,8 @@ def acados_ocp(at, solver, ocp, form: Form, variant, condensing: str, cond_N: in
     hp = hpipm_options(solver)
     o = a.solver_options
     o.integrator_type = "DISCRETE"
+    for k, v in (native or {}).items():
+        setattr(o, k, v)
     o.nlp_solver_type = "SQP_RTI"
     o.hessian_approx = "GAUSS_NEWTON"
     o.qp_solver = "FULL_CONDENSING_HPIPM" if condensing == "full" else "PARTIAL_CONDENSING_HPIPM"
@@ -372,7 +404,7 @@ def acados_ocp(at, solver, ocp, form: Form, variant, condensing: str, cond_N: in
     o.custom_update_header_filename = CUSTOM_UPDATE_HEADER
     o.custom_update_copy = False                      # written by acados_solver, with the dimensions
     o.ext_fun_compile_flags = cflags                  # acados' default -O2 (ours: -O3)
-    o.tf = float(N)          # time step 1: acados scales each stage cost by its time step (discrete map: no other use)
+    o.tf = float(N)          # time step 1: acados scales each stage cost by its time step (native: f scaled by T_s)
     o.print_level = 0
     a.code_export_directory = str(code_dir)
     return a, hp
@@ -477,13 +509,18 @@ def write_custom_update(a, form: Form, code_dir: Path) -> bool:
 def _digest(a, form: Form, phi_jac: ca.Function | None = None) -> str:
     """What the generated solver depends on: expressions (serialised), dimensions, options."""
     m, c, o = a.model, a.constraints, a.solver_options
-    parts = [m.name, *(e.serialize() for e in (m.x, m.u, m.p, m.disc_dyn_expr, m.cost_y_expr, m.con_h_expr)),
+    parts = [m.name, *(e.serialize() for e in (m.x, m.u, m.p, m.disc_dyn_expr, m.cost_y_expr, m.con_h_expr)
+                                 if e is not None),
              json.dumps({"N": a.dims.N, "W": a.cost.W.tolist(), "lbu": c.lbu.tolist(), "ubu": c.ubu.tolist(),
                          "lh": c.lh.tolist(), "uh": c.uh.tolist(), "soft": form.soft_weight.tolist(),
                          "qp": [o.qp_solver, o.qp_solver_cond_N, o.hpipm_mode, o.qp_solver_iter_max,
                                 o.qp_solver_tol_comp, o.levenberg_marquardt], "pkg": ACADOS_PACKAGE}, sort_keys=True)]
     if o.ext_fun_compile_flags != "-O2":              # (the digests of default builds stay as they were)
         parts.append(o.ext_fun_compile_flags)
+    if o.integrator_type != "DISCRETE":               # acados' own integrator of the continuous model
+        parts += [m.f_expl_expr.serialize(), json.dumps({k: getattr(o, k) for k in (
+            "integrator_type", "collocation_type", "sim_method_num_stages", "sim_method_num_steps",
+            "sim_method_newton_iter")}, sort_keys=True, default=str)]
     if m.cost_y_expr_e is not None:
         parts.append(m.cost_y_expr_e.serialize())
     if phi_jac is not None:
@@ -741,9 +778,25 @@ def agreement(sol, runners, recs, hp: dict) -> dict:
 
 
 # ---- 4. per OCP: record, build, replay, summarise ------------------------------------------------------------
+# acados' model function per variant (VARIANTS' 4th field): the tag of its rows' labels, and what it is
+MODEL_FUN_TAGS = {"ad": "", "native": ", ERK/IRK", "ours": ", ours' phi_jac"}
+MODEL_FUN_NAMES = {"ad": "its casadi AD of ours' discrete map", "native": "its own integrators (ERK/IRK)",
+                   "ours": "ours' phi_jac in its place"}
+
+
 def variant_label(form: str, condensing: str, cond_N: int, model_fun: str = "ad") -> str:
     return f"acados {form}, " + ("full cond." if condensing == "full" else f"partial to {cond_N}") + \
-        (", ours' phi_jac" if model_fun == "ours" else "")
+        MODEL_FUN_TAGS[model_fun]
+
+
+# the model functions acados computes itself: what "acados' best" is taken among ("ours": ours' integrator and
+# Jacobian inside acados, a combination acados does not offer: reported beside it, as what the QP pipelines alone cost)
+ACADOS_OWN = ("ad", "native")
+
+
+def model_fun_of(label: str) -> str:
+    """The model function ("ad", "native", "ours") of an acados row's label."""
+    return next((k for k, tag in MODEL_FUN_TAGS.items() if tag and tag in label), "ad")
 
 
 def paired_replay(runners, recs, rounds: int, flush_kb: int = FLUSH_KB) -> dict:
@@ -793,9 +846,9 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
         solvers = {}
         for v in used:
             name = f"hil_{key}_{form_name}_{cond}{cond_N}_{tags[v]}_scaled" + \
-                ("_oursjac" if model_fun == "ours" else "") + \
+                {"ad": "", "ours": "_oursjac", "native": "_native"}[model_fun] + \
                 ("" if cflags == "-O2" else "_" + "".join(c for c in cflags if c.isalnum()))
-            a, hp = acados_ocp(at, sol, socp, form, counts[v], cond, cond_N, name, root / name, cflags)
+            a, hp = acados_ocp(at, sol, socp, form, counts[v], cond, cond_N, name, root / name, cflags, model_fun)
             phi_jac = ours_phi_jac(socp, form, counts[v], name) if model_fun == "ours" else None
             solvers[v], dt = acados_solver(at, a, form, interface, hp, phi_jac)
             t_build += dt
@@ -829,11 +882,17 @@ RETIME_TOLS = (1e-8, 1e-9, 1e-10)   # tol_comp tried, in turn, on a variant that
 def retimed(runners, recs, rounds: int, flush_kb: int, res: dict, tight: dict, base_tol: float, u0_tol: float) -> None:
     """The peer at tolerances that reach the same solution: each acados variant whose u0 is beyond ``u0_tol``
     of ours' on some tick at the project's tol_comp is timed again (its own pair with ours) at the tighter
-    ``RETIME_TOLS`` in turn until it is within on every tick; each try a row of its own (``res``)."""
+    ``RETIME_TOLS`` in turn until it is within on every tick; each try a row of its own (``res``). Not retimed:
+    a variant that, with both QPs solved to ``TIGHT_TOL``, is still beyond ``u0_tol`` somewhere (it solves
+    another discretisation: acados' own integrators)."""
     T = len(recs)
+    ref, ok_ref = tight["ours"]
     for run in [r for r in runners if isinstance(r, Acados)]:
         if _ticks_over(res[run.label], res["ours"], T, u0_tol) == 0:
             continue
+        u_t, ok_t = tight[run.label]
+        if np.any(np.abs(u_t - ref)[ok_t & ok_ref] > u0_tol):   # solved tightly it is elsewhere: another
+            continue                                            # discrete problem (native), no tolerance helps
         for tol in RETIME_TOLS:
             tighter = Acados(f"{run.label}, tol_comp {tol:g}", run.solvers, run.form, run.N,
                              {"x_scale": run.sx, "u_scale": run.su, "h_scale": run.sh}, tol, base_tol)
@@ -896,14 +955,14 @@ def summarise(b: dict) -> list[dict]:
     return rows
 
 
-def best_row(b: dict, rows: list[dict], model_fun: str | None = None) -> dict | None:
+def best_row(b: dict, rows: list[dict], model_funs=ACADOS_OWN) -> dict | None:
     """acados' best variant on this OCP: among those that reach ours' solution (u0 within the stated tolerance
     on every tick as timed: ``n_over`` 0, at the project's QP tolerance or a tighter one, ``retimed``), the one
     ours fares worst against (highest ours / variant, each ratio from its own pair of the replay; with
-    ``--together``: the lowest median); ``model_fun`` "ad" or "ours": among the variants with acados' own AD
-    or with ours' phi_jac only (None: when none ran)."""
+    ``--together``: the lowest median), among the variants with a model function in ``model_funs`` (default:
+    acados' own, ``ACADOS_OWN``; None: when none ran)."""
     cands = [r for r in rows if r["solver"].startswith("acados") and r["n_over"] == 0
-             and (model_fun is None or ("ours' phi_jac" in r["solver"]) == (model_fun == "ours"))]
+             and model_fun_of(r["solver"]) in model_funs]
     return max(cands, key=lambda r: r["ours_over"]) if cands else None
 
 
@@ -943,16 +1002,17 @@ def main(argv=None) -> None:
     ap.add_argument("--ocp", nargs="+", choices=list(OCPS), default=list(OCPS))
     ap.add_argument("--interface", choices=("cython",), default="cython",
                     help="acados' Python interface (custom_update: its Cython one)")
-    ap.add_argument("--json", help="write per OCP ours_median_us, acados_median_us (its best variant), "
-                    "ratio and the split of both, the same under by_model_function for acados' own AD ('ad') "
-                    "and ours' phi_jac ('ours') apart, plus every row, to this file")
+    ap.add_argument("--json", help="write per OCP ours_median_us, acados_median_us (its best variant with its "
+                    "own model functions), ratio and the split of both, the same under by_model_function per model "
+                    "function ('ad', 'native', 'ours') apart, plus every row, to this file")
     ap.add_argument("--flush-kb", type=int, default=FLUSH_KB, help=f"memory written before every timed tick "
                     f"(default {FLUSH_KB}; 0: none)")
     ap.add_argument("--build-only", action="store_true", help="generate and compile the acados solvers, no replay")
     ap.add_argument("--acados-cflags", default="-O2", help="acados' ext_fun_compile_flags (default -O2, its own; "
                     "ours compiles with -O3)")
-    ap.add_argument("--model-fun", choices=("ad", "ours", "both"), default="both",
-                    help="acados' model function in the variants run: its own AD, ours' phi_jac, or both (default)")
+    ap.add_argument("--model-fun", nargs="+", choices=tuple(MODEL_FUN_TAGS), default=list(MODEL_FUN_TAGS),
+                    help="acados' model functions in the variants run: its casadi AD of ours' discrete map (ad), "
+                    "its own ERK/IRK integrators (native), ours' phi_jac (ours); default all three")
     ap.add_argument("--together", action="store_true", help="all solvers in one rotation (default: each acados "
                     "variant in a pair with ours, see paired_replay)")
     args = ap.parse_args(argv)
@@ -962,7 +1022,7 @@ def main(argv=None) -> None:
     out = []
     t0 = time.perf_counter()
     for key in args.ocp:
-        variants = [v for v in VARIANTS[key] if args.model_fun in ("both", v[3])]
+        variants = [v for v in VARIANTS[key] if v[3] in args.model_fun]
         b = bench_ocp(at, key, args.ticks, args.rounds, args.interface, variants=variants,
                       build_only=args.build_only, cflags=args.acados_cflags, flush_kb=args.flush_kb,
                       together=args.together)
@@ -974,13 +1034,16 @@ def main(argv=None) -> None:
         s = b["seconds"]
         print(f"  (record {s['record']:.0f} s, build {s['build']:.0f} s, replay {s['replay']:.0f} s)")
         ours = rows[0]
-        by_fun = {f: _summary(r, ours) for f in ("ad", "ours") if (r := best_row(b, rows, f)) is not None}
+        by_fun = {f: _summary(r, ours) for f in MODEL_FUN_TAGS if (r := best_row(b, rows, (f,))) is not None}
         for f, sm in by_fun.items():
-            print(f"  ours / acados' best with {'its own AD' if f == 'ad' else 'ours phi_jac'}: {sm['ratio']:.2f} "
-                  f"({sm['acados_variant']}, rounds {sm['ratio_rounds'][0]:.2f}-{sm['ratio_rounds'][1]:.2f})")
+            print(f"  ours / acados' best with {MODEL_FUN_NAMES[f]}: {sm['ratio']:.2f} ({sm['acados_variant']}, "
+                  f"rounds {sm['ratio_rounds'][0]:.2f}-{sm['ratio_rounds'][1]:.2f})")
         best = best_row(b, rows)
         if best is None:
-            print("  no acados variant reached ours' solution on every tick, at any tolerance tried")
+            print("  no acados variant with its own model functions reached ours' solution on every tick, at any "
+                  "tolerance tried")
+        else:
+            print(f"  ours / acados' best (its own model functions): {best['ours_over']:.2f} ({best['solver']})")
         out.append({"ocp": key} | (_summary(best, ours) if best is not None else {"ratio": None})
                    | {"by_model_function": by_fun}
                    | {k: v for k, v in b.items() if k not in ("res", "tight")} | {"rows": rows})

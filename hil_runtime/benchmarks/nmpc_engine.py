@@ -35,6 +35,9 @@ TARGETS_US = {("traction", 10): 220, ("traction", 50): 360, ("dt_nmpc", 17): 150
 AWD_VEHICLE = "tesla_model3_awd"
 OCPS = (*TARGETS_US, ("traction_awd", 10))
 P99_OVER_MEDIAN_MAX = 2.5          # a target is met only with p99 <= this x median (no long tail)
+# each benchmark loop runs this many times from its reset (the same steps: checked); 'work p99/med' takes
+# each step's fastest run, which a host interruption rarely hits in all of them
+REPEATS = 3
 FORMS = (("none, x0 as box", "none", 0, False, False), ("none", "none", 0, True, False),
          ("partial N/2", "partial", 0, True, False), ("full", "full", 0, True, False),
          ("none, soft", "none", 0, True, True), ("partial N/2, soft", "partial", 0, True, True),
@@ -70,31 +73,43 @@ def _timed_tick(solver, out: list, solver_out: list):
 
 
 def _loop(kind: str, N: int, record: int):
-    """(controller, step times [us], C tick times [us], solver times [us], recorded stage blocks) of one
-    benchmark loop."""
-    recorded, ticks, solver_times = [], [], []
+    """(controller, step times [us] (REPEATS, steps), C tick times [us], solver times [us] (one per solver
+    step), recorded stage blocks) of one benchmark loop run REPEATS times; the runs must do the same work (the first
+    inputs of every step equal), else RuntimeError."""
+    recorded, ticks, solver_times, runs, firsts = [], [], [], [], []
 
     def keep(ctrl):
         if len(recorded) < record:
             recorded.append(ctrl.solver.stage_blocks(copy=True))
+        firsts[-1].append(ctrl.solver.U[:, 0].copy())
 
     if kind in ("traction", "traction_awd"):
         ctrl = traction_nmpc.make_controller(N, vehicle=AWD_VEHICLE if kind == "traction_awd" else "tell_ev")
         ctrl.predictions = False        # as the runtime runs it without a recorder (``runtime.build``): no horizon view
         traction_nmpc.closed_loop(ctrl, 50, runtime_inputs=True)     # warm-up
         _timed_tick(ctrl.solver, ticks, solver_times)
-        times, _ = traction_nmpc.closed_loop(ctrl, 1500, after_step=keep, runtime_inputs=True)
+        for _ in range(REPEATS):        # each from ``reset``: the same steps
+            firsts.append([])
+            runs.append(traction_nmpc.closed_loop(ctrl, 1500, after_step=keep, runtime_inputs=True)[0])
     else:
-        def keep_timed(ctrl):
-            if not recorded:
-                del ticks[:-1]                                     # the warm-up's ticks
-                del solver_times[:-1]
-            keep(ctrl)
-        ctrl, times, _ = braking_nmpc.closed_loop(N, steps=600, after_step=keep_timed,
-                                                  on_controller=lambda c: _timed_tick(c.solver, ticks,
-                                                                                      solver_times))
-        times = times * 1e6
-    return ctrl, np.asarray(times), np.asarray(ticks), np.asarray(solver_times), recorded
+        for _ in range(REPEATS):        # a new controller each: the same steps
+            firsts.append([])
+            start = [len(ticks), len(solver_times)]
+
+            def keep_timed(ctrl, start=start):
+                if start:                                          # this run's warm-up ticks out
+                    del ticks[start[0]:-1], solver_times[start[1]:-1]
+                    start.clear()
+                keep(ctrl)
+            ctrl, times, _ = braking_nmpc.closed_loop(N, steps=600, after_step=keep_timed,
+                                                      on_controller=lambda c: _timed_tick(c.solver, ticks,
+                                                                                          solver_times))
+            runs.append(times * 1e6)
+    first = np.asarray(firsts[0])
+    if any(not np.array_equal(first, np.asarray(f)) for f in firsts[1:]):
+        raise RuntimeError(f"{kind} N={N}: the benchmark loop's {REPEATS} runs differ (the first inputs of a "
+                           "step): not reproducible, the 'work' column would compare different steps")
+    return ctrl, np.asarray(runs), np.asarray(ticks), np.asarray(solver_times), recorded
 
 
 def _view_cost_us(ctrl, steps: int = 600) -> float:
@@ -155,13 +170,16 @@ def main(rounds: int = 2, record: int = 300) -> None:
     print("acados itself on this host, same OCPs and recorded inputs: tools/bench_acados.py (docs/perf_acados.md)")
     noise = host_noise.measure(1.0)
     print(f"host (this thread's CPU, a busy loop of clock reads for 1 s): {noise.describe()}; 'hit': the share of")
-    print("steps of the median's length one lands in (where it is over 1 %, the p99 holds such steps)")
+    print("steps of the median's length one lands in (where it is over 1 %, the p99 holds such steps). Each loop")
+    print(f"runs {REPEATS} times (the same steps); 'step' over all runs, 'work p99/med' of each step's fastest run")
+    print("(what the steps' own work spreads, with the host's interruptions mostly out)")
     print(f"{'OCP':>14} {'condensing':>20} {'step med/p99':>13} {'solver med/p99':>15} {'p99/med':>7} "
           f"{'target':>6}          {'C tick':>7} {'controller':>10} {'share':>6} {'+view':>6} {'step p99/med':>12} "
-          f"{'hit':>5}")
+          f"{'hit':>5} {'work p99/med':>12}")
     qp_rows = []
     for kind, N in OCPS:
-        ctrl, t, ticks, solver_t, recorded = _loop(kind, N, record)
+        ctrl, runs, ticks, solver_t, recorded = _loop(kind, N, record)
+        t, work = runs.ravel(), runs.min(axis=0)
         sol = ctrl.solver
         stages = sol.opts.qp_cond_stages or hpipm_direct.default_cond_stages(N)
         mode = sol.condensing + (f" to {stages}" if sol.condensing == "partial" else "") + \
@@ -176,7 +194,8 @@ def main(rounds: int = 2, record: int = 300) -> None:
         view = f"{_view_cost_us(ctrl):6.0f}" if kind.startswith("traction") else f"{'-':>6}"
         print(f"{kind + ' N=' + str(N):>14} {mode:>20} {med:6.0f}/{p99:<6.0f} {smed:7.0f}/{sp99:<7.0f} "
               f"{sp99 / smed:7.2f} {tgt if tgt is not None else '-':>6}  {verdict:>7} {np.median(ticks):7.0f} "
-              f"{cmed:10.0f} {cmed / med:6.0%} {view} {p99 / med:12.2f} {noise.hit_share(med):5.1%}", flush=True)
+              f"{cmed:10.0f} {cmed / med:6.0%} {view} {p99 / med:12.2f} {noise.hit_share(med):5.1%} "
+              f"{np.percentile(work, 99) / np.median(work):12.2f}", flush=True)
         qp_rows.append((kind, N, _qp_forms(sol, recorded, rounds, builds)))
     print(f"QP alone on the recorded QPs of those loops, interleaved ({rounds} rounds); "
           f"'vs first': median over that of {FORMS[0][0]!r} with the casadi build:")
