@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
 import time
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import Optional
 
@@ -252,7 +254,7 @@ class TractionNMPC:
             self._init_predictor(nd)
         self._req_hist = np.zeros((len(self.veh.drives), max(nd, 1)))   # per motor, oldest first
         self._req_rows = list(self._req_hist)                            # its rows (views)
-        self._req_older, self._req_newer = self._req_hist[:, :-1], self._req_hist[:, 1:]   # views: the shift
+        self._req_shift = [(row[:-1], row[1:]) for row in self._req_hist]   # per motor, views: the shift
 
     def _init_predictor(self, nd: int) -> None:
         """The compiled delay predictor over nd periods and its argument / result buffers."""
@@ -449,6 +451,8 @@ class TractionNMPC:
                         schedule=self._tick_schedule)
         fun, in_names, out_names = tick_function(spec)
         self._feed = np.zeros(feed_size(spec))      # FEED, the demand per motor, per estimator [request, ok]
+        # writes the feed's numbers as doubles in one call (a third of numpy's list assignment per tick)
+        self._write_feed = partial(struct.Struct(f"{self._feed.size}d").pack_into, memoryview(self._feed), 0)
         self._fz = np.zeros(len(lay.p_fz))           # per driven wheel [N]
         self._ub = np.zeros(len(lay.u_tau))          # per motor [Nm]
         self._variant_out = np.zeros(2)              # [variant, the RK4 variant a failed ros2 tick runs again with]
@@ -502,8 +506,8 @@ class TractionNMPC:
     def _remember(self, taus):
         """Append this tick's requests [Nm] to the history of the powertrain's pipe (oldest first)."""
         if self._nd > 0:
-            self._req_older[...] = self._req_newer
-            for row, t in zip(self._req_rows, taus):
+            for (older, newer), row, t in zip(self._req_shift, self._req_rows, taus):
+                older[...] = newer
                 row[-1] = t
 
     def _wheel_torque(self, taus, positive: bool = True) -> float:
@@ -606,7 +610,7 @@ class TractionNMPC:
                     feed += (req, 1.0)
                 else:
                     feed += (0.0, 0.0)
-        self._feed[:] = feed
+        self._write_feed(*feed)
         if not self.cfg.preview:
             self._mu_now[:] = self._current_mu(est, self._mu_now.size)
             return

@@ -80,7 +80,7 @@ class DelayEstimator:
     def commit(self) -> None:
         """The latest state becomes the one the next update reads (a tick that runs the update twice, e.g. a
         retried solve, reads the same state both times)."""
-        np.copyto(self.state, self.next)
+        self.state[...] = self.next
 
     def reset(self) -> None:
         lay = self._lay
