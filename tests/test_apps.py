@@ -6,6 +6,7 @@ import math
 import threading
 
 import numpy as np
+import pytest
 
 from hil_runtime.benchmarks import bench_codec
 from hil_runtime.canio.bus import BusConfig
@@ -80,3 +81,15 @@ def test_hil_run_and_hil_sim_speak_the_same_vehicle_map_over_one_bus(tmp_path):
     assert set(summary["invalid_transitions"]) >= {"WHL_SPD", "VEH_DYN", "DRV_INPUT"}
     ids = {m.frame_id for m in load_interface("example_vehicle", wheel_radius_m=0.304).protocol.messages}
     assert {m.arbitration_id for m in can.LogReader(str(tmp_path / "rt" / "bus.log"))} <= ids
+
+
+def test_nmpc_bench_work_is_each_steps_fastest_run_of_the_same_steps():
+    """`hil bench nmpc`'s work column: per step the fastest of the runs, and only of runs that did the same steps
+    (their first inputs equal), else an error naming the loop."""
+    from hil_runtime.benchmarks.nmpc_engine import work_times
+    runs = np.array([[100.0, 250.0, 90.0], [180.0, 95.0, 92.0], [101.0, 96.0, 300.0]])
+    same = [np.array([[1.0], [2.0], [3.0]])] * 3
+    assert np.array_equal(work_times(runs, same, "traction N=10"), [100.0, 95.0, 90.0])
+    other = [same[0], same[0], np.array([[1.0], [2.5], [3.0]])]
+    with pytest.raises(RuntimeError, match="traction N=10: the benchmark loop's 3 runs differ"):
+        work_times(runs, other, "traction N=10")

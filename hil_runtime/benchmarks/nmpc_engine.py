@@ -74,8 +74,7 @@ def _timed_tick(solver, out: list, solver_out: list):
 
 def _loop(kind: str, N: int, record: int):
     """(controller, step times [us] (REPEATS, steps), C tick times [us], solver times [us] (one per solver
-    step), recorded stage blocks) of one benchmark loop run REPEATS times; the runs must do the same work (the first
-    inputs of every step equal), else RuntimeError."""
+    step), recorded stage blocks, per run the steps' first inputs) of one benchmark loop run REPEATS times."""
     recorded, ticks, solver_times, runs, firsts = [], [], [], [], []
 
     def keep(ctrl):
@@ -105,11 +104,18 @@ def _loop(kind: str, N: int, record: int):
                                                       on_controller=lambda c: _timed_tick(c.solver, ticks,
                                                                                           solver_times))
             runs.append(times * 1e6)
+    return ctrl, np.asarray(runs), np.asarray(ticks), np.asarray(solver_times), recorded, firsts
+
+
+def work_times(runs, firsts, what: str) -> np.ndarray:
+    """Each step's time [us] in its fastest run, of runs of the same steps: ``runs`` (runs, steps) times,
+    ``firsts`` per run the steps' first inputs; RuntimeError naming ``what`` where the runs' inputs differ (then
+    they are not the same steps)."""
     first = np.asarray(firsts[0])
     if any(not np.array_equal(first, np.asarray(f)) for f in firsts[1:]):
-        raise RuntimeError(f"{kind} N={N}: the benchmark loop's {REPEATS} runs differ (the first inputs of a "
+        raise RuntimeError(f"{what}: the benchmark loop's {len(firsts)} runs differ (the first inputs of a "
                            "step): not reproducible, the 'work' column would compare different steps")
-    return ctrl, np.asarray(runs), np.asarray(ticks), np.asarray(solver_times), recorded
+    return np.asarray(runs).min(axis=0)
 
 
 def _view_cost_us(ctrl, steps: int = 600) -> float:
@@ -178,8 +184,8 @@ def main(rounds: int = 2, record: int = 300) -> None:
           f"{'hit':>5} {'work p99/med':>12}")
     qp_rows = []
     for kind, N in OCPS:
-        ctrl, runs, ticks, solver_t, recorded = _loop(kind, N, record)
-        t, work = runs.ravel(), runs.min(axis=0)
+        ctrl, runs, ticks, solver_t, recorded, firsts = _loop(kind, N, record)
+        t, work = runs.ravel(), work_times(runs, firsts, f"{kind} N={N}")
         sol = ctrl.solver
         stages = sol.opts.qp_cond_stages or hpipm_direct.default_cond_stages(N)
         mode = sol.condensing + (f" to {stages}" if sol.condensing == "partial" else "") + \
