@@ -67,6 +67,8 @@ def test_slack_inputs_as_soft_constraints_give_the_same_solution(ocp, request):
     solver = request.getfixturevalue(ocp)
     assert solver.soft_slacks is not None and solver.soft_slacks.n == 2
     assert solver.describe()["soft_slacks"] == 2
+    # dt_nmpc's |alpha_R| rows (the same expression, eps_alphaR on opposite sides) are one HPIPM row
+    assert solver.soft_slacks.merged_into == ((-1, -1, 1) if ocp == "braking_solver" else ())
     ref_qp, ref = _solve(solver, "none")
     nz = solver.nx + solver.nu
     du = ref[:solver.N * nz].reshape((nz, solver.N), order="F")[solver.nx + 1:]
@@ -95,6 +97,61 @@ def test_only_pure_slacks_are_taken_as_soft():
     assert find_soft_slacks(ocp(-x + u[0] + u[1], ca.vertcat(u[0], u[1]))) is None
     assert find_soft_slacks(ocp(-x + u[0], ca.vertcat(u[0], u[1] + x))) is None
     assert find_soft_slacks(ocp(-x + u[0], ca.vertcat(u[0] + u[1], u[1]))) is None
+
+
+def test_two_rows_of_one_slack_on_opposite_sides_of_one_expression_are_merged():
+    """g - eps <= a and g + eps >= b (one slack, coefficients -1 and +1) become one two-sided row; not when the
+    expressions differ, the coefficients have the same sign or differ in size; a bad merge is refused."""
+    import casadi as ca
+    from hil_runtime.nmpc.ocp import OCP, Model
+    from hil_runtime.nmpc.slacks import SoftSlacks, check_soft_slacks, find_soft_slacks
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u", 2), ca.SX.sym("p", 0)
+
+    def soft(h):
+        return find_soft_slacks(OCP(model=Model(x=x, u=u, p=p, f=-x + u[0]), N=3, Ts=0.1,
+                                    residual=ca.vertcat(u[0], u[1]), weights=np.ones(2),
+                                    lbu=np.array([-1.0, 0.0]), ubu=np.array([1.0, 5.0]), h=h,
+                                    lh=np.array([-9.0, -0.1]), uh=np.array([0.1, 9.0])))
+    g = ca.sin(x) * x
+    assert soft(ca.vertcat(g - u[1], g + u[1])).merged_into == (-1, 0)
+    assert soft(ca.vertcat(g - u[1], 2 * g + u[1])).merged_into == ()
+    assert soft(ca.vertcat(g - u[1], g - u[1])).merged_into == ()
+    assert soft(ca.vertcat(g - u[1], g + 2 * u[1])).merged_into == ()
+    with pytest.raises(ValueError, match="row 0 merged into row 1: expected an earlier unmerged row"):
+        check_soft_slacks(SoftSlacks(1, (0, 0), (1, -1)), 2, 2)
+
+
+@pytest.mark.parametrize("target", [-1.0, 1.0])
+def test_a_merged_row_relaxes_either_side_as_its_two_rows_did(target, tmp_path):
+    """One slack keeps g = x within +-0.1 through two rows (x - eps <= 0.1, x + eps >= -0.1) while the cost pulls
+    x towards ``target``: with the rows merged into one HPIPM row, each side binds as in the slack-input QP
+    (the step to 1e-8, the slack recovered), whichever side the target is on."""
+    import casadi as ca
+    from hil_runtime.nmpc.ocp import OCP, Model, SolverOptions
+    from hil_runtime.nmpc.rti import RTISolver
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u", 2), ca.SX.sym("p", 0)
+    ocp = OCP(model=Model(x=x, u=u, p=p, f=-x + u[0]), N=5, Ts=0.1,
+              residual=ca.vertcat(x - target, 0.1 * u[0], 10 * u[1]),
+              weights=np.ones(3), lbu=np.array([-5.0, 0.0]), ubu=np.array([5.0, 10.0]),
+              h=ca.vertcat(x - u[1], x + u[1]), lh=np.array([-9.0, -0.1]), uh=np.array([0.1, 9.0]))
+    s = RTISolver(ocp, SolverOptions(substeps=2, qp_interface="direct", qp_condensing="none",
+                                     cache_dir=str(tmp_path)))
+    assert s.soft_slacks.merged_into == (-1, 0)
+    x0 = np.array([0.0])
+    s.init_trajectory(x0, [0.0, 0.0])
+    for _ in range(3):                  # from a plan whose slack is in use (the soft rows' linear costs not 0)
+        assert s.step(x0) == 0
+    assert s.U[1].max() > 1e-3
+    ref_qp, ref = _solve(s, "none")
+    nz = 3
+    eps = (s.U[1] + ref[:s.N * nz].reshape((nz, s.N), order="F")[2])        # the slack after this step
+    xs = ref[:s.N * nz + 1].reshape(-1)[0::nz][1:]                          # dx of stages 1..N-1
+    assert eps.max() > 1e-3 and np.sign(xs.mean() + s.X[0, 1:].mean()) == np.sign(target)   # that side binds
+    for cond in ("none", "partial", "full"):
+        qp, _, dw = s.direct_qp(cond, options=EXACT, soft=True)
+        qp.solve()
+        assert qp.soft.merged_into == (-1, 0)
+        assert np.max(np.abs(dw - ref)) < 1e-8, cond
 
 
 def test_eliminated_x0_is_the_box_form_in_fewer_iterations(traction_solver):

@@ -93,7 +93,7 @@ def _load(path: Path):
     lib.hil_qp_create.argtypes = [ctypes.c_int] * 5 + [ctypes.POINTER(ctypes.c_int), ctypes.c_int, ctypes.c_int,
                                                         ctypes.POINTER(ctypes.c_char_p), _P,
                                                         ctypes.POINTER(ctypes.c_int)] + [ctypes.c_int] * 4 + \
-        [ctypes.POINTER(ctypes.c_int)]
+        [ctypes.POINTER(ctypes.c_int)] * 2
     lib.hil_qp_bind.restype = None
     lib.hil_qp_bind.argtypes = [ctypes.c_void_p] + [_P] * 15
     lib.hil_qp_bind_model.restype = ctypes.c_int
@@ -240,9 +240,11 @@ class HpipmOcpQp:
         values = np.array([float(options[n]) for n in names] or [0.0])
         is_int = (ctypes.c_int * max(1, len(names)))(*[int(OPTIONS[n]) for n in names])
         rows = (ctypes.c_int * max(1, ng))(*(soft.slack_of_row if soft else [-1] * ng))
+        merged = (ctypes.c_int * max(1, ng))(*((soft.merged_into if soft else ()) or [-1] * ng))
         self._h = self._lib.hil_qp_create(N, nx, nu, ng, len(idxbx), idx, MODES[mode], len(names), c_names,
                                           values.ctypes.data_as(_P), is_int, CONDENSING[condensing],
-                                          self.cond_stages, int(self.eliminate_x0), soft.n if soft else 0, rows)
+                                          self.cond_stages, int(self.eliminate_x0), soft.n if soft else 0, rows,
+                                          merged)
         if not self._h:
             raise MemoryError("hil_qp_create: allocation failed")
         self.info = np.zeros(len(INFO_FIELDS))

@@ -31,6 +31,10 @@
  * c the row's coefficient of du_s: lg - c lb_s <= C dz + D dv + c t <= ug - c lb_s, so the side c t
  * relaxes gets HPIPM's slack |c| t, cost Z = H_ss / c^2 and z = (H_ss lb_s + g_s) / |c| (the other
  * side the same Z, z = 0); the step recovers t as the largest of its rows' slacks over |c|.
+ * Merged rows (merged_into, slacks.py): a row i merged into an earlier row p of the same slack (the same
+ * expression, coefficient -c against p's c) is no row of HPIPM's QP: p's row carries both, with the bounds
+ * the tighter of the two on each side and z on the side each relaxes; HPIPM's QP has ngq <= ng rows (C and
+ * D then copied per tick into compact blocks), and the step reads each original row's slack from its HPIPM row.
  * Output dw = [dx_0 du_0 ... dx_{N-1} du_{N-1} dx_N] and info = [status, iterations,
  * max constraint violation of dw (dynamics, general and box constraints), res_stat, res_comp].
  */
@@ -65,8 +69,12 @@ typedef struct {
 
 typedef struct {
     int N, nx, nu, ng, nbx_mid, cond, N2, elim;
-    int nu_q, ns_u, nsg;                    /* QP inputs, trailing slack inputs, soft rows per stage */
-    int *soft_row, *soft_list;              /* per h row: slack or -1; the soft rows in order */
+    int nu_q, ns_u, nsg;                    /* QP inputs, trailing slack inputs, soft rows of HPIPM's QP */
+    int *soft_row, *soft_list;              /* per h row: slack or -1; HPIPM's soft rows (its row indices) */
+    int ngq, n_srow;                        /* HPIPM's rows per stage (merged rows out); original soft rows */
+    int *q_row, *q_partner, *row_q;         /* HPIPM row -> original row, the row merged into it or -1; inverse */
+    int *srow, *srow_j;                     /* original soft rows, each one's soft index in HPIPM's QP */
+    double *Cq;                             /* compact [C D] per stage (ngq rows) where rows are merged */
     double *Zl, *Zu, *zl, *zu, *ls0, *lgc, *ugc, *slv, *suv;
     double **hZl, **hZu, **hzl, **hzu, **hls;
     int *nsg_v, **hidxs, **hidxs_rev;
@@ -144,7 +152,7 @@ static int set_options(hil_qp *s, int n_opt, char **names, const double *values,
  * ones where is_int. cond: 0 none, 1 partial to N2 stages, 2 full. elim: eliminate x0. */
 hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idxbx_mid, int mode,
                       int n_opt, char **opt_names, const double *opt_values, const int *opt_is_int,
-                      int cond, int N2, int elim, int ns_u, const int *soft_row) {
+                      int cond, int N2, int elim, int ns_u, const int *soft_row, const int *merged_into) {
     hil_qp *s = calloc(1, sizeof(hil_qp));
     if (!s) return NULL;
     int n1 = N + 1;
@@ -152,11 +160,28 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
     s->cond = cond; s->N2 = N2 < 1 ? 1 : (N2 > N ? N : N2); s->elim = elim;
     s->ns_u = ns_u > 0 ? ns_u : 0; s->nu_q = nu - s->ns_u;
     s->soft_row = take(s, (ng + 1) * sizeof(int)); s->soft_list = take(s, (ng + 1) * sizeof(int));
+    s->q_row = take(s, (ng + 1) * sizeof(int)); s->q_partner = take(s, (ng + 1) * sizeof(int));
+    s->row_q = take(s, (ng + 1) * sizeof(int));
+    s->srow = take(s, (ng + 1) * sizeof(int)); s->srow_j = take(s, (ng + 1) * sizeof(int));
     s->nsg_v = take(s, n1 * sizeof(int));
     if (!s->nsg_v) { hil_qp_free(s); return NULL; }
     for (int i = 0; i < ng; ++i) {
         s->soft_row[i] = s->ns_u ? soft_row[i] : -1;
-        if (s->soft_row[i] >= 0) s->soft_list[s->nsg++] = i;
+        int p = (s->ns_u && merged_into) ? merged_into[i] : -1;
+        if (p >= 0 && p < i && s->row_q[p] >= 0 && s->q_partner[s->row_q[p]] < 0) {
+            s->row_q[i] = s->row_q[p];
+            s->q_partner[s->row_q[p]] = i;
+        } else {
+            s->row_q[i] = s->ngq;
+            s->q_row[s->ngq] = i; s->q_partner[s->ngq] = -1;
+            if (s->soft_row[i] >= 0) s->soft_list[s->nsg++] = s->ngq;
+            s->ngq++;
+        }
+    }
+    for (int i = 0; i < ng; ++i) if (s->soft_row[i] >= 0) {   /* each original soft row's HPIPM soft index */
+        int j = 0;
+        while (s->soft_list[j] != s->row_q[i]) ++j;
+        s->srow[s->n_srow] = i; s->srow_j[s->n_srow++] = j;
     }
     s->nx_v = take(s, n1 * sizeof(int)); s->nu_v = take(s, n1 * sizeof(int));
     s->nbx_v = take(s, n1 * sizeof(int)); s->nbu_v = take(s, n1 * sizeof(int));
@@ -172,7 +197,7 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
         s->nu_v[k] = k < N ? s->nu_q : 0;
         s->nbx_v[k] = k == 0 ? (elim ? 0 : nx) : nbx_mid;
         s->nbu_v[k] = k < N ? s->nu_q : 0;
-        s->ng_v[k] = k < N ? ng : 0;
+        s->ng_v[k] = k < N ? s->ngq : 0;
         s->nsg_v[k] = k < N ? s->nsg : 0;
     }
     d_ocp_qp_dim_create(N, &s->dim, take(s, d_ocp_qp_dim_memsize(N)));
@@ -220,6 +245,7 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
         set_options(s, n_opt, opt_names, opt_values, opt_is_int);
         d_dense_qp_ipm_ws_create(&s->ddim, &s->darg, &s->dws, take(s, d_dense_qp_ipm_ws_memsize(&s->ddim, &s->darg)));
     }
+    if (s->ngq < ng) s->Cq = take(s, N * s->ngq * (nx + s->nu_q) * sizeof(double) + sizeof(double));
     s->Q = take(s, n1 * nx * nx * sizeof(double));
     s->S = take(s, n1 * nu * nx * sizeof(double) + sizeof(double));
     s->R = take(s, n1 * nu * nu * sizeof(double) + sizeof(double));
@@ -284,48 +310,59 @@ void hil_qp_bind(hil_qp *s, const double *Hs, const double *HN, const double *gs
         s->hr[k] = (double *)gs + k * nz + nx;
         s->hlbu[k] = (double *)lbs + k * nz + nx;
         s->hubu[k] = (double *)ubs + k * nz + nx;
-        s->hC[k] = (double *)Cs + k * ng * nz;
-        s->hD[k] = (double *)Cs + k * ng * nz + ng * nx;
+        if (s->Cq) {   /* merged rows: compact copies, written per tick */
+            s->hC[k] = s->Cq + k * s->ngq * (nx + s->nu_q);
+            s->hD[k] = s->hC[k] + s->ngq * nx;
+        } else {
+            s->hC[k] = (double *)Cs + k * ng * nz;
+            s->hD[k] = (double *)Cs + k * ng * nz + ng * nx;
+        }
         s->hlg[k] = (double *)lcs + k * ng;
         s->hug[k] = (double *)ucs + k * ng;
     }
     s->hq[N] = (double *)gN;
     if (s->elim) { s->hb[0] = s->b0; s->hr[0] = s->r0; s->hlg[0] = s->lg0; s->hug[0] = s->ug0; }
-    if (s->nsg) for (int k = 0; k < N; ++k) { s->hlg[k] = s->lgc + k * ng; s->hug[k] = s->ugc + k * ng; }
+    if (s->nsg) for (int k = 0; k < N; ++k) { s->hlg[k] = s->lgc + k * s->ngq; s->hug[k] = s->ugc + k * s->ngq; }
 }
 
 /* The soft rows' bounds and costs from the stage data (see the header comment); after x0 elimination. */
 static void soft_data(hil_qp *s) {
-    int N = s->N, nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu, m = s->nsg;
+    int N = s->N, nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu, m = s->nsg, ngq = s->ngq;
     for (int k = 0; k < N; ++k) {
         const double *lc = (k == 0 && s->elim) ? s->lg0 : s->lcs + k * ng;
         const double *uc = (k == 0 && s->elim) ? s->ug0 : s->ucs + k * ng;
-        double *lg = s->lgc + k * ng, *ug = s->ugc + k * ng;
-        memcpy(lg, lc, ng * sizeof(double));
-        memcpy(ug, uc, ng * sizeof(double));
+        double *lg = s->lgc + k * ngq, *ug = s->ugc + k * ngq;
+        for (int q = 0; q < ngq; ++q) { lg[q] = lc[s->q_row[q]]; ug[q] = uc[s->q_row[q]]; }
         const double *C = s->Cs + k * ng * nz, *H = s->Hs + k * nz * nz, *g = s->gs + k * nz;
         const double *lb = s->lbs + k * nz;
         for (int j = 0; j < m; ++j) {
-            int i = s->soft_list[j], v = nx + s->nu_q + s->soft_row[i];
+            int q = s->soft_list[j], i = s->q_row[q], p = s->q_partner[q], v = nx + s->nu_q + s->soft_row[i];
             double c = C[i + v * ng], a = fabs(c), shift = c * lb[v];
-            lg[i] -= shift; ug[i] -= shift;
+            lg[q] -= shift; ug[q] -= shift;
             double Z = H[v + v * nz] / (c * c), z = (H[v + v * nz] * lb[v] + g[v]) / a;
+            int lower = c > 0, upper = c < 0;
+            if (p >= 0) {   /* the merged row: the tighter bound on each side */
+                double cp = C[p + v * ng], sp = cp * lb[v], l = lc[p] - sp, u = uc[p] - sp;
+                if (l > lg[q]) lg[q] = l;
+                if (u < ug[q]) ug[q] = u;
+                lower |= cp > 0; upper |= cp < 0;
+            }
             s->hZl[k][j] = Z; s->hZu[k][j] = Z;
-            s->hzl[k][j] = c > 0 ? z : 0.0;
-            s->hzu[k][j] = c > 0 ? 0.0 : z;
+            s->hzl[k][j] = lower ? z : 0.0;
+            s->hzu[k][j] = upper ? z : 0.0;
         }
     }
 }
 
 /* du of the slack inputs at stage k from HPIPM's slacks: lb_s + the largest relaxation over |c|. */
 static void soft_step(hil_qp *s, int k, double *z) {
-    int nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu, m = s->nsg;
+    int nx = s->nx, nu = s->nu, ng = s->ng, nz = nx + nu;
     const double *C = s->Cs + k * ng * nz, *lb = s->lbs + k * nz;
     d_ocp_qp_sol_get_sl(k, &s->sol, s->slv);
     d_ocp_qp_sol_get_su(k, &s->sol, s->suv);
     for (int q = 0; q < s->ns_u; ++q) z[nx + s->nu_q + q] = 0.0;
-    for (int j = 0; j < m; ++j) {
-        int i = s->soft_list[j], v = nx + s->nu_q + s->soft_row[i];
+    for (int r = 0; r < s->n_srow; ++r) {
+        int i = s->srow[r], j = s->srow_j[r], v = nx + s->nu_q + s->soft_row[i];
         double c = C[i + v * ng], t = (c > 0 ? s->slv[j] : s->suv[j]) / fabs(c);
         if (t > z[v]) z[v] = t;
     }
@@ -375,6 +412,15 @@ int hil_qp_solve(hil_qp *s) {
         }
     }
     if (s->nsg) soft_data(s);
+    if (s->Cq) {   /* merged rows: HPIPM's [C D] rows of each stage, compact */
+        int ngq = s->ngq, nc = nx + nq;
+        for (int k = 0; k < N; ++k) {
+            const double *C = s->Cs + k * ng * nz;
+            double *Cq = s->Cq + k * ngq * nc;
+            for (int j = 0; j < nc; ++j)
+                for (int q = 0; q < ngq; ++q) Cq[q + j * ngq] = C[s->q_row[q] + j * ng];
+        }
+    }
     d_ocp_qp_set_all(s->hA, s->hB, s->hb, s->hQ, s->hS, s->hR, s->hq, s->hr, s->hidxbx, s->hlbx,
                      s->hubx, s->hidxbu, s->hlbu, s->hubu, s->hC, s->hD, s->hlg, s->hug, s->hZl, s->hZu,
 #ifdef HIL_HPIPM_UPSTREAM

@@ -14,6 +14,11 @@ cost from its gradient; ``hpipm_ocp_qp.c``): fewer inputs per stage for the Ricc
 slack's value is recovered from HPIPM's, so X, U and everything recorded from them are unchanged.
 The slack's upper bound is not a constraint of that QP (the OCPs make it loose by design); the
 binding's violation check of the recovered step still applies it.
+Two rows of one slack that relax opposite sides of the same expression (g - eps <= a and
+g + eps >= b, the coefficients +-c) become one HPIPM row b <= g <= a, soft on both sides (``merged_into``):
+each side already had a slack of its own in HPIPM's form, so the solution is the same with one general
+constraint fewer per stage (the rows' other sides, which the OCPs leave loose, give way to the tighter
+bounds of the pair: the intersection of both rows).
 """
 from __future__ import annotations
 
@@ -27,9 +32,11 @@ from .ocp import OCP
 @dataclass(frozen=True)
 class SoftSlacks:
     """The trailing ``n`` inputs are pure slacks; ``slack_of_row[i]``: the slack (0..n-1, counted
-    from the first of them) that path-constraint row i contains, -1 for a hard row."""
+    from the first of them) that path-constraint row i contains, -1 for a hard row; ``merged_into[i]``: the
+    earlier row that row i is merged into (one HPIPM row, see the module docstring), -1 for none (empty: none)."""
     n: int
     slack_of_row: tuple[int, ...]
+    merged_into: tuple[int, ...] = ()
 
     @property
     def soft_rows(self) -> int:
@@ -81,9 +88,24 @@ def find_soft_slacks(ocp: OCP) -> SoftSlacks | None:
             for s, r in enumerate(rows):
                 for i in r:
                     slack_of_row[i] = s
-            return SoftSlacks(n, tuple(slack_of_row))
+            merged = [-1] * nh
+            for j, r in zip(block, rows):
+                if len(r) == 2 and _mirrored(ocp, j, *r):
+                    merged[r[1]] = r[0]
+            return SoftSlacks(n, tuple(slack_of_row), tuple(merged) if max(merged) >= 0 else ())
         n -= 1
     return None
+
+
+def _mirrored(ocp: OCP, j: int, a: int, b: int) -> bool:
+    """Rows a and b hold slack input j with coefficients of opposite sign and equal size, and are the same
+    expression without it (checked on the casadi expressions, simplified)."""
+    uj = ocp.model.u[j]
+    ca_, cb = (float(ca.simplify(ca.jacobian(ocp.h[i], uj))) for i in (a, b))
+    if not (ca_ * cb < 0 and abs(ca_) == abs(cb)):
+        return False
+    ga, gb = (ca.simplify(ca.substitute(ocp.h[i], uj, 0)) for i in (a, b))
+    return bool(ca.is_equal(ga, gb, 64))
 
 
 def check_soft_slacks(soft: SoftSlacks, nu: int, nh: int) -> None:
@@ -97,6 +119,13 @@ def check_soft_slacks(soft: SoftSlacks, nu: int, nh: int) -> None:
         raise ValueError(f"soft slacks: slack index {bad[0]} out of range -1..{soft.n - 1}")
     if soft.soft_rows == 0:
         raise ValueError("soft slacks: no path-constraint row holds a slack")
+    if soft.merged_into:
+        if len(soft.merged_into) != nh:
+            raise ValueError(f"soft slacks: {len(soft.merged_into)} merge entries for {nh} path constraints")
+        for i, m in enumerate(soft.merged_into):
+            if m >= 0 and not (m < i and soft.merged_into[m] < 0 and soft.slack_of_row[m] == soft.slack_of_row[i] >= 0):
+                raise ValueError(f"soft slacks: row {i} merged into row {m}: expected an earlier unmerged row "
+                                 "of the same slack")
 
 
 __all__ = ["SoftSlacks", "find_soft_slacks", "check_soft_slacks"]
