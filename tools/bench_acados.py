@@ -778,15 +778,16 @@ def agreement(sol, runners, recs, hp: dict) -> dict:
 
 
 # ---- 4. per OCP: record, build, replay, summarise ------------------------------------------------------------
-# acados' model function per variant (VARIANTS' 4th field): the tag of its rows' labels, and what it is
-MODEL_FUN_TAGS = {"ad": "", "native": ", ERK/IRK", "ours": ", ours' phi_jac"}
-MODEL_FUN_NAMES = {"ad": "its casadi AD of ours' discrete map", "native": "its own integrators (ERK/IRK)",
-                   "ours": "ours' phi_jac in its place"}
+# acados' model function per variant (VARIANTS' 4th field): (the tag of its rows' labels, its solvers' name
+# suffix, what it is)
+MODEL_FUNS = {"ad": ("", "", "its casadi AD of ours' discrete map"),
+              "native": (", ERK/IRK", "_native", "its own integrators (ERK/IRK)"),
+              "ours": (", ours' phi_jac", "_oursjac", "ours' phi_jac in its place")}
 
 
 def variant_label(form: str, condensing: str, cond_N: int, model_fun: str = "ad") -> str:
     return f"acados {form}, " + ("full cond." if condensing == "full" else f"partial to {cond_N}") + \
-        MODEL_FUN_TAGS[model_fun]
+        MODEL_FUNS[model_fun][0]
 
 
 # the model functions acados computes itself: what "acados' best" is taken among ("ours": ours' integrator and
@@ -796,7 +797,7 @@ ACADOS_OWN = ("ad", "native")
 
 def model_fun_of(label: str) -> str:
     """The model function ("ad", "native", "ours") of an acados row's label."""
-    return next((k for k, tag in MODEL_FUN_TAGS.items() if tag and tag in label), "ad")
+    return next((k for k, (tag, _, _) in MODEL_FUNS.items() if tag and tag in label), "ad")
 
 
 def paired_replay(runners, recs, rounds: int, flush_kb: int = FLUSH_KB) -> dict:
@@ -846,7 +847,7 @@ def bench_ocp(at, key: str, ticks: int, rounds: int, interface: str, variants=No
         solvers = {}
         for v in used:
             name = f"hil_{key}_{form_name}_{cond}{cond_N}_{tags[v]}_scaled" + \
-                {"ad": "", "ours": "_oursjac", "native": "_native"}[model_fun] + \
+                MODEL_FUNS[model_fun][1] + \
                 ("" if cflags == "-O2" else "_" + "".join(c for c in cflags if c.isalnum()))
             a, hp = acados_ocp(at, sol, socp, form, counts[v], cond, cond_N, name, root / name, cflags, model_fun)
             phi_jac = ours_phi_jac(socp, form, counts[v], name) if model_fun == "ours" else None
@@ -1010,7 +1011,7 @@ def main(argv=None) -> None:
     ap.add_argument("--build-only", action="store_true", help="generate and compile the acados solvers, no replay")
     ap.add_argument("--acados-cflags", default="-O2", help="acados' ext_fun_compile_flags (default -O2, its own; "
                     "ours compiles with -O3)")
-    ap.add_argument("--model-fun", nargs="+", choices=tuple(MODEL_FUN_TAGS), default=list(MODEL_FUN_TAGS),
+    ap.add_argument("--model-fun", nargs="+", choices=tuple(MODEL_FUNS), default=list(MODEL_FUNS),
                     help="acados' model functions in the variants run: its casadi AD of ours' discrete map (ad), "
                     "its own ERK/IRK integrators (native), ours' phi_jac (ours); default all three")
     ap.add_argument("--together", action="store_true", help="all solvers in one rotation (default: each acados "
@@ -1034,9 +1035,9 @@ def main(argv=None) -> None:
         s = b["seconds"]
         print(f"  (record {s['record']:.0f} s, build {s['build']:.0f} s, replay {s['replay']:.0f} s)")
         ours = rows[0]
-        by_fun = {f: _summary(r, ours) for f in MODEL_FUN_TAGS if (r := best_row(b, rows, (f,))) is not None}
+        by_fun = {f: _summary(r, ours) for f in MODEL_FUNS if (r := best_row(b, rows, (f,))) is not None}
         for f, sm in by_fun.items():
-            print(f"  ours / acados' best with {MODEL_FUN_NAMES[f]}: {sm['ratio']:.2f} ({sm['acados_variant']}, "
+            print(f"  ours / acados' best with {MODEL_FUNS[f][2]}: {sm['ratio']:.2f} ({sm['acados_variant']}, "
                   f"rounds {sm['ratio_rounds'][0]:.2f}-{sm['ratio_rounds'][1]:.2f})")
         best = best_row(b, rows)
         if best is None:

@@ -253,8 +253,7 @@ class TractionNMPC:
         if nd > 0:
             self._init_predictor(nd)
         self._req_hist = np.zeros((len(self.veh.drives), max(nd, 1)))   # per motor, oldest first
-        self._req_rows = list(self._req_hist)                            # its rows (views)
-        self._req_shift = [(row[:-1], row[1:]) for row in self._req_hist]   # per motor, views: the shift
+        self._req_shift = [(row[:-1], row[1:], row) for row in self._req_hist]   # per motor: views for the shift
 
     def _init_predictor(self, nd: int) -> None:
         """The compiled delay predictor over nd periods and its argument / result buffers."""
@@ -506,7 +505,7 @@ class TractionNMPC:
     def _remember(self, taus):
         """Append this tick's requests [Nm] to the history of the powertrain's pipe (oldest first)."""
         if self._nd > 0:
-            for (older, newer), row, t in zip(self._req_shift, self._req_rows, taus):
+            for (older, newer, row), t in zip(self._req_shift, taus):
                 older[...] = newer
                 row[-1] = t
 

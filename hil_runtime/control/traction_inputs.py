@@ -56,7 +56,7 @@ class TickSpec:
     radius_m: float                      # wheel radius [m]
     mass_kg: float                       # vehicle mass [kg]
     # the step schedule: (loads of its rows [N], per row the (variant, from speed [m/s]) in order, the RK4
-    # variants ros2 replaces, ros2's variant index or None); None: one variant
+    # variants ros2 replaces (ascending), ros2's variant index or None); None: one variant
     schedule: Optional[tuple] = None
 
 
@@ -196,8 +196,8 @@ def _variant(schedule, Vq, fz, implicit_ok):
         rk4 = ca.if_else(fzs[j] >= fz, per_row[j], rk4)
     variant = rk4
     if implicit is not None and dearer:
-        replaced = rk4 == float(min(dearer))
-        for d in sorted(dearer)[1:]:
+        replaced = rk4 == float(dearer[0])
+        for d in dearer[1:]:
             replaced = ca.logic_or(replaced, rk4 == float(d))
         variant = ca.if_else(ca.logic_and(implicit_ok, replaced), float(implicit), rk4)
     return ca.vertcat(variant, rk4)

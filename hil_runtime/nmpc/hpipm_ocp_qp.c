@@ -168,7 +168,7 @@ hil_qp *hil_qp_create(int N, int nx, int nu, int ng, int nbx_mid, const int *idx
     for (int i = 0; i < ng; ++i) {
         s->soft_row[i] = s->ns_u ? soft_row[i] : -1;
         int p = (s->ns_u && merged_into) ? merged_into[i] : -1;
-        if (p >= 0 && p < i && s->row_q[p] >= 0 && s->q_partner[s->row_q[p]] < 0) {
+        if (p >= 0 && p < i && s->q_partner[s->row_q[p]] < 0) {   /* p: an earlier row not merged yet */
             s->row_q[i] = s->row_q[p];
             s->q_partner[s->row_q[p]] = i;
         } else {

@@ -233,12 +233,13 @@ class RTISolver:
         t0 = time.perf_counter()
         self.buffers.x0[:] = x0
         r = self._path.run()
-        if not r.ok and retry_variant is not None and not isinstance(retry_variant, int):
-            retry_variant = int(retry_variant[0])
-        if not r.ok and retry_variant is not None and retry_variant != self.buffers.variant[0]:
-            self.set_variant(retry_variant)
-            self.buffers.x0[:] = x0
-            r = self._path.run()
+        if not r.ok and retry_variant is not None:
+            if not isinstance(retry_variant, int):
+                retry_variant = int(retry_variant[0])
+            if retry_variant != self.buffers.variant[0]:
+                self.set_variant(retry_variant)
+                self.buffers.x0[:] = x0
+                r = self._path.run()
         if r.ok:
             self.reset_failures()
             status = SOLVER_OK
